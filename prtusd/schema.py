@@ -1,0 +1,5 @@
+"""Placeholder: replaced by the schema module (registration, prt: attributes)."""
+
+
+def register() -> None:
+    pass
