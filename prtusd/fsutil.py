@@ -55,10 +55,13 @@ class OutputSet:
 
     def __init__(self) -> None:
         self._pending: list[tuple[Path, Path]] = []
+        self._made: list[Path] = []
 
     def temp(self, final: str | os.PathLike) -> Path:
         final = Path(final)
+        missing = [p for p in [final.parent, *final.parent.parents] if not p.exists()]
         ensure_writable_dir(final.parent)
+        self._made.extend(reversed(missing))
         tmp = _temp_name(final)
         self._pending.append((tmp, final))
         return tmp
@@ -67,12 +70,18 @@ class OutputSet:
         for tmp, final in self._pending:
             os.replace(tmp, final)
         self._pending.clear()
+        self._made.clear()
 
     def discard(self) -> None:
         for tmp, _ in self._pending:
             with contextlib.suppress(FileNotFoundError):
                 tmp.unlink()
         self._pending.clear()
+        # Folders this set created and that stayed empty go too.
+        for folder in reversed(self._made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        self._made.clear()
 
     def __enter__(self) -> "OutputSet":
         return self
