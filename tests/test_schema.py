@@ -1,0 +1,240 @@
+"""PrtTransferAPI: generated files, registry definitions, authoring and reading."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from pxr import Plug, Sdf, Usd, UsdGeom
+
+import prtusd
+from prtusd import schema
+from prtusd.errors import PrtError
+
+# DESIGN.md's table plus the attributes issue 2 added (UV packing, version,
+# settings, precision): the contract the schema must keep.
+DESIGN_ATTRIBUTES = {
+    "prt:transfer:file": ("asset", Sdf.VariabilityVarying),
+    "prt:transfer:bands": ("int", Sdf.VariabilityUniform),
+    "prt:uvPrimvar": ("token", Sdf.VariabilityUniform),
+    "prt:bake:samples": ("int", Sdf.VariabilityUniform),
+    "prt:bake:seed": ("int", Sdf.VariabilityUniform),
+    "prt:bake:inputHash": ("string", Sdf.VariabilityUniform),
+    "prt:interreflection:file": ("asset", Sdf.VariabilityVarying),
+    "prt:interreflection:inputHash": ("string", Sdf.VariabilityUniform),
+    "prt:uv:resolution": ("int", Sdf.VariabilityUniform),
+    "prt:uv:padding": ("int", Sdf.VariabilityUniform),
+    "prt:bake:version": ("string", Sdf.VariabilityUniform),
+    "prt:bake:settings": ("string", Sdf.VariabilityUniform),
+    "prt:transfer:precision": ("string", Sdf.VariabilityUniform),
+}
+
+TRANSFER = dict(
+    file="./mesh.exr",
+    bands=5,
+    uv_primvar="prtUV",
+    samples=256,
+    seed=7,
+    input_hash="sha256:0123abcd",
+    precision="half",
+    settings={"samples": 256, "bands": 5, "resolution": 1024},
+)
+
+
+def _mesh_stage(path=None):
+    stage = Usd.Stage.CreateNew(str(path)) if path else Usd.Stage.CreateInMemory()
+    UsdGeom.Xform.Define(stage, "/World")
+    mesh = UsdGeom.Mesh.Define(stage, "/World/Mesh")
+    return stage, mesh.GetPrim()
+
+
+# -- generated files -----------------------------------------------------------
+
+
+def test_committed_generated_files_match_regeneration(tmp_path):
+    written = schema.generate(tmp_path)
+    assert [p.name for p in written] == ["generatedSchema.usda", "plugInfo.json"]
+    for path in written:
+        committed = schema.SCHEMAS_DIR / path.name
+        assert committed.read_bytes() == path.read_bytes(), (
+            f"{committed} is stale: run `.venv/bin/python schemas/generate.py` "
+            f"with the pinned usd-core (running {Usd.GetVersion()})"
+        )
+
+
+def test_plug_info_has_no_placeholders_and_names_the_plugin():
+    text = (schema.SCHEMAS_DIR / "plugInfo.json").read_text()
+    assert "@PLUG_INFO" not in text
+    body = json.loads("\n".join(l for l in text.splitlines() if not l.lstrip().startswith("#")))
+    (plugin,) = body["Plugins"]
+    assert plugin["Name"] == schema.PLUGIN_NAME and plugin["Type"] == "resource"
+    assert plugin["Info"]["Types"]["PrtTransferAPI"]["schemaKind"] == "singleApplyAPI"
+
+
+def test_schema_usda_documents_every_attribute_without_fallbacks():
+    layer = Sdf.Layer.FindOrOpen(str(schema.SCHEMAS_DIR / "schema.usda"))
+    cls = layer.GetPrimAtPath("/PrtTransferAPI")
+    assert cls.documentation.strip()
+    props = {p.name: p for p in cls.properties}
+    assert set(props) == set(DESIGN_ATTRIBUTES)
+    for name, spec in props.items():
+        assert spec.documentation.strip(), f"{name} has no doc string"
+        assert not spec.HasDefaultValue(), f"{name} declares a fallback"
+
+
+# -- registry ------------------------------------------------------------------
+
+
+def test_registry_knows_every_attribute_with_its_type_and_variability():
+    definition = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(schema.SCHEMA_NAME)
+    assert definition is not None
+    assert set(definition.GetPropertyNames()) == set(DESIGN_ATTRIBUTES) == set(schema.ATTRIBUTES)
+    for name, (type_name, variability) in DESIGN_ATTRIBUTES.items():
+        attr = definition.GetAttributeDefinition(name)
+        assert str(attr.GetTypeName()) == type_name, name
+        assert attr.GetVariability() == variability, name
+        assert attr.GetFallbackValue() is None, name
+        assert definition.GetPropertyDocumentation(name), name
+        # schema.ATTRIBUTES is what apply_transfer authors: same types.
+        assert schema.ATTRIBUTES[name] == (attr.GetTypeName(), variability)
+    assert Usd.SchemaRegistry().IsAppliedAPISchema(schema.SCHEMA_NAME)
+    assert not Usd.SchemaRegistry().IsMultipleApplyAPISchema(schema.SCHEMA_NAME)
+
+
+def test_register_is_idempotent():
+    schema.register()
+    schema.register()
+    plugins = [p for p in Plug.Registry().GetAllPlugins() if p.name == schema.PLUGIN_NAME]
+    assert len(plugins) == 1
+
+
+# -- authoring and reading -----------------------------------------------------
+
+
+def test_round_trip_authors_every_attribute():
+    stage, prim = _mesh_stage()
+    schema.apply_transfer(prim, **TRANSFER, uv_resolution=1024, uv_padding=4)
+    assert prim.HasAPI(schema.SCHEMA_NAME)
+    spec = stage.GetRootLayer().GetPrimAtPath("/World/Mesh")
+    assert set(spec.attributes.keys()) == set(DESIGN_ATTRIBUTES)
+    for attr in spec.attributes:
+        assert attr.HasDefaultValue(), attr.name
+
+    rec = schema.read_transfer(prim)
+    assert rec is not None
+    assert (rec.bands, rec.uv_primvar, rec.samples, rec.seed) == (5, "prtUV", 256, 7)
+    assert rec.input_hash == "sha256:0123abcd" and rec.precision == "half"
+    assert rec.settings_dict == TRANSFER["settings"]
+    assert rec.settings == '{"bands":5,"resolution":1024,"samples":256}'
+    assert rec.version == prtusd.__version__
+    assert (rec.uv_resolution, rec.uv_padding) == (1024, 4)
+    assert rec.file_asset == "./mesh.exr"
+    assert rec.interreflection_file == "" and rec.interreflection_input_hash == ""
+    assert rec.coefficients == 25
+
+
+def test_uv_only_prim_has_uv_record_but_no_transfer():
+    _, prim = _mesh_stage()
+    schema.apply_uv(prim, uv_primvar="prtUV", resolution=512, padding=2)
+    assert prim.HasAPI(schema.SCHEMA_NAME)
+    assert not schema.has_transfer(prim)
+    assert schema.read_transfer(prim) is None
+    assert schema.read_uv(prim) == schema.UvRecord(primvar="prtUV", resolution=512, padding=2)
+    # A later bake without UV arguments keeps what the UV step recorded.
+    schema.apply_transfer(prim, **TRANSFER)
+    rec = schema.read_transfer(prim)
+    assert (rec.uv_resolution, rec.uv_padding) == (512, 2)
+
+
+def test_prim_without_api_reads_none():
+    _, prim = _mesh_stage()
+    assert not schema.has_transfer(prim)
+    assert schema.read_transfer(prim) is None and schema.read_uv(prim) is None
+
+
+@pytest.mark.parametrize(
+    "change",
+    [dict(precision="double"), dict(bands=0), dict(uv_primvar="primvars:st"), dict(samples=0), dict(file="")],
+)
+def test_apply_transfer_rejects_bad_arguments(change):
+    _, prim = _mesh_stage()
+    with pytest.raises(ValueError):
+        schema.apply_transfer(prim, **{**TRANSFER, **change})
+    assert not prim.HasAPI(schema.SCHEMA_NAME), "nothing is authored on a refused call"
+
+
+def test_incomplete_record_is_a_prt_error():
+    _, prim = _mesh_stage()
+    prim.ApplyAPI(schema.SCHEMA_NAME)
+    prim.GetAttribute(schema.TRANSFER_FILE).Set(Sdf.AssetPath("./t.exr"))
+    with pytest.raises(PrtError, match="prt:transfer:bands"):
+        schema.read_transfer(prim)
+
+
+def test_asset_paths_resolve_against_the_authoring_layer(tmp_path):
+    layer_dir = tmp_path / "scene"
+    layer_dir.mkdir()
+    stage, prim = _mesh_stage(layer_dir / "s.usda")
+    schema.apply_transfer(prim, **{**TRANSFER, "interreflection_file": "./t1.exr"})
+    stage.Save()
+    (layer_dir / "mesh.exr").write_bytes(b"x")  # exists: resolved by the resolver
+    # t1.exr does not exist: anchored to the layer's folder anyway.
+    reopened = Usd.Stage.Open(str(layer_dir / "s.usda"))
+    rec = schema.read_transfer(reopened.GetPrimAtPath("/World/Mesh"))
+    assert rec.file == str(layer_dir / "mesh.exr")
+    assert rec.interreflection_file == str(layer_dir / "t1.exr")
+
+
+def test_apply_inside_instance_proxy_is_refused():
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.Mesh.Define(stage, "/Proto/Mesh")
+    inst = stage.DefinePrim("/Inst")
+    inst.GetReferences().AddInternalReference("/Proto")
+    inst.SetInstanceable(True)
+    proxy = stage.GetPrimAtPath("/Inst/Mesh")
+    assert proxy.IsInstanceProxy()
+    with pytest.raises(ValueError, match="instance"):
+        schema.apply_transfer(proxy, **TRANSFER)
+
+
+# -- fresh processes -----------------------------------------------------------
+
+
+def _run(code: str) -> str:
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_fresh_process_sees_api_after_import_alone_and_plain_usd_sees_values(tmp_path):
+    path = tmp_path / "baked.usda"
+    stage, prim = _mesh_stage(path)
+    schema.apply_transfer(prim, **TRANSFER)
+    stage.Save()
+
+    # `import prtusd` alone registers the schema (no environment variables).
+    out = _run(f"""
+        import prtusd
+        from pxr import Usd
+        stage = Usd.Stage.Open({str(path)!r})
+        prim = stage.GetPrimAtPath("/World/Mesh")
+        print(prim.HasAPI("PrtTransferAPI"), prtusd.schema.read_transfer(prim).bands)
+    """)
+    assert out.split() == ["True", "5"]
+
+    # A reader without the plugin sees every value: nothing relies on fallbacks.
+    out = _run(f"""
+        import json
+        from pxr import Usd
+        stage = Usd.Stage.Open({str(path)!r})
+        prim = stage.GetPrimAtPath("/World/Mesh")
+        names = {sorted(DESIGN_ATTRIBUTES)!r}
+        print(json.dumps([prim.GetAttribute(n).HasAuthoredValue() for n in names]))
+        print(prim.GetAttribute("prt:transfer:bands").Get())
+    """)
+    lines = out.splitlines()
+    assert json.loads(lines[0]) == [True] * len(DESIGN_ATTRIBUTES)
+    assert lines[1] == "5"
