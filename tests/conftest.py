@@ -1,0 +1,63 @@
+"""Fixtures shared by every test module: folders of generated stages.
+
+- ``stage_dir``: a fresh folder (under pytest's ``tmp_path``) for stages.
+- ``sphere_over_plane(name="sphere_over_plane.usda", **kw)``: writes
+  :func:`prtusd.stagegen.sphere_over_plane` into ``stage_dir`` and returns
+  its path (keywords: radius, height, half_size, up_axis, radiance,
+  environment, colours, roughness, metallic, segments, rings, camera...).
+- ``stage_builder(name="stage.usda", **kw)``: a
+  :class:`prtusd.stagegen.StageBuilder` writing into ``stage_dir``
+  (call ``.save()``).
+- ``sky_exr``: a small (16×32) procedural latlong sky EXR, session-wide.
+- ``demo_stage``: the bundled ``stages/demo.usda`` (read-only: never write it).
+- ``recorder``: a :class:`prtusd.progress.RecordingReporter`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import prtusd  # noqa: F401  (registers the schema before any stage is opened)
+from prtusd import stagegen
+from prtusd.progress import RecordingReporter
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def stage_dir(tmp_path: Path) -> Path:
+    folder = tmp_path / "stages"
+    folder.mkdir()
+    return folder
+
+
+@pytest.fixture
+def sphere_over_plane(stage_dir: Path):
+    def make(name: str = "sphere_over_plane.usda", **kw) -> Path:
+        return stagegen.sphere_over_plane(stage_dir / name, **kw)
+    return make
+
+
+@pytest.fixture
+def stage_builder(stage_dir: Path):
+    def make(name: str = "stage.usda", **kw) -> stagegen.StageBuilder:
+        return stagegen.StageBuilder(stage_dir / name, **kw)
+    return make
+
+
+@pytest.fixture(scope="session")
+def sky_exr(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("env")
+    return stagegen.write_latlong_exr(folder / "sky.exr", stagegen.sky_image(16, 32))
+
+
+@pytest.fixture(scope="session")
+def demo_stage() -> Path:
+    return REPO / "stages" / "demo.usda"
+
+
+@pytest.fixture
+def recorder() -> RecordingReporter:
+    return RecordingReporter()
