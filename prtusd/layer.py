@@ -63,6 +63,9 @@ COPIED_METADATA = (
 )
 """Root-layer metadata copied from IN to OUT when IN authors it."""
 
+COPIED_CUSTOM_DATA = ("primaryCamera",)
+"""``customLayerData`` keys copied from IN (the sample stages' primary camera)."""
+
 TEXT_SUFFIXES = (".usda", ".usd")
 _counter = itertools.count()
 
@@ -240,6 +243,11 @@ def create_overlay(source_path: str | os.PathLike, out_path: str | os.PathLike) 
     for key in COPIED_METADATA:
         if src_root.HasInfo(key):
             layer.pseudoRoot.SetInfo(key, src_root.GetInfo(key))
+    # customLayerData is per layer too: keep the keys prtusd reads.
+    src_custom = dict(src_layer.customLayerData)
+    kept = {k: src_custom[k] for k in COPIED_CUSTOM_DATA if k in src_custom}
+    if kept:
+        layer.customLayerData = kept
 
     stage = Usd.Stage.Open(layer, Usd.Stage.LoadAll)
     if stage is None:

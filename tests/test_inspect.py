@@ -1,0 +1,306 @@
+"""``prtusd inspect``: the document on hand-baked stages (fresh, stale, missing, unbaked) and the CLI.
+
+A *hand bake* (:func:`hand_bake`) writes what ``prtusd bake`` writes — an
+overlay with a faceVarying UV primvar, an SH texture per mesh and
+``PrtTransferAPI`` with the input hash computed by the bake's own functions —
+without tracing rays, so these tests do not depend on the bake running.
+``tests/test_check.py`` imports it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+from prtusd import bake, layer, schema, textures
+from prtusd import inspect as inspection
+from prtusd.cli import main
+from prtusd.scene import open_stage, read_scene
+
+UV_PRIMVAR = "prtUV"
+RES = 8          # texels per side of the hand-baked textures
+BANDS = 2        # k = 4 coefficients
+
+
+def corner_uvs(mesh) -> np.ndarray:
+    """(C, 2) float32 UVs in [0, 1], one per corner (any values do: nothing rasterizes them)."""
+    c = len(mesh.face_vertex_indices)
+    t = np.linspace(0.0, 1.0, c, dtype=np.float64)
+    return np.stack([t, 1.0 - t], 1).astype(np.float32)
+
+
+def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: int = BANDS,
+              resolution: int = RES, precision: str = "half", time: float | None = None) -> dict[str, Path]:
+    """Write OUT as ``prtusd bake`` would, with random texels; returns prim path → texture file."""
+    scene = read_scene(open_stage(source), time=time)
+    hashed = bake.BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
+                               time=time).hashed()
+    overlay = layer.create_overlay(source, out)
+    folder = bake.texture_folder(Path(out))
+    folder.mkdir(parents=True, exist_ok=True)
+    scene_hash = bake.scene_geometry_hash(scene)
+    rng = np.random.default_rng(7)
+    written = {}
+    for mesh in scene.meshes:
+        if only is not None and mesh.path not in only:
+            continue
+        uv = corner_uvs(mesh)
+        layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
+        tex = folder / bake.texture_name(mesh.path, "transfer")
+        data = rng.normal(size=(resolution, resolution, bands * bands)).astype(np.float32)
+        textures.write_sh_texture(tex, data, bands=bands, precision=precision)
+        record = schema.TransferRecord(
+            file=str(tex), bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0,
+            input_hash=bake.transfer_input_hash(scene_hash, mesh, uv, hashed),
+            precision=precision, settings=json.dumps(hashed, sort_keys=True))
+        layer.author_transfer(overlay, mesh.path, record)
+        written[mesh.path] = tex
+    overlay.save()
+    return written
+
+
+def edit_layer(path: Path, edit) -> None:
+    """Open the layer at ``path`` as a stage, let ``edit(stage)`` author on it, save."""
+    stage = Usd.Stage.Open(str(path))
+    edit(stage)
+    stage.GetRootLayer().Save()
+
+
+def move_sphere(source: Path, dy: float = 0.25) -> None:
+    def edit(stage):
+        op = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Sphere")).GetOrderedXformOps()[0]
+        op.Set(op.Get() + Gf.Vec3d(0.0, dy, 0.0))
+    edit_layer(source, edit)
+
+
+@pytest.fixture
+def small_scene(sphere_over_plane) -> Path:
+    return sphere_over_plane(segments=8, rings=4)
+
+
+@pytest.fixture
+def baked(small_scene, stage_dir):
+    out = stage_dir / "out" / "baked.usda"
+    files = hand_bake(small_scene, out)
+    return small_scene, out, files
+
+
+def by_path(doc) -> dict[str, dict]:
+    return {m["path"]: m for m in doc["meshes"]}
+
+
+# --------------------------------------------------------------------------
+# states
+
+
+def test_fresh_document(baked):
+    _src, out, files = baked
+    doc = inspection.inspect_stage(out)
+    meshes = by_path(doc)
+    assert set(meshes) == {"/World/Floor", "/World/Sphere"}
+    assert doc["counts"] == {"fresh": 2, "stale": 0, "missing": 0, "unbaked": 0}
+    for path, m in meshes.items():
+        assert m["state"] == "fresh" and m["reason"] is None
+        t0 = m["prt"]["transfer"]
+        assert t0["asset"] == f"./baked.textures/{files[path].name}"   # as authored, relative
+        assert t0["file"] == str(files[path]) and t0["exists"]         # resolved, absolute
+        assert (t0["width"], t0["height"], t0["channels"]) == (RES, RES, BANDS ** 2)
+        assert t0["precision"] == "half" and t0["headerBands"] == BANDS and t0["kind"] == "transfer"
+        # half: 2 bytes per channel, the paper's in-memory measure
+        assert t0["textureBytes"] == RES * RES * BANDS ** 2 * 2 == m["textureBytes"]
+        assert t0["fileBytes"] == os.path.getsize(files[path]) == m["fileBytes"]
+        assert m["uv"]["primvar"] == UV_PRIMVAR and m["uv"]["lengthOk"] is True
+        assert m["uv"]["count"] == m["corners"] and m["uv"]["interpolation"] == "faceVarying"
+        assert m["prt"]["bands"] == BANDS and m["prt"]["samples"] == 8
+    assert meshes["/World/Floor"]["triangles"] == 2
+    assert meshes["/World/Sphere"]["triangles"] > 2
+    assert meshes["/World/Floor"]["materials"][0]["path"] == "/World/Looks/FloorMat"
+    assert meshes["/World/Floor"]["materials"][0]["diffuseColor"] == [0.8, 0.8, 0.8]
+    assert doc["textureBytes"] == 2 * RES * RES * BANDS ** 2 * 2
+    assert doc["fileBytes"] == sum(os.path.getsize(f) for f in files.values())
+    assert doc["dome"]["path"] == "/World/DomeLight" and doc["dome"]["default"] is False
+    assert [c["path"] for c in doc["cameras"]] == ["/World/Camera"]
+    json.dumps(doc)  # JSON-able as it is
+
+
+def test_float_precision_counts_four_bytes(small_scene, stage_dir):
+    out = stage_dir / "f" / "baked.usda"
+    hand_bake(small_scene, out, precision="float", bands=3)
+    m = by_path(inspection.inspect_stage(out))["/World/Floor"]
+    assert m["prt"]["transfer"]["precision"] == "float"
+    assert m["textureBytes"] == RES * RES * 9 * 4
+
+
+def test_stale_after_source_geometry_moves(baked):
+    src, out, _files = baked
+    move_sphere(src)
+    doc = inspection.inspect_stage(out)
+    # the sphere moved; the floor's occluder moved: both textures are stale
+    assert doc["counts"]["stale"] == 2 and doc["counts"]["fresh"] == 0
+    for m in doc["meshes"]:
+        assert m["state"] == "stale" and "input hash differs" in m["reason"]
+
+
+def test_stale_after_uv_edit_only_affects_that_mesh(baked):
+    _src, out, _files = baked
+
+    def edit(stage):
+        pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/Floor")).GetPrimvar(UV_PRIMVAR)
+        uv = np.asarray(pv.Get(), np.float32) * 0.5
+        pv.Set(Vt.Vec2fArray.FromNumpy(uv))
+    edit_layer(out, edit)
+    meshes = by_path(inspection.inspect_stage(out))
+    assert meshes["/World/Floor"]["state"] == "stale"
+    assert meshes["/World/Sphere"]["state"] == "fresh"
+
+
+def test_stale_after_settings_edit(baked):
+    _src, out, _files = baked
+
+    def edit(stage):
+        attr = stage.GetPrimAtPath("/World/Sphere").GetAttribute(schema.BAKE_SETTINGS)
+        settings = json.loads(attr.Get())
+        settings["samples"] = 16
+        attr.Set(schema.settings_json(settings))
+    edit_layer(out, edit)
+    assert by_path(inspection.inspect_stage(out))["/World/Sphere"]["state"] == "stale"
+
+
+def test_wrong_length_uv_is_stale_with_reason(baked):
+    _src, out, _files = baked
+
+    def edit(stage):
+        pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/World/Sphere")).GetPrimvar(UV_PRIMVAR)
+        pv.Set(Vt.Vec2fArray.FromNumpy(np.zeros((5, 2), np.float32)))
+    edit_layer(out, edit)
+    m = by_path(inspection.inspect_stage(out))["/World/Sphere"]
+    assert m["state"] == "stale" and UV_PRIMVAR in m["reason"]
+    assert m["uv"]["lengthOk"] is False and m["uv"]["count"] == 5
+
+
+def test_missing_texture(baked):
+    _src, out, files = baked
+    files["/World/Floor"].unlink()
+    doc = inspection.inspect_stage(out)
+    meshes = by_path(doc)
+    floor = meshes["/World/Floor"]
+    assert floor["state"] == "missing" and "not found" in floor["reason"]
+    assert floor["prt"]["transfer"]["exists"] is False
+    assert floor["textureBytes"] == 0 and floor["fileBytes"] == 0
+    assert meshes["/World/Sphere"]["state"] == "fresh"
+    assert doc["counts"] == {"fresh": 1, "stale": 0, "missing": 1, "unbaked": 0}
+    assert doc["fileBytes"] == os.path.getsize(files["/World/Sphere"])
+
+
+def test_unreadable_texture_is_missing(baked):
+    _src, out, files = baked
+    files["/World/Floor"].write_bytes(b"not an exr")
+    floor = by_path(inspection.inspect_stage(out))["/World/Floor"]
+    assert floor["state"] == "missing" and "cannot be read" in floor["reason"]
+
+
+def test_unbaked_mesh(small_scene, stage_dir):
+    out = stage_dir / "u" / "baked.usda"
+    hand_bake(small_scene, out, only=["/World/Sphere"])
+    doc = inspection.inspect_stage(out)
+    floor = by_path(doc)["/World/Floor"]
+    assert floor["state"] == "unbaked" and floor["prt"] is None
+    assert floor["uv"]["primvar"] is None and floor["uv"]["present"] is False
+    assert floor["textureBytes"] == 0
+    assert doc["counts"] == {"fresh": 1, "stale": 0, "missing": 0, "unbaked": 1}
+    # an unbaked source stage: every mesh unbaked, no bytes
+    src_doc = inspection.inspect_stage(small_scene)
+    assert src_doc["counts"]["unbaked"] == 2 and src_doc["textureBytes"] == 0
+
+
+def test_interreflection_texture_is_reported_and_counted(baked):
+    _src, out, files = baked
+    t1 = files["/World/Sphere"].with_name("World_Sphere.interreflection.exr")
+    textures.write_sh_texture(t1, np.zeros((RES, RES, BANDS ** 2, 3), np.float32), bands=BANDS,
+                              kind="interreflection")
+
+    def edit(stage):
+        stage.GetPrimAtPath("/World/Sphere").GetAttribute(schema.INTERREFLECTION_FILE).Set(
+            Sdf.AssetPath(f"./baked.textures/{t1.name}"))
+    edit_layer(out, edit)
+    m = by_path(inspection.inspect_stage(out))["/World/Sphere"]
+    ir = m["prt"]["interreflection"]
+    assert ir["channels"] == 3 * BANDS ** 2 and ir["kind"] == "interreflection"
+    assert ir["state"] == "unverified"
+    assert m["textureBytes"] == RES * RES * BANDS ** 2 * 2 * (1 + 3)
+    assert m["state"] == "fresh"  # T0's state; T1 does not change it
+
+
+def test_judged_at_the_bake_time_unless_told(small_scene, stage_dir):
+    def animate(stage):
+        op = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Sphere")).GetOrderedXformOps()[0]
+        rest = op.Get()
+        op.GetAttr().Clear()
+        op.Set(rest, 0.0)
+        op.Set(rest + Gf.Vec3d(0.0, 0.5, 0.0), 10.0)
+    edit_layer(small_scene, animate)
+    out = stage_dir / "t" / "baked.usda"
+    hand_bake(small_scene, out, time=10.0)
+    assert by_path(inspection.inspect_stage(out))["/World/Sphere"]["prt"]["bakeTime"] == 10.0
+    # default: each texture at its own bake time → fresh
+    assert inspection.inspect_stage(out)["counts"]["fresh"] == 2
+    assert inspection.inspect_stage(out, time=10.0)["counts"]["fresh"] == 2
+    # at time 0 the sphere is elsewhere: both stale (the floor's occluder moved)
+    doc = inspection.inspect_stage(out, time=0.0)
+    assert doc["counts"]["stale"] == 2
+    assert "at time 0" in by_path(doc)["/World/Sphere"]["reason"]
+
+
+def test_texture_header_agrees_with_full_read(baked):
+    _src, _out, files = baked
+    path = files["/World/Sphere"]
+    header = inspection.read_texture_header(path)
+    full = textures.read_sh_texture(path)
+    assert (header.width, header.height, header.channels) == (full.width, full.height, full.channels)
+    assert header.precision == full.precision and header.bands == full.bands
+    assert header.texture_bytes == full.texture_bytes
+    assert header.channel_names == tuple(textures.channel_names(BANDS))
+
+
+def test_human_bytes():
+    assert inspection.human_bytes(512) == "512 B"
+    assert inspection.human_bytes(1536) == "1.5 KiB"
+    assert inspection.human_bytes(3 * 1024 ** 2) == "3.0 MiB"
+
+
+# --------------------------------------------------------------------------
+# command line
+
+
+def test_cli_json_matches_library(baked):
+    _src, out, _files = baked
+    result = CliRunner().invoke(main, ["inspect", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc == json.loads(json.dumps(inspection.inspect_stage(out)))
+
+
+def test_cli_table_and_exit_zero_when_stale(baked):
+    src, out, _files = baked
+    move_sphere(src)
+    result = CliRunner().invoke(main, ["inspect", str(out)])
+    assert result.exit_code == 0  # inspect reports; check fails
+    lines = result.stdout.splitlines()
+    header = next(ln for ln in lines if ln.startswith("MESH"))
+    assert "TEXBYTES" in header and "STATE" in header
+    floor = next(ln for ln in lines if ln.startswith("/World/Floor "))
+    assert floor.split()[-1] == "stale" and f"{RES}x{RES}" in floor
+    assert any("/World/Floor: stale: input hash differs" in ln for ln in lines)
+    assert "0 fresh, 2 stale, 0 missing, 0 unbaked" in result.stdout
+
+
+def test_cli_missing_stage_exit_2(tmp_path):
+    result = CliRunner().invoke(main, ["inspect", str(tmp_path / "nope.usda")])
+    assert result.exit_code == 2
+    assert result.stderr.strip().count("\n") == 0 and "does not exist" in result.stderr
