@@ -1,0 +1,32 @@
+"""Offscreen PRT renderer in Hydra's shape: scene index → render delegate → passes.
+
+- :mod:`.sceneindex` turns a USD stage into render prims (meshes with their
+  transfer records, materials, the dome, the camera) and tracks what changed
+  (``Usd.Notice.ObjectsChanged``, time-varying prims, data fingerprints).
+- :mod:`.delegate` owns the GPU resources (corner vertex buffers, transfer
+  texture arrays, the light's SH block, programs) and re-syncs dirty prims.
+- :mod:`.passes` draws a frame: depth pre-pass, shading with depth test
+  EQUAL, multisample resolve, readback into AOVs.
+- :mod:`.shaders` loads ``glsl/`` (``#include``, defines, errors by file
+  and line); :mod:`.camera`, :mod:`.transfer` and :mod:`.images` hold the
+  camera math, the CPU side of the shading data and image output.
+- :mod:`.engine` is the front door used by ``prtusd render``.
+
+Shading (``method="diffuse"``): ``Lo = albedo/π · Σ_i L_i T_i`` per fragment
+(or per vertex with ``shading="vertex"``, the classic PRT baseline), L the
+dome's SH (RGB, scale applied), T the transfer texture fetched bilinearly at
+the transfer UV; meshes without one use the unshadowed transfer of their
+normal. Glossy methods (TP, TPFL) plug into ``glsl/prt.glsl`` by ``METHOD``.
+"""
+
+from .context import GLContext
+from .engine import (DEFAULT_BANDS, Frame, Renderer, RenderSettings, frame_times, parse_frames,
+                     render_frames, render_to_files)
+from .images import frame_path, read_image, write_image
+from .passes import AOVS, PassTimings
+
+__all__ = [
+    "AOVS", "DEFAULT_BANDS", "Frame", "GLContext", "PassTimings", "RenderSettings", "Renderer",
+    "frame_path", "frame_times", "parse_frames", "read_image", "render_frames", "render_to_files",
+    "write_image",
+]

@@ -1,0 +1,52 @@
+// Constants and the uniform blocks every shading program shares.
+//
+// Defines injected by prtusd/render/shaders.py after #version:
+//   SH_BANDS        bands B (SH_K = B^2 coefficients)
+//   METHOD          METHOD_DIFFUSE | METHOD_TP | METHOD_TPFL
+//   SHADING_VERTEX  1: transfer sampled per corner, colour terms per vertex;
+//                   0: transfer fetched per fragment
+// Spaces: positions and normals are world space; the camera block holds the
+// world -> clip matrix and what the view vector needs.
+
+#define PI 3.14159265358979323846
+
+#define METHOD_DIFFUSE 0
+#define METHOD_TP 1
+#define METHOD_TPFL 2
+
+#ifndef METHOD
+#define METHOD METHOD_DIFFUSE
+#endif
+#ifndef SHADING_VERTEX
+#define SHADING_VERTEX 0
+#endif
+
+#include "sh.glsl"
+
+// Binding points (prtusd/render/delegate.py uses the same numbers).
+#define BINDING_LIGHT_BLOCK 0      // uniform block LightSH
+#define BINDING_METHOD_BLOCK 1     // reserved: TPFL's M matrix / TP's tripling list
+#define BINDING_CORNER_TRANSFER 0  // shader storage: per-corner transfer (vertex shading)
+#define UNIT_TRANSFER 0            // sampler2DArray: transfer texture, SH_VEC4 RGBA layers
+#define UNIT_ALBEDO 1              // sampler2D: diffuseColor texture
+#define UNIT_ENV 2                 // sampler2D: the dome's latlong image (background)
+
+// The dome projected to SH, already multiplied by the light's scale:
+// radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts of the same numbers:
+//   light_sh[i].rgb        = L_i (w unused): per-coefficient access (TP)
+//   light_packed[c*SH_VEC4 + j][q] = L_{4j+q} of channel c (0 r, 1 g, 2 b),
+//                            zero past SH_K: dot products with packed T.
+layout(std140, binding = BINDING_LIGHT_BLOCK) uniform LightSH {
+    vec4 light_sh[SH_K];
+    vec4 light_packed[3 * SH_VEC4];
+};
+
+uniform mat4 u_view_proj;     // world -> clip
+uniform vec3 u_eye;           // camera position, world space (perspective)
+uniform vec3 u_view_forward;  // camera -Z in world space (orthographic)
+uniform int u_orthographic;   // 1 for orthographic cameras
+
+// Unit vector from a world-space point toward the viewer.
+vec3 view_vector(vec3 p) {
+    return (u_orthographic != 0) ? -u_view_forward : normalize(u_eye - p);
+}

@@ -1,0 +1,51 @@
+#version 430 core
+// The one vertex shader of the depth pre-pass and the shading pass.
+//
+// Vertices are mesh corners (prtusd/scene.py: faceVarying data stays
+// addressable), so gl_VertexID is the corner index. gl_Position is declared
+// invariant and computed identically in both passes, so the shading pass's
+// depth test EQUAL passes exactly where the pre-pass won.
+//
+// SHADING_VERTEX 1 (the per-vertex PRT baseline): the corner's transfer,
+// sampled on the CPU at its transfer UV, comes from a storage buffer and the
+// colour terms are computed here and interpolated.
+
+#include "common.glsl"
+
+invariant gl_Position;
+
+layout(location = 0) in vec3 a_position;   // world space
+layout(location = 1) in vec3 a_normal;     // world space, unit, front side
+layout(location = 2) in vec2 a_transfer_uv;
+layout(location = 3) in vec2 a_st;
+
+out vec3 v_position;
+out vec3 v_normal;
+centroid out vec2 v_transfer_uv;   // centroid: MSAA never extrapolates past the chart
+out vec2 v_st;
+
+#if SHADING_VERTEX
+#include "prt.glsl"
+layout(std430, binding = BINDING_CORNER_TRANSFER) readonly buffer CornerTransfer {
+    vec4 corner_transfer[];         // SH_VEC4 packed vec4 per corner (transfer.glsl layout)
+};
+out vec3 v_diffuse;
+out vec3 v_glossy;
+#endif
+
+void main() {
+    gl_Position = u_view_proj * vec4(a_position, 1.0);
+    v_position = a_position;
+    v_normal = a_normal;
+    v_transfer_uv = a_transfer_uv;
+    v_st = a_st;
+#if SHADING_VERTEX
+    vec4 t[SH_VEC4];
+    for (int j = 0; j < SH_VEC4; ++j) {
+        t[j] = corner_transfer[gl_VertexID * SH_VEC4 + j];
+    }
+    PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position));
+    v_diffuse = terms.diffuse;
+    v_glossy = terms.glossy;
+#endif
+}

@@ -1,0 +1,57 @@
+#version 430 core
+// Shading pass (depth test EQUAL against the pre-pass): colour and the AOVs.
+//
+// Outputs, all world space / linear:
+//   0 o_color   rgb = Lo, a = 1 (coverage; the resolve turns it into alpha)
+// and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
+//   1 o_normal  xyz = shading normal on the viewer's side
+//   2 o_prim    render-prim index of the mesh (prtusd/render/sceneindex.py)
+
+#include "common.glsl"
+#include "material.glsl"
+#include "prt.glsl"
+
+in vec3 v_position;
+in vec3 v_normal;
+centroid in vec2 v_transfer_uv;
+in vec2 v_st;
+#if SHADING_VERTEX
+in vec3 v_diffuse;
+in vec3 v_glossy;
+#else
+#include "transfer.glsl"
+#endif
+
+uniform int u_prim_id;
+uniform int u_double_sided;
+
+#ifndef WRITE_AUX
+#define WRITE_AUX 1
+#endif
+
+layout(location = 0) out vec4 o_color;
+#if WRITE_AUX
+layout(location = 1) out vec4 o_normal;
+layout(location = 2) out int o_prim;
+#endif
+
+void main() {
+    vec3 n = normalize(v_normal);
+    if (u_double_sided != 0 && !gl_FrontFacing) {
+        n = -n;
+    }
+    vec3 albedo = material_albedo(v_st);
+#if SHADING_VERTEX
+    vec3 lo = albedo * v_diffuse + v_glossy;
+#else
+    vec4 t[SH_VEC4];
+    transfer_at(v_transfer_uv, n, t);
+    PrtTerms terms = prt_shade(t, n, view_vector(v_position));
+    vec3 lo = albedo * terms.diffuse + terms.glossy;
+#endif
+    o_color = vec4(lo, 1.0);
+#if WRITE_AUX
+    o_normal = vec4(n, 0.0);
+    o_prim = u_prim_id;
+#endif
+}

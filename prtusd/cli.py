@@ -1,0 +1,382 @@
+"""The ``prtusd`` command line: click commands over library calls.
+
+Each command parses its flags, calls one library function and maps the
+result to an exit code: 0 success, 1 a check or comparison failed, 2 bad input
+or usage (one line on stderr, a traceback only with ``--debug``).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+
+import click
+
+from .errors import PrtError
+from .progress import Reporter
+
+
+# ----------------------------------------------------------------- reporting
+
+class TerminalReporter(Reporter):
+    """A progress bar on stderr when it is a terminal; warnings always.
+
+    Shows the phase, a bar, the count, rays per second (from the ``rays``
+    figure) and an ETA. Quiet (``--quiet``) hides the bar and warnings.
+    """
+
+    def __init__(self, quiet: bool = False, stream=None) -> None:
+        self.stream = stream or sys.stderr
+        self.quiet = quiet
+        self.bar = (not quiet) and self.stream.isatty()
+        self._task = ""
+        self._total = 0
+        self._done = 0
+        self._rays = 0.0
+        self._t0 = 0.0
+        self._last = 0.0
+
+    def begin(self, task: str, total: int, unit: str = "") -> None:
+        self._task, self._total, self._done, self._rays = task, max(int(total), 0), 0, 0.0
+        self._unit = unit
+        self._t0 = self._last = time.perf_counter()
+        self._draw(force=True)
+
+    def advance(self, n: int = 1, **figures: float) -> None:
+        self._done += n
+        self._rays += figures.get("rays", 0.0)
+        self._draw()
+
+    def end(self) -> None:
+        if self.bar and self._task:
+            self._draw(force=True)
+            self.stream.write("\n")
+            self.stream.flush()
+        self._task = ""
+
+    def warn(self, message: str) -> None:
+        if self.quiet:
+            return
+        if self.bar and self._task:
+            self.stream.write("\r\033[K")
+        self.stream.write(f"prtusd: warning: {message}\n")
+        self.stream.flush()
+
+    def _draw(self, force: bool = False) -> None:
+        if not self.bar:
+            return
+        now = time.perf_counter()
+        if not force and now - self._last < 0.1:
+            return
+        self._last = now
+        elapsed = max(now - self._t0, 1e-9)
+        frac = self._done / self._total if self._total else 1.0
+        width = 28
+        filled = int(round(width * min(frac, 1.0)))
+        text = f"\r\033[K{self._task:<10} [{'#' * filled}{'-' * (width - filled)}] {self._done}/{self._total}"
+        if self._rays:
+            text += f"  {self._rays / elapsed / 1e6:6.2f} Mrays/s"
+        if 0 < frac < 1:
+            text += f"  ETA {elapsed * (1 - frac) / frac:5.0f} s"
+        self.stream.write(text)
+        self.stream.flush()
+
+
+# ----------------------------------------------------------------- plumbing
+
+class PrtGroup(click.Group):
+    """Turns PrtError (and any unexpected error) into one line and exit 2."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except PrtError as exc:
+            if _debug_requested():
+                raise
+            click.echo(f"prtusd: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            click.echo("prtusd: interrupted", err=True)
+            sys.exit(130)
+        except Exception as exc:  # noqa: BLE001 - the one place that catches all
+            if _debug_requested():
+                raise
+            click.echo(f"prtusd: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", err=True)
+            sys.exit(2)
+
+
+def _debug_requested() -> bool:
+    return "--debug" in sys.argv[1:]
+
+
+def common_options(func):
+    """``--quiet`` and ``--debug`` for every command; passes ``report``."""
+
+    @click.option("--quiet", is_flag=True, help="No progress bar and no warnings.")
+    @click.option("--debug", is_flag=True, help="Show a traceback on errors.")
+    @functools.wraps(func)
+    def wrapper(*args, quiet: bool, debug: bool, **kwargs):
+        return func(*args, report=TerminalReporter(quiet=quiet), **kwargs)
+
+    return wrapper
+
+
+def emit_json(doc) -> None:
+    click.echo(json.dumps(doc, indent=2, sort_keys=True, default=_json_default))
+
+
+def _json_default(obj):
+    try:
+        import numpy as np
+
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    return str(obj)
+
+
+@click.group(cls=PrtGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="prtusd")
+def main() -> None:
+    """Precomputed Radiance Transfer with transfer textures for USD stages."""
+
+
+# ----------------------------------------------------------------- commands
+
+stage_argument = click.argument("stage", type=click.Path(dir_okay=False, path_type=str))
+output_option = click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=str),
+                             help="The overlay layer to write (a new .usda that sublayers STAGE).")
+time_option = click.option("--time", "time_code", type=float, default=None,
+                           help="Time code to read the stage at. Default: the stage's default time.")
+
+
+@main.command()
+@stage_argument
+@output_option
+@click.option("--resolution", type=click.IntRange(16, 16384), default=1024, show_default=True,
+              help="Texture size the UVs are packed for (texels per side).")
+@time_option
+@common_options
+def uv(stage: str, output: str, resolution: int, time_code, report) -> None:
+    """Generate lightmap UVs (xatlas) for every mesh that has none."""
+    from . import bake
+
+    result = bake.generate_uv_layer(stage, output, resolution=resolution, time=time_code, report=report)
+    if not report.quiet:
+        click.echo(f"wrote {result.layer_path} ({result.meshes} meshes given UVs)", err=True)
+
+
+@main.command("bake")
+@stage_argument
+@output_option
+@click.option("--resolution", type=click.IntRange(16, 16384), default=1024, show_default=True,
+              help="Transfer texture size in texels per side.")
+@click.option("--samples", type=click.IntRange(1, 1 << 20), default=256, show_default=True,
+              help="Rays per texel.")
+@click.option("--bands", type=click.IntRange(1, 16), default=5, show_default=True,
+              help="SH bands B (B² coefficients per texel; 5 gives the paper's 25).")
+@click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
+              help="0: transfer only; 1: also the one-bounce inter-reflection texture.")
+@click.option("--precision", type=click.Choice(["half", "float"]), default="half", show_default=True,
+              help="EXR channel precision.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
+@click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
+              help="Worker threads; 0 uses every core. Results do not depend on it.")
+@time_option
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@common_options
+def bake_command(stage, output, resolution, samples, bands, bounces, precision, seed, jobs, time_code,
+                 as_json, report) -> None:
+    """Bake transfer textures for every mesh of STAGE into a new layer."""
+    from . import bake
+
+    if bounces:
+        raise PrtError("--bounces 1 (inter-reflection textures) is not implemented yet")
+    settings = bake.BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
+                                 seed=seed, jobs=jobs, time=time_code)
+    result = bake.bake_stage(stage, output, settings, report=report)
+    if as_json:
+        emit_json(result.summary())
+    elif not report.quiet:
+        click.echo(result.describe(), err=True)
+
+
+# ----------------------------------------------------------------- render, diff (issue 3)
+
+def camera_options(func):
+    """``--camera``, ``--width``, ``--height`` (shared by ``render`` and ``reference``)."""
+    func = click.option("--height", type=click.IntRange(1, 16384), default=None,
+                        help="Image height in pixels. Default: from the width and the camera's aspect.")(func)
+    func = click.option("--width", type=click.IntRange(1, 16384), default=None,
+                        help="Image width in pixels. Default: 960, or from the height and the camera's aspect.")(func)
+    func = click.option("--camera", "camera", default=None,
+                        help="Camera prim path. Default: the stage's primary camera, else its first camera, "
+                             "else a 50 mm camera framing every mesh.")(func)
+    return func
+
+
+def frames_options(func):
+    """``--frames A:B[xS]`` and ``--time T`` (shared by every command that renders)."""
+    func = click.option("--time", "time_code", type=float, default=None,
+                        help="Time code of a single frame. Default: the stage's default time.")(func)
+    func = click.option("--frames", default=None,
+                        help="Frame range A:B or A:BxS (inclusive; step S, default 1); put #### in the "
+                             "output name. Overrides --time.")(func)
+    return func
+
+
+@main.command("render")
+@stage_argument
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=str),
+              help="Image to write: .exr (linear float) or .png (8-bit sRGB); #### is the frame number.")
+@camera_options
+@frames_options
+@click.option("--method", type=click.Choice(["diffuse", "tp", "tpfl"]), default="diffuse", show_default=True,
+              help="diffuse: albedo/π·Σ L_i T_i; tp, tpfl: glossy triple product (not yet).")
+@click.option("--shading", type=click.Choice(["fragment", "vertex"]), default="fragment", show_default=True,
+              help="Fetch transfer per fragment (transfer textures) or per vertex (classic PRT baseline).")
+@click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
+              help="1 adds the one-bounce inter-reflection texture (not yet).")
+@click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
+              help="Samples per pixel, box-filtered; 1 turns multisampling off.")
+@click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId"]), default="color",
+              show_default=True, help="What the image holds.")
+@click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
+@click.option("--tone", type=click.Choice(["none", "reinhard"]), default="none", show_default=True,
+              help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
+@click.option("--background", type=click.Choice(["dome", "black"]), default="dome", show_default=True,
+              help="What shows behind the geometry.")
+@common_options
+def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
+                   exposure, tone, background, report) -> None:
+    """Render STAGE offscreen with transfer-texture PRT."""
+    from .render import RenderSettings, parse_frames, render_to_files
+
+    settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
+                              bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
+                              msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background)
+    written = render_to_files(stage, output, settings, report=report)
+    if not report.quiet:
+        for path in written:
+            click.echo(f"wrote {path}", err=True)
+
+
+# ----------------------------------------------------------------- reference (issue 4)
+
+@main.command("reference")
+@stage_argument
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=str),
+              help="Image to write: .exr (linear float) or .png (8-bit sRGB).")
+@camera_options
+@time_option
+@click.option("--spp", type=click.IntRange(1, 1 << 20), default=64, show_default=True,
+              help="Paths per pixel (stratified over the pixel, box-filtered).")
+@click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
+              help="0: direct lighting; 1: plus exactly one bounce (what the T1 texture models).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
+@click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
+              help="Worker threads; 0 uses every core. The image does not depend on it.")
+@click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
+@click.option("--background", type=click.Choice(["dome", "black"]), default="dome", show_default=True,
+              help="What shows behind the geometry.")
+@click.option("--model", type=click.Choice(["full", "diffuse"]), default="full", show_default=True,
+              help="full: the shading of render --method tp/tpfl (Fresnel, glossy lobe); diffuse: every "
+                   "material as Lambertian albedo/π, the reference of render --method diffuse.")
+@common_options
+def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
+                      background, model, report) -> None:
+    """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
+    from .reference import ReferenceSettings, render
+    from .render.images import check_output, write_image
+
+    check_output(output, 1)
+    settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
+                                 jobs=jobs, time=time_code, background=background, model=model)
+    result = render(stage, settings, report=report)
+    path = write_image(output, result.color, "color", exposure)
+    if not report.quiet:
+        click.echo(f"wrote {path} ({result.color.shape[1]}x{result.color.shape[0]}, {spp} spp, "
+                   f"{result.samples_per_second / 1e3:.0f} k samples/s)", err=True)
+
+
+@main.command("diff")
+@click.argument("image_a", type=click.Path(dir_okay=False, path_type=str))
+@click.argument("image_b", type=click.Path(dir_okay=False, path_type=str))
+@click.option("--fail", type=float, default=1e-6, show_default=True,
+              help="A pixel fails when a channel's absolute error exceeds this.")
+@click.option("--fail-percent", type=float, default=0.0, show_default=True,
+              help="Percentage of failing pixels tolerated before the comparison fails.")
+@click.option("--warn", type=float, default=1e-6, show_default=True,
+              help="A pixel warns when a channel's absolute error exceeds this.")
+@click.option("-o", "--output", "diff_image", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="Write the FLIP error map here (.png coloured, .exr raw).")
+@click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
+@common_options
+def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
+    """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
+    from . import metrics
+
+    result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
+    if diff_image:
+        metrics.write_diff_image(diff_image, result)
+    if as_json:
+        emit_json(result.summary())
+    else:
+        click.echo(result.describe())
+    if result.warned() and result.passed():
+        report.warn(f"{result.n_warn} pixels differ by more than {warn:g}")
+    if not result.passed():
+        sys.exit(1)
+
+
+@main.command("inspect")
+@stage_argument
+@time_option
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the whole document as JSON on stdout instead of the table.")
+@common_options
+def inspect_command(stage, time_code, as_json, report) -> None:
+    """Show what STAGE holds and the state of its PRT data.
+
+    Lists every mesh (triangles, materials, UV primvar, transfer texture with
+    its size, bands, channels, bytes and state: fresh, stale, missing or
+    unbaked), the lights and cameras, and the byte totals. Exit 0 whatever
+    the state: use `prtusd check` to fail on stale data.
+    """
+    from . import inspect as inspection
+
+    doc = inspection.inspect_stage(stage, time=time_code, report=report)
+    if as_json:
+        emit_json(doc)
+    else:
+        click.echo(inspection.format_table(doc))
+
+
+@main.command("check")
+@stage_argument
+@click.option("--json", "as_json", is_flag=True, help="Print the findings as JSON on stdout.")
+@common_options
+def check_command(stage, as_json, report) -> None:
+    """Validate STAGE with USD's validators and prtusd's.
+
+    Prints one line per finding, `ERROR|WARNING <prim path>: <message>
+    [<validator>]`, then a summary. Exit 0 when there is no error (warnings
+    allowed), 1 when there is one, 2 when STAGE cannot be read.
+    """
+    from . import check
+
+    result = check.check_stage(stage, report=report)
+    if as_json:
+        emit_json(result.to_dict())
+    else:
+        for line in result.lines():
+            click.echo(line)
+        click.echo(result.summary())
+    sys.exit(result.exit_code)

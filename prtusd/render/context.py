@@ -1,0 +1,72 @@
+"""The headless OpenGL context: EGL through moderngl, errors as one line.
+
+Every GPU object of the renderer lives in one :class:`GLContext`. Creation
+failure (no EGL, no GL 4.3 core driver) is a :class:`PrtError` with one line,
+so ``prtusd render`` exits 2 with a clear message. The renderer needs GL
+4.3 core (shader storage buffers for per-vertex transfer, explicit binding
+points); Mesa llvmpipe gives 4.5 and at most 4 samples per pixel.
+"""
+
+from __future__ import annotations
+
+from ..errors import PrtError
+
+GL_REQUIRE = 430
+"""Minimum OpenGL version (moderngl's version code)."""
+
+
+class GLContext:
+    """A standalone EGL context and what the renderer asks of it.
+
+    Attributes
+    ----------
+    ctx : moderngl.Context
+    renderer : str
+        ``GL_RENDERER`` (e.g. ``llvmpipe (LLVM 15.0.6, 256 bits)``).
+    max_samples : int
+        Largest MSAA sample count the context offers.
+    """
+
+    def __init__(self) -> None:
+        try:
+            import moderngl
+        except ImportError as exc:  # pragma: no cover - a dependency
+            raise PrtError(f"cannot render: moderngl is not importable ({exc})") from None
+        try:
+            self.ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRE)
+        except Exception as exc:  # noqa: BLE001 - moderngl raises bare Exception subclasses
+            detail = " ".join(str(exc).split()) or type(exc).__name__
+            raise PrtError(f"cannot create a headless OpenGL {GL_REQUIRE // 100}.{GL_REQUIRE // 10 % 10} "
+                           f"context through EGL: {detail}") from None
+        self.renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
+        self.version = str(self.ctx.info.get("GL_VERSION", "unknown"))
+        self.max_samples = int(self.ctx.max_samples)
+        # A framebuffer that is never released, bound before any other is
+        # released: moderngl re-binds the framebuffer that was bound when it
+        # creates the next one, and a deleted name there is GL_INVALID_OPERATION.
+        self._park_rb = self.ctx.renderbuffer((1, 1))
+        self._park = self.ctx.framebuffer(color_attachments=[self._park_rb])
+
+    def park(self) -> None:
+        """Bind the context's own 1x1 framebuffer (call before releasing a bound one)."""
+        self._park.use()
+
+    def check(self, where: str) -> None:
+        """Raise :class:`PrtError` if GL recorded an error (``where`` names the step)."""
+        err = self.ctx.error
+        if err != "GL_NO_ERROR":
+            raise PrtError(f"OpenGL error {err} during {where} on {self.renderer}")
+
+    def release(self) -> None:
+        """Free the context and everything created in it."""
+        ctx, self.ctx = getattr(self, "ctx", None), None
+        if ctx is not None:
+            self._park.release()
+            self._park_rb.release()
+            ctx.release()
+
+    def __enter__(self) -> "GLContext":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -1,0 +1,516 @@
+"""The render delegate: GPU resources for the render prims, synced only where dirty.
+
+Resources
+---------
+- Per mesh (:class:`MeshResource`): one vertex per *corner* (faceVarying
+  data stays exact): float32 buffers ``a_position``, ``a_normal`` (world),
+  ``a_transfer_uv`` and ``a_st``; an int32 index buffer of the triangles,
+  sorted by material so each material is one draw range; the transfer
+  texture; for ``shading="vertex"`` a storage buffer with the transfer of
+  every corner (``ceil(k/4)`` vec4, zero-padded), fetched on the CPU at the corner's transfer UV with GL's
+  bilinear rule (:func:`prtusd.render.transfer.sample_bilinear`) or, when
+  unbaked, the unshadowed transfer of its normal.
+- Transfer textures (:class:`TransferTexture`): a ``sampler2DArray`` of
+  ``ceil(k/4)`` RGBA layers (coefficient ``i`` in layer ``i // 4``, channel
+  ``i % 4``; zero-padded), RGBA32F (``texture_precision="float"``) or
+  RGBA16F (``"half"``), rows uploaded bottom-up, filtered bilinearly with
+  *no mipmaps* (a minified fetch never averages in the empty texels beyond
+  a chart's gutter) and clamped at the edges. Shared between meshes that
+  name the same file.
+- The light: a uniform block ``LightSH`` (RGB SH of the dome, scale applied,
+  per coefficient and packed per channel: :func:`light_block_bytes`), re-projected only when the dome changes, and the dome's
+  latlong image as a texture for the background.
+- Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
+  decoded on upload when ``sourceColorSpace`` says so (``auto``: 8-bit
+  files), mipmapped (they are ordinary textures), wrap from the shader's
+  ``wrapS``/``wrapT`` (``useMetadata`` and ``mirror`` as ``repeat``,
+  ``black`` as ``clamp``).
+- Programs, per ``(method, shading, bands)``: the shading program and its
+  depth pre-pass twin (the same vertex shader text), and the resolve
+  program per sample count (prtusd/render/passes.py draws with them).
+
+Sync
+----
+:meth:`RenderDelegate.sync` takes the scene index's :class:`DirtySet` and
+rebuilds only what it names; :attr:`RenderDelegate.stats` counts uploads so
+tests can check that a light change uploads no geometry.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import PrtError
+from ..progress import Reporter, ensure
+from ..scene import Material
+from . import shaders
+from .sceneindex import DirtySet, RenderMesh, RenderScene
+from .transfer import (cosine_zonal_factors, dome_key, fit_coefficients, gl_rows, light_coefficients,
+                       sample_bilinear, unshadowed_transfer)
+
+# Binding points and texture units: the numbers of glsl/common.glsl.
+BINDING_LIGHT_BLOCK = 0
+BINDING_CORNER_TRANSFER = 0
+UNIT_TRANSFER = 0
+UNIT_ALBEDO = 1
+UNIT_ENV = 2
+
+METHODS = {"diffuse": 0, "tp": 1, "tpfl": 2}
+"""``--method`` → the ``METHOD`` define of glsl/common.glsl."""
+
+IMPLEMENTED_METHODS = ("diffuse",)
+SHADINGS = ("fragment", "vertex")
+TEXTURE_PRECISIONS = {"float": "f4", "half": "f2"}
+
+
+def mat_bytes(m: np.ndarray) -> bytes:
+    """A numpy (column-vector) matrix as GL column-major float32 bytes."""
+    return np.ascontiguousarray(np.asarray(m, dtype=np.float32).T).tobytes()
+
+
+def light_block_bytes(light: np.ndarray) -> bytes:
+    """The std140 ``LightSH`` block of glsl/common.glsl for (k, 3) light coefficients.
+
+    ``light_sh[k]`` (RGB per coefficient, w unused), then ``light_packed``:
+    per channel, the coefficients four to a vec4, zero-padded.
+    """
+    k = light.shape[0]
+    vec4s = (k + 3) // 4
+    per_coeff = np.zeros((k, 4), dtype=np.float32)
+    per_coeff[:, :3] = light
+    packed = np.zeros((3, vec4s * 4), dtype=np.float32)
+    packed[:, :k] = np.asarray(light, dtype=np.float32).T
+    return per_coeff.tobytes() + packed.tobytes()
+
+
+def pack_vec4(coeffs: np.ndarray) -> np.ndarray:
+    """(N, k) → (N, 4·ceil(k/4)) float32, zero-padded: the packed transfer layout."""
+    n, k = coeffs.shape
+    out = np.zeros((n, 4 * ((k + 3) // 4)), dtype=np.float32)
+    out[:, :k] = coeffs
+    return out
+
+
+def set_uniform(prog, name: str, value) -> None:
+    """Set ``name`` if the program kept it (the compiler drops unused uniforms)."""
+    try:
+        member = prog[name]
+    except KeyError:
+        return
+    if isinstance(value, np.ndarray):
+        member.write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
+    else:
+        member.value = value
+
+
+@dataclass
+class TransferTexture:
+    """A transfer texture on the GPU (and in memory when vertex shading reads it)."""
+
+    texture: object                 # moderngl.TextureArray
+    bands: int
+    width: int
+    height: int
+    data: np.ndarray | None = None  # (H, W, k) float32 image rows, for vertex shading
+    nbytes: int = 0
+
+
+@dataclass
+class Draw:
+    material: int
+    first: int       # first index in the index buffer
+    count: int       # number of indices
+
+
+@dataclass
+class MeshResource:
+    rmesh: RenderMesh
+    buffers: dict
+    index_buffer: object
+    draws: list[Draw]
+    transfer: TransferTexture | None
+    corner_transfer: object | None = None
+    vaos: dict = field(default_factory=dict)
+
+    def vao(self, ctx, prog):
+        """The vertex array of this mesh for ``prog`` (attributes it lacks are left out)."""
+        key = prog.glo
+        if key not in self.vaos:
+            content = [(buf, fmt, name) for name, (buf, fmt) in self.buffers.items() if name in prog]
+            self.vaos[key] = ctx.vertex_array(prog, content, index_buffer=self.index_buffer,
+                                              index_element_size=4)
+        return self.vaos[key]
+
+    def release(self) -> None:
+        for vao in self.vaos.values():
+            vao.release()
+        for buf, _ in self.buffers.values():
+            buf.release()
+        self.index_buffer.release()
+        if self.corner_transfer is not None:
+            self.corner_transfer.release()
+
+
+@dataclass
+class MaterialResource:
+    material: Material
+    texture: object | None = None
+    channel: int = 0
+
+
+@dataclass
+class DelegateStats:
+    """Upload counters (tests check that only dirty prims re-sync)."""
+
+    mesh_uploads: int = 0
+    texture_uploads: int = 0
+    light_projections: int = 0
+    material_uploads: int = 0
+
+
+class RenderDelegate:
+    """GPU resources of one scene in one GL context.
+
+    Parameters
+    ----------
+    gl : GLContext
+    method : {"diffuse", "tp", "tpfl"}
+    shading : {"fragment", "vertex"}
+    bands : int
+        SH bands of the shaders (``SH_BANDS``).
+    texture_precision : {"float", "half"}
+    report : Reporter, optional
+    """
+
+    def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
+                 report: Reporter | None = None) -> None:
+        if method not in METHODS:
+            raise PrtError(f"unknown method {method!r}; choose {', '.join(METHODS)}")
+        if method not in IMPLEMENTED_METHODS:
+            raise PrtError(f"--method {method} is not implemented yet (glossy PRT comes with the TP/TPFL issue); "
+                           "use --method diffuse")
+        if shading not in SHADINGS:
+            raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
+        if texture_precision not in TEXTURE_PRECISIONS:
+            raise PrtError(f"unknown texture precision {texture_precision!r}; choose float or half")
+        self.gl = gl
+        self.ctx = gl.ctx
+        self.method = method
+        self.shading = shading
+        self.bands = int(bands)
+        self.k = self.bands * self.bands
+        self.texture_precision = texture_precision
+        self.report = ensure(report)
+        self.meshes: list[MeshResource] = []
+        self.materials: list[MaterialResource] = []
+        self.stats = DelegateStats()
+        self._transfer_cache: dict[tuple, TransferTexture] = {}
+        self._albedo_cache: dict[tuple, object] = {}
+        self._programs: dict[tuple, tuple] = {}
+        self._vaos: dict[tuple, object] = {}
+        self._light_key: str | None = None
+        self.light_sh = np.zeros((self.k, 3))
+        self.vec4s = (self.k + 3) // 4
+        self.light_block = self.ctx.buffer(reserve=16 * (self.k + 3 * self.vec4s))
+        self.env_texture = None
+        self.env_scale = np.ones(3, dtype=np.float32)
+        self.world_to_light = np.eye(3)
+        self.dummy_array = self.ctx.texture_array((1, 1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
+        self.dummy_2d = self.ctx.texture((1, 1), 4, np.ones(4, np.float32).tobytes(), dtype="f4")
+        self.cosine_zonal = cosine_zonal_factors(self.bands)
+
+    # ------------------------------------------------------------ programs
+
+    @property
+    def defines(self) -> dict:
+        return {"SH_BANDS": self.bands, "METHOD": METHODS[self.method],
+                "SHADING_VERTEX": int(self.shading == "vertex")}
+
+    def programs(self, aux: bool = True):
+        """(shading program, depth pre-pass program) of this delegate's variant.
+
+        ``aux``: the shading program also writes normal and prim id.
+        """
+        key = (self.method, self.shading, self.bands, aux)
+        if key not in self._programs:
+            defines = dict(self.defines, WRITE_AUX=int(aux))
+            shade = shaders.compile_program(self.ctx, "mesh.vert", "shade.frag", defines)
+            depth = shaders.compile_program(self.ctx, "mesh.vert", "depth.frag", defines)
+            for prog in (shade, depth):
+                if "LightSH" in prog:
+                    prog["LightSH"].binding = BINDING_LIGHT_BLOCK
+            self._programs[key] = (shade, depth)
+        return self._programs[key]
+
+    def resolve_program(self, samples: int, aux: bool = True):
+        key = ("resolve", samples, aux)
+        if key not in self._programs:
+            self._programs[key] = (shaders.compile_program(
+                self.ctx, "fullscreen.vert", "resolve.frag",
+                {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples, "WRITE_AUX": int(aux)}),)
+        return self._programs[key][0]
+
+    # ---------------------------------------------------------------- sync
+
+    def sync(self, scene: RenderScene, dirty: DirtySet) -> None:
+        """Update the GPU resources named by ``dirty``."""
+        if dirty.materials or not self.materials:
+            self._sync_materials(scene.materials)
+        if dirty.light or self.env_texture is None:
+            self._sync_light(scene)
+        if dirty.all_meshes:
+            for res in self.meshes:
+                res.release()
+            self.meshes = [self._build_mesh(rm, scene) for rm in scene.meshes]
+        else:
+            for i in sorted(dirty.meshes):
+                self.meshes[i].release()
+                self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
+        self.gl.check("scene sync")
+
+    def _sync_light(self, scene: RenderScene) -> None:
+        dome = scene.dome
+        key = dome_key(dome, self.bands)
+        if key != self._light_key:
+            self.light_sh = light_coefficients(dome, self.bands)
+            self.stats.light_projections += 1
+            self.light_block.write(light_block_bytes(self.light_sh))
+            self._light_key = key
+        if self.env_texture is not None:
+            self.env_texture.release()
+        if dome.image is None:
+            self.env_texture = self.ctx.texture((1, 1), 4, np.ones(4, np.float32).tobytes(), dtype="f4")
+        else:
+            img = np.asarray(dome.image, dtype=np.float32)
+            if img.ndim == 2:
+                img = img[..., None]
+            rgba = np.ones(img.shape[:2] + (4,), dtype=np.float32)
+            rgba[..., :3] = img[..., :3] if img.shape[2] >= 3 else img[..., :1]
+            self.env_texture = self.ctx.texture((img.shape[1], img.shape[0]), 4, gl_rows(rgba).tobytes(), dtype="f4")
+        self.env_texture.repeat_x = True
+        self.env_texture.repeat_y = False
+        import moderngl
+
+        self.env_texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        self.env_scale = np.broadcast_to(np.asarray(dome.scale, dtype=np.float32), (3,)).copy()
+        self.world_to_light = np.linalg.inv(np.asarray(dome.to_world, dtype=np.float64))
+
+    def _sync_materials(self, materials: list[Material]) -> None:
+        self.materials = []
+        for mat in materials:
+            res = MaterialResource(mat)
+            tex = mat.diffuse_texture
+            if tex is not None:
+                res.texture = self._albedo_texture(tex, mat)
+                res.channel = {"rgb": 0, "r": 1, "g": 2, "b": 3, "a": 4}.get(tex.output, 0)
+            self.materials.append(res)
+            self.stats.material_uploads += 1
+
+    def _albedo_texture(self, tex, mat: Material):
+        import moderngl
+        import OpenImageIO as oiio
+
+        key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
+        if key in self._albedo_cache:
+            return self._albedo_cache[key]
+        if not tex.file or not os.path.isfile(tex.file):
+            self.report.warn(f"material {mat.path}: diffuseColor texture {tex.file or '(none)'} does not exist; "
+                             "using its fallback colour.")
+            self._albedo_cache[key] = None
+            return None
+        buf = oiio.ImageBuf(tex.file)
+        pixels = buf.get_pixels(oiio.FLOAT) if not buf.has_error else None
+        if pixels is None:
+            self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
+                             "using its fallback colour.")
+            self._albedo_cache[key] = None
+            return None
+        spec = buf.spec()
+        img = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+        decode = tex.source_color_space == "sRGB" or (
+            tex.source_color_space == "auto" and spec.format == oiio.TypeDesc(oiio.UINT8))
+        rgba = np.zeros((spec.height, spec.width, 4), dtype=np.float32)
+        c = spec.nchannels
+        if c == 1:
+            rgba[..., :3] = img[..., :1]
+            rgba[..., 3] = 1.0
+        elif c == 2:
+            rgba[..., :3] = img[..., :1]
+            rgba[..., 3] = img[..., 1]
+        else:
+            rgba[..., :3] = img[..., :3]
+            rgba[..., 3] = img[..., 3] if c > 3 else 1.0
+        if decode:
+            from .images import srgb_decode
+
+            rgba[..., :3] = srgb_decode(rgba[..., :3])
+        texture = self.ctx.texture((spec.width, spec.height), 4, gl_rows(rgba).tobytes(), dtype="f4")
+        texture.build_mipmaps()
+        texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        texture.repeat_x = tex.wrap_s not in ("clamp", "black")
+        texture.repeat_y = tex.wrap_t not in ("clamp", "black")
+        self._albedo_cache[key] = texture
+        self.stats.texture_uploads += 1
+        return texture
+
+    def _transfer_texture(self, record) -> TransferTexture:
+        import moderngl
+
+        from ..textures import read_sh_texture
+
+        path = record.file
+        try:
+            st = os.stat(path)
+        except OSError:
+            raise PrtError(f"transfer texture {path} does not exist (re-run prtusd bake)") from None
+        keep = self.shading == "vertex"
+        key = (path, st.st_mtime_ns, st.st_size, self.k, self.texture_precision)
+        cached = self._transfer_cache.get(key)
+        if cached is not None and (cached.data is not None or not keep):
+            return cached
+        if cached is not None:  # cached without the CPU copy vertex shading needs: reload
+            cached.texture.release()
+        tex = read_sh_texture(path, expect_kind="transfer")
+        data = fit_coefficients(np.asarray(tex.data, dtype=np.float32), self.k)
+        h, w = data.shape[:2]
+        layers = (self.k + 3) // 4
+        arr = np.zeros((layers, h, w, 4), dtype=np.float32)
+        flat = gl_rows(data)
+        for j in range(layers):
+            part = flat[..., 4 * j:4 * j + 4]
+            arr[j, ..., :part.shape[-1]] = part
+        dtype = TEXTURE_PRECISIONS[self.texture_precision]
+        payload = arr.astype(np.float16) if dtype == "f2" else arr
+        texture = self.ctx.texture_array((w, h, layers), 4, payload.tobytes(), dtype=dtype)
+        texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        texture.repeat_x = False
+        texture.repeat_y = False
+        result = TransferTexture(texture=texture, bands=tex.bands, width=w, height=h,
+                                 data=data if keep else None, nbytes=payload.nbytes)
+        self._transfer_cache[key] = result
+        self.stats.texture_uploads += 1
+        return result
+
+    def _build_mesh(self, rm: RenderMesh, scene: RenderScene) -> MeshResource:
+        mesh = rm.mesh
+        corners = mesh.face_vertex_indices.shape[0]
+        pos = np.ascontiguousarray(mesh.corner_points, dtype=np.float32)
+        nrm = np.ascontiguousarray(mesh.normals, dtype=np.float32)
+        uv = rm.transfer_uv if rm.transfer_uv is not None else np.zeros((corners, 2), np.float32)
+        st = self._st(rm, scene.materials, corners)
+        buffers = {
+            "a_position": (self.ctx.buffer(pos.tobytes()), "3f"),
+            "a_normal": (self.ctx.buffer(nrm.tobytes()), "3f"),
+            "a_transfer_uv": (self.ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), "2f"),
+            "a_st": (self.ctx.buffer(st.tobytes()), "2f"),
+        }
+        tri_mat = mesh.face_material[mesh.tri_face] if mesh.triangle_count else np.zeros(0, np.int32)
+        order = np.argsort(tri_mat, kind="stable")
+        tris = np.ascontiguousarray(mesh.triangles[order], dtype=np.int32)
+        draws = []
+        if tris.size:
+            mats, starts, counts = np.unique(tri_mat[order], return_index=True, return_counts=True)
+            draws = [Draw(int(m), int(s) * 3, int(c) * 3) for m, s, c in zip(mats, starts, counts)]
+        index_buffer = self.ctx.buffer(tris.tobytes() if tris.size else np.zeros(3, np.int32).tobytes())
+        transfer = self._transfer_texture(rm.transfer) if rm.transfer is not None else None
+        res = MeshResource(rmesh=rm, buffers=buffers, index_buffer=index_buffer, draws=draws, transfer=transfer)
+        if self.shading == "vertex":
+            if transfer is not None:
+                per_corner = sample_bilinear(transfer.data, uv)
+            else:
+                per_corner = unshadowed_transfer(mesh.normals, self.bands)
+            res.corner_transfer = self.ctx.buffer(pack_vec4(per_corner).tobytes())
+        self.stats.mesh_uploads += 1
+        return res
+
+    @staticmethod
+    def _st(rm: RenderMesh, materials: list[Material], corners: int) -> np.ndarray:
+        names = ["st"]
+        for idx in np.unique(rm.mesh.face_material):
+            tex = materials[int(idx)].diffuse_texture if 0 <= idx < len(materials) else None
+            if tex is not None:
+                names.insert(0, tex.st_primvar)
+                break
+        for name in names:
+            value = rm.mesh.primvars.get(name)
+            if value is not None and value.ndim == 2 and value.shape[1] >= 2 and value.shape[0] == corners:
+                return np.ascontiguousarray(value[:, :2], dtype=np.float32)
+        return np.zeros((corners, 2), dtype=np.float32)
+
+    # ------------------------------------------------------------ binding
+
+    def bind_light(self) -> None:
+        self.light_block.bind_to_uniform_block(BINDING_LIGHT_BLOCK)
+
+    def bind_mesh(self, prog, res: MeshResource) -> None:
+        """Per-mesh uniforms, the transfer texture and the corner transfer buffer."""
+        set_uniform(prog, "u_prim_id", int(res.rmesh.prim_id))
+        set_uniform(prog, "u_double_sided", int(bool(res.rmesh.mesh.double_sided)))
+        set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
+        set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
+        (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        if res.corner_transfer is not None:
+            res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
+
+    def bind_material(self, prog, index: int) -> None:
+        """Material uniforms and the albedo texture of material ``index``."""
+        if 0 <= index < len(self.materials):
+            mres = self.materials[index]
+        else:
+            mres = MaterialResource(Material(path=None))
+        mat = mres.material
+        tex = mat.diffuse_texture
+        has_tex = tex is not None and mres.texture is not None
+        diffuse = np.asarray(mat.diffuse_color, dtype=np.float32)
+        if tex is not None and mres.texture is None:
+            diffuse = np.asarray(tex.fallback, dtype=np.float32)[:3]
+        set_uniform(prog, "u_diffuse_color", diffuse)
+        set_uniform(prog, "u_has_albedo_texture", int(has_tex))
+        set_uniform(prog, "u_albedo_channel", int(mres.channel))
+        set_uniform(prog, "u_albedo_scale", np.asarray(tex.scale if tex else np.ones(4), dtype=np.float32))
+        set_uniform(prog, "u_albedo_bias", np.asarray(tex.bias if tex else np.zeros(4), dtype=np.float32))
+        set_uniform(prog, "u_roughness", float(mat.roughness))
+        set_uniform(prog, "u_metallic", float(mat.metallic))
+        set_uniform(prog, "u_ior", float(mat.ior))
+        set_uniform(prog, "u_use_specular_workflow", int(bool(mat.use_specular_workflow)))
+        set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
+        (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
+
+    def fullscreen_vao(self, prog):
+        """An attribute-less vertex array for a full-screen program (glsl/fullscreen.vert)."""
+        key = ("fullscreen", prog.glo)
+        if key not in self._vaos:
+            self._vaos[key] = self.ctx.vertex_array(prog, [])
+        return self._vaos[key]
+
+    # ------------------------------------------------------------ teardown
+
+    @property
+    def texture_bytes(self) -> int:
+        """GPU bytes of the transfer textures (the paper's memory figure)."""
+        return sum(t.nbytes for t in self._transfer_cache.values())
+
+    def release(self) -> None:
+        for res in self.meshes:
+            res.release()
+        self.meshes = []
+        for t in self._transfer_cache.values():
+            t.texture.release()
+        for t in self._albedo_cache.values():
+            if t is not None:
+                t.release()
+        for vao in self._vaos.values():
+            vao.release()
+        self._vaos.clear()
+        for progs in self._programs.values():
+            for p in progs:
+                p.release()
+        self._transfer_cache.clear()
+        self._albedo_cache.clear()
+        self._programs.clear()
+        for obj in (self.light_block, self.env_texture, self.dummy_array, self.dummy_2d):
+            if obj is not None:
+                obj.release()

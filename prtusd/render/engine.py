@@ -1,0 +1,348 @@
+"""The renderer's front door: settings, the per-frame loop, frames to files.
+
+:class:`Renderer` wires the three Hydra-shaped parts together — the scene
+index (stage → render prims, dirty tracking), the render delegate (GPU
+resources) and the passes — for one stage in one headless GL context, and
+renders a frame per time code. :func:`render_frames` and
+:func:`render_to_files` are the library calls behind ``prtusd render``.
+
+Conventions
+-----------
+- Colour is linear radiance (RGB) with alpha = geometry coverage; the dome
+  is visible behind the geometry unless ``background="black"``.
+- Frames are deterministic: the same stage, settings and time give the same
+  pixels (no random numbers, no accumulation, fixed draw order).
+- SH bands: ``bands`` when given, else the largest band count among the
+  transfer textures, else :data:`DEFAULT_BANDS`; textures with fewer bands
+  are zero-padded, more are truncated.
+- Reported through ``report.warn`` once per renderer: meshes shaded with
+  the unshadowed fallback (no transfer texture) and stale bakes.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PrtError
+from ..progress import Reporter, ensure
+from .camera import ViewSetup, image_size, view_setup
+from .context import GLContext
+from .delegate import IMPLEMENTED_METHODS, METHODS, SHADINGS, TEXTURE_PRECISIONS, RenderDelegate
+from .images import TONE_CURVES, check_output, frame_path, write_image
+from .passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
+from .sceneindex import RenderScene, SceneIndex
+
+DEFAULT_BANDS = 5
+"""Bands when no mesh has a transfer texture (the fallback then needs only 3)."""
+
+DEFAULT_MSAA = 4
+BACKGROUNDS = ("dome", "black")
+
+
+@dataclass
+class RenderSettings:
+    """What ``prtusd render`` asks for (defaults are the command's).
+
+    Attributes
+    ----------
+    width, height : int or None
+        Image size; one alone gives the other from the camera's aspect;
+        neither gives width 960.
+    camera : str or None
+        Camera prim path; None: the primary camera, else the first, else a
+        framing camera.
+    method : {"diffuse", "tp", "tpfl"}
+    shading : {"fragment", "vertex"}
+    bounces : {0, 1}
+    frames : (start, end, step) or None
+        Inclusive frame range; overrides ``time``.
+    time : float or None
+        Single time code; None is the stage's default time.
+    msaa : int
+        Samples per pixel (1 turns multisampling off).
+    aov : {"color", "depth", "normal", "primId"}
+        What :func:`render_frames` returns and files hold.
+    exposure : float
+        Stops applied to PNG output.
+    tone : {"none", "reinhard"}
+        Tone curve of PNG output.
+    bands : int or None
+        SH bands of the shaders (see module docs).
+    background : {"dome", "black"}
+    texture_precision : {"float", "half"}
+        Transfer textures on the GPU as RGBA32F or RGBA16F.
+    """
+
+    width: int | None = None
+    height: int | None = None
+    camera: str | None = None
+    method: str = "diffuse"
+    shading: str = "fragment"
+    bounces: int = 0
+    frames: tuple[float, float, float] | None = None
+    time: float | None = None
+    msaa: int = DEFAULT_MSAA
+    aov: str = "color"
+    exposure: float = 0.0
+    tone: str = "none"
+    bands: int | None = None
+    background: str = "dome"
+    texture_precision: str = "float"
+
+    def validate(self) -> None:
+        """PrtError on a value no render can use."""
+        if self.method not in METHODS:
+            raise PrtError(f"unknown method {self.method!r}; choose {', '.join(METHODS)}")
+        if self.method not in IMPLEMENTED_METHODS:
+            raise PrtError(f"--method {self.method} is not implemented yet (glossy PRT comes with the "
+                           "TP/TPFL issue); use --method diffuse")
+        if self.shading not in SHADINGS:
+            raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
+        if self.bounces not in (0, 1):
+            raise PrtError(f"--bounces must be 0 or 1, got {self.bounces}")
+        if self.bounces == 1:
+            raise PrtError("--bounces 1 (inter-reflection textures) is not implemented yet")
+        if self.aov not in AOVS:
+            raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join(AOVS)}")
+        if self.msaa < 1:
+            raise PrtError(f"--msaa must be at least 1 (1 turns multisampling off), got {self.msaa}")
+        if self.tone not in TONE_CURVES:
+            raise PrtError(f"unknown tone curve {self.tone!r}; choose {', '.join(TONE_CURVES)}")
+        if self.background not in BACKGROUNDS:
+            raise PrtError(f"unknown background {self.background!r}; choose {', '.join(BACKGROUNDS)}")
+        if self.texture_precision not in TEXTURE_PRECISIONS:
+            raise PrtError(f"unknown texture precision {self.texture_precision!r}; choose float or half")
+        if self.bands is not None and not 1 <= self.bands <= 8:
+            raise PrtError(f"bands must be between 1 and 8, got {self.bands}")
+
+
+_FRAMES = re.compile(r"^\s*(-?[\d.]+)\s*(?::\s*(-?[\d.]+)\s*(?:x\s*([\d.]+))?)?\s*$")
+
+
+def parse_frames(text: str) -> tuple[float, float, float]:
+    """``"A"``, ``"A:B"`` or ``"A:BxS"`` (usdrecord's syntax) → (start, end, step)."""
+    m = _FRAMES.match(text or "")
+    if not m:
+        raise PrtError(f"cannot read frames {text!r}: use A, A:B or A:BxS (for example 1:48 or 1:48x2)")
+    try:
+        start = float(m.group(1))
+        end = float(m.group(2)) if m.group(2) is not None else start
+        step = float(m.group(3)) if m.group(3) is not None else 1.0
+    except ValueError:
+        raise PrtError(f"cannot read frames {text!r}: use A, A:B or A:BxS") from None
+    if step <= 0:
+        raise PrtError(f"frame step must be positive in {text!r}")
+    if end < start:
+        raise PrtError(f"frame range {text!r} ends before it starts")
+    return start, end, step
+
+
+def frame_times(settings: RenderSettings) -> list[float | None]:
+    """The time codes to render: the frame range, else ``time`` (None: default time)."""
+    if settings.frames is None:
+        return [settings.time]
+    start, end, step = settings.frames
+    n = int(math.floor((end - start) / step + 1e-9)) + 1
+    return [start + i * step for i in range(n)]
+
+
+@dataclass
+class Frame:
+    """One rendered frame.
+
+    Attributes
+    ----------
+    time : float or None
+    aovs : dict of str to ndarray
+        See :func:`prtusd.render.passes.read_aovs`.
+    timings : PassTimings
+    camera : str
+        Camera path (``"<framing>"`` for the framing camera).
+    view : ViewSetup
+        The camera's matrices for this image (to project world points).
+    fallback_prims, stale_prims : list of str
+    """
+
+    time: float | None
+    aovs: dict
+    timings: PassTimings
+    camera: str
+    view: ViewSetup
+    fallback_prims: list[str] = field(default_factory=list)
+    stale_prims: list[str] = field(default_factory=list)
+
+    @property
+    def color(self) -> np.ndarray:
+        return self.aovs["color"]
+
+
+class Renderer:
+    """Renders frames of one stage (see the module docs).
+
+    Parameters
+    ----------
+    stage : Usd.Stage or path
+    settings : RenderSettings
+    report : Reporter, optional
+    gl : GLContext, optional
+        Shared context (tests pass one); by default the renderer makes and
+        owns one.
+    """
+
+    def __init__(self, stage, settings: RenderSettings, report: Reporter | None = None,
+                 gl: GLContext | None = None) -> None:
+        from pxr import Usd
+
+        from ..scene import open_stage
+
+        settings.validate()
+        self.settings = settings
+        self.report = ensure(report)
+        self.stage = stage if isinstance(stage, Usd.Stage) else open_stage(stage)
+        self._owns_gl = gl is None
+        self.gl = gl or GLContext()
+        if settings.msaa > self.gl.max_samples:
+            raise PrtError(f"--msaa {settings.msaa} is more than this OpenGL context offers "
+                           f"({self.gl.max_samples} samples on {self.gl.renderer})")
+        aspect = settings.width / settings.height if settings.width and settings.height else None
+        self.index = SceneIndex(self.stage, settings.camera, aspect, self.report)
+        self.delegate: RenderDelegate | None = None
+        self.targets: Targets | None = None
+        self._warned: set[str] = set()
+
+    def _bands(self, scene: RenderScene) -> int:
+        if self.settings.bands is not None:
+            return self.settings.bands
+        baked = [m.transfer.bands for m in scene.meshes if m.transfer is not None]
+        return max(baked) if baked else DEFAULT_BANDS
+
+    def sync(self, time: float | None) -> RenderScene:
+        """Bring the scene index and the delegate to ``time``."""
+        scene, dirty = self.index.sync(time)
+        if self.delegate is None:
+            self.delegate = RenderDelegate(self.gl, self.settings.method, self.settings.shading,
+                                           self._bands(scene), self.settings.texture_precision, self.report)
+        self.delegate.sync(scene, dirty)
+        self._report(scene)
+        return scene
+
+    def _report(self, scene: RenderScene) -> None:
+        fallback = scene.fallback_prims
+        if fallback:
+            msg = (f"{len(fallback)} mesh(es) have no transfer texture and are shaded with unshadowed SH "
+                   f"irradiance: {', '.join(fallback)}")
+            if msg not in self._warned:
+                self._warned.add(msg)
+                self.report.warn(msg)
+        stale = scene.stale_prims
+        if stale:
+            when = "the default time" if scene.time is None else f"time {scene.time:g}"
+            msg = (f"{len(stale)} baked mesh(es) changed since the bake (stale at {when}; re-run prtusd bake): "
+                   f"{', '.join(stale)}")
+            if msg not in self._warned:
+                self._warned.add(msg)
+                self.report.warn(msg)
+
+    def render(self, time: float | None = None, timed: bool = False, aovs=AOVS) -> Frame:
+        """Render one frame at ``time`` (None: the stage's default time).
+
+        Parameters
+        ----------
+        time : float or None
+        timed : bool
+            Measure the passes with GL timer queries.
+        aovs : sequence of str
+            The AOVs to read back (all by default; reading fewer is faster).
+        """
+        scene = self.sync(time)
+        width, height = image_size(scene.camera, self.settings.width, self.settings.height)
+        view = view_setup(scene.camera, width, height)
+        if self.targets is None or self.targets.size != (width, height):
+            if self.targets is not None:
+                self.targets.release(self.gl)
+            self.targets = Targets(self.gl.ctx, width, height, self.settings.msaa)
+        aux = any(a != "color" for a in aovs)
+        timings = draw_frame(self.delegate, self.targets, view, self.settings.background == "dome", timed, aux)
+        images, timings.readback = read_aovs(self.targets, aovs)
+        self.gl.check("reading the frame back")
+        return Frame(time=time, aovs=images, timings=timings, camera=view.path, view=view,
+                     fallback_prims=scene.fallback_prims, stale_prims=scene.stale_prims)
+
+    def close(self) -> None:
+        """Free GPU resources (and the context when the renderer made it)."""
+        self.index.close()
+        if self.targets is not None:
+            self.targets.release(self.gl)
+            self.targets = None
+        if self.delegate is not None:
+            self.delegate.release()
+            self.delegate = None
+        if self._owns_gl:
+            self.gl.release()
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def render_frames(stage, settings: RenderSettings, report: Reporter | None = None,
+                  gl: GLContext | None = None) -> list[np.ndarray]:
+    """Render every frame of ``settings`` and return its ``settings.aov`` images.
+
+    Parameters
+    ----------
+    stage : Usd.Stage or path
+    settings : RenderSettings
+    report : Reporter, optional
+    gl : GLContext, optional
+
+    Returns
+    -------
+    list of (H, W, C) ndarray
+        One per time of :func:`frame_times`; colour is (H, W, 4) float32.
+    """
+    report = ensure(report)
+    times = frame_times(settings)
+    out = []
+    with Renderer(stage, settings, report, gl) as renderer:
+        report.begin("render", len(times), "frames")
+        for t in times:
+            out.append(renderer.render(t, aovs=(settings.aov,)).aovs[settings.aov])
+            report.advance(1)
+        report.end()
+    return out
+
+
+def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
+                    report: Reporter | None = None, gl: GLContext | None = None) -> list[Path]:
+    """Render every frame of ``settings`` to ``output`` (``####`` numbers frames).
+
+    Returns
+    -------
+    list of Path
+        The files written, in frame order.
+    """
+    report = ensure(report)
+    output = os.fspath(output)
+    times = frame_times(settings)
+    check_output(output, len(times))
+    written = []
+    with Renderer(stage, settings, report, gl) as renderer:
+        report.begin("render", len(times), "frames")
+        for t in times:
+            frame = renderer.render(t, aovs=(settings.aov,))
+            frame_number = t if t is not None else (0 if "#" in output else None)
+            path = frame_path(output, frame_number)
+            written.append(write_image(path, frame.aovs[settings.aov], settings.aov, settings.exposure,
+                                       settings.tone))
+            report.advance(1)
+        report.end()
+    return written

@@ -1,0 +1,259 @@
+"""The passes of one frame: depth pre-pass, shading (depth test EQUAL), resolve, readback.
+
+1. **Depth pre-pass**: every mesh with the shading program's vertex shader
+   text (``invariant gl_Position``) and an empty fragment shader, depth test
+   LESS, depth writes on, into a depth-only framebuffer.
+2. **Shading**: the same geometry, depth test EQUAL and depth writes off, so
+   each sample is shaded by exactly the surface that won the pre-pass (no
+   overdraw of the expensive PRT fragment shader). Writes radiance, and
+   when an auxiliary AOV is wanted (``aux``) normal and prim id, to
+   multisampled targets.
+3. **Resolve**: a full-screen pass that box-filters the samples into the
+   AOVs (glsl/resolve.frag) and puts the dome behind the geometry. With 4
+   samples the depth AOV is the *nearest sample's* depth (and primId that
+   sample's prim), not the depth at the pixel centre; ``msaa=1`` samples
+   the centre.
+4. **Readback**: the AOV textures into numpy, rows flipped to image order
+   (row 0 = top).
+
+Targets (:class:`Targets`): colour RGBA32F, normal RGBA16F, prim id R32I,
+depth DEPTH24 with ``samples`` samples each (plain textures when
+``samples == 1``: multisampling off), then single-sample RGBA32F colour,
+RGBA32F normal, R32F depth and R32I prim id.
+
+Timings (:class:`PassTimings`, only when asked: each adds a sync): GL
+timer queries around each GPU pass (``GL_TIME_ELAPSED``), the
+glFinish-bracketed wall clock where the driver gives no valid result, and
+the wall clock of the readback.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PrtError
+from .camera import ViewSetup
+from .delegate import RenderDelegate, mat_bytes, set_uniform
+
+AOVS = ("color", "depth", "normal", "primId")
+"""The AOVs a frame reads back."""
+
+
+@dataclass
+class PassTimings:
+    """Seconds spent in each pass of one frame."""
+
+    depth: float = 0.0
+    shading: float = 0.0
+    resolve: float = 0.0
+    readback: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.depth + self.shading + self.resolve + self.readback
+
+
+class Targets:
+    """Render targets for one image size and sample count."""
+
+    def __init__(self, ctx, width: int, height: int, samples: int) -> None:
+        import moderngl
+
+        self.ctx = ctx
+        self.size = (int(width), int(height))
+        self.samples = int(samples)
+        ms = self.samples if self.samples > 1 else 0
+        self.color_ms = ctx.texture(self.size, 4, samples=ms, dtype="f4")
+        self.normal_ms = ctx.texture(self.size, 4, samples=ms, dtype="f2")
+        self.prim_ms = ctx.texture(self.size, 1, samples=ms, dtype="i4")
+        self.depth_ms = ctx.depth_texture(self.size, samples=ms)
+        if ms == 0:
+            for t in (self.color_ms, self.normal_ms, self.prim_ms):
+                t.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self.depth_ms.compare_func = ""
+            self.depth_ms.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.fbo_depth = ctx.framebuffer(depth_attachment=self.depth_ms)
+        self.fbo_shade = ctx.framebuffer(color_attachments=[self.color_ms, self.normal_ms, self.prim_ms],
+                                         depth_attachment=self.depth_ms)
+        self.color = ctx.texture(self.size, 4, dtype="f4")
+        self.normal = ctx.texture(self.size, 4, dtype="f4")
+        self.depth = ctx.texture(self.size, 1, dtype="f4")
+        self.prim = ctx.texture(self.size, 1, dtype="i4")
+        self.fbo_resolve = ctx.framebuffer(color_attachments=[self.color, self.normal, self.depth, self.prim])
+        # Colour-only frames (WRITE_AUX 0) draw into these.
+        self.fbo_shade_color = ctx.framebuffer(color_attachments=[self.color_ms], depth_attachment=self.depth_ms)
+        self.fbo_resolve_color = ctx.framebuffer(color_attachments=[self.color])
+
+    def release(self, gl) -> None:
+        """Free the targets (``gl.park()`` first: one of them may be bound)."""
+        gl.park()
+        for obj in (self.fbo_depth, self.fbo_shade, self.fbo_resolve, self.fbo_shade_color, self.fbo_resolve_color, self.color_ms, self.normal_ms, self.prim_ms,
+                    self.depth_ms, self.color, self.normal, self.depth, self.prim):
+            obj.release()
+
+
+class _Timer:
+    """GL timer query around a block, glFinish-bracketed wall clock as the fallback.
+
+    Disabled (``enabled=False``) it measures nothing and adds no sync. The
+    wall clock is used when the query reports no valid result (llvmpipe
+    answers 2^32 - 1 ns for a query whose pass compiled shaders lazily).
+    """
+
+    _INVALID = 0xFFFFFFFF
+
+    def __init__(self, ctx, enabled: bool) -> None:
+        self.ctx = ctx
+        self.enabled = enabled
+        self.query = ctx.query(time=True) if enabled else None
+        self.wall = 0.0
+
+    def __enter__(self):
+        if self.enabled:
+            self.ctx.finish()
+            self.query.__enter__()
+            self.t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        if self.enabled:
+            self.query.__exit__(*exc)
+            self.ctx.finish()
+            self.wall = time.perf_counter() - self.t0
+
+    @property
+    def seconds(self) -> float:
+        if not self.enabled:
+            return 0.0
+        elapsed = self.query.elapsed
+        if elapsed <= 0 or elapsed >= self._INVALID:
+            return self.wall
+        return elapsed * 1e-9
+
+
+def _set_camera(prog, view: ViewSetup) -> None:
+    if "u_view_proj" in prog:
+        prog["u_view_proj"].write(mat_bytes(view.view_proj))
+    set_uniform(prog, "u_eye", np.asarray(view.eye, dtype=np.float32))
+    set_uniform(prog, "u_view_forward", np.asarray(view.forward, dtype=np.float32))
+    set_uniform(prog, "u_orthographic", int(view.orthographic))
+
+
+def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, background: bool = True,
+               timed: bool = False, aux: bool = True) -> PassTimings:
+    """Run the depth, shading and resolve passes into ``targets``.
+
+    Parameters
+    ----------
+    delegate : RenderDelegate
+        Synced resources.
+    targets : Targets
+    view : ViewSetup
+    background : bool
+        Show the dome behind the geometry (else black).
+    timed : bool
+        Measure each pass with GL timer queries (adds a sync per pass).
+    aux : bool
+        Also produce the normal, depth and prim id AOVs (else colour alone).
+
+    Returns
+    -------
+    PassTimings
+        Zero readback time; :func:`read_aovs` measures that.
+    """
+    import moderngl
+
+    ctx = delegate.ctx
+    shade_prog, depth_prog = delegate.programs(aux)
+    fbo_shade = targets.fbo_shade if aux else targets.fbo_shade_color
+    fbo_resolve = targets.fbo_resolve if aux else targets.fbo_resolve_color
+    timings = PassTimings()
+    ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+    ctx.enable(moderngl.DEPTH_TEST)
+    delegate.bind_light()
+
+    # 1. depth pre-pass
+    with _Timer(ctx, timed) as t_depth:
+        targets.fbo_depth.use()
+        targets.fbo_depth.depth_mask = True
+        ctx.viewport = (0, 0) + targets.size
+        targets.fbo_depth.clear(depth=1.0)
+        ctx.depth_func = "<"
+        _set_camera(depth_prog, view)
+        for res in delegate.meshes:
+            # Same vertex shader as the shading pass, so the same buffers bound (the per-vertex
+            # variant reads the corner transfer; the compiler may or may not drop that here).
+            delegate.bind_mesh(depth_prog, res)
+            vao = res.vao(ctx, depth_prog)
+            for d in res.draws:
+                vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
+    # 2. shading, depth EQUAL
+    with _Timer(ctx, timed) as t_shade:
+        fbo_shade.use()
+        fbo_shade.depth_mask = False
+        ctx.depth_func = "=="
+        _set_camera(shade_prog, view)
+        for res in delegate.meshes:
+            delegate.bind_mesh(shade_prog, res)
+            vao = res.vao(ctx, shade_prog)
+            for d in res.draws:
+                delegate.bind_material(shade_prog, d.material)
+                vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
+        fbo_shade.depth_mask = True
+    # 3. resolve
+    with _Timer(ctx, timed) as t_resolve:
+        ctx.disable(moderngl.DEPTH_TEST)
+        prog = delegate.resolve_program(targets.samples, aux)
+        fbo_resolve.use()
+        targets.color_ms.use(location=3)
+        targets.normal_ms.use(location=4)
+        targets.prim_ms.use(location=5)
+        targets.depth_ms.use(location=6)
+        delegate.env_texture.use(location=2)
+        set_uniform(prog, "u_background", int(background))
+        set_uniform(prog, "u_env_scale", delegate.env_scale)
+        if "u_world_to_light" in prog:
+            prog["u_world_to_light"].write(mat_bytes(delegate.world_to_light))
+        if "u_inv_view_proj" in prog:
+            prog["u_inv_view_proj"].write(mat_bytes(np.linalg.inv(view.view_proj)))
+        if "u_inv_proj" in prog:
+            prog["u_inv_proj"].write(mat_bytes(np.linalg.inv(view.proj)))
+        vao = delegate.fullscreen_vao(prog)
+        vao.render(moderngl.TRIANGLES, vertices=3)
+        ctx.enable(moderngl.DEPTH_TEST)
+    delegate.gl.check("drawing the frame")
+    timings.depth, timings.shading, timings.resolve = t_depth.seconds, t_shade.seconds, t_resolve.seconds
+    return timings
+
+
+def read_aovs(targets: Targets, aovs=AOVS) -> tuple[dict[str, np.ndarray], float]:
+    """Read the resolved AOVs back (row 0 = top).
+
+    Returns
+    -------
+    images : dict
+        ``color`` (H, W, 4) float32 (RGB radiance, alpha coverage), ``depth``
+        (H, W, 1) float32 eye depth (+inf: background), ``normal`` (H, W, 3)
+        float32 world normal, ``primId`` (H, W, 1) int32 (−1: background).
+    seconds : float
+        Wall-clock time of the readback (glFinish included).
+    """
+    w, h = targets.size
+    t0 = time.perf_counter()
+    out = {}
+    for name in aovs:
+        if name == "color":
+            a = np.frombuffer(targets.color.read(), dtype=np.float32).reshape(h, w, 4)
+        elif name == "normal":
+            a = np.frombuffer(targets.normal.read(), dtype=np.float32).reshape(h, w, 4)[..., :3]
+        elif name == "depth":
+            a = np.frombuffer(targets.depth.read(), dtype=np.float32).reshape(h, w, 1)
+        elif name == "primId":
+            a = np.frombuffer(targets.prim.read(), dtype=np.int32).reshape(h, w, 1)
+        else:
+            raise PrtError(f"unknown AOV {name!r}; choose {', '.join(AOVS)}")
+        out[name] = np.ascontiguousarray(a[::-1])
+    return out, time.perf_counter() - t0

@@ -1,0 +1,350 @@
+"""The scene index: a USD stage as render prims, and what changed since the last sync.
+
+Hydra's shape: the stage is read through :func:`prtusd.scene.read_scene`
+(the one door to USD) into *render prims* — :class:`RenderMesh` (geometry,
+transfer record, transfer UVs), materials, the dome light and the camera —
+and every :meth:`SceneIndex.sync` returns a :class:`DirtySet` naming the
+prims the render delegate must re-sync.
+
+Change tracking
+---------------
+- Authoring on the stage is observed through ``Usd.Notice.ObjectsChanged``
+  (resynced and info-only paths), collected between syncs.
+- Time: at population the index records which prims have time-varying
+  attributes (their own or an ancestor's, e.g. an animated xform or a
+  light's rotation). Moving to another time code touches only those.
+- When nothing was touched, a sync costs nothing. Otherwise the scene is
+  re-read and each render prim's *fingerprint* (a digest of its data) is
+  compared with the last one: only prims whose data changed are dirty, so
+  a rotating dome re-projects the light and uploads no geometry.
+
+Render prim ids are the mesh's position in :attr:`RenderScene.meshes`
+(traversal order), stable across syncs while the set of meshes is the same;
+the ``primId`` AOV holds them.
+
+Camera choice (:func:`choose_camera`): ``camera_path`` when given (PrtError
+when it names no camera), else the stage's primary camera
+(``customLayerData["primaryCamera"]`` of the root layer, or of the first
+layer of the layer stack that has one, so a baked overlay over a stage keeps
+its camera), else the first camera in traversal order, else a framing camera
+(:func:`prtusd.render.camera.framing_camera`).
+
+Staleness: a baked mesh is *stale* when the input hash the bake recorded
+(``prt:bake:inputHash``) differs from the hash of the mesh as read at the
+render's time code (prtusd/bake.py computes both the same way); it still
+renders from its texture and is reported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import scene as scene_mod
+from ..errors import PrtError
+from ..progress import Reporter, ensure
+from ..scene import Camera, DomeLight, Material, Mesh, Scene
+from .camera import FRAMING_ASPECT, framing_camera
+
+
+@dataclass
+class RenderMesh:
+    """One mesh as the delegate sees it.
+
+    Attributes
+    ----------
+    prim_id : int
+        Index in :attr:`RenderScene.meshes`; the ``primId`` AOV value.
+    mesh : Mesh
+        World-space geometry at the sync's time code.
+    transfer : TransferRecord or None
+        ``PrtTransferAPI`` of the prim; None when unbaked (fallback shading).
+    transfer_uv : (C, 2) float32 or None
+        The transfer UV of every corner (the ``prt:uvPrimvar`` primvar).
+    stale : bool
+        The bake's input hash differs from the mesh's (see module docs).
+    fingerprint : str
+        Digest of everything above; the delegate re-syncs when it changes.
+    """
+
+    prim_id: int
+    mesh: Mesh
+    transfer: object | None
+    transfer_uv: np.ndarray | None
+    stale: bool
+    fingerprint: str
+
+    @property
+    def path(self) -> str:
+        return self.mesh.path
+
+
+@dataclass
+class RenderScene:
+    """Everything one frame renders."""
+
+    meshes: list[RenderMesh]
+    materials: list[Material]
+    dome: DomeLight
+    camera: Camera
+    up_axis: str
+    bounds: np.ndarray
+    time: float | None
+    material_fingerprints: list[str] = field(default_factory=list)
+    dome_fingerprint: str = ""
+    camera_fingerprint: str = ""
+
+    @property
+    def fallback_prims(self) -> list[str]:
+        """Meshes shaded with unshadowed SH irradiance (no transfer texture)."""
+        return [m.path for m in self.meshes if m.transfer is None]
+
+    @property
+    def stale_prims(self) -> list[str]:
+        return [m.path for m in self.meshes if m.stale]
+
+
+@dataclass
+class DirtySet:
+    """What changed since the previous sync."""
+
+    meshes: set[int] = field(default_factory=set)   # prim ids to re-sync
+    all_meshes: bool = False                        # the mesh list itself changed
+    materials: bool = False
+    light: bool = False
+    camera: bool = False
+
+    @property
+    def empty(self) -> bool:
+        return not (self.meshes or self.all_meshes or self.materials or self.light or self.camera)
+
+
+def _digest(*parts) -> str:
+    h = hashlib.blake2b(digest_size=16)
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            a = np.ascontiguousarray(p)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.tobytes())
+        elif isinstance(p, dict):
+            for k in sorted(p):
+                h.update(str(k).encode())
+                h.update(_digest(p[k]).encode())
+        else:
+            h.update(repr(p).encode())
+        h.update(b"|")
+    return h.hexdigest()
+
+
+def _mesh_fingerprint(mesh: Mesh, transfer, uv) -> str:
+    return _digest(mesh.path, mesh.points, mesh.triangles, mesh.normals, mesh.face_material,
+                   mesh.tri_face, mesh.primvars, mesh.double_sided, repr(transfer), uv)
+
+
+def _material_fingerprint(mat: Material) -> str:
+    t = mat.diffuse_texture
+    tex = None if t is None else (t.file, t.st_primvar, t.wrap_s, t.wrap_t, t.scale.tolist(),
+                                  t.bias.tolist(), t.source_color_space, t.output)
+    return _digest(mat.path, np.asarray(mat.diffuse_color, float), tex, mat.roughness, mat.metallic,
+                   mat.ior, mat.use_specular_workflow, np.asarray(mat.specular_color, float), mat.opacity)
+
+
+def _dome_fingerprint(dome: DomeLight) -> str:
+    return _digest(dome.path, np.asarray(dome.scale, float), np.asarray(dome.to_world, float),
+                   dome.texture_file, None if dome.image is None else dome.image)
+
+
+def _camera_fingerprint(cam: Camera) -> str:
+    return _digest(cam.path, np.asarray(cam.camera_to_world, float), cam.projection, cam.focal_length,
+                   cam.horizontal_aperture, cam.vertical_aperture, cam.horizontal_aperture_offset,
+                   cam.vertical_aperture_offset, tuple(cam.clipping_range))
+
+
+def primary_camera_path(stage, scene: Scene) -> str | None:
+    """The stage's primary camera: ``scene.primary_camera``, else the layer stack's."""
+    if scene.primary_camera:
+        return scene.primary_camera
+    paths = {c.path for c in scene.cameras}
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        value = layer.customLayerData.get("primaryCamera")
+        if value is not None and str(value) in paths:
+            return str(value)
+    return None
+
+
+def choose_camera(stage, scene: Scene, camera_path: str | None, aspect: float | None) -> Camera:
+    """The camera a render uses (see the module docs)."""
+    by_path = {c.path: c for c in scene.cameras}
+    if camera_path:
+        if camera_path not in by_path:
+            known = ", ".join(sorted(by_path)) or "none"
+            raise PrtError(f"camera {camera_path} is not a camera on stage {scene.stage_path} "
+                           f"(cameras: {known})")
+        return by_path[camera_path]
+    primary = primary_camera_path(stage, scene)
+    if primary is not None:
+        return by_path[primary]
+    if scene.cameras:
+        return scene.cameras[0]
+    return framing_camera(scene.bounds(), scene.up_axis, aspect or FRAMING_ASPECT)
+
+
+def _bake_hashing():
+    """bake.py's (scene_geometry_hash, transfer_input_hash), or None where it cannot be imported."""
+    try:
+        from .. import bake
+    except ImportError:
+        return None
+    pair = (getattr(bake, "scene_geometry_hash", None), getattr(bake, "transfer_input_hash", None))
+    return pair if all(pair) else None
+
+
+def _is_stale(record, mesh: Mesh, uv, scene_hash: str) -> bool:
+    """The bake's recorded input hash against this mesh's (bake.py's hashing)."""
+    hashing = _bake_hashing()
+    if hashing is None:
+        return False
+    hasher = hashing[1]
+    try:
+        settings = json.loads(record.settings) if record.settings else {}
+    except ValueError:
+        return True
+    return hasher(scene_hash, mesh, uv, settings) != record.input_hash
+
+
+class SceneIndex:
+    """Stage → :class:`RenderScene`, with change tracking (see the module docs).
+
+    Parameters
+    ----------
+    stage : Usd.Stage
+    camera_path : str, optional
+        Camera to render through; None picks as :func:`choose_camera`.
+    aspect : float, optional
+        Image aspect, for a framing camera.
+    report : Reporter, optional
+        Receives the reader's warnings.
+    """
+
+    def __init__(self, stage, camera_path: str | None = None, aspect: float | None = None,
+                 report: Reporter | None = None) -> None:
+        from pxr import Tf, Usd
+
+        self.stage = stage
+        self.camera_path = camera_path
+        self.aspect = aspect
+        self.report = ensure(report)
+        self.current: RenderScene | None = None
+        self._time_varying: list[str] = []
+        self._touched: set[str] = set()
+        self._resynced = False
+        self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_objects_changed, stage)
+        self._scene_hash_cache: tuple[str, str] | None = None
+
+    # ------------------------------------------------------------- notices
+
+    def _on_objects_changed(self, notice, sender) -> None:
+        for path in notice.GetResyncedPaths():
+            self._touched.add(str(path.GetPrimPath()))
+            self._resynced = True
+        for path in notice.GetChangedInfoOnlyPaths():
+            self._touched.add(str(path.GetPrimPath()))
+
+    def close(self) -> None:
+        """Stop listening to the stage."""
+        if self._listener is not None:
+            self._listener.Revoke()
+            self._listener = None
+
+    # ------------------------------------------------------------- syncing
+
+    def _record_time_varying(self) -> None:
+        from pxr import Usd
+
+        varying = []
+        for prim in Usd.PrimRange.Stage(self.stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+            if any(attr.ValueMightBeTimeVarying() for attr in prim.GetAttributes()):
+                varying.append(str(prim.GetPath()))
+        self._time_varying = varying
+
+    def sync(self, time: float | None) -> tuple[RenderScene, DirtySet]:
+        """Bring the render prims to ``time``; return them and what changed.
+
+        Parameters
+        ----------
+        time : float or None
+            Time code; None is the stage's default time.
+        """
+        first = self.current is None
+        touched = set(self._touched)
+        if not first and time != self.current.time:
+            touched.update(self._time_varying)
+        if not first and not touched:
+            return self.current, DirtySet()
+        self._touched.clear()
+        if first or self._resynced:
+            self._record_time_varying()
+            self._resynced = False
+        scene = scene_mod.read_scene(self.stage, time=time, report=self.report)
+        new = self._build(scene, time)
+        dirty = self._diff(self.current, new)
+        self.current = new
+        return new, dirty
+
+    def _build(self, scene: Scene, time: float | None) -> RenderScene:
+        from .. import schema
+
+        meshes = []
+        scene_hash = None
+        for i, mesh in enumerate(scene.meshes):
+            prim = self.stage.GetPrimAtPath(mesh.path)
+            record = schema.read_transfer(prim) if prim else None
+            uv = None
+            stale = False
+            if record is not None:
+                uv = mesh.primvars.get(record.uv_primvar)
+                if uv is None or uv.ndim != 2 or uv.shape[1] < 2:
+                    self.report.warn(f"{mesh.path} names transfer UV primvar {record.uv_primvar!r}, which it "
+                                     "does not have; shading it without its transfer texture.")
+                    record = None
+                else:
+                    uv = np.ascontiguousarray(uv[:, :2], dtype=np.float32)
+                    if record.input_hash and _bake_hashing() is not None:
+                        if scene_hash is None:
+                            scene_hash = self._scene_hash(scene)
+                        stale = _is_stale(record, mesh, uv, scene_hash)
+            meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
+                                     fingerprint=_mesh_fingerprint(mesh, record, uv)))
+        camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
+        return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
+                           up_axis=scene.up_axis, bounds=scene.bounds(), time=time,
+                           material_fingerprints=[_material_fingerprint(m) for m in scene.materials],
+                           dome_fingerprint=_dome_fingerprint(scene.dome),
+                           camera_fingerprint=_camera_fingerprint(camera))
+
+    def _scene_hash(self, scene: Scene) -> str:
+        geometry = _digest(*[m.points for m in scene.meshes], *[m.triangles for m in scene.meshes])
+        if self._scene_hash_cache is not None and self._scene_hash_cache[0] == geometry:
+            return self._scene_hash_cache[1]
+        value = _bake_hashing()[0](scene)
+        self._scene_hash_cache = (geometry, value)
+        return value
+
+    @staticmethod
+    def _diff(old: RenderScene | None, new: RenderScene) -> DirtySet:
+        if old is None:
+            return DirtySet(meshes=set(range(len(new.meshes))), all_meshes=True, materials=True,
+                            light=True, camera=True)
+        dirty = DirtySet()
+        if [m.path for m in old.meshes] != [m.path for m in new.meshes]:
+            dirty.all_meshes = True
+            dirty.meshes = set(range(len(new.meshes)))
+        else:
+            dirty.meshes = {m.prim_id for m, o in zip(new.meshes, old.meshes) if m.fingerprint != o.fingerprint}
+        dirty.materials = old.material_fingerprints != new.material_fingerprints
+        dirty.light = old.dome_fingerprint != new.dome_fingerprint
+        dirty.camera = old.camera_fingerprint != new.camera_fingerprint
+        return dirty
