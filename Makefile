@@ -21,9 +21,15 @@ demo: setup
 	$(PRTUSD) bake stages/demo.usda -o $(DEMO)/demo_baked.usda --resolution 256 --samples 128
 	$(PRTUSD) inspect $(DEMO)/demo_baked.usda
 	$(PRTUSD) check $(DEMO)/demo_baked.usda
+	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo.png --width 960
+	@echo "demo image: $(DEMO)/demo.png"
 
 test: setup
 	$(PY) -m pytest -q tests
+
+## Regenerate the golden images of tests/golden/ (review them before committing).
+baselines: setup
+	PRTUSD_UPDATE_BASELINES=1 $(PY) -m pytest -q tests/test_render_golden.py
 
 clean:
 	rm -rf build tests/output
