@@ -197,10 +197,8 @@ def bake_command(stage, output, resolution, samples, bands, bounces, precision, 
     """Bake transfer textures for every mesh of STAGE into a new layer."""
     from . import bake
 
-    if bounces:
-        raise PrtError("--bounces 1 (inter-reflection textures) is not implemented yet")
     settings = bake.BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
-                                 seed=seed, jobs=jobs, time=time_code)
+                                 seed=seed, jobs=jobs, time=time_code, bounces=bounces)
     result = bake.bake_stage(stage, output, settings, report=report)
     if as_json:
         emit_json(result.summary())

@@ -1,0 +1,96 @@
+"""Bake throughput against raw Embree occlusion throughput on the same geometry.
+
+    .venv/bin/python benchmarks/bake.py [--stage stages/demo.usda] [--resolution 1024] [--samples 256] [--jobs N]
+
+Prints, for the stage:
+
+- bake rays/s = covered texels × samples ÷ wall time of the whole
+  ``prtusd bake`` command (a subprocess: stage reading, UVs, G-buffer,
+  rays, SH projection, dilation, EXR and layer writing all included);
+- raw rays/s = embreex ``OCCLUDED`` queries on the same triangles, the same
+  number of threads, batches of the bake's size, with cosine-weighted rays from
+  area-sampled surface points, generated before the clock starts;
+- their ratio (the issue's target: at least 0.70).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def raw_throughput(stage: str, rays: int, jobs: int, batch: int) -> float:
+    from prtusd import sampling, scene as scenemod
+    from prtusd.raytrace import Tracer
+
+    scene = scenemod.read_scene(stage)
+    tracer = Tracer(scene)
+    tris = np.concatenate([m.triangle_positions() for m in scene.meshes])
+    area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    rng = np.random.default_rng(0)
+    n_points = rays // 256
+    pick = rng.choice(len(tris), n_points, p=area / area.sum())
+    r1, r2 = rng.random(n_points), rng.random(n_points)
+    s = np.sqrt(r1)
+    t = tris[pick]
+    p = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
+    ng = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    pts = sampling.texel_points(256, 0, 1, np.arange(n_points))
+    dirs = sampling.cosine_directions(pts, ng).reshape(-1, 3)
+    origins = np.repeat(tracer.offset(p, ng, ng), 256, axis=0)
+    batches = [(origins[i:i + batch], dirs[i:i + batch]) for i in range(0, len(dirs), batch)]
+    with ThreadPoolExecutor(jobs) as pool:
+        t0 = time.perf_counter()
+        list(pool.map(lambda b: tracer.occluded(*b), batches))
+        return len(dirs) / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stage", default=str(ROOT / "stages" / "demo.usda"))
+    ap.add_argument("--resolution", type=int, default=1024)
+    ap.add_argument("--samples", type=int, default=256)
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--repeat", type=int, default=1, help="bake runs; the median is reported")
+    args = ap.parse_args()
+
+    walls, doc = [], None
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.repeat):
+            out = Path(tmp) / "baked.usda"
+            cmd = [str(Path(sys.executable).parent / "prtusd"), "bake", args.stage, "-o", str(out),
+                   "--resolution", str(args.resolution), "--samples", str(args.samples),
+                   "--jobs", str(args.jobs), "--json", "--quiet"]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
+            walls.append(time.perf_counter() - t0)
+            doc = json.loads(proc.stdout)
+    wall = float(np.median(walls))
+    rays = doc["texels"] * args.samples
+    bake_rate = rays / wall
+    from prtusd.bake import TILE_TEXELS
+
+    raw_rate = raw_throughput(args.stage, min(rays, 40_000_000), args.jobs, TILE_TEXELS * args.samples)
+    print(f"stage            {args.stage}")
+    print(f"resolution       {args.resolution}   samples {args.samples}   jobs {args.jobs}")
+    print(f"covered texels   {doc['texels']}")
+    print(f"bake wall time   {wall:.2f} s (median of {len(walls)})")
+    print(f"bake rays/s      {bake_rate / 1e6:.2f} M")
+    print(f"raw embree /s    {raw_rate / 1e6:.2f} M")
+    print(f"ratio            {bake_rate / raw_rate:.2f}")
+
+
+if __name__ == "__main__":
+    main()
