@@ -57,7 +57,7 @@ DEGENERATE_UV = 1e-9
 """A UV triangle is collinear when ``2·area < DEGENERATE_UV · longest_edge²``
 (a relative measure: small but well-shaped triangles are kept)."""
 
-PAIR_CHUNK = 1 << 21
+PAIR_CHUNK = 1 << 20
 """Upper bound on the (triangle, texel) pairs evaluated at once (memory)."""
 
 DILATE_TEXELS = 3
@@ -229,7 +229,8 @@ def coverage_pairs(txy: np.ndarray, resolution: int, valid: np.ndarray | None = 
 # closest point
 
 
-def closest_barycentrics(txy: np.ndarray, tri: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def closest_barycentrics(txy: np.ndarray, tri: np.ndarray,
+                         p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Barycentrics of the point of each triangle closest to ``p``, and the distance.
 
     Parameters
@@ -286,10 +287,28 @@ def closest_barycentrics(txy: np.ndarray, tri: np.ndarray, p: np.ndarray) -> tup
 
 
 def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` normalized; ``fallback`` rows where ``v`` is zero."""
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     ok = n[..., 0] > 0
     out = np.where(ok[..., None], v / np.where(n > 0, n, 1.0), fallback)
     return out
+
+
+def bary_coefficients(txy: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(T, 3, 2) triangles → (T, 3, 3) ``coef`` with ``bary_i(x, y) = coef[i] · (x, y, 1)``.
+
+    Zero for invalid (degenerate) triangles.
+    """
+    a, b, c = txy[:, 0], txy[:, 1], txy[:, 2]
+    area2 = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    inv = np.where(valid, 1.0 / np.where(valid, area2, 1.0), 0.0)
+    coef = np.zeros((len(txy), 3, 3))
+    for i, (p, q) in enumerate(((b, c), (c, a), (a, b))):
+        # bary_i = cross(q − p, X − p) / area2 (the edge opposite vertex i)
+        coef[:, i, 0] = -(q[:, 1] - p[:, 1]) * inv
+        coef[:, i, 1] = (q[:, 0] - p[:, 0]) * inv
+        coef[:, i, 2] = ((q[:, 1] - p[:, 1]) * p[:, 0] - (q[:, 0] - p[:, 0]) * p[:, 1]) * inv
+    return coef
 
 
 def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = None) -> GBuffer:
@@ -332,14 +351,39 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
     txy = texel_coords(uv, R)[tris]                       # (T, 3, 2)
     valid = _nondegenerate(txy)
 
+    # barycentrics as affine functions of (x, y): bary = coef @ (x, y, 1)
+    coef = bary_coefficients(txy, valid)
     best_d = np.full(R * R, np.inf)
     best_t = np.full(R * R, -1, dtype=np.int64)
     best_b = np.zeros((R * R, 3))
+    held = np.zeros(R * R, dtype=bool)                  # scratch: a centre-holding pair seen
     report.begin("gbuffer", T, "triangles")
     done = 0
     for tri, pix in coverage_pairs(txy, R, valid):
-        centre = np.stack([pix % R + 0.5, pix // R + 0.5], 1).astype(np.float64)
-        bary, dist = closest_barycentrics(txy, tri, centre)
+        advanced = int(tri[-1]) + 1 - done
+        if advanced > 0:
+            report.advance(advanced)
+            done += advanced
+        cx = (pix % R + 0.5).astype(np.float64)
+        cy = (pix // R + 0.5).astype(np.float64)
+        c = coef[tri]
+        bary = c[:, :, 0] * cx[:, None] + c[:, :, 1] * cy[:, None] + c[:, :, 2]
+        inside = (bary[:, 0] >= 0) & (bary[:, 1] >= 0) & (bary[:, 2] >= 0)
+        dist = np.zeros(len(tri))
+        # outside pairs matter only where no pair (so far) holds the centre
+        held[pix[inside]] = True
+        need = np.flatnonzero(~inside & ~held[pix] & (best_d[pix] > 0))
+        held[pix[inside]] = False
+        if need.size:
+            nb, nd = closest_barycentrics(txy, tri[need], np.stack([cx[need], cy[need]], 1))
+            bary[need] = nb
+            dist[need] = nd
+        keep_mask = inside.copy()
+        keep_mask[need] = True
+        keep = np.flatnonzero(keep_mask)
+        tri, pix, bary, dist = tri[keep], pix[keep], bary[keep], dist[keep]
+        if tri.size == 0:
+            continue
         # Best pair per texel inside this chunk: nearest, then lowest triangle.
         order = np.lexsort((tri, dist, pix))
         ps = pix[order]
@@ -351,10 +395,6 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
         best_d[hp] = dist[head]
         best_t[hp] = tri[head]
         best_b[hp] = bary[head]
-        advanced = int(tri[-1]) + 1 - done
-        if advanced > 0:
-            report.advance(advanced)
-            done += advanced
     if done < T:
         report.advance(T - done)
     report.end()
@@ -368,21 +408,24 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
 
     corner_pts = np.asarray(mesh.points, dtype=np.float64)[np.asarray(mesh.face_vertex_indices)]
     corner_nrm = np.asarray(mesh.normals, dtype=np.float64)
-    ct = tris[t]                                          # (N, 3) corners
-    pw = corner_pts[ct]                                   # (N, 3, 3)
-    position = np.einsum("nk,nkd->nd", b, pw)
-    nrm_interp = np.einsum("nk,nkd->nd", b, corner_nrm[ct])
-    face = np.cross(pw[:, 1] - pw[:, 0], pw[:, 2] - pw[:, 0])
-    mean_nrm = corner_nrm[ct].sum(1)
+    # per triangle (only those that won a texel): face normal and world area per texel
+    used, t_local = np.unique(t, return_inverse=True)
+    tp = corner_pts[tris[used]]                           # (U, 3, 3)
+    face = np.cross(tp[:, 1] - tp[:, 0], tp[:, 2] - tp[:, 0])
     z = np.broadcast_to(np.array([0.0, 0.0, 1.0]), face.shape)
-    geo = _unit(face, _unit(mean_nrm, z))
-    shading = _unit(nrm_interp, geo)
-
-    # world area per texel: |face|/2 over the UV area in texels²
-    tv = txy[t]
+    tri_geo = _unit(face, _unit(corner_nrm[tris[used]].sum(1), z))
+    tv = txy[used]
     e1, e2 = tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]
-    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    world_area = 0.5 * np.linalg.norm(face, axis=1)
+    uv_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])   # > 0: valid triangles only
+    tri_texel_area = 0.5 * np.linalg.norm(face, axis=1) / uv_area
+    # per texel: interpolation
+    ct = tris[t]                                          # (N, 3) corners
+    position = (b[:, 0:1] * corner_pts[ct[:, 0]] + b[:, 1:2] * corner_pts[ct[:, 1]]
+                + b[:, 2:3] * corner_pts[ct[:, 2]])
+    nrm_interp = (b[:, 0:1] * corner_nrm[ct[:, 0]] + b[:, 1:2] * corner_nrm[ct[:, 1]]
+                  + b[:, 2:3] * corner_nrm[ct[:, 2]])
+    geo = tri_geo[t_local.ravel()]
+    shading = _unit(nrm_interp, geo)
 
     def image(values, dtype, width):
         out = np.zeros((R * R, width) if width else R * R, dtype=dtype)
@@ -397,8 +440,17 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
         geo_normal=image(geo, np.float32, 3),
         triangle=image(t, np.int32, 0) - (~mask.reshape(R, R)).astype(np.int32),
         bary=image(b, np.float32, 3),
-        texel_area=image(world_area / uv_area, np.float32, 0),
+        texel_area=image(tri_texel_area[t_local.ravel()], np.float32, 0),
     )
+
+
+def texel_world_size(gbuf: GBuffer) -> np.ndarray:
+    """(R, R) float32 world length of a texel's side on its surface (√ ``texel_area``; 0 empty).
+
+    The scale of one texel's footprint, for offsets relative to the sampling
+    density (e.g. ray origins, dilation in world units).
+    """
+    return np.sqrt(gbuf.texel_area).astype(np.float32)
 
 
 # --------------------------------------------------------------------------
@@ -407,7 +459,8 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
 _NEIGHBOURS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
 
 
-def dilate(values: np.ndarray, mask: np.ndarray, texels: int = DILATE_TEXELS) -> tuple[np.ndarray, np.ndarray]:
+def dilate(values: np.ndarray, mask: np.ndarray,
+           texels: int = DILATE_TEXELS) -> tuple[np.ndarray, np.ndarray]:
     """Fill empty texels from covered neighbours, ring by ring.
 
     Ring k (k = 1…``texels``) is every texel outside the current mask with at

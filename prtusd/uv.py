@@ -9,9 +9,10 @@ Conventions
 -----------
 - ``uv`` is (C, 2) float32, one value per corner of ``mesh.face_vertex_indices``,
   in [0, 1]², USD ``st``: (0, 0) is the lower-left of the image as viewed.
-  xatlas's texel grid is the image's: its row y is image row y (top first),
-  so ``st = (x / R, 1 − y / R)`` and texel (r, c) of :mod:`prtusd.gbuffer`
-  is xatlas's texel (x = c, y = r).
+  A packed point (x, y) of xatlas's R × R texel grid becomes
+  ``st = (x / R, 1 − y / R)``, so xatlas's texel (x, y) is texel
+  (row y, column x) of :mod:`prtusd.gbuffer`: the packer pads in the very
+  texels the bake rasterizes.
 - **Padding** ``p`` is the minimum number of *empty* texels between the
   conservative footprints (every texel a triangle touches) of two charts.
   The default, :func:`default_padding`, is ``2 · DILATE_TEXELS`` = 6 at every
@@ -29,13 +30,20 @@ Conventions
   (:data:`CLUSTER_TRIANGLES`) and the chart area is capped
   (:data:`CHART_TRIANGLES`); charts never cross a cluster boundary.
 - **Coherent polygons**: xatlas takes triangles and may cut a polygon
-  between charts. Such a polygon moves whole into the chart of its largest
-  triangle; its corners whose points that chart already holds keep those
-  UVs, the others get the chart's affine map of the largest triangle,
-  extended (exact for planar polygons). Where the extension would flip a
-  triangle, the polygon instead becomes its own chart (a projection on its
-  Newell plane). The charts are then re-packed together
-  (``Atlas.add_uv_mesh``, one "material" per chart so none merge).
+  between charts (non-planar quads often are). Such a polygon moves whole
+  into the chart of its largest triangle, which keeps its UVs; corners whose
+  points that chart already holds keep those UVs; every other corner is
+  *unfolded* across a shared edge: a triangle with two placed corners gets
+  its third from its own 3D shape, on the side that keeps the chart's UV
+  orientation (exact for planar polygons, isometric per triangle otherwise,
+  never flipped). Corners no edge reaches get the largest triangle's affine
+  map. A moved triangle that still flips, or that overlaps another polygon
+  of its new chart at a shared point (separating-axis test), makes its
+  polygon a chart of its own (a projection on its Newell plane). The charts
+  are then re-packed together (``Atlas.add_uv_mesh``, one "material" per
+  chart so none merge) and the result is verified: padding measured on the
+  conservative footprints (re-packed with more xatlas padding if short),
+  overlap by :func:`uv_overlap_fraction` (a warning if not 0).
 - Degenerate triangles (zero area: xatlas leaves them out) take their UVs
   from their polygon, or collapse onto a UV their points already have;
   corners of faces with no triangles do likewise. No NaN is produced.
@@ -89,6 +97,9 @@ PADDING_RETRIES = 3
 COHERENCE_TOL = 1e-4
 """Texels: two UVs of one corner closer than this agree."""
 
+OVERLAP_EPS = 1e-6
+"""Relative depth below which two UV triangles only touch (the fixer's local check)."""
+
 FOLD_EPS = 1e-9
 """Barycentric margin for 'strictly inside' in the fold test of the checker."""
 
@@ -125,6 +136,9 @@ class UVResult:
         at ``padding + 1``).
     overlap : float
         :func:`uv_overlap_fraction` of the result (0 for a valid atlas).
+    incoherent_polygons : int
+        Polygons whose triangles still disagree on a corner's UV or chart
+        after packing (0 for a valid atlas; the verification of the fix).
     """
 
     uv: np.ndarray
@@ -137,6 +151,7 @@ class UVResult:
     isolated_polygons: int = 0
     separation: int = 0
     overlap: float = 0.0
+    incoherent_polygons: int = 0
 
 
 # --------------------------------------------------------------------------
@@ -201,6 +216,7 @@ def _label_image(uv: np.ndarray, triangles: np.ndarray, resolution: int, chart: 
     tris = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     txy = gbuffer.texel_coords(uv, R)[tris]
     valid = gbuffer._nondegenerate(txy) & (np.asarray(chart) >= 0)
+    coef = gbuffer.bary_coefficients(txy, valid)
     label = np.full(R * R, -1, dtype=np.int64)
     inside = np.zeros(R * R, dtype=np.int64)
     for tri, pix in gbuffer.coverage_pairs(txy, R, valid):
@@ -213,9 +229,10 @@ def _label_image(uv: np.ndarray, triangles: np.ndarray, resolution: int, chart: 
         same_pix = ps[1:] == ps[:-1]
         clash = same_pix & (cs[1:] != cs[:-1])
         label[ps[1:][clash]] = -2
-        centre = np.stack([pix % R + 0.5, pix // R + 0.5], 1)
-        bary, dist = gbuffer.closest_barycentrics(txy, tri, centre)
-        strict = (dist == 0) & (bary.min(1) > FOLD_EPS)
+        c = coef[tri]
+        cx, cy = (pix % R + 0.5)[:, None], (pix // R + 0.5)[:, None]
+        bary = c[:, :, 0] * cx + c[:, :, 1] * cy + c[:, :, 2]
+        strict = (bary[:, 0] > FOLD_EPS) & (bary[:, 1] > FOLD_EPS) & (bary[:, 2] > FOLD_EPS)
         inside += np.bincount(pix[strict], minlength=R * R)
     return label.reshape(R, R), (inside >= 2).reshape(R, R)
 
@@ -253,32 +270,31 @@ def uv_overlap_fraction(uv: np.ndarray, triangles: np.ndarray, resolution: int,
     return float(((label == -2) | fold).sum()) / covered
 
 
-def _shift(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
-    out = np.full_like(a, fill)
-    R0, R1 = a.shape
-    out[max(dr, 0):R0 + min(dr, 0), max(dc, 0):R1 + min(dc, 0)] = \
-        a[max(-dr, 0):R0 + min(-dr, 0), max(-dc, 0):R1 + min(-dc, 0)]
-    return out
-
-
 def _separation_of(label: np.ndarray, limit: int) -> int:
-    big = np.iinfo(np.int64).max
-    occupied = label >= 0
+    """Empty texels between charts in a label image (−1 empty, −2 shared: result −1)."""
     if (label == -2).any():
         return -1
-    lo = np.where(occupied, label, big)
-    hi = np.where(occupied, label, -1)
+    occupied = label >= 0
+    big = np.iinfo(np.int32).max
+    lab = label.astype(np.int32)
+    lo = np.where(occupied, lab, big).astype(np.int32)
+    hi = np.where(occupied, lab, -1).astype(np.int32)
+    R0, R1 = label.shape
     for k in range(1, limit + 1):
-        # one more ring of Chebyshev min/max filtering
-        lo2, hi2 = lo.copy(), hi.copy()
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if dr or dc:
-                    np.minimum(lo2, _shift(lo, dr, dc, big), out=lo2)
-                    np.maximum(hi2, _shift(hi, dr, dc, -1), out=hi2)
-        lo, hi = lo2, hi2
+        # one more ring of Chebyshev min/max filtering (separable: rows, then columns)
+        for axis in (0, 1):
+            n = (R0, R1)[axis]
+            lo_new, hi_new = lo.copy(), hi.copy()
+            for step in (1, -1):
+                dst = [slice(None), slice(None)]
+                src = [slice(None), slice(None)]
+                dst[axis] = slice(max(step, 0), n + min(step, 0))
+                src[axis] = slice(max(-step, 0), n + min(-step, 0))
+                np.minimum(lo_new[tuple(dst)], lo[tuple(src)], out=lo_new[tuple(dst)])
+                np.maximum(hi_new[tuple(dst)], hi[tuple(src)], out=hi_new[tuple(dst)])
+            lo, hi = lo_new, hi_new
         # another chart within k texels of a chart's texel
-        if ((lo < label) & occupied).any() or ((hi > label) & occupied).any():
+        if ((lo < lab) & occupied).any() or ((hi > lab) & occupied).any():
             return k - 1
     return limit
 
@@ -388,7 +404,7 @@ def _chart_pass(points: np.ndarray, pt_tris: np.ndarray, tri_face: np.ndarray,
         c = ch[ind[:, 0]].astype(np.int64)
         ok = c != 0xFFFFFFFF
         chart[ids[ok]] = c[ok] + offset
-        offset += atlas.get_mesh_chart_count(m)
+        offset += atlas.get_mesh_chart_count(m)   # unique whether ids are per mesh or global
     return uv, chart
 
 
@@ -429,6 +445,52 @@ def _newell_uv(pts: np.ndarray) -> np.ndarray:
     b2 = np.cross(n, b1)
     d = pts - pts[0]
     return np.stack([d @ b1, d @ b2], 1)
+
+
+def _triangles_overlap(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(N, 3, 2) × (N, 3, 2) → (N,) bool: interiors overlap (separating-axis test).
+
+    Touching along an edge or at a vertex is no overlap: an axis whose
+    projections overlap by less than OVERLAP_EPS times the triangles' size
+    separates.
+    """
+    size = np.maximum(np.abs(p - p.mean(1, keepdims=True)).max((1, 2)),
+                      np.abs(q - q.mean(1, keepdims=True)).max((1, 2)))
+    separated = np.zeros(len(p), dtype=bool)
+    for tri in (p, q):
+        for i in range(3):
+            e = tri[:, (i + 1) % 3] - tri[:, i]
+            n = np.stack([-e[:, 1], e[:, 0]], 1)
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+            pp = np.einsum("nkd,nd->nk", p, n)
+            qq = np.einsum("nkd,nd->nk", q, n)
+            depth = np.minimum(pp.max(1), qq.max(1)) - np.maximum(pp.min(1), qq.min(1))
+            separated |= depth <= OVERLAP_EPS * size
+    return ~separated
+
+
+def _local_overlaps(moved: np.ndarray, tris: np.ndarray, fvi: np.ndarray, tri_face: np.ndarray,
+                    slot_uv: np.ndarray, chart: np.ndarray) -> np.ndarray:
+    """Moved triangles whose UVs overlap another face's triangle of the same chart at a shared point."""
+    if moved.size == 0:
+        return moved
+    slot_pt = fvi[tris.ravel()]
+    by_pt = np.argsort(slot_pt, kind="stable")
+    sp = slot_pt[by_pt]
+    pts = fvi[tris[moved]].ravel()                       # (3M,)
+    owner = np.repeat(moved, 3)
+    lo = np.searchsorted(sp, pts, side="left")
+    hi = np.searchsorted(sp, pts, side="right")
+    n = hi - lo
+    a = np.repeat(owner, n)
+    first = np.repeat(np.cumsum(n) - n, n)
+    b = by_pt[np.repeat(lo, n) + (np.arange(a.size) - first)] // 3
+    keep = (chart[a] == chart[b]) & (tri_face[a] != tri_face[b])
+    pairs = np.unique(np.stack([a[keep], b[keep]], 1), axis=0)
+    if pairs.size == 0:
+        return pairs.reshape(0)
+    hit = _triangles_overlap(slot_uv[pairs[:, 0]], slot_uv[pairs[:, 1]])
+    return np.unique(pairs[hit, 0])
 
 
 def fix_split_polygons(points: np.ndarray, face_vertex_indices: np.ndarray, triangles: np.ndarray,
@@ -588,7 +650,10 @@ def fix_split_polygons(points: np.ndarray, face_vertex_indices: np.ndarray, tria
     s = signed(slot_uv[bad_tris])
     sref = signed(slot_uv[ref_of_face[tri_face[bad_tris]]])
     flipped = (s * sref <= 0) & (area[bad_tris] > 0)
-    isolate = np.unique(tri_face[bad_tris[flipped]])
+    # ... or a moved triangle that overlaps a triangle of its new chart near it
+    moved = bad_tris[~flipped & ~np.isin(bad_tris, refs)]
+    clash = _local_overlaps(moved, tris, fvi, tri_face, slot_uv, chart)
+    isolate = np.unique(np.concatenate([tri_face[bad_tris[flipped]], tri_face[clash]]))
     next_chart = int(chart.max()) + 1
     if isolate.size:
         by_face = np.argsort(tri_face, kind="stable")
@@ -797,13 +862,15 @@ def generate_uvs(mesh, resolution: int, padding: int | None = None,
         overlap, utilization = 0.0, 0.0
     if overlap > 0:
         report.warn(f"UV charts of {mesh.path} overlap on {overlap:.3%} of their texels")
-    if split:
-        report.warn(f"{split} polygon(s) of {mesh.path} were cut between UV charts by xatlas "
-                    f"and made coherent ({isolated} as charts of their own)")
+    # verify: every polygon in one chart, its triangles agreeing on every corner
+    incoherent = int(_split_faces(tris, tri_face, final_slot, final_chart, F).sum())
+    if incoherent:
+        report.warn(f"{incoherent} polygon(s) of {mesh.path} have corners whose UVs disagree "
+                    f"between their triangles")
     return UVResult(uv=st, resolution=R, padding=pad, charts=int(charts),
                     chart=final_chart.astype(np.int32), utilization=float(utilization),
                     split_polygons=split, isolated_polygons=isolated, separation=int(separation),
-                    overlap=overlap)
+                    overlap=overlap, incoherent_polygons=incoherent)
 
 
 def _to_st(slot_xy: np.ndarray, chart: np.ndarray, tris: np.ndarray, fvi: np.ndarray, C: int,
