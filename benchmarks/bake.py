@@ -8,8 +8,9 @@ Prints, for the stage:
   ``prtusd bake`` command (a subprocess: stage reading, UVs, G-buffer,
   rays, SH projection, dilation, EXR and layer writing all included);
 - raw rays/s = embreex ``OCCLUDED`` queries on the same triangles, the same
-  number of threads, batches of the bake's size, with cosine-weighted rays from
-  area-sampled surface points, generated before the clock starts;
+  number of threads, batches of the bake's size, on the bake's own rays (the
+  same texels' surface points and directions, up to 40 M of them, drawn evenly
+  from every mesh), generated before the clock starts;
 - their ratio (the issue's target: at least 0.70).
 """
 
@@ -30,26 +31,29 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def raw_throughput(stage: str, rays: int, jobs: int, batch: int) -> float:
-    from prtusd import sampling, scene as scenemod
+def raw_throughput(stage: str, resolution: int, samples: int, rays: int, jobs: int, batch: int) -> float:
+    """Embree alone on the bake's own rays: the same texels' surface points
+    (UV G-buffers at the bake's resolution, texels drawn evenly from every
+    mesh's covered texels), the same directions, generated before the clock."""
+    from prtusd import gbuffer, sampling, scene as scenemod, uv as uvmod
     from prtusd.raytrace import Tracer
 
     scene = scenemod.read_scene(stage)
     tracer = Tracer(scene)
-    tris = np.concatenate([m.triangle_positions() for m in scene.meshes])
-    area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
-    rng = np.random.default_rng(0)
-    n_points = rays // 256
-    pick = rng.choice(len(tris), n_points, p=area / area.sum())
-    r1, r2 = rng.random(n_points), rng.random(n_points)
-    s = np.sqrt(r1)
-    t = tris[pick]
-    p = (1 - s)[:, None] * t[:, 0] + (s * (1 - r2))[:, None] * t[:, 1] + (s * r2)[:, None] * t[:, 2]
-    ng = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-    pts = sampling.texel_points(256, 0, 1, np.arange(n_points))
-    dirs = sampling.cosine_directions(pts, ng).reshape(-1, 3)
-    origins = np.repeat(tracer.offset(p, ng, ng), 256, axis=0)
+    bufs = [gbuffer.rasterize(m, uvmod.generate_uvs(m, resolution).uv, resolution) for m in scene.meshes]
+    covered = np.array([int(g.mask.sum()) for g in bufs])
+    share = rays / samples / covered.sum()          # fraction of every mesh's texels traced
+    origins, dirs = [], []
+    for mesh, g in zip(scene.meshes, bufs):
+        flat = np.flatnonzero(g.mask.ravel())
+        flat = flat[np.linspace(0, len(flat) - 1, max(1, int(len(flat) * min(share, 1.0)))).astype(int)]
+        n = g.normal.reshape(-1, 3)[flat].astype(np.float64)
+        p = g.position.reshape(-1, 3)[flat]
+        geo = g.geo_normal.reshape(-1, 3)[flat]
+        key = sampling.string_key(mesh.path)
+        dirs.append(sampling.texel_directions(samples, 0, key, flat, n).reshape(-1, 3))
+        origins.append(np.repeat(tracer.offset(p, geo, n), samples, axis=0))
+    origins, dirs = np.concatenate(origins), np.concatenate(dirs)
     batches = [(origins[i:i + batch], dirs[i:i + batch]) for i in range(0, len(dirs), batch)]
     with ThreadPoolExecutor(jobs) as pool:
         t0 = time.perf_counter()
@@ -82,7 +86,8 @@ def main() -> None:
     bake_rate = rays / wall
     from prtusd.bake import TILE_TEXELS
 
-    raw_rate = raw_throughput(args.stage, min(rays, 40_000_000), args.jobs, TILE_TEXELS * args.samples)
+    raw_rate = raw_throughput(args.stage, args.resolution, args.samples, min(rays, 40_000_000), args.jobs,
+                              TILE_TEXELS * args.samples)
     print(f"stage            {args.stage}")
     print(f"resolution       {args.resolution}   samples {args.samples}   jobs {args.jobs}")
     print(f"covered texels   {doc['texels']}")

@@ -14,7 +14,11 @@ Estimator (DESIGN.md): the unshadowed clamped cosine is a control variate,
 
 where ``c_i(n)`` are the closed-form clamped-cosine coefficients rotated to
 the texel's normal. It is exact where nothing occludes and only occluded rays
-need SH evaluation.
+need SH evaluation. A texel whose rays are mostly occluded uses the plain
+estimator ``T_i = (π/N) Σ_s V(ω_s) y_i(ω_s)`` over its visible rays instead:
+both are unbiased, they differ by the pattern's quadrature error of the
+unshadowed cosine (independent of V), and SH evaluation never exceeds half the
+rays.
 
 Determinism: each texel's rays depend on ``(seed, prim path, texel index)``
 alone (``sampling.py``); tiles are fixed runs of covered texels; results do not
@@ -27,14 +31,17 @@ import hashlib
 import json
 import os
 import re
+import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__, sampling, sh
-from .errors import PrtError
+from . import __version__, gbuffer, interreflection as ir, layer, sampling, schema, sh, textures
+from . import scene as scenemod
+from . import uv as uvmod
+from .fsutil import OutputSet
 from .progress import Reporter, ensure
 from .raytrace import Tracer
 from .scene import Mesh, Scene
@@ -157,20 +164,25 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     -------
     (t, B²) float32 SH coefficients of V·max(0, n·ω).
     """
-    t = len(texels)
     n = np.asarray(normals, dtype=np.float64)
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     coeffs = sh.rotate_zonal(zonal, n)                              # control variate, exact
-    pts = sampling.texel_points(samples, seed, prim_key, texels)    # (t, N, 2)
-    dirs = sampling.cosine_directions(pts, n).reshape(-1, 3)        # (t·N, 3)
+    dirs = sampling.texel_directions(samples, seed, prim_key, texels, n).reshape(-1, 3)  # (t·N, 3)
     origins = np.repeat(tracer.offset(positions, geo_normals, n), samples, axis=0)
-    occluded = np.flatnonzero(tracer.occluded(origins, dirs))
-    if occluded.size:
-        y = sh.eval_basis(dirs[occluded].astype(np.float64), bands)
-        owner = occluded // samples
+    occluded = tracer.occluded(origins, dirs).reshape(len(texels), samples)
+    # Mostly occluded texels use the plain estimator over their visible rays
+    # instead: it needs SH values of the fewer rays (at most half of them).
+    plain = occluded.sum(axis=1) > samples // 2
+    coeffs[plain] = 0.0
+    chosen = np.flatnonzero(np.where(plain[:, None], ~occluded, occluded))
+    if chosen.size:
+        # float32 basis values (within 2e-6 of float64 at B = 5), float64 sums.
+        y = sh.eval_basis(dirs[chosen], bands, dtype=np.float32)
+        owner = chosen // samples
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-        sums = np.add.reduceat(y, starts, axis=0)
-        coeffs[owner[starts]] -= (np.pi / samples) * sums
+        sums = np.add.reduceat(y, starts, axis=0, dtype=np.float64) * (np.pi / samples)
+        texel = owner[starts]
+        coeffs[texel] += np.where(plain[texel, None], sums, -sums)
     return coeffs.astype(np.float32)
 
 
@@ -221,7 +233,6 @@ def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     UVs packed for N with p texels of padding keep p·R/N texels at R; they are
     reused when that is at least the padding a fresh packing for R would get.
     """
-    from . import schema, uv as uvmod
 
     prim = stage.GetPrimAtPath(mesh.path)
     info = schema.read_uv(prim) if prim else None
@@ -236,7 +247,6 @@ def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
 
 
 def _mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
-    from . import uv as uvmod
 
     out = []
     report.begin("uv", len(scene.meshes), "meshes")
@@ -254,7 +264,6 @@ def _mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[Me
 def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, time=None,
                       report: Reporter | None = None):
     """``prtusd uv``: an overlay layer with lightmap UVs for every mesh lacking them."""
-    from . import layer, scene as scenemod
 
     report = ensure(report)
     out = Path(output)
@@ -279,7 +288,6 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
 
 
 def _author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
-    from . import layer
 
     # The layer's authoring helpers turn instanceable off above instance proxies.
     layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
@@ -294,13 +302,10 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
     end); STAGE and its layers are never written. T1 reads every mesh's T0, so
     it runs as a second pass once all T0 textures exist.
     """
-    import time as _time
 
-    from . import gbuffer, layer, scene as scenemod
-    from .fsutil import OutputSet
 
     report = ensure(report)
-    t_start = _time.perf_counter()
+    t_start = time.perf_counter()
     out = Path(output)
     layer.check_output_path(stage_path, out)
     stage = scenemod.open_stage(stage_path)
@@ -322,26 +327,29 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
 
     folder = texture_folder(out)
     overlay = layer.create_overlay(stage_path, out)
-    with OutputSet() as outputs, ThreadPoolExecutor(settings.workers()) as pool:
-        t0_tex, t0_hash, records = [], [], []
+    with OutputSet() as outputs, ThreadPoolExecutor(settings.workers()) as pool, \
+            ThreadPoolExecutor(1) as writer:
+        t0_hash, records, finishing = [], [], []
         report.begin("bake", total_texels, "texels")
         for mesh, muv, gbuf in zip(scene.meshes, uvs, gbufs):
-            t_mesh = _time.perf_counter()
+            t_mesh = time.perf_counter()
             coeffs, rays = bake_transfer(tracer, gbuf, settings, sampling.string_key(mesh.path), pool, report)
-            coeffs, _ = gbuffer.dilate(coeffs, gbuf.mask, texels=DILATE_TEXELS)
             final = folder / texture_name(mesh.path, "transfer")
-            precision = _write_texture(outputs.temp(final), coeffs, settings, "transfer", mesh.path, report)
+            # Dilation and the EXR write overlap the next mesh's rays.
+            finishing.append(writer.submit(_finish_texture, outputs.temp(final), coeffs, gbuf.mask, settings,
+                                           "transfer", mesh.path, report))
             in_hash = transfer_input_hash(scene_hash, mesh, muv.uv, hashed)
-            # T1 must read what the renderer will: T0 as stored.
-            t0_tex.append(coeffs.astype(np.float16).astype(np.float32) if precision == "half" else coeffs)
             t0_hash.append(in_hash)
             records.append(dict(file=f"./{folder.name}/{final.name}", bands=settings.bands,
                                 uv_primvar=UV_PRIMVAR if muv.generated else _uv_name(stage, mesh),
                                 samples=settings.samples, seed=settings.seed, input_hash=in_hash,
-                                precision=precision, settings=json.dumps(hashed, sort_keys=True),
-                                version=__version__))
+                                settings=json.dumps(hashed, sort_keys=True), version=__version__))
             result.meshes.append(MeshBake(mesh.path, str(final), int(gbuf.mask.sum()), rays,
-                                          _time.perf_counter() - t_mesh, muv.generated, in_hash))
+                                          time.perf_counter() - t_mesh, muv.generated, in_hash))
+        t0_tex = []
+        for rec, fut in zip(records, finishing):
+            stored, rec["precision"] = fut.result()
+            t0_tex.append(stored)
         report.end()
         if settings.bounces:
             _bake_t1(scene, tracer, uvs, gbufs, t0_tex, t0_hash, records, result, settings, pool, outputs,
@@ -349,19 +357,27 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
         for mesh, muv, rec in zip(scene.meshes, uvs, records):
             if muv.generated:
                 _author_uv(overlay, mesh, muv)
-            from . import schema
 
             layer.author_transfer(overlay, mesh.path, schema.TransferRecord(**rec))
         overlay.save_to(outputs.temp(out))
         outputs.commit()
-    result.seconds = _time.perf_counter() - t_start
+    result.seconds = time.perf_counter() - t_start
     return result
+
+
+def _finish_texture(path: Path, coeffs: np.ndarray, mask: np.ndarray, settings: BakeSettings, kind: str,
+                    prim: str, report: Reporter) -> tuple[np.ndarray, str]:
+    """Dilate and write one texture; returns it as stored (what the renderer
+    and the T1 pass read: rounded to half where stored as half) and its precision."""
+
+    coeffs, _ = gbuffer.dilate(coeffs, mask, texels=DILATE_TEXELS)
+    precision = _write_texture(path, coeffs, settings, kind, prim, report)
+    return (coeffs.astype(np.float16).astype(np.float32) if precision == "half" else coeffs), precision
 
 
 def _write_texture(path: Path, data: np.ndarray, settings: BakeSettings, kind: str, prim: str,
                    report: Reporter) -> str:
     """Write one SH texture; half that would overflow is stored as float (warned)."""
-    from . import textures
 
     precision = settings.precision
     if precision == "half" and textures.needs_float(data):
@@ -374,9 +390,7 @@ def _write_texture(path: Path, data: np.ndarray, settings: BakeSettings, kind: s
 def _bake_t1(scene, tracer, uvs, gbufs, t0_tex, t0_hash, records, result, settings, pool, outputs, folder,
              total_texels, report) -> None:
     """Second pass: the one-bounce inter-reflection texture of every mesh."""
-    import time as _time
 
-    from . import gbuffer, interreflection as ir
 
     surfaces = ir.SecondarySurfaces(scene, t0_tex, [m.uv for m in uvs], ir.unit_light(scene.dome, settings.bands),
                                     settings.bands, report)
@@ -384,21 +398,19 @@ def _bake_t1(scene, tracer, uvs, gbufs, t0_tex, t0_hash, records, result, settin
     hashed = settings.hashed()
     report.begin("bounce", total_texels, "texels")
     for g, (mesh, gbuf) in enumerate(zip(scene.meshes, gbufs)):
-        t_mesh = _time.perf_counter()
+        t_mesh = time.perf_counter()
         t1, rays = ir.bake_interreflection(tracer, surfaces, gbuf, settings, sampling.string_key(mesh.path),
                                            pool, report)
-        t1, _ = gbuffer.dilate(t1, gbuf.mask, texels=DILATE_TEXELS)
         final = folder / texture_name(mesh.path, "interreflection")
-        _write_texture(outputs.temp(final), t1, settings, "interreflection", mesh.path, report)
+        _finish_texture(outputs.temp(final), t1, gbuf.mask, settings, "interreflection", mesh.path, report)
         records[g]["interreflection_file"] = f"./{folder.name}/{final.name}"
         records[g]["interreflection_input_hash"] = ir.interreflection_input_hash(t0_hash[g], t0_hash, light_h,
                                                                                mat_h, hashed)
         result.meshes[g].rays += rays
-        result.meshes[g].seconds += _time.perf_counter() - t_mesh
+        result.meshes[g].seconds += time.perf_counter() - t_mesh
     report.end()
 
 
 def _uv_name(stage, mesh: Mesh) -> str:
-    from . import schema
 
     return schema.read_uv(stage.GetPrimAtPath(mesh.path)).primvar

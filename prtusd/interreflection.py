@@ -19,9 +19,8 @@ indirect is ``(1−m)(1−F)·albedo/π·√(4π)·T1_00`` and the glossy indire
 Conventions
 -----------
 Estimator
-    The **same rays as T0**: :func:`prtusd.sampling.texel_points` keyed by
-    ``(seed, prim key, texel)`` and :func:`prtusd.sampling.cosine_directions`
-    about p's shading normal, origins from :meth:`prtusd.raytrace.Tracer.offset`.
+    The **same rays as T0**: :func:`prtusd.sampling.texel_directions` keyed by
+    ``(seed, prim key, texel)``, cosine-weighted about p's shading normal, origins from :meth:`prtusd.raytrace.Tracer.offset`.
     Closest hits; an escaped ray adds 0 (the dome itself is T0's business).
     Plain Monte Carlo (no control variate: nothing about L_ind is known in
     closed form). Sums in float64, stored float32.
@@ -380,8 +379,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     for t0 in range(0, t, step):
         blk = slice(t0, min(t, t0 + step))
         n = n_all[blk]
-        pts = sampling.texel_points(samples, seed, prim_key, texels[blk])     # (b, N, 2)
-        dirs = sampling.cosine_directions(pts, n).reshape(-1, 3)               # (b·N, 3) float32
+        dirs = sampling.texel_directions(samples, seed, prim_key, texels[blk], n).reshape(-1, 3)  # (b·N, 3)
         origins = np.repeat(origins_all[blk], samples, axis=0)
         hits = tracer.intersect(origins, dirs)
         hit = np.flatnonzero(np.asarray(hits["geomID"]) >= 0)

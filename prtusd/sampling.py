@@ -106,3 +106,42 @@ def cosine_directions(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     d = (x[..., None] * t[:, None, :] + y[..., None] * s[:, None, :]
          + z[..., None] * np.asarray(normals, dtype=np.float64)[:, None, :])
     return d.astype(np.float32)
+
+
+def _pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    base = hammersley(n)
+    phi = 2.0 * np.pi * base[:, 1]
+    return base[:, 0].astype(np.float32), np.cos(phi).astype(np.float32), np.sin(phi).astype(np.float32)
+
+
+_PATTERNS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def texel_directions(n: int, seed: int, prim_key: int, texels: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(t, n, 3) float32 cosine-weighted ray directions of each texel.
+
+    Equal (to float32 rounding) to ``cosine_directions(texel_points(...),
+    normals)`` but about 10× faster, which the bake needs to keep up with
+    Embree: the Cranley–Patterson shift of the azimuth coordinate is a
+    rotation of the texel's tangent frame (φ + 2πs), applied once per texel,
+    and the azimuth's cosines and sines of the base pattern are computed once
+    per sample count. Only the radial shift, two square roots and a 3×3
+    frame product remain per ray.
+    """
+    if n not in _PATTERNS:
+        _PATTERNS[n] = _pattern(n)
+    u0, cphi, sphi = _PATTERNS[n]
+    normals = np.asarray(normals, dtype=np.float64)
+    s0 = to_unit(hash_key(seed, prim_key, texels, 1)).astype(np.float32)
+    alpha = 2.0 * np.pi * to_unit(hash_key(seed, prim_key, texels, 2))
+    ca, sa = np.cos(alpha)[:, None], np.sin(alpha)[:, None]
+    t, s = orthonormal_frames(normals)
+    frame = np.stack([ca * t + sa * s, ca * s - sa * t, normals], axis=1).astype(np.float32)  # (t, 3, 3)
+    u = u0[None, :] + s0[:, None]
+    u -= (u >= 1.0).astype(np.float32)
+    local = np.empty(u.shape + (3,), dtype=np.float32)
+    r = np.sqrt(u)
+    np.multiply(r, cphi[None, :], out=local[..., 0])
+    np.multiply(r, sphi[None, :], out=local[..., 1])
+    np.sqrt(np.maximum(1.0 - u, 0.0), out=local[..., 2])
+    return np.matmul(local, frame)

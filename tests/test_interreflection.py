@@ -307,9 +307,13 @@ def test_same_rays_as_the_transfer():
     texels = np.arange(500, 516, dtype=np.int64)
     t1 = t1_at(scene, pts, [0, 1, 0], 64, texels=texels, seed=7, surfaces=surfaces)
     n = np.tile([0.0, 1, 0], (16, 1))
-    t0 = bake.transfer_tile(Tracer(scene), pts, n, n, texels, 64, BANDS, 7, sampling.string_key("/Floor"),
-                            sh.clamped_cosine_zonal(BANDS))
-    occluded = unshadowed([0, 1, 0])[None, :] - t0
+    # T0's rays, traced here: (pi/N) * sum over the occluded ones of y.
+    tracer = Tracer(scene)
+    dirs = sampling.texel_directions(64, 7, sampling.string_key("/Floor"), texels, n)
+    origins = np.repeat(tracer.offset(pts, n, n), 64, axis=0)
+    hit = tracer.occluded(origins, dirs.reshape(-1, 3)).reshape(16, 64)
+    y = sh.eval_basis(dirs.reshape(-1, 3).astype(np.float64), BANDS).reshape(16, 64, -1)
+    occluded = (np.pi / 64) * np.einsum("tn,tnk->tk", hit.astype(np.float64), y)
     assert np.abs(occluded).max() > 0.1
     for ch in range(3):
         assert np.allclose(t1[:, :, ch], occluded, atol=1e-5)

@@ -71,3 +71,16 @@ def test_texel_points_depend_only_on_texel():
     b = sampling.texel_points(64, 1, 2, texels[[2, 0]])
     assert np.array_equal(a[[2, 0]], b)
     assert not np.allclose(a[0], a[1])
+
+
+def test_fast_directions_equal_the_reference_mapping():
+    rng = np.random.default_rng(4)
+    n = rng.normal(size=(50, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[0] = [0, 0, -1]
+    texels = np.arange(1000, 1050)
+    slow = sampling.cosine_directions(sampling.texel_points(128, 2, 9, texels), n)
+    fast = sampling.texel_directions(128, 2, 9, texels, n)
+    # Both are float32 evaluations of one formula: a few float32 ulps apart.
+    assert fast.shape == slow.shape and fast.dtype == np.float32
+    assert np.abs(fast - slow).max() < 1e-5
