@@ -115,3 +115,46 @@ def test_uv_layer_then_bake_reuses_the_uvs(sphere_over_plane, tmp_path):
     result = bake.bake_stage(str(uv_out), str(tmp_path / "uv" / "small.usda"),
                              BakeSettings(**{**SMALL, "resolution": 48}))
     assert all(m.uv_generated for m in result.meshes)
+
+
+def test_ground_texels_match_the_spherical_cap(sphere_over_plane, tmp_path):
+    """The issue's acceptance check on a real stage: a floating sphere over a
+    2-triangle floor; floor texels' SH band norms against quadrature of the
+    spherical cap the sphere subtends, within a few percent at 256 samples.
+
+    The sphere is a 48×24 polygon: its silhouette is within 1 − cos(π/48) ≈
+    0.2 % of the radius, so the cap of the exact sphere stays the reference.
+    """
+    from test_transfer import cap_transfer
+
+    from prtusd import gbuffer, scene as scenemod
+
+    radius, height = 0.5, 1.0
+    src = sphere_over_plane(radius=radius, height=height, half_size=2.0, segments=48, rings=24)
+    out = tmp_path / "cap" / "baked.usda"
+    bake.bake_stage(str(src), str(out), BakeSettings(resolution=64, samples=256, bands=5, precision="float"))
+    stage = Usd.Stage.Open(str(out))
+    rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
+    data = textures.read_sh_texture(rec.file).data
+    floor = next(m for m in scenemod.read_scene(stage).meshes if m.path == "/World/Floor")
+    gbuf = gbuffer.rasterize(floor, floor.primvars[rec.uv_primvar], 64)
+    center = np.array([0.0, height, 0.0])
+    n = np.array([0.0, 1.0, 0.0])
+    c = sh.rotate_zonal(sh.clamped_cosine_zonal(5), n[None])[0]
+    rows, cols = np.nonzero(gbuf.mask)
+    dist = np.linalg.norm(gbuf.position[rows, cols][:, [0, 2]], axis=1)
+    checked = 0
+    for r, col in zip(rows[dist < 0.8], cols[dist < 0.8]):
+        p = gbuf.position[r, col]
+        occ, var = cap_transfer(p, n, center, radius, 5)
+        expected = c - occ
+        got = data[r, col].astype(np.float64)
+        for l in range(5):
+            sl = slice(l * l, (l + 1) ** 2)
+            ref = np.linalg.norm(expected[sl])
+            if ref > 0.05:
+                # "A few percent", plus 4 standard errors of the band's estimate.
+                tol = 0.03 * ref + 4 * np.sqrt(var[sl].sum() / 256)
+                assert abs(np.linalg.norm(got[sl]) - ref) <= tol, (p, l)
+                checked += 1
+    assert checked > 20
