@@ -5,6 +5,8 @@
 //   METHOD          METHOD_DIFFUSE | METHOD_TP | METHOD_TPFL
 //   SHADING_VERTEX  1: transfer sampled per corner, colour terms per vertex;
 //                   0: transfer fetched per fragment
+//   TP_DENSE        METHOD_TP only. 0: the unique sparse tripling entries
+//                   (the default); 1: the dense k^3 loop (benchmark baseline)
 // Spaces: positions and normals are world space; the camera block holds the
 // world -> clip matrix and what the view vector needs.
 
@@ -20,12 +22,15 @@
 #ifndef SHADING_VERTEX
 #define SHADING_VERTEX 0
 #endif
+#ifndef TP_DENSE
+#define TP_DENSE 0
+#endif
 
 #include "sh.glsl"
 
 // Binding points (prtusd/render/delegate.py uses the same numbers).
 #define BINDING_LIGHT_BLOCK 0      // uniform block LightSH
-#define BINDING_METHOD_BLOCK 1     // reserved: TPFL's M matrix / TP's tripling list
+#define BINDING_METHOD_BLOCK 1     // TPFL: uniform block TpflMatrix; TP: storage buffer Tripling
 #define BINDING_CORNER_TRANSFER 0  // shader storage: per-corner transfer (vertex shading)
 #define UNIT_TRANSFER 0            // sampler2DArray: transfer texture, SH_VEC4 RGBA layers
 #define UNIT_ALBEDO 1              // sampler2D: diffuseColor texture

@@ -4,6 +4,9 @@
 // primvar: albedo = texel * scale + bias, the texel already linear (sRGB
 // sources are decoded on upload), `u_albedo_channel` picks rgb (0) or one
 // channel r, g, b, a (1..4) broadcast to RGB.
+//
+// Included by the shading stage, and by the vertex stage of the per-vertex
+// glossy variants (the lobe is evaluated there); include-once.
 
 uniform vec3 u_diffuse_color;
 uniform int u_has_albedo_texture;
@@ -12,13 +15,32 @@ uniform vec4 u_albedo_scale;
 uniform vec4 u_albedo_bias;
 layout(binding = UNIT_ALBEDO) uniform sampler2D u_albedo_texture;
 
-// Read by the glossy methods (issue 4); declared here so every method shares
-// one material interface.
+// The authored inputs, declared so every method shares one material
+// interface (the shaders read the derived values below).
 uniform float u_roughness;
 uniform float u_metallic;
 uniform float u_ior;
 uniform int u_use_specular_workflow;
 uniform vec3 u_specular_color;
+
+// The glossy model of prtusd/brdf.py, derived on the CPU per material
+// (prtusd/render/glossy.py) so the renderer and the reference cannot drift:
+//   u_lobe_zonal[l]      sqrt(4 pi/(2l+1)) * z_l of the lobe (e+2)/(2 pi) cos^e
+//                        (window applied): rho_lm = u_lobe_zonal[l] * y_lm(r)
+//   u_f0_dielectric      F0 from ior (or specularColor in the specular workflow)
+//   u_metallic_effective metallic clipped to [0, 1]; 0 in the specular workflow
+uniform float u_lobe_zonal[SH_BANDS];
+uniform vec3 u_f0_dielectric;
+uniform float u_metallic_effective;
+
+// Schlick's Fresnel at cos_nv = n.v (clipped to [0, 1]) with
+// F0 = mix(u_f0_dielectric, albedo, u_metallic_effective): brdf.schlick.
+vec3 material_fresnel(vec3 albedo, float cos_nv) {
+    vec3 f0 = mix(u_f0_dielectric, albedo, u_metallic_effective);
+    float x = 1.0 - clamp(cos_nv, 0.0, 1.0);
+    float x2 = x * x;
+    return f0 + (vec3(1.0) - f0) * (x2 * x2 * x);
+}
 
 vec3 material_albedo(vec2 st) {
     if (u_has_albedo_texture == 0) {

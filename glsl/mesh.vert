@@ -8,7 +8,11 @@
 //
 // SHADING_VERTEX 1 (the per-vertex PRT baseline): the corner's transfer,
 // sampled on the CPU at its transfer UV, comes from a storage buffer and the
-// colour terms are computed here and interpolated.
+// terms of prt_shade (diffuse sum, and for TP/TPFL the triple product with
+// the lobe about the corner's reflection direction) are computed here and
+// interpolated; shade.frag applies albedo and Fresnel per fragment. The
+// normal is the corner's, unflipped (a vertex cannot know which side of a
+// double-sided surface is seen).
 
 #include "common.glsl"
 

@@ -3,6 +3,9 @@
 //
 // Outputs, all world space / linear:
 //   0 o_color   rgb = Lo, a = 1 (coverage; the resolve turns it into alpha)
+//               Lo = prt_combine(terms, albedo, n, v) (prt.glsl), the terms
+//               from this fragment's transfer, or interpolated from the
+//               corners' (SHADING_VERTEX 1); Fresnel always per fragment
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 //   1 o_normal  xyz = shading normal on the viewer's side
 //   2 o_prim    render-prim index of the mesh (prtusd/render/sceneindex.py)
@@ -41,14 +44,15 @@ void main() {
         n = -n;
     }
     vec3 albedo = material_albedo(v_st);
+    vec3 v = view_vector(v_position);
 #if SHADING_VERTEX
-    vec3 lo = albedo * v_diffuse + v_glossy;
+    PrtTerms terms = PrtTerms(v_diffuse, v_glossy);   // interpolated corner terms
 #else
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n, t);
-    PrtTerms terms = prt_shade(t, n, view_vector(v_position));
-    vec3 lo = albedo * terms.diffuse + terms.glossy;
+    PrtTerms terms = prt_shade(t, n, v);
 #endif
+    vec3 lo = prt_combine(terms, albedo, n, v);
     o_color = vec4(lo, 1.0);
 #if WRITE_AUX
     o_normal = vec4(n, 0.0);

@@ -247,9 +247,9 @@ def test_msaa_above_the_context_maximum_is_refused(gl, sphere_over_plane):
         render(sphere_over_plane(), gl, width=32, msaa=gl.max_samples * 2)
 
 
-def test_unimplemented_method_says_not_yet(gl, sphere_over_plane):
+def test_unimplemented_bounce_says_not_yet(gl, sphere_over_plane):
     with pytest.raises(PrtError, match="not implemented yet"):
-        render(sphere_over_plane(), gl, width=32, method="tpfl")
+        render(sphere_over_plane(), gl, width=32, bounces=1)
 
 
 def test_camera_choice(gl, stage_builder):

@@ -112,7 +112,7 @@ def test_render_command(tmp_path, sphere_over_plane):
     assert seq.exit_code == 0 and (tmp_path / "f.0002.exr").exists()
     for args, message in [
         (["--frames", "1:2"], "need a frame number"),
-        (["--method", "tp"], "not implemented yet"),
+        (["--bounces", "1"], "not implemented yet"),
         (["--msaa", "16"], "more than this OpenGL context offers"),
         (["--camera", "/Nope"], "/Nope is not a camera"),
     ]:

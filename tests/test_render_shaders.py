@@ -112,7 +112,7 @@ def test_shipped_programs_compile(ctx, method, vertex):
 
 def test_unimplemented_method_fails_at_its_error_directive(ctx):
     with pytest.raises(shaders.ShaderError, match=r"prt\.glsl:\d+"):
-        shaders.compile_program(ctx, "mesh.vert", "shade.frag", {"SH_BANDS": 5, "METHOD": METHODS["tp"]})
+        shaders.compile_program(ctx, "mesh.vert", "shade.frag", {"SH_BANDS": 5, "METHOD": 7})
 
 
 # ------------------------------------------------------------------ sh.glsl vs sh.py

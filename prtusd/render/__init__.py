@@ -12,11 +12,22 @@
   camera math, the CPU side of the shading data and image output.
 - :mod:`.engine` is the front door used by ``prtusd render``.
 
-Shading (``method="diffuse"``): ``Lo = albedo/π · Σ_i L_i T_i`` per fragment
-(or per vertex with ``shading="vertex"``, the classic PRT baseline), L the
-dome's SH (RGB, scale applied), T the transfer texture fetched bilinearly at
-the transfer UV; meshes without one use the unshadowed transfer of their
-normal. Glossy methods (TP, TPFL) plug into ``glsl/prt.glsl`` by ``METHOD``.
+Shading (``glsl/prt.glsl``, switched by ``METHOD``), per fragment or per
+vertex (``shading="vertex"``, the classic PRT baseline), L the dome's SH
+(RGB, scale applied), T the transfer texture fetched bilinearly at the
+transfer UV (meshes without one use the unshadowed transfer of their
+normal):
+
+- ``method="diffuse"``: ``Lo = albedo/π · Σ_i L_i T_i`` (every material
+  Lambertian);
+- ``method="tp"`` / ``"tpfl"``: DESIGN.md's whole expression,
+  ``(1−m)(1−F)·albedo/π·Σ L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k`` with Schlick's
+  F at n·v per fragment and ρ the material's lobe about the reflection
+  direction (:mod:`prtusd.brdf`); TP sums the sparse tripling list per
+  fragment with the light free to change every frame, TPFL folds the light
+  into ``M_c = tpfl_matrix(L)`` on the CPU when it changes
+  (:mod:`.glossy` packs both, :mod:`.probe` runs the same GLSL at arbitrary
+  points for tests).
 """
 
 from .context import GLContext

@@ -20,6 +20,13 @@ Resources
 - The light: a uniform block ``LightSH`` (RGB SH of the dome, scale applied,
   per coefficient and packed per channel: :func:`light_block_bytes`), re-projected only when the dome changes, and the dome's
   latlong image as a texture for the background.
+- Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
+  tripling storage buffer (the unique sparse entries, or the dense k³
+  tensor with ``tp_variant="dense"``), written once per delegate (one band
+  count); TPFL's ``TpflMatrix`` uniform block, rewritten with
+  ``tpfl_matrix(L)`` whenever the light is re-projected. Per material: the
+  lobe's zonal factors (``lobe_window`` applied), F0 and the effective
+  metallic, from :mod:`prtusd.brdf`.
 - Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
   decoded on upload when ``sourceColorSpace`` says so (``auto``: 8-bit
   files), mipmapped (they are ordinary textures), wrap from the shader's
@@ -47,12 +54,15 @@ from ..errors import PrtError
 from ..progress import Reporter, ensure
 from ..scene import Material
 from . import shaders
+from .glossy import (LOBE_WINDOWS, TP_VARIANTS, GlossyMaterial, dense_tripling_bytes, glossy_material,
+                     set_material_uniforms, tpfl_block_bytes, tpfl_block_size, tripling_buffer_bytes)
 from .sceneindex import DirtySet, RenderMesh, RenderScene
 from .transfer import (cosine_zonal_factors, dome_key, fit_coefficients, gl_rows, light_coefficients,
                        sample_bilinear, unshadowed_transfer)
 
 # Binding points and texture units: the numbers of glsl/common.glsl.
 BINDING_LIGHT_BLOCK = 0
+BINDING_METHOD_BLOCK = 1
 BINDING_CORNER_TRANSFER = 0
 UNIT_TRANSFER = 0
 UNIT_ALBEDO = 1
@@ -61,7 +71,7 @@ UNIT_ENV = 2
 METHODS = {"diffuse": 0, "tp": 1, "tpfl": 2}
 """``--method`` → the ``METHOD`` define of glsl/common.glsl."""
 
-IMPLEMENTED_METHODS = ("diffuse",)
+IMPLEMENTED_METHODS = ("diffuse", "tp", "tpfl")
 SHADINGS = ("fragment", "vertex")
 TEXTURE_PRECISIONS = {"float": "f4", "half": "f2"}
 
@@ -159,6 +169,7 @@ class MaterialResource:
     material: Material
     texture: object | None = None
     channel: int = 0
+    glossy: GlossyMaterial | None = None
 
 
 @dataclass
@@ -169,6 +180,7 @@ class DelegateStats:
     texture_uploads: int = 0
     light_projections: int = 0
     material_uploads: int = 0
+    tpfl_updates: int = 0
 
 
 class RenderDelegate:
@@ -183,10 +195,14 @@ class RenderDelegate:
         SH bands of the shaders (``SH_BANDS``).
     texture_precision : {"float", "half"}
     report : Reporter, optional
+    tp_variant : {"sparse", "dense"}
+        TP's inner loop (``TP_DENSE``); dense is the benchmark's baseline.
+    lobe_window : {"none", "hann", "lanczos"}
+        Window on the glossy lobe's zonal coefficients.
     """
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
-                 report: Reporter | None = None) -> None:
+                 report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none") -> None:
         if method not in METHODS:
             raise PrtError(f"unknown method {method!r}; choose {', '.join(METHODS)}")
         if method not in IMPLEMENTED_METHODS:
@@ -196,6 +212,10 @@ class RenderDelegate:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
         if texture_precision not in TEXTURE_PRECISIONS:
             raise PrtError(f"unknown texture precision {texture_precision!r}; choose float or half")
+        if tp_variant not in TP_VARIANTS:
+            raise PrtError(f"unknown TP variant {tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
+        if lobe_window not in LOBE_WINDOWS:
+            raise PrtError(f"unknown lobe window {lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         self.gl = gl
         self.ctx = gl.ctx
         self.method = method
@@ -203,6 +223,8 @@ class RenderDelegate:
         self.bands = int(bands)
         self.k = self.bands * self.bands
         self.texture_precision = texture_precision
+        self.tp_variant = tp_variant
+        self.lobe_window = lobe_window
         self.report = ensure(report)
         self.meshes: list[MeshResource] = []
         self.materials: list[MaterialResource] = []
@@ -221,20 +243,27 @@ class RenderDelegate:
         self.dummy_array = self.ctx.texture_array((1, 1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
         self.dummy_2d = self.ctx.texture((1, 1), 4, np.ones(4, np.float32).tobytes(), dtype="f4")
         self.cosine_zonal = cosine_zonal_factors(self.bands)
+        self.method_buffer = None      # binding point 1: TP's tripling list or TPFL's matrices
+        if method == "tp":
+            data = dense_tripling_bytes(self.bands) if tp_variant == "dense" else tripling_buffer_bytes(self.bands)
+            self.method_buffer = self.ctx.buffer(data)
+        elif method == "tpfl":
+            self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
 
     # ------------------------------------------------------------ programs
 
     @property
     def defines(self) -> dict:
         return {"SH_BANDS": self.bands, "METHOD": METHODS[self.method],
-                "SHADING_VERTEX": int(self.shading == "vertex")}
+                "SHADING_VERTEX": int(self.shading == "vertex"),
+                "TP_DENSE": int(self.method == "tp" and self.tp_variant == "dense")}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
 
         ``aux``: the shading program also writes normal and prim id.
         """
-        key = (self.method, self.shading, self.bands, aux)
+        key = (self.method, self.shading, self.bands, self.tp_variant, aux)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
             shade = shaders.compile_program(self.ctx, "mesh.vert", "shade.frag", defines)
@@ -242,6 +271,8 @@ class RenderDelegate:
             for prog in (shade, depth):
                 if "LightSH" in prog:
                     prog["LightSH"].binding = BINDING_LIGHT_BLOCK
+                if "TpflMatrix" in prog:
+                    prog["TpflMatrix"].binding = BINDING_METHOD_BLOCK
             self._programs[key] = (shade, depth)
         return self._programs[key]
 
@@ -275,9 +306,8 @@ class RenderDelegate:
         dome = scene.dome
         key = dome_key(dome, self.bands)
         if key != self._light_key:
-            self.light_sh = light_coefficients(dome, self.bands)
             self.stats.light_projections += 1
-            self.light_block.write(light_block_bytes(self.light_sh))
+            self.set_light_coefficients(light_coefficients(dome, self.bands))
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()
@@ -298,10 +328,21 @@ class RenderDelegate:
         self.env_scale = np.broadcast_to(np.asarray(dome.scale, dtype=np.float32), (3,)).copy()
         self.world_to_light = np.linalg.inv(np.asarray(dome.to_world, dtype=np.float64))
 
+    def set_light_coefficients(self, light: np.ndarray) -> None:
+        """Upload (k, 3) light SH: the ``LightSH`` block, and for TPFL ``M_c = tpfl_matrix(L)``."""
+        light = np.asarray(light, dtype=np.float64)
+        if light.shape != (self.k, 3):
+            raise PrtError(f"light coefficients must have shape ({self.k}, 3), got {light.shape}")
+        self.light_sh = light
+        self.light_block.write(light_block_bytes(light))
+        if self.method == "tpfl":
+            self.method_buffer.write(tpfl_block_bytes(light))
+            self.stats.tpfl_updates += 1
+
     def _sync_materials(self, materials: list[Material]) -> None:
         self.materials = []
         for mat in materials:
-            res = MaterialResource(mat)
+            res = MaterialResource(mat, glossy=glossy_material(mat, self.bands, self.lobe_window))
             tex = mat.diffuse_texture
             if tex is not None:
                 res.texture = self._albedo_texture(tex, mat)
@@ -443,7 +484,12 @@ class RenderDelegate:
     # ------------------------------------------------------------ binding
 
     def bind_light(self) -> None:
+        """The light block, and the glossy method's buffer at binding point 1."""
         self.light_block.bind_to_uniform_block(BINDING_LIGHT_BLOCK)
+        if self.method == "tp":
+            self.method_buffer.bind_to_storage_buffer(BINDING_METHOD_BLOCK)
+        elif self.method == "tpfl":
+            self.method_buffer.bind_to_uniform_block(BINDING_METHOD_BLOCK)
 
     def bind_mesh(self, prog, res: MeshResource) -> None:
         """Per-mesh uniforms, the transfer texture and the corner transfer buffer."""
@@ -460,7 +506,8 @@ class RenderDelegate:
         if 0 <= index < len(self.materials):
             mres = self.materials[index]
         else:
-            mres = MaterialResource(Material(path=None))
+            fallback = Material(path=None)
+            mres = MaterialResource(fallback, glossy=glossy_material(fallback, self.bands, self.lobe_window))
         mat = mres.material
         tex = mat.diffuse_texture
         has_tex = tex is not None and mres.texture is not None
@@ -477,6 +524,7 @@ class RenderDelegate:
         set_uniform(prog, "u_ior", float(mat.ior))
         set_uniform(prog, "u_use_specular_workflow", int(bool(mat.use_specular_workflow)))
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
+        set_material_uniforms(prog, mres.glossy)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
 
     def fullscreen_vao(self, prog):
@@ -511,6 +559,6 @@ class RenderDelegate:
         self._transfer_cache.clear()
         self._albedo_cache.clear()
         self._programs.clear()
-        for obj in (self.light_block, self.env_texture, self.dummy_array, self.dummy_2d):
+        for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d):
             if obj is not None:
                 obj.release()

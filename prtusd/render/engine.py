@@ -34,6 +34,7 @@ from ..progress import Reporter, ensure
 from .camera import ViewSetup, image_size, view_setup
 from .context import GLContext
 from .delegate import IMPLEMENTED_METHODS, METHODS, SHADINGS, TEXTURE_PRECISIONS, RenderDelegate
+from .glossy import LOBE_WINDOWS, TP_VARIANTS
 from .images import TONE_CURVES, check_output, frame_path, write_image
 from .passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from .sceneindex import RenderScene, SceneIndex
@@ -77,6 +78,12 @@ class RenderSettings:
     background : {"dome", "black"}
     texture_precision : {"float", "half"}
         Transfer textures on the GPU as RGBA32F or RGBA16F.
+    tp_variant : {"sparse", "dense"}
+        ``method="tp"``: loop over the unique sparse tripling entries, or the
+        dense k³ loop (the benchmark's baseline; same result, slower).
+    lobe_window : {"none", "hann", "lanczos"}
+        Window on the glossy lobe's zonal coefficients (tames ringing of
+        sharp lobes; :func:`prtusd.sh.window`). ``tp``/``tpfl`` only.
     """
 
     width: int | None = None
@@ -94,6 +101,8 @@ class RenderSettings:
     bands: int | None = None
     background: str = "dome"
     texture_precision: str = "float"
+    tp_variant: str = "sparse"
+    lobe_window: str = "none"
 
     def validate(self) -> None:
         """PrtError on a value no render can use."""
@@ -118,6 +127,10 @@ class RenderSettings:
             raise PrtError(f"unknown background {self.background!r}; choose {', '.join(BACKGROUNDS)}")
         if self.texture_precision not in TEXTURE_PRECISIONS:
             raise PrtError(f"unknown texture precision {self.texture_precision!r}; choose float or half")
+        if self.tp_variant not in TP_VARIANTS:
+            raise PrtError(f"unknown TP variant {self.tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
+        if self.lobe_window not in LOBE_WINDOWS:
+            raise PrtError(f"unknown lobe window {self.lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         if self.bands is not None and not 1 <= self.bands <= 8:
             raise PrtError(f"bands must be between 1 and 8, got {self.bands}")
 
@@ -227,7 +240,9 @@ class Renderer:
         scene, dirty = self.index.sync(time)
         if self.delegate is None:
             self.delegate = RenderDelegate(self.gl, self.settings.method, self.settings.shading,
-                                           self._bands(scene), self.settings.texture_precision, self.report)
+                                           self._bands(scene), self.settings.texture_precision, self.report,
+                                           tp_variant=self.settings.tp_variant,
+                                           lobe_window=self.settings.lobe_window)
         self.delegate.sync(scene, dirty)
         self._report(scene)
         return scene

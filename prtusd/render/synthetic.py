@@ -20,6 +20,9 @@ Conventions
   whole texture), so bilinear fetches near chart edges read surface data.
 - Transfer functions (:func:`unshadowed`, :func:`sphere_occluded`) follow
   DESIGN.md's T0: SH of ``V(ω)·max(0, n·ω)``, no albedo, no 1/π.
+- :func:`glossy_figure2` builds the glossy test and benchmark scene (the
+  paper's Figure 2 setup): a metallic sphere over a 2-triangle glossy floor
+  whose transfer texture holds the sphere's exact shadow.
 """
 
 from __future__ import annotations
@@ -205,3 +208,52 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
             file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0, input_hash="",
             precision=precision, settings="{}"))
     return overlay.save()
+
+
+FIGURE2_SUN = (0.3, 0.5, -0.8)
+"""Sun direction of :func:`glossy_figure2`'s sky (light frame = world, +Y up):
+behind the sphere as the camera sees it, so the floor mirrors it into view."""
+
+
+def glossy_figure2(folder: str | os.PathLike, *, bands: int = 5, resolution: int = 64, order: int = 64,
+                   sphere_roughness: float = 0.4, sphere_metallic: float = 1.0,
+                   floor_roughness: float = 0.35, floor_metallic: float = 1.0,
+                   sky_size: tuple[int, int] = (32, 64), sun_radiance: float = 30.0) -> Path:
+    """The glossy scene of tests/test_glossy.py and benchmarks/glossy.py, baked synthetically.
+
+    A sphere (radius 0.5, centre 1 above the floor; ``sphere_*`` material,
+    gold-coloured, unbaked: unshadowed fallback) over the 2-triangle floor of
+    :func:`prtusd.stagegen.sphere_over_plane` (half-size 2; ``floor_*``
+    material, light grey) whose transfer texture (``resolution``², ``bands``)
+    is :func:`sphere_occluded` by quadrature of ``order``; lit by a
+    procedural sky (:func:`prtusd.stagegen.sky_image`, ``sky_size``) whose sun
+    (radiance ``sun_radiance`` over a 6° disc) is at :data:`FIGURE2_SUN`; the
+    camera of ``sphere_over_plane``.
+
+    Returns
+    -------
+    Path
+        The baked overlay ``folder/figure2_baked.usda``.
+    """
+    from pxr import Gf, UsdShade
+
+    from .. import scene as scene_mod
+    from .. import stagegen
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    sky = stagegen.write_latlong_exr(folder / "figure2_sky.exr",
+                                     stagegen.sky_image(*sky_size, sun_dir=FIGURE2_SUN, sun_radiance=sun_radiance,
+                                                        sun_angle_deg=6.0))
+    stage_path = stagegen.sphere_over_plane(folder / "figure2.usda", environment=sky, roughness=sphere_roughness,
+                                            metallic=sphere_metallic, sphere_color=(1.0, 0.78, 0.34),
+                                            floor_color=(0.8, 0.8, 0.8))
+    stage = scene_mod.open_stage(stage_path)
+    floor = UsdShade.Shader(stage.GetPrimAtPath("/World/Looks/FloorMat/PreviewSurface"))
+    floor.GetInput("roughness").Set(float(floor_roughness))
+    floor.GetInput("metallic").Set(float(floor_metallic))
+    floor.GetInput("diffuseColor").Set(Gf.Vec3f(0.8, 0.8, 0.8))
+    stage.GetRootLayer().Save()
+    transfer = sphere_occluded([0.0, 1.0, 0.0], 0.5, bands=bands, order=order)
+    return write_overlay(stage_path, folder / "figure2_baked.usda", {"/World/Floor": transfer}, bands=bands,
+                         resolution=resolution)

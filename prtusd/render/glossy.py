@@ -1,0 +1,145 @@
+"""CPU side of glossy PRT (TP, TPFL): lobe and Fresnel uniforms, the tripling and TPFL buffers.
+
+The material model is :mod:`prtusd.brdf`'s (the renderer only packs it for
+the GPU): per material the lobe's zonal coefficients (exact closed form,
+optionally windowed), the dielectric F0 and the effective metallic; per
+fragment (``glsl/prt.glsl``) ``F = Schlick(lerp(F0, albedo, m), n·v)``,
+``ρ_lm = √(4π/(2l+1))·z_l·y_lm(r)`` with ``r = reflect(−v, n)`` and
+
+    Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k.
+
+Buffers (binding point 1 of ``glsl/common.glsl``, ``BINDING_METHOD_BLOCK``)
+---------------------------------------------------------------------------
+TP, sparse (:func:`tripling_buffer_bytes`)
+    A shader storage buffer of the *unique* non-zero tripling entries,
+    one per sorted index triple ``a ≤ b ≤ c`` (238 for B = 5 against the
+    1,158 of the full list): std430 ``{int a, b, c; float w}``, 16 bytes,
+    with ``w = C_abc·p/6`` where p is the number of distinct permutations of
+    (a, b, c). C is symmetric in its three indices, so the full sum over
+    ordered triples is, per unique triple,
+    ``w·[L_a(T_bρ_c + T_cρ_b) + L_b(T_aρ_c + T_cρ_a) + L_c(T_aρ_b + T_bρ_a)]``
+    (the six orderings count each distinct permutation 6/p times). The light
+    stays free: it is read from the ``LightSH`` block every frame.
+    Uploaded once per band count (per delegate).
+TP, dense (:func:`dense_tripling_bytes`; the benchmark's baseline)
+    The whole ``k³`` tensor, float32, index ``(i·k + j)·k + k'``.
+TPFL (:func:`tpfl_block_bytes`)
+    A std140 uniform block ``TpflMatrix`` of ``M_c = tpfl_matrix(L)`` per
+    colour channel: ``vec4 tpfl_m[3·k·⌈k/4⌉]``, row j of channel c at
+    ``(c·k + j)·⌈k/4⌉``, columns four to a vec4 (zero-padded). Rewritten
+    whenever the light changes.
+
+Windows
+-------
+``lobe_window`` is ``"none"`` (default), ``"hann"`` or ``"lanczos"``
+(:func:`prtusd.sh.window`, σ_0 = 1 keeps the lobe's mean): it multiplies
+the lobe's zonal coefficients, not the light or the transfer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import permutations
+
+import numpy as np
+
+from .. import brdf, sh
+
+LOBE_WINDOWS = ("none", "hann", "lanczos")
+"""``lobe_window`` values (:func:`prtusd.sh.window` kinds)."""
+
+TP_VARIANTS = ("sparse", "dense")
+"""TP inner loops: the unique sparse entries, or the dense k³ loop (benchmark baseline)."""
+
+
+@dataclass(frozen=True)
+class GlossyMaterial:
+    """One material's glossy uniforms (``glsl/material.glsl``).
+
+    Attributes
+    ----------
+    lobe_factors : (B,) float32
+        ``√(4π/(2l+1))·z_l`` (window applied): ``ρ_lm = lobe_factors[l]·y_lm(r)``
+        (``u_lobe_zonal``).
+    f0_dielectric : (3,) float32
+        F0 before the metallic mix (``u_f0_dielectric``).
+    metallic : float
+        The effective metallic (``u_metallic_effective``).
+    exponent : float
+        The cosⁿ exponent the lobe comes from (for reports).
+    """
+
+    lobe_factors: np.ndarray
+    f0_dielectric: np.ndarray
+    metallic: float
+    exponent: float
+
+
+def glossy_material(material, bands: int, window: str = "none") -> GlossyMaterial:
+    """The glossy uniforms of ``material`` (a :class:`prtusd.scene.Material`) at ``bands``."""
+    l = np.arange(bands)
+    zonal = brdf.lobe_zonal(material, bands, None if window == "none" else window)
+    factors = np.sqrt(4.0 * math.pi / (2 * l + 1)) * zonal
+    return GlossyMaterial(lobe_factors=factors.astype(np.float32),
+                          f0_dielectric=brdf.fresnel_f0_dielectric(material).astype(np.float32),
+                          metallic=float(brdf.effective_metallic(material)),
+                          exponent=float(brdf.lobe_exponent(material)))
+
+
+def symmetric_tripling(bands: int) -> tuple[np.ndarray, np.ndarray]:
+    """The unique tripling entries of ``bands`` bands and their weights.
+
+    Returns
+    -------
+    abc : (U, 3) int32
+        Sorted index triples ``a ≤ b ≤ c`` with ``C_abc ≠ 0``, lexicographic.
+    weight : (U,) float64
+        ``C_abc·p/6``, p the number of distinct permutations (module docs).
+    """
+    t = sh.tripling(bands)
+    full = np.stack([t.i, t.j, t.k], axis=1)
+    keep = (full[:, 0] <= full[:, 1]) & (full[:, 1] <= full[:, 2])
+    abc = np.ascontiguousarray(full[keep], dtype=np.int32)
+    distinct = np.array([len(set(permutations(row))) for row in abc.tolist()], dtype=np.float64)
+    return abc, t.value[keep] * distinct / 6.0
+
+
+def tripling_buffer_bytes(bands: int) -> bytes:
+    """std430 ``{int a, b, c; float w}`` per unique entry (:func:`symmetric_tripling`)."""
+    abc, weight = symmetric_tripling(bands)
+    rec = np.zeros(abc.shape[0], dtype=[("a", "<i4"), ("b", "<i4"), ("c", "<i4"), ("w", "<f4")])
+    rec["a"], rec["b"], rec["c"] = abc[:, 0], abc[:, 1], abc[:, 2]
+    rec["w"] = weight
+    return rec.tobytes()
+
+
+def dense_tripling_bytes(bands: int) -> bytes:
+    """The dense ``k³`` tensor, float32, row-major ``(i, j, k)``."""
+    return np.ascontiguousarray(sh.tripling_dense(bands), dtype=np.float32).tobytes()
+
+
+def tpfl_block_bytes(light: np.ndarray) -> bytes:
+    """The std140 ``TpflMatrix`` block of (k, 3) light coefficients (module docs)."""
+    light = np.asarray(light, dtype=np.float64)
+    k = light.shape[0]
+    vec4s = (k + 3) // 4
+    mats = sh.tpfl_matrix(light)                      # (3, k, k)
+    packed = np.zeros((3, k, 4 * vec4s), dtype=np.float32)
+    packed[:, :, :k] = mats
+    return packed.tobytes()
+
+
+def tpfl_block_size(bands: int) -> int:
+    """Bytes of the ``TpflMatrix`` block at ``bands`` bands."""
+    k = bands * bands
+    return 3 * k * 4 * ((k + 3) // 4) * 4
+
+
+def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
+    """Write ``u_lobe_zonal``, ``u_f0_dielectric`` and ``u_metallic_effective`` (those the program kept)."""
+    from .delegate import set_uniform
+
+    set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
+    set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)
+    set_uniform(prog, "u_metallic_effective", float(glossy.metallic))
