@@ -108,7 +108,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sh
+from . import sh, texsample
 from .sampling import orthonormal_frames
 
 __all__ = [
@@ -539,10 +539,6 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     return rgba
 
 
-def _wrap_index(i: np.ndarray, size: int, repeat: bool) -> np.ndarray:
-    return np.mod(i, size) if repeat else np.clip(i, 0, size - 1)
-
-
 def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     """Bilinear albedo at ``st`` with the texture's wrap, scale, bias and output.
 
@@ -559,23 +555,10 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     (N, 3) float64
     """
     h, w = texels.shape[:2]
-    st = np.asarray(st, dtype=np.float64)
-    x = st[:, 0] * w - 0.5
-    y = (1.0 - st[:, 1]) * h - 0.5       # image rows from the top
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    rs = tex.wrap_s not in ("clamp", "black")
-    rt = tex.wrap_t not in ("clamp", "black")
-    xa, xb = _wrap_index(x0, w, rs), _wrap_index(x0 + 1, w, rs)
-    ya, yb = _wrap_index(y0, h, rt), _wrap_index(y0 + 1, h, rt)
-    t = texels
-    top = (1 - fx) * t[ya, xa] + fx * t[ya, xb]
-    bottom = (1 - fx) * t[yb, xa] + fx * t[yb, xb]
-    rgba = ((1 - fy) * top + fy * bottom) * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
+    x, y = texsample.st_to_texel(st, h, w)
+    sampled = texsample.bilinear(texels, x, y, wrap_x=tex.wrap_s not in ("clamp", "black"),
+                                 wrap_y=tex.wrap_t not in ("clamp", "black"))
+    rgba = sampled * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
     channel = _CHANNELS.get(tex.output)
     if channel is None:
         return rgba[:, :3]

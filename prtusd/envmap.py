@@ -48,6 +48,7 @@ import math
 
 import numpy as np
 
+from . import texsample
 from .brdf import LUMINANCE
 from .scene import DomeLight
 from .sh import latlong_solid_angles
@@ -139,20 +140,7 @@ class Environment:
         h, w = self.height, self.width
         u = (math.pi - np.arctan2(d[:, 0], d[:, 2])) / (2.0 * math.pi)
         v = np.arccos(np.clip(d[:, 1], -1.0, 1.0)) / math.pi           # 0 at the top row
-        x = u * w - 0.5
-        y = v * h - 0.5
-        x0 = np.floor(x)
-        y0 = np.floor(y)
-        fx = (x - x0)[:, None]
-        fy = (y - y0)[:, None]
-        x0 = x0.astype(np.int64)
-        y0 = y0.astype(np.int64)
-        xa, xb = np.mod(x0, w), np.mod(x0 + 1, w)
-        ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-        img = self.image
-        top = (1 - fx) * img[ya, xa] + fx * img[ya, xb]
-        bottom = (1 - fx) * img[yb, xa] + fx * img[yb, xb]
-        return (1 - fy) * top + fy * bottom
+        return texsample.bilinear(self.image, u * w - 0.5, v * h - 0.5, wrap_x=True)
 
     def integral(self) -> np.ndarray:
         """(3,) ``∫ L dω`` of :meth:`radiance` (exact for the piecewise-constant map)."""

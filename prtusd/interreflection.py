@@ -95,7 +95,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import brdf, sampling, sh
+from . import brdf, sampling, sh, texsample
 from .progress import Reporter, ensure
 from .raytrace import Tracer
 from .scene import DomeLight, Scene
@@ -151,25 +151,8 @@ def fetch_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     (N, C) float64
     """
     h, w = texture.shape[:2]
-    uv = np.asarray(uv, dtype=np.float64)
-    x = uv[:, 0] * w - 0.5
-    y = (1.0 - uv[:, 1]) * h - 0.5          # rows from the top
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    tex = texture.reshape(h, w, -1)
-
-    def at(r, c):
-        return tex[r, c].astype(np.float64)
-
-    top = (1.0 - fx) * at(ya, xa) + fx * at(ya, xb)
-    bottom = (1.0 - fx) * at(yb, xa) + fx * at(yb, xb)
-    return (1.0 - fy) * top + fy * bottom
+    x, y = texsample.st_to_texel(uv, h, w)
+    return texsample.bilinear(texture, x, y)
 
 
 def _unit(x: np.ndarray, fallback: np.ndarray) -> np.ndarray:
