@@ -7,6 +7,8 @@
 //                   0: transfer fetched per fragment
 //   TP_DENSE        METHOD_TP only. 0: the unique sparse tripling entries
 //                   (the default); 1: the dense k^3 loop (benchmark baseline)
+//   BOUNCES         0: direct light only; 1: plus the one-bounce
+//                   inter-reflection texture T1 (interreflection.glsl)
 // Spaces: positions and normals are world space; the camera block holds the
 // world -> clip matrix and what the view vector needs.
 
@@ -25,25 +27,44 @@
 #ifndef TP_DENSE
 #define TP_DENSE 0
 #endif
+#ifndef BOUNCES
+#define BOUNCES 0
+#endif
 
 #include "sh.glsl"
+
+#define SQRT_4PI 3.5449077018110318   // sqrt(4 pi) = 1 / y_00
+
+// RGBA layers of one T1 vector (interreflection.glsl): METHOD_DIFFUSE reads
+// T1_00 alone (one layer, rgb); the glossy methods every coefficient of the
+// three channels (3 * SH_VEC4 layers, channel-major).
+#if METHOD == METHOD_DIFFUSE
+#define T1_LAYERS 1
+#else
+#define T1_LAYERS (3 * SH_VEC4)
+#endif
 
 // Binding points (prtusd/render/delegate.py uses the same numbers).
 #define BINDING_LIGHT_BLOCK 0      // uniform block LightSH
 #define BINDING_METHOD_BLOCK 1     // TPFL: uniform block TpflMatrix; TP: storage buffer Tripling
 #define BINDING_CORNER_TRANSFER 0  // shader storage: per-corner transfer (vertex shading)
+#define BINDING_CORNER_INTERREFLECTION 2  // shader storage: per-corner T1 (vertex shading, BOUNCES 1)
 #define UNIT_TRANSFER 0            // sampler2DArray: transfer texture, SH_VEC4 RGBA layers
 #define UNIT_ALBEDO 1              // sampler2D: diffuseColor texture
 #define UNIT_ENV 2                 // sampler2D: the dome's latlong image (background)
+#define UNIT_INTERREFLECTION 7     // sampler2DArray: T1, T1_LAYERS RGBA layers (BOUNCES 1)
 
 // The dome projected to SH, already multiplied by the light's scale:
 // radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts of the same numbers:
 //   light_sh[i].rgb        = L_i (w unused): per-coefficient access (TP)
 //   light_packed[c*SH_VEC4 + j][q] = L_{4j+q} of channel c (0 r, 1 g, 2 b),
 //                            zero past SH_K: dot products with packed T.
+// and the scale itself (intensity * 2^exposure * color, per channel; w
+// unused): T1 is stored per unit light scale and multiplied by it.
 layout(std140, binding = BINDING_LIGHT_BLOCK) uniform LightSH {
     vec4 light_sh[SH_K];
     vec4 light_packed[3 * SH_VEC4];
+    vec4 light_scale;
 };
 
 uniform mat4 u_view_proj;     // world -> clip

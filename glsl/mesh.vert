@@ -12,7 +12,10 @@
 // the lobe about the corner's reflection direction) are computed here and
 // interpolated; shade.frag applies albedo and Fresnel per fragment. The
 // normal is the corner's, unflipped (a vertex cannot know which side of a
-// double-sided surface is seen).
+// double-sided surface is seen). With BOUNCES 1 the corner's T1 comes from
+// a second storage buffer (interreflection.glsl's layout, T1_LAYERS vec4 per
+// corner; zero for a mesh without T1) and prt_shade_bounce adds the
+// indirect light to the same two terms.
 
 #include "common.glsl"
 
@@ -35,6 +38,12 @@ layout(std430, binding = BINDING_CORNER_TRANSFER) readonly buffer CornerTransfer
 };
 out vec3 v_diffuse;
 out vec3 v_glossy;
+#if BOUNCES
+layout(std430, binding = BINDING_CORNER_INTERREFLECTION) readonly buffer CornerInterreflection {
+    vec4 corner_interreflection[];  // T1_LAYERS vec4 per corner (interreflection.glsl layout)
+};
+uniform int u_has_interreflection;
+#endif
 #endif
 
 void main() {
@@ -48,7 +57,15 @@ void main() {
     for (int j = 0; j < SH_VEC4; ++j) {
         t[j] = corner_transfer[gl_VertexID * SH_VEC4 + j];
     }
+#if BOUNCES
+    vec4 t1[T1_LAYERS];
+    for (int j = 0; j < T1_LAYERS; ++j) {
+        t1[j] = (u_has_interreflection != 0) ? corner_interreflection[gl_VertexID * T1_LAYERS + j] : vec4(0.0);
+    }
+    PrtTerms terms = prt_shade_bounce(t, t1, normalize(a_normal), view_vector(a_position));
+#else
     PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position));
+#endif
     v_diffuse = terms.diffuse;
     v_glossy = terms.glossy;
 #endif

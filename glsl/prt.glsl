@@ -24,6 +24,18 @@
 // Per-vertex shading (SHADING_VERTEX 1, mesh.vert) calls prt_shade with the
 // corner's transfer, normal and view vector and interpolates the terms;
 // prt_combine then runs per fragment (albedo may be a texture).
+//
+// One bounce (BOUNCES 1): prt_shade_bounce(t, t1, n, v) adds T1 (the packed
+// layout of interreflection.glsl, per unit light scale s = light_scale.rgb)
+// to the same two terms, so prt_combine weighs it as DESIGN.md says:
+//   diffuse += s * sqrt(4 pi)/pi * T1_00
+//     -> (1-m)(1-F) albedo/pi sqrt(4 pi) T1_00 s   (TP/TPFL)
+//     -> albedo/pi sqrt(4 pi) T1_00 s              (METHOD_DIFFUSE)
+//   glossy  += s * sum_i T1_i rho_i                 (TP/TPFL; 0 for DIFFUSE)
+//     -> F sum_i T1_i rho_i s
+// T1 already holds the cosine at p (no second convolution): sqrt(4 pi) T1_00
+// is the indirect irradiance, and rho is the lobe of the direct term about
+// the same reflection direction (computed once).
 
 #include "material.glsl"
 
@@ -137,20 +149,66 @@ vec3 prt_glossy(vec4 t[SH_VEC4], float rho[SH_K]) {
 }
 #endif
 
+#if METHOD != METHOD_DIFFUSE && METHOD != METHOD_TP && METHOD != METHOD_TPFL
+#error "METHOD must be METHOD_DIFFUSE, METHOD_TP or METHOD_TPFL"
+#endif
+
+#if METHOD != METHOD_DIFFUSE
+// The direct terms, and the lobe about the reflection direction they used.
+PrtTerms prt_direct(vec4 t[SH_VEC4], vec3 n, vec3 v, out float rho[SH_K]) {
+    PrtTerms terms;
+    terms.diffuse = prt_light_dot(t) / PI;
+    prt_lobe(normalize(reflect(-v, n)), rho);
+    terms.glossy = prt_glossy(t, rho);
+    return terms;
+}
+#endif
+
 // t: packed transfer at the shading point (T_i = t[i / 4][i % 4]);
 // n: unit normal on the viewer's side; v: unit vector toward the viewer.
 PrtTerms prt_shade(vec4 t[SH_VEC4], vec3 n, vec3 v) {
-    PrtTerms terms;
-    terms.diffuse = prt_light_dot(t) / PI;
 #if METHOD == METHOD_DIFFUSE
-    terms.glossy = vec3(0.0);
-#elif METHOD == METHOD_TP || METHOD == METHOD_TPFL
-    float rho[SH_K];
-    prt_lobe(normalize(reflect(-v, n)), rho);
-    terms.glossy = prt_glossy(t, rho);
+    return PrtTerms(prt_light_dot(t) / PI, vec3(0.0));
 #else
-#error "METHOD must be METHOD_DIFFUSE, METHOD_TP or METHOD_TPFL"
+    float rho[SH_K];
+    return prt_direct(t, n, v, rho);
 #endif
+}
+
+// T1_00 of the three channels (interreflection.glsl layout).
+vec3 prt_t1_dc(vec4 t1[T1_LAYERS]) {
+#if METHOD == METHOD_DIFFUSE
+    return t1[0].rgb;
+#else
+    return vec3(t1[0].x, t1[SH_VEC4].x, t1[2 * SH_VEC4].x);
+#endif
+}
+
+#if METHOD != METHOD_DIFFUSE
+// sum_i T1_{i,c} rho_i per channel: SH_VEC4 dot products per channel.
+vec3 prt_t1_glossy(vec4 t1[T1_LAYERS], float rho[SH_K]) {
+    vec4 rp[SH_VEC4];
+    sh_pack(rho, rp);
+    vec3 acc = vec3(0.0);
+    for (int j = 0; j < SH_VEC4; ++j) {
+        acc += vec3(dot(t1[j], rp[j]), dot(t1[SH_VEC4 + j], rp[j]), dot(t1[2 * SH_VEC4 + j], rp[j]));
+    }
+    return acc;
+}
+#endif
+
+// prt_shade plus one bounce from t1 (T1 per unit light scale; the top of
+// this file); t1 = 0 gives prt_shade's terms exactly.
+PrtTerms prt_shade_bounce(vec4 t[SH_VEC4], vec4 t1[T1_LAYERS], vec3 n, vec3 v) {
+    vec3 s = light_scale.rgb;
+#if METHOD == METHOD_DIFFUSE
+    PrtTerms terms = prt_shade(t, n, v);
+#else
+    float rho[SH_K];
+    PrtTerms terms = prt_direct(t, n, v, rho);
+    terms.glossy += s * prt_t1_glossy(t1, rho);
+#endif
+    terms.diffuse += s * (SQRT_4PI / PI) * prt_t1_dc(t1);
     return terms;
 }
 

@@ -3,7 +3,10 @@
 //
 // Texel (x, y) of the inputs holds one point: its packed transfer (layer j of
 // u_probe_transfer = coefficients 4j .. 4j+3), unit normal, unit view vector
-// and albedo. Outputs: 0 Lo = prt_combine, 1 terms.diffuse, 2 terms.glossy.
+// and albedo; with BOUNCES 1 also its packed T1 (layer j of
+// u_probe_interreflection, the layout of interreflection.glsl), shaded with
+// prt_shade_bounce. Outputs: 0 Lo = prt_combine, 1 terms.diffuse,
+// 2 terms.glossy.
 // The light block, the method buffer and the material uniforms are the
 // shading pass's (prtusd/render/probe.py sets them as the delegate does);
 // tests/test_glossy.py compares the outputs with prtusd.brdf.shade_reference.
@@ -15,6 +18,9 @@ layout(binding = 3) uniform sampler2DArray u_probe_transfer;
 layout(binding = 4) uniform sampler2D u_probe_normal;
 layout(binding = 5) uniform sampler2D u_probe_view;
 layout(binding = 6) uniform sampler2D u_probe_albedo;
+#if BOUNCES
+layout(binding = UNIT_INTERREFLECTION) uniform sampler2DArray u_probe_interreflection;
+#endif
 
 layout(location = 0) out vec4 o_lo;
 layout(location = 1) out vec4 o_diffuse;
@@ -29,7 +35,15 @@ void main() {
     vec3 n = normalize(texelFetch(u_probe_normal, p, 0).xyz);
     vec3 v = normalize(texelFetch(u_probe_view, p, 0).xyz);
     vec3 albedo = texelFetch(u_probe_albedo, p, 0).rgb;
+#if BOUNCES
+    vec4 t1[T1_LAYERS];
+    for (int j = 0; j < T1_LAYERS; ++j) {
+        t1[j] = texelFetch(u_probe_interreflection, ivec3(p, j), 0);
+    }
+    PrtTerms terms = prt_shade_bounce(t, t1, n, v);
+#else
     PrtTerms terms = prt_shade(t, n, v);
+#endif
     o_lo = vec4(prt_combine(terms, albedo, n, v), 1.0);
     o_diffuse = vec4(terms.diffuse, 1.0);
     o_glossy = vec4(terms.glossy, 1.0);

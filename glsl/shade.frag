@@ -5,7 +5,9 @@
 //   0 o_color   rgb = Lo, a = 1 (coverage; the resolve turns it into alpha)
 //               Lo = prt_combine(terms, albedo, n, v) (prt.glsl), the terms
 //               from this fragment's transfer, or interpolated from the
-//               corners' (SHADING_VERTEX 1); Fresnel always per fragment
+//               corners' (SHADING_VERTEX 1); Fresnel always per fragment;
+//               BOUNCES 1 adds this fragment's T1 (prt_shade_bounce), or
+//               the corners' indirect terms interpolated with the direct ones
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 //   1 o_normal  xyz = shading normal on the viewer's side
 //   2 o_prim    render-prim index of the mesh (prtusd/render/sceneindex.py)
@@ -23,6 +25,9 @@ in vec3 v_diffuse;
 in vec3 v_glossy;
 #else
 #include "transfer.glsl"
+#if BOUNCES
+#include "interreflection.glsl"
+#endif
 #endif
 
 uniform int u_prim_id;
@@ -50,7 +55,13 @@ void main() {
 #else
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n, t);
+#if BOUNCES
+    vec4 t1[T1_LAYERS];
+    interreflection_at(v_transfer_uv, t1);
+    PrtTerms terms = prt_shade_bounce(t, t1, n, v);
+#else
     PrtTerms terms = prt_shade(t, n, v);
+#endif
 #endif
     vec3 lo = prt_combine(terms, albedo, n, v);
     o_color = vec4(lo, 1.0);

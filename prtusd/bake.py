@@ -21,8 +21,23 @@ unshadowed cosine (independent of V), and SH evaluation never exceeds half the
 rays.
 
 Determinism: each texel's rays depend on ``(seed, prim path, texel index)``
-alone (``sampling.py``); tiles are fixed runs of covered texels; results do not
-depend on ``jobs``.
+alone (``sampling.py``); tiles are fixed runs of :data:`TILE_TEXELS` covered
+texels; results do not depend on ``jobs``, shards or workers.
+
+Input hashes (``prt:bake:inputHash``, what :mod:`prtusd.inspect` and
+:mod:`prtusd.check` recompute): a mesh's T0 hash covers its own geometry
+(points, topology, shading normals, world transform: all in
+:func:`mesh_geometry_hash`), its transfer UVs, the hashed settings, the
+scene's ray offset ε (:func:`prtusd.raytrace.ray_epsilon`: it moves every
+ray origin), and the geometry of **every other mesh whose box its rays can
+reach** (:mod:`prtusd.reach`). A mesh that cannot be reached does not enter
+the hash, so moving it leaves the texture fresh — and a moved mesh that
+enters or leaves the reach changes the set, so the hash changes then. The
+scene-level part lives in an :class:`OcclusionIndex`, built once per scene.
+
+The stage-level pipeline (incremental decisions, shards, backends) is
+:mod:`prtusd.plan` and :mod:`prtusd.pipeline`; :func:`bake_stage` is its
+front door.
 """
 
 from __future__ import annotations
@@ -31,19 +46,17 @@ import hashlib
 import json
 import os
 import re
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__, gbuffer, interreflection as ir, layer, sampling, schema, sh, textures
+from . import gbuffer, layer, reach, sampling, schema, sh, textures
 from . import scene as scenemod
 from . import uv as uvmod
-from .fsutil import OutputSet
 from .progress import Reporter, ensure
-from .raytrace import Tracer
+from .raytrace import Tracer, ray_epsilon
 from .scene import Mesh, Scene
 
 #: Covered texels per work item. Fixed: results never depend on it.
@@ -58,6 +71,13 @@ ESTIMATOR = "cv-cosine-hammersley-v1"
 
 @dataclass
 class BakeSettings:
+    """What a bake is asked for (DESIGN.md's defaults).
+
+    ``jobs`` (threads, or local Dask workers) and ``bounces`` do not change a
+    texture's bytes and are left out of :meth:`hashed`; ``bounces`` decides
+    whether T1 exists at all.
+    """
+
     resolution: int = 1024
     samples: int = 256
     bands: int = 5
@@ -79,6 +99,8 @@ class BakeSettings:
 
 @dataclass
 class MeshBake:
+    """One mesh's work in a bake (only meshes that were traced are listed)."""
+
     path: str
     texture: str | None
     texels: int
@@ -90,10 +112,25 @@ class MeshBake:
 
 @dataclass
 class BakeResult:
+    """What a bake, shard or merge did; :meth:`summary` is the ``--json`` document.
+
+    ``rebaked`` and ``kept`` hold one entry per texture (``{"prim", "texture":
+    "transfer" | "interreflection", "reasons" | "state"}``); ``timings`` are
+    seconds per phase; ``bytes`` what was written (``textureBytes``, the
+    in-memory measure of DESIGN.md, and ``fileBytes`` on disk).
+    """
+
     layer_path: str
     meshes: list[MeshBake] = field(default_factory=list)
     seconds: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    backend: str = "local"
+    rebaked: list[dict] = field(default_factory=list)
+    kept: list[dict] = field(default_factory=list)
+    removed: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    bytes: dict[str, int] = field(default_factory=lambda: {"textureBytes": 0, "fileBytes": 0, "files": 0})
+    shard: dict | None = None
 
     @property
     def rays(self) -> int:
@@ -104,14 +141,29 @@ class BakeResult:
         return sum(m.texels for m in self.meshes)
 
     def summary(self) -> dict:
-        return {"layer": self.layer_path, "seconds": self.seconds, "rays": self.rays, "texels": self.texels,
-                "rays_per_s": self.rays / self.seconds if self.seconds else 0.0,
-                "meshes": [asdict(m) for m in self.meshes], "warnings": self.warnings}
+        doc = {"format": "prtusd.bake-result/1", "layer": self.layer_path, "backend": self.backend,
+               "seconds": self.seconds, "rays": self.rays, "texels": self.texels,
+               "rays_per_s": self.rays / self.seconds if self.seconds else 0.0,
+               "meshes": [asdict(m) for m in self.meshes], "rebaked": self.rebaked, "kept": self.kept,
+               "removed": self.removed, "timings": self.timings, "bytes": self.bytes,
+               "warnings": self.warnings}
+        if self.shard is not None:
+            doc["shard"] = self.shard
+        return doc
 
     def describe(self) -> str:
         rate = self.rays / self.seconds / 1e6 if self.seconds else 0.0
-        return (f"baked {len(self.meshes)} meshes, {self.texels} texels, {self.rays} rays in "
-                f"{self.seconds:.1f} s ({rate:.2f} Mrays/s) -> {self.layer_path}")
+        if self.shard is not None and self.backend == "shard":
+            head = (f"shard {self.shard['index']}/{self.shard['count']} ({self.shard['phase'] or 'nothing to bake'}): "
+                    f"{self.shard['tiles']} tiles, {self.texels} texels, {self.rays} rays in {self.seconds:.1f} s "
+                    f"-> {self.shard['folder']}")
+            return head
+        lines = [f"baked {len(self.rebaked)} textures ({len(self.meshes)} meshes), kept {len(self.kept)}, "
+                 f"{self.texels} texels, {self.rays} rays in {self.seconds:.1f} s ({rate:.2f} Mrays/s) "
+                 f"-> {self.layer_path}"]
+        for item in self.rebaked:
+            lines.append(f"  re-baked {item['prim']} {item['texture']}: {'; '.join(item['reasons'])}")
+        return "\n".join(lines)
 
 
 # ----------------------------------------------------------------- hashing
@@ -136,14 +188,76 @@ def mesh_geometry_hash(mesh: Mesh) -> str:
 
 
 def scene_geometry_hash(scene: Scene) -> str:
-    """Hash of every mesh that can occlude (conservatively: all of them)."""
+    """Hash of every mesh of the scene (all of them; T0 hashes use :class:`OcclusionIndex`)."""
     return _digest(*sorted(mesh_geometry_hash(m) for m in scene.meshes))
 
 
-def transfer_input_hash(scene_hash: str, mesh: Mesh, uv: np.ndarray, hashed_settings: dict) -> str:
-    """What a mesh's T0 read: its geometry, every occluder, its UVs, the settings."""
-    return _digest("T0", scene_hash, mesh_geometry_hash(mesh), np.asarray(uv, np.float32),
-                   json.dumps(hashed_settings, sort_keys=True))
+def uv_hash(uv: np.ndarray) -> str:
+    """Hash of a mesh's transfer UVs (float32, as the G-buffer reads them)."""
+    return _digest("uv", np.asarray(uv, np.float32))
+
+
+def uv_inputs_hash(mesh: Mesh, resolution: int) -> str:
+    """Hash of everything :func:`prtusd.uv.generate_uvs` reads: equal hashes give equal UVs."""
+    return _digest("xatlas", mesh.points.astype(np.float64), mesh.face_vertex_counts.astype(np.int64),
+                   mesh.face_vertex_indices.astype(np.int64), mesh.triangles.astype(np.int64),
+                   mesh.tri_face.astype(np.int64), int(resolution), uvmod.default_padding(resolution))
+
+
+class OcclusionIndex:
+    """The scene-level inputs of T0 hashes: per mesh its geometry hash and box, the ray offset.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Attributes
+    ----------
+    paths : list of str
+        Mesh paths in scene order.
+    geometry : dict
+        Path → :func:`mesh_geometry_hash`.
+    bounds : (M, 2, 3) float64
+        World boxes (:func:`prtusd.reach.mesh_bounds`).
+    epsilon : float
+        :func:`prtusd.raytrace.ray_epsilon`, what the tracer offsets rays by.
+    margin : float
+        The reach test's margin, ``REACH_MARGIN_OFFSETS · epsilon``.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self._meshes = {m.path: m for m in scene.meshes}
+        self.paths = [m.path for m in scene.meshes]
+        self.geometry = {m.path: mesh_geometry_hash(m) for m in scene.meshes}
+        self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
+                       else np.zeros((0, 2, 3)))
+        self.epsilon = float(ray_epsilon(scene))
+        self.margin = reach.REACH_MARGIN_OFFSETS * self.epsilon
+        self._reach: dict[str, list[str]] = {}
+
+    def reach(self, mesh: Mesh) -> list[str]:
+        """Paths of the other meshes (scene order) whose boxes ``mesh``'s rays can reach."""
+        cached = self._meshes.get(mesh.path) is mesh
+        if cached and mesh.path in self._reach:
+            return self._reach[mesh.path]
+        mask = reach.reach_mask(mesh, self.bounds, self.margin)
+        found = [p for p, hit in zip(self.paths, mask) if hit and p != mesh.path]
+        if cached:
+            self._reach[mesh.path] = found
+        return found
+
+
+def occlusion_index(scene: Scene) -> OcclusionIndex:
+    """:class:`OcclusionIndex` of ``scene``: build once, hash every mesh against it."""
+    return OcclusionIndex(scene)
+
+
+def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, hashed_settings: dict) -> str:
+    """What a mesh's T0 read: its geometry, its UVs, the settings, the ray offset and
+    the geometry of every mesh its rays can reach (module docs)."""
+    occluders = [index.geometry[p] for p in index.reach(mesh)]
+    return _digest("T0", "reach-v1", mesh_geometry_hash(mesh), repr(index.epsilon), *occluders,
+                   np.asarray(uv, np.float32), json.dumps(hashed_settings, sort_keys=True))
 
 
 # ----------------------------------------------------------------- transfer
@@ -294,75 +408,46 @@ def _author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
                             padding=muv.padding)
 
 
-def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Reporter | None = None) -> BakeResult:
+def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Reporter | None = None, *,
+               force: bool = False, prims: list[str] | None = None, scheduler: str | None = None,
+               retries: int = 2) -> BakeResult:
     """``prtusd bake``: UVs where missing, T0 for every mesh (and T1 with
-    ``bounces=1``), as a new layer.
+    ``bounces=1``), as a new layer; incremental where OUT exists.
 
-    The layer and its textures appear together (temporary names, renamed at the
-    end); STAGE and its layers are never written. T1 reads every mesh's T0, so
-    it runs as a second pass once all T0 textures exist.
+    Parameters
+    ----------
+    stage_path, output : str
+        STAGE (never written) and OUT, the overlay layer.
+    settings : BakeSettings
+    report : Reporter, optional
+    force : bool
+        Re-bake every selected texture, fresh or not.
+    prims : list of str, optional
+        Bake only these mesh paths; every other prim keeps what OUT holds
+        for it (stale or not).
+    scheduler : str, optional
+        A Dask scheduler address, or ``"local"`` for a ``LocalCluster`` of
+        ``settings.jobs`` workers (default 2); None traces on local threads.
+        :mod:`prtusd.distributed`.
+    retries : int
+        Dask retries per failed task.
+
+    Returns
+    -------
+    BakeResult
+        What was re-baked and why, what was kept, timings, rays, bytes.
+
+    Notes
+    -----
+    Where OUT exists, only textures whose input hash changed are re-baked
+    (:mod:`prtusd.plan`); kept textures are not rewritten. The layer, the new
+    textures and the bake record appear together (temporary names, renamed
+    at the end). T1 reads every mesh's T0, so it runs once all T0 exist.
     """
+    from . import pipeline
 
-
-    report = ensure(report)
-    t_start = time.perf_counter()
-    out = Path(output)
-    layer.check_output_path(stage_path, out)
-    stage = scenemod.open_stage(stage_path)
-    scene = scenemod.read_scene(stage, time=settings.time, report=report)
-    uvs = _mesh_uvs(stage, scene, settings.resolution, report)
-
-    tracer = Tracer(scene)
-    scene_hash = scene_geometry_hash(scene)
-    hashed = settings.hashed()
-    result = BakeResult(layer_path=str(out), warnings=list(scene.warnings))
-
-    gbufs = []
-    report.begin("gbuffer", len(scene.meshes), "meshes")
-    for mesh, muv in zip(scene.meshes, uvs):
-        gbufs.append(gbuffer.rasterize(mesh, muv.uv, settings.resolution))
-        report.advance(1)
-    report.end()
-    total_texels = sum(int(g.mask.sum()) for g in gbufs)
-
-    folder = texture_folder(out)
-    overlay = layer.create_overlay(stage_path, out)
-    with OutputSet() as outputs, ThreadPoolExecutor(settings.workers()) as pool, \
-            ThreadPoolExecutor(1) as writer:
-        t0_hash, records, finishing = [], [], []
-        report.begin("bake", total_texels, "texels")
-        for mesh, muv, gbuf in zip(scene.meshes, uvs, gbufs):
-            t_mesh = time.perf_counter()
-            coeffs, rays = bake_transfer(tracer, gbuf, settings, sampling.string_key(mesh.path), pool, report)
-            final = folder / texture_name(mesh.path, "transfer")
-            # Dilation and the EXR write overlap the next mesh's rays.
-            finishing.append(writer.submit(_finish_texture, outputs.temp(final), coeffs, gbuf.mask, settings,
-                                           "transfer", mesh.path, report))
-            in_hash = transfer_input_hash(scene_hash, mesh, muv.uv, hashed)
-            t0_hash.append(in_hash)
-            records.append(dict(file=f"./{folder.name}/{final.name}", bands=settings.bands,
-                                uv_primvar=UV_PRIMVAR if muv.generated else _uv_name(stage, mesh),
-                                samples=settings.samples, seed=settings.seed, input_hash=in_hash,
-                                settings=json.dumps(hashed, sort_keys=True), version=__version__))
-            result.meshes.append(MeshBake(mesh.path, str(final), int(gbuf.mask.sum()), rays,
-                                          time.perf_counter() - t_mesh, muv.generated, in_hash))
-        t0_tex = []
-        for rec, fut in zip(records, finishing):
-            stored, rec["precision"] = fut.result()
-            t0_tex.append(stored)
-        report.end()
-        if settings.bounces:
-            _bake_t1(scene, tracer, uvs, gbufs, t0_tex, t0_hash, records, result, settings, pool, outputs,
-                     folder, total_texels, report)
-        for mesh, muv, rec in zip(scene.meshes, uvs, records):
-            if muv.generated:
-                _author_uv(overlay, mesh, muv)
-
-            layer.author_transfer(overlay, mesh.path, schema.TransferRecord(**rec))
-        overlay.save_to(outputs.temp(out))
-        outputs.commit()
-    result.seconds = time.perf_counter() - t_start
-    return result
+    return pipeline.bake(stage_path, output, settings, report=report, force=force, prims=prims,
+                         scheduler=scheduler, retries=retries)
 
 
 def _finish_texture(path: Path, coeffs: np.ndarray, mask: np.ndarray, settings: BakeSettings, kind: str,
@@ -385,30 +470,6 @@ def _write_texture(path: Path, data: np.ndarray, settings: BakeSettings, kind: s
         precision = "float"
     textures.write_sh_texture_to(path, data, bands=settings.bands, kind=kind, precision=precision)
     return precision
-
-
-def _bake_t1(scene, tracer, uvs, gbufs, t0_tex, t0_hash, records, result, settings, pool, outputs, folder,
-             total_texels, report) -> None:
-    """Second pass: the one-bounce inter-reflection texture of every mesh."""
-
-
-    surfaces = ir.SecondarySurfaces(scene, t0_tex, [m.uv for m in uvs], ir.unit_light(scene.dome, settings.bands),
-                                    settings.bands, report)
-    light_h, mat_h = ir.light_distribution_hash(scene.dome), ir.materials_hash(scene)
-    hashed = settings.hashed()
-    report.begin("bounce", total_texels, "texels")
-    for g, (mesh, gbuf) in enumerate(zip(scene.meshes, gbufs)):
-        t_mesh = time.perf_counter()
-        t1, rays = ir.bake_interreflection(tracer, surfaces, gbuf, settings, sampling.string_key(mesh.path),
-                                           pool, report)
-        final = folder / texture_name(mesh.path, "interreflection")
-        _finish_texture(outputs.temp(final), t1, gbuf.mask, settings, "interreflection", mesh.path, report)
-        records[g]["interreflection_file"] = f"./{folder.name}/{final.name}"
-        records[g]["interreflection_input_hash"] = ir.interreflection_input_hash(t0_hash[g], t0_hash, light_h,
-                                                                               mat_h, hashed)
-        result.meshes[g].rays += rays
-        result.meshes[g].seconds += time.perf_counter() - t_mesh
-    report.end()
 
 
 def _uv_name(stage, mesh: Mesh) -> str:

@@ -41,7 +41,11 @@ Conventions
   UsdValidation ``Info`` findings print as ``INFO``.
 - **Stale is an error**: a transfer texture whose recomputed input hash
   differs from ``prt:bake:inputHash`` (see :mod:`prtusd.inspect`) no longer
-  shows the stage.
+  shows the stage; so is an inter-reflection texture T1 whose
+  ``prt:interreflection:inputHash`` differs (the dome's texture or
+  transform, a material or a surface it sees changed;
+  :func:`prtusd.inspect.interreflection_state`). A T1 whose own T0 is stale
+  or missing is left to the T0 rules (re-baking T0 re-bakes T1).
 - Findings are sorted by prim path, then validator, then message, so the
   same stage gives the same report.
 """
@@ -57,7 +61,8 @@ from typing import Any
 
 from . import schema, textures
 from .errors import PrtError
-from .inspect import SceneCache, bake_time, read_texture_header, read_uv_primvar, transfer_state
+from .inspect import (SceneCache, bake_time, interreflection_state, read_texture_header, read_uv_primvar,
+                      transfer_state)
 from .progress import Reporter
 
 ERROR, WARNING, INFO = "ERROR", "WARNING", "INFO"
@@ -359,6 +364,33 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
             yield error(f"stale transfer texture: {reason}", path)
 
 
+def _rule_interreflection_hash(stage) -> Iterable[Issue]:
+    from pxr import Usd
+
+    scenes = SceneCache(stage)
+    for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+        if not schema.has_transfer(prim):
+            continue
+        path = str(prim.GetPath())
+        try:
+            record = schema.read_transfer(prim)
+        except PrtError:
+            continue  # TransferAttributes reports it
+        if not record.interreflection_file or not _uv_usable(prim, record):
+            continue  # nothing to check, or TransferUvPrimvar reports it
+        try:
+            if scenes.mesh(path, bake_time(record)) is None:
+                continue  # TransferInputHash warns about it
+            if transfer_state(scenes, path, record)[0] != "fresh":
+                continue  # TransferInputHash / TransferTextureResolves report T0
+            state, reason = interreflection_state(scenes, path, record)
+        except PrtError as exc:
+            yield error(f"the scene cannot be read, so inter-reflection hashes cannot be checked: {exc}", "/")
+            return
+        if state == "stale":
+            yield error(f"stale inter-reflection texture: {reason}", path)
+
+
 def _uv_usable(prim, record) -> bool:
     info = read_uv_primvar(prim, record.uv_primvar, _settings_time(prim))
     return info.present and info.length_ok and info.finite
@@ -389,6 +421,11 @@ RULES: tuple[Rule, ...] = (
          "prt:bake:inputHash equals the hash of what the bake read, recomputed from the stage "
          "(a stale texture is an error).",
          _rule_input_hash, scope="stage"),
+    Rule("prtusd:InterreflectionInputHash",
+         "prt:interreflection:inputHash equals the hash of what the T1 bake read besides the light's scale "
+         "(the dome's texture and transform, the materials, the transfer textures it sees), recomputed "
+         "from the stage (a stale texture is an error).",
+         _rule_interreflection_hash, scope="stage"),
 )
 """prtusd's validators, in the order they are documented."""
 

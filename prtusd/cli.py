@@ -188,22 +188,70 @@ def uv(stage: str, output: str, resolution: int, time_code, report) -> None:
               help="EXR channel precision.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
 @click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
-              help="Worker threads; 0 uses every core. Results do not depend on it.")
+              help="Worker threads (0: every core); with --scheduler local, workers (0: 2). "
+                   "Results do not depend on it.")
 @time_option
+@click.option("--force", is_flag=True, help="Re-bake every selected texture, even those OUT holds fresh.")
+@click.option("--prim", "prims", multiple=True, metavar="PATH",
+              help="Bake only this mesh (repeatable); the others keep what OUT holds. Default: every mesh.")
+@click.option("--shard", default=None, metavar="I/N",
+              help="Trace piece I of N of the phase due and write OUT.shard-I-of-N/; combine the N parts "
+                   "with `prtusd merge`.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the tiles on this Dask scheduler, or 'local' for a LocalCluster "
+                   "(needs prtusd[distributed]). Default: threads of this process.")
+@click.option("--retries", type=click.IntRange(0, 100), default=2, show_default=True,
+              help="With --scheduler: retries of a failed task before the bake fails.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @common_options
-def bake_command(stage, output, resolution, samples, bands, bounces, precision, seed, jobs, time_code,
-                 as_json, report) -> None:
-    """Bake transfer textures for every mesh of STAGE into a new layer."""
+def bake_command(stage, output, resolution, samples, bands, bounces, precision, seed, jobs, time_code, force,
+                 prims, shard, scheduler, retries, as_json, report) -> None:
+    """Bake transfer textures for the meshes of STAGE into a new layer.
+
+    Where OUT exists, only textures whose inputs changed are re-baked; the
+    summary says which and why.
+    """
     from . import bake
 
     settings = bake.BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
                                  seed=seed, jobs=jobs, time=time_code, bounces=bounces)
-    result = bake.bake_stage(stage, output, settings, report=report)
+    if shard is not None:
+        from . import shard as sharding
+
+        if scheduler is not None:
+            raise PrtError("--shard and --scheduler exclude each other")
+        index, count = sharding.parse_shard(shard)
+        result = sharding.bake_shard(stage, output, settings, index, count, force=force, prims=list(prims),
+                                     report=report)
+    else:
+        result = bake.bake_stage(stage, output, settings, report=report, force=force, prims=list(prims),
+                                 scheduler=scheduler, retries=retries)
     if as_json:
         emit_json(result.summary())
     elif not report.quiet:
         click.echo(result.describe(), err=True)
+
+
+@main.command("merge")
+@click.argument("output", type=click.Path(dir_okay=False, path_type=str))
+@click.argument("parts", nargs=-1, required=True, type=click.Path(path_type=str))
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@common_options
+def merge_command(output, parts, as_json, report) -> None:
+    """Combine the part folders of `prtusd bake --shard I/N` into OUTPUT.
+
+    Writes exactly the layer and textures of a one-machine bake. With
+    --bounces 1, merge the T0 round, run the shards again for T1, merge again.
+    """
+    from . import shard as sharding
+
+    result = sharding.merge_shards(output, list(parts), report=report)
+    if as_json:
+        emit_json(result.summary())
+    elif not report.quiet:
+        click.echo(result.describe(), err=True)
+        if result.shard and result.shard.get("pending"):
+            click.echo("next: run the shards again (interreflection), then merge", err=True)
 
 
 # ----------------------------------------------------------------- render, diff (issue 3)
@@ -237,11 +285,15 @@ def frames_options(func):
 @camera_options
 @frames_options
 @click.option("--method", type=click.Choice(["diffuse", "tp", "tpfl"]), default="diffuse", show_default=True,
-              help="diffuse: albedo/π·Σ L_i T_i; tp, tpfl: glossy triple product (not yet).")
+              help="diffuse: albedo/π·Σ L_i T_i (every material Lambertian); tp: Fresnel-weighted diffuse plus the "
+                   "glossy triple product over the sparse tripling list; tpfl: the same with the light "
+                   "folded into a k×k matrix per channel (faster, same image).")
 @click.option("--shading", type=click.Choice(["fragment", "vertex"]), default="fragment", show_default=True,
               help="Fetch transfer per fragment (transfer textures) or per vertex (classic PRT baseline).")
 @click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
-              help="1 adds the one-bounce inter-reflection texture (not yet).")
+              help="1 adds one bounce of inter-reflected light from each mesh's inter-reflection texture "
+                   "(prtusd bake --bounces 1), scaled by the dome's current intensity, exposure and colour; "
+                   "meshes without one are reported and get none. 0 ignores those textures.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
               help="Samples per pixel, box-filtered; 1 turns multisampling off.")
 @click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId"]), default="color",
@@ -378,3 +430,61 @@ def check_command(stage, as_json, report) -> None:
             click.echo(line)
         click.echo(result.summary())
     sys.exit(result.exit_code)
+
+
+# ----------------------------------------------------------------- bench (issue 6)
+
+def _list_of(kind):
+    """A click callback turning ``"16,64,256"`` into a tuple of ``kind``."""
+
+    def parse(ctx, param, value):
+        try:
+            items = tuple(kind(v.strip()) for v in value.split(",") if v.strip())
+        except ValueError:
+            raise click.BadParameter(f"expected a comma-separated list, got {value!r}") from None
+        if not items:
+            raise click.BadParameter("needs at least one value")
+        return items
+
+    return parse
+
+
+@main.command("bench")
+@stage_argument
+@click.option("-o", "--output", "output", required=True, type=click.Path(file_okay=False, path_type=str),
+              help="Folder for results.csv, results.md, pareto.png, the bakes and the cached reference frames; "
+                   "rows already in its results.csv are kept and skipped.")
+@click.option("--samples", default="16,64,256", show_default=True, callback=_list_of(int), help="Rays per texel.")
+@click.option("--bands", default="2,3,5", show_default=True, callback=_list_of(int), help="SH bands (at most 8).")
+@click.option("--resolution", default="128,256,512", show_default=True, callback=_list_of(int),
+              help="Texture sizes.")
+@click.option("--precision", default="half,float", show_default=True, callback=_list_of(str),
+              help="Texture precisions.")
+@click.option("--methods", default="diffuse,tp,tpfl", show_default=True, callback=_list_of(str),
+              help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl with the full one.")
+@click.option("--camera", default=None, help="Camera prim path. Default: the stage's primary camera.")
+@click.option("--width", type=click.IntRange(1, 16384), default=None,
+              help="Frame width. Default: 320, or from --height and the camera's aspect.")
+@click.option("--height", type=click.IntRange(1, 16384), default=None,
+              help="Frame height. Default: from the width and the camera's aspect.")
+@click.option("--ref-spp", type=click.IntRange(1, 1 << 20), default=256, show_default=True,
+              help="Paths per pixel of the reference frames (rendered once per view, cached in the folder).")
+@click.option("--converged-samples", type=click.IntRange(1, 1 << 20), default=None,
+              help="Rays per texel of the converged bakes the sampling error is measured against. "
+                   "Default: 16 × the largest --samples.")
+@click.option("--grid", is_flag=True, help="Every combination instead of one factor at a time around "
+                                          "samples 64, bands 5, resolution 256, half.")
+@click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
+              help="Worker threads of bakes and references; 0 uses every core.")
+@common_options
+def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
+                  converged_samples, grid, jobs, report) -> None:
+    """Measure error against bake time and texture bytes over a sweep of bake settings."""
+    from . import bench
+
+    settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
+                                   methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,
+                                   grid=grid, jobs=jobs, converged_samples=converged_samples)
+    result = bench.run_bench(stage, output, settings, report=report)
+    if not report.quiet:
+        click.echo(result.describe(), err=True)

@@ -25,7 +25,7 @@ Conventions
       a renderable mesh without ``prt:transfer:file``.
 
 - **The input hash** is recomputed exactly as the bake computes it:
-  ``bake.transfer_input_hash(bake.scene_geometry_hash(scene), mesh,
+  ``bake.transfer_input_hash(bake.occlusion_index(scene), mesh,
   mesh.primvars[record.uv_primvar], record.settings_dict)``, with ``scene``
   read at the bake's time code (``settings["time"]``) unless ``time`` is
   given, in which case every texture is judged at that time (a mesh that
@@ -33,9 +33,24 @@ Conventions
   changed; the reason says what can be told cheaply (texture gone, UV
   primvar gone or resized, mesh not renderable) and otherwise "input hash
   differs".
-- **T1** (``prt:interreflection:file``) is reported with its texture facts;
-  its state is ``missing`` or ``unverified`` (no T1 hash to recompute yet)
-  and does not enter the counts.
+- **T1** (``prt:interreflection:file``) has its own state
+  (:data:`T1_STATES`, :func:`interreflection_state`), judged at the same
+  time code as T0 and counted apart (``interreflectionCounts``): ``missing``
+  as for T0; ``stale`` when its own T0 is not fresh, or when
+  ``prt:interreflection:inputHash`` differs from the hash recomputed as the
+  bake computes it (:mod:`prtusd.plan`):
+  ``interreflection.interreflection_input_hash(T0 hash of the mesh, T0 hashes
+  of the mesh and of every mesh its rays reach, light_distribution_hash(dome),
+  materials_hash(scene), record.settings_dict)``, every T0 hash recomputed
+  from the stage (None for an unbaked mesh). So a change of the dome's
+  texture or transform, of a material or binding, or of a surface the mesh
+  sees makes T1 stale while T0 stays fresh; a change of the dome's intensity,
+  exposure or colour does not (T1 is stored per unit light scale). The
+  reason names what changed where it can be told: a reached mesh whose T0 is
+  not fresh, and — from the bake record beside the texture
+  (``bake.json``, :data:`prtusd.plan.RECORD_NAME`) — the light or the
+  materials; otherwise it lists what may have. The mesh's ``state`` stays
+  T0's.
 - **Bytes.** ``textureBytes`` is the in-memory size Σ width·height·
   channels·bytes per channel (2 for half, 4 for float; the paper's
   measure); ``fileBytes`` the size on disk. Both are given per texture, per
@@ -68,6 +83,9 @@ DOC_FORMAT = "prtusd.inspect/1"
 
 STATES = ("fresh", "stale", "missing", "unbaked")
 """The states of a mesh's transfer texture, counted in ``counts``."""
+
+T1_STATES = ("fresh", "stale", "missing")
+"""The states of an inter-reflection texture, counted in ``interreflectionCounts``."""
 
 UV_RANGE_TOL = 1e-6
 """UVs this far outside [0, 1] still count as inside (float32 round-off)."""
@@ -247,8 +265,10 @@ class SceneCache:
         self.stage = stage
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = {}
-        self._hashes: dict[float | None, str] = {}
+        self._hashes: dict[float | None, object] = {}
         self._by_path: dict[float | None, dict[str, Mesh]] = {}
+        self._t1_inputs: dict[float | None, tuple[str, str]] = {}
+        self._t0_now: dict[tuple[str, float | None], str | None] = {}
 
     def scene(self, time: float | None) -> Scene:
         from .scene import read_scene
@@ -265,13 +285,25 @@ class SceneCache:
         self.scene(time)
         return self._by_path[None if time is None else float(time)].get(path)
 
-    def geometry_hash(self, time: float | None) -> str:
+    def geometry_hash(self, time: float | None):
+        """The scene's :class:`prtusd.bake.OcclusionIndex` at ``time`` (what T0 hashes read)."""
         from . import bake
 
         key = None if time is None else float(time)
         if key not in self._hashes:
-            self._hashes[key] = bake.scene_geometry_hash(self.scene(key))
+            self._hashes[key] = bake.occlusion_index(self.scene(key))
         return self._hashes[key]
+
+
+    def interreflection_inputs(self, time: float | None) -> tuple[str, str]:
+        """(light distribution hash, materials hash) at ``time``: what T1 hashes read besides T0."""
+        from . import interreflection as ir
+
+        key = None if time is None else float(time)
+        if key not in self._t1_inputs:
+            scene = self.scene(key)
+            self._t1_inputs[key] = (ir.light_distribution_hash(scene.dome), ir.materials_hash(scene))
+        return self._t1_inputs[key]
 
 
 def bake_time(record: schema.TransferRecord) -> float | None:
@@ -339,6 +371,132 @@ def transfer_state(scenes: SceneCache, path: str, record: schema.TransferRecord,
     return "fresh", None
 
 
+def _current_t0_hash(scenes: SceneCache, path: str, time: float | None) -> str | None:
+    """The T0 hash a bake would give ``path`` now: None when unbaked, "unavailable" when not computable."""
+    key = (path, None if time is None else float(time))
+    if key not in scenes._t0_now:
+        scenes._t0_now[key] = _compute_t0_hash(scenes, path, time)
+    return scenes._t0_now[key]
+
+
+def _compute_t0_hash(scenes: SceneCache, path: str, time: float | None) -> str | None:
+    prim = scenes.stage.GetPrimAtPath(path)
+    try:
+        record = schema.read_transfer(prim) if prim else None
+    except PrtError:
+        return "unavailable"
+    if record is None:
+        return None
+    mesh = scenes.mesh(path, time)
+    uv = mesh.primvars.get(record.uv_primvar) if mesh is not None else None
+    if uv is None or uv.shape != (len(mesh.face_vertex_indices), 2):
+        return "unavailable"
+    try:
+        return expected_input_hash(scenes, mesh, record, time)
+    except ValueError:  # prt:bake:settings is not JSON
+        return "unavailable"
+
+
+def _dependency_state(scenes: SceneCache, path: str, time: float | None) -> str:
+    """T0 state of a mesh another mesh's T1 sees: a :data:`STATES` value."""
+    prim = scenes.stage.GetPrimAtPath(path)
+    try:
+        record = schema.read_transfer(prim) if prim else None
+    except PrtError:
+        return "stale"
+    return "unbaked" if record is None else transfer_state(scenes, path, record, time)[0]
+
+
+@functools.lru_cache(maxsize=32)
+def _bake_record_hashes(folder: str, _mtime_ns: int) -> tuple[str | None, str | None] | None:
+    """(light, materials) hashes of the bake record in ``folder``, None when it has no readable one."""
+    import json
+
+    from . import plan
+
+    try:
+        doc = json.loads((Path(folder) / plan.RECORD_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != plan.RECORD_FORMAT:
+        return None
+    return doc.get("light"), doc.get("materials")
+
+
+def _recorded_t1_inputs(t1_file: str) -> tuple[str | None, str | None] | None:
+    try:
+        from . import plan
+    except ImportError:
+        return None
+    folder = os.path.dirname(t1_file)
+    try:
+        mtime = os.stat(os.path.join(folder, plan.RECORD_NAME)).st_mtime_ns
+    except OSError:
+        return None
+    return _bake_record_hashes(folder, mtime)
+
+
+def interreflection_state(scenes: SceneCache, path: str, record: schema.TransferRecord,
+                          time: float | None = None) -> tuple[str, str | None]:
+    """(state, reason) of a prim's T1 texture; see the module docstring.
+
+    Parameters
+    ----------
+    scenes : SceneCache
+    path : str
+        The prim path.
+    record : TransferRecord
+        ``schema.read_transfer`` of the prim, with ``interreflection_file``.
+    time : float or None
+        Judge at this time code; None judges at the bake's own time code.
+
+    Returns
+    -------
+    state : {"fresh", "stale", "missing"}
+    reason : str or None
+        One sentence for ``stale`` and ``missing``; None when fresh.
+    """
+    from . import interreflection as ir
+
+    file = record.interreflection_file
+    if not file or not os.path.isfile(file):
+        return "missing", f"texture {record.interreflection_asset or file or '(none)'} not found"
+    try:
+        read_texture_header(file)
+    except PrtError as exc:
+        return "missing", str(exc)
+    if not record.interreflection_input_hash:
+        return "stale", f"{schema.INTERREFLECTION_INPUT_HASH} is empty: staleness cannot be checked"
+    t0_state, t0_reason = transfer_state(scenes, path, record, time)
+    if t0_state != "fresh":
+        return "stale", f"its transfer texture is {t0_state} ({t0_reason})"
+    at = bake_time(record) if time is None else float(time)
+    mesh = scenes.mesh(path, at)
+    deps = [path, *scenes.geometry_hash(at).reach(mesh)]
+    hashes = {p: _current_t0_hash(scenes, p, at) for p in deps}
+    light, materials = scenes.interreflection_inputs(at)
+    expected = ir.interreflection_input_hash(hashes[path], [hashes[p] for p in deps], light, materials,
+                                             record.settings_dict)
+    if expected == record.interreflection_input_hash:
+        return "fresh", None
+    reasons = []
+    for p in deps[1:]:
+        seen = _dependency_state(scenes, p, time)
+        if seen != "fresh":
+            reasons.append(f"the transfer texture of {p}, which it sees, is {seen}")
+    recorded = _recorded_t1_inputs(file)
+    if recorded is not None:
+        if recorded[0] is not None and recorded[0] != light:
+            reasons.append("the dome's texture or transform changed since the bake")
+        if recorded[1] is not None and recorded[1] != materials:
+            reasons.append("a material or material binding changed since the bake")
+    if not reasons:
+        reasons.append("input hash differs: the dome's texture or transform, a material, or a surface it sees "
+                       "changed since the bake")
+    when = "the default time" if at is None else f"time {at:g}"
+    return "stale", f"at {when}: " + "; ".join(reasons)
+
+
 # --------------------------------------------------------------------------
 # the document
 
@@ -391,9 +549,10 @@ def _prt_doc(scenes: SceneCache, prim, record: schema.TransferRecord, time: floa
         "settings": settings, "version": record.version, "transfer": t0, "interreflection": None}
     if record.interreflection_asset:
         h1, e1 = _header_or_error(record.interreflection_file)
-        t1 = _texture_doc(record.interreflection_asset, record.interreflection_file, h1, e1)
-        t1["state"] = "missing" if h1 is None else "unverified"
-        t1["inputHash"] = record.interreflection_input_hash
+        t1_state, t1_reason = interreflection_state(scenes, str(prim.GetPath()), record, time)
+        t1 = _texture_doc(record.interreflection_asset, record.interreflection_file, h1,
+                          e1 if t1_state == "missing" else None)
+        t1.update(state=t1_state, reason=t1_reason, inputHash=record.interreflection_input_hash)
         doc["interreflection"] = t1
     return doc
 
@@ -487,7 +646,8 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         ``uv``, ``prt``, ``state``, ``reason``, ``textureBytes``,
         ``fileBytes``), ``dome``, ``otherLights``, ``cameras``,
         ``textureBytes``, ``fileBytes``, ``counts`` (per state of
-        :data:`STATES`) and ``warnings``.
+        :data:`STATES`), ``interreflectionCounts`` (T1 textures per state of
+        :data:`T1_STATES`) and ``warnings``.
 
     Raises
     ------
@@ -504,6 +664,8 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
     paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})
     meshes = [_mesh_doc(scenes, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
     counts = {s: sum(1 for m in meshes if m["state"] == s) for s in STATES}
+    t1s = [m["prt"]["interreflection"] for m in meshes if m["prt"] and m["prt"]["interreflection"]]
+    t1_counts = {s: sum(1 for t in t1s if t["state"] == s) for s in T1_STATES}
     primary = scene.primary_camera
     return {
         "format": DOC_FORMAT,
@@ -519,6 +681,7 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         "textureBytes": sum(m["textureBytes"] for m in meshes),
         "fileBytes": sum(m["fileBytes"] for m in meshes),
         "counts": counts,
+        "interreflectionCounts": t1_counts,
         "warnings": list(scene.warnings),
     }
 
@@ -578,6 +741,9 @@ def format_table(doc: dict[str, Any]) -> str:
         ])
         if m["reason"]:
             notes.append(f"  {m['path']}: {m['state']}: {m['reason']}")
+        t1 = prt["interreflection"] if prt else None
+        if t1 is not None and t1["reason"]:
+            notes.append(f"  {m['path']}: T1 {t1['state']}: {t1['reason']}")
     out += _table(["MESH", "TRIS", "UV", "TEXTURE", "BANDS", "CH", "PREC", "TEXBYTES", "FILEBYTES", "STATE"],
                   rows, right={1, 4, 5, 7, 8})
     out += notes
@@ -614,11 +780,15 @@ def format_table(doc: dict[str, Any]) -> str:
     out += ["", f"{len(doc['meshes'])} meshes: {c['fresh']} fresh, {c['stale']} stale, {c['missing']} missing, "
                 f"{c['unbaked']} unbaked; textureBytes {human_bytes(doc['textureBytes'])} "
                 f"({doc['textureBytes']}), fileBytes {human_bytes(doc['fileBytes'])} ({doc['fileBytes']})"]
+    t1c = doc.get("interreflectionCounts") or {}
+    if any(t1c.values()):
+        out[-1] += (f"; inter-reflection (T1): {t1c['fresh']} fresh, {t1c['stale']} stale, "
+                    f"{t1c['missing']} missing")
     return "\n".join(out)
 
 
 __all__ = [
-    "DOC_FORMAT", "STATES", "UV_RANGE_TOL", "SceneCache", "TextureHeader", "UvPrimvarInfo",
-    "bake_time", "expected_input_hash", "format_table", "human_bytes", "inspect_stage",
+    "DOC_FORMAT", "STATES", "T1_STATES", "UV_RANGE_TOL", "SceneCache", "TextureHeader", "UvPrimvarInfo",
+    "bake_time", "expected_input_hash", "format_table", "human_bytes", "inspect_stage", "interreflection_state",
     "material_summary", "read_texture_header", "read_uv_primvar", "transfer_state",
 ]

@@ -111,6 +111,7 @@ __all__ = [
     "light_distribution_hash",
     "materials_hash",
     "interreflection_input_hash",
+    "shade_indirect",
 ]
 
 #: Estimator identifier, part of T1's input hash.
@@ -520,3 +521,57 @@ def interreflection_input_hash(t0_hash: str, scene_t0_hashes: Sequence[str | Non
     others = sorted("unshadowed" if h is None else h for h in scene_t0_hashes)
     return _digest("T1", ESTIMATOR, t0_hash, *others, light_hash, materials_digest,
                    json.dumps(hashed_settings, sort_keys=True))
+
+
+# ----------------------------------------------------------------- run time
+
+def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, scale=1.0,
+                   albedo: np.ndarray | None = None, model: str = "full", window=None) -> np.ndarray:
+    r"""The indirect radiance a renderer adds from T1, in float64 (the ground truth for the GLSL).
+
+    DESIGN.md "inter-reflection T1", with ``s`` the dome's current
+    ``intensity·2^exposure·color`` (T1 is stored per unit scale):
+
+    - ``model="full"`` (TP/TPFL):
+      ``s·[(1−m)(1−F)·albedo/π·√(4π)·T1_00 + F·Σ_i T1_i ρ_i]``, F and ρ as
+      :func:`prtusd.brdf.shade_reference` (Schlick at n·v, the lobe about
+      ``reflect(v, n)``);
+    - ``model="diffuse"`` (``--method diffuse``): ``s·albedo/π·√(4π)·T1_00``.
+
+    Parameters
+    ----------
+    t1 : (k, 3) or (N, k, 3) array
+        T1 at the points, per unit light scale.
+    n, v : (3,) or (N, 3) array
+        Shading normals and directions toward the viewer (normalized here).
+    material : prtusd.scene.Material
+    scale : float or (3,) array
+    albedo : (3,) or (N, 3) array, optional
+        Default the material's ``diffuse_color``.
+    model : {"full", "diffuse"}
+    window : see :func:`prtusd.brdf.lobe_zonal`
+
+    Returns
+    -------
+    (N, 3) float64
+    """
+    t1 = np.asarray(t1, dtype=np.float64)
+    t1 = t1[None] if t1.ndim == 2 else t1
+    n2 = np.atleast_2d(np.asarray(n, dtype=np.float64))
+    v2 = np.atleast_2d(np.asarray(v, dtype=np.float64))
+    n2 = n2 / np.linalg.norm(n2, axis=1, keepdims=True)
+    v2 = v2 / np.linalg.norm(v2, axis=1, keepdims=True)
+    count = max(t1.shape[0], n2.shape[0], v2.shape[0])
+    t1 = np.broadcast_to(t1, (count,) + t1.shape[1:])
+    n2, v2 = np.broadcast_to(n2, (count, 3)), np.broadcast_to(v2, (count, 3))
+    s = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,))
+    a = np.broadcast_to(np.asarray(material.diffuse_color if albedo is None else albedo, np.float64), (count, 3))
+    irradiance = math.sqrt(4.0 * math.pi) * t1[:, 0, :]                # T1 holds the cosine already
+    if model == "diffuse":
+        return s * a / math.pi * irradiance
+    if model != "full":
+        raise ValueError(f"model must be 'full' or 'diffuse', got {model!r}")
+    F = brdf.schlick(brdf.fresnel_f0(material, a), np.sum(n2 * v2, axis=1))
+    rho = brdf.lobe_sh(material, brdf.reflect(v2, n2), sh.bands_of(t1.shape[1]), window)   # (N, k)
+    glossy = np.einsum("nk,nkc->nc", rho, t1)
+    return s * (brdf.diffuse_weight(material, F) * a / math.pi * irradiance + F * glossy)

@@ -29,6 +29,19 @@ RAY_OFFSET = 1.0e-5
 ULP_FACTOR = 64.0
 
 
+def ray_epsilon(scene: Scene) -> float:
+    """The ray origin offset ε of a scene (module docs), without building a BVH.
+
+    Part of every T0 input hash (:mod:`prtusd.bake`): a texture is only as
+    reproducible as its rays' origins.
+    """
+    max_coord = 0.0
+    for mesh in scene.meshes:
+        if mesh.triangle_count:
+            max_coord = max(max_coord, float(np.abs(mesh.triangle_positions().astype(np.float32)).max()))
+    return max(RAY_OFFSET * scene.size(), ULP_FACTOR * float(np.spacing(np.float32(max_coord))))
+
+
 class Tracer:
     """Occlusion and closest-hit queries against all meshes of a scene.
 
@@ -41,16 +54,12 @@ class Tracer:
     def __init__(self, scene: Scene) -> None:
         self._scene = rtcs.EmbreeScene()
         self._meshes = []
-        max_coord = 0.0
         self.triangle_counts = []
         for mesh in scene.meshes:
             tris = mesh.triangle_positions().astype(np.float32)
             self._meshes.append(TriangleMesh(self._scene, tris))
             self.triangle_counts.append(len(tris))
-            if len(tris):
-                max_coord = max(max_coord, float(np.abs(tris).max()))
-        size = scene.size()
-        self.epsilon = max(RAY_OFFSET * size, ULP_FACTOR * float(np.spacing(np.float32(max_coord))))
+        self.epsilon = ray_epsilon(scene)
         # Embree builds its BVH on the first query: do it here, once, before
         # threads share the scene.
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")

@@ -44,7 +44,7 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
     overlay = layer.create_overlay(source, out)
     folder = bake.texture_folder(Path(out))
     folder.mkdir(parents=True, exist_ok=True)
-    scene_hash = bake.scene_geometry_hash(scene)
+    scene_hash = bake.occlusion_index(scene)
     rng = np.random.default_rng(7)
     written = {}
     for mesh in scene.meshes:
@@ -232,7 +232,7 @@ def test_interreflection_texture_is_reported_and_counted(baked):
     m = by_path(inspection.inspect_stage(out))["/World/Sphere"]
     ir = m["prt"]["interreflection"]
     assert ir["channels"] == 3 * BANDS ** 2 and ir["kind"] == "interreflection"
-    assert ir["state"] == "unverified"
+    assert ir["state"] == "stale" and "inputHash is empty" in ir["reason"]   # a hand bake writes no T1 hash
     assert m["textureBytes"] == RES * RES * BANDS ** 2 * 2 * (1 + 3)
     assert m["state"] == "fresh"  # T0's state; T1 does not change it
 

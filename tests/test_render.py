@@ -247,9 +247,17 @@ def test_msaa_above_the_context_maximum_is_refused(gl, sphere_over_plane):
         render(sphere_over_plane(), gl, width=32, msaa=gl.max_samples * 2)
 
 
-def test_unimplemented_bounce_says_not_yet(gl, sphere_over_plane):
-    with pytest.raises(PrtError, match="not implemented yet"):
-        render(sphere_over_plane(), gl, width=32, bounces=1)
+def test_bounce_without_interreflection_textures_is_reported_and_adds_nothing(gl, sphere_over_plane, recorder):
+    """--bounces 1 on a stage without T1 renders (tests/test_bounce.py covers T1 itself): every mesh is
+    reported as getting no indirect light, and the frame is the 0-bounce frame exactly."""
+    stage = sphere_over_plane()
+    one, _ = render(stage, gl, report=recorder, width=32, bounces=1)
+    zero, _ = render(stage, gl, width=32, bounces=0)
+    assert one.unbounced_prims == ["/World/Floor", "/World/Sphere"] and zero.unbounced_prims == []
+    assert any("no inter-reflection texture" in w and "/World/Floor, /World/Sphere" in w for w in recorder.warnings)
+    np.testing.assert_array_equal(one.color, zero.color)
+    with pytest.raises(PrtError, match="--bounces must be 0 or 1"):
+        render(stage, gl, width=32, bounces=2)
 
 
 def test_camera_choice(gl, stage_builder):

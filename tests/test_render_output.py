@@ -112,11 +112,15 @@ def test_render_command(tmp_path, sphere_over_plane):
     assert seq.exit_code == 0 and (tmp_path / "f.0002.exr").exists()
     for args, message in [
         (["--frames", "1:2"], "need a frame number"),
-        (["--bounces", "1"], "not implemented yet"),
+        (["--bounces", "2"], "'--bounces'"),
         (["--msaa", "16"], "more than this OpenGL context offers"),
         (["--camera", "/Nope"], "/Nope is not a camera"),
     ]:
         bad = runner.invoke(main, ["render", stage, "-o", str(tmp_path / "x.png"), "--width", "16", *args])
         assert bad.exit_code == 2 and message in bad.stderr, (args, bad.output)
+    bounce = runner.invoke(main, ["render", stage, "-o", str(tmp_path / "b.exr"), "--width", "16", "--bounces", "1"])
+    assert bounce.exit_code == 0, bounce.output
+    assert "no inter-reflection texture and get no indirect light" in bounce.stderr
+    assert np.all(np.isfinite(read_image(tmp_path / "b.exr")))
     wrong_ext = runner.invoke(main, ["render", stage, "-o", str(tmp_path / "x.jpg")])
     assert wrong_ext.exit_code == 2 and ".exr or .png" in wrong_ext.stderr

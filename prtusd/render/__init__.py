@@ -28,6 +28,13 @@ normal):
   into ``M_c = tpfl_matrix(L)`` on the CPU when it changes
   (:mod:`.glossy` packs both, :mod:`.probe` runs the same GLSL at arbitrary
   points for tests).
+- ``bounces=1`` adds one bounce from the inter-reflection texture T1 (stored
+  per unit light scale, times the dome's current scale ``s`` per channel;
+  ``glsl/interreflection.glsl``): ``diffuse`` adds
+  ``albedo/π·√(4π)·T1_00·s``; TP/TPFL add
+  ``(1−m)(1−F)·albedo/π·√(4π)·T1_00·s + F·Σ_i T1_i ρ_i·s`` with the same F
+  and ρ as the direct term. Meshes without T1 get no indirect light and
+  are reported; ``bounces=0`` never reads T1.
 """
 
 from .context import GLContext

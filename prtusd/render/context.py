@@ -5,6 +5,13 @@ failure (no EGL, no GL 4.3 core driver) is a :class:`PrtError` with one line,
 so ``prtusd render`` exits 2 with a clear message. The renderer needs GL
 4.3 core (shader storage buffers for per-vertex transfer, explicit binding
 points); Mesa llvmpipe gives 4.5 and at most 4 samples per pixel.
+
+Programs built from ``glsl/`` (:meth:`GLContext.program`) are cached for
+the context's life, keyed by stage files and defines, and shared by every
+renderer, delegate and probe in it (llvmpipe spends most of a small frame
+compiling: a TP program takes seconds). Sharing is safe because every
+uniform a pass reads is written before each draw; the context releases
+them.
 """
 
 from __future__ import annotations
@@ -46,6 +53,23 @@ class GLContext:
         # creates the next one, and a deleted name there is GL_INVALID_OPERATION.
         self._park_rb = self.ctx.renderbuffer((1, 1))
         self._park = self.ctx.framebuffer(color_attachments=[self._park_rb])
+        self._programs: dict[tuple, object] = {}
+
+    def program(self, vertex: str, fragment: str, defines: dict | None = None):
+        """The program of two ``glsl/`` stage files with ``defines``, compiled once per context.
+
+        Owned by the context (do not release it); see the module docs.
+        Raises :class:`prtusd.render.shaders.ShaderError` as
+        :func:`prtusd.render.shaders.compile_program`.
+        """
+        from . import shaders
+
+        key = (vertex, fragment, tuple(sorted((defines or {}).items())))
+        prog = self._programs.get(key)
+        if prog is None:
+            prog = shaders.compile_program(self.ctx, vertex, fragment, defines)
+            self._programs[key] = prog
+        return prog
 
     def park(self) -> None:
         """Bind the context's own 1x1 framebuffer (call before releasing a bound one)."""
@@ -61,6 +85,9 @@ class GLContext:
         """Free the context and everything created in it."""
         ctx, self.ctx = getattr(self, "ctx", None), None
         if ctx is not None:
+            for prog in self._programs.values():
+                prog.release()
+            self._programs.clear()
             self._park.release()
             self._park_rb.release()
             ctx.release()

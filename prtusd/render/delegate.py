@@ -17,8 +17,18 @@ Resources
   *no mipmaps* (a minified fetch never averages in the empty texels beyond
   a chart's gutter) and clamped at the edges. Shared between meshes that
   name the same file.
+- Inter-reflection textures T1 (``bounces=1`` only; ``prt:interreflection:file``,
+  per unit light scale): the same kind of texture array, in the packed layout
+  of ``glsl/interreflection.glsl``
+  (:func:`prtusd.render.transfer.pack_interreflection`: one layer holding
+  T1_00 for ``method="diffuse"``, ``3·⌈k/4⌉`` channel-major layers for
+  TP/TPFL), same precision and filtering as T0; for ``shading="vertex"`` a
+  storage buffer of every corner's packed T1 (bilinear on the CPU, as T0).
+  A mesh without T1 gets T1 = 0 (``u_has_interreflection`` 0): no indirect
+  light. With ``bounces=0`` T1 is never read.
 - The light: a uniform block ``LightSH`` (RGB SH of the dome, scale applied,
-  per coefficient and packed per channel: :func:`light_block_bytes`), re-projected only when the dome changes, and the dome's
+  per coefficient and packed per channel, then the scale itself:
+  :func:`light_block_bytes`), re-projected only when the dome changes, and the dome's
   latlong image as a texture for the background.
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
@@ -32,9 +42,11 @@ Resources
   files), mipmapped (they are ordinary textures), wrap from the shader's
   ``wrapS``/``wrapT`` (``useMetadata`` and ``mirror`` as ``repeat``,
   ``black`` as ``clamp``).
-- Programs, per ``(method, shading, bands)``: the shading program and its
-  depth pre-pass twin (the same vertex shader text), and the resolve
-  program per sample count (prtusd/render/passes.py draws with them).
+- Programs, per ``(method, shading, bands, bounces)``: the shading program
+  and its depth pre-pass twin (the same vertex shader text), and the
+  resolve program per sample count (prtusd/render/passes.py draws with
+  them); compiled once per GL context and owned by it
+  (:meth:`prtusd.render.context.GLContext.program`).
 
 Sync
 ----
@@ -53,20 +65,21 @@ import numpy as np
 from ..errors import PrtError
 from ..progress import Reporter, ensure
 from ..scene import Material
-from . import shaders
 from .glossy import (LOBE_WINDOWS, TP_VARIANTS, GlossyMaterial, dense_tripling_bytes, glossy_material,
                      set_material_uniforms, tpfl_block_bytes, tpfl_block_size, tripling_buffer_bytes)
 from .sceneindex import DirtySet, RenderMesh, RenderScene
-from .transfer import (cosine_zonal_factors, dome_key, fit_coefficients, gl_rows, light_coefficients,
-                       sample_bilinear, unshadowed_transfer)
+from .transfer import (cosine_zonal_factors, dome_key, fit_coefficients, gl_rows, interreflection_layers,
+                       light_coefficients, pack_interreflection, sample_bilinear, unshadowed_transfer)
 
 # Binding points and texture units: the numbers of glsl/common.glsl.
 BINDING_LIGHT_BLOCK = 0
 BINDING_METHOD_BLOCK = 1
 BINDING_CORNER_TRANSFER = 0
+BINDING_CORNER_INTERREFLECTION = 2
 UNIT_TRANSFER = 0
 UNIT_ALBEDO = 1
 UNIT_ENV = 2
+UNIT_INTERREFLECTION = 7
 
 METHODS = {"diffuse": 0, "tp": 1, "tpfl": 2}
 """``--method`` → the ``METHOD`` define of glsl/common.glsl."""
@@ -74,6 +87,7 @@ METHODS = {"diffuse": 0, "tp": 1, "tpfl": 2}
 IMPLEMENTED_METHODS = ("diffuse", "tp", "tpfl")
 SHADINGS = ("fragment", "vertex")
 TEXTURE_PRECISIONS = {"float": "f4", "half": "f2"}
+BOUNCES = (0, 1)
 
 
 def mat_bytes(m: np.ndarray) -> bytes:
@@ -81,11 +95,13 @@ def mat_bytes(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(np.asarray(m, dtype=np.float32).T).tobytes()
 
 
-def light_block_bytes(light: np.ndarray) -> bytes:
+def light_block_bytes(light: np.ndarray, scale=None) -> bytes:
     """The std140 ``LightSH`` block of glsl/common.glsl for (k, 3) light coefficients.
 
     ``light_sh[k]`` (RGB per coefficient, w unused), then ``light_packed``:
-    per channel, the coefficients four to a vec4, zero-padded.
+    per channel, the coefficients four to a vec4, zero-padded; then
+    ``light_scale``: the dome's ``intensity·2^exposure·color`` (RGB, default
+    1), what T1 (stored per unit scale) is multiplied by.
     """
     k = light.shape[0]
     vec4s = (k + 3) // 4
@@ -93,7 +109,15 @@ def light_block_bytes(light: np.ndarray) -> bytes:
     per_coeff[:, :3] = light
     packed = np.zeros((3, vec4s * 4), dtype=np.float32)
     packed[:, :k] = np.asarray(light, dtype=np.float32).T
-    return per_coeff.tobytes() + packed.tobytes()
+    tail = np.zeros(4, dtype=np.float32)
+    tail[:3] = np.broadcast_to(np.asarray(1.0 if scale is None else scale, dtype=np.float32), (3,))
+    return per_coeff.tobytes() + packed.tobytes() + tail.tobytes()
+
+
+def light_block_size(bands: int) -> int:
+    """Bytes of the ``LightSH`` block at ``bands`` bands."""
+    k = bands * bands
+    return 16 * (k + 3 * ((k + 3) // 4) + 1)
 
 
 def pack_vec4(coeffs: np.ndarray) -> np.ndarray:
@@ -118,13 +142,17 @@ def set_uniform(prog, name: str, value) -> None:
 
 @dataclass
 class TransferTexture:
-    """A transfer texture on the GPU (and in memory when vertex shading reads it)."""
+    """A transfer (T0) or packed inter-reflection (T1) texture on the GPU.
+
+    ``data`` is the CPU copy vertex shading samples: T0 as (H, W, k), T1 in
+    the packed layout (H, W, 4·layers), float32 image rows.
+    """
 
     texture: object                 # moderngl.TextureArray
     bands: int
     width: int
     height: int
-    data: np.ndarray | None = None  # (H, W, k) float32 image rows, for vertex shading
+    data: np.ndarray | None = None
     nbytes: int = 0
 
 
@@ -143,6 +171,8 @@ class MeshResource:
     draws: list[Draw]
     transfer: TransferTexture | None
     corner_transfer: object | None = None
+    interreflection: TransferTexture | None = None   # T1 (bounces=1 only)
+    corner_interreflection: object | None = None     # vertex shading's per-corner T1
     vaos: dict = field(default_factory=dict)
 
     def vao(self, ctx, prog):
@@ -160,8 +190,9 @@ class MeshResource:
         for buf, _ in self.buffers.values():
             buf.release()
         self.index_buffer.release()
-        if self.corner_transfer is not None:
-            self.corner_transfer.release()
+        for buf in (self.corner_transfer, self.corner_interreflection):
+            if buf is not None:
+                buf.release()
 
 
 @dataclass
@@ -199,10 +230,13 @@ class RenderDelegate:
         TP's inner loop (``TP_DENSE``); dense is the benchmark's baseline.
     lobe_window : {"none", "hann", "lanczos"}
         Window on the glossy lobe's zonal coefficients.
+    bounces : {0, 1}
+        1 reads every mesh's inter-reflection texture T1 (``BOUNCES``).
     """
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
-                 report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none") -> None:
+                 report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
+                 bounces: int = 0) -> None:
         if method not in METHODS:
             raise PrtError(f"unknown method {method!r}; choose {', '.join(METHODS)}")
         if method not in IMPLEMENTED_METHODS:
@@ -216,6 +250,8 @@ class RenderDelegate:
             raise PrtError(f"unknown TP variant {tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
         if lobe_window not in LOBE_WINDOWS:
             raise PrtError(f"unknown lobe window {lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
+        if bounces not in BOUNCES:
+            raise PrtError(f"--bounces must be 0 or 1, got {bounces}")
         self.gl = gl
         self.ctx = gl.ctx
         self.method = method
@@ -225,6 +261,7 @@ class RenderDelegate:
         self.texture_precision = texture_precision
         self.tp_variant = tp_variant
         self.lobe_window = lobe_window
+        self.bounces = int(bounces)
         self.report = ensure(report)
         self.meshes: list[MeshResource] = []
         self.materials: list[MaterialResource] = []
@@ -235,13 +272,17 @@ class RenderDelegate:
         self._vaos: dict[tuple, object] = {}
         self._light_key: str | None = None
         self.light_sh = np.zeros((self.k, 3))
+        self.light_scale = np.ones(3)
         self.vec4s = (self.k + 3) // 4
-        self.light_block = self.ctx.buffer(reserve=16 * (self.k + 3 * self.vec4s))
+        self.t1_layers = interreflection_layers(self.k, method)
+        self.light_block = self.ctx.buffer(reserve=light_block_size(self.bands))
         self.env_texture = None
         self.env_scale = np.ones(3, dtype=np.float32)
         self.world_to_light = np.eye(3)
         self.dummy_array = self.ctx.texture_array((1, 1, 1), 4, np.zeros(4, np.float32).tobytes(), dtype="f4")
         self.dummy_2d = self.ctx.texture((1, 1), 4, np.ones(4, np.float32).tobytes(), dtype="f4")
+        # Bound for meshes without T1 (never read: u_has_interreflection is 0 there).
+        self.dummy_storage = self.ctx.buffer(np.zeros(4 * self.t1_layers, np.float32).tobytes())
         self.cosine_zonal = cosine_zonal_factors(self.bands)
         self.method_buffer = None      # binding point 1: TP's tripling list or TPFL's matrices
         if method == "tp":
@@ -256,18 +297,19 @@ class RenderDelegate:
     def defines(self) -> dict:
         return {"SH_BANDS": self.bands, "METHOD": METHODS[self.method],
                 "SHADING_VERTEX": int(self.shading == "vertex"),
-                "TP_DENSE": int(self.method == "tp" and self.tp_variant == "dense")}
+                "TP_DENSE": int(self.method == "tp" and self.tp_variant == "dense"),
+                "BOUNCES": self.bounces}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
 
         ``aux``: the shading program also writes normal and prim id.
         """
-        key = (self.method, self.shading, self.bands, self.tp_variant, aux)
+        key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
-            shade = shaders.compile_program(self.ctx, "mesh.vert", "shade.frag", defines)
-            depth = shaders.compile_program(self.ctx, "mesh.vert", "depth.frag", defines)
+            shade = self.gl.program("mesh.vert", "shade.frag", defines)
+            depth = self.gl.program("mesh.vert", "depth.frag", defines)
             for prog in (shade, depth):
                 if "LightSH" in prog:
                     prog["LightSH"].binding = BINDING_LIGHT_BLOCK
@@ -279,8 +321,8 @@ class RenderDelegate:
     def resolve_program(self, samples: int, aux: bool = True):
         key = ("resolve", samples, aux)
         if key not in self._programs:
-            self._programs[key] = (shaders.compile_program(
-                self.ctx, "fullscreen.vert", "resolve.frag",
+            self._programs[key] = (self.gl.program(
+                "fullscreen.vert", "resolve.frag",
                 {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples, "WRITE_AUX": int(aux)}),)
         return self._programs[key][0]
 
@@ -307,7 +349,7 @@ class RenderDelegate:
         key = dome_key(dome, self.bands)
         if key != self._light_key:
             self.stats.light_projections += 1
-            self.set_light_coefficients(light_coefficients(dome, self.bands))
+            self.set_light_coefficients(light_coefficients(dome, self.bands), dome.scale)
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()
@@ -328,13 +370,18 @@ class RenderDelegate:
         self.env_scale = np.broadcast_to(np.asarray(dome.scale, dtype=np.float32), (3,)).copy()
         self.world_to_light = np.linalg.inv(np.asarray(dome.to_world, dtype=np.float64))
 
-    def set_light_coefficients(self, light: np.ndarray) -> None:
-        """Upload (k, 3) light SH: the ``LightSH`` block, and for TPFL ``M_c = tpfl_matrix(L)``."""
+    def set_light_coefficients(self, light: np.ndarray, scale=None) -> None:
+        """Upload (k, 3) light SH: the ``LightSH`` block, and for TPFL ``M_c = tpfl_matrix(L)``.
+
+        ``scale`` is the dome's RGB ``intensity·2^exposure·color`` (already in
+        ``light``), what T1 is multiplied by; default 1.
+        """
         light = np.asarray(light, dtype=np.float64)
         if light.shape != (self.k, 3):
             raise PrtError(f"light coefficients must have shape ({self.k}, 3), got {light.shape}")
         self.light_sh = light
-        self.light_block.write(light_block_bytes(light))
+        self.light_scale = np.broadcast_to(np.asarray(1.0 if scale is None else scale, np.float64), (3,)).copy()
+        self.light_block.write(light_block_bytes(light, self.light_scale))
         if self.method == "tpfl":
             self.method_buffer.write(tpfl_block_bytes(light))
             self.stats.tpfl_updates += 1
@@ -435,6 +482,47 @@ class RenderDelegate:
         self.stats.texture_uploads += 1
         return result
 
+    def _interreflection_texture(self, record) -> TransferTexture:
+        """T1 of ``record`` packed for this delegate's method (glsl/interreflection.glsl)."""
+        from ..textures import read_sh_texture
+
+        path = record.interreflection_file
+        try:
+            st = os.stat(path)
+        except OSError:
+            raise PrtError(f"inter-reflection texture {path} does not exist (re-run prtusd bake --bounces 1, "
+                           "or render with --bounces 0)") from None
+        keep = self.shading == "vertex"
+        key = ("interreflection", path, st.st_mtime_ns, st.st_size, self.k, self.method == "diffuse",
+               self.texture_precision)
+        cached = self._transfer_cache.get(key)
+        if cached is not None and (cached.data is not None or not keep):
+            return cached
+        if cached is not None:
+            cached.texture.release()
+        tex = read_sh_texture(path, expect_kind="interreflection")
+        data = pack_interreflection(tex.data, self.k, self.method)            # (H, W, 4·layers)
+        result = self._upload_layers(data, tex.bands, keep)
+        self._transfer_cache[key] = result
+        self.stats.texture_uploads += 1
+        return result
+
+    def _upload_layers(self, data: np.ndarray, bands: int, keep: bool) -> TransferTexture:
+        """(H, W, 4·layers) image rows → a bilinear, clamped RGBA texture array (rows bottom-up)."""
+        import moderngl
+
+        h, w = data.shape[:2]
+        layers = data.shape[2] // 4
+        arr = np.ascontiguousarray(np.moveaxis(gl_rows(data).reshape(h, w, layers, 4), 2, 0))
+        dtype = TEXTURE_PRECISIONS[self.texture_precision]
+        payload = arr.astype(np.float16) if dtype == "f2" else arr
+        texture = self.ctx.texture_array((w, h, layers), 4, payload.tobytes(), dtype=dtype)
+        texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+        texture.repeat_x = False
+        texture.repeat_y = False
+        return TransferTexture(texture=texture, bands=bands, width=w, height=h, data=data if keep else None,
+                               nbytes=payload.nbytes)
+
     def _build_mesh(self, rm: RenderMesh, scene: RenderScene) -> MeshResource:
         mesh = rm.mesh
         corners = mesh.face_vertex_indices.shape[0]
@@ -457,13 +545,20 @@ class RenderDelegate:
             draws = [Draw(int(m), int(s) * 3, int(c) * 3) for m, s, c in zip(mats, starts, counts)]
         index_buffer = self.ctx.buffer(tris.tobytes() if tris.size else np.zeros(3, np.int32).tobytes())
         transfer = self._transfer_texture(rm.transfer) if rm.transfer is not None else None
-        res = MeshResource(rmesh=rm, buffers=buffers, index_buffer=index_buffer, draws=draws, transfer=transfer)
+        t1 = None
+        if self.bounces and rm.transfer is not None and rm.transfer.interreflection_file:
+            t1 = self._interreflection_texture(rm.transfer)
+        res = MeshResource(rmesh=rm, buffers=buffers, index_buffer=index_buffer, draws=draws, transfer=transfer,
+                           interreflection=t1)
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_bilinear(transfer.data, uv)
             else:
                 per_corner = unshadowed_transfer(mesh.normals, self.bands)
             res.corner_transfer = self.ctx.buffer(pack_vec4(per_corner).tobytes())
+            if t1 is not None:
+                res.corner_interreflection = self.ctx.buffer(
+                    np.ascontiguousarray(sample_bilinear(t1.data, uv), np.float32).tobytes())
         self.stats.mesh_uploads += 1
         return res
 
@@ -500,6 +595,13 @@ class RenderDelegate:
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
         if res.corner_transfer is not None:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
+        if self.bounces:
+            set_uniform(prog, "u_has_interreflection", int(res.interreflection is not None))
+            (res.interreflection.texture if res.interreflection is not None
+             else self.dummy_array).use(location=UNIT_INTERREFLECTION)
+            if self.shading == "vertex":
+                (res.corner_interreflection if res.corner_interreflection is not None
+                 else self.dummy_storage).bind_to_storage_buffer(BINDING_CORNER_INTERREFLECTION)
 
     def bind_material(self, prog, index: int) -> None:
         """Material uniforms and the albedo texture of material ``index``."""
@@ -538,7 +640,7 @@ class RenderDelegate:
 
     @property
     def texture_bytes(self) -> int:
-        """GPU bytes of the transfer textures (the paper's memory figure)."""
+        """GPU bytes of the transfer textures, T1 included (the paper's memory figure)."""
         return sum(t.nbytes for t in self._transfer_cache.values())
 
     def release(self) -> None:
@@ -553,12 +655,10 @@ class RenderDelegate:
         for vao in self._vaos.values():
             vao.release()
         self._vaos.clear()
-        for progs in self._programs.values():
-            for p in progs:
-                p.release()
         self._transfer_cache.clear()
         self._albedo_cache.clear()
         self._programs.clear()
-        for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d):
+        for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d,
+                    self.dummy_storage):
             if obj is not None:
                 obj.release()

@@ -15,8 +15,12 @@ Conventions
 - SH bands: ``bands`` when given, else the largest band count among the
   transfer textures, else :data:`DEFAULT_BANDS`; textures with fewer bands
   are zero-padded, more are truncated.
+- ``bounces=1`` adds each mesh's inter-reflection texture T1 (stored per
+  unit light scale, multiplied by the dome's current scale per channel;
+  glsl/prt.glsl); ``bounces=0`` never reads it.
 - Reported through ``report.warn`` once per renderer: meshes shaded with
-  the unshadowed fallback (no transfer texture) and stale bakes.
+  the unshadowed fallback (no transfer texture), stale bakes, and with
+  ``bounces=1`` meshes without T1 (they get no indirect light).
 """
 
 from __future__ import annotations
@@ -61,6 +65,7 @@ class RenderSettings:
     method : {"diffuse", "tp", "tpfl"}
     shading : {"fragment", "vertex"}
     bounces : {0, 1}
+        1 adds the one-bounce inter-reflection textures (T1).
     frames : (start, end, step) or None
         Inclusive frame range; overrides ``time``.
     time : float or None
@@ -115,8 +120,6 @@ class RenderSettings:
             raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
         if self.bounces not in (0, 1):
             raise PrtError(f"--bounces must be 0 or 1, got {self.bounces}")
-        if self.bounces == 1:
-            raise PrtError("--bounces 1 (inter-reflection textures) is not implemented yet")
         if self.aov not in AOVS:
             raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join(AOVS)}")
         if self.msaa < 1:
@@ -180,6 +183,9 @@ class Frame:
     view : ViewSetup
         The camera's matrices for this image (to project world points).
     fallback_prims, stale_prims : list of str
+    unbounced_prims : list of str
+        ``bounces=1``: meshes without an inter-reflection texture (no
+        indirect light); empty with ``bounces=0``.
     """
 
     time: float | None
@@ -189,6 +195,7 @@ class Frame:
     view: ViewSetup
     fallback_prims: list[str] = field(default_factory=list)
     stale_prims: list[str] = field(default_factory=list)
+    unbounced_prims: list[str] = field(default_factory=list)
 
     @property
     def color(self) -> np.ndarray:
@@ -242,7 +249,8 @@ class Renderer:
             self.delegate = RenderDelegate(self.gl, self.settings.method, self.settings.shading,
                                            self._bands(scene), self.settings.texture_precision, self.report,
                                            tp_variant=self.settings.tp_variant,
-                                           lobe_window=self.settings.lobe_window)
+                                           lobe_window=self.settings.lobe_window,
+                                           bounces=self.settings.bounces)
         self.delegate.sync(scene, dirty)
         self._report(scene)
         return scene
@@ -252,6 +260,13 @@ class Renderer:
         if fallback:
             msg = (f"{len(fallback)} mesh(es) have no transfer texture and are shaded with unshadowed SH "
                    f"irradiance: {', '.join(fallback)}")
+            if msg not in self._warned:
+                self._warned.add(msg)
+                self.report.warn(msg)
+        unbounced = scene.unbounced_prims if self.settings.bounces else []
+        if unbounced:
+            msg = (f"{len(unbounced)} mesh(es) have no inter-reflection texture and get no indirect light "
+                   f"(bake with --bounces 1): {', '.join(unbounced)}")
             if msg not in self._warned:
                 self._warned.add(msg)
                 self.report.warn(msg)
@@ -287,7 +302,8 @@ class Renderer:
         images, timings.readback = read_aovs(self.targets, aovs)
         self.gl.check("reading the frame back")
         return Frame(time=time, aovs=images, timings=timings, camera=view.path, view=view,
-                     fallback_prims=scene.fallback_prims, stale_prims=scene.stale_prims)
+                     fallback_prims=scene.fallback_prims, stale_prims=scene.stale_prims,
+                     unbounced_prims=scene.unbounced_prims if self.settings.bounces else [])
 
     def close(self) -> None:
         """Free GPU resources (and the context when the renderer made it)."""

@@ -168,6 +168,8 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         spec.attribute("oiio:ColorSpace", "sRGB")
     else:
         raise PrtError(f"cannot write {path}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
+    # An empty DateTime stops OpenImageIO from stamping the current time (EXR capDate): same frame, same bytes.
+    spec.attribute("DateTime", "")
     with atomic_output(path) as tmp:
         out = oiio.ImageOutput.create(str(tmp))
         if out is None or not out.open(str(tmp), spec):

@@ -106,6 +106,11 @@ class RenderScene:
     def stale_prims(self) -> list[str]:
         return [m.path for m in self.meshes if m.stale]
 
+    @property
+    def unbounced_prims(self) -> list[str]:
+        """Meshes without an inter-reflection texture (no indirect light at ``bounces=1``)."""
+        return [m.path for m in self.meshes if m.transfer is None or not m.transfer.interreflection_file]
+
 
 @dataclass
 class DirtySet:
@@ -193,16 +198,16 @@ def choose_camera(stage, scene: Scene, camera_path: str | None, aspect: float | 
 
 
 def _bake_hashing():
-    """bake.py's (scene_geometry_hash, transfer_input_hash), or None where it cannot be imported."""
+    """bake.py's (occlusion_index, transfer_input_hash), or None where it cannot be imported."""
     try:
         from .. import bake
     except ImportError:
         return None
-    pair = (getattr(bake, "scene_geometry_hash", None), getattr(bake, "transfer_input_hash", None))
+    pair = (getattr(bake, "occlusion_index", None), getattr(bake, "transfer_input_hash", None))
     return pair if all(pair) else None
 
 
-def _is_stale(record, mesh: Mesh, uv, scene_hash: str) -> bool:
+def _is_stale(record, mesh: Mesh, uv, scene_hash) -> bool:
     """The bake's recorded input hash against this mesh's (bake.py's hashing)."""
     hashing = _bake_hashing()
     if hashing is None:

@@ -20,6 +20,11 @@ Conventions
   whole texture), so bilinear fetches near chart edges read surface data.
 - Transfer functions (:func:`unshadowed`, :func:`sphere_occluded`) follow
   DESIGN.md's T0: SH of ``V(ω)·max(0, n·ω)``, no albedo, no 1/π.
+- Inter-reflection functions (:func:`constant_indirect`, :func:`no_indirect`)
+  follow DESIGN.md's T1: per colour channel the SH of
+  ``L_ind(ω)·max(0, n·ω)``, per unit light scale, shape ``(N, k, 3)``;
+  ``write_overlay(..., interreflections=...)`` writes them as
+  ``<mesh name>.interreflection.exr`` and authors ``prt:interreflection:file``.
 - :func:`glossy_figure2` builds the glossy test and benchmark scene (the
   paper's Figure 2 setup): a metallic sphere over a 2-triangle glossy floor
   whose transfer texture holds the sphere's exact shadow.
@@ -39,6 +44,9 @@ from ..errors import PrtError
 TransferFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``f(positions (N, 3), normals (N, 3)) -> (N, k)`` transfer coefficients."""
 
+InterreflectionFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``f(positions (N, 3), normals (N, 3)) -> (N, k, 3)`` T1 coefficients per unit light scale."""
+
 
 def unshadowed(bands: int) -> TransferFunction:
     """Transfer of a surface nothing occludes: the clamped cosine rotated to n (exact)."""
@@ -46,6 +54,29 @@ def unshadowed(bands: int) -> TransferFunction:
 
     def f(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
         return sh.rotate_zonal(zonal, normals)
+
+    return f
+
+
+def constant_indirect(radiance, bands: int) -> InterreflectionFunction:
+    """T1 of a constant indirect radiance ``radiance`` (RGB) from every direction (exact).
+
+    ``T1_{·,c} = radiance_c ·`` the clamped cosine rotated to n, so the diffuse
+    indirect irradiance ``√(4π)·T1_00`` is ``π·radiance``.
+    """
+    zonal = sh.clamped_cosine_zonal(bands)
+    rgb = np.broadcast_to(np.asarray(radiance, dtype=np.float64), (3,))
+
+    def f(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        return sh.rotate_zonal(zonal, normals)[:, :, None] * rgb[None, None, :]
+
+    return f
+
+
+def no_indirect(bands: int) -> InterreflectionFunction:
+    """T1 = 0: nothing is inter-reflected (the 0-bounce frame exactly)."""
+    def f(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        return np.zeros((positions.shape[0], bands * bands, 3))
 
     return f
 
@@ -159,7 +190,8 @@ def _dilate_sources(covered: np.ndarray) -> np.ndarray:
 
 def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: dict[str, TransferFunction],
                   *, bands: int, resolution: int = 64, uv_source: str = "st", uv_primvar: str = "prtUV",
-                  precision: str = "float") -> Path:
+                  precision: str = "float",
+                  interreflections: dict[str, InterreflectionFunction] | None = None) -> Path:
     """Write a baked-looking overlay of ``source`` with hand-made transfer textures.
 
     Parameters
@@ -175,6 +207,9 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     uv_primvar : str
         Name of the transfer UV primvar written (``prt:uvPrimvar``).
     precision : {"float", "half"}
+    interreflections : dict, optional
+        Mesh prim path (one of ``transfers``) → T1 function, written as the
+        mesh's inter-reflection texture.
 
     Returns
     -------
@@ -190,6 +225,9 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     by_path = {m.path: m for m in scene.meshes}
     overlay = layer.create_overlay(source, out)
     folder = out.parent / f"{out.stem}.textures"
+    unknown = sorted(set(interreflections or {}) - set(transfers))
+    if unknown:
+        raise PrtError(f"{unknown[0]} has an inter-reflection function but no transfer function")
     for path, fn in transfers.items():
         mesh = by_path.get(path)
         if mesh is None:
@@ -201,12 +239,20 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
         pos, nrm, _ = rasterize_uv(uv, mesh.triangles, mesh.corner_points, mesh.normals.astype(np.float64),
                                    resolution)
         data = fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)).reshape(resolution, resolution, bands * bands)
-        tex_path = folder / f"{path.strip('/').replace('/', '_')}.exr"
+        stem = path.strip('/').replace('/', '_')
+        tex_path = folder / f"{stem}.exr"
         write_sh_texture(tex_path, data.astype(np.float32), bands=bands, precision=precision)
+        t1_path = ""
+        t1_fn = (interreflections or {}).get(path)
+        if t1_fn is not None:
+            t1 = t1_fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)).reshape(resolution, resolution, bands * bands, 3)
+            t1_path = folder / f"{stem}.interreflection.exr"
+            write_sh_texture(t1_path, t1.astype(np.float32), bands=bands, kind="interreflection",
+                             precision=precision)
         layer.author_uv_primvar(overlay, path, uv_primvar, uv.astype(np.float32), resolution=resolution, padding=0)
         layer.author_transfer(overlay, path, schema.TransferRecord(
             file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0, input_hash="",
-            precision=precision, settings="{}"))
+            precision=precision, settings="{}", interreflection_file=str(t1_path)))
     return overlay.save()
 
 

@@ -1,0 +1,626 @@
+"""The plan of a bake: what OUT already holds, what to (re-)bake and why, and the work tiles.
+
+Every way of running a bake — local threads, a Dask cluster, farm shards and
+their merge — first builds the same :class:`BakePlan` from the same inputs,
+so they agree on every decision and every tile.
+
+Conventions
+-----------
+Bake record
+    ``OUT.textures/bake.json`` (:data:`RECORD_NAME`), written with the layer
+    and the textures (one ``OutputSet``, the layer last). Per baked prim it
+    holds its geometry hash and world box, its UV hash (and for UVs the bake
+    generated, the hash of xatlas's inputs), the ``PrtTransferAPI`` record
+    as authored, and each texture file's size; per bake the hashed settings,
+    the ray offset ε, the light and materials hashes (T1), and ``pending``
+    when a sharded two-phase bake has merged T0 but not T1. JSON with sorted
+    keys and no timings: the same bake gives the same bytes. An OUT without
+    a readable record of this format is re-baked in full.
+What re-bakes (T0)
+    A selected prim's T0 is re-baked when forced, when OUT has no record of
+    it, when its input hash (:func:`prtusd.bake.transfer_input_hash`: own
+    geometry and transform, UVs, settings, ε, and every mesh whose box its
+    rays can reach, :mod:`prtusd.reach`) differs from the recorded one, or
+    when its texture file is gone or changed size. A change to mesh A
+    therefore re-bakes B only if A's old or new box is within B's reach.
+What re-bakes (T1, ``bounces=1``)
+    T1 of B reads the T0 of B and of every mesh B's rays can reach, the
+    materials (all of them, conservatively) and the light's distribution;
+    its hash (:func:`prtusd.interreflection.interreflection_input_hash`) is
+    over exactly those T0 hashes. A material or light edit changes T1
+    hashes only, so it re-bakes T1 and no T0.
+Selection
+    ``prims`` limits the bake to those paths; every other prim keeps its
+    record and textures exactly as OUT holds them (stale or not), and T1 of
+    a selected prim reads them as they are (their recorded T0 hash enters
+    its T1 hash).
+UVs
+    Packed UVs the stage already has are used as they are; UVs a previous
+    bake generated are reused when xatlas's inputs (points, topology,
+    resolution) are unchanged — xatlas is deterministic, so they are the UVs
+    it would produce — and generated afresh otherwise.
+Tiles
+    Per phase (``transfer``, then ``interreflection``), every re-baked mesh's
+    covered texels in row-major order, cut into runs of
+    :data:`prtusd.bake.TILE_TEXELS`; tiles are ordered by mesh (scene order)
+    then offset. A tile's cost is ``texels × samples`` (every ray traces the
+    same BVH; within a phase rays cost alike). :func:`partition` cuts the
+    tile list into contiguous pieces of near-equal cost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, gbuffer, reach, schema
+from . import bake as bk
+from . import interreflection as ir
+from . import scene as scenemod
+from . import uv as uvmod
+from .errors import PrtError
+from .progress import Reporter, ensure
+from .scene import Mesh
+
+#: The bake record's file name inside OUT's texture folder.
+RECORD_NAME = "bake.json"
+#: Its format identifier.
+RECORD_FORMAT = "prtusd.bake-record/1"
+#: Texture kinds, in phase order.
+KINDS = ("transfer", "interreflection")
+#: Decisions.
+BAKE, KEEP, NONE = "bake", "keep", "none"
+
+
+# ----------------------------------------------------------------- the bake record
+
+@dataclass
+class PrimRecord:
+    """What the bake record says about one prim (see module docs)."""
+
+    path: str
+    geometry: str
+    bounds: np.ndarray                      # (2, 3) float64
+    uv_hash: str
+    uv_generated: bool
+    uv_inputs: str | None
+    uv_resolution: int
+    uv_padding: int
+    record: dict                            # TransferRecord fields as authored
+    texels: int
+    files: dict                             # kind -> {"path": relative to OUT's folder, "bytes": int}
+
+    def to_json(self) -> dict:
+        return {"geometry": self.geometry, "bounds": self.bounds.tolist(),
+                "uv": {"hash": self.uv_hash, "generated": self.uv_generated, "inputs": self.uv_inputs,
+                       "resolution": self.uv_resolution, "padding": self.uv_padding},
+                "record": self.record, "texels": self.texels, "files": self.files}
+
+    @classmethod
+    def from_json(cls, path: str, doc: dict) -> "PrimRecord":
+        uv = doc["uv"]
+        return cls(path=path, geometry=doc["geometry"], bounds=np.asarray(doc["bounds"], np.float64),
+                   uv_hash=uv["hash"], uv_generated=bool(uv["generated"]), uv_inputs=uv.get("inputs"),
+                   uv_resolution=int(uv["resolution"]), uv_padding=int(uv["padding"]),
+                   record=dict(doc["record"]), texels=int(doc["texels"]), files=dict(doc["files"]))
+
+
+@dataclass
+class BakeRecord:
+    """The whole bake record of an OUT."""
+
+    settings: dict
+    bounces: int
+    epsilon: float
+    light: str | None
+    materials: str | None
+    prims: dict[str, PrimRecord] = field(default_factory=dict)
+    pending: str | None = None
+
+    def to_json(self) -> str:
+        doc = {"format": RECORD_FORMAT, "settings": self.settings, "bounces": self.bounces,
+               "epsilon": self.epsilon, "light": self.light, "materials": self.materials,
+               "prims": {p: r.to_json() for p, r in self.prims.items()}}
+        if self.pending:
+            doc["pending"] = self.pending
+        return json.dumps(doc, indent=1, sort_keys=True) + "\n"
+
+
+def record_path(out: Path) -> Path:
+    """``OUT.textures/bake.json``."""
+    return bk.texture_folder(Path(out)) / RECORD_NAME
+
+
+def read_record(out: Path) -> BakeRecord | None:
+    """The bake record of OUT, or None when OUT or its record is missing or unreadable."""
+    path = record_path(out)
+    if not Path(out).is_file() or not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        if doc.get("format") != RECORD_FORMAT:
+            return None
+        return BakeRecord(settings=doc["settings"], bounces=int(doc["bounces"]), epsilon=float(doc["epsilon"]),
+                          light=doc.get("light"), materials=doc.get("materials"), pending=doc.get("pending"),
+                          prims={p: PrimRecord.from_json(p, d) for p, d in doc["prims"].items()})
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
+    """Prim path → the ``primvars:prtUV`` values OUT's layer authors (read without the stage)."""
+    from pxr import Sdf
+
+    if not Path(out).is_file():
+        return {}
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(out))
+    except Exception:  # noqa: BLE001 - an unreadable old layer just means no UVs to reuse
+        return {}
+    if layer is None:
+        return {}
+    found = {}
+
+    def visit(path):
+        if path.IsPropertyPath() and path.name == f"primvars:{bk.UV_PRIMVAR}":
+            spec = layer.GetAttributeAtPath(path)
+            if spec is not None and spec.default is not None:
+                found[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    return found
+
+
+# ----------------------------------------------------------------- the plan
+
+@dataclass(frozen=True)
+class Tile:
+    """A run of covered texels of one mesh: ``flat[start:start + count]`` of its G-buffer."""
+
+    kind: str
+    mesh: int
+    start: int
+    count: int
+    cost: float
+
+
+@dataclass
+class MeshWork:
+    """One mesh of the scene and what the plan does with it."""
+
+    g: int
+    mesh: Mesh
+    selected: bool
+    prev: PrimRecord | None
+    uv: bk.MeshUV | None = None
+    uv_inputs: str | None = None
+    t0_hash: str | None = None
+    t0: str = NONE
+    t0_reasons: list[str] = field(default_factory=list)
+    t1_hash: str | None = None
+    t1: str = NONE
+    t1_reasons: list[str] = field(default_factory=list)
+
+    @property
+    def path(self) -> str:
+        return self.mesh.path
+
+    def t0_out_hash(self) -> str | None:
+        """The T0 hash of the texture OUT will hold for this mesh (None: no T0)."""
+        if self.t0 == BAKE or (self.t0 == KEEP and self.selected):
+            return self.t0_hash
+        if self.t0 == KEEP:
+            return self.prev.record["input_hash"]
+        return None
+
+
+class BakePlan:
+    """Decisions and tiles of one bake (module docs); built by :func:`build_plan`."""
+
+    def __init__(self, stage_path: str, out: Path, settings: bk.BakeSettings, force: bool,
+                 prims: list[str] | None, resume: bool) -> None:
+        self.stage_path = os.path.abspath(stage_path)
+        self.out = Path(os.path.abspath(out))
+        self.folder = bk.texture_folder(self.out)
+        self.settings = settings
+        self.hashed = settings.hashed()
+        self.force = force
+        self.prims = sorted(set(prims)) if prims else None
+        self.resume = resume
+        self.stage = None
+        self.scene = None
+        self.index: bk.OcclusionIndex | None = None
+        self.previous: BakeRecord | None = None
+        self.work: list[MeshWork] = []
+        self.removed: list[str] = []
+        self.light_hash: str | None = None
+        self.materials_hash: str | None = None
+        self.timings: dict[str, float] = {}
+        self._gbufs: dict[int, gbuffer.GBuffer] = {}
+        self._texels: dict[int, np.ndarray] = {}
+
+    # -- files
+    def texture_path(self, path: str, kind: str) -> Path:
+        return self.folder / bk.texture_name(path, kind)
+
+    def asset(self, path: str, kind: str) -> str:
+        return f"./{self.folder.name}/{bk.texture_name(path, kind)}"
+
+    # -- G-buffers
+    def gbuffer(self, g: int) -> gbuffer.GBuffer:
+        if g not in self._gbufs:
+            w = self.work[g]
+            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, self.settings.resolution)
+        return self._gbufs[g]
+
+    def covered(self, g: int) -> np.ndarray:
+        """(n,) int64 row-major indices of mesh g's covered texels."""
+        if g not in self._texels:
+            self._texels[g] = np.flatnonzero(self.gbuffer(g).mask.ravel()).astype(np.int64)
+        return self._texels[g]
+
+    # -- work
+    def baking(self, kind: str) -> list[MeshWork]:
+        return [w for w in self.work if (w.t0 if kind == "transfer" else w.t1) == BAKE]
+
+    def tiles(self, kind: str) -> list[Tile]:
+        """Every tile of a phase, in mesh then offset order (module docs)."""
+        out = []
+        for w in self.baking(kind):
+            n = len(self.covered(w.g))
+            for start in range(0, n, bk.TILE_TEXELS):
+                count = min(bk.TILE_TEXELS, n - start)
+                out.append(Tile(kind, w.g, start, count, float(count * self.settings.samples)))
+        return out
+
+    def first_phase(self) -> str | None:
+        """The phase a shard runs now: T0 while any T0 is due, then T1; None when nothing is."""
+        for kind in KINDS:
+            if self.baking(kind):
+                return kind
+        return None
+
+    def plan_hash(self, kind: str | None) -> str:
+        """Identifies the work of a phase: shards and their merge must agree on it."""
+        items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(len(self.covered(w.g))))
+                 for w in (self.baking(kind) if kind else [])]
+        return bk._digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
+                          self.settings.bounces, self.prims, [w.t0 + w.t1 for w in self.work], items)
+
+    def fingerprint(self) -> str:
+        """Digest of the scene's meshes (paths and geometry), for workers to check what they read."""
+        return bk._digest("scene", *[(p, self.index.geometry[p]) for p in self.index.paths])
+
+    # -- reporting
+    def decisions(self) -> tuple[list[dict], list[dict]]:
+        """(re-baked, kept): one entry per texture, for the result and ``--json``."""
+        rebaked, kept = [], []
+        for w in self.work:
+            for kind, action, reasons in (("transfer", w.t0, w.t0_reasons), ("interreflection", w.t1, w.t1_reasons)):
+                if action == BAKE:
+                    rebaked.append({"prim": w.path, "texture": kind, "reasons": list(reasons)})
+                elif action == KEEP:
+                    kept.append({"prim": w.path, "texture": kind,
+                                 "state": "fresh" if w.selected else "not selected"})
+        return rebaked, kept
+
+
+# ----------------------------------------------------------------- building
+
+def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSettings, *, force: bool = False,
+               prims: list[str] | None = None, resume: bool = False, report: Reporter | None = None) -> BakePlan:
+    """Read STAGE and OUT and decide (module docs).
+
+    Parameters
+    ----------
+    stage_path, out : path
+    settings : BakeSettings
+    force : bool
+        Re-bake every selected texture.
+    prims : list of str, optional
+        The selection; unknown paths are a PrtError.
+    resume : bool
+        Shards and merges: when OUT's record says T1 is ``pending`` after a
+        T0 merge, ``force`` applies to T1 only (T0 was just forced).
+    report : Reporter, optional
+
+    Raises
+    ------
+    PrtError
+        Bad STAGE or OUT (as :func:`prtusd.layer.check_output_path`), or a
+        ``prims`` path that names no renderable mesh.
+    """
+    import time
+
+    from . import layer
+
+    report = ensure(report)
+    t = time.perf_counter()
+    plan = BakePlan(stage_path, Path(out), settings, force, prims, resume)
+    layer.check_output_path(stage_path, plan.out)
+    plan.stage = scenemod.open_stage(stage_path)
+    plan.scene = scenemod.read_scene(plan.stage, time=settings.time, report=report)
+    plan.previous = read_record(plan.out)
+    paths = [m.path for m in plan.scene.meshes]
+    if plan.prims:
+        unknown = [p for p in plan.prims if p not in paths]
+        if unknown:
+            raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
+    prev = plan.previous.prims if plan.previous else {}
+    plan.work = [MeshWork(g, m, plan.prims is None or m.path in plan.prims, prev.get(m.path))
+                 for g, m in enumerate(plan.scene.meshes)]
+    plan.timings["read"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    _choose_uvs(plan, report)
+    plan.timings["uv"] = time.perf_counter() - t
+    t = time.perf_counter()
+    plan.index = bk.occlusion_index(plan.scene)
+    _decide_transfer(plan)
+    if settings.bounces:
+        _decide_interreflection(plan)
+    else:
+        for w in plan.work:   # T1 goes, except where the prim is not selected
+            if not w.selected and w.t0 == KEEP and w.prev.record.get("interreflection_file"):
+                w.t1 = KEEP
+    _find_removed(plan)
+    plan.timings["plan"] = time.perf_counter() - t
+    return plan
+
+
+def _choose_uvs(plan: BakePlan, report: Reporter) -> None:
+    """Stage UVs, else the previous bake's generated UVs where xatlas's inputs match, else xatlas."""
+    res = plan.settings.resolution
+    old = _layer_uvs(plan.out) if plan.previous else {}
+    todo = [w for w in plan.work if w.selected or w.prev is not None]
+    report.begin("uv", len(todo), "meshes")
+    for w in todo:
+        corners = len(w.mesh.face_vertex_indices)
+        reuse = old.get(w.path)
+        usable = reuse is not None and reuse.shape == (corners, 2) and w.prev is not None and w.prev.uv_generated
+        if not w.selected:
+            # Kept as OUT holds it: its generated UVs from OUT's layer, or the stage's.
+            if w.prev.uv_generated:
+                w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding) if usable else None
+                if w.uv is None:
+                    report.warn(f"{w.path}: its UVs in {plan.out.name} no longer fit the mesh; it is dropped "
+                                "from the layer (bake it with --prim)")
+            else:
+                w.uv = _stage_uv(plan, w)
+            report.advance(1)
+            continue
+        w.uv = bk._existing_uv(plan.stage, w.mesh, res)
+        if w.uv is None:
+            w.uv_inputs = bk.uv_inputs_hash(w.mesh, res)
+            if (usable and w.prev.uv_inputs == w.uv_inputs and w.prev.uv_resolution == res
+                    and bk.uv_hash(reuse) == w.prev.uv_hash):
+                w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
+            else:
+                made = uvmod.generate_uvs(w.mesh, res, report=report)
+                w.uv = bk.MeshUV(made.uv, True, made.resolution, made.padding)
+        report.advance(1)
+    report.end()
+
+
+def _stage_uv(plan: BakePlan, w: MeshWork) -> bk.MeshUV | None:
+    """The UV primvar a kept prim's record names, as the stage has it now."""
+    name = w.prev.record.get("uv_primvar")
+    values = w.mesh.primvars.get(name) if name else None
+    if values is None or values.shape != (len(w.mesh.face_vertex_indices), 2):
+        return None
+    return bk.MeshUV(np.asarray(values, np.float32), False, w.prev.uv_resolution, w.prev.uv_padding)
+
+
+def _file_ok(plan: BakePlan, prev: PrimRecord, kind: str) -> str | None:
+    """None when the recorded texture of ``kind`` is on disk as recorded; else why not."""
+    info = prev.files.get(kind)
+    if not info:
+        return f"OUT holds no {kind} texture"
+    path = plan.out.parent / info["path"]
+    if not path.is_file():
+        return f"{kind} texture {info['path']} is missing"
+    if path.stat().st_size != int(info["bytes"]):
+        return f"{kind} texture {info['path']} changed on disk"
+    return None
+
+
+def _decide_transfer(plan: BakePlan) -> None:
+    forced = plan.force and not (plan.resume and plan.previous is not None
+                                 and plan.previous.pending == "interreflection")
+    for w in plan.work:
+        if w.uv is None:
+            w.t0 = NONE
+            continue
+        w.t0_hash = bk.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.hashed)
+        if not w.selected:
+            w.t0 = KEEP
+            continue
+        if forced:
+            w.t0, w.t0_reasons = BAKE, ["forced (--force)"]
+        elif plan.previous is None:
+            w.t0, w.t0_reasons = BAKE, ["OUT holds no bake record" if plan.out.exists() else "new bake"]
+        elif w.prev is None:
+            w.t0, w.t0_reasons = BAKE, ["not baked in OUT before"]
+        elif w.prev.record["input_hash"] != w.t0_hash:
+            w.t0, w.t0_reasons = BAKE, _transfer_reasons(plan, w)
+        elif (why := _file_ok(plan, w.prev, "transfer")) is not None:
+            w.t0, w.t0_reasons = BAKE, [why]
+        else:
+            w.t0 = KEEP
+
+
+def _transfer_reasons(plan: BakePlan, w: MeshWork) -> list[str]:
+    """Why a T0 hash changed, as far as the record tells (module docs)."""
+    prev, old = w.prev, plan.previous
+    reasons = []
+    try:
+        before = json.loads(prev.record.get("settings") or "{}")
+    except ValueError:
+        before = {}
+    changed = sorted(k for k in set(before) | set(plan.hashed) if before.get(k) != plan.hashed.get(k))
+    if changed:
+        reasons.append("settings changed: " + ", ".join(
+            f"{k} {before.get(k)!r} -> {plan.hashed.get(k)!r}" for k in changed))
+    own = plan.index.geometry[w.path] != prev.geometry
+    if own:
+        reasons.append("its geometry or transform changed")
+    if bk.uv_hash(w.uv.uv) != prev.uv_hash:
+        reasons.append("its UVs changed")
+    if plan.index.epsilon != old.epsilon:
+        reasons.append("the ray offset changed (the scene's bounds changed)")
+    new_reach = set(plan.index.reach(w.mesh))
+    old_reach = set()
+    if not own:
+        others = [p for p in old.prims if p != w.path]
+        if others:
+            boxes = np.stack([old.prims[p].bounds for p in others])
+            mask = reach.reach_mask(w.mesh, boxes, reach.REACH_MARGIN_OFFSETS * old.epsilon)
+            old_reach = {p for p, hit in zip(others, mask) if hit}
+    for p in sorted(new_reach | old_reach):
+        before = old.prims[p].geometry if p in old.prims else None
+        now = plan.index.geometry.get(p)
+        if before != now:
+            what = "appeared" if before is None else "was removed" if now is None else "changed"
+            reasons.append(f"occluder {p} {what}")
+    return reasons or ["input hash differs"]
+
+
+def _decide_interreflection(plan: BakePlan) -> None:
+    dome = plan.scene.dome
+    plan.light_hash = ir.light_distribution_hash(dome)
+    plan.materials_hash = ir.materials_hash(plan.scene)
+    old = plan.previous
+    forced = plan.force
+    by_path = {w.path: w for w in plan.work}
+    for w in plan.work:
+        own = w.t0_out_hash()
+        if own is None:
+            continue
+        deps = [w.path, *plan.index.reach(w.mesh)]
+        w.t1_hash = ir.interreflection_input_hash(own, [by_path[p].t0_out_hash() for p in deps], plan.light_hash,
+                                                  plan.materials_hash, plan.hashed)
+        has_prev = w.prev is not None and bool(w.prev.record.get("interreflection_file"))
+        if not w.selected:
+            w.t1 = KEEP if has_prev else NONE
+            continue
+        if forced:
+            w.t1, w.t1_reasons = BAKE, ["forced (--force)"]
+        elif w.t0 == BAKE:
+            w.t1, w.t1_reasons = BAKE, ["its transfer texture is re-baked"]
+        elif not has_prev:
+            w.t1, w.t1_reasons = BAKE, ["OUT holds no interreflection texture for it"]
+        elif w.prev.record.get("interreflection_input_hash") != w.t1_hash:
+            reasons = []
+            if old.light != plan.light_hash:
+                reasons.append("the light changed")
+            if old.materials != plan.materials_hash:
+                reasons.append("materials changed")
+            for p in deps[1:]:
+                before = old.prims[p].record["input_hash"] if p in old.prims else None
+                if before != by_path[p].t0_out_hash():
+                    reasons.append(f"the transfer texture of {p} changed")
+            w.t1, w.t1_reasons = BAKE, reasons or ["input hash differs"]
+        elif (why := _file_ok(plan, w.prev, "interreflection")) is not None:
+            w.t1, w.t1_reasons = BAKE, [why]
+        else:
+            w.t1 = KEEP
+
+
+def _find_removed(plan: BakePlan) -> None:
+    """Files of the previous bake the new one no longer references (gone prims, dropped T1)."""
+    if plan.previous is None:
+        return
+    keep = set()
+    for w in plan.work:
+        if w.t0 != NONE:
+            keep.add(plan.asset(w.path, "transfer"))
+        if w.t1 != NONE:
+            keep.add(plan.asset(w.path, "interreflection"))
+    for prev in plan.previous.prims.values():
+        for info in prev.files.values():
+            if info and info["path"] not in keep:
+                plan.removed.append(info["path"])
+    plan.removed.sort()
+
+
+# ----------------------------------------------------------------- shards
+
+def partition(tiles: list[Tile], count: int) -> list[list[Tile]]:
+    """Cut ``tiles`` into ``count`` contiguous pieces of near-equal cost.
+
+    Tile j goes to piece ``floor(count · (C_j + c_j/2) / C)``, with ``C_j``
+    the cost of the tiles before it and C the total: deterministic, in
+    order, and no piece is more than one tile's cost off its share.
+    """
+    pieces: list[list[Tile]] = [[] for _ in range(count)]
+    total = sum(t.cost for t in tiles)
+    done = 0.0
+    for tile in tiles:
+        mid = done + 0.5 * tile.cost
+        pieces[min(count - 1, int(count * mid / total)) if total > 0 else 0].append(tile)
+        done += tile.cost
+    return pieces
+
+
+# ----------------------------------------------------------------- the new record
+
+def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], dict]) -> dict | None:
+    """The ``TransferRecord`` fields OUT's layer authors for ``w`` after this run.
+
+    ``written`` maps ``(mesh, kind)`` to what this run wrote (``precision``);
+    a T1 due but not written (a T0 merge before the T1 shards) is left out
+    (pending).
+    """
+    if w.t0 == NONE:
+        return None
+    rec = dict(w.prev.record) if w.t0 == KEEP else {}
+    if w.t0 == BAKE:
+        rec = dict(file=plan.asset(w.path, "transfer"), bands=plan.settings.bands,
+                   uv_primvar=bk.UV_PRIMVAR if w.uv.generated else schema.read_uv(
+                       plan.stage.GetPrimAtPath(w.path)).primvar,
+                   samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
+                   precision=written[(w.g, "transfer")]["precision"],
+                   settings=json.dumps(plan.hashed, sort_keys=True), version=__version__)
+        rec.update(interreflection_file="", interreflection_input_hash="")
+    if w.selected:
+        if w.t1 == BAKE and (w.g, "interreflection") in written:
+            rec.update(interreflection_file=plan.asset(w.path, "interreflection"),
+                       interreflection_input_hash=w.t1_hash, version=__version__)
+        elif w.t1 != KEEP:
+            rec.update(interreflection_file="", interreflection_input_hash="")
+    return rec
+
+
+def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: dict[int, dict]) -> BakeRecord:
+    """The bake record after this run: ``records`` are the authored TransferRecord fields per mesh."""
+    prims = {}
+    for w in plan.work:
+        rec = records.get(w.g)
+        if rec is None:
+            continue
+        files = {}
+        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file")):
+            if not rec.get(key):
+                continue
+            asset = rec[key]
+            if (w.g, kind) in written:
+                files[kind] = {"path": asset, "bytes": written[(w.g, kind)]["fileBytes"]}
+            else:
+                files[kind] = dict(w.prev.files[kind])
+        if w.t0 == KEEP and not w.selected:
+            prims[w.path] = PrimRecord(**{**w.prev.__dict__, "record": rec, "files": files})
+            continue
+        prims[w.path] = PrimRecord(path=w.path, geometry=plan.index.geometry[w.path],
+                                   bounds=plan.index.bounds[w.g], uv_hash=bk.uv_hash(w.uv.uv),
+                                   uv_generated=w.uv.generated, uv_inputs=w.uv_inputs if w.uv.generated else None,
+                                   uv_resolution=int(w.uv.resolution), uv_padding=int(w.uv.padding), record=rec,
+                                   texels=int(w.prev.texels if (w.t0 == KEEP and w.prev) else len(plan.covered(w.g))),
+                                   files=files)
+    pending = None
+    if any(w.t1 == BAKE and (w.g, "interreflection") not in written for w in plan.work):
+        pending = "interreflection"
+    return BakeRecord(settings=plan.hashed, bounces=plan.settings.bounces, epsilon=plan.index.epsilon,
+                      light=plan.light_hash, materials=plan.materials_hash, prims=prims, pending=pending)

@@ -1,0 +1,437 @@
+"""Baking in build pipelines: incremental re-bakes, the reach rule, shards + merge, Dask, ``--json``.
+
+The scene (:func:`write_scene`) is built so that the reach rule has something
+to decide, Y up:
+
+- ``/World/Floor``  a 2-triangle plane at y = 0 facing +y (half-size 2);
+- ``/World/Sphere`` above it at y = 1 (a closed mesh: it reaches every box);
+- ``/World/Basement`` a box entirely below the floor (y ∈ [−1.3, −0.7]);
+- ``/World/Wall``   a plane at x = 2.5 facing +x, with nothing beyond it.
+
+So the floor's rays reach the sphere and the wall but not the basement; the
+wall's rays reach nothing; the closed meshes reach everything. Moving the
+basement sideways (or the sphere up) keeps the scene's box, so the ray
+offset ε and every unaffected hash stay put. Every bake is tiny (32², 8
+samples, 2 bands) so the file runs in well under a minute on two cores.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Sdf
+
+from prtusd import bake, inspect as inspection, plan as planmod, reach, shard, stagegen
+from prtusd.bake import BakeSettings
+from prtusd.errors import PrtError
+from prtusd.scene import read_scene
+
+SMALL = dict(resolution=32, samples=8, bands=2)
+PRIMS = ("/World/Floor", "/World/Sphere", "/World/Basement", "/World/Wall")
+#: What each mesh's rays can reach in the scene (module docs).
+REACH = {"/World/Floor": {"/World/Sphere", "/World/Wall"},
+         "/World/Sphere": {"/World/Floor", "/World/Basement", "/World/Wall"},
+         "/World/Basement": {"/World/Floor", "/World/Sphere", "/World/Wall"},
+         "/World/Wall": set()}
+
+
+def write_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float = 1.0,
+                sphere_color=(0.8, 0.8, 0.8), intensity: float = 1.0, uvs: dict | None = None) -> Path:
+    """The scene of the module docs; ``uvs`` (path → (uv, resolution, padding)) authors packed
+    lightmap UVs on the stage itself, so bakes use them instead of running xatlas."""
+    from pxr import Sdf as _Sdf, UsdGeom, Vt
+
+    from prtusd import schema
+
+    rz = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # +y -> +x
+    b = stagegen.StageBuilder(path)
+    grey = b.material("Grey", diffuse_color=(0.6, 0.6, 0.6))
+    ball = b.material("Ball", diffuse_color=sphere_color)
+    b.mesh("Floor", stagegen.plane(2.0), material=grey)
+    b.mesh("Sphere", stagegen.uv_sphere(0.4, segments=8, rings=4), material=ball, translate=(0.0, sphere_y, 0.0))
+    b.mesh("Basement", stagegen.box(0.3), material=grey, translate=(basement_x, -1.0, 0.0))
+    b.mesh("Wall", stagegen.plane(1.0).transformed(rz), material=grey, translate=(2.5, 1.0, 0.0))
+    b.dome(intensity=intensity)
+    for prim_path, (uv, resolution, padding) in (uvs or {}).items():
+        prim = b.stage.GetPrimAtPath(prim_path)
+        pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("lightmapUV", _Sdf.ValueTypeNames.TexCoord2fArray,
+                                                     UsdGeom.Tokens.faceVarying)
+        pv.Set(Vt.Vec2fArray.FromNumpy(np.asarray(uv, np.float32)))
+        schema.apply_uv(prim, uv_primvar="lightmapUV", resolution=resolution, padding=padding)
+    return b.save()
+
+
+@pytest.fixture(scope="session")
+def packed_uvs(tmp_path_factory) -> dict:
+    """xatlas UVs of the scene's meshes, made once: most tests bake stages that carry them.
+
+    (xatlas's TaskScheduler can deadlock when an Atlas is destroyed — a lost
+    wake-up in its destructor — so this file runs it as little as it can.)
+    """
+    from prtusd import uv as uvmod
+
+    scene = read_scene(write_scene(tmp_path_factory.mktemp("uvs") / "scene.usda"))
+    out = {}
+    for mesh in scene.meshes:
+        made = uvmod.generate_uvs(mesh, SMALL["resolution"])
+        out[mesh.path] = (made.uv, made.resolution, made.padding)
+    return out
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def tree(folder: Path) -> dict[str, str]:
+    """Relative path → SHA-256 of every output file (shard parts excluded)."""
+    return {p.relative_to(folder).as_posix(): digest(p) for p in sorted(folder.rglob("*"))
+            if p.is_file() and ".shard-" not in p.as_posix()}
+
+
+def mtimes(folder: Path) -> dict[str, int]:
+    return {p.relative_to(folder).as_posix(): p.stat().st_mtime_ns for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def rebaked(result) -> set[tuple[str, str]]:
+    return {(r["prim"], r["texture"]) for r in result.rebaked}
+
+
+@pytest.fixture
+def edit_scene(stage_dir, packed_uvs):
+    """``edit_scene(**changes)`` (re)writes ``stage_dir/scene.usda`` with its packed UVs."""
+    def write(**changes) -> Path:
+        return write_scene(stage_dir / "scene.usda", uvs=packed_uvs, **changes)
+    return write
+
+
+@pytest.fixture
+def scene_path(edit_scene) -> Path:
+    return edit_scene()
+
+
+@pytest.fixture
+def baked(scene_path, tmp_path):
+    out = tmp_path / "out" / "baked.usda"
+    result = bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL))
+    assert rebaked(result) == {(p, "transfer") for p in PRIMS}
+    return scene_path, out
+
+
+# --------------------------------------------------------------------------
+# the reach rule
+
+
+def test_half_space_rule_on_boxes(stage_dir):
+    """A floor at y = 0 (normal +y) reaches a box iff the box rises above y = −margin."""
+    b = stagegen.StageBuilder(stage_dir / "floor.usda")
+    b.mesh("Floor", stagegen.plane(1.0))
+    floor = read_scene(b.save()).meshes[0]
+    boxes = np.array([
+        [[-1, -2.0, -1], [1, -0.5, 1]],     # entirely below: unreachable
+        [[-1, -2.0, -1], [1, 0.0, 1]],      # touches the plane: reachable (within the margin)
+        [[-1, -2.0, -1], [1, -1e-3, 1]],    # just below, closer than the margin
+        [[5, 3.0, 5], [6, 4.0, 6]],         # above, far off to the side: rays are unbounded
+    ], float)
+    assert reach.reach_mask(floor, boxes, margin=1e-2).tolist() == [False, True, True, True]
+    assert reach.reach_mask(floor, boxes, margin=1e-4).tolist() == [False, True, False, True]
+    # support function of a box: max over its corners of x·d
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-2, -0.5) for z in (-1, 1)], float)
+    d = np.array([[0.3, -0.8, 0.52]])
+    assert reach.support(boxes[:1], d)[0, 0] == pytest.approx((corners @ d[0]).max())
+
+
+def test_occlusion_index_reach_of_the_scene(scene_path):
+    scene = read_scene(scene_path)
+    index = bake.occlusion_index(scene)
+    got = {m.path: set(index.reach(m)) for m in scene.meshes}
+    assert got == REACH
+
+
+def test_hash_follows_the_rule(scene_path, stage_dir):
+    """The T0 hash of a mesh changes with a mesh it reaches, not with one it cannot reach."""
+    hashed = BakeSettings(**SMALL).hashed()
+
+    def hashes(path):
+        scene = read_scene(path)
+        index = bake.occlusion_index(scene)
+        return {m.path: bake.transfer_input_hash(index, m, np.zeros((len(m.face_vertex_indices), 2)), hashed)
+                for m in scene.meshes}
+
+    before = hashes(scene_path)
+    after = hashes(write_scene(stage_dir / "moved.usda", basement_x=0.5))
+    changed = {p for p in before if before[p] != after[p]}
+    assert changed == {"/World/Basement", "/World/Sphere"}
+
+
+# --------------------------------------------------------------------------
+# incremental bakes
+
+
+def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, tmp_path, monkeypatch):
+    """A stage without UVs: the first bake runs xatlas, the second reuses its UVs and writes nothing."""
+    from prtusd import uv as uvmod
+
+    src = write_scene(stage_dir / "bare.usda")
+    out = tmp_path / "out" / "baked.usda"
+    first = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    assert all(m.uv_generated for m in first.meshes) and len(first.rebaked) == len(PRIMS)
+    before_bytes, before_times = tree(out.parent), mtimes(out.parent)
+
+    def no_xatlas(*args, **kw):
+        raise AssertionError("xatlas ran although its inputs did not change")
+    monkeypatch.setattr(uvmod, "generate_uvs", no_xatlas)
+    result = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    assert result.rebaked == [] and result.rays == 0
+    assert {k["prim"] for k in result.kept} == set(PRIMS)
+    assert tree(out.parent) == before_bytes
+    assert mtimes(out.parent) == before_times          # not even the layer or the record
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (dict(basement_x=0.5), {"/World/Basement", "/World/Sphere"}),
+    (dict(sphere_y=1.3), {"/World/Sphere", "/World/Floor", "/World/Basement"}),
+])
+def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, edit, expected):
+    src, out = baked
+    times = mtimes(out.parent)
+    edit_scene(**edit)
+    result = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    assert rebaked(result) == {(p, "transfer") for p in expected}
+    moved = "/World/Basement" if "basement_x" in edit else "/World/Sphere"
+    reasons = {r["prim"]: r["reasons"] for r in result.rebaked}
+    assert reasons[moved] == ["its geometry or transform changed"]
+    for prim in expected - {moved}:
+        assert reasons[prim] == [f"occluder {moved} changed"]
+    folder = bake.texture_folder(out).name
+    for prim in set(PRIMS) - expected:               # untouched: same file, same mtime
+        name = f"{folder}/{bake.texture_name(prim, 'transfer')}"
+        assert mtimes(out.parent)[name] == times[name]
+    # The incremental result is exactly a fresh bake of the edited stage.
+    fresh = tmp_path / "fresh" / "baked.usda"
+    bake.bake_stage(str(src), str(fresh), BakeSettings(**SMALL))
+    assert tree(out.parent) == tree(fresh.parent)
+    # ... and inspect agrees that everything is fresh.
+    assert inspection.inspect_stage(out)["counts"]["fresh"] == len(PRIMS)
+
+
+def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_scene, tmp_path):
+    out = tmp_path / "t1" / "baked.usda"
+    settings = BakeSettings(**SMALL, bounces=1)
+    first = bake.bake_stage(str(scene_path), str(out), settings)
+    assert rebaked(first) == {(p, k) for p in PRIMS for k in ("transfer", "interreflection")}
+    times = mtimes(out.parent)
+    edit_scene(sphere_color=(0.2, 0.5, 0.9))
+    result = bake.bake_stage(str(scene_path), str(out), settings)
+    assert rebaked(result) == {(p, "interreflection") for p in PRIMS}
+    assert all("materials changed" in r["reasons"] for r in result.rebaked)
+    for prim in PRIMS:
+        name = f"{bake.texture_folder(out).name}/{bake.texture_name(prim, 'transfer')}"
+        assert mtimes(out.parent)[name] == times[name]
+    # T1 is stored per unit light scale: an intensity edit leaves everything fresh.
+    edit_scene(sphere_color=(0.2, 0.5, 0.9), intensity=3.0)
+    assert bake.bake_stage(str(scene_path), str(out), settings).rebaked == []
+
+
+def test_force_and_prim_selection(baked, edit_scene, tmp_path):
+    src, out = baked
+    forced = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL), force=True)
+    assert rebaked(forced) == {(p, "transfer") for p in PRIMS}
+    assert all(r["reasons"] == ["forced (--force)"] for r in forced.rebaked)
+    # --prim limits the bake: a stale neighbour is kept as it is (and reported so).
+    edit_scene(basement_x=0.5)
+    times = mtimes(out.parent)
+    only = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL), prims=["/World/Basement"])
+    assert rebaked(only) == {("/World/Basement", "transfer")}
+    assert {"prim": "/World/Sphere", "texture": "transfer", "state": "not selected"} in only.kept
+    sphere = f"{bake.texture_folder(out).name}/{bake.texture_name('/World/Sphere', 'transfer')}"
+    assert mtimes(out.parent)[sphere] == times[sphere]
+    states = {m["path"]: m["state"] for m in inspection.inspect_stage(out)["meshes"]}
+    assert states["/World/Sphere"] == "stale" and states["/World/Basement"] == "fresh"
+    # A fresh OUT with --prim holds that prim only.
+    alone = tmp_path / "alone" / "baked.usda"
+    bake.bake_stage(str(src), str(alone), BakeSettings(**SMALL), prims=["/World/Wall"])
+    record = json.loads(planmod.record_path(alone).read_text())
+    assert list(record["prims"]) == ["/World/Wall"]
+    with pytest.raises(PrtError, match="names no renderable mesh"):
+        bake.bake_stage(str(src), str(alone), BakeSettings(**SMALL), prims=["/World/Nope"])
+
+
+# --------------------------------------------------------------------------
+# shards
+
+
+def run_shards(src: Path, out: Path, settings: BakeSettings, count: int) -> list:
+    results = [shard.bake_shard(str(src), str(out), settings, i, count) for i in range(1, count + 1)]
+    return results
+
+
+def test_three_shards_merged_equal_the_single_bake(scene_path, tmp_path):
+    settings = BakeSettings(**SMALL, bounces=1)
+    single = tmp_path / "single" / "baked.usda"
+    bake.bake_stage(str(scene_path), str(single), settings)
+    out = tmp_path / "farm" / "baked.usda"
+    # Round 1: T0.
+    parts = run_shards(scene_path, out, settings, 3)
+    assert {r.shard["phase"] for r in parts} == {"transfer"}
+    costs = [r.shard["tiles"] for r in parts]
+    tiles = planmod.build_plan(str(scene_path), out, settings).tiles("transfer")
+    share = sum(t.cost for t in tiles) / 3
+    for r in parts:           # balanced by cost: each part within one tile of its share
+        got = sum(m.texels for m in r.meshes) * settings.samples
+        assert abs(got - share) <= bake.TILE_TEXELS * settings.samples
+    assert sum(costs) == len(tiles)
+    merged = shard.merge_shards(str(out), [r.shard["folder"] for r in parts])
+    assert merged.shard["pending"] == "interreflection"
+    # Round 2: T1, reading the merged T0.
+    parts = run_shards(scene_path, out, settings, 3)
+    assert {r.shard["phase"] for r in parts} == {"interreflection"}
+    merged = shard.merge_shards(str(out), [r.shard["folder"] for r in parts])
+    assert merged.shard["pending"] is None
+    assert tree(out.parent) == tree(single.parent)      # layer, record and every EXR, byte for byte
+    assert any(k.endswith(".interreflection.exr") for k in tree(out.parent))
+
+
+def test_merge_refuses_incomplete_damaged_missing_and_outdated_parts(baked, edit_scene, tmp_path, monkeypatch):
+    src, out0 = baked
+    out = tmp_path / "farm" / "baked.usda"
+    settings = BakeSettings(**SMALL)
+    parts = [r.shard["folder"] for r in run_shards(src, out, settings, 2)]
+    # A shard killed while writing: its old COMPLETE marker goes first, the new one never comes.
+    def killed(self, folder):
+        np.save(Path(folder) / "partial.npy", np.zeros(3))
+        raise KeyboardInterrupt
+    monkeypatch.setattr(shard._PieceWriter, "write", killed)
+    with pytest.raises(KeyboardInterrupt):
+        shard.bake_shard(str(src), str(out), settings, 2, 2)
+    monkeypatch.undo()
+    assert not (Path(parts[1]) / shard.MARKER).exists()
+    with pytest.raises(PrtError, match="incomplete"):
+        shard.merge_shards(str(out), parts)
+    assert not out.exists() and not bake.texture_folder(out).exists()
+    parts[1] = run_shards(src, out, settings, 2)[1].shard["folder"]
+    # Damaged data, a missing shard, a stage edited after the shards ran.
+    npy = sorted(Path(parts[0]).glob("*.npy"))[0]
+    good = npy.read_bytes()
+    npy.write_bytes(good[:-4] + b"\0\0\0\1")
+    with pytest.raises(PrtError, match="damaged"):
+        shard.merge_shards(str(out), parts)
+    npy.write_bytes(good)
+    with pytest.raises(PrtError, match="missing shard 2"):
+        shard.merge_shards(str(out), parts[:1])
+    edit_scene(basement_x=0.5)
+    with pytest.raises(PrtError, match="plan no longer matches"):
+        shard.merge_shards(str(out), parts)
+    assert not out.exists()
+
+
+# --------------------------------------------------------------------------
+# Dask
+
+
+dask_distributed = pytest.importorskip("distributed")
+
+
+def test_local_dask_cluster_equals_the_single_bake(scene_path, tmp_path):
+    """Two worker processes that open the stage themselves give the local bytes (T0 and T1)."""
+    settings = BakeSettings(**SMALL, bounces=1, jobs=2)
+    single = tmp_path / "single" / "baked.usda"
+    bake.bake_stage(str(scene_path), str(single), settings)
+    out = tmp_path / "dask" / "baked.usda"
+    result = bake.bake_stage(str(scene_path), str(out), settings, scheduler="local")
+    assert result.backend == "dask" and result.rays == 2 * result.texels * settings.samples
+    assert tree(out.parent) == tree(single.parent)
+
+
+@pytest.fixture
+def threads_cluster(monkeypatch):
+    """``--scheduler local`` on worker threads of this process, so tests can patch the worker code."""
+    from prtusd import distributed, pipeline
+
+    def executor_for(settings, scheduler, retries, report):
+        return distributed.DaskExecutor("local", workers=2, retries=retries, processes=False, report=report)
+    monkeypatch.setattr(pipeline, "executor_for", executor_for)
+    return distributed
+
+
+def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, scene_path, tmp_path, monkeypatch):
+    real = threads_cluster.compute_task
+    seen = set()
+
+    def flaky(job, tiles):          # every task fails on its first try
+        key = (job.token, tiles[0].mesh, tiles[0].start)
+        if key not in seen:
+            seen.add(key)
+            raise OSError("worker lost its disk")
+        return real(job, tiles)
+
+    monkeypatch.setattr(threads_cluster, "compute_task", flaky)
+    single = tmp_path / "single" / "baked.usda"
+    bake.bake_stage(str(scene_path), str(single), BakeSettings(**SMALL))
+    out = tmp_path / "flaky" / "baked.usda"
+    bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL), scheduler="local", retries=1)
+    assert tree(out.parent) == tree(single.parent)
+
+    def broken(job, tiles):
+        if job.paths[tiles[0].mesh] == "/World/Wall":
+            raise ValueError("bad texel")
+        return real(job, tiles)
+
+    monkeypatch.setattr(threads_cluster, "compute_task", broken)
+    out = tmp_path / "broken" / "baked.usda"
+    with pytest.raises(PrtError, match=r"failed on the Dask cluster after 1 retries \(/World/Wall.*bad texel"):
+        bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL), scheduler="local", retries=1)
+    assert not out.exists() and not bake.texture_folder(out).exists()
+
+
+# --------------------------------------------------------------------------
+# the command line and --json
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "prtusd", *map(str, args)], capture_output=True, text=True)
+
+
+def test_cli_json_for_bake_shards_merge_inspect_check(scene_path, edit_scene, tmp_path):
+    out = tmp_path / "cli" / "baked.usda"
+    args = ["--resolution", 32, "--samples", 8, "--bands", 2, "--quiet", "--json"]
+    proc = cli("bake", scene_path, "-o", out, *args)
+    assert proc.returncode == 0, proc.stderr
+    doc = first = json.loads(proc.stdout)
+    assert doc["backend"] == "local" and len(doc["rebaked"]) == 4 and doc["kept"] == []
+    assert doc["rays"] == doc["texels"] * 8 > 0
+    assert doc["bytes"]["files"] == 6 and doc["bytes"]["fileBytes"] > 0 and doc["bytes"]["textureBytes"] > 0
+    assert {"read", "uv", "transfer", "write", "total"} <= set(doc["timings"])
+    edit_scene(basement_x=0.5)
+    doc = json.loads(cli("bake", scene_path, "-o", out, *args).stdout)
+    assert {(r["prim"], tuple(r["reasons"])) for r in doc["rebaked"]} == {
+        ("/World/Basement", ("its geometry or transform changed",)),
+        ("/World/Sphere", ("occluder /World/Basement changed",))}
+    assert {k["prim"] for k in doc["kept"]} == {"/World/Floor", "/World/Wall"}
+    # Shards and merge through the CLI.
+    farm = tmp_path / "farm" / "baked.usda"
+    folders = []
+    for i in (1, 2):
+        proc = cli("bake", scene_path, "-o", farm, *args, "--shard", f"{i}/2")
+        assert proc.returncode == 0, proc.stderr
+        folders.append(json.loads(proc.stdout)["shard"]["folder"])
+    proc = cli("merge", farm, *folders, "--json")
+    assert proc.returncode == 0, proc.stderr
+    merged = json.loads(proc.stdout)
+    assert merged["backend"] == "merge" and len(merged["rebaked"]) == 4
+    assert merged["shard"]["rays"] == first["rays"] and merged["shard"]["pending"] is None
+    assert tree(farm.parent) == tree(out.parent)
+    # inspect and check read the same hashes.
+    inspected = json.loads(cli("inspect", out, "--json").stdout)
+    assert inspected["counts"]["fresh"] == 4
+    proc = cli("check", out, "--json")
+    assert proc.returncode == 0 and json.loads(proc.stdout)["errors"] == 0
+    proc = cli("merge", farm, tmp_path / "nope")
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "does not exist" in proc.stderr
+    proc = cli("bake", scene_path, "-o", farm, "--shard", "3/2")
+    assert proc.returncode == 2 and "need 1 <= I <= N" in proc.stderr
