@@ -24,21 +24,22 @@ demo: setup
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo.png --width 960
 	@echo "demo image: $(DEMO)/demo.png"
 
+PYTEST_FLAGS ?=
 test: setup
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q $(PYTEST_FLAGS) tests
 
 ## Regenerate the golden images of tests/golden/ (review them before committing).
 baselines: setup
 	PRTUSD_UPDATE_BASELINES=1 $(PY) -m pytest -q tests/test_render_golden.py
 
 ## Measure the speed-accuracy trade on the bundled stage and refresh the tables of
-## docs/tradeoffs.md (about 12 minutes on 2 cores; rerunning reuses what build/bench holds).
+## docs/tradeoffs.md (about 11 minutes on 2 cores; rerunning reuses what build/bench holds).
 BENCH := build/bench
 bench: setup
 	$(PRTUSD) bench stages/demo.usda -o $(BENCH)/demo --samples 16,64,256,1024 --bands 2,3,4,5,6 \
 	    --resolution 64,128,256,512 --precision half,float --methods diffuse,tp,tpfl --width 320 \
 	    --ref-spp 2048 --converged-samples 8192
-	$(PY) benchmarks/tradeoffs.py $(BENCH)/demo docs/tradeoffs.md
+	$(PY) benchmarks/tradeoffs.py $(BENCH) docs/tradeoffs.md
 
 clean:
 	rm -rf build tests/output

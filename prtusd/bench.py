@@ -443,20 +443,20 @@ class _Bench:
         """The baked layer of ``setting`` and its figures (reused when the stage is unchanged)."""
         from . import bake
 
+        s = self.settings
+        bs = bake.BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
+                               precision=setting.precision, seed=s.seed, jobs=s.jobs)
         folder = self.dir / "bakes" / setting.key
         layer_path = folder / "baked.usda"
         info_path = folder / "bake.json"
         if info_path.is_file() and layer_path.is_file():
             info = json.loads(info_path.read_text())
-            if info.get("stage_digest") == self.digest:
+            if info.get("stage_digest") == self.digest and info.get("settings") == bs.hashed():
                 return layer_path, info
         if folder.exists():
             shutil.rmtree(folder)
-        s = self.settings
-        bs = bake.BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
-                               precision=setting.precision, seed=s.seed, jobs=s.jobs)
         result = bake.bake_stage(self.stage, str(layer_path), bs, report=self.scoped(label))
-        info = {"stage_digest": self.digest, "bake_s": result.seconds, "rays": result.rays,
+        info = {"stage_digest": self.digest, "settings": bs.hashed(), "bake_s": result.seconds, "rays": result.rays,
                 "texels": result.texels, "rays_per_s": result.rays / result.seconds if result.seconds else 0.0,
                 "texture_bytes": _texture_bytes(layer_path), "version": __version__}
         info_path.write_text(json.dumps(info, indent=2, sort_keys=True))
