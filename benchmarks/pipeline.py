@@ -60,7 +60,6 @@ def main() -> None:
     parser.add_argument("--bounces", type=int, default=0)
     args = parser.parse_args()
 
-    import prtusd  # noqa: F401
     from prtusd import shard
     from prtusd.bake import BakeSettings
 
@@ -102,13 +101,15 @@ def main() -> None:
             shard.merge_shards(str(out), folders)
             merge_times.append(time.perf_counter() - t)
         total = sum(shard_times) + sum(merge_times)
-        print(f"{'single bake':<18} {wall2:8.2f} s")
-        print(f"{'3 shards':<18} {sum(shard_times):8.2f} s  ({', '.join(f'{s:.2f}' for s in shard_times)})")
-        print(f"{'merge':<18} {sum(merge_times):8.2f} s")
-        print(f"{'shards + merge':<18} {total:8.2f} s  = {total / wall2:.2f}x the single bake; "
-              f"slowest shard {max(shard_times):.2f} s = {max(shard_times) / wall2:.2f}x "
-              f"(the farm's wall time per round, with 3 machines)")
-        print(f"{'same bytes':<18} {tree(out.parent) == tree(work / 't2')}")
+        farm = sum(max(shard_times[3 * r:3 * r + 3]) + merge_times[r] for r in range(rounds))
+        print(f"{'single bake':<22} {wall2:8.2f} s")
+        label = "3 shards (sum)" if rounds == 1 else "3 shards x 2 rounds"
+        print(f"{label:<22} {sum(shard_times):8.2f} s  ({', '.join(f'{s:.2f}' for s in shard_times)})")
+        print(f"{'merge' if rounds == 1 else 'merge x 2 rounds':<22} {sum(merge_times):8.2f} s")
+        print(f"{'shards + merge':<22} {total:8.2f} s  = {total / wall2:.2f}x the single bake (the work)")
+        print(f"{'farm wall (3 machines)':<22} {farm:8.2f} s  = {farm / wall2:.2f}x the single bake "
+              "(slowest shard + merge, per round)")
+        print(f"{'same bytes':<22} {tree(out.parent) == tree(work / 't2')}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

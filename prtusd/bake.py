@@ -470,8 +470,3 @@ def _write_texture(path: Path, data: np.ndarray, settings: BakeSettings, kind: s
         precision = "float"
     textures.write_sh_texture_to(path, data, bands=settings.bands, kind=kind, precision=precision)
     return precision
-
-
-def _uv_name(stage, mesh: Mesh) -> str:
-
-    return schema.read_uv(stage.GetPrimAtPath(mesh.path)).primvar

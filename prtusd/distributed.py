@@ -23,6 +23,9 @@ Conventions
   died); a task that still fails fails the bake with one line naming the
   mesh and the texels, after cancelling the rest — no output is written
   (the client's ``OutputSet`` discards its temporaries).
+- On connecting, every worker imports the pipeline (:func:`_warm_up`), so a
+  worker without prtusd fails the bake at once, and the first tiles do not
+  pay for importing pxr and Embree.
 - Dask is optional (``pip install 'prtusd[distributed]'``); without it
   ``--scheduler`` is a PrtError and the rest of prtusd does not notice.
 """
@@ -77,6 +80,14 @@ def _task(job, tiles):
     return compute_task(job, tiles)
 
 
+def _warm_up() -> bool:
+    """Run on every worker when the executor connects: import the pipeline (pxr, Embree, OIIO)
+    before the first task, and fail early where prtusd is missing."""
+    from . import pipeline
+
+    return pipeline.__name__ == "prtusd.pipeline"
+
+
 def _groups(tiles: list[Tile]) -> list[list[Tile]]:
     groups: list[list[Tile]] = []
     for tile in tiles:
@@ -85,6 +96,21 @@ def _groups(tiles: list[Tile]) -> list[list[Tile]]:
         else:
             groups.append([tile])
     return groups
+
+
+def _worker_environ() -> dict:
+    """Dask's worker environment without ``MALLOC_TRIM_THRESHOLD_``.
+
+    Setting it turns off glibc's dynamic mmap threshold, so every numpy
+    temporary above 128 KiB is mapped and unmapped again: a tile ran 2×
+    slower in a worker process than here. Workers of a cluster started
+    elsewhere should be started without it too (docs/farm.md).
+    """
+    import dask
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}) or {})
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return env
 
 
 class DaskExecutor:
@@ -117,20 +143,28 @@ class DaskExecutor:
 
     def __enter__(self) -> "DaskExecutor":
         try:
+            import dask
             from distributed import Client, LocalCluster
         except ImportError:
             raise PrtError("--scheduler needs Dask: pip install 'prtusd[distributed]'") from None
         try:
             if self.scheduler == "local":
-                self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                             processes=self.processes, dashboard_address=None,
-                                             silence_logs=logging.ERROR)
+                with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                                 processes=self.processes, dashboard_address=None,
+                                                 silence_logs=logging.ERROR)
                 self.client = Client(self._cluster)
             else:
                 self.client = Client(self.scheduler, timeout="20s")
         except OSError as exc:
             self._close()
             raise PrtError(f"cannot reach the Dask scheduler {self.scheduler}: {exc}") from None
+        try:
+            self.client.run(_warm_up)
+        except Exception as exc:  # noqa: BLE001 - any worker-side failure is one line
+            self._close()
+            raise PrtError(f"the Dask workers of {self.scheduler} cannot import prtusd: "
+                           f"{type(exc).__name__}: {exc}") from None
         return self
 
     def __exit__(self, *exc) -> None:

@@ -26,6 +26,7 @@ sees exactly what the renderer and a later T1-only re-bake see.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -402,12 +403,13 @@ def bake(stage_path: str, output: str, settings: bk.BakeSettings, *, report: Rep
     plan = build_plan(stage_path, output, settings, force=force, prims=prims, report=report)
     result = new_result(plan, "local" if scheduler is None else "dask")
     written: dict = {}
-    tracer = None
-    with executor_for(settings, scheduler, retries, report) as executor, OutputSet() as outputs, \
-            ThreadPoolExecutor(1) as writer:
+    tracer = executor = None
+    with contextlib.ExitStack() as stack, OutputSet() as outputs, ThreadPoolExecutor(1) as writer:
         for kind in KINDS:
             if kind == "interreflection" and not settings.bounces or not plan.baking(kind):
                 continue
+            if executor is None:        # only when there is work: a cluster takes seconds to start
+                executor = stack.enter_context(executor_for(settings, scheduler, retries, report))
             t = time.perf_counter()
             tiles = plan.tiles(kind)
             result.timings["gbuffer"] = result.timings.get("gbuffer", 0.0) + time.perf_counter() - t

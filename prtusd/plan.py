@@ -579,8 +579,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
     rec = dict(w.prev.record) if w.t0 == KEEP else {}
     if w.t0 == BAKE:
         rec = dict(file=plan.asset(w.path, "transfer"), bands=plan.settings.bands,
-                   uv_primvar=bk.UV_PRIMVAR if w.uv.generated else schema.read_uv(
-                       plan.stage.GetPrimAtPath(w.path)).primvar,
+                   uv_primvar=bk.UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
                    precision=written[(w.g, "transfer")]["precision"],
                    settings=json.dumps(plan.hashed, sort_keys=True), version=__version__)
@@ -592,6 +591,11 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
         elif w.t1 != KEEP:
             rec.update(interreflection_file="", interreflection_input_hash="")
     return rec
+
+
+def _stage_uv_name(plan: BakePlan, w: MeshWork) -> str:
+    """The name of the packed UV primvar the stage gives ``w`` (``prt:uvPrimvar``)."""
+    return schema.read_uv(plan.stage.GetPrimAtPath(w.path)).primvar
 
 
 def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: dict[int, dict]) -> BakeRecord:

@@ -42,6 +42,12 @@ What the rule does not claim: that a reachable box *does* change B's
 transfer (a third mesh may hide it). It is a conservative superset, computed
 from bounds only, so the same scene always gives the same sets, at bake time
 and when :mod:`prtusd.inspect` recomputes an input hash.
+
+What it assumes: that a ray's result depends on the triangles along it, not
+on how Embree's BVH groups the scene (which every mesh changes). Embree's
+triangle test is watertight and its box tests are conservative up to float
+rounding; tests/test_pipeline.py checks that an incremental re-bake equals a
+fresh bake of the edited stage byte for byte.
 """
 
 from __future__ import annotations

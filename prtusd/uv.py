@@ -53,6 +53,8 @@ Conventions
 
 from __future__ import annotations
 
+import ctypes
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -375,7 +377,7 @@ def _chart_pass(points: np.ndarray, pt_tris: np.ndarray, tri_face: np.ndarray,
     order = np.argsort(tri_group, kind="stable")
     bounds = np.searchsorted(tri_group[order], np.arange(len(groups) + 1))
 
-    atlas = xatlas.Atlas()
+    atlas = _new_atlas()
     members = []
     for g in range(len(groups)):
         ids = order[bounds[g]:bounds[g + 1]]
@@ -683,7 +685,7 @@ def _pack(slot_uv: np.ndarray, chart: np.ndarray, resolution: int, scale: float,
     nv = int(vid.max()) + 1
     verts = np.zeros((nv, 2), dtype=np.float32)
     verts[vid] = slot_uv.reshape(-1, 2)
-    atlas = xatlas.Atlas()
+    atlas = _new_atlas()
     atlas.add_uv_mesh(verts, vid.reshape(-1, 3).astype(np.uint32),
                       chart.astype(np.uint32).reshape(-1, 1))
     popts = xatlas.PackOptions()
@@ -757,6 +759,32 @@ def _search_pack(slot_uv, chart, resolution, xpad, report):
             scale = float(np.sqrt(lo * hi))
     report.end()
     return best
+
+
+_KEPT_ALIVE = 0
+#: Most xatlas worker threads parked by :func:`_new_atlas` in one process.
+KEEP_ALIVE_THREADS = 4096
+
+
+def _new_atlas() -> "xatlas.Atlas":
+    """An ``xatlas.Atlas`` that is never destroyed (up to a thread budget).
+
+    xatlas's TaskScheduler destructor wakes its workers without holding their
+    lock, so destroying an Atlas can deadlock while joining a worker that went
+    back to sleep (seen under gdb: the main thread stuck in the join, about 1
+    run in 10 of a UV-heavy test file; the GIL is held, so the whole process
+    hangs). An extra reference keeps each Atlas (and its parked workers,
+    ``cores − 1`` threads) alive until the process exits, where nothing joins
+    them. Past ``KEEP_ALIVE_THREADS`` parked threads, atlases are destroyed
+    normally again.
+    """
+    global _KEPT_ALIVE
+    atlas = xatlas.Atlas()
+    workers = max(1, (os.cpu_count() or 2) - 1)
+    if (_KEPT_ALIVE + 1) * workers <= KEEP_ALIVE_THREADS:
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(atlas))
+        _KEPT_ALIVE += 1
+    return atlas
 
 
 def _check_mesh(mesh) -> None:

@@ -18,6 +18,7 @@ samples, 2 bands) so the file runs in well under a minute on two cores.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import subprocess
 import sys
@@ -25,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf
 
 from prtusd import bake, inspect as inspection, plan as planmod, reach, shard, stagegen
 from prtusd.bake import BakeSettings
@@ -67,21 +67,35 @@ def write_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float = 1.0,
     return b.save()
 
 
+def grid_uvs(mesh, resolution: int) -> np.ndarray:
+    """(C, 2) UVs without xatlas: each face a regular polygon in its own cell of a square grid.
+
+    Valid (no overlap, no degenerate triangle) but not padded as a real
+    packing would be: these tests check the pipeline's bookkeeping, not
+    texture quality. xatlas is left out because its TaskScheduler can
+    deadlock when an Atlas is destroyed (a lost wake-up in its destructor),
+    which would hang the file now and then.
+    """
+    counts = np.asarray(mesh.face_vertex_counts)
+    cells = int(np.ceil(np.sqrt(len(counts))))
+    uv = np.zeros((int(counts.sum()), 2), np.float32)
+    corner = 0
+    for f, n in enumerate(counts):
+        cx, cy = (f % cells + 0.5) / cells, (f // cells + 0.5) / cells
+        angle = 2 * np.pi * np.arange(n) / n + np.pi / 4
+        uv[corner:corner + n] = np.stack([cx + 0.35 / cells * np.cos(angle), cy + 0.35 / cells * np.sin(angle)], 1)
+        corner += n
+    return uv
+
+
 @pytest.fixture(scope="session")
 def packed_uvs(tmp_path_factory) -> dict:
-    """xatlas UVs of the scene's meshes, made once: most tests bake stages that carry them.
-
-    (xatlas's TaskScheduler can deadlock when an Atlas is destroyed — a lost
-    wake-up in its destructor — so this file runs it as little as it can.)
-    """
+    """Lightmap UVs of the scene's meshes (:func:`grid_uvs`), authored on most test stages."""
     from prtusd import uv as uvmod
 
     scene = read_scene(write_scene(tmp_path_factory.mktemp("uvs") / "scene.usda"))
-    out = {}
-    for mesh in scene.meshes:
-        made = uvmod.generate_uvs(mesh, SMALL["resolution"])
-        out[mesh.path] = (made.uv, made.resolution, made.padding)
-    return out
+    res = SMALL["resolution"]
+    return {m.path: (grid_uvs(m, res), res, uvmod.default_padding(res)) for m in scene.meshes}
 
 
 def digest(path: Path) -> str:
@@ -173,14 +187,15 @@ def test_hash_follows_the_rule(scene_path, stage_dir):
 # incremental bakes
 
 
-def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, tmp_path, monkeypatch):
-    """A stage without UVs: the first bake runs xatlas, the second reuses its UVs and writes nothing."""
+def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, packed_uvs, tmp_path, monkeypatch):
+    """The floor has no UVs: the first bake runs xatlas on it, the second reuses them and writes nothing."""
     from prtusd import uv as uvmod
 
-    src = write_scene(stage_dir / "bare.usda")
+    src = write_scene(stage_dir / "bare.usda", uvs={p: v for p, v in packed_uvs.items() if p != "/World/Floor"})
     out = tmp_path / "out" / "baked.usda"
     first = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
-    assert all(m.uv_generated for m in first.meshes) and len(first.rebaked) == len(PRIMS)
+    assert [m.path for m in first.meshes if m.uv_generated] == ["/World/Floor"]
+    assert len(first.rebaked) == len(PRIMS)
     before_bytes, before_times = tree(out.parent), mtimes(out.parent)
 
     def no_xatlas(*args, **kw):
@@ -233,9 +248,36 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     for prim in PRIMS:
         name = f"{bake.texture_folder(out).name}/{bake.texture_name(prim, 'transfer')}"
         assert mtimes(out.parent)[name] == times[name]
+    fresh = tmp_path / "fresh" / "baked.usda"      # T1 read the kept T0 files: as a fresh bake does
+    bake.bake_stage(str(scene_path), str(fresh), settings)
+    assert tree(out.parent) == tree(fresh.parent)
     # T1 is stored per unit light scale: an intensity edit leaves everything fresh.
     edit_scene(sphere_color=(0.2, 0.5, 0.9), intensity=3.0)
     assert bake.bake_stage(str(scene_path), str(out), settings).rebaked == []
+    # Back to bounces 0: no T0 re-bakes, the T1 files and their attributes go.
+    result = bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL))
+    assert result.rebaked == [] and len(result.removed) == len(PRIMS)
+    assert not list(bake.texture_folder(out).glob("*.interreflection.exr"))
+    assert "interreflection.exr" not in out.read_text()
+
+
+def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scene, tmp_path):
+    """T1 of B reads the T0 of B and of what B reaches: the wall reaches nothing and keeps its T1."""
+    src, _ = baked
+    out = tmp_path / "t1" / "baked.usda"
+    settings = BakeSettings(**SMALL, bounces=1)
+    bake.bake_stage(str(src), str(out), settings)
+    edit_scene(basement_x=0.5)
+    result = bake.bake_stage(str(src), str(out), settings)
+    assert rebaked(result) == ({(p, "transfer") for p in ("/World/Basement", "/World/Sphere")}
+                               | {(p, "interreflection") for p in ("/World/Basement", "/World/Sphere", "/World/Floor")})
+    reasons = {(r["prim"], r["texture"]): r["reasons"] for r in result.rebaked}
+    assert reasons[("/World/Floor", "interreflection")] == ["the transfer texture of /World/Sphere changed"]
+    fresh = tmp_path / "fresh" / "baked.usda"
+    bake.bake_stage(str(src), str(fresh), settings)
+    assert tree(out.parent) == tree(fresh.parent)
+    doc = inspection.inspect_stage(out)
+    assert doc["counts"]["fresh"] == doc["interreflectionCounts"]["fresh"] == len(PRIMS)
 
 
 def test_force_and_prim_selection(baked, edit_scene, tmp_path):
@@ -334,9 +376,11 @@ def test_merge_refuses_incomplete_damaged_missing_and_outdated_parts(baked, edit
 # Dask
 
 
-dask_distributed = pytest.importorskip("distributed")
+needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
+                                reason="the optional extra prtusd[distributed] is not installed")
 
 
+@needs_dask
 def test_local_dask_cluster_equals_the_single_bake(scene_path, tmp_path):
     """Two worker processes that open the stage themselves give the local bytes (T0 and T1)."""
     settings = BakeSettings(**SMALL, bounces=1, jobs=2)
@@ -359,6 +403,7 @@ def threads_cluster(monkeypatch):
     return distributed
 
 
+@needs_dask
 def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, scene_path, tmp_path, monkeypatch):
     real = threads_cluster.compute_task
     seen = set()
@@ -435,3 +480,18 @@ def test_cli_json_for_bake_shards_merge_inspect_check(scene_path, edit_scene, tm
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "does not exist" in proc.stderr
     proc = cli("bake", scene_path, "-o", farm, "--shard", "3/2")
     assert proc.returncode == 2 and "need 1 <= I <= N" in proc.stderr
+
+
+def test_without_dask_the_core_works_and_scheduler_says_what_to_install(scene_path, tmp_path):
+    plain, dask_out = tmp_path / "plain" / "baked.usda", tmp_path / "nodask" / "baked.usda"
+    args = ["--resolution", "32", "--samples", "8", "--bands", "2", "--quiet"]
+    code = ("import sys; sys.modules['dask'] = None; sys.modules['distributed'] = None\n"
+            "from prtusd.cli import main\n"
+            f"main(['bake', {str(scene_path)!r}, '-o', {str(plain)!r}, *{args!r}], standalone_mode=False)\n"
+            f"sys.argv = ['prtusd', 'bake', {str(scene_path)!r}, '-o', {str(dask_out)!r}, *{args!r}, "
+            "'--scheduler', 'local']\n"
+            "main()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == "prtusd: --scheduler needs Dask: pip install 'prtusd[distributed]'"
+    assert plain.is_file() and not dask_out.exists()
