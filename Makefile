@@ -22,7 +22,8 @@ demo: setup
 	$(PRTUSD) inspect $(DEMO)/demo_baked.usda
 	$(PRTUSD) check $(DEMO)/demo_baked.usda
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo.png --width 960
-	@echo "demo image: $(DEMO)/demo.png"
+	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo_glossy.png --width 960 --method tpfl
+	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL)"
 
 PYTEST_FLAGS ?=
 test: setup
