@@ -350,6 +350,10 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
     T = len(tris)
     txy = texel_coords(uv, R)[tris]                       # (T, 3, 2)
     valid = _nondegenerate(txy)
+    skipped = int(T - np.count_nonzero(valid))
+    if skipped:
+        ensure(report).warn(f"{skipped} triangle(s) of {mesh.path} have no UV area: they get no texels "
+                            "of their own and show the texel their collapsed UVs land on")
 
     # barycentrics as affine functions of (x, y): bary = coef @ (x, y, 1)
     coef = bary_coefficients(txy, valid)

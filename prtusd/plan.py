@@ -253,7 +253,8 @@ class BakePlan:
     def gbuffer(self, g: int) -> gbuffer.GBuffer:
         if g not in self._gbufs:
             w = self.work[g]
-            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, self.settings.resolution)
+            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, self.settings.resolution,
+                                               report=getattr(self, "report", None))
         return self._gbufs[g]
 
     def covered(self, g: int) -> np.ndarray:
@@ -342,6 +343,7 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     plan = BakePlan(stage_path, Path(out), settings, force, prims, resume)
     layer.check_output_path(stage_path, plan.out)
     plan.stage = scenemod.open_stage(stage_path)
+    plan.report = report
     plan.scene = scenemod.read_scene(plan.stage, time=settings.time, report=report)
     plan.previous = read_record(plan.out)
     paths = [m.path for m in plan.scene.meshes]

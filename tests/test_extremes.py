@@ -474,8 +474,6 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
         assert np.all(np.isfinite(render_frame(out, method, width=48))), method
 
 
-@pytest.mark.xfail(strict=True, reason="gbuffer.rasterize skips triangles of zero UV area without a warning "
-                                       "(issue 6 report: a warning needs bake.py to pass it on)")
 def test_triangles_without_uv_area_are_warned_about(tmp_path):
     """Triangles whose transfer UVs have no area get no texels of their own (they show whatever
     texel their collapsed UV lands on): that data is skipped, so it should be said."""
