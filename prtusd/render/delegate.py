@@ -399,7 +399,7 @@ class RenderDelegate:
 
     def _albedo_texture(self, tex, mat: Material):
         import moderngl
-        import OpenImageIO as oiio
+        from .. import brdf
 
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
@@ -409,33 +409,15 @@ class RenderDelegate:
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
-        buf = oiio.ImageBuf(tex.file)
-        pixels = buf.get_pixels(oiio.FLOAT) if not buf.has_error else None
-        if pixels is None:
+        # One reader (channels, sourceColorSpace) for the renderer, T1 and the reference.
+        rgba = brdf.load_albedo_texture(tex)
+        if rgba is None:
             self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
-        spec = buf.spec()
-        img = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
-        decode = tex.source_color_space == "sRGB" or (
-            tex.source_color_space == "auto" and spec.format == oiio.TypeDesc(oiio.UINT8))
-        rgba = np.zeros((spec.height, spec.width, 4), dtype=np.float32)
-        c = spec.nchannels
-        if c == 1:
-            rgba[..., :3] = img[..., :1]
-            rgba[..., 3] = 1.0
-        elif c == 2:
-            rgba[..., :3] = img[..., :1]
-            rgba[..., 3] = img[..., 1]
-        else:
-            rgba[..., :3] = img[..., :3]
-            rgba[..., 3] = img[..., 3] if c > 3 else 1.0
-        if decode:
-            from .images import srgb_decode
-
-            rgba[..., :3] = srgb_decode(rgba[..., :3])
-        texture = self.ctx.texture((spec.width, spec.height), 4, gl_rows(rgba).tobytes(), dtype="f4")
+        height, width = rgba.shape[:2]
+        texture = self.ctx.texture((width, height), 4, gl_rows(rgba).tobytes(), dtype="f4")
         texture.build_mipmaps()
         texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         texture.repeat_x = tex.wrap_s not in ("clamp", "black")
