@@ -563,3 +563,41 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     if channel is None:
         return rgba[:, :3]
     return np.repeat(rgba[:, channel:channel + 1], 3, axis=1)
+
+
+@dataclass
+class MaterialTable:
+    """Per-material arrays for vectorized shading (index = ``Scene.materials`` index).
+
+    ``albedo`` (m, 3) constant diffuseColor, ``f0`` (m, 3) dielectric F0,
+    ``metallic`` (m,) effective metallic, ``textures`` {index: (UVTexture,
+    (H, W, 4) texels)} for readable diffuseColor textures. An empty material
+    list gives one 0.18-grey dielectric entry.
+    """
+
+    albedo: np.ndarray
+    f0: np.ndarray
+    metallic: np.ndarray
+    textures: dict
+
+
+def material_table(materials, report=None, *, fallback: str = "using its constant diffuseColor") -> MaterialTable:
+    """The :class:`MaterialTable` of ``materials``; unreadable textures are warned about."""
+    from .progress import ensure
+
+    report = ensure(report)
+    materials = list(materials or [])
+    m = max(len(materials), 1)
+    table = MaterialTable(np.full((m, 3), 0.18), np.full((m, 3), 0.04), np.zeros(m), {})
+    for i, mat in enumerate(materials):
+        table.albedo[i] = np.broadcast_to(np.asarray(mat.diffuse_color, np.float64), (3,))
+        table.f0[i] = fresnel_f0_dielectric(mat)
+        table.metallic[i] = effective_metallic(mat)
+        tex = mat.diffuse_texture
+        if tex is not None:
+            texels = load_albedo_texture(tex)
+            if texels is None:
+                report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; {fallback}.")
+            else:
+                table.textures[i] = (tex, texels)
+    return table

@@ -218,26 +218,13 @@ class SecondarySurfaces:
         self._st = [self._mesh_st(mesh) for mesh in scene.meshes]
 
     def _build_materials(self, scene: Scene, report: Reporter) -> None:
-        mats = scene.materials or []
-        m = max(len(mats), 1)
-        self.mat_albedo = np.full((m, 3), 0.18)
-        self.mat_f0 = np.full((m, 3), 0.04)
-        self.mat_metallic = np.zeros(m)
-        self.mat_lobe = np.tile(sh.cosine_power_zonal(0.0, self.bands), (m, 1))
-        self.mat_texture: dict[int, tuple] = {}
-        for i, mat in enumerate(mats):
-            self.mat_albedo[i] = np.broadcast_to(np.asarray(mat.diffuse_color, np.float64), (3,))
-            self.mat_f0[i] = brdf.fresnel_f0_dielectric(mat)
-            self.mat_metallic[i] = brdf.effective_metallic(mat)
+        table = brdf.material_table(scene.materials, report,
+                                    fallback="inter-reflections use its constant diffuseColor")
+        self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
+        self.mat_texture = table.textures
+        self.mat_lobe = np.tile(sh.cosine_power_zonal(0.0, self.bands), (len(table.metallic), 1))
+        for i, mat in enumerate(scene.materials or []):
             self.mat_lobe[i] = brdf.lobe_zonal(mat, self.bands)
-            tex = mat.diffuse_texture
-            if tex is not None:
-                texels = brdf.load_albedo_texture(tex)
-                if texels is None:
-                    report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
-                                "inter-reflections use its constant diffuseColor.")
-                else:
-                    self.mat_texture[i] = (tex, texels)
 
     def _mesh_st(self, mesh) -> dict[int, np.ndarray]:
         """Per textured material used by the mesh, the (C, 2) st it samples with."""

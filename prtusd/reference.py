@@ -239,26 +239,12 @@ class _Integrator:
     # ------------------------------------------------------------- tables
 
     def _build_materials(self, scene: Scene, report: Reporter) -> None:
-        mats = scene.materials or []
-        m = max(len(mats), 1)
-        self.mat_albedo = np.full((m, 3), 0.18)
-        self.mat_f0 = np.full((m, 3), 0.04)
-        self.mat_metallic = np.zeros(m)
-        self.mat_exponent = np.zeros(m)
-        self.mat_texture: dict[int, tuple] = {}
-        for i, mat in enumerate(mats):
-            self.mat_albedo[i] = np.broadcast_to(np.asarray(mat.diffuse_color, np.float64), (3,))
-            self.mat_f0[i] = brdf_mod.fresnel_f0_dielectric(mat)
-            self.mat_metallic[i] = brdf_mod.effective_metallic(mat)
+        table = brdf_mod.material_table(scene.materials, report)
+        self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
+        self.mat_texture = table.textures
+        self.mat_exponent = np.zeros(len(table.metallic))
+        for i, mat in enumerate(scene.materials or []):
             self.mat_exponent[i] = brdf_mod.lobe_exponent(mat)
-            tex = mat.diffuse_texture
-            if tex is not None:
-                texels = brdf_mod.load_albedo_texture(tex)
-                if texels is None:
-                    report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
-                                "using its constant diffuseColor.")
-                else:
-                    self.mat_texture[i] = (tex, texels)
 
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
