@@ -18,7 +18,7 @@ setup: $(STAMP)
 
 ## Bake the bundled default stage and render it.
 demo: setup
-	$(PRTUSD) bake stages/demo.usda -o $(DEMO)/demo_baked.usda --resolution 256 --samples 128
+	$(PRTUSD) bake stages/demo.usda -o $(DEMO)/demo_baked.usda --texel-density 64 --samples 128
 	$(PRTUSD) inspect $(DEMO)/demo_baked.usda
 	$(PRTUSD) check $(DEMO)/demo_baked.usda
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo.png --width 960

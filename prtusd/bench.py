@@ -445,7 +445,8 @@ class _Bench:
 
         s = self.settings
         bs = bake.BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
-                               precision=setting.precision, seed=s.seed, jobs=s.jobs)
+                               precision=setting.precision, seed=s.seed, jobs=s.jobs, max_bands=setting.bands,
+                               tolerance=0.0, analytic=False)    # the sweep measures fixed settings
         folder = self.dir / "bakes" / setting.key
         layer_path = folder / "baked.usda"
         info_path = folder / "bake.json"

@@ -46,6 +46,16 @@ Conventions
   transform, a material or a surface it sees changed;
   :func:`prtusd.inspect.interreflection_state`). A T1 whose own T0 is stale
   or missing is left to the T0 rules (re-baking T0 re-bakes T1).
+- **Modes** (``prt:transfer:mode``, :mod:`prtusd.schema`): a texture-mode
+  prim (or one without the attribute: a layer from before it) needs its
+  texture, checked by the texture rules; an analytic prim needs the empty
+  asset path in ``prt:transfer:file`` and no T1 and is accepted without a
+  texture (the texture rules skip it; ``prtusd:TransferMode`` reports a
+  stray file). An unknown token is an error. The input-hash rules apply to
+  both modes alike: an analytic prim whose occluders changed is stale.
+- **Decisions** (``prt:bake:decisions``) are informational: one that is not
+  a JSON object of entries carrying ``value`` and ``reason`` is a warning
+  (``prtusd:BakeDecisions``); "" (none recorded) is fine.
 - Findings are sorted by prim path, then validator, then message, so the
   same stage gives the same report.
 """
@@ -183,7 +193,13 @@ def _bands(prim) -> int | None:
 
 
 def _textures(prim):
-    """(slot, attribute, expected kind, channels per coefficient) of each authored texture."""
+    """(slot, attribute, expected kind, channels per coefficient) of each authored texture.
+
+    None for an analytic prim: it has no texture (``prtusd:TransferMode``
+    reports any it names).
+    """
+    if schema.read_mode(prim) == schema.MODE_ANALYTIC:
+        return
     for attr, kind, per in ((schema.TRANSFER_FILE, "transfer", 1),
                             (schema.INTERREFLECTION_FILE, "interreflection", 3)):
         file, asset = _asset(prim, attr)
@@ -218,11 +234,16 @@ def _rule_on_mesh(prim) -> Iterable[Issue]:
 def _rule_attributes(prim) -> Iterable[Issue]:
     if not schema.has_transfer(prim):
         return
-    missing = [n for n in (schema.TRANSFER_BANDS, schema.UV_PRIMVAR, schema.BAKE_SAMPLES, schema.BAKE_SEED,
-                           schema.BAKE_INPUT_HASH, schema.TRANSFER_PRECISION, schema.BAKE_SETTINGS)
-               if _value(prim, n) is None]
+    required = [schema.TRANSFER_BANDS, schema.UV_PRIMVAR, schema.BAKE_SAMPLES, schema.BAKE_SEED,
+                schema.BAKE_INPUT_HASH, schema.TRANSFER_PRECISION, schema.BAKE_SETTINGS]
+    analytic = schema.read_mode(prim) == schema.MODE_ANALYTIC
+    if analytic:
+        required.insert(0, schema.TRANSFER_FILE)  # authored, as the empty asset path
+    missing = [n for n in required if _value(prim, n) is None]
     if missing:
-        yield error(f"{schema.TRANSFER_FILE} is authored but {', '.join(missing)} "
+        what = (f"{schema.TRANSFER_MODE} = {schema.MODE_ANALYTIC!r}" if analytic else
+                schema.TRANSFER_FILE if _asset(prim, schema.TRANSFER_FILE)[1] else schema.TRANSFER_MODE)
+        yield error(f"{what} is authored but {', '.join(missing)} "
                     f"{'is' if len(missing) == 1 else 'are'} not: re-run prtusd bake")
     samples = _value(prim, schema.BAKE_SAMPLES)
     if samples is not None and (not isinstance(samples, int) or samples < 1):
@@ -237,6 +258,53 @@ def _rule_attributes(prim) -> Iterable[Issue]:
             ok = False
         if not ok:
             yield error(f"{schema.BAKE_SETTINGS} is not a JSON object: {raw[:60]!r}")
+
+
+def _rule_mode(prim) -> Iterable[Issue]:
+    if not schema.has_transfer(prim):
+        return
+    mode = _value(prim, schema.TRANSFER_MODE)
+    if mode is None:
+        return  # a layer from before prt:transfer:mode: texture mode
+    if mode not in schema.MODES:
+        yield error(f"{schema.TRANSFER_MODE} is {mode!r}; it must be one of {', '.join(schema.MODES)}")
+        return
+    _file, asset = _asset(prim, schema.TRANSFER_FILE)
+    if mode == schema.MODE_TEXTURE:
+        if not asset:
+            yield error(f"{schema.TRANSFER_MODE} is {mode!r} but {schema.TRANSFER_FILE} names no texture: "
+                        "re-run prtusd bake")
+        return
+    if asset:
+        yield error(f"an analytic prim has no texture, but {schema.TRANSFER_FILE} names {asset}: "
+                    "it must be the empty asset path @@")
+    _t1, t1_asset = _asset(prim, schema.INTERREFLECTION_FILE)
+    if t1_asset or _value(prim, schema.INTERREFLECTION_INPUT_HASH):
+        yield error(f"an analytic prim has no inter-reflection texture (nothing occludes it, so no "
+                    f"secondary hit carries light), but {schema.INTERREFLECTION_FILE} names "
+                    f"{t1_asset or '@@'} with {schema.INTERREFLECTION_INPUT_HASH} "
+                    f"{_value(prim, schema.INTERREFLECTION_INPUT_HASH)!r}")
+
+
+def _rule_decisions(prim) -> Iterable[Issue]:
+    if not schema.has_transfer(prim):
+        return
+    raw = _value(prim, schema.BAKE_DECISIONS)
+    if not raw:
+        return  # none recorded (forced settings, older layers)
+    try:
+        decisions = json.loads(raw)
+    except ValueError as exc:
+        yield warning(f"{schema.BAKE_DECISIONS} is not valid JSON ({exc}): {raw[:60]!r}")
+        return
+    if not isinstance(decisions, dict):
+        yield warning(f"{schema.BAKE_DECISIONS} is not a JSON object: {raw[:60]!r}")
+        return
+    bad = sorted(name for name, entry in decisions.items()
+                 if not isinstance(entry, dict) or "value" not in entry or "reason" not in entry)
+    if bad:
+        yield warning(f"{schema.BAKE_DECISIONS}: {', '.join(bad)} "
+                      f"{'lacks' if len(bad) == 1 else 'lack'} an object with \"value\" and \"reason\"")
 
 
 def _rule_bands(prim) -> Iterable[Issue]:
@@ -348,7 +416,7 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
         try:
             record = schema.read_transfer(prim)
         except PrtError:
-            continue  # TransferAttributes reports it
+            continue  # TransferAttributes or TransferMode reports it
         if not _uv_usable(prim, record):
             continue  # TransferUvPrimvar reports it
         try:
@@ -375,7 +443,7 @@ def _rule_interreflection_hash(stage) -> Iterable[Issue]:
         try:
             record = schema.read_transfer(prim)
         except PrtError:
-            continue  # TransferAttributes reports it
+            continue  # TransferAttributes or TransferMode reports it
         if not record.interreflection_file or not _uv_usable(prim, record):
             continue  # nothing to check, or TransferUvPrimvar reports it
         try:
@@ -399,13 +467,22 @@ def _uv_usable(prim, record) -> bool:
 RULES: tuple[Rule, ...] = (
     Rule("prtusd:TransferOnMesh", "PrtTransferAPI is applied only to UsdGeomMesh prims.", _rule_on_mesh),
     Rule("prtusd:TransferAttributes",
-         "A prim with prt:transfer:file authors every attribute the renderer and check need "
+         "A prim with prt:transfer:file or prt:transfer:mode authors every attribute the renderer and check need "
          "(bands, UV primvar, samples >= 1, seed, input hash, precision, settings as a JSON object).",
          _rule_attributes),
+    Rule("prtusd:TransferMode",
+         "prt:transfer:mode, where authored, is 'texture' (naming prt:transfer:file) or 'analytic' "
+         "(the empty asset path in prt:transfer:file and no inter-reflection texture).",
+         _rule_mode),
+    Rule("prtusd:BakeDecisions",
+         "prt:bake:decisions is empty or a JSON object whose entries carry a value and a reason "
+         "(a warning otherwise: the decisions are informational).",
+         _rule_decisions),
     Rule("prtusd:TransferBands", f"prt:transfer:bands is an int in {MIN_BANDS}..{MAX_BANDS}.", _rule_bands),
     Rule("prtusd:TransferPrecision", "prt:transfer:precision is 'half' or 'float'.", _rule_precision),
     Rule("prtusd:TransferTextureResolves",
-         "prt:transfer:file (and prt:interreflection:file when authored) resolve to files OpenImageIO can open.",
+         "prt:transfer:file (and prt:interreflection:file when authored) resolve to files OpenImageIO can open "
+         "(analytic prims have none).",
          _rule_texture_resolves),
     Rule("prtusd:TransferTextureHeader",
          "The texture's header agrees with the prim: prt:kind, prt:bands, prt:basis and channel precision.",

@@ -160,32 +160,36 @@ time_option = click.option("--time", "time_code", type=float, default=None,
 @main.command()
 @stage_argument
 @output_option
-@click.option("--resolution", type=click.IntRange(16, 16384), default=1024, show_default=True,
-              help="Texture size the UVs are packed for (texels per side).")
-@time_option
-@common_options
-def uv(stage: str, output: str, resolution: int, time_code, report) -> None:
-    """Generate lightmap UVs (xatlas) for every mesh that has none."""
-    from . import bake
-
-    result = bake.generate_uv_layer(stage, output, resolution=resolution, time=time_code, report=report)
-    if not report.quiet:
-        click.echo(f"wrote {result.layer_path} ({result.meshes} meshes given UVs)", err=True)
-
-
-@main.command("bake")
-@stage_argument
-@output_option
-@click.option("--resolution", type=click.IntRange(16, 16384), default=1024, show_default=True,
-              help="Transfer texture size in texels per side.")
+@click.option("--resolution", type=click.IntRange(16, 16384), default=None,
+              help="Force one transfer texture size (texels per side) for every prim. Default: per prim, from "
+                   "its world-space area and --texel-density under --budget-mb.")
+@click.option("--texel-density", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Texels per scene unit along the surface. Default: 1024 texels across the scene's "
+                   "bounding-box diagonal.")
+@click.option("--budget-mb", type=click.FloatRange(min=0, min_open=True), default=64.0, show_default=True,
+              help="Texture memory budget (MB, 10^6 bytes) for the prims baked; the density shrinks to fit.")
 @click.option("--samples", type=click.IntRange(1, 1 << 20), default=256, show_default=True,
-              help="Rays per texel.")
-@click.option("--bands", type=click.IntRange(1, 16), default=5, show_default=True,
-              help="SH bands B (B² coefficients per texel; 5 gives the paper's 25).")
+              help="Rays per texel: the cap of adaptive sampling (every texel with --tolerance 0).")
+@click.option("--tolerance", type=click.FloatRange(min=0), default=0.005, show_default=True,
+              help="A texel stops once every SH coefficient's standard error is below this (0: fixed "
+                   "--samples rays); also the largest deviation from the unshadowed cosine an analytic prim may "
+                   "have.")
+@click.option("--bands", type=click.IntRange(1, 16), default=None,
+              help="Force SH bands B for every prim (B² coefficients; 5 gives the paper's 25). Default: per "
+                   "prim, the fewest whose truncation error is under --band-error.")
+@click.option("--max-bands", type=click.IntRange(1, 16), default=5, show_default=True,
+              help="Cap of the per-prim band choice (the bands rays are projected on).")
+@click.option("--band-error", type=click.FloatRange(min=0, min_open=True), default=0.01, show_default=True,
+              help="Error target of the per-prim decisions, relative to the unshadowed radiance: band "
+                   "truncation, and the inter-reflection light below which T1 is dropped.")
+@click.option("--analytic/--no-analytic", default=True, show_default=True,
+              help="Store no texture that changes nothing: a prim nothing occludes goes analytic "
+                   "(prt:transfer:mode), a T1 under --band-error is dropped. --no-analytic stores them all.")
 @click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
-              help="0: transfer only; 1: also the one-bounce inter-reflection texture.")
-@click.option("--precision", type=click.Choice(["half", "float"]), default="half", show_default=True,
-              help="EXR channel precision.")
+              help="0: transfer only; 1: also the one-bounce inter-reflection texture where it changes the "
+                   "result.")
+@click.option("--precision", type=click.Choice(["auto", "half", "float"]), default="auto", show_default=True,
+              help="EXR channel precision; auto stores half unless the values need float.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Sampling seed.")
 @click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
               help="Worker threads (0: every core); with --scheduler local, workers (0: 2). "
@@ -204,8 +208,9 @@ def uv(stage: str, output: str, resolution: int, time_code, report) -> None:
               help="With --scheduler: retries of a failed task before the bake fails.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @common_options
-def bake_command(stage, output, resolution, samples, bands, bounces, precision, seed, jobs, time_code, force,
-                 prims, shard, scheduler, retries, as_json, report) -> None:
+def bake_command(stage, output, resolution, texel_density, budget_mb, samples, tolerance, bands, max_bands,
+                 band_error, analytic, bounces, precision, seed, jobs, time_code, force, prims, shard, scheduler,
+                 retries, as_json, report) -> None:
     """Bake transfer textures for the meshes of STAGE into a new layer.
 
     Where OUT exists, only textures whose inputs changed are re-baked; the
@@ -213,8 +218,12 @@ def bake_command(stage, output, resolution, samples, bands, bounces, precision, 
     """
     from . import bake
 
+    if bands is not None and bands > max_bands:
+        max_bands = bands
     settings = bake.BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
-                                 seed=seed, jobs=jobs, time=time_code, bounces=bounces)
+                                 seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
+                                 texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
+                                 band_error=band_error, analytic=analytic)
     if shard is not None:
         from . import shard as sharding
 

@@ -51,11 +51,24 @@ Conventions
   (``bake.json``, :data:`prtusd.plan.RECORD_NAME`) — the light or the
   materials; otherwise it lists what may have. The mesh's ``state`` stays
   T0's.
+- **Modes.** A prim in ``"analytic"`` mode (``prt:transfer:mode``, see
+  :mod:`prtusd.schema`) has no texture: it is never ``missing``; its state
+  is ``fresh`` or ``stale`` by the same input hash as a texture (the hash
+  covers its occluders), its ``prt.transfer`` is None and its bytes are 0.
+  ``modeCounts`` counts the baked prims per mode.
 - **Bytes.** ``textureBytes`` is the in-memory size Σ width·height·
   channels·bytes per channel (2 for half, 4 for float; the paper's
-  measure); ``fileBytes`` the size on disk. Both are given per texture, per
-  mesh (T0 + T1) and in total. Textures are sized from their EXR header
+  measure, :func:`prtusd.textures.texture_bytes`); ``fileBytes`` the size
+  on disk. Both are given per texture, per mesh (T0 + T1) and in total;
+  ``transferBytes`` and ``interreflectionBytes`` split ``textureBytes`` into
+  T0 and T1, per mesh and in total. Textures are sized from their EXR header
   only (OpenImageIO ``ImageInput.spec``): no pixels are read.
+- **Decisions** (``prt:bake:decisions``): ``prt.decisions`` is the parsed
+  object (``{}`` when none was recorded; None with ``prt.decisionsError``
+  when it is not a JSON object); :func:`decision_lines` turns it into one
+  line per decision, value, figures and reason
+  (``bands 4 (error 0.61 % ≤ 1 %, max 5): ...``), which the table prints
+  under the meshes.
 - **Document keys** are camelCase; paths are prim paths or absolute file
   paths, ``asset`` fields hold asset paths as authored. ``format`` names the
   document's version (:data:`DOC_FORMAT`).
@@ -342,15 +355,17 @@ def transfer_state(scenes: SceneCache, path: str, record: schema.TransferRecord,
     Returns
     -------
     state : {"fresh", "stale", "missing"}
+        Never ``"missing"`` for an analytic prim (it has no texture).
     reason : str or None
         One sentence for ``stale`` and ``missing``; None when fresh.
     """
-    if not record.file or not os.path.isfile(record.file):
-        return "missing", f"texture {record.file_asset or record.file or '(none)'} not found"
-    try:
-        read_texture_header(record.file)
-    except PrtError as exc:
-        return "missing", str(exc)
+    if not record.analytic:
+        if not record.file or not os.path.isfile(record.file):
+            return "missing", f"texture {record.file_asset or record.file or '(none)'} not found"
+        try:
+            read_texture_header(record.file)
+        except PrtError as exc:
+            return "missing", str(exc)
     at = bake_time(record) if time is None else float(time)
     when = "the default time" if at is None else f"time {at:g}"
     mesh = scenes.mesh(path, at)
@@ -536,17 +551,28 @@ def material_summary(material: Material) -> dict[str, Any]:
 
 def _prt_doc(scenes: SceneCache, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
     state, reason = transfer_state(scenes, str(prim.GetPath()), record, time)
-    header, error = _header_or_error(record.file)
-    t0 = _texture_doc(record.file_asset, record.file, header, error if state == "missing" else None)
+    t0 = None
+    if not record.analytic:
+        header, error = _header_or_error(record.file)
+        t0 = _texture_doc(record.file_asset, record.file, header, error if state == "missing" else None)
     try:
         settings = record.settings_dict
     except ValueError:
         settings = None
+    decisions_error = None
+    try:
+        decisions = record.decisions_dict
+    except ValueError as exc:
+        decisions, decisions_error = None, f"{schema.BAKE_DECISIONS} is not a JSON object: {exc}"
     doc: dict[str, Any] = {
-        "state": state, "reason": reason, "bands": record.bands, "coefficients": record.coefficients,
+        "state": state, "reason": reason, "mode": record.mode, "bands": record.bands,
+        "coefficients": record.coefficients,
         "precision": record.precision, "uvPrimvar": record.uv_primvar, "samples": record.samples,
         "seed": record.seed, "inputHash": record.input_hash, "bakeTime": bake_time(record),
-        "settings": settings, "version": record.version, "transfer": t0, "interreflection": None}
+        "settings": settings, "version": record.version, "decisions": decisions,
+        "transfer": t0, "interreflection": None}
+    if decisions_error:
+        doc["decisionsError"] = decisions_error
     if record.interreflection_asset:
         h1, e1 = _header_or_error(record.interreflection_file)
         t1_state, t1_reason = interreflection_state(scenes, str(prim.GetPath()), record, time)
@@ -584,14 +610,16 @@ def _mesh_doc(scenes: SceneCache, prim, mesh: Mesh | None, scene: Scene, time: f
         "corners": len(mesh.face_vertex_indices) if mesh is not None else 0,
         "materials": [material_summary(scene.materials[i]) for i in used],
         "uv": _uv_doc(prim, record, time),
-        "prt": None, "state": "unbaked", "reason": None, "textureBytes": 0, "fileBytes": 0}
+        "prt": None, "state": "unbaked", "reason": None, "transferBytes": 0, "interreflectionBytes": 0,
+        "textureBytes": 0, "fileBytes": 0}
     if broken is not None:
         doc.update(state="stale", reason=broken)
     if record is not None:
         prt = _prt_doc(scenes, prim, record, time)
         doc.update(prt=prt, state=prt["state"], reason=prt["reason"])
-        for tex in (prt["transfer"], prt["interreflection"]):
+        for key, tex in (("transferBytes", prt["transfer"]), ("interreflectionBytes", prt["interreflection"])):
             if tex is not None:
+                doc[key] = tex["textureBytes"]
                 doc["textureBytes"] += tex["textureBytes"]
                 doc["fileBytes"] += tex["fileBytes"]
     return doc
@@ -641,13 +669,16 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
     dict
         JSON-able: ``format``, ``stage``, ``time``, ``upAxis``,
         ``metersPerUnit``, ``meshes`` (one entry per renderable mesh and per
-        prim with a transfer texture, sorted by path: ``path``,
+        prim with a transfer record, sorted by path: ``path``,
         ``renderable``, ``triangles``, ``faces``, ``corners``, ``materials``,
-        ``uv``, ``prt``, ``state``, ``reason``, ``textureBytes``,
-        ``fileBytes``), ``dome``, ``otherLights``, ``cameras``,
+        ``uv``, ``prt`` (with ``mode`` and ``decisions``), ``state``,
+        ``reason``, ``transferBytes``, ``interreflectionBytes``,
+        ``textureBytes``, ``fileBytes``), ``dome``, ``otherLights``,
+        ``cameras``, ``transferBytes``, ``interreflectionBytes``,
         ``textureBytes``, ``fileBytes``, ``counts`` (per state of
-        :data:`STATES`), ``interreflectionCounts`` (T1 textures per state of
-        :data:`T1_STATES`) and ``warnings``.
+        :data:`STATES`), ``modeCounts`` (baked prims per mode of
+        :data:`prtusd.schema.MODES`), ``interreflectionCounts`` (T1
+        textures per state of :data:`T1_STATES`) and ``warnings``.
 
     Raises
     ------
@@ -678,9 +709,13 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         "otherLights": _other_lights(stage, scene.dome.path),
         "cameras": [{"path": c.path, "projection": c.projection, "focalLength": c.focal_length,
                      "primary": c.path == primary} for c in scene.cameras],
+        "transferBytes": sum(m["transferBytes"] for m in meshes),
+        "interreflectionBytes": sum(m["interreflectionBytes"] for m in meshes),
         "textureBytes": sum(m["textureBytes"] for m in meshes),
         "fileBytes": sum(m["fileBytes"] for m in meshes),
         "counts": counts,
+        "modeCounts": {mode: sum(1 for m in meshes if m["prt"] and m["prt"]["mode"] == mode)
+                       for mode in schema.MODES},
         "interreflectionCounts": t1_counts,
         "warnings": list(scene.warnings),
     }
@@ -711,6 +746,81 @@ def _table(headers: list[str], rows: list[list[str]], right: set[int]) -> list[s
     return [line(headers)] + [line(r) for r in rows]
 
 
+def _figure(x, scale: float = 1.0) -> str:
+    """A number with 3 significant digits (``0.0061`` → ``0.0061``); anything else as ``str``."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return str(x)
+    return f"{float(x) * scale:.3g}"
+
+
+def _decision_figures(name: str, entry: dict[str, Any]) -> list[str]:
+    """The figures of one decision entry, as short phrases (the known keys of each decision)."""
+    parts = []
+    if name == "bands":
+        if "error" in entry and "target" in entry:
+            try:
+                rel = "≤" if float(entry["error"]) <= float(entry["target"]) else ">"
+            except (TypeError, ValueError):
+                rel = "vs"
+            parts.append(f"error {_figure(entry['error'], 100)} % {rel} {_figure(entry['target'], 100)} %")
+        elif "error" in entry:
+            parts.append(f"error {_figure(entry['error'], 100)} %")
+        if "max" in entry:
+            parts.append(f"max {_figure(entry['max'])}")
+    elif name == "resolution":
+        if "area" in entry:
+            parts.append(f"area {_figure(entry['area'])}")
+        if "density" in entry:
+            parts.append(f"density {_figure(entry['density'])}")
+    elif name == "samples":
+        parts.append("mean rays per texel")
+        if "cap" in entry:
+            parts.append(f"cap {_figure(entry['cap'])}")
+        if "tolerance" in entry:
+            parts.append(f"tolerance {_figure(entry['tolerance'])}")
+        if "saved" in entry:
+            parts.append(f"{_figure(entry['saved'], 100)} % of the cap saved")
+    else:
+        known = {"value", "reason", "light"}
+        parts += [f"{k} {_figure(v)}" for k, v in sorted(entry.items())
+                  if k not in known and not isinstance(v, (dict, list))]
+    return parts
+
+
+def decision_lines(decisions: dict[str, Any] | None) -> list[str]:
+    """One line per recorded decision: name, value, figures, reason.
+
+    ``bands 4 (error 0.61 % ≤ 1 %, max 5): <reason>``; decisions come in
+    :data:`prtusd.schema.DECISION_ORDER`, then any others by name. Entries
+    may lack any key (older layers, forced settings); booleans print as
+    ``on``/``off``; the ``light`` entry of ``bands`` (an object) is left to
+    the JSON document.
+
+    Parameters
+    ----------
+    decisions : dict or None
+        ``TransferRecord.decisions_dict``; None or ``{}`` give no lines.
+    """
+    if not decisions:
+        return []
+    names = [n for n in schema.DECISION_ORDER if n in decisions]
+    names += sorted(n for n in decisions if n not in schema.DECISION_ORDER)
+    lines = []
+    for name in names:
+        entry = decisions[name]
+        if not isinstance(entry, dict):
+            lines.append(f"{name} {_figure(entry)}")
+            continue
+        value = entry.get("value")
+        shown = "" if value is None else (" on" if value is True else " off" if value is False
+                                          else f" {_figure(value)}")
+        parts = _decision_figures(name, entry)
+        line = f"{name}{shown}" + (f" ({', '.join(parts)})" if parts else "")
+        reason = entry.get("reason")
+        lines.append(line + (f": {reason}" if reason else ""))
+    return lines
+
+
 def _color(c) -> str:
     return "(" + ", ".join(f"{float(x):.3g}" for x in c) + ")"
 
@@ -730,10 +840,13 @@ def format_table(doc: dict[str, Any]) -> str:
         has_header = t0 is not None and t0["width"] is not None
         rows.append([
             m["path"], str(m["triangles"]), uv_cell,
+            prt["mode"] if prt else "-",
             f"{t0['width']}x{t0['height']}" if has_header else "-",
             str(prt["bands"]) if prt else "-",
             str(t0["channels"]) if has_header else "-",
             t0["precision"] if has_header else (prt["precision"] if prt else "-"),
+            human_bytes(m["transferBytes"]) if prt else "-",
+            human_bytes(m["interreflectionBytes"]) if prt else "-",
             human_bytes(m["textureBytes"]) if prt else "-",
             human_bytes(m["fileBytes"]) if prt else "-",
             m["state"] + ("" if not prt or not prt["interreflection"] else
@@ -744,9 +857,18 @@ def format_table(doc: dict[str, Any]) -> str:
         t1 = prt["interreflection"] if prt else None
         if t1 is not None and t1["reason"]:
             notes.append(f"  {m['path']}: T1 {t1['state']}: {t1['reason']}")
-    out += _table(["MESH", "TRIS", "UV", "TEXTURE", "BANDS", "CH", "PREC", "TEXBYTES", "FILEBYTES", "STATE"],
-                  rows, right={1, 4, 5, 7, 8})
+        if prt and prt.get("decisionsError"):
+            notes.append(f"  {m['path']}: {prt['decisionsError']}")
+    out += _table(["MESH", "TRIS", "UV", "MODE", "TEXTURE", "BANDS", "CH", "PREC", "T0BYTES", "T1BYTES",
+                   "TEXBYTES", "FILEBYTES", "STATE"], rows, right={1, 5, 6, 8, 9, 10, 11})
     out += notes
+    decided = [(m["path"], decision_lines(m["prt"]["decisions"])) for m in doc["meshes"] if m["prt"]]
+    decided = [(path, lines) for path, lines in decided if lines]
+    if decided:
+        out += ["", "decisions"]
+        for path, lines in decided:
+            out.append(f"  {path}")
+            out += [f"    {line}" for line in lines]
 
     materials: dict[Any, tuple[dict, list[str]]] = {}
     for m in doc["meshes"]:
@@ -779,7 +901,11 @@ def format_table(doc: dict[str, Any]) -> str:
     c = doc["counts"]
     out += ["", f"{len(doc['meshes'])} meshes: {c['fresh']} fresh, {c['stale']} stale, {c['missing']} missing, "
                 f"{c['unbaked']} unbaked; textureBytes {human_bytes(doc['textureBytes'])} "
-                f"({doc['textureBytes']}), fileBytes {human_bytes(doc['fileBytes'])} ({doc['fileBytes']})"]
+                f"({doc['textureBytes']}: T0 {doc['transferBytes']}, T1 {doc['interreflectionBytes']}), "
+                f"fileBytes {human_bytes(doc['fileBytes'])} ({doc['fileBytes']})"]
+    analytic = (doc.get("modeCounts") or {}).get(schema.MODE_ANALYTIC, 0)
+    if analytic:
+        out[-1] += f"; {analytic} analytic (no texture)"
     t1c = doc.get("interreflectionCounts") or {}
     if any(t1c.values()):
         out[-1] += (f"; inter-reflection (T1): {t1c['fresh']} fresh, {t1c['stale']} stale, "
@@ -789,6 +915,6 @@ def format_table(doc: dict[str, Any]) -> str:
 
 __all__ = [
     "DOC_FORMAT", "STATES", "T1_STATES", "UV_RANGE_TOL", "SceneCache", "TextureHeader", "UvPrimvarInfo",
-    "bake_time", "expected_input_hash", "format_table", "human_bytes", "inspect_stage", "interreflection_state",
-    "material_summary", "read_texture_header", "read_uv_primvar", "transfer_state",
+    "bake_time", "decision_lines", "expected_input_hash", "format_table", "human_bytes", "inspect_stage",
+    "interreflection_state", "material_summary", "read_texture_header", "read_uv_primvar", "transfer_state",
 ]

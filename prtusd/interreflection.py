@@ -376,7 +376,7 @@ def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, sett
                          report: Reporter) -> tuple[np.ndarray, int]:
     """T1 texture (R, R, k, 3) float32 for one mesh's G-buffer (not dilated).
 
-    The counterpart of :func:`prtusd.bake.bake_transfer`: the same fixed tiles
+    The counterpart of :func:`prtusd.bake.transfer_tile`: the same fixed tiles
     of :data:`prtusd.bake.TILE_TEXELS` covered texels, the same rays.
 
     Parameters

@@ -371,12 +371,14 @@ def author_transfer(overlay: Overlay, prim_path: str | Sdf.Path, record: schema.
     texture files, absolute or relative to OUT's folder; they are authored
     relative to OUT (``./name.exr``). Instances above ``prim_path`` are
     opened (:func:`make_editable`). ``record.uv_resolution``/``uv_padding``
-    of 0 keep what the prim already records.
+    of 0 keep what the prim already records. ``record.mode`` and
+    ``record.decisions`` are authored as given; an analytic record's empty
+    ``file`` is authored as the empty asset path.
     """
     prim = _editable_prim(overlay, prim_path)
     schema.apply_transfer(
         prim,
-        file=overlay.asset_path(record.file),
+        file=overlay.asset_path(record.file) if record.file else "",
         bands=record.bands,
         uv_primvar=record.uv_primvar,
         samples=record.samples,
@@ -391,4 +393,6 @@ def author_transfer(overlay: Overlay, prim_path: str | Sdf.Path, record: schema.
         interreflection_input_hash=record.interreflection_input_hash,
         uv_resolution=record.uv_resolution or None,
         uv_padding=record.uv_padding or None,
+        mode=record.mode,
+        decisions=record.decisions,
     )

@@ -39,6 +39,22 @@ UVs
     bake generated are reused when xatlas's inputs (points, topology,
     resolution) are unchanged — xatlas is deterministic, so they are the UVs
     it would produce — and generated afresh otherwise.
+Per-prim resolution (``settings.resolution`` None)
+    Each selected prim's texture size comes from its world-space area A,
+    the UV coverage f of its charts and the texel density d (texels per
+    scene unit; default 1024 across the scene's bounding-box diagonal):
+    ``R = nice(d·√(A/f))`` (:func:`prtusd.adaptive.choose_resolutions`),
+    with d scaled down until every selected prim fits ``budget_mb`` at the
+    bytes per texel the bake may keep (trace bands², 2 or 4 bytes, ×4 with
+    T1). f is measured on the UVs the prim has (stage, previous bake) or
+    assumed (:data:`DEFAULT_UV_FRACTION`) until xatlas has packed it; then
+    the choice is made once more with the measured f and the prims whose
+    size changed are packed again. Kept prims keep their size and their
+    bytes come off the budget.
+Decisions after tracing (:mod:`prtusd.pipeline`)
+    Bands, analytic mode, precision and whether T1 is kept are decided from
+    the traced texels when a prim's last tile is in; they are outputs of
+    the bake, recorded in ``prt:bake:decisions``, not inputs of its hash.
 Tiles
     Per phase (``transfer``, then ``interreflection``), every re-baked mesh's
     covered texels in row-major order, cut into runs of
@@ -57,7 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, gbuffer, reach, schema
+from . import __version__, adaptive, gbuffer, reach, schema
 from . import bake as bk
 from . import interreflection as ir
 from . import scene as scenemod
@@ -203,6 +219,8 @@ class MeshWork:
     t1_hash: str | None = None
     t1: str = NONE
     t1_reasons: list[str] = field(default_factory=list)
+    resolution: int = 0
+    decisions: dict = field(default_factory=dict)
 
     @property
     def path(self) -> str:
@@ -215,6 +233,10 @@ class MeshWork:
         if self.t0 == KEEP:
             return self.prev.record["input_hash"]
         return None
+
+    def kept_analytic(self) -> bool:
+        """OUT holds this prim's T0 as analytic (no texture) and keeps it."""
+        return self.t0 == KEEP and self.prev is not None and self.prev.record.get("mode") == "analytic"
 
 
 class BakePlan:
@@ -249,11 +271,16 @@ class BakePlan:
     def asset(self, path: str, kind: str) -> str:
         return f"./{self.folder.name}/{bk.texture_name(path, kind)}"
 
+    # -- settings of one prim
+    def prim_hashed(self, w: MeshWork) -> dict:
+        """The hashed settings of ``w``'s textures: the bake's, with the prim's own resolution."""
+        return {**self.hashed, "resolution": int(w.resolution)}
+
     # -- G-buffers
     def gbuffer(self, g: int) -> gbuffer.GBuffer:
         if g not in self._gbufs:
             w = self.work[g]
-            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, self.settings.resolution,
+            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
                                                report=getattr(self, "report", None))
         return self._gbufs[g]
 
@@ -286,7 +313,8 @@ class BakePlan:
 
     def plan_hash(self, kind: str | None) -> str:
         """Identifies the work of a phase: shards and their merge must agree on it."""
-        items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(len(self.covered(w.g))))
+        items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(w.resolution),
+                  int(len(self.covered(w.g))))
                  for w in (self.baking(kind) if kind else [])]
         return bk._digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
                           self.settings.bounces, self.prims, [w.t0 + w.t1 for w in self.work], items)
@@ -357,7 +385,10 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     plan.timings["read"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    _choose_resolutions(plan)
     _choose_uvs(plan, report)
+    if settings.resolution is None:
+        _refine_resolutions(plan, report)
     plan.timings["uv"] = time.perf_counter() - t
     t = time.perf_counter()
     plan.index = bk.occlusion_index(plan.scene)
@@ -375,36 +406,114 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
 
 def _choose_uvs(plan: BakePlan, report: Reporter) -> None:
     """Stage UVs, else the previous bake's generated UVs where xatlas's inputs match, else xatlas."""
-    res = plan.settings.resolution
     old = _layer_uvs(plan.out) if plan.previous else {}
+    plan._old_uvs = old
     todo = [w for w in plan.work if w.selected or w.prev is not None]
     report.begin("uv", len(todo), "meshes")
     for w in todo:
-        corners = len(w.mesh.face_vertex_indices)
-        reuse = old.get(w.path)
-        usable = reuse is not None and reuse.shape == (corners, 2) and w.prev is not None and w.prev.uv_generated
-        if not w.selected:
-            # Kept as OUT holds it: its generated UVs from OUT's layer, or the stage's.
-            if w.prev.uv_generated:
-                w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding) if usable else None
-                if w.uv is None:
-                    report.warn(f"{w.path}: its UVs in {plan.out.name} no longer fit the mesh; it is dropped "
-                                "from the layer (bake it with --prim)")
-            else:
-                w.uv = _stage_uv(plan, w)
-            report.advance(1)
-            continue
-        w.uv = bk._existing_uv(plan.stage, w.mesh, res)
-        if w.uv is None:
-            w.uv_inputs = bk.uv_inputs_hash(w.mesh, res)
-            if (usable and w.prev.uv_inputs == w.uv_inputs and w.prev.uv_resolution == res
-                    and bk.uv_hash(reuse) == w.prev.uv_hash):
-                w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
-            else:
-                made = uvmod.generate_uvs(w.mesh, res, report=report)
-                w.uv = bk.MeshUV(made.uv, True, made.resolution, made.padding)
+        _uv_for(plan, w, old, report)
         report.advance(1)
     report.end()
+
+
+def _uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
+    """``w.uv`` for ``w.resolution`` (:func:`_choose_uvs`)."""
+    res = w.resolution
+    corners = len(w.mesh.face_vertex_indices)
+    reuse = old.get(w.path)
+    usable = reuse is not None and reuse.shape == (corners, 2) and w.prev is not None and w.prev.uv_generated
+    if not w.selected:
+        # Kept as OUT holds it: its generated UVs from OUT's layer, or the stage's.
+        if w.prev.uv_generated:
+            w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding) if usable else None
+            if w.uv is None:
+                report.warn(f"{w.path}: its UVs in {plan.out.name} no longer fit the mesh; it is dropped "
+                            "from the layer (bake it with --prim)")
+        else:
+            w.uv = _stage_uv(plan, w)
+        return
+    w.uv = bk._existing_uv(plan.stage, w.mesh, res)
+    if w.uv is None:
+        w.uv_inputs = bk.uv_inputs_hash(w.mesh, res)
+        if (usable and w.prev.uv_inputs == w.uv_inputs and w.prev.uv_resolution == res
+                and bk.uv_hash(reuse) == w.prev.uv_hash):
+            w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
+        else:
+            made = uvmod.generate_uvs(w.mesh, res, report=report)
+            w.uv = bk.MeshUV(made.uv, True, made.resolution, made.padding)
+
+
+#: UV-space fraction a mesh's charts are assumed to cover before its UVs exist.
+DEFAULT_UV_FRACTION = 0.6
+
+
+def _bytes_per_texel(settings: bk.BakeSettings) -> int:
+    """Budgeted bytes per texel: every coefficient the bake may keep (T1 too with bounces)."""
+    per = 4 if settings.precision == "float" else 2
+    return settings.trace_bands() ** 2 * per * (1 + 3 * int(settings.bounces))
+
+
+def _fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[float, str]]:
+    """(UV area fraction, where it comes from) per prim of ``todo``."""
+    out = []
+    for w in todo:
+        uv = w.uv.uv if w.uv is not None else None
+        source = "its UVs"
+        if uv is None:
+            info = schema.read_uv(plan.stage.GetPrimAtPath(w.path))
+            values = w.mesh.primvars.get(info.primvar) if info is not None else None
+            if values is not None and np.shape(values) == (len(w.mesh.face_vertex_indices), 2):
+                uv, source = np.asarray(values, np.float32), "the stage's UVs"
+            elif w.path in old and np.shape(old[w.path]) == (len(w.mesh.face_vertex_indices), 2):
+                uv, source = old[w.path], "the previous bake's UVs"
+        if uv is None:
+            out.append((DEFAULT_UV_FRACTION, "assumed until its UVs exist"))
+            continue
+        frac = float(adaptive.uv_area_fraction(w.mesh, uv))
+        out.append((frac if frac > 0 else DEFAULT_UV_FRACTION, source))
+    return out
+
+
+def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
+    """``w.resolution`` of every prim: forced, kept, or from area and texel density under the budget."""
+    s = plan.settings
+    for w in plan.work:
+        if not w.selected and w.prev is not None:
+            w.resolution = int(w.prev.uv_resolution)
+    todo = [w for w in plan.work if w.selected]
+    if s.resolution is not None:
+        for w in todo:
+            w.resolution = int(s.resolution)
+            w.decisions["resolution"] = {"value": int(s.resolution), "reason": f"forced (--resolution {s.resolution})"}
+        return
+    if not todo:
+        return
+    if old is None:
+        old = _layer_uvs(plan.out) if plan.previous else {}
+    per_texel = _bytes_per_texel(s)
+    kept = sum(int(w.resolution) ** 2 * per_texel for w in plan.work if not w.selected and w.prev is not None)
+    budget = max(0.0, s.budget_mb * 1e6 - kept)
+    density = s.texel_density if s.texel_density else adaptive.default_texel_density(plan.scene)
+    areas = [float(adaptive.mesh_world_area(w.mesh)) for w in todo]
+    fracs = _fractions(plan, todo, old)
+    choices = adaptive.choose_resolutions(areas, [f for f, _ in fracs], density, budget_bytes=budget,
+                                          bytes_per_texel=per_texel)
+    origin = f"{density:.4g} texels per unit" + ("" if s.texel_density else " (derived from the scene's size)")
+    for w, area, (frac, source), ch in zip(todo, areas, fracs, choices):
+        w.resolution = int(ch.resolution)
+        w.decisions["resolution"] = {"value": int(ch.resolution), "density": float(ch.density),
+                                     "requested": float(density), "area": area, "uvFraction": frac,
+                                     "reason": f"{ch.reason}; area {area:.4g}, UV coverage {frac:.0%} ({source}), "
+                                               f"asked {origin}, budget {s.budget_mb:g} MB"}
+
+
+def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
+    """Choose again with the UV coverage the charts really have; re-pack the prims whose size changed (once)."""
+    before = {w.g: w.resolution for w in plan.work if w.selected}
+    _choose_resolutions(plan, getattr(plan, "_old_uvs", None))
+    for w in plan.work:
+        if w.selected and w.resolution != before[w.g]:
+            _uv_for(plan, w, getattr(plan, "_old_uvs", {}), report)
 
 
 def _stage_uv(plan: BakePlan, w: MeshWork) -> bk.MeshUV | None:
@@ -436,7 +545,7 @@ def _decide_transfer(plan: BakePlan) -> None:
         if w.uv is None:
             w.t0 = NONE
             continue
-        w.t0_hash = bk.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.hashed)
+        w.t0_hash = bk.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
         if not w.selected:
             w.t0 = KEEP
             continue
@@ -448,7 +557,7 @@ def _decide_transfer(plan: BakePlan) -> None:
             w.t0, w.t0_reasons = BAKE, ["not baked in OUT before"]
         elif w.prev.record["input_hash"] != w.t0_hash:
             w.t0, w.t0_reasons = BAKE, _transfer_reasons(plan, w)
-        elif (why := _file_ok(plan, w.prev, "transfer")) is not None:
+        elif w.prev.record.get("mode") != "analytic" and (why := _file_ok(plan, w.prev, "transfer")) is not None:
             w.t0, w.t0_reasons = BAKE, [why]
         else:
             w.t0 = KEEP
@@ -462,10 +571,11 @@ def _transfer_reasons(plan: BakePlan, w: MeshWork) -> list[str]:
         before = json.loads(prev.record.get("settings") or "{}")
     except ValueError:
         before = {}
-    changed = sorted(k for k in set(before) | set(plan.hashed) if before.get(k) != plan.hashed.get(k))
+    now = plan.prim_hashed(w)
+    changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
     if changed:
         reasons.append("settings changed: " + ", ".join(
-            f"{k} {before.get(k)!r} -> {plan.hashed.get(k)!r}" for k in changed))
+            f"{k} {before.get(k)!r} -> {now.get(k)!r}" for k in changed))
     own = plan.index.geometry[w.path] != prev.geometry
     if own:
         reasons.append("its geometry or transform changed")
@@ -501,9 +611,12 @@ def _decide_interreflection(plan: BakePlan) -> None:
         own = w.t0_out_hash()
         if own is None:
             continue
+        if w.kept_analytic():
+            w.t1 = NONE     # nothing occludes it: no secondary hit carries light to it
+            continue
         deps = [w.path, *plan.index.reach(w.mesh)]
         w.t1_hash = ir.interreflection_input_hash(own, [by_path[p].t0_out_hash() for p in deps], plan.light_hash,
-                                                  plan.materials_hash, plan.hashed)
+                                                  plan.materials_hash, plan.prim_hashed(w))
         has_prev = w.prev is not None and bool(w.prev.record.get("interreflection_file"))
         if not w.selected:
             w.t1 = KEEP if has_prev else NONE
@@ -512,6 +625,8 @@ def _decide_interreflection(plan: BakePlan) -> None:
             w.t1, w.t1_reasons = BAKE, ["forced (--force)"]
         elif w.t0 == BAKE:
             w.t1, w.t1_reasons = BAKE, ["its transfer texture is re-baked"]
+        elif not has_prev and w.prev is not None and w.prev.record.get("interreflection_input_hash") == w.t1_hash:
+            w.t1 = NONE     # baked with these inputs before and dropped: it changed nothing
         elif not has_prev:
             w.t1, w.t1_reasons = BAKE, ["OUT holds no interreflection texture for it"]
         elif w.prev.record.get("interreflection_input_hash") != w.t1_hash:
@@ -572,24 +687,35 @@ def partition(tiles: list[Tile], count: int) -> list[list[Tile]]:
 def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], dict]) -> dict | None:
     """The ``TransferRecord`` fields OUT's layer authors for ``w`` after this run.
 
-    ``written`` maps ``(mesh, kind)`` to what this run wrote (``precision``);
-    a T1 due but not written (a T0 merge before the T1 shards) is left out
-    (pending).
+    ``written`` maps ``(mesh, kind)`` to what this run decided and wrote
+    (``mode``, ``bands``, ``precision``, ``decisions``; ``temp`` None where no
+    file was written: an analytic T0, a T1 that changed nothing); a T1 due but
+    not written (a T0 merge before the T1 shards) is left out (pending).
     """
     if w.t0 == NONE:
         return None
     rec = dict(w.prev.record) if w.t0 == KEEP else {}
     if w.t0 == BAKE:
-        rec = dict(file=plan.asset(w.path, "transfer"), bands=plan.settings.bands,
+        got = written[(w.g, "transfer")]
+        analytic = got["mode"] == "analytic"
+        rec = dict(file="" if analytic else plan.asset(w.path, "transfer"), bands=int(got["bands"]),
                    uv_primvar=bk.UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
-                   precision=written[(w.g, "transfer")]["precision"],
-                   settings=json.dumps(plan.hashed, sort_keys=True), version=__version__)
+                   precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
+                   version=__version__, mode=got["mode"])
         rec.update(interreflection_file="", interreflection_input_hash="")
+        rec["decisions"] = json.dumps({**w.decisions, **got["decisions"]}, sort_keys=True, separators=(",", ":"))
     if w.selected:
         if w.t1 == BAKE and (w.g, "interreflection") in written:
-            rec.update(interreflection_file=plan.asset(w.path, "interreflection"),
+            got = written[(w.g, "interreflection")]
+            rec.update(interreflection_file=plan.asset(w.path, "interreflection") if got["temp"] is not None else "",
                        interreflection_input_hash=w.t1_hash, version=__version__)
+            decisions = json.loads(rec.get("decisions") or "{}")
+            decisions.update(got["decisions"])
+            rec["decisions"] = json.dumps(decisions, sort_keys=True, separators=(",", ":"))
+        elif w.t1 == NONE and plan.settings.bounces and w.t1_hash is not None and rec.get("interreflection_input_hash") \
+                == w.t1_hash and not rec.get("interreflection_file"):
+            pass        # dropped before with these inputs: stays dropped
         elif w.t1 != KEEP:
             rec.update(interreflection_file="", interreflection_input_hash="")
     return rec
@@ -612,7 +738,7 @@ def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: di
             if not rec.get(key):
                 continue
             asset = rec[key]
-            if (w.g, kind) in written:
+            if (w.g, kind) in written and written[(w.g, kind)]["temp"] is not None:
                 files[kind] = {"path": asset, "bytes": written[(w.g, kind)]["fileBytes"]}
             else:
                 files[kind] = dict(w.prev.files[kind])

@@ -21,7 +21,24 @@ Conventions
   file paths, anchored to the layer that authored the opinion when the file
   does not exist.
 - ``prt:bake:settings`` is JSON with sorted keys and no whitespace, so equal
-  settings give equal strings (and equal input hashes downstream).
+  settings give equal strings (and equal input hashes downstream);
+  ``prt:bake:decisions`` is canonical JSON the same way
+  (:func:`decisions_json`), or "" when the bake decided nothing.
+- **Modes** (``prt:transfer:mode``, :data:`MODES`): ``"texture"`` names the
+  SH texture T0 in ``prt:transfer:file``; ``"analytic"`` stores no texture:
+  nothing occludes the prim within the bake's tolerance, so its transfer is
+  the unshadowed clamped cosine about the shading normal, which the renderer
+  evaluates. An analytic prim authors ``prt:transfer:file`` and
+  ``prt:interreflection:file`` as the empty asset path ``@@`` (authored, not
+  left out, like a T1 that was not baked) and
+  ``prt:interreflection:inputHash`` as ""; bands, UV primvar, samples, seed,
+  input hash, precision and settings are authored as for a texture (the
+  input hash covers the occluders, so an analytic prim goes stale when
+  something comes to occlude it). A prim with a file and no mode attribute
+  (a layer from before the attribute existed) reads as ``"texture"``.
+- A prim *has a transfer record* (:func:`has_transfer`) when it applies the
+  schema and authors a non-empty ``prt:transfer:file`` or any
+  ``prt:transfer:mode``; a prim ``prtusd uv`` alone touched has neither.
 - Wrong arguments from code raise ``ValueError``; a stage whose prt: data is
   incomplete raises :class:`~prtusd.errors.PrtError` naming the prim.
 """
@@ -66,6 +83,8 @@ UV_PADDING = "prt:uv:padding"
 BAKE_VERSION = "prt:bake:version"
 BAKE_SETTINGS = "prt:bake:settings"
 TRANSFER_PRECISION = "prt:transfer:precision"
+TRANSFER_MODE = "prt:transfer:mode"
+BAKE_DECISIONS = "prt:bake:decisions"
 
 ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     TRANSFER_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
@@ -81,10 +100,18 @@ ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     BAKE_VERSION: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
     BAKE_SETTINGS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
     TRANSFER_PRECISION: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
+    TRANSFER_MODE: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
+    BAKE_DECISIONS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
 }
 """Every attribute of ``PrtTransferAPI``: name → (value type, variability)."""
 
 PRECISIONS = ("half", "float")
+MODE_TEXTURE = "texture"
+MODE_ANALYTIC = "analytic"
+MODES = (MODE_TEXTURE, MODE_ANALYTIC)
+"""The ``prt:transfer:mode`` tokens (the schema's allowedTokens)."""
+DECISION_ORDER = ("bands", "resolution", "mode", "samples", "precision", "interreflection")
+"""The decisions a bake records in ``prt:bake:decisions``, in the order reports list them."""
 MAX_BANDS = 32
 """Upper bound accepted for ``bands`` (1024 coefficients; far past any bake)."""
 
@@ -204,6 +231,11 @@ class TransferRecord:
     :func:`read_transfer` they are absolute paths ("" where none is authored)
     and ``file_asset`` / ``interreflection_asset`` hold the asset paths as
     authored.
+
+    ``mode`` is ``"texture"`` or ``"analytic"`` (module docs; ``file`` and
+    ``interreflection_file`` are "" for an analytic prim). ``decisions`` is
+    the canonical JSON of ``prt:bake:decisions`` ("" when none); for
+    authoring it may also be a mapping.
     """
 
     file: str
@@ -221,6 +253,27 @@ class TransferRecord:
     uv_padding: int = 0
     file_asset: str = ""
     interreflection_asset: str = ""
+    mode: str = MODE_TEXTURE
+    decisions: str = ""            # JSON, sorted keys; "" = none recorded
+
+    @property
+    def analytic(self) -> bool:
+        """True when the prim has no texture: the renderer evaluates the unshadowed clamped cosine."""
+        return self.mode == MODE_ANALYTIC
+
+    @property
+    def decisions_dict(self) -> dict[str, Any]:
+        """``decisions`` parsed: decision name → entry (``{"value": ..., "reason": ..., ...}``).
+
+        Returns ``{}`` for "" (older layers, forced settings). Entries may be
+        missing; readers must not assume any.
+
+        Raises
+        ------
+        ValueError
+            ``decisions`` is not JSON or not a JSON object.
+        """
+        return _decisions_dict(self.decisions)
 
     @property
     def coefficients(self) -> int:
@@ -238,6 +291,33 @@ def settings_json(settings: Mapping[str, Any] | str) -> str:
     if isinstance(settings, str):
         settings = json.loads(settings)
     return json.dumps(dict(settings), sort_keys=True, separators=(",", ":"))
+
+
+def _decisions_dict(decisions: Mapping[str, Any] | str | None) -> dict[str, Any]:
+    if not decisions:
+        return {}
+    value = json.loads(decisions) if isinstance(decisions, str) else decisions
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{BAKE_DECISIONS} must be a JSON object, got {type(value).__name__}")
+    return dict(value)
+
+
+def decisions_json(decisions: Mapping[str, Any] | str | None) -> str:
+    """Canonical JSON of per-prim bake decisions (sorted keys, no whitespace); "" for none.
+
+    Parameters
+    ----------
+    decisions : mapping, JSON str or None
+        Decision name → ``{"value": ..., "reason": ..., ...}``; an empty
+        mapping, "" or None give "".
+
+    Raises
+    ------
+    ValueError
+        A string that is not JSON, or JSON that is not an object.
+    """
+    value = _decisions_dict(decisions)
+    return json.dumps(value, sort_keys=True, separators=(",", ":")) if value else ""
 
 
 # --------------------------------------------------------------------------
@@ -302,6 +382,8 @@ def apply_transfer(
     interreflection_input_hash: str = "",
     uv_resolution: int | None = None,
     uv_padding: int | None = None,
+    mode: str = MODE_TEXTURE,
+    decisions: Mapping[str, Any] | str | None = "",
 ) -> None:
     """Apply ``PrtTransferAPI`` to ``prim`` and author every one of its attributes.
 
@@ -313,7 +395,8 @@ def apply_transfer(
         A mesh prim, not inside an instance.
     file : str
         Asset path of the transfer texture T0, as it should be authored
-        (``./name.exr``, relative to the edit target's layer).
+        (``./name.exr``, relative to the edit target's layer); "" for an
+        analytic prim (authored as the empty asset path).
     bands : int
         SH bands B (1 … ``MAX_BANDS``).
     uv_primvar : str
@@ -333,6 +416,18 @@ def apply_transfer(
     uv_resolution, uv_padding : int, optional
         What the UVs were packed for; None keeps the prim's composed value
         (0 when it has none: UVs that prtusd did not pack).
+    mode : {"texture", "analytic"}
+        ``"texture"`` needs ``file``; ``"analytic"`` needs ``file``,
+        ``interreflection_file`` and ``interreflection_input_hash`` empty.
+    decisions : mapping, JSON str or None
+        The per-prim decisions of the bake; stored as canonical JSON
+        (:func:`decisions_json`), "" when none.
+
+    Raises
+    ------
+    ValueError
+        An argument out of range, or ``file`` / T1 arguments that disagree
+        with ``mode``; nothing is authored then.
     """
     _check_uv_primvar(uv_primvar)
     if not 1 <= int(bands) <= MAX_BANDS:
@@ -341,8 +436,14 @@ def apply_transfer(
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if int(samples) < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
-    if not file:
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode == MODE_TEXTURE and not file:
         raise ValueError("file must name the transfer texture")
+    if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash):
+        raise ValueError("an analytic prim has no texture: file, interreflection_file and "
+                         "interreflection_input_hash must be empty")
+    decisions = decisions_json(decisions)
     if version is None:
         from . import __version__ as version
     settings = settings_json(settings)
@@ -367,6 +468,8 @@ def apply_transfer(
         BAKE_VERSION: str(version),
         BAKE_SETTINGS: settings,
         TRANSFER_PRECISION: precision,
+        TRANSFER_MODE: mode,
+        BAKE_DECISIONS: decisions,
     }
     assert values.keys() == ATTRIBUTES.keys()
     for name, value in values.items():
@@ -399,11 +502,27 @@ def _resolve_asset(prim: Usd.Prim, name: str) -> tuple[str, str]:
 
 
 def has_transfer(prim: Usd.Prim) -> bool:
-    """True when ``prim`` applies ``PrtTransferAPI`` and names a transfer texture."""
+    """True when ``prim`` applies ``PrtTransferAPI`` and holds a bake's transfer record.
+
+    That is: it names a transfer texture, or it authors ``prt:transfer:mode``
+    (an analytic prim names no texture). A prim only ``prtusd uv`` touched
+    has neither.
+    """
     if not prim or not prim.HasAPI(SCHEMA_NAME):
         return False
+    if _get(prim, TRANSFER_MODE) is not None:
+        return True
     value = _get(prim, TRANSFER_FILE)
-    return value is not None and bool(value.path)
+    return value is not None and bool(getattr(value, "path", ""))
+
+
+def read_mode(prim: Usd.Prim) -> str:
+    """``prt:transfer:mode`` as authored; ``"texture"`` when unauthored (older layers).
+
+    The token is returned as is, also when it is not one of :data:`MODES`.
+    """
+    value = _get(prim, TRANSFER_MODE) if prim else None
+    return MODE_TEXTURE if value is None else str(value)
 
 
 def read_uv(prim: Usd.Prim) -> UvRecord | None:
@@ -429,20 +548,30 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
     Raises
     ------
     PrtError
-        The prim names a transfer texture but lacks bands, UV primvar,
-        samples or seed.
+        The prim has a transfer record but lacks bands, UV primvar, samples
+        or seed; its mode is not one of :data:`MODES`; or it is in texture
+        mode with no texture. (An analytic prim that also names a texture is
+        returned as read, ``mode`` winning; ``prtusd check`` reports it.)
     """
     if not has_transfer(prim):
         return None
+    mode = read_mode(prim)
+    if mode not in MODES:
+        raise PrtError(f"{prim.GetPath()} has {TRANSFER_MODE} = {mode!r}; it must be one of "
+                       f"{', '.join(MODES)}: re-run prtusd bake")
     required = (TRANSFER_BANDS, UV_PRIMVAR, BAKE_SAMPLES, BAKE_SEED)
     missing = [name for name in required if _get(prim, name) is None]
     if missing:
+        what = TRANSFER_FILE if mode == MODE_TEXTURE else f"{TRANSFER_MODE} = {mode!r}"
         raise PrtError(
-            f"{prim.GetPath()} has {TRANSFER_FILE} but no {', '.join(missing)}: "
+            f"{prim.GetPath()} has {what} but no {', '.join(missing)}: "
             "re-run prtusd bake"
         )
     file, file_asset = _resolve_asset(prim, TRANSFER_FILE)
     t1, t1_asset = _resolve_asset(prim, INTERREFLECTION_FILE)
+    if mode == MODE_TEXTURE and not file_asset:
+        raise PrtError(f"{prim.GetPath()} is in {MODE_TEXTURE} mode but names no {TRANSFER_FILE}: "
+                       "re-run prtusd bake")
     return TransferRecord(
         file=file,
         bands=int(_get(prim, TRANSFER_BANDS)),
@@ -459,4 +588,6 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
         uv_padding=int(_get(prim, UV_PADDING) or 0),
         file_asset=file_asset,
         interreflection_asset=t1_asset,
+        mode=mode,
+        decisions=_get(prim, BAKE_DECISIONS) or "",
     )

@@ -161,7 +161,7 @@ def bake_shard(stage_path: str, output: str, settings: bk.BakeSettings, index: i
         "format": PART_FORMAT, "shard": index, "count": count, "phase": kind, "plan": plan.plan_hash(kind),
         "stage": plan.stage_path, "out": str(plan.out), "settings": asdict(settings), "force": force,
         "prims": plan.prims, "tiles": len(mine), "texels": sum(t.count for t in mine),
-        "rays": sum(t.count for t in mine) * settings.samples, "pieces": pieces}
+        "rays": int(result.rays), "pieces": pieces}
     text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
     with atomic_output(folder / MANIFEST) as tmp:
         tmp.write_text(text)

@@ -29,7 +29,7 @@ def tree_digest(folder: Path) -> dict[str, str]:
 def baked(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=16, rings=8)
     out = tmp_path / "out" / "baked.usda"
-    result = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     return src, out, result
 
 
@@ -75,7 +75,7 @@ def test_source_is_never_written(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     before = tree_digest(src.parent)
     mtime = src.stat().st_mtime_ns
-    bake.bake_stage(str(src), str(tmp_path / "b" / "out.usda"), BakeSettings(**SMALL))
+    bake.bake_stage(str(src), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(**SMALL))
     assert tree_digest(src.parent) == before and src.stat().st_mtime_ns == mtime
 
 
@@ -84,9 +84,9 @@ def test_same_seed_same_bytes_whatever_the_jobs(sphere_over_plane, tmp_path):
     a = tmp_path / "a" / "out.usda"
     b = tmp_path / "b" / "out.usda"
     c = tmp_path / "c" / "out.usda"
-    bake.bake_stage(str(src), str(a), BakeSettings(**SMALL, jobs=1))
-    bake.bake_stage(str(src), str(b), BakeSettings(**SMALL, jobs=2))
-    bake.bake_stage(str(src), str(c), BakeSettings(**SMALL, jobs=2, seed=1))
+    bake.bake_stage(str(src), str(a), BakeSettings.fixed(**SMALL, jobs=1))
+    bake.bake_stage(str(src), str(b), BakeSettings.fixed(**SMALL, jobs=2))
+    bake.bake_stage(str(src), str(c), BakeSettings.fixed(**SMALL, jobs=2, seed=1))
     da, db, dc = tree_digest(a.parent), tree_digest(b.parent), tree_digest(c.parent)
     assert da == db
     exrs = [k for k in da if k.endswith(".exr")]
@@ -96,7 +96,7 @@ def test_same_seed_same_bytes_whatever_the_jobs(sphere_over_plane, tmp_path):
 def test_precision_float_is_32_bit(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     out = tmp_path / "f" / "out.usda"
-    bake.bake_stage(str(src), str(out), BakeSettings(**SMALL, precision="float"))
+    bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL, precision="float"))
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     assert textures.read_sh_texture(rec.file).precision == "float"
@@ -108,12 +108,12 @@ def test_uv_layer_then_bake_reuses_the_uvs(sphere_over_plane, tmp_path):
     uv_out = tmp_path / "uv" / "uv.usda"
     bake.generate_uv_layer(str(src), str(uv_out), resolution=64)
     baked = tmp_path / "uv" / "baked.usda"
-    result = bake.bake_stage(str(uv_out), str(baked), BakeSettings(**{**SMALL, "resolution": 64}))
+    result = bake.bake_stage(str(uv_out), str(baked), BakeSettings.fixed(**{**SMALL, "resolution": 64}))
     assert not any(m.uv_generated for m in result.meshes)
     # Asking for fewer texels than the packing had shrinks its padding below
     # what that resolution needs: the bake re-packs.
     result = bake.bake_stage(str(uv_out), str(tmp_path / "uv" / "small.usda"),
-                             BakeSettings(**{**SMALL, "resolution": 48}))
+                             BakeSettings.fixed(**{**SMALL, "resolution": 48}))
     assert all(m.uv_generated for m in result.meshes)
 
 
@@ -132,7 +132,7 @@ def test_ground_texels_match_the_spherical_cap(sphere_over_plane, tmp_path):
     radius, height = 0.5, 1.0
     src = sphere_over_plane(radius=radius, height=height, half_size=2.0, segments=48, rings=24)
     out = tmp_path / "cap" / "baked.usda"
-    bake.bake_stage(str(src), str(out), BakeSettings(resolution=64, samples=256, bands=5, precision="float"))
+    bake.bake_stage(str(src), str(out), BakeSettings.fixed(resolution=64, samples=256, bands=5, precision="float"))
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     data = textures.read_sh_texture(rec.file).data

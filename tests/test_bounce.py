@@ -123,7 +123,7 @@ def baked_sphere(folder: Path, *, environment=None, samples: int = 64) -> Path:
                                      segments=24, rings=12, sphere_color=(0.85, 0.85, 0.85),
                                      floor_color=(0.85, 0.85, 0.85), roughness=0.7, environment=environment)
     out = folder / "baked.usda"
-    bake.bake_stage(str(src), str(out), bake.BakeSettings(resolution=32, samples=samples, bands=BANDS, bounces=1,
+    bake.bake_stage(str(src), str(out), bake.BakeSettings.fixed(resolution=32, samples=samples, bands=BANDS, bounces=1,
                                                           jobs=2))
     return out
 

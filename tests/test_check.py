@@ -15,12 +15,12 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 from click.testing import CliRunner
-from pxr import UsdGeom, UsdValidation, Vt
+from pxr import Sdf, UsdGeom, UsdValidation, Vt
 
 from prtusd import check, schema, textures
 from prtusd.cli import main
 
-from test_inspect import BANDS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
+from test_inspect import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
 
 SPHERE, FLOOR = "/World/Sphere", "/World/Floor"
 
@@ -245,6 +245,100 @@ def test_crashing_rule_is_an_error_not_a_pass():
 def test_finding_line_format():
     f = check.Finding(path="/World/A", validator="prtusd:X", message="bad thing", severity=check.ERROR)
     assert f.line() == "ERROR /World/A: bad thing [prtusd:X]"
+
+
+# --------------------------------------------------------------------------
+# modes and decisions (issue 7)
+
+
+@pytest.fixture
+def analytic(sphere_over_plane, stage_dir):
+    """The floor analytic (no texture), the sphere textured; both with decisions."""
+    src = sphere_over_plane(segments=8, rings=4)
+    out = stage_dir / "a" / "baked.usda"
+    files = hand_bake(src, out, analytic=(FLOOR,),
+                      decisions={SPHERE: DECISIONS, FLOOR: {"mode": {"value": "analytic", "reason": "unoccluded"}}})
+    return src, out, files
+
+
+def test_analytic_prim_is_accepted_without_a_texture(analytic):
+    _src, out, files = analytic
+    assert set(files) == {SPHERE}
+    result = check.check_stage(out)
+    assert result.findings == [] and result.ok
+    assert {"prtusd:TransferMode", "prtusd:BakeDecisions"} <= set(result.validators)
+
+
+def test_analytic_prim_goes_stale_like_a_texture(analytic):
+    src, out, _files = analytic
+    move_sphere(src)
+    result = check.check_stage(out)
+    assert {f.path for f in found(result, "prtusd:TransferInputHash")} == {FLOOR, SPHERE}
+
+
+def test_analytic_prim_naming_a_texture_or_t1_is_an_error(analytic):
+    _src, out, files = analytic
+    set_attr(out, FLOOR, schema.TRANSFER_FILE, Sdf.AssetPath(f"./baked.textures/{files[SPHERE].name}"))
+    result = check.check_stage(out)
+    [f] = found(result, "prtusd:TransferMode", FLOOR)
+    assert "analytic prim has no texture" in f.message and files[SPHERE].name in f.message
+    # reported once: the texture rules skip analytic prims
+    assert {g.validator for g in result.errors} == {"prtusd:TransferMode"}
+    set_attr(out, FLOOR, schema.TRANSFER_FILE, Sdf.AssetPath(""))
+    set_attr(out, FLOOR, schema.INTERREFLECTION_FILE, Sdf.AssetPath("./t1.exr"))
+    [f] = found(check.check_stage(out), "prtusd:TransferMode", FLOOR)
+    assert "no inter-reflection texture" in f.message and "./t1.exr" in f.message
+
+
+def test_analytic_prim_must_author_its_empty_file(analytic):
+    _src, out, _files = analytic
+    edit_layer(out, lambda stage: stage.GetPrimAtPath(FLOOR).RemoveProperty(schema.TRANSFER_FILE))
+    [f] = found(check.check_stage(out), "prtusd:TransferAttributes", FLOOR)
+    assert "prt:transfer:mode = 'analytic'" in f.message and schema.TRANSFER_FILE in f.message
+
+
+def test_unknown_mode_is_an_error(analytic):
+    _src, out, _files = analytic
+    set_attr(out, SPHERE, schema.TRANSFER_MODE, "procedural")
+    result = check.check_stage(out)
+    [f] = found(result, "prtusd:TransferMode", SPHERE)
+    assert "'procedural'" in f.message and "texture, analytic" in f.message
+    assert run(out).exit_code == 1
+
+
+def test_texture_mode_without_a_file_is_an_error(analytic):
+    _src, out, _files = analytic
+    set_attr(out, SPHERE, schema.TRANSFER_FILE, Sdf.AssetPath(""))
+    [f] = found(check.check_stage(out), "prtusd:TransferMode", SPHERE)
+    assert "names no texture" in f.message
+
+
+def test_layer_from_before_mode_is_clean(baked):
+    """A prim with a file and no mode / decisions attributes (the previous version's layer) is texture mode."""
+    _src, out, files = baked
+
+    def edit(stage):
+        for path in (FLOOR, SPHERE):
+            stage.GetPrimAtPath(path).RemoveProperty(schema.TRANSFER_MODE)
+            stage.GetPrimAtPath(path).RemoveProperty(schema.BAKE_DECISIONS)
+    edit_layer(out, edit)
+    assert check.check_stage(out).findings == []
+    files[FLOOR].unlink()  # and it still needs its texture
+    assert found(check.check_stage(out), "prtusd:TransferTextureResolves", FLOOR)
+
+
+@pytest.mark.parametrize("raw, says", [
+    ("{not json", "not valid JSON"),
+    ("[1, 2]", "not a JSON object"),
+    ('{"bands":{"value":3},"mode":"texture"}', "bands, mode lack an object"),
+])
+def test_bad_decisions_are_a_warning(analytic, raw, says):
+    _src, out, _files = analytic
+    set_attr(out, SPHERE, schema.BAKE_DECISIONS, raw)
+    result = check.check_stage(out)
+    [f] = found(result, "prtusd:BakeDecisions", SPHERE, severity=check.WARNING)
+    assert says in f.message
+    assert result.errors == [] and result.exit_code == 0
 
 
 # --------------------------------------------------------------------------

@@ -156,7 +156,7 @@ def test_sun_environment_projects_exactly_and_stays_finite_through_bake_render_r
 
     Safeguards: float64 accumulation in ``sh.project_latlong`` (in float32, L_00 is off by 8e-6
     relative: the sky's share is lost to the sun's rounding); T1 stored as float where it leaves
-    the half range (``bake._write_texture``, tested on its own below).
+    the half range (``pipeline.store_texture``, tested on its own below).
     """
     from prtusd.reference import ReferenceSettings, render
 
@@ -170,7 +170,7 @@ def test_sun_environment_projects_exactly_and_stays_finite_through_bake_render_r
     env = stagegen.write_latlong_exr(tmp_path / "sun.exr", img, half=False)
     stage = plane_and_box(tmp_path / "sun.usda", env)
     out = tmp_path / "baked" / "sun.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings(resolution=32, samples=16, bands=5, bounces=1, jobs=2))
+    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, bounces=1, jobs=2))
     for t0, t1 in all_textures(out).values():
         assert np.all(np.isfinite(t0.data)) and np.all(np.isfinite(t1.data))
         assert np.abs(t1.data).max() > 100.0                                           # the sun is in T1
@@ -219,7 +219,7 @@ def test_sun_beyond_half_in_the_environment_file_is_refused(tmp_path):
     env = stagegen.write_latlong_exr(tmp_path / "sun_half.exr", sun_sky(), half=True)
     stage = plane_and_box(tmp_path / "sun_half.usda", env)
     with pytest.raises(PrtError, match="sun_half.exr.*(NaN|infinite)"):
-        bake.bake_stage(str(stage), str(tmp_path / "b" / "out.usda"), BakeSettings(resolution=32, samples=4))
+        bake.bake_stage(str(stage), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4))
     with pytest.raises(PrtError, match="sun_half.exr"):
         render(str(stage), ReferenceSettings(width=8, spp=1))
 
@@ -231,14 +231,14 @@ def test_interreflection_beyond_half_is_stored_as_float_with_a_warning(tmp_path)
     enters it): T1 reaches ≈ 3e5 > 65504. The bake warns per mesh, writes T1 as 32-bit float with
     its true values and no Inf; T0 (bounded, |T_i| ≲ 1.5) stays half.
 
-    Safeguard: ``bake._write_texture`` checks ``textures.needs_float`` (behind it the writers'
+    Safeguard: ``pipeline.store_texture`` checks ``textures.needs_float`` (behind it the writers'
     ``HalfOverflow`` would fail the bake rather than write Inf).
     """
     env = stagegen.write_latlong_exr(tmp_path / "huge.exr", np.full((4, 8, 3), 1e6, np.float32), half=False)
     stage = plane_and_box(tmp_path / "huge.usda", env)
     report = RecordingReporter()
     out = tmp_path / "baked" / "huge.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings(resolution=32, samples=16, bands=3, bounces=1, jobs=2),
+    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, bounces=1, jobs=2),
                     report=report)
     baked = all_textures(out)
     assert set(baked) == {"/World/Floor", "/World/Box"}
@@ -291,7 +291,7 @@ def test_open_floor_is_exactly_the_clamped_cosine_at_every_scale(tmp_path, scale
     """
     stage = floor_stage(tmp_path / "floor.usda", scale, occluder, tilt=True)
     out = tmp_path / "baked" / "floor.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings(resolution=32, samples=16, bands=5, precision="float",
+    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="float",
                                                        jobs=2))
     data = texture_of(out, "/World/Floor").data
     expected = sh.rotate_zonal(sh.clamped_cosine_zonal(5), TILT[:, 1][None])[0]
@@ -322,7 +322,7 @@ def test_shadowed_bake_is_identical_from_a_millimetre_to_ten_kilometres(tmp_path
         layer.subLayerPaths.append("./" + os.path.relpath(src, tmp_path))
         layer.Save()
         out = tmp_path / f"b{scale:g}" / "baked.usda"
-        result = bake.bake_stage(str(with_uvs), str(out), BakeSettings(resolution=32, samples=64, bands=5,
+        result = bake.bake_stage(str(with_uvs), str(out), BakeSettings.fixed(resolution=32, samples=64, bands=5,
                                                                        precision="float", jobs=2))
         assert not any(m.uv_generated for m in result.meshes)
         baked[scale] = {p: t0.data for p, (t0, _) in all_textures(out).items()}
@@ -339,7 +339,7 @@ def test_meters_per_unit_does_not_change_the_bake(tmp_path):
     for mpu in (0.01, 1.0):
         stage = floor_stage(tmp_path / f"m{mpu:g}.usda", 1.0, "near", meters_per_unit=mpu)
         out = tmp_path / f"b{mpu:g}" / "baked.usda"
-        bake.bake_stage(str(stage), str(out), BakeSettings(resolution=32, samples=16, bands=3, jobs=2))
+        bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, jobs=2))
         assert Usd.Stage.Open(str(out)).GetMetadata("metersPerUnit") == mpu
         folder = bake.texture_folder(out)
         digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.exr"))})
@@ -395,7 +395,7 @@ def test_grazing_camera_frames_are_finite(tmp_path):
         b.camera(eye=(0.0, 1e-4, 1.9), target=(0.0, 1e-4, -2.0), clipping_range=(1e-3, 100.0))
         stage = b.save()
         baked = tmp_path / f"b{roughness:g}" / "baked.usda"
-        bake.bake_stage(str(stage), str(baked), BakeSettings(resolution=32, samples=16, bands=5, jobs=2))
+        bake.bake_stage(str(stage), str(baked), BakeSettings.fixed(resolution=32, samples=16, bands=5, jobs=2))
         for method in ["diffuse"] + GLOSSY:
             frame = render_frame(baked, method, width=64, height=32)
             assert np.all(np.isfinite(frame)), (roughness, method)
@@ -459,7 +459,7 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
     bake.generate_uv_layer(str(src), str(uv_layer), resolution=32, report=report)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))          # the quad sharing the duplicated point
     out = tmp_path / "baked" / "degenerate.usda"
-    result = bake.bake_stage(str(uv_layer), str(out), BakeSettings(resolution=32, samples=16, bands=3,
+    result = bake.bake_stage(str(uv_layer), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3,
                                                                    bounces=1, jobs=2), report=report)
     assert not any(m.uv_generated for m in result.meshes)
     assert "2 zero-area face(s) of mesh /World/Junk skipped." in report.warnings
@@ -482,7 +482,7 @@ def test_triangles_without_uv_area_are_warned_about(tmp_path):
     bake.generate_uv_layer(str(src), str(uv_layer), resolution=32)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))
     report = RecordingReporter()
-    bake.bake_stage(str(uv_layer), str(tmp_path / "b" / "out.usda"), BakeSettings(resolution=32, samples=4,
+    bake.bake_stage(str(uv_layer), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4,
                                                                                   bands=2), report=report)
     assert any("/World/Junk" in w and "UV" in w for w in report.warnings), report.warnings
 
@@ -494,7 +494,7 @@ def test_bake_records_its_settings_and_version_in_the_layer(tmp_path):
     authored on every baked prim; identical bytes for the same seed and settings are
     tests/test_bake.py::test_same_seed_same_bytes_whatever_the_jobs."""
     stage = floor_stage(tmp_path / "s.usda", 1.0, "near")
-    settings = BakeSettings(resolution=32, samples=8, bands=3, seed=7, jobs=2)
+    settings = BakeSettings.fixed(resolution=32, samples=8, bands=3, seed=7, jobs=2)
     out = tmp_path / "b" / "baked.usda"
     bake.bake_stage(str(stage), str(out), settings)
     layer = Sdf.Layer.FindOrOpen(str(out))

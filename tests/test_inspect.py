@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +37,14 @@ def corner_uvs(mesh) -> np.ndarray:
 
 
 def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: int = BANDS,
-              resolution: int = RES, precision: str = "half", time: float | None = None) -> dict[str, Path]:
-    """Write OUT as ``prtusd bake`` would, with random texels; returns prim path → texture file."""
+              resolution: int = RES, precision: str = "half", time: float | None = None,
+              analytic: tuple[str, ...] = (), decisions: dict[str, dict] | None = None) -> dict[str, Path]:
+    """Write OUT as ``prtusd bake`` would, with random texels; returns prim path → texture file.
+
+    Prims in ``analytic`` get ``prt:transfer:mode = "analytic"`` and no
+    texture (and no entry in the result); ``decisions`` maps prim path →
+    its ``prt:bake:decisions``.
+    """
     scene = read_scene(open_stage(source), time=time)
     hashed = bake.BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
                                time=time).hashed()
@@ -52,13 +59,21 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
             continue
         uv = corner_uvs(mesh)
         layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
+        input_hash = bake.transfer_input_hash(scene_hash, mesh, uv, hashed)
+        chosen = (decisions or {}).get(mesh.path, "")
+        if mesh.path in analytic:
+            layer.author_transfer(overlay, mesh.path, schema.TransferRecord(
+                file="", bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0, input_hash=input_hash,
+                precision=precision, settings=json.dumps(hashed, sort_keys=True), mode="analytic",
+                decisions=chosen))
+            continue
         tex = folder / bake.texture_name(mesh.path, "transfer")
         data = rng.normal(size=(resolution, resolution, bands * bands)).astype(np.float32)
         textures.write_sh_texture(tex, data, bands=bands, precision=precision)
         record = schema.TransferRecord(
             file=str(tex), bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0,
-            input_hash=bake.transfer_input_hash(scene_hash, mesh, uv, hashed),
-            precision=precision, settings=json.dumps(hashed, sort_keys=True))
+            input_hash=input_hash, precision=precision, settings=json.dumps(hashed, sort_keys=True),
+            decisions=chosen)
         layer.author_transfer(overlay, mesh.path, record)
         written[mesh.path] = tex
     overlay.save()
@@ -272,6 +287,148 @@ def test_human_bytes():
     assert inspection.human_bytes(512) == "512 B"
     assert inspection.human_bytes(1536) == "1.5 KiB"
     assert inspection.human_bytes(3 * 1024 ** 2) == "3.0 MiB"
+
+
+# --------------------------------------------------------------------------
+# modes, bytes and decisions (issue 7)
+
+DECISIONS = {
+    "bands": {"value": 2, "max": 5, "error": 0.0061, "target": 0.01, "light": {"path": "/World/DomeLight"},
+              "reason": "smallest B whose truncation error is under the target"},
+    "resolution": {"value": RES, "density": 93.1, "area": 100.0, "reason": "area times texel density"},
+    "mode": {"value": "texture", "reason": "the sphere occludes it"},
+    "samples": {"value": 6.5, "cap": 8, "tolerance": 0.005, "saved": 0.19, "reason": "standard error met"},
+    "precision": {"value": "half", "reason": "every value fits half"},
+    "interreflection": {"value": False, "reason": "changes the result by 0.1 %, under 1 %"},
+}
+
+
+@pytest.fixture
+def analytic_floor(small_scene, stage_dir):
+    """The floor analytic (no texture), the sphere textured with every decision recorded."""
+    out = stage_dir / "a" / "baked.usda"
+    files = hand_bake(small_scene, out, analytic=("/World/Floor",),
+                      decisions={"/World/Sphere": DECISIONS,
+                                 "/World/Floor": {"mode": {"value": "analytic", "reason": "nothing occludes it"}}})
+    return small_scene, out, files
+
+
+def test_analytic_prim_is_fresh_with_no_texture_and_no_bytes(analytic_floor):
+    _src, out, files = analytic_floor
+    assert set(files) == {"/World/Sphere"}
+    doc = inspection.inspect_stage(out)
+    floor, sphere = by_path(doc)["/World/Floor"], by_path(doc)["/World/Sphere"]
+    assert floor["state"] == "fresh" and floor["reason"] is None      # not "missing"
+    assert floor["prt"]["mode"] == "analytic" and floor["prt"]["transfer"] is None
+    assert floor["prt"]["bands"] == BANDS and floor["prt"]["precision"] == "half"
+    assert floor["transferBytes"] == floor["interreflectionBytes"] == floor["textureBytes"] == 0
+    assert floor["fileBytes"] == 0
+    assert sphere["prt"]["mode"] == "texture"
+    t0_bytes = textures.texture_bytes(RES, RES, BANDS ** 2, "half")   # w·h·channels·2
+    assert sphere["transferBytes"] == sphere["textureBytes"] == t0_bytes and sphere["interreflectionBytes"] == 0
+    assert doc["transferBytes"] == doc["textureBytes"] == t0_bytes and doc["interreflectionBytes"] == 0
+    assert doc["counts"] == {"fresh": 2, "stale": 0, "missing": 0, "unbaked": 0}
+    assert doc["modeCounts"] == {"texture": 1, "analytic": 1}
+
+
+def test_analytic_prim_goes_stale_when_its_occluders_move(analytic_floor):
+    src, out, _files = analytic_floor
+    move_sphere(src)
+    floor = by_path(inspection.inspect_stage(out))["/World/Floor"]
+    assert floor["state"] == "stale" and "input hash differs" in floor["reason"]
+
+
+def test_t0_and_t1_bytes_are_given_apart(baked):
+    _src, out, files = baked
+    t1 = files["/World/Sphere"].with_name("World_Sphere.interreflection.exr")
+    textures.write_sh_texture(t1, np.zeros((RES, RES, BANDS ** 2, 3), np.float32), bands=BANDS,
+                              kind="interreflection", precision="float")
+    edit_layer(out, lambda stage: stage.GetPrimAtPath("/World/Sphere").GetAttribute(
+        schema.INTERREFLECTION_FILE).Set(Sdf.AssetPath(f"./baked.textures/{t1.name}")))
+    doc = inspection.inspect_stage(out)
+    m = by_path(doc)["/World/Sphere"]
+    t0_bytes = RES * RES * BANDS ** 2 * 2                              # half
+    t1_bytes = RES * RES * 3 * BANDS ** 2 * 4                          # RGB, float
+    assert (m["transferBytes"], m["interreflectionBytes"], m["textureBytes"]) == (t0_bytes, t1_bytes,
+                                                                                 t0_bytes + t1_bytes)
+    assert doc["transferBytes"] == 2 * t0_bytes and doc["interreflectionBytes"] == t1_bytes
+    assert doc["textureBytes"] == 2 * t0_bytes + t1_bytes
+
+
+def test_decisions_are_in_the_document_and_one_line_each(analytic_floor):
+    _src, out, _files = analytic_floor
+    doc = inspection.inspect_stage(out)
+    sphere = by_path(doc)["/World/Sphere"]
+    assert sphere["prt"]["decisions"] == DECISIONS
+    lines = inspection.decision_lines(sphere["prt"]["decisions"])
+    assert lines == [
+        "bands 2 (error 0.61 % ≤ 1 %, max 5): smallest B whose truncation error is under the target",
+        f"resolution {RES} (area 100, density 93.1): area times texel density",
+        "mode texture: the sphere occludes it",
+        "samples 6.5 (mean rays per texel, cap 8, tolerance 0.005, 19 % of the cap saved): standard error met",
+        "precision half: every value fits half",
+        "interreflection off: changes the result by 0.1 %, under 1 %",
+    ]
+    table = inspection.format_table(doc)
+    assert "decisions" in table.splitlines()
+    for line in lines:
+        assert f"    {line}" in table
+    assert "    mode analytic: nothing occludes it" in table
+
+
+def test_decision_lines_tolerate_missing_keys_and_empty():
+    assert inspection.decision_lines({}) == [] and inspection.decision_lines(None) == []
+    assert inspection.decision_lines({"bands": {"value": 3}, "extra": {"value": True, "k": 2, "reason": "r"},
+                                      "odd": 7}) == ["bands 3", "extra on (k 2): r", "odd 7"]
+    assert inspection.decision_lines({"bands": {"value": 3, "error": 0.02, "target": 0.01, "reason": "cap"}}) \
+        == ["bands 3 (error 2 % > 1 %): cap"]
+
+
+def test_invalid_decisions_json_is_reported_not_raised(baked):
+    _src, out, _files = baked
+    edit_layer(out, lambda stage: stage.GetPrimAtPath("/World/Sphere").GetAttribute(
+        schema.BAKE_DECISIONS).Set("{not json"))
+    doc = inspection.inspect_stage(out)
+    prt = by_path(doc)["/World/Sphere"]["prt"]
+    assert prt["decisions"] is None and "not a JSON object" in prt["decisionsError"]
+    assert by_path(doc)["/World/Floor"]["prt"]["decisions"] == {}     # none recorded
+    assert "/World/Sphere: prt:bake:decisions is not a JSON object" in inspection.format_table(doc)
+
+
+def test_layer_from_before_mode_inspects_as_texture(baked):
+    _src, out, _files = baked
+
+    def edit(stage):
+        for path in ("/World/Floor", "/World/Sphere"):
+            prim = stage.GetPrimAtPath(path)
+            prim.RemoveProperty(schema.TRANSFER_MODE)
+            prim.RemoveProperty(schema.BAKE_DECISIONS)
+    edit_layer(out, edit)
+    doc = inspection.inspect_stage(out)
+    assert {m["prt"]["mode"] for m in doc["meshes"]} == {"texture"}
+    assert doc["counts"]["fresh"] == 2 and doc["modeCounts"] == {"texture": 2, "analytic": 0}
+
+
+def test_cli_table_shows_mode_and_bytes(analytic_floor):
+    _src, out, _files = analytic_floor
+    result = CliRunner().invoke(main, ["inspect", str(out)])
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    def cells(line):  # columns are at least two spaces apart; a cell ("prtUV ok", "0 B") has one
+        return re.split(r" {2,}", line.strip())
+
+    header = cells(next(ln for ln in lines if ln.startswith("MESH")))
+    assert header[3] == "MODE" and {"T0BYTES", "T1BYTES", "TEXBYTES"} <= set(header)
+    floor = dict(zip(header, cells(next(ln for ln in lines if ln.startswith("/World/Floor ")))))
+    sphere = dict(zip(header, cells(next(ln for ln in lines if ln.startswith("/World/Sphere ")))))
+    assert floor["MODE"] == "analytic" and floor["TEXTURE"] == "-" and floor["BANDS"] == str(BANDS)
+    assert floor["T0BYTES"] == floor["T1BYTES"] == floor["TEXBYTES"] == "0 B"
+    t0 = RES * RES * BANDS ** 2 * 2
+    assert sphere["MODE"] == "texture" and sphere["TEXTURE"] == f"{RES}x{RES}"
+    assert sphere["T0BYTES"] == inspection.human_bytes(t0) and sphere["T1BYTES"] == "0 B"
+    assert f"({t0}: T0 {t0}, T1 0)" in result.stdout and "1 analytic (no texture)" in result.stdout
+    doc = json.loads(CliRunner().invoke(main, ["inspect", str(out), "--json"]).stdout)
+    assert by_path(doc)["/World/Floor"]["transferBytes"] == 0 and doc["transferBytes"] == t0
 
 
 # --------------------------------------------------------------------------

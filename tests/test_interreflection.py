@@ -387,7 +387,7 @@ def test_bake_interreflection_fills_covered_texels_only():
     scene = make_scene(floor(), roof(), materials=(Material(path=None), GLOSSY))
     tracer = Tracer(scene)
     surfaces = ir.SecondarySurfaces(scene, [None, None], [None, None], constant_light(), BANDS)
-    settings = bake.BakeSettings(resolution=R, samples=32, bands=BANDS, seed=2)
+    settings = bake.BakeSettings.fixed(resolution=R, samples=32, bands=BANDS, seed=2)
 
     class Pool:
         map = staticmethod(map)
@@ -458,7 +458,7 @@ def test_materials_hash_follows_materials_and_bindings(tmp_path):
 
 
 def test_interreflection_hash_combines_its_inputs():
-    settings = bake.BakeSettings(samples=64, bands=3).hashed()
+    settings = bake.BakeSettings.fixed(samples=64, bands=3).hashed()
     base = dict(t0_hash="a", scene_t0_hashes=["a", "b"], light_hash="L", materials_digest="M",
                 hashed_settings=settings)
     h = ir.interreflection_input_hash(**base)

@@ -141,6 +141,32 @@ def test_overlay_holds_only_overs_and_a_relative_sublayer(tmp_path):
     assert rec.file == str(moved / "renders" / "out" / "Floor.exr")
 
 
+def test_analytic_record_authors_the_empty_asset_and_its_decisions(tmp_path):
+    """An analytic prim's "" file is authored as @@ (not anchored to ``./.``), in the saved text too."""
+    import dataclasses
+    import json
+
+    src = _write_scene(tmp_path / "in")
+    out = tmp_path / "out" / "baked.usda"
+    ov = L.create_overlay(src, out)
+    L.author_uv_primvar(ov, "/World/Floor", "prtUV", QUAD_UV, resolution=256, padding=3)
+    decisions = {"mode": {"value": "analytic", "reason": "nothing occludes it"}, "bands": {"value": 3, "reason": "r"}}
+    L.author_transfer(ov, "/World/Floor", dataclasses.replace(_record(out.parent), file="", mode="analytic",
+                                                              decisions=json.dumps(decisions, indent=1)))
+    ov.save()
+    text = out.read_text()
+    assert "asset prt:transfer:file = @@" in text and "asset prt:interreflection:file = @@" in text
+    assert 'uniform token prt:transfer:mode = "analytic"' in text
+    stage = Usd.Stage.Open(str(out))
+    rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
+    assert rec.analytic and rec.file == "" and rec.file_asset == ""
+    assert rec.decisions == schema.decisions_json(decisions) and rec.decisions_dict == decisions
+    assert (rec.uv_resolution, rec.uv_padding) == (256, 3)
+    # a texture-mode record must name its texture
+    with pytest.raises(ValueError, match="file must name"):
+        L.author_transfer(ov, "/World/Floor", dataclasses.replace(_record(out.parent), file=""))
+
+
 def test_same_folder_paths_are_dot_relative(tmp_path, monkeypatch):
     src = _write_scene(tmp_path)
     ov = L.create_overlay(src, tmp_path / "out" / "baked.usda")

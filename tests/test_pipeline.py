@@ -132,7 +132,7 @@ def scene_path(edit_scene) -> Path:
 @pytest.fixture
 def baked(scene_path, tmp_path):
     out = tmp_path / "out" / "baked.usda"
-    result = bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL))
+    result = bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
     assert rebaked(result) == {(p, "transfer") for p in PRIMS}
     return scene_path, out
 
@@ -169,7 +169,7 @@ def test_occlusion_index_reach_of_the_scene(scene_path):
 
 def test_hash_follows_the_rule(scene_path, stage_dir):
     """The T0 hash of a mesh changes with a mesh it reaches, not with one it cannot reach."""
-    hashed = BakeSettings(**SMALL).hashed()
+    hashed = BakeSettings.fixed(**SMALL).hashed()
 
     def hashes(path):
         scene = read_scene(path)
@@ -193,7 +193,7 @@ def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, p
 
     src = write_scene(stage_dir / "bare.usda", uvs={p: v for p, v in packed_uvs.items() if p != "/World/Floor"})
     out = tmp_path / "out" / "baked.usda"
-    first = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    first = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert [m.path for m in first.meshes if m.uv_generated] == ["/World/Floor"]
     assert len(first.rebaked) == len(PRIMS)
     before_bytes, before_times = tree(out.parent), mtimes(out.parent)
@@ -201,7 +201,7 @@ def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, p
     def no_xatlas(*args, **kw):
         raise AssertionError("xatlas ran although its inputs did not change")
     monkeypatch.setattr(uvmod, "generate_uvs", no_xatlas)
-    result = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert result.rebaked == [] and result.rays == 0
     assert {k["prim"] for k in result.kept} == set(PRIMS)
     assert tree(out.parent) == before_bytes
@@ -216,7 +216,7 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
     src, out = baked
     times = mtimes(out.parent)
     edit_scene(**edit)
-    result = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL))
+    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert rebaked(result) == {(p, "transfer") for p in expected}
     moved = "/World/Basement" if "basement_x" in edit else "/World/Sphere"
     reasons = {r["prim"]: r["reasons"] for r in result.rebaked}
@@ -229,7 +229,7 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
         assert mtimes(out.parent)[name] == times[name]
     # The incremental result is exactly a fresh bake of the edited stage.
     fresh = tmp_path / "fresh" / "baked.usda"
-    bake.bake_stage(str(src), str(fresh), BakeSettings(**SMALL))
+    bake.bake_stage(str(src), str(fresh), BakeSettings.fixed(**SMALL))
     assert tree(out.parent) == tree(fresh.parent)
     # ... and inspect agrees that everything is fresh.
     assert inspection.inspect_stage(out)["counts"]["fresh"] == len(PRIMS)
@@ -237,7 +237,7 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
 
 def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_scene, tmp_path):
     out = tmp_path / "t1" / "baked.usda"
-    settings = BakeSettings(**SMALL, bounces=1)
+    settings = BakeSettings.fixed(**SMALL, bounces=1)
     first = bake.bake_stage(str(scene_path), str(out), settings)
     assert rebaked(first) == {(p, k) for p in PRIMS for k in ("transfer", "interreflection")}
     times = mtimes(out.parent)
@@ -255,7 +255,7 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     edit_scene(sphere_color=(0.2, 0.5, 0.9), intensity=3.0)
     assert bake.bake_stage(str(scene_path), str(out), settings).rebaked == []
     # Back to bounces 0: no T0 re-bakes, the T1 files and their attributes go.
-    result = bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL))
+    result = bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
     assert result.rebaked == [] and len(result.removed) == len(PRIMS)
     assert not list(bake.texture_folder(out).glob("*.interreflection.exr"))
     assert "interreflection.exr" not in out.read_text()
@@ -265,7 +265,7 @@ def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scen
     """T1 of B reads the T0 of B and of what B reaches: the wall reaches nothing and keeps its T1."""
     src, _ = baked
     out = tmp_path / "t1" / "baked.usda"
-    settings = BakeSettings(**SMALL, bounces=1)
+    settings = BakeSettings.fixed(**SMALL, bounces=1)
     bake.bake_stage(str(src), str(out), settings)
     edit_scene(basement_x=0.5)
     result = bake.bake_stage(str(src), str(out), settings)
@@ -282,13 +282,13 @@ def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scen
 
 def test_force_and_prim_selection(baked, edit_scene, tmp_path):
     src, out = baked
-    forced = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL), force=True)
+    forced = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), force=True)
     assert rebaked(forced) == {(p, "transfer") for p in PRIMS}
     assert all(r["reasons"] == ["forced (--force)"] for r in forced.rebaked)
     # --prim limits the bake: a stale neighbour is kept as it is (and reported so).
     edit_scene(basement_x=0.5)
     times = mtimes(out.parent)
-    only = bake.bake_stage(str(src), str(out), BakeSettings(**SMALL), prims=["/World/Basement"])
+    only = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), prims=["/World/Basement"])
     assert rebaked(only) == {("/World/Basement", "transfer")}
     assert {"prim": "/World/Sphere", "texture": "transfer", "state": "not selected"} in only.kept
     sphere = f"{bake.texture_folder(out).name}/{bake.texture_name('/World/Sphere', 'transfer')}"
@@ -297,11 +297,11 @@ def test_force_and_prim_selection(baked, edit_scene, tmp_path):
     assert states["/World/Sphere"] == "stale" and states["/World/Basement"] == "fresh"
     # A fresh OUT with --prim holds that prim only.
     alone = tmp_path / "alone" / "baked.usda"
-    bake.bake_stage(str(src), str(alone), BakeSettings(**SMALL), prims=["/World/Wall"])
+    bake.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Wall"])
     record = json.loads(planmod.record_path(alone).read_text())
     assert list(record["prims"]) == ["/World/Wall"]
     with pytest.raises(PrtError, match="names no renderable mesh"):
-        bake.bake_stage(str(src), str(alone), BakeSettings(**SMALL), prims=["/World/Nope"])
+        bake.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Nope"])
 
 
 # --------------------------------------------------------------------------
@@ -314,7 +314,7 @@ def run_shards(src: Path, out: Path, settings: BakeSettings, count: int) -> list
 
 
 def test_three_shards_merged_equal_the_single_bake(scene_path, tmp_path):
-    settings = BakeSettings(**SMALL, bounces=1)
+    settings = BakeSettings.fixed(**SMALL, bounces=1)
     single = tmp_path / "single" / "baked.usda"
     bake.bake_stage(str(scene_path), str(single), settings)
     out = tmp_path / "farm" / "baked.usda"
@@ -342,7 +342,7 @@ def test_three_shards_merged_equal_the_single_bake(scene_path, tmp_path):
 def test_merge_refuses_incomplete_damaged_missing_and_outdated_parts(baked, edit_scene, tmp_path, monkeypatch):
     src, out0 = baked
     out = tmp_path / "farm" / "baked.usda"
-    settings = BakeSettings(**SMALL)
+    settings = BakeSettings.fixed(**SMALL)
     parts = [r.shard["folder"] for r in run_shards(src, out, settings, 2)]
     # A shard killed while writing: its old COMPLETE marker goes first, the new one never comes.
     def killed(self, folder):
@@ -383,7 +383,7 @@ needs_dask = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
 @needs_dask
 def test_local_dask_cluster_equals_the_single_bake(scene_path, tmp_path):
     """Two worker processes that open the stage themselves give the local bytes (T0 and T1)."""
-    settings = BakeSettings(**SMALL, bounces=1, jobs=2)
+    settings = BakeSettings.fixed(**SMALL, bounces=1, jobs=2)
     single = tmp_path / "single" / "baked.usda"
     bake.bake_stage(str(scene_path), str(single), settings)
     out = tmp_path / "dask" / "baked.usda"
@@ -417,9 +417,9 @@ def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, sc
 
     monkeypatch.setattr(threads_cluster, "compute_task", flaky)
     single = tmp_path / "single" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(single), BakeSettings(**SMALL))
+    bake.bake_stage(str(scene_path), str(single), BakeSettings.fixed(**SMALL))
     out = tmp_path / "flaky" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL), scheduler="local", retries=1)
+    bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
     assert tree(out.parent) == tree(single.parent)
 
     def broken(job, tiles):
@@ -430,7 +430,7 @@ def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, sc
     monkeypatch.setattr(threads_cluster, "compute_task", broken)
     out = tmp_path / "broken" / "baked.usda"
     with pytest.raises(PrtError, match=r"failed on the Dask cluster after 1 retries \(/World/Wall.*bad texel"):
-        bake.bake_stage(str(scene_path), str(out), BakeSettings(**SMALL), scheduler="local", retries=1)
+        bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
     assert not out.exists() and not bake.texture_folder(out).exists()
 
 

@@ -63,7 +63,7 @@ def _demo_baked(tmp_path: Path) -> Path:
     try:
         from prtusd import bake
 
-        settings = bake.BakeSettings(resolution=32, samples=16, bands=5, precision="half", seed=0, jobs=0,
+        settings = bake.BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="half", seed=0, jobs=0,
                                      time=None)
         bake.bake_stage(str(REPO / "stages" / "demo.usda"), str(tmp_path / "demo_baked.usda"), settings)
     except ImportError as exc:

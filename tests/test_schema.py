@@ -15,7 +15,7 @@ from prtusd import schema
 from prtusd.errors import PrtError
 
 # DESIGN.md's table plus the attributes issue 2 added (UV packing, version,
-# settings, precision): the contract the schema must keep.
+# settings, precision) and issue 7 (mode, decisions): the contract the schema must keep.
 DESIGN_ATTRIBUTES = {
     "prt:transfer:file": ("asset", Sdf.VariabilityVarying),
     "prt:transfer:bands": ("int", Sdf.VariabilityUniform),
@@ -30,7 +30,20 @@ DESIGN_ATTRIBUTES = {
     "prt:bake:version": ("string", Sdf.VariabilityUniform),
     "prt:bake:settings": ("string", Sdf.VariabilityUniform),
     "prt:transfer:precision": ("string", Sdf.VariabilityUniform),
+    "prt:transfer:mode": ("token", Sdf.VariabilityUniform),
+    "prt:bake:decisions": ("string", Sdf.VariabilityUniform),
 }
+
+DECISIONS = {
+    "bands": {"value": 4, "max": 5, "error": 0.0061, "target": 0.01,
+              "light": {"path": "/World/DomeLight"}, "reason": "smallest B under the target"},
+    "mode": {"value": "texture", "reason": "the sphere occludes it"},
+    "interreflection": {"value": False, "reason": "changes the result by under the tolerance"},
+}
+
+ANALYTIC = {**dict(file="", bands=3, uv_primvar="prtUV", samples=64, seed=7, input_hash="sha256:feed",
+                   precision="half", settings={"bands": 3}),
+            "mode": "analytic", "decisions": {"mode": {"value": "analytic", "reason": "nothing occludes it"}}}
 
 TRANSFER = dict(
     file="./mesh.exr",
@@ -134,6 +147,96 @@ def test_round_trip_authors_every_attribute():
     assert rec.file_asset == "./mesh.exr"
     assert rec.interreflection_file == "" and rec.interreflection_input_hash == ""
     assert rec.coefficients == 25
+    # defaults: texture mode, nothing decided (authored, not left out)
+    assert rec.mode == "texture" and not rec.analytic
+    assert rec.decisions == "" and rec.decisions_dict == {}
+    assert prim.GetAttribute(schema.TRANSFER_MODE).Get() == "texture"
+    assert prim.GetAttribute(schema.BAKE_DECISIONS).Get() == ""
+
+
+def test_mode_declares_its_allowed_tokens():
+    definition = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(schema.SCHEMA_NAME)
+    tokens = definition.GetAttributeDefinition(schema.TRANSFER_MODE).GetMetadata("allowedTokens")
+    assert list(tokens) == list(schema.MODES) == ["texture", "analytic"]
+
+
+def test_decisions_round_trip_as_canonical_json():
+    _, prim = _mesh_stage()
+    schema.apply_transfer(prim, **TRANSFER, decisions=DECISIONS)
+    rec = schema.read_transfer(prim)
+    assert rec.decisions_dict == DECISIONS
+    assert rec.decisions == json.dumps(DECISIONS, sort_keys=True, separators=(",", ":"))
+    assert rec.decisions.startswith('{"bands":{"error":0.0061,"light":')  # sorted keys, no whitespace
+    # the same decisions handed over as a JSON string with whitespace give the same bytes
+    schema.apply_transfer(prim, **TRANSFER, decisions=json.dumps(DECISIONS, indent=2))
+    assert schema.read_transfer(prim).decisions == rec.decisions
+    assert schema.decisions_json({}) == schema.decisions_json(None) == schema.decisions_json("") == ""
+
+
+def test_analytic_prim_authors_empty_assets_and_reads_back():
+    stage, prim = _mesh_stage()
+    schema.apply_transfer(prim, **ANALYTIC)
+    spec = stage.GetRootLayer().GetPrimAtPath("/World/Mesh")
+    assert set(spec.attributes.keys()) == set(DESIGN_ATTRIBUTES)       # every attribute authored
+    for name in (schema.TRANSFER_FILE, schema.INTERREFLECTION_FILE):
+        attr = prim.GetAttribute(name)
+        assert attr.HasAuthoredValue() and attr.Get().path == "", name  # the empty asset @@
+    assert schema.has_transfer(prim)
+    rec = schema.read_transfer(prim)
+    assert rec.mode == "analytic" and rec.analytic
+    assert rec.file == rec.file_asset == rec.interreflection_file == ""
+    assert rec.bands == 3 and rec.input_hash == "sha256:feed"
+    assert rec.decisions_dict == {"mode": {"value": "analytic", "reason": "nothing occludes it"}}
+
+
+@pytest.mark.parametrize("change", [
+    dict(mode="baked"),                                   # unknown token
+    dict(mode="analytic", file="./t.exr"),                # analytic names no texture
+    dict(mode="analytic", file="", interreflection_file="./t1.exr"),
+    dict(mode="analytic", file="", interreflection_input_hash="h"),
+    dict(mode="texture", file=""),                        # texture mode needs one
+    dict(decisions="{not json"),
+    dict(decisions="[1, 2]"),                             # JSON, but not an object
+])
+def test_apply_transfer_rejects_mode_and_decisions_that_disagree(change):
+    _, prim = _mesh_stage()
+    with pytest.raises(ValueError):
+        schema.apply_transfer(prim, **{**TRANSFER, **change})
+    assert not prim.HasAPI(schema.SCHEMA_NAME), "nothing is authored on a refused call"
+
+
+def test_layer_from_before_mode_reads_as_texture():
+    """A prim authored by the previous version: a file, no mode, no decisions attribute."""
+    _, prim = _mesh_stage()
+    schema.apply_transfer(prim, **TRANSFER)
+    prim.RemoveProperty(schema.TRANSFER_MODE)
+    prim.RemoveProperty(schema.BAKE_DECISIONS)
+    assert schema.has_transfer(prim) and schema.read_mode(prim) == "texture"
+    rec = schema.read_transfer(prim)
+    assert rec.mode == "texture" and rec.decisions == "" and rec.decisions_dict == {}
+
+
+def test_unknown_mode_or_texture_mode_without_file_is_a_prt_error():
+    _, prim = _mesh_stage()
+    schema.apply_transfer(prim, **TRANSFER)
+    prim.GetAttribute(schema.TRANSFER_MODE).Set("procedural")
+    with pytest.raises(PrtError, match="procedural"):
+        schema.read_transfer(prim)
+    prim.GetAttribute(schema.TRANSFER_MODE).Set("texture")
+    prim.GetAttribute(schema.TRANSFER_FILE).Set(Sdf.AssetPath(""))
+    assert schema.has_transfer(prim)  # the mode says a bake wrote a record
+    with pytest.raises(PrtError, match="names no prt:transfer:file"):
+        schema.read_transfer(prim)
+
+
+def test_invalid_decisions_json_raises_only_when_parsed():
+    _, prim = _mesh_stage()
+    schema.apply_transfer(prim, **TRANSFER)
+    prim.GetAttribute(schema.BAKE_DECISIONS).Set("{oops")
+    rec = schema.read_transfer(prim)           # reading the record tolerates it
+    assert rec.decisions == "{oops"
+    with pytest.raises(ValueError):
+        rec.decisions_dict
 
 
 def test_uv_only_prim_has_uv_record_but_no_transfer():

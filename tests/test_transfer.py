@@ -69,7 +69,8 @@ def bake_points(scene, points, normals, samples, bands, seed=0):
     normals = np.asarray(normals, dtype=np.float64)
     return bake.transfer_tile(tracer, np.asarray(points, np.float64), normals, normals,
                               np.arange(len(points), dtype=np.int64), samples, bands, seed,
-                              sampling.string_key("/Floor"), sh.clamped_cosine_zonal(bands)).astype(np.float64)
+                              sampling.string_key("/Floor"),
+                              sh.clamped_cosine_zonal(bands))[:, :bands * bands].astype(np.float64)
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])

@@ -29,6 +29,17 @@ layer of the layer stack that has one, so a baked overlay over a stage keeps
 its camera), else the first camera in traversal order, else a framing camera
 (:func:`prtusd.render.camera.framing_camera`).
 
+Analytic prims: a mesh whose ``prt:transfer:mode`` is ``"analytic"`` has no
+texture by design (nothing occludes it), so it is shaded exactly as an unbaked
+mesh — the unshadowed clamped cosine about the shading normal (``transfer``
+None) — but it is listed in :attr:`RenderScene.analytic_prims`, not in
+``fallback_prims`` (no "no transfer texture" warning) nor in
+``unbounced_prims`` (nothing occludes it, so there is no indirect light to
+miss). Its bands do not set the render's band count (there is no texture to
+match). Its staleness is judged like a texture's when it has its UVs (the
+input hash covers the occluders: something that comes to occlude it makes
+it stale).
+
 Staleness: a baked mesh is *stale* when the input hash the bake recorded
 (``prt:bake:inputHash``) differs from the hash of the mesh as read at the
 render's time code (prtusd/bake.py computes both the same way); it still
@@ -61,13 +72,17 @@ class RenderMesh:
     mesh : Mesh
         World-space geometry at the sync's time code.
     transfer : TransferRecord or None
-        ``PrtTransferAPI`` of the prim; None when unbaked (fallback shading).
+        ``PrtTransferAPI`` of the prim; None when unbaked or analytic
+        (unshadowed shading).
     transfer_uv : (C, 2) float32 or None
         The transfer UV of every corner (the ``prt:uvPrimvar`` primvar).
     stale : bool
         The bake's input hash differs from the mesh's (see module docs).
     fingerprint : str
         Digest of everything above; the delegate re-syncs when it changes.
+    analytic : bool
+        The prim's ``prt:transfer:mode`` is ``"analytic"``: unshadowed by
+        design, not for want of a texture.
     """
 
     prim_id: int
@@ -76,6 +91,7 @@ class RenderMesh:
     transfer_uv: np.ndarray | None
     stale: bool
     fingerprint: str
+    analytic: bool = False
 
     @property
     def path(self) -> str:
@@ -99,8 +115,13 @@ class RenderScene:
 
     @property
     def fallback_prims(self) -> list[str]:
-        """Meshes shaded with unshadowed SH irradiance (no transfer texture)."""
-        return [m.path for m in self.meshes if m.transfer is None]
+        """Meshes shaded with unshadowed SH irradiance for want of a transfer texture (not analytic ones)."""
+        return [m.path for m in self.meshes if m.transfer is None and not m.analytic]
+
+    @property
+    def analytic_prims(self) -> list[str]:
+        """Meshes the bake found unoccluded: unshadowed by design (``prt:transfer:mode = "analytic"``)."""
+        return [m.path for m in self.meshes if m.analytic]
 
     @property
     def stale_prims(self) -> list[str]:
@@ -108,8 +129,9 @@ class RenderScene:
 
     @property
     def unbounced_prims(self) -> list[str]:
-        """Meshes without an inter-reflection texture (no indirect light at ``bounces=1``)."""
-        return [m.path for m in self.meshes if m.transfer is None or not m.transfer.interreflection_file]
+        """Meshes without an inter-reflection texture (no indirect light at ``bounces=1``); not analytic ones."""
+        return [m.path for m in self.meshes
+                if not m.analytic and (m.transfer is None or not m.transfer.interreflection_file)]
 
 
 @dataclass
@@ -309,7 +331,18 @@ class SceneIndex:
             record = schema.read_transfer(prim) if prim else None
             uv = None
             stale = False
-            if record is not None:
+            analytic = record is not None and record.analytic
+            if analytic:
+                # No texture to sample: shade as unbaked, but judge staleness where the UVs allow.
+                corner_uv = mesh.primvars.get(record.uv_primvar)
+                if (record.input_hash and corner_uv is not None and corner_uv.ndim == 2
+                        and corner_uv.shape[1] >= 2 and _bake_hashing() is not None):
+                    if scene_hash is None:
+                        scene_hash = self._scene_hash(scene)
+                    stale = _is_stale(record, mesh, np.ascontiguousarray(corner_uv[:, :2], dtype=np.float32),
+                                      scene_hash)
+                record = None
+            elif record is not None:
                 uv = mesh.primvars.get(record.uv_primvar)
                 if uv is None or uv.ndim != 2 or uv.shape[1] < 2:
                     self.report.warn(f"{mesh.path} names transfer UV primvar {record.uv_primvar!r}, which it "
@@ -322,7 +355,7 @@ class SceneIndex:
                             scene_hash = self._scene_hash(scene)
                         stale = _is_stale(record, mesh, uv, scene_hash)
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
-                                     fingerprint=_mesh_fingerprint(mesh, record, uv)))
+                                     fingerprint=_mesh_fingerprint(mesh, record, uv), analytic=analytic))
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,
