@@ -355,6 +355,10 @@ def choose_bands(coeffs: np.ndarray, noise: np.ndarray | None, weights: np.ndarr
     error = errors[chosen]
     if scale <= 0:
         reason = f"B={chosen}: the material and light give the transfer no weight (no shading to lose)"
+    elif chosen == baked and chosen > lo and errors[chosen - 1] > target:
+        reason = (f"B={chosen}, the cap (--max-bands): {chosen - 1} bands would lose {errors[chosen - 1]:.3g} "
+                  f"of the unshadowed response (max over {len(coeffs)} texels, target {target:g}); bands "
+                  f"≥{chosen} were not traced, so what lies beyond the cap is not measured")
     elif error <= target:
         share = f"{error:.3g}" if error > 0 else "nothing"
         reason = (f"B={chosen}: bands ≥{chosen} carry {share} of the unshadowed response "

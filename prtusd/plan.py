@@ -488,6 +488,18 @@ def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
         return
     if not todo:
         return
+    if old is None and _same_as_before(plan):
+        # Nothing the sizes depend on changed: the previous bake's sizes (the search below is not
+        # guaranteed to land on the same size twice from a different start, so do not start it).
+        plan._sizes_kept = True
+        for w in todo:
+            w.resolution = int(w.prev.uv_resolution)
+            try:
+                before = json.loads(w.prev.record.get("decisions") or "{}").get("resolution")
+            except ValueError:
+                before = None
+            w.decisions["resolution"] = before or {"value": w.resolution, "reason": "as the previous bake chose"}
+        return
     if old is None:
         old = _layer_uvs(plan.out) if plan.previous else {}
     per_texel = _bytes_per_texel(s)
@@ -507,13 +519,82 @@ def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
                                                f"asked {origin}, budget {s.budget_mb:g} MB"}
 
 
+#: Rounds of choosing a size again with the UV coverage measured at the last one.
+REFINE_ROUNDS = 4
+
+
 def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
-    """Choose again with the UV coverage the charts really have; re-pack the prims whose size changed (once)."""
-    before = {w.g: w.resolution for w in plan.work if w.selected}
-    _choose_resolutions(plan, getattr(plan, "_old_uvs", None))
+    """Choose again with the UV coverage the charts really have; re-pack the prims whose size changed.
+
+    Charts keep a fixed padding in texels, so a small atlas covers less of its
+    square than a large one: the coverage measured at a first guess is
+    biased at small sizes. A few rounds settle it (a prim that still
+    alternates between two sizes keeps the larger, which gives at least the
+    asked density); the last round's sizes are final and its UVs packed for
+    them.
+    """
+    if getattr(plan, "_sizes_kept", False):
+        return
+    old = getattr(plan, "_old_uvs", {})
+    seen: dict[int, set] = {w.g: {w.resolution} for w in plan.work if w.selected}
+    for _ in range(REFINE_ROUNDS):
+        before = {w.g: w.resolution for w in plan.work if w.selected}
+        _choose_resolutions(plan, old)
+        changed = [w for w in plan.work if w.selected and w.resolution != before[w.g]]
+        if not changed:
+            return
+        for w in changed:
+            if w.resolution in seen[w.g]:           # back to a size it had: search between the two
+                _settle(plan, w, min(w.resolution, before[w.g]), max(w.resolution, before[w.g]), old, report)
+                continue
+            seen[w.g].add(w.resolution)
+            _uv_for(plan, w, old, report)
+
+
+#: Share of the asked density a settled size must give: the nearest nice size (log scale,
+#: neighbours 4:3 or 3:2 apart) is at most √1.5 ≈ 1.22 off, so 0.8 accepts what rounding gives.
+SETTLE_SHARE = 0.8
+
+
+def _settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Reporter) -> None:
+    """The smallest nice size in [lo, hi] whose packed charts give :data:`SETTLE_SHARE` of the density asked.
+
+    For a prim whose size alternates between lo and hi: its coverage at lo
+    asks for hi, its coverage at hi for lo. ``hi`` fitted the budget, so every
+    size tried does.
+    """
+    entry = w.decisions["resolution"]
+    want, area = float(entry["density"]), float(entry["area"])
+    sizes = [int(r) for r in adaptive._nice_sizes(lo, hi) if lo <= r <= hi]
+    for r in sizes:
+        w.resolution = r
+        _uv_for(plan, w, old, report)
+        frac = float(adaptive.uv_area_fraction(w.mesh, w.uv.uv)) if w.uv is not None else 0.0
+        got = r * np.sqrt(frac / area) if area > 0 else float("inf")
+        if got >= SETTLE_SHARE * want or r == sizes[-1]:
+            entry.update(value=r, uvFraction=frac)
+            entry["reason"] += (f"; settled on {r}x{r} ({got:.4g} texels per unit with its charts' coverage "
+                                f"{frac:.0%} at that size: coverage grows with size, the padding being fixed)")
+            return
+
+
+def _same_as_before(plan: BakePlan) -> bool:
+    """OUT's record holds every prim of the scene, with the same geometry and settings (sizes aside)."""
+    prev = plan.previous
+    if prev is None or plan.prims or set(prev.prims) != {w.path for w in plan.work}:
+        return False
+    now = {k: v for k, v in plan.hashed.items() if k != "resolution"}
     for w in plan.work:
-        if w.selected and w.resolution != before[w.g]:
-            _uv_for(plan, w, getattr(plan, "_old_uvs", {}), report)
+        rec = prev.prims[w.path]
+        if rec.geometry != bk.mesh_geometry_hash(w.mesh):
+            return False
+        try:
+            then = json.loads(rec.record.get("settings") or "{}")
+        except ValueError:
+            return False
+        if {k: v for k, v in then.items() if k != "resolution"} != now:
+            return False
+    return True
 
 
 def _stage_uv(plan: BakePlan, w: MeshWork) -> bk.MeshUV | None:
