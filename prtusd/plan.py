@@ -263,6 +263,7 @@ class BakePlan:
         self.timings: dict[str, float] = {}
         self._gbufs: dict[int, gbuffer.GBuffer] = {}
         self._texels: dict[int, np.ndarray] = {}
+        self._min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
 
     # -- files
     def texture_path(self, path: str, kind: str) -> Path:
@@ -389,6 +390,10 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     _choose_uvs(plan, report)
     if settings.resolution is None:
         _refine_resolutions(plan, report)
+        used = sum(int(w.resolution) ** 2 for w in plan.work if w.uv is not None) * _bytes_per_texel(settings)
+        if used > settings.budget_mb * 1e6:
+            report.warn(f"the texture budget of {settings.budget_mb:g} MB cannot hold even the smallest textures "
+                        f"({used / 1e6:.3g} MB at most); raise --budget-mb")
     plan.timings["uv"] = time.perf_counter() - t
     t = time.perf_counter()
     plan.index = bk.occlusion_index(plan.scene)
@@ -439,8 +444,29 @@ def _uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
                 and bk.uv_hash(reuse) == w.prev.uv_hash):
             w.uv = bk.MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
         else:
-            made = uvmod.generate_uvs(w.mesh, res, report=report)
+            made = _pack(plan, w, report)
             w.uv = bk.MeshUV(made.uv, True, made.resolution, made.padding)
+
+
+def _pack(plan: BakePlan, w: MeshWork, report: Reporter):
+    """xatlas at ``w.resolution``; a chosen (not forced) size too small for the charts grows until they fit."""
+    while True:
+        try:
+            return uvmod.generate_uvs(w.mesh, w.resolution, report=report)
+        except PrtError:
+            if plan.settings.resolution is not None or w.resolution >= 4096:
+                raise
+            bigger = next(int(r) for r in adaptive._nice_sizes(16, 4096) if r > w.resolution)
+            if w.g not in plan._min_size:
+                report.warn(f"{w.path}: its UV charts do not fit {w.resolution}x{w.resolution}; using "
+                            f"{bigger}x{bigger} or more")
+            plan._min_size[w.g] = bigger
+            w.resolution = bigger
+            w.uv_inputs = bk.uv_inputs_hash(w.mesh, bigger)
+            entry = w.decisions.get("resolution")
+            if entry is not None:
+                entry["value"] = bigger
+                entry["reason"] += f"; grown to {bigger}x{bigger}: its charts do not fit a smaller atlas"
 
 
 #: UV-space fraction a mesh's charts are assumed to cover before its UVs exist.
@@ -512,8 +538,8 @@ def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
                                           bytes_per_texel=per_texel)
     origin = f"{density:.4g} texels per unit" + ("" if s.texel_density else " (derived from the scene's size)")
     for w, area, (frac, source), ch in zip(todo, areas, fracs, choices):
-        w.resolution = int(ch.resolution)
-        w.decisions["resolution"] = {"value": int(ch.resolution), "density": float(ch.density),
+        w.resolution = max(int(ch.resolution), plan._min_size.get(w.g, 0))
+        w.decisions["resolution"] = {"value": int(w.resolution), "density": float(ch.density),
                                      "requested": float(density), "area": area, "uvFraction": frac,
                                      "reason": f"{ch.reason}; area {area:.4g}, UV coverage {frac:.0%} ({source}), "
                                                f"asked {origin}, budget {s.budget_mb:g} MB"}
