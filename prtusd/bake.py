@@ -78,9 +78,12 @@ class BakeSettings:
     (:mod:`prtusd.adaptive`): the resolution from the prim's world-space area
     and ``texel_density`` (default: scene-derived) under ``budget_mb``; the
     bands as the fewest (≤ ``max_bands``) whose truncation error stays under
-    ``band_error``. ``samples`` is the cap of adaptive sampling, which stops a
-    texel once its coefficients' standard error is under ``tolerance`` (0:
-    every texel gets ``samples`` rays). ``analytic`` stores no texture that
+    ``band_error``. With ``tolerance`` > 0, ``samples`` is the cap of adaptive
+    sampling, which stops a texel once its coefficients' standard error is
+    under ``tolerance``; the default 0 gives every texel ``samples`` rays
+    (measured in docs/memory.md: on the bundled stages adaptive sampling saves
+    only the cheap rays, those that escape, and splitting a stratified set
+    into rounds costs more time and error than it saves). ``analytic`` stores no texture that
     changes nothing: a prim nothing occludes goes without one, and a T1 whose
     light stays under ``band_error`` is dropped. ``precision="auto"`` stores half unless the
     values need float.
@@ -101,7 +104,7 @@ class BakeSettings:
     max_bands: int = 5
     texel_density: float | None = None
     budget_mb: float = 64.0
-    tolerance: float = 0.005
+    tolerance: float = 0.0
     band_error: float = 0.01
     analytic: bool = True
 

@@ -170,10 +170,10 @@ time_option = click.option("--time", "time_code", type=float, default=None,
               help="Texture memory budget (MB, 10^6 bytes) for the prims baked; the density shrinks to fit.")
 @click.option("--samples", type=click.IntRange(1, 1 << 20), default=256, show_default=True,
               help="Rays per texel: the cap of adaptive sampling (every texel with --tolerance 0).")
-@click.option("--tolerance", type=click.FloatRange(min=0), default=0.005, show_default=True,
-              help="A texel stops once every SH coefficient's standard error is below this (0: fixed "
-                   "--samples rays); also the largest deviation from the unshadowed cosine an analytic prim may "
-                   "have.")
+@click.option("--tolerance", type=click.FloatRange(min=0), default=0.0, show_default=True,
+              help="Adaptive sampling: a texel stops once every SH coefficient's standard error is below this, "
+                   "--samples being the cap (0: every texel gets --samples rays); also the largest deviation "
+                   "from the unshadowed cosine an analytic prim may have (0: 0.005).")
 @click.option("--bands", type=click.IntRange(1, 16), default=None,
               help="Force SH bands B for every prim (B² coefficients; 5 gives the paper's 25). Default: per "
                    "prim, the fewest whose truncation error is under --band-error.")

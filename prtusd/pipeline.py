@@ -464,9 +464,14 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
             "decisions": decisions, "rays": total, "data": data}
 
 
+#: Largest coefficient deviation from the unshadowed cosine an analytic prim may have when
+#: sampling is fixed (``tolerance`` 0): about what one occluded ray in 256 moves T_00 by (0.0035).
+ANALYTIC_TOLERANCE = 0.005
+
+
 def analytic_tolerance(settings: bk.BakeSettings) -> float:
     """Largest coefficient deviation from the unshadowed cosine an analytic prim may have."""
-    return float(settings.tolerance) if settings.tolerance else 1e-6
+    return float(settings.tolerance) if settings.tolerance else ANALYTIC_TOLERANCE
 
 
 def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, bands: int) -> dict:
