@@ -457,8 +457,14 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
         choice = adaptive.choose_bands(cov_coeffs, cov_noise, _band_weights(plan, w, light), target=s.band_error,
                                        max_bands=b)
         bands = int(choice.bands)
-        decisions["bands"] = {"value": bands, "max": b, "error": float(choice.error), "target": float(s.band_error),
+        decisions["bands"] = {"value": bands, "max": b, "target": float(s.band_error),
                               "light": light["description"], "reason": choice.reason}
+        below = choice.errors.get(bands - 1)
+        if bands == b and below is not None and below > s.band_error:
+            # At the cap: the bands beyond it were not traced, so its own error is not measured.
+            decisions["bands"].update(capped=True, errorBelowCap=float(below))
+        else:
+            decisions["bands"]["error"] = float(choice.error)
     data = None if mode == "analytic" else np.ascontiguousarray(coeffs[:, :bands * bands])
     return {"mode": mode, "bands": bands, "precision": "half" if s.precision == "auto" else s.precision,
             "decisions": decisions, "rays": total, "data": data}
