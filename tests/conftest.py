@@ -11,6 +11,10 @@
 - ``sky_exr``: a small (16×32) procedural latlong sky EXR, session-wide.
 - ``demo_stage``: the bundled ``stages/demo.usda`` (read-only: never write it).
 - ``recorder``: a :class:`prtusd.progress.RecordingReporter`.
+- ``gl``: a headless :class:`prtusd.render.context.GLContext`, one per test
+  module (scope ``module``); ``no_gl_error`` asserts the context has no GL
+  error before and after a test (modules opt in with
+  ``pytestmark = pytest.mark.usefixtures("no_gl_error")``).
 """
 
 from __future__ import annotations
@@ -61,3 +65,18 @@ def demo_stage() -> Path:
 @pytest.fixture
 def recorder() -> RecordingReporter:
     return RecordingReporter()
+
+
+@pytest.fixture(scope="module")
+def gl():
+    from prtusd.render.context import GLContext
+
+    with GLContext() as context:
+        yield context
+
+
+@pytest.fixture
+def no_gl_error(gl):
+    assert gl.ctx.error == "GL_NO_ERROR"
+    yield
+    assert gl.ctx.error == "GL_NO_ERROR"

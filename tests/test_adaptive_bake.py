@@ -52,7 +52,6 @@ from pxr import Usd
 from prtusd import adaptive, sampling, schema, sh, stagegen
 from prtusd import bake as bk
 from prtusd.render import RenderSettings, Renderer
-from prtusd.render.context import GLContext
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
 FLOAT32 = 1e-5
@@ -84,12 +83,6 @@ def small(**kw) -> bk.BakeSettings:
 def records(layer_path) -> dict:
     stage = Usd.Stage.Open(str(layer_path))
     return {str(p.GetPath()): schema.read_transfer(p) for p in stage.Traverse() if schema.read_transfer(p)}
-
-
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
 
 
 @pytest.fixture(scope="module")

@@ -53,7 +53,6 @@ from prtusd import reference
 from prtusd.cli import main
 from prtusd.errors import PrtError
 from prtusd.render import RenderSettings, Renderer, read_image, synthetic
-from prtusd.render.context import GLContext
 from prtusd.render.probe import shade_points
 from prtusd.scene import Material
 
@@ -71,17 +70,7 @@ METHODS = ("diffuse", "tp", "tpfl")
 SPHERE, FLOOR, DOME = "/World/Sphere", "/World/Floor", "/World/DomeLight"
 
 
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
-
-
-@pytest.fixture(autouse=True)
-def no_gl_error(gl):
-    assert gl.ctx.error == "GL_NO_ERROR"
-    yield
-    assert gl.ctx.error == "GL_NO_ERROR"
+pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 
 def render(stage, gl, report=None, **kw):

@@ -43,7 +43,6 @@ import pytest
 
 from prtusd import brdf, metrics, sh, stagegen
 from prtusd.render import RenderSettings, Renderer, synthetic
-from prtusd.render.context import GLContext
 from prtusd.render.glossy import symmetric_tripling
 from prtusd.render.probe import shade_points
 from prtusd.scene import Material
@@ -56,17 +55,7 @@ PSNR_SAME_FRAME = 45.0          # dB, TP against TPFL (the issue's figure)
 FLOAT32_FRAME = 1e-4            # relative: a frame's float32 shading against itself rotated (module docs)
 
 
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
-
-
-@pytest.fixture(autouse=True)
-def no_gl_error(gl):
-    assert gl.ctx.error == "GL_NO_ERROR"
-    yield
-    assert gl.ctx.error == "GL_NO_ERROR"
+pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 
 def render(stage, gl, time=None, **kw):

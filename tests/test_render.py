@@ -29,17 +29,7 @@ FLOAT32 = 1e-5
 HALF = 2.0 ** -11 * 4   # a few coefficients' rounding add up
 
 
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
-
-
-@pytest.fixture(autouse=True)
-def no_gl_error(gl):
-    assert gl.ctx.error == "GL_NO_ERROR"
-    yield
-    assert gl.ctx.error == "GL_NO_ERROR"
+pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 
 def render(stage, gl, time=None, report=None, **kw):

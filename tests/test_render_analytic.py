@@ -16,23 +16,12 @@ from pxr import Usd
 
 from prtusd import schema
 from prtusd.render import RenderSettings, Renderer, synthetic
-from prtusd.render.context import GLContext
 
 FLOOR, SPHERE = "/World/Floor", "/World/Sphere"
 BANDS = 3
 
 
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
-
-
-@pytest.fixture(autouse=True)
-def no_gl_error(gl):
-    assert gl.ctx.error == "GL_NO_ERROR"
-    yield
-    assert gl.ctx.error == "GL_NO_ERROR"
+pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 
 def _overlays(sphere_over_plane, stage_dir):

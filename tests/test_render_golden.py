@@ -28,7 +28,6 @@ import pytest
 
 from prtusd import metrics, stagegen
 from prtusd.render import RenderSettings, read_image, render_frames, synthetic, write_image
-from prtusd.render.context import GLContext
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden"
@@ -39,12 +38,6 @@ FAIL = 0.02
 FAIL_PERCENT = 0.5
 MAX_RELATIVE_RMSE = 0.01
 WIDTH = 160
-
-
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
 
 
 def _demo(tmp_path: Path) -> Path:

@@ -10,16 +10,9 @@ from prtusd import stagegen
 from prtusd.cli import main
 from prtusd.errors import PrtError
 from prtusd.render import RenderSettings, Renderer, frame_path, parse_frames, read_image, write_image
-from prtusd.render.context import GLContext
 from prtusd.render.images import srgb_decode, srgb_encode
 
 FLOAT32 = 1e-5
-
-
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
 
 
 @pytest.fixture

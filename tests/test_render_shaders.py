@@ -11,14 +11,7 @@ import pytest
 
 from prtusd import sh
 from prtusd.render import shaders
-from prtusd.render.context import GLContext
 from prtusd.render.delegate import METHODS
-
-
-@pytest.fixture(scope="module")
-def gl():
-    with GLContext() as context:
-        yield context
 
 
 @pytest.fixture
