@@ -539,13 +539,9 @@ class MeshUV:
     padding: int
 
 
-def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
-    """The mesh's prtusd UVs from the stage, if packed well enough for ``resolution``.
-
-    UVs packed for N with p texels of padding keep p·R/N texels at R; they are
-    reused when that is at least the padding a fresh packing for R would get.
-    """
-
+def stage_uv(stage, mesh: Mesh):
+    """``(schema UV info, (C, 2) float32 values)`` of the packed prtusd UVs the stage gives
+    ``mesh`` (one finite st per corner), or None."""
     prim = stage.GetPrimAtPath(mesh.path)
     info = schema.read_uv(prim) if prim else None
     if info is None or info.primvar not in mesh.primvars:
@@ -553,6 +549,20 @@ def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     values = np.asarray(mesh.primvars[info.primvar], dtype=np.float32)
     if values.shape != (len(mesh.face_vertex_indices), 2) or not np.isfinite(values).all():
         return None
+    return info, values
+
+
+def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
+    """The mesh's prtusd UVs from the stage, if packed well enough for ``resolution``.
+
+    UVs packed for N with p texels of padding keep p·R/N texels at R; they are
+    reused when that is at least the padding a fresh packing for R would get.
+    """
+
+    found = stage_uv(stage, mesh)
+    if found is None:
+        return None
+    info, values = found
     if info.padding * resolution / max(info.resolution, 1) < uvmod.default_padding(resolution):
         return None
     return MeshUV(values, False, info.resolution, info.padding)

@@ -381,7 +381,7 @@ def bake_light(plan: BakePlan) -> dict:
     ``{"sh": (k, 3) world-space SH at the trace bands, scale applied, "unit": the same without the
     dome's scale (what T1 is stored against), "description": dict}``.
     """
-    cached = getattr(plan, "_bake_light", None)
+    cached = plan.light
     if cached is None:
         from . import adaptive
 
@@ -389,7 +389,7 @@ def bake_light(plan: BakePlan) -> dict:
         cached = {"sh": adaptive.light_sh(dome, plan.settings.trace_bands()),
                   "unit": ir.unit_light(dome, plan.settings.trace_bands()),
                   "description": adaptive.light_description(dome)}
-        plan._bake_light = cached
+        plan.light = cached
     return cached
 
 
@@ -567,37 +567,24 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: bk.BakeRes
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
-    text = new_record(plan, written, records).to_json().encode()
+    record = new_record(plan, written, records)
+    text = record.to_json().encode()
     result.bytes["recordBytes"] = _stage_file(outputs, record_path(plan.out), text, lambda p: p.write_bytes(text))
     result.bytes["layerBytes"] = _stage_file(outputs, plan.out, overlay.to_string().encode(), overlay.save_to)
     result.bytes["fileBytes"] = sum(v["fileBytes"] for v in written.values())
     result.bytes["textureBytes"] = sum(v["textureBytes"] for v in written.values())
     result.bytes["files"] = len(written) + (result.bytes["recordBytes"] > 0) + (result.bytes["layerBytes"] > 0)
     outputs.commit()
-    # Files of the previous bake no new record names (gone prims, dropped T1, prims now analytic).
-    named = {info["path"] for rec in new_record_files(plan, written, records) for info in rec}
-    removed = set(plan.removed)
-    if plan.previous is not None:
-        for prev in plan.previous.prims.values():
-            removed.update(info["path"] for info in prev.files.values() if info and info["path"] not in named)
-    removed -= named
+    # Files of the previous bake the new record no longer names (gone prims, dropped T1, prims now analytic).
+    named = {info["path"] for prim in record.prims.values() for info in prim.files.values() if info}
+    before = ({info["path"] for prim in plan.previous.prims.values() for info in prim.files.values() if info}
+              if plan.previous is not None else set())
+    removed = before - named
     for rel in sorted(removed):
         path = plan.out.parent / rel
         if path.is_file():
             path.unlink()
     result.removed = sorted(removed)
-
-
-def new_record_files(plan: BakePlan, written: dict, records: dict) -> list[list[dict]]:
-    """Per authored prim, the files its record names after this run."""
-    out = []
-    for g, rec in records.items():
-        files = []
-        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file")):
-            if rec.get(key):
-                files.append({"path": rec[key]})
-        out.append(files)
-    return out
 
 
 def drop_analytic_interreflection(plan: BakePlan, written: dict) -> None:

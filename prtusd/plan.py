@@ -257,13 +257,16 @@ class BakePlan:
         self.index: bk.OcclusionIndex | None = None
         self.previous: BakeRecord | None = None
         self.work: list[MeshWork] = []
-        self.removed: list[str] = []
         self.light_hash: str | None = None
         self.materials_hash: str | None = None
         self.timings: dict[str, float] = {}
         self._gbufs: dict[int, gbuffer.GBuffer] = {}
         self._texels: dict[int, np.ndarray] = {}
         self._min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
+        self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
+        self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
+        self.report: Reporter | None = None
+        self.light: dict | None = None           # the bake-time light of the decisions (pipeline.bake_light)
 
     # -- files
     def texture_path(self, path: str, kind: str) -> Path:
@@ -282,7 +285,7 @@ class BakePlan:
         if g not in self._gbufs:
             w = self.work[g]
             self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
-                                               report=getattr(self, "report", None))
+                                               report=self.report)
         return self._gbufs[g]
 
     def covered(self, g: int) -> np.ndarray:
@@ -386,7 +389,8 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     plan.timings["read"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    _choose_resolutions(plan)
+    plan.old_uvs = _layer_uvs(plan.out) if plan.previous else {}
+    _choose_resolutions(plan, first=True)
     _choose_uvs(plan, report)
     if settings.resolution is None:
         _refine_resolutions(plan, report)
@@ -404,19 +408,16 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
         for w in plan.work:   # T1 goes, except where the prim is not selected
             if not w.selected and w.t0 == KEEP and w.prev.record.get("interreflection_file"):
                 w.t1 = KEEP
-    _find_removed(plan)
     plan.timings["plan"] = time.perf_counter() - t
     return plan
 
 
 def _choose_uvs(plan: BakePlan, report: Reporter) -> None:
     """Stage UVs, else the previous bake's generated UVs where xatlas's inputs match, else xatlas."""
-    old = _layer_uvs(plan.out) if plan.previous else {}
-    plan._old_uvs = old
     todo = [w for w in plan.work if w.selected or w.prev is not None]
     report.begin("uv", len(todo), "meshes")
     for w in todo:
-        _uv_for(plan, w, old, report)
+        _uv_for(plan, w, plan.old_uvs, report)
         report.advance(1)
     report.end()
 
@@ -486,10 +487,9 @@ def _fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[fl
         uv = w.uv.uv if w.uv is not None else None
         source = "its UVs"
         if uv is None:
-            info = schema.read_uv(plan.stage.GetPrimAtPath(w.path))
-            values = w.mesh.primvars.get(info.primvar) if info is not None else None
-            if values is not None and np.shape(values) == (len(w.mesh.face_vertex_indices), 2):
-                uv, source = np.asarray(values, np.float32), "the stage's UVs"
+            packed = bk.stage_uv(plan.stage, w.mesh)
+            if packed is not None:
+                uv, source = packed[1], "the stage's UVs"
             elif w.path in old and np.shape(old[w.path]) == (len(w.mesh.face_vertex_indices), 2):
                 uv, source = old[w.path], "the previous bake's UVs"
         if uv is None:
@@ -500,7 +500,7 @@ def _fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[fl
     return out
 
 
-def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
+def _choose_resolutions(plan: BakePlan, first: bool = False) -> None:
     """``w.resolution`` of every prim: forced, kept, or from area and texel density under the budget."""
     s = plan.settings
     for w in plan.work:
@@ -514,10 +514,10 @@ def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
         return
     if not todo:
         return
-    if old is None and _same_as_before(plan):
+    if first and _same_as_before(plan):
         # Nothing the sizes depend on changed: the previous bake's sizes (the search below is not
         # guaranteed to land on the same size twice from a different start, so do not start it).
-        plan._sizes_kept = True
+        plan.sizes_kept = True
         for w in todo:
             w.resolution = int(w.prev.uv_resolution)
             try:
@@ -526,8 +526,7 @@ def _choose_resolutions(plan: BakePlan, old: dict | None = None) -> None:
                 before = None
             w.decisions["resolution"] = before or {"value": w.resolution, "reason": "as the previous bake chose"}
         return
-    if old is None:
-        old = _layer_uvs(plan.out) if plan.previous else {}
+    old = plan.old_uvs
     per_texel = _bytes_per_texel(s)
     kept = sum(int(w.resolution) ** 2 * per_texel for w in plan.work if not w.selected and w.prev is not None)
     budget = max(0.0, s.budget_mb * 1e6 - kept)
@@ -559,13 +558,13 @@ def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
     asked density); the last round's sizes are final and its UVs packed for
     them.
     """
-    if getattr(plan, "_sizes_kept", False):
+    if plan.sizes_kept:
         return
-    old = getattr(plan, "_old_uvs", {})
+    old = plan.old_uvs
     seen: dict[int, set] = {w.g: {w.resolution} for w in plan.work if w.selected}
     for _ in range(REFINE_ROUNDS):
         before = {w.g: w.resolution for w in plan.work if w.selected}
-        _choose_resolutions(plan, old)
+        _choose_resolutions(plan)
         changed = [w for w in plan.work if w.selected and w.resolution != before[w.g]]
         if not changed:
             return
@@ -751,23 +750,6 @@ def _decide_interreflection(plan: BakePlan) -> None:
             w.t1, w.t1_reasons = BAKE, [why]
         else:
             w.t1 = KEEP
-
-
-def _find_removed(plan: BakePlan) -> None:
-    """Files of the previous bake the new one no longer references (gone prims, dropped T1)."""
-    if plan.previous is None:
-        return
-    keep = set()
-    for w in plan.work:
-        if w.t0 != NONE:
-            keep.add(plan.asset(w.path, "transfer"))
-        if w.t1 != NONE:
-            keep.add(plan.asset(w.path, "interreflection"))
-    for prev in plan.previous.prims.values():
-        for info in prev.files.values():
-            if info and info["path"] not in keep:
-                plan.removed.append(info["path"])
-    plan.removed.sort()
 
 
 # ----------------------------------------------------------------- shards
