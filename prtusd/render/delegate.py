@@ -427,8 +427,6 @@ class RenderDelegate:
         return texture
 
     def _transfer_texture(self, record) -> TransferTexture:
-        import moderngl
-
         from ..textures import read_sh_texture
 
         path = record.file
@@ -445,21 +443,11 @@ class RenderDelegate:
             cached.texture.release()
         tex = read_sh_texture(path, expect_kind="transfer")
         data = fit_coefficients(np.asarray(tex.data, dtype=np.float32), self.k)
-        h, w = data.shape[:2]
-        layers = (self.k + 3) // 4
-        arr = np.zeros((layers, h, w, 4), dtype=np.float32)
-        flat = gl_rows(data)
-        for j in range(layers):
-            part = flat[..., 4 * j:4 * j + 4]
-            arr[j, ..., :part.shape[-1]] = part
-        dtype = TEXTURE_PRECISIONS[self.texture_precision]
-        payload = arr.astype(np.float16) if dtype == "f2" else arr
-        texture = self.ctx.texture_array((w, h, layers), 4, payload.tobytes(), dtype=dtype)
-        texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        texture.repeat_x = False
-        texture.repeat_y = False
-        result = TransferTexture(texture=texture, bands=tex.bands, width=w, height=h,
-                                 data=data if keep else None, nbytes=payload.nbytes)
+        padded = np.zeros(data.shape[:2] + (4 * ((self.k + 3) // 4),), dtype=np.float32)
+        padded[..., :self.k] = data
+        result = self._upload_layers(padded, tex.bands, keep=False)
+        if keep:
+            result.data = data          # vertex shading samples the k coefficients
         self._transfer_cache[key] = result
         self.stats.texture_uploads += 1
         return result
