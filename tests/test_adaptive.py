@@ -17,7 +17,7 @@ import pytest
 from prtusd import adaptive as ad
 from prtusd import bake, sampling, sh, stagegen
 from prtusd.raytrace import Tracer
-from prtusd.scene import DomeLight, Material, Mesh, Scene
+from prtusd.scene import DomeLight, Material, Scene
 
 UP = np.array([0.0, 1.0, 0.0])
 CENTER, RADIUS = np.array([0.0, 1.5, 0.0]), 1.0
@@ -25,47 +25,13 @@ CENTER, RADIUS = np.array([0.0, 1.5, 0.0]), 1.0
 
 # ----------------------------------------------------------------- scene data (no USD)
 
-def make_mesh(path, points, triangles):
-    points = np.asarray(points, dtype=np.float64)
-    triangles = np.asarray(triangles, dtype=np.int32)
-    fvi = triangles.reshape(-1).astype(np.int32)
-    p = points[triangles]
-    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
-    return Mesh(path=path, points=points, face_vertex_counts=np.full(len(triangles), 3, np.int32),
-                face_vertex_indices=fvi, triangles=np.arange(len(fvi), dtype=np.int32).reshape(-1, 3),
-                tri_face=np.arange(len(triangles), dtype=np.int32),
-                normals=np.repeat(fn, 3, axis=0).astype(np.float32),
-                face_material=np.zeros(len(triangles), np.int32))
-
-
-def plane(half):
-    pts = [[-half, 0.0, -half], [half, 0.0, -half], [half, 0.0, half], [-half, 0.0, half]]
-    return make_mesh("/Floor", pts, [[0, 2, 1], [0, 3, 2]])         # face normal +Y
-
-
-def sphere(center, radius, n_theta=32, n_phi=64):
-    th = np.linspace(0, np.pi, n_theta + 1)
-    ph = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    pts = center + radius * np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], -1).reshape(-1, 3)
-    tris = []
-    for i in range(n_theta):
-        for j in range(n_phi):
-            a, b = i * n_phi + j, i * n_phi + (j + 1) % n_phi
-            tris += [[a, b, b + n_phi], [a, b + n_phi, a + n_phi]]
-    tris = np.array(tris)
-    p3 = pts[tris]
-    return make_mesh("/Sphere", pts, tris[np.linalg.norm(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]),
-                                                          axis=1) > 1e-12])
+# The in-memory meshes of the transfer tests (test_check imports test_inspect the same way).
+from test_transfer import make_scene, plane, sphere  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def tracer():
-    scene = Scene(stage_path="<memory>", meshes=[plane(6.0), sphere(CENTER, RADIUS)],
-                  materials=[Material(path=None)], dome=DomeLight(path=None, image=None, scale=np.ones(3)),
-                  cameras=[])
-    return Tracer(scene)
+    return Tracer(make_scene(plane(6.0), sphere(CENTER, RADIUS, n_theta=32, n_phi=64)))
 
 
 def floor_points(count, spread, seed=0):
