@@ -43,7 +43,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def mesh_inputs(scene, resolution: int):
     """Per mesh: (path, positions, geo normals, normals, texel indices, prim key) of its covered texels."""
-    from prtusd import gbuffer, sampling, uv as uvmod
+    from prtusd.geometry import gbuffer
+    from prtusd.geometry import uv_atlas as uvmod
+    from prtusd.shmath import sampling
 
     out = []
     for mesh in scene.meshes:
@@ -57,14 +59,16 @@ def mesh_inputs(scene, resolution: int):
 
 def bake_texels(tracer, inputs, index, samples: int, bands: int, seed: int, pool, **kw):
     """transfer_tile over ``index`` (covered-texel positions) in fixed tiles; (array, seconds)."""
-    from prtusd import bake, sh
+    from prtusd.bake import settings as bake
+    from prtusd.bake import transfer
+    from prtusd.shmath import zonal as zonal_m
 
     _, pos, geo, nrm, flat, key = inputs
-    zonal = sh.clamped_cosine_zonal(bands)
+    zonal = zonal_m.clamped_cosine_zonal(bands)
 
     def work(start):
         sl = index[start:start + bake.TILE_TEXELS]
-        return bake.transfer_tile(tracer, pos[sl], geo[sl], nrm[sl].copy(), flat[sl], samples, bands, seed, key,
+        return transfer.transfer_tile(tracer, pos[sl], geo[sl], nrm[sl].copy(), flat[sl], samples, bands, seed, key,
                                   zonal, **kw)
     t0 = time.perf_counter()
     parts = list(pool.map(work, range(0, len(index), bake.TILE_TEXELS)))
@@ -72,8 +76,9 @@ def bake_texels(tracer, inputs, index, samples: int, bands: int, seed: int, pool
 
 
 def run_stage(label: str, stage: str, args, pool) -> list[dict]:
-    from prtusd import adaptive, scene as scenemod
-    from prtusd.raytrace import Tracer
+    from prtusd.bake import transfer
+    from prtusd.geometry.raytrace import Tracer
+    from prtusd.usd import stage as scenemod
 
     scene = scenemod.read_scene(stage)
     tracer = Tracer(scene)
@@ -84,7 +89,7 @@ def run_stage(label: str, stage: str, args, pool) -> list[dict]:
         every = np.arange(count)
         subset = np.unique(np.linspace(0, count - 1, min(args.subset, count)).astype(np.int64))
         ref, _ = bake_texels(tracer, inputs, subset, args.reference, bands, args.seed + 1, pool)
-        ref_c, ref_nu, _ = adaptive.split_tile(ref, bands)
+        ref_c, ref_nu, _ = transfer.split_tile(ref, bands)
         ref_se = math.sqrt(ref_nu.sum() / ref_c.size)
         modes = [("fixed", {})]
         for tol in args.tolerances:
@@ -94,7 +99,7 @@ def run_stage(label: str, stage: str, args, pool) -> list[dict]:
                 modes.append((f"tol {tol:g} n0={safe}", {"tolerance": tol, "min_samples": safe}))
         for name, kw in modes:
             arr, seconds = bake_texels(tracer, inputs, every, args.samples, bands, args.seed, pool, **kw)
-            coeffs, noise, rays = adaptive.split_tile(arr, bands)
+            coeffs, noise, rays = transfer.split_tile(arr, bands)
             n0 = kw.get("min_samples", min(args.samples, max(16, args.samples // 8)))
             err = coeffs[subset].astype(np.float64) - ref_c
             rows.append({
@@ -122,7 +127,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import prtusd  # noqa: F401  (schema registration before any stage opens)
-    from prtusd import stagegen
+    from prtusd.testing import stages as stagegen
 
     rows = []
     with ThreadPoolExecutor(args.jobs) as pool, tempfile.TemporaryDirectory() as tmp:

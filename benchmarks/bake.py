@@ -35,8 +35,11 @@ def raw_throughput(stage: str, resolution: int, samples: int, rays: int, jobs: i
     """Embree alone on the bake's own rays: the same texels' surface points
     (UV G-buffers at the bake's resolution, texels drawn evenly from every
     mesh's covered texels), the same directions, generated before the clock."""
-    from prtusd import gbuffer, sampling, scene as scenemod, uv as uvmod
-    from prtusd.raytrace import Tracer
+    from prtusd.geometry import gbuffer
+    from prtusd.geometry import uv_atlas as uvmod
+    from prtusd.geometry.raytrace import Tracer
+    from prtusd.shmath import sampling
+    from prtusd.usd import stage as scenemod
 
     scene = scenemod.read_scene(stage)
     tracer = Tracer(scene)
@@ -84,7 +87,7 @@ def main() -> None:
     wall = float(np.median(walls))
     rays = doc["texels"] * args.samples
     bake_rate = rays / wall
-    from prtusd.bake import TILE_TEXELS
+    from prtusd.bake.settings import TILE_TEXELS
 
     raw_rate = raw_throughput(args.stage, args.resolution, args.samples, min(rays, 40_000_000), args.jobs,
                               TILE_TEXELS * args.samples)

@@ -44,10 +44,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd import stagegen  # noqa: E402
-from prtusd.bake import BakeSettings, bake_stage  # noqa: E402
-from prtusd.render import RenderSettings, Renderer  # noqa: E402
+from prtusd.bake.pipeline import bake_stage  # noqa: E402
+from prtusd.bake.settings import BakeSettings
+from prtusd.render import Renderer, RenderSettings  # noqa: E402
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.testing import stages as stagegen  # noqa: E402
 
 METHODS = ("diffuse", "tp", "tpfl")
 

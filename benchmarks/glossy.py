@@ -42,9 +42,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd.render import RenderSettings, Renderer, synthetic  # noqa: E402
+from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext  # noqa: E402
-from prtusd.render.images import write_image  # noqa: E402
+from prtusd.store.images import write_image  # noqa: E402
+from prtusd.testing import synthetic  # noqa: E402
 
 CONFIGS = [  # (label, method, shading, tp_variant)
     ("diffuse", "diffuse", "fragment", "sparse"),
@@ -70,7 +71,8 @@ def make_stage(folder: Path, args) -> Path:
     baked = synthetic.glossy_figure2(folder, bands=5, resolution=args.resolution, order=48)
     if not args.bake:
         return baked
-    from prtusd.bake import BakeSettings, bake_stage
+    from prtusd.bake.pipeline import bake_stage
+    from prtusd.bake.settings import BakeSettings
 
     out = folder / "figure2_bake.usda"
     bake_stage(str(folder / "figure2.usda"), str(out),

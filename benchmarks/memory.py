@@ -67,8 +67,13 @@ REPO = HERE.parent
 sys.path.insert(0, str(REPO))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd import bench, stagegen, textures  # noqa: E402
-from prtusd.bake import BakeSettings, bake_stage, texture_folder  # noqa: E402
+from prtusd.bake.pipeline import bake_stage
+from prtusd.bake.settings import BakeSettings
+from prtusd.store import textures  # noqa: E402
+from prtusd.store.record import texture_folder  # noqa: E402
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
+from prtusd.tools import bench, bench_report
 
 METHODS = ("diffuse", "tpfl")
 #: Bakes of the comparison, in table order.
@@ -195,14 +200,14 @@ def reference(stage: Path, folder: Path, model: str, args) -> dict:
 
 def errors(layer: str, refs: dict, gl, width: int) -> dict:
     """Per method: :func:`prtusd.bench.frame_errors` plus the relative figures of the module docs."""
-    from prtusd.render import RenderSettings, Renderer
+    from prtusd.render import Renderer, RenderSettings
 
     out = {}
     for method in METHODS:
         ref = refs[bench.REFERENCE_MODEL[method]]
         with Renderer(layer, RenderSettings(width=width, method=method, background="black"), gl=gl) as r:
             frame = r.render(aovs=("color",)).color
-        e = bench.frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])
+        e = bench_report.frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])
         rel = e["rel_rmse"] / e["rmse"] if e["rmse"] > 0 else 0.0          # 1 / RMS of the reference
         e["rel_rmse_debiased"] = e["rmse_debiased"] * rel
         e["rel_ref_noise"] = e["ref_noise"] * rel
@@ -272,8 +277,8 @@ def acceptance_stage(folder: Path) -> Path:
     b = stagegen.StageBuilder(folder / "acceptance.usda")
     floor_mat = b.material("FloorMat", diffuse_color=(0.8, 0.8, 0.8), roughness=0.5)
     sphere_mat = b.material("SphereMat", diffuse_color=(0.8, 0.8, 0.8), roughness=0.5)
-    b.mesh("Floor", stagegen.plane(8.0), material=floor_mat)
-    b.mesh("Sphere", stagegen.uv_sphere(0.5, segments=32, rings=16), material=sphere_mat, translate=(0.0, 1.0, 0.0))
+    b.mesh("Floor", meshes.plane(8.0), material=floor_mat)
+    b.mesh("Sphere", meshes.uv_sphere(0.5, segments=32, rings=16), material=sphere_mat, translate=(0.0, 1.0, 0.0))
     b.dome(texture=REPO / "stages" / "env" / "sky.exr")
     b.camera(eye=(0.0, 2.2, 4.5), target=(0.0, 0.4, 0.0))
     return b.save()

@@ -44,10 +44,10 @@ def tree(folder: Path) -> dict[str, str]:
 
 
 def timed_bake(stage, out, settings, **kw):
-    from prtusd import bake
+    from prtusd.bake import pipeline
 
     t = time.perf_counter()
-    result = bake.bake_stage(str(stage), str(out), settings, **kw)
+    result = pipeline.bake_stage(str(stage), str(out), settings, **kw)
     return time.perf_counter() - t, result
 
 
@@ -60,8 +60,8 @@ def main() -> None:
     parser.add_argument("--bounces", type=int, default=0)
     args = parser.parse_args()
 
-    from prtusd import shard
-    from prtusd.bake import BakeSettings
+    from prtusd.bake import shard
+    from prtusd.bake.settings import BakeSettings
 
     base = dict(resolution=args.resolution, samples=args.samples, bands=args.bands, bounces=args.bounces)
     work = Path(tempfile.mkdtemp(prefix="prtusd-bench-pipeline-"))

@@ -34,10 +34,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd import stagegen  # noqa: E402
-from prtusd.errors import PrtError  # noqa: E402
-from prtusd.render import RenderSettings, Renderer, synthetic  # noqa: E402
+from prtusd.core.errors import PrtError  # noqa: E402
+from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.testing import stages as stagegen  # noqa: E402
+from prtusd.testing import synthetic  # noqa: E402
 
 
 def default_stage(folder: Path, resolution: int, bands: int) -> Path:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from prtusd import sh
+from prtusd.shmath import latlong, sh, triple
 
 
 def best_of(fn, runs=3):
@@ -41,15 +41,15 @@ def main() -> None:
     for dt in ("float32", "float64"):
         print(f"fast/general ratio ({dt}, B=5): {rates[(5, dt, 'auto')] / rates[(5, dt, 'general')]:.2f}")
     img = rng.random((1024, 2048, 3)).astype(np.float32)
-    print(f"project_latlong 1024x2048x3 B=5: {best_of(lambda: sh.project_latlong(img, np.eye(3), 5), 1):.2f} s")
+    print(f"project_latlong 1024x2048x3 B=5: {best_of(lambda: latlong.project_latlong(img, np.eye(3), 5), 1):.2f} s")
     for bands in (5, 8, 10):
-        sh.tripling.cache_clear()
-        sh._tripling_dense_cached.cache_clear()
+        triple.tripling.cache_clear()
+        triple._tripling_dense_cached.cache_clear()
         t = time.perf_counter()
-        tr = sh.tripling(bands)
+        tr = triple.tripling(bands)
         print(f"tripling({bands}): nnz={tr.nnz} {time.perf_counter() - t:.3f} s")
     light = rng.normal(size=(25, 3))
-    t = best_of(lambda: [sh.tpfl_matrix(light) for _ in range(100)], 1)
+    t = best_of(lambda: [triple.tpfl_matrix(light) for _ in range(100)], 1)
     print(f"tpfl_matrix B=5 RGB: {t * 10:.3f} ms")
 
 

@@ -35,9 +35,12 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd import bench  # noqa: E402
-from prtusd.render import RenderSettings, Renderer  # noqa: E402
-from prtusd.render.images import read_image  # noqa: E402
+from prtusd.render import Renderer, RenderSettings  # noqa: E402
+from prtusd.store.images import read_image  # noqa: E402
+from prtusd.tools import (
+    bench,
+    bench_report,  # noqa: E402
+)
 
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
 LOBE_ROUGHNESS = (0.25, 0.5, 0.8)
@@ -47,7 +50,7 @@ LOBE_SWEEP = dict(samples=(256,), bands=(2, 3, 4, 5, 6), resolution=(64,), preci
 
 def prim_ids(folder: Path, row: dict) -> tuple[np.ndarray, dict, dict]:
     """(H, W) prim ids of the view, id → prim path, prim path → roughness."""
-    from prtusd.scene import read_scene
+    from prtusd.usd.stage import read_scene
 
     layer = folder / "bakes" / row["key"] / "baked.usda"
     settings = RenderSettings(width=row["width"], height=row["height"], method="diffuse", msaa=1)
@@ -100,7 +103,8 @@ def per_prim_table(folder: Path, rows: list[dict]) -> str:
 
 def lobe_table(folder: Path) -> str:
     """The lobe sweep (module docs), run or reused, as a table of RMSE with the reference's noise removed."""
-    from prtusd import sh, stagegen
+    from prtusd.shmath import zonal
+    from prtusd.testing import stages as stagegen
 
     lines = ["| roughness | cosⁿ exponent | " + " | ".join(f"B = {b}" for b in LOBE_SWEEP["bands"]) + " |",
              "|---:|---:|" + "---:|" * len(LOBE_SWEEP["bands"])]
@@ -111,7 +115,7 @@ def lobe_table(folder: Path) -> str:
                                            metallic=1.0)
         rows = bench.run_bench(str(stage), str(out), bench.BenchSettings(**LOBE_SWEEP)).rows
         cells = [f"{next(r for r in rows if r['bands'] == b)['rmse_debiased']:.4f}" for b in LOBE_SWEEP["bands"]]
-        lines.append(f"| {roughness:g} | {sh.roughness_to_exponent(roughness):.3g} | " + " | ".join(cells) + " |")
+        lines.append(f"| {roughness:g} | {zonal.roughness_to_exponent(roughness):.3g} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -134,8 +138,8 @@ def main() -> int:
             f"bakes {r0['converged_samples']} rays per texel, prtusd {r0['version']} (view `{view}`).", "",
             "### All settings", "",
             "Pareto: `t` / `b` marks the front of RMSE against bake time / texture bytes, per method.", "",
-            bench.markdown_table(rows), "", "### Trends", "",
-            bench.markdown_trends(rows, frames), ""]
+            bench_report.markdown_table(rows), "", "### Trends", "",
+            bench_report.markdown_trends(rows, frames), ""]
     prims = per_prim_table(demo, rows)
     if prims:
         body += ["### Band sweep per prim (RMSE against the reference, its noise removed)", "", prims, ""]

@@ -6,8 +6,10 @@ USD's plugin registry. That must happen before the first stage is opened
 stages; a user sets no environment variables.
 """
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from . import schema as _schema
+from prtusd.usd import schema as _schema
+
+__version__ = "0.1.0"
 
 _schema.register()

@@ -1,5 +1,7 @@
 """``python -m prtusd`` runs the command line."""
 
-from .cli import main
+from __future__ import annotations
+
+from prtusd.cli import main
 
 main(prog_name="prtusd")

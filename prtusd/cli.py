@@ -8,109 +8,12 @@ or usage (one line on stderr, a traceback only with ``--debug``).
 from __future__ import annotations
 
 import functools
-import json
 import sys
-import time
 
 import click
 
-from .errors import PrtError
-from .progress import Reporter
-
-
-# ----------------------------------------------------------------- reporting
-
-class TerminalReporter(Reporter):
-    """A progress bar on stderr when it is a terminal; warnings always.
-
-    Shows the phase, a bar, the count, rays per second (from the ``rays``
-    figure) and an ETA. Quiet (``--quiet``) hides the bar and warnings.
-    """
-
-    def __init__(self, quiet: bool = False, stream=None) -> None:
-        self.stream = stream or sys.stderr
-        self.quiet = quiet
-        self.bar = (not quiet) and self.stream.isatty()
-        self._task = ""
-        self._total = 0
-        self._done = 0
-        self._rays = 0.0
-        self._t0 = 0.0
-        self._last = 0.0
-
-    def begin(self, task: str, total: int, unit: str = "") -> None:
-        self._task, self._total, self._done, self._rays = task, max(int(total), 0), 0, 0.0
-        self._unit = unit
-        self._t0 = self._last = time.perf_counter()
-        self._draw(force=True)
-
-    def advance(self, n: int = 1, **figures: float) -> None:
-        self._done += n
-        self._rays += figures.get("rays", 0.0)
-        self._draw()
-
-    def end(self) -> None:
-        if self.bar and self._task:
-            self._draw(force=True)
-            self.stream.write("\n")
-            self.stream.flush()
-        self._task = ""
-
-    def warn(self, message: str) -> None:
-        if self.quiet:
-            return
-        if self.bar and self._task:
-            self.stream.write("\r\033[K")
-        self.stream.write(f"prtusd: warning: {message}\n")
-        self.stream.flush()
-
-    def _draw(self, force: bool = False) -> None:
-        if not self.bar:
-            return
-        now = time.perf_counter()
-        if not force and now - self._last < 0.1:
-            return
-        self._last = now
-        elapsed = max(now - self._t0, 1e-9)
-        frac = self._done / self._total if self._total else 1.0
-        width = 28
-        filled = int(round(width * min(frac, 1.0)))
-        text = f"\r\033[K{self._task:<10} [{'#' * filled}{'-' * (width - filled)}] {self._done}/{self._total}"
-        if self._rays:
-            text += f"  {self._rays / elapsed / 1e6:6.2f} Mrays/s"
-        if 0 < frac < 1:
-            text += f"  ETA {elapsed * (1 - frac) / frac:5.0f} s"
-        self.stream.write(text)
-        self.stream.flush()
-
-
-# ----------------------------------------------------------------- plumbing
-
-class PrtGroup(click.Group):
-    """Turns PrtError (and any unexpected error) into one line and exit 2."""
-
-    def invoke(self, ctx: click.Context):
-        try:
-            return super().invoke(ctx)
-        except PrtError as exc:
-            if _debug_requested():
-                raise
-            click.echo(f"prtusd: {exc}", err=True)
-            sys.exit(exc.exit_code)
-        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException, SystemExit):
-            raise
-        except KeyboardInterrupt:
-            click.echo("prtusd: interrupted", err=True)
-            sys.exit(130)
-        except Exception as exc:  # noqa: BLE001 - the one place that catches all
-            if _debug_requested():
-                raise
-            click.echo(f"prtusd: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", err=True)
-            sys.exit(2)
-
-
-def _debug_requested() -> bool:
-    return "--debug" in sys.argv[1:]
+from prtusd.core.errors import PrtError
+from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
 
 
 def common_options(func):
@@ -123,23 +26,6 @@ def common_options(func):
         return func(*args, report=TerminalReporter(quiet=quiet), **kwargs)
 
     return wrapper
-
-
-def emit_json(doc) -> None:
-    click.echo(json.dumps(doc, indent=2, sort_keys=True, default=_json_default))
-
-
-def _json_default(obj):
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    return str(obj)
 
 
 @click.group(cls=PrtGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -216,7 +102,8 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
-    from . import bake
+    from prtusd.bake import pipeline
+    from prtusd.bake import settings as bake
 
     if bands is not None and bands > max_bands:
         max_bands = bands
@@ -225,7 +112,7 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
                                  texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
                                  band_error=band_error, analytic=analytic)
     if shard is not None:
-        from . import shard as sharding
+        from prtusd.bake import shard as sharding
 
         if scheduler is not None:
             raise PrtError("--shard and --scheduler exclude each other")
@@ -233,7 +120,7 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
         result = sharding.bake_shard(stage, output, settings, index, count, force=force, prims=list(prims),
                                      report=report)
     else:
-        result = bake.bake_stage(stage, output, settings, report=report, force=force, prims=list(prims),
+        result = pipeline.bake_stage(stage, output, settings, report=report, force=force, prims=list(prims),
                                  scheduler=scheduler, retries=retries)
     if as_json:
         emit_json(result.summary())
@@ -252,7 +139,7 @@ def merge_command(output, parts, as_json, report) -> None:
     Writes exactly the layer and textures of a one-machine bake. With
     --bounces 1, merge the T0 round, run the shards again for T1, merge again.
     """
-    from . import shard as sharding
+    from prtusd.bake import shard as sharding
 
     result = sharding.merge_shards(output, list(parts), report=report)
     if as_json:
@@ -316,7 +203,7 @@ def frames_options(func):
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
                    exposure, tone, background, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
-    from .render import RenderSettings, parse_frames, render_to_files
+    from prtusd.render import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
@@ -352,8 +239,8 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
                       background, model, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
-    from .reference import ReferenceSettings, render
-    from .render.images import check_output, write_image
+    from prtusd.reference.renderer import ReferenceSettings, render
+    from prtusd.store.images import check_output, write_image
 
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
@@ -380,7 +267,7 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
 @common_options
 def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
     """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
-    from . import metrics
+    from prtusd.tools import metrics
 
     result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
     if diff_image:
@@ -409,13 +296,13 @@ def inspect_command(stage, time_code, as_json, report) -> None:
     unbaked), the lights and cameras, and the byte totals. Exit 0 whatever
     the state: use `prtusd check` to fail on stale data.
     """
-    from . import inspect as inspection
+    from prtusd.tools import inspect_table, inspection
 
     doc = inspection.inspect_stage(stage, time=time_code, report=report)
     if as_json:
         emit_json(doc)
     else:
-        click.echo(inspection.format_table(doc))
+        click.echo(inspect_table.format_table(doc))
 
 
 @main.command("check")
@@ -429,7 +316,7 @@ def check_command(stage, as_json, report) -> None:
     [<validator>]`, then a summary. Exit 0 when there is no error (warnings
     allowed), 1 when there is one, 2 when STAGE cannot be read.
     """
-    from . import check
+    from prtusd.tools import check
 
     result = check.check_stage(stage, report=report)
     if as_json:
@@ -489,7 +376,7 @@ def _list_of(kind):
 def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
                   converged_samples, grid, jobs, report) -> None:
     """Measure error against bake time and texture bytes over a sweep of bake settings."""
-    from . import bench
+    from prtusd.tools import bench
 
     settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
                                    methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,

@@ -7,7 +7,7 @@ tests/test_schema.py regenerates them and fails when they differ.
 
 from pathlib import Path
 
-from prtusd.schema import generate
+from prtusd.usd.schema import generate
 
 if __name__ == "__main__":
     for path in generate(Path(__file__).resolve().parent):

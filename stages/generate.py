@@ -21,7 +21,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from prtusd import stagegen  # noqa: E402
+from prtusd.testing import meshes  # noqa: E402
+from prtusd.testing import stages as stagegen
 
 #: Sun of the bundled sky: light-frame direction (Y-up), about 40° high.
 SUN_DIR = (0.55, 0.65, 0.52)
@@ -29,8 +30,8 @@ SUN_DIR = (0.55, 0.65, 0.52)
 
 def generate(out: Path) -> list[Path]:
     """Write every bundled file under ``out``; returns their paths."""
-    sky = stagegen.write_latlong_exr(
-        out / "env" / "sky.exr", stagegen.sky_image(64, 128, sun_dir=SUN_DIR))
+    sky = meshes.write_latlong_exr(
+        out / "env" / "sky.exr", meshes.sky_image(64, 128, sun_dir=SUN_DIR))
     return [
         sky,
         stagegen.demo(out / "demo.usda", up_axis="Y", environment=sky),

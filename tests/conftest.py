@@ -24,8 +24,9 @@ from pathlib import Path
 import pytest
 
 import prtusd  # noqa: F401  (registers the schema before any stage is opened)
-from prtusd import stagegen
-from prtusd.progress import RecordingReporter
+from prtusd.core.progress import RecordingReporter
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,7 +55,7 @@ def stage_builder(stage_dir: Path):
 @pytest.fixture(scope="session")
 def sky_exr(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("env")
-    return stagegen.write_latlong_exr(folder / "sky.exr", stagegen.sky_image(16, 32))
+    return meshes.write_latlong_exr(folder / "sky.exr", meshes.sky_image(16, 32))
 
 
 @pytest.fixture(scope="session")

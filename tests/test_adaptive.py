@@ -14,10 +14,15 @@ import math
 import numpy as np
 import pytest
 
-from prtusd import adaptive as ad
-from prtusd import bake, sampling, sh, stagegen
-from prtusd.raytrace import Tracer
-from prtusd.scene import DomeLight, Material, Scene
+from prtusd.bake import choices as ad
+from prtusd.bake import decisions, transfer
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import lighting, sampling, sh
+from prtusd.shmath import zonal as zonal_m
+from prtusd.testing import meshes
+from prtusd.usd.light import DomeLight
+from prtusd.usd.material import Material
+from prtusd.usd.stage import Scene
 
 UP = np.array([0.0, 1.0, 0.0])
 CENTER, RADIUS = np.array([0.0, 1.5, 0.0]), 1.0
@@ -41,8 +46,8 @@ def floor_points(count, spread, seed=0):
 
 def tile(tracer, pts, normals, samples, bands, seed=3, key=77, **kw):
     n = np.array(normals, dtype=np.float64)
-    return bake.transfer_tile(tracer, pts, n, n.copy(), np.arange(10, 10 + len(pts), dtype=np.int64), samples,
-                              bands, seed, key, sh.clamped_cosine_zonal(bands), **kw)
+    return transfer.transfer_tile(tracer, pts, n, n.copy(), np.arange(10, 10 + len(pts), dtype=np.int64), samples,
+                              bands, seed, key, zonal_m.clamped_cosine_zonal(bands), **kw)
 
 
 def legacy_transfer_tile(tracer, positions, geo_normals, normals, texels, samples, bands, seed, prim_key, zonal):
@@ -50,7 +55,7 @@ def legacy_transfer_tile(tracer, positions, geo_normals, normals, texels, sample
     depend on the coefficients staying bit-identical to it."""
     n = np.asarray(normals, dtype=np.float64)
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    coeffs = sh.rotate_zonal(zonal, n)
+    coeffs = zonal_m.rotate_zonal(zonal, n)
     dirs = sampling.texel_directions(samples, seed, prim_key, texels, n).reshape(-1, 3)
     origins = np.repeat(tracer.offset(positions, geo_normals, n), samples, axis=0)
     occluded = tracer.occluded(origins, dirs).reshape(len(texels), samples)
@@ -93,7 +98,7 @@ def cap_transfer(n, axis, cos_a, bands, order=64):
     wc = weights * np.maximum(0.0, dirs @ n)
     y = sh.eval_basis(dirs, bands)
     occ = wc @ y
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n[None])[0]
+    c = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n[None])[0]
     return c - occ, np.pi * wc @ (y * y) - occ ** 2
 
 
@@ -107,15 +112,15 @@ def test_fixed_coefficients_are_bit_identical_to_the_fixed_count_estimator(trace
     n = np.tile(UP, (len(pts), 1))
     texels = np.arange(10, 10 + len(pts), dtype=np.int64)
     old = legacy_transfer_tile(tracer, pts, n.copy(), n.copy(), texels, samples, bands, 3, 77,
-                               sh.clamped_cosine_zonal(bands))
+                               zonal_m.clamped_cosine_zonal(bands))
     for tol in (None, 0.0):
         arr = tile(tracer, pts, n, samples, bands, tolerance=tol)
         assert arr.shape == (len(pts), 25 + 5 + 1) and arr.dtype == np.float32
-        coeffs, noise, rays = ad.split_tile(arr, bands)
+        coeffs, noise, rays = transfer.split_tile(arr, bands)
         assert np.array_equal(coeffs.view(np.uint32), old.view(np.uint32))
         assert np.all(rays == samples)
         assert np.all(noise >= 0)
-        shadowed = np.abs(coeffs - sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n)).max(axis=1) > 1e-6
+        shadowed = np.abs(coeffs - zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n)).max(axis=1) > 1e-6
         assert 0 < shadowed.sum() < len(pts)                        # the test sees both kinds
         assert np.all(noise[~shadowed] == 0) and np.all(noise[shadowed].sum(axis=1) > 0)
 
@@ -127,7 +132,7 @@ def test_fixed_noise_is_the_variance_of_the_mean_of_the_estimator_used(tracer):
     pts = np.array([[0.0, 0.0, 0.0], [1.05, 0.0, 0.2], [0.6, 0.0, 0.7]])
     n = np.tile(UP, (3, 1))
     texels = np.arange(10, 13, dtype=np.int64)
-    _, noise, _ = ad.split_tile(tile(tracer, pts, n, samples, bands), bands)
+    _, noise, _ = transfer.split_tile(tile(tracer, pts, n, samples, bands), bands)
     dirs = sampling.texel_directions(samples, 3, 77, texels, n).astype(np.float64)
     for t in range(3):
         occ = tracer.occluded(np.repeat(tracer.offset(pts[t:t + 1], n[t:t + 1], n[t:t + 1]), samples, 0),
@@ -147,7 +152,7 @@ def test_fixed_noise_bounds_the_error_against_the_cap_closed_form(tracer):
     bands, samples = 3, 64
     pts = floor_points(48, 0.9, seed=4)
     n = np.tile(UP, (len(pts), 1))
-    coeffs, noise, _ = ad.split_tile(tile(tracer, pts, n, samples, bands), bands)
+    coeffs, noise, _ = transfer.split_tile(tile(tracer, pts, n, samples, bands), bands)
     exact = np.stack([cap_transfer(UP, *sphere_cap(p), bands)[0] for p in pts])
     err2 = np.add.reduceat((coeffs - exact) ** 2, np.arange(bands) ** 2, axis=1).sum(axis=0)
     nu = noise.sum(axis=0)
@@ -164,9 +169,9 @@ def test_adaptive_stops_zero_variance_texels_after_round_0(tracer):
     bands = 4
     pts = np.array([[50.0, 0.0, 5.0], [-40.0, 0.0, 30.0], CENTER, CENTER + [0.1, 0.2, 0.0]])
     n = np.tile(UP, (4, 1))
-    coeffs, noise, rays = ad.split_tile(tile(tracer, pts, n, 256, bands, tolerance=1e-4, min_samples=24), bands)
+    coeffs, noise, rays = transfer.split_tile(tile(tracer, pts, n, 256, bands, tolerance=1e-4, min_samples=24), bands)
     assert np.all(rays == 24) and np.all(noise == 0)
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n[:2]).astype(np.float32)
+    c = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n[:2]).astype(np.float32)
     assert np.array_equal(coeffs[:2], c)
     assert np.all(coeffs[2:] == 0)
 
@@ -178,7 +183,7 @@ def test_adaptive_rounds_double_the_count_up_to_the_cap(tracer):
     pts = floor_points(64, 2.0, seed=2)
     n = np.tile(UP, (len(pts), 1))
     arr = tile(tracer, pts, n, samples, bands, tolerance=tol, min_samples=16)
-    _, noise, rays = ad.split_tile(arr, bands)
+    _, noise, rays = transfer.split_tile(arr, bands)
     assert set(np.unique(rays)) <= {16, 32, 64, 100}
     assert {16, 100} <= set(np.unique(rays))
     # noise is per band (Σ_m); its max bounds every coefficient's variance from above.
@@ -202,10 +207,10 @@ def test_adaptive_results_do_not_depend_on_tiling(tracer):
     pts = floor_points(50, 2.0, seed=6)
     n = np.tile(UP, (len(pts), 1))
     texels = np.arange(100, 150, dtype=np.int64)
-    z = sh.clamped_cosine_zonal(bands)
+    z = zonal_m.clamped_cosine_zonal(bands)
 
     def run(s):
-        return bake.transfer_tile(tracer, pts[s], n[s], n[s].copy(), texels[s], 128, bands, 9, 77, z,
+        return transfer.transfer_tile(tracer, pts[s], n[s], n[s].copy(), texels[s], 128, bands, 9, 77, z,
                                   tolerance=0.003)
     whole = run(slice(0, 50))
     parts = np.concatenate([run(slice(0, 17)), run(slice(17, 50))])
@@ -224,7 +229,7 @@ def test_adaptive_estimate_is_within_its_noise_of_the_closed_form_and_saves_rays
     bands, samples, n0 = 3, 256, 32
     pts = floor_points(64, 5.5, seed=7)
     n = np.tile(UP, (len(pts), 1))
-    coeffs, noise, rays = ad.split_tile(tile(tracer, pts, n, samples, bands, tolerance=0.01, min_samples=n0),
+    coeffs, noise, rays = transfer.split_tile(tile(tracer, pts, n, samples, bands, tolerance=0.01, min_samples=n0),
                                         bands)
     exact = np.stack([cap_transfer(UP, *sphere_cap(p), bands)[0] for p in pts])
     ran = rays > n0
@@ -246,27 +251,27 @@ def test_negative_tolerance_is_refused(tracer):
 def test_split_tile_checks_the_column_count():
     arr = np.zeros((4, 9 + 3 + 1), np.float32)
     arr[:, -1] = 48
-    c, nu, rays = ad.split_tile(arr, 3)
+    c, nu, rays = transfer.split_tile(arr, 3)
     assert c.shape == (4, 9) and nu.shape == (4, 3) and rays.dtype == np.int64 and np.all(rays == 48)
     with pytest.raises(ValueError):
-        ad.split_tile(arr, 2)
+        transfer.split_tile(arr, 2)
 
 
 # ----------------------------------------------------------------- light
 
 def sky_dome(sun=60.0):
-    return DomeLight(path="/World/Dome", image=stagegen.sky_image(32, 64, sun_radiance=sun), scale=np.ones(3),
+    return DomeLight(path="/World/Dome", image=meshes.sky_image(32, 64, sun_radiance=sun), scale=np.ones(3),
                      texture_file="/tmp/sky.exr")
 
 
 def test_light_sh_and_description():
     const = DomeLight(path=None, image=None, scale=np.array([2.0, 2.0, 2.0]), is_default=True)
-    L = ad.light_sh(const, 3)
+    L = lighting.light_coefficients(const, 3)
     assert L.shape == (9, 3) and np.allclose(L[0], 2.0 * math.sqrt(4 * math.pi)) and np.all(L[1:] == 0)
-    d = ad.light_description(const)
+    d = decisions.light_description(const)
     assert d["kind"] == "constant" and d["texture"] is None and d["scale"] == [2.0, 2.0, 2.0]
     assert "default" in d["text"]
-    d = ad.light_description(sky_dome())
+    d = decisions.light_description(sky_dome())
     assert d["kind"] == "dome" and d["texture"] == "/tmp/sky.exr" and d["path"] == "/World/Dome"
     assert "/tmp/sky.exr" in d["text"]
 
@@ -276,8 +281,8 @@ def test_band_norms_are_rotation_invariant_luminance_norms():
     rng = np.random.default_rng(0)
     n = rng.normal(size=(5, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    z = np.abs(sh.clamped_cosine_zonal(5))
-    for c in sh.rotate_zonal(sh.clamped_cosine_zonal(5), n):
+    z = np.abs(zonal_m.clamped_cosine_zonal(5))
+    for c in zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(5), n):
         assert np.allclose(ad.band_norms(c), z, atol=1e-12)
     rgb = np.zeros((4, 3))
     rgb[0] = [1.0, 0.0, 0.0]
@@ -290,20 +295,20 @@ def test_band_norms_are_rotation_invariant_luminance_norms():
 def test_band_weights_under_a_constant_light():
     """Diffuse: only band 0 (L_l = 0 for l ≥ 1). Glossy: (Lρ)_l = L_00/√(4π)·ρ_l, so the lobe's
     zonal norms |z_l^ρ| scaled by w_s: the hemisphere lobe of roughness 1 has no even band ≥ 2."""
-    L = ad.light_sh(DomeLight(path=None, image=None, scale=np.ones(3)), 5)
+    L = lighting.light_coefficients(DomeLight(path=None, image=None, scale=np.ones(3)), 5)
     m = Material(path=None, roughness=1.0)
     wd = ad.band_weights(m, L, 5, glossy=False)
     assert wd[0] == pytest.approx(0.18 / math.pi * math.sqrt(4 * math.pi)) and np.all(wd[1:] == 0)
     w = ad.band_weights(m, L, 5)
     fbar = 0.04 + 0.96 / 21
-    rho = np.abs(sh.cosine_power_zonal(0.0, 5))
+    rho = np.abs(zonal_m.cosine_power_zonal(0.0, 5))
     assert np.allclose(w[1:], fbar * rho[1:], atol=1e-12)
     assert w[0] == pytest.approx(0.18 * (1 - fbar) / math.pi * math.sqrt(4 * math.pi) + fbar * rho[0])
     assert w[2] < 1e-12 and w[4] < 1e-12
 
 
 def test_rough_weights_decay_much_faster_than_glossy_and_mirror():
-    L = ad.light_sh(sky_dome(sun=0.0), 6)
+    L = lighting.light_coefficients(sky_dome(sun=0.0), 6)
     rel = {r: (lambda w: w / w[0])(ad.band_weights(Material(path=None, roughness=r), L, 6)) for r in (1.0, 0.2, 0.0)}
     assert np.all(rel[1.0][2:] < 0.6 * rel[0.2][2:])
     assert np.all(rel[0.2][1:] <= rel[0.0][1:] + 1e-9)             # roughness 0.2 is nearly a mirror
@@ -316,7 +321,7 @@ def unshadowed(count, bands, seed=0, up_only=False):
     rng = np.random.default_rng(seed)
     n = np.tile(UP, (count, 1)) if up_only else rng.normal(size=(count, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    return sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n)
+    return zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n)
 
 
 def shadowed(count, bands, seed=1, half_angle=0.5):
@@ -330,7 +335,7 @@ def shadowed(count, bands, seed=1, half_angle=0.5):
 
 
 def test_constant_light_needs_one_band():
-    L = ad.light_sh(DomeLight(path=None, image=None, scale=np.ones(3)), 5)
+    L = lighting.light_coefficients(DomeLight(path=None, image=None, scale=np.ones(3)), 5)
     w = ad.band_weights(None, L, 5, glossy=False)
     for coeffs in (unshadowed(50, 5), shadowed(5, 5)):
         choice = ad.choose_bands(coeffs, None, w, target=1e-6, max_bands=5)
@@ -340,10 +345,10 @@ def test_constant_light_needs_one_band():
 def test_unshadowed_cosine_needs_three_bands_and_band_3_is_exactly_zero():
     """Under the sky (diffuse weights): err(2) counts l = 2, err(3) = err(4) (z_3 = 0) counts
     band 4; B = 3 once band 4's share is under the target, 5 when it is not."""
-    L = ad.light_sh(sky_dome(), 5)
+    L = lighting.light_coefficients(sky_dome(), 5)
     w = ad.band_weights(None, L, 5, glossy=False)
     coeffs = unshadowed(200, 5)
-    z = np.abs(sh.clamped_cosine_zonal(5))
+    z = np.abs(zonal_m.clamped_cosine_zonal(5))
     d = w @ z
     c = ad.choose_bands(coeffs, None, w, target=0.9 * w[2] * z[2] / d, max_bands=5)
     assert c.errors[3] == pytest.approx(c.errors[4], abs=1e-12)
@@ -357,7 +362,7 @@ def test_unshadowed_cosine_needs_three_bands_and_band_3_is_exactly_zero():
 def test_gaussian_noise_of_known_sigma_gives_the_noise_free_bands():
     """σ = 0.01 per coefficient, ν_l = (2l+1)σ²: the debiased powers give the same B as the
     exact transfer at every target; the raw noisy powers (noise=None) would not."""
-    L = ad.light_sh(sky_dome(), 6)
+    L = lighting.light_coefficients(sky_dome(), 6)
     w = ad.band_weights(None, L, 6, glossy=False)
     exact = unshadowed(1000, 6, up_only=True)
     sigma = 0.01
@@ -373,7 +378,7 @@ def test_gaussian_noise_of_known_sigma_gives_the_noise_free_bands():
 def test_a_small_shadow_on_a_large_floor_keeps_its_bands():
     """Max over texels: 1000 open floor texels + 5 shadowed need what the shadowed ones need,
     more than the open floor alone."""
-    L = ad.light_sh(sky_dome(), 6)
+    L = lighting.light_coefficients(sky_dome(), 6)
     w = ad.band_weights(None, L, 6, glossy=False)
     floor, shadow = unshadowed(1000, 6, up_only=True), shadowed(5, 6)
     kw = dict(target=0.05, max_bands=6)
@@ -385,7 +390,7 @@ def test_a_small_shadow_on_a_large_floor_keeps_its_bands():
 
 
 def test_rough_material_needs_fewer_bands_than_glossy():
-    L = ad.light_sh(sky_dome(), 6)
+    L = lighting.light_coefficients(sky_dome(), 6)
     rough = ad.band_weights(Material(path=None, roughness=1.0), L, 6)
     glossy = ad.band_weights(Material(path=None, roughness=0.2), L, 6)
     for coeffs, target in ((unshadowed(200, 6, up_only=True), 0.04), (shadowed(5, 6), 0.08)):
@@ -395,7 +400,7 @@ def test_rough_material_needs_fewer_bands_than_glossy():
 
 
 def test_choose_bands_limits():
-    L = ad.light_sh(sky_dome(), 5)
+    L = lighting.light_coefficients(sky_dome(), 5)
     w = ad.band_weights(None, L, 5)
     coeffs = shadowed(3, 5)
     capped = ad.choose_bands(coeffs, None, w, target=1e-9, max_bands=3)
@@ -409,10 +414,10 @@ def test_choose_bands_limits():
 def test_unshadowed_deviation():
     rng = np.random.default_rng(3)
     n = rng.normal(size=(20, 3))
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(4), n / np.linalg.norm(n, axis=1, keepdims=True))
+    c = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(4), n / np.linalg.norm(n, axis=1, keepdims=True))
     assert ad.unshadowed_deviation(c.astype(np.float32), n, 4) < 1e-6      # float32 storage
     t = shadowed(2, 4)
-    expected = np.abs(t - sh.rotate_zonal(sh.clamped_cosine_zonal(4), np.tile(UP, (2, 1)))).max()
+    expected = np.abs(t - zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(4), np.tile(UP, (2, 1)))).max()
     assert ad.unshadowed_deviation(np.r_[c, t], np.r_[n, np.tile(UP, (2, 1))], 4) == pytest.approx(expected)
     assert expected > 0.05
 
@@ -482,7 +487,7 @@ def test_choose_precision():
 def test_interreflection_share_is_indirect_over_direct_irradiance():
     """Constant unit radiance: the direct irradiance of an open surface is π; T1_00 = 0.1·π/√(4π)
     is an indirect irradiance of 0.1·π, a share of 0.1 (the largest texel counts)."""
-    L = ad.light_sh(DomeLight(path=None, image=None, scale=np.ones(3)), 3)
+    L = lighting.light_coefficients(DomeLight(path=None, image=None, scale=np.ones(3)), 3)
     t1 = np.zeros((4, 9, 3))
     t1[1, 0] = 0.1 * math.pi / math.sqrt(4 * math.pi)
     t1[2, 0] = 0.02
@@ -493,7 +498,7 @@ def test_interreflection_share_is_indirect_over_direct_irradiance():
 
 def test_default_first_round_bounds_what_it_can_miss():
     """Default n0 = ⌈(√π/2)/tolerance⌉: an occluder under one stratum moves T_00 by < tolerance."""
-    assert bake.first_round_samples(256, 0.005) == 178
-    assert bake.first_round_samples(256, 0.1) == 16
-    assert bake.first_round_samples(100, 0.001) == 100
-    assert bake.MISS_ERROR / bake.first_round_samples(10**6, 0.005) <= 0.005
+    assert transfer.first_round_samples(256, 0.005) == 178
+    assert transfer.first_round_samples(256, 0.1) == 16
+    assert transfer.first_round_samples(100, 0.001) == 100
+    assert transfer.MISS_ERROR / transfer.first_round_samples(10**6, 0.005) <= 0.005

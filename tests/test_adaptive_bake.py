@@ -49,9 +49,15 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from prtusd import adaptive, sampling, schema, sh, stagegen
-from prtusd import bake as bk
-from prtusd.render import RenderSettings, Renderer
+from prtusd.bake import pipeline, transfer
+from prtusd.bake import settings as bk
+from prtusd.render import Renderer, RenderSettings
+from prtusd.shmath import sampling
+from prtusd.shmath import zonal as zonal_m
+from prtusd.store import record
+from prtusd.testing import meshes as meshes_m
+from prtusd.testing import stages as stagegen
+from prtusd.usd import schema
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
 FLOAT32 = 1e-5
@@ -89,7 +95,7 @@ def records(layer_path) -> dict:
 def sky(tmp_path_factory) -> Path:
     """A sky with a sun: light with structure in every band."""
     folder = tmp_path_factory.mktemp("sky")
-    return stagegen.write_latlong_exr(folder / "sky.exr", stagegen.sky_image(16, 32))
+    return meshes_m.write_latlong_exr(folder / "sky.exr", meshes_m.sky_image(16, 32))
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +103,7 @@ def smooth_sky(tmp_path_factory) -> Path:
     """The same sky without its sun: structure in the low bands only (a sun's high bands make every
     material, diffuse included, need all five)."""
     folder = tmp_path_factory.mktemp("smooth_sky")
-    return stagegen.write_latlong_exr(folder / "sky.exr", stagegen.sky_image(16, 32, sun_radiance=0.0))
+    return meshes_m.write_latlong_exr(folder / "sky.exr", meshes_m.sky_image(16, 32, sun_radiance=0.0))
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +112,8 @@ def open_top(tmp_path_factory, sky) -> Path:
     folder = tmp_path_factory.mktemp("open_top")
     b = stagegen.StageBuilder(folder / "open_top.usda")
     mat = b.material("Grey", diffuse_color=(0.6, 0.5, 0.4), roughness=0.6)
-    b.mesh("Top", stagegen.plane(1.0), material=mat)
-    b.mesh("Ball", stagegen.uv_sphere(0.5, segments=24, rings=12), material=mat, translate=(0.0, -1.5, 0.0))
+    b.mesh("Top", meshes_m.plane(1.0), material=mat)
+    b.mesh("Ball", meshes_m.uv_sphere(0.5, segments=24, rings=12), material=mat, translate=(0.0, -1.5, 0.0))
     b.dome(texture=sky)
     b.camera(eye=(0.0, 2.5, 2.5), target=(0.0, 0.0, 0.0))
     return b.save()
@@ -117,7 +123,7 @@ def open_top(tmp_path_factory, sky) -> Path:
 def open_top_baked(open_top, tmp_path_factory):
     """(layer, BakeResult) of the default bake of ``open_top``."""
     out = tmp_path_factory.mktemp("open_top_bake") / "baked.usda"
-    return out, bk.bake_stage(str(open_top), str(out), small())
+    return out, pipeline.bake_stage(str(open_top), str(out), small())
 
 
 def interior(frame, prim_id):
@@ -155,8 +161,8 @@ def test_unoccluded_prim_gets_no_texture_and_check_accepts_it(open_top_baked):
     assert rec["/World/Top"].mode == "analytic" and rec["/World/Top"].file == ""
     assert rec["/World/Ball"].mode == "texture" and Path(rec["/World/Ball"].file).is_file()
     assert json.loads(rec["/World/Top"].decisions)["mode"]["value"] == "analytic"
-    exrs = sorted(p.name for p in bk.texture_folder(out).glob("*.exr"))
-    assert exrs == [bk.texture_name("/World/Ball", "transfer")]
+    exrs = sorted(p.name for p in record.texture_folder(out).glob("*.exr"))
+    assert exrs == [record.texture_name("/World/Ball", "transfer")]
     # Bytes count the ball's texture alone: R²·B²·(2 | 4).
     ball = d["/World/Ball"]
     per_channel = 2 if ball["precision"]["value"] == "half" else 4
@@ -180,7 +186,7 @@ def test_analytic_prim_renders_as_its_forced_texture(open_top, open_top_baked, g
         cli("bake", open_top, "-o", forced, "--resolution", 32, "--samples", CAP, "--tolerance", TOLERANCE,
             "--no-analytic", "--precision", "float", "--quiet")
     else:
-        bk.bake_stage(str(open_top), str(forced), small(analytic=False, precision="float"))
+        pipeline.bake_stage(str(open_top), str(forced), small(analytic=False, precision="float"))
     assert records(forced)["/World/Top"].mode == "texture"
     a, ids, analytic = render(out, gl, method)
     b, _, none = render(forced, gl, method)
@@ -202,7 +208,7 @@ def test_rough_prim_gets_fewer_bands_than_a_glossy_one(sphere_over_plane, smooth
                                   segments=24, rings=12)
         # The default cap and tolerance: band power is debiased by the noise estimate, so noisier bakes
         # see less structure (fewer bands); at 256 rays the shadow's own high bands are visible.
-        result = bk.bake_stage(str(stage), str(tmp_path / f"r{roughness}.usda"),
+        result = pipeline.bake_stage(str(stage), str(tmp_path / f"r{roughness}.usda"),
                                small(samples=256, tolerance=0.005))
         bands[roughness] = {p: d["bands"]["value"] for p, d in result.decisions.items()}
         for p, d in result.decisions.items():
@@ -223,7 +229,7 @@ def test_half_the_texel_density_quarters_the_bytes(sphere_over_plane, tmp_path):
     res, nbytes = {}, {}
     for density in (24.0, 12.0):
         out = tmp_path / f"d{density:g}.usda"
-        result = bk.bake_stage(str(stage), str(out), small(resolution=None, texel_density=density, bands=3,
+        result = pipeline.bake_stage(str(stage), str(out), small(resolution=None, texel_density=density, bands=3,
                                                            precision="half", analytic=False))
         res[density], nbytes[density] = _resolutions(result), result.bytes["textureBytes"]
         # textureBytes is Σ R²·B²·2 (half, 3 bands forced).
@@ -238,10 +244,10 @@ def test_half_the_texel_density_quarters_the_bytes(sphere_over_plane, tmp_path):
 
 def test_a_small_budget_forces_smaller_textures(sphere_over_plane, tmp_path):
     stage = sphere_over_plane(segments=24, rings=12)
-    free = bk.bake_stage(str(stage), str(tmp_path / "free.usda"),
+    free = pipeline.bake_stage(str(stage), str(tmp_path / "free.usda"),
                          small(resolution=None, texel_density=24.0, analytic=False))
     budget_mb = 0.3 * free.bytes["textureBytes"] / 1e6
-    tight = bk.bake_stage(str(stage), str(tmp_path / "tight.usda"),
+    tight = pipeline.bake_stage(str(stage), str(tmp_path / "tight.usda"),
                           small(resolution=None, texel_density=24.0, analytic=False, budget_mb=budget_mb))
     assert tight.bytes["textureBytes"] <= budget_mb * 1e6
     r_free, r_tight = _resolutions(free), _resolutions(tight)
@@ -259,20 +265,20 @@ def box_over_floor(tmp_path_factory):
     """A 0.5-cube floating 0.5 above a 4×4 floor: a known shadow under a constant dome."""
     folder = tmp_path_factory.mktemp("box_over_floor")
     b = stagegen.StageBuilder(folder / "box.usda")
-    b.mesh("Floor", stagegen.plane(2.0))
-    b.mesh("Box", stagegen.box(0.25), translate=(0.0, 0.75, 0.0))
+    b.mesh("Floor", meshes_m.plane(2.0))
+    b.mesh("Box", meshes_m.box(0.25), translate=(0.0, 0.75, 0.0))
     b.dome()
     return b.save()
 
 
 def test_adaptive_sampling_stops_on_open_texels_and_not_in_penumbra(box_over_floor):
-    from prtusd.raytrace import Tracer
-    from prtusd.scene import read_scene
+    from prtusd.geometry.raytrace import Tracer
+    from prtusd.usd.stage import read_scene
 
     scene = read_scene(str(box_over_floor))
     tracer = Tracer(scene)
     bands, cap, tol = 5, 256, TOLERANCE
-    n0 = bk.first_round_samples(cap, tol)                       # round 0: 45 rays
+    n0 = transfer.first_round_samples(cap, tol)                       # round 0: 45 rays
     assert n0 < cap
     up = np.array([0.0, 1.0, 0.0])
     # Open: the box's top face (nothing above it). Penumbra: the floor under the box's edge, where half
@@ -282,19 +288,19 @@ def test_adaptive_sampling_stops_on_open_texels_and_not_in_penumbra(box_over_flo
     pts = np.concatenate([open_pts, shadow_pts])
     normals = np.broadcast_to(up, pts.shape).copy()
     texels = np.arange(len(pts), dtype=np.int64)
-    zonal = sh.clamped_cosine_zonal(bands)
+    zonal = zonal_m.clamped_cosine_zonal(bands)
     key = sampling.string_key("/World/Probe")
-    got = bk.transfer_tile(tracer, pts, normals, normals, texels, cap, bands, 0, key, zonal, tolerance=tol)
-    coeffs, noise, rays = adaptive.split_tile(got, bands)
+    got = transfer.transfer_tile(tracer, pts, normals, normals, texels, cap, bands, 0, key, zonal, tolerance=tol)
+    coeffs, noise, rays = transfer.split_tile(got, bands)
     n_open = len(open_pts)
     assert (rays[:n_open] == n0).all(), rays                      # stopped after round 0 ...
-    np.testing.assert_allclose(coeffs[:n_open], sh.rotate_zonal(zonal, normals[:n_open]), atol=1e-6)  # ... exactly
+    np.testing.assert_allclose(coeffs[:n_open], zonal_m.rotate_zonal(zonal, normals[:n_open]), atol=1e-6)  # ... exactly
     assert (noise[:n_open] == 0).all()
     assert (rays[n_open:] == cap).all(), rays                     # a penumbra never reaches 0.02 at 256 rays
     # Unbiased: the adaptive estimate against 4096 fixed rays, within 4 of their combined standard errors.
-    ref = bk.transfer_tile(tracer, pts[n_open:], normals[n_open:], normals[n_open:], texels[n_open:], 4096,
+    ref = transfer.transfer_tile(tracer, pts[n_open:], normals[n_open:], normals[n_open:], texels[n_open:], 4096,
                            bands, 1, key, zonal)
-    ref_c, ref_noise, _ = adaptive.split_tile(ref, bands)
+    ref_c, ref_noise, _ = transfer.split_tile(ref, bands)
     # Per coefficient variance is at most its band's noise power (a sum over m of variances).
     var = (np.repeat(noise[n_open:], 2 * np.arange(bands) + 1, axis=1)
            + np.repeat(ref_noise, 2 * np.arange(bands) + 1, axis=1))
@@ -304,7 +310,7 @@ def test_adaptive_sampling_stops_on_open_texels_and_not_in_penumbra(box_over_flo
 def test_bake_records_samples_saved_on_open_prims(open_top_baked):
     _, result = open_top_baked
     top, ball = result.decisions["/World/Top"]["samples"], result.decisions["/World/Ball"]["samples"]
-    n0 = bk.first_round_samples(CAP, TOLERANCE)
+    n0 = transfer.first_round_samples(CAP, TOLERANCE)
     assert top["value"] == n0 and top["saved"] == pytest.approx(1 - n0 / CAP, abs=1e-4)
     assert ball["value"] > top["value"]                          # the ball's upper half sees the plane
     assert top["cap"] == ball["cap"] == CAP
@@ -314,17 +320,17 @@ def test_bake_records_samples_saved_on_open_prims(open_top_baked):
 
 def test_rerunning_the_same_adaptive_bake_rebakes_nothing(open_top, tmp_path):
     layer = tmp_path / "baked.usda"
-    first = bk.bake_stage(str(open_top), str(layer), small())
+    first = pipeline.bake_stage(str(open_top), str(layer), small())
     assert {d["mode"]["value"] for d in first.decisions.values()} == {"analytic", "texture"}
 
     def files():
         """Texture files by name: (mtime, bytes) of EXRs (never rewritten), bytes of the rest."""
         return {p.name: (p.stat().st_mtime_ns, p.read_bytes()) if p.suffix == ".exr" else p.read_bytes()
-                for p in bk.texture_folder(layer).iterdir()}
+                for p in record.texture_folder(layer).iterdir()}
 
     before = files()
     layer_bytes = layer.read_bytes()
-    again = bk.bake_stage(str(open_top), str(layer), small())
+    again = pipeline.bake_stage(str(open_top), str(layer), small())
     assert again.rebaked == [], again.rebaked
     assert {(k["prim"], k["texture"]) for k in again.kept} >= {("/World/Top", "transfer"),
                                                                ("/World/Ball", "transfer")}, again.kept

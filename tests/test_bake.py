@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import hashlib
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pxr import Sdf, Usd
 
-from prtusd import bake, schema, sh, textures
-from prtusd.bake import BakeSettings
+from prtusd.bake import pipeline, uvs
+from prtusd.bake.settings import BakeSettings
+from prtusd.shmath import zonal
+from prtusd.store import textures
+from prtusd.usd import schema
 
 SMALL = dict(resolution=48, samples=16, bands=3)
 
@@ -29,7 +30,7 @@ def tree_digest(folder: Path) -> dict[str, str]:
 def baked(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=16, rings=8)
     out = tmp_path / "out" / "baked.usda"
-    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
+    result = pipeline.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     return src, out, result
 
 
@@ -64,7 +65,7 @@ def test_floor_under_the_sphere_is_darker_than_its_edge(baked):
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     data = textures.read_sh_texture(rec.file).data
-    full = sh.clamped_cosine_zonal(1)[0] * np.sqrt(4 * np.pi) / np.sqrt(4 * np.pi)  # c_00 for n=+Y
+    full = zonal.clamped_cosine_zonal(1)[0] * np.sqrt(4 * np.pi) / np.sqrt(4 * np.pi)  # c_00 for n=+Y
     t00 = data[..., 0]
     covered = t00 != 0
     assert t00[covered].max() <= full * (1 + 2e-3)     # half precision
@@ -75,7 +76,7 @@ def test_source_is_never_written(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     before = tree_digest(src.parent)
     mtime = src.stat().st_mtime_ns
-    bake.bake_stage(str(src), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(**SMALL))
+    pipeline.bake_stage(str(src), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(**SMALL))
     assert tree_digest(src.parent) == before and src.stat().st_mtime_ns == mtime
 
 
@@ -84,9 +85,9 @@ def test_same_seed_same_bytes_whatever_the_jobs(sphere_over_plane, tmp_path):
     a = tmp_path / "a" / "out.usda"
     b = tmp_path / "b" / "out.usda"
     c = tmp_path / "c" / "out.usda"
-    bake.bake_stage(str(src), str(a), BakeSettings.fixed(**SMALL, jobs=1))
-    bake.bake_stage(str(src), str(b), BakeSettings.fixed(**SMALL, jobs=2))
-    bake.bake_stage(str(src), str(c), BakeSettings.fixed(**SMALL, jobs=2, seed=1))
+    pipeline.bake_stage(str(src), str(a), BakeSettings.fixed(**SMALL, jobs=1))
+    pipeline.bake_stage(str(src), str(b), BakeSettings.fixed(**SMALL, jobs=2))
+    pipeline.bake_stage(str(src), str(c), BakeSettings.fixed(**SMALL, jobs=2, seed=1))
     da, db, dc = tree_digest(a.parent), tree_digest(b.parent), tree_digest(c.parent)
     assert da == db
     exrs = [k for k in da if k.endswith(".exr")]
@@ -96,7 +97,7 @@ def test_same_seed_same_bytes_whatever_the_jobs(sphere_over_plane, tmp_path):
 def test_precision_float_is_32_bit(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     out = tmp_path / "f" / "out.usda"
-    bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL, precision="float"))
+    pipeline.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL, precision="float"))
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     assert textures.read_sh_texture(rec.file).precision == "float"
@@ -106,13 +107,13 @@ def test_precision_float_is_32_bit(sphere_over_plane, tmp_path):
 def test_uv_layer_then_bake_reuses_the_uvs(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     uv_out = tmp_path / "uv" / "uv.usda"
-    bake.generate_uv_layer(str(src), str(uv_out), resolution=64)
+    uvs.generate_uv_layer(str(src), str(uv_out), resolution=64)
     baked = tmp_path / "uv" / "baked.usda"
-    result = bake.bake_stage(str(uv_out), str(baked), BakeSettings.fixed(**{**SMALL, "resolution": 64}))
+    result = pipeline.bake_stage(str(uv_out), str(baked), BakeSettings.fixed(**{**SMALL, "resolution": 64}))
     assert not any(m.uv_generated for m in result.meshes)
     # Asking for fewer texels than the packing had shrinks its padding below
     # what that resolution needs: the bake re-packs.
-    result = bake.bake_stage(str(uv_out), str(tmp_path / "uv" / "small.usda"),
+    result = pipeline.bake_stage(str(uv_out), str(tmp_path / "uv" / "small.usda"),
                              BakeSettings.fixed(**{**SMALL, "resolution": 48}))
     assert all(m.uv_generated for m in result.meshes)
 
@@ -127,12 +128,13 @@ def test_ground_texels_match_the_spherical_cap(sphere_over_plane, tmp_path):
     """
     from test_transfer import cap_transfer
 
-    from prtusd import gbuffer, scene as scenemod
+    from prtusd.geometry import gbuffer
+    from prtusd.usd import stage as scenemod
 
     radius, height = 0.5, 1.0
     src = sphere_over_plane(radius=radius, height=height, half_size=2.0, segments=48, rings=24)
     out = tmp_path / "cap" / "baked.usda"
-    bake.bake_stage(str(src), str(out), BakeSettings.fixed(resolution=64, samples=256, bands=5, precision="float"))
+    pipeline.bake_stage(str(src), str(out), BakeSettings.fixed(resolution=64, samples=256, bands=5, precision="float"))
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     data = textures.read_sh_texture(rec.file).data
@@ -140,7 +142,7 @@ def test_ground_texels_match_the_spherical_cap(sphere_over_plane, tmp_path):
     gbuf = gbuffer.rasterize(floor, floor.primvars[rec.uv_primvar], 64)
     center = np.array([0.0, height, 0.0])
     n = np.array([0.0, 1.0, 0.0])
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(5), n[None])[0]
+    c = zonal.rotate_zonal(zonal.clamped_cosine_zonal(5), n[None])[0]
     rows, cols = np.nonzero(gbuf.mask)
     dist = np.linalg.norm(gbuf.position[rows, cols][:, [0, 2]], axis=1)
     checked = 0

@@ -33,12 +33,13 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from prtusd import bench, stagegen
-from prtusd.bench import BenchSettings, Setting
 from prtusd.cli import main
-from prtusd.errors import PrtError
-from prtusd.progress import RecordingReporter
-from prtusd.render.delegate import IMPLEMENTED_METHODS
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import RecordingReporter
+from prtusd.render.methods import IMPLEMENTED_METHODS
+from prtusd.testing import stages as stagegen
+from prtusd.tools import bench, bench_report
+from prtusd.tools.bench import BenchSettings, Setting
 
 HALF_ULP = 2.0 ** -11
 TINY = dict(resolution=(32,), width=96, ref_spp=64, jobs=2)
@@ -80,8 +81,8 @@ def test_pareto_front():
     cost = [1, 2, 3, 4, 2, np.nan]
     err = [5, 3, 3, 1, 4, 0]
     # (3, 3) is beaten by (2, 3); (2, 4) by (2, 3); NaN is never on the front.
-    assert bench.pareto_front(cost, err).tolist() == [True, True, False, True, False, False]
-    assert bench.pareto_front([1, 1], [2, 2]).tolist() == [True, True]       # ties: neither beats the other
+    assert bench_report.pareto_front(cost, err).tolist() == [True, True, False, True, False, False]
+    assert bench_report.pareto_front([1, 1], [2, 2]).tolist() == [True, True]       # ties: neither beats the other
 
 
 def test_frame_errors_use_fully_covered_pixels_and_remove_the_reference_noise():
@@ -94,17 +95,17 @@ def test_frame_errors_use_fully_covered_pixels_and_remove_the_reference_noise():
     test[1, 0, 3] = 0.75                             # and where the PRT frame is not
     test[1, 0, :3] += 100.0
     stderr = np.full((8, 10, 3), 0.006)
-    e = bench.frame_errors(test, ref, alpha, stderr)
+    e = bench_report.frame_errors(test, ref, alpha, stderr)
     assert e["pixels"] == 8 * 10 - 10 - 1
     assert e["rmse"] == pytest.approx(0.01, rel=1e-9)
     assert e["rmse_debiased"] == pytest.approx(math.sqrt(0.01 ** 2 - 0.006 ** 2), rel=1e-9)
     assert e["ref_noise"] == pytest.approx(0.006)
     assert e["psnr"] == pytest.approx(40.0, rel=1e-9)
     assert 0 < e["flip"] < 0.1
-    same = bench.frame_errors(np.concatenate([ref, np.ones((8, 10, 1))], 2), ref, alpha)
+    same = bench_report.frame_errors(np.concatenate([ref, np.ones((8, 10, 1))], 2), ref, alpha)
     assert same["rmse"] == 0 and same["psnr"] == math.inf and same["flip"] == 0
     with pytest.raises(PrtError):
-        bench.frame_errors(test, ref, np.zeros((8, 10)))
+        bench_report.frame_errors(test, ref, np.zeros((8, 10)))
 
 
 # ------------------------------------------------------------------ the sampling sweep
@@ -162,7 +163,7 @@ def test_error_falls_strictly_with_samples(sweep, method):
     assert conv[0] > conv[1] > conv[2] > 0
     assert ref[0] > ref[1] > ref[2]
     assert rows[0]["rmse_debiased"] > rows[1]["rmse_debiased"] > rows[2]["rmse_debiased"]
-    slope = bench.sample_slopes(result.rows)[method]
+    slope = bench_report.sample_slopes(result.rows)[method]
     assert -1.0 <= slope <= -0.4, slope
     # The sampling error is what the reference sees fall (both errors share the rest).
     assert ref[0] ** 2 - ref[2] ** 2 == pytest.approx(conv[0] ** 2 - conv[2] ** 2, rel=0.25)
@@ -173,14 +174,14 @@ def test_half_precision_costs_no_visible_error(sweep):
     against the reference moves by under 0.1 % of itself (measured: frames differ by RMSE 9e-5 on a mean
     of 0.75, i.e. 1.2e-4 relative; errors 0.03347 and 0.03346)."""
     out, result = sweep
-    from prtusd.render.images import read_image
+    from prtusd.store.images import read_image
 
     frames = out / "frames" / result.rows[0]["view"]
     half, full = (read_image(frames / f"s64-b5-r32-{p}.diffuse.exr") for p in ("half", "float"))
     both = (half[..., 3] == 1) & (full[..., 3] == 1)
     rel = np.abs(half[..., :3][both] - full[..., :3][both]) / np.abs(full[..., :3][both])
     assert rel.max() <= HALF_ULP * (1 + 1e-3)
-    diffs = bench.precision_differences(result.rows, frames)
+    diffs = bench_report.precision_differences(result.rows, frames)
     assert diffs
     for d in diffs:
         assert 0 < d["frame_rmse"] < 0.01 * d["float"]["rmse"]
@@ -253,7 +254,7 @@ def test_cli_bench_without_matplotlib(tmp_path, monkeypatch):
     renderer lacks are skipped with a warning; bad lists are usage errors."""
     stage = stagegen.sphere_over_plane(tmp_path / "sop.usda", segments=12, rings=6)
     monkeypatch.setitem(sys.modules, "matplotlib", None)                    # import fails
-    monkeypatch.setattr("prtusd.render.delegate.IMPLEMENTED_METHODS", ("diffuse",))
+    monkeypatch.setattr("prtusd.render.methods.IMPLEMENTED_METHODS", ("diffuse",))
     out = tmp_path / "out"
     res = CliRunner().invoke(main, ["bench", str(stage), "-o", str(out), "--samples", "16", "--bands", "2",
                                     "--resolution", "32", "--precision", "half", "--methods", "diffuse,tp",

@@ -46,15 +46,21 @@ import pytest
 from click.testing import CliRunner
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade
 
-from prtusd import bake, brdf, check, schema, sh, stagegen
-from prtusd import inspect as inspection
-from prtusd import interreflection as ir
-from prtusd import reference
+from prtusd.bake import pipeline
+from prtusd.bake import settings as bake
 from prtusd.cli import main
-from prtusd.errors import PrtError
-from prtusd.render import RenderSettings, Renderer, read_image, synthetic
-from prtusd.render.probe import shade_points
-from prtusd.scene import Material
+from prtusd.core.errors import PrtError
+from prtusd import reference
+from prtusd.render import Renderer, RenderSettings, read_image
+from prtusd.shmath import brdf, zonal
+from prtusd.shmath import brdf as brdf_m
+from prtusd.shmath import triple as triple_m
+from prtusd.testing import meshes, synthetic
+from prtusd.testing import stages as stagegen
+from prtusd.testing.probe import shade_points
+from prtusd.tools import check, inspect_table, inspection
+from prtusd.usd import schema
+from prtusd.usd.material import Material
 
 BANDS = 3
 K = BANDS * BANDS
@@ -112,7 +118,7 @@ def baked_sphere(folder: Path, *, environment=None, samples: int = 64) -> Path:
                                      segments=24, rings=12, sphere_color=(0.85, 0.85, 0.85),
                                      floor_color=(0.85, 0.85, 0.85), roughness=0.7, environment=environment)
     out = folder / "baked.usda"
-    bake.bake_stage(str(src), str(out), bake.BakeSettings.fixed(resolution=32, samples=samples, bands=BANDS, bounces=1,
+    pipeline.bake_stage(str(src), str(out), bake.BakeSettings.fixed(resolution=32, samples=samples, bands=BANDS, bounces=1,
                                                           jobs=2))
     return out
 
@@ -147,7 +153,7 @@ def abs_scale(L, T, T1, n, v, material, scale, method):
     if method == "diffuse":
         return albedo * (direct_diffuse + indirect_dc)
     rho = brdf.lobe_sh(material, brdf.reflect(v, n), BANDS)
-    t = sh.tripling(BANDS)
+    t = triple_m.tripling(BANDS)
     triple = np.abs(T[:, t.j] * rho[:, t.k]) @ (np.abs(t.value)[:, None] * np.abs(L[t.i]))
     indirect_glossy = scale * np.einsum("nk,nkc->nc", np.abs(rho), np.abs(T1))
     return direct_diffuse + indirect_dc + triple + indirect_glossy
@@ -175,7 +181,7 @@ def test_glsl_one_bounce_equals_the_float64_expression(gl, method, name):
         direct = np.asarray(material.diffuse_color) / math.pi * (T @ L)
     else:
         direct = brdf.shade_reference(L, T, normals, views, material)
-    indirect = ir.shade_indirect(T1, normals, views, material, scale=scale, model=model)
+    indirect = brdf_m.shade_indirect(T1, normals, views, material, scale=scale, model=model)
     bound = PROBE_FLOAT32 * abs_scale(L, T, T1, normals, views, material, scale, method) + 1e-7
     err = np.abs(out["lo"] - (direct + indirect))
     assert (err / bound).max() < 1.0, f"{(err / bound).max():.3g} of the bound"
@@ -195,10 +201,10 @@ def test_shade_indirect_closed_forms():
     t1 = synthetic.constant_indirect(E, BANDS)(np.zeros((1, 3)), n)
     albedo = np.array([0.5, 0.6, 0.3])
     lambert = Material(path=None, diffuse_color=albedo, roughness=1.0)
-    np.testing.assert_allclose(ir.shade_indirect(t1, n, n, lambert, model="diffuse")[0], albedo * E, rtol=1e-12)
+    np.testing.assert_allclose(brdf_m.shade_indirect(t1, n, n, lambert, model="diffuse")[0], albedo * E, rtol=1e-12)
     metal = Material(path=None, diffuse_color=np.ones(3), roughness=1.0, metallic=1.0)
-    s_b = (sh.clamped_cosine_zonal(BANDS) * sh.cosine_power_zonal(0.0, BANDS)).sum()
-    np.testing.assert_allclose(ir.shade_indirect(t1, n, n, metal, scale=2.0)[0], 2.0 * E * s_b, rtol=1e-12)
+    s_b = (zonal.clamped_cosine_zonal(BANDS) * zonal.cosine_power_zonal(0.0, BANDS)).sum()
+    np.testing.assert_allclose(brdf_m.shade_indirect(t1, n, n, metal, scale=2.0)[0], 2.0 * E * s_b, rtol=1e-12)
 
 
 # ------------------------------------------------------------------ closed forms on frames
@@ -206,7 +212,7 @@ def test_shade_indirect_closed_forms():
 def top_down_floor(builder, *, material: dict, dome: dict):
     """A 2-triangle floor filling an orthographic top-down view (v = n everywhere)."""
     mat = builder.material("FloorMat", **material)
-    builder.mesh("Floor", stagegen.plane(2.0), material=mat)
+    builder.mesh("Floor", meshes.plane(2.0), material=mat)
     builder.dome(**dome)
     cam = builder.camera(eye=[0.0, 3.0, 0.0], target=[0.0, 0.0, 0.0], up=[0.0, 0.0, -1.0], focal_length=12.0,
                          aperture=(20.0, 20.0))
@@ -228,7 +234,7 @@ def test_constant_indirect_radiance(gl, stage_builder, stage_dir, method, shadin
         K_ = np.array([0.5, 0.6, 0.3])
     else:
         material = dict(diffuse_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=1.0)
-        K_ = (sh.clamped_cosine_zonal(BANDS) * sh.cosine_power_zonal(0.0, BANDS)).sum()
+        K_ = (zonal.clamped_cosine_zonal(BANDS) * zonal.cosine_power_zonal(0.0, BANDS)).sum()
     stage = top_down_floor(stage_builder("floor.usda"), material=material,
                            dome=dict(intensity=intensity, color=color.tolist()))
     baked_floor = synthetic.write_overlay(stage, stage_dir / "floor_baked.usda", {FLOOR: synthetic.unshadowed(BANDS)},
@@ -250,8 +256,8 @@ def zero_t1_stage(tmp_path_factory):
     """A sphere over the floor, hand-baked (shadowed floor, unshadowed sphere) with T1 = 0 on both."""
     folder = tmp_path_factory.mktemp("zero_t1")
     b = stagegen.StageBuilder(folder / "zero.usda")
-    b.mesh("Floor", stagegen.plane(2.0), material=b.material("FloorMat", roughness=0.4, metallic=0.5))
-    b.mesh("Sphere", stagegen.uv_sphere(0.5, segments=16, rings=8, st=True), translate=[0.0, 1.0, 0.0],
+    b.mesh("Floor", meshes.plane(2.0), material=b.material("FloorMat", roughness=0.4, metallic=0.5))
+    b.mesh("Sphere", meshes.uv_sphere(0.5, segments=16, rings=8, st=True), translate=[0.0, 1.0, 0.0],
            material=b.material("SphereMat", diffuse_color=(0.8, 0.5, 0.2), roughness=0.6))
     b.dome(intensity=1.5)
     b.camera(eye=[0.0, 2.3, 3.9], target=[0.0, 0.5, 0.0])
@@ -433,8 +439,8 @@ def rotate_dome(stage):
 
 def retexture_dome(stage):
     folder = Path(stage.GetRootLayer().realPath).parent
-    sky = stagegen.write_latlong_exr(folder / "other_sky.exr",
-                                     stagegen.sky_image(16, 32, sun_dir=(-0.6, 0.4, 0.7), sun_radiance=20.0))
+    sky = meshes.write_latlong_exr(folder / "other_sky.exr",
+                                     meshes.sky_image(16, 32, sun_dir=(-0.6, 0.4, 0.7), sun_radiance=20.0))
     UsdLux.DomeLight(stage.GetPrimAtPath(DOME)).GetTextureFileAttr().Set(Sdf.AssetPath(str(sky)))
 
 
@@ -463,7 +469,7 @@ def test_t1_goes_stale_while_t0_stays_fresh(sky_baked, change, reason):
         assert t0 == "fresh" and t1 == "stale", (path, after[path])
         assert reason in why
     assert doc["counts"]["fresh"] == 2 and doc["interreflectionCounts"]["stale"] == 2
-    assert "T1 stale: " in inspection.format_table(doc)
+    assert "T1 stale: " in inspect_table.format_table(doc)
     result = check.check_stage(stage)
     assert result.exit_code == 1
     stale = [f for f in result.findings if f.validator == "prtusd:InterreflectionInputHash"]

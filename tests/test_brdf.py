@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from prtusd import brdf, sh
-from prtusd.sampling import orthonormal_frames
-from prtusd.scene import Material, UVTexture
+from prtusd.shmath import brdf, brdf_sampling, sh, zonal
+from prtusd.shmath.sampling import orthonormal_frames
+from prtusd.usd import material
+from prtusd.usd.material import Material, UVTexture
 
 # float64 rounding of a few arithmetic operations on O(1) values.
 F64_TOL = 1e-12
@@ -53,7 +54,7 @@ def zonal_dirs(axis: np.ndarray, x: np.ndarray) -> np.ndarray:
 def glossy_only(axis, exponent, count):
     """PointBRDF that is the lobe alone (kd = 0, ks = 1) about ``axis``, n = axis."""
     a = np.broadcast_to(axis, (count, 3)).astype(np.float64)
-    return brdf.PointBRDF(normal=a.copy(), reflected=a.copy(), kd=np.zeros((count, 3)),
+    return brdf_sampling.PointBRDF(normal=a.copy(), reflected=a.copy(), kd=np.zeros((count, 3)),
                           ks=np.ones((count, 3)), exponent=np.full(count, float(exponent)))
 
 
@@ -111,7 +112,7 @@ def test_reflect():
 # the lobe
 
 
-@pytest.mark.parametrize("exponent", [0.0, 1.0, 2.88, 10.5, 245.0, 1e4, sh.EXPONENT_MAX])
+@pytest.mark.parametrize("exponent", [0.0, 1.0, 2.88, 10.5, 245.0, 1e4, zonal.EXPONENT_MAX])
 def test_lobe_is_normalized_as_a_brdf(exponent):
     """∫ ρ (r·ω) dω = 1 with ρ the pointwise lobe PointBRDF evaluates (kd = 0, F = 1).
 
@@ -126,11 +127,11 @@ def test_lobe_is_normalized_as_a_brdf(exponent):
     np.testing.assert_allclose(2 * math.pi * np.sum(w * f * x), 1.0, rtol=exponent_tol(exponent))
 
 
-@pytest.mark.parametrize("exponent", [0.0, 2.88, 245.0, sh.EXPONENT_MAX])
+@pytest.mark.parametrize("exponent", [0.0, 2.88, 245.0, zonal.EXPONENT_MAX])
 def test_lobe_pdf_integrates_to_one(exponent):
     lo = max(0.0, 1.0 - 60.0 / (exponent + 1.0))
     x, w = gl_interval(lo, 1.0)
-    p = brdf.lobe_pdf(np.broadcast_to(AXIS, (x.size, 3)), exponent, zonal_dirs(AXIS, x))
+    p = brdf_sampling.lobe_pdf(np.broadcast_to(AXIS, (x.size, 3)), exponent, zonal_dirs(AXIS, x))
     np.testing.assert_allclose(2 * math.pi * np.sum(w * p), 1.0, rtol=exponent_tol(exponent))
 
 
@@ -157,11 +158,11 @@ def test_pointwise_lobe_matches_its_sh_by_parseval():
     recon = sh.eval_basis(dirs, bands) @ coeffs
     l2 = math.sqrt(2 * math.pi * np.sum(w * (pointwise - recon) ** 2))
     norm2 = ((e + 2) / (2 * math.pi)) ** 2 * 2 * math.pi / (2 * e + 1)
-    z = sh.cosine_power_zonal(e, bands)
+    z = zonal.cosine_power_zonal(e, bands)
     parseval = math.sqrt(norm2 - np.sum(z ** 2))
     assert parseval > 1e-3  # a real band-limit error, not a vacuous test
     np.testing.assert_allclose(l2, parseval, rtol=1e-6)  # sqrt of a difference of O(1) sums: 1e-12/1e-6
-    tail = sh.cosine_power_zonal(e, 200)[bands:]
+    tail = zonal.cosine_power_zonal(e, 200)[bands:]
     linf = np.sum(np.abs(tail) * np.sqrt((2 * np.arange(bands, 200) + 1) / (4 * math.pi)))
     peak = (e + 2) / (2 * math.pi)
     assert abs(recon[np.argmax(x)] - peak) <= linf + 1e-9
@@ -170,7 +171,7 @@ def test_pointwise_lobe_matches_its_sh_by_parseval():
 def test_window_is_applied_to_the_zonal_coefficients():
     mat = Material(path="/m", roughness=0.3)
     plain = brdf.lobe_zonal(mat, 5)
-    np.testing.assert_allclose(brdf.lobe_zonal(mat, 5, "hann"), plain * sh.window(5, "hann"), atol=F64_TOL)
+    np.testing.assert_allclose(brdf.lobe_zonal(mat, 5, "hann"), plain * zonal.window(5, "hann"), atol=F64_TOL)
     sigma = np.array([1.0, 0.5, 0.25, 0.125, 0.0])
     np.testing.assert_allclose(brdf.lobe_zonal(mat, 5, sigma), plain * sigma, atol=F64_TOL)
     with pytest.raises(ValueError):
@@ -180,19 +181,19 @@ def test_window_is_applied_to_the_zonal_coefficients():
 def test_mirror_limit_is_finite_and_sharp():
     mat = Material(path="/m", roughness=0.0)
     e = brdf.lobe_exponent(mat)
-    assert e == sh.EXPONENT_MAX
+    assert e == zonal.EXPONENT_MAX
     assert np.isfinite(brdf.lobe_sh(mat, AXIS[None, :], 8)).all()
     rng = np.random.default_rng(7)
-    d = brdf.sample_lobe(np.broadcast_to(AXIS, (10000, 3)), e, rng.random((10000, 2)))
+    d = brdf_sampling.sample_lobe(np.broadcast_to(AXIS, (10000, 3)), e, rng.random((10000, 2)))
     assert np.isfinite(d).all()
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-12)
     # cos θ ~ ξ^(1/(e+1)): P(θ > θ0) = 1 − cos(θ0)^(e+1); θ0 = 5 mrad gives e^-12.5 ≈ 4e-6.
     assert np.arccos(np.clip(d @ AXIS, -1, 1)).max() < 5e-3
-    p = brdf.lobe_pdf(np.broadcast_to(AXIS, (10000, 3)), e, d)
+    p = brdf_sampling.lobe_pdf(np.broadcast_to(AXIS, (10000, 3)), e, d)
     assert np.isfinite(p).all() and (p > 0).all()
 
 
-@pytest.mark.parametrize("exponent", [0.0, 2.88, 245.0, sh.EXPONENT_MAX])
+@pytest.mark.parametrize("exponent", [0.0, 2.88, 245.0, zonal.EXPONENT_MAX])
 def test_lobe_sampler_chi_square_against_its_pdf(exponent):
     """Histogram of sampled (cos θ, φ) about r against the pdf integrated over each bin.
 
@@ -202,7 +203,7 @@ def test_lobe_sampler_chi_square_against_its_pdf(exponent):
     n = 200_000
     rng = np.random.default_rng(11)
     axis = np.broadcast_to(AXIS, (n, 3))
-    d = brdf.sample_lobe(axis, exponent, rng.random((n, 2)))
+    d = brdf_sampling.sample_lobe(axis, exponent, rng.random((n, 2)))
     t, s = orthonormal_frames(AXIS[None, :])
     x = d @ AXIS
     phi = np.mod(np.arctan2(d @ s[0], d @ t[0]), 2 * math.pi)
@@ -213,7 +214,7 @@ def test_lobe_sampler_chi_square_against_its_pdf(exponent):
     expected = np.empty(10)
     for i in range(10):
         xx, ww = gl_interval(x_edges[i], x_edges[i + 1], 64)
-        expected[i] = 2 * math.pi * np.sum(ww * brdf.lobe_pdf(np.broadcast_to(AXIS, (xx.size, 3)), exponent,
+        expected[i] = 2 * math.pi * np.sum(ww * brdf_sampling.lobe_pdf(np.broadcast_to(AXIS, (xx.size, 3)), exponent,
                                                             zonal_dirs(AXIS, xx)))
     np.testing.assert_allclose(expected.sum(), 1.0, rtol=1e-8)
     exp_counts = np.repeat(expected[:, None] / n_phi, n_phi, axis=1) * n
@@ -227,7 +228,7 @@ def test_cosine_sampler_chi_square():
     n = 100_000
     rng = np.random.default_rng(3)
     nrm = np.broadcast_to(AXIS, (n, 3))
-    d = brdf.sample_cosine(nrm, rng.random((n, 2)))
+    d = brdf_sampling.sample_cosine(nrm, rng.random((n, 2)))
     # cos θ has cdf cos²θ: uniform in x² = cos²θ.
     counts = np.histogram((d @ AXIS) ** 2, bins=20, range=(0, 1))[0]
     chi2, p = stats.chisquare(counts)
@@ -240,7 +241,7 @@ def test_mixture_estimator_is_unbiased_for_the_albedo():
     rng = np.random.default_rng(5)
     nrm = np.broadcast_to(AXIS, (n, 3)).copy()
     albedo = np.broadcast_to([0.7, 0.4, 0.1], (n, 3))
-    b = brdf.PointBRDF.at(nrm, nrm, albedo, np.full((n, 3), 0.3), np.full(n, 0.2), np.full(n, 30.0))
+    b = brdf_sampling.PointBRDF.at(nrm, nrm, albedo, np.full((n, 3), 0.3), np.full(n, 0.2), np.full(n, 30.0))
     d, pdf = b.sample(rng.random((n, 3)))
     np.testing.assert_allclose(pdf, b.pdf(d), rtol=F64_TOL)
     cos = np.maximum(np.sum(d * nrm, axis=1), 0)
@@ -270,13 +271,13 @@ def test_shade_reference_glossy_white_furnace_within_band_limit():
     L = np.zeros((k, 3))
     L[0] = math.sqrt(4 * math.pi) * np.array([1.0, 2.0, 0.5])
     n = AXIS[None, :]
-    T = sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n)
+    T = zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), n)
     for roughness in (0.3, 0.6, 1.0):
         mat = Material(path="/m", diffuse_color=np.ones(3), metallic=1.0, roughness=roughness)
         lo = brdf.shade_reference(L, T, n, n, mat)[0]
         e = brdf.lobe_exponent(mat)
-        zc = sh.clamped_cosine_zonal(bands)
-        zr = sh.cosine_power_zonal(e, bands)
+        zc = zonal.clamped_cosine_zonal(bands)
+        zr = zonal.cosine_power_zonal(e, bands)
         inner = np.sum(zc * zr)
         np.testing.assert_allclose(lo, inner * np.array([1.0, 2.0, 0.5]), rtol=1e-12)
         tail_c = math.sqrt(max(2 * math.pi / 3 - np.sum(zc ** 2), 0))
@@ -338,26 +339,26 @@ def test_albedo_texture_decode_bilinear_wrap_scale_bias(tmp_path):
     path = tmp_path / "albedo.png"
     write_png(path, pixels)
     tex = UVTexture(file=str(path))
-    texels = brdf.load_albedo_texture(tex)
+    texels = material.load_albedo_texture(tex)
     assert texels.shape == (2, 4, 4)
     srgb = pixels / 255.0
     lin = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
     np.testing.assert_allclose(texels[..., :3], lin, atol=1e-6)   # 8-bit + auto → sRGB decoded
-    raw = brdf.load_albedo_texture(UVTexture(file=str(path), source_color_space="raw"))
+    raw = material.load_albedo_texture(UVTexture(file=str(path), source_color_space="raw"))
     np.testing.assert_allclose(raw[..., :3], srgb, atol=1e-6)
     # Texel centres: st = ((i + ½)/W, 1 − (j + ½)/H) reads texel (row j, column i).
     st = np.array([[(i + 0.5) / 4, 1 - (j + 0.5) / 2] for j in range(2) for i in range(4)])
-    got = brdf.sample_albedo(texels, tex, st)
+    got = material.sample_albedo(texels, tex, st)
     np.testing.assert_allclose(got, texels[..., :3].reshape(-1, 3), atol=1e-12)
     # Halfway between two texels: their mean; repeat wraps column 3 to column 0.
-    mid = brdf.sample_albedo(texels, tex, np.array([[1.0, 0.75], [0.0, 0.75]]))
+    mid = material.sample_albedo(texels, tex, np.array([[1.0, 0.75], [0.0, 0.75]]))
     np.testing.assert_allclose(mid[0], 0.5 * (texels[0, 3, :3] + texels[0, 0, :3]), atol=1e-12)
     np.testing.assert_allclose(mid[1], mid[0], atol=1e-12)
     clamp = UVTexture(file=str(path), wrap_s="clamp", wrap_t="clamp")
-    np.testing.assert_allclose(brdf.sample_albedo(texels, clamp, np.array([[1.0, 0.75]]))[0],
+    np.testing.assert_allclose(material.sample_albedo(texels, clamp, np.array([[1.0, 0.75]]))[0],
                                texels[0, 3, :3], atol=1e-12)
     sb = UVTexture(file=str(path), scale=np.array([2.0, 2.0, 2.0, 1.0]), bias=np.array([0.1, 0.1, 0.1, 0.0]),
                    output="r")
-    got = brdf.sample_albedo(texels, sb, st[:1])
+    got = material.sample_albedo(texels, sb, st[:1])
     np.testing.assert_allclose(got[0], [2 * texels[0, 0, 0] + 0.1] * 3, atol=1e-12)
-    assert brdf.load_albedo_texture(UVTexture(file=str(tmp_path / "missing.png"))) is None
+    assert material.load_albedo_texture(UVTexture(file=str(tmp_path / "missing.png"))) is None

@@ -16,11 +16,20 @@ import OpenImageIO as oiio
 import pytest
 from click.testing import CliRunner
 from pxr import Sdf, UsdGeom, UsdValidation, Vt
+from test_inspect import (
+    BANDS,
+    DECISIONS,
+    RES,
+    UV_PRIMVAR,
+    edit_layer,
+    hand_bake,
+    move_sphere,
+)
 
-from prtusd import check, schema, textures
 from prtusd.cli import main
-
-from test_inspect import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
+from prtusd.store import textures
+from prtusd.tools import check, check_rules
+from prtusd.usd import schema
 
 SPHERE, FLOOR = "/World/Sphere", "/World/Floor"
 
@@ -56,7 +65,7 @@ def test_clean_baked_stage_passes(baked):
     assert result.findings == [] and result.ok and result.exit_code == 0
     assert result.unavailable == []  # every stock validator exists in the pinned usd-core
     assert set(check.STOCK_VALIDATORS) <= set(result.validators)
-    assert {r.name for r in check.RULES} <= set(result.validators)
+    assert {r.name for r in check_rules.RULES} <= set(result.validators)
     cli = run(out)
     assert cli.exit_code == 0
     assert cli.stdout.strip().splitlines() == [result.summary()]
@@ -67,9 +76,9 @@ def test_rules_are_registered_usd_validators():
     check.register_validators()
     check.register_validators()  # idempotent
     registry = UsdValidation.ValidationRegistry()
-    names = {m.name for m in registry.GetValidatorMetadataForKeyword(check.KEYWORD)}
-    assert {r.name for r in check.RULES} <= names
-    for rule in check.RULES:
+    names = {m.name for m in registry.GetValidatorMetadataForKeyword(check_rules.KEYWORD)}
+    assert {r.name for r in check_rules.RULES} <= names
+    for rule in check_rules.RULES:
         assert rule.name.startswith("prtusd:") and rule.doc.endswith(".")
         meta = registry.GetOrLoadValidatorByName(rule.name).GetMetadata()
         assert meta.doc == rule.doc
@@ -237,7 +246,7 @@ def test_crashing_rule_is_an_error_not_a_pass():
         raise RuntimeError("kaput")
         yield  # pragma: no cover
 
-    issues = check._guarded(check.Rule("prtusd:Boom", "Crashes.", boom), object())
+    issues = check._guarded(check_rules.Rule("prtusd:Boom", "Crashes.", boom), object())
     assert [i.severity for i in issues] == [check.ERROR]
     assert "internal error in prtusd:Boom" in issues[0].message and "kaput" in issues[0].message
 
@@ -388,14 +397,13 @@ def test_bad_stage_exit_1_in_a_subprocess(baked):
 
 
 def test_real_bake_is_fresh_and_clean(sphere_over_plane, stage_dir):
-    pytest.importorskip("prtusd.uv")
-    pytest.importorskip("prtusd.gbuffer")
-    from prtusd import bake
-    from prtusd import inspect as inspection
+    from prtusd.bake import pipeline
+    from prtusd.bake import settings as bake
+    from prtusd.tools import inspection
 
     src = sphere_over_plane(segments=8, rings=4)
     out = stage_dir / "real" / "baked.usda"
-    bake.bake_stage(str(src), str(out), bake.BakeSettings(resolution=32, samples=8, bands=2, jobs=1))
+    pipeline.bake_stage(str(src), str(out), bake.BakeSettings(resolution=32, samples=8, bands=2, jobs=1))
     doc = inspection.inspect_stage(out)
     assert doc["counts"]["fresh"] == len(doc["meshes"]) == 2
     for m in doc["meshes"]:

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prtusd import stagegen
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
 
@@ -33,7 +34,7 @@ def assert_bad_input(proc, needle: str):
 
 def write_mesh_stage(path: Path, points, counts, indices, dome=True):
     b = stagegen.StageBuilder(path)
-    b.mesh("M", stagegen.MeshData(points=np.asarray(points, float), face_vertex_counts=np.asarray(counts),
+    b.mesh("M", meshes.MeshData(points=np.asarray(points, float), face_vertex_counts=np.asarray(counts),
                                   face_vertex_indices=np.asarray(indices)))
     if dome:
         b.dome()
@@ -75,7 +76,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, case, needle):
         if case == "dome_unreadable":
             tex.write_bytes(b"not an exr at all")
         b = stagegen.StageBuilder(src)
-        b.mesh("M", stagegen.plane(1.0))
+        b.mesh("M", meshes.plane(1.0))
         b.dome(texture=tex)
         b.save()
     out_dir = tmp_path / "out"

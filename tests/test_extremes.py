@@ -36,12 +36,18 @@ import pytest
 from pxr import Sdf, Usd, Vt
 
 import prtusd
-from prtusd import bake, schema, sh, stagegen, textures
-from prtusd.bake import BakeSettings
-from prtusd.errors import PrtError
-from prtusd.progress import RecordingReporter
-from prtusd.render.delegate import IMPLEMENTED_METHODS
-from prtusd.stagegen import MeshData
+from prtusd.bake import pipeline, uvs
+from prtusd.bake import settings as bake
+from prtusd.bake.settings import BakeSettings
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import RecordingReporter
+from prtusd.render.methods import IMPLEMENTED_METHODS
+from prtusd.shmath import latlong, sh, zonal
+from prtusd.store import record, textures
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
+from prtusd.testing.meshes import MeshData
+from prtusd.usd import schema
 
 GLOSSY = [m for m in ("tp", "tpfl") if m in IMPLEMENTED_METHODS]
 # c(n) from a normal computed out of float32 points (direction error ≲ 1e-7 rad, |∇c| ≲ 2)
@@ -72,7 +78,8 @@ def all_textures(layer: Path) -> dict[str, tuple]:
 
 def floor_coverage(layer: Path, prim: str = "/World/Floor") -> np.ndarray:
     """(R, R) bool: the texels the bake's G-buffer covers on ``prim`` (before dilation)."""
-    from prtusd import gbuffer, scene as scenemod
+    from prtusd.geometry import gbuffer
+    from prtusd.usd import stage as scenemod
 
     stage = Usd.Stage.Open(str(layer))
     rec = schema.read_transfer(stage.GetPrimAtPath(prim))
@@ -82,7 +89,7 @@ def floor_coverage(layer: Path, prim: str = "/World/Floor") -> np.ndarray:
 
 
 def render_frame(layer, method="diffuse", **kw):
-    from prtusd.render import RenderSettings, Renderer
+    from prtusd.render import Renderer, RenderSettings
 
     with Renderer(str(layer), RenderSettings(method=method, msaa=1, **kw)) as r:
         return r.render(aovs=("color",)).color
@@ -142,8 +149,8 @@ def sun_sky(height=32, width=64, sun=1e6):
 def plane_and_box(path, env=None, albedo=0.8):
     b = stagegen.StageBuilder(path)
     m = b.material("M", diffuse_color=(albedo,) * 3, roughness=0.3, metallic=0.5)
-    b.mesh("Floor", stagegen.plane(1.0), material=m)
-    b.mesh("Box", stagegen.box(0.3), material=m, translate=(0.0, 0.3, 0.0))
+    b.mesh("Floor", meshes.plane(1.0), material=m)
+    b.mesh("Box", meshes.box(0.3), material=m, translate=(0.0, 0.3, 0.0))
     b.dome(texture=env)
     b.camera(eye=(0.0, 1.5, 2.5), target=(0.0, 0.2, 0.0))
     return b.save()
@@ -161,16 +168,16 @@ def test_sun_environment_projects_exactly_and_stays_finite_through_bake_render_r
     from prtusd.reference import ReferenceSettings, render
 
     img = sun_sky()
-    omega = sh.latlong_solid_angles(*img.shape[:2])
+    omega = latlong.latlong_solid_angles(*img.shape[:2])
     exact = math.fsum((img[..., 0].astype(np.float64) * omega[:, None]).ravel()) / math.sqrt(4 * math.pi)
     for bands in (5, 16):
-        L = sh.project_latlong(img, np.eye(3), bands)
+        L = latlong.project_latlong(img, np.eye(3), bands)
         assert np.all(np.isfinite(L))
         assert L[0, 0] == pytest.approx(exact, rel=1e-12)
-    env = stagegen.write_latlong_exr(tmp_path / "sun.exr", img, half=False)
+    env = meshes.write_latlong_exr(tmp_path / "sun.exr", img, half=False)
     stage = plane_and_box(tmp_path / "sun.usda", env)
     out = tmp_path / "baked" / "sun.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, bounces=1, jobs=2))
+    pipeline.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, bounces=1, jobs=2))
     for t0, t1 in all_textures(out).values():
         assert np.all(np.isfinite(t0.data)) and np.all(np.isfinite(t1.data))
         assert np.abs(t1.data).max() > 100.0                                           # the sun is in T1
@@ -189,13 +196,13 @@ def test_sun_ringing_is_measured_and_windowing_reduces_it():
     surfaces negative. Hann (Lanczos) σ-factors cut the radiance's negative mass to 8 % (14 %) and
     the irradiance dip to −1.7 % (−1.4 %). The renderer does not window the light.
     """
-    L = sh.project_latlong(sun_sky(), np.eye(3), 5)[:, 0]
+    L = latlong.project_latlong(sun_sky(), np.eye(3), 5)[:, 0]
     dirs, w = sh.quadrature(60)
     Y = sh.eval_basis(dirs, 5)
-    C = sh.rotate_zonal(sh.clamped_cosine_zonal(5), dirs)
+    C = zonal.rotate_zonal(zonal.clamped_cosine_zonal(5), dirs)
     figures = {}
     for kind in ("none", "hann", "lanczos"):
-        Lw = L * sh.expand_bands(sh.window(5, kind))
+        Lw = L * sh.expand_bands(zonal.window(5, kind))
         f, E = Y @ Lw, C @ Lw
         figures[kind] = (-(np.maximum(-f, 0) * w).sum() / (np.maximum(f, 0) * w).sum(), E.min() / E.max())
         assert np.all(np.isfinite(f)) and np.all(np.isfinite(E))
@@ -216,10 +223,10 @@ def test_sun_beyond_half_in_the_environment_file_is_refused(tmp_path):
     """
     from prtusd.reference import ReferenceSettings, render
 
-    env = stagegen.write_latlong_exr(tmp_path / "sun_half.exr", sun_sky(), half=True)
+    env = meshes.write_latlong_exr(tmp_path / "sun_half.exr", sun_sky(), half=True)
     stage = plane_and_box(tmp_path / "sun_half.usda", env)
     with pytest.raises(PrtError, match="sun_half.exr.*(NaN|infinite)"):
-        bake.bake_stage(str(stage), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4))
+        pipeline.bake_stage(str(stage), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4))
     with pytest.raises(PrtError, match="sun_half.exr"):
         render(str(stage), ReferenceSettings(width=8, spp=1))
 
@@ -234,11 +241,11 @@ def test_interreflection_beyond_half_is_stored_as_float_with_a_warning(tmp_path)
     Safeguard: ``pipeline.store_texture`` checks ``textures.needs_float`` (behind it the writers'
     ``HalfOverflow`` would fail the bake rather than write Inf).
     """
-    env = stagegen.write_latlong_exr(tmp_path / "huge.exr", np.full((4, 8, 3), 1e6, np.float32), half=False)
+    env = meshes.write_latlong_exr(tmp_path / "huge.exr", np.full((4, 8, 3), 1e6, np.float32), half=False)
     stage = plane_and_box(tmp_path / "huge.usda", env)
     report = RecordingReporter()
     out = tmp_path / "baked" / "huge.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, bounces=1, jobs=2),
+    pipeline.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, bounces=1, jobs=2),
                     report=report)
     baked = all_textures(out)
     assert set(baked) == {"/World/Floor", "/World/Box"}
@@ -268,12 +275,12 @@ def floor_stage(path, scale, occluder=None, meters_per_unit=1.0, tilt=False):
     R, t = (TILT, OFFSET * scale) if tilt else (np.eye(3), np.zeros(3))
     b = stagegen.StageBuilder(path, meters_per_unit=meters_per_unit)
     m = b.material("M")
-    b.mesh("Floor", stagegen.plane(2.0).transformed(scale=scale).transformed(R, t), material=m)
+    b.mesh("Floor", meshes.plane(2.0).transformed(scale=scale).transformed(R, t), material=m)
     if occluder == "far":
-        b.mesh("Box", stagegen.box(0.5).transformed(scale=scale, translation=(0, -100 * scale, 0))
+        b.mesh("Box", meshes.box(0.5).transformed(scale=scale, translation=(0, -100 * scale, 0))
                .transformed(R, t), material=m)
     elif occluder == "near":
-        b.mesh("Sphere", stagegen.uv_sphere(0.5, segments=24, rings=12).transformed(
+        b.mesh("Sphere", meshes.uv_sphere(0.5, segments=24, rings=12).transformed(
             scale=scale, translation=(0, scale, 0)).transformed(R, t), material=m)
     return b.save()
 
@@ -291,10 +298,10 @@ def test_open_floor_is_exactly_the_clamped_cosine_at_every_scale(tmp_path, scale
     """
     stage = floor_stage(tmp_path / "floor.usda", scale, occluder, tilt=True)
     out = tmp_path / "baked" / "floor.usda"
-    bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="float",
+    pipeline.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="float",
                                                        jobs=2))
     data = texture_of(out, "/World/Floor").data
-    expected = sh.rotate_zonal(sh.clamped_cosine_zonal(5), TILT[:, 1][None])[0]
+    expected = zonal.rotate_zonal(zonal.clamped_cosine_zonal(5), TILT[:, 1][None])[0]
     covered = floor_coverage(out)
     assert covered.mean() > 0.7                                  # the G-buffer's texels of the floor
     assert np.abs(data[covered] - expected).max() < F32_NORMAL   # every one of them, exactly
@@ -311,7 +318,7 @@ def test_shadowed_bake_is_identical_from_a_millimetre_to_ten_kilometres(tmp_path
     below float32's ulp of 1e4).
     """
     uv_layer = tmp_path / "uv.usda"
-    bake.generate_uv_layer(str(floor_stage(tmp_path / "s1.usda", 1.0, "near")), str(uv_layer), resolution=32)
+    uvs.generate_uv_layer(str(floor_stage(tmp_path / "s1.usda", 1.0, "near")), str(uv_layer), resolution=32)
     baked = {}
     for scale in (1.0, 1e-3, 1e4):
         src = floor_stage(tmp_path / f"s{scale:g}.usda", scale, "near")
@@ -322,7 +329,7 @@ def test_shadowed_bake_is_identical_from_a_millimetre_to_ten_kilometres(tmp_path
         layer.subLayerPaths.append("./" + os.path.relpath(src, tmp_path))
         layer.Save()
         out = tmp_path / f"b{scale:g}" / "baked.usda"
-        result = bake.bake_stage(str(with_uvs), str(out), BakeSettings.fixed(resolution=32, samples=64, bands=5,
+        result = pipeline.bake_stage(str(with_uvs), str(out), BakeSettings.fixed(resolution=32, samples=64, bands=5,
                                                                        precision="float", jobs=2))
         assert not any(m.uv_generated for m in result.meshes)
         baked[scale] = {p: t0.data for p, (t0, _) in all_textures(out).items()}
@@ -339,9 +346,9 @@ def test_meters_per_unit_does_not_change_the_bake(tmp_path):
     for mpu in (0.01, 1.0):
         stage = floor_stage(tmp_path / f"m{mpu:g}.usda", 1.0, "near", meters_per_unit=mpu)
         out = tmp_path / f"b{mpu:g}" / "baked.usda"
-        bake.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, jobs=2))
+        pipeline.bake_stage(str(stage), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3, jobs=2))
         assert Usd.Stage.Open(str(out)).GetMetadata("metersPerUnit") == mpu
-        folder = bake.texture_folder(out)
+        folder = record.texture_folder(out)
         digests.append({p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.glob("*.exr"))})
     assert digests[0] == digests[1] and len(digests[0]) == 2
 
@@ -359,10 +366,10 @@ def test_grazing_views_shade_finite_and_as_the_float64_model(roughness):
     (unclipped, n·v = −0.5 gives F = 2.3 for this metal); the exponent clipped to 1e6 and the
     lobe's ratio recurrence (``sh.roughness_to_exponent``, ``sh.cosine_power_integral``).
     """
-    from prtusd import brdf
     from prtusd.render.context import GLContext
-    from prtusd.render.probe import shade_points
-    from prtusd.scene import Material
+    from prtusd.shmath import brdf
+    from prtusd.testing.probe import shade_points
+    from prtusd.usd.material import Material
 
     rng = np.random.default_rng(5)
     L = np.zeros((25, 3))
@@ -370,7 +377,7 @@ def test_grazing_views_shade_finite_and_as_the_float64_model(roughness):
     cos_nv = np.array([1.0, 0.5, 1e-3, 1e-6, 0.0, -1e-6, -1e-3, -0.5])
     views = np.stack([np.sqrt(1 - cos_nv ** 2), np.zeros_like(cos_nv), cos_nv], axis=1)
     normals = np.tile([0.0, 0.0, 1.0], (len(cos_nv), 1))
-    T = np.tile(sh.rotate_zonal(sh.clamped_cosine_zonal(5), normals[:1])[0], (len(cos_nv), 1))
+    T = np.tile(zonal.rotate_zonal(zonal.clamped_cosine_zonal(5), normals[:1])[0], (len(cos_nv), 1))
     mat = Material(path=None, diffuse_color=np.array([0.8, 0.8, 0.8]), roughness=roughness, metallic=1.0)
     want = brdf.shade_reference(L, T, normals, views, mat)
     assert np.all(np.isfinite(want))
@@ -389,13 +396,13 @@ def test_grazing_camera_frames_are_finite(tmp_path):
     for roughness in (0.0, 1.0):
         b = stagegen.StageBuilder(tmp_path / f"g{roughness:g}.usda")
         m = b.material("M", diffuse_color=(0.7, 0.7, 0.7), roughness=roughness, metallic=1.0)
-        b.mesh("Floor", stagegen.plane(2.0), material=m)
-        b.mesh("Box", stagegen.box(0.2), material=m, translate=(0.0, 0.2, -1.0))
+        b.mesh("Floor", meshes.plane(2.0), material=m)
+        b.mesh("Box", meshes.box(0.2), material=m, translate=(0.0, 0.2, -1.0))
         b.dome(intensity=1.0)
         b.camera(eye=(0.0, 1e-4, 1.9), target=(0.0, 1e-4, -2.0), clipping_range=(1e-3, 100.0))
         stage = b.save()
         baked = tmp_path / f"b{roughness:g}" / "baked.usda"
-        bake.bake_stage(str(stage), str(baked), BakeSettings.fixed(resolution=32, samples=16, bands=5, jobs=2))
+        pipeline.bake_stage(str(stage), str(baked), BakeSettings.fixed(resolution=32, samples=16, bands=5, jobs=2))
         for method in ["diffuse"] + GLOSSY:
             frame = render_frame(baked, method, width=64, height=32)
             assert np.all(np.isfinite(frame)), (roughness, method)
@@ -412,7 +419,7 @@ def degenerate_stage(path):
     declared ``leftHanded`` (inside out)."""
     b = stagegen.StageBuilder(path)
     m = b.material("M")
-    b.mesh("Floor", stagegen.plane(2.0), material=m)
+    b.mesh("Floor", meshes.plane(2.0), material=m)
     pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
                     [1, 0, 0], [2, 0, 0], [2, 1, 0],
                     [3, 0, 0], [4, 0, 0], [3.5, 1e-6, 0],
@@ -422,13 +429,13 @@ def degenerate_stage(path):
     normals[4:8] = 0.0                                             # zero-length authored normals
     b.mesh("Junk", MeshData(pts, np.array([4, 4, 3, 3, 3]), np.array(fvi), normals=normals,
                             normals_interpolation="faceVarying"), material=m)
-    box = stagegen.box(0.3)
+    box = meshes.box(0.3)
     quads = np.asarray(box.face_vertex_indices).reshape(-1, 4)
     centres = np.asarray(box.points)[quads].mean(1)
     inward = np.repeat(-centres / np.linalg.norm(centres, axis=1, keepdims=True), 4, axis=0)
     b.mesh("Inverted", replace(box, normals=inward, normals_interpolation="faceVarying"), material=m,
            translate=(-1.0, 0.3, 0.0))
-    b.mesh("LeftHanded", stagegen.box(0.2), material=m, translate=(1.0, 0.2, -1.0), orientation="leftHanded")
+    b.mesh("LeftHanded", meshes.box(0.2), material=m, translate=(1.0, 0.2, -1.0), orientation="leftHanded")
     b.dome(intensity=1.0)
     return b.save()
 
@@ -456,10 +463,10 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
     src = degenerate_stage(tmp_path / "degenerate.usda")
     uv_layer = tmp_path / "uv.usda"
     report = RecordingReporter()
-    bake.generate_uv_layer(str(src), str(uv_layer), resolution=32, report=report)
+    uvs.generate_uv_layer(str(src), str(uv_layer), resolution=32, report=report)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))          # the quad sharing the duplicated point
     out = tmp_path / "baked" / "degenerate.usda"
-    result = bake.bake_stage(str(uv_layer), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3,
+    result = pipeline.bake_stage(str(uv_layer), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3,
                                                                    bounces=1, jobs=2), report=report)
     assert not any(m.uv_generated for m in result.meshes)
     assert "2 zero-area face(s) of mesh /World/Junk skipped." in report.warnings
@@ -479,10 +486,10 @@ def test_triangles_without_uv_area_are_warned_about(tmp_path):
     texel their collapsed UV lands on): that data is skipped, so it should be said."""
     src = degenerate_stage(tmp_path / "degenerate.usda")
     uv_layer = tmp_path / "uv.usda"
-    bake.generate_uv_layer(str(src), str(uv_layer), resolution=32)
+    uvs.generate_uv_layer(str(src), str(uv_layer), resolution=32)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))
     report = RecordingReporter()
-    bake.bake_stage(str(uv_layer), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4,
+    pipeline.bake_stage(str(uv_layer), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4,
                                                                                   bands=2), report=report)
     assert any("/World/Junk" in w and "UV" in w for w in report.warnings), report.warnings
 
@@ -496,7 +503,7 @@ def test_bake_records_its_settings_and_version_in_the_layer(tmp_path):
     stage = floor_stage(tmp_path / "s.usda", 1.0, "near")
     settings = BakeSettings.fixed(resolution=32, samples=8, bands=3, seed=7, jobs=2)
     out = tmp_path / "b" / "baked.usda"
-    bake.bake_stage(str(stage), str(out), settings)
+    pipeline.bake_stage(str(stage), str(out), settings)
     layer = Sdf.Layer.FindOrOpen(str(out))
     for prim in ("/World/Floor", "/World/Sphere"):
         spec = layer.GetPrimAtPath(prim)

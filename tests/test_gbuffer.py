@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prtusd import gbuffer as gb
-from prtusd.errors import PrtError
-from prtusd.scene import Mesh
+from prtusd.core.errors import PrtError
+from prtusd.geometry import gbuffer as gb
+from prtusd.usd.mesh import Mesh
 
 EXACT = 1e-12
 F32 = 2e-6

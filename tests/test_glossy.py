@@ -41,11 +41,14 @@ import math
 import numpy as np
 import pytest
 
-from prtusd import brdf, metrics, sh, stagegen
-from prtusd.render import RenderSettings, Renderer, synthetic
+from prtusd.render import Renderer, RenderSettings
 from prtusd.render.glossy import symmetric_tripling
-from prtusd.render.probe import shade_points
-from prtusd.scene import Material
+from prtusd.shmath import brdf, sh, triple
+from prtusd.shmath import zonal as zonal_m
+from prtusd.testing import meshes, synthetic
+from prtusd.testing.probe import shade_points
+from prtusd.tools import metrics
+from prtusd.usd.material import Material
 
 BANDS = 5
 K = BANDS * BANDS
@@ -85,7 +88,7 @@ def unit(x):
 
 def abs_triple(L, T, rho):
     """Σ|C_ijk||L_i||T_j||ρ_k| per point and channel: the scale float32 rounding acts on."""
-    t = sh.tripling(sh.bands_of(L.shape[0]))
+    t = triple.tripling(sh.bands_of(L.shape[0]))
     pair = np.abs(T[:, t.j] * rho[:, t.k])
     return pair @ (np.abs(t.value)[:, None] * np.abs(L[t.i]))
 
@@ -96,7 +99,7 @@ def top_down(builder, *, material: dict, dome: dict, orthographic: bool = True, 
     from pxr import UsdGeom
 
     mat = builder.material("FloorMat", **material)
-    builder.mesh("Floor", stagegen.plane(half_size), material=mat)
+    builder.mesh("Floor", meshes.plane(half_size), material=mat)
     builder.dome(**dome)
     cam = builder.camera(eye=[0.0, height, 0.0], target=[0.0, 0.0, 0.0], up=[0.0, 0.0, -1.0],
                          focal_length=focal_length, aperture=(aperture, aperture))
@@ -153,7 +156,7 @@ def test_glsl_shading_equals_the_float64_reference(gl, method, name):
     assert_within((out["lo"] - brdf.shade_reference(L, T, n, v, material)), bound)
     rho = brdf.lobe_sh(material, brdf.reflect(v, n), BANDS)
     glossy_bound = TP_FLOAT32 * abs_triple(L, T, rho) + 1e-7
-    assert_within((out["glossy"] - sh.triple_product(L, T, rho)), glossy_bound)
+    assert_within((out["glossy"] - triple.triple_product(L, T, rho)), glossy_bound)
     assert_within((out["diffuse"] - T @ L / math.pi),
                                  TP_FLOAT32 * np.abs(T) @ np.abs(L) / math.pi + 1e-7)
     assert np.all(np.isfinite(out["lo"]))
@@ -201,7 +204,7 @@ def test_symmetric_tripling_list_sums_every_ordered_entry():
     a, b, c = abc.T
     six = (L[a] * (T[b] * rho[c] + T[c] * rho[b])[:, None] + L[b] * (T[a] * rho[c] + T[c] * rho[a])[:, None]
            + L[c] * (T[a] * rho[b] + T[b] * rho[a])[:, None])
-    np.testing.assert_allclose((w[:, None] * six).sum(0), sh.triple_product(L, T, rho), rtol=1e-12)
+    np.testing.assert_allclose((w[:, None] * six).sum(0), triple.triple_product(L, T, rho), rtol=1e-12)
 
 
 # ------------------------------------------------------------------ closed forms on frames
@@ -219,7 +222,7 @@ def test_white_furnace(gl, stage_builder, stage_dir, method, roughness):
     frame, ids, _ = render(baked, gl, width=16, height=16, method=method, msaa=1)
     floor = interior(frame, ids["/World/Floor"])
     assert floor.all()                                  # the floor fills the orthographic view
-    zonal = sh.clamped_cosine_zonal(BANDS) * sh.cosine_power_zonal(sh.roughness_to_exponent(roughness), BANDS)
+    zonal = zonal_m.clamped_cosine_zonal(BANDS) * zonal_m.cosine_power_zonal(zonal_m.roughness_to_exponent(roughness), BANDS)
     s_b = zonal.sum()
     e_b = abs(1.0 - s_b)
     assert e_b <= {0.0: 0.032, 0.4: 0.026, 1.0: 1e-12}[roughness]   # the band-limit errors of the module docs
@@ -239,8 +242,8 @@ def test_roughest_lobe_at_normal_view_approaches_diffuse(gl, stage_builder, sky_
     floor = interior(glossy, ids["/World/Floor"])
     assert floor.all()
     n = np.array([[0.0, 1.0, 0.0]])
-    T = sh.rotate_zonal(sh.clamped_cosine_zonal(BANDS), n)[0]
-    rho = sh.rotate_zonal(sh.cosine_power_zonal(0.0, BANDS), n)[0]
+    T = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(BANDS), n)[0]
+    rho = zonal_m.rotate_zonal(zonal_m.cosine_power_zonal(0.0, BANDS), n)[0]
     dirs, w = sh.quadrature(6 * BANDS)
     Y = sh.eval_basis(dirs, BANDS)
     bound = (np.abs(Y @ L) * (np.abs(Y @ T) * np.abs(Y @ rho - 1.0 / math.pi) * w)[:, None]).sum(0)
@@ -276,11 +279,11 @@ def test_windowing_reduces_the_negative_lobe(window, roughness):
     """
     dirs, w = sh.quadrature(80)
     Y = sh.eval_basis(dirs, BANDS)
-    e = sh.roughness_to_exponent(roughness)
+    e = zonal_m.roughness_to_exponent(roughness)
     axis = np.array([[0.0, 0.0, 1.0]])
 
     def measure(kind):
-        f = Y @ sh.rotate_zonal(sh.cosine_power_zonal(e, BANDS) * sh.window(BANDS, kind), axis)[0]
+        f = Y @ zonal_m.rotate_zonal(zonal_m.cosine_power_zonal(e, BANDS) * zonal_m.window(BANDS, kind), axis)[0]
         return f.min(), (np.maximum(-f, 0) * w).sum() / (np.maximum(f, 0) * w).sum()
 
     plain_min, plain_share = measure("none")
@@ -302,7 +305,7 @@ def test_rotating_the_dome_rotates_the_highlight(gl, stage_builder, stage_dir):
     """
     from pxr import UsdGeom
 
-    sky = stagegen.write_latlong_exr(stage_dir / "sun60.exr", stagegen.sky_image(
+    sky = meshes.write_latlong_exr(stage_dir / "sun60.exr", meshes.sky_image(
         32, 64, sun_dir=(np.cos(np.radians(60)), np.sin(np.radians(60)), 0.0), sun_radiance=40.0, sun_angle_deg=8))
     b = stage_builder("turn.usda")
     top_down(b, material=dict(diffuse_color=(0.9, 0.9, 0.9), metallic=1.0, roughness=0.3), dome=dict(texture=sky),

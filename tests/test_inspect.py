@@ -19,10 +19,15 @@ import pytest
 from click.testing import CliRunner
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from prtusd import bake, layer, schema, textures
-from prtusd import inspect as inspection
+from prtusd.bake import settings as bake
 from prtusd.cli import main
-from prtusd.scene import open_stage, read_scene
+from prtusd.store import provenance, textures
+from prtusd.store import record as record_m
+from prtusd.store import textures as textures_m
+from prtusd.tools import inspect_table, inspection
+from prtusd.usd import overlay as layer
+from prtusd.usd import schema
+from prtusd.usd.stage import open_stage, read_scene
 
 UV_PRIMVAR = "prtUV"
 RES = 8          # texels per side of the hand-baked textures
@@ -49,9 +54,9 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
     hashed = bake.BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
                                time=time).hashed()
     overlay = layer.create_overlay(source, out)
-    folder = bake.texture_folder(Path(out))
+    folder = record_m.texture_folder(Path(out))
     folder.mkdir(parents=True, exist_ok=True)
-    scene_hash = bake.occlusion_index(scene)
+    scene_hash = provenance.occlusion_index(scene)
     rng = np.random.default_rng(7)
     written = {}
     for mesh in scene.meshes:
@@ -59,7 +64,7 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
             continue
         uv = corner_uvs(mesh)
         layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
-        input_hash = bake.transfer_input_hash(scene_hash, mesh, uv, hashed)
+        input_hash = provenance.transfer_input_hash(scene_hash, mesh, uv, hashed)
         chosen = (decisions or {}).get(mesh.path, "")
         if mesh.path in analytic:
             layer.author_transfer(overlay, mesh.path, schema.TransferRecord(
@@ -67,7 +72,7 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
                 precision=precision, settings=json.dumps(hashed, sort_keys=True), mode="analytic",
                 decisions=chosen))
             continue
-        tex = folder / bake.texture_name(mesh.path, "transfer")
+        tex = folder / record_m.texture_name(mesh.path, "transfer")
         data = rng.normal(size=(resolution, resolution, bands * bands)).astype(np.float32)
         textures.write_sh_texture(tex, data, bands=bands, precision=precision)
         record = schema.TransferRecord(
@@ -275,7 +280,7 @@ def test_judged_at_the_bake_time_unless_told(small_scene, stage_dir):
 def test_texture_header_agrees_with_full_read(baked):
     _src, _out, files = baked
     path = files["/World/Sphere"]
-    header = inspection.read_texture_header(path)
+    header = textures_m.read_texture_header(path)
     full = textures.read_sh_texture(path)
     assert (header.width, header.height, header.channels) == (full.width, full.height, full.channels)
     assert header.precision == full.precision and header.bands == full.bands
@@ -284,9 +289,9 @@ def test_texture_header_agrees_with_full_read(baked):
 
 
 def test_human_bytes():
-    assert inspection.human_bytes(512) == "512 B"
-    assert inspection.human_bytes(1536) == "1.5 KiB"
-    assert inspection.human_bytes(3 * 1024 ** 2) == "3.0 MiB"
+    assert inspect_table.human_bytes(512) == "512 B"
+    assert inspect_table.human_bytes(1536) == "1.5 KiB"
+    assert inspect_table.human_bytes(3 * 1024 ** 2) == "3.0 MiB"
 
 
 # --------------------------------------------------------------------------
@@ -360,7 +365,7 @@ def test_decisions_are_in_the_document_and_one_line_each(analytic_floor):
     doc = inspection.inspect_stage(out)
     sphere = by_path(doc)["/World/Sphere"]
     assert sphere["prt"]["decisions"] == DECISIONS
-    lines = inspection.decision_lines(sphere["prt"]["decisions"])
+    lines = inspect_table.decision_lines(sphere["prt"]["decisions"])
     assert lines == [
         "bands 2 (error 0.61 % ≤ 1 %, max 5): smallest B whose truncation error is under the target",
         f"resolution {RES} (area 100, density 93.1): area times texel density",
@@ -369,7 +374,7 @@ def test_decisions_are_in_the_document_and_one_line_each(analytic_floor):
         "precision half: every value fits half",
         "interreflection off: changes the result by 0.1 %, under 1 %",
     ]
-    table = inspection.format_table(doc)
+    table = inspect_table.format_table(doc)
     assert "decisions" in table.splitlines()
     for line in lines:
         assert f"    {line}" in table
@@ -377,10 +382,10 @@ def test_decisions_are_in_the_document_and_one_line_each(analytic_floor):
 
 
 def test_decision_lines_tolerate_missing_keys_and_empty():
-    assert inspection.decision_lines({}) == [] and inspection.decision_lines(None) == []
-    assert inspection.decision_lines({"bands": {"value": 3}, "extra": {"value": True, "k": 2, "reason": "r"},
+    assert inspect_table.decision_lines({}) == [] and inspect_table.decision_lines(None) == []
+    assert inspect_table.decision_lines({"bands": {"value": 3}, "extra": {"value": True, "k": 2, "reason": "r"},
                                       "odd": 7}) == ["bands 3", "extra on (k 2): r", "odd 7"]
-    assert inspection.decision_lines({"bands": {"value": 3, "error": 0.02, "target": 0.01, "reason": "cap"}}) \
+    assert inspect_table.decision_lines({"bands": {"value": 3, "error": 0.02, "target": 0.01, "reason": "cap"}}) \
         == ["bands 3 (error 2 % > 1 %): cap"]
 
 
@@ -392,7 +397,7 @@ def test_invalid_decisions_json_is_reported_not_raised(baked):
     prt = by_path(doc)["/World/Sphere"]["prt"]
     assert prt["decisions"] is None and "not a JSON object" in prt["decisionsError"]
     assert by_path(doc)["/World/Floor"]["prt"]["decisions"] == {}     # none recorded
-    assert "/World/Sphere: prt:bake:decisions is not a JSON object" in inspection.format_table(doc)
+    assert "/World/Sphere: prt:bake:decisions is not a JSON object" in inspect_table.format_table(doc)
 
 
 def test_layer_from_before_mode_inspects_as_texture(baked):
@@ -425,7 +430,7 @@ def test_cli_table_shows_mode_and_bytes(analytic_floor):
     assert floor["T0BYTES"] == floor["T1BYTES"] == floor["TEXBYTES"] == "0 B"
     t0 = RES * RES * BANDS ** 2 * 2
     assert sphere["MODE"] == "texture" and sphere["TEXTURE"] == f"{RES}x{RES}"
-    assert sphere["T0BYTES"] == inspection.human_bytes(t0) and sphere["T1BYTES"] == "0 B"
+    assert sphere["T0BYTES"] == inspect_table.human_bytes(t0) and sphere["T1BYTES"] == "0 B"
     assert f"({t0}: T0 {t0}, T1 0)" in result.stdout and "1 analytic (no texture)" in result.stdout
     doc = json.loads(CliRunner().invoke(main, ["inspect", str(out), "--json"]).stdout)
     assert by_path(doc)["/World/Floor"]["transferBytes"] == 0 and doc["transferBytes"] == t0

@@ -23,9 +23,16 @@ import numpy as np
 import pytest
 from scipy.special import eval_legendre
 
-from prtusd import bake, brdf, interreflection as ir, sampling, sh
-from prtusd.raytrace import Tracer
-from prtusd.scene import DomeLight, Material, Mesh, Scene, UVTexture
+from prtusd.bake import interreflection as ir
+from prtusd.bake import settings as bake
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import brdf, lighting, sampling, sh, zonal
+from prtusd.store import provenance
+from prtusd.usd import material as material_m
+from prtusd.usd.light import DomeLight
+from prtusd.usd.material import Material, UVTexture
+from prtusd.usd.mesh import Mesh
+from prtusd.usd.stage import Scene
 
 BANDS = 4
 K = BANDS * BANDS
@@ -90,7 +97,7 @@ def constant_light(bands=BANDS):
 
 
 def unshadowed(n, bands=BANDS):
-    return sh.rotate_zonal(sh.clamped_cosine_zonal(bands), np.atleast_2d(n))[0]
+    return zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), np.atleast_2d(n))[0]
 
 
 def t1_at(scene, points, normals, samples, t0_textures=None, light=None, texels=None, seed=0, surfaces=None):
@@ -113,7 +120,7 @@ def roof_radiance(mu, material, bands=BANDS):
     a = np.asarray(material.diffuse_color, np.float64)
     f0 = (1 - m) * brdf.fresnel_f0_dielectric(material) + m * a
     F = f0 + (1 - f0) * (1 - mu[:, None]) ** 5
-    zc, zl = sh.clamped_cosine_zonal(bands), brdf.lobe_zonal(material, bands)
+    zc, zl = zonal.clamped_cosine_zonal(bands), brdf.lobe_zonal(material, bands)
     G = sum(zc[l] * zl[l] * eval_legendre(l, mu) for l in range(bands))
     return np.maximum((1 - m) * (1 - F) * a + F * G[:, None], 0.0)
 
@@ -156,7 +163,7 @@ def test_bilinear_fetch_orientation_and_clamp():
     edges = ir.fetch_bilinear(tex, np.array([[0.0, 1.0], [1.0, 0.0], [-0.3, 0.5]]))[:, 0]
     assert np.allclose(edges, [0.0, 34.0, 10 * 1.5], atol=1e-12)
     # The renderer's CPU fetch agrees everywhere.
-    from prtusd.render.transfer import sample_bilinear
+    from prtusd.shmath.texlookup import sample_bilinear
 
     uv = np.random.default_rng(0).uniform(-0.1, 1.1, (200, 2))
     assert np.allclose(ir.fetch_bilinear(tex, uv), sample_bilinear(tex, uv), atol=1e-5)
@@ -286,7 +293,7 @@ def test_radiance_is_the_shared_shading_expression(tmp_path):
     got = surfaces.radiance(hits["geomID"][ok], hits["primID"][ok], hits["u"][ok], hits["v"][ok], hits["Ng"][ok], d)
     q = origins[ok] + hits["tfar"][ok][:, None] * dirs[ok]
     st = roof_uv(q[:, 0], q[:, 2], 2.0)
-    albedo = brdf.sample_albedo(brdf.load_albedo_texture(tex), tex, st)
+    albedo = material_m.sample_albedo(material_m.load_albedo_texture(tex), tex, st)
     T = ir.fetch_bilinear(t0, st)
     expected = np.maximum(brdf.shade_reference(light, T, [0, -1, 0], -d, mat, albedo=albedo), 0.0)
     assert ok.sum() > 20
@@ -345,7 +352,7 @@ def test_finite_non_negative_deterministic_under_a_ringing_light():
     (L(q→p) is clamped at 0); the same call gives the same bytes, and splitting the
     tile changes nothing beyond float64 summation order."""
     sun = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
-    light = np.repeat(sh.rotate_zonal(sh.cosine_power_zonal(40.0, BANDS) * 30, sun[None])[0][:, None], 3, 1)
+    light = np.repeat(zonal.rotate_zonal(zonal.cosine_power_zonal(40.0, BANDS) * 30, sun[None])[0][:, None], 3, 1)
     center = np.array([0.0, 1.2, 0.0])
     ball = sphere(center, 1.0)
     scene = make_scene(floor(), ball, materials=(ROUGH, GLOSSY))
@@ -417,61 +424,61 @@ def sky_dome(**kw):
 
 def test_light_hash_follows_distribution_not_scale():
     dome = sky_dome()
-    h = ir.light_distribution_hash(dome)
+    h = provenance.light_distribution_hash(dome)
     for scaled in (dataclasses.replace(dome, scale=np.full(3, 7.0)),                # intensity / exposure
                    dataclasses.replace(dome, scale=np.array([1.0, 0.5, 0.25]))):     # colour, temperature
-        assert ir.light_distribution_hash(scaled) == h
+        assert provenance.light_distribution_hash(scaled) == h
     img = dome.image.copy()
     img[3, 5, 1] += 0.01
     rz = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
     for changed in (dataclasses.replace(dome, image=img), dataclasses.replace(dome, to_world=rz),
                     dataclasses.replace(dome, image=None)):
-        assert ir.light_distribution_hash(changed) != h
+        assert provenance.light_distribution_hash(changed) != h
     # The unit light is the scaled one divided by the scale.
-    from prtusd.render.transfer import light_coefficients
+    from prtusd.shmath.lighting import light_coefficients
 
     scaled = dataclasses.replace(dome, scale=np.array([3.0, 1.5, 0.5]))
-    assert np.allclose(ir.unit_light(scaled, 3) * scaled.scale, light_coefficients(scaled, 3))
+    assert np.allclose(lighting.light_coefficients(scaled, 3, unit=True) * scaled.scale, light_coefficients(scaled, 3))
 
 
 def test_materials_hash_follows_materials_and_bindings(tmp_path):
     scene = make_scene(floor(), roof(), materials=(Material(path="/A"), GLOSSY))
-    h = ir.materials_hash(scene)
-    assert ir.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), GLOSSY))) == h
+    h = provenance.materials_hash(scene)
+    assert provenance.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), GLOSSY))) == h
     for mat in (dataclasses.replace(GLOSSY, roughness=0.41), dataclasses.replace(GLOSSY, ior=1.4),
                 dataclasses.replace(GLOSSY, diffuse_color=np.array([0.8, 0.5, 0.3])),
                 dataclasses.replace(GLOSSY, metallic=0.0),
                 dataclasses.replace(GLOSSY, diffuse_texture=UVTexture(file=str(tmp_path / "a.png")))):
-        assert ir.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), mat))) != h
+        assert provenance.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), mat))) != h
     rebound = make_scene(floor(), roof(), materials=(Material(path="/A"), GLOSSY))
     rebound.meshes[1].face_material[:] = 0
-    assert ir.materials_hash(rebound) != h
+    assert provenance.materials_hash(rebound) != h
     flipped = make_scene(floor(), roof(double_sided=True), materials=(Material(path="/A"), GLOSSY))
-    assert ir.materials_hash(flipped) != h
+    assert provenance.materials_hash(flipped) != h
     # A texture's content, not only its name.
     f = tmp_path / "t.exr"
     f.write_bytes(b"one")
     textured = dataclasses.replace(GLOSSY, diffuse_texture=UVTexture(file=str(f)))
-    h1 = ir.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), textured)))
+    h1 = provenance.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), textured)))
     f.write_bytes(b"two")
-    assert ir.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), textured))) != h1
+    assert provenance.materials_hash(make_scene(floor(), roof(), materials=(Material(path="/A"), textured))) != h1
 
 
 def test_interreflection_hash_combines_its_inputs():
     settings = bake.BakeSettings.fixed(samples=64, bands=3).hashed()
     base = dict(t0_hash="a", scene_t0_hashes=["a", "b"], light_hash="L", materials_digest="M",
                 hashed_settings=settings)
-    h = ir.interreflection_input_hash(**base)
-    assert ir.interreflection_input_hash(**{**base, "scene_t0_hashes": ["b", "a"]}) == h
+    h = provenance.interreflection_input_hash(**base)
+    assert provenance.interreflection_input_hash(**{**base, "scene_t0_hashes": ["b", "a"]}) == h
     for key, value in (("t0_hash", "b"), ("scene_t0_hashes", ["a", "c"]), ("scene_t0_hashes", ["a", None]),
                        ("light_hash", "L2"), ("materials_digest", "M2"),
                        ("hashed_settings", {**settings, "seed": 1})):
-        assert ir.interreflection_input_hash(**{**base, key: value}) != h
+        assert provenance.interreflection_input_hash(**{**base, key: value}) != h
     # End to end: a new dome intensity keeps the hash, a rotated dome does not.
     dome = sky_dome()
 
     def full(d):
-        return ir.interreflection_input_hash("a", ["a"], ir.light_distribution_hash(d), "M", settings)
+        return provenance.interreflection_input_hash("a", ["a"], provenance.light_distribution_hash(d), "M", settings)
 
     assert full(dataclasses.replace(dome, scale=np.full(3, 4.0))) == full(dome)
     assert full(dataclasses.replace(dome, to_world=np.diag([-1.0, 1, -1]))) != full(dome)

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd, UsdGeom
 
-from prtusd import layer as L
-from prtusd import schema
-from prtusd.errors import PrtError
+from prtusd.core.errors import PrtError
+from prtusd.usd import overlay as L
+from prtusd.usd import schema
 
 QUAD_UV = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
 
@@ -310,7 +310,7 @@ def test_uv_of_wrong_length_is_refused(tmp_path):
 
 
 def test_save_to_writes_a_caller_temporary_and_only_in_outs_folder(tmp_path):
-    from prtusd.fsutil import OutputSet
+    from prtusd.core.output import OutputSet
 
     out = tmp_path / "o.usda"
     ov = L.create_overlay(_write_scene(tmp_path / "in"), out)

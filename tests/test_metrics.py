@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from prtusd import metrics
 from prtusd.cli import main
-from prtusd.errors import PrtError
-from prtusd.render.images import read_image, write_image
+from prtusd.core.errors import PrtError
+from prtusd.store.images import read_image, write_image
+from prtusd.tools import metrics
 
 
 def _pair():

@@ -27,10 +27,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prtusd import bake, inspect as inspection, plan as planmod, reach, shard, stagegen
-from prtusd.bake import BakeSettings
-from prtusd.errors import PrtError
-from prtusd.scene import read_scene
+from prtusd.bake import pipeline as pipeline_m
+from prtusd.bake import plan as planmod
+from prtusd.bake import settings as bake
+from prtusd.bake import shard
+from prtusd.bake.settings import BakeSettings
+from prtusd.core.errors import PrtError
+from prtusd.geometry import reach
+from prtusd.store import provenance
+from prtusd.store import record as record_m
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
+from prtusd.tools import inspection
+from prtusd.usd.stage import read_scene
 
 SMALL = dict(resolution=32, samples=8, bands=2)
 PRIMS = ("/World/Floor", "/World/Sphere", "/World/Basement", "/World/Wall")
@@ -45,18 +54,19 @@ def write_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float = 1.0,
                 sphere_color=(0.8, 0.8, 0.8), intensity: float = 1.0, uvs: dict | None = None) -> Path:
     """The scene of the module docs; ``uvs`` (path → (uv, resolution, padding)) authors packed
     lightmap UVs on the stage itself, so bakes use them instead of running xatlas."""
-    from pxr import Sdf as _Sdf, UsdGeom, Vt
+    from pxr import Sdf as _Sdf
+    from pxr import UsdGeom, Vt
 
-    from prtusd import schema
+    from prtusd.usd import schema
 
     rz = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # +y -> +x
     b = stagegen.StageBuilder(path)
     grey = b.material("Grey", diffuse_color=(0.6, 0.6, 0.6))
     ball = b.material("Ball", diffuse_color=sphere_color)
-    b.mesh("Floor", stagegen.plane(2.0), material=grey)
-    b.mesh("Sphere", stagegen.uv_sphere(0.4, segments=8, rings=4), material=ball, translate=(0.0, sphere_y, 0.0))
-    b.mesh("Basement", stagegen.box(0.3), material=grey, translate=(basement_x, -1.0, 0.0))
-    b.mesh("Wall", stagegen.plane(1.0).transformed(rz), material=grey, translate=(2.5, 1.0, 0.0))
+    b.mesh("Floor", meshes.plane(2.0), material=grey)
+    b.mesh("Sphere", meshes.uv_sphere(0.4, segments=8, rings=4), material=ball, translate=(0.0, sphere_y, 0.0))
+    b.mesh("Basement", meshes.box(0.3), material=grey, translate=(basement_x, -1.0, 0.0))
+    b.mesh("Wall", meshes.plane(1.0).transformed(rz), material=grey, translate=(2.5, 1.0, 0.0))
     b.dome(intensity=intensity)
     for prim_path, (uv, resolution, padding) in (uvs or {}).items():
         prim = b.stage.GetPrimAtPath(prim_path)
@@ -91,7 +101,7 @@ def grid_uvs(mesh, resolution: int) -> np.ndarray:
 @pytest.fixture(scope="session")
 def packed_uvs(tmp_path_factory) -> dict:
     """Lightmap UVs of the scene's meshes (:func:`grid_uvs`), authored on most test stages."""
-    from prtusd import uv as uvmod
+    from prtusd.geometry import uv_atlas as uvmod
 
     scene = read_scene(write_scene(tmp_path_factory.mktemp("uvs") / "scene.usda"))
     res = SMALL["resolution"]
@@ -132,7 +142,7 @@ def scene_path(edit_scene) -> Path:
 @pytest.fixture
 def baked(scene_path, tmp_path):
     out = tmp_path / "out" / "baked.usda"
-    result = bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
+    result = pipeline_m.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
     assert rebaked(result) == {(p, "transfer") for p in PRIMS}
     return scene_path, out
 
@@ -144,7 +154,7 @@ def baked(scene_path, tmp_path):
 def test_half_space_rule_on_boxes(stage_dir):
     """A floor at y = 0 (normal +y) reaches a box iff the box rises above y = −margin."""
     b = stagegen.StageBuilder(stage_dir / "floor.usda")
-    b.mesh("Floor", stagegen.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     floor = read_scene(b.save()).meshes[0]
     boxes = np.array([
         [[-1, -2.0, -1], [1, -0.5, 1]],     # entirely below: unreachable
@@ -162,7 +172,7 @@ def test_half_space_rule_on_boxes(stage_dir):
 
 def test_occlusion_index_reach_of_the_scene(scene_path):
     scene = read_scene(scene_path)
-    index = bake.occlusion_index(scene)
+    index = provenance.occlusion_index(scene)
     got = {m.path: set(index.reach(m)) for m in scene.meshes}
     assert got == REACH
 
@@ -173,8 +183,8 @@ def test_hash_follows_the_rule(scene_path, stage_dir):
 
     def hashes(path):
         scene = read_scene(path)
-        index = bake.occlusion_index(scene)
-        return {m.path: bake.transfer_input_hash(index, m, np.zeros((len(m.face_vertex_indices), 2)), hashed)
+        index = provenance.occlusion_index(scene)
+        return {m.path: provenance.transfer_input_hash(index, m, np.zeros((len(m.face_vertex_indices), 2)), hashed)
                 for m in scene.meshes}
 
     before = hashes(scene_path)
@@ -189,11 +199,11 @@ def test_hash_follows_the_rule(scene_path, stage_dir):
 
 def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, packed_uvs, tmp_path, monkeypatch):
     """The floor has no UVs: the first bake runs xatlas on it, the second reuses them and writes nothing."""
-    from prtusd import uv as uvmod
+    from prtusd.geometry import uv_atlas as uvmod
 
     src = write_scene(stage_dir / "bare.usda", uvs={p: v for p, v in packed_uvs.items() if p != "/World/Floor"})
     out = tmp_path / "out" / "baked.usda"
-    first = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
+    first = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert [m.path for m in first.meshes if m.uv_generated] == ["/World/Floor"]
     assert len(first.rebaked) == len(PRIMS)
     before_bytes, before_times = tree(out.parent), mtimes(out.parent)
@@ -201,7 +211,7 @@ def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, p
     def no_xatlas(*args, **kw):
         raise AssertionError("xatlas ran although its inputs did not change")
     monkeypatch.setattr(uvmod, "generate_uvs", no_xatlas)
-    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
+    result = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert result.rebaked == [] and result.rays == 0
     assert {k["prim"] for k in result.kept} == set(PRIMS)
     assert tree(out.parent) == before_bytes
@@ -216,20 +226,20 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
     src, out = baked
     times = mtimes(out.parent)
     edit_scene(**edit)
-    result = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
+    result = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert rebaked(result) == {(p, "transfer") for p in expected}
     moved = "/World/Basement" if "basement_x" in edit else "/World/Sphere"
     reasons = {r["prim"]: r["reasons"] for r in result.rebaked}
     assert reasons[moved] == ["its geometry or transform changed"]
     for prim in expected - {moved}:
         assert reasons[prim] == [f"occluder {moved} changed"]
-    folder = bake.texture_folder(out).name
+    folder = record_m.texture_folder(out).name
     for prim in set(PRIMS) - expected:               # untouched: same file, same mtime
-        name = f"{folder}/{bake.texture_name(prim, 'transfer')}"
+        name = f"{folder}/{record_m.texture_name(prim, 'transfer')}"
         assert mtimes(out.parent)[name] == times[name]
     # The incremental result is exactly a fresh bake of the edited stage.
     fresh = tmp_path / "fresh" / "baked.usda"
-    bake.bake_stage(str(src), str(fresh), BakeSettings.fixed(**SMALL))
+    pipeline_m.bake_stage(str(src), str(fresh), BakeSettings.fixed(**SMALL))
     assert tree(out.parent) == tree(fresh.parent)
     # ... and inspect agrees that everything is fresh.
     assert inspection.inspect_stage(out)["counts"]["fresh"] == len(PRIMS)
@@ -238,26 +248,26 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
 def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_scene, tmp_path):
     out = tmp_path / "t1" / "baked.usda"
     settings = BakeSettings.fixed(**SMALL, bounces=1)
-    first = bake.bake_stage(str(scene_path), str(out), settings)
+    first = pipeline_m.bake_stage(str(scene_path), str(out), settings)
     assert rebaked(first) == {(p, k) for p in PRIMS for k in ("transfer", "interreflection")}
     times = mtimes(out.parent)
     edit_scene(sphere_color=(0.2, 0.5, 0.9))
-    result = bake.bake_stage(str(scene_path), str(out), settings)
+    result = pipeline_m.bake_stage(str(scene_path), str(out), settings)
     assert rebaked(result) == {(p, "interreflection") for p in PRIMS}
     assert all("materials changed" in r["reasons"] for r in result.rebaked)
     for prim in PRIMS:
-        name = f"{bake.texture_folder(out).name}/{bake.texture_name(prim, 'transfer')}"
+        name = f"{record_m.texture_folder(out).name}/{record_m.texture_name(prim, 'transfer')}"
         assert mtimes(out.parent)[name] == times[name]
     fresh = tmp_path / "fresh" / "baked.usda"      # T1 read the kept T0 files: as a fresh bake does
-    bake.bake_stage(str(scene_path), str(fresh), settings)
+    pipeline_m.bake_stage(str(scene_path), str(fresh), settings)
     assert tree(out.parent) == tree(fresh.parent)
     # T1 is stored per unit light scale: an intensity edit leaves everything fresh.
     edit_scene(sphere_color=(0.2, 0.5, 0.9), intensity=3.0)
-    assert bake.bake_stage(str(scene_path), str(out), settings).rebaked == []
+    assert pipeline_m.bake_stage(str(scene_path), str(out), settings).rebaked == []
     # Back to bounces 0: no T0 re-bakes, the T1 files and their attributes go.
-    result = bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
+    result = pipeline_m.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
     assert result.rebaked == [] and len(result.removed) == len(PRIMS)
-    assert not list(bake.texture_folder(out).glob("*.interreflection.exr"))
+    assert not list(record_m.texture_folder(out).glob("*.interreflection.exr"))
     assert "interreflection.exr" not in out.read_text()
 
 
@@ -266,15 +276,15 @@ def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scen
     src, _ = baked
     out = tmp_path / "t1" / "baked.usda"
     settings = BakeSettings.fixed(**SMALL, bounces=1)
-    bake.bake_stage(str(src), str(out), settings)
+    pipeline_m.bake_stage(str(src), str(out), settings)
     edit_scene(basement_x=0.5)
-    result = bake.bake_stage(str(src), str(out), settings)
+    result = pipeline_m.bake_stage(str(src), str(out), settings)
     assert rebaked(result) == ({(p, "transfer") for p in ("/World/Basement", "/World/Sphere")}
                                | {(p, "interreflection") for p in ("/World/Basement", "/World/Sphere", "/World/Floor")})
     reasons = {(r["prim"], r["texture"]): r["reasons"] for r in result.rebaked}
     assert reasons[("/World/Floor", "interreflection")] == ["the transfer texture of /World/Sphere changed"]
     fresh = tmp_path / "fresh" / "baked.usda"
-    bake.bake_stage(str(src), str(fresh), settings)
+    pipeline_m.bake_stage(str(src), str(fresh), settings)
     assert tree(out.parent) == tree(fresh.parent)
     doc = inspection.inspect_stage(out)
     assert doc["counts"]["fresh"] == doc["interreflectionCounts"]["fresh"] == len(PRIMS)
@@ -282,26 +292,26 @@ def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scen
 
 def test_force_and_prim_selection(baked, edit_scene, tmp_path):
     src, out = baked
-    forced = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), force=True)
+    forced = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), force=True)
     assert rebaked(forced) == {(p, "transfer") for p in PRIMS}
     assert all(r["reasons"] == ["forced (--force)"] for r in forced.rebaked)
     # --prim limits the bake: a stale neighbour is kept as it is (and reported so).
     edit_scene(basement_x=0.5)
     times = mtimes(out.parent)
-    only = bake.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), prims=["/World/Basement"])
+    only = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), prims=["/World/Basement"])
     assert rebaked(only) == {("/World/Basement", "transfer")}
     assert {"prim": "/World/Sphere", "texture": "transfer", "state": "not selected"} in only.kept
-    sphere = f"{bake.texture_folder(out).name}/{bake.texture_name('/World/Sphere', 'transfer')}"
+    sphere = f"{record_m.texture_folder(out).name}/{record_m.texture_name('/World/Sphere', 'transfer')}"
     assert mtimes(out.parent)[sphere] == times[sphere]
     states = {m["path"]: m["state"] for m in inspection.inspect_stage(out)["meshes"]}
     assert states["/World/Sphere"] == "stale" and states["/World/Basement"] == "fresh"
     # A fresh OUT with --prim holds that prim only.
     alone = tmp_path / "alone" / "baked.usda"
-    bake.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Wall"])
-    record = json.loads(planmod.record_path(alone).read_text())
+    pipeline_m.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Wall"])
+    record = json.loads(record_m.record_path(alone).read_text())
     assert list(record["prims"]) == ["/World/Wall"]
     with pytest.raises(PrtError, match="names no renderable mesh"):
-        bake.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Nope"])
+        pipeline_m.bake_stage(str(src), str(alone), BakeSettings.fixed(**SMALL), prims=["/World/Nope"])
 
 
 # --------------------------------------------------------------------------
@@ -316,7 +326,7 @@ def run_shards(src: Path, out: Path, settings: BakeSettings, count: int) -> list
 def test_three_shards_merged_equal_the_single_bake(scene_path, tmp_path):
     settings = BakeSettings.fixed(**SMALL, bounces=1)
     single = tmp_path / "single" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(single), settings)
+    pipeline_m.bake_stage(str(scene_path), str(single), settings)
     out = tmp_path / "farm" / "baked.usda"
     # Round 1: T0.
     parts = run_shards(scene_path, out, settings, 3)
@@ -355,7 +365,7 @@ def test_merge_refuses_incomplete_damaged_missing_and_outdated_parts(baked, edit
     assert not (Path(parts[1]) / shard.MARKER).exists()
     with pytest.raises(PrtError, match="incomplete"):
         shard.merge_shards(str(out), parts)
-    assert not out.exists() and not bake.texture_folder(out).exists()
+    assert not out.exists() and not record_m.texture_folder(out).exists()
     parts[1] = run_shards(src, out, settings, 2)[1].shard["folder"]
     # Damaged data, a missing shard, a stage edited after the shards ran.
     npy = sorted(Path(parts[0]).glob("*.npy"))[0]
@@ -385,9 +395,9 @@ def test_local_dask_cluster_equals_the_single_bake(scene_path, tmp_path):
     """Two worker processes that open the stage themselves give the local bytes (T0 and T1)."""
     settings = BakeSettings.fixed(**SMALL, bounces=1, jobs=2)
     single = tmp_path / "single" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(single), settings)
+    pipeline_m.bake_stage(str(scene_path), str(single), settings)
     out = tmp_path / "dask" / "baked.usda"
-    result = bake.bake_stage(str(scene_path), str(out), settings, scheduler="local")
+    result = pipeline_m.bake_stage(str(scene_path), str(out), settings, scheduler="local")
     assert result.backend == "dask" and result.rays == 2 * result.texels * settings.samples
     assert tree(out.parent) == tree(single.parent)
 
@@ -395,7 +405,7 @@ def test_local_dask_cluster_equals_the_single_bake(scene_path, tmp_path):
 @pytest.fixture
 def threads_cluster(monkeypatch):
     """``--scheduler local`` on worker threads of this process, so tests can patch the worker code."""
-    from prtusd import distributed, pipeline
+    from prtusd.bake import distributed, pipeline
 
     def executor_for(settings, scheduler, retries, report):
         return distributed.DaskExecutor("local", workers=2, retries=retries, processes=False, report=report)
@@ -417,9 +427,9 @@ def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, sc
 
     monkeypatch.setattr(threads_cluster, "compute_task", flaky)
     single = tmp_path / "single" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(single), BakeSettings.fixed(**SMALL))
+    pipeline_m.bake_stage(str(scene_path), str(single), BakeSettings.fixed(**SMALL))
     out = tmp_path / "flaky" / "baked.usda"
-    bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
+    pipeline_m.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
     assert tree(out.parent) == tree(single.parent)
 
     def broken(job, tiles):
@@ -430,8 +440,8 @@ def test_dask_retries_flaky_tasks_and_fails_cleanly_for_good(threads_cluster, sc
     monkeypatch.setattr(threads_cluster, "compute_task", broken)
     out = tmp_path / "broken" / "baked.usda"
     with pytest.raises(PrtError, match=r"failed on the Dask cluster after 1 retries \(/World/Wall.*bad texel"):
-        bake.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
-    assert not out.exists() and not bake.texture_folder(out).exists()
+        pipeline_m.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL), scheduler="local", retries=1)
+    assert not out.exists() and not record_m.texture_folder(out).exists()
 
 
 # --------------------------------------------------------------------------

@@ -22,8 +22,13 @@ import pytest
 from click.testing import CliRunner
 from scipy import stats
 
-from prtusd import envmap, reference, sh, stagegen
-from prtusd.scene import DomeLight, read_scene
+from prtusd.reference import environment as envmap
+from prtusd import reference
+from prtusd.shmath import latlong
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
+from prtusd.usd.light import DomeLight
+from prtusd.usd.stage import read_scene
 
 # A normal deviate beyond 5σ has p = 6e-7; every test is seeded.
 MC_SIGMAS = 5.0
@@ -57,13 +62,13 @@ def test_env_radiance_at_texel_centres_and_scene_agreement():
     R = rotation([1, 2, 0.5], 40)
     dome = DomeLight(path="/D", image=img, scale=np.array([2.0, 1.0, 0.5]), to_world=R)
     env = envmap.Environment(dome)
-    d = sh.latlong_directions(8, 16).reshape(-1, 3) @ R.T
+    d = latlong.latlong_directions(8, 16).reshape(-1, 3) @ R.T
     expected = img.reshape(-1, 3) * dome.scale
     np.testing.assert_allclose(env.radiance(d), expected, rtol=1e-7)
     np.testing.assert_allclose(env.radiance(d), dome.radiance(d), rtol=1e-7)
     np.testing.assert_allclose(env.background(d), expected, rtol=1e-6)   # bilinear at a centre: the texel
     np.testing.assert_allclose(env.integral(), np.einsum("hwc,h->c", expected.reshape(8, 16, 3),
-                                                         sh.latlong_solid_angles(8, 16)), rtol=F64_TOL)
+                                                         latlong.latlong_solid_angles(8, 16)), rtol=F64_TOL)
 
 
 def test_env_background_is_bilinear_and_wraps():
@@ -85,8 +90,8 @@ def test_env_pdf_integrates_to_one_and_matches_the_sampler():
     img = sky(sun=[1e6, 9e5, 8e5])
     R = rotation([0.2, 1, -0.4], 75)
     env = envmap.Environment(DomeLight(path="/D", image=img, scale=np.array([1.0, 2.0, 3.0]), to_world=R))
-    centres = sh.latlong_directions(8, 16).reshape(-1, 3) @ R.T
-    omega = np.repeat(sh.latlong_solid_angles(8, 16), 16)
+    centres = latlong.latlong_directions(8, 16).reshape(-1, 3) @ R.T
+    omega = np.repeat(latlong.latlong_solid_angles(8, 16), 16)
     np.testing.assert_allclose(np.sum(env.pdf(centres) * omega), 1.0, rtol=F64_TOL)
     rng = np.random.default_rng(1)
     d, pdf, L = env.sample(rng.random((50_000, 3)))
@@ -105,10 +110,10 @@ def test_env_sampler_chi_square_over_texels():
     n = 100_000
     rng = np.random.default_rng(2)
     d, _pdf, _L = env.sample(rng.random((n, 3)))
-    row, col = envmap.latlong_texel(env.to_light(d), 8, 16)
+    row, col = latlong.latlong_texel(env.to_light(d), 8, 16)
     counts = np.bincount(row * 16 + col, minlength=128)
     lum = np.abs(img.astype(np.float64)) @ np.array([0.2126, 0.7152, 0.0722])
-    prob = (lum * sh.latlong_solid_angles(8, 16)[:, None]).ravel()
+    prob = (lum * latlong.latlong_solid_angles(8, 16)[:, None]).ravel()
     prob /= prob.sum()
     keep = prob * n > 5
     chi2 = np.sum((counts[keep] - n * prob[keep]) ** 2 / (n * prob[keep]))
@@ -156,7 +161,7 @@ def square(half, height, facing_up=True, center=(0.0, 0.0)):
     pts = np.array([[cx - half, height, cz + half], [cx + half, height, cz + half],
                     [cx + half, height, cz - half], [cx - half, height, cz - half]], float)
     idx = [0, 1, 2, 0, 2, 3] if facing_up else [0, 2, 1, 0, 3, 2]
-    return stagegen.MeshData(pts, np.array([3, 3]), np.array(idx))
+    return meshes.MeshData(pts, np.array([3, 3]), np.array(idx))
 
 
 def flat_stage(path, *, floor_half=10.0, floor=None, roof=None, dome_image=None, radiance=(1.0, 1.0, 1.0),
@@ -174,7 +179,7 @@ def flat_stage(path, *, floor_half=10.0, floor=None, roof=None, dome_image=None,
         half, height = roof.pop("half"), roof.pop("height")
         b.mesh("Roof", square(half, height, facing_up=False), material=b.material("RoofMat", **roof))
     if dome_image is not None:
-        tex = stagegen.write_latlong_exr(path.parent / (path.stem + "_env.exr"), dome_image, half=False)
+        tex = meshes.write_latlong_exr(path.parent / (path.stem + "_env.exr"), dome_image, half=False)
         b.dome(texture=tex)
     else:
         b.dome(color=radiance)
@@ -424,7 +429,7 @@ def test_deterministic_for_a_seed_and_independent_of_jobs(demo_stage):
 
 def test_matches_the_rasterizer_pixels(demo_stage):
     """Coverage and background agree with the rasterizer (same camera, box filter, bilinear dome)."""
-    from prtusd.errors import PrtError
+    from prtusd.core.errors import PrtError
 
     try:
         from prtusd.render import RenderSettings, render_frames
@@ -467,7 +472,7 @@ def test_reports_progress(demo_stage, recorder):
 
 
 def test_settings_are_validated():
-    from prtusd.errors import PrtError
+    from prtusd.core.errors import PrtError
 
     for bad in (dict(spp=0), dict(bounces=2), dict(background="grey"), dict(heuristic="max"),
                 dict(model="phong"), dict(spp=reference.MAX_SPP + 1)):
@@ -477,7 +482,7 @@ def test_settings_are_validated():
 
 def test_cli_writes_images(demo_stage, tmp_path):
     from prtusd.cli import main
-    from prtusd.render.images import read_image
+    from prtusd.store.images import read_image
 
     runner = CliRunner()
     out = tmp_path / "ref.exr"

@@ -20,10 +20,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prtusd import sh, stagegen
-from prtusd.errors import PrtError
-from prtusd.render import RenderSettings, Renderer, synthetic
+from prtusd.core.errors import PrtError
+from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext
+from prtusd.shmath import sh
+from prtusd.testing import meshes, synthetic
+from prtusd.testing import stages as stagegen
 
 FLOAT32 = 1e-5
 HALF = 2.0 ** -11 * 4   # a few coefficients' rounding add up
@@ -91,7 +93,7 @@ def test_texture_orientation(gl, stage_dir, sphere_over_plane):
     # Check the function's own orientation on the texture it writes: image row 0 is v ≈ 1.
     baked = synthetic.write_overlay(stage, stage_dir / "q.usda", {"/World/Floor": quadrants}, bands=5,
                                     resolution=32)
-    from prtusd.textures import read_sh_texture
+    from prtusd.store.textures import read_sh_texture
 
     tex = read_sh_texture(next((stage_dir / "q.textures").glob("*.exr"))).data[..., 0] * 2 / np.sqrt(np.pi)
     np.testing.assert_allclose([tex[0, 0], tex[0, -1], tex[-1, 0], tex[-1, -1]], [0.6, 0.8, 0.2, 0.4], rtol=1e-6)
@@ -129,7 +131,7 @@ def test_fragment_keeps_the_shadow_vertex_loses_it(gl, stage_dir, sphere_over_pl
     np.testing.assert_allclose(fragment.color[py, px, :3], expected, rtol=0.02)
     assert vertex.color[py, px, :3].min() > 0.97 * albedo
     floor = interior(fragment, ids["/World/Floor"])
-    from prtusd import metrics
+    from prtusd.tools import metrics
 
     err = metrics.relative_rmse(vertex.color[floor][:, None, :3], fragment.color[floor][:, None, :3])
     assert err > 0.03, f"vertex shading should be measurably worse on the floor, got {err:.4f}"
@@ -137,13 +139,13 @@ def test_fragment_keeps_the_shadow_vertex_loses_it(gl, stage_dir, sphere_over_pl
 
 def test_dome_rotation_rotates_the_light_coefficients(gl, stage_builder, sky_exr):
     """A DomeLight rotated by R gives L' = D(R)·L (sh.rotation_matrix), exactly for a 90° turn about its pole."""
-    from prtusd.render.transfer import light_coefficients
-    from prtusd.scene import read_scene
+    from prtusd.shmath.lighting import light_coefficients
+    from prtusd.usd.stage import read_scene
 
     scenes = []
     for angle in (0.0, 90.0):
         b = stage_builder(f"dome{int(angle)}.usda")
-        b.mesh("Floor", stagegen.plane(1.0))
+        b.mesh("Floor", meshes.plane(1.0))
         b.dome(texture=sky_exr, rotate_xyz=(0.0, angle, 0.0))
         scenes.append(read_scene(b.save()))
     base = light_coefficients(scenes[0].dome, 5)
@@ -162,8 +164,8 @@ def _world(builder, angle: float, sky_exr, camera: bool = True):
     sphere = np.eye(4)
     sphere[:3, :3] = R
     sphere[:3, 3] = R @ [0.3, 1.0, 0.0]
-    builder.mesh("Floor", stagegen.plane(2.0), transform=m, material=builder.material("F", diffuse_color=(0.8,) * 3))
-    builder.mesh("Sphere", stagegen.uv_sphere(0.5), transform=sphere,
+    builder.mesh("Floor", meshes.plane(2.0), transform=m, material=builder.material("F", diffuse_color=(0.8,) * 3))
+    builder.mesh("Sphere", meshes.uv_sphere(0.5), transform=sphere,
                  material=builder.material("S", diffuse_color=(0.7, 0.5, 0.3)))
     builder.dome(texture=sky_exr, rotate_xyz=(0.0, angle, 0.0))
     if camera:
@@ -178,8 +180,8 @@ def test_turning_the_whole_world_leaves_the_image_and_turning_the_dome_changes_i
     diff = np.abs(turned.color[..., :3] - base.color[..., :3])
     assert np.mean(diff) < 1e-4 and np.percentile(diff, 99) < 1e-3
     b = stage_builder("dome_only.usda")
-    b.mesh("Floor", stagegen.plane(2.0), material=b.material("F", diffuse_color=(0.8,) * 3))
-    b.mesh("Sphere", stagegen.uv_sphere(0.5), translate=(0.3, 1.0, 0.0),
+    b.mesh("Floor", meshes.plane(2.0), material=b.material("F", diffuse_color=(0.8,) * 3))
+    b.mesh("Sphere", meshes.uv_sphere(0.5), translate=(0.3, 1.0, 0.0),
            material=b.material("S", diffuse_color=(0.7, 0.5, 0.3)))
     b.dome(texture=sky_exr, rotate_xyz=(0.0, 90.0, 0.0))
     b.camera(eye=[0.0, 2.5, 4.5], target=[0.0, 0.5, 0.0])
@@ -252,7 +254,7 @@ def test_bounce_without_interreflection_textures_is_reported_and_adds_nothing(gl
 
 def test_camera_choice(gl, stage_builder):
     b = stage_builder("cams.usda")
-    b.mesh("Floor", stagegen.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.camera("Side", eye=[4.0, 1.0, 0.0], target=[0.0, 0.0, 0.0], primary=False)
     b.camera("Front", eye=[0.0, 1.0, 4.0], target=[0.0, 0.0, 0.0], primary=True)
     path = b.save()
@@ -274,7 +276,7 @@ def test_framing_camera_sees_every_mesh(gl, stage_dir, up):
 
 def test_width_alone_gives_height_from_the_aperture(gl, stage_builder):
     b = stage_builder("aspect.usda")
-    b.mesh("Floor", stagegen.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.camera(eye=[0.0, 1.0, 4.0], target=[0.0, 0.0, 0.0], aperture=(36.0, 24.0))
     assert render(b.save(), gl, width=90)[0].color.shape[:2] == (60, 90)
 
@@ -284,7 +286,7 @@ def test_width_alone_gives_height_from_the_aperture(gl, stage_builder):
 def test_only_dirty_prims_resync(gl, sphere_over_plane):
     from pxr import Gf, UsdLux
 
-    from prtusd.scene import open_stage
+    from prtusd.usd.stage import open_stage
 
     stage = open_stage(sphere_over_plane(radiance=1.0))
     with Renderer(stage, RenderSettings(width=48), gl=gl) as r:
@@ -307,8 +309,8 @@ def test_animated_dome_reprojects_per_frame_and_uploads_geometry_once(gl, stage_
     from pxr import UsdGeom
 
     b = stage_builder("anim.usda")
-    b.mesh("Floor", stagegen.plane(1.0))
-    b.mesh("Sphere", stagegen.uv_sphere(0.4), translate=(0.0, 0.6, 0.0))
+    b.mesh("Floor", meshes.plane(1.0))
+    b.mesh("Sphere", meshes.uv_sphere(0.4), translate=(0.0, 0.6, 0.0))
     dome = b.dome(texture=sky_exr)
     op = UsdGeom.Xformable(b.stage.GetPrimAtPath(dome)).AddRotateYOp()
     op.Set(0.0, 1.0)
@@ -337,14 +339,14 @@ def test_frames_are_deterministic(gl, tmp_path, sphere_over_plane):
 
 def test_moved_mesh_is_reported_stale(gl, stage_dir, sphere_over_plane, recorder):
     """A bake records an input hash; moving an occluder afterwards makes the floor stale (bake.py's hashing)."""
-    from prtusd.render.sceneindex import _bake_hashing
+    from prtusd.store.provenance import _bake_hashing
 
     if _bake_hashing() is None:
         pytest.skip("prtusd.bake is not importable yet")
     scene_hash, input_hash = _bake_hashing()
     from pxr import Gf
 
-    from prtusd.scene import open_stage, read_scene
+    from prtusd.usd.stage import open_stage, read_scene
 
     stage = sphere_over_plane()
     baked = synthetic.write_overlay(stage, stage_dir / "b.usda", {"/World/Floor": synthetic.unshadowed(3)},
@@ -383,13 +385,13 @@ def test_background_shows_the_dome_in_the_latlong_convention(gl, stage_builder, 
     """
     colours = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 1.0]], np.float32)
     image = np.repeat(colours[None], 4, axis=0)                         # (4, 4, 3), rows alike
-    env = stagegen.write_latlong_exr(tmp_path / "cols.exr", image, half=False)
-    R = stagegen.up_rotation(up)
+    env = meshes.write_latlong_exr(tmp_path / "cols.exr", image, half=False)
+    R = meshes.up_rotation(up)
     for c in range(4):
         u = (c + 0.5) / 4
         d = np.array([np.sin(2 * np.pi * u), 0.0, -np.cos(2 * np.pi * u)])
         b = stage_builder(f"bg{c}{up}.usda", up_axis=up)
-        b.mesh("Floor", stagegen.plane(0.1).transformed(R, R @ -d * 5))  # behind the camera
+        b.mesh("Floor", meshes.plane(0.1).transformed(R, R @ -d * 5))  # behind the camera
         b.dome(texture=env)
         b.camera(eye=[0.0, 0.0, 0.0], target=R @ d)
         frame, _ = render(b.save(), gl, width=33, height=33)
@@ -419,7 +421,7 @@ def test_floor_matches_the_closed_form_direct_lighting_per_fragment_not_per_vert
     0.5 % bounds it. Per-vertex shading interpolates the 4 corners' values across the floor: 7 % measured,
     so more than 5 % — the paper's Figure 2, measured.
     """
-    from prtusd import metrics
+    from prtusd.tools import metrics
 
     r, d, albedo = 0.5, 1.0, 0.8
     stage = sphere_over_plane(radius=r, height=d, radiance=1.0, floor_color=(albedo,) * 3)

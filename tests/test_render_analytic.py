@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from pxr import Usd
 
-from prtusd import schema
-from prtusd.render import RenderSettings, Renderer, synthetic
+from prtusd.render import Renderer, RenderSettings
+from prtusd.testing import synthetic
+from prtusd.usd import schema
 
 FLOOR, SPHERE = "/World/Floor", "/World/Sphere"
 BANDS = 3
@@ -54,7 +55,7 @@ def _render(path, gl, recorder, **kw):
 
 @pytest.mark.parametrize("bounces", [0, 1])
 def test_analytic_prim_renders_as_unbaked_without_a_warning(gl, sphere_over_plane, stage_dir, recorder, bounces):
-    from prtusd.progress import RecordingReporter
+    from prtusd.core.progress import RecordingReporter
 
     plain, analytic = _overlays(sphere_over_plane, stage_dir)
     want, no_analytic, bands_plain = _render(plain, gl, RecordingReporter(), bounces=bounces)
@@ -76,8 +77,9 @@ def test_analytic_prim_renders_as_unbaked_without_a_warning(gl, sphere_over_plan
 def test_analytic_prim_is_judged_stale_by_its_input_hash(sphere_over_plane, stage_dir):
     """No GL: the scene index alone. The hash covers the occluders, so moving the sphere makes the
     analytic floor stale (the renderer reports it; it still shades it unshadowed)."""
-    from prtusd.render.sceneindex import SceneIndex
     from test_inspect import hand_bake, move_sphere
+
+    from prtusd.render.sceneindex import SceneIndex
 
     src = sphere_over_plane(segments=8, rings=4)
     out = stage_dir / "a" / "baked.usda"

@@ -6,11 +6,18 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from prtusd import stagegen
 from prtusd.cli import main
-from prtusd.errors import PrtError
-from prtusd.render import RenderSettings, Renderer, frame_path, parse_frames, read_image, write_image
-from prtusd.render.images import srgb_decode, srgb_encode
+from prtusd.core.errors import PrtError
+from prtusd.render import (
+    Renderer,
+    RenderSettings,
+    frame_path,
+    parse_frames,
+    read_image,
+    write_image,
+)
+from prtusd.shmath.color import srgb_decode, srgb_encode
+from prtusd.testing import meshes
 
 FLOAT32 = 1e-5
 
@@ -75,7 +82,7 @@ def test_albedo_texture_orientation_colour_space_and_scale(ctx, stage_builder, t
     mat = b.material("T", diffuse_texture=_quadrant_png(tmp_path / "q.png"),
                      source_color_space=None if space == "auto" else space,
                      texture_scale=(scale, scale, scale, 1.0))
-    b.mesh("Floor", stagegen.plane(half), material=mat)
+    b.mesh("Floor", meshes.plane(half), material=mat)
     b.camera(eye=[0.0, 4.0, 0.01], target=[0.0, 0.0, 0.0])
     with Renderer(b.save(), RenderSettings(width=64, height=64), gl=ctx) as r:
         frame = r.render()

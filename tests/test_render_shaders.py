@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prtusd import sh
 from prtusd.render import shaders
-from prtusd.render.delegate import METHODS
+from prtusd.render.methods import METHODS
+from prtusd.shmath import sh
 
 
 @pytest.fixture

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from prtusd import sampling
+from prtusd.shmath import sampling
 
 
 def test_hash_is_a_pure_function_of_its_key():

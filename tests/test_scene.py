@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, Vt
+from pxr import Gf, Sdf, UsdGeom, UsdLux, Vt
 
-from prtusd import scene as S
-from prtusd import stagegen as G
-from prtusd.errors import PrtError
+from prtusd.core.errors import PrtError
+from prtusd.shmath import latlong
+from prtusd.testing import meshes
+from prtusd.testing import stages as G
+from prtusd.usd import light, material
+from prtusd.usd import mesh as mesh_m
+from prtusd.usd import stage as S
 
 F32 = 1e-6  # float32 authoring
 
@@ -24,21 +28,21 @@ def read(builder_or_path, recorder=None, **kw) -> S.Scene:
     return S.read_scene(path, report=recorder, **kw)
 
 
-def mesh_named(sc: S.Scene, path: str) -> S.Mesh:
+def mesh_named(sc: S.Scene, path: str) -> mesh_m.Mesh:
     found = [m for m in sc.meshes if m.path == path]
     assert found, f"{path} not in {[m.path for m in sc.meshes]}"
     return found[0]
 
 
-def tri_cross(m: S.Mesh) -> np.ndarray:
+def tri_cross(m: mesh_m.Mesh) -> np.ndarray:
     t = m.triangle_positions()
     return np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
 
 
-def pentagon() -> G.MeshData:
+def pentagon() -> meshes.MeshData:
     ang = np.pi / 2 + 2 * np.pi * np.arange(5) / 5
     pts = np.stack([np.cos(ang), np.zeros(5), -np.sin(ang)], 1)  # CCW seen from +Y
-    return G.MeshData(pts, np.array([5]), np.arange(5))
+    return meshes.MeshData(pts, np.array([5]), np.arange(5))
 
 
 # -- geometry ----------------------------------------------------------------
@@ -47,10 +51,10 @@ def pentagon() -> G.MeshData:
 def test_world_transform_applies_translate_rotate_scale(stage_builder):
     b = stage_builder()
     b.xform("Group", translate=(1, 2, 3), rotate_xyz=(0, 90, 0))
-    b.mesh("Box", G.box(0.5), parent="/World/Group", translate=(0, 0, 2), scale=(2, 1, 1))
+    b.mesh("Box", meshes.box(0.5), parent="/World/Group", translate=(0, 0, 2), scale=(2, 1, 1))
     m = mesh_named(read(b), "/World/Group/Box")
     # local p → scale → +(0,0,2) → Ry(90): (x, y, z) ↦ (z, y, −x) → +(1,2,3)
-    local = G.box(0.5).points
+    local = meshes.box(0.5).points
     q = local * [2, 1, 1] + [0, 0, 2]
     expect = np.stack([q[:, 2], q[:, 1], -q[:, 0]], 1) + [1, 2, 3]
     np.testing.assert_allclose(m.points, expect, atol=F32)
@@ -75,7 +79,7 @@ def test_winding_honours_orientation_and_mirroring(stage_builder, orientation, m
     # A mirror about x keeps the plane's geometric normal (+Y stays +Y under
     # diag(-1, 1, 1)) but reverses the points' order; the reader must undo it.
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0), orientation=orientation, scale=(-1, 1, 1) if mirror else None)
+    b.mesh("Floor", meshes.plane(1.0), orientation=orientation, scale=(-1, 1, 1) if mirror else None)
     m = read(b).meshes[0]
     assert (np.sign(tri_cross(m) @ [0, 1, 0]) == front).all()
     assert (np.sign(m.normals @ [0, 1, 0]) == front).all()
@@ -85,9 +89,9 @@ def test_winding_honours_orientation_and_mirroring(stage_builder, orientation, m
 
 def test_generated_shapes_are_outward_and_closed(stage_builder):
     b = stage_builder()
-    for name, data in [("Sphere", G.uv_sphere(1.0, segments=12, rings=6)),
-                       ("Torus", G.torus(0.4, 0.15, segments=12, sides=8)),
-                       ("Box", G.box(0.5))]:
+    for name, data in [("Sphere", meshes.uv_sphere(1.0, segments=12, rings=6)),
+                       ("Torus", meshes.torus(0.4, 0.15, segments=12, sides=8)),
+                       ("Box", meshes.box(0.5))]:
         b.mesh(name, data)
     for m in read(b).meshes:
         cross = tri_cross(m)
@@ -102,10 +106,10 @@ def test_generated_shapes_are_outward_and_closed(stage_builder):
 # -- normals -------------------------------------------------------------------
 
 
-def _tilted_plane() -> G.MeshData:
+def _tilted_plane() -> meshes.MeshData:
     """Unit quad spanned by (1,0,0) and (0,1,-1): normal (0,1,1)/√2."""
     pts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, -1], [0, 1, -1]], float)
-    return G.MeshData(pts, np.array([4]), np.arange(4))
+    return meshes.MeshData(pts, np.array([4]), np.arange(4))
 
 
 @pytest.mark.parametrize("interp", ["vertex", "faceVarying", "uniform", "constant"])
@@ -125,7 +129,7 @@ def test_authored_normals_any_interpolation_inverse_transpose(stage_builder, int
 
 def test_indexed_normals_and_plain_normals_attribute(stage_builder):
     b = stage_builder()
-    path = b.mesh("Tent", G.MeshData(
+    path = b.mesh("Tent", meshes.MeshData(
         np.array([[0, 0, 0], [1, 0, 0], [1, 1, -1], [0, 1, -1], [1, 2, 0], [0, 2, 0]], float),
         np.array([4, 4]), np.array([0, 1, 2, 3, 3, 2, 4, 5])))
     pv = UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(path)).CreatePrimvar(
@@ -147,8 +151,8 @@ def test_indexed_normals_and_plain_normals_attribute(stage_builder):
 
 def test_computed_normals_faceted_for_none_smooth_for_subdivision(stage_builder, recorder):
     b = stage_builder()
-    b.mesh("Faceted", G.box(0.5))
-    smooth = G.box(0.5)
+    b.mesh("Faceted", meshes.box(0.5))
+    smooth = meshes.box(0.5)
     smooth.subdivision_scheme = "catmullClark"
     b.mesh("Smooth", smooth, translate=(3, 0, 0))
     sc = read(b, recorder)
@@ -157,7 +161,7 @@ def test_computed_normals_faceted_for_none_smooth_for_subdivision(stage_builder,
     assert np.allclose(np.abs(faceted.normals).max(1), 1, atol=F32)
     assert np.allclose(np.sort(np.abs(faceted.normals), 1)[:, :2], 0, atol=F32)
     sm = mesh_named(sc, "/World/Smooth")
-    corner_dir = G.box(0.5).points[sm.face_vertex_indices]
+    corner_dir = meshes.box(0.5).points[sm.face_vertex_indices]
     np.testing.assert_allclose(sm.normals, corner_dir / np.linalg.norm(corner_dir, axis=1)[:, None],
                                atol=F32)   # three equal faces meet at every corner: (±1,±1,±1)/√3
     cage = [w for w in recorder.warnings if "baked on the cage" in w]
@@ -170,7 +174,7 @@ def test_computed_normals_faceted_for_none_smooth_for_subdivision(stage_builder,
 
 def test_uv_primvars_expand_to_corners(stage_builder):
     b = stage_builder()
-    path = b.mesh("Quad2", G.plane(1.0))      # 2 triangle faces, 4 points, vertex st
+    path = b.mesh("Quad2", meshes.plane(1.0))      # 2 triangle faces, 4 points, vertex st
     pvapi = UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(path))
     fv = pvapi.CreatePrimvar("uvfv", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
     fv.Set(Vt.Vec2fArray([Gf.Vec2f(i, -i) for i in range(6)]))
@@ -197,7 +201,7 @@ def test_uv_primvars_expand_to_corners(stage_builder):
 
 def test_primvar_of_wrong_length_is_warned_and_dropped(stage_builder, recorder):
     b = stage_builder()
-    path = b.mesh("Quad", G.plane(1.0))
+    path = b.mesh("Quad", meshes.plane(1.0))
     UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(path)).CreatePrimvar(
         "short", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying).Set(
         Vt.Vec2fArray([Gf.Vec2f(0, 0)] * 5))
@@ -213,8 +217,8 @@ def test_bound_material_constants_and_dedup(stage_builder):
     b = stage_builder()
     mat = b.material("Gold", diffuse_color=(1.0, 0.8, 0.3), roughness=0.25, metallic=1.0,
                      ior=1.8, opacity=0.5, specular_color=(0.2, 0.3, 0.4))
-    b.mesh("A", G.box(0.5), material=mat)
-    b.mesh("B", G.box(0.5), material=mat, translate=(2, 0, 0))
+    b.mesh("A", meshes.box(0.5), material=mat)
+    b.mesh("B", meshes.box(0.5), material=mat, translate=(2, 0, 0))
     sc = read(b)
     assert len(sc.materials) == 1
     m = sc.materials[0]
@@ -231,7 +235,7 @@ def test_geom_subset_bindings(stage_builder):
     base, top, sides = (b.material(n, diffuse_color=c) for n, c in
                         [("Base", (1, 0, 0)), ("Top", (0, 1, 0)), ("Sides", (0, 0, 1))])
     # box faces: +x, -x, +y, -y, +z, -z
-    b.mesh("Box", G.box(0.5), material=base,
+    b.mesh("Box", meshes.box(0.5), material=base,
            subsets=[("TopFace", [2], top), ("XSides", [0, 1], sides), ("Unbound", [5], None)])
     sc = read(b)
     names = [sc.materials[i].path.rsplit("/", 1)[1] for i in mesh_named(sc, "/World/Box").face_material]
@@ -242,7 +246,7 @@ def test_geom_subset_bindings(stage_builder):
 def test_subsets_without_mesh_binding_fall_back_per_face(stage_builder):
     b = stage_builder()
     top = b.material("Top", diffuse_color=(0, 1, 0))
-    b.mesh("Box", G.box(0.5), subsets=[("TopFace", [2], top)])
+    b.mesh("Box", meshes.box(0.5), subsets=[("TopFace", [2], top)])
     sc = read(b)
     fm = mesh_named(sc, "/World/Box").face_material
     assert sc.materials[fm[2]].path == "/World/Looks/Top"
@@ -251,12 +255,12 @@ def test_subsets_without_mesh_binding_fall_back_per_face(stage_builder):
 
 def test_display_color_fallback_then_grey(stage_builder):
     b = stage_builder()
-    b.mesh("Red", G.box(0.5), display_color=(1, 0, 0))
-    path = b.mesh("Vertex", G.plane(1.0), translate=(3, 0, 0))
+    b.mesh("Red", meshes.box(0.5), display_color=(1, 0, 0))
+    path = b.mesh("Vertex", meshes.plane(1.0), translate=(3, 0, 0))
     colors = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 1)]
     UsdGeom.Mesh(b.stage.GetPrimAtPath(path)).CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(
         Vt.Vec3fArray([Gf.Vec3f(*c) for c in colors]))
-    b.mesh("Plain", G.box(0.5), translate=(6, 0, 0))
+    b.mesh("Plain", meshes.box(0.5), translate=(6, 0, 0))
     sc = read(b)
     red = sc.materials[mesh_named(sc, "/World/Red").face_material[0]]
     assert red.source == "displayColor" and red.path is None
@@ -266,7 +270,7 @@ def test_display_color_fallback_then_grey(stage_builder):
                                atol=F32)   # mean over corners
     grey = sc.materials[mesh_named(sc, "/World/Plain").face_material[0]]
     assert grey.source == "default"
-    np.testing.assert_allclose(grey.diffuse_color, [S.DEFAULT_GREY] * 3)
+    np.testing.assert_allclose(grey.diffuse_color, [material.DEFAULT_GREY] * 3)
 
 
 def _write_png(path, rgb=(0.5, 0.25, 1.0)):
@@ -285,7 +289,7 @@ def test_uv_texture_is_recorded(stage_builder, stage_dir):
     mat = b.material("Tex", diffuse_color=(0.3, 0.3, 0.3), diffuse_texture=tex, st_primvar="uv2",
                      texture_output="g", source_color_space="raw", texture_scale=(2, 2, 2, 1),
                      texture_bias=(0.1, 0, 0, 0), wrap="repeat", texture_fallback=(0.9, 0.8, 0.7, 1))
-    b.mesh("Floor", G.plane(1.0), material=mat)
+    b.mesh("Floor", meshes.plane(1.0), material=mat)
     text = b.save().read_text()
     assert "@./tex/albedo.png@" in text             # relative asset path in the layer
     m = read(b).materials[0]
@@ -302,7 +306,7 @@ def test_uv_texture_is_recorded(stage_builder, stage_dir):
 def test_missing_uv_texture_warns_and_uses_the_constant(stage_builder, stage_dir, recorder):
     b = stage_builder()
     mat = b.material("Lost", diffuse_color=(0.3, 0.4, 0.5), diffuse_texture=stage_dir / "nope.png")
-    b.mesh("Floor", G.plane(1.0), material=mat)
+    b.mesh("Floor", meshes.plane(1.0), material=mat)
     m = read(b, recorder).materials[0]
     assert m.diffuse_texture is None
     np.testing.assert_allclose(m.diffuse_color, [0.3, 0.4, 0.5], atol=F32)
@@ -314,7 +318,7 @@ def test_missing_uv_texture_warns_and_uses_the_constant(stage_builder, stage_dir
 
 def test_dome_scale_is_intensity_exposure_color(stage_builder):
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.dome(intensity=2.0, exposure=1.0, color=(1.0, 0.5, 0.25))
     d = read(b).dome
     assert d.image is None and not d.is_default and d.path == "/World/DomeLight"
@@ -324,7 +328,7 @@ def test_dome_scale_is_intensity_exposure_color(stage_builder):
 
 def test_dome_color_temperature_multiplies_blackbody(stage_builder):
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.dome(intensity=3.0, color=(1.0, 1.0, 0.5), color_temperature=3000.0)
     d = read(b).dome
     bb = np.array(UsdLux.BlackbodyTemperatureAsRgb(3000.0))
@@ -334,7 +338,7 @@ def test_dome_color_temperature_multiplies_blackbody(stage_builder):
 
 def test_no_dome_gives_default_environment_and_warning(sphere_over_plane, stage_builder, recorder):
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     sc = read(b, recorder)
     assert sc.dome.is_default and sc.dome.image is None and sc.dome.path is None
     np.testing.assert_allclose(sc.dome.scale, 1.0)
@@ -354,7 +358,7 @@ def _marker_env(path, h=16, w=32):
     for c, v in {8: 10, 16: 20, 24: 30, 0: 40}.items():
         img[7:9, [c - 1, c]] = v
     img[0], img[-1] = 50, 60
-    return G.write_latlong_exr(path, img, half=False)
+    return meshes.write_latlong_exr(path, img, half=False)
 
 
 MARKERS = {(1, 0, 0): 10, (0, 0, 1): 20, (-1, 0, 0): 30, (0, 0, -1): 40, (0, 1, 0): 50, (0, -1, 0): 60}
@@ -368,7 +372,7 @@ def _lookup(dome, mapping):
 def test_dome_texture_follows_latlong_convention(stage_builder, stage_dir):
     env = _marker_env(stage_dir / "markers.exr")
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.dome(texture=env, intensity=2.0)
     d = read(b).dome
     assert d.texture_file == str(env.resolve()) and d.image.shape == (16, 32, 3)
@@ -380,7 +384,7 @@ def test_dome_texture_follows_latlong_convention(stage_builder, stage_dir):
 def test_dome_transform_rotation_only(stage_builder, stage_dir):
     env = _marker_env(stage_dir / "markers.exr")
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     path = b.dome(texture=env, rotate_xyz=(0, 90, 0))
     UsdGeom.Xformable(b.stage.GetPrimAtPath(path)).AddScaleOp().Set(Gf.Vec3f(3, 3, 3))
     d = read(b).dome
@@ -397,7 +401,7 @@ def test_dome_transform_rotation_only(stage_builder, stage_dir):
 def test_dome_light_1_pole_axis(stage_builder, stage_dir, up_axis, pole, rotated):
     env = _marker_env(stage_dir / "markers.exr")
     b = stage_builder(up_axis=up_axis)
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.dome(texture=env, pole_axis=pole)
     d = read(b).dome
     assert d.pole_axis == pole
@@ -409,13 +413,13 @@ def test_dome_light_1_pole_axis(stage_builder, stage_dir, up_axis, pole, rotated
 
 def test_unoriented_dome_on_z_up_stage_is_warned_not_rotated(stage_builder, recorder):
     b = stage_builder(up_axis="Z")
-    b.mesh("Floor", G.plane(1.0, up_axis="Z"))
+    b.mesh("Floor", meshes.plane(1.0, up_axis="Z"))
     b.dome(orient_to_up_axis=False)
     sc = read(b, recorder)
     np.testing.assert_allclose(sc.dome.to_world, np.eye(3))     # UsdLux: pole is +Y regardless
     assert any("/World/DomeLight" in w and "OrientToStageUpAxis" in w for w in recorder.warnings)
     b2 = stage_builder("oriented.usda", up_axis="Z")
-    b2.mesh("Floor", G.plane(1.0, up_axis="Z"))
+    b2.mesh("Floor", meshes.plane(1.0, up_axis="Z"))
     b2.dome()
     assert read(b2).warnings == []
 
@@ -428,7 +432,7 @@ def test_dome_texture_errors(stage_builder, stage_dir):
                                 (_marker_env(stage_dir / "ok.exr"), "angular",
                                  "texture:format 'angular' is not supported yet")]:
         b = stage_builder(f"dome_{words[:8].replace(' ', '_')}.usda")
-        b.mesh("Floor", G.plane(1.0))
+        b.mesh("Floor", meshes.plane(1.0))
         b.dome(texture=texture, texture_format=fmt)
         with pytest.raises(PrtError, match="/World/DomeLight") as exc:
             read(b)
@@ -437,13 +441,13 @@ def test_dome_texture_errors(stage_builder, stage_dir):
 
 def test_two_domes_use_the_first_and_other_lights_warn(stage_builder, recorder):
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.dome(name="DomeA", intensity=2.0)
     b.dome(name="DomeB", intensity=5.0)
     b.light("SphereLight", "Bulb")
     b.light("DistantLight", "Sun")
     inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
-    b.mesh("Proto", G.box(0.1), parent="/World/Scatter")
+    b.mesh("Proto", meshes.box(0.1), parent="/World/Scatter")
     inst.CreatePrototypesRel().SetTargets(["/World/Scatter/Proto"])
     UsdGeom.Sphere.Define(b.stage, "/World/Ball")
     sc = read(b, recorder)
@@ -457,13 +461,13 @@ def test_two_domes_use_the_first_and_other_lights_warn(stage_builder, recorder):
 
 
 def test_latlong_helpers_agree():
-    d = S.latlong_directions(8, 16)
-    uv = S.latlong_uv(d.reshape(-1, 3))
+    d = latlong.latlong_directions(8, 16)
+    uv = light.latlong_uv(d.reshape(-1, 3))
     u = (np.arange(16) + 0.5) / 16
     v = (np.arange(8) + 0.5) / 8
     np.testing.assert_allclose(uv[:, 0], np.tile(u, 8), atol=1e-12)
     np.testing.assert_allclose(uv[:, 1], np.repeat(v, 16), atol=1e-12)
-    assert S.latlong_solid_angles(8, 16).sum() * 16 == pytest.approx(4 * np.pi, rel=1e-12)
+    assert latlong.latlong_solid_angles(8, 16).sum() * 16 == pytest.approx(4 * np.pi, rel=1e-12)
 
 
 # -- up axis, cameras, time ---------------------------------------------------------
@@ -472,7 +476,7 @@ def test_latlong_helpers_agree():
 def test_z_up_stage_is_the_y_up_one_rotated(sphere_over_plane, sky_exr):
     y = read(sphere_over_plane("y.usda", environment=sky_exr, segments=12, rings=6))
     z = read(sphere_over_plane("z.usda", up_axis="Z", environment=sky_exr, segments=12, rings=6))
-    R = G.up_rotation("Z")
+    R = meshes.up_rotation("Z")
     assert (y.up_axis, z.up_axis) == ("Y", "Z")
     for my, mz in zip(y.meshes, z.meshes):
         assert my.path == mz.path
@@ -491,7 +495,7 @@ def test_z_up_stage_is_the_y_up_one_rotated(sphere_over_plane, sky_exr):
 
 def test_camera_and_stage_metadata(stage_builder):
     b = stage_builder(meters_per_unit=0.01)
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     b.camera(eye=(0, 1, 5), target=(0, 1, 0), focal_length=42.0)
     b.camera("Side", eye=(5, 0, 0), target=(0, 0, 0), primary=False)
     sc = read(b)
@@ -512,7 +516,7 @@ def test_camera_and_stage_metadata(stage_builder):
 
 def test_time_code_selects_samples(stage_builder):
     b = stage_builder()
-    path = b.mesh("Floor", G.plane(1.0))
+    path = b.mesh("Floor", meshes.plane(1.0))
     op = UsdGeom.Xformable(b.stage.GetPrimAtPath(path)).AddTranslateOp()
     op.Set(Gf.Vec3d(0, 0, 0), 1.0)
     op.Set(Gf.Vec3d(0, 3, 0), 2.0)
@@ -529,7 +533,7 @@ def test_time_code_selects_samples(stage_builder):
 def test_instanceable_placements_are_separate_meshes(stage_builder):
     b = stage_builder()
     b.stage.CreateClassPrim("/Proto")
-    b.mesh("Geo", G.box(0.5), parent="/Proto", translate=(0, 0.5, 0), display_color=(0, 1, 0))
+    b.mesh("Geo", meshes.box(0.5), parent="/Proto", translate=(0, 0.5, 0), display_color=(0, 1, 0))
     b.xform("A", translate=(-2, 0, 0), instanceable=True, references=[(None, "/Proto")])
     b.xform("B", translate=(3, 0, 0), instanceable=True, references=[(None, "/Proto")])
     sc = read(b)
@@ -537,7 +541,7 @@ def test_instanceable_placements_are_separate_meshes(stage_builder):
     assert len(sc.meshes) == 2                         # the class itself is not rendered
     assert (a.instance_root, bb.instance_root) == ("/World/A", "/World/B")
     assert a.instance_roots == ("/World/A",)
-    local = G.box(0.5).points + [0, 0.5, 0]
+    local = meshes.box(0.5).points + [0, 0.5, 0]
     np.testing.assert_allclose(a.points, local + [-2, 0, 0], atol=F32)
     np.testing.assert_allclose(bb.points, local + [3, 0, 0], atol=F32)
     assert sc.materials[a.face_material[0]].source == "displayColor"
@@ -546,7 +550,7 @@ def test_instanceable_placements_are_separate_meshes(stage_builder):
 def test_nested_instances_list_every_root(stage_builder):
     b = stage_builder()
     b.stage.CreateClassPrim("/Leaf")
-    b.mesh("Geo", G.box(0.5), parent="/Leaf")
+    b.mesh("Geo", meshes.box(0.5), parent="/Leaf")
     b.stage.CreateClassPrim("/Pair")
     b.xform("L", parent="/Pair", translate=(1, 0, 0), instanceable=True, references=[(None, "/Leaf")])
     b.xform("Outer", translate=(0, 0, 5), instanceable=True, references=[(None, "/Pair")])
@@ -559,7 +563,7 @@ def test_nested_instances_list_every_root(stage_builder):
 
 def test_payloads_are_loaded(stage_builder, stage_dir):
     asset = stage_builder("asset.usda")
-    asset.mesh("Rock", G.box(0.25), display_color=(0.5, 0.5, 0.5))
+    asset.mesh("Rock", meshes.box(0.25), display_color=(0.5, 0.5, 0.5))
     asset.save()
     b = stage_builder()
     b.xform("Placed", translate=(0, 0, -4), payloads=[(stage_dir / "asset.usda", "/World")])
@@ -571,29 +575,29 @@ def test_payloads_are_loaded(stage_builder, stage_dir):
 
 def test_invisible_guide_and_proxy_meshes_are_skipped(stage_builder):
     b = stage_builder()
-    b.mesh("Shown", G.box(0.5))
-    b.mesh("Render", G.box(0.5), purpose="render")
-    b.mesh("Hidden", G.box(0.5), visible=False)
-    b.mesh("Guide", G.box(0.5), purpose="guide")
-    b.mesh("Proxy", G.box(0.5), purpose="proxy")
+    b.mesh("Shown", meshes.box(0.5))
+    b.mesh("Render", meshes.box(0.5), purpose="render")
+    b.mesh("Hidden", meshes.box(0.5), visible=False)
+    b.mesh("Guide", meshes.box(0.5), purpose="guide")
+    b.mesh("Proxy", meshes.box(0.5), purpose="proxy")
     g = b.xform("HiddenGroup")
     UsdGeom.Imageable(b.stage.GetPrimAtPath(g)).CreateVisibilityAttr("invisible")
-    b.mesh("Child", G.box(0.5), parent=g)
+    b.mesh("Child", meshes.box(0.5), parent=g)
     sc = read(b)
     assert [m.path for m in sc.meshes] == ["/World/Shown", "/World/Render"]
 
 
 def test_stage_object_is_accepted(stage_builder):
     b = stage_builder()
-    b.mesh("Floor", G.plane(1.0))
+    b.mesh("Floor", meshes.plane(1.0))
     sc = S.read_scene(b.stage)                       # the builder's in-memory stage
     assert sc.stage_path.startswith("anon:") and len(sc.meshes) == 1
 
 
 def test_double_sided_is_recorded(stage_builder):
     b = stage_builder()
-    b.mesh("One", G.plane(1.0))
-    b.mesh("Two", G.plane(1.0), double_sided=True)
+    b.mesh("One", meshes.plane(1.0))
+    b.mesh("Two", meshes.plane(1.0), double_sided=True)
     sc = read(b)
     assert [m.double_sided for m in sc.meshes] == [False, True]
 
@@ -613,7 +617,7 @@ def test_missing_and_unparsable_files(stage_dir):
 
 
 def _bad_mesh(points, counts, indices):
-    return G.MeshData(np.asarray(points, float), np.asarray(counts), np.asarray(indices))
+    return meshes.MeshData(np.asarray(points, float), np.asarray(counts), np.asarray(indices))
 
 
 TRI = [[0, 0, 0], [1, 0, 0], [0, 0, -1]]
@@ -629,7 +633,7 @@ TRI = [[0, 0, 0], [1, 0, 0], [0, 0, -1]]
 ])
 def test_malformed_meshes_raise_naming_the_prim(stage_builder, data, words):
     b = stage_builder()
-    b.mesh("Good", G.plane(1.0))
+    b.mesh("Good", meshes.plane(1.0))
     b.mesh("Bad", data)
     with pytest.raises(PrtError, match="/World/Bad") as exc:
         read(b)
@@ -638,7 +642,7 @@ def test_malformed_meshes_raise_naming_the_prim(stage_builder, data, words):
 
 def test_stage_without_renderable_mesh(stage_builder):
     b = stage_builder()
-    b.mesh("Hidden", G.box(0.5), visible=False)
+    b.mesh("Hidden", meshes.box(0.5), visible=False)
     b.dome()
     with pytest.raises(PrtError, match="no renderable mesh") as exc:
         read(b)

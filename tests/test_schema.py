@@ -11,8 +11,8 @@ import pytest
 from pxr import Plug, Sdf, Usd, UsdGeom
 
 import prtusd
-from prtusd import schema
-from prtusd.errors import PrtError
+from prtusd.core.errors import PrtError
+from prtusd.usd import schema
 
 # DESIGN.md's table plus the attributes issue 2 added (UV packing, version,
 # settings, precision) and issue 7 (mode, decisions): the contract the schema must keep.
@@ -324,7 +324,8 @@ def test_fresh_process_sees_api_after_import_alone_and_plain_usd_sees_values(tmp
         from pxr import Usd
         stage = Usd.Stage.Open({str(path)!r})
         prim = stage.GetPrimAtPath("/World/Mesh")
-        print(prim.HasAPI("PrtTransferAPI"), prtusd.schema.read_transfer(prim).bands)
+        from prtusd.usd import schema
+        print(prim.HasAPI("PrtTransferAPI"), schema.read_transfer(prim).bands)
     """)
     assert out.split() == ["True", "5"]
 

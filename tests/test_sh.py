@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from prtusd import sh
+from prtusd.shmath import latlong, sh, triple
+from prtusd.shmath import zonal as zonal_m
 
 # float64 rounding of an O(l)-step recurrence on values of size O(1): a few
 # times l·eps ≈ 1e-14; 1e-12 leaves two orders of margin, and any convention
@@ -248,7 +249,7 @@ def test_quadrature_too_low_order_fails():
 
 
 def test_clamped_cosine_table():
-    z = sh.clamped_cosine_zonal(9)
+    z = zonal_m.clamped_cosine_zonal(9)
     table = [math.sqrt(math.pi) / 2, math.sqrt(math.pi / 3), math.sqrt(5 * math.pi) / 8,
              0.0, -math.sqrt(math.pi) / 16]
     np.testing.assert_allclose(z[:5], table, rtol=1e-15, atol=0)
@@ -265,7 +266,7 @@ def test_clamped_cosine_vs_exact_hemisphere_quadrature():
     l = np.arange(bands)
     ref = np.array([2 * np.pi * math.sqrt((2 * li + 1) / (4 * np.pi))
                     * np.sum(w * x * special.eval_legendre(li, x)) for li in l])
-    np.testing.assert_allclose(sh.clamped_cosine_zonal(bands), ref, atol=EXACT_QUAD_TOL)
+    np.testing.assert_allclose(zonal_m.clamped_cosine_zonal(bands), ref, atol=EXACT_QUAD_TOL)
     # The full transfer of an unoccluded +Z-facing point (what the bake's
     # control variate is): the hemisphere product rule is exact for
     # max(0, z)·y_i, and every m ≠ 0 coefficient vanishes.
@@ -278,7 +279,7 @@ def test_clamped_cosine_vs_exact_hemisphere_quadrature():
                                      zt[:, None]), -1).reshape(-1, 3)
     wd = np.repeat(wt * 2 * np.pi / n_p, n_p)
     proj = sh.eval_basis(d, 5).T @ (wd * d[:, 2])
-    want = sh.rotate_zonal(sh.clamped_cosine_zonal(5), np.array([[0, 0, 1.0]]))[0]
+    want = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(5), np.array([[0, 0, 1.0]]))[0]
     np.testing.assert_allclose(proj, want, atol=EXACT_QUAD_TOL)
 
 
@@ -293,7 +294,7 @@ def quad_cosine_power(n, l):
 @pytest.mark.parametrize("n", [0.0, 1.0, 2.5, 10.0, 1000.0, 1e6])
 def test_cosine_power_integral_vs_numeric(n):
     bands = 21
-    got = sh.cosine_power_integral(n, bands)
+    got = zonal_m.cosine_power_integral(n, bands)
     assert np.all(np.isfinite(got))
     for l in range(bands):
         ref = quad_cosine_power(n, l)
@@ -314,14 +315,14 @@ def test_cosine_power_integral_vs_gamma_form(n):
     # Cancellation in log_mag: each gammaln is ~n ln n, so relative error of
     # ref ~ eps·n ln n (2e-9 at n = 1e6).
     rtol = max(1e-13, 4 * np.finfo(float).eps * n * math.log(n + 2))
-    got = sh.cosine_power_integral(n, 21)
+    got = zonal_m.cosine_power_integral(n, 21)
     np.testing.assert_allclose(got, ref, rtol=rtol, atol=1e-300)
     assert np.all(got[pole] == 0)
 
 
 def test_cosine_power_zonal_normalization_and_limits():
     ns = np.array([0.0, 1.0, 10.0, 1000.0, 1e6])
-    z = sh.cosine_power_zonal(ns, 20)
+    z = zonal_m.cosine_power_zonal(ns, 20)
     assert z.shape == (5, 20) and np.all(np.isfinite(z))
     # ∫ρ dω = √(4π) z_0 = (n+2)/(n+1).
     np.testing.assert_allclose(np.sqrt(4 * np.pi) * z[:, 0], (ns + 2) / (ns + 1), rtol=1e-15)
@@ -332,11 +333,11 @@ def test_cosine_power_zonal_normalization_and_limits():
     # Exact finite sums for n = 0 and n = 10 (one of each pair vanishes for
     # large l); for n = 1 the tail beyond 200 bands is ~1e-8.
     for n, tol in ((0.0, 1e-13), (10.0, 1e-13), (1.0, 1e-6)):
-        s = np.sum(sh.cosine_power_zonal(n, 200) * sh.clamped_cosine_zonal(200))
+        s = np.sum(zonal_m.cosine_power_zonal(n, 200) * zonal_m.clamped_cosine_zonal(200))
         assert s == pytest.approx(1.0, abs=tol), n
     # n = 0 is the Lambertian 1/π hemisphere: z_0 = (1/π)·2π·y_00 = 1/√π, and
     # even l ≥ 2 vanish (∫₀¹ P_l = 0).
-    z0 = sh.cosine_power_zonal(0.0, 7)
+    z0 = zonal_m.cosine_power_zonal(0.0, 7)
     assert z0[0] == pytest.approx(1 / math.sqrt(math.pi), rel=1e-15)
     assert z0[2] == 0 and z0[4] == 0 and z0[6] == 0
     # n → ∞: a delta, z_l → √((2l+1)/(4π)) with relative (1 - l(l+1)/2)/n.
@@ -344,20 +345,20 @@ def test_cosine_power_zonal_normalization_and_limits():
     dev = z[-1] / np.sqrt((2 * l + 1) / (4 * np.pi)) - 1
     np.testing.assert_allclose(dev * 1e6, 1 - l * (l + 1) / 2, atol=0.05)
     with pytest.raises(ValueError):
-        sh.cosine_power_zonal(-1.0, 5)
+        zonal_m.cosine_power_zonal(-1.0, 5)
 
 
 def test_roughness_to_exponent():
-    assert sh.roughness_to_exponent(1.0) == 0.0
-    assert sh.roughness_to_exponent(0.5) == pytest.approx(30.0)  # α = 1/4, 2/α² - 2
-    assert sh.roughness_to_exponent(0.0) == sh.EXPONENT_MAX
-    assert sh.roughness_to_exponent(-3.0) == sh.EXPONENT_MAX
-    assert sh.roughness_to_exponent(7.0) == 0.0
+    assert zonal_m.roughness_to_exponent(1.0) == 0.0
+    assert zonal_m.roughness_to_exponent(0.5) == pytest.approx(30.0)  # α = 1/4, 2/α² - 2
+    assert zonal_m.roughness_to_exponent(0.0) == zonal_m.EXPONENT_MAX
+    assert zonal_m.roughness_to_exponent(-3.0) == zonal_m.EXPONENT_MAX
+    assert zonal_m.roughness_to_exponent(7.0) == 0.0
     r = np.linspace(0, 1, 101)
-    n = sh.roughness_to_exponent(r)
+    n = zonal_m.roughness_to_exponent(r)
     assert n.shape == r.shape and np.all(np.diff(n) <= 0)
-    assert np.all((n >= sh.EXPONENT_MIN) & (n <= sh.EXPONENT_MAX))
-    assert np.all(np.isfinite(sh.cosine_power_zonal(n, 5)))
+    assert np.all((n >= zonal_m.EXPONENT_MIN) & (n <= zonal_m.EXPONENT_MAX))
+    assert np.all(np.isfinite(zonal_m.cosine_power_zonal(n, 5)))
 
 
 def test_rotate_zonal_equals_projection_of_rotated_function():
@@ -372,44 +373,44 @@ def test_rotate_zonal_equals_projection_of_rotated_function():
     assert np.abs(np.delete(zonal, m0)).max() < EXACT_QUAD_TOL  # zonal about +Z
     z = zonal[m0]
     axes = random_dirs(rng, 4)
-    rot = sh.rotate_zonal(z, axes)
+    rot = zonal_m.rotate_zonal(z, axes)
     for a, row in zip(axes, rot):
         ref = sh.project_function(lambda d: g(d @ a), bands)
         np.testing.assert_allclose(row, ref, atol=EXACT_QUAD_TOL)
     # Per-direction zonal coefficients.
     zs = np.stack([z, 2 * z, -z, 0 * z])
-    np.testing.assert_allclose(sh.rotate_zonal(zs, axes), rot * np.array([1, 2, -1, 0])[:, None],
+    np.testing.assert_allclose(zonal_m.rotate_zonal(zs, axes), rot * np.array([1, 2, -1, 0])[:, None],
                                atol=1e-15)
-    assert sh.rotate_zonal(z, axes, np.float32).dtype == np.float32
+    assert zonal_m.rotate_zonal(z, axes, np.float32).dtype == np.float32
 
 
 def test_window_shapes():
     b = 5
-    np.testing.assert_array_equal(sh.window(b, "none"), np.ones(b))
+    np.testing.assert_array_equal(zonal_m.window(b, "none"), np.ones(b))
     for kind in ("hann", "lanczos"):
-        s = sh.window(b, kind)
+        s = zonal_m.window(b, kind)
         assert s.shape == (b,) and s[0] == 1.0
         assert np.all(np.diff(s) < 0) and np.all(s > 0)
     l = np.arange(b)
-    np.testing.assert_allclose(sh.window(b, "hann"), 0.5 * (1 + np.cos(np.pi * l / b)), rtol=1e-15)
-    np.testing.assert_allclose(sh.window(b, "lanczos")[1:],
+    np.testing.assert_allclose(zonal_m.window(b, "hann"), 0.5 * (1 + np.cos(np.pi * l / b)), rtol=1e-15)
+    np.testing.assert_allclose(zonal_m.window(b, "lanczos")[1:],
                                np.sin(np.pi * l[1:] / b) / (np.pi * l[1:] / b), rtol=1e-15)
-    s = sh.window(b, "hann", width=3)
+    s = zonal_m.window(b, "hann", width=3)
     assert s[3] == 0 and s[4] == 0 and s[2] > 0
     with pytest.raises(ValueError):
-        sh.window(b, "gauss")
+        zonal_m.window(b, "gauss")
 
 
 def test_windows_reduce_negative_lobes():
     """A sharp lobe (n = 100) at 5 bands rings negative; Hann and Lanczos shrink it."""
     t = np.linspace(-1, 1, 4001)
-    z = sh.cosine_power_zonal(100.0, 5)
+    z = zonal_m.cosine_power_zonal(100.0, 5)
 
     def profile(sigma):
         return sum(z[l] * sigma[l] * math.sqrt((2 * l + 1) / (4 * np.pi)) * special.eval_legendre(l, t)
                    for l in range(5))
 
-    neg = {k: -profile(sh.window(5, k)).min() for k in ("none", "hann", "lanczos")}
+    neg = {k: -profile(zonal_m.window(5, k)).min() for k in ("none", "hann", "lanczos")}
     assert neg["none"] > 0.2  # measured 0.27
     assert neg["hann"] < 0.2 * neg["none"]  # measured 0.028
     assert neg["lanczos"] < 0.3 * neg["none"]  # measured 0.052
@@ -420,18 +421,18 @@ def test_windows_reduce_negative_lobes():
 
 
 def test_latlong_orientation():
-    np.testing.assert_allclose(sh.latlong_directions(1, 1)[0, 0], [0, 0, 1], atol=1e-15)  # u=½ → +Z
-    d = sh.latlong_directions(1, 2)[0]  # u = ¼, ¾
+    np.testing.assert_allclose(latlong.latlong_directions(1, 1)[0, 0], [0, 0, 1], atol=1e-15)  # u=½ → +Z
+    d = latlong.latlong_directions(1, 2)[0]  # u = ¼, ¾
     np.testing.assert_allclose(d, [[1, 0, 0], [-1, 0, 0]], atol=1e-15)
     h = 64
-    top = sh.latlong_directions(h, 8)[0]
+    top = latlong.latlong_directions(h, 8)[0]
     np.testing.assert_allclose(top[:, 1], math.cos(math.pi / (2 * h)), rtol=1e-15)  # row 0 → +Y
-    np.testing.assert_allclose(np.linalg.norm(sh.latlong_directions(7, 9), axis=-1), 1.0, rtol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(latlong.latlong_directions(7, 9), axis=-1), 1.0, rtol=1e-15)
 
 
 def test_latlong_solid_angles():
     h, w = 17, 40
-    om = sh.latlong_solid_angles(h, w)
+    om = latlong.latlong_solid_angles(h, w)
     assert om.sum() * w == pytest.approx(4 * np.pi, rel=1e-14)
     np.testing.assert_allclose(om, om[::-1], rtol=1e-13)
     r = 5
@@ -447,7 +448,7 @@ def latlong_error_bound(h, w, grad_bound):
 def test_project_latlong_constant():
     h, w, bands = 32, 64, 5
     img = np.full((h, w, 3), [1.0, 2.0, 0.5])
-    c = sh.project_latlong(img, np.eye(3), bands)
+    c = latlong.project_latlong(img, np.eye(3), bands)
     np.testing.assert_allclose(c[0], math.sqrt(4 * np.pi) * np.array([1.0, 2.0, 0.5]), rtol=1e-13)
     # Max |∇y_lm| ≤ √(l(l+1)(2l+1)/(4π)) (Unsöld's theorem for the gradient) < 3.8
     # for l ≤ 4, times the largest channel value 2.
@@ -455,9 +456,9 @@ def test_project_latlong_constant():
     assert np.abs(c[1:]).max() < bound
     # The midpoint-in-θ rule is second order: doubling the resolution divides by ~4.
     e1 = np.abs(c[1:, 0]).max()
-    e2 = np.abs(sh.project_latlong(np.ones((2 * h, 2 * w)), np.eye(3), bands)[1:]).max()
+    e2 = np.abs(latlong.project_latlong(np.ones((2 * h, 2 * w)), np.eye(3), bands)[1:]).max()
     assert 3.5 < e1 / e2 < 4.5
-    assert sh.project_latlong(np.ones((h, w)), np.eye(3), bands).shape == (25,)
+    assert latlong.project_latlong(np.ones((h, w)), np.eye(3), bands).shape == (25,)
 
 
 def test_project_latlong_band_limited_and_rotated():
@@ -466,9 +467,9 @@ def test_project_latlong_band_limited_and_rotated():
     c = rng.normal(size=16)  # a random 4-band function of the world direction
     errs = {}
     for h in (24, 48):
-        dirs = sh.latlong_directions(h, 2 * h).reshape(-1, 3)
+        dirs = latlong.latlong_directions(h, 2 * h).reshape(-1, 3)
         img = sh.eval_sh(c, dirs @ rot.T).reshape(h, 2 * h)
-        errs[h] = sh.project_latlong(img, rot, 4) - c
+        errs[h] = latlong.project_latlong(img, rot, 4) - c
         # First-order bound on |∇(f y_i)| ≤ |f||∇y_i| + |∇f||y_i|, with
         # |f| ≤ Σ|c_i||y_i| and |∇f| ≤ Σ|c_i||∇y_i| (l ≤ 3: |y| ≤ √(7/(4π)) < 0.8 and, by Unsöld's
         # theorem for gradients, |∇y| ≤ √(l(l+1)(2l+1)/(4π)) < 2.6).
@@ -480,16 +481,16 @@ def test_project_latlong_band_limited_and_rotated():
     assert 3.5 < ratio < 4.5
     assert np.abs((4 * errs[48] - errs[24]) / 3).max() < RICHARDSON_TOL
     h, w = 48, 96
-    dirs = sh.latlong_directions(h, w).reshape(-1, 3)
+    dirs = latlong.latlong_directions(h, w).reshape(-1, 3)
     # A Z-up stage: rotateX(90°) maps light +Y to world +Z, so a light-frame
     # image bright toward +Y is world y_{1,0}.
     rx = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
     img_y = (C1 * dirs[:, 1]).reshape(h, w)  # c·y in the light frame
-    cz = sh.project_latlong(img_y, rx, 2)
+    cz = latlong.project_latlong(img_y, rx, 2)
     assert cz[sh.index(1, 0)] == pytest.approx(1.0, abs=5e-3)
     assert abs(cz[sh.index(1, -1)]) < 1e-12 and abs(cz[sh.index(1, 1)]) < 1e-12
     with pytest.raises(ValueError):
-        sh.project_latlong(np.full((4, 8), np.nan), np.eye(3), 2)
+        latlong.project_latlong(np.full((4, 8), np.nan), np.eye(3), 2)
 
 
 # --------------------------------------------------------------------------
@@ -497,18 +498,18 @@ def test_project_latlong_band_limited_and_rotated():
 
 
 def test_tripling_count_order_and_cache():
-    t = sh.tripling(5)
+    t = triple.tripling(5)
     assert t.nnz == 1158 and t.bands == 5
     assert t.i.dtype == np.int32 and t.value.dtype == np.float64
     key = (t.i.astype(np.int64) * 25 + t.j) * 25 + t.k
     assert np.all(np.diff(key) > 0)  # lexicographic (i, j, k), no duplicates
-    assert sh.tripling(5) is t
+    assert triple.tripling(5) is t
     assert not t.value.flags.writeable
-    assert sh.tripling(1).nnz == 1 and sh.tripling(1).value[0] == pytest.approx(1 / math.sqrt(4 * np.pi))
+    assert triple.tripling(1).nnz == 1 and triple.tripling(1).value[0] == pytest.approx(1 / math.sqrt(4 * np.pi))
 
 
 def test_tripling_symmetry_and_identity():
-    d = sh.tripling_dense(4)
+    d = triple.tripling_dense(4)
     for perm in ((0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
         np.testing.assert_array_equal(d, d.transpose(perm))
     np.testing.assert_allclose(d[0], np.eye(16) / math.sqrt(4 * np.pi), atol=1e-15)
@@ -519,15 +520,15 @@ def test_tripling_vs_higher_order_quadrature():
     dirs, w = sh.quadrature(3 * (bands - 1) + 6)
     y = sh.eval_basis(dirs, bands)
     ref = np.einsum("n,ni,nj,nk->ijk", w, y, y, y)
-    np.testing.assert_allclose(sh.tripling_dense(bands), ref, atol=EXACT_QUAD_TOL)
+    np.testing.assert_allclose(triple.tripling_dense(bands), ref, atol=EXACT_QUAD_TOL)
 
 
 def test_tripling_vs_sympy_real_gaunt():
     from sympy.physics.wigner import real_gaunt
 
     rng = np.random.default_rng(10)
-    t = sh.tripling(5)
-    dense = sh.tripling_dense(5)
+    t = triple.tripling(5)
+    dense = triple.tripling_dense(5)
     picks = [tuple(int(v) for v in (t.i[e], t.j[e], t.k[e]))
              for e in rng.choice(t.nnz, 30, replace=False)]
     zeros = np.argwhere(dense == 0)
@@ -546,16 +547,16 @@ def test_tripling_vs_sympy_real_gaunt():
 def test_tpfl_matrix_and_triple_product():
     rng = np.random.default_rng(11)
     b, k = 5, 25
-    dense = sh.tripling_dense(b)
+    dense = triple.tripling_dense(b)
     L = rng.normal(size=(k, 3))
-    M = sh.tpfl_matrix(L, b)
+    M = triple.tpfl_matrix(L, b)
     assert M.shape == (3, k, k)
     np.testing.assert_allclose(M, np.einsum("ijk,ic->cjk", dense, L), atol=1e-14)
     np.testing.assert_allclose(M, M.transpose(0, 2, 1), atol=1e-15)
-    np.testing.assert_allclose(sh.tpfl_matrix(L[:, 0]), M[0], atol=0)
+    np.testing.assert_allclose(triple.tpfl_matrix(L[:, 0]), M[0], atol=0)
     T = rng.normal(size=(7, k))
     rho = rng.normal(size=(7, k))
-    tp = sh.triple_product(L, T, rho)
+    tp = triple.triple_product(L, T, rho)
     assert tp.shape == (7, 3)
     np.testing.assert_allclose(tp, np.einsum("ijk,ic,nj,nk->nc", dense, L, T, rho), rtol=1e-12,
                                atol=1e-13)
@@ -563,10 +564,10 @@ def test_tpfl_matrix_and_triple_product():
     # Constant light of radiance 1 (L = √(4π) δ_i0): the triple product is T·ρ.
     L1 = np.zeros(k)
     L1[0] = math.sqrt(4 * np.pi)
-    np.testing.assert_allclose(sh.triple_product(L1, T, rho), np.sum(T * rho, 1), rtol=1e-13)
-    assert np.ndim(sh.triple_product(L1, T[0], rho[0])) == 0
+    np.testing.assert_allclose(triple.triple_product(L1, T, rho), np.sum(T * rho, 1), rtol=1e-13)
+    assert np.ndim(triple.triple_product(L1, T[0], rho[0])) == 0
     with pytest.raises(ValueError):
-        sh.tpfl_matrix(L, 4)
+        triple.tpfl_matrix(L, 4)
 
 
 # --------------------------------------------------------------------------
@@ -586,10 +587,10 @@ def test_rotation_matrix():
     np.testing.assert_allclose(sh.rotation_matrix(R1 @ R2, b), D1 @ sh.rotation_matrix(R2, b),
                                atol=1e-12)
     # A lobe about +Z goes to the same lobe about R ẑ.
-    zonal = sh.cosine_power_zonal(8.0, b)
+    zonal = zonal_m.cosine_power_zonal(8.0, b)
     ez = np.array([[0.0, 0.0, 1.0]])
-    np.testing.assert_allclose(D1 @ sh.rotate_zonal(zonal, ez)[0],
-                               sh.rotate_zonal(zonal, (R1 @ ez.T).T)[0], atol=1e-12)
+    np.testing.assert_allclose(D1 @ zonal_m.rotate_zonal(zonal, ez)[0],
+                               zonal_m.rotate_zonal(zonal, (R1 @ ez.T).T)[0], atol=1e-12)
     # The reflection z → -z: y_lm(x, y, -z) = (-1)^(l+m) y_lm(x, y, z).
     F = np.diag([1.0, 1.0, -1.0])
     parity = np.array([(-1) ** (l + m) for l in range(b) for m in range(-l, l + 1)])

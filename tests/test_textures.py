@@ -10,8 +10,8 @@ import OpenImageIO as oiio
 import pytest
 
 import prtusd
-from prtusd import textures as T
-from prtusd.errors import PrtError
+from prtusd.core.errors import PrtError
+from prtusd.store import textures as T
 
 # Rounding a float32 to IEEE half keeps 11 significant bits: the relative
 # error of a normal number is at most 2^-11; below 2^-14 (subnormals) the

@@ -7,9 +7,14 @@ and the ray offsets alone.
 import numpy as np
 import pytest
 
-from prtusd import bake, sampling, sh
-from prtusd.raytrace import Tracer
-from prtusd.scene import DomeLight, Material, Mesh, Scene
+from prtusd.bake import transfer
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import sampling, sh
+from prtusd.shmath import zonal as zonal_m
+from prtusd.usd.light import DomeLight
+from prtusd.usd.material import Material
+from prtusd.usd.mesh import Mesh
+from prtusd.usd.stage import Scene
 
 
 def make_mesh(path, points, triangles, normals=None):
@@ -67,10 +72,10 @@ def make_scene(*meshes):
 def bake_points(scene, points, normals, samples, bands, seed=0):
     tracer = Tracer(scene)
     normals = np.asarray(normals, dtype=np.float64)
-    return bake.transfer_tile(tracer, np.asarray(points, np.float64), normals, normals,
+    return transfer.transfer_tile(tracer, np.asarray(points, np.float64), normals, normals,
                               np.arange(len(points), dtype=np.int64), samples, bands, seed,
                               sampling.string_key("/Floor"),
-                              sh.clamped_cosine_zonal(bands))[:, :bands * bands].astype(np.float64)
+                              zonal_m.clamped_cosine_zonal(bands))[:, :bands * bands].astype(np.float64)
 
 
 @pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
@@ -87,7 +92,7 @@ def test_open_plane_is_the_clamped_cosine_at_every_scale(scale):
     normals = np.tile([0.0, 1.0, 0.0], (200, 1))
     t = bake_points(scene, pts, normals, 64, bands)
     zonal = np.array([np.sqrt(np.pi) / 2, np.sqrt(np.pi / 3), np.sqrt(5 * np.pi) / 8, 0.0, -np.sqrt(np.pi) / 16])
-    expected = sh.rotate_zonal(zonal, normals[:1])[0]
+    expected = zonal_m.rotate_zonal(zonal, normals[:1])[0]
     # float32 storage of the coefficients is the only error left.
     assert np.allclose(t, expected[None, :], atol=2e-6 * np.abs(expected).max())
 
@@ -133,7 +138,7 @@ def test_floor_under_a_sphere_matches_cap_quadrature():
     pts = np.array([[0.0, 0.0, 0.0], [0.4, 0.0, -0.3], [1.2, 0.0, 0.5], [-2.0, 0.0, 1.0]])
     n = np.array([0.0, 1.0, 0.0])
     t = bake_points(scene, pts, np.tile(n, (len(pts), 1)), samples, bands)
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n[None])[0]
+    c = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n[None])[0]
     for p, got in zip(pts, t):
         occ, var = cap_transfer(p, n, center, radius, bands)
         expected = c - occ
@@ -155,7 +160,7 @@ def test_error_shrinks_with_samples():
     rng = np.random.default_rng(3)
     pts = np.c_[rng.uniform(-1, 1, 64), np.zeros(64), rng.uniform(-1, 1, 64)]
     n = np.tile([0.0, 1.0, 0.0], (64, 1))
-    c = sh.rotate_zonal(sh.clamped_cosine_zonal(bands), n[:1])[0]
+    c = zonal_m.rotate_zonal(zonal_m.clamped_cosine_zonal(bands), n[:1])[0]
     ref = np.stack([c - cap_transfer(p, n[0], center, radius, bands)[0] for p in pts])
     err = {s: np.sqrt(np.mean((bake_points(scene, pts, n, s, bands) - ref) ** 2)) for s in (16, 256)}
     assert err[256] < err[16] / 2
@@ -169,8 +174,8 @@ def test_results_do_not_depend_on_tiling():
     pts = np.c_[rng.uniform(-1, 1, 40), np.zeros(40), rng.uniform(-1, 1, 40)]
     n = np.tile([0.0, 1.0, 0.0], (40, 1))
     texels = np.arange(100, 140, dtype=np.int64)
-    z = sh.clamped_cosine_zonal(bands)
-    whole = bake.transfer_tile(tracer, pts, n, n, texels, 32, bands, 9, 77, z)
-    parts = np.concatenate([bake.transfer_tile(tracer, pts[s], n[s], n[s], texels[s], 32, bands, 9, 77, z)
+    z = zonal_m.clamped_cosine_zonal(bands)
+    whole = transfer.transfer_tile(tracer, pts, n, n, texels, 32, bands, 9, 77, z)
+    parts = np.concatenate([transfer.transfer_tile(tracer, pts[s], n[s], n[s], texels[s], 32, bands, 9, 77, z)
                             for s in (slice(0, 13), slice(13, 40))])
     assert np.array_equal(whole, parts)

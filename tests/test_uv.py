@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from prtusd import gbuffer as gb
-from prtusd import uv as U
-from prtusd.errors import PrtError
-from prtusd.progress import RecordingReporter
-from prtusd.scene import Mesh
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import RecordingReporter
+from prtusd.geometry import gbuffer as gb
+from prtusd.geometry import uv_atlas as U
+from prtusd.geometry import uv_coherence, uv_verify
+from prtusd.usd.mesh import Mesh
 
 AFFINE = 1e-4      # float32 UVs (2^-24 relative) of an atlas of size 1, with margin
 R = 256
@@ -132,8 +133,8 @@ def assert_valid_atlas(mesh: Mesh, res: U.UVResult, planar: bool):
             pred = u[0] + ab[0][:, None] * (u[1] - u[0]) + ab[1][:, None] * (u[2] - u[0])
             np.testing.assert_allclose(uv[corners], pred, atol=AFFINE)
     # no overlap, by the checker, with the packer's charts and with charts from UV alone
-    assert U.uv_overlap_fraction(uv, mesh.triangles, R, chart=chart) == 0.0
-    assert U.uv_overlap_fraction(uv, mesh.triangles, R) == 0.0
+    assert uv_verify.uv_overlap_fraction(uv, mesh.triangles, R, chart=chart) == 0.0
+    assert uv_verify.uv_overlap_fraction(uv, mesh.triangles, R) == 0.0
     assert res.overlap == 0.0 and res.incoherent_polygons == 0
 
 
@@ -278,7 +279,7 @@ def test_fixer_joins_a_quad_split_between_two_charts():
     chart = np.zeros(len(mesh.triangles), np.int64)
     slot_uv[1] += [50.0, 0.0]                                  # quad 0's second triangle: chart 1
     chart[1] = 1
-    fixed, new_chart, split, isolated = U.fix_split_polygons(
+    fixed, new_chart, split, isolated = uv_coherence.fix_split_polygons(
         mesh.points, fvi, mesh.triangles, mesh.tri_face, len(mesh.face_vertex_counts), slot_uv, chart, 10.0)
     assert split == 1 and isolated == 0
     assert new_chart[0] == new_chart[1] == 0
@@ -304,7 +305,7 @@ def test_fixer_unfolds_a_folded_quad_without_flipping():
     slot_uv = np.zeros((2, 3, 2))
     slot_uv[0] = [[0, 0], [1.2, 0], [1, 1]]                  # triangle 0 in chart 0 (its own xy)
     slot_uv[1] = [[5, 5], [6, 6], [5, 6]]                    # triangle 1 elsewhere, chart 1
-    fixed, chart, split, isolated = U.fix_split_polygons(
+    fixed, chart, split, isolated = uv_coherence.fix_split_polygons(
         mesh.points, fvi, mesh.triangles, mesh.tri_face, 1, slot_uv, np.array([0, 1]), 1.0)
     assert split == 1 and isolated == 0 and (chart == 0).all()
     s = signed_areas(fixed.reshape(-1, 2), np.arange(6).reshape(2, 3))
@@ -336,16 +337,16 @@ def layout(*squares):
 def test_overlap_checker_sees_chart_overlaps_and_folds():
     res = 32
     uv, tris = layout(square(0.1, 0.1, 0.3), square(0.6, 0.6, 0.3))
-    assert U.uv_overlap_fraction(uv, tris, res) == 0.0
+    assert uv_verify.uv_overlap_fraction(uv, tris, res) == 0.0
     uv, tris = layout(square(0.1, 0.1, 0.3), square(0.3, 0.3, 0.3))
-    frac = U.uv_overlap_fraction(uv, tris, res)
+    frac = uv_verify.uv_overlap_fraction(uv, tris, res)
     # conservative footprints: texels 3…12 and 9…19 share 4×4 texels (rows and columns 9…12)
     n1, n2, shared = 10 * 10, 11 * 11, 4 * 4
     assert frac == pytest.approx(shared / (n1 + n2 - shared))
     # a fold inside one chart: the second triangle flipped back over the first
     fold_uv = np.array([[0.1, 0.1], [0.6, 0.1], [0.6, 0.6], [0.5, 0.2]], float)
-    assert U.uv_overlap_fraction(fold_uv, np.array([[0, 1, 2], [0, 2, 3]]), res) > 0
-    assert U.uv_charts(fold_uv, np.array([[0, 1, 2], [0, 2, 3]])).tolist() == [0, 0]
+    assert uv_verify.uv_overlap_fraction(fold_uv, np.array([[0, 1, 2], [0, 2, 3]]), res) > 0
+    assert uv_verify.uv_charts(fold_uv, np.array([[0, 1, 2], [0, 2, 3]])).tolist() == [0, 0]
 
 
 def test_chart_separation_counts_empty_texels():
@@ -355,6 +356,6 @@ def test_chart_separation_counts_empty_texels():
         a = square(2 / res + 1e-4, 2 / res + 1e-4, 6 / res - 2e-4)
         b = square((8 + gap) / res + 1e-4, 2 / res + 1e-4, 6 / res - 2e-4)
         uv, tris = layout(a, b)
-        assert U.chart_separation(uv, tris, res) == gap
+        assert uv_verify.chart_separation(uv, tris, res) == gap
     uv, tris = layout(square(0.1, 0.1, 0.3), square(0.3, 0.3, 0.3))
-    assert U.chart_separation(uv, tris, res) == -1
+    assert uv_verify.chart_separation(uv, tris, res) == -1

@@ -37,11 +37,21 @@ normal):
   are reported; ``bounces=0`` never reads T1.
 """
 
-from .context import GLContext
-from .engine import (DEFAULT_BANDS, Frame, Renderer, RenderSettings, frame_times, parse_frames,
-                     render_frames, render_to_files)
-from .images import frame_path, read_image, write_image
-from .passes import AOVS, PassTimings
+from __future__ import annotations
+
+from prtusd.render.context import GLContext
+from prtusd.render.engine import (
+    DEFAULT_BANDS,
+    Frame,
+    Renderer,
+    RenderSettings,
+    frame_times,
+    parse_frames,
+    render_frames,
+    render_to_files,
+)
+from prtusd.render.passes import AOVS, PassTimings
+from prtusd.store.images import frame_path, read_image, write_image
 
 __all__ = [
     "AOVS", "DEFAULT_BANDS", "Frame", "GLContext", "PassTimings", "RenderSettings", "Renderer",

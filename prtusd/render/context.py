@@ -16,7 +16,7 @@ them.
 
 from __future__ import annotations
 
-from ..errors import PrtError
+from prtusd.core.errors import PrtError
 
 GL_REQUIRE = 430
 """Minimum OpenGL version (moderngl's version code)."""
@@ -62,7 +62,7 @@ class GLContext:
         Raises :class:`prtusd.render.shaders.ShaderError` as
         :func:`prtusd.render.shaders.compile_program`.
         """
-        from . import shaders
+        from prtusd.render import shaders
 
         key = (vertex, fragment, tuple(sorted((defines or {}).items())))
         prog = self._programs.get(key)

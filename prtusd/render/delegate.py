@@ -62,82 +62,51 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import PrtError
-from ..progress import Reporter, ensure
-from ..scene import Material
-from .glossy import (LOBE_WINDOWS, TP_VARIANTS, GlossyMaterial, dense_tripling_bytes, glossy_material,
-                     set_material_uniforms, tpfl_block_bytes, tpfl_block_size, tripling_buffer_bytes)
-from .sceneindex import DirtySet, RenderMesh, RenderScene
-from .transfer import (cosine_zonal_factors, dome_key, fit_coefficients, gl_rows, interreflection_layers,
-                       light_coefficients, pack_interreflection, sample_bilinear, unshadowed_transfer)
-
-# Binding points and texture units: the numbers of glsl/common.glsl.
-BINDING_LIGHT_BLOCK = 0
-BINDING_METHOD_BLOCK = 1
-BINDING_CORNER_TRANSFER = 0
-BINDING_CORNER_INTERREFLECTION = 2
-UNIT_TRANSFER = 0
-UNIT_ALBEDO = 1
-UNIT_ENV = 2
-UNIT_INTERREFLECTION = 7
-
-METHODS = {"diffuse": 0, "tp": 1, "tpfl": 2}
-"""``--method`` → the ``METHOD`` define of glsl/common.glsl."""
-
-IMPLEMENTED_METHODS = ("diffuse", "tp", "tpfl")
-SHADINGS = ("fragment", "vertex")
-TEXTURE_PRECISIONS = {"float": "f4", "half": "f2"}
-BOUNCES = (0, 1)
-
-
-def mat_bytes(m: np.ndarray) -> bytes:
-    """A numpy (column-vector) matrix as GL column-major float32 bytes."""
-    return np.ascontiguousarray(np.asarray(m, dtype=np.float32).T).tobytes()
-
-
-def light_block_bytes(light: np.ndarray, scale=None) -> bytes:
-    """The std140 ``LightSH`` block of glsl/common.glsl for (k, 3) light coefficients.
-
-    ``light_sh[k]`` (RGB per coefficient, w unused), then ``light_packed``:
-    per channel, the coefficients four to a vec4, zero-padded; then
-    ``light_scale``: the dome's ``intensity·2^exposure·color`` (RGB, default
-    1), what T1 (stored per unit scale) is multiplied by.
-    """
-    k = light.shape[0]
-    vec4s = (k + 3) // 4
-    per_coeff = np.zeros((k, 4), dtype=np.float32)
-    per_coeff[:, :3] = light
-    packed = np.zeros((3, vec4s * 4), dtype=np.float32)
-    packed[:, :k] = np.asarray(light, dtype=np.float32).T
-    tail = np.zeros(4, dtype=np.float32)
-    tail[:3] = np.broadcast_to(np.asarray(1.0 if scale is None else scale, dtype=np.float32), (3,))
-    return per_coeff.tobytes() + packed.tobytes() + tail.tobytes()
-
-
-def light_block_size(bands: int) -> int:
-    """Bytes of the ``LightSH`` block at ``bands`` bands."""
-    k = bands * bands
-    return 16 * (k + 3 * ((k + 3) // 4) + 1)
-
-
-def pack_vec4(coeffs: np.ndarray) -> np.ndarray:
-    """(N, k) → (N, 4·ceil(k/4)) float32, zero-padded: the packed transfer layout."""
-    n, k = coeffs.shape
-    out = np.zeros((n, 4 * ((k + 3) // 4)), dtype=np.float32)
-    out[:, :k] = coeffs
-    return out
-
-
-def set_uniform(prog, name: str, value) -> None:
-    """Set ``name`` if the program kept it (the compiler drops unused uniforms)."""
-    try:
-        member = prog[name]
-    except KeyError:
-        return
-    if isinstance(value, np.ndarray):
-        member.write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
-    else:
-        member.value = value
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import Reporter, ensure
+from prtusd.render.glossy import (
+    LOBE_WINDOWS,
+    TP_VARIANTS,
+    GlossyMaterial,
+    dense_tripling_bytes,
+    glossy_material,
+    set_material_uniforms,
+    tpfl_block_bytes,
+    tpfl_block_size,
+    tripling_buffer_bytes,
+)
+from prtusd.render.gpu import (
+    BINDING_CORNER_INTERREFLECTION,
+    BINDING_CORNER_TRANSFER,
+    BINDING_LIGHT_BLOCK,
+    BINDING_METHOD_BLOCK,
+    UNIT_ALBEDO,
+    UNIT_INTERREFLECTION,
+    UNIT_TRANSFER,
+    light_block_bytes,
+    light_block_size,
+    pack_vec4,
+    set_uniform,
+)
+from prtusd.render.methods import (
+    BOUNCES,
+    IMPLEMENTED_METHODS,
+    METHODS,
+    SHADINGS,
+    TEXTURE_PRECISIONS,
+)
+from prtusd.render.packing import (
+    dome_key,
+    fit_coefficients,
+    gl_rows,
+    interreflection_layers,
+    pack_interreflection,
+)
+from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
+from prtusd.shmath.lighting import light_coefficients
+from prtusd.shmath.texlookup import sample_bilinear
+from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
+from prtusd.usd.material import Material
 
 
 @dataclass
@@ -399,7 +368,8 @@ class RenderDelegate:
 
     def _albedo_texture(self, tex, mat: Material):
         import moderngl
-        from .. import brdf
+
+        from prtusd.usd import material as material_m
 
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
@@ -410,7 +380,7 @@ class RenderDelegate:
             self._albedo_cache[key] = None
             return None
         # One reader (channels, sourceColorSpace) for the renderer, T1 and the reference.
-        rgba = brdf.load_albedo_texture(tex)
+        rgba = material_m.load_albedo_texture(tex)
         if rgba is None:
             self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
                              "using its fallback colour.")
@@ -427,7 +397,7 @@ class RenderDelegate:
         return texture
 
     def _transfer_texture(self, record) -> TransferTexture:
-        from ..textures import read_sh_texture
+        from prtusd.store.textures import read_sh_texture
 
         path = record.file
         try:
@@ -454,7 +424,7 @@ class RenderDelegate:
 
     def _interreflection_texture(self, record) -> TransferTexture:
         """T1 of ``record`` packed for this delegate's method (glsl/interreflection.glsl)."""
-        from ..textures import read_sh_texture
+        from prtusd.store.textures import read_sh_texture
 
         path = record.interreflection_file
         try:

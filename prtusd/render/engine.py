@@ -33,15 +33,21 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import PrtError
-from ..progress import Reporter, ensure
-from .camera import ViewSetup, image_size, view_setup
-from .context import GLContext
-from .delegate import IMPLEMENTED_METHODS, METHODS, SHADINGS, TEXTURE_PRECISIONS, RenderDelegate
-from .glossy import LOBE_WINDOWS, TP_VARIANTS
-from .images import TONE_CURVES, check_output, frame_path, write_image
-from .passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
-from .sceneindex import RenderScene, SceneIndex
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import Reporter, ensure
+from prtusd.render.context import GLContext
+from prtusd.render.delegate import RenderDelegate
+from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
+from prtusd.render.methods import (
+    IMPLEMENTED_METHODS,
+    METHODS,
+    SHADINGS,
+    TEXTURE_PRECISIONS,
+)
+from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
+from prtusd.render.sceneindex import RenderScene, SceneIndex
+from prtusd.store.images import TONE_CURVES, check_output, frame_path, write_image
+from prtusd.usd.camera import ViewSetup, image_size, view_setup
 
 DEFAULT_BANDS = 5
 """Bands when no mesh has a transfer texture (the fallback then needs only 3)."""
@@ -219,7 +225,7 @@ class Renderer:
                  gl: GLContext | None = None) -> None:
         from pxr import Usd
 
-        from ..scene import open_stage
+        from prtusd.usd.stage import open_stage
 
         settings.validate()
         self.settings = settings

@@ -44,7 +44,7 @@ from itertools import permutations
 
 import numpy as np
 
-from .. import brdf, sh
+from prtusd.shmath import brdf, triple
 
 LOBE_WINDOWS = ("none", "hann", "lanczos")
 """``lobe_window`` values (:func:`prtusd.sh.window` kinds)."""
@@ -97,7 +97,7 @@ def symmetric_tripling(bands: int) -> tuple[np.ndarray, np.ndarray]:
     weight : (U,) float64
         ``C_abc·p/6``, p the number of distinct permutations (module docs).
     """
-    t = sh.tripling(bands)
+    t = triple.tripling(bands)
     full = np.stack([t.i, t.j, t.k], axis=1)
     keep = (full[:, 0] <= full[:, 1]) & (full[:, 1] <= full[:, 2])
     abc = np.ascontiguousarray(full[keep], dtype=np.int32)
@@ -116,7 +116,7 @@ def tripling_buffer_bytes(bands: int) -> bytes:
 
 def dense_tripling_bytes(bands: int) -> bytes:
     """The dense ``k³`` tensor, float32, row-major ``(i, j, k)``."""
-    return np.ascontiguousarray(sh.tripling_dense(bands), dtype=np.float32).tobytes()
+    return np.ascontiguousarray(triple.tripling_dense(bands), dtype=np.float32).tobytes()
 
 
 def tpfl_block_bytes(light: np.ndarray) -> bytes:
@@ -124,7 +124,7 @@ def tpfl_block_bytes(light: np.ndarray) -> bytes:
     light = np.asarray(light, dtype=np.float64)
     k = light.shape[0]
     vec4s = (k + 3) // 4
-    mats = sh.tpfl_matrix(light)                      # (3, k, k)
+    mats = triple.tpfl_matrix(light)                      # (3, k, k)
     packed = np.zeros((3, k, 4 * vec4s), dtype=np.float32)
     packed[:, :, :k] = mats
     return packed.tobytes()
@@ -138,7 +138,7 @@ def tpfl_block_size(bands: int) -> int:
 
 def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
     """Write ``u_lobe_zonal``, ``u_f0_dielectric`` and ``u_metallic_effective`` (those the program kept)."""
-    from .delegate import set_uniform
+    from prtusd.render.gpu import set_uniform
 
     set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
     set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)

@@ -34,9 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import PrtError
-from .camera import ViewSetup
-from .delegate import RenderDelegate, mat_bytes, set_uniform
+from prtusd.core.errors import PrtError
+from prtusd.render.delegate import RenderDelegate
+from prtusd.render.gpu import mat_bytes, set_uniform
+from prtusd.usd.camera import ViewSetup
 
 AOVS = ("color", "depth", "normal", "primId")
 """The AOVs a frame reads back."""

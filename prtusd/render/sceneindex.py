@@ -49,16 +49,18 @@ renders from its texture and is reported.
 from __future__ import annotations
 
 import hashlib
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import scene as scene_mod
-from ..errors import PrtError
-from ..progress import Reporter, ensure
-from ..scene import Camera, DomeLight, Material, Mesh, Scene
-from .camera import FRAMING_ASPECT, framing_camera
+from prtusd.core.progress import Reporter, ensure
+from prtusd.store.provenance import _bake_hashing, _is_stale
+from prtusd.usd import stage as scene_mod
+from prtusd.usd.camera import Camera, choose_camera
+from prtusd.usd.light import DomeLight
+from prtusd.usd.material import Material
+from prtusd.usd.mesh import Mesh
+from prtusd.usd.stage import Scene
 
 
 @dataclass
@@ -190,58 +192,6 @@ def _camera_fingerprint(cam: Camera) -> str:
                    cam.vertical_aperture_offset, tuple(cam.clipping_range))
 
 
-def primary_camera_path(stage, scene: Scene) -> str | None:
-    """The stage's primary camera: ``scene.primary_camera``, else the layer stack's."""
-    if scene.primary_camera:
-        return scene.primary_camera
-    paths = {c.path for c in scene.cameras}
-    for layer in stage.GetLayerStack(includeSessionLayers=False):
-        value = layer.customLayerData.get("primaryCamera")
-        if value is not None and str(value) in paths:
-            return str(value)
-    return None
-
-
-def choose_camera(stage, scene: Scene, camera_path: str | None, aspect: float | None) -> Camera:
-    """The camera a render uses (see the module docs)."""
-    by_path = {c.path: c for c in scene.cameras}
-    if camera_path:
-        if camera_path not in by_path:
-            known = ", ".join(sorted(by_path)) or "none"
-            raise PrtError(f"camera {camera_path} is not a camera on stage {scene.stage_path} "
-                           f"(cameras: {known})")
-        return by_path[camera_path]
-    primary = primary_camera_path(stage, scene)
-    if primary is not None:
-        return by_path[primary]
-    if scene.cameras:
-        return scene.cameras[0]
-    return framing_camera(scene.bounds(), scene.up_axis, aspect or FRAMING_ASPECT)
-
-
-def _bake_hashing():
-    """bake.py's (occlusion_index, transfer_input_hash), or None where it cannot be imported."""
-    try:
-        from .. import bake
-    except ImportError:
-        return None
-    pair = (getattr(bake, "occlusion_index", None), getattr(bake, "transfer_input_hash", None))
-    return pair if all(pair) else None
-
-
-def _is_stale(record, mesh: Mesh, uv, scene_hash) -> bool:
-    """The bake's recorded input hash against this mesh's (bake.py's hashing)."""
-    hashing = _bake_hashing()
-    if hashing is None:
-        return False
-    hasher = hashing[1]
-    try:
-        settings = json.loads(record.settings) if record.settings else {}
-    except ValueError:
-        return True
-    return hasher(scene_hash, mesh, uv, settings) != record.input_hash
-
-
 class SceneIndex:
     """Stage → :class:`RenderScene`, with change tracking (see the module docs).
 
@@ -322,7 +272,7 @@ class SceneIndex:
         return new, dirty
 
     def _build(self, scene: Scene, time: float | None) -> RenderScene:
-        from .. import schema
+        from prtusd.usd import schema
 
         meshes = []
         scene_hash = None

@@ -24,7 +24,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import PrtError
+from prtusd.core.errors import PrtError
 
 GLSL_DIR = Path(__file__).resolve().parents[2] / "glsl"
 """The repository's shader folder (``glsl/`` beside the ``prtusd`` package)."""

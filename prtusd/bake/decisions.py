@@ -1,0 +1,186 @@
+"""TODO: prtusd.bake.decisions (from prtusd.adaptive, prtusd.pipeline)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from prtusd.bake import settings as bk
+from prtusd.core.progress import Reporter
+from prtusd.shmath import lighting
+from prtusd.store import textures
+
+if TYPE_CHECKING:
+    from prtusd.bake.plan import BakePlan
+
+# --------------------------------------------------------------------------
+# light
+
+
+def light_description(dome) -> dict:
+    """What light a decision assumed, for the layer's record.
+
+    Returns
+    -------
+    dict
+        ``{"kind": "dome", "path", "texture": file or None, "scale": [r, g, b],
+        "text"}`` for an authored DomeLight, ``{"kind": "constant", "path": None,
+        "texture": None, "scale", "text"}`` for the default environment (no
+        dome on the stage: constant radiance ``scale``).
+    """
+    scale = [float(s) for s in np.broadcast_to(np.asarray(dome.scale, dtype=np.float64), (3,))]
+    grey = scale[0] == scale[1] == scale[2]
+    amount = f"{scale[0]:g}" if grey else "(" + ", ".join(f"{s:g}" for s in scale) + ")"
+    if getattr(dome, "is_default", False):
+        return {"kind": "constant", "path": None, "texture": None, "scale": scale,
+                "text": f"no DomeLight: the default constant environment of radiance {amount}"}
+    texture = dome.texture_file if dome.image is not None else None
+    what = f"latlong {texture}" if texture else ("its image" if dome.image is not None else "constant radiance")
+    return {"kind": "dome", "path": dome.path, "texture": texture, "scale": scale,
+            "text": f"DomeLight {dome.path}: {what} times {amount}"}
+
+
+# ----------------------------------------------------------------- per-prim decisions
+
+def bake_light(plan: BakePlan) -> dict:
+    """The light the decisions assume (the stage's dome at bake time), once per plan.
+
+    ``{"sh": (k, 3) world-space SH at the trace bands, scale applied, "unit": the same without the
+    dome's scale (what T1 is stored against), "description": dict}``.
+    """
+    cached = plan.light
+    if cached is None:
+
+        dome = plan.scene.dome
+        cached = {"sh": lighting.light_coefficients(dome, plan.settings.trace_bands()),
+                  "unit": lighting.light_coefficients(dome, plan.settings.trace_bands(), unit=True),
+                  "description": light_description(dome)}
+        plan.light = cached
+    return cached
+
+
+def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
+    """Per band, the largest weight among the materials ``w`` is bound to (:func:`prtusd.adaptive.band_weights`)."""
+    from prtusd.bake import choices as adaptive
+
+    b = plan.settings.trace_bands()
+    mats = plan.scene.materials
+    used = np.unique(np.asarray(w.mesh.face_material)) if len(w.mesh.face_material) else np.array([-1])
+    weights = [adaptive.band_weights(mats[int(i)] if 0 <= int(i) < len(mats) else None, light["sh"], b)
+               for i in used]
+    return np.max(np.stack(weights), axis=0)
+
+
+def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
+    """Mode, bands and samples of one prim's T0 from its traced texels (``img``: (R², k + B + 1)).
+
+    Returns ``{"mode", "bands", "precision", "decisions", "rays", "data"}``
+    with ``data`` the (R², bands²) coefficients to store, None when analytic.
+    """
+    from prtusd.bake import choices as adaptive
+    from prtusd.bake import transfer
+
+    s = plan.settings
+    b = s.trace_bands()
+    coeffs, noise, rays = transfer.split_tile(img, b)
+    covered = plan.covered(w.g)
+    cov_coeffs, cov_noise, cov_rays = coeffs[covered], noise[covered], rays[covered]
+    decisions = {}
+    mean = float(cov_rays.mean()) if len(covered) else 0.0
+    total = int(cov_rays.sum())
+    saved = 1.0 - mean / s.samples if s.samples else 0.0
+    if s.tolerance:
+        reason = (f"{mean:.1f} rays per texel on average (cap {s.samples}): texels stop once every coefficient's "
+                  f"standard error is under {s.tolerance:g}; {saved:.0%} of the cap's rays saved")
+    else:
+        reason = f"fixed: {s.samples} rays per texel (--tolerance 0)"
+    decisions["samples"] = {"value": round(mean, 3), "cap": int(s.samples), "tolerance": float(s.tolerance),
+                            "saved": round(saved, 4), "rays": total, "reason": reason}
+    mode = "texture"
+    if s.analytic and len(covered):
+        normals = plan.gbuffer(w.g).normal.reshape(-1, 3)[covered]
+        dev = float(adaptive.unshadowed_deviation(cov_coeffs, normals, b))
+        limit = analytic_tolerance(s)
+        if dev <= limit:
+            mode = "analytic"
+            decisions["mode"] = {"value": mode, "deviation": dev, "tolerance": limit,
+                                 "reason": f"nothing occludes it: its transfer is the unshadowed clamped cosine "
+                                           f"within {dev:.2g} ≤ {limit:g} everywhere; no texture, the renderer "
+                                           "evaluates it from the normal"}
+        else:
+            decisions["mode"] = {"value": mode, "deviation": dev, "tolerance": limit,
+                                 "reason": f"occluded: its transfer departs from the unshadowed cosine by up to "
+                                           f"{dev:.3g} (> {limit:g})"}
+    else:
+        decisions["mode"] = {"value": mode, "reason": "analytic prims off (--no-analytic)" if not s.analytic
+                             else "no covered texel"}
+    if s.bands:
+        bands = int(s.bands)
+        decisions["bands"] = {"value": bands, "light": light["description"], "reason": f"forced (--bands {bands})"}
+    elif not len(covered):
+        bands = 1
+        decisions["bands"] = {"value": bands, "light": light["description"], "reason": "no covered texel"}
+    else:
+        choice = adaptive.choose_bands(cov_coeffs, cov_noise, _band_weights(plan, w, light), target=s.band_error,
+                                       max_bands=b)
+        bands = int(choice.bands)
+        decisions["bands"] = {"value": bands, "max": b, "target": float(s.band_error),
+                              "light": light["description"], "reason": choice.reason}
+        below = choice.errors.get(bands - 1)
+        if bands == b and below is not None and below > s.band_error:
+            # At the cap: the bands beyond it were not traced, so its own error is not measured.
+            decisions["bands"].update(capped=True, errorBelowCap=float(below))
+        else:
+            decisions["bands"]["error"] = float(choice.error)
+    data = None if mode == "analytic" else np.ascontiguousarray(coeffs[:, :bands * bands])
+    return {"mode": mode, "bands": bands, "precision": "half" if s.precision == "auto" else s.precision,
+            "decisions": decisions, "rays": total, "data": data}
+
+
+#: Largest coefficient deviation from the unshadowed cosine an analytic prim may have when
+#: sampling is fixed (``tolerance`` 0): about what one occluded ray in 256 moves T_00 by (0.0035).
+ANALYTIC_TOLERANCE = 0.005
+
+
+def analytic_tolerance(settings: bk.BakeSettings) -> float:
+    """Largest coefficient deviation from the unshadowed cosine an analytic prim may have."""
+    return float(settings.tolerance) if settings.tolerance else ANALYTIC_TOLERANCE
+
+
+def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, bands: int) -> dict:
+    """One prim's T1 cut to its T0's bands, or dropped when its light changes nothing (``data`` None)."""
+    from prtusd.bake import choices as adaptive
+
+    s = plan.settings
+    k = bands * bands
+    data = np.ascontiguousarray(img[:, :k])
+    covered = plan.covered(w.g)
+    # T1 is stored per unit light scale: measured against the unit light.
+    share = float(adaptive.interreflection_share(data[covered], light["unit"][:k], bands)) if len(covered) else 0.0
+    keep = share >= s.band_error or not s.analytic
+    reason = (f"secondary light reaches {share:.2%} of the unshadowed direct light "
+              f"({'≥' if share >= s.band_error else '<'} the {s.band_error:g} target)")
+    if not keep:
+        reason += ": it changes nothing, no texture"
+    elif share < s.band_error:
+        reason += "; kept (--no-analytic stores every texture)"
+    decisions = {"interreflection": {"value": bool(keep), "share": share, "target": float(s.band_error),
+                                     "reason": reason}}
+    return {"mode": "texture", "bands": bands, "precision": "half" if s.precision == "auto" else s.precision,
+            "decisions": decisions, "rays": int(len(covered)) * int(s.samples), "data": data if keep else None}
+
+
+def store_texture(path, data: np.ndarray, mask: np.ndarray, bands: int, kind: str, mode: str, prim: str,
+                  report: Reporter) -> tuple[str, str]:
+    """Dilate and write one SH texture at the precision ``mode`` asks for; (precision, why)."""
+    from prtusd.bake import choices as adaptive
+    from prtusd.geometry import gbuffer
+
+    data, _ = gbuffer.dilate(data, mask, texels=bk.DILATE_TEXELS)
+    precision, why = adaptive.choose_precision(data, mask, mode)
+    if precision == "half" and textures.needs_float(data):
+        report.warn(f"{prim}: {kind} values exceed the half-float range; stored as 32-bit float")
+        precision, why = "float", "half was asked but values exceed the half-float range"
+    textures.write_sh_texture_to(path, data, bands=bands, kind=kind, precision=precision)
+    return precision, why

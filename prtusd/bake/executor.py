@@ -1,0 +1,324 @@
+"""TODO: prtusd.bake.executor (from prtusd.pipeline)."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from typing import Iterator
+
+import numpy as np
+
+from prtusd.bake import interreflection as ir
+from prtusd.bake import settings as bk
+from prtusd.bake import transfer
+from prtusd.bake.decisions import (
+    bake_light,
+    decide_interreflection,
+    decide_transfer,
+    store_texture,
+)
+from prtusd.bake.plan import BakePlan, Tile
+from prtusd.core.errors import PrtError
+from prtusd.core.output import OutputSet
+from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import lighting, sampling, zonal
+from prtusd.store import provenance, textures
+
+# ----------------------------------------------------------------- jobs and contexts
+
+@dataclass
+class PhaseJob:
+    """Everything the tiles of one phase need (sent to Dask workers without ``context``).
+
+    Attributes
+    ----------
+    kind : {"transfer", "interreflection"}
+    key : str
+        The plan hash of the phase (:meth:`prtusd.plan.BakePlan.plan_hash`).
+    stage_path : str
+        Absolute path of STAGE (workers open it from shared storage).
+    time : float or None
+    settings : dict
+        :class:`prtusd.bake.BakeSettings` fields.
+    uvs : list of ((C, 2) float32 or None)
+        Per mesh, its transfer UVs (None: not baked, no texture).
+    t0_files : list of (str or None), optional
+        T1 phase: per mesh, the T0 EXR to read (None: unshadowed).
+    fingerprint : str
+        :meth:`prtusd.plan.BakePlan.fingerprint`: a worker that reads other
+        geometry refuses to work.
+    paths : list of str
+        Mesh paths in scene order (for messages).
+    resolutions : list of int
+        Per mesh, its texture size (0: not baked).
+    token : str
+        Unique per job: workers cache their context under it.
+    context : TileContext or None
+        The in-process context; never serialized.
+    """
+
+    kind: str
+    key: str
+    stage_path: str
+    time: float | None
+    settings: dict
+    uvs: list
+    t0_files: list | None
+    fingerprint: str
+    paths: list
+    resolutions: list = None
+    token: str = ""
+    context: "TileContext | None" = None
+
+    def spec(self) -> "PhaseJob":
+        """The job without its in-process context (what a worker receives)."""
+        return replace(self, context=None)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["context"] = None
+        return state
+
+
+class TileContext:
+    """A scene, its tracer and the G-buffers of the meshes being baked: computes tiles.
+
+    Parameters
+    ----------
+    scene : Scene
+    job : PhaseJob
+    tracer : Tracer, optional
+        Built on ``scene`` when not given.
+    gbuffers : dict, optional
+        Mesh index → G-buffer already rasterized (the plan's).
+    report : Reporter, optional
+        For the T1 surfaces' warnings.
+    """
+
+    def __init__(self, scene, job: PhaseJob, tracer: Tracer | None = None, gbuffers: dict | None = None,
+                 report: Reporter | None = None) -> None:
+        self.scene = scene
+        self.job = job
+        self.settings = bk.BakeSettings(**job.settings)
+        self.tracer = tracer if tracer is not None else Tracer(scene)
+        self._gbufs = dict(gbuffers or {})
+        self._texels: dict[int, tuple] = {}
+        self._surfaces = None
+        self._report = ensure(report)
+        self._lock = threading.Lock()
+        self._zonal = zonal.clamped_cosine_zonal(self.settings.trace_bands())
+
+    @classmethod
+    def open(cls, job: PhaseJob) -> "TileContext":
+        """A worker's context: open STAGE at the job's time and check its geometry."""
+        from prtusd.usd import stage as scenemod
+
+        stage = scenemod.open_stage(job.stage_path)
+        scene = scenemod.read_scene(stage, time=job.time)
+        got = provenance._digest("scene", *[(m.path, provenance.mesh_geometry_hash(m)) for m in scene.meshes])
+        if got != job.fingerprint:
+            raise PrtError(f"{job.stage_path} as this worker reads it differs from what the client planned "
+                           "(is the stage on shared storage, and unchanged since the bake started?)")
+        return cls(scene, job)
+
+    def _tile_inputs(self, g: int) -> tuple:
+        with self._lock:
+            if g not in self._texels:
+                if g not in self._gbufs:
+                    from prtusd.geometry import gbuffer
+
+                    self._gbufs[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
+                                                       int(self.job.resolutions[g]))
+                gbuf = self._gbufs[g]
+                flat = np.flatnonzero(gbuf.mask.ravel())
+                self._texels[g] = (flat.astype(np.int64), gbuf.position.reshape(-1, 3)[flat],
+                                   gbuf.geo_normal.reshape(-1, 3)[flat], gbuf.normal.reshape(-1, 3)[flat])
+            return self._texels[g]
+
+    def surfaces(self) -> ir.SecondarySurfaces:
+        """The T1 pass's secondary surfaces, from the T0 files of the job (built once)."""
+        with self._lock:
+            if self._surfaces is None:
+                bands = self.settings.trace_bands()
+                k = bands * bands
+                tex, uvs = [], []
+                for g, path in enumerate(self.job.t0_files):
+                    if path is None:
+                        tex.append(None)
+                        uvs.append(None)
+                        continue
+                    data = textures.read_sh_texture(path, expect_kind="transfer").data
+                    # Per-prim band counts: fewer bands are zero (what the prim's texture says), more are cut.
+                    fitted = np.zeros(data.shape[:2] + (k,), np.float32)
+                    n = min(k, data.shape[2])
+                    fitted[..., :n] = data[..., :n]
+                    tex.append(fitted)
+                    uvs.append(self.job.uvs[g])
+                self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
+                                                      lighting.light_coefficients(self.scene.dome, bands, unit=True),
+                                                      bands, self._report)
+            return self._surfaces
+
+    def compute(self, tile: Tile) -> np.ndarray:
+        """The tile's coefficients: (count, k) float32 for T0, (count, k, 3) for T1."""
+        flat, pos, geo, nrm = self._tile_inputs(tile.mesh)
+        sl = slice(tile.start, tile.start + tile.count)
+        s = self.settings
+        key = sampling.string_key(self.scene.meshes[tile.mesh].path)
+        if tile.kind == "transfer":
+            return transfer.transfer_tile(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples, s.trace_bands(),
+                                    s.seed, key, self._zonal, tolerance=s.tolerance or None)
+        return ir.interreflection_tile(self.tracer, self.surfaces(), pos[sl], geo[sl], nrm[sl], flat[sl],
+                                       s.samples, s.seed, key)
+
+
+def make_job(plan: BakePlan, kind: str, t0_files: list | None = None) -> PhaseJob:
+    """The :class:`PhaseJob` of a plan's phase (no context)."""
+    return PhaseJob(kind=kind, key=plan.plan_hash(kind), stage_path=plan.stage_path, time=plan.settings.time,
+                    settings=asdict(plan.settings), uvs=[w.uv.uv if w.uv is not None else None for w in plan.work],
+                    t0_files=t0_files, fingerprint=plan.fingerprint(), paths=[w.path for w in plan.work],
+                    resolutions=[int(w.resolution) if w.uv is not None else 0 for w in plan.work],
+                    token=uuid.uuid4().hex)
+
+
+def t0_files(plan: BakePlan, written: dict) -> list:
+    """Per mesh, the T0 EXR the T1 phase reads: this run's temporary file, or the kept one."""
+    out = []
+    for w in plan.work:
+        if (w.g, "transfer") in written:
+            temp = written[(w.g, "transfer")]["temp"]
+            out.append(str(temp) if temp is not None else None)      # analytic: unshadowed
+        elif w.kept_analytic():
+            out.append(None)
+        elif w.t0_out_hash() is not None:
+            path = plan.texture_path(w.path, "transfer")
+            if not path.is_file():
+                raise PrtError(f"{w.path}: its kept transfer texture {path} is missing; re-bake it "
+                               "(--prim or --force)")
+            out.append(str(path))
+        else:
+            out.append(None)
+    return out
+
+
+# ----------------------------------------------------------------- executors
+
+class LocalExecutor:
+    """Tiles on a thread pool of ``jobs`` threads, results in tile order (Embree releases the GIL)."""
+
+    name = "local"
+
+    def __init__(self, jobs: int) -> None:
+        self.jobs = max(1, int(jobs))
+        self._pool: ThreadPoolExecutor | None = None
+
+    def __enter__(self) -> "LocalExecutor":
+        self._pool = ThreadPoolExecutor(self.jobs)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def run(self, job: PhaseJob, tiles: list[Tile]) -> Iterator[tuple[Tile, np.ndarray, float]]:
+        ctx = job.context
+
+        def work(tile: Tile):
+            t = time.perf_counter()
+            data = ctx.compute(tile)
+            return tile, data, time.perf_counter() - t
+
+        yield from self._pool.map(work, tiles)
+
+
+# ----------------------------------------------------------------- assembling textures
+
+class Assembler:
+    """Tiles → one texture per mesh → decided, dilated, written to its temporary name (module docs).
+
+    Once a mesh's last tile is in, the writer thread decides what the texture
+    needs (:func:`decide_transfer`, :func:`decide_interreflection`: bands,
+    analytic or not, precision, a T1 that changes nothing dropped) and writes
+    it. ``written[(mesh, kind)]`` receives ``{"temp" (None: no file),
+    "mode", "bands", "precision", "decisions", "fileBytes", "textureBytes",
+    "rays"}``.
+    """
+
+    def __init__(self, plan: BakePlan, kind: str, tiles: list[Tile], outputs: OutputSet,
+                 writer: ThreadPoolExecutor, written: dict, report: Reporter) -> None:
+        self.plan, self.kind, self.outputs, self.writer, self.written = plan, kind, outputs, writer, written
+        self.report = report
+        b = plan.settings.trace_bands()
+        self._k = b * b
+        self._columns = self._k + b + 1 if kind == "transfer" else self._k
+        self._images: dict[int, np.ndarray] = {}
+        self._left: dict[int, int] = {w.g: 0 for w in plan.baking(kind)}
+        for tile in tiles:
+            self._left[tile.mesh] += 1
+        self._futures = []
+        self._lights = None
+        for g, left in self._left.items():
+            if left == 0:                  # no covered texel: an empty texture all the same
+                self._finish(g)
+
+    def _image(self, g: int) -> np.ndarray:
+        if g not in self._images:
+            r = self.plan.work[g].resolution
+            shape = (r * r, self._columns) if self.kind == "transfer" else (r * r, self._k, 3)
+            self._images[g] = np.zeros(shape, dtype=np.float32)
+        return self._images[g]
+
+    def add(self, tile: Tile, data: np.ndarray) -> None:
+        flat = self.plan.covered(tile.mesh)
+        self._image(tile.mesh)[flat[tile.start:tile.start + tile.count]] = data
+        self._left[tile.mesh] -= 1
+        if self._left[tile.mesh] == 0:
+            self._finish(tile.mesh)
+
+    def _finish(self, g: int) -> None:
+        img = self._image(g)
+        self._images.pop(g, None)
+        self._futures.append(self.writer.submit(self._write, g, img))
+
+    def _write(self, g: int, img: np.ndarray) -> None:
+        plan, w = self.plan, self.plan.work[g]
+        light = bake_light(plan)
+        if self.kind == "transfer":
+            got = decide_transfer(plan, w, img, light)
+        else:
+            got = decide_interreflection(plan, w, img, light, self._prim_bands(w))
+        data = got.pop("data")
+        got["temp"] = None
+        got["fileBytes"] = got["textureBytes"] = 0
+        if data is not None:
+            temp = self.outputs.temp(plan.texture_path(w.path, self.kind))
+            r = w.resolution
+            data = data.reshape((r, r) + data.shape[1:])
+            got["precision"], why = store_texture(temp, data, plan.gbuffer(g).mask, got["bands"], self.kind,
+                                                  plan.settings.precision, w.path, self.report)
+            got["decisions"].setdefault("precision" if self.kind == "transfer" else "interreflectionPrecision",
+                                        {"value": got["precision"], "reason": why})
+            channels = int(np.prod(data.shape[2:]))
+            got["temp"] = temp
+            got["fileBytes"] = os.path.getsize(temp)
+            got["textureBytes"] = textures.texture_bytes(r, r, channels, got["precision"])
+        self.written[(g, self.kind)] = got
+
+    def _prim_bands(self, w) -> int:
+        """The band count of ``w``'s T0 (decided in this run, or as OUT keeps it)."""
+        got = self.written.get((w.g, "transfer"))
+        if got is not None:
+            return int(got["bands"])
+        return int(w.prev.record["bands"]) if w.prev is not None else self.plan.settings.trace_bands()
+
+    def close(self) -> None:
+        """Wait for every texture; raises what a write raised."""
+        left = [self.plan.work[g].path for g, n in self._left.items() if n > 0]
+        if left:
+            raise PrtError(f"{self.kind} tiles missing for {', '.join(left)}")
+        for fut in self._futures:
+            fut.result()

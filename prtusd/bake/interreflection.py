@@ -1,0 +1,385 @@
+r"""One-bounce inter-reflections: the second transfer texture T1 (the paper's Sec. 2.1).
+
+For a texel's surface point p, the scene itself is an environment: every ray
+from p that hits a secondary point q brings the radiance leaving q towards p,
+computed from q's **0-bounce** transfer texture T0 with q's material and the
+bake's light. T1 is the SH projection of that indirect radiance times p's
+clamped cosine (DESIGN.md, "inter-reflection T1"):
+
+.. math::
+
+    T1_{i,c} = \int L_{ind,c}(\omega)\,\max(0, n_p\cdot\omega)\,y_i(\omega)\,d\omega
+    \approx \frac{\pi}{N}\sum_{s=1}^{N} L_c(q_s\to p)\,y_i(\omega_s),
+    \qquad \omega_s \sim \frac{\cos\theta}{\pi},
+
+an RGB k-vector per texel, shape ``(k, 3)``. At run time the diffuse
+indirect is ``(1−m)(1−F)·albedo/π·√(4π)·T1_00`` and the glossy indirect
+``F·Σ_i T1_i ρ_i`` (T1 already holds p's cosine).
+
+Conventions
+-----------
+Estimator
+    The **same rays as T0**: :func:`prtusd.sampling.texel_directions` keyed by
+    ``(seed, prim key, texel)``, cosine-weighted about p's shading normal, origins from :meth:`prtusd.raytrace.Tracer.offset`.
+    Closest hits; an escaped ray adds 0 (the dome itself is T0's business).
+    Plain Monte Carlo (no control variate: nothing about L_ind is known in
+    closed form). Sums in float64, stored float32.
+Radiance leaving q (:meth:`SecondarySurfaces.radiance`)
+    The shading expression of :mod:`prtusd.brdf` with the TPFL matrix of the
+    unit light, ``w_o = −ω`` (towards p) as the view direction:
+
+    .. math::
+
+        L(q\to p) = \max\Bigl(0,\ (1-m)(1-F)\frac{a}{\pi}\sum_i L_i T0_i(q)
+        + F\sum_{jk} T0_j(q)\,M_{jk}\,\rho_k(r_q)\Bigr),
+
+    per channel, ``F = Schlick(F0_q, clip(n_q·w_o, 0, 1))``,
+    ``r_q = reflect(w_o, n_q)``, ``M = tpfl_matrix(L)``, ρ the material's lobe
+    (:func:`prtusd.brdf.lobe_zonal`, no window, as the reference's lobe),
+    ``a`` the albedo (constant or its ``UsdUVTexture`` at q's ``st``:
+    :func:`prtusd.brdf.sample_albedo`; the ``st`` primvar is the texture's
+    ``st_primvar``, else ``st``, else (0, 0), as the renderer binds it).
+    The clamp at 0: SH ringing of a band-limited light can push the
+    expression below zero where the true radiance is small and
+    non-negative; clamping keeps T1_00 and the diffuse indirect ≥ 0.
+Secondary point q
+    Embree's barycentrics ``(u, v)`` of corners 1 and 2 of
+    ``mesh.triangles[primID]`` interpolate q's transfer UV, its corner
+    normals (renormalized; the face normal where they cancel) and ``st``.
+    T0(q) is a **bilinear** fetch (:func:`fetch_bilinear`, GL ``LINEAR`` with
+    ``CLAMP_TO_EDGE``: the texture is dilated, so clamping at the border is
+    what the renderer does) from q's mesh texture in image row order (row 0
+    = top = v ≈ 1, texel centres at ``(c + ½)/R``, ``1 − (r + ½)/R``).
+    A mesh without a T0 texture (``None``) uses the **unshadowed** transfer,
+    the clamped cosine rotated to n_q (:func:`prtusd.sh.rotate_zonal`), as
+    the renderer does for an unbaked mesh.
+Back faces
+    A hit with ``ω·Ng_q > 0`` (Ng = e1×e2, the front side per the winding
+    contract of :mod:`prtusd.scene`) sees q's back. On a one-sided mesh that
+    is the inside of the object: it reflects **nothing** towards p (as
+    :mod:`prtusd.reference` with ``bounces=1``), so a ray escaping through a
+    gap into a closed mesh neither leaks light nor darkness beyond the
+    missing contribution. On a ``doubleSided`` mesh q shades as the
+    renderer draws that back face: n_q flipped (Fresnel, the lobe, the
+    unshadowed fallback) and the same T0 texel (T0 is baked for the front
+    hemisphere only; this is the renderer's approximation, not the
+    reference's, which integrates the back hemisphere).
+Units
+    T1 is stored **per unit light scale**: the light here is the dome's
+    SH *without* ``intensity·2^exposure·color`` (:func:`unit_light`), and
+    since L(q→p) is linear in the light per channel, the renderer multiplies
+    T1 by the current scale. No distance epsilon is introduced here (ray
+    offsets are the tracer's, relative to the scene size).
+Determinism
+    A texel's rays depend on ``(seed, prim key, texel)`` only; work is cut
+    in fixed blocks of :data:`RAYS_PER_BLOCK` rays at texel boundaries.
+
+Hashes
+------
+T1 goes stale when anything it read changes: its own T0's inputs, every
+secondary surface's T0 (geometry, UVs, settings: the T0 input hashes of all
+meshes), the light's **distribution** (texture content and transform, not its
+scale), and the materials and their bindings (conservatively every material
+of the scene). :func:`interreflection_input_hash` combines
+:func:`light_distribution_hash` and :func:`materials_hash`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import brdf, sampling, sh, triple, zonal
+from prtusd.shmath import texlookup as texsample
+from prtusd.shmath.vec import unit
+from prtusd.usd import material
+from prtusd.usd.stage import Scene
+
+#: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
+#: 25 coefficients); blocks end at texel boundaries.
+RAYS_PER_BLOCK = 1 << 15
+
+
+def fetch_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear fetch at transfer UVs, GL ``LINEAR`` + ``CLAMP_TO_EDGE``.
+
+    Same filter as :func:`prtusd.render.transfer.sample_bilinear`, but it
+    gathers the four texels per point only (no copy of the texture).
+
+    Parameters
+    ----------
+    texture : (R, R', C) array
+        Image row order: row 0 is the top, v ≈ 1; texel (r, c) has centre
+        ``((c + ½)/R', 1 − (r + ½)/R)``.
+    uv : (N, 2) array
+        ``(u, v)``, (0, 0) the lower-left of the image.
+
+    Returns
+    -------
+    (N, C) float64
+    """
+    h, w = texture.shape[:2]
+    x, y = texsample.st_to_texel(uv, h, w)
+    return texsample.bilinear(texture, x, y)
+
+
+
+
+# ----------------------------------------------------------------- secondary surfaces
+
+class SecondarySurfaces:
+    """Everything a hit q needs to shade itself towards p, built once per bake.
+
+    Parameters
+    ----------
+    scene : Scene
+        Geometry id g of the tracer is ``scene.meshes[g]``.
+    t0_textures : list of ((R, R, k) float32 or None)
+        Per mesh, its **dilated** T0 texture in image row order; None: the
+        unshadowed transfer (module docs).
+    uvs : list of ((C, 2) array or None)
+        Per mesh, the transfer UV of every corner (None where the texture is).
+    light_unit : (k, 3) array
+        World-space light SH without the dome's scale (:func:`unit_light`).
+    bands : int
+    report : Reporter, optional
+        Warned once per material whose diffuseColor texture cannot be read
+        (its constant ``diffuseColor`` is used, as the reference does).
+    """
+
+    def __init__(self, scene: Scene, t0_textures: Sequence[np.ndarray | None],
+                 uvs: Sequence[np.ndarray | None], light_unit: np.ndarray, bands: int,
+                 report: Reporter | None = None) -> None:
+        report = ensure(report)
+        k = bands * bands
+        if len(t0_textures) != len(scene.meshes) or len(uvs) != len(scene.meshes):
+            raise ValueError(f"need one T0 texture and one UV set per mesh ({len(scene.meshes)}), "
+                             f"got {len(t0_textures)} and {len(uvs)}")
+        light = np.asarray(light_unit, dtype=np.float64)
+        if light.shape != (k, 3):
+            raise ValueError(f"light_unit must be ({k}, 3) for {bands} bands, got {light.shape}")
+        self.scene = scene
+        self.bands = int(bands)
+        self.light = light
+        self.tpfl = triple.tpfl_matrix(light)                               # (3, k, k), symmetric
+        self.cosine_zonal = zonal.clamped_cosine_zonal(bands)
+        self.textures = []
+        for g, (tex, uv) in enumerate(zip(t0_textures, uvs)):
+            mesh = scene.meshes[g]
+            if tex is None:
+                self.textures.append(None)
+                continue
+            tex = np.asarray(tex)
+            if tex.ndim != 3 or tex.shape[2] != k:
+                raise ValueError(f"T0 texture of {mesh.path} must be (R, R, {k}), got {tex.shape}")
+            uv = np.asarray(uv, dtype=np.float64)
+            if uv.shape != (len(mesh.face_vertex_indices), 2):
+                raise ValueError(f"UVs of {mesh.path} must be ({len(mesh.face_vertex_indices)}, 2), "
+                                 f"got {uv.shape}")
+            self.textures.append((tex, uv))
+        self._build_materials(scene, report)
+        self._st = [self._mesh_st(mesh) for mesh in scene.meshes]
+
+    def _build_materials(self, scene: Scene, report: Reporter) -> None:
+        table = material.material_table(scene.materials, report,
+                                    fallback="inter-reflections use its constant diffuseColor")
+        self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
+        self.mat_texture = table.textures
+        self.mat_lobe = np.tile(zonal.cosine_power_zonal(0.0, self.bands), (len(table.metallic), 1))
+        for i, mat in enumerate(scene.materials or []):
+            self.mat_lobe[i] = brdf.lobe_zonal(mat, self.bands)
+
+    def _mesh_st(self, mesh) -> dict[int, np.ndarray]:
+        """Per textured material used by the mesh, the (C, 2) st it samples with."""
+        out = {}
+        corners = len(mesh.face_vertex_indices)
+        for mi in np.unique(mesh.face_material):
+            if int(mi) not in self.mat_texture:
+                continue
+            tex = self.mat_texture[int(mi)][0]
+            value = np.zeros((corners, 2))
+            for name in (tex.st_primvar, "st"):
+                pv = mesh.primvars.get(name)
+                if pv is not None and pv.ndim == 2 and pv.shape[1] >= 2 and pv.shape[0] == corners:
+                    value = np.asarray(pv[:, :2], dtype=np.float64)
+                    break
+            out[int(mi)] = value
+        return out
+
+    def radiance(self, geom: np.ndarray, prim: np.ndarray, bary_u: np.ndarray, bary_v: np.ndarray,
+                 ng: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """Radiance L(q→p) of hit points towards the rays' origins, per unit light scale.
+
+        Parameters
+        ----------
+        geom, prim : (H,) int
+            Embree ``geomID`` (≥ 0) and ``primID`` of each hit.
+        bary_u, bary_v : (H,) float
+            Embree barycentrics of corners 1 and 2.
+        ng : (H, 3) float
+            Geometric normals ``e1×e2`` (any length).
+        dirs : (H, 3) float
+            Unit ray directions ω (from p towards q).
+
+        Returns
+        -------
+        (H, 3) float64, ≥ 0
+        """
+        out = np.zeros((len(geom), 3))
+        for g in np.unique(geom):
+            sel = np.flatnonzero(geom == g)
+            out[sel] = self._mesh_radiance(int(g), prim[sel], bary_u[sel], bary_v[sel], ng[sel], dirs[sel])
+        return out
+
+    def _mesh_radiance(self, g, prim, bu, bv, ng, dirs) -> np.ndarray:
+        mesh = self.scene.meshes[g]
+        ng = np.asarray(ng, dtype=np.float64)
+        dirs = np.asarray(dirs, dtype=np.float64)
+        out = np.zeros((len(prim), 3))
+        back = np.einsum("ij,ij->i", ng, dirs) > 0.0
+        live = np.flatnonzero(~back) if not mesh.double_sided else np.arange(len(prim))
+        if live.size == 0:
+            return out
+        prim, ng, dirs, back = prim[live], ng[live], dirs[live], back[live]
+        corners = mesh.triangles[prim]                                   # (h, 3)
+        b = np.stack([1.0 - bu[live] - bv[live], bu[live], bv[live]], axis=1).astype(np.float64)[:, :, None]
+        ng_unit = unit(ng, np.array([0.0, 0.0, 1.0]))
+        n = unit((b * mesh.normals[corners].astype(np.float64)).sum(axis=1), ng_unit)
+        n[back] *= -1.0                                                  # double-sided backs only
+        entry = self.textures[g]
+        if entry is None:
+            t0 = zonal.rotate_zonal(self.cosine_zonal, n)
+        else:
+            tex, uv = entry
+            t0 = fetch_bilinear(tex, (b * uv[corners]).sum(axis=1))
+        mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
+        albedo = self.mat_albedo[mat]
+        for mi, st in self._st[g].items():
+            sel = mat == mi
+            if sel.any():
+                tex, texels = self.mat_texture[mi]
+                albedo[sel] = material.sample_albedo(texels, tex, (b[sel] * st[corners[sel]]).sum(axis=1))
+        w_o = -dirs
+        metallic = self.mat_metallic[mat][:, None]
+        f0 = (1.0 - metallic) * self.mat_f0[mat] + metallic * albedo
+        F = brdf.schlick(f0, np.einsum("ij,ij->i", n, w_o))              # (h, 3)
+        diffuse = (1.0 - metallic) * (1.0 - F) * albedo / math.pi * (t0 @ self.light)
+        rho = zonal.rotate_zonal(self.mat_lobe[mat], brdf.reflect(w_o, n))  # (h, k)
+        glossy = np.stack([np.einsum("ij,ij->i", rho @ self.tpfl[c], t0) for c in range(3)], axis=1)
+        out[live] = np.maximum(diffuse + F * glossy, 0.0)
+        return out
+
+
+# ----------------------------------------------------------------- the kernel
+
+def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions: np.ndarray,
+                         geo_normals: np.ndarray, normals: np.ndarray, texels: np.ndarray, samples: int,
+                         seed: int, prim_key: int) -> np.ndarray:
+    """T1 for a run of texels (module docs: estimator, back faces, units).
+
+    Parameters
+    ----------
+    tracer : Tracer
+        Built on ``surfaces.scene``.
+    surfaces : SecondarySurfaces
+        The scene's T0 textures, materials and unit light.
+    positions : (t, 3) float64
+        World positions of the texels' surface points.
+    geo_normals, normals : (t, 3)
+        Geometric and shading normals of p (unit; the rays are about ``normals``).
+    texels : (t,) int64
+        Texel indices (row-major), the RNG counter: the same as T0's.
+    samples : int
+        Rays per texel, N.
+    seed, prim_key : int
+        As T0's (:func:`prtusd.sampling.string_key` of the prim path).
+
+    Returns
+    -------
+    (t, k, 3) float32
+        ``T1[t, i, c]``, per unit light scale.
+    """
+    bands = surfaces.bands
+    k = bands * bands
+    t = len(texels)
+    out = np.zeros((t, k, 3))
+    if t == 0:
+        return out.astype(np.float32)
+    n_all = np.asarray(normals, dtype=np.float64)
+    n_all = n_all / np.linalg.norm(n_all, axis=1, keepdims=True)
+    origins_all = tracer.offset(positions, geo_normals, n_all)
+    texels = np.asarray(texels, dtype=np.int64)
+    step = max(1, RAYS_PER_BLOCK // samples)
+    for t0 in range(0, t, step):
+        blk = slice(t0, min(t, t0 + step))
+        n = n_all[blk]
+        dirs = sampling.texel_directions(samples, seed, prim_key, texels[blk], n).reshape(-1, 3)  # (b·N, 3)
+        origins = np.repeat(origins_all[blk], samples, axis=0)
+        hits = tracer.intersect(origins, dirs)
+        hit = np.flatnonzero(np.asarray(hits["geomID"]) >= 0)
+        if hit.size == 0:
+            continue
+        d = dirs[hit].astype(np.float64)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        radiance = surfaces.radiance(np.asarray(hits["geomID"])[hit], np.asarray(hits["primID"])[hit],
+                                     np.asarray(hits["u"])[hit], np.asarray(hits["v"])[hit],
+                                     np.asarray(hits["Ng"])[hit], d)
+        lit = np.flatnonzero(np.any(radiance != 0.0, axis=1))
+        if lit.size == 0:
+            continue
+        y = sh.eval_basis(d[lit], bands)                                        # (h, k)
+        terms = y[:, :, None] * radiance[lit][:, None, :]                       # (h, k, 3)
+        owner = hit[lit] // samples                                            # sorted
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+        out[t0 + owner[starts]] += (math.pi / samples) * np.add.reduceat(terms, starts, axis=0)
+    return out.astype(np.float32)
+
+
+def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, settings, prim_key: int, pool,
+                         report: Reporter) -> tuple[np.ndarray, int]:
+    """T1 texture (R, R, k, 3) float32 for one mesh's G-buffer (not dilated).
+
+    The counterpart of :func:`prtusd.bake.transfer_tile`: the same fixed tiles
+    of :data:`prtusd.bake.TILE_TEXELS` covered texels, the same rays.
+
+    Parameters
+    ----------
+    tracer : Tracer
+    surfaces : SecondarySurfaces
+    gbuf : prtusd.gbuffer.GBuffer
+    settings : prtusd.bake.BakeSettings
+        ``samples``, ``bands`` (must equal ``surfaces.bands``) and ``seed``.
+    prim_key : int
+    pool : concurrent.futures.Executor
+    report : Reporter
+        ``advance(texels, rays=…)`` per tile.
+
+    Returns
+    -------
+    texture : (R, R, k, 3) float32
+    rays : int
+    """
+    from prtusd.bake import settings as bake
+
+    if settings.bands != surfaces.bands:
+        raise ValueError(f"settings ask for {settings.bands} bands, the surfaces hold {surfaces.bands}")
+    res, k = gbuf.mask.shape[0], settings.bands ** 2
+    flat = np.flatnonzero(gbuf.mask.ravel())
+    pos = gbuf.position.reshape(-1, 3)[flat]
+    nrm = gbuf.normal.reshape(-1, 3)[flat]
+    geo = gbuf.geo_normal.reshape(-1, 3)[flat]
+    out = np.zeros((res * res, k, 3), dtype=np.float32)
+
+    def work(start: int) -> tuple[int, np.ndarray]:
+        sl = slice(start, start + bake.TILE_TEXELS)
+        return start, interreflection_tile(tracer, surfaces, pos[sl], geo[sl], nrm[sl],
+                                           flat[sl].astype(np.int64), settings.samples, settings.seed, prim_key)
+
+    for start, coeffs in pool.map(work, range(0, len(flat), bake.TILE_TEXELS)):
+        out[flat[start:start + len(coeffs)]] = coeffs
+        report.advance(len(coeffs), rays=len(coeffs) * settings.samples)
+    return out.reshape(res, res, k, 3), len(flat) * settings.samples

@@ -1,0 +1,562 @@
+"""The plan of a bake: what OUT already holds, what to (re-)bake and why, and the work tiles.
+
+Every way of running a bake — local threads, a Dask cluster, farm shards and
+their merge — first builds the same :class:`BakePlan` from the same inputs,
+so they agree on every decision and every tile.
+
+Conventions
+-----------
+Bake record
+    ``OUT.textures/bake.json`` (:data:`RECORD_NAME`), written with the layer
+    and the textures (one ``OutputSet``, the layer last). Per baked prim it
+    holds its geometry hash and world box, its UV hash (and for UVs the bake
+    generated, the hash of xatlas's inputs), the ``PrtTransferAPI`` record
+    as authored, and each texture file's size; per bake the hashed settings,
+    the ray offset ε, the light and materials hashes (T1), and ``pending``
+    when a sharded two-phase bake has merged T0 but not T1. JSON with sorted
+    keys and no timings: the same bake gives the same bytes. An OUT without
+    a readable record of this format is re-baked in full.
+What re-bakes (T0)
+    A selected prim's T0 is re-baked when forced, when OUT has no record of
+    it, when its input hash (:func:`prtusd.bake.transfer_input_hash`: own
+    geometry and transform, UVs, settings, ε, and every mesh whose box its
+    rays can reach, :mod:`prtusd.reach`) differs from the recorded one, or
+    when its texture file is gone or changed size. A change to mesh A
+    therefore re-bakes B only if A's old or new box is within B's reach.
+What re-bakes (T1, ``bounces=1``)
+    T1 of B reads the T0 of B and of every mesh B's rays can reach, the
+    materials (all of them, conservatively) and the light's distribution;
+    its hash (:func:`prtusd.interreflection.interreflection_input_hash`) is
+    over exactly those T0 hashes. A material or light edit changes T1
+    hashes only, so it re-bakes T1 and no T0.
+Selection
+    ``prims`` limits the bake to those paths; every other prim keeps its
+    record and textures exactly as OUT holds them (stale or not), and T1 of
+    a selected prim reads them as they are (their recorded T0 hash enters
+    its T1 hash).
+UVs
+    Packed UVs the stage already has are used as they are; UVs a previous
+    bake generated are reused when xatlas's inputs (points, topology,
+    resolution) are unchanged — xatlas is deterministic, so they are the UVs
+    it would produce — and generated afresh otherwise.
+Per-prim resolution (``settings.resolution`` None)
+    Each selected prim's texture size comes from its world-space area A,
+    the UV coverage f of its charts and the texel density d (texels per
+    scene unit; default 1024 across the scene's bounding-box diagonal):
+    ``R = nice(d·√(A/f))`` (:func:`prtusd.adaptive.choose_resolutions`),
+    with d scaled down until every selected prim fits ``budget_mb`` at the
+    bytes per texel the bake may keep (trace bands², 2 or 4 bytes, ×4 with
+    T1). f is measured on the UVs the prim has (stage, previous bake) or
+    assumed (:data:`DEFAULT_UV_FRACTION`) until xatlas has packed it; then
+    the choice is made once more with the measured f and the prims whose
+    size changed are packed again. Kept prims keep their size and their
+    bytes come off the budget.
+Decisions after tracing (:mod:`prtusd.pipeline`)
+    Bands, analytic mode, precision and whether T1 is kept are decided from
+    the traced texels when a prim's last tile is in; they are outputs of
+    the bake, recorded in ``prt:bake:decisions``, not inputs of its hash.
+Tiles
+    Per phase (``transfer``, then ``interreflection``), every re-baked mesh's
+    covered texels in row-major order, cut into runs of
+    :data:`prtusd.bake.TILE_TEXELS`; tiles are ordered by mesh (scene order)
+    then offset. A tile's cost is ``texels × samples`` (every ray traces the
+    same BVH; within a phase rays cost alike). :func:`partition` cuts the
+    tile list into contiguous pieces of near-equal cost.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from prtusd import __version__
+from prtusd.bake import settings as bk
+from prtusd.bake import uvs
+from prtusd.bake.sizing import (
+    _bytes_per_texel,
+    _choose_resolutions,
+    _refine_resolutions,
+)
+from prtusd.bake.uvs import _choose_uvs
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry import gbuffer, reach
+from prtusd.store import provenance, record
+from prtusd.store.record import (
+    KINDS,
+    RECORD_FORMAT,
+    BakeRecord,
+    PrimRecord,
+    read_record,
+)
+from prtusd.usd import schema
+from prtusd.usd import stage as scenemod
+from prtusd.usd.mesh import Mesh
+
+#: Decisions.
+BAKE, KEEP, NONE = "bake", "keep", "none"
+
+
+def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
+    """Prim path → the ``primvars:prtUV`` values OUT's layer authors (read without the stage)."""
+    from pxr import Sdf
+
+    if not Path(out).is_file():
+        return {}
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(out))
+    except Exception:  # noqa: BLE001 - an unreadable old layer just means no UVs to reuse
+        return {}
+    if layer is None:
+        return {}
+    found = {}
+
+    def visit(path):
+        if path.IsPropertyPath() and path.name == f"primvars:{bk.UV_PRIMVAR}":
+            spec = layer.GetAttributeAtPath(path)
+            if spec is not None and spec.default is not None:
+                found[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    return found
+
+
+# ----------------------------------------------------------------- the plan
+
+@dataclass(frozen=True)
+class Tile:
+    """A run of covered texels of one mesh: ``flat[start:start + count]`` of its G-buffer."""
+
+    kind: str
+    mesh: int
+    start: int
+    count: int
+    cost: float
+
+
+@dataclass
+class MeshWork:
+    """One mesh of the scene and what the plan does with it."""
+
+    g: int
+    mesh: Mesh
+    selected: bool
+    prev: PrimRecord | None
+    uv: uvs.MeshUV | None = None
+    uv_inputs: str | None = None
+    t0_hash: str | None = None
+    t0: str = NONE
+    t0_reasons: list[str] = field(default_factory=list)
+    t1_hash: str | None = None
+    t1: str = NONE
+    t1_reasons: list[str] = field(default_factory=list)
+    resolution: int = 0
+    decisions: dict = field(default_factory=dict)
+
+    @property
+    def path(self) -> str:
+        return self.mesh.path
+
+    def t0_out_hash(self) -> str | None:
+        """The T0 hash of the texture OUT will hold for this mesh (None: no T0)."""
+        if self.t0 == BAKE or (self.t0 == KEEP and self.selected):
+            return self.t0_hash
+        if self.t0 == KEEP:
+            return self.prev.record["input_hash"]
+        return None
+
+    def kept_analytic(self) -> bool:
+        """OUT holds this prim's T0 as analytic (no texture) and keeps it."""
+        return self.t0 == KEEP and self.prev is not None and self.prev.record.get("mode") == "analytic"
+
+
+class BakePlan:
+    """Decisions and tiles of one bake (module docs); built by :func:`build_plan`."""
+
+    def __init__(self, stage_path: str, out: Path, settings: bk.BakeSettings, force: bool,
+                 prims: list[str] | None, resume: bool) -> None:
+        self.stage_path = os.path.abspath(stage_path)
+        self.out = Path(os.path.abspath(out))
+        self.folder = record.texture_folder(self.out)
+        self.settings = settings
+        self.hashed = settings.hashed()
+        self.force = force
+        self.prims = sorted(set(prims)) if prims else None
+        self.resume = resume
+        self.stage = None
+        self.scene = None
+        self.index: provenance.OcclusionIndex | None = None
+        self.previous: BakeRecord | None = None
+        self.work: list[MeshWork] = []
+        self.light_hash: str | None = None
+        self.materials_hash: str | None = None
+        self.timings: dict[str, float] = {}
+        self._gbufs: dict[int, gbuffer.GBuffer] = {}
+        self._texels: dict[int, np.ndarray] = {}
+        self._min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
+        self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
+        self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
+        self.report: Reporter | None = None
+        self.light: dict | None = None           # the bake-time light of the decisions (pipeline.bake_light)
+
+    # -- files
+    def texture_path(self, path: str, kind: str) -> Path:
+        return self.folder / record.texture_name(path, kind)
+
+    def asset(self, path: str, kind: str) -> str:
+        return f"./{self.folder.name}/{record.texture_name(path, kind)}"
+
+    # -- settings of one prim
+    def prim_hashed(self, w: MeshWork) -> dict:
+        """The hashed settings of ``w``'s textures: the bake's, with the prim's own resolution."""
+        return {**self.hashed, "resolution": int(w.resolution)}
+
+    # -- G-buffers
+    def gbuffer(self, g: int) -> gbuffer.GBuffer:
+        if g not in self._gbufs:
+            w = self.work[g]
+            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
+                                               report=self.report)
+        return self._gbufs[g]
+
+    def covered(self, g: int) -> np.ndarray:
+        """(n,) int64 row-major indices of mesh g's covered texels."""
+        if g not in self._texels:
+            self._texels[g] = np.flatnonzero(self.gbuffer(g).mask.ravel()).astype(np.int64)
+        return self._texels[g]
+
+    # -- work
+    def baking(self, kind: str) -> list[MeshWork]:
+        return [w for w in self.work if (w.t0 if kind == "transfer" else w.t1) == BAKE]
+
+    def tiles(self, kind: str) -> list[Tile]:
+        """Every tile of a phase, in mesh then offset order (module docs)."""
+        out = []
+        for w in self.baking(kind):
+            n = len(self.covered(w.g))
+            for start in range(0, n, bk.TILE_TEXELS):
+                count = min(bk.TILE_TEXELS, n - start)
+                out.append(Tile(kind, w.g, start, count, float(count * self.settings.samples)))
+        return out
+
+    def first_phase(self) -> str | None:
+        """The phase a shard runs now: T0 while any T0 is due, then T1; None when nothing is."""
+        for kind in KINDS:
+            if self.baking(kind):
+                return kind
+        return None
+
+    def plan_hash(self, kind: str | None) -> str:
+        """Identifies the work of a phase: shards and their merge must agree on it."""
+        items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(w.resolution),
+                  int(len(self.covered(w.g))))
+                 for w in (self.baking(kind) if kind else [])]
+        return provenance._digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
+                          self.settings.bounces, self.prims, [w.t0 + w.t1 for w in self.work], items)
+
+    def fingerprint(self) -> str:
+        """Digest of the scene's meshes (paths and geometry), for workers to check what they read."""
+        return provenance._digest("scene", *[(p, self.index.geometry[p]) for p in self.index.paths])
+
+    # -- reporting
+    def decisions(self) -> tuple[list[dict], list[dict]]:
+        """(re-baked, kept): one entry per texture, for the result and ``--json``."""
+        rebaked, kept = [], []
+        for w in self.work:
+            for kind, action, reasons in (("transfer", w.t0, w.t0_reasons), ("interreflection", w.t1, w.t1_reasons)):
+                if action == BAKE:
+                    rebaked.append({"prim": w.path, "texture": kind, "reasons": list(reasons)})
+                elif action == KEEP:
+                    kept.append({"prim": w.path, "texture": kind,
+                                 "state": "fresh" if w.selected else "not selected"})
+        return rebaked, kept
+
+
+# ----------------------------------------------------------------- building
+
+def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSettings, *, force: bool = False,
+               prims: list[str] | None = None, resume: bool = False, report: Reporter | None = None) -> BakePlan:
+    """Read STAGE and OUT and decide (module docs).
+
+    Parameters
+    ----------
+    stage_path, out : path
+    settings : BakeSettings
+    force : bool
+        Re-bake every selected texture.
+    prims : list of str, optional
+        The selection; unknown paths are a PrtError.
+    resume : bool
+        Shards and merges: when OUT's record says T1 is ``pending`` after a
+        T0 merge, ``force`` applies to T1 only (T0 was just forced).
+    report : Reporter, optional
+
+    Raises
+    ------
+    PrtError
+        Bad STAGE or OUT (as :func:`prtusd.layer.check_output_path`), or a
+        ``prims`` path that names no renderable mesh.
+    """
+    import time
+
+    from prtusd.usd import overlay as layer
+
+    report = ensure(report)
+    t = time.perf_counter()
+    plan = BakePlan(stage_path, Path(out), settings, force, prims, resume)
+    layer.check_output_path(stage_path, plan.out)
+    plan.stage = scenemod.open_stage(stage_path)
+    plan.report = report
+    plan.scene = scenemod.read_scene(plan.stage, time=settings.time, report=report)
+    plan.previous = read_record(plan.out)
+    paths = [m.path for m in plan.scene.meshes]
+    if plan.prims:
+        unknown = [p for p in plan.prims if p not in paths]
+        if unknown:
+            raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
+    prev = plan.previous.prims if plan.previous else {}
+    plan.work = [MeshWork(g, m, plan.prims is None or m.path in plan.prims, prev.get(m.path))
+                 for g, m in enumerate(plan.scene.meshes)]
+    plan.timings["read"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    plan.old_uvs = _layer_uvs(plan.out) if plan.previous else {}
+    _choose_resolutions(plan, first=True)
+    _choose_uvs(plan, report)
+    if settings.resolution is None:
+        _refine_resolutions(plan, report)
+        used = sum(int(w.resolution) ** 2 for w in plan.work if w.uv is not None) * _bytes_per_texel(settings)
+        if used > settings.budget_mb * 1e6:
+            report.warn(f"the texture budget of {settings.budget_mb:g} MB cannot hold even the smallest textures "
+                        f"({used / 1e6:.3g} MB at most); raise --budget-mb")
+    plan.timings["uv"] = time.perf_counter() - t
+    t = time.perf_counter()
+    plan.index = provenance.occlusion_index(plan.scene)
+    _decide_transfer(plan)
+    if settings.bounces:
+        _decide_interreflection(plan)
+    else:
+        for w in plan.work:   # T1 goes, except where the prim is not selected
+            if not w.selected and w.t0 == KEEP and w.prev.record.get("interreflection_file"):
+                w.t1 = KEEP
+    plan.timings["plan"] = time.perf_counter() - t
+    return plan
+
+
+def _file_ok(plan: BakePlan, prev: PrimRecord, kind: str) -> str | None:
+    """None when the recorded texture of ``kind`` is on disk as recorded; else why not."""
+    info = prev.files.get(kind)
+    if not info:
+        return f"OUT holds no {kind} texture"
+    path = plan.out.parent / info["path"]
+    if not path.is_file():
+        return f"{kind} texture {info['path']} is missing"
+    if path.stat().st_size != int(info["bytes"]):
+        return f"{kind} texture {info['path']} changed on disk"
+    return None
+
+
+def _decide_transfer(plan: BakePlan) -> None:
+    forced = plan.force and not (plan.resume and plan.previous is not None
+                                 and plan.previous.pending == "interreflection")
+    for w in plan.work:
+        if w.uv is None:
+            w.t0 = NONE
+            continue
+        w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
+        if not w.selected:
+            w.t0 = KEEP
+            continue
+        if forced:
+            w.t0, w.t0_reasons = BAKE, ["forced (--force)"]
+        elif plan.previous is None:
+            w.t0, w.t0_reasons = BAKE, ["OUT holds no bake record" if plan.out.exists() else "new bake"]
+        elif w.prev is None:
+            w.t0, w.t0_reasons = BAKE, ["not baked in OUT before"]
+        elif w.prev.record["input_hash"] != w.t0_hash:
+            w.t0, w.t0_reasons = BAKE, _transfer_reasons(plan, w)
+        elif w.prev.record.get("mode") != "analytic" and (why := _file_ok(plan, w.prev, "transfer")) is not None:
+            w.t0, w.t0_reasons = BAKE, [why]
+        else:
+            w.t0 = KEEP
+
+
+def _transfer_reasons(plan: BakePlan, w: MeshWork) -> list[str]:
+    """Why a T0 hash changed, as far as the record tells (module docs)."""
+    prev, old = w.prev, plan.previous
+    reasons = []
+    try:
+        before = json.loads(prev.record.get("settings") or "{}")
+    except ValueError:
+        before = {}
+    now = plan.prim_hashed(w)
+    changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
+    if changed:
+        reasons.append("settings changed: " + ", ".join(
+            f"{k} {before.get(k)!r} -> {now.get(k)!r}" for k in changed))
+    own = plan.index.geometry[w.path] != prev.geometry
+    if own:
+        reasons.append("its geometry or transform changed")
+    if provenance.uv_hash(w.uv.uv) != prev.uv_hash:
+        reasons.append("its UVs changed")
+    if plan.index.epsilon != old.epsilon:
+        reasons.append("the ray offset changed (the scene's bounds changed)")
+    new_reach = set(plan.index.reach(w.mesh))
+    old_reach = set()
+    if not own:
+        others = [p for p in old.prims if p != w.path]
+        if others:
+            boxes = np.stack([old.prims[p].bounds for p in others])
+            mask = reach.reach_mask(w.mesh, boxes, reach.REACH_MARGIN_OFFSETS * old.epsilon)
+            old_reach = {p for p, hit in zip(others, mask) if hit}
+    for p in sorted(new_reach | old_reach):
+        before = old.prims[p].geometry if p in old.prims else None
+        now = plan.index.geometry.get(p)
+        if before != now:
+            what = "appeared" if before is None else "was removed" if now is None else "changed"
+            reasons.append(f"occluder {p} {what}")
+    return reasons or ["input hash differs"]
+
+
+def _decide_interreflection(plan: BakePlan) -> None:
+    dome = plan.scene.dome
+    plan.light_hash = provenance.light_distribution_hash(dome)
+    plan.materials_hash = provenance.materials_hash(plan.scene)
+    old = plan.previous
+    forced = plan.force
+    by_path = {w.path: w for w in plan.work}
+    for w in plan.work:
+        own = w.t0_out_hash()
+        if own is None:
+            continue
+        if w.kept_analytic():
+            w.t1 = NONE     # nothing occludes it: no secondary hit carries light to it
+            continue
+        deps = [w.path, *plan.index.reach(w.mesh)]
+        w.t1_hash = provenance.interreflection_input_hash(own, [by_path[p].t0_out_hash() for p in deps], plan.light_hash,
+                                                  plan.materials_hash, plan.prim_hashed(w))
+        has_prev = w.prev is not None and bool(w.prev.record.get("interreflection_file"))
+        if not w.selected:
+            w.t1 = KEEP if has_prev else NONE
+            continue
+        if forced:
+            w.t1, w.t1_reasons = BAKE, ["forced (--force)"]
+        elif w.t0 == BAKE:
+            w.t1, w.t1_reasons = BAKE, ["its transfer texture is re-baked"]
+        elif not has_prev and w.prev is not None and w.prev.record.get("interreflection_input_hash") == w.t1_hash:
+            w.t1 = NONE     # baked with these inputs before and dropped: it changed nothing
+        elif not has_prev:
+            w.t1, w.t1_reasons = BAKE, ["OUT holds no interreflection texture for it"]
+        elif w.prev.record.get("interreflection_input_hash") != w.t1_hash:
+            reasons = []
+            if old.light != plan.light_hash:
+                reasons.append("the light changed")
+            if old.materials != plan.materials_hash:
+                reasons.append("materials changed")
+            for p in deps[1:]:
+                before = old.prims[p].record["input_hash"] if p in old.prims else None
+                if before != by_path[p].t0_out_hash():
+                    reasons.append(f"the transfer texture of {p} changed")
+            w.t1, w.t1_reasons = BAKE, reasons or ["input hash differs"]
+        elif (why := _file_ok(plan, w.prev, "interreflection")) is not None:
+            w.t1, w.t1_reasons = BAKE, [why]
+        else:
+            w.t1 = KEEP
+
+
+# ----------------------------------------------------------------- shards
+
+def partition(tiles: list[Tile], count: int) -> list[list[Tile]]:
+    """Cut ``tiles`` into ``count`` contiguous pieces of near-equal cost.
+
+    Tile j goes to piece ``floor(count · (C_j + c_j/2) / C)``, with ``C_j``
+    the cost of the tiles before it and C the total: deterministic, in
+    order, and no piece is more than one tile's cost off its share.
+    """
+    pieces: list[list[Tile]] = [[] for _ in range(count)]
+    total = sum(t.cost for t in tiles)
+    done = 0.0
+    for tile in tiles:
+        mid = done + 0.5 * tile.cost
+        pieces[min(count - 1, int(count * mid / total)) if total > 0 else 0].append(tile)
+        done += tile.cost
+    return pieces
+
+
+# ----------------------------------------------------------------- the new record
+
+def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], dict]) -> dict | None:
+    """The ``TransferRecord`` fields OUT's layer authors for ``w`` after this run.
+
+    ``written`` maps ``(mesh, kind)`` to what this run decided and wrote
+    (``mode``, ``bands``, ``precision``, ``decisions``; ``temp`` None where no
+    file was written: an analytic T0, a T1 that changed nothing); a T1 due but
+    not written (a T0 merge before the T1 shards) is left out (pending).
+    """
+    if w.t0 == NONE:
+        return None
+    rec = dict(w.prev.record) if w.t0 == KEEP else {}
+    if w.t0 == BAKE:
+        got = written[(w.g, "transfer")]
+        analytic = got["mode"] == "analytic"
+        rec = dict(file="" if analytic else plan.asset(w.path, "transfer"), bands=int(got["bands"]),
+                   uv_primvar=bk.UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
+                   samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
+                   precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
+                   version=__version__, mode=got["mode"])
+        rec.update(interreflection_file="", interreflection_input_hash="")
+        rec["decisions"] = json.dumps({**w.decisions, **got["decisions"]}, sort_keys=True, separators=(",", ":"))
+    if w.selected:
+        if w.t1 == BAKE and (w.g, "interreflection") in written:
+            got = written[(w.g, "interreflection")]
+            rec.update(interreflection_file=plan.asset(w.path, "interreflection") if got["temp"] is not None else "",
+                       interreflection_input_hash=w.t1_hash, version=__version__)
+            decisions = json.loads(rec.get("decisions") or "{}")
+            decisions.update(got["decisions"])
+            rec["decisions"] = json.dumps(decisions, sort_keys=True, separators=(",", ":"))
+        elif w.t1 == NONE and plan.settings.bounces and w.t1_hash is not None and rec.get("interreflection_input_hash") \
+                == w.t1_hash and not rec.get("interreflection_file"):
+            pass        # dropped before with these inputs: stays dropped
+        elif w.t1 != KEEP:
+            rec.update(interreflection_file="", interreflection_input_hash="")
+    return rec
+
+
+def _stage_uv_name(plan: BakePlan, w: MeshWork) -> str:
+    """The name of the packed UV primvar the stage gives ``w`` (``prt:uvPrimvar``)."""
+    return schema.read_uv(plan.stage.GetPrimAtPath(w.path)).primvar
+
+
+def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: dict[int, dict]) -> BakeRecord:
+    """The bake record after this run: ``records`` are the authored TransferRecord fields per mesh."""
+    prims = {}
+    for w in plan.work:
+        rec = records.get(w.g)
+        if rec is None:
+            continue
+        files = {}
+        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file")):
+            if not rec.get(key):
+                continue
+            asset = rec[key]
+            if (w.g, kind) in written and written[(w.g, kind)]["temp"] is not None:
+                files[kind] = {"path": asset, "bytes": written[(w.g, kind)]["fileBytes"]}
+            else:
+                files[kind] = dict(w.prev.files[kind])
+        if w.t0 == KEEP and not w.selected:
+            prims[w.path] = PrimRecord(**{**w.prev.__dict__, "record": rec, "files": files})
+            continue
+        prims[w.path] = PrimRecord(path=w.path, geometry=plan.index.geometry[w.path],
+                                   bounds=plan.index.bounds[w.g], uv_hash=provenance.uv_hash(w.uv.uv),
+                                   uv_generated=w.uv.generated, uv_inputs=w.uv_inputs if w.uv.generated else None,
+                                   uv_resolution=int(w.uv.resolution), uv_padding=int(w.uv.padding), record=rec,
+                                   texels=int(w.prev.texels if (w.t0 == KEEP and w.prev) else len(plan.covered(w.g))),
+                                   files=files)
+    pending = None
+    if any(w.t1 == BAKE and (w.g, "interreflection") not in written for w in plan.work):
+        pending = "interreflection"
+    return BakeRecord(settings=plan.hashed, bounces=plan.settings.bounces, epsilon=plan.index.epsilon,
+                      light=plan.light_hash, materials=plan.materials_hash, prims=prims, pending=pending)

@@ -1,0 +1,234 @@
+"""TODO: prtusd.bake.transfer (from prtusd.adaptive, prtusd.bake)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from prtusd.geometry.raytrace import Tracer
+from prtusd.shmath import sampling, sh
+from prtusd.shmath import zonal as zonal_m
+
+# ----------------------------------------------------------------- transfer
+
+#: π·|y_00|: how far a missed occluder of cos-weighted measure 1/n moves T_00, times n.
+MISS_ERROR = float(np.sqrt(np.pi) / 2)
+
+
+def first_round_samples(samples: int, tolerance: float) -> int:
+    """Rays of adaptive sampling's first round: ``min(samples, max(16, ⌈MISS_ERROR/tolerance⌉))``.
+
+    A texel whose first-round rays see no occluder has zero observed
+    variance and stops, yet an occluder of cos-weighted measure under 1/n0
+    can hide between n0 stratified rays, moving T_00 by up to
+    ``MISS_ERROR/n0``: this n0 keeps that under the tolerance.
+    """
+    return int(min(samples, max(16, math.ceil(MISS_ERROR / tolerance))))
+
+
+def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray,
+                  texels: np.ndarray, samples: int, bands: int, seed: int, prim_key: int,
+                  zonal: np.ndarray, *, tolerance: float | None = None,
+                  min_samples: int | None = None) -> np.ndarray:
+    r"""T0 for a run of texels, with its noise and ray count; fixed or adaptive sampling.
+
+    Per texel the estimator (module docs) is the control variate
+    ``T_i = c_i(n) − (π/N) Σ_s (1 − V_s) y_i(ω_s)`` or, where most of the
+    first round's rays are occluded, the plain ``T_i = (π/N) Σ_s V_s y_i(ω_s)``.
+    Both are ``a_i ± π·ḡ_i`` with ``g_s = y_i(ω_s)`` on the *chosen* rays
+    (occluded ones for the control variate, visible ones for the plain
+    estimator) and 0 elsewhere, so one pair of sums gives the estimate and
+    its noise: the variance of the mean is
+
+    .. math::
+
+        \operatorname{Var}(\hat T_i) = \frac{\pi^2}{N}\,
+        \frac{\sum_s g_s^2 - (\sum_s g_s)^2/N}{N - 1},
+
+    the per-ray sample variance over N (i.i.d. rays; the rotated Hammersley
+    sets are stratified, so this overestimates the true error: a
+    conservative figure, about 12× the squared error of penumbra texels at
+    64 rays; a half-occluded texel's T_00 has ``π·sqrt(1/(16π)/N)`` ≈ 0.028
+    at N = 256, so tolerances under ≈ 0.03 send penumbras to the cap). Per band the squares need no sums: by the addition
+    theorem ``Σ_m y_lm(ω)² = (2l+1)/(4π)``, so ``Σ_m Σ_s g_lm² = h·(2l+1)/(4π)``
+    with h the texel's chosen rays; only the adaptive stopping rule, which
+    needs each coefficient's variance, sums ``g²``. A texel whose chosen rays
+    are none (nothing occludes a control-variate texel, nothing is visible
+    to a plain one) has zero variance.
+
+    Sampling
+    --------
+    ``tolerance`` None or 0 (fixed)
+        Every texel traces exactly ``samples`` rays; the coefficients are
+        bit-identical to the fixed-count implementation this replaced.
+    ``tolerance > 0`` (adaptive, in rounds)
+        Round 0 traces ``n0 = min_samples`` rays per texel (default
+        :func:`first_round_samples`: ``min(samples, max(16, ⌈0.89/tolerance⌉))``,
+        so that what round 0 can miss stays under the tolerance) and fixes each texel's
+        estimator (the rule above, on round 0's rays). While a texel's
+        largest standard error ``max_i sqrt(Var(T̂_i))`` is ≥ ``tolerance``
+        and its count is under ``samples``, it gets round r + 1, which brings
+        its cumulative count to ``min(n0·2^(r+1), samples)``. Each round is
+        its own rotated Hammersley set keyed by :func:`round_key` (round 0
+        uses ``prim_key`` itself, so round 0 alone is the fixed bake with
+        ``n0`` samples); the rounds' Σg and Σg² add. A texel's result depends
+        only on (seed, prim, texel index, its own convergence), never on the
+        tile. Unoccluded control-variate texels and fully occluded plain ones
+        have zero variance and stop after round 0. Zero *observed* variance is
+        not zero error: an occluder (or gap) smaller than about one stratum
+        (cos-weighted measure 1/n0) can be missed by all n0 rays, an error of
+        up to about ``π·max|y_i|/n0`` (0.89/n0 on T_00); ``min_samples ≥
+        0.89/tolerance`` bounds that by the tolerance.
+
+    Parameters
+    ----------
+    positions : (t, 3) float64 world positions of the texels' surface points.
+    geo_normals, normals : (t, 3) geometric and shading normals (unit).
+    texels : (t,) int64 texel indices (row-major), the RNG counter.
+    samples : int
+        Rays per texel (fixed) or the cap (adaptive).
+    zonal : (B,) clamped-cosine zonal coefficients.
+    tolerance : float, optional
+        Target standard error of every coefficient (adaptive when > 0).
+    min_samples : int, optional
+        Rays of round 0 (adaptive only), clipped to [1, samples].
+
+    Returns
+    -------
+    (t, k + B + 1) float32, k = B²
+        Columns ``[0:k]`` the SH coefficients of V·max(0, n·ω); ``[k:k+B]``
+        per band l the noise power ``Σ_m Var(T̂_lm)``; ``k + B`` the rays
+        traced. :func:`prtusd.adaptive.split_tile` splits it.
+    """
+    if tolerance is not None and not tolerance >= 0.0:
+        raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
+    n = np.asarray(normals, dtype=np.float64)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    coeffs = zonal_m.rotate_zonal(zonal, n)                              # control variate, exact
+    origins = tracer.offset(positions, geo_normals, n)
+    t, k = len(texels), bands * bands
+    s1 = np.zeros((t, k))
+    hits = np.zeros(t, dtype=np.int64)
+    if not tolerance:
+        dirs, occluded = _trace_round(tracer, origins, n, texels, samples, seed, prim_key)
+        # Mostly occluded texels use the plain estimator over their visible rays
+        # instead: it needs SH values of the fewer rays (at most half of them).
+        plain = occluded.sum(axis=1) > samples // 2
+        coeffs[plain] = 0.0
+        texel, g1, count, _ = _chosen_sums(dirs, np.where(plain[:, None], ~occluded, occluded), samples, bands)
+        sums = g1 * (np.pi / samples)
+        coeffs[texel] += np.where(plain[texel, None], sums, -sums)
+        s1[texel], hits[texel] = g1, count
+        rays = np.full(t, samples, dtype=np.int64)
+    else:
+        n0 = int(np.clip(first_round_samples(samples, tolerance) if min_samples is None else min_samples,
+                         1, max(samples, 1)))
+        s2 = np.zeros((t, k))
+        rays = np.zeros(t, dtype=np.int64)
+        plain = np.zeros(t, dtype=bool)
+        active = np.arange(t)
+        r = 0
+        while active.size:
+            total = min(n0 << r, samples)
+            dirs, occluded = _trace_round(tracer, origins[active], n[active], texels[active],
+                                          total - rays[active[0]], seed, round_key(prim_key, r))
+            if r == 0:
+                plain = occluded.sum(axis=1) > n0 // 2
+            texel, g1, count, g2 = _chosen_sums(dirs, np.where(plain[active, None], ~occluded, occluded),
+                                                occluded.shape[1], bands, squares=True)
+            row = active[texel]
+            s1[row] += g1
+            s2[row] += g2
+            hits[row] += count
+            rays[active] = total
+            if total >= samples:
+                break
+            var = _mean_variance(s1[active], s2[active], rays[active])
+            active = active[var.max(axis=1) >= tolerance * tolerance]
+            r += 1
+        coeffs[plain] = 0.0
+        texel = np.flatnonzero(hits)
+        sums = s1[texel] * (np.pi / rays[texel])[:, None]
+        coeffs[texel] += np.where(plain[texel, None], sums, -sums)
+    noise = _band_noise(s1, hits, rays, bands)
+    return np.concatenate([coeffs, noise, rays[:, None]], axis=1).astype(np.float32)
+
+
+def round_key(prim_key: int, r: int) -> int:
+    """The sampling key of adaptive round ``r``: ``prim_key`` for round 0, else
+    ``mix64(mix64(prim_key) ^ r)`` (:func:`prtusd.sampling.mix64`): a distinct
+    Cranley–Patterson rotation per round, the same on every tile and worker."""
+    if r == 0:
+        return int(prim_key)
+    return int(sampling.mix64(sampling.mix64(np.uint64(prim_key & 0xFFFFFFFFFFFFFFFF)) ^ np.uint64(r)))
+
+
+def _trace_round(tracer: Tracer, origins: np.ndarray, normals: np.ndarray, texels: np.ndarray, count: int,
+                 seed: int, key: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` rays per texel: directions (t·count, 3) float32 and occlusion (t, count) bool."""
+    dirs = sampling.texel_directions(count, seed, key, texels, normals).reshape(-1, 3)  # (t·N, 3)
+    occluded = tracer.occluded(np.repeat(origins, count, axis=0), dirs).reshape(len(texels), count)
+    return dirs, occluded
+
+
+def _chosen_sums(dirs: np.ndarray, chosen_mask: np.ndarray, count: int, bands: int, squares: bool = False):
+    """Per texel with chosen rays: its row, Σ y_i, the number of chosen rays, Σ y_i² (``squares``, else None).
+
+    float32 basis values (within 2e-6 of float64 at B = 5), float64 sums of them.
+    """
+    chosen = np.flatnonzero(chosen_mask)
+    if not chosen.size:
+        k = bands * bands
+        return np.zeros(0, dtype=np.int64), np.zeros((0, k)), np.zeros(0, dtype=np.int64), np.zeros((0, k))
+    y = sh.eval_basis(dirs[chosen], bands, dtype=np.float32)
+    owner = chosen // count
+    starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+    g1 = np.add.reduceat(y, starts, axis=0, dtype=np.float64)
+    g2 = None
+    if squares:  # for the stopping rule only: float32 sums (1e-5 relative) at half the cost
+        np.multiply(y, y, out=y)
+        g2 = np.add.reduceat(y, starts, axis=0).astype(np.float64)
+    return owner[starts], g1, np.diff(np.r_[starts, len(owner)]), g2
+
+
+def _mean_variance(s1: np.ndarray, s2: np.ndarray, rays: np.ndarray) -> np.ndarray:
+    """Var(T̂_i) = π²/N · (Σg² − (Σg)²/N)/(N − 1), (t, k) float64 (0 where N ≤ 1)."""
+    n = rays.astype(np.float64)[:, None]
+    spread = np.maximum(s2 - s1 * s1 / np.maximum(n, 1.0), 0.0)
+    return np.where(n > 1, (np.pi ** 2) * spread / (np.maximum(n - 1.0, 1.0) * n), 0.0)
+
+
+def _band_noise(s1: np.ndarray, hits: np.ndarray, rays: np.ndarray, bands: int) -> np.ndarray:
+    """(t, B) ν_l = Σ_m Var(T̂_lm), with Σ_m Σ_s g_lm² = hits·(2l+1)/(4π) (addition theorem)."""
+    n = rays.astype(np.float64)[:, None]
+    l = np.arange(bands)
+    squares = hits.astype(np.float64)[:, None] * ((2 * l + 1) / (4.0 * np.pi))
+    spread = np.maximum(squares - np.add.reduceat(s1 * s1, l ** 2, axis=1) / np.maximum(n, 1.0), 0.0)
+    return np.where(n > 1, (np.pi ** 2) * spread / (np.maximum(n - 1.0, 1.0) * n), 0.0)
+
+
+# --------------------------------------------------------------------------
+# transfer tiles
+
+
+def split_tile(arr: np.ndarray, bands: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split :func:`prtusd.bake.transfer_tile`'s array into its three parts.
+
+    Parameters
+    ----------
+    arr : (t, k + B + 1) array
+    bands : int
+        B, with k = B².
+
+    Returns
+    -------
+    coeffs : (t, k) float32 views
+    noise : (t, B) per-band noise power Σ_m Var(T̂_lm)
+    rays : (t,) int64 rays traced per texel
+    """
+    k = bands * bands
+    arr = np.asarray(arr)
+    if arr.ndim != 2 or arr.shape[1] != k + bands + 1:
+        raise ValueError(f"a {bands}-band tile has {k + bands + 1} columns, got shape {arr.shape}")
+    return arr[:, :k], arr[:, k:k + bands], np.rint(arr[:, k + bands]).astype(np.int64)

@@ -1,0 +1,176 @@
+"""TODO: prtusd.bake.uvs (from prtusd.bake, prtusd.plan)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from prtusd.bake import choices as adaptive
+from prtusd.bake.settings import UV_PRIMVAR
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry import uv_atlas as uvmod
+from prtusd.store import provenance
+from prtusd.usd import overlay as layer
+from prtusd.usd import schema
+from prtusd.usd import stage as scenemod
+from prtusd.usd.mesh import Mesh
+from prtusd.usd.stage import Scene
+
+if TYPE_CHECKING:
+    from prtusd.bake.plan import BakePlan, MeshWork
+
+
+@dataclass
+class MeshUV:
+    uv: np.ndarray          # (C, 2) float32 per corner
+    generated: bool         # True: new, to be authored in the overlay
+    resolution: int         # what it was packed for
+    padding: int
+
+
+def stage_uv(stage, mesh: Mesh):
+    """``(schema UV info, (C, 2) float32 values)`` of the packed prtusd UVs the stage gives
+    ``mesh`` (one finite st per corner), or None."""
+    prim = stage.GetPrimAtPath(mesh.path)
+    info = schema.read_uv(prim) if prim else None
+    if info is None or info.primvar not in mesh.primvars:
+        return None
+    values = np.asarray(mesh.primvars[info.primvar], dtype=np.float32)
+    if values.shape != (len(mesh.face_vertex_indices), 2) or not np.isfinite(values).all():
+        return None
+    return info, values
+
+
+def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
+    """The mesh's prtusd UVs from the stage, if packed well enough for ``resolution``.
+
+    UVs packed for N with p texels of padding keep p·R/N texels at R; they are
+    reused when that is at least the padding a fresh packing for R would get.
+    """
+
+    found = stage_uv(stage, mesh)
+    if found is None:
+        return None
+    info, values = found
+    if info.padding * resolution / max(info.resolution, 1) < uvmod.default_padding(resolution):
+        return None
+    return MeshUV(values, False, info.resolution, info.padding)
+
+
+def _mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
+
+    out = []
+    report.begin("uv", len(scene.meshes), "meshes")
+    for mesh in scene.meshes:
+        found = _existing_uv(stage, mesh, resolution)
+        if found is None:
+            res = uvmod.generate_uvs(mesh, resolution, report=report)
+            found = MeshUV(res.uv, True, res.resolution, res.padding)
+        out.append(found)
+        report.advance(1)
+    report.end()
+    return out
+
+
+def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, time=None,
+                      report: Reporter | None = None):
+    """``prtusd uv``: an overlay layer with lightmap UVs for every mesh lacking them."""
+
+    report = ensure(report)
+    out = Path(output)
+    layer.check_output_path(stage_path, out)
+    stage = scenemod.open_stage(stage_path)
+    scene = scenemod.read_scene(stage, time=time, report=report)
+    uvs = _mesh_uvs(stage, scene, resolution, report)
+    overlay = layer.create_overlay(stage_path, out)
+    count = 0
+    for mesh, muv in zip(scene.meshes, uvs):
+        if muv.generated:
+            _author_uv(overlay, mesh, muv)
+            count += 1
+    overlay.save()
+
+    @dataclass
+    class UVLayerResult:
+        layer_path: str
+        meshes: int
+
+    return UVLayerResult(str(out), count)
+
+
+def _author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
+
+    # The layer's authoring helpers turn instanceable off above instance proxies.
+    layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
+                            padding=muv.padding)
+
+
+def _choose_uvs(plan: BakePlan, report: Reporter) -> None:
+    """Stage UVs, else the previous bake's generated UVs where xatlas's inputs match, else xatlas."""
+    todo = [w for w in plan.work if w.selected or w.prev is not None]
+    report.begin("uv", len(todo), "meshes")
+    for w in todo:
+        _uv_for(plan, w, plan.old_uvs, report)
+        report.advance(1)
+    report.end()
+
+
+def _uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
+    """``w.uv`` for ``w.resolution`` (:func:`_choose_uvs`)."""
+    res = w.resolution
+    corners = len(w.mesh.face_vertex_indices)
+    reuse = old.get(w.path)
+    usable = reuse is not None and reuse.shape == (corners, 2) and w.prev is not None and w.prev.uv_generated
+    if not w.selected:
+        # Kept as OUT holds it: its generated UVs from OUT's layer, or the stage's.
+        if w.prev.uv_generated:
+            w.uv = MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding) if usable else None
+            if w.uv is None:
+                report.warn(f"{w.path}: its UVs in {plan.out.name} no longer fit the mesh; it is dropped "
+                            "from the layer (bake it with --prim)")
+        else:
+            w.uv = _stage_uv(plan, w)
+        return
+    w.uv = _existing_uv(plan.stage, w.mesh, res)
+    if w.uv is None:
+        w.uv_inputs = provenance.uv_inputs_hash(w.mesh, res)
+        if (usable and w.prev.uv_inputs == w.uv_inputs and w.prev.uv_resolution == res
+                and provenance.uv_hash(reuse) == w.prev.uv_hash):
+            w.uv = MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
+        else:
+            made = _pack(plan, w, report)
+            w.uv = MeshUV(made.uv, True, made.resolution, made.padding)
+
+
+def _pack(plan: BakePlan, w: MeshWork, report: Reporter):
+    """xatlas at ``w.resolution``; a chosen (not forced) size too small for the charts grows until they fit."""
+    while True:
+        try:
+            return uvmod.generate_uvs(w.mesh, w.resolution, report=report)
+        except PrtError:
+            if plan.settings.resolution is not None or w.resolution >= 4096:
+                raise
+            bigger = next(int(r) for r in adaptive._nice_sizes(16, 4096) if r > w.resolution)
+            if w.g not in plan._min_size:
+                report.warn(f"{w.path}: its UV charts do not fit {w.resolution}x{w.resolution}; using "
+                            f"{bigger}x{bigger} or more")
+            plan._min_size[w.g] = bigger
+            w.resolution = bigger
+            w.uv_inputs = provenance.uv_inputs_hash(w.mesh, bigger)
+            entry = w.decisions.get("resolution")
+            if entry is not None:
+                entry["value"] = bigger
+                entry["reason"] += f"; grown to {bigger}x{bigger}: its charts do not fit a smaller atlas"
+
+
+def _stage_uv(plan: BakePlan, w: MeshWork) -> MeshUV | None:
+    """The UV primvar a kept prim's record names, as the stage has it now."""
+    name = w.prev.record.get("uv_primvar")
+    values = w.mesh.primvars.get(name) if name else None
+    if values is None or values.shape != (len(w.mesh.face_vertex_indices), 2):
+        return None
+    return MeshUV(np.asarray(values, np.float32), False, w.prev.uv_resolution, w.prev.uv_padding)

@@ -1,0 +1,291 @@
+r"""Monte Carlo ground truth of a stage: the same scene, camera and materials as PRT.
+
+``prtusd reference`` renders what PRT approximates, with Embree
+(:mod:`prtusd.raytrace`) on the same triangles, the material model of
+:mod:`prtusd.brdf` and the dome of :mod:`prtusd.envmap`, so that
+``render − reference`` measures PRT's own error: the SH band limit, transfer
+noise and texture resolution.
+
+What a pixel holds
+------------------
+- **Camera**: the rasterizer's (:mod:`prtusd.render.camera`): the same
+  camera choice (:func:`prtusd.render.sceneindex.choose_camera`), image size
+  and ``proj @ view``. A sample at image position (x, y) (pixels from the
+  top-left corner) has NDC ``(2x/W − 1, 1 − 2y/H)``; its ray runs from the
+  unprojected near-plane point to the far-plane point, so near and far
+  clipping match the rasterizer (a closest hit beyond the far plane is a
+  miss).
+- **Pixel filter**: a box over the pixel (the rasterizer resolves MSAA with
+  a box): ``spp`` positions per pixel from a 2-D Hammersley set with a
+  per-pixel Cranley–Patterson rotation (stratified,
+  :func:`prtusd.sampling.texel_points`), equally weighted.
+- **Background**: a sample whose ray escapes shows the dome in the direction
+  through the *pixel centre*, fetched bilinearly
+  (:meth:`prtusd.envmap.Environment.background`), exactly as
+  ``glsl/resolve.frag`` does for its background samples
+  (``background="black"``: 0, the renderer's ``background`` setting).
+- **Surfaces**: closest hit ``(u, v)`` (Embree's barycentrics of corners 1
+  and 2 of ``mesh.triangles``); position ``(1−u−v)p0 + u p1 + v p2`` in
+  float64; shading normal the normalized interpolated corner normal (the
+  rasterizer's ``normalize(v_normal)``), flipped on the back of
+  ``doubleSided`` meshes only (as the rasterizer flips it there); albedo the
+  material's ``diffuseColor`` or its texture at the interpolated ``st``
+  (:func:`prtusd.brdf.sample_albedo`); ``F = Schlick(F0, n·v)`` with ``v``
+  toward the camera.
+- **Direct lighting** ``Lo = ∫ L(ω) V(ω) f(ω) max(0, n·ω) dω``, ``f`` of
+  :class:`prtusd.brdf.PointBRDF` (no cosine in ``f``: the cosine is T's),
+  ``L`` the piecewise-constant dome PRT projects. Per path one
+  environment sample (:meth:`~prtusd.envmap.Environment.sample`) and one
+  BRDF sample (the cosine / lobe mixture of :class:`~prtusd.brdf.PointBRDF`)
+  combined by multiple importance sampling, the power heuristic (β = 2) by
+  default or the balance heuristic; each with a shadow ray from
+  :meth:`prtusd.raytrace.Tracer.offset` (the bake's offsets).
+- **Material model** ``model="diffuse"`` shades every material as
+  Lambertian ``albedo/π`` (no Fresnel, no lobe): the reference of
+  ``prtusd render --method diffuse``.
+- **One bounce** (``bounces=1``): the BRDF sample's ray, when it hits a
+  surface q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω) / pdf(ω)`` where
+  ``L_q(−ω)`` is q's **direct** lighting only (q's material, ``v = −ω``,
+  the same estimator as above): light → q → p → eye, exactly the path
+  set PRT's T1 models (DESIGN.md "inter-reflection T1"), and nothing more.
+  Rays that escape add nothing to this term (the dome is already in the
+  direct term). The back of a one-sided (not ``doubleSided``) surface
+  reflects nothing toward p (it is the inside of the object).
+
+Determinism: every random number is a counter-based hash of ``(seed,
+pixel, sample, dimension)`` (:func:`prtusd.sampling.hash_key`), so sample s
+of a pixel draws the same directions whatever ``spp`` is (its pixel
+position comes from the ``spp``-point pattern and does change); tiles of
+:data:`TILE` × :data:`TILE` pixels and their batches are fixed, so the image
+does not depend on ``jobs``. Embree releases the GIL, so tiles run on a
+thread pool.
+
+The per-pixel **standard error** (:attr:`ReferenceImage.stderr`) is the
+samples' spread, ``√(s²/spp)``; stratified pixel positions make it an
+upper bound.
+
+References
+----------
+- E. Veach, L. Guibas, "Optimally Combining Sampling Techniques for Monte
+  Carlo Rendering", SIGGRAPH 1995 (balance and power heuristics).
+- M. Pharr, W. Jakob, G. Humphreys, *Physically Based Rendering*, 4th ed.,
+  §13.4 (direct lighting with MIS), §8.6 (stratified/padded samples).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+
+from prtusd.core.progress import Reporter, ensure
+from prtusd.reference.integrator import Integrator
+from prtusd.reference.settings import (
+    BATCH_PATHS,
+    DEFAULT_SPP,
+    PIXEL_KEY,
+    SAMPLE_BITS,
+    TILE,
+    ReferenceSettings,
+)
+from prtusd.shmath.sampling import texel_points
+
+
+@dataclass
+class ReferenceImage:
+    """A reference frame and its statistics.
+
+    Attributes
+    ----------
+    color : (H, W, 3) float32
+        Linear radiance, row 0 = top.
+    alpha : (H, W) float32
+        Share of the pixel's samples that hit geometry.
+    stderr : (H, W, 3) float32
+        Standard error of each pixel's mean (0 when ``spp`` is 1).
+    camera : str
+        Camera path (``"<framing>"`` for the framing camera).
+    spp : int
+    rays : int
+        Rays traced (primary, shadow and bounce).
+    seconds : float
+        Wall time of the tracing (scene reading excluded).
+    """
+
+    color: np.ndarray
+    alpha: np.ndarray
+    stderr: np.ndarray
+    camera: str
+    spp: int
+    rays: int
+    seconds: float
+
+    @property
+    def samples_per_second(self) -> float:
+        h, w = self.alpha.shape
+        return h * w * self.spp / max(self.seconds, 1e-12)
+
+
+class _Camera:
+    """Primary rays of the rasterizer's camera (module docs)."""
+
+    def __init__(self, view) -> None:
+        self.width, self.height = view.width, view.height
+        self.inv_view_proj = np.linalg.inv(view.view_proj)
+
+    def rays(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rays through image positions (pixels from the top-left).
+
+        Returns origins (N, 3) float32 on the near plane, unit directions
+        (N, 3) float64 and the distances (N,) to the far plane.
+        """
+        ndc_x = 2.0 * x / self.width - 1.0
+        ndc_y = 1.0 - 2.0 * y / self.height
+        ones = np.ones_like(ndc_x)
+        near = np.stack([ndc_x, ndc_y, -ones, ones], axis=1) @ self.inv_view_proj.T
+        far = np.stack([ndc_x, ndc_y, ones, ones], axis=1) @ self.inv_view_proj.T
+        a = near[:, :3] / near[:, 3:]
+        b = far[:, :3] / far[:, 3:]
+        d = b - a
+        length = np.linalg.norm(d, axis=1)
+        return a.astype(np.float32), d / length[:, None], length
+
+
+def _render_tile(integ: Integrator, camera: _Camera, env_bg: bool, tile: tuple[int, int, int, int]):
+    """Radiance sums of one tile: (sum, sum of squares, hits) per pixel, row-major."""
+    r0, r1, c0, c1 = tile
+    spp = integ.settings.spp
+    rows, cols = np.mgrid[r0:r1, c0:c1]
+    rows, cols = rows.ravel(), cols.ravel()
+    pix = (rows * camera.width + cols).astype(np.uint64)
+    sub = texel_points(spp, integ.seed, PIXEL_KEY, pix)              # (P, spp, 2)
+    if env_bg:
+        _o, d_centre, _l = camera.rays(cols + 0.5, rows + 0.5)
+        bg = integ.env.background(d_centre)                            # (P, 3)
+    else:
+        bg = np.zeros((len(pix), 3))
+    total = np.zeros((len(pix), 3))
+    total_sq = np.zeros((len(pix), 3))
+    covered = np.zeros(len(pix))
+    step = max(1, BATCH_PATHS // len(pix))
+    for s0 in range(0, spp, step):
+        s1 = min(spp, s0 + step)
+        ns = s1 - s0
+        sid = ((pix[:, None] << np.uint64(SAMPLE_BITS)) | np.arange(s0, s1, dtype=np.uint64)[None, :]).ravel()
+        x = (cols[:, None] + sub[:, s0:s1, 0]).ravel()
+        y = (rows[:, None] + sub[:, s0:s1, 1]).ravel()
+        origins, dirs, far = camera.rays(x, y)
+        hits = integ.intersect(origins, dirs)
+        hit = (hits["geomID"] >= 0) & (hits["tfar"].astype(np.float64) <= far)
+        value = np.repeat(bg, ns, axis=0)
+        if hit.any():
+            surf = integ.surface(hits, hit, dirs[hit])
+            value[hit] = integ.shade(surf, sid[hit])
+        value = value.reshape(len(pix), ns, 3)
+        total += value.sum(axis=1)
+        total_sq += (value * value).sum(axis=1)
+        covered += hit.reshape(len(pix), ns).sum(axis=1)
+    return total, total_sq, covered
+
+
+def _tiles(width: int, height: int) -> list[tuple[int, int, int, int]]:
+    return [(r, min(r + TILE, height), c, min(c + TILE, width))
+            for r in range(0, height, TILE) for c in range(0, width, TILE)]
+
+
+def render(stage, settings: ReferenceSettings, report: Reporter | None = None) -> ReferenceImage:
+    """Render a reference frame of ``stage``.
+
+    Parameters
+    ----------
+    stage : Usd.Stage or path
+    settings : ReferenceSettings
+    report : Reporter, optional
+        One phase ``"reference"`` counted in tiles, with a ``rays`` figure.
+
+    Returns
+    -------
+    ReferenceImage
+    """
+    from pxr import Usd
+
+    from prtusd.usd.camera import choose_camera, image_size, view_setup
+    from prtusd.usd.stage import open_stage, read_scene
+
+    settings.validate()
+    report = ensure(report)
+    stage = stage if isinstance(stage, Usd.Stage) else open_stage(stage)
+    scene = read_scene(stage, time=settings.time, report=report)
+    aspect = settings.width / settings.height if settings.width and settings.height else None
+    cam = choose_camera(stage, scene, settings.camera, aspect)
+    width, height = image_size(cam, settings.width, settings.height)
+    view = view_setup(cam, width, height)
+    camera = _Camera(view)
+    integ = Integrator(scene, settings, report)
+    env_bg = settings.background == "dome"
+
+    tiles = _tiles(width, height)
+    sums = np.zeros((height, width, 3))
+    sums_sq = np.zeros((height, width, 3))
+    covered = np.zeros((height, width))
+    t0 = _time.perf_counter()
+    report.begin("reference", len(tiles), "tiles")
+    with ThreadPoolExecutor(settings.workers()) as pool:
+        futures = {pool.submit(_render_tile, integ, camera, env_bg, t): t for t in tiles}
+        rays_before = 0
+        for fut in as_completed(futures):
+            r0, r1, c0, c1 = futures[fut]
+            total, total_sq, cov = fut.result()
+            shape = (r1 - r0, c1 - c0)
+            sums[r0:r1, c0:c1] = total.reshape(shape + (3,))
+            sums_sq[r0:r1, c0:c1] = total_sq.reshape(shape + (3,))
+            covered[r0:r1, c0:c1] = cov.reshape(shape)
+            rays_now = integ.rays
+            report.advance(1, rays=float(rays_now - rays_before))
+            rays_before = rays_now
+    report.end()
+    seconds = _time.perf_counter() - t0
+    spp = settings.spp
+    mean = sums / spp
+    if spp > 1:
+        var = np.maximum(sums_sq - spp * mean * mean, 0.0) / (spp - 1)
+        stderr = np.sqrt(var / spp)
+    else:
+        stderr = np.zeros_like(mean)
+    return ReferenceImage(color=mean.astype(np.float32), alpha=(covered / spp).astype(np.float32),
+                          stderr=stderr.astype(np.float32), camera=view.path, spp=spp,
+                          rays=int(integ.rays), seconds=seconds)
+
+
+def render_reference(stage_path, *, camera: str | None = None, width: int | None = None,
+                     height: int | None = None, spp: int = DEFAULT_SPP, bounces: int = 0, seed: int = 0,
+                     jobs: int = 0, time: float | None = None, report: Reporter | None = None) -> np.ndarray:
+    """Monte Carlo reference image of a stage (see the module docs).
+
+    Parameters
+    ----------
+    stage_path : path or Usd.Stage
+    camera : str, optional
+        Camera prim path (default: the rasterizer's choice).
+    width, height : int, optional
+        Image size (one alone: the other from the camera's aspect).
+    spp : int
+        Paths per pixel.
+    bounces : {0, 1}
+    seed : int
+    jobs : int
+        Threads; 0 every core. The image does not depend on it.
+    time : float, optional
+        Time code (default: the stage's default time).
+    report : Reporter, optional
+
+    Returns
+    -------
+    (H, W, 3) float32
+        Linear radiance, row 0 = top.
+    """
+    settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces,
+                                 seed=seed, jobs=jobs, time=time)
+    return render(stage_path, settings, report).color

@@ -1,0 +1,65 @@
+"""TODO: prtusd.render.gpu (from prtusd.render.delegate)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Binding points and texture units: the numbers of glsl/common.glsl.
+BINDING_LIGHT_BLOCK = 0
+BINDING_METHOD_BLOCK = 1
+BINDING_CORNER_TRANSFER = 0
+BINDING_CORNER_INTERREFLECTION = 2
+UNIT_TRANSFER = 0
+UNIT_ALBEDO = 1
+UNIT_ENV = 2
+UNIT_INTERREFLECTION = 7
+
+
+def mat_bytes(m: np.ndarray) -> bytes:
+    """A numpy (column-vector) matrix as GL column-major float32 bytes."""
+    return np.ascontiguousarray(np.asarray(m, dtype=np.float32).T).tobytes()
+
+
+def light_block_bytes(light: np.ndarray, scale=None) -> bytes:
+    """The std140 ``LightSH`` block of glsl/common.glsl for (k, 3) light coefficients.
+
+    ``light_sh[k]`` (RGB per coefficient, w unused), then ``light_packed``:
+    per channel, the coefficients four to a vec4, zero-padded; then
+    ``light_scale``: the dome's ``intensity·2^exposure·color`` (RGB, default
+    1), what T1 (stored per unit scale) is multiplied by.
+    """
+    k = light.shape[0]
+    vec4s = (k + 3) // 4
+    per_coeff = np.zeros((k, 4), dtype=np.float32)
+    per_coeff[:, :3] = light
+    packed = np.zeros((3, vec4s * 4), dtype=np.float32)
+    packed[:, :k] = np.asarray(light, dtype=np.float32).T
+    tail = np.zeros(4, dtype=np.float32)
+    tail[:3] = np.broadcast_to(np.asarray(1.0 if scale is None else scale, dtype=np.float32), (3,))
+    return per_coeff.tobytes() + packed.tobytes() + tail.tobytes()
+
+
+def light_block_size(bands: int) -> int:
+    """Bytes of the ``LightSH`` block at ``bands`` bands."""
+    k = bands * bands
+    return 16 * (k + 3 * ((k + 3) // 4) + 1)
+
+
+def pack_vec4(coeffs: np.ndarray) -> np.ndarray:
+    """(N, k) → (N, 4·ceil(k/4)) float32, zero-padded: the packed transfer layout."""
+    n, k = coeffs.shape
+    out = np.zeros((n, 4 * ((k + 3) // 4)), dtype=np.float32)
+    out[:, :k] = coeffs
+    return out
+
+
+def set_uniform(prog, name: str, value) -> None:
+    """Set ``name`` if the program kept it (the compiler drops unused uniforms)."""
+    try:
+        member = prog[name]
+    except KeyError:
+        return
+    if isinstance(value, np.ndarray):
+        member.write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
+    else:
+        member.value = value

@@ -1,0 +1,98 @@
+"""CPU side of shading data: light SH, unshadowed transfer, bilinear fetches.
+
+Conventions
+-----------
+- SH as in :mod:`prtusd.sh` (index ``l(l+1)+m``, +Z polar, no
+  Condon–Shortley phase); the GLSL of ``glsl/sh.glsl`` evaluates the same
+  basis.
+- Light: ``L = scale · project_latlong(image, to_world, B)``, (k, 3) RGB,
+  world space; a dome without an image is the constant radiance ``scale``,
+  ``L_0 = √(4π)·scale``.
+- Transfer textures are given in image row order (row 0 = top = v ≈ 1, as
+  :func:`prtusd.textures.read_sh_texture` returns them) and uploaded
+  *bottom-up* (:func:`gl_rows`), so GL's t = 0 is the image's bottom row and
+  the USD ``st`` convention ((0, 0) = lower-left) holds without a flip in
+  the shaders.
+- :func:`sample_bilinear` reproduces GL's ``LINEAR`` filter with
+  ``CLAMP_TO_EDGE`` on that bottom-up layout (texel centres at
+  ``(i + ½)/W``), so per-vertex shading fetches what a fragment at the
+  vertex's UV would.
+- Inter-reflection vectors T1 ``(…, k, 3)`` (per unit light scale) are packed
+  by :func:`pack_interreflection` into the RGBA layers of
+  ``glsl/interreflection.glsl``: one layer ``(T1_00 R, G, B, 0)`` for
+  ``method="diffuse"``; ``3·⌈k/4⌉`` layers, channel-major (layer
+  ``c·⌈k/4⌉ + j`` = coefficients ``4j … 4j+3`` of channel c), for TP/TPFL.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from prtusd.usd.light import DomeLight
+
+
+def dome_key(dome: DomeLight, bands: int) -> str:
+    """A digest of what :func:`light_coefficients` reads (to re-project only on change)."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(str(bands).encode())
+    h.update(np.ascontiguousarray(dome.scale, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(dome.to_world, dtype=np.float64).tobytes())
+    if dome.image is not None:
+        img = np.ascontiguousarray(dome.image)
+        h.update(str(img.shape).encode())
+        h.update(img.tobytes())
+    return h.hexdigest()
+
+
+def gl_rows(image_rows: np.ndarray) -> np.ndarray:
+    """Image row order (row 0 = top) → GL upload order (row 0 = bottom, t ≈ 0)."""
+    return np.ascontiguousarray(np.asarray(image_rows)[::-1])
+
+
+def fit_coefficients(data: np.ndarray, k: int) -> np.ndarray:
+    """Zero-pad or truncate the last axis of ``data`` to ``k`` coefficients."""
+    have = data.shape[-1]
+    if have == k:
+        return data
+    if have > k:
+        return data[..., :k]
+    pad = np.zeros(data.shape[:-1] + (k - have,), dtype=data.dtype)
+    return np.concatenate([data, pad], axis=-1)
+
+
+def interreflection_layers(k: int, method: str) -> int:
+    """RGBA layers of one packed T1 vector (``T1_LAYERS`` of glsl/common.glsl)."""
+    return 1 if method == "diffuse" else 3 * ((k + 3) // 4)
+
+
+def pack_interreflection(t1: np.ndarray, k: int, method: str) -> np.ndarray:
+    """T1 ``(…, k', 3)`` → ``(…, 4·layers)`` float32 in the layout of glsl/interreflection.glsl.
+
+    Parameters
+    ----------
+    t1 : (..., k', 3) array
+        Inter-reflection coefficients per colour channel; zero-padded or
+        truncated to ``k`` coefficients.
+    k : int
+        Coefficients of the shaders (B²).
+    method : {"diffuse", "tp", "tpfl"}
+        ``diffuse`` keeps T1_00 alone (module docs).
+
+    Returns
+    -------
+    (..., 4·layers) float32
+        Layer j is ``out[..., 4j:4j+4]``.
+    """
+    t1 = np.asarray(t1, dtype=np.float32)
+    lead = t1.shape[:-2]
+    if method == "diffuse":
+        out = np.zeros(lead + (4,), dtype=np.float32)
+        out[..., :3] = t1[..., 0, :]
+        return out
+    vec4s = (k + 3) // 4
+    per_channel = fit_coefficients(np.swapaxes(t1, -1, -2), k)          # (..., 3, k)
+    out = np.zeros(lead + (3, 4 * vec4s), dtype=np.float32)
+    out[..., :k] = per_channel
+    return out.reshape(lead + (12 * vec4s,))

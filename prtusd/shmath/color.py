@@ -1,0 +1,20 @@
+"""TODO: prtusd.shmath.color (from prtusd.brdf, prtusd.render.images)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Rec. 709 / sRGB luminance weights (linear RGB).
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB transfer function of values in [0, 1] (clipped)."""
+    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`srgb_encode` (sRGB-encoded [0, 1] → linear)."""
+    x = np.asarray(encoded, dtype=np.float64)
+    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))

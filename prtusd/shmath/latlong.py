@@ -1,0 +1,111 @@
+"""TODO: prtusd.shmath.latlong (from prtusd.envmap, prtusd.sh)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from prtusd.shmath.sh import _check_bands, eval_basis
+
+# --------------------------------------------------------------------------
+# latlong environments
+
+
+def latlong_directions(height: int, width: int) -> np.ndarray:
+    r"""Light-frame directions of latlong texel centres (UsdLux convention).
+
+    Texel (row r, column c): u = (c + ½)/W, θ_y = π(r + ½)/H measured from
+    +Y, direction :math:`(\sin\theta_y\sin 2\pi u,\ \cos\theta_y,\
+    -\sin\theta_y\cos 2\pi u)`: u = ½ looks toward +Z (image centre),
+    u = ¼ toward +X, row 0 toward +Y. Row 0 is the top row as images are
+    stored (OpenImageIO order).
+
+    Returns
+    -------
+    (H, W, 3) float64
+    """
+    theta = np.pi * (np.arange(height) + 0.5) / height
+    u = (np.arange(width) + 0.5) / width
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    sp, cp = np.sin(2 * np.pi * u)[None, :], np.cos(2 * np.pi * u)[None, :]
+    return np.stack(np.broadcast_arrays(st * sp, ct, -st * cp), axis=-1)
+
+
+def latlong_solid_angles(height: int, width: int) -> np.ndarray:
+    r"""Exact solid angle of one texel in each latlong row.
+
+    :math:`\Delta\varphi\,(\cos\theta_{top} - \cos\theta_{bottom})` with
+    Δφ = 2π/W and row r spanning θ_y ∈ [πr/H, π(r+1)/H]; the W·Σ over rows
+    is 4π to rounding.
+
+    Returns
+    -------
+    (H,) float64
+    """
+    edges = np.cos(np.pi * np.arange(height + 1) / height)
+    return (2.0 * np.pi / width) * (edges[:-1] - edges[1:])
+
+
+def project_latlong(image: np.ndarray, to_world: np.ndarray, bands: int,
+                    rows_per_chunk: int | None = None) -> np.ndarray:
+    """World-space SH projection of a latlong environment.
+
+    ``coeffs = Σ_texels image · y(to_world @ d) · Ω`` with the directions of
+    :func:`latlong_directions` and the exact per-texel solid angles of
+    :func:`latlong_solid_angles` (a constant image gives √(4π)·c in
+    coefficient 0 to rounding). Computed in float64.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, C) array
+        Radiance, row 0 the top row (+Y of the light frame). Must be finite.
+    to_world : (3, 3) array
+        Light frame → world rotation (``d_world = to_world @ d``). The mapped
+        directions are renormalized, so a uniform scale is harmless;
+        non-uniform scale would distort solid angles and is not compensated.
+    bands : int
+    rows_per_chunk : int, optional
+        Rows evaluated at a time (memory bound); default keeps ~64k texels.
+
+    Returns
+    -------
+    (B², ) or (B², C) float64
+    """
+    bands = _check_bands(bands)
+    img = np.asarray(image)
+    if img.ndim not in (2, 3):
+        raise ValueError(f"latlong image must be (H, W) or (H, W, C), got {img.shape}.")
+    if not np.all(np.isfinite(img)):
+        raise ValueError("latlong image contains NaN or Inf values.")
+    m = np.asarray(to_world, dtype=np.float64)
+    if m.shape != (3, 3):
+        raise ValueError(f"to_world must be (3, 3), got {m.shape}.")
+    h, w = img.shape[:2]
+    img3 = img.reshape(h, w, -1)
+    omega = latlong_solid_angles(h, w)
+    dirs_all = latlong_directions(h, w)
+    k = bands * bands
+    acc = np.zeros((k, img3.shape[2]), dtype=np.float64)
+    step = rows_per_chunk or max(1, 65536 // max(w, 1))
+    for r0 in range(0, h, step):
+        r1 = min(h, r0 + step)
+        d = dirs_all[r0:r1].reshape(-1, 3) @ m.T
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        y = eval_basis(d, bands, np.float64)
+        weighted = (img3[r0:r1].astype(np.float64) * omega[r0:r1, None, None]).reshape(-1, img3.shape[2])
+        acc += y.T @ weighted
+    return acc[:, 0] if img.ndim == 2 else acc
+
+
+def latlong_texel(dirs_light: np.ndarray, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(row, column) of the latlong texel that contains each light-frame direction.
+
+    dirs_light : (N, 3) unit. Returns two (N,) int64 arrays.
+    """
+    d = np.asarray(dirs_light, dtype=np.float64)
+    theta = np.arccos(np.clip(d[:, 1], -1.0, 1.0))
+    u = (math.pi - np.arctan2(d[:, 0], d[:, 2])) / (2.0 * math.pi)
+    row = np.minimum((theta * (height / math.pi)).astype(np.int64), height - 1)
+    col = np.floor(u * width).astype(np.int64) % width
+    return row, col

@@ -1,0 +1,187 @@
+"""Frames to files: frame numbering, EXR and PNG encoding, atomic writes.
+
+Conventions
+-----------
+- Arrays are ``(H, W, C)`` float32 in image row order (row 0 = top), the
+  order OpenImageIO writes.
+- ``.exr``: linear float32 as rendered, no exposure, no tone curve (channels
+  R, G, B, A for colour; Z for depth; N.x/N.y/N.z as X, Y, Z for normals;
+  ``primId`` for prim ids, exact as float up to 2^24).
+- ``.png``: 8-bit sRGB. Colour is multiplied by ``2^exposure``, passed
+  through the tone curve (``"none"``: clamp to [0, 1], the default, so a
+  PNG shows the rendered radiance unchanged where it is below 1;
+  ``"reinhard"``: ``x / (1 + x)`` per channel), then encoded with the sRGB
+  transfer function (IEC 61966-2-1) and rounded. Non-colour AOVs are
+  visualized: depth as near = white → far = black over the finite range;
+  normals as ``0.5 + 0.5·n``; prim ids as distinct colours (background
+  black).
+- Frame numbering: each run of ``#`` in the path is replaced by the frame
+  number zero-padded to that many digits (``frame.####.png`` →
+  ``frame.0012.png``); fractional frames keep their fraction
+  (``0012.5``). A range of frames needs at least one ``#``.
+- Files are written to a temporary name and renamed (prtusd/fsutil.py), and
+  carry no time stamps: the same frame gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from prtusd.core.errors import PrtError
+from prtusd.core.output import atomic_output
+from prtusd.shmath.color import srgb_encode
+
+TONE_CURVES = ("none", "reinhard")
+IMAGE_EXTENSIONS = (".exr", ".png")
+_HASHES = re.compile(r"#+")
+
+
+def frame_path(pattern: str, frame: float | None) -> str:
+    """``pattern`` with its ``#`` runs replaced by ``frame`` (see module docs)."""
+    if not _HASHES.search(pattern):
+        return pattern
+    if frame is None:
+        frame = 0
+    whole = int(np.floor(frame))
+    frac = float(frame) - whole
+
+    def fill(m: re.Match) -> str:
+        text = f"{whole:0{len(m.group(0))}d}" if whole >= 0 else f"-{-whole:0{len(m.group(0))}d}"
+        if frac:
+            text += f"{frac:.3f}".lstrip("0").rstrip("0")
+        return text
+
+    return _HASHES.sub(fill, pattern)
+
+
+def check_output(pattern: str, frame_count: int) -> None:
+    """PrtError unless ``pattern`` is an image path that can name ``frame_count`` frames."""
+    ext = Path(pattern).suffix.lower()
+    if ext not in IMAGE_EXTENSIONS:
+        raise PrtError(f"cannot write {pattern}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
+    if frame_count > 1 and not _HASHES.search(Path(pattern).name):
+        raise PrtError(f"{frame_count} frames need a frame number in the file name: put #### in {pattern}")
+
+
+def tone_map(color: np.ndarray, exposure: float = 0.0, tone: str = "none") -> np.ndarray:
+    """Linear radiance → display-linear [0, 1]: ``2^exposure`` then the tone curve."""
+    if tone not in TONE_CURVES:
+        raise PrtError(f"unknown tone curve {tone!r}; choose {', '.join(TONE_CURVES)}")
+    x = np.asarray(color, dtype=np.float64) * (2.0 ** float(exposure))
+    if tone == "reinhard":
+        x = np.maximum(x, 0.0)
+        x = x / (1.0 + x)
+    return np.clip(x, 0.0, 1.0)
+
+
+def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, tone: str = "none") -> np.ndarray:
+    """(H, W, C) AOV → (H, W, 3 or 4) uint8 for a PNG (see the module docs)."""
+    image = np.asarray(image, dtype=np.float32)
+    if aov == "color":
+        rgb = srgb_encode(tone_map(image[..., :3], exposure, tone))
+        out = [rgb]
+        if image.shape[-1] > 3:
+            out.append(np.clip(image[..., 3:4], 0.0, 1.0))
+        return np.rint(np.concatenate(out, axis=-1) * 255.0).astype(np.uint8)
+    if aov == "depth":
+        z = image[..., 0].astype(np.float64)
+        finite = np.isfinite(z)
+        vis = np.zeros_like(z)
+        if finite.any():
+            lo, hi = z[finite].min(), z[finite].max()
+            span = hi - lo if hi > lo else 1.0
+            vis[finite] = 1.0 - 0.8 * (z[finite] - lo) / span
+        return np.rint(np.repeat(vis[..., None], 3, axis=-1) * 255.0).astype(np.uint8)
+    if aov == "normal":
+        n = image[..., :3].astype(np.float64)
+        covered = np.linalg.norm(n, axis=-1, keepdims=True) > 0
+        return np.rint(np.where(covered, 0.5 + 0.5 * n, 0.0) * 255.0).astype(np.uint8)
+    if aov == "primId":
+        ids = image[..., 0].astype(np.int64)
+        h = (ids * 2654435761) & 0xFFFFFF
+        rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1)
+        rgb = (rgb // 2 + 96).astype(np.uint8)
+        rgb[ids < 0] = 0
+        return rgb
+    raise PrtError(f"unknown AOV {aov!r}")
+
+
+_EXR_CHANNELS = {
+    "color": ["R", "G", "B", "A"],
+    "depth": ["Z"],
+    "normal": ["X", "Y", "Z"],
+    "primId": ["primId"],
+}
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
+                exposure: float = 0.0, tone: str = "none") -> Path:
+    """Write one AOV image atomically.
+
+    Parameters
+    ----------
+    path : path
+        ``.exr`` (linear float32) or ``.png`` (8-bit, see the module docs).
+    image : (H, W, C) float32
+        Row 0 is the top of the image.
+    aov : {"color", "depth", "normal", "primId"}
+    exposure : float
+        Stops, PNG only.
+    tone : {"none", "reinhard"}
+        PNG only.
+
+    Returns
+    -------
+    Path
+    """
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    image = np.ascontiguousarray(image, dtype=np.float32)
+    if ext == ".exr":
+        pixels = image
+        names = _EXR_CHANNELS[aov][: pixels.shape[-1]]
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "float")
+        spec.channelnames = tuple(names)
+        if aov == "color" and pixels.shape[2] == 4:
+            spec.alpha_channel = 3
+        spec.attribute("compression", "zip")
+    elif ext == ".png":
+        pixels = display_8bit(image, aov, exposure, tone)
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "uint8")
+        spec.attribute("oiio:ColorSpace", "sRGB")
+    else:
+        raise PrtError(f"cannot write {path}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
+    # An empty DateTime stops OpenImageIO from stamping the current time (EXR capDate): same frame, same bytes.
+    spec.attribute("DateTime", "")
+    with atomic_output(path) as tmp:
+        out = oiio.ImageOutput.create(str(tmp))
+        if out is None or not out.open(str(tmp), spec):
+            raise PrtError(f"cannot write {path}: {oiio.geterror().strip()}")
+        try:
+            if not out.write_image(pixels):
+                raise PrtError(f"cannot write {path}: {out.geterror().strip()}")
+        finally:
+            out.close()
+    return path
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """(H, W, C) float32 pixels of an image file (row 0 = top; PNG as stored, 0..1)."""
+    import OpenImageIO as oiio
+
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise PrtError(f"image {path} does not exist")
+    buf = oiio.ImageBuf(path)
+    if buf.has_error:
+        raise PrtError(f"cannot read image {path}: {buf.geterror().strip()}")
+    pixels = buf.get_pixels(oiio.FLOAT)
+    if pixels is None:
+        raise PrtError(f"cannot read image {path}: {buf.geterror().strip()}")
+    return np.asarray(pixels, dtype=np.float32).reshape(buf.spec().height, buf.spec().width, -1)

@@ -1,0 +1,443 @@
+"""Small USD stages written in code: for tests, samples and benchmarks.
+
+Conventions
+-----------
+- Geometry helpers (:func:`plane`, :func:`box`, :func:`uv_sphere`,
+  :func:`torus`) return :class:`MeshData` in *Y-up* coordinates with USD's
+  default ``rightHanded`` winding: polygons are counter-clockwise seen from
+  their front (outer) side. :meth:`MeshData.transformed` moves them;
+  :func:`up_rotation` is the rotation that turns a Y-up layout into the
+  layout of a stage with the given ``upAxis`` (identity for ``"Y"``;
+  ``Rx(+90°)`` for ``"Z"``: Y-up ``(x, y, z)`` becomes ``(x, -z, y)``).
+  The Z-up variant of a scene is therefore its Y-up twin rotated by
+  ``Rx(+90°)``, dome included (``xformOp:rotateX = 90``, what
+  ``UsdLuxDomeLight.OrientToStageUpAxis`` authors), so both render alike.
+- :class:`StageBuilder` writes through the USD API (never text templates) and
+  exports the root layer as ``.usda`` text: the same calls give the same
+  bytes. Asset paths (textures, references, payloads) are authored absolute
+  (so the in-memory stage composes) and written relative to the stage's
+  folder (``./...``) when they lie below it.
+- Matrices passed in are numpy *column-vector* matrices
+  (``p_world = M @ [p, 1]``); USD's row-vector ``GfMatrix4d`` is their
+  transpose, and the builder converts.
+- :func:`sky_image` and :func:`write_latlong_exr` produce latlong
+  environments in the UsdLux / OpenEXR convention documented in
+  :mod:`prtusd.scene` (:func:`prtusd.scene.latlong_directions`).
+
+The builders take a short list of knobs; anything unusual (odd primvars,
+broken input for error tests) is easiest to author on ``builder.stage``
+directly before :meth:`StageBuilder.save`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from prtusd.testing.meshes import (
+    MeshData,
+    _rigid,
+    _rot_y,
+    box,
+    plane,
+    torus,
+    up_rotation,
+    uv_sphere,
+)
+
+#: The defaultPrim and parent of everything the builder writes.
+WORLD = "/World"
+
+#: Aperture of the builder's cameras (a 16:9 "36 mm" back), in tenths of a
+#: scene unit as UsdGeomCamera wants.
+CAMERA_APERTURE = (36.0, 20.25)
+
+
+# --------------------------------------------------------------------------
+# the builder
+
+
+def _look_at(eye, target, up) -> np.ndarray:
+    """(4, 4) column-vector camera-to-world: camera −Z toward target, +Y ≈ up."""
+    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
+    back = eye - target
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(back, right)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, back, eye
+    return m
+
+
+class StageBuilder:
+    """Author a small stage under ``/World`` and export it as ``.usda``.
+
+    Parameters
+    ----------
+    path : path-like
+        Where :meth:`save` writes the stage; relative asset paths are
+        relative to its folder.
+    up_axis : {"Y", "Z"}
+    meters_per_unit : float
+    """
+
+    def __init__(self, path: str | os.PathLike, *, up_axis: str = "Y",
+                 meters_per_unit: float = 1.0) -> None:
+        from pxr import Usd, UsdGeom
+
+        self.path = Path(path).absolute()
+        self.up_axis = up_axis
+        self.stage = Usd.Stage.CreateInMemory()
+        UsdGeom.SetStageUpAxis(self.stage, up_axis)
+        UsdGeom.SetStageMetersPerUnit(self.stage, meters_per_unit)
+        world = UsdGeom.Xform.Define(self.stage, WORLD).GetPrim()
+        self.stage.SetDefaultPrim(world)
+        self.stage.DefinePrim(f"{WORLD}/Looks", "Scope")
+
+    # -- helpers
+    def asset_path(self, file: str | os.PathLike) -> str:
+        """``file`` as the builder authors it: absolute (relative ones are kept).
+
+        Absolute paths let the in-memory stage compose references and
+        payloads; :meth:`save` rewrites those below the stage's folder to
+        ``./relative`` ones.
+        """
+        file = Path(file)
+        return (file.absolute() if file.is_absolute() else file).as_posix()
+
+    def relative_asset_path(self, asset: str) -> str:
+        """``./rel`` for an absolute ``asset`` below the stage's folder, else ``asset``."""
+        if not os.path.isabs(asset):
+            return asset
+        try:
+            rel = Path(asset).resolve().relative_to(self.path.parent.resolve())
+        except ValueError:
+            return asset
+        return "./" + rel.as_posix()
+
+    def _child(self, parent: str | None, name: str) -> str:
+        return f"{parent or WORLD}/{name}"
+
+    def _xform(self, prim, translate=None, rotate_xyz=None, scale=None, transform=None):
+        from pxr import Gf, UsdGeom
+
+        x = UsdGeom.Xformable(prim)
+        if transform is not None:
+            m = np.asarray(transform, float).T  # column-vector → GfMatrix4d rows
+            x.AddTransformOp().Set(Gf.Matrix4d(m.tolist()))
+            return
+        if translate is not None:
+            x.AddTranslateOp().Set(Gf.Vec3d(*map(float, translate)))
+        if rotate_xyz is not None:
+            x.AddRotateXYZOp().Set(Gf.Vec3f(*map(float, rotate_xyz)))
+        if scale is not None:
+            s = np.broadcast_to(np.asarray(scale, float), (3,))
+            x.AddScaleOp().Set(Gf.Vec3f(*map(float, s)))
+
+    # -- prims
+    def xform(self, name: str, *, parent: str | None = None, translate=None, rotate_xyz=None,
+              scale=None, transform=None, instanceable: bool = False,
+              references: Iterable[tuple[str | os.PathLike | None, str | None]] = (),
+              payloads: Iterable[tuple[str | os.PathLike, str | None]] = ()) -> str:
+        """An Xform, optionally instanceable, referencing or payloading other prims.
+
+        ``references`` / ``payloads`` are ``(file, prim_path)`` pairs; a
+        ``None`` file references ``prim_path`` inside this stage.
+        """
+        from pxr import Sdf, UsdGeom
+
+        path = self._child(parent, name)
+        prim = UsdGeom.Xform.Define(self.stage, path).GetPrim()
+        self._xform(prim, translate, rotate_xyz, scale, transform)
+        for file, target in references:
+            tp = Sdf.Path(target) if target else Sdf.Path()
+            if file is None:
+                prim.GetReferences().AddInternalReference(tp)
+            else:
+                prim.GetReferences().AddReference(self.asset_path(file), tp)
+        for file, target in payloads:
+            prim.GetPayloads().AddPayload(self.asset_path(file), Sdf.Path(target) if target else Sdf.Path())
+        if instanceable:
+            prim.SetInstanceable(True)
+        return path
+
+    def material(self, name: str, *, diffuse_color: Sequence[float] = (0.18, 0.18, 0.18),
+                 roughness: float = 0.5, metallic: float = 0.0, ior: float | None = None,
+                 opacity: float | None = None, specular_color: Sequence[float] | None = None,
+                 diffuse_texture: str | os.PathLike | None = None, st_primvar: str = "st",
+                 texture_output: str = "rgb", source_color_space: str | None = None,
+                 texture_scale: Sequence[float] | None = None,
+                 texture_bias: Sequence[float] | None = None,
+                 wrap: str | None = None, texture_fallback: Sequence[float] | None = None) -> str:
+        """A UsdPreviewSurface material under ``/World/Looks``; returns its path.
+
+        ``diffuse_texture`` connects ``diffuseColor`` to a ``UsdUVTexture``
+        output ``texture_output`` (rgb, r, g, b or a) reading ``st_primvar``
+        through a ``UsdPrimvarReader_float2``; the constant ``diffuse_color``
+        is still authored on the input (the reader's fallback when the file
+        is missing). ``specular_color`` switches on the specular workflow.
+        """
+        from pxr import Gf, Sdf, UsdShade
+
+        path = f"{WORLD}/Looks/{name}"
+        mat = UsdShade.Material.Define(self.stage, path)
+        sh = UsdShade.Shader.Define(self.stage, f"{path}/PreviewSurface")
+        sh.CreateIdAttr("UsdPreviewSurface")
+        dc = sh.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f)
+        dc.Set(Gf.Vec3f(*map(float, diffuse_color)))
+        sh.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(roughness))
+        sh.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(float(metallic))
+        if ior is not None:
+            sh.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(float(ior))
+        if opacity is not None:
+            sh.CreateInput("opacity", Sdf.ValueTypeNames.Float).Set(float(opacity))
+        if specular_color is not None:
+            sh.CreateInput("useSpecularWorkflow", Sdf.ValueTypeNames.Int).Set(1)
+            sh.CreateInput("specularColor", Sdf.ValueTypeNames.Color3f).Set(
+                Gf.Vec3f(*map(float, specular_color)))
+        mat.CreateSurfaceOutput().ConnectToSource(sh.ConnectableAPI(), "surface")
+        if diffuse_texture is not None:
+            rd = UsdShade.Shader.Define(self.stage, f"{path}/StReader")
+            rd.CreateIdAttr("UsdPrimvarReader_float2")
+            rd.CreateInput("varname", Sdf.ValueTypeNames.Token).Set(st_primvar)
+            tex = UsdShade.Shader.Define(self.stage, f"{path}/DiffuseTexture")
+            tex.CreateIdAttr("UsdUVTexture")
+            tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(
+                Sdf.AssetPath(self.asset_path(diffuse_texture)))
+            tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(
+                rd.ConnectableAPI(), "result")
+            if source_color_space is not None:
+                tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(source_color_space)
+            if wrap is not None:
+                tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set(wrap)
+                tex.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set(wrap)
+            for nm, val in (("scale", texture_scale), ("bias", texture_bias),
+                            ("fallback", texture_fallback)):
+                if val is not None:
+                    tex.CreateInput(nm, Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*map(float, val)))
+            out_type = Sdf.ValueTypeNames.Float3 if texture_output == "rgb" else Sdf.ValueTypeNames.Float
+            tex.CreateOutput(texture_output, out_type)
+            dc.ConnectToSource(tex.ConnectableAPI(), texture_output)
+        return path
+
+    def mesh(self, name: str, data: MeshData, *, parent: str | None = None,
+             material: str | None = None, translate=None, rotate_xyz=None, scale=None,
+             transform=None, orientation: str | None = None, double_sided: bool = False,
+             display_color: Sequence[float] | None = None, purpose: str | None = None,
+             visible: bool = True,
+             subsets: Sequence[tuple[str, Sequence[int], str | None]] = ()) -> str:
+        """A UsdGeomMesh from ``data``; returns its path.
+
+        ``subsets`` are ``(name, face_indices, material_path)`` GeomSubsets of
+        family ``materialBind`` (``material_path`` None: no binding).
+        """
+        from pxr import Gf, Sdf, UsdGeom, UsdShade, Vt
+
+        path = self._child(parent, name)
+        m = UsdGeom.Mesh.Define(self.stage, path)
+        m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(data.points, np.float32)))
+        m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.asarray(data.face_vertex_counts, np.int32)))
+        m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(data.face_vertex_indices, np.int32)))
+        m.CreateSubdivisionSchemeAttr(data.subdivision_scheme)
+        pts = np.asarray(data.points, float)
+        lo, hi = pts.min(0), pts.max(0)
+        m.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*map(float, lo)), Gf.Vec3f(*map(float, hi))]))
+        if orientation is not None:
+            m.CreateOrientationAttr(orientation)
+        if double_sided:
+            m.CreateDoubleSidedAttr(True)
+        pv = UsdGeom.PrimvarsAPI(m)
+        if data.normals is not None:
+            n = pv.CreatePrimvar("normals", Sdf.ValueTypeNames.Normal3fArray, data.normals_interpolation)
+            n.Set(Vt.Vec3fArray.FromNumpy(np.asarray(data.normals, np.float32)))
+        if data.st is not None:
+            st = pv.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, data.st_interpolation)
+            st.Set(Vt.Vec2fArray.FromNumpy(np.asarray(data.st, np.float32)))
+        if display_color is not None:
+            m.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(
+                Vt.Vec3fArray([Gf.Vec3f(*map(float, display_color))]))
+        if purpose is not None:
+            m.CreatePurposeAttr(purpose)
+        if not visible:
+            m.CreateVisibilityAttr(UsdGeom.Tokens.invisible)
+        self._xform(m.GetPrim(), translate, rotate_xyz, scale, transform)
+        if material is not None:
+            api = UsdShade.MaterialBindingAPI.Apply(m.GetPrim())
+            api.Bind(UsdShade.Material(self.stage.GetPrimAtPath(material)))
+        for sub_name, faces, sub_mat in subsets:
+            sub = UsdGeom.Subset.Define(self.stage, f"{path}/{sub_name}")
+            sub.CreateElementTypeAttr(UsdGeom.Tokens.face)
+            sub.CreateFamilyNameAttr("materialBind")
+            sub.CreateIndicesAttr(Vt.IntArray([int(f) for f in faces]))
+            if sub_mat is not None:
+                api = UsdShade.MaterialBindingAPI.Apply(sub.GetPrim())
+                api.Bind(UsdShade.Material(self.stage.GetPrimAtPath(sub_mat)))
+        if subsets:
+            UsdGeom.Subset.SetFamilyType(m, "materialBind", UsdGeom.Tokens.nonOverlapping)
+        return path
+
+    def dome(self, *, name: str = "DomeLight", intensity: float = 1.0, exposure: float = 0.0,
+             color: Sequence[float] = (1.0, 1.0, 1.0), texture: str | os.PathLike | None = None,
+             texture_format: str | None = None, color_temperature: float | None = None,
+             rotate_xyz: Sequence[float] | None = None, pole_axis: str | None = None,
+             orient_to_up_axis: bool = True) -> str:
+        """A DomeLight (a ``DomeLight_1`` when ``pole_axis`` is given).
+
+        On a Z-up stage a plain DomeLight gets ``xformOp:rotateX = 90``
+        (``OrientToStageUpAxis``) unless ``orient_to_up_axis`` is False;
+        ``rotate_xyz`` (degrees) is appended after it.
+        """
+        from pxr import Gf, Sdf, UsdGeom, UsdLux
+
+        path = self._child(None, name)
+        if pole_axis is None:
+            light = UsdLux.DomeLight.Define(self.stage, path)
+            if orient_to_up_axis and self.up_axis == "Z":
+                light.OrientToStageUpAxis()
+        else:
+            light = UsdLux.DomeLight_1.Define(self.stage, path)
+            light.CreatePoleAxisAttr(pole_axis)
+        light.CreateIntensityAttr(float(intensity))
+        if exposure:
+            light.CreateExposureAttr(float(exposure))
+        if tuple(color) != (1.0, 1.0, 1.0):
+            light.CreateColorAttr(Gf.Vec3f(*map(float, color)))
+        if color_temperature is not None:
+            light.CreateEnableColorTemperatureAttr(True)
+            light.CreateColorTemperatureAttr(float(color_temperature))
+        if texture is not None:
+            light.CreateTextureFileAttr(Sdf.AssetPath(self.asset_path(texture)))
+            light.CreateTextureFormatAttr(texture_format or "latlong")
+        elif texture_format is not None:
+            light.CreateTextureFormatAttr(texture_format)
+        if rotate_xyz is not None:
+            UsdGeom.Xformable(light).AddRotateXYZOp().Set(Gf.Vec3f(*map(float, rotate_xyz)))
+        return path
+
+    def light(self, kind: str, name: str) -> str:
+        """Any other UsdLux light by schema name (``"SphereLight"``, …); defaults only."""
+        path = self._child(None, name)
+        self.stage.DefinePrim(path, kind)
+        return path
+
+    def camera(self, name: str = "Camera", *, eye: Sequence[float], target: Sequence[float],
+               up: Sequence[float] | None = None, focal_length: float = 35.0,
+               aperture: tuple[float, float] = CAMERA_APERTURE,
+               clipping_range: tuple[float, float] = (0.05, 1000.0),
+               primary: bool = True) -> str:
+        """A perspective camera at ``eye`` looking at ``target``.
+
+        ``up`` defaults to the stage's up axis. ``primary`` records the camera
+        in the root layer's ``customLayerData["primaryCamera"]`` (USD core has
+        no primary-camera metadata; :func:`prtusd.scene.read_scene` reads it).
+        """
+        from pxr import Gf, UsdGeom
+
+        path = self._child(None, name)
+        cam = UsdGeom.Camera.Define(self.stage, path)
+        upv = up if up is not None else up_rotation(self.up_axis) @ [0.0, 1.0, 0.0]
+        self._xform(cam.GetPrim(), transform=_look_at(eye, target, upv))
+        cam.CreateFocalLengthAttr(float(focal_length))
+        cam.CreateHorizontalApertureAttr(float(aperture[0]))
+        cam.CreateVerticalApertureAttr(float(aperture[1]))
+        cam.CreateClippingRangeAttr(Gf.Vec2f(*map(float, clipping_range)))
+        if primary:
+            layer = self.stage.GetRootLayer()
+            data = dict(layer.customLayerData)
+            data["primaryCamera"] = path
+            layer.customLayerData = data
+        return path
+
+    def save(self) -> Path:
+        """Export the root layer to :attr:`path` (usda text); returns the path.
+
+        Asset paths below the stage's folder become ``./relative``.
+        """
+        from pxr import Sdf, UsdUtils
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        out = Sdf.Layer.CreateAnonymous(".usda")
+        out.TransferContent(self.stage.GetRootLayer())
+        UsdUtils.ModifyAssetPaths(out, self.relative_asset_path)
+        if not out.Export(str(self.path)):
+            raise OSError(f"cannot write {self.path}")
+        # A layer with this identifier already open elsewhere would shadow the
+        # new file for later Usd.Stage.Open calls: reload it from disk.
+        layer = Sdf.Layer.Find(str(self.path))
+        if layer is not None:
+            layer.Reload(force=True)
+        return self.path
+
+
+# --------------------------------------------------------------------------
+# ready-made scenes
+
+
+def sphere_over_plane(path: str | os.PathLike, *, radius: float = 0.5, height: float = 1.0,
+                      half_size: float = 2.0, up_axis: str = "Y",
+                      radiance: float | Sequence[float] = 1.0,
+                      environment: str | os.PathLike | None = None,
+                      sphere_color: Sequence[float] = (0.8, 0.8, 0.8),
+                      floor_color: Sequence[float] = (0.8, 0.8, 0.8),
+                      roughness: float = 0.5, metallic: float = 0.0,
+                      segments: int = 32, rings: int = 16, floor_quad: bool = False,
+                      camera: bool = True, meters_per_unit: float = 1.0) -> Path:
+    """The paper's test scene: a floating sphere over a 2-triangle floor.
+
+    The floor (``/World/Floor``, half-size ``half_size``) lies in the ground
+    plane through the origin; the sphere (``/World/Sphere``, smooth vertex
+    normals) has its centre ``height`` above it. Lit by a DomeLight
+    (``/World/DomeLight``) of constant radiance ``radiance`` (a scalar is
+    the intensity, an RGB triple the colour) or, with ``environment``, that
+    latlong EXR scaled by ``radiance``. The Z-up variant is the Y-up one
+    rotated by :func:`up_rotation` (dome included). A camera
+    ``/World/Camera`` looks at the sphere from the +z side (Y-up layout).
+    """
+    R = up_rotation(up_axis)
+    b = StageBuilder(path, up_axis=up_axis, meters_per_unit=meters_per_unit)
+    floor_mat = b.material("FloorMat", diffuse_color=floor_color, roughness=roughness,
+                           metallic=0.0)
+    sphere_mat = b.material("SphereMat", diffuse_color=sphere_color, roughness=roughness,
+                            metallic=metallic)
+    b.mesh("Floor", plane(half_size, up_axis=up_axis, quad=floor_quad), material=floor_mat)
+    b.mesh("Sphere", uv_sphere(radius, segments=segments, rings=rings).transformed(R),
+           material=sphere_mat, translate=R @ [0.0, height, 0.0])
+    if np.ndim(radiance) == 0:
+        b.dome(intensity=float(radiance), texture=environment)
+    else:
+        b.dome(color=radiance, texture=environment)
+    if camera:
+        target = np.array([0.0, 0.5 * height, 0.0])
+        eye = target + np.array([0.0, 1.2, 2.0]) * (1.4 * half_size)
+        b.camera(eye=R @ eye, target=R @ target)
+    return b.save()
+
+
+def demo(path: str | os.PathLike, *, up_axis: str = "Y",
+         environment: str | os.PathLike | None = None) -> Path:
+    """The bundled sample: the setup of the paper's figures.
+
+    A floating sphere, a box standing on the floor and a torus lying on it,
+    over a 2-triangle ground plane (half-size 3), under a DomeLight with the
+    latlong ``environment``, seen by ``/World/Camera`` (the primary camera).
+    """
+    R = up_rotation(up_axis)
+    b = StageBuilder(path, up_axis=up_axis, meters_per_unit=1.0)
+    m_floor = b.material("Floor", diffuse_color=(0.6, 0.6, 0.6), roughness=0.9)
+    m_sphere = b.material("Sphere", diffuse_color=(0.8, 0.25, 0.2), roughness=0.35)
+    m_box = b.material("Box", diffuse_color=(0.2, 0.35, 0.75), roughness=0.6)
+    m_torus = b.material("Torus", diffuse_color=(0.95, 0.75, 0.35), roughness=0.3, metallic=1.0)
+    b.mesh("Ground", plane(3.0, up_axis=up_axis), material=m_floor)
+    b.mesh("Sphere", uv_sphere(0.5, segments=24, rings=12).transformed(R), material=m_sphere,
+           translate=R @ [-0.8, 0.9, 0.0])
+    b.mesh("Box", box(0.35), material=m_box,
+           transform=_rigid(R @ _rot_y(30.0), R @ [0.8, 0.35, -0.4]))
+    b.mesh("Torus", torus(0.4, 0.15, segments=20, sides=10).transformed(R), material=m_torus,
+           translate=R @ [0.5, 0.15, 0.9])
+    b.dome(intensity=1.0, texture=environment)
+    b.camera(eye=R @ [0.0, 2.2, 5.0], target=R @ [0.0, 0.45, 0.0])
+    return b.save()

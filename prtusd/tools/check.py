@@ -1,0 +1,314 @@
+"""Validation of a stage (``prtusd check``): USD's own validators plus prtusd's.
+
+:func:`check_stage` opens a stage and runs one ``UsdValidation``
+``ValidationContext`` holding the stock validators of
+:data:`STOCK_VALIDATORS` (those this USD build has) and prtusd's rules
+(:data:`RULES`). It returns a :class:`CheckResult` whose findings print as
+one line each::
+
+    ERROR /World/Sphere: texture ./out.textures/World_Sphere.transfer.exr not found [prtusd:TransferTextureResolves]
+
+Conventions
+-----------
+- **prtusd's rules are real UsdValidation validators.** usd-core 26.11 lets
+  Python register validators with explicit metadata
+  (``ValidationRegistry().RegisterPrimValidator(metadata, fn)`` and
+  ``RegisterStageValidator``); :func:`register_validators` registers every
+  :class:`Rule` of :data:`RULES` under its ``prtusd:`` name, keyword
+  ``prtusd``, with the ``prtUsd`` plugin as owner. Prim rules declare the
+  schema type ``PrtTransferAPI``, so UsdValidation calls them only on prims
+  that apply it. (Plugin-declared registration,
+  ``RegisterPluginPrimValidator``, would need the validators listed in
+  ``schemas/plugInfo.json``; explicit registration needs nothing there.)
+- **A rule** is a name, a one-sentence doc and a function prim → findings
+  (stage → findings for :attr:`Rule.scope` ``"stage"``). A rule that cannot
+  run because another rule's precondition fails (no texture, bad bands)
+  stays silent: each problem is reported once, by the rule named for it.
+  An exception inside a rule becomes an ERROR finding naming the rule, never
+  a silent pass.
+- **Stock validators** (:data:`STOCK_VALIDATORS`): the core
+  (``usdValidation:*``), geometry (``usdGeomValidators:*``), shading
+  (``usdShadeValidators:*``), light (``usdLuxValidators:*``) families and
+  ``usdUtilsValidators:MissingReferenceValidator`` (unresolvable assets:
+  sublayers, references, dome and material textures). Left out: the usdz
+  package rules (``FileExtensionValidator``, ``RootPackageValidator``,
+  ``UsdzPackageValidator``, ``PackageEncapsulationValidator``: prtusd writes
+  loose layers and EXRs), and the physics, skeleton and media families
+  (schemas prtusd never reads). A name this build lacks is skipped and
+  listed in :attr:`CheckResult.unavailable`. USD's own diagnostic warnings
+  emitted while validating (they repeat the findings) are trapped.
+- **Severity**: ``ERROR`` (exit 1) and ``WARNING`` (reported, exit 0);
+  UsdValidation ``Info`` findings print as ``INFO``.
+- **Stale is an error**: a transfer texture whose recomputed input hash
+  differs from ``prt:bake:inputHash`` (see :mod:`prtusd.inspect`) no longer
+  shows the stage; so is an inter-reflection texture T1 whose
+  ``prt:interreflection:inputHash`` differs (the dome's texture or
+  transform, a material or a surface it sees changed;
+  :func:`prtusd.inspect.interreflection_state`). A T1 whose own T0 is stale
+  or missing is left to the T0 rules (re-baking T0 re-bakes T1).
+- **Modes** (``prt:transfer:mode``, :mod:`prtusd.schema`): a texture-mode
+  prim (or one without the attribute: a layer from before it) needs its
+  texture, checked by the texture rules; an analytic prim needs the empty
+  asset path in ``prt:transfer:file`` and no T1 and is accepted without a
+  texture (the texture rules skip it; ``prtusd:TransferMode`` reports a
+  stray file). An unknown token is an error. The input-hash rules apply to
+  both modes alike: an analytic prim whose occluders changed is stale.
+- **Decisions** (``prt:bake:decisions``) are informational: one that is not
+  a JSON object of entries carrying ``value`` and ``reason`` is a warning
+  (``prtusd:BakeDecisions``); "" (none recorded) is fine.
+- Findings are sorted by prim path, then validator, then message, so the
+  same stage gives the same report.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from prtusd.core.progress import Reporter
+from prtusd.tools.check_rules import (
+    ERROR,
+    INFO,
+    KEYWORD,
+    RULES,
+    WARNING,
+    Issue,
+    Rule,
+    error,
+)
+from prtusd.usd import schema
+
+STOCK_VALIDATORS = (
+    "usdValidation:CompositionErrorTest",
+    "usdValidation:StageMetadataChecker",
+    "usdValidation:AttributeTypeMismatch",
+    "usdGeomValidators:StageMetadataChecker",
+    "usdGeomValidators:EncapsulationChecker",
+    "usdGeomValidators:SubsetFamilies",
+    "usdGeomValidators:SubsetParentIsImageable",
+    "usdShadeValidators:EncapsulationMaterialValidator",
+    "usdShadeValidators:EncapsulationRulesValidator",
+    "usdShadeValidators:MaterialBindingApiAppliedValidator",
+    "usdShadeValidators:MaterialBindingCollectionValidator",
+    "usdShadeValidators:MaterialBindingRelationships",
+    "usdShadeValidators:NormalMapTextureValidator",
+    "usdShadeValidators:ShaderSdrCompliance",
+    "usdShadeValidators:SubsetMaterialBindFamilyName",
+    "usdShadeValidators:SubsetsMaterialBindFamily",
+    "usdLuxValidators:EncapsulationRulesValidator",
+    "usdUtilsValidators:MissingReferenceValidator",
+)
+"""USD's validators that ``check`` runs (see the module docstring for the choice)."""
+
+
+# --------------------------------------------------------------------------
+# findings and rules
+
+
+@dataclass(frozen=True, order=True)
+class Finding:
+    """One problem: ``SEVERITY <path>: <message> [<validator>]``."""
+
+    path: str
+    validator: str
+    message: str
+    severity: str = ERROR
+
+    def line(self) -> str:
+        return f"{self.severity} {self.path}: {self.message} [{self.validator}]"
+
+    def to_dict(self) -> dict[str, str]:
+        return {"severity": self.severity, "path": self.path, "message": self.message,
+                "validator": self.validator}
+
+
+# --------------------------------------------------------------------------
+# registration with UsdValidation
+
+
+_registered = False
+
+
+def _to_usd_errors(stage, rule: Rule, issues: Iterable[Issue], default_path):
+    from pxr import Sdf
+    from pxr import UsdValidation as V
+
+    kinds = {ERROR: V.ValidationErrorType.Error, WARNING: V.ValidationErrorType.Warn,
+             INFO: V.ValidationErrorType.Info}
+    short = rule.name.split(":", 1)[-1]
+    out = []
+    for issue in issues:
+        path = Sdf.Path(issue.path) if issue.path else default_path
+        site = V.ValidationErrorSite(stage, path)
+        out.append(V.ValidationError(short, kinds[issue.severity], [site], issue.message))
+    return out
+
+
+def _guarded(rule: Rule, target) -> list[Issue]:
+    try:
+        return list(rule.check(target))
+    except Exception as exc:  # noqa: BLE001 - a crashing rule must not pass silently
+        return [error(f"internal error in {rule.name}: {type(exc).__name__}: {exc}")]
+
+
+def _prim_task(rule: Rule):
+    def task(prim, _time_range):
+        if prim.IsPseudoRoot():
+            return []
+        return _to_usd_errors(prim.GetStage(), rule, _guarded(rule, prim), prim.GetPath())
+    return task
+
+
+def _stage_task(rule: Rule):
+    def task(stage, _time_range):
+        from pxr import Sdf
+
+        return _to_usd_errors(stage, rule, _guarded(rule, stage), Sdf.Path.absoluteRootPath)
+    return task
+
+
+def register_validators() -> list[str]:
+    """Register every rule of :data:`RULES` with UsdValidation (idempotent).
+
+    Returns
+    -------
+    list of str
+        The validator names, in :data:`RULES` order.
+    """
+    global _registered
+    from pxr import Plug
+    from pxr import UsdValidation as V
+
+    registry = V.ValidationRegistry()
+    if not _registered:
+        plugin = Plug.Registry().GetPluginWithName(schema.PLUGIN_NAME)
+        for rule in RULES:
+            if registry.HasValidator(rule.name):
+                continue
+            kw = dict(name=rule.name, doc=rule.doc, keywords=[KEYWORD])
+            if plugin is not None:
+                kw["plugin"] = plugin
+            if rule.scope == "prim":
+                meta = V.ValidatorMetadata(schemaTypes=[schema.SCHEMA_NAME], **kw)
+                registry.RegisterPrimValidator(meta, _prim_task(rule))
+            else:
+                meta = V.ValidatorMetadata(**kw)
+                registry.RegisterStageValidator(meta, _stage_task(rule))
+        _registered = True
+    return [rule.name for rule in RULES]
+
+
+# --------------------------------------------------------------------------
+# running
+
+
+@dataclass
+class CheckResult:
+    """What :func:`check_stage` found."""
+
+    stage_path: str
+    findings: list[Finding] = field(default_factory=list)
+    validators: list[str] = field(default_factory=list)   # names that ran
+    unavailable: list[str] = field(default_factory=list)  # stock names this build lacks
+
+    @property
+    def errors(self) -> list[Finding]:
+        return [f for f in self.findings if f.severity == ERROR]
+
+    @property
+    def warnings(self) -> list[Finding]:
+        return [f for f in self.findings if f.severity == WARNING]
+
+    @property
+    def ok(self) -> bool:
+        """True when there is no error (warnings allowed)."""
+        return not self.errors
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.ok else 1
+
+    def lines(self) -> list[str]:
+        return [f.line() for f in self.findings]
+
+    def summary(self) -> str:
+        e, w = len(self.errors), len(self.warnings)
+        verdict = "ok" if self.ok else "FAILED"
+        return (f"check {verdict}: {e} error{'s' * (e != 1)}, {w} warning{'s' * (w != 1)} "
+                f"from {len(self.validators)} validators on {self.stage_path}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"stage": self.stage_path, "ok": self.ok, "errors": len(self.errors),
+                "warnings": len(self.warnings), "findings": [f.to_dict() for f in self.findings],
+                "validators": list(self.validators), "unavailable": list(self.unavailable)}
+
+
+_SEVERITY = {"Error": ERROR, "Warn": WARNING, "Info": INFO}
+
+
+def _finding(err) -> Finding | None:
+    kind = _SEVERITY.get(err.GetType().displayName)
+    if kind is None:
+        return None
+    path = "/"
+    for site in err.GetSites():
+        if site.IsPrim():
+            path = str(site.GetPrim().GetPath())
+            break
+        if site.IsProperty():
+            path = str(site.GetProperty().GetPath())
+            break
+        layer = site.GetLayer()
+        if layer:
+            path = layer.realPath or layer.identifier
+    validator = err.GetValidator()
+    name = validator.GetMetadata().name if validator else err.GetName()
+    message = re.sub(r"\s+", " ", err.GetMessage()).strip()
+    return Finding(path=path, validator=str(name), message=message, severity=kind)
+
+
+def validate(stage, *, stock: bool = True) -> CheckResult:
+    """Run the validators on an open stage.
+
+    Parameters
+    ----------
+    stage : Usd.Stage
+    stock : bool
+        Include :data:`STOCK_VALIDATORS` (default); False runs prtusd's alone.
+    """
+    from pxr import Tf
+    from pxr import UsdValidation as V
+
+    registry = V.ValidationRegistry()
+    names = register_validators()
+    unavailable = []
+    if stock:
+        present = [n for n in STOCK_VALIDATORS if registry.HasValidator(n)]
+        unavailable = [n for n in STOCK_VALIDATORS if n not in present]
+        names = present + names
+    validators = registry.GetOrLoadValidatorsByName(names)
+    context = V.ValidationContext(validators)
+    with Tf.DiagnosticTrap() as trap:
+        errors = context.Validate(stage)
+        trap.Clear()
+    findings = sorted({f for f in (_finding(e) for e in errors) if f is not None})
+    root = stage.GetRootLayer()
+    return CheckResult(stage_path=root.realPath or root.identifier, findings=findings,
+                       validators=[v.GetMetadata().name for v in validators], unavailable=unavailable)
+
+
+def check_stage(stage_path: str | os.PathLike, report: Reporter | None = None, *,
+                stock: bool = True) -> CheckResult:
+    """Open ``stage_path`` and :func:`validate` it.
+
+    Raises
+    ------
+    PrtError
+        The stage is missing or unparsable (exit 2 at the CLI).
+    """
+    from prtusd.usd.stage import open_stage
+
+    return validate(open_stage(stage_path), stock=stock)

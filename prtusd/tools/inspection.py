@@ -1,0 +1,316 @@
+"""What a stage holds and the state of its PRT data (``prtusd inspect``).
+
+:func:`inspect_stage` reads a stage and returns a JSON-able document;
+:func:`format_table` turns it into the aligned plain-text table the CLI
+prints on a terminal. The helpers below it (:func:`read_texture_header`,
+:func:`read_uv_primvar`, :func:`transfer_state`) are shared with
+:mod:`prtusd.check`, so inspect and check can never disagree.
+
+Conventions
+-----------
+- **States** of a mesh's transfer texture T0 (:data:`STATES`), in order of
+  precedence:
+
+  ``missing``
+      the prim names a texture that does not exist or that OpenImageIO
+      cannot open;
+  ``stale``
+      the texture exists but the stage no longer gives the inputs it was
+      baked from: the recomputed input hash differs from
+      ``prt:bake:inputHash``, the UV primvar is gone or has the wrong length,
+      or the mesh is no longer renderable;
+  ``fresh``
+      the recomputed hash equals the stored one;
+  ``unbaked``
+      a renderable mesh without ``prt:transfer:file``.
+
+- **The input hash** is recomputed exactly as the bake computes it:
+  ``bake.transfer_input_hash(bake.occlusion_index(scene), mesh,
+  mesh.primvars[record.uv_primvar], record.settings_dict)``, with ``scene``
+  read at the bake's time code (``settings["time"]``) unless ``time`` is
+  given, in which case every texture is judged at that time (a mesh that
+  moved since the bake is then stale). A hash cannot say *which* input
+  changed; the reason says what can be told cheaply (texture gone, UV
+  primvar gone or resized, mesh not renderable) and otherwise "input hash
+  differs".
+- **T1** (``prt:interreflection:file``) has its own state
+  (:data:`T1_STATES`, :func:`interreflection_state`), judged at the same
+  time code as T0 and counted apart (``interreflectionCounts``): ``missing``
+  as for T0; ``stale`` when its own T0 is not fresh, or when
+  ``prt:interreflection:inputHash`` differs from the hash recomputed as the
+  bake computes it (:mod:`prtusd.plan`):
+  ``interreflection.interreflection_input_hash(T0 hash of the mesh, T0 hashes
+  of the mesh and of every mesh its rays reach, light_distribution_hash(dome),
+  materials_hash(scene), record.settings_dict)``, every T0 hash recomputed
+  from the stage (None for an unbaked mesh). So a change of the dome's
+  texture or transform, of a material or binding, or of a surface the mesh
+  sees makes T1 stale while T0 stays fresh; a change of the dome's intensity,
+  exposure or colour does not (T1 is stored per unit light scale). The
+  reason names what changed where it can be told: a reached mesh whose T0 is
+  not fresh, and — from the bake record beside the texture
+  (``bake.json``, :data:`prtusd.plan.RECORD_NAME`) — the light or the
+  materials; otherwise it lists what may have. The mesh's ``state`` stays
+  T0's.
+- **Modes.** A prim in ``"analytic"`` mode (``prt:transfer:mode``, see
+  :mod:`prtusd.schema`) has no texture: it is never ``missing``; its state
+  is ``fresh`` or ``stale`` by the same input hash as a texture (the hash
+  covers its occluders), its ``prt.transfer`` is None and its bytes are 0.
+  ``modeCounts`` counts the baked prims per mode.
+- **Bytes.** ``textureBytes`` is the in-memory size Σ width·height·
+  channels·bytes per channel (2 for half, 4 for float; the paper's
+  measure, :func:`prtusd.textures.texture_bytes`); ``fileBytes`` the size
+  on disk. Both are given per texture, per mesh (T0 + T1) and in total;
+  ``transferBytes`` and ``interreflectionBytes`` split ``textureBytes`` into
+  T0 and T1, per mesh and in total. Textures are sized from their EXR header
+  only (OpenImageIO ``ImageInput.spec``): no pixels are read.
+- **Decisions** (``prt:bake:decisions``): ``prt.decisions`` is the parsed
+  object (``{}`` when none was recorded; None with ``prt.decisionsError``
+  when it is not a JSON object); :func:`decision_lines` turns it into one
+  line per decision, value, figures and reason
+  (``bands 4 (error 0.61 % ≤ 1 %, max 5): ...``), which the table prints
+  under the meshes.
+- **Document keys** are camelCase; paths are prim paths or absolute file
+  paths, ``asset`` fields hold asset paths as authored. ``format`` names the
+  document's version (:data:`DOC_FORMAT`).
+- The module never prints; scene warnings go to ``report`` and into the
+  document's ``warnings``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from prtusd.core.errors import PrtError
+from prtusd.core.progress import Reporter
+from prtusd.store.provenance import (
+    SceneCache,
+    bake_time,
+    interreflection_state,
+    transfer_state,
+)
+from prtusd.store.textures import TextureHeader, read_texture_header
+from prtusd.usd import schema
+from prtusd.usd.material import Material
+from prtusd.usd.mesh import Mesh
+from prtusd.usd.primvars import read_uv_primvar
+from prtusd.usd.stage import Scene
+
+DOC_FORMAT = "prtusd.inspect/1"
+"""Identifier of the document layout; bumped when keys change meaning."""
+
+STATES = ("fresh", "stale", "missing", "unbaked")
+"""The states of a mesh's transfer texture, counted in ``counts``."""
+
+T1_STATES = ("fresh", "stale", "missing")
+"""The states of an inter-reflection texture, counted in ``interreflectionCounts``."""
+
+
+# --------------------------------------------------------------------------
+# the document
+
+
+def _texture_doc(asset: str, file: str, header: TextureHeader | None, error: str | None) -> dict[str, Any]:
+    doc: dict[str, Any] = {"asset": asset, "file": file, "exists": bool(file) and os.path.isfile(file)}
+    if header is not None:
+        doc.update(width=header.width, height=header.height, channels=header.channels,
+                   precision=header.precision, headerBands=header.bands, kind=header.kind,
+                   basis=header.basis, textureBytes=header.texture_bytes, fileBytes=header.file_bytes)
+    else:
+        doc.update(width=None, height=None, channels=None, precision=None, headerBands=None,
+                   kind=None, basis=None, textureBytes=0,
+                   fileBytes=os.path.getsize(file) if doc["exists"] else 0)
+    if error:
+        doc["error"] = error
+    return doc
+
+
+def _header_or_error(file: str) -> tuple[TextureHeader | None, str | None]:
+    if not file:
+        return None, "no texture authored"
+    try:
+        return read_texture_header(file), None
+    except PrtError as exc:
+        return None, str(exc)
+
+
+def material_summary(material: Material) -> dict[str, Any]:
+    """The parts of a material the renderer shades with, JSON-able."""
+    tex = material.diffuse_texture
+    return {"path": material.path, "source": material.source,
+            "diffuseColor": [round(float(c), 6) for c in material.diffuse_color],
+            "diffuseTexture": tex.file if tex is not None else None,
+            "roughness": float(material.roughness), "metallic": float(material.metallic)}
+
+
+def _prt_doc(scenes: SceneCache, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
+    state, reason = transfer_state(scenes, str(prim.GetPath()), record, time)
+    t0 = None
+    if not record.analytic:
+        header, error = _header_or_error(record.file)
+        t0 = _texture_doc(record.file_asset, record.file, header, error if state == "missing" else None)
+    try:
+        settings = record.settings_dict
+    except ValueError:
+        settings = None
+    decisions_error = None
+    try:
+        decisions = record.decisions_dict
+    except ValueError as exc:
+        decisions, decisions_error = None, f"{schema.BAKE_DECISIONS} is not a JSON object: {exc}"
+    doc: dict[str, Any] = {
+        "state": state, "reason": reason, "mode": record.mode, "bands": record.bands,
+        "coefficients": record.coefficients,
+        "precision": record.precision, "uvPrimvar": record.uv_primvar, "samples": record.samples,
+        "seed": record.seed, "inputHash": record.input_hash, "bakeTime": bake_time(record),
+        "settings": settings, "version": record.version, "decisions": decisions,
+        "transfer": t0, "interreflection": None}
+    if decisions_error:
+        doc["decisionsError"] = decisions_error
+    if record.interreflection_asset:
+        h1, e1 = _header_or_error(record.interreflection_file)
+        t1_state, t1_reason = interreflection_state(scenes, str(prim.GetPath()), record, time)
+        t1 = _texture_doc(record.interreflection_asset, record.interreflection_file, h1,
+                          e1 if t1_state == "missing" else None)
+        t1.update(state=t1_state, reason=t1_reason, inputHash=record.interreflection_input_hash)
+        doc["interreflection"] = t1
+    return doc
+
+
+def _uv_doc(prim, record: schema.TransferRecord | None, time: float | None) -> dict[str, Any]:
+    uv = schema.read_uv(prim)
+    name = record.uv_primvar if record is not None else (uv.primvar if uv is not None else None)
+    if name is None:
+        return {"primvar": None, "present": False, "lengthOk": None, "resolution": 0, "padding": 0}
+    at = time if time is not None or record is None else bake_time(record)
+    doc = read_uv_primvar(prim, name, at).to_dict()
+    doc["resolution"] = uv.resolution if uv is not None else 0
+    doc["padding"] = uv.padding if uv is not None else 0
+    return doc
+
+
+def _mesh_doc(scenes: SceneCache, prim, mesh: Mesh | None, scene: Scene, time: float | None) -> dict[str, Any]:
+    record, broken = None, None
+    try:
+        record = schema.read_transfer(prim) if prim else None
+    except PrtError as exc:  # prt:transfer:file without bands, UV primvar, samples or seed
+        broken = str(exc)
+    used = sorted(set(int(i) for i in mesh.face_material)) if mesh is not None else []
+    doc: dict[str, Any] = {
+        "path": str(prim.GetPath()) if prim else mesh.path,
+        "renderable": mesh is not None,
+        "triangles": mesh.triangle_count if mesh is not None else 0,
+        "faces": len(mesh.face_vertex_counts) if mesh is not None else 0,
+        "corners": len(mesh.face_vertex_indices) if mesh is not None else 0,
+        "materials": [material_summary(scene.materials[i]) for i in used],
+        "uv": _uv_doc(prim, record, time),
+        "prt": None, "state": "unbaked", "reason": None, "transferBytes": 0, "interreflectionBytes": 0,
+        "textureBytes": 0, "fileBytes": 0}
+    if broken is not None:
+        doc.update(state="stale", reason=broken)
+    if record is not None:
+        prt = _prt_doc(scenes, prim, record, time)
+        doc.update(prt=prt, state=prt["state"], reason=prt["reason"])
+        for key, tex in (("transferBytes", prt["transfer"]), ("interreflectionBytes", prt["interreflection"])):
+            if tex is not None:
+                doc[key] = tex["textureBytes"]
+                doc["textureBytes"] += tex["textureBytes"]
+                doc["fileBytes"] += tex["fileBytes"]
+    return doc
+
+
+def _dome_doc(scene: Scene) -> dict[str, Any]:
+    d = scene.dome
+    return {"path": d.path, "texture": d.texture_file, "scale": [float(s) for s in d.scale],
+            "default": bool(d.is_default), "poleAxis": d.pole_axis,
+            "resolution": [int(d.image.shape[1]), int(d.image.shape[0])] if d.image is not None else None}
+
+
+def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
+    from pxr import Usd, UsdLux
+
+    out = []
+    for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+        if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != dome_path:
+            out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()),
+                        "supported": False})
+    return out
+
+
+def _baked_prims(stage) -> list:
+    from pxr import Usd
+
+    return [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
+            if schema.has_transfer(p)]
+
+
+def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
+                  report: Reporter | None = None) -> dict[str, Any]:
+    """Describe a stage and the state of its PRT data.
+
+    Parameters
+    ----------
+    stage_path : path
+        A USD stage (typically a bake's overlay layer).
+    time : float or None
+        Time code to read the scene at and to judge textures at; None reads
+        the default time and judges every texture at its own bake time.
+    report : Reporter or None
+        Receives the scene reader's warnings.
+
+    Returns
+    -------
+    dict
+        JSON-able: ``format``, ``stage``, ``time``, ``upAxis``,
+        ``metersPerUnit``, ``meshes`` (one entry per renderable mesh and per
+        prim with a transfer record, sorted by path: ``path``,
+        ``renderable``, ``triangles``, ``faces``, ``corners``, ``materials``,
+        ``uv``, ``prt`` (with ``mode`` and ``decisions``), ``state``,
+        ``reason``, ``transferBytes``, ``interreflectionBytes``,
+        ``textureBytes``, ``fileBytes``), ``dome``, ``otherLights``,
+        ``cameras``, ``transferBytes``, ``interreflectionBytes``,
+        ``textureBytes``, ``fileBytes``, ``counts`` (per state of
+        :data:`STATES`), ``modeCounts`` (baked prims per mode of
+        :data:`prtusd.schema.MODES`), ``interreflectionCounts`` (T1
+        textures per state of :data:`T1_STATES`) and ``warnings``.
+
+    Raises
+    ------
+    PrtError
+        The stage is missing or unparsable, or the scene cannot be read
+        (see :func:`prtusd.scene.read_scene`).
+    """
+    from prtusd.usd.stage import open_stage
+
+    stage = open_stage(stage_path)
+    scenes = SceneCache(stage, report)
+    scene = scenes.scene(time)
+    by_path = {m.path: m for m in scene.meshes}
+    paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})
+    meshes = [_mesh_doc(scenes, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
+    counts = {s: sum(1 for m in meshes if m["state"] == s) for s in STATES}
+    t1s = [m["prt"]["interreflection"] for m in meshes if m["prt"] and m["prt"]["interreflection"]]
+    t1_counts = {s: sum(1 for t in t1s if t["state"] == s) for s in T1_STATES}
+    primary = scene.primary_camera
+    return {
+        "format": DOC_FORMAT,
+        "stage": str(Path(stage_path).absolute()),
+        "time": time,
+        "upAxis": scene.up_axis,
+        "metersPerUnit": scene.meters_per_unit,
+        "meshes": meshes,
+        "dome": _dome_doc(scene),
+        "otherLights": _other_lights(stage, scene.dome.path),
+        "cameras": [{"path": c.path, "projection": c.projection, "focalLength": c.focal_length,
+                     "primary": c.path == primary} for c in scene.cameras],
+        "transferBytes": sum(m["transferBytes"] for m in meshes),
+        "interreflectionBytes": sum(m["interreflectionBytes"] for m in meshes),
+        "textureBytes": sum(m["textureBytes"] for m in meshes),
+        "fileBytes": sum(m["fileBytes"] for m in meshes),
+        "counts": counts,
+        "modeCounts": {mode: sum(1 for m in meshes if m["prt"] and m["prt"]["mode"] == mode)
+                       for mode in schema.MODES},
+        "interreflectionCounts": t1_counts,
+        "warnings": list(scene.warnings),
+    }

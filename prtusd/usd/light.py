@@ -1,0 +1,159 @@
+"""TODO: prtusd.usd.light (from prtusd.scene)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from prtusd.core.errors import PrtError
+from prtusd.usd.xform import rotation_part, to_matrix
+
+#: ``texture:format`` tokens read as latlong maps.
+LATLONG_FORMATS = ("automatic", "latlong")
+
+
+def latlong_uv(dirs: np.ndarray) -> np.ndarray:
+    """(N, 3) light-frame directions → (N, 2) ``(u, v)`` in [0, 1], v = 0 at the top."""
+    d = np.asarray(dirs, np.float64)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    lon = np.arctan2(d[..., 0], d[..., 2])
+    lat = np.arcsin(np.clip(d[..., 1], -1.0, 1.0))
+    return np.stack([(np.pi - lon) / (2 * np.pi), 0.5 - lat / np.pi], -1)
+
+
+@dataclass
+class DomeLight:
+    """A ``UsdLux.DomeLight`` (or the default environment).
+
+    ``image`` is linear radiance in the light's latlong convention (row 0 is
+    the top, +Y of the light frame; column centre looks toward +Z; u = 0.25
+    toward +X; :func:`latlong_directions`), *without* ``scale``.
+    ``to_world`` (3, 3) maps light-frame directions to world directions
+    (``d_world = to_world @ d_light``): the light prim's world rotation
+    (scale and shear removed by polar decomposition; a mirroring transform
+    stays a reflection) times the ``DomeLight_1.poleAxis`` rotation:
+
+    - plain ``DomeLight``: none; its top pole is the light frame's +Y, and a
+      Z-up stage is expected to author ``xformOp:rotateX = 90``
+      (``OrientToStageUpAxis``), which the light's transform carries;
+    - ``DomeLight_1`` ``poleAxis = "Y"``: none; ``"Z"``: ``Rx(+90°)``, i.e.
+      light +Y (top row) → world +Z and light +Z (image centre) → world −Y,
+      light +X stays +X (the rotation ``OrientToStageUpAxis`` authors);
+      ``"scene"``: as ``"Y"`` or ``"Z"`` after the stage's ``upAxis``.
+      The pole rotation applies to the dome only (before its xform).
+
+    ``image=None`` means constant radiance ``scale``. ``scale`` is
+    ``intensity · 2^exposure · color`` times ``UsdLuxBlackbodyTemperatureAsRgb
+    (colorTemperature)`` when ``enableColorTemperature`` is on.
+
+    The **default environment** (a stage without a visible DomeLight) is a
+    constant white dome of radiance 1 (``path=None``, ``image=None``,
+    ``scale=(1, 1, 1)``, ``is_default=True``): an unoccluded surface of
+    albedo ρ then renders ρ, the easiest image to reason about.
+    """
+
+    path: str | None
+    image: np.ndarray | None       # (H, W, 3) float32 linear, unscaled
+    scale: np.ndarray              # (3,) intensity · 2^exposure · color · blackbody
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(3))
+    texture_file: str | None = None
+    is_default: bool = False
+    pole_axis: str | None = None   # DomeLight_1's token as authored; None for DomeLight
+
+    def directions_to_light(self, dirs_world: np.ndarray) -> np.ndarray:
+        """(N, 3) world directions → (N, 3) light-frame directions."""
+        return np.asarray(dirs_world, dtype=np.float64) @ self.to_world
+
+    def radiance(self, dirs_world: np.ndarray) -> np.ndarray:
+        """(N, 3) world directions → (N, 3) scaled radiance, nearest texel."""
+        dirs_world = np.asarray(dirs_world, np.float64)
+        if self.image is None:
+            return np.broadcast_to(self.scale, dirs_world.shape).astype(np.float64)
+        h, w = self.image.shape[:2]
+        uv = latlong_uv(self.directions_to_light(dirs_world))
+        col = np.floor(uv[..., 0] * w).astype(np.int64) % w
+        row = np.clip(np.floor(uv[..., 1] * h).astype(np.int64), 0, h - 1)
+        return self.image[row, col].astype(np.float64) * self.scale
+
+
+# -- lights and cameras ------------------------------------------------------
+
+
+
+
+
+#: DomeLight_1 poleAxis "Z": Rx(+90°) — light +Y → +Z, light +Z → −Y.
+POLE_Z_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def _read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
+    from pxr import UsdLux
+
+    path = str(prim.GetPath())
+    light = UsdLux.LightAPI(prim)
+    intensity = float(light.GetIntensityAttr().Get(tc))
+    exposure = float(light.GetExposureAttr().Get(tc))
+    color = np.array(light.GetColorAttr().Get(tc), dtype=np.float64)
+    scale = intensity * 2.0 ** exposure * color
+    if light.GetEnableColorTemperatureAttr().Get(tc):
+        kelvin = float(light.GetColorTemperatureAttr().Get(tc))
+        scale = scale * np.array(UsdLux.BlackbodyTemperatureAsRgb(kelvin), dtype=np.float64)
+
+    pole = None
+    R = rotation_part(to_matrix(xcache.GetLocalToWorldTransform(prim))[:3, :3])
+    if prim.IsA(UsdLux.DomeLight_1):
+        dl = UsdLux.DomeLight_1(prim)
+        pole = str(dl.GetPoleAxisAttr().Get(tc))
+        effective = up_axis if pole == "scene" else pole
+        if effective == "Z":
+            R = R @ POLE_Z_ROTATION
+    else:
+        dl = UsdLux.DomeLight(prim)
+
+    fmt = str(dl.GetTextureFormatAttr().Get(tc))
+    asset = dl.GetTextureFileAttr().Get(tc)
+    image, file = None, None
+    if asset is not None and asset.path:
+        if fmt not in LATLONG_FORMATS:
+            raise PrtError(f"DomeLight {path}: texture:format {fmt!r} is not supported yet "
+                           "(only latlong).")
+        resolved = asset.resolvedPath
+        if not resolved or not os.path.isfile(resolved):
+            raise PrtError(f"DomeLight {path}: texture {asset.path} was not found.")
+        file = os.path.abspath(resolved)
+        image = _read_latlong(file, path)
+    return DomeLight(path=path, image=image, scale=scale, to_world=R, texture_file=file,
+                     pole_axis=pole)
+
+
+def _read_latlong(file: str, light_path: str) -> np.ndarray:
+    """(H, W, 3) float32 linear radiance, row 0 = top; PrtError when unreadable."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(file)
+    if inp is None:
+        raise PrtError(f"DomeLight {light_path}: texture {file} could not be read "
+                       f"({oiio.geterror().strip() or 'unknown format'}).")
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, "float")
+    finally:
+        inp.close()
+    if pixels is None or spec.width < 2 or spec.height < 1:
+        raise PrtError(f"DomeLight {light_path}: texture {file} could not be read.")
+    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    names = list(spec.channelnames)
+    if all(c in names for c in "RGB"):
+        rgb = pixels[..., [names.index(c) for c in "RGB"]]
+    elif spec.nchannels >= 3:
+        rgb = pixels[..., :3]
+    else:
+        rgb = np.repeat(pixels[..., :1], 3, axis=2)
+    space = spec.get_string_attribute("oiio:ColorSpace", "").lower()
+    if "srgb" in space and "lin" not in space:
+        rgb = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    if not np.isfinite(rgb).all():
+        raise PrtError(f"DomeLight {light_path}: texture {file} has NaN or infinite texels.")
+    return np.ascontiguousarray(rgb, dtype=np.float32)
