@@ -4,9 +4,9 @@
         [--samples 256] [--reference 2048] [--tolerances 0.01 0.005 0.002] [--subset 512] [--jobs N]
 
 For every mesh of the stage (and, with ``--sphere``, of
-:func:`prtusd.stagegen.sphere_over_plane`), at ``--resolution`` with fresh
-xatlas UVs, :func:`prtusd.bake.transfer_tile` over all covered texels in
-:data:`prtusd.bake.TILE_TEXELS` tiles on ``--jobs`` threads:
+:func:`prtusd.testing.stages.sphere_over_plane`), at ``--resolution`` with fresh
+xatlas UVs, :func:`prtusd.bake.transfer.transfer_tile` over all covered texels in
+:data:`prtusd.bake.settings.TILE_TEXELS` tiles on ``--jobs`` threads:
 
 - ``fixed``: every texel ``--samples`` rays;
 - ``tol X``: adaptive with tolerance X and the default first round

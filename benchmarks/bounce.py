@@ -5,7 +5,7 @@
     .venv/bin/python benchmarks/bounce.py --resolution 128 --samples 32 --sizes 480x270 --frames 2
     .venv/bin/python benchmarks/bounce.py --stage my_baked.usda        # a stage already baked with --bounces 1
 
-Scene: :func:`prtusd.stagegen.sphere_over_plane` (sphere radius 0.5, 0.25
+Scene: :func:`prtusd.testing.stages.sphere_over_plane` (sphere radius 0.5, 0.25
 above a 2-triangle floor, albedo 0.85, roughness 0.5) under a constant dome,
 baked twice by :func:`prtusd.bake.bake_stage` with the same settings
 (``--resolution``, ``--samples``, ``--bands``, ``--jobs``): ``bounces=0`` (T0

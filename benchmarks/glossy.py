@@ -5,7 +5,7 @@
     .venv/bin/python benchmarks/glossy.py --sizes 640x360 --frames 1 --out /tmp/fig2.png
     .venv/bin/python benchmarks/glossy.py --bake --resolution 512   # a real bake instead of the synthetic one
 
-Scene: prtusd.render.synthetic.glossy_figure2 — a metallic sphere (roughness
+Scene: prtusd.testing.synthetic.glossy_figure2 — a metallic sphere (roughness
 0.4) over a 2-triangle metallic floor (roughness 0.35) under a procedural
 sky, the floor carrying a ``--resolution``² transfer texture of 5 bands
 holding the sphere's exact shadow (``--bake``: the same stage baked by

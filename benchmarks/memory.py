@@ -24,9 +24,9 @@ Bakes compared (one seed, every core):
 Error: each bake's frame (``--method diffuse`` and ``tpfl``) against the
 reference path tracer (:mod:`prtusd.reference`; ``model="diffuse"`` for
 diffuse, ``"full"`` for TPFL) of the same camera, size and black background,
-with :func:`prtusd.bench.frame_errors` over the pixels geometry fully covers
+with :func:`prtusd.tools.bench_report.frame_errors` over the pixels geometry fully covers
 in both frames: ``rel_rmse`` = RMSE / RMS of the reference, and the same with the reference's noise variance removed (``rel_rmse_debiased``, the
-PRT frame's own distance; see :mod:`prtusd.bench`). ``rel_ref_noise`` is the
+PRT frame's own distance; see :mod:`prtusd.tools.bench`). ``rel_ref_noise`` is the
 reference's RMS standard error relative to its RMS.
 
 Acceptance (``--acceptance``, issue 7): on a stage built here — a sphere
@@ -199,7 +199,7 @@ def reference(stage: Path, folder: Path, model: str, args) -> dict:
 
 
 def errors(layer: str, refs: dict, gl, width: int) -> dict:
-    """Per method: :func:`prtusd.bench.frame_errors` plus the relative figures of the module docs."""
+    """Per method: :func:`prtusd.tools.bench_report.frame_errors` plus the relative figures of the module docs."""
     from prtusd.render import Renderer, RenderSettings
 
     out = {}

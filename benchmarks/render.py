@@ -6,7 +6,7 @@
 
 Stage: by default the paper's setup made here, a sphere over a 2-triangle
 floor under the bundled sky, the floor carrying a synthetic transfer texture
-of ``--resolution`` texels (prtusd.render.synthetic: the closed-form
+of ``--resolution`` texels (prtusd.testing.synthetic: the closed-form
 visibility of the sphere), the sphere unbaked (unshadowed SH fallback); or
 any (baked) ``--stage``.
 

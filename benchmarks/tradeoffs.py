@@ -10,12 +10,12 @@ the **lobe sweep** (below) into ``build/bench/lobe-<roughness>/`` (cached
 like any bench); and replaces what lies between ``<!-- bench:begin -->``
 and ``<!-- bench:end -->`` in the document with:
 
-- the full table and the trends of ``results.md`` (:mod:`prtusd.bench`);
+- the full table and the trends of ``results.md`` (:mod:`prtusd.tools.bench`);
 - the error **per prim** of the demo's band sweep (every method against its
   reference, over each prim's fully covered pixels, found with the primId
   AOV), beside each prim's roughness;
 - the lobe sweep: a metallic sphere over a metallic floor
-  (:func:`prtusd.stagegen.sphere_over_plane`) under a **constant** dome,
+  (:func:`prtusd.testing.stages.sphere_over_plane`) under a **constant** dome,
   whose SH is exact in one coefficient, so the only band limit left is the
   glossy lobe's (Σ C L T ρ = L₀/√(4π) Σ T_j ρ_j): TPFL against the full
   reference for bands 2–6 at several roughnesses.

@@ -1,4 +1,4 @@
-// The UsdPreviewSurface inputs prtusd shades with (prtusd/scene.py Material).
+// The UsdPreviewSurface inputs prtusd shades with (prtusd/usd/stage.py Material).
 //
 // diffuseColor is a constant or a UsdUVTexture sampled at the material's st
 // primvar: albedo = texel * scale + bias, the texel already linear (sRGB
@@ -23,7 +23,7 @@ uniform float u_ior;
 uniform int u_use_specular_workflow;
 uniform vec3 u_specular_color;
 
-// The glossy model of prtusd/brdf.py, derived on the CPU per material
+// The glossy model of prtusd/shmath/brdf.py, derived on the CPU per material
 // (prtusd/render/glossy.py) so the renderer and the reference cannot drift:
 //   u_lobe_zonal[l]      sqrt(4 pi/(2l+1)) * z_l of the lobe (e+2)/(2 pi) cos^e
 //                        (window applied): rho_lm = u_lobe_zonal[l] * y_lm(r)

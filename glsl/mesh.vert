@@ -1,7 +1,7 @@
 #version 430 core
 // The one vertex shader of the depth pre-pass and the shading pass.
 //
-// Vertices are mesh corners (prtusd/scene.py: faceVarying data stays
+// Vertices are mesh corners (prtusd/usd/stage.py: faceVarying data stays
 // addressable), so gl_VertexID is the corner index. gl_Position is declared
 // invariant and computed identically in both passes, so the shading pass's
 // depth test EQUAL passes exactly where the pre-pass won.

@@ -8,8 +8,8 @@
 // prt_shade_bounce. Outputs: 0 Lo = prt_combine, 1 terms.diffuse,
 // 2 terms.glossy.
 // The light block, the method buffer and the material uniforms are the
-// shading pass's (prtusd/render/probe.py sets them as the delegate does);
-// tests/test_glossy.py compares the outputs with prtusd.brdf.shade_reference.
+// shading pass's (prtusd/testing/probe.py sets them as the delegate does);
+// tests/test_glossy.py compares the outputs with prtusd.shmath.brdf.shade_reference.
 
 #include "common.glsl"
 #include "prt.glsl"

@@ -1,4 +1,4 @@
-// Real orthonormal spherical harmonics, the convention of prtusd/sh.py.
+// Real orthonormal spherical harmonics, the convention of prtusd/shmath/sh.py.
 //
 // Index i = l(l+1) + m, l = 0 .. SH_BANDS-1, SH_K = SH_BANDS^2 coefficients.
 // Polar axis world +Z; NO Condon-Shortley phase:
@@ -20,7 +20,7 @@
 // roots of constants.
 //
 // The one place SH is evaluated in GLSL: tests/test_render_sh.py renders
-// sh_eval into a float32 target and compares it with prtusd.sh.eval_basis.
+// sh_eval into a float32 target and compares it with prtusd.shmath.sh.eval_basis.
 
 #ifndef SH_BANDS
 #error "SH_BANDS must be defined by the loader"

@@ -1,7 +1,7 @@
 #version 430 core
 // Test target: y_i(d) of sh.glsl for the direction stored in each texel of
 // u_directions, coefficients 4*u_group .. 4*u_group+3 in RGBA (0 past SH_K).
-// tests/test_render_sh.py compares it with prtusd.sh.eval_basis.
+// tests/test_render_sh.py compares it with prtusd.shmath.sh.eval_basis.
 
 #include "common.glsl"
 

@@ -5,7 +5,7 @@
     .venv/bin/python stages/generate.py --check  # exit 1 if the files differ
 
 Writes ``env/sky.exr`` (a procedural 128×64 half-float latlong sky, see
-:func:`prtusd.stagegen.sky_image`), ``demo.usda`` (Y-up) and
+:func:`prtusd.testing.meshes.sky_image`), ``demo.usda`` (Y-up) and
 ``demo_zup.usda`` (the same scene rotated to Z-up, dome included). The same
 code gives the same bytes, so ``--check`` guards the committed files.
 """

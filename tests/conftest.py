@@ -2,15 +2,15 @@
 
 - ``stage_dir``: a fresh folder (under pytest's ``tmp_path``) for stages.
 - ``sphere_over_plane(name="sphere_over_plane.usda", **kw)``: writes
-  :func:`prtusd.stagegen.sphere_over_plane` into ``stage_dir`` and returns
+  :func:`prtusd.testing.stages.sphere_over_plane` into ``stage_dir`` and returns
   its path (keywords: radius, height, half_size, up_axis, radiance,
   environment, colours, roughness, metallic, segments, rings, camera...).
 - ``stage_builder(name="stage.usda", **kw)``: a
-  :class:`prtusd.stagegen.StageBuilder` writing into ``stage_dir``
+  :class:`prtusd.testing.stages.StageBuilder` writing into ``stage_dir``
   (call ``.save()``).
 - ``sky_exr``: a small (16×32) procedural latlong sky EXR, session-wide.
 - ``demo_stage``: the bundled ``stages/demo.usda`` (read-only: never write it).
-- ``recorder``: a :class:`prtusd.progress.RecordingReporter`.
+- ``recorder``: a :class:`prtusd.core.progress.RecordingReporter`.
 - ``gl``: a headless :class:`prtusd.render.context.GLContext`, one per test
   module (scope ``module``); ``no_gl_error`` asserts the context has no GL
   error before and after a test (modules opt in with

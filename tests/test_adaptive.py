@@ -1,4 +1,4 @@
-"""Adaptive sampling (bake.transfer_tile) and the per-prim decisions of prtusd.adaptive.
+"""Adaptive sampling (bake.transfer_tile) and the per-prim decisions of prtusd.bake.choices.
 
 Closed forms where they exist: an open plane's transfer is the rotated
 clamped cosine; a cap-shaped occluder's is the cosine minus the cap's

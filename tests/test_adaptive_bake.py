@@ -3,7 +3,7 @@
 Every bake here is small (32–96² textures, at most 128 rays per texel) and goes
 through :func:`prtusd.bake.bake_stage` or the ``prtusd`` command, so these
 tests check the decisions as the pipeline makes and records them in the
-layer, not the choice functions of :mod:`prtusd.adaptive` alone.
+layer, not the choice functions of :mod:`prtusd.bake.choices` alone.
 
 Stages
 ------
@@ -24,7 +24,7 @@ Tolerances
   and the plane's normal is constant, so bilinear filtering and dilation
   change nothing; what is left is float32 shading arithmetic over ≤ 25 terms
   (tests/test_render.py's FLOAT32).
-- Resolution rounding: :func:`prtusd.adaptive.nice_resolution` moves the
+- Resolution rounding: :func:`prtusd.bake.choices.nice_resolution` moves the
   wanted size by at most √1.5 per axis either way, so one prim's R² may move
   by 1.5× either way and a ratio of two bakes' Σ R² by 1.5× either way of the
   ideal ¼: [1/6, 3/8].
@@ -32,7 +32,7 @@ Tolerances
   standard error ``π·y₀₀·sqrt(p(1−p)/N) ≥ 0.022`` in T₀₀ alone at a
   256-ray cap (more in the l = 1, 2 coefficients), over the 0.02 tolerance,
   so it must use the whole cap; an open texel has zero variance after round
-  0 (:func:`prtusd.bake.first_round_samples`, 45 rays at 0.02). Unbiasedness: coefficients within 4
+  0 (:func:`prtusd.bake.transfer.first_round_samples`, 45 rays at 0.02). Unbiasedness: coefficients within 4
   standard errors (theirs and the 4096-ray reference's, each bounded by its
   band's noise power) of a fixed 4096-ray estimate; 4σ of a Gaussian fails
   6e-5 of the time per coefficient.
@@ -73,7 +73,7 @@ def cli(*args, check=True):
 
 
 #: Adaptive sampling of the small bakes: a 128-ray cap and a tolerance of 0.02, so that the first round
-#: (:func:`prtusd.bake.first_round_samples`: 45 rays) is under the cap and open texels visibly stop early.
+#: (:func:`prtusd.bake.transfer.first_round_samples`: 45 rays) is under the cap and open texels visibly stop early.
 CAP, TOLERANCE = 128, 0.02
 
 

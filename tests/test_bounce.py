@@ -3,9 +3,9 @@
 Three layers, as for the glossy renderer (tests/test_glossy.py):
 
 - the GLSL of ``prt_shade_bounce`` at arbitrary points through the probe
-  target against the float64 :func:`prtusd.interreflection.shade_indirect`
-  plus :func:`prtusd.brdf.shade_reference` (every method);
-- closed forms on frames of hand-made stages (:mod:`prtusd.render.synthetic`:
+  target against the float64 :func:`prtusd.shmath.brdf.shade_indirect`
+  plus :func:`prtusd.shmath.brdf.shade_reference` (every method);
+- closed forms on frames of hand-made stages (:mod:`prtusd.testing.synthetic`:
   T1 = 0 gives the 0-bounce frame bit for bit; a constant indirect radiance
   E gives ``s·(1 + E)·K``);
 - real bakes (``bake_stage(..., bounces=1)``) against the one-bounce

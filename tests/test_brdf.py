@@ -1,4 +1,4 @@
-"""Tests of prtusd.brdf: Fresnel and F0, the lobe's normalization, its SH, sampling, textures.
+"""Tests of prtusd.shmath.brdf: Fresnel and F0, the lobe's normalization, its SH, sampling, textures.
 
 Three layers, as Mitsuba tests BSDFs: closed forms (F0 of ior 1.5, the lobe
 integrating to 1), exact quadrature against the SH side (Parseval gives the

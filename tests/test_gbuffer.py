@@ -1,4 +1,4 @@
-"""UV-space G-buffer (prtusd.gbuffer): conservative coverage, surface points, dilation.
+"""UV-space G-buffer (prtusd.geometry.gbuffer): conservative coverage, surface points, dilation.
 
 References are independent of the code under test: coverage against a
 per-texel separating-axis test written out here, surface points against the

@@ -1,17 +1,17 @@
 """Glossy PRT in the renderer: TP and TPFL against float64, closed forms and each other.
 
 The GLSL (glsl/prt.glsl) is checked three ways: at arbitrary shading points
-through the probe target (prtusd.render.probe) against
-prtusd.brdf.shade_reference; on whole frames of small stages (closed forms:
+through the probe target (prtusd.testing.probe) against
+prtusd.shmath.brdf.shade_reference; on whole frames of small stages (closed forms:
 a white furnace, a rough lobe against the diffuse result, rotations); and
-TP against TPFL, fragment against vertex. Stages come from prtusd.stagegen
-and prtusd.render.synthetic (transfer textures from closed forms), so these
+TP against TPFL, fragment against vertex. Stages come from prtusd.testing.stages
+and prtusd.testing.synthetic (transfer textures from closed forms), so these
 tests do not depend on the bake. Every GL test runs in one headless EGL
 context and asserts GL records no error.
 
 Tolerances
 ----------
-- GLSL_SH: sh_eval in float32 is within 1e-5 of prtusd.sh.eval_basis
+- GLSL_SH: sh_eval in float32 is within 1e-5 of prtusd.shmath.sh.eval_basis
   (tests/test_render_shaders.py), so ρ is within 1e-5 relative to its
   coefficients' magnitude.
 - TP_FLOAT32 = GLSL_SH + 256·2⁻²⁴: a glossy value is a float32 sum over the

@@ -1,4 +1,4 @@
-"""prtusd.metrics and ``prtusd diff``: figures against closed forms, the gate, the diff image."""
+"""prtusd.tools.metrics and ``prtusd diff``: figures against closed forms, the gate, the diff image."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of prtusd.envmap and prtusd.reference against closed forms and statistics.
+"""Tests of prtusd.reference.environment and prtusd.reference against closed forms and statistics.
 
 - The environment: lookups at texel centres, a pdf that integrates to 1, a
   sampler consistent with it (a chi-square over texels, E[L/pdf] = ∫L dω)

@@ -1,7 +1,7 @@
 """The renderer against closed forms: albedo·L, orientation, rotations, Z-up, shadows, AOVs.
 
-Stages come from prtusd.stagegen; "baked" stages from
-prtusd.render.synthetic, whose transfer textures are closed forms (the
+Stages come from prtusd.testing.stages; "baked" stages from
+prtusd.testing.synthetic, whose transfer textures are closed forms (the
 unshadowed clamped cosine) or a quadrature of an exact ray–sphere
 visibility, so these tests do not depend on the bake. Every GL test runs
 in one headless EGL context and asserts GL records no error.
@@ -380,7 +380,7 @@ def test_background_shows_the_dome_in_the_latlong_convention(gl, stage_builder, 
     """Four constant colour columns: the pixel looking at a column's centre shows that column's colour.
 
     Column c of a W = 4 latlong holds u ∈ [c/4, (c+1)/4]; its centre direction in the light frame is
-    (sin 2πu, 0, −cos 2πu) (u = ½ toward +Z, u = ¼ toward +X: prtusd.scene.latlong_directions). The
+    (sin 2πu, 0, −cos 2πu) (u = ½ toward +Z, u = ¼ toward +X: prtusd.shmath.latlong.latlong_directions). The
     bilinear fetch at a texel centre returns the texel, so the match is exact to float32.
     """
     colours = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 1.0]], np.float32)

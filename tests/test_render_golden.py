@@ -1,7 +1,7 @@
 """Golden images: regression frames of bundled and synthetic stages against tests/golden/.
 
 Each case renders a small frame (160 px wide, 4x MSAA, linear EXR) and
-compares it with its baseline through :func:`prtusd.metrics.compare`.
+compares it with its baseline through :func:`prtusd.tools.metrics.compare`.
 
 Thresholds (usdrecord's test style): a pixel *fails* when a channel differs
 by more than ``FAIL`` = 0.02 in linear radiance (2 % of the white dome's

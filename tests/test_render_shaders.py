@@ -1,4 +1,4 @@
-"""The GLSL loader (includes, defines, errors by file and line) and glsl/sh.glsl against prtusd.sh.
+"""The GLSL loader (includes, defines, errors by file and line) and glsl/sh.glsl against prtusd.shmath.sh.
 
 GL tests run on a headless EGL context (Mesa llvmpipe here) and assert that
 GL records no error before and after each test.

@@ -1,4 +1,4 @@
-"""Tests of prtusd.sh: closed forms, cross-checks against scipy and sympy, exact quadrature.
+"""Tests of prtusd.shmath.sh: closed forms, cross-checks against scipy and sympy, exact quadrature.
 
 Tolerances are named below with where they come from. Random inputs are
 seeded.

@@ -1,8 +1,8 @@
-"""Lightmap UVs (prtusd.uv): coherent polygons, no overlap, padding, determinism.
+"""Lightmap UVs (prtusd.geometry.uv_atlas): coherent polygons, no overlap, padding, determinism.
 
-Meshes are built here as plain :class:`prtusd.scene.Mesh` objects (fan
+Meshes are built here as plain :class:`prtusd.usd.mesh.Mesh` objects (fan
 triangulated over corners, as the reader does). The checks are independent
-of the packer: overlap by rasterizing (:func:`prtusd.uv.uv_overlap_fraction`,
+of the packer: overlap by rasterizing (:func:`prtusd.geometry.uv_verify.uv_overlap_fraction`,
 itself tested on hand-made layouts), padding by dilating each chart's texel
 mask with scipy and intersecting it with the other charts, polygon coherence
 by the affine map of each planar polygon. Tolerances: ``AFFINE`` (1e-4 of

@@ -1,13 +1,13 @@
 r"""Per-prim decisions of a default bake: bands, resolution, precision, analytic, T1.
 
 Pure functions over plain arrays (numpy; no USD, no GL): the pipeline
-(:mod:`prtusd.pipeline`) feeds them a prim's baked transfer, the bake-time
+(:mod:`prtusd.bake.pipeline`) feeds them a prim's baked transfer, the bake-time
 light and its material, and records each answer with its reason.
 
 Conventions
 -----------
-SH as in :mod:`prtusd.sh` (index ``i = l(l+1)+m``, B bands, k = B²).
-Luminance is Rec. 709 (:data:`prtusd.brdf.LUMINANCE`) of linear RGB; a band
+SH as in :mod:`prtusd.shmath.sh` (index ``i = l(l+1)+m``, B bands, k = B²).
+Luminance is Rec. 709 (:data:`prtusd.shmath.color.LUMINANCE`) of linear RGB; a band
 norm is ``‖f_l‖ = sqrt(Σ_m f_lm²)`` (:func:`band_norms`), rotation-invariant.
 The unshadowed transfer ``c(n)`` (the clamped cosine rotated to n) has band
 norms ``|z_l|`` for every n, ``z = sh.clamped_cosine_zonal``.
@@ -140,13 +140,13 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
         (L\rho)_j = \sum_{ik} C_{ijk} L_i \rho_k,
 
     ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``w_s = lum(F̄)``,
-    ``F̄ = F0 + (1−F0)/21``; ρ_r = :func:`prtusd.brdf.lobe_zonal` rotated to
+    ``F̄ = F0 + (1−F0)/21``; ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal` rotated to
     each of :data:`LOBE_DIRECTIONS` Fibonacci directions r. Then the shading
     error of dropping bands l ≥ B of T is at most ``Σ_{l≥B} ‖T_l‖·e_l``.
 
     Parameters
     ----------
-    material : prtusd.scene.Material or None
+    material : prtusd.usd.material.Material or None
         None: :func:`default_material`. Its constant ``diffuse_color`` is the
         albedo (a diffuse texture's mean is not known here).
     light : (k, 3) or (k,) array
@@ -310,8 +310,8 @@ def unshadowed_deviation(coeffs: np.ndarray, normals: np.ndarray, bands: int) ->
 def mesh_world_area(mesh) -> float:
     """World-space surface area of a mesh, Σ ½‖(p1 − p0) × (p2 − p0)‖.
 
-    :class:`prtusd.scene.Mesh` points are already world space (its
-    ``local_to_world`` applied by :func:`prtusd.scene.read_scene`).
+    :class:`prtusd.usd.mesh.Mesh` points are already world space (its
+    ``local_to_world`` applied by :func:`prtusd.usd.stage.read_scene`).
     """
     if not mesh.triangle_count:
         return 0.0
@@ -324,7 +324,7 @@ def uv_area_fraction(mesh, uv: np.ndarray) -> float:
 
     Parameters
     ----------
-    mesh : prtusd.scene.Mesh
+    mesh : prtusd.usd.mesh.Mesh
     uv : (C, 2) per-corner UVs (the transfer UVs)
 
     Returns
@@ -478,7 +478,7 @@ def choose_precision(data: np.ndarray, covered_mask: np.ndarray | None, mode: st
     -------
     (precision, reason) : ("half" | "float", str)
         ``auto`` gives ``float`` when a value exceeds the half range
-        (:func:`prtusd.textures.needs_float`) or when half rounding's relative
+        (:func:`prtusd.store.textures.needs_float`) or when half rounding's relative
         RMS error ``sqrt(Σ(h − x)²/Σx²)`` over the covered finite values
         exceeds :data:`HALF_RELATIVE_RMS` (values in half's subnormal
         range, |x| < 6.1e-5), else ``half``.
@@ -527,7 +527,7 @@ def interreflection_share(t1: np.ndarray, light: np.ndarray, bands: int) -> floa
         Inter-reflection texels, per unit light scale as stored (DESIGN.md).
     light : (k, 3) array
         The light in T1's units: per unit scale,
-        :func:`prtusd.interreflection.unit_light`, so the share does not
+        :func:`prtusd.shmath.lighting.light_coefficients`, so the share does not
         depend on the dome's intensity.
     bands : int
 

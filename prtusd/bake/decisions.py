@@ -1,4 +1,4 @@
-"""TODO: prtusd.bake.decisions (from prtusd.adaptive, prtusd.pipeline)."""
+"""TODO: prtusd.bake.decisions (from prtusd.bake.choices, prtusd.bake.pipeline)."""
 
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ def bake_light(plan: BakePlan) -> dict:
 
 
 def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
-    """Per band, the largest weight among the materials ``w`` is bound to (:func:`prtusd.adaptive.band_weights`)."""
+    """Per band, the largest weight among the materials ``w`` is bound to (:func:`prtusd.bake.choices.band_weights`)."""
     from prtusd.bake import choices as adaptive
 
     b = plan.settings.trace_bands()

@@ -1,13 +1,13 @@
 """The Dask backend: a bake's texel tiles on a ``dask.distributed`` cluster.
 
 ``prtusd bake STAGE -o OUT --scheduler ADDRESS`` plans on the client (UVs,
-decisions, tiles: :mod:`prtusd.plan`), sends every worker one
-:class:`~prtusd.pipeline.PhaseJob` (the stage path, time, settings, the UVs,
+decisions, tiles: :mod:`prtusd.bake.plan`), sends every worker one
+:class:`~prtusd.bake.executor.PhaseJob` (the stage path, time, settings, the UVs,
 for T1 the T0 files), and maps tile groups over the cluster. Workers open
 the stage themselves from shared storage, check that they read the geometry
 the client planned (a fingerprint), build their tracer and G-buffers once per
 job and keep them for the job's next tasks. The client gathers the tiles as
-they finish and writes every output itself (:class:`prtusd.pipeline.Assembler`),
+they finish and writes every output itself (:class:`prtusd.bake.executor.Assembler`),
 so the bytes are those of the local bake: a tile's result depends on the tile
 alone.
 
@@ -54,7 +54,7 @@ _contexts_lock = threading.Lock()
 
 
 def _context(job):
-    """This process's :class:`~prtusd.pipeline.TileContext` for ``job`` (opened once per job)."""
+    """This process's :class:`~prtusd.bake.executor.TileContext` for ``job`` (opened once per job)."""
     from prtusd.bake.executor import TileContext
 
     with _contexts_lock:

@@ -1,4 +1,4 @@
-"""TODO: prtusd.bake.executor (from prtusd.pipeline)."""
+"""TODO: prtusd.bake.executor (from prtusd.bake.pipeline)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ class PhaseJob:
     ----------
     kind : {"transfer", "interreflection"}
     key : str
-        The plan hash of the phase (:meth:`prtusd.plan.BakePlan.plan_hash`).
+        The plan hash of the phase (:meth:`prtusd.bake.plan.BakePlan.plan_hash`).
     stage_path : str
         Absolute path of STAGE (workers open it from shared storage).
     time : float or None
@@ -50,7 +50,7 @@ class PhaseJob:
     t0_files : list of (str or None), optional
         T1 phase: per mesh, the T0 EXR to read (None: unshadowed).
     fingerprint : str
-        :meth:`prtusd.plan.BakePlan.fingerprint`: a worker that reads other
+        :meth:`prtusd.bake.plan.BakePlan.fingerprint`: a worker that reads other
         geometry refuses to work.
     paths : list of str
         Mesh paths in scene order (for messages).

@@ -19,13 +19,13 @@ indirect is ``(1−m)(1−F)·albedo/π·√(4π)·T1_00`` and the glossy indire
 Conventions
 -----------
 Estimator
-    The **same rays as T0**: :func:`prtusd.sampling.texel_directions` keyed by
-    ``(seed, prim key, texel)``, cosine-weighted about p's shading normal, origins from :meth:`prtusd.raytrace.Tracer.offset`.
+    The **same rays as T0**: :func:`prtusd.shmath.sampling.texel_directions` keyed by
+    ``(seed, prim key, texel)``, cosine-weighted about p's shading normal, origins from :meth:`prtusd.geometry.raytrace.Tracer.offset`.
     Closest hits; an escaped ray adds 0 (the dome itself is T0's business).
     Plain Monte Carlo (no control variate: nothing about L_ind is known in
     closed form). Sums in float64, stored float32.
 Radiance leaving q (:meth:`SecondarySurfaces.radiance`)
-    The shading expression of :mod:`prtusd.brdf` with the TPFL matrix of the
+    The shading expression of :mod:`prtusd.shmath.brdf` with the TPFL matrix of the
     unit light, ``w_o = −ω`` (towards p) as the view direction:
 
     .. math::
@@ -35,9 +35,9 @@ Radiance leaving q (:meth:`SecondarySurfaces.radiance`)
 
     per channel, ``F = Schlick(F0_q, clip(n_q·w_o, 0, 1))``,
     ``r_q = reflect(w_o, n_q)``, ``M = tpfl_matrix(L)``, ρ the material's lobe
-    (:func:`prtusd.brdf.lobe_zonal`, no window, as the reference's lobe),
+    (:func:`prtusd.shmath.brdf.lobe_zonal`, no window, as the reference's lobe),
     ``a`` the albedo (constant or its ``UsdUVTexture`` at q's ``st``:
-    :func:`prtusd.brdf.sample_albedo`; the ``st`` primvar is the texture's
+    :func:`prtusd.usd.material.sample_albedo`; the ``st`` primvar is the texture's
     ``st_primvar``, else ``st``, else (0, 0), as the renderer binds it).
     The clamp at 0: SH ringing of a band-limited light can push the
     expression below zero where the true radiance is small and
@@ -51,11 +51,11 @@ Secondary point q
     what the renderer does) from q's mesh texture in image row order (row 0
     = top = v ≈ 1, texel centres at ``(c + ½)/R``, ``1 − (r + ½)/R``).
     A mesh without a T0 texture (``None``) uses the **unshadowed** transfer,
-    the clamped cosine rotated to n_q (:func:`prtusd.sh.rotate_zonal`), as
+    the clamped cosine rotated to n_q (:func:`prtusd.shmath.zonal.rotate_zonal`), as
     the renderer does for an unbaked mesh.
 Back faces
     A hit with ``ω·Ng_q > 0`` (Ng = e1×e2, the front side per the winding
-    contract of :mod:`prtusd.scene`) sees q's back. On a one-sided mesh that
+    contract of :mod:`prtusd.usd.stage`) sees q's back. On a one-sided mesh that
     is the inside of the object: it reflects **nothing** towards p (as
     :mod:`prtusd.reference` with ``bounces=1``), so a ray escaping through a
     gap into a closed mesh neither leaks light nor darkness beyond the
@@ -107,7 +107,7 @@ RAYS_PER_BLOCK = 1 << 15
 def fetch_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear fetch at transfer UVs, GL ``LINEAR`` + ``CLAMP_TO_EDGE``.
 
-    Same filter as :func:`prtusd.render.transfer.sample_bilinear`, but it
+    Same filter as :func:`prtusd.shmath.texlookup.sample_bilinear`, but it
     gathers the four texels per point only (no copy of the texture).
 
     Parameters
@@ -296,7 +296,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     samples : int
         Rays per texel, N.
     seed, prim_key : int
-        As T0's (:func:`prtusd.sampling.string_key` of the prim path).
+        As T0's (:func:`prtusd.shmath.sampling.string_key` of the prim path).
 
     Returns
     -------
@@ -343,14 +343,14 @@ def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, sett
                          report: Reporter) -> tuple[np.ndarray, int]:
     """T1 texture (R, R, k, 3) float32 for one mesh's G-buffer (not dilated).
 
-    The counterpart of :func:`prtusd.bake.transfer_tile`: the same fixed tiles
-    of :data:`prtusd.bake.TILE_TEXELS` covered texels, the same rays.
+    The counterpart of :func:`prtusd.bake.transfer.transfer_tile`: the same fixed tiles
+    of :data:`prtusd.bake.settings.TILE_TEXELS` covered texels, the same rays.
 
     Parameters
     ----------
     tracer : Tracer
     surfaces : SecondarySurfaces
-    gbuf : prtusd.gbuffer.GBuffer
+    gbuf : prtusd.geometry.gbuffer.GBuffer
     settings : prtusd.bake.BakeSettings
         ``samples``, ``bands`` (must equal ``surfaces.bands``) and ``seed``.
     prim_key : int

@@ -1,4 +1,4 @@
-"""Running a :class:`~prtusd.plan.BakePlan`: tiles on an executor, textures assembled, outputs committed.
+"""Running a :class:`~prtusd.bake.plan.BakePlan`: tiles on an executor, textures assembled, outputs committed.
 
 The pieces every backend shares, so that they give the same bytes:
 
@@ -8,12 +8,12 @@ The pieces every backend shares, so that they give the same bytes:
   G-buffers, in this process (from the plan) or on a worker (opening the
   stage itself).
 - An executor maps tiles to arrays: :class:`LocalExecutor` (threads) here,
-  :class:`prtusd.distributed.DaskExecutor` on a cluster. A tile's result
+  :class:`prtusd.bake.distributed.DaskExecutor` on a cluster. A tile's result
   depends on the tile alone (counter-based RNG, fixed tiles), never on
   where or in which order it ran.
 - :class:`Assembler` puts tiles into each mesh's texture, dilates it and
   writes the EXR to a temporary name once its last tile is in (in a writer
-  thread, overlapping the next tiles); :mod:`prtusd.shard` feeds it tiles
+  thread, overlapping the next tiles); :mod:`prtusd.bake.shard` feeds it tiles
   read from shard parts instead.
 - :func:`commit` authors the layer over STAGE (kept prims re-authored from
   OUT's bake record, their textures untouched), writes the bake record and
@@ -28,7 +28,7 @@ texels are all traced, each recorded with its reason in ``prt:bake:decisions``:
   nothing occludes the prim, the renderer evaluates it from the normal, and it
   gets no T1 (no secondary hit can light it);
 - **bands** — unless forced, the fewest B ≤ ``max_bands`` whose truncation
-  error (:func:`prtusd.adaptive.choose_bands`, with the bake-time light and the
+  error (:func:`prtusd.bake.choices.choose_bands`, with the bake-time light and the
   prim's materials) is under ``band_error``; the texture keeps B² channels;
 - **samples** — the rays adaptive sampling spent (mean per texel, share of the
   cap saved);
@@ -99,7 +99,7 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
     scheduler : str, optional
         A Dask scheduler address, or ``"local"`` for a ``LocalCluster`` of
         ``settings.jobs`` workers (default 2); None traces on local threads.
-        :mod:`prtusd.distributed`.
+        :mod:`prtusd.bake.distributed`.
     retries : int
         Dask retries per failed task.
 
@@ -111,7 +111,7 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
     Notes
     -----
     Where OUT exists, only textures whose input hash changed are re-baked
-    (:mod:`prtusd.plan`); kept textures are not rewritten. The layer, the new
+    (:mod:`prtusd.bake.plan`); kept textures are not rewritten. The layer, the new
     textures and the bake record appear together (temporary names, renamed
     at the end). T1 reads every mesh's T0, so it runs once all T0 exist.
     """

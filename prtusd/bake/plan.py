@@ -18,15 +18,15 @@ Bake record
     a readable record of this format is re-baked in full.
 What re-bakes (T0)
     A selected prim's T0 is re-baked when forced, when OUT has no record of
-    it, when its input hash (:func:`prtusd.bake.transfer_input_hash`: own
+    it, when its input hash (:func:`prtusd.store.provenance.transfer_input_hash`: own
     geometry and transform, UVs, settings, ε, and every mesh whose box its
-    rays can reach, :mod:`prtusd.reach`) differs from the recorded one, or
+    rays can reach, :mod:`prtusd.geometry.reach`) differs from the recorded one, or
     when its texture file is gone or changed size. A change to mesh A
     therefore re-bakes B only if A's old or new box is within B's reach.
 What re-bakes (T1, ``bounces=1``)
     T1 of B reads the T0 of B and of every mesh B's rays can reach, the
     materials (all of them, conservatively) and the light's distribution;
-    its hash (:func:`prtusd.interreflection.interreflection_input_hash`) is
+    its hash (:func:`prtusd.store.provenance.interreflection_input_hash`) is
     over exactly those T0 hashes. A material or light edit changes T1
     hashes only, so it re-bakes T1 and no T0.
 Selection
@@ -43,7 +43,7 @@ Per-prim resolution (``settings.resolution`` None)
     Each selected prim's texture size comes from its world-space area A,
     the UV coverage f of its charts and the texel density d (texels per
     scene unit; default 1024 across the scene's bounding-box diagonal):
-    ``R = nice(d·√(A/f))`` (:func:`prtusd.adaptive.choose_resolutions`),
+    ``R = nice(d·√(A/f))`` (:func:`prtusd.bake.choices.choose_resolutions`),
     with d scaled down until every selected prim fits ``budget_mb`` at the
     bytes per texel the bake may keep (trace bands², 2 or 4 bytes, ×4 with
     T1). f is measured on the UVs the prim has (stage, previous bake) or
@@ -51,14 +51,14 @@ Per-prim resolution (``settings.resolution`` None)
     the choice is made once more with the measured f and the prims whose
     size changed are packed again. Kept prims keep their size and their
     bytes come off the budget.
-Decisions after tracing (:mod:`prtusd.pipeline`)
+Decisions after tracing (:mod:`prtusd.bake.pipeline`)
     Bands, analytic mode, precision and whether T1 is kept are decided from
     the traced texels when a prim's last tile is in; they are outputs of
     the bake, recorded in ``prt:bake:decisions``, not inputs of its hash.
 Tiles
     Per phase (``transfer``, then ``interreflection``), every re-baked mesh's
     covered texels in row-major order, cut into runs of
-    :data:`prtusd.bake.TILE_TEXELS`; tiles are ordered by mesh (scene order)
+    :data:`prtusd.bake.settings.TILE_TEXELS`; tiles are ordered by mesh (scene order)
     then offset. A tile's cost is ``texels × samples`` (every ray traces the
     same BVH; within a phase rays cost alike). :func:`partition` cuts the
     tile list into contiguous pieces of near-equal cost.
@@ -297,7 +297,7 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     Raises
     ------
     PrtError
-        Bad STAGE or OUT (as :func:`prtusd.layer.check_output_path`), or a
+        Bad STAGE or OUT (as :func:`prtusd.usd.overlay.check_output_path`), or a
         ``prims`` path that names no renderable mesh.
     """
     import time

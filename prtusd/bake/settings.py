@@ -24,19 +24,19 @@ Determinism: each texel's rays depend on ``(seed, prim path, texel index)``
 alone (``sampling.py``); tiles are fixed runs of :data:`TILE_TEXELS` covered
 texels; results do not depend on ``jobs``, shards or workers.
 
-Input hashes (``prt:bake:inputHash``, what :mod:`prtusd.inspect` and
-:mod:`prtusd.check` recompute): a mesh's T0 hash covers its own geometry
+Input hashes (``prt:bake:inputHash``, what :mod:`prtusd.tools.inspection` and
+:mod:`prtusd.tools.check` recompute): a mesh's T0 hash covers its own geometry
 (points, topology, shading normals, world transform: all in
 :func:`mesh_geometry_hash`), its transfer UVs, the hashed settings, the
-scene's ray offset ε (:func:`prtusd.raytrace.ray_epsilon`: it moves every
+scene's ray offset ε (:func:`prtusd.geometry.raytrace.ray_epsilon`: it moves every
 ray origin), and the geometry of **every other mesh whose box its rays can
-reach** (:mod:`prtusd.reach`). A mesh that cannot be reached does not enter
+reach** (:mod:`prtusd.geometry.reach`). A mesh that cannot be reached does not enter
 the hash, so moving it leaves the texture fresh — and a moved mesh that
 enters or leaves the reach changes the set, so the hash changes then. The
 scene-level part lives in an :class:`OcclusionIndex`, built once per scene.
 
 The stage-level pipeline (incremental decisions, shards, backends) is
-:mod:`prtusd.plan` and :mod:`prtusd.pipeline`; :func:`bake_stage` is its
+:mod:`prtusd.bake.plan` and :mod:`prtusd.bake.pipeline`; :func:`bake_stage` is its
 front door.
 """
 
@@ -60,7 +60,7 @@ class BakeSettings:
     """What a bake is asked for (DESIGN.md's defaults, issue 7's per-prim decisions).
 
     ``None`` for ``resolution`` or ``bands`` means *decide per prim*
-    (:mod:`prtusd.adaptive`): the resolution from the prim's world-space area
+    (:mod:`prtusd.bake.choices`): the resolution from the prim's world-space area
     and ``texel_density`` (default: scene-derived) under ``budget_mb``; the
     bands as the fewest (≤ ``max_bands``) whose truncation error stays under
     ``band_error``. With ``tolerance`` > 0, ``samples`` is the cap of adaptive

@@ -1,14 +1,14 @@
 """Farm shards: a bake cut into N deterministic pieces, each run anywhere, merged into OUT.
 
 ``prtusd bake STAGE -o OUT --shard I/N`` builds the same plan as a whole bake
-(:mod:`prtusd.plan`: decisions against OUT, tiles), takes the phase that is
+(:mod:`prtusd.bake.plan`: decisions against OUT, tiles), takes the phase that is
 due — ``transfer`` while any T0 is, then ``interreflection`` — cuts its tiles
-into N contiguous pieces of near-equal cost (:func:`prtusd.plan.partition`:
+into N contiguous pieces of near-equal cost (:func:`prtusd.bake.plan.partition`:
 texels × samples, across mesh boundaries) and traces piece I. It writes the
 raw, undilated tiles to a *part* folder; ``prtusd merge OUT PARTS...``
 checks the parts, assembles, dilates and writes exactly what the whole bake
-writes (the same :class:`prtusd.pipeline.Assembler` and
-:func:`prtusd.pipeline.commit`), bit for bit for the same seed.
+writes (the same :class:`prtusd.bake.executor.Assembler` and
+:func:`prtusd.bake.pipeline.commit`), bit for bit for the same seed.
 
 A part folder, ``OUT.shard-I-of-N/`` beside OUT (:func:`shard_folder`):
 
@@ -62,7 +62,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.store import record
 
 #: The part manifest's format identifier.
-PART_FORMAT = "prtusd.shard/1"
+PART_FORMAT = "prtusd.bake.shard/1"
 MANIFEST = "manifest.json"
 MARKER = "COMPLETE"
 

@@ -1,4 +1,4 @@
-"""TODO: prtusd.bake.sizing (from prtusd.plan)."""
+"""TODO: prtusd.bake.sizing (from prtusd.bake.plan)."""
 
 from __future__ import annotations
 

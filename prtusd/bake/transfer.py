@@ -1,4 +1,4 @@
-"""TODO: prtusd.bake.transfer (from prtusd.adaptive, prtusd.bake)."""
+"""TODO: prtusd.bake.transfer (from prtusd.bake.choices, prtusd.bake)."""
 
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     (t, k + B + 1) float32, k = B²
         Columns ``[0:k]`` the SH coefficients of V·max(0, n·ω); ``[k:k+B]``
         per band l the noise power ``Σ_m Var(T̂_lm)``; ``k + B`` the rays
-        traced. :func:`prtusd.adaptive.split_tile` splits it.
+        traced. :func:`prtusd.bake.transfer.split_tile` splits it.
     """
     if tolerance is not None and not tolerance >= 0.0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
@@ -157,7 +157,7 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
 
 def round_key(prim_key: int, r: int) -> int:
     """The sampling key of adaptive round ``r``: ``prim_key`` for round 0, else
-    ``mix64(mix64(prim_key) ^ r)`` (:func:`prtusd.sampling.mix64`): a distinct
+    ``mix64(mix64(prim_key) ^ r)`` (:func:`prtusd.shmath.sampling.mix64`): a distinct
     Cranley–Patterson rotation per round, the same on every tile and worker."""
     if r == 0:
         return int(prim_key)
@@ -213,7 +213,7 @@ def _band_noise(s1: np.ndarray, hits: np.ndarray, rays: np.ndarray, bands: int) 
 
 
 def split_tile(arr: np.ndarray, bands: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split :func:`prtusd.bake.transfer_tile`'s array into its three parts.
+    """Split :func:`prtusd.bake.transfer.transfer_tile`'s array into its three parts.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""TODO: prtusd.bake.uvs (from prtusd.bake, prtusd.plan)."""
+"""TODO: prtusd.bake.uvs (from prtusd.bake, prtusd.bake.plan)."""
 
 from __future__ import annotations
 

@@ -311,7 +311,7 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
 
     Parameters
     ----------
-    mesh : prtusd.scene.Mesh
+    mesh : prtusd.usd.mesh.Mesh
         Uses ``points``, ``face_vertex_indices``, ``triangles`` (corner
         indices) and ``normals`` (per corner).
     uv : (C, 2) float

@@ -2,7 +2,7 @@ r"""Which prims a prim's transfer rays can reach: the dependency rule of increme
 
 A texel of mesh B at surface point p with shading normal n shoots rays
 ``o + tω`` with ``ω·n > 0`` and ``t > 0`` (cosine-weighted about n, origin
-``o = p + ε·n_g`` lifted to n's side, :mod:`prtusd.raytrace`). Every point y of
+``o = p + ε·n_g`` lifted to n's side, :mod:`prtusd.geometry.raytrace`). Every point y of
 such a ray has ``(y − p)·n > 0``: rays never leave the open half-space above
 p's tangent plane. So another mesh A can change B's transfer (T0: occlusion;
 T1: what B's rays hit) **only if A's world box meets the half-space above
@@ -12,7 +12,7 @@ is what :func:`reach_mask` tests, conservatively, per triangle of B.
 The test per triangle
 ---------------------
 A texel's point p lies in one triangle (the G-buffer clamps it there,
-:mod:`prtusd.gbuffer`), ``p = Σ b_i v_i`` with barycentrics b ≥ 0, and its
+:mod:`prtusd.geometry.gbuffer`), ``p = Σ b_i v_i`` with barycentrics b ≥ 0, and its
 shading normal is ``N(b)/|N(b)|`` with ``N(b) = Σ b_j n_j`` (corner
 normals), or the unit face normal g where N(b) vanishes. For a point x of
 A's box,
@@ -32,7 +32,7 @@ curved ones (a closed mesh reaches every box around it).
 Margin
 ------
 ``margin = REACH_MARGIN_OFFSETS · ε`` with ε the tracer's ray offset
-(:func:`prtusd.raytrace.ray_epsilon`, itself ≥ 1e-5 · scene size and ≥ 64
+(:func:`prtusd.geometry.raytrace.ray_epsilon`, itself ≥ 1e-5 · scene size and ≥ 64
 float32 ulps of the largest coordinate): it covers the float32 rounding of
 vertices, origins and directions in Embree (directions leave the hemisphere
 by at most ~1e-7 rad; ``z = √(1 − u) ≥ 2⁻¹²`` keeps them well inside), so a
@@ -41,7 +41,7 @@ box that touches B's plane counts as reachable.
 What the rule does not claim: that a reachable box *does* change B's
 transfer (a third mesh may hide it). It is a conservative superset, computed
 from bounds only, so the same scene always gives the same sets, at bake time
-and when :mod:`prtusd.inspect` recomputes an input hash.
+and when :mod:`prtusd.tools.inspection` recomputes an input hash.
 
 What it assumes: that a ray's result depends on the triangles along it, not
 on how Embree's BVH groups the scene (which every mesh changes). Embree's

@@ -11,7 +11,7 @@ Conventions
   in [0, 1]², USD ``st``: (0, 0) is the lower-left of the image as viewed.
   A packed point (x, y) of xatlas's R × R texel grid becomes
   ``st = (x / R, 1 − y / R)``, so xatlas's texel (x, y) is texel
-  (row y, column x) of :mod:`prtusd.gbuffer`: the packer pads in the very
+  (row y, column x) of :mod:`prtusd.geometry.gbuffer`: the packer pads in the very
   texels the bake rasterizes.
 - **Padding** ``p`` is the minimum number of *empty* texels between the
   conservative footprints (every texel a triangle touches) of two charts.
@@ -361,7 +361,7 @@ def generate_uvs(mesh, resolution: int, padding: int | None = None,
 
     Parameters
     ----------
-    mesh : prtusd.scene.Mesh
+    mesh : prtusd.usd.mesh.Mesh
         Uses ``points``, ``face_vertex_counts``, ``face_vertex_indices``,
         ``triangles`` and ``tri_face``.
     resolution : int

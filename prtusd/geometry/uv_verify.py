@@ -1,4 +1,4 @@
-"""TODO: prtusd.geometry.uv_verify (from prtusd.uv)."""
+"""TODO: prtusd.geometry.uv_verify (from prtusd.geometry.uv_atlas)."""
 
 from __future__ import annotations
 

@@ -1,16 +1,16 @@
 r"""The DomeLight as a function of world direction, and importance sampling of it.
 
-:class:`Environment` wraps a :class:`prtusd.scene.DomeLight` for Monte Carlo:
+:class:`Environment` wraps a :class:`prtusd.usd.light.DomeLight` for Monte Carlo:
 radiance lookups, a pdf and a sampler. PRT and the reference must see the
 same environment, so the lookup is the discretization
-:func:`prtusd.sh.project_latlong` integrates.
+:func:`prtusd.shmath.latlong.project_latlong` integrates.
 
 Conventions
 -----------
 Frames
     World direction ``d`` → light frame ``dᵀ·to_world`` (= ``to_worldᵀ d``;
     ``to_world`` is orthogonal, a reflection allowed). Light-frame latlong
-    as :func:`prtusd.sh.latlong_directions`: texel (row r, column c) spans
+    as :func:`prtusd.shmath.latlong.latlong_directions`: texel (row r, column c) spans
     θ_y ∈ [πr/H, π(r+1)/H] from +Y (row 0 = top) and u ∈ [c/W, (c+1)/W]
     with direction ``(sin θ_y sin 2πu, cos θ_y, −sin θ_y cos 2πu)``: the
     image centre looks toward +Z, u = ¼ toward +X.
@@ -62,7 +62,7 @@ class Environment:
 
     Parameters
     ----------
-    dome : prtusd.scene.DomeLight
+    dome : prtusd.usd.light.DomeLight
     """
 
     def __init__(self, dome: DomeLight) -> None:

@@ -1,15 +1,15 @@
 r"""Monte Carlo ground truth of a stage: the same scene, camera and materials as PRT.
 
 ``prtusd reference`` renders what PRT approximates, with Embree
-(:mod:`prtusd.raytrace`) on the same triangles, the material model of
-:mod:`prtusd.brdf` and the dome of :mod:`prtusd.envmap`, so that
+(:mod:`prtusd.geometry.raytrace`) on the same triangles, the material model of
+:mod:`prtusd.shmath.brdf` and the dome of :mod:`prtusd.reference.environment`, so that
 ``render − reference`` measures PRT's own error: the SH band limit, transfer
 noise and texture resolution.
 
 What a pixel holds
 ------------------
-- **Camera**: the rasterizer's (:mod:`prtusd.render.camera`): the same
-  camera choice (:func:`prtusd.render.sceneindex.choose_camera`), image size
+- **Camera**: the rasterizer's (:mod:`prtusd.usd.camera`): the same
+  camera choice (:func:`prtusd.usd.camera.choose_camera`), image size
   and ``proj @ view``. A sample at image position (x, y) (pixels from the
   top-left corner) has NDC ``(2x/W − 1, 1 − 2y/H)``; its ray runs from the
   unprojected near-plane point to the far-plane point, so near and far
@@ -18,10 +18,10 @@ What a pixel holds
 - **Pixel filter**: a box over the pixel (the rasterizer resolves MSAA with
   a box): ``spp`` positions per pixel from a 2-D Hammersley set with a
   per-pixel Cranley–Patterson rotation (stratified,
-  :func:`prtusd.sampling.texel_points`), equally weighted.
+  :func:`prtusd.shmath.sampling.texel_points`), equally weighted.
 - **Background**: a sample whose ray escapes shows the dome in the direction
   through the *pixel centre*, fetched bilinearly
-  (:meth:`prtusd.envmap.Environment.background`), exactly as
+  (:meth:`prtusd.reference.environment.Environment.background`), exactly as
   ``glsl/resolve.frag`` does for its background samples
   (``background="black"``: 0, the renderer's ``background`` setting).
 - **Surfaces**: closest hit ``(u, v)`` (Embree's barycentrics of corners 1
@@ -30,16 +30,16 @@ What a pixel holds
   rasterizer's ``normalize(v_normal)``), flipped on the back of
   ``doubleSided`` meshes only (as the rasterizer flips it there); albedo the
   material's ``diffuseColor`` or its texture at the interpolated ``st``
-  (:func:`prtusd.brdf.sample_albedo`); ``F = Schlick(F0, n·v)`` with ``v``
+  (:func:`prtusd.usd.material.sample_albedo`); ``F = Schlick(F0, n·v)`` with ``v``
   toward the camera.
 - **Direct lighting** ``Lo = ∫ L(ω) V(ω) f(ω) max(0, n·ω) dω``, ``f`` of
-  :class:`prtusd.brdf.PointBRDF` (no cosine in ``f``: the cosine is T's),
+  :class:`prtusd.shmath.brdf_sampling.PointBRDF` (no cosine in ``f``: the cosine is T's),
   ``L`` the piecewise-constant dome PRT projects. Per path one
-  environment sample (:meth:`~prtusd.envmap.Environment.sample`) and one
-  BRDF sample (the cosine / lobe mixture of :class:`~prtusd.brdf.PointBRDF`)
+  environment sample (:meth:`~prtusd.reference.environment.Environment.sample`) and one
+  BRDF sample (the cosine / lobe mixture of :class:`~prtusd.shmath.brdf_sampling.PointBRDF`)
   combined by multiple importance sampling, the power heuristic (β = 2) by
   default or the balance heuristic; each with a shadow ray from
-  :meth:`prtusd.raytrace.Tracer.offset` (the bake's offsets).
+  :meth:`prtusd.geometry.raytrace.Tracer.offset` (the bake's offsets).
 - **Material model** ``model="diffuse"`` shades every material as
   Lambertian ``albedo/π`` (no Fresnel, no lobe): the reference of
   ``prtusd render --method diffuse``.
@@ -53,7 +53,7 @@ What a pixel holds
   reflects nothing toward p (it is the inside of the object).
 
 Determinism: every random number is a counter-based hash of ``(seed,
-pixel, sample, dimension)`` (:func:`prtusd.sampling.hash_key`), so sample s
+pixel, sample, dimension)`` (:func:`prtusd.shmath.sampling.hash_key`), so sample s
 of a pixel draws the same directions whatever ``spp`` is (its pixel
 position comes from the ``spp``-point pattern and does change); tiles of
 :data:`TILE` × :data:`TILE` pixels and their batches are fixed, so the image

@@ -23,7 +23,7 @@ normal):
 - ``method="tp"`` / ``"tpfl"``: DESIGN.md's whole expression,
   ``(1−m)(1−F)·albedo/π·Σ L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k`` with Schlick's
   F at n·v per fragment and ρ the material's lobe about the reflection
-  direction (:mod:`prtusd.brdf`); TP sums the sparse tripling list per
+  direction (:mod:`prtusd.shmath.brdf`); TP sums the sparse tripling list per
   fragment with the light free to change every frame, TPFL folds the light
   into ``M_c = tpfl_matrix(L)`` on the CPU when it changes
   (:mod:`.glossy` packs both, :mod:`.probe` runs the same GLSL at arbitrary

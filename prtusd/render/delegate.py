@@ -8,7 +8,7 @@ Resources
   sorted by material so each material is one draw range; the transfer
   texture; for ``shading="vertex"`` a storage buffer with the transfer of
   every corner (``ceil(k/4)`` vec4, zero-padded), fetched on the CPU at the corner's transfer UV with GL's
-  bilinear rule (:func:`prtusd.render.transfer.sample_bilinear`) or, when
+  bilinear rule (:func:`prtusd.shmath.texlookup.sample_bilinear`) or, when
   unbaked, the unshadowed transfer of its normal.
 - Transfer textures (:class:`TransferTexture`): a ``sampler2DArray`` of
   ``ceil(k/4)`` RGBA layers (coefficient ``i`` in layer ``i // 4``, channel
@@ -20,7 +20,7 @@ Resources
 - Inter-reflection textures T1 (``bounces=1`` only; ``prt:interreflection:file``,
   per unit light scale): the same kind of texture array, in the packed layout
   of ``glsl/interreflection.glsl``
-  (:func:`prtusd.render.transfer.pack_interreflection`: one layer holding
+  (:func:`prtusd.render.packing.pack_interreflection`: one layer holding
   T1_00 for ``method="diffuse"``, ``3·⌈k/4⌉`` channel-major layers for
   TP/TPFL), same precision and filtering as T0; for ``shading="vertex"`` a
   storage buffer of every corner's packed T1 (bilinear on the CPU, as T0).
@@ -36,7 +36,7 @@ Resources
   count); TPFL's ``TpflMatrix`` uniform block, rewritten with
   ``tpfl_matrix(L)`` whenever the light is re-projected. Per material: the
   lobe's zonal factors (``lobe_window`` applied), F0 and the effective
-  metallic, from :mod:`prtusd.brdf`.
+  metallic, from :mod:`prtusd.shmath.brdf`.
 - Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
   decoded on upload when ``sourceColorSpace`` says so (``auto``: 8-bit
   files), mipmapped (they are ordinary textures), wrap from the shader's

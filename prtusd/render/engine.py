@@ -94,7 +94,7 @@ class RenderSettings:
         dense k³ loop (the benchmark's baseline; same result, slower).
     lobe_window : {"none", "hann", "lanczos"}
         Window on the glossy lobe's zonal coefficients (tames ringing of
-        sharp lobes; :func:`prtusd.sh.window`). ``tp``/``tpfl`` only.
+        sharp lobes; :func:`prtusd.shmath.zonal.window`). ``tp``/``tpfl`` only.
     """
 
     width: int | None = None

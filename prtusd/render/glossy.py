@@ -1,6 +1,6 @@
 """CPU side of glossy PRT (TP, TPFL): lobe and Fresnel uniforms, the tripling and TPFL buffers.
 
-The material model is :mod:`prtusd.brdf`'s (the renderer only packs it for
+The material model is :mod:`prtusd.shmath.brdf`'s (the renderer only packs it for
 the GPU): per material the lobe's zonal coefficients (exact closed form,
 optionally windowed), the dielectric F0 and the effective metallic; per
 fragment (``glsl/prt.glsl``) ``F = Schlick(lerp(F0, albedo, m), n·v)``,
@@ -32,7 +32,7 @@ TPFL (:func:`tpfl_block_bytes`)
 Windows
 -------
 ``lobe_window`` is ``"none"`` (default), ``"hann"`` or ``"lanczos"``
-(:func:`prtusd.sh.window`, σ_0 = 1 keeps the lobe's mean): it multiplies
+(:func:`prtusd.shmath.zonal.window`, σ_0 = 1 keeps the lobe's mean): it multiplies
 the lobe's zonal coefficients, not the light or the transfer.
 """
 
@@ -47,7 +47,7 @@ import numpy as np
 from prtusd.shmath import brdf, triple
 
 LOBE_WINDOWS = ("none", "hann", "lanczos")
-"""``lobe_window`` values (:func:`prtusd.sh.window` kinds)."""
+"""``lobe_window`` values (:func:`prtusd.shmath.zonal.window` kinds)."""
 
 TP_VARIANTS = ("sparse", "dense")
 """TP inner loops: the unique sparse entries, or the dense k³ loop (benchmark baseline)."""
@@ -77,7 +77,7 @@ class GlossyMaterial:
 
 
 def glossy_material(material, bands: int, window: str = "none") -> GlossyMaterial:
-    """The glossy uniforms of ``material`` (a :class:`prtusd.scene.Material`) at ``bands``."""
+    """The glossy uniforms of ``material`` (a :class:`prtusd.usd.material.Material`) at ``bands``."""
     l = np.arange(bands)
     zonal = brdf.lobe_zonal(material, bands, None if window == "none" else window)
     factors = np.sqrt(4.0 * math.pi / (2 * l + 1)) * zonal

@@ -2,14 +2,14 @@
 
 Conventions
 -----------
-- SH as in :mod:`prtusd.sh` (index ``l(l+1)+m``, +Z polar, no
+- SH as in :mod:`prtusd.shmath.sh` (index ``l(l+1)+m``, +Z polar, no
   Condon–Shortley phase); the GLSL of ``glsl/sh.glsl`` evaluates the same
   basis.
 - Light: ``L = scale · project_latlong(image, to_world, B)``, (k, 3) RGB,
   world space; a dome without an image is the constant radiance ``scale``,
   ``L_0 = √(4π)·scale``.
 - Transfer textures are given in image row order (row 0 = top = v ≈ 1, as
-  :func:`prtusd.textures.read_sh_texture` returns them) and uploaded
+  :func:`prtusd.store.textures.read_sh_texture` returns them) and uploaded
   *bottom-up* (:func:`gl_rows`), so GL's t = 0 is the image's bottom row and
   the USD ``st`` convention ((0, 0) = lower-left) holds without a flip in
   the shaders.

@@ -1,6 +1,6 @@
 """The scene index: a USD stage as render prims, and what changed since the last sync.
 
-Hydra's shape: the stage is read through :func:`prtusd.scene.read_scene`
+Hydra's shape: the stage is read through :func:`prtusd.usd.stage.read_scene`
 (the one door to USD) into *render prims* — :class:`RenderMesh` (geometry,
 transfer record, transfer UVs), materials, the dome light and the camera —
 and every :meth:`SceneIndex.sync` returns a :class:`DirtySet` naming the
@@ -27,7 +27,7 @@ when it names no camera), else the stage's primary camera
 (``customLayerData["primaryCamera"]`` of the root layer, or of the first
 layer of the layer stack that has one, so a baked overlay over a stage keeps
 its camera), else the first camera in traversal order, else a framing camera
-(:func:`prtusd.render.camera.framing_camera`).
+(:func:`prtusd.usd.camera.framing_camera`).
 
 Analytic prims: a mesh whose ``prt:transfer:mode`` is ``"analytic"`` has no
 texture by design (nothing occludes it), so it is shaded exactly as an unbaked
@@ -42,7 +42,7 @@ it stale).
 
 Staleness: a baked mesh is *stale* when the input hash the bake recorded
 (``prt:bake:inputHash``) differs from the hash of the mesh as read at the
-render's time code (prtusd/bake.py computes both the same way); it still
+render's time code (prtusd/bake/settings.py computes both the same way); it still
 renders from its texture and is reported.
 """
 

@@ -52,18 +52,18 @@ Fresnel
 Diffuse weight
     ``(1 − m)(1 − F)`` per channel (:func:`diffuse_weight`).
 Lobe exponent
-    :func:`prtusd.sh.roughness_to_exponent`: ``α = roughness²``,
+    :func:`prtusd.shmath.zonal.roughness_to_exponent`: ``α = roughness²``,
     ``e = 2/α² − 2`` (Walter et al. 2007's Phong–Beckmann match), clipped to
     [0, 1e6]. Roughness 1 gives e = 0 (ρ = 1/π over r's hemisphere);
-    roughness below ≈ 0.0376 gives e = :data:`prtusd.sh.EXPONENT_MAX` = 1e6,
+    roughness below ≈ 0.0376 gives e = :data:`prtusd.shmath.zonal.EXPONENT_MAX` = 1e6,
     the **mirror limit**: its SH coefficients equal a delta's to 2e-4 at
     ≤ 20 bands, and the reference samples it exactly (:func:`sample_lobe`
     draws ``cos θ = u^{1/(e+1)}`` in log space, finite for any e), so a
     mirror needs no special case anywhere.
 Zonal coefficients
-    :func:`prtusd.sh.cosine_power_zonal`, the exact closed form of
+    :func:`prtusd.shmath.zonal.cosine_power_zonal`, the exact closed form of
     :math:`\int_0^1 x^e P_l(x)\,dx` (Gradshteyn–Ryzhik 7.126.2), optionally
-    multiplied by a window σ_l (:func:`prtusd.sh.window`: Hann or Lanczos)
+    multiplied by a window σ_l (:func:`prtusd.shmath.zonal.window`: Hann or Lanczos)
     to tame ringing; σ_0 = 1 keeps the lobe's mean.
 
 diffuseColor textures (what the renderer does; prtusd/render/delegate.py)
@@ -135,7 +135,7 @@ def fresnel_f0(material, albedo: np.ndarray | None = None) -> np.ndarray:
 
     Parameters
     ----------
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
     albedo : (3,) or (N, 3) array, optional
         The albedo at the shading points (a textured diffuseColor); default
         the material's constant ``diffuse_color``.
@@ -186,7 +186,7 @@ def diffuse_weight(material, F: np.ndarray) -> np.ndarray:
 
 
 def lobe_exponent(material) -> float:
-    """cosⁿ exponent of the glossy lobe from ``roughness`` (:func:`prtusd.sh.roughness_to_exponent`)."""
+    """cosⁿ exponent of the glossy lobe from ``roughness`` (:func:`prtusd.shmath.zonal.roughness_to_exponent`)."""
     return float(zonal.roughness_to_exponent(material.roughness))
 
 
@@ -206,10 +206,10 @@ def lobe_zonal(material, bands: int, window=None) -> np.ndarray:
 
     Parameters
     ----------
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
     bands : int
     window : None, str or (B,) array
-        None (no window), a :func:`prtusd.sh.window` kind (``"hann"``,
+        None (no window), a :func:`prtusd.shmath.zonal.window` kind (``"hann"``,
         ``"lanczos"``, ``"none"``) or the σ_l factors themselves.
 
     Returns
@@ -226,7 +226,7 @@ def lobe_sh(material, r_dirs: np.ndarray, bands: int, window=None) -> np.ndarray
 
     Parameters
     ----------
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
     r_dirs : (N, 3) array
         Unit reflection directions (:func:`reflect`).
     bands : int
@@ -259,7 +259,7 @@ def shade_reference(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, 
         Shading normals (normalized here).
     v : (3,) or (N, 3) array
         Directions toward the viewer (normalized here).
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
     albedo : (3,) or (N, 3) array, optional
         Albedo at the points (default the material's ``diffuse_color``).
     window : see :func:`lobe_zonal`
@@ -297,7 +297,7 @@ def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, sc
 
     - ``model="full"`` (TP/TPFL):
       ``s·[(1−m)(1−F)·albedo/π·√(4π)·T1_00 + F·Σ_i T1_i ρ_i]``, F and ρ as
-      :func:`prtusd.brdf.shade_reference` (Schlick at n·v, the lobe about
+      :func:`prtusd.shmath.brdf.shade_reference` (Schlick at n·v, the lobe about
       ``reflect(v, n)``);
     - ``model="diffuse"`` (``--method diffuse``): ``s·albedo/π·√(4π)·T1_00``.
 
@@ -307,12 +307,12 @@ def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, sc
         T1 at the points, per unit light scale.
     n, v : (3,) or (N, 3) array
         Shading normals and directions toward the viewer (normalized here).
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
     scale : float or (3,) array
     albedo : (3,) or (N, 3) array, optional
         Default the material's ``diffuse_color``.
     model : {"full", "diffuse"}
-    window : see :func:`prtusd.brdf.lobe_zonal`
+    window : see :func:`prtusd.shmath.brdf.lobe_zonal`
 
     Returns
     -------

@@ -1,4 +1,4 @@
-"""TODO: prtusd.shmath.brdf_sampling (from prtusd.brdf)."""
+"""TODO: prtusd.shmath.brdf_sampling (from prtusd.shmath.brdf)."""
 
 from __future__ import annotations
 

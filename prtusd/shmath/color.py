@@ -1,4 +1,4 @@
-"""TODO: prtusd.shmath.color (from prtusd.brdf, prtusd.render.images)."""
+"""TODO: prtusd.shmath.color (from prtusd.shmath.brdf, prtusd.store.images)."""
 
 from __future__ import annotations
 

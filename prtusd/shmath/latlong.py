@@ -1,4 +1,4 @@
-"""TODO: prtusd.shmath.latlong (from prtusd.envmap, prtusd.sh)."""
+"""TODO: prtusd.shmath.latlong (from prtusd.reference.environment, prtusd.shmath.sh)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: prtusd.shmath.triple (from prtusd.sh)."""
+"""TODO: prtusd.shmath.triple (from prtusd.shmath.sh)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: prtusd.shmath.zonal (from prtusd.render.transfer, prtusd.sh)."""
+"""TODO: prtusd.shmath.zonal (from prtusd.render.packing, prtusd.shmath.sh)."""
 
 from __future__ import annotations
 

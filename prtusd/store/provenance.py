@@ -1,4 +1,4 @@
-"""TODO: prtusd.store.provenance (from prtusd.bake, prtusd.inspect, prtusd.interreflection, prtusd.render.sceneindex)."""
+"""TODO: prtusd.store.provenance (from prtusd.bake, prtusd.tools.inspection, prtusd.bake.interreflection, prtusd.render.sceneindex)."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def uv_hash(uv: np.ndarray) -> str:
 
 
 def uv_inputs_hash(mesh: Mesh, resolution: int) -> str:
-    """Hash of everything :func:`prtusd.uv.generate_uvs` reads: equal hashes give equal UVs."""
+    """Hash of everything :func:`prtusd.geometry.uv_atlas.generate_uvs` reads: equal hashes give equal UVs."""
     return _digest("xatlas", mesh.points.astype(np.float64), mesh.face_vertex_counts.astype(np.int64),
                    mesh.face_vertex_indices.astype(np.int64), mesh.triangles.astype(np.int64),
                    mesh.tri_face.astype(np.int64), int(resolution), uvmod.default_padding(resolution))
@@ -69,9 +69,9 @@ class OcclusionIndex:
     geometry : dict
         Path → :func:`mesh_geometry_hash`.
     bounds : (M, 2, 3) float64
-        World boxes (:func:`prtusd.reach.mesh_bounds`).
+        World boxes (:func:`prtusd.geometry.reach.mesh_bounds`).
     epsilon : float
-        :func:`prtusd.raytrace.ray_epsilon`, what the tracer offsets rays by.
+        :func:`prtusd.geometry.raytrace.ray_epsilon`, what the tracer offsets rays by.
     margin : float
         The reach test's margin, ``REACH_MARGIN_OFFSETS · epsilon``.
     """
@@ -179,7 +179,7 @@ def interreflection_input_hash(t0_hash: str, scene_t0_hashes: Sequence[str | Non
     Parameters
     ----------
     t0_hash : str
-        The mesh's own T0 input hash (:func:`prtusd.bake.transfer_input_hash`):
+        The mesh's own T0 input hash (:func:`prtusd.store.provenance.transfer_input_hash`):
         its geometry, every occluder, its UVs, the settings.
     scene_t0_hashes : sequence of (str or None)
         The T0 input hashes of **every** mesh of the scene (the secondary
@@ -226,7 +226,7 @@ def _is_stale(record, mesh: Mesh, uv, scene_hash) -> bool:
 
 
 class SceneCache:
-    """:func:`prtusd.scene.read_scene` of one stage, once per time code.
+    """:func:`prtusd.usd.stage.read_scene` of one stage, once per time code.
 
     The first read reports its warnings to ``report``; later reads (other
     time codes) are silent, so a warning is not repeated per time.
@@ -257,7 +257,7 @@ class SceneCache:
         return self._by_path[None if time is None else float(time)].get(path)
 
     def geometry_hash(self, time: float | None):
-        """The scene's :class:`prtusd.bake.OcclusionIndex` at ``time`` (what T0 hashes read)."""
+        """The scene's :class:`prtusd.store.provenance.OcclusionIndex` at ``time`` (what T0 hashes read)."""
 
         key = None if time is None else float(time)
         if key not in self._hashes:

@@ -27,7 +27,7 @@ Conventions
   detects them and the writers raise :class:`HalfOverflow` rather than
   write them; the caller picks ``float`` or fails.
 - **Errors.** Files that are missing, unreadable, or lack the expected
-  channels or header raise :class:`~prtusd.errors.PrtError` naming the path;
+  channels or header raise :class:`~prtusd.core.errors.PrtError` naming the path;
   wrong arrays from code raise ``ValueError``.
 """
 

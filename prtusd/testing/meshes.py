@@ -1,4 +1,4 @@
-"""TODO: prtusd.testing.meshes (from prtusd.stagegen)."""
+"""TODO: prtusd.testing.meshes (from prtusd.testing.stages)."""
 
 from __future__ import annotations
 

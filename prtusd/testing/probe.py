@@ -8,10 +8,10 @@ render delegate sets them (:class:`prtusd.render.delegate.RenderDelegate`
 owns them here too). One point per texel of an RGBA32F target, fetched
 with ``texelFetch`` (no filtering): the outputs are the shader's float32
 arithmetic on float32 inputs, to compare with
-:func:`prtusd.brdf.shade_reference` in float64. With ``interreflection``
+:func:`prtusd.shmath.brdf.shade_reference` in float64. With ``interreflection``
 (T1 per point, per unit light scale) the probe runs ``prt_shade_bounce``
 instead, the ``BOUNCES 1`` shading, with ``light_scale`` in the light
-block; :func:`prtusd.interreflection.shade_indirect` is its float64
+block; :func:`prtusd.shmath.brdf.shade_indirect` is its float64
 counterpart.
 """
 
@@ -43,7 +43,7 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
     normals, views : (N, 3) array
         Unit normals and unit vectors toward the viewer (normalized again
         in the shader).
-    material : prtusd.scene.Material
+    material : prtusd.usd.material.Material
         Its constant inputs (a texture on diffuseColor is not read: pass
         ``albedo``).
     method : {"diffuse", "tp", "tpfl"}

@@ -22,7 +22,7 @@ Conventions
   transpose, and the builder converts.
 - :func:`sky_image` and :func:`write_latlong_exr` produce latlong
   environments in the UsdLux / OpenEXR convention documented in
-  :mod:`prtusd.scene` (:func:`prtusd.scene.latlong_directions`).
+  :mod:`prtusd.usd.stage` (:func:`prtusd.shmath.latlong.latlong_directions`).
 
 The builders take a short list of knobs; anything unusual (odd primvars,
 broken input for error tests) is easiest to author on ``builder.stage``
@@ -333,7 +333,7 @@ class StageBuilder:
 
         ``up`` defaults to the stage's up axis. ``primary`` records the camera
         in the root layer's ``customLayerData["primaryCamera"]`` (USD core has
-        no primary-camera metadata; :func:`prtusd.scene.read_scene` reads it).
+        no primary-camera metadata; :func:`prtusd.usd.stage.read_scene` reads it).
         """
         from pxr import Gf, UsdGeom
 

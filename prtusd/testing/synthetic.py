@@ -86,7 +86,7 @@ def sphere_occluded(centre, radius: float, bands: int, order: int = 120) -> Tran
     """Transfer of a surface shadowed by one sphere, by quadrature.
 
     ``T_i = Σ_q w_q V(ω_q) max(0, n·ω_q) y_i(ω_q)`` over the product
-    quadrature of :func:`prtusd.sh.quadrature` (``order`` high enough that
+    quadrature of :func:`prtusd.shmath.sh.quadrature` (``order`` high enough that
     the visibility edge is resolved to well under a percent: the
     quadrature's nodes are ≈ π/order apart), V from an exact ray–sphere test.
     """
@@ -271,10 +271,10 @@ def glossy_figure2(folder: str | os.PathLike, *, bands: int = 5, resolution: int
 
     A sphere (radius 0.5, centre 1 above the floor; ``sphere_*`` material,
     gold-coloured, unbaked: unshadowed fallback) over the 2-triangle floor of
-    :func:`prtusd.stagegen.sphere_over_plane` (half-size 2; ``floor_*``
+    :func:`prtusd.testing.stages.sphere_over_plane` (half-size 2; ``floor_*``
     material, light grey) whose transfer texture (``resolution``², ``bands``)
     is :func:`sphere_occluded` by quadrature of ``order``; lit by a
-    procedural sky (:func:`prtusd.stagegen.sky_image`, ``sky_size``) whose sun
+    procedural sky (:func:`prtusd.testing.meshes.sky_image`, ``sky_size``) whose sun
     (radiance ``sun_radiance`` over a 6° disc) is at :data:`FIGURE2_SUN`; the
     camera of ``sphere_over_plane``.
 

@@ -32,7 +32,7 @@ Error figures (columns ``rmse`` … ``flip``)
     error without the reference's noise (``ref_noise`` is
     :math:`\sqrt{\overline{s^2}}`); ``rel_rmse`` divides by the reference's
     RMS; ``psnr`` uses peak 1 on linear radiance; ``flip`` is the mean of
-    HDR-FLIP's map (:func:`prtusd.metrics.flip`) over the same pixels, both
+    HDR-FLIP's map (:func:`prtusd.tools.metrics.flip`) over the same pixels, both
     images made equal outside them.
 Sampling error (column ``rmse_converged``)
     RMSE, same pixels, against the same method's frame from a bake with

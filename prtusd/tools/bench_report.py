@@ -1,4 +1,4 @@
-"""TODO: prtusd.tools.bench_report (from prtusd.bench)."""
+"""TODO: prtusd.tools.bench_report (from prtusd.tools.bench)."""
 
 from __future__ import annotations
 

@@ -40,13 +40,13 @@ Conventions
 - **Severity**: ``ERROR`` (exit 1) and ``WARNING`` (reported, exit 0);
   UsdValidation ``Info`` findings print as ``INFO``.
 - **Stale is an error**: a transfer texture whose recomputed input hash
-  differs from ``prt:bake:inputHash`` (see :mod:`prtusd.inspect`) no longer
+  differs from ``prt:bake:inputHash`` (see :mod:`prtusd.tools.inspection`) no longer
   shows the stage; so is an inter-reflection texture T1 whose
   ``prt:interreflection:inputHash`` differs (the dome's texture or
   transform, a material or a surface it sees changed;
-  :func:`prtusd.inspect.interreflection_state`). A T1 whose own T0 is stale
+  :func:`prtusd.store.provenance.interreflection_state`). A T1 whose own T0 is stale
   or missing is left to the T0 rules (re-baking T0 re-bakes T1).
-- **Modes** (``prt:transfer:mode``, :mod:`prtusd.schema`): a texture-mode
+- **Modes** (``prt:transfer:mode``, :mod:`prtusd.usd.schema`): a texture-mode
   prim (or one without the attribute: a layer from before it) needs its
   texture, checked by the texture rules; an analytic prim needs the empty
   asset path in ``prt:transfer:file`` and no T1 and is accepted without a

@@ -1,4 +1,4 @@
-"""TODO: prtusd.tools.check_rules (from prtusd.check)."""
+"""TODO: prtusd.tools.check_rules (from prtusd.tools.check)."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def _asset(prim, name: str) -> tuple[str, str]:
     """(absolute file or "", authored asset path or "") of an asset attribute.
 
     An asset that does not resolve is anchored to the layer of its strongest
-    opinion, as :func:`prtusd.schema.read_transfer` does.
+    opinion, as :func:`prtusd.usd.schema.read_transfer` does.
     """
     from pxr import Usd
 

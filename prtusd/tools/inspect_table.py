@@ -1,4 +1,4 @@
-"""TODO: prtusd.tools.inspect_table (from prtusd.inspect)."""
+"""TODO: prtusd.tools.inspect_table (from prtusd.tools.inspection)."""
 
 from __future__ import annotations
 
@@ -77,7 +77,7 @@ def decision_lines(decisions: dict[str, Any] | None) -> list[str]:
     """One line per recorded decision: name, value, figures, reason.
 
     ``bands 4 (error 0.61 % ≤ 1 %, max 5): <reason>``; decisions come in
-    :data:`prtusd.schema.DECISION_ORDER`, then any others by name. Entries
+    :data:`prtusd.usd.schema.DECISION_ORDER`, then any others by name. Entries
     may lack any key (older layers, forced settings); booleans print as
     ``on``/``off``; the ``light`` entry of ``bands`` (an object) is left to
     the JSON document.

@@ -4,7 +4,7 @@
 :func:`format_table` turns it into the aligned plain-text table the CLI
 prints on a terminal. The helpers below it (:func:`read_texture_header`,
 :func:`read_uv_primvar`, :func:`transfer_state`) are shared with
-:mod:`prtusd.check`, so inspect and check can never disagree.
+:mod:`prtusd.tools.check`, so inspect and check can never disagree.
 
 Conventions
 -----------
@@ -38,7 +38,7 @@ Conventions
   time code as T0 and counted apart (``interreflectionCounts``): ``missing``
   as for T0; ``stale`` when its own T0 is not fresh, or when
   ``prt:interreflection:inputHash`` differs from the hash recomputed as the
-  bake computes it (:mod:`prtusd.plan`):
+  bake computes it (:mod:`prtusd.bake.plan`):
   ``interreflection.interreflection_input_hash(T0 hash of the mesh, T0 hashes
   of the mesh and of every mesh its rays reach, light_distribution_hash(dome),
   materials_hash(scene), record.settings_dict)``, every T0 hash recomputed
@@ -48,17 +48,17 @@ Conventions
   exposure or colour does not (T1 is stored per unit light scale). The
   reason names what changed where it can be told: a reached mesh whose T0 is
   not fresh, and — from the bake record beside the texture
-  (``bake.json``, :data:`prtusd.plan.RECORD_NAME`) — the light or the
+  (``bake.json``, :data:`prtusd.store.record.RECORD_NAME`) — the light or the
   materials; otherwise it lists what may have. The mesh's ``state`` stays
   T0's.
 - **Modes.** A prim in ``"analytic"`` mode (``prt:transfer:mode``, see
-  :mod:`prtusd.schema`) has no texture: it is never ``missing``; its state
+  :mod:`prtusd.usd.schema`) has no texture: it is never ``missing``; its state
   is ``fresh`` or ``stale`` by the same input hash as a texture (the hash
   covers its occluders), its ``prt.transfer`` is None and its bytes are 0.
   ``modeCounts`` counts the baked prims per mode.
 - **Bytes.** ``textureBytes`` is the in-memory size Σ width·height·
   channels·bytes per channel (2 for half, 4 for float; the paper's
-  measure, :func:`prtusd.textures.texture_bytes`); ``fileBytes`` the size
+  measure, :func:`prtusd.store.textures.texture_bytes`); ``fileBytes`` the size
   on disk. Both are given per texture, per mesh (T0 + T1) and in total;
   ``transferBytes`` and ``interreflectionBytes`` split ``textureBytes`` into
   T0 and T1, per mesh and in total. Textures are sized from their EXR header
@@ -97,7 +97,7 @@ from prtusd.usd.mesh import Mesh
 from prtusd.usd.primvars import read_uv_primvar
 from prtusd.usd.stage import Scene
 
-DOC_FORMAT = "prtusd.inspect/1"
+DOC_FORMAT = "prtusd.tools.inspection/1"
 """Identifier of the document layout; bumped when keys change meaning."""
 
 STATES = ("fresh", "stale", "missing", "unbaked")
@@ -272,14 +272,14 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         ``cameras``, ``transferBytes``, ``interreflectionBytes``,
         ``textureBytes``, ``fileBytes``, ``counts`` (per state of
         :data:`STATES`), ``modeCounts`` (baked prims per mode of
-        :data:`prtusd.schema.MODES`), ``interreflectionCounts`` (T1
+        :data:`prtusd.usd.schema.MODES`), ``interreflectionCounts`` (T1
         textures per state of :data:`T1_STATES`) and ``warnings``.
 
     Raises
     ------
     PrtError
         The stage is missing or unparsable, or the scene cannot be read
-        (see :func:`prtusd.scene.read_scene`).
+        (see :func:`prtusd.usd.stage.read_scene`).
     """
     from prtusd.usd.stage import open_stage
 

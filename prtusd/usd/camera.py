@@ -3,7 +3,7 @@
 Conventions
 -----------
 - Matrices are numpy column-vector matrices, ``p' = M @ [p, 1]``
-  (prtusd/scene.py), float64; they are uploaded transposed to GL's
+  (prtusd/usd/stage.py), float64; they are uploaded transposed to GL's
   column-major layout by the delegate.
 - A USD camera looks down its −Z with +Y up. Its *screen window* is
   ``[(-h/2 + ho)/f, (h/2 + ho)/f] × [(-v/2 + vo)/f, (v/2 + vo)/f]`` at unit

@@ -1,4 +1,4 @@
-"""TODO: prtusd.usd.light (from prtusd.scene)."""
+"""TODO: prtusd.usd.light (from prtusd.usd.stage)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: prtusd.usd.material (from prtusd.brdf, prtusd.scene)."""
+"""TODO: prtusd.usd.material (from prtusd.shmath.brdf, prtusd.usd.stage)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def load_albedo_texture(tex) -> np.ndarray | None:
 
     Parameters
     ----------
-    tex : prtusd.scene.UVTexture
+    tex : prtusd.usd.material.UVTexture
 
     Returns
     -------
@@ -68,7 +68,7 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     ----------
     texels : (H, W, 4) array
         :func:`load_albedo_texture` (row 0 = top).
-    tex : prtusd.scene.UVTexture
+    tex : prtusd.usd.material.UVTexture
     st : (N, 2) array
         USD texture coordinates, (0, 0) the lower-left of the image.
 

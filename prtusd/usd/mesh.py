@@ -1,4 +1,4 @@
-"""TODO: prtusd.usd.mesh (from prtusd.scene)."""
+"""TODO: prtusd.usd.mesh (from prtusd.usd.stage)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: prtusd.usd.primvars (from prtusd.inspect)."""
+"""TODO: prtusd.usd.primvars (from prtusd.tools.inspection)."""
 
 from __future__ import annotations
 

@@ -40,7 +40,7 @@ Conventions
   schema and authors a non-empty ``prt:transfer:file`` or any
   ``prt:transfer:mode``; a prim ``prtusd uv`` alone touched has neither.
 - Wrong arguments from code raise ``ValueError``; a stage whose prt: data is
-  incomplete raises :class:`~prtusd.errors.PrtError` naming the prim.
+  incomplete raises :class:`~prtusd.core.errors.PrtError` naming the prim.
 """
 
 from __future__ import annotations
@@ -224,7 +224,7 @@ class UvRecord:
 class TransferRecord:
     """Everything ``PrtTransferAPI`` says about one baked prim.
 
-    For authoring (:func:`prtusd.layer.author_transfer`) ``file`` and
+    For authoring (:func:`prtusd.usd.overlay.author_transfer`) ``file`` and
     ``interreflection_file`` are the texture files, absolute or relative to
     the overlay's folder, and ``uv_resolution``/``uv_padding`` of 0 keep what
     the prim already records; read back by
@@ -345,7 +345,7 @@ def _apply(prim: Usd.Prim) -> None:
     if prim.IsInstanceProxy() or prim.IsInPrototype():
         raise ValueError(
             f"{prim.GetPath()} is inside an instance: turn instanceable off on the "
-            "instance first (prtusd.layer.set_instanceable_off)"
+            "instance first (prtusd.usd.overlay.set_instanceable_off)"
         )
     if not prim.HasAPI(SCHEMA_NAME) and not prim.ApplyAPI(SCHEMA_NAME):
         raise RuntimeError(f"could not apply {SCHEMA_NAME} to {prim.GetPath()}")

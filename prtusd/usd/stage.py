@@ -52,7 +52,7 @@ Contract (the dataclasses below are what every later stage consumes):
   displayColor; otherwise the shared 0.18 grey ``default``. Materials are
   deduplicated by prim path (displayColor ones by colour).
 - Warnings go to ``report.warn`` and into ``Scene.warnings``; the module
-  never prints. Bad input raises :class:`~prtusd.errors.PrtError` with one
+  never prints. Bad input raises :class:`~prtusd.core.errors.PrtError` with one
   sentence naming the path.
 
 Latlong convention (UsdLux DomeLight = OpenEXR latitude-longitude map, see
