@@ -76,3 +76,23 @@ uniform int u_orthographic;   // 1 for orthographic cameras
 vec3 view_vector(vec3 p) {
     return (u_orthographic != 0) ? -u_view_forward : normalize(u_eye - p);
 }
+
+// v / |v|, and 0 where v has no length (normalize() of a zero vector is
+// undefined): the twin of prtusd.shmath.vec.unit with its default fallback.
+vec3 unit(vec3 v) {
+    return length(v) > 0.0 ? normalize(v) : vec3(0.0);
+}
+
+// UsdLux latlong, the twin of prtusd.shmath.latlong.latlong_uv: in the light
+// frame the image centre looks toward +Z, u = 0.25 toward +X, the top row
+// toward +Y. The texture coordinate (u, t) of the unit light-frame direction
+// d; images are uploaded bottom-up (prtusd.render.packing.gl_rows), so the
+// top row is t = 1 (t = 1 - v). theta_y = acos(d.y) is computed as
+// atan(|d.xz|, d.y): GLSL leaves acos's precision open and Mesa's is an
+// approximation off by up to 1.6e-4 rad, while atan is accurate to a few ulp
+// (tests/test_conventions.py holds both coordinates to float32 rounding).
+vec2 latlong_st(vec3 d) {
+    float u = 0.5 + atan(-d.x, d.z) / (2.0 * PI);
+    float t = 1.0 - atan(length(d.xz), d.y) / PI;
+    return vec2(u, t);
+}

@@ -50,14 +50,12 @@ layout(location = 2) out float o_depth;
 layout(location = 3) out int o_prim;
 #endif
 
-// UsdLux latlong: in the light frame the image centre looks toward +Z,
-// u = 0.25 toward +X, the top row toward +Y. Rows are uploaded bottom-up,
-// so the top row is t = 1.
+// The dome in a world direction: the latlong (latlong_st, common.glsl)
+// filtered LINEAR, repeat in u, clamp to edge in t
+// (prtusd.shmath.latlong.latlong_bilinear).
 vec3 dome_radiance(vec3 dir_world) {
     vec3 d = normalize(u_world_to_light * dir_world);
-    float u = 0.5 + atan(-d.x, d.z) / (2.0 * PI);
-    float t = 1.0 - acos(clamp(d.y, -1.0, 1.0)) / PI;
-    return texture(u_env, vec2(u, t)).rgb * u_env_scale;
+    return texture(u_env, latlong_st(d)).rgb * u_env_scale;
 }
 
 vec3 background_radiance() {
@@ -99,7 +97,7 @@ void main() {
     float inv_n = 1.0 / float(MSAA_SAMPLES);
     o_color = vec4(color * inv_n, covered * inv_n);
 #if WRITE_AUX
-    o_normal = vec4(length(normal) > 0.0 ? normalize(normal) : vec3(0.0), 0.0);
+    o_normal = vec4(unit(normal), 0.0);
     if (prim >= 0) {
         vec4 e = u_inv_proj * vec4(v_ndc, nearest * 2.0 - 1.0, 1.0);
         o_depth = -e.z / e.w;

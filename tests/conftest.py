@@ -15,6 +15,8 @@
   module (scope ``module``); ``no_gl_error`` asserts the context has no GL
   error before and after a test (modules opt in with
   ``pytestmark = pytest.mark.usefixtures("no_gl_error")``).
+- ``prtusd_imports`` (session, autouse): imports every prtusd module and
+  fails every test if one does not import (never a skip).
 """
 
 from __future__ import annotations
@@ -27,8 +29,21 @@ import prtusd  # noqa: F401  (registers the schema before any stage is opened)
 from prtusd.core.progress import RecordingReporter
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
+from prtusd.testing.modules import import_failures
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def prtusd_imports():
+    """Every prtusd module imports (:func:`prtusd.testing.modules.import_failures`), or every test errors.
+
+    A test must never skip because prtusd's own code does not import: this
+    turns such a failure into an error of every test, with the tracebacks."""
+    failures = import_failures()
+    if failures:
+        pytest.fail("prtusd modules that do not import:\n" + "\n".join(f"{name}:\n{tb}" for name, tb in failures.items()),
+                    pytrace=False)
 
 
 @pytest.fixture

@@ -20,6 +20,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import lighting, sampling, sh
 from prtusd.shmath import zonal as zonal_m
 from prtusd.testing import meshes
+from prtusd.testing.scenes import make_scene, plane, sphere
 from prtusd.usd.light import DomeLight
 from prtusd.usd.material import Material
 from prtusd.usd.stage import Scene
@@ -29,9 +30,7 @@ CENTER, RADIUS = np.array([0.0, 1.5, 0.0]), 1.0
 
 
 # ----------------------------------------------------------------- scene data (no USD)
-
-# The in-memory meshes of the transfer tests (test_check imports test_inspect the same way).
-from test_transfer import make_scene, plane, sphere  # noqa: E402
+# The in-memory meshes of the transfer tests: prtusd.testing.scenes.
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,12 @@ def baked(sphere_over_plane, tmp_path):
 def test_bake_writes_an_overlay_of_overs_with_textures(baked):
     src, out, result = baked
     layer = Sdf.Layer.FindOrOpen(str(out))
-    assert layer.subLayerPaths[0].startswith("../") or not Path(layer.subLayerPaths[0]).is_absolute()
+    # The source is sublayered by a path relative to the overlay's folder (out/ → ../stages/...), so
+    # the pair moves together; it resolves to the source.
+    sublayer = layer.subLayerPaths[0]
+    assert not Path(sublayer).is_absolute()
+    assert sublayer == Path(os.path.relpath(src, out.parent)).as_posix() == "../stages/sphere_over_plane.usda"
+    assert (out.parent / sublayer).resolve() == Path(src).resolve()
     specs = []
     layer.Traverse("/", lambda p: specs.append(layer.GetObjectAtPath(p)))
     prim_specs = [s for s in specs if isinstance(s, Sdf.PrimSpec)]
@@ -59,13 +65,15 @@ def test_bake_writes_an_overlay_of_overs_with_textures(baked):
 
 
 def test_floor_under_the_sphere_is_darker_than_its_edge(baked):
-    """Band 0 of T is the visible cosine-weighted fraction × sqrt(pi): the
+    """Band 0 of T is the visible cosine-weighted fraction × √π/2 (c_00 of max(0, cos θ)): the
     floor below the sphere must lose light, an open corner must not."""
     _, out, _ = baked
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     data = textures.read_sh_texture(rec.file).data
-    full = zonal.clamped_cosine_zonal(1)[0] * np.sqrt(4 * np.pi) / np.sqrt(4 * np.pi)  # c_00 for n=+Y
+    # c_00 of the unshadowed clamped cosine: ∫ max(0, cos θ) Y_00 dω = π / (2√π) = √π/2 (whatever n is).
+    full = np.sqrt(np.pi) / 2
+    assert zonal.clamped_cosine_zonal(1)[0] == pytest.approx(full, rel=1e-15)
     t00 = data[..., 0]
     covered = t00 != 0
     assert t00[covered].max() <= full * (1 + 2e-3)     # half precision
@@ -119,44 +127,69 @@ def test_uv_layer_then_bake_reuses_the_uvs(sphere_over_plane, tmp_path):
 
 
 def test_ground_texels_match_the_spherical_cap(sphere_over_plane, tmp_path):
-    """The issue's acceptance check on a real stage: a floating sphere over a
-    2-triangle floor; floor texels' SH band norms against quadrature of the
-    spherical cap the sphere subtends, within a few percent at 256 samples.
+    """The issue's acceptance check on a real stage: a floating sphere (radius 0.5, centre 1 above)
+    over a 2-triangle floor; every floor texel within 0.8 of the axis holds, coefficient by
+    coefficient, T = c(n) − SH(1_cap·max(0, n·ω)) with the cap the sphere subtends from the texel's
+    centre (:func:`prtusd.testing.scenes.cap_transfer`, quadrature exact to float64 rounding: the cap
+    lies in the upper hemisphere there, lowest at 28° elevation).
 
-    The sphere is a 48×24 polygon: its silhouette is within 1 − cos(π/48) ≈
-    0.2 % of the radius, so the cap of the exact sphere stays the reference.
+    Tolerance per coefficient i of band l, the sum of
+    - ``K = 5`` standard errors of the iid estimator at N = 256 rays, sqrt(Var_i / N), with Var_i
+      the per-ray variance of X = π·1_cap·y_i (cap_transfer's second output). Every texel here
+      sees at most a quarter of its cosine-weighted hemisphere occluded (sin²30° directly below),
+      so the bake estimates the occluded part (its "plain" complement switch, at one half, is 128
+      ± 7 rays away) and this is that estimator's variance; the rotated Hammersley set is
+      stratified, so its error is below the iid one (measured: RMS of error/σ 0.24, max 1.1 over
+      500 texels × 25 coefficients, against 5; at 5σ an iid Gaussian would fail one comparison
+      in 10⁵ of these 12,500 in expectation).
+    - The polygon's bias: the 48×24 mesh's points lie on the sphere and its faces at least
+      r_in ≈ r·cos²(π/48) (0.4 % in) from the centre (measured from the mesh below), so its
+      occluded set lies between the caps of r_in and r and a coefficient moves by at most
+      max|y_i|·∫_(ring) cos = sqrt(2l+1)·(occ_00(r) − occ_00(r_in)) (max|y_lm| ≤ sqrt((2l+1)/4π),
+      y_00 = 1/sqrt(4π)).
+    - 1e-5 for float32 arithmetic and storage (values ≤ 1.8; half an ulp is 1.2e-7).
     """
-    from test_transfer import cap_transfer
-
     from prtusd.geometry import gbuffer
+    from prtusd.testing.scenes import cap_transfer
     from prtusd.usd import stage as scenemod
 
-    radius, height = 0.5, 1.0
+    radius, height, bands, samples, k_sigma = 0.5, 1.0, 5, 256, 5.0
     src = sphere_over_plane(radius=radius, height=height, half_size=2.0, segments=48, rings=24)
     out = tmp_path / "cap" / "baked.usda"
-    pipeline.bake_stage(str(src), str(out), BakeSettings.fixed(resolution=64, samples=256, bands=5, precision="float"))
+    pipeline.bake_stage(str(src), str(out), BakeSettings.fixed(resolution=64, samples=samples, bands=bands,
+                                                               precision="float"))
     stage = Usd.Stage.Open(str(out))
     rec = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
     data = textures.read_sh_texture(rec.file).data
-    floor = next(m for m in scenemod.read_scene(stage).meshes if m.path == "/World/Floor")
+    scene = scenemod.read_scene(stage)
+    floor = next(m for m in scene.meshes if m.path == "/World/Floor")
+    ball = next(m for m in scene.meshes if m.path == "/World/Sphere")
     gbuf = gbuffer.rasterize(floor, floor.primvars[rec.uv_primvar], 64)
     center = np.array([0.0, height, 0.0])
     n = np.array([0.0, 1.0, 0.0])
-    c = zonal.rotate_zonal(zonal.clamped_cosine_zonal(5), n[None])[0]
+    # The polygon's inner radius: the nearest face plane to the centre.
+    tri = ball.points[ball.face_vertex_indices[ball.triangles]]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    r_in = np.abs(np.einsum("ij,ij->i", normal, tri[:, 0] - center)).min()
+    assert radius * np.cos(np.pi / 48) ** 2 * (1 - 1e-4) < r_in < radius
+    assert np.abs(np.linalg.norm(ball.points - center, axis=1) - radius).max() < 1e-6
+    c = zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), n[None])[0]
+    band = np.repeat(np.arange(bands), 2 * np.arange(bands) + 1)
     rows, cols = np.nonzero(gbuf.mask)
-    dist = np.linalg.norm(gbuf.position[rows, cols][:, [0, 2]], axis=1)
-    checked = 0
-    for r, col in zip(rows[dist < 0.8], cols[dist < 0.8]):
+    near = np.linalg.norm(gbuf.position[rows, cols][:, [0, 2]], axis=1) < 0.8
+    assert near.sum() > 400          # π·0.8² / (4/64)² ≈ 515 texel centres
+    worst = 0.0
+    for r, col in zip(rows[near], cols[near]):
         p = gbuf.position[r, col]
-        occ, var = cap_transfer(p, n, center, radius, 5)
+        occ, var = cap_transfer(p, n, center, radius, bands)
+        occ_in, _ = cap_transfer(p, n, center, r_in, bands)
         expected = c - occ
+        bias = np.sqrt(2 * band + 1) * (occ[0] - occ_in[0])
+        tol = k_sigma * np.sqrt(var / samples) + bias + 1e-5
         got = data[r, col].astype(np.float64)
-        for l in range(5):
-            sl = slice(l * l, (l + 1) ** 2)
-            ref = np.linalg.norm(expected[sl])
-            if ref > 0.05:
-                # "A few percent", plus 4 standard errors of the band's estimate.
-                tol = 0.03 * ref + 4 * np.sqrt(var[sl].sum() / 256)
-                assert abs(np.linalg.norm(got[sl]) - ref) <= tol, (p, l)
-                checked += 1
-    assert checked > 20
+        assert np.all(np.abs(got - expected) <= tol), (p, got - expected, tol)
+        worst = max(worst, float(np.max(np.abs(got - expected) / tol)))
+        # The shadow is there: band 0 is below the unshadowed c_00 by the cap's share.
+        assert expected[0] < c[0] - 0.05
+    assert worst > 0.0      # the comparison saw the noise (measured: 0.21 of the tolerance at worst)

@@ -1,6 +1,6 @@
 """``prtusd check``: every prtusd rule on a clean stage and on the bad stage it exists for.
 
-Each bad stage is a clean hand-baked stage (``test_inspect.hand_bake``) with
+Each bad stage is a clean hand-baked stage (:func:`prtusd.testing.bakes.hand_bake`) with
 one thing broken; the test asserts the finding of the rule named for it, and
 that the clean stage has no finding at all (stock validators included).
 """
@@ -16,18 +16,10 @@ import OpenImageIO as oiio
 import pytest
 from click.testing import CliRunner
 from pxr import Sdf, UsdGeom, UsdValidation, Vt
-from test_inspect import (
-    BANDS,
-    DECISIONS,
-    RES,
-    UV_PRIMVAR,
-    edit_layer,
-    hand_bake,
-    move_sphere,
-)
 
 from prtusd.cli import main
 from prtusd.store import textures
+from prtusd.testing.bakes import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
 from prtusd.tools import check, check_rules
 from prtusd.usd import schema
 

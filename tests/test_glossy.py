@@ -21,6 +21,21 @@ Tolerances
   the accumulation. It is relative to the *absolute* triple product
   Σ|C_ijk||L_i||T_j||ρ_k| (plus Σ|L_i T_i|/π for the diffuse part), the
   scale the rounding acts on, not to the (possibly cancelling) result.
+- TP_VS_TPFL = n·2⁻²⁴ with n = 1,158, the number of products Σ_ijk C_ijk L_i T_j ρ_k sums
+  for B = 5 (the sparse tripling list), relative to the absolute triple product
+  S = Σ|C_ijk||L_i||T_j||ρ_k|: the bound on |TP − TPFL| on a frame. TP and TPFL are
+  algebraically equal; both read the same float32 T (one fetch) and ρ (prt_lobe) and share
+  the diffuse and Fresnel code, so frames differ only by the rounding of
+  G = Σ C L T ρ. A float32 chain of m roundings errs by at most γ_m·Σ|terms|
+  (γ_m = m·2⁻²⁴/(1 − m·2⁻²⁴)). TP: L_i and w rounded to float32 (2), 6 products per
+  unique entry summed (≤ 6), 238 entries into one accumulator (≤ 238). TPFL:
+  M_jk = Σ_i C_ijk L_i in float64, rounded once to float32 (1); Tᵀ M ρ per channel: 7
+  vec4 dots of 4 (≤ 11) per row, 25 rows (≤ 25). ρ evaluated twice by two programs
+  (≤ 20 each), the combine with F ≤ 1 and the MSAA resolve (≤ 4). The chains total
+  ≈ 330 ≤ 1,158, and TPFL's Σ|T||M||ρ| ≤ S, so |TP − TPFL| ≤ γ_1158·S per shading
+  point; per-vertex interpolation and the resolve are convex combinations of such
+  points, so a frame differs by at most TP_VS_TPFL·max S over the scene's surface.
+  (The worst case: rounding errors add up as ≈ √m·2⁻²⁴ in practice.)
 - Band limit (white furnace): with a constant dome L, T the clamped cosine
   about n and r = n, Σ C L T ρ = L·S_B with S_B = Σ_{l<B} c_l z_l (c, z the
   zonal coefficients of the clamped cosine and of the lobe); S_∞ = 1 is the
@@ -54,7 +69,7 @@ BANDS = 5
 K = BANDS * BANDS
 GLSL_SH = 1e-5
 TP_FLOAT32 = GLSL_SH + 256 * 2.0 ** -24
-PSNR_SAME_FRAME = 45.0          # dB, TP against TPFL (the issue's figure)
+TP_VS_TPFL = len(triple.tripling(BANDS).value) * 2.0 ** -24    # 1,158 products (module docs)
 FLOAT32_FRAME = 1e-4            # relative: a frame's float32 shading against itself rotated (module docs)
 
 
@@ -343,12 +358,71 @@ def figure2(tmp_path_factory):
     return synthetic.glossy_figure2(tmp_path_factory.mktemp("figure2"), resolution=48, order=48)
 
 
+def surface_abs_triple(stage_path, light, eye) -> np.ndarray:
+    """(3,) max over the stage's surface of S = Σ|C||L||T||ρ| (module docs, TP_VS_TPFL), per channel.
+
+    Floor: every texel of its transfer texture (what the shader fetches; a bilinear fetch is a
+    convex combination of texels and S is convex in T) at the texel centre's surface point and
+    reflection direction. Sphere (unbaked): the unshadowed transfer c(n) at 8,192 quadrature
+    directions on it, the normal turned to the viewer. ρ from each prim's material.
+    """
+    from prtusd.store import textures
+    from prtusd.usd import schema
+    from prtusd.usd.stage import open_stage, read_scene
+
+    stage = open_stage(stage_path)
+    scene = read_scene(stage)
+    worst = np.zeros(3)
+    for mesh in scene.meshes:
+        material = scene.materials[mesh.face_material[0]]
+        rec = schema.read_transfer(stage.GetPrimAtPath(mesh.path))
+        if rec is not None and rec.file:
+            data = textures.read_sh_texture(rec.file).data
+            pos, nrm, _ = synthetic.rasterize_uv(np.asarray(mesh.primvars[rec.uv_primvar]), mesh.triangles,
+                                                 mesh.corner_points, mesh.normals.astype(np.float64), data.shape[0])
+            points, normals = pos.reshape(-1, 3), nrm.reshape(-1, 3)
+            T = data.reshape(len(points), -1).astype(np.float64)
+        else:
+            centre = mesh.points.mean(axis=0)
+            radius = np.linalg.norm(mesh.points - centre, axis=1).max()
+            dirs, _ = sh.quadrature(64)
+            points, normals = centre + radius * dirs, dirs
+            T = None
+        views = unit(eye - points)
+        normals = normals * np.sign(np.sum(normals * views, axis=1, keepdims=True))
+        if T is None:
+            T = zonal_m.unshadowed_transfer(normals, BANDS).astype(np.float64)
+        rho = brdf.lobe_sh(material, brdf.reflect(views, normals), BANDS)
+        worst = np.maximum(worst, abs_triple(light, T, rho).max(axis=0))
+    return worst
+
+
 @pytest.mark.parametrize("shading", ["fragment", "vertex"])
-def test_tp_and_tpfl_give_the_same_frame(gl, figure2, shading):
-    tp, _, _ = render(figure2, gl, width=96, method="tp", shading=shading)
+def test_tp_and_tpfl_give_the_same_frame(gl, figure2, shading, monkeypatch):
+    """Every pixel within TP_VS_TPFL·max S (module docs) of the other method's; a sign slip on one light
+    coefficient of TPFL's M (the last, band 4: the smallest effect of any) lies far outside.
+
+    Measured (llvmpipe): max |TP − TPFL| 1.3e-6 per fragment, 5.4e-6 per vertex, against a bound of
+    2.3e-4 (max S ≈ 3.4, the frame's peak 1.34); the sign slip moves pixels by 1.2e-2.
+    """
+    import prtusd.render.delegate as delegate
+
+    tp, _, light = render(figure2, gl, width=96, method="tp", shading=shading)
     tpfl, _, _ = render(figure2, gl, width=96, method="tpfl", shading=shading)
-    peak = float(tp.color[..., :3].max())
-    assert metrics.psnr(tpfl.color[..., :3], tp.color[..., :3], peak=peak) >= PSNR_SAME_FRAME
+    bound = TP_VS_TPFL * surface_abs_triple(figure2, light, np.asarray(tp.view.eye, np.float64))
+    assert np.all(bound < 1e-3 * tp.color[..., :3].max())          # the bound is tight: 1e-3 of the peak
+    assert_within(tpfl.color[..., :3] - tp.color[..., :3], bound, "TP − TPFL")
+
+    honest = delegate.tpfl_block_bytes
+
+    def one_sign_wrong(L):
+        L = np.array(L, dtype=np.float64)
+        L[-1] *= -1.0
+        return honest(L)
+
+    monkeypatch.setattr(delegate, "tpfl_block_bytes", one_sign_wrong)
+    wrong, _, _ = render(figure2, gl, width=96, method="tpfl", shading=shading)
+    assert np.abs(wrong.color[..., :3] - tp.color[..., :3]).max() > 10 * bound.max()
 
 
 def test_glossy_frame_is_not_the_diffuse_one(gl, figure2):

@@ -1,10 +1,9 @@
 """``prtusd inspect``: the document on hand-baked stages (fresh, stale, missing, unbaked) and the CLI.
 
-A *hand bake* (:func:`hand_bake`) writes what ``prtusd bake`` writes — an
-overlay with a faceVarying UV primvar, an SH texture per mesh and
+A *hand bake* (:func:`prtusd.testing.bakes.hand_bake`) writes what ``prtusd bake``
+writes — an overlay with a faceVarying UV primvar, an SH texture per mesh and
 ``PrtTransferAPI`` with the input hash computed by the bake's own functions —
 without tracing rays, so these tests do not depend on the bake running.
-``tests/test_check.py`` imports it.
 """
 
 from __future__ import annotations
@@ -17,86 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, UsdGeom, Vt
 
-from prtusd.bake import settings as bake
 from prtusd.cli import main
-from prtusd.store import provenance, textures
-from prtusd.store import record as record_m
+from prtusd.store import textures
 from prtusd.store import textures as textures_m
+from prtusd.testing.bakes import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
 from prtusd.tools import inspect_table, inspection
-from prtusd.usd import overlay as layer
 from prtusd.usd import schema
-from prtusd.usd.stage import open_stage, read_scene
-
-UV_PRIMVAR = "prtUV"
-RES = 8          # texels per side of the hand-baked textures
-BANDS = 2        # k = 4 coefficients
-
-
-def corner_uvs(mesh) -> np.ndarray:
-    """(C, 2) float32 UVs in [0, 1], one per corner (any values do: nothing rasterizes them)."""
-    c = len(mesh.face_vertex_indices)
-    t = np.linspace(0.0, 1.0, c, dtype=np.float64)
-    return np.stack([t, 1.0 - t], 1).astype(np.float32)
-
-
-def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: int = BANDS,
-              resolution: int = RES, precision: str = "half", time: float | None = None,
-              analytic: tuple[str, ...] = (), decisions: dict[str, dict] | None = None) -> dict[str, Path]:
-    """Write OUT as ``prtusd bake`` would, with random texels; returns prim path → texture file.
-
-    Prims in ``analytic`` get ``prt:transfer:mode = "analytic"`` and no
-    texture (and no entry in the result); ``decisions`` maps prim path →
-    its ``prt:bake:decisions``.
-    """
-    scene = read_scene(open_stage(source), time=time)
-    hashed = bake.BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
-                               time=time).hashed()
-    overlay = layer.create_overlay(source, out)
-    folder = record_m.texture_folder(Path(out))
-    folder.mkdir(parents=True, exist_ok=True)
-    scene_hash = provenance.occlusion_index(scene)
-    rng = np.random.default_rng(7)
-    written = {}
-    for mesh in scene.meshes:
-        if only is not None and mesh.path not in only:
-            continue
-        uv = corner_uvs(mesh)
-        layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
-        input_hash = provenance.transfer_input_hash(scene_hash, mesh, uv, hashed)
-        chosen = (decisions or {}).get(mesh.path, "")
-        if mesh.path in analytic:
-            layer.author_transfer(overlay, mesh.path, schema.TransferRecord(
-                file="", bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0, input_hash=input_hash,
-                precision=precision, settings=json.dumps(hashed, sort_keys=True), mode="analytic",
-                decisions=chosen))
-            continue
-        tex = folder / record_m.texture_name(mesh.path, "transfer")
-        data = rng.normal(size=(resolution, resolution, bands * bands)).astype(np.float32)
-        textures.write_sh_texture(tex, data, bands=bands, precision=precision)
-        record = schema.TransferRecord(
-            file=str(tex), bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0,
-            input_hash=input_hash, precision=precision, settings=json.dumps(hashed, sort_keys=True),
-            decisions=chosen)
-        layer.author_transfer(overlay, mesh.path, record)
-        written[mesh.path] = tex
-    overlay.save()
-    return written
-
-
-def edit_layer(path: Path, edit) -> None:
-    """Open the layer at ``path`` as a stage, let ``edit(stage)`` author on it, save."""
-    stage = Usd.Stage.Open(str(path))
-    edit(stage)
-    stage.GetRootLayer().Save()
-
-
-def move_sphere(source: Path, dy: float = 0.25) -> None:
-    def edit(stage):
-        op = UsdGeom.Xformable(stage.GetPrimAtPath("/World/Sphere")).GetOrderedXformOps()[0]
-        op.Set(op.Get() + Gf.Vec3d(0.0, dy, 0.0))
-    edit_layer(source, edit)
 
 
 @pytest.fixture
@@ -296,17 +223,6 @@ def test_human_bytes():
 
 # --------------------------------------------------------------------------
 # modes, bytes and decisions (issue 7)
-
-DECISIONS = {
-    "bands": {"value": 2, "max": 5, "error": 0.0061, "target": 0.01, "light": {"path": "/World/DomeLight"},
-              "reason": "smallest B whose truncation error is under the target"},
-    "resolution": {"value": RES, "density": 93.1, "area": 100.0, "reason": "area times texel density"},
-    "mode": {"value": "texture", "reason": "the sphere occludes it"},
-    "samples": {"value": 6.5, "cap": 8, "tolerance": 0.005, "saved": 0.19, "reason": "standard error met"},
-    "precision": {"value": "half", "reason": "every value fits half"},
-    "interreflection": {"value": False, "reason": "changes the result by 0.1 %, under 1 %"},
-}
-
 
 @pytest.fixture
 def analytic_floor(small_scene, stage_dir):

@@ -27,6 +27,7 @@ from prtusd.bake import interreflection as ir
 from prtusd.bake import settings as bake
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, lighting, sampling, sh, zonal
+from prtusd.shmath.texlookup import sample_st
 from prtusd.store import provenance
 from prtusd.usd import material as material_m
 from prtusd.usd.light import DomeLight
@@ -155,18 +156,15 @@ def test_bilinear_fetch_orientation_and_clamp():
     tex = (10.0 * np.arange(h)[:, None] + np.arange(w)[None, :])[..., None].astype(np.float32)
     r, c = np.mgrid[0:h, 0:w]
     centres = np.stack([(c.ravel() + 0.5) / w, 1 - (r.ravel() + 0.5) / h], 1)
-    assert np.array_equal(ir.fetch_bilinear(tex, centres)[:, 0], tex.ravel())
+    assert np.array_equal(sample_st(tex, centres)[:, 0], tex.ravel())
     # Halfway between rows 0 and 1 of column 2; a quarter of the way from column 3 to 4 in row 3.
-    got = ir.fetch_bilinear(tex, np.array([[2.5 / w, 1 - 1.0 / h], [3.75 / w, 1 - 3.5 / h]]))[:, 0]
+    got = sample_st(tex, np.array([[2.5 / w, 1 - 1.0 / h], [3.75 / w, 1 - 3.5 / h]]))[:, 0]
     assert np.allclose(got, [7.0, 33.25], atol=1e-12)
     # Outside the centre grid: clamped to the edge texels (the texture is dilated).
-    edges = ir.fetch_bilinear(tex, np.array([[0.0, 1.0], [1.0, 0.0], [-0.3, 0.5]]))[:, 0]
+    edges = sample_st(tex, np.array([[0.0, 1.0], [1.0, 0.0], [-0.3, 0.5]]))[:, 0]
     assert np.allclose(edges, [0.0, 34.0, 10 * 1.5], atol=1e-12)
-    # The renderer's CPU fetch agrees everywhere.
-    from prtusd.shmath.texlookup import sample_bilinear
-
-    uv = np.random.default_rng(0).uniform(-0.1, 1.1, (200, 2))
-    assert np.allclose(ir.fetch_bilinear(tex, uv), sample_bilinear(tex, uv), atol=1e-5)
+    # The renderer's per-vertex fetch is the same function and GL's texture() its twin
+    # (tests/test_conventions.py).
 
 
 def test_lone_plane_has_no_inter_reflection():
@@ -294,7 +292,7 @@ def test_radiance_is_the_shared_shading_expression(tmp_path):
     q = origins[ok] + hits["tfar"][ok][:, None] * dirs[ok]
     st = roof_uv(q[:, 0], q[:, 2], 2.0)
     albedo = material_m.sample_albedo(material_m.load_albedo_texture(tex), tex, st)
-    T = ir.fetch_bilinear(t0, st)
+    T = sample_st(t0, st)
     expected = np.maximum(brdf.shade_reference(light, T, [0, -1, 0], -d, mat, albedo=albedo), 0.0)
     assert ok.sum() > 20
     assert np.allclose(got, expected, rtol=1e-4, atol=1e-5 * np.abs(expected).max())
@@ -466,13 +464,13 @@ def test_materials_hash_follows_materials_and_bindings(tmp_path):
 
 def test_interreflection_hash_combines_its_inputs():
     settings = bake.BakeSettings.fixed(samples=64, bands=3).hashed()
-    base = dict(t0_hash="a", scene_t0_hashes=["a", "b"], light_hash="L", materials_digest="M",
-                hashed_settings=settings)
+    base = dict(t0_hash="a", seen_t0_hashes=["a", "b"], light_hash="L", materials_digest="M",
+                settings=settings)
     h = provenance.interreflection_input_hash(**base)
-    assert provenance.interreflection_input_hash(**{**base, "scene_t0_hashes": ["b", "a"]}) == h
-    for key, value in (("t0_hash", "b"), ("scene_t0_hashes", ["a", "c"]), ("scene_t0_hashes", ["a", None]),
+    assert provenance.interreflection_input_hash(**{**base, "seen_t0_hashes": ["b", "a"]}) == h
+    for key, value in (("t0_hash", "b"), ("seen_t0_hashes", ["a", "c"]), ("seen_t0_hashes", ["a", None]),
                        ("light_hash", "L2"), ("materials_digest", "M2"),
-                       ("hashed_settings", {**settings, "seed": 1})):
+                       ("settings", {**settings, "seed": 1})):
         assert provenance.interreflection_input_hash(**{**base, key: value}) != h
     # End to end: a new dome intensity keeps the hash, a rotated dome does not.
     dome = sky_dome()

@@ -1,18 +1,9 @@
 """Baking in build pipelines: incremental re-bakes, the reach rule, shards + merge, Dask, ``--json``.
 
-The scene (:func:`write_scene`) is built so that the reach rule has something
-to decide, Y up:
-
-- ``/World/Floor``  a 2-triangle plane at y = 0 facing +y (half-size 2);
-- ``/World/Sphere`` above it at y = 1 (a closed mesh: it reaches every box);
-- ``/World/Basement`` a box entirely below the floor (y ∈ [−1.3, −0.7]);
-- ``/World/Wall``   a plane at x = 2.5 facing +x, with nothing beyond it.
-
-So the floor's rays reach the sphere and the wall but not the basement; the
-wall's rays reach nothing; the closed meshes reach everything. Moving the
-basement sideways (or the sphere up) keeps the scene's box, so the ray
-offset ε and every unaffected hash stay put. Every bake is tiny (32², 8
-samples, 2 bands) so the file runs in well under a minute on two cores.
+The scene is :mod:`prtusd.testing.reachscene`'s: a floor, a sphere above it, a
+basement box below it and a wall, so that the reach rule has something to
+decide. Every bake is tiny (32², 8 samples, 2 bands) so the file runs in well
+under a minute on two cores.
 """
 
 from __future__ import annotations
@@ -38,64 +29,11 @@ from prtusd.store import provenance
 from prtusd.store import record as record_m
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
+from prtusd.testing.reachscene import PRIMS, REACH, grid_uvs, write_reach_scene
 from prtusd.tools import inspection
 from prtusd.usd.stage import read_scene
 
 SMALL = dict(resolution=32, samples=8, bands=2)
-PRIMS = ("/World/Floor", "/World/Sphere", "/World/Basement", "/World/Wall")
-#: What each mesh's rays can reach in the scene (module docs).
-REACH = {"/World/Floor": {"/World/Sphere", "/World/Wall"},
-         "/World/Sphere": {"/World/Floor", "/World/Basement", "/World/Wall"},
-         "/World/Basement": {"/World/Floor", "/World/Sphere", "/World/Wall"},
-         "/World/Wall": set()}
-
-
-def write_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float = 1.0,
-                sphere_color=(0.8, 0.8, 0.8), intensity: float = 1.0, uvs: dict | None = None) -> Path:
-    """The scene of the module docs; ``uvs`` (path → (uv, resolution, padding)) authors packed
-    lightmap UVs on the stage itself, so bakes use them instead of running xatlas."""
-    from pxr import Sdf as _Sdf
-    from pxr import UsdGeom, Vt
-
-    from prtusd.usd import schema
-
-    rz = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # +y -> +x
-    b = stagegen.StageBuilder(path)
-    grey = b.material("Grey", diffuse_color=(0.6, 0.6, 0.6))
-    ball = b.material("Ball", diffuse_color=sphere_color)
-    b.mesh("Floor", meshes.plane(2.0), material=grey)
-    b.mesh("Sphere", meshes.uv_sphere(0.4, segments=8, rings=4), material=ball, translate=(0.0, sphere_y, 0.0))
-    b.mesh("Basement", meshes.box(0.3), material=grey, translate=(basement_x, -1.0, 0.0))
-    b.mesh("Wall", meshes.plane(1.0).transformed(rz), material=grey, translate=(2.5, 1.0, 0.0))
-    b.dome(intensity=intensity)
-    for prim_path, (uv, resolution, padding) in (uvs or {}).items():
-        prim = b.stage.GetPrimAtPath(prim_path)
-        pv = UsdGeom.PrimvarsAPI(prim).CreatePrimvar("lightmapUV", _Sdf.ValueTypeNames.TexCoord2fArray,
-                                                     UsdGeom.Tokens.faceVarying)
-        pv.Set(Vt.Vec2fArray.FromNumpy(np.asarray(uv, np.float32)))
-        schema.apply_uv(prim, uv_primvar="lightmapUV", resolution=resolution, padding=padding)
-    return b.save()
-
-
-def grid_uvs(mesh, resolution: int) -> np.ndarray:
-    """(C, 2) UVs without xatlas: each face a regular polygon in its own cell of a square grid.
-
-    Valid (no overlap, no degenerate triangle) but not padded as a real
-    packing would be: these tests check the pipeline's bookkeeping, not
-    texture quality. xatlas is left out because its TaskScheduler can
-    deadlock when an Atlas is destroyed (a lost wake-up in its destructor),
-    which would hang the file now and then.
-    """
-    counts = np.asarray(mesh.face_vertex_counts)
-    cells = int(np.ceil(np.sqrt(len(counts))))
-    uv = np.zeros((int(counts.sum()), 2), np.float32)
-    corner = 0
-    for f, n in enumerate(counts):
-        cx, cy = (f % cells + 0.5) / cells, (f // cells + 0.5) / cells
-        angle = 2 * np.pi * np.arange(n) / n + np.pi / 4
-        uv[corner:corner + n] = np.stack([cx + 0.35 / cells * np.cos(angle), cy + 0.35 / cells * np.sin(angle)], 1)
-        corner += n
-    return uv
 
 
 @pytest.fixture(scope="session")
@@ -103,7 +41,7 @@ def packed_uvs(tmp_path_factory) -> dict:
     """Lightmap UVs of the scene's meshes (:func:`grid_uvs`), authored on most test stages."""
     from prtusd.geometry import uv_atlas as uvmod
 
-    scene = read_scene(write_scene(tmp_path_factory.mktemp("uvs") / "scene.usda"))
+    scene = read_scene(write_reach_scene(tmp_path_factory.mktemp("uvs") / "scene.usda"))
     res = SMALL["resolution"]
     return {m.path: (grid_uvs(m, res), res, uvmod.default_padding(res)) for m in scene.meshes}
 
@@ -130,7 +68,7 @@ def rebaked(result) -> set[tuple[str, str]]:
 def edit_scene(stage_dir, packed_uvs):
     """``edit_scene(**changes)`` (re)writes ``stage_dir/scene.usda`` with its packed UVs."""
     def write(**changes) -> Path:
-        return write_scene(stage_dir / "scene.usda", uvs=packed_uvs, **changes)
+        return write_reach_scene(stage_dir / "scene.usda", uvs=packed_uvs, **changes)
     return write
 
 
@@ -172,7 +110,7 @@ def test_half_space_rule_on_boxes(stage_dir):
 
 def test_occlusion_index_reach_of_the_scene(scene_path):
     scene = read_scene(scene_path)
-    index = provenance.occlusion_index(scene)
+    index = provenance.OcclusionIndex(scene)
     got = {m.path: set(index.reach(m)) for m in scene.meshes}
     assert got == REACH
 
@@ -183,12 +121,12 @@ def test_hash_follows_the_rule(scene_path, stage_dir):
 
     def hashes(path):
         scene = read_scene(path)
-        index = provenance.occlusion_index(scene)
+        index = provenance.OcclusionIndex(scene)
         return {m.path: provenance.transfer_input_hash(index, m, np.zeros((len(m.face_vertex_indices), 2)), hashed)
                 for m in scene.meshes}
 
     before = hashes(scene_path)
-    after = hashes(write_scene(stage_dir / "moved.usda", basement_x=0.5))
+    after = hashes(write_reach_scene(stage_dir / "moved.usda", basement_x=0.5))
     changed = {p for p in before if before[p] != after[p]}
     assert changed == {"/World/Basement", "/World/Sphere"}
 
@@ -201,7 +139,7 @@ def test_unchanged_rebake_rewrites_nothing_and_reuses_generated_uvs(stage_dir, p
     """The floor has no UVs: the first bake runs xatlas on it, the second reuses them and writes nothing."""
     from prtusd.geometry import uv_atlas as uvmod
 
-    src = write_scene(stage_dir / "bare.usda", uvs={p: v for p, v in packed_uvs.items() if p != "/World/Floor"})
+    src = write_reach_scene(stage_dir / "bare.usda", uvs={p: v for p, v in packed_uvs.items() if p != "/World/Floor"})
     out = tmp_path / "out" / "baked.usda"
     first = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL))
     assert [m.path for m in first.meshes if m.uv_generated] == ["/World/Floor"]
@@ -254,7 +192,7 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     edit_scene(sphere_color=(0.2, 0.5, 0.9))
     result = pipeline_m.bake_stage(str(scene_path), str(out), settings)
     assert rebaked(result) == {(p, "interreflection") for p in PRIMS}
-    assert all("materials changed" in r["reasons"] for r in result.rebaked)
+    assert all("a material or material binding changed" in r["reasons"] for r in result.rebaked)
     for prim in PRIMS:
         name = f"{record_m.texture_folder(out).name}/{record_m.texture_name(prim, 'transfer')}"
         assert mtimes(out.parent)[name] == times[name]
@@ -282,7 +220,7 @@ def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scen
     assert rebaked(result) == ({(p, "transfer") for p in ("/World/Basement", "/World/Sphere")}
                                | {(p, "interreflection") for p in ("/World/Basement", "/World/Sphere", "/World/Floor")})
     reasons = {(r["prim"], r["texture"]): r["reasons"] for r in result.rebaked}
-    assert reasons[("/World/Floor", "interreflection")] == ["the transfer texture of /World/Sphere changed"]
+    assert reasons[("/World/Floor", "interreflection")] == ["the transfer texture of /World/Sphere, which it sees, changed"]
     fresh = tmp_path / "fresh" / "baked.usda"
     pipeline_m.bake_stage(str(src), str(fresh), settings)
     assert tree(out.parent) == tree(fresh.parent)

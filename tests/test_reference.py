@@ -491,9 +491,11 @@ def test_cli_writes_images(demo_stage, tmp_path):
     assert res.exit_code == 0, res.output
     assert read_image(out).shape == (9, 16, 3)
     png = tmp_path / "ref.png"
-    res = runner.invoke(main, ["reference", str(demo_stage), "-o", str(png), "--spp", "1", "--width", "8",
+    res = runner.invoke(main, ["reference", str(demo_stage), "-o", str(png), "--spp", "1", "--width", "32",
                                "--quiet"])
     assert res.exit_code == 0, res.output
-    assert read_image(png).shape[:2] == (round(8 * 9 / 16), 8) or read_image(png).shape[1] == 8
+    # No --height: it follows the demo camera's aperture, 36 x 20.25 mm (16:9), so 32 px wide is
+    # 32 * 20.25 / 36 = 18 px high exactly (a width of 8 would give 4.5, a rounding tie).
+    assert read_image(png).shape[:2] == (18, 32)
     res = runner.invoke(main, ["reference", str(demo_stage), "-o", str(out), "--spp", "0"])
     assert res.exit_code == 2

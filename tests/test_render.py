@@ -339,12 +339,10 @@ def test_frames_are_deterministic(gl, tmp_path, sphere_over_plane):
 
 def test_moved_mesh_is_reported_stale(gl, stage_dir, sphere_over_plane, recorder):
     """A bake records an input hash; moving an occluder afterwards makes the floor stale (bake.py's hashing)."""
-    from prtusd.store.provenance import _bake_hashing
-
-    if _bake_hashing() is None:
-        pytest.skip("prtusd.bake is not importable yet")
-    scene_hash, input_hash = _bake_hashing()
     from pxr import Gf
+
+    from prtusd.store.provenance import OcclusionIndex as scene_hash
+    from prtusd.store.provenance import transfer_input_hash as input_hash
 
     from prtusd.usd.stage import open_stage, read_scene
 

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pxr import Usd
+from pxr import Sdf, Usd, UsdGeom, Vt
 
 from prtusd.render import Renderer, RenderSettings
 from prtusd.testing import synthetic
+from prtusd.store import provenance
 from prtusd.usd import schema
+from prtusd.usd.stage import read_scene
 
 FLOOR, SPHERE = "/World/Floor", "/World/Sphere"
 BANDS = 3
@@ -28,9 +30,8 @@ pytestmark = pytest.mark.usefixtures("no_gl_error")
 def _overlays(sphere_over_plane, stage_dir):
     """(sphere without PrtTransferAPI, sphere analytic): the floor textured in both.
 
-    The analytic sphere names a UV primvar it does not have: an analytic prim
-    samples no texture, so that is no reason to warn (``prtusd check``
-    reports it).
+    The analytic sphere keeps the UVs and input hash of a fresh record (the
+    same rule judges it as a texture), but names no texture.
     """
     src = sphere_over_plane(segments=12, rings=6, radiance=[0.7, 1.1, 1.6])
     plain = synthetic.write_overlay(src, stage_dir / "plain" / "baked.usda", {FLOOR: synthetic.unshadowed(BANDS)},
@@ -38,9 +39,16 @@ def _overlays(sphere_over_plane, stage_dir):
     analytic = synthetic.write_overlay(src, stage_dir / "analytic" / "baked.usda",
                                        {FLOOR: synthetic.unshadowed(BANDS)}, bands=BANDS, resolution=16)
     stage = Usd.Stage.Open(str(analytic))
+    scene = read_scene(stage)
+    sphere = next(m for m in scene.meshes if m.path == SPHERE)
+    uv = np.zeros((len(sphere.face_vertex_indices), 2), np.float32)     # an analytic prim samples no texture
+    pv = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath(SPHERE)).CreatePrimvar(
+        "prtUV", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.faceVarying)
+    pv.Set(Vt.Vec2fArray.FromNumpy(uv))
+    input_hash = provenance.transfer_input_hash(provenance.OcclusionIndex(scene), sphere, uv, {})
     # fewer bands than the floor's texture: an analytic prim must not set the render's band count
     schema.apply_transfer(stage.GetPrimAtPath(SPHERE), file="", bands=2, uv_primvar="prtUV", samples=8, seed=0,
-                          input_hash="", precision="half", settings={}, mode="analytic",
+                          input_hash=input_hash, precision="half", settings={}, mode="analytic",
                           decisions={"mode": {"value": "analytic", "reason": "nothing occludes it"}})
     stage.GetRootLayer().Save()
     return plain, analytic
@@ -77,9 +85,8 @@ def test_analytic_prim_renders_as_unbaked_without_a_warning(gl, sphere_over_plan
 def test_analytic_prim_is_judged_stale_by_its_input_hash(sphere_over_plane, stage_dir):
     """No GL: the scene index alone. The hash covers the occluders, so moving the sphere makes the
     analytic floor stale (the renderer reports it; it still shades it unshadowed)."""
-    from test_inspect import hand_bake, move_sphere
-
     from prtusd.render.sceneindex import SceneIndex
+    from prtusd.testing.bakes import hand_bake, move_sphere
 
     src = sphere_over_plane(segments=8, rings=4)
     out = stage_dir / "a" / "baked.usda"

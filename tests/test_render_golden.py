@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from prtusd.bake import pipeline
+from prtusd.bake import settings as bake
 from prtusd.render import RenderSettings, read_image, render_frames, write_image
 from prtusd.testing import stages as stagegen
 from prtusd.testing import synthetic
@@ -55,15 +57,9 @@ def _sphere_shadow(tmp_path: Path) -> Path:
 
 def _demo_baked(tmp_path: Path) -> Path:
     """stages/demo.usda baked small (32² texels, 16 rays): the bake is deterministic, so is the frame."""
-    try:
-        from prtusd.bake import pipeline
-        from prtusd.bake import settings as bake
-
-        settings = bake.BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="half", seed=0, jobs=0,
-                                     time=None)
-        pipeline.bake_stage(str(REPO / "stages" / "demo.usda"), str(tmp_path / "demo_baked.usda"), settings)
-    except ImportError as exc:
-        pytest.skip(f"the bake is not available yet ({exc})")
+    settings = bake.BakeSettings.fixed(resolution=32, samples=16, bands=5, precision="half", seed=0, jobs=0,
+                                       time=None)
+    pipeline.bake_stage(str(REPO / "stages" / "demo.usda"), str(tmp_path / "demo_baked.usda"), settings)
     return tmp_path / "demo_baked.usda"
 
 

@@ -462,11 +462,11 @@ def test_two_domes_use_the_first_and_other_lights_warn(stage_builder, recorder):
 
 def test_latlong_helpers_agree():
     d = latlong.latlong_directions(8, 16)
-    uv = light.latlong_uv(d.reshape(-1, 3))
+    got_u, got_v = latlong.latlong_uv(d.reshape(-1, 3))
     u = (np.arange(16) + 0.5) / 16
     v = (np.arange(8) + 0.5) / 8
-    np.testing.assert_allclose(uv[:, 0], np.tile(u, 8), atol=1e-12)
-    np.testing.assert_allclose(uv[:, 1], np.repeat(v, 16), atol=1e-12)
+    np.testing.assert_allclose(got_u, np.tile(u, 8), atol=1e-12)
+    np.testing.assert_allclose(got_v, np.repeat(v, 16), atol=1e-12)
     assert latlong.latlong_solid_angles(8, 16).sum() * 16 == pytest.approx(4 * np.pi, rel=1e-12)
 
 

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prtusd.shmath import brdf, color, sh, triple, zonal
+from prtusd.shmath.vec import unit
 from prtusd.store import textures
 
 #: Texels across the diagonal of the scene's bounding box at the default density.
@@ -150,7 +151,8 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
         None: :func:`default_material`. Its constant ``diffuse_color`` is the
         albedo (a diffuse texture's mean is not known here).
     light : (k, 3) or (k,) array
-        Bake-time light SH (:func:`light_sh`), at least ``bands`` bands.
+        Bake-time light SH (:func:`prtusd.shmath.lighting.light_coefficients`),
+        at least ``bands`` bands.
     bands : int
     glossy : bool
         False: the weights of ``--method diffuse``, which renders
@@ -298,8 +300,7 @@ def unshadowed_deviation(coeffs: np.ndarray, normals: np.ndarray, bands: int) ->
     c = np.asarray(coeffs, dtype=np.float64)[:, :bands * bands]
     if not len(c):
         return 0.0
-    n = np.asarray(normals, dtype=np.float64)
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    n = unit(np.asarray(normals, dtype=np.float64))
     return float(np.abs(c - zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), n)).max())
 
 

@@ -120,7 +120,7 @@ class TileContext:
 
         stage = scenemod.open_stage(job.stage_path)
         scene = scenemod.read_scene(stage, time=job.time)
-        got = provenance._digest("scene", *[(m.path, provenance.mesh_geometry_hash(m)) for m in scene.meshes])
+        got = provenance.OcclusionIndex(scene).fingerprint
         if got != job.fingerprint:
             raise PrtError(f"{job.stage_path} as this worker reads it differs from what the client planned "
                            "(is the stage on shared storage, and unchanged since the bake started?)")

@@ -46,7 +46,7 @@ Secondary point q
     Embree's barycentrics ``(u, v)`` of corners 1 and 2 of
     ``mesh.triangles[primID]`` interpolate q's transfer UV, its corner
     normals (renormalized; the face normal where they cancel) and ``st``.
-    T0(q) is a **bilinear** fetch (:func:`fetch_bilinear`, GL ``LINEAR`` with
+    T0(q) is a **bilinear** fetch (:func:`prtusd.shmath.texlookup.sample_st`, GL ``LINEAR`` with
     ``CLAMP_TO_EDGE``: the texture is dilated, so clamping at the border is
     what the renderer does) from q's mesh texture in image row order (row 0
     = top = v ≈ 1, texel centres at ``(c + ½)/R``, ``1 − (r + ½)/R``).
@@ -66,7 +66,8 @@ Back faces
     reference's, which integrates the back hemisphere).
 Units
     T1 is stored **per unit light scale**: the light here is the dome's
-    SH *without* ``intensity·2^exposure·color`` (:func:`unit_light`), and
+    SH *without* ``intensity·2^exposure·color``
+    (:func:`prtusd.shmath.lighting.light_coefficients` with ``unit=True``), and
     since L(q→p) is linear in the light per channel, the renderer multiplies
     T1 by the current scale. No distance epsilon is introduced here (ray
     offsets are the tracer's, relative to the scene size).
@@ -94,7 +95,7 @@ import numpy as np
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
-from prtusd.shmath import texlookup as texsample
+from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.vec import unit
 from prtusd.usd import material
 from prtusd.usd.stage import Scene
@@ -102,31 +103,6 @@ from prtusd.usd.stage import Scene
 #: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
 #: 25 coefficients); blocks end at texel boundaries.
 RAYS_PER_BLOCK = 1 << 15
-
-
-def fetch_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear fetch at transfer UVs, GL ``LINEAR`` + ``CLAMP_TO_EDGE``.
-
-    Same filter as :func:`prtusd.shmath.texlookup.sample_bilinear`, but it
-    gathers the four texels per point only (no copy of the texture).
-
-    Parameters
-    ----------
-    texture : (R, R', C) array
-        Image row order: row 0 is the top, v ≈ 1; texel (r, c) has centre
-        ``((c + ½)/R', 1 − (r + ½)/R)``.
-    uv : (N, 2) array
-        ``(u, v)``, (0, 0) the lower-left of the image.
-
-    Returns
-    -------
-    (N, C) float64
-    """
-    h, w = texture.shape[:2]
-    x, y = texsample.st_to_texel(uv, h, w)
-    return texsample.bilinear(texture, x, y)
-
-
 
 
 # ----------------------------------------------------------------- secondary surfaces
@@ -144,7 +120,8 @@ class SecondarySurfaces:
     uvs : list of ((C, 2) array or None)
         Per mesh, the transfer UV of every corner (None where the texture is).
     light_unit : (k, 3) array
-        World-space light SH without the dome's scale (:func:`unit_light`).
+        World-space light SH without the dome's scale
+        (:func:`prtusd.shmath.lighting.light_coefficients` with ``unit=True``).
     bands : int
     report : Reporter, optional
         Warned once per material whose diffuseColor texture cannot be read
@@ -255,7 +232,7 @@ class SecondarySurfaces:
             t0 = zonal.rotate_zonal(self.cosine_zonal, n)
         else:
             tex, uv = entry
-            t0 = fetch_bilinear(tex, (b * uv[corners]).sum(axis=1))
+            t0 = sample_st(tex, (b * uv[corners]).sum(axis=1))
         mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
         albedo = self.mat_albedo[mat]
         for mi, st in self._st[g].items():
@@ -309,8 +286,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     out = np.zeros((t, k, 3))
     if t == 0:
         return out.astype(np.float32)
-    n_all = np.asarray(normals, dtype=np.float64)
-    n_all = n_all / np.linalg.norm(n_all, axis=1, keepdims=True)
+    n_all = unit(np.asarray(normals, dtype=np.float64))
     origins_all = tracer.offset(positions, geo_normals, n_all)
     texels = np.asarray(texels, dtype=np.int64)
     step = max(1, RAYS_PER_BLOCK // samples)
@@ -323,8 +299,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
         hit = np.flatnonzero(np.asarray(hits["geomID"]) >= 0)
         if hit.size == 0:
             continue
-        d = dirs[hit].astype(np.float64)
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        d = unit(dirs[hit].astype(np.float64))
         radiance = surfaces.radiance(np.asarray(hits["geomID"])[hit], np.asarray(hits["primID"])[hit],
                                      np.asarray(hits["u"])[hit], np.asarray(hits["v"])[hit],
                                      np.asarray(hits["Ng"])[hit], d)

@@ -84,7 +84,7 @@ from prtusd.bake.sizing import (
 from prtusd.bake.uvs import _choose_uvs
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
-from prtusd.geometry import gbuffer, reach
+from prtusd.geometry import gbuffer
 from prtusd.store import provenance, record
 from prtusd.store.record import (
     KINDS,
@@ -254,12 +254,12 @@ class BakePlan:
         items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(w.resolution),
                   int(len(self.covered(w.g))))
                  for w in (self.baking(kind) if kind else [])]
-        return provenance._digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
+        return provenance.digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
                           self.settings.bounces, self.prims, [w.t0 + w.t1 for w in self.work], items)
 
     def fingerprint(self) -> str:
         """Digest of the scene's meshes (paths and geometry), for workers to check what they read."""
-        return provenance._digest("scene", *[(p, self.index.geometry[p]) for p in self.index.paths])
+        return self.index.fingerprint
 
     # -- reporting
     def decisions(self) -> tuple[list[dict], list[dict]]:
@@ -334,7 +334,7 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
                         f"({used / 1e6:.3g} MB at most); raise --budget-mb")
     plan.timings["uv"] = time.perf_counter() - t
     t = time.perf_counter()
-    plan.index = provenance.occlusion_index(plan.scene)
+    plan.index = provenance.OcclusionIndex(plan.scene)
     _decide_transfer(plan)
     if settings.bounces:
         _decide_interreflection(plan)
@@ -346,19 +346,6 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
     return plan
 
 
-def _file_ok(plan: BakePlan, prev: PrimRecord, kind: str) -> str | None:
-    """None when the recorded texture of ``kind`` is on disk as recorded; else why not."""
-    info = prev.files.get(kind)
-    if not info:
-        return f"OUT holds no {kind} texture"
-    path = plan.out.parent / info["path"]
-    if not path.is_file():
-        return f"{kind} texture {info['path']} is missing"
-    if path.stat().st_size != int(info["bytes"]):
-        return f"{kind} texture {info['path']} changed on disk"
-    return None
-
-
 def _decide_transfer(plan: BakePlan) -> None:
     forced = plan.force and not (plan.resume and plan.previous is not None
                                  and plan.previous.pending == "interreflection")
@@ -366,66 +353,31 @@ def _decide_transfer(plan: BakePlan) -> None:
         if w.uv is None:
             w.t0 = NONE
             continue
-        w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
         if not w.selected:
+            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
             w.t0 = KEEP
             continue
-        if forced:
-            w.t0, w.t0_reasons = BAKE, ["forced (--force)"]
-        elif plan.previous is None:
-            w.t0, w.t0_reasons = BAKE, ["OUT holds no bake record" if plan.out.exists() else "new bake"]
-        elif w.prev is None:
-            w.t0, w.t0_reasons = BAKE, ["not baked in OUT before"]
-        elif w.prev.record["input_hash"] != w.t0_hash:
-            w.t0, w.t0_reasons = BAKE, _transfer_reasons(plan, w)
-        elif w.prev.record.get("mode") != "analytic" and (why := _file_ok(plan, w.prev, "transfer")) is not None:
-            w.t0, w.t0_reasons = BAKE, [why]
-        else:
+        if forced or plan.previous is None or w.prev is None:
+            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
+            w.t0, w.t0_reasons = BAKE, ["forced (--force)" if forced else "not baked in OUT before" if w.prev is None
+                                        and plan.previous is not None else "OUT holds no bake record"
+                                        if plan.out.exists() else "new bake"]
+            continue
+        # The one freshness rule, with the settings this bake is asked for and the UVs it chose.
+        state = provenance.transfer_freshness(w.prev.transfer_record(plan.out.parent), w.mesh, plan.index,
+                                              uv=w.uv.uv, settings=plan.prim_hashed(w), previous=plan.previous,
+                                              size=w.prev.file_bytes("transfer"))
+        w.t0_hash = state.expected
+        if state.fresh:
             w.t0 = KEEP
-
-
-def _transfer_reasons(plan: BakePlan, w: MeshWork) -> list[str]:
-    """Why a T0 hash changed, as far as the record tells (module docs)."""
-    prev, old = w.prev, plan.previous
-    reasons = []
-    try:
-        before = json.loads(prev.record.get("settings") or "{}")
-    except ValueError:
-        before = {}
-    now = plan.prim_hashed(w)
-    changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
-    if changed:
-        reasons.append("settings changed: " + ", ".join(
-            f"{k} {before.get(k)!r} -> {now.get(k)!r}" for k in changed))
-    own = plan.index.geometry[w.path] != prev.geometry
-    if own:
-        reasons.append("its geometry or transform changed")
-    if provenance.uv_hash(w.uv.uv) != prev.uv_hash:
-        reasons.append("its UVs changed")
-    if plan.index.epsilon != old.epsilon:
-        reasons.append("the ray offset changed (the scene's bounds changed)")
-    new_reach = set(plan.index.reach(w.mesh))
-    old_reach = set()
-    if not own:
-        others = [p for p in old.prims if p != w.path]
-        if others:
-            boxes = np.stack([old.prims[p].bounds for p in others])
-            mask = reach.reach_mask(w.mesh, boxes, reach.REACH_MARGIN_OFFSETS * old.epsilon)
-            old_reach = {p for p, hit in zip(others, mask) if hit}
-    for p in sorted(new_reach | old_reach):
-        before = old.prims[p].geometry if p in old.prims else None
-        now = plan.index.geometry.get(p)
-        if before != now:
-            what = "appeared" if before is None else "was removed" if now is None else "changed"
-            reasons.append(f"occluder {p} {what}")
-    return reasons or ["input hash differs"]
+        else:
+            w.t0, w.t0_reasons = BAKE, list(state.reasons)
 
 
 def _decide_interreflection(plan: BakePlan) -> None:
     dome = plan.scene.dome
     plan.light_hash = provenance.light_distribution_hash(dome)
     plan.materials_hash = provenance.materials_hash(plan.scene)
-    old = plan.previous
     forced = plan.force
     by_path = {w.path: w for w in plan.work}
     for w in plan.work:
@@ -450,21 +402,16 @@ def _decide_interreflection(plan: BakePlan) -> None:
             w.t1 = NONE     # baked with these inputs before and dropped: it changed nothing
         elif not has_prev:
             w.t1, w.t1_reasons = BAKE, ["OUT holds no interreflection texture for it"]
-        elif w.prev.record.get("interreflection_input_hash") != w.t1_hash:
-            reasons = []
-            if old.light != plan.light_hash:
-                reasons.append("the light changed")
-            if old.materials != plan.materials_hash:
-                reasons.append("materials changed")
-            for p in deps[1:]:
-                before = old.prims[p].record["input_hash"] if p in old.prims else None
-                if before != by_path[p].t0_out_hash():
-                    reasons.append(f"the transfer texture of {p} changed")
-            w.t1, w.t1_reasons = BAKE, reasons or ["input hash differs"]
-        elif (why := _file_ok(plan, w.prev, "interreflection")) is not None:
-            w.t1, w.t1_reasons = BAKE, [why]
         else:
-            w.t1 = KEEP
+            # The one freshness rule; its own T0 is kept, hence fresh.
+            state = provenance.interreflection_freshness(
+                w.prev.transfer_record(plan.out.parent), provenance.Freshness("fresh"),
+                {p: by_path[p].t0_out_hash() for p in deps}, plan.light_hash, plan.materials_hash,
+                settings=plan.prim_hashed(w), previous=plan.previous, size=w.prev.file_bytes("interreflection"))
+            if state.fresh:
+                w.t1 = KEEP
+            else:
+                w.t1, w.t1_reasons = BAKE, list(state.reasons)
 
 
 # ----------------------------------------------------------------- shards

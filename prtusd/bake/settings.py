@@ -45,14 +45,14 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass, field
 
+from prtusd.store.provenance import TRANSFER_ESTIMATOR
+
 #: Covered texels per work item. Fixed: results never depend on it.
 TILE_TEXELS = 256
 #: Dilation rings around every chart (the paper uses 3).
 DILATE_TEXELS = 3
 #: Name of the UV primvar prtusd authors (without ``primvars:``).
 UV_PRIMVAR = "prtUV"
-#: Estimator identifier, part of the input hash.
-ESTIMATOR = "cv-cosine-hammersley-v1"
 
 
 @dataclass
@@ -97,7 +97,7 @@ class BakeSettings:
         """The settings that change a texture's content (not ``jobs``)."""
         return {"resolution": self.resolution, "samples": self.samples, "bands": self.bands,
                 "precision": self.precision, "seed": self.seed, "time": self.time,
-                "estimator": ESTIMATOR, "maxBands": self.max_bands, "texelDensity": self.texel_density,
+                "estimator": TRANSFER_ESTIMATOR, "maxBands": self.max_bands, "texelDensity": self.texel_density,
                 "budgetMB": self.budget_mb, "tolerance": self.tolerance, "bandError": self.band_error,
                 "analytic": self.analytic}
 

@@ -62,7 +62,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.store import record
 
 #: The part manifest's format identifier.
-PART_FORMAT = "prtusd.bake.shard/1"
+PART_FORMAT = "prtusd.shard/1"
 MANIFEST = "manifest.json"
 MARKER = "COMPLETE"
 

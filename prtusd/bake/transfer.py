@@ -9,6 +9,7 @@ import numpy as np
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import sampling, sh
 from prtusd.shmath import zonal as zonal_m
+from prtusd.shmath.vec import unit
 
 # ----------------------------------------------------------------- transfer
 
@@ -103,8 +104,7 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     """
     if tolerance is not None and not tolerance >= 0.0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
-    n = np.asarray(normals, dtype=np.float64)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n = unit(np.asarray(normals, dtype=np.float64))
     coeffs = zonal_m.rotate_zonal(zonal, n)                              # control variate, exact
     origins = tracer.offset(positions, geo_normals, n)
     t, k = len(texels), bands * bands

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from prtusd.shmath.vec import unit
 from prtusd.usd.mesh import Mesh
 
 #: The margin of the half-space test, in ray offsets ε (module docs).
@@ -114,9 +115,7 @@ def reach_mask(mesh: Mesh, bounds: np.ndarray, margin: float) -> np.ndarray:
         t = tris[start:start + step]
         v = corner_pts[t]                                  # (T, 3, 3) vertices
         n = corner_nrm[t]                                  # (T, 3, 3) corner normals
-        g = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-        length = np.linalg.norm(g, axis=1, keepdims=True)
-        g = g / np.where(length > 0, length, 1.0)          # a zero g (no area) reaches every box
+        g = unit(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]))  # a zero g (no area) reaches every box
         # min_ij v_i·n_j per triangle, and min_i v_i·g
         low_n = np.einsum("tik,tjk->tij", v, n).reshape(len(t), -1).min(1)      # (T,)
         low_g = np.einsum("tik,tk->ti", v, g).min(1)                            # (T,)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from prtusd.geometry.uv_verify import triangle_areas
+from prtusd.shmath.vec import unit
 
 COHERENCE_TOL = 1e-4
 """Texels: two UVs of one corner closer than this agree."""
@@ -66,8 +67,7 @@ def _triangles_overlap(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     for tri in (p, q):
         for i in range(3):
             e = tri[:, (i + 1) % 3] - tri[:, i]
-            n = np.stack([-e[:, 1], e[:, 0]], 1)
-            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+            n = unit(np.stack([-e[:, 1], e[:, 0]], 1))
             pp = np.einsum("nkd,nd->nk", p, n)
             qq = np.einsum("nkd,nd->nk", q, n)
             depth = np.minimum(pp.max(1), qq.max(1)) - np.maximum(pp.min(1), qq.min(1))

@@ -22,8 +22,9 @@ Radiance (:meth:`Environment.radiance`)
     environment PRT projects. ``image=None`` is the constant ``scale``.
 Background (:meth:`Environment.background`)
     What ``glsl/resolve.frag`` draws behind geometry: the latlong fetched
-    **bilinearly** (GL ``LINEAR``, repeat in u, clamp to edge in θ) in the
-    given direction, times ``scale``.
+    **bilinearly** (GL ``LINEAR``, repeat in u, clamp to edge in θ:
+    :func:`prtusd.shmath.latlong.latlong_bilinear`) in the given direction,
+    times ``scale``.
 Sampling (:meth:`Environment.sample`)
     A piecewise-constant distribution over texels with probability
     ∝ luminance(|scaled radiance|) × solid angle (one cumulative table over
@@ -48,10 +49,10 @@ import math
 
 import numpy as np
 
-from prtusd.shmath import texlookup as texsample
 from prtusd.shmath.color import LUMINANCE
-from prtusd.shmath.latlong import latlong_solid_angles, latlong_texel
+from prtusd.shmath.latlong import latlong_bilinear, latlong_solid_angles, latlong_texel
 from prtusd.shmath.sampling import uniform_sphere
+from prtusd.shmath.vec import unit
 from prtusd.usd.light import DomeLight
 
 _INV_4PI = 1.0 / (4.0 * math.pi)
@@ -112,12 +113,7 @@ class Environment:
         dirs_world = np.asarray(dirs_world, dtype=np.float64)
         if self.image is None:
             return np.broadcast_to(self.scale, dirs_world.shape).copy()
-        d = self.to_light(dirs_world)
-        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-        h, w = self.height, self.width
-        u = (math.pi - np.arctan2(d[:, 0], d[:, 2])) / (2.0 * math.pi)
-        v = np.arccos(np.clip(d[:, 1], -1.0, 1.0)) / math.pi           # 0 at the top row
-        return texsample.bilinear(self.image, u * w - 0.5, v * h - 0.5, wrap_x=True)
+        return latlong_bilinear(self.image, unit(self.to_light(dirs_world)))
 
     def integral(self) -> np.ndarray:
         """(3,) ``∫ L dω`` of :meth:`radiance` (exact for the piecewise-constant map)."""

@@ -128,8 +128,7 @@ class Integrator:
         N = self.tri_nrm[tri]
         ns = b0 * N[:, 0] + u * N[:, 1] + v * N[:, 2]
         ng = self.tri_ng[tri]
-        length = np.linalg.norm(ns, axis=1, keepdims=True)
-        ns = np.where(length > 0, ns / np.where(length > 0, length, 1.0), ng)
+        ns = unit(ns, ng)
         back = np.einsum("ij,ij->i", ng, dirs) > 0.0
         flip = back & self.tri_double[tri]
         ns[flip] *= -1.0

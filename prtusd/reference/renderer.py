@@ -91,6 +91,7 @@ from prtusd.reference.settings import (
     ReferenceSettings,
 )
 from prtusd.shmath.sampling import texel_points
+from prtusd.shmath.vec import unit
 
 
 @dataclass
@@ -149,8 +150,7 @@ class _Camera:
         a = near[:, :3] / near[:, 3:]
         b = far[:, :3] / far[:, 3:]
         d = b - a
-        length = np.linalg.norm(d, axis=1)
-        return a.astype(np.float32), d / length[:, None], length
+        return a.astype(np.float32), unit(d), np.linalg.norm(d, axis=1)
 
 
 def _render_tile(integ: Integrator, camera: _Camera, env_bg: bool, tile: tuple[int, int, int, int]):

@@ -104,7 +104,7 @@ from prtusd.render.packing import (
 )
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.shmath.lighting import light_coefficients
-from prtusd.shmath.texlookup import sample_bilinear
+from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.usd.material import Material
 
@@ -492,13 +492,13 @@ class RenderDelegate:
                            interreflection=t1)
         if self.shading == "vertex":
             if transfer is not None:
-                per_corner = sample_bilinear(transfer.data, uv)
+                per_corner = sample_st(transfer.data, uv)
             else:
                 per_corner = unshadowed_transfer(mesh.normals, self.bands)
             res.corner_transfer = self.ctx.buffer(pack_vec4(per_corner).tobytes())
             if t1 is not None:
                 res.corner_interreflection = self.ctx.buffer(
-                    np.ascontiguousarray(sample_bilinear(t1.data, uv), np.float32).tobytes())
+                    np.ascontiguousarray(sample_st(t1.data, uv), np.float32).tobytes())
         self.stats.mesh_uploads += 1
         return res
 

@@ -284,6 +284,14 @@ class Renderer:
             if msg not in self._warned:
                 self._warned.add(msg)
                 self.report.warn(msg)
+        stale_t1 = scene.stale_interreflection_prims() if self.settings.bounces else []
+        if stale_t1:
+            when = "the default time" if scene.time is None else f"time {scene.time:g}"
+            msg = (f"{len(stale_t1)} inter-reflection texture(s) are stale at {when} (the light, a material or a "
+                   f"surface they see changed; re-run prtusd bake): {', '.join(stale_t1)}")
+            if msg not in self._warned:
+                self._warned.add(msg)
+                self.report.warn(msg)
 
     def render(self, time: float | None = None, timed: bool = False, aovs=AOVS) -> Frame:
         """Render one frame at ``time`` (None: the stage's default time).

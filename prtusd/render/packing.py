@@ -13,8 +13,8 @@ Conventions
   *bottom-up* (:func:`gl_rows`), so GL's t = 0 is the image's bottom row and
   the USD ``st`` convention ((0, 0) = lower-left) holds without a flip in
   the shaders.
-- :func:`sample_bilinear` reproduces GL's ``LINEAR`` filter with
-  ``CLAMP_TO_EDGE`` on that bottom-up layout (texel centres at
+- :func:`prtusd.shmath.texlookup.sample_st` reproduces GL's ``LINEAR``
+  filter with ``CLAMP_TO_EDGE`` at ``st`` on that layout (texel centres at
   ``(i + ½)/W``), so per-vertex shading fetches what a fragment at the
   vertex's UV would.
 - Inter-reflection vectors T1 ``(…, k, 3)`` (per unit light scale) are packed

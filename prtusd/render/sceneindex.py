@@ -48,13 +48,13 @@ renders from its texture and is reported.
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from prtusd.core.progress import Reporter, ensure
-from prtusd.store.provenance import _bake_hashing, _is_stale
+from prtusd.store.provenance import StageInputs, digest
+from prtusd.usd import schema
 from prtusd.usd import stage as scene_mod
 from prtusd.usd.camera import Camera, choose_camera
 from prtusd.usd.light import DomeLight
@@ -114,6 +114,17 @@ class RenderScene:
     material_fingerprints: list[str] = field(default_factory=list)
     dome_fingerprint: str = ""
     camera_fingerprint: str = ""
+    inputs: StageInputs | None = None      # what freshness read, for the T1 question below
+    _stale_t1: list[str] | None = field(default=None, repr=False)
+
+    def stale_interreflection_prims(self) -> list[str]:
+        """Meshes whose inter-reflection texture is stale at this time (asked by ``bounces=1`` renders only:
+        it hashes every material's texture files), computed once per scene."""
+        if self._stale_t1 is None:
+            self._stale_t1 = [m.path for m in self.meshes
+                              if self.inputs is not None and m.transfer is not None and m.transfer.interreflection_file
+                              and self.inputs.interreflection(m.path, m.transfer, self.time).state == "stale"]
+        return self._stale_t1
 
     @property
     def fallback_prims(self) -> list[str]:
@@ -151,25 +162,8 @@ class DirtySet:
         return not (self.meshes or self.all_meshes or self.materials or self.light or self.camera)
 
 
-def _digest(*parts) -> str:
-    h = hashlib.blake2b(digest_size=16)
-    for p in parts:
-        if isinstance(p, np.ndarray):
-            a = np.ascontiguousarray(p)
-            h.update(f"{a.dtype}{a.shape}".encode())
-            h.update(a.tobytes())
-        elif isinstance(p, dict):
-            for k in sorted(p):
-                h.update(str(k).encode())
-                h.update(_digest(p[k]).encode())
-        else:
-            h.update(repr(p).encode())
-        h.update(b"|")
-    return h.hexdigest()
-
-
 def _mesh_fingerprint(mesh: Mesh, transfer, uv) -> str:
-    return _digest(mesh.path, mesh.points, mesh.triangles, mesh.normals, mesh.face_material,
+    return digest(mesh.path, mesh.points, mesh.triangles, mesh.normals, mesh.face_material,
                    mesh.tri_face, mesh.primvars, mesh.double_sided, repr(transfer), uv)
 
 
@@ -177,17 +171,17 @@ def _material_fingerprint(mat: Material) -> str:
     t = mat.diffuse_texture
     tex = None if t is None else (t.file, t.st_primvar, t.wrap_s, t.wrap_t, t.scale.tolist(),
                                   t.bias.tolist(), t.source_color_space, t.output)
-    return _digest(mat.path, np.asarray(mat.diffuse_color, float), tex, mat.roughness, mat.metallic,
+    return digest(mat.path, np.asarray(mat.diffuse_color, float), tex, mat.roughness, mat.metallic,
                    mat.ior, mat.use_specular_workflow, np.asarray(mat.specular_color, float), mat.opacity)
 
 
 def _dome_fingerprint(dome: DomeLight) -> str:
-    return _digest(dome.path, np.asarray(dome.scale, float), np.asarray(dome.to_world, float),
+    return digest(dome.path, np.asarray(dome.scale, float), np.asarray(dome.to_world, float),
                    dome.texture_file, None if dome.image is None else dome.image)
 
 
 def _camera_fingerprint(cam: Camera) -> str:
-    return _digest(cam.path, np.asarray(cam.camera_to_world, float), cam.projection, cam.focal_length,
+    return digest(cam.path, np.asarray(cam.camera_to_world, float), cam.projection, cam.focal_length,
                    cam.horizontal_aperture, cam.vertical_aperture, cam.horizontal_aperture_offset,
                    cam.vertical_aperture_offset, tuple(cam.clipping_range))
 
@@ -219,7 +213,6 @@ class SceneIndex:
         self._touched: set[str] = set()
         self._resynced = False
         self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_objects_changed, stage)
-        self._scene_hash_cache: tuple[str, str] | None = None
 
     # ------------------------------------------------------------- notices
 
@@ -272,38 +265,27 @@ class SceneIndex:
         return new, dirty
 
     def _build(self, scene: Scene, time: float | None) -> RenderScene:
-        from prtusd.usd import schema
-
+        # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read.
+        inputs = StageInputs(self.stage, scenes={time: scene})
         meshes = []
-        scene_hash = None
         for i, mesh in enumerate(scene.meshes):
             prim = self.stage.GetPrimAtPath(mesh.path)
             record = schema.read_transfer(prim) if prim else None
             uv = None
             stale = False
             analytic = record is not None and record.analytic
+            if record is not None:
+                stale = inputs.transfer(mesh.path, record, time).state == "stale"
             if analytic:
-                # No texture to sample: shade as unbaked, but judge staleness where the UVs allow.
-                corner_uv = mesh.primvars.get(record.uv_primvar)
-                if (record.input_hash and corner_uv is not None and corner_uv.ndim == 2
-                        and corner_uv.shape[1] >= 2 and _bake_hashing() is not None):
-                    if scene_hash is None:
-                        scene_hash = self._scene_hash(scene)
-                    stale = _is_stale(record, mesh, np.ascontiguousarray(corner_uv[:, :2], dtype=np.float32),
-                                      scene_hash)
-                record = None
+                record = None   # no texture to sample: shaded as unbaked, without the fallback warning
             elif record is not None:
                 uv = mesh.primvars.get(record.uv_primvar)
                 if uv is None or uv.ndim != 2 or uv.shape[1] < 2:
                     self.report.warn(f"{mesh.path} names transfer UV primvar {record.uv_primvar!r}, which it "
                                      "does not have; shading it without its transfer texture.")
-                    record = None
+                    record, uv = None, None
                 else:
                     uv = np.ascontiguousarray(uv[:, :2], dtype=np.float32)
-                    if record.input_hash and _bake_hashing() is not None:
-                        if scene_hash is None:
-                            scene_hash = self._scene_hash(scene)
-                        stale = _is_stale(record, mesh, uv, scene_hash)
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
                                      fingerprint=_mesh_fingerprint(mesh, record, uv), analytic=analytic))
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
@@ -311,15 +293,7 @@ class SceneIndex:
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,
                            material_fingerprints=[_material_fingerprint(m) for m in scene.materials],
                            dome_fingerprint=_dome_fingerprint(scene.dome),
-                           camera_fingerprint=_camera_fingerprint(camera))
-
-    def _scene_hash(self, scene: Scene) -> str:
-        geometry = _digest(*[m.points for m in scene.meshes], *[m.triangles for m in scene.meshes])
-        if self._scene_hash_cache is not None and self._scene_hash_cache[0] == geometry:
-            return self._scene_hash_cache[1]
-        value = _bake_hashing()[0](scene)
-        self._scene_hash_cache = (geometry, value)
-        return value
+                           camera_fingerprint=_camera_fingerprint(camera), inputs=inputs)
 
     @staticmethod
     def _diff(old: RenderScene | None, new: RenderScene) -> DirtySet:

@@ -322,8 +322,7 @@ def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, sc
     t1 = t1[None] if t1.ndim == 2 else t1
     n2 = np.atleast_2d(np.asarray(n, dtype=np.float64))
     v2 = np.atleast_2d(np.asarray(v, dtype=np.float64))
-    n2 = n2 / np.linalg.norm(n2, axis=1, keepdims=True)
-    v2 = v2 / np.linalg.norm(v2, axis=1, keepdims=True)
+    n2, v2 = unit(n2), unit(v2)
     count = max(t1.shape[0], n2.shape[0], v2.shape[0])
     t1 = np.broadcast_to(t1, (count,) + t1.shape[1:])
     n2, v2 = np.broadcast_to(n2, (count, 3)), np.broadcast_to(v2, (count, 3))

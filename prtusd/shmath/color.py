@@ -1,4 +1,10 @@
-"""TODO: prtusd.shmath.color (from prtusd.shmath.brdf, prtusd.store.images)."""
+"""Colour conventions: the one home of the sRGB transfer function and of luminance.
+
+Every sRGB decode (material textures, sRGB-tagged domes, colour maps) and
+encode (8-bit image output) goes through :func:`srgb_decode` /
+:func:`srgb_encode`; the shaders write linear radiance and have no sRGB code
+(tests/test_conventions.py checks both).
+"""
 
 from __future__ import annotations
 
@@ -14,7 +20,13 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
 
 
-def srgb_decode(encoded: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`srgb_encode` (sRGB-encoded [0, 1] → linear)."""
-    x = np.asarray(encoded, dtype=np.float64)
+def srgb_decode(encoded: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """Inverse of :func:`srgb_encode` (sRGB-encoded [0, 1] → linear).
+
+    ``dtype`` is the precision the transfer function is evaluated in (and
+    returned): float64 by default (material textures), float32 for the dome
+    reader, which has always decoded in float32 (kept so bakes of sRGB domes
+    do not change).
+    """
+    x = np.asarray(encoded, dtype=dtype)
     return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))

@@ -7,9 +7,11 @@ OpenImageIO reads them). Lookups take continuous *texel coordinates*
 image, ``y = (1 − t)·H − ½`` (:func:`st_to_texel`). Each axis either wraps
 (``repeat``) or clamps to the edge texel (``CLAMP_TO_EDGE``).
 
-One implementation serves the material textures (``brdf``), the
-environment's background (``envmap``) and the T0 fetch at secondary hits
-(``interreflection``), so their filters cannot drift apart.
+One implementation (:func:`bilinear`; :func:`sample_st` for ``st``) serves
+the material textures (:func:`prtusd.usd.material.sample_albedo`), the
+environment's background (:func:`prtusd.shmath.latlong.latlong_bilinear`),
+the T0 fetch at secondary hits (:mod:`prtusd.bake.interreflection`) and the
+renderer's per-vertex fetch, so their filters cannot drift apart.
 """
 
 from __future__ import annotations
@@ -60,34 +62,30 @@ def bilinear(image: np.ndarray, x: np.ndarray, y: np.ndarray, *, wrap_x: bool = 
     return (1.0 - fy) * top + fy * bottom
 
 
-def sample_bilinear(image_rows: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear fetch of a texture at USD ``st`` coordinates, as GL's LINEAR + CLAMP_TO_EDGE.
+def sample_st(image: np.ndarray, st: np.ndarray, *, wrap_s: bool = False, wrap_t: bool = False) -> np.ndarray:
+    """Bilinear lookup at USD ``st``: what GL's ``texture()`` returns with ``LINEAR``.
+
+    The one st-space lookup: the renderer's per-vertex transfer fetch, the
+    T0 fetch at secondary hits of the T1 bake and the diffuseColor texture
+    sampling all call it. The GL side uploads the same image bottom-up
+    (:func:`prtusd.render.packing.gl_rows`), so a shader's ``texture(tex,
+    st)`` filters the same four texels with the same weights.
 
     Parameters
     ----------
-    image_rows : (H, W, C) array
-        Texture in image row order (row 0 = top).
-    uv : (N, 2) array
-        ``(u, v)`` with (0, 0) the lower-left corner of the image.
+    image : (H, W) or (H, W, ...) array
+        Image row order (row 0 = top, t ≈ 1).
+    st : (N, 2) array
+        ``(s, t)`` with (0, 0) the lower-left corner of the image
+        (:func:`st_to_texel`).
+    wrap_s, wrap_t : bool
+        Repeat along that axis (GL ``REPEAT``) instead of clamping to the edge
+        texel (``CLAMP_TO_EDGE``).
 
     Returns
     -------
-    (N, C) float32
+    (N, C) float64, C the product of the trailing dimensions.
     """
-    tex = np.asarray(image_rows)[::-1]  # bottom-up: row j has centre t = (j + ½)/H
-    h, w = tex.shape[:2]
-    uv = np.asarray(uv, dtype=np.float64)
-    x = uv[:, 0] * w - 0.5
-    y = uv[:, 1] * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    t = tex.astype(np.float64, copy=False)
-    top = (1 - fx) * t[yb, xa] + fx * t[yb, xb]
-    bottom = (1 - fx) * t[ya, xa] + fx * t[ya, xb]
-    return ((1 - fy) * bottom + fy * top).astype(np.float32)
+    h, w = image.shape[:2]
+    x, y = st_to_texel(st, h, w)
+    return bilinear(image, x, y, wrap_x=wrap_s, wrap_y=wrap_t)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from prtusd.shmath.sh import _check_bands, eval_basis, expand_bands
+from prtusd.shmath.vec import unit
 
 #: Lobe exponent range of :func:`roughness_to_exponent`. n = 0 is the
 #: roughest lobe (1/π over the hemisphere: Lambertian). n = 1e6 is, at any
@@ -201,6 +202,5 @@ def cosine_zonal_factors(bands: int) -> np.ndarray:
 
 def unshadowed_transfer(normals: np.ndarray, bands: int) -> np.ndarray:
     """(N, k) float32 transfer of an unoccluded surface: the clamped cosine rotated to n."""
-    n = np.asarray(normals, dtype=np.float64)
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+    n = unit(np.asarray(normals, dtype=np.float64))
     return rotate_zonal(clamped_cosine_zonal(bands), n, dtype=np.float64).astype(np.float32)

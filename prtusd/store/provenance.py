@@ -1,4 +1,69 @@
-"""TODO: prtusd.store.provenance (from prtusd.bake, prtusd.tools.inspection, prtusd.bake.interreflection, prtusd.render.sceneindex)."""
+"""Provenance: every digest prtusd writes or compares, and the one freshness rule.
+
+A baked texture is only as good as the inputs it was baked from. This module
+says what those inputs are (the hashes), and whether a texture still matches
+the stage (:func:`transfer_freshness`, :func:`interreflection_freshness`).
+The bake's plan, ``prtusd inspect``, ``prtusd check`` and the renderer all
+call these two functions, so they cannot disagree.
+
+Digests
+-------
+:func:`digest` is the one hash: SHA-256 over the parts in order, each part
+followed by a NUL byte; an array contributes its dtype, shape and bytes, a
+mapping its items in key order, anything else its ``repr``. The authored
+input hashes, the bake record, the plan's work identity, the scene
+fingerprint, file digests and the renderer's change fingerprints all use it.
+(The ray RNG keys prim paths with the first 8 bytes of SHA-256 too,
+:func:`prtusd.shmath.sampling.string_key`.)
+
+What T0 reads (:func:`transfer_input_hash`, ``prt:bake:inputHash``)
+    The mesh's own geometry (points, topology, shading normals, world
+    transform, path: :func:`mesh_geometry_hash`), its transfer UVs
+    (float32), the hashed bake settings (canonical JSON), the scene's ray
+    offset ε (:func:`prtusd.geometry.raytrace.ray_epsilon`: it moves every
+    ray origin) and the geometry of **every other mesh whose box its rays can
+    reach** (:mod:`prtusd.geometry.reach`). A mesh out of reach does not
+    enter the hash: moving it leaves the texture fresh; a mesh that enters
+    or leaves the reach changes the set. :class:`OcclusionIndex` holds the
+    scene-level part, built once per scene.
+What T1 reads (:func:`interreflection_input_hash`, ``prt:interreflection:inputHash``)
+    Its own T0 hash, the T0 hashes of the meshes its rays reach (None: an
+    unshadowed mesh), the light's distribution (texture content and
+    transform, not its scale: :func:`light_distribution_hash`), every
+    material and binding (:func:`materials_hash`) and the settings.
+The scene fingerprint (:func:`scene_fingerprint`)
+    Paths and geometry hashes of every mesh, in scene order: what a farm
+    worker checks it read the same stage as the client that planned.
+
+Freshness
+---------
+States of T0 (:data:`STATES`), in order of precedence:
+
+``missing``
+    the record names a texture that does not exist or cannot be read
+    (never for an analytic prim, which has none);
+``stale``
+    the stage no longer gives the inputs the texture was baked from: the
+    mesh is not renderable at the time judged, its UV primvar is gone or has
+    the wrong length, the recorded settings are not JSON, or the recomputed
+    input hash differs from the recorded one;
+``fresh``
+    the recomputed hash equals the recorded one;
+``unbaked``
+    (inspect's word for a renderable mesh without a record.)
+
+T1 (:data:`T1_STATES`) is ``missing`` as T0, ``stale`` when its recorded
+hash is empty, when its own T0 is not fresh, or when the recomputed hash
+differs, else ``fresh``. The reasons name what changed where the bake record
+(``bake.json``) beside the texture tells (settings, own geometry, UVs, ε, an
+occluder that changed, appeared or went; the light, the materials, a surface
+it sees), else what may have.
+
+The time judged: a record is judged at the bake's own time code (its
+settings' ``time``) unless a time is given (the renderer judges at the
+frame's time: a mesh that moved since the bake is stale there).
+:class:`StageInputs` reads a stage once per time code and answers for any prim.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +71,8 @@ import functools
 import hashlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,45 +80,96 @@ import numpy as np
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import SILENT, Reporter, ensure
 from prtusd.geometry import reach
-from prtusd.geometry import uv_atlas as uvmod
 from prtusd.geometry.raytrace import ray_epsilon
+from prtusd.geometry.uv_atlas import default_padding
+from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import schema
-from prtusd.usd.light import DomeLight
 from prtusd.usd.mesh import Mesh
-from prtusd.usd.stage import Scene
+from prtusd.usd.stage import Scene, read_scene
 
-# ----------------------------------------------------------------- hashing
+#: Estimator identifiers, part of the hashes: a new estimator makes every texture stale.
+TRANSFER_ESTIMATOR = "cv-cosine-hammersley-v1"
+INTERREFLECTION_ESTIMATOR = "t1-cosine-hammersley-tpfl-clamp0-v1"
 
-def _digest(*parts) -> str:
+STATES = ("fresh", "stale", "missing", "unbaked")
+"""States of a mesh's transfer texture (module docs)."""
+
+T1_STATES = ("fresh", "stale", "missing")
+"""States of an inter-reflection texture."""
+
+
+# ----------------------------------------------------------------- digests
+
+def digest(*parts) -> str:
+    """Hex SHA-256 of ``parts`` (module docs: arrays by dtype, shape and bytes; mappings by sorted key)."""
     h = hashlib.sha256()
+    _update(h, parts)
+    return h.hexdigest()
+
+
+def _update(h, parts) -> None:
     for p in parts:
         if isinstance(p, np.ndarray):
             h.update(str(p.dtype).encode())
             h.update(str(p.shape).encode())
             h.update(np.ascontiguousarray(p).tobytes())
+        elif isinstance(p, Mapping):
+            h.update(b"{")
+            for key in sorted(p, key=str):
+                _update(h, (str(key), p[key]))
+            h.update(b"}")
         else:
             h.update(repr(p).encode())
         h.update(b"\0")
+
+
+def file_digest(path: str | os.PathLike | None) -> str:
+    """Hex SHA-256 of a file's bytes; ``"missing"`` when there is no such file."""
+    if not path or not os.path.isfile(path):
+        return "missing"
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
     return h.hexdigest()
 
 
+def bytes_digest(data: bytes) -> str:
+    """Hex SHA-256 of ``data``."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def canonical_settings(settings: Mapping | str) -> str:
+    """The hashed form of bake settings: JSON with sorted keys (what every hash reads)."""
+    if isinstance(settings, str):
+        settings = json.loads(settings) if settings else {}
+    return json.dumps(dict(settings), sort_keys=True)
+
+
+# ----------------------------------------------------------------- what T0 reads
+
 def mesh_geometry_hash(mesh: Mesh) -> str:
-    """Hash of a mesh's world-space geometry and shading normals."""
-    return _digest(mesh.path, mesh.points.astype(np.float64), mesh.face_vertex_indices.astype(np.int64),
-                   mesh.triangles.astype(np.int64), mesh.normals.astype(np.float32))
+    """Hash of a mesh's path, world-space geometry and shading normals."""
+    return digest(mesh.path, mesh.points.astype(np.float64), mesh.face_vertex_indices.astype(np.int64),
+                  mesh.triangles.astype(np.int64), mesh.normals.astype(np.float32))
 
 
 def uv_hash(uv: np.ndarray) -> str:
     """Hash of a mesh's transfer UVs (float32, as the G-buffer reads them)."""
-    return _digest("uv", np.asarray(uv, np.float32))
+    return digest("uv", np.asarray(uv, np.float32))
 
 
 def uv_inputs_hash(mesh: Mesh, resolution: int) -> str:
-    """Hash of everything :func:`prtusd.geometry.uv_atlas.generate_uvs` reads: equal hashes give equal UVs."""
-    return _digest("xatlas", mesh.points.astype(np.float64), mesh.face_vertex_counts.astype(np.int64),
-                   mesh.face_vertex_indices.astype(np.int64), mesh.triangles.astype(np.int64),
-                   mesh.tri_face.astype(np.int64), int(resolution), uvmod.default_padding(resolution))
+    """Hash of everything xatlas reads (:func:`prtusd.geometry.uv_atlas.generate_uvs`): equal hashes, equal UVs."""
+    return digest("xatlas", mesh.points.astype(np.float64), mesh.face_vertex_counts.astype(np.int64),
+                  mesh.face_vertex_indices.astype(np.int64), mesh.triangles.astype(np.int64),
+                  mesh.tri_face.astype(np.int64), int(resolution), default_padding(resolution))
+
+
+def scene_fingerprint(paths: Sequence[str], geometry: Mapping[str, str]) -> str:
+    """Paths and geometry hashes of every mesh in scene order (module docs)."""
+    return digest("scene", *[(p, geometry[p]) for p in paths])
 
 
 class OcclusionIndex:
@@ -74,6 +191,8 @@ class OcclusionIndex:
         :func:`prtusd.geometry.raytrace.ray_epsilon`, what the tracer offsets rays by.
     margin : float
         The reach test's margin, ``REACH_MARGIN_OFFSETS · epsilon``.
+    fingerprint : str
+        :func:`scene_fingerprint` of the scene.
     """
 
     def __init__(self, scene: Scene) -> None:
@@ -84,6 +203,7 @@ class OcclusionIndex:
                        else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
         self.margin = reach.REACH_MARGIN_OFFSETS * self.epsilon
+        self.fingerprint = scene_fingerprint(self.paths, self.geometry)
         self._reach: dict[str, list[str]] = {}
 
     def reach(self, mesh: Mesh) -> list[str]:
@@ -98,43 +218,23 @@ class OcclusionIndex:
         return found
 
 
-def occlusion_index(scene: Scene) -> OcclusionIndex:
-    """:class:`OcclusionIndex` of ``scene``: build once, hash every mesh against it."""
-    return OcclusionIndex(scene)
-
-
-def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, hashed_settings: dict) -> str:
-    """What a mesh's T0 read: its geometry, its UVs, the settings, the ray offset and
-    the geometry of every mesh its rays can reach (module docs)."""
+def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, settings: Mapping | str) -> str:
+    """What a mesh's T0 read (module docs)."""
     occluders = [index.geometry[p] for p in index.reach(mesh)]
-    return _digest("T0", "reach-v1", mesh_geometry_hash(mesh), repr(index.epsilon), *occluders,
-                   np.asarray(uv, np.float32), json.dumps(hashed_settings, sort_keys=True))
-
-#: Estimator identifier, part of T1's input hash.
-ESTIMATOR = "t1-cosine-hammersley-tpfl-clamp0-v1"
+    return digest("T0", "reach-v1", mesh_geometry_hash(mesh), repr(index.epsilon), *occluders,
+                  np.asarray(uv, np.float32), canonical_settings(settings))
 
 
-# ----------------------------------------------------------------- hashing
+# ----------------------------------------------------------------- what T1 reads
 
-def _file_digest(path: str | None) -> str:
-    if not path or not os.path.isfile(path):
-        return "missing"
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def light_distribution_hash(dome: DomeLight) -> str:
+def light_distribution_hash(dome) -> str:
     """Hash of the dome's radiance *distribution*: texture content and transform.
 
     Not its ``scale`` (intensity, exposure, colour, colour temperature): T1 is
     stored per unit scale and stays valid when only the scale changes.
     """
-
     image = "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32)
-    return _digest("dome", image, np.asarray(dome.to_world, dtype=np.float64))
+    return digest("dome", image, np.asarray(dome.to_world, dtype=np.float64))
 
 
 def _material_parts(mat) -> tuple:
@@ -142,7 +242,7 @@ def _material_parts(mat) -> tuple:
     tex_parts = None if tex is None else (
         tex.st_primvar, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
         np.asarray(tex.bias, np.float64), tex.source_color_space, tex.output,
-        np.asarray(tex.fallback, np.float64), _file_digest(tex.file))
+        np.asarray(tex.fallback, np.float64), file_digest(tex.file))
     return (np.asarray(mat.diffuse_color, np.float64), tex_parts, float(mat.roughness), float(mat.metallic),
             float(mat.ior), bool(mat.use_specular_workflow), np.asarray(mat.specular_color, np.float64),
             float(mat.opacity))
@@ -156,7 +256,6 @@ def materials_hash(scene: Scene) -> str:
     (``face_material``, ``tri_face``), ``doubleSided`` and the ``st``
     primvars a texture may read.
     """
-
     parts = []
     for mat in scene.materials:
         parts.extend(_material_parts(mat))
@@ -169,111 +268,241 @@ def materials_hash(scene: Scene) -> str:
         for name in sorted(textured):
             pv = mesh.primvars.get(name)
             parts += [name, None if pv is None else np.asarray(pv, np.float32)]
-    return _digest("materials", len(scene.materials), *parts)
+    return digest("materials", len(scene.materials), *parts)
 
 
-def interreflection_input_hash(t0_hash: str, scene_t0_hashes: Sequence[str | None], light_hash: str,
-                               materials_digest: str, hashed_settings: dict) -> str:
-    """What a mesh's T1 read, for ``prt:interreflection:inputHash``.
+def interreflection_input_hash(t0_hash: str, seen_t0_hashes: Sequence[str | None], light_hash: str,
+                               materials_digest: str, settings: Mapping | str) -> str:
+    """What a mesh's T1 read (module docs).
 
     Parameters
     ----------
     t0_hash : str
-        The mesh's own T0 input hash (:func:`prtusd.store.provenance.transfer_input_hash`):
-        its geometry, every occluder, its UVs, the settings.
-    scene_t0_hashes : sequence of (str or None)
-        The T0 input hashes of **every** mesh of the scene (the secondary
-        surfaces' T0 and UVs), None for a mesh without a T0 texture
-        (unshadowed). Order does not matter (each hash names its mesh).
-    light_hash : str
-        :func:`light_distribution_hash` of the bake's dome.
-    materials_digest : str
-        :func:`materials_hash` of the scene.
-    hashed_settings : dict
-        :meth:`prtusd.bake.BakeSettings.hashed`.
+        The mesh's own T0 input hash.
+    seen_t0_hashes : sequence of (str or None)
+        The T0 hashes of the mesh and of every mesh its rays reach, None for a
+        mesh without a T0 texture (unshadowed). Order does not matter (each
+        hash names its mesh).
+    light_hash, materials_digest : str
+        :func:`light_distribution_hash`, :func:`materials_hash`.
+    settings : dict or str
+        The hashed bake settings.
+    """
+    others = sorted("unshadowed" if h is None else h for h in seen_t0_hashes)
+    return digest("T1", INTERREFLECTION_ESTIMATOR, t0_hash, *others, light_hash, materials_digest,
+                  canonical_settings(settings))
 
-    Returns
-    -------
-    str
-        Hex SHA-256.
+
+# ----------------------------------------------------------------- the freshness rule
+
+@dataclass(frozen=True)
+class Freshness:
+    """A texture's state (:data:`STATES`), why (short phrases), and the input hash recomputed.
+
+    ``expected`` is the hash a bake would record now (None where it cannot be
+    computed); a missing texture keeps it, so a T1 that sees the prim can
+    still be judged.
     """
 
-    others = sorted("unshadowed" if h is None else h for h in scene_t0_hashes)
-    return _digest("T1", ESTIMATOR, t0_hash, *others, light_hash, materials_digest,
-                   json.dumps(hashed_settings, sort_keys=True))
+    state: str
+    reasons: tuple[str, ...] = ()
+    expected: str | None = None
+    when: str = ""
+
+    @property
+    def fresh(self) -> bool:
+        return self.state == "fresh"
+
+    @property
+    def reason(self) -> str | None:
+        """One sentence for a report; None when fresh."""
+        if not self.reasons:
+            return None
+        text = "; ".join(self.reasons)
+        return f"{text} (at {self.when})" if self.when and self.state == "stale" else text
 
 
-def _bake_hashing():
-    """bake.py's (occlusion_index, transfer_input_hash), or None where it cannot be imported."""
-    return occlusion_index, transfer_input_hash
+#: The reason when the hash differs and no bake record tells why.
+T0_DIFFERS = "input hash differs: geometry, transforms, an occluder, the UVs or the settings changed since the bake"
+T1_DIFFERS = ("input hash differs: the dome's texture or transform, a material, or a surface it sees changed "
+              "since the bake")
 
 
-def _is_stale(record, mesh: Mesh, uv, scene_hash) -> bool:
-    """The bake's recorded input hash against this mesh's (bake.py's hashing)."""
-    hashing = _bake_hashing()
-    if hashing is None:
-        return False
-    hasher = hashing[1]
+def texture_problem(file: str, asset: str = "", size: int | None = None) -> str | None:
+    """Why a texture file is unusable (missing, unreadable, not the recorded size), or None."""
+    shown = asset or file or "(none)"
+    if not file or not os.path.isfile(file):
+        return f"texture {shown} not found"
+    if size is not None and os.path.getsize(file) != int(size):
+        return f"texture {shown} changed on disk"
     try:
-        settings = json.loads(record.settings) if record.settings else {}
-    except ValueError:
-        return True
-    return hasher(scene_hash, mesh, uv, settings) != record.input_hash
+        read_texture_header(file)
+    except PrtError as exc:
+        return str(exc)
+    return None
 
 
-# --------------------------------------------------------------------------
-# freshness
+def _when(time: float | None) -> str:
+    return "the default time" if time is None else f"time {time:g}"
 
 
-class SceneCache:
-    """:func:`prtusd.usd.stage.read_scene` of one stage, once per time code.
+def transfer_freshness(record: schema.TransferRecord, mesh: Mesh | None, index: OcclusionIndex, *,
+                       uv: np.ndarray | None = None, settings: Mapping | None = None,
+                       time: float | None = None, previous: BakeRecord | None = None,
+                       size: int | None = None) -> Freshness:
+    """The one T0 rule (module docs): is ``record`` the texture a bake would make from these inputs?
 
-    The first read reports its warnings to ``report``; later reads (other
-    time codes) are silent, so a warning is not repeated per time.
+    Parameters
+    ----------
+    record : TransferRecord
+        The prim's record (``input_hash``, ``mode``, ``file``, ``uv_primvar``, ``settings``).
+    mesh : Mesh or None
+        The prim as the stage gives it at the time judged (None: not renderable).
+    index : OcclusionIndex
+        Of the scene at that time.
+    uv : (C, 2) array, optional
+        The transfer UVs to judge with; default the mesh's ``record.uv_primvar``.
+    settings : dict, optional
+        The hashed settings to judge with; default the record's own (a bake's
+        plan passes the settings it is asked for).
+    time : float or None
+        The time judged, for the reasons.
+    previous : BakeRecord, optional
+        The bake record of the texture: it makes the reasons specific.
+    size : int, optional
+        The file size the bake record holds.
     """
-
-    def __init__(self, stage, report: Reporter | None = None) -> None:
-        self.stage = stage
-        self._report = ensure(report)
-        self._scenes: dict[float | None, Scene] = {}
-        self._hashes: dict[float | None, object] = {}
-        self._by_path: dict[float | None, dict[str, Mesh]] = {}
-        self._t1_inputs: dict[float | None, tuple[str, str]] = {}
-        self._t0_now: dict[tuple[str, float | None], str | None] = {}
-
-    def scene(self, time: float | None) -> Scene:
-        from prtusd.usd.stage import read_scene
-
-        key = None if time is None else float(time)
-        if key not in self._scenes:
-            report = self._report if not self._scenes else SILENT
-            scene = read_scene(self.stage, time=key, report=report)
-            self._scenes[key] = scene
-            self._by_path[key] = {m.path: m for m in scene.meshes}
-        return self._scenes[key]
-
-    def mesh(self, path: str, time: float | None) -> Mesh | None:
-        self.scene(time)
-        return self._by_path[None if time is None else float(time)].get(path)
-
-    def geometry_hash(self, time: float | None):
-        """The scene's :class:`prtusd.store.provenance.OcclusionIndex` at ``time`` (what T0 hashes read)."""
-
-        key = None if time is None else float(time)
-        if key not in self._hashes:
-            self._hashes[key] = occlusion_index(self.scene(key))
-        return self._hashes[key]
+    when = _when(time)
+    stale, expected = _transfer_inputs(record, mesh, index, uv, settings, time)
+    if stale is None and expected != record.input_hash:
+        stale = tuple(_transfer_reasons(record, mesh, index, uv if uv is not None else
+                                        mesh.primvars[record.uv_primvar], settings, previous))
+    problem = None if record.analytic else texture_problem(record.file, record.file_asset, size)
+    if problem is not None:
+        return Freshness("missing", (problem,), expected, when)
+    if stale is not None:
+        return Freshness("stale", stale, expected, when)
+    return Freshness("fresh", (), expected, when)
 
 
-    def interreflection_inputs(self, time: float | None) -> tuple[str, str]:
-        """(light distribution hash, materials hash) at ``time``: what T1 hashes read besides T0."""
+def _transfer_inputs(record, mesh, index, uv, settings, time) -> tuple[tuple[str, ...] | None, str | None]:
+    """(why the hash cannot be recomputed, or None; the recomputed hash, or None)."""
+    if mesh is None:
+        return (f"the mesh is not renderable at {_when(time)} (invisible, guide, or no faces left)",), None
+    corners = len(mesh.face_vertex_indices)
+    if uv is None:
+        uv = mesh.primvars.get(record.uv_primvar)
+        if uv is None:
+            return (f"UV primvar {record.uv_primvar!r} is missing or not one value per corner",), None
+    if uv.shape != (corners, 2):
+        return (f"UV primvar {record.uv_primvar!r} has {len(uv)} values for {corners} corners",), None
+    if settings is None:
+        try:
+            settings = record.settings_dict
+        except ValueError:
+            return ("prt:bake:settings is not valid JSON; the hash cannot be recomputed",), None
+    return None, transfer_input_hash(index, mesh, uv, settings)
 
-        key = None if time is None else float(time)
-        if key not in self._t1_inputs:
-            scene = self.scene(key)
-            self._t1_inputs[key] = (light_distribution_hash(scene.dome), materials_hash(scene))
-        return self._t1_inputs[key]
 
+def _transfer_reasons(record, mesh: Mesh, index: OcclusionIndex, uv, settings, previous) -> list[str]:
+    """What changed since the bake, as far as the record and the bake record tell."""
+    try:
+        before = record.settings_dict
+    except ValueError:
+        before = {}
+    now = dict(before if settings is None else settings)
+    reasons = []
+    changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
+    if changed:
+        reasons.append("settings changed: " + ", ".join(f"{k} {before.get(k)!r} -> {now.get(k)!r}"
+                                                       for k in changed))
+    prev = previous.prims.get(mesh.path) if previous is not None else None
+    if prev is None or prev.record.get("input_hash") != record.input_hash:
+        return reasons or [T0_DIFFERS]
+    own = index.geometry.get(mesh.path, mesh_geometry_hash(mesh)) != prev.geometry
+    if own:
+        reasons.append("its geometry or transform changed")
+    if uv_hash(uv) != prev.uv_hash:
+        reasons.append("its UVs changed")
+    if index.epsilon != previous.epsilon:
+        reasons.append("the ray offset changed (the scene's bounds changed)")
+    new_reach = set(index.reach(mesh))
+    old_reach = set()
+    if not own:
+        others = [p for p in previous.prims if p != mesh.path]
+        if others:
+            boxes = np.stack([previous.prims[p].bounds for p in others])
+            mask = reach.reach_mask(mesh, boxes, reach.REACH_MARGIN_OFFSETS * previous.epsilon)
+            old_reach = {p for p, hit in zip(others, mask) if hit}
+    for p in sorted(new_reach | old_reach):
+        then = previous.prims[p].geometry if p in previous.prims else None
+        now_geo = index.geometry.get(p)
+        if then != now_geo:
+            what = "appeared" if then is None else "was removed" if now_geo is None else "changed"
+            reasons.append(f"occluder {p} {what}")
+    return reasons or [T0_DIFFERS]
+
+
+def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness, seen: Mapping[str, str | None],
+                              light: str, materials: str, *, settings: Mapping | None = None,
+                              time: float | None = None, previous: BakeRecord | None = None,
+                              seen_states: Mapping[str, str] | None = None, size: int | None = None) -> Freshness:
+    """The one T1 rule (module docs).
+
+    Parameters
+    ----------
+    record : TransferRecord
+        With ``interreflection_file`` and ``interreflection_input_hash``.
+    transfer : Freshness
+        The prim's own T0 state.
+    seen : mapping
+        Path → T0 hash of the prim itself (first) and of every mesh its rays
+        reach (None: unshadowed), as T1 reads them.
+    light, materials : str
+        :func:`light_distribution_hash`, :func:`materials_hash` now.
+    settings : dict, optional
+        Default the record's own.
+    previous : BakeRecord, optional
+        The bake record of the texture (the light, materials and T0 hashes then).
+    seen_states : mapping, optional
+        Path → T0 state of the meshes it sees, for the reasons.
+    size : int, optional
+        The file size the bake record holds.
+    """
+    when = _when(time)
+    problem = texture_problem(record.interreflection_file, record.interreflection_asset, size)
+    if problem is not None:
+        return Freshness("missing", (problem,), None, when)
+    if not record.interreflection_input_hash:
+        return Freshness("stale", (f"{schema.INTERREFLECTION_INPUT_HASH} is empty: staleness cannot be checked",),
+                         None, when)
+    if not transfer.fresh:
+        return Freshness("stale", (f"its transfer texture is {transfer.state} ({'; '.join(transfer.reasons)})",),
+                         None, when)
+    if settings is None:
+        settings = record.settings_dict
+    paths = list(seen)
+    expected = interreflection_input_hash(seen[paths[0]], list(seen.values()), light, materials, settings)
+    if expected == record.interreflection_input_hash:
+        return Freshness("fresh", (), expected, when)
+    reasons = []
+    if previous is not None:
+        if previous.light is not None and previous.light != light:
+            reasons.append("the dome's texture or transform changed")
+        if previous.materials is not None and previous.materials != materials:
+            reasons.append("a material or material binding changed")
+    for p in paths[1:]:
+        state = (seen_states or {}).get(p, "fresh")
+        if state != "fresh":
+            reasons.append(f"the transfer texture of {p}, which it sees, is {state}")
+        elif previous is not None:
+            then = previous.prims[p].record.get("input_hash") if p in previous.prims else None
+            if then != seen[p]:
+                reasons.append(f"the transfer texture of {p}, which it sees, changed")
+    return Freshness("stale", tuple(reasons) or (T1_DIFFERS,), expected, when)
+
+
+# ----------------------------------------------------------------- a stage's inputs
 
 def bake_time(record: schema.TransferRecord) -> float | None:
     """The time code a texture was baked at (``settings["time"]``; None = default)."""
@@ -284,184 +513,124 @@ def bake_time(record: schema.TransferRecord) -> float | None:
     return None if value is None else float(value)
 
 
-def expected_input_hash(scenes: SceneCache, mesh: Mesh, record: schema.TransferRecord,
-                        time: float | None) -> str:
-    """The input hash a bake of ``mesh`` with ``record``'s settings would store now."""
-
-    return transfer_input_hash(scenes.geometry_hash(time), mesh,
-                                    mesh.primvars[record.uv_primvar], record.settings_dict)
-
-
-def transfer_state(scenes: SceneCache, path: str, record: schema.TransferRecord,
-                   time: float | None = None) -> tuple[str, str | None]:
-    """(state, reason) of a prim's T0 texture; see the module docstring.
-
-    Parameters
-    ----------
-    scenes : SceneCache
-        The stage's scenes.
-    path : str
-        The prim path.
-    record : TransferRecord
-        ``schema.read_transfer`` of the prim.
-    time : float or None
-        Judge at this time code; None judges at the bake's own time code.
-
-    Returns
-    -------
-    state : {"fresh", "stale", "missing"}
-        Never ``"missing"`` for an analytic prim (it has no texture).
-    reason : str or None
-        One sentence for ``stale`` and ``missing``; None when fresh.
-    """
-    if not record.analytic:
-        if not record.file or not os.path.isfile(record.file):
-            return "missing", f"texture {record.file_asset or record.file or '(none)'} not found"
-        try:
-            read_texture_header(record.file)
-        except PrtError as exc:
-            return "missing", str(exc)
-    at = bake_time(record) if time is None else float(time)
-    when = "the default time" if at is None else f"time {at:g}"
-    mesh = scenes.mesh(path, at)
-    if mesh is None:
-        return "stale", f"the mesh is not renderable at {when} (invisible, guide, or no faces left)"
-    uv = mesh.primvars.get(record.uv_primvar)
-    if uv is None:
-        return "stale", f"UV primvar {record.uv_primvar!r} is missing or not one value per corner"
-    if uv.shape != (len(mesh.face_vertex_indices), 2):
-        return "stale", f"UV primvar {record.uv_primvar!r} has {len(uv)} values for {len(mesh.face_vertex_indices)} corners"
-    try:
-        record.settings_dict
-    except ValueError:
-        return "stale", "prt:bake:settings is not valid JSON; the hash cannot be recomputed"
-    if expected_input_hash(scenes, mesh, record, at) != record.input_hash:
-        return "stale", (f"input hash differs at {when}: geometry, transforms, an occluder, "
-                         "the UVs or the settings changed since the bake")
-    return "fresh", None
-
-
-def _current_t0_hash(scenes: SceneCache, path: str, time: float | None) -> str | None:
-    """The T0 hash a bake would give ``path`` now: None when unbaked, "unavailable" when not computable."""
-    key = (path, None if time is None else float(time))
-    if key not in scenes._t0_now:
-        scenes._t0_now[key] = _compute_t0_hash(scenes, path, time)
-    return scenes._t0_now[key]
-
-
-def _compute_t0_hash(scenes: SceneCache, path: str, time: float | None) -> str | None:
-    prim = scenes.stage.GetPrimAtPath(path)
-    try:
-        record = schema.read_transfer(prim) if prim else None
-    except PrtError:
-        return "unavailable"
-    if record is None:
-        return None
-    mesh = scenes.mesh(path, time)
-    uv = mesh.primvars.get(record.uv_primvar) if mesh is not None else None
-    if uv is None or uv.shape != (len(mesh.face_vertex_indices), 2):
-        return "unavailable"
-    try:
-        return expected_input_hash(scenes, mesh, record, time)
-    except ValueError:  # prt:bake:settings is not JSON
-        return "unavailable"
-
-
-def _dependency_state(scenes: SceneCache, path: str, time: float | None) -> str:
-    """T0 state of a mesh another mesh's T1 sees: a :data:`STATES` value."""
-    prim = scenes.stage.GetPrimAtPath(path)
-    try:
-        record = schema.read_transfer(prim) if prim else None
-    except PrtError:
-        return "stale"
-    return "unbaked" if record is None else transfer_state(scenes, path, record, time)[0]
+BAKE_TIME = "bake time"
+"""Judge a record at the time code it was baked at (the default of :class:`StageInputs`)."""
 
 
 @functools.lru_cache(maxsize=32)
-def _bake_record_hashes(folder: str, _mtime_ns: int) -> tuple[str | None, str | None] | None:
-    """(light, materials) hashes of the bake record in ``folder``, None when it has no readable one."""
-    import json
+def _record_in(folder: str, _mtime_ns: int) -> BakeRecord | None:
+    return read_record_in(Path(folder))
 
-    from prtusd.store import record as record_m
 
-    try:
-        doc = json.loads((Path(folder) / record_m.RECORD_NAME).read_text())
-    except (OSError, ValueError):
+def record_beside(file: str) -> BakeRecord | None:
+    """The bake record in the folder of a texture file, None when there is none."""
+    if not file:
         return None
-    if not isinstance(doc, dict) or doc.get("format") != record_m.RECORD_FORMAT:
-        return None
-    return doc.get("light"), doc.get("materials")
-
-
-def _recorded_t1_inputs(t1_file: str) -> tuple[str | None, str | None] | None:
+    folder = os.path.dirname(os.path.abspath(file))
     try:
-        from prtusd.bake import plan
-        from prtusd.store import record as record_m
-    except ImportError:
-        return None
-    folder = os.path.dirname(t1_file)
-    try:
-        mtime = os.stat(os.path.join(folder, record_m.RECORD_NAME)).st_mtime_ns
+        mtime = os.stat(os.path.join(folder, "bake.json")).st_mtime_ns
     except OSError:
         return None
-    return _bake_record_hashes(folder, mtime)
+    return _record_in(folder, mtime)
 
 
-def interreflection_state(scenes: SceneCache, path: str, record: schema.TransferRecord,
-                          time: float | None = None) -> tuple[str, str | None]:
-    """(state, reason) of a prim's T1 texture; see the module docstring.
+class StageInputs:
+    """What freshness reads from one stage, once per time code: scenes, occlusion indices, T1's inputs.
 
     Parameters
     ----------
-    scenes : SceneCache
-    path : str
-        The prim path.
-    record : TransferRecord
-        ``schema.read_transfer`` of the prim, with ``interreflection_file``.
-    time : float or None
-        Judge at this time code; None judges at the bake's own time code.
-
-    Returns
-    -------
-    state : {"fresh", "stale", "missing"}
-    reason : str or None
-        One sentence for ``stale`` and ``missing``; None when fresh.
+    stage : Usd.Stage
+    report : Reporter, optional
+        The first scene read reports its warnings here; later reads (other
+        time codes) are silent, so a warning is not repeated per time.
+    scenes : dict, optional
+        Scenes already read, by time code (the renderer passes its own).
     """
 
-    file = record.interreflection_file
-    if not file or not os.path.isfile(file):
-        return "missing", f"texture {record.interreflection_asset or file or '(none)'} not found"
-    try:
-        read_texture_header(file)
-    except PrtError as exc:
-        return "missing", str(exc)
-    if not record.interreflection_input_hash:
-        return "stale", f"{schema.INTERREFLECTION_INPUT_HASH} is empty: staleness cannot be checked"
-    t0_state, t0_reason = transfer_state(scenes, path, record, time)
-    if t0_state != "fresh":
-        return "stale", f"its transfer texture is {t0_state} ({t0_reason})"
-    at = bake_time(record) if time is None else float(time)
-    mesh = scenes.mesh(path, at)
-    deps = [path, *scenes.geometry_hash(at).reach(mesh)]
-    hashes = {p: _current_t0_hash(scenes, p, at) for p in deps}
-    light, materials = scenes.interreflection_inputs(at)
-    expected = interreflection_input_hash(hashes[path], [hashes[p] for p in deps], light, materials,
-                                             record.settings_dict)
-    if expected == record.interreflection_input_hash:
-        return "fresh", None
-    reasons = []
-    for p in deps[1:]:
-        seen = _dependency_state(scenes, p, time)
-        if seen != "fresh":
-            reasons.append(f"the transfer texture of {p}, which it sees, is {seen}")
-    recorded = _recorded_t1_inputs(file)
-    if recorded is not None:
-        if recorded[0] is not None and recorded[0] != light:
-            reasons.append("the dome's texture or transform changed since the bake")
-        if recorded[1] is not None and recorded[1] != materials:
-            reasons.append("a material or material binding changed since the bake")
-    if not reasons:
-        reasons.append("input hash differs: the dome's texture or transform, a material, or a surface it sees "
-                       "changed since the bake")
-    when = "the default time" if at is None else f"time {at:g}"
-    return "stale", f"at {when}: " + "; ".join(reasons)
+    def __init__(self, stage, report: Reporter | None = None, scenes: dict | None = None) -> None:
+        self.stage = stage
+        self._report = ensure(report)
+        self._scenes: dict[float | None, Scene] = dict(scenes or {})
+        self._by_path = {t: {m.path: m for m in s.meshes} for t, s in self._scenes.items()}
+        self._index: dict[float | None, OcclusionIndex] = {}
+        self._t1: dict[float | None, tuple[str, str]] = {}
+        self._t0: dict[tuple[str, float | None], Freshness | None] = {}
+
+    # -- reading
+    def scene(self, time: float | None) -> Scene:
+        key = None if time is None else float(time)
+        if key not in self._scenes:
+            report = self._report if not self._scenes else SILENT
+            self._scenes[key] = read_scene(self.stage, time=key, report=report)
+            self._by_path[key] = {m.path: m for m in self._scenes[key].meshes}
+        return self._scenes[key]
+
+    def mesh(self, path: str, time: float | None) -> Mesh | None:
+        self.scene(time)
+        return self._by_path[None if time is None else float(time)].get(path)
+
+    def index(self, time: float | None) -> OcclusionIndex:
+        key = None if time is None else float(time)
+        if key not in self._index:
+            self._index[key] = OcclusionIndex(self.scene(key))
+        return self._index[key]
+
+    def use_index(self, time: float | None, index: OcclusionIndex) -> None:
+        """Judge at ``time`` with an index already built on the same scene (the renderer's cache)."""
+        self._index[None if time is None else float(time)] = index
+
+    def interreflection_inputs(self, time: float | None) -> tuple[str, str]:
+        """(light distribution hash, materials hash) at ``time``."""
+        key = None if time is None else float(time)
+        if key not in self._t1:
+            scene = self.scene(key)
+            self._t1[key] = (light_distribution_hash(scene.dome), materials_hash(scene))
+        return self._t1[key]
+
+    def record(self, path: str) -> schema.TransferRecord | None:
+        """The prim's transfer record; PrtError when it is malformed."""
+        prim = self.stage.GetPrimAtPath(path)
+        return schema.read_transfer(prim) if prim else None
+
+    # -- the rule, on this stage
+    @staticmethod
+    def _at(record, time):
+        return bake_time(record) if time is BAKE_TIME else None if time is None else float(time)
+
+    def transfer(self, path: str, record: schema.TransferRecord, time=BAKE_TIME) -> Freshness:
+        """:func:`transfer_freshness` of ``path``'s record judged at ``time`` (None: the default time)."""
+        at = self._at(record, time)
+        return transfer_freshness(record, self.mesh(path, at), self.index(at), time=at,
+                                  previous=record_beside(record.file))
+
+    def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:
+        """(T0 hash a bake would give ``path`` now or "unavailable"; its state) of a mesh a T1 sees."""
+        key = (path, None if time is None else float(time))
+        if key not in self._t0:
+            try:
+                record = self.record(path)
+            except PrtError:
+                self._t0[key] = None
+            else:
+                self._t0[key] = Freshness("unbaked") if record is None else self.transfer(path, record, time)
+        got = self._t0[key]
+        if got is None:
+            return "unavailable", "stale"
+        if got.state == "unbaked":
+            return None, "unbaked"
+        return (got.expected or "unavailable"), got.state
+
+    def interreflection(self, path: str, record: schema.TransferRecord, time=BAKE_TIME) -> Freshness:
+        """:func:`interreflection_freshness` of ``path``'s record judged at ``time`` (None: the default time)."""
+        at = self._at(record, time)
+        own = self.transfer(path, record, at)
+        mesh = self.mesh(path, at)
+        if not own.fresh or mesh is None:
+            return interreflection_freshness(record, own, {}, "", "", time=at)
+        deps = [path, *self.index(at).reach(mesh)]
+        seen, states = {}, {}
+        for p in deps:
+            seen[p], states[p] = self._seen_t0(p, at)
+        light, materials = self.interreflection_inputs(at)
+        return interreflection_freshness(record, own, seen, light, materials, time=at,
+                                         previous=record_beside(record.interreflection_file), seen_states=states)

@@ -1,4 +1,26 @@
-"""TODO: prtusd.store.record (from prtusd.bake, prtusd.bake.plan)."""
+"""The bake record: ``OUT.textures/bake.json``, what a bake knows about its own outputs.
+
+Where the files go
+    A bake writing the overlay ``OUT`` puts its textures in the folder
+    ``<OUT stem>.textures/`` beside it (:func:`texture_folder`), one file per
+    prim and kind, named from the prim path (:func:`texture_name`:
+    ``/World/Floor`` → ``World_Floor.transfer.exr``), and the record
+    :data:`RECORD_NAME` in the same folder.
+What the record holds
+    Per baked prim (:class:`PrimRecord`) its geometry hash and world box, its
+    UV hash (and for UVs the bake generated, the hash of xatlas's inputs), the
+    ``PrtTransferAPI`` fields as authored, its covered texels and each
+    texture file's size; per bake (:class:`BakeRecord`) the hashed settings,
+    the ray offset ε, the light and materials hashes (T1), and ``pending``
+    when a sharded two-phase bake has merged T0 but not T1. JSON with sorted
+    keys and no timings: the same bake gives the same bytes. The hashes are
+    :mod:`prtusd.store.provenance`'s; this module only reads and writes them.
+Readers
+    :func:`read_record` (by the overlay's path) and :func:`read_record_in` (by
+    the texture folder, for a reader that starts from a texture) return None
+    for a missing, unreadable or foreign record: a bake then re-bakes in
+    full, and freshness explains less, never decides differently.
+"""
 
 from __future__ import annotations
 
@@ -9,15 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-# ----------------------------------------------------------------- stage level
-
-def texture_folder(layer_path: Path) -> Path:
-    return layer_path.with_name(layer_path.stem + ".textures")
-
-
-def texture_name(prim_path: str, kind: str) -> str:
-    stem = re.sub(r"[^A-Za-z0-9_]+", "_", prim_path.strip("/")) or "root"
-    return f"{stem}.{kind}.exr"
+from prtusd.usd.schema import TransferRecord
 
 #: The bake record's file name inside OUT's texture folder.
 RECORD_NAME = "bake.json"
@@ -25,6 +39,18 @@ RECORD_NAME = "bake.json"
 RECORD_FORMAT = "prtusd.bake-record/1"
 #: Texture kinds, in phase order.
 KINDS = ("transfer", "interreflection")
+
+
+def texture_folder(layer_path: Path) -> Path:
+    """``<OUT stem>.textures/`` beside the overlay ``OUT``."""
+    layer_path = Path(layer_path)
+    return layer_path.with_name(layer_path.stem + ".textures")
+
+
+def texture_name(prim_path: str, kind: str) -> str:
+    """The file name of a prim's texture of ``kind`` (``transfer``, ``interreflection``)."""
+    stem = re.sub(r"[^A-Za-z0-9_]+", "_", prim_path.strip("/")) or "root"
+    return f"{stem}.{kind}.exr"
 
 
 # ----------------------------------------------------------------- the bake record
@@ -50,6 +76,19 @@ class PrimRecord:
                 "uv": {"hash": self.uv_hash, "generated": self.uv_generated, "inputs": self.uv_inputs,
                        "resolution": self.uv_resolution, "padding": self.uv_padding},
                 "record": self.record, "texels": self.texels, "files": self.files}
+
+    def transfer_record(self, base: Path) -> TransferRecord:
+        """The record as a :class:`~prtusd.usd.schema.TransferRecord`, files resolved against ``base`` (OUT's folder)."""
+        rec = dict(self.record)
+        for key, asset in (("file", "file_asset"), ("interreflection_file", "interreflection_asset")):
+            rec[asset] = rec.get(key, "")
+            rec[key] = str(Path(base) / rec[key]) if rec.get(key) else ""
+        return TransferRecord(**rec)
+
+    def file_bytes(self, kind: str) -> int | None:
+        """The size the record holds for its texture of ``kind``, None when it has none."""
+        info = self.files.get(kind)
+        return int(info["bytes"]) if info else None
 
     @classmethod
     def from_json(cls, path: str, doc: dict) -> "PrimRecord":
@@ -88,8 +127,15 @@ def record_path(out: Path) -> Path:
 
 def read_record(out: Path) -> BakeRecord | None:
     """The bake record of OUT, or None when OUT or its record is missing or unreadable."""
-    path = record_path(out)
-    if not Path(out).is_file() or not path.is_file():
+    if not Path(out).is_file():
+        return None
+    return read_record_in(texture_folder(Path(out)))
+
+
+def read_record_in(folder: Path) -> BakeRecord | None:
+    """The bake record in a texture folder, or None when it is missing or unreadable."""
+    path = Path(folder) / RECORD_NAME
+    if not path.is_file():
         return None
     try:
         doc = json.loads(path.read_text())

@@ -41,6 +41,7 @@ import numpy as np
 from prtusd.core.errors import PrtError
 from prtusd.shmath import sh
 from prtusd.shmath import zonal as zonal_m
+from prtusd.shmath.vec import unit
 
 TransferFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``f(positions (N, 3), normals (N, 3)) -> (N, k)`` transfer coefficients."""
@@ -166,7 +167,7 @@ def rasterize_uv(uv: np.ndarray, triangles: np.ndarray, positions: np.ndarray, n
     grid = covered.reshape(r, r)
     src = _dilate_sources(grid)
     pos, nrm = pos[src], nrm[src]
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+    nrm = unit(nrm)
     return pos.reshape(r, r, 3), nrm.reshape(r, r, 3), grid
 
 
@@ -216,7 +217,12 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     -------
     Path
         ``out``.
+
+    The records carry the input hashes a bake of these meshes would record
+    (settings ``{}``), so every reader judges the hand-made textures fresh
+    until the stage changes.
     """
+    from prtusd.store import provenance
     from prtusd.store.textures import write_sh_texture
     from prtusd.usd import overlay as layer
     from prtusd.usd import schema
@@ -227,6 +233,14 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     by_path = {m.path: m for m in scene.meshes}
     overlay = layer.create_overlay(source, out)
     folder = out.parent / f"{out.stem}.textures"
+    index = provenance.OcclusionIndex(scene)
+    t0_hashes = {}
+    for path in transfers:
+        mesh = by_path.get(path)
+        uv = mesh.primvars.get(uv_source) if mesh is not None else None
+        if uv is not None:
+            t0_hashes[path] = provenance.transfer_input_hash(index, mesh, np.asarray(uv[:, :2], np.float32), {})
+    light, materials = provenance.light_distribution_hash(scene.dome), provenance.materials_hash(scene)
     unknown = sorted(set(interreflections or {}) - set(transfers))
     if unknown:
         raise PrtError(f"{unknown[0]} has an inter-reflection function but no transfer function")
@@ -252,9 +266,12 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
             write_sh_texture(t1_path, t1.astype(np.float32), bands=bands, kind="interreflection",
                              precision=precision)
         layer.author_uv_primvar(overlay, path, uv_primvar, uv.astype(np.float32), resolution=resolution, padding=0)
+        seen = [t0_hashes.get(p) for p in (path, *index.reach(mesh))]
+        t1_hash = provenance.interreflection_input_hash(t0_hashes[path], seen, light, materials, {}) if t1_path else ""
         layer.author_transfer(overlay, path, schema.TransferRecord(
-            file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0, input_hash="",
-            precision=precision, settings="{}", interreflection_file=str(t1_path)))
+            file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0,
+            input_hash=t0_hashes[path], precision=precision, settings="{}", interreflection_file=str(t1_path),
+            interreflection_input_hash=t1_hash))
     return overlay.save()
 
 

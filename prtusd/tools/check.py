@@ -40,12 +40,12 @@ Conventions
 - **Severity**: ``ERROR`` (exit 1) and ``WARNING`` (reported, exit 0);
   UsdValidation ``Info`` findings print as ``INFO``.
 - **Stale is an error**: a transfer texture whose recomputed input hash
-  differs from ``prt:bake:inputHash`` (see :mod:`prtusd.tools.inspection`) no longer
-  shows the stage; so is an inter-reflection texture T1 whose
-  ``prt:interreflection:inputHash`` differs (the dome's texture or
-  transform, a material or a surface it sees changed;
-  :func:`prtusd.store.provenance.interreflection_state`). A T1 whose own T0 is stale
-  or missing is left to the T0 rules (re-baking T0 re-bakes T1).
+  differs from ``prt:bake:inputHash`` no longer shows the stage; so is an
+  inter-reflection texture T1 whose ``prt:interreflection:inputHash``
+  differs (the dome's texture or transform, a material or a surface it
+  sees changed) or whose own T0 is stale. Both are judged by the one rule
+  of :mod:`prtusd.store.provenance`, as ``inspect``, the bake and the
+  renderer judge them.
 - **Modes** (``prt:transfer:mode``, :mod:`prtusd.usd.schema`): a texture-mode
   prim (or one without the attribute: a layer from before it) needs its
   texture, checked by the texture rules; an analytic prim needs the empty

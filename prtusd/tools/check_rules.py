@@ -10,12 +10,7 @@ from typing import Any
 
 from prtusd.core.errors import PrtError
 from prtusd.store import textures
-from prtusd.store.provenance import (
-    SceneCache,
-    bake_time,
-    interreflection_state,
-    transfer_state,
-)
+from prtusd.store.provenance import StageInputs, bake_time
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import schema
 from prtusd.usd.primvars import read_uv_primvar
@@ -314,7 +309,7 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
 
     prims = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
              if schema.has_transfer(p)]
-    scenes = SceneCache(stage)
+    scenes = StageInputs(stage)
     for prim in prims:
         path = str(prim.GetPath())
         try:
@@ -328,18 +323,18 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
                 yield warning("the mesh is not renderable at its bake time (invisible, guide, or no "
                               "faces left); its input hash is not checked", path)
                 continue
-            state, reason = transfer_state(scenes, path, record)
+            fresh = scenes.transfer(path, record)
         except PrtError as exc:
             yield error(f"the scene cannot be read, so input hashes cannot be checked: {exc}", "/")
             return
-        if state == "stale":
-            yield error(f"stale transfer texture: {reason}", path)
+        if fresh.state == "stale":
+            yield error(f"stale transfer texture: {fresh.reason}", path)
 
 
 def _rule_interreflection_hash(stage) -> Iterable[Issue]:
     from pxr import Usd
 
-    scenes = SceneCache(stage)
+    scenes = StageInputs(stage)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if not schema.has_transfer(prim):
             continue
@@ -353,14 +348,12 @@ def _rule_interreflection_hash(stage) -> Iterable[Issue]:
         try:
             if scenes.mesh(path, bake_time(record)) is None:
                 continue  # TransferInputHash warns about it
-            if transfer_state(scenes, path, record)[0] != "fresh":
-                continue  # TransferInputHash / TransferTextureResolves report T0
-            state, reason = interreflection_state(scenes, path, record)
+            fresh = scenes.interreflection(path, record)
         except PrtError as exc:
             yield error(f"the scene cannot be read, so inter-reflection hashes cannot be checked: {exc}", "/")
             return
-        if state == "stale":
-            yield error(f"stale inter-reflection texture: {reason}", path)
+        if fresh.state == "stale":
+            yield error(f"stale inter-reflection texture: {fresh.reason}", path)
 
 
 def _uv_usable(prim, record) -> bool:

@@ -84,12 +84,7 @@ from typing import Any
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter
-from prtusd.store.provenance import (
-    SceneCache,
-    bake_time,
-    interreflection_state,
-    transfer_state,
-)
+from prtusd.store.provenance import BAKE_TIME, STATES, T1_STATES, StageInputs, bake_time
 from prtusd.store.textures import TextureHeader, read_texture_header
 from prtusd.usd import schema
 from prtusd.usd.material import Material
@@ -97,14 +92,8 @@ from prtusd.usd.mesh import Mesh
 from prtusd.usd.primvars import read_uv_primvar
 from prtusd.usd.stage import Scene
 
-DOC_FORMAT = "prtusd.tools.inspection/1"
+DOC_FORMAT = "prtusd.inspect/1"
 """Identifier of the document layout; bumped when keys change meaning."""
-
-STATES = ("fresh", "stale", "missing", "unbaked")
-"""The states of a mesh's transfer texture, counted in ``counts``."""
-
-T1_STATES = ("fresh", "stale", "missing")
-"""The states of an inter-reflection texture, counted in ``interreflectionCounts``."""
 
 
 # --------------------------------------------------------------------------
@@ -144,8 +133,10 @@ def material_summary(material: Material) -> dict[str, Any]:
             "roughness": float(material.roughness), "metallic": float(material.metallic)}
 
 
-def _prt_doc(scenes: SceneCache, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
-    state, reason = transfer_state(scenes, str(prim.GetPath()), record, time)
+def _prt_doc(scenes: StageInputs, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
+    at = BAKE_TIME if time is None else time        # not given: each record at its own bake time
+    fresh = scenes.transfer(str(prim.GetPath()), record, at)
+    state, reason = fresh.state, fresh.reason
     t0 = None
     if not record.analytic:
         header, error = _header_or_error(record.file)
@@ -170,7 +161,8 @@ def _prt_doc(scenes: SceneCache, prim, record: schema.TransferRecord, time: floa
         doc["decisionsError"] = decisions_error
     if record.interreflection_asset:
         h1, e1 = _header_or_error(record.interreflection_file)
-        t1_state, t1_reason = interreflection_state(scenes, str(prim.GetPath()), record, time)
+        t1 = scenes.interreflection(str(prim.GetPath()), record, at)
+        t1_state, t1_reason = t1.state, t1.reason
         t1 = _texture_doc(record.interreflection_asset, record.interreflection_file, h1,
                           e1 if t1_state == "missing" else None)
         t1.update(state=t1_state, reason=t1_reason, inputHash=record.interreflection_input_hash)
@@ -190,7 +182,7 @@ def _uv_doc(prim, record: schema.TransferRecord | None, time: float | None) -> d
     return doc
 
 
-def _mesh_doc(scenes: SceneCache, prim, mesh: Mesh | None, scene: Scene, time: float | None) -> dict[str, Any]:
+def _mesh_doc(scenes: StageInputs, prim, mesh: Mesh | None, scene: Scene, time: float | None) -> dict[str, Any]:
     record, broken = None, None
     try:
         record = schema.read_transfer(prim) if prim else None
@@ -284,7 +276,7 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
     from prtusd.usd.stage import open_stage
 
     stage = open_stage(stage_path)
-    scenes = SceneCache(stage, report)
+    scenes = StageInputs(stage, report)
     scene = scenes.scene(time)
     by_path = {m.path: m for m in scene.meshes}
     paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prtusd.core.errors import PrtError
+from prtusd.shmath.vec import unit
 from prtusd.usd.xform import to_matrix
 
 if TYPE_CHECKING:
@@ -193,8 +194,7 @@ def view_setup(camera: Camera, width: int, height: int) -> ViewSetup:
     """Resolve ``camera`` for an image of ``width`` × ``height``."""
     c2w = np.asarray(camera.camera_to_world, dtype=np.float64)
     view = np.linalg.inv(c2w)
-    forward = -c2w[:3, 2]
-    forward = forward / np.linalg.norm(forward)
+    forward = unit(-c2w[:3, 2])
     return ViewSetup(view=view, proj=projection_matrix(camera, width, height), eye=c2w[:3, 3].copy(),
                      forward=forward, orthographic=camera.projection == "orthographic",
                      width=width, height=height, path=camera.path)
@@ -203,12 +203,11 @@ def view_setup(camera: Camera, width: int, height: int) -> ViewSetup:
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """(4, 4) camera → world for a camera at ``eye`` looking at ``target``."""
     eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
-    back = eye - target
-    back /= np.linalg.norm(back)
+    back = unit(eye - target)
     right = np.cross(up, back)
     if np.linalg.norm(right) < 1e-12:
         raise PrtError("framing camera: the view direction is parallel to the up axis")
-    right /= np.linalg.norm(right)
+    right = unit(right)
     true_up = np.cross(back, right)
     m = np.eye(4)
     m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, true_up, back, eye

@@ -8,19 +8,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prtusd.core.errors import PrtError
+from prtusd.shmath.color import srgb_decode
+from prtusd.shmath.latlong import latlong_texel
+from prtusd.shmath.vec import unit
 from prtusd.usd.xform import rotation_part, to_matrix
 
 #: ``texture:format`` tokens read as latlong maps.
 LATLONG_FORMATS = ("automatic", "latlong")
-
-
-def latlong_uv(dirs: np.ndarray) -> np.ndarray:
-    """(N, 3) light-frame directions → (N, 2) ``(u, v)`` in [0, 1], v = 0 at the top."""
-    d = np.asarray(dirs, np.float64)
-    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-    lon = np.arctan2(d[..., 0], d[..., 2])
-    lat = np.arcsin(np.clip(d[..., 1], -1.0, 1.0))
-    return np.stack([(np.pi - lon) / (2 * np.pi), 0.5 - lat / np.pi], -1)
 
 
 @dataclass
@@ -72,9 +66,7 @@ class DomeLight:
         if self.image is None:
             return np.broadcast_to(self.scale, dirs_world.shape).astype(np.float64)
         h, w = self.image.shape[:2]
-        uv = latlong_uv(self.directions_to_light(dirs_world))
-        col = np.floor(uv[..., 0] * w).astype(np.int64) % w
-        row = np.clip(np.floor(uv[..., 1] * h).astype(np.int64), 0, h - 1)
+        row, col = latlong_texel(unit(self.directions_to_light(dirs_world)), h, w)
         return self.image[row, col].astype(np.float64) * self.scale
 
 
@@ -153,7 +145,7 @@ def _read_latlong(file: str, light_path: str) -> np.ndarray:
         rgb = np.repeat(pixels[..., :1], 3, axis=2)
     space = spec.get_string_attribute("oiio:ColorSpace", "").lower()
     if "srgb" in space and "lin" not in space:
-        rgb = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+        rgb = srgb_decode(rgb, np.float32)
     if not np.isfinite(rgb).all():
         raise PrtError(f"DomeLight {light_path}: texture {file} has NaN or infinite texels.")
     return np.ascontiguousarray(rgb, dtype=np.float32)

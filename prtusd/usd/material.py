@@ -8,8 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prtusd.core.progress import ensure
-from prtusd.shmath import texlookup as texsample
 from prtusd.shmath.brdf import effective_metallic, fresnel_f0_dielectric
+from prtusd.shmath.color import srgb_decode
+from prtusd.shmath.texlookup import sample_st
 from prtusd.usd.mesh import _expand, _primvar_values, _RawMesh
 
 #: ``sourceColorSpace`` values and ``output`` names a diffuseColor texture may have.
@@ -56,8 +57,7 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     decode = tex.source_color_space == "sRGB" or (
         tex.source_color_space == "auto" and spec.format == oiio.TypeDesc(oiio.UINT8))
     if decode:
-        x = rgba[..., :3].astype(np.float64)
-        rgba[..., :3] = np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+        rgba[..., :3] = srgb_decode(rgba[..., :3])
     return rgba
 
 
@@ -76,10 +76,8 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     -------
     (N, 3) float64
     """
-    h, w = texels.shape[:2]
-    x, y = texsample.st_to_texel(st, h, w)
-    sampled = texsample.bilinear(texels, x, y, wrap_x=tex.wrap_s not in ("clamp", "black"),
-                                 wrap_y=tex.wrap_t not in ("clamp", "black"))
+    sampled = sample_st(texels, st, wrap_s=tex.wrap_s not in ("clamp", "black"),
+                        wrap_t=tex.wrap_t not in ("clamp", "black"))
     rgba = sampled * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
     channel = _CHANNELS.get(tex.output)
     if channel is None:

@@ -1,0 +1,198 @@
+"""One freshness rule: the bake's plan, ``inspect``, ``check`` and the renderer agree on every edit.
+
+The scene is :mod:`prtusd.testing.reachscene`'s (a floor, a sphere above it, a
+basement below it, a wall), baked once with one bounce. Each edit below is
+applied to a copy of the stage, then the four readers say which textures are
+stale (or missing):
+
+- the plan of a re-bake (:func:`prtusd.bake.plan.build_plan`): what it would re-bake;
+- :func:`prtusd.tools.inspection.inspect_stage`: ``state`` of T0 and of T1;
+- :func:`prtusd.tools.check.check_stage`: its stale-texture errors;
+- the renderer's scene index: ``stale_prims`` and ``stale_interreflection_prims()``.
+
+All four must give the same set, and that set must be the one the reach rule
+predicts (written out per edit below, so a rule that went lax or strict in all
+four at once still fails). The readers judge the baked overlay; the plan
+re-plans the same OUT from the edited stage.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from prtusd.bake import plan as planmod
+from prtusd.bake.pipeline import bake_stage
+from prtusd.bake.settings import BakeSettings
+from prtusd.geometry.uv_atlas import default_padding
+from prtusd.render.sceneindex import SceneIndex
+from prtusd.store import provenance
+from prtusd.testing.reachscene import PRIMS, grid_uvs, write_reach_scene
+from prtusd.tools import check, inspection
+from prtusd.usd import schema
+from prtusd.usd.stage import open_stage, read_scene
+
+SETTINGS = dict(resolution=32, samples=8, bands=2, bounces=1)
+FLOOR, SPHERE, BASEMENT, WALL = PRIMS
+T0, T1 = "transfer", "interreflection"
+
+
+def both(*prims):
+    return {(p, T0) for p in prims} | {(p, T1) for p in prims}
+
+
+def t1(*prims):
+    return {(p, T1) for p in prims}
+
+
+#: edit name -> (scene changes, overlay record edit, what goes stale)
+#: T1 reads every mesh its rays reach (PRIMS' REACH) and every material, and the light's
+#: distribution (not its scale); T0 reads the geometry its rays reach.
+EDITS = {
+    "nothing": ({}, None, set()),
+    # geometry of the sphere: itself, and the floor and basement whose rays reach it; T1 of each
+    # of those (own T0); the wall reaches nothing: fresh.
+    "geometry": (dict(sphere_y=1.1), None, both(SPHERE, FLOOR, BASEMENT)),
+    # a neighbour out of the floor's reach moves: the basement and the sphere (closed: reaches it)
+    # go stale; the floor's T0 stays fresh, its T1 sees the sphere's new T0.
+    "neighbour out of reach": (dict(basement_x=0.5), None, both(BASEMENT, SPHERE) | t1(FLOOR)),
+    # the floor's own UVs: its T0, and T1 of whatever sees the floor.
+    "uvs": ({"uv_shift": 1e-3}, None, {(FLOOR, T0)} | t1(FLOOR, SPHERE, BASEMENT)),
+    # a material: every T1 (materials are hashed conservatively), no T0.
+    "material": (dict(sphere_color=(0.2, 0.8, 0.2)), None, t1(*PRIMS)),
+    # the light's distribution: every T1, no T0.
+    "light": (dict(dome_rotate_y=30.0), None, t1(*PRIMS)),
+    # the light's scale: nothing (T1 is stored per unit light scale).
+    "light scale": (dict(intensity=2.0), None, set()),
+    # the settings the textures are judged with: the overlay says seed 1, the textures were
+    # baked with seed 0 (and the plan is asked for seed 1).
+    "settings": ({}, {"seed": 1}, both(*PRIMS)),
+}
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    root = tmp_path_factory.mktemp("baked")
+    uvs = _uvs(root)
+    stage = write_reach_scene(root / "scene.usda", uvs=uvs)
+    out = root / "out" / "baked.usda"
+    bake_stage(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
+    return root
+
+
+def _uvs(root: Path, shift: float = 0.0) -> dict:
+    scene = read_scene(write_reach_scene(root / "plain.usda"))
+    res = SETTINGS["resolution"]
+    out = {}
+    for m in scene.meshes:
+        uv = grid_uvs(m, res)
+        if m.path == FLOOR and shift:
+            uv = uv * (1.0 - 2 * shift) + shift         # stays inside [0, 1]
+        out[m.path] = (uv, res, default_padding(res))
+    return out
+
+
+def _edit(baked: Path, tmp_path: Path, changes: dict, settings_edit: dict | None) -> tuple[Path, Path]:
+    root = tmp_path / "case"
+    shutil.copytree(baked, root)
+    changes = dict(changes)
+    shift = changes.pop("uv_shift", 0.0)
+    write_reach_scene(root / "scene.usda", uvs=_uvs(root, shift), **changes)
+    out = root / "out" / "baked.usda"
+    if settings_edit:
+        from pxr import Sdf
+
+        layer = Sdf.Layer.FindOrOpen(str(out))
+        for prim in PRIMS:
+            attr = layer.GetAttributeAtPath(f"{prim}.{schema.BAKE_SETTINGS}")
+            attr.default = schema.settings_json({**json.loads(attr.default), **settings_edit})
+        layer.Save()
+    return root / "scene.usda", out
+
+
+def _plan(stage: Path, out: Path, settings_edit: dict | None) -> set:
+    s = BakeSettings.fixed(**SETTINGS)
+    if settings_edit:
+        s = BakeSettings.fixed(**{**SETTINGS, **settings_edit})
+    plan = planmod.build_plan(str(stage), str(out), s)
+    return ({(w.path, T0) for w in plan.work if w.t0 == planmod.BAKE}
+            | {(w.path, T1) for w in plan.work if w.t1 == planmod.BAKE})
+
+
+def _inspect(out: Path) -> set:
+    doc = inspection.inspect_stage(str(out))
+    found = set()
+    for m in doc["meshes"]:
+        if m["state"] in ("stale", "missing"):
+            found.add((m["path"], T0))
+        t1_doc = (m.get("prt") or {}).get("interreflection")
+        if t1_doc and t1_doc["state"] in ("stale", "missing"):
+            found.add((m["path"], T1))
+    return found
+
+
+def _check(out: Path) -> set:
+    result = check.check_stage(str(out))
+    kinds = {"prtusd:TransferInputHash": T0, "prtusd:InterreflectionInputHash": T1}
+    return {(f.path, kinds[f.validator]) for f in result.findings
+            if f.validator in kinds and f.severity == "ERROR"}
+
+
+def _render(out: Path) -> set:
+    index = SceneIndex(open_stage(str(out)))
+    try:
+        scene, _ = index.sync(None)
+        return {(p, T0) for p in scene.stale_prims} | {(p, T1) for p in scene.stale_interreflection_prims()}
+    finally:
+        index.close()
+
+
+@pytest.mark.parametrize("edit", list(EDITS))
+def test_plan_inspect_check_and_renderer_agree(baked, tmp_path, edit):
+    changes, settings_edit, expected = EDITS[edit]
+    stage, out = _edit(baked, tmp_path, changes, settings_edit)
+    readers = {"inspect": _inspect(out), "check": _check(out), "render": _render(out)}
+    readers["plan"] = _plan(stage, out, settings_edit)
+    for name, found in readers.items():
+        assert found == expected, f"{name} on edit {edit!r}: {sorted(found)} != {sorted(expected)}"
+
+
+def test_a_missing_texture_is_missing_everywhere_and_its_t1_still_judged(baked, tmp_path):
+    """A deleted T0 file: missing for the readers, re-baked by the plan; the T1 that sees it stays fresh
+    (its expected hash is still computed: the texture a re-bake gives is the same)."""
+    stage, out = _edit(baked, tmp_path, {}, None)
+    (out.parent / "baked.textures" / "World_Sphere.transfer.exr").unlink()
+    doc = {m["path"]: m for m in inspection.inspect_stage(str(out))["meshes"]}
+    assert doc[SPHERE]["state"] == "missing" and "not found" in doc[SPHERE]["reason"]
+    assert doc[FLOOR]["prt"]["interreflection"]["state"] == "fresh"
+    assert _plan(stage, out, None) == {(SPHERE, T0), (SPHERE, T1)}
+
+
+def test_reasons_name_what_changed_from_the_bake_record(baked, tmp_path):
+    """With the bake record beside the textures, inspect's reasons are the plan's: specific."""
+    stage, out = _edit(baked, tmp_path, dict(sphere_y=1.1), None)
+    doc = {m["path"]: m for m in inspection.inspect_stage(str(out))["meshes"]}
+    assert doc[SPHERE]["reason"].startswith("its geometry or transform changed")
+    assert doc[FLOOR]["reason"].startswith(f"occluder {SPHERE} changed")
+    plan = planmod.build_plan(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
+    reasons = {w.path: w.t0_reasons for w in plan.work}
+    assert reasons[SPHERE] == ["its geometry or transform changed"]
+    assert reasons[FLOOR] == [f"occluder {SPHERE} changed"]
+
+
+def test_one_digest():
+    """SHA-256 over the parts in order; arrays by dtype, shape and bytes; mappings by sorted key."""
+    import hashlib
+
+    a = np.arange(4, dtype=np.float32)
+    h = hashlib.sha256()
+    for part in (b"float32", b"(4,)", a.tobytes(), b"\0", repr("x").encode(), b"\0"):
+        h.update(part)
+    assert provenance.digest(a, "x") == h.hexdigest()
+    assert provenance.digest({"b": 1, "a": a}) == provenance.digest({"a": a, "b": 1})
+    assert provenance.digest({"a": a}) != provenance.digest({"a": a + 1})
+    assert provenance.digest(a) != provenance.digest(a.astype(np.float64))
