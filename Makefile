@@ -26,7 +26,9 @@ demo: setup
 	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL)"
 
 PYTEST_FLAGS ?=
+## The import contract of docs/architecture.md (pyproject.toml [tool.importlinter]), then the tests.
 test: setup
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q $(PYTEST_FLAGS) tests
 
 ## Regenerate the golden images of tests/golden/ (review them before committing).

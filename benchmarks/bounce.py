@@ -48,9 +48,10 @@ from prtusd.bake.pipeline import bake_stage  # noqa: E402
 from prtusd.bake.settings import BakeSettings
 from prtusd.render import Renderer, RenderSettings  # noqa: E402
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.methods import METHOD_NAMES
 from prtusd.testing import stages as stagegen  # noqa: E402
 
-METHODS = ("diffuse", "tp", "tpfl")
+METHODS = METHOD_NAMES
 
 
 def parse_size(text: str) -> tuple[int, int]:

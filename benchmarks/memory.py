@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/memory.py                                  # stages/demo.usda, print the table
     .venv/bin/python benchmarks/memory.py --doc docs/memory.md             # ... and rewrite the doc's tables
     .venv/bin/python benchmarks/memory.py --stages stages/demo.usda,stages/demo_zup.usda
-    .venv/bin/python benchmarks/memory.py --acceptance [--doc docs/memory.md]   # issue 7's "done when"
+    .venv/bin/python benchmarks/memory.py --acceptance [--doc docs/memory.md]   # the acceptance measurement
 
 Bakes compared (one seed, every core):
 
@@ -29,7 +29,7 @@ in both frames: ``rel_rmse`` = RMSE / RMS of the reference, and the same with th
 PRT frame's own distance; see :mod:`prtusd.tools.bench`). ``rel_ref_noise`` is the
 reference's RMS standard error relative to its RMS.
 
-Acceptance (``--acceptance``, issue 7): on a stage built here — a sphere
+Acceptance (``--acceptance``): on a stage built here — a sphere
 (r 0.5, centre 1 up) over a 2-triangle floor of half-size 8 under a
 DomeLight with stages/env/sky.exr, a camera looking down at the sphere and
 its shadow, the floor filling the frame up to its far edge — the default
@@ -69,6 +69,7 @@ sys.path.insert(0, str(REPO))
 import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.bake.pipeline import bake_stage
 from prtusd.bake.settings import BakeSettings
+from prtusd.render.methods import method as shading_method
 from prtusd.store import textures  # noqa: E402
 from prtusd.store.record import texture_folder  # noqa: E402
 from prtusd.testing import meshes
@@ -78,7 +79,7 @@ from prtusd.tools import bench, bench_report
 METHODS = ("diffuse", "tpfl")
 #: Bakes of the comparison, in table order.
 CONFIGS = ("default", "fixed-float", "fixed-half")
-#: Acceptance thresholds (issue 7).
+#: Acceptance thresholds of the per-prim decisions.
 MAX_BYTES_RATIO = 0.5
 MAX_ERROR_RATIO = 1.25
 BEGIN, END = "<!-- memory:begin -->", "<!-- memory:end -->"
@@ -204,7 +205,7 @@ def errors(layer: str, refs: dict, gl, width: int) -> dict:
 
     out = {}
     for method in METHODS:
-        ref = refs[bench.REFERENCE_MODEL[method]]
+        ref = refs[shading_method(method).reference_model]
         with Renderer(layer, RenderSettings(width=width, method=method, background="black"), gl=gl) as r:
             frame = r.render(aovs=("color",)).color
         e = bench_report.frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])
@@ -263,7 +264,7 @@ def decisions_table(decisions: dict) -> str:
 def noise_line(result: dict, args) -> str:
     """The reference's spp, noise (relative RMS standard error) and render time."""
     any_row = next(iter(result["rows"].values()))
-    parts = [f"{bench.REFERENCE_MODEL[m]} {any_row['errors'][m]['rel_ref_noise']:.4f}" for m in METHODS]
+    parts = [f"{shading_method(m).reference_model} {any_row['errors'][m]['rel_ref_noise']:.4f}" for m in METHODS]
     secs = ", ".join(f"{m} {float(result['refs'][m]['seconds']):.0f} s" for m in ("diffuse", "full"))
     return (f"Reference: {args.ref_spp} spp, relative RMS noise {', '.join(parts)} (rendered in {secs}); "
             f"frames {args.width} px wide, the stage's camera, black background.")
@@ -349,7 +350,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="Threads (default: every core).")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--bake-half", action="store_true", help="Bake fixed-half instead of converting fixed-float.")
-    ap.add_argument("--acceptance", action="store_true", help="Run issue 7's acceptance measurement instead.")
+    ap.add_argument("--acceptance", action="store_true", help="Run the acceptance measurement of the per-prim decisions instead.")
     ap.add_argument("--diagnose", action=argparse.BooleanOptionalAction, default=None,
                     help="Acceptance: also bake the default with one decision forced (default: when it fails).")
     ap.add_argument("--doc", type=Path, default=None, help="Rewrite the tables between this doc's markers.")

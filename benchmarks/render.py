@@ -37,6 +37,7 @@ import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.core.errors import PrtError  # noqa: E402
 from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.methods import METHOD_NAMES
 from prtusd.testing import stages as stagegen  # noqa: E402
 from prtusd.testing import synthetic  # noqa: E402
 
@@ -83,7 +84,7 @@ def main() -> int:
         print(f"{args.width}x{args.height}, {args.msaa}x MSAA, {args.bands} bands, stage {Path(stage).name}")
         print(f"{'method':<8} {'shading':<9} {'FPS':>7} {'ms/frame':>9} {'depth':>7} {'shading':>8} {'resolve':>8} "
               f"{'readback':>9}")
-        for method in ("diffuse", "tp", "tpfl"):
+        for method in METHOD_NAMES:
             for shading in ("fragment", "vertex"):
                 try:
                     m = measure(stage, gl, method, shading, args)

@@ -1,6 +1,9 @@
 // Constants and the uniform blocks every shading program shares.
 //
 // Defines injected by prtusd/render/shaders.py after #version:
+//   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL
+//                   the method constants, from the one registry
+//                   (prtusd/render/methods.py); every shader gets them
 //   SH_BANDS        bands B (SH_K = B^2 coefficients)
 //   METHOD          METHOD_DIFFUSE | METHOD_TP | METHOD_TPFL
 //   SHADING_VERTEX  1: transfer sampled per corner, colour terms per vertex;
@@ -13,10 +16,6 @@
 // world -> clip matrix and what the view vector needs.
 
 #define PI 3.14159265358979323846
-
-#define METHOD_DIFFUSE 0
-#define METHOD_TP 1
-#define METHOD_TPFL 2
 
 #ifndef METHOD
 #define METHOD METHOD_DIFFUSE

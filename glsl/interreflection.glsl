@@ -1,4 +1,4 @@
-// The one-bounce inter-reflection texture T1 (DESIGN.md "inter-reflection T1").
+// The one-bounce inter-reflection texture T1 (docs/conventions.md, "inter-reflection T1").
 //
 // T1 at a texel is the SH projection of L_ind(w) max(0, n.w): per colour
 // channel c a k-vector T1_{i,c}, stored per unit light scale (the renderer

@@ -1,6 +1,6 @@
 // Outgoing radiance from transfer, light and material: the METHOD switch.
 //
-// DESIGN.md's shading expression, split so the same code runs per fragment
+// The shading expression of docs/conventions.md, split so the same code runs per fragment
 // or per vertex:
 //   prt_shade(t, n, v) -> the two terms that depend on transfer,
 //     diffuse = (1/pi) sum_i L_i T_i
@@ -10,7 +10,7 @@
 //     METHOD_TP/TPFL:  (1-m)(1-F) albedo * diffuse + F * glossy,
 //                      F = Schlick(mix(F0, albedo, m), n.v) (material.glsl)
 // rho is the lobe about the reflection direction r = reflect(-v, n):
-// rho_lm = u_lobe_zonal[l] * y_lm(r) (the zonal rotation of DESIGN.md).
+// rho_lm = u_lobe_zonal[l] * y_lm(r) (the zonal rotation of docs/conventions.md).
 //
 // Glossy methods (the buffers at BINDING_METHOD_BLOCK are described in
 // prtusd/render/glossy.py):
@@ -27,7 +27,7 @@
 //
 // One bounce (BOUNCES 1): prt_shade_bounce(t, t1, n, v) adds T1 (the packed
 // layout of interreflection.glsl, per unit light scale s = light_scale.rgb)
-// to the same two terms, so prt_combine weighs it as DESIGN.md says:
+// to the same two terms, so prt_combine weighs it as docs/conventions.md says:
 //   diffuse += s * sqrt(4 pi)/pi * T1_00
 //     -> (1-m)(1-F) albedo/pi sqrt(4 pi) T1_00 s   (TP/TPFL)
 //     -> albedo/pi sqrt(4 pi) T1_00 s              (METHOD_DIFFUSE)

@@ -1,4 +1,4 @@
-// Transfer vectors T (DESIGN.md: SH of V(w) max(0, n.w), no albedo, no 1/pi),
+// Transfer vectors T (docs/conventions.md: SH of V(w) max(0, n.w), no albedo, no 1/pi),
 // packed four coefficients to a vec4: T_i = t[i / 4][i % 4], zero past SH_K.
 //
 // Per fragment: a texture array of SH_VEC4 RGBA layers, layer j holding

@@ -8,8 +8,9 @@ stages; a user sets no environment variables.
 
 from __future__ import annotations
 
+from prtusd.core.version import __version__
 from prtusd.usd import schema as _schema
 
-__version__ = "0.1.0"
+__all__ = ["__version__"]
 
 _schema.register()

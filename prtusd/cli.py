@@ -12,7 +12,15 @@ import sys
 
 import click
 
+from prtusd.bake import pipeline
+from prtusd.bake import settings as bake
+from prtusd.bake import shard as sharding
 from prtusd.core.errors import PrtError
+from prtusd.reference.renderer import ReferenceSettings, render
+from prtusd.render import RenderSettings, parse_frames, render_to_files
+from prtusd.render.methods import METHOD_NAMES
+from prtusd.store.images import check_output, write_image
+from prtusd.tools import bench, check, inspect_table, inspection, metrics
 from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
 
 
@@ -102,8 +110,6 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
-    from prtusd.bake import pipeline
-    from prtusd.bake import settings as bake
 
     if bands is not None and bands > max_bands:
         max_bands = bands
@@ -112,7 +118,6 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
                                  texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
                                  band_error=band_error, analytic=analytic)
     if shard is not None:
-        from prtusd.bake import shard as sharding
 
         if scheduler is not None:
             raise PrtError("--shard and --scheduler exclude each other")
@@ -139,7 +144,6 @@ def merge_command(output, parts, as_json, report) -> None:
     Writes exactly the layer and textures of a one-machine bake. With
     --bounces 1, merge the T0 round, run the shards again for T1, merge again.
     """
-    from prtusd.bake import shard as sharding
 
     result = sharding.merge_shards(output, list(parts), report=report)
     if as_json:
@@ -150,7 +154,7 @@ def merge_command(output, parts, as_json, report) -> None:
             click.echo("next: run the shards again (interreflection), then merge", err=True)
 
 
-# ----------------------------------------------------------------- render, diff (issue 3)
+# ----------------------------------------------------------------- render, diff
 
 def camera_options(func):
     """``--camera``, ``--width``, ``--height`` (shared by ``render`` and ``reference``)."""
@@ -180,7 +184,7 @@ def frames_options(func):
               help="Image to write: .exr (linear float) or .png (8-bit sRGB); #### is the frame number.")
 @camera_options
 @frames_options
-@click.option("--method", type=click.Choice(["diffuse", "tp", "tpfl"]), default="diffuse", show_default=True,
+@click.option("--method", type=click.Choice(METHOD_NAMES), default="diffuse", show_default=True,
               help="diffuse: albedo/π·Σ L_i T_i (every material Lambertian); tp: Fresnel-weighted diffuse plus the "
                    "glossy triple product over the sparse tripling list; tpfl: the same with the light "
                    "folded into a k×k matrix per channel (faster, same image).")
@@ -203,7 +207,6 @@ def frames_options(func):
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
                    exposure, tone, background, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
-    from prtusd.render import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
@@ -214,7 +217,7 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
             click.echo(f"wrote {path}", err=True)
 
 
-# ----------------------------------------------------------------- reference (issue 4)
+# ----------------------------------------------------------------- reference
 
 @main.command("reference")
 @stage_argument
@@ -239,8 +242,6 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
                       background, model, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
-    from prtusd.reference.renderer import ReferenceSettings, render
-    from prtusd.store.images import check_output, write_image
 
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
@@ -267,7 +268,6 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
 @common_options
 def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
     """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
-    from prtusd.tools import metrics
 
     result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
     if diff_image:
@@ -296,7 +296,6 @@ def inspect_command(stage, time_code, as_json, report) -> None:
     unbaked), the lights and cameras, and the byte totals. Exit 0 whatever
     the state: use `prtusd check` to fail on stale data.
     """
-    from prtusd.tools import inspect_table, inspection
 
     doc = inspection.inspect_stage(stage, time=time_code, report=report)
     if as_json:
@@ -316,7 +315,6 @@ def check_command(stage, as_json, report) -> None:
     [<validator>]`, then a summary. Exit 0 when there is no error (warnings
     allowed), 1 when there is one, 2 when STAGE cannot be read.
     """
-    from prtusd.tools import check
 
     result = check.check_stage(stage, report=report)
     if as_json:
@@ -328,7 +326,7 @@ def check_command(stage, as_json, report) -> None:
     sys.exit(result.exit_code)
 
 
-# ----------------------------------------------------------------- bench (issue 6)
+# ----------------------------------------------------------------- bench
 
 def _list_of(kind):
     """A click callback turning ``"16,64,256"`` into a tuple of ``kind``."""
@@ -356,7 +354,7 @@ def _list_of(kind):
               help="Texture sizes.")
 @click.option("--precision", default="half,float", show_default=True, callback=_list_of(str),
               help="Texture precisions.")
-@click.option("--methods", default="diffuse,tp,tpfl", show_default=True, callback=_list_of(str),
+@click.option("--methods", default=",".join(METHOD_NAMES), show_default=True, callback=_list_of(str),
               help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl with the full one.")
 @click.option("--camera", default=None, help="Camera prim path. Default: the stage's primary camera.")
 @click.option("--width", type=click.IntRange(1, 16384), default=None,
@@ -376,7 +374,6 @@ def _list_of(kind):
 def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
                   converged_samples, grid, jobs, report) -> None:
     """Measure error against bake time and texture bytes over a sweep of bake settings."""
-    from prtusd.tools import bench
 
     settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
                                    methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,

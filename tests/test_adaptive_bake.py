@@ -1,4 +1,4 @@
-"""The default bake end to end (issue 7): per-prim modes, bands, resolutions, sampling, budget, incremental.
+"""The default bake end to end: per-prim modes, bands, resolutions, sampling, budget, incremental.
 
 Every bake here is small (32–96² textures, at most 128 rays per texel) and goes
 through :func:`prtusd.bake.bake_stage` or the ``prtusd`` command, so these

@@ -1,4 +1,4 @@
-"""``prtusd bench`` and what its numbers must show (issue 6), on tiny configurations.
+"""``prtusd bench`` and what its numbers must show, on tiny configurations.
 
 The sweeps run the real pipeline — bake (resolution 32), render (≤ 96 px),
 reference (64 spp) — on generated sphere-over-floor stages under a
@@ -36,14 +36,15 @@ from click.testing import CliRunner
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import RecordingReporter
-from prtusd.render.methods import IMPLEMENTED_METHODS
+from prtusd.render.methods import GLOSSY_METHODS
+from prtusd.render.methods import method as shading_method
 from prtusd.testing import stages as stagegen
 from prtusd.tools import bench, bench_report
 from prtusd.tools.bench import BenchSettings, Setting
 
 HALF_ULP = 2.0 ** -11
 TINY = dict(resolution=(32,), width=96, ref_spp=64, jobs=2)
-GLOSSY = "tpfl" if "tpfl" in IMPLEMENTED_METHODS else None
+GLOSSY = GLOSSY_METHODS[-1]                     # tpfl: the faster glossy method
 
 
 def by(rows, **match):
@@ -115,7 +116,7 @@ def sweep(tmp_path_factory):
     """16/64/256 samples (half) and 64 float around bands 5, resolution 32."""
     folder = tmp_path_factory.mktemp("bench")
     stage = stagegen.sphere_over_plane(folder / "sop.usda", segments=24, rings=12)
-    methods = ("diffuse",) + ((GLOSSY,) if GLOSSY else ())
+    methods = ("diffuse", GLOSSY)
     s = BenchSettings(samples=(16, 64, 256), bands=(5,), precision=("half", "float"), methods=methods, **TINY)
     result = bench.run_bench(str(stage), str(folder / "out"), s)
     return folder / "out", result
@@ -124,7 +125,7 @@ def sweep(tmp_path_factory):
 def test_bench_writes_the_csv_the_table_and_the_plot(sweep):
     out, result = sweep
     keys = ["s16-b5-r32-half", "s64-b5-r32-half", "s256-b5-r32-half", "s64-b5-r32-float"]
-    methods = ["diffuse"] + ([GLOSSY] if GLOSSY else [])
+    methods = ["diffuse", GLOSSY]
     assert [(r["key"], r["method"]) for r in result.rows] == [(k, m) for k in keys for m in methods]
     with (out / "results.csv").open(newline="") as f:
         header = next(csv.reader(f))
@@ -142,7 +143,7 @@ def test_bench_writes_the_csv_the_table_and_the_plot(sweep):
     if result.plot_path is not None:
         assert result.plot_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in (out / "reference").iterdir()) == sorted(
-        f"{m}-{result.rows[0]['view']}.npz" for m in {bench.REFERENCE_MODEL[x] for x in methods})
+        f"{m}-{result.rows[0]['view']}.npz" for m in {shading_method(x).reference_model for x in methods})
 
 
 @pytest.mark.parametrize("method", ["diffuse", GLOSSY])
@@ -191,7 +192,6 @@ def test_half_precision_costs_no_visible_error(sweep):
 
 # ------------------------------------------------------------------ the band sweep
 
-@pytest.mark.skipif(GLOSSY is None, reason="no glossy method in this renderer")
 def test_error_falls_with_bands_for_glossy_and_flattens_for_rough(tmp_path):
     """Metallic sphere and floor under a constant dome, bands 2/3/5, 256 samples.
 
@@ -250,17 +250,16 @@ def test_interrupted_bench_keeps_finished_rows_and_resumes(tmp_path):
 
 
 def test_cli_bench_without_matplotlib(tmp_path, monkeypatch):
-    """CSV and table are written without matplotlib (a warning says the plot is skipped); methods the
-    renderer lacks are skipped with a warning; bad lists are usage errors."""
+    """CSV and table are written without matplotlib (a warning says the plot is skipped); bad lists,
+    unknown methods among them, are usage errors."""
     stage = stagegen.sphere_over_plane(tmp_path / "sop.usda", segments=12, rings=6)
     monkeypatch.setitem(sys.modules, "matplotlib", None)                    # import fails
-    monkeypatch.setattr("prtusd.render.methods.IMPLEMENTED_METHODS", ("diffuse",))
     out = tmp_path / "out"
     res = CliRunner().invoke(main, ["bench", str(stage), "-o", str(out), "--samples", "16", "--bands", "2",
-                                    "--resolution", "32", "--precision", "half", "--methods", "diffuse,tp",
+                                    "--resolution", "32", "--precision", "half", "--methods", "diffuse",
                                     "--width", "48", "--ref-spp", "4", "--jobs", "2"])
     assert res.exit_code == 0, res.output
-    assert "pareto.png skipped" in res.output and "--method tp is not implemented" in res.output
+    assert "pareto.png skipped" in res.output
     assert (out / "results.csv").is_file() and (out / "results.md").is_file()
     assert not (out / "pareto.png").exists()
     assert [r["method"] for r in bench.read_rows(out / "results.csv")] == ["diffuse"]

@@ -46,12 +46,13 @@ import pytest
 from click.testing import CliRunner
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade
 
+from prtusd import reference
 from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
-from prtusd import reference
 from prtusd.render import Renderer, RenderSettings, read_image
+from prtusd.render.methods import METHOD_NAMES
 from prtusd.shmath import brdf, zonal
 from prtusd.shmath import brdf as brdf_m
 from prtusd.shmath import triple as triple_m
@@ -72,7 +73,7 @@ CLOSER = 0.3
 BOUNCE_MATTERS = 0.04
 PRT_BIAS = 0.03
 SCALE_FLOAT32 = 1e-5
-METHODS = ("diffuse", "tp", "tpfl")
+METHODS = METHOD_NAMES
 SPHERE, FLOOR, DOME = "/World/Sphere", "/World/Floor", "/World/DomeLight"
 
 

@@ -19,7 +19,15 @@ from pxr import Sdf, UsdGeom, UsdValidation, Vt
 
 from prtusd.cli import main
 from prtusd.store import textures
-from prtusd.testing.bakes import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
+from prtusd.testing.bakes import (
+    BANDS,
+    DECISIONS,
+    RES,
+    UV_PRIMVAR,
+    edit_layer,
+    hand_bake,
+    move_sphere,
+)
 from prtusd.tools import check, check_rules
 from prtusd.usd import schema
 
@@ -249,7 +257,7 @@ def test_finding_line_format():
 
 
 # --------------------------------------------------------------------------
-# modes and decisions (issue 7)
+# modes and decisions
 
 
 @pytest.fixture

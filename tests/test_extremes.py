@@ -1,7 +1,7 @@
-"""Numerical stability at the extremes of the parameter space (issue 6).
+"""Numerical stability at the extremes of the parameter space.
 
 Each test names the safeguard it protects; each was checked to fail with
-that safeguard removed (the report of issue 6 lists how). Tests that
+that safeguard removed. Tests that
 already exist elsewhere are not repeated:
 
 - SH orthonormality by exact quadrature to 1e-10 at 1, 5, 10, 16 and 20
@@ -41,7 +41,7 @@ from prtusd.bake import settings as bake
 from prtusd.bake.settings import BakeSettings
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import RecordingReporter
-from prtusd.render.methods import IMPLEMENTED_METHODS
+from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.shmath import latlong, sh, zonal
 from prtusd.store import record, textures
 from prtusd.testing import meshes
@@ -49,7 +49,7 @@ from prtusd.testing import stages as stagegen
 from prtusd.testing.meshes import MeshData
 from prtusd.usd import schema
 
-GLOSSY = [m for m in ("tp", "tpfl") if m in IMPLEMENTED_METHODS]
+GLOSSY = list(GLOSSY_METHODS)
 # c(n) from a normal computed out of float32 points (direction error ≲ 1e-7 rad, |∇c| ≲ 2)
 # and stored as float32 (half an ulp of 1.1, 7e-8).
 F32_NORMAL = 1e-6
@@ -355,7 +355,6 @@ def test_meters_per_unit_does_not_change_the_bake(tmp_path):
 
 # ------------------------------------------------------------------ grazing views, roughness 0 and 1
 
-@pytest.mark.skipif(not GLOSSY, reason="no glossy method in this renderer")
 @pytest.mark.parametrize("roughness", [0.0, 1.0])
 def test_grazing_views_shade_finite_and_as_the_float64_model(roughness):
     """n·v from 1 through 1e-6 and 0 to −0.5 (interpolated normals turn away at silhouettes), the
@@ -457,7 +456,7 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
 
     Safeguard: zero-length normals replaced by the face normal (``scene._unit``'s fallback; without
     it the glossy frames are NaN). Zero-area faces (dropped by ``scene._finish_mesh``) and triangles
-    of zero UV area (skipped by ``gbuffer._nondegenerate``) are layered: with either or both checks
+    of zero UV area (skipped by ``gbuffer.nondegenerate``) are layered: with either or both checks
     removed the G-buffer's NaN-safe coverage tests still leave every texel finite.
     """
     src = degenerate_stage(tmp_path / "degenerate.usda")

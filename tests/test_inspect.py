@@ -21,7 +21,15 @@ from pxr import Gf, Sdf, UsdGeom, Vt
 from prtusd.cli import main
 from prtusd.store import textures
 from prtusd.store import textures as textures_m
-from prtusd.testing.bakes import BANDS, DECISIONS, RES, UV_PRIMVAR, edit_layer, hand_bake, move_sphere
+from prtusd.testing.bakes import (
+    BANDS,
+    DECISIONS,
+    RES,
+    UV_PRIMVAR,
+    edit_layer,
+    hand_bake,
+    move_sphere,
+)
 from prtusd.tools import inspect_table, inspection
 from prtusd.usd import schema
 
@@ -222,7 +230,7 @@ def test_human_bytes():
 
 
 # --------------------------------------------------------------------------
-# modes, bytes and decisions (issue 7)
+# modes, bytes and decisions
 
 @pytest.fixture
 def analytic_floor(small_scene, stage_dir):

@@ -22,8 +22,8 @@ import pytest
 from click.testing import CliRunner
 from scipy import stats
 
-from prtusd.reference import environment as envmap
 from prtusd import reference
+from prtusd.reference import environment as envmap
 from prtusd.shmath import latlong
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen

@@ -343,7 +343,6 @@ def test_moved_mesh_is_reported_stale(gl, stage_dir, sphere_over_plane, recorder
 
     from prtusd.store.provenance import OcclusionIndex as scene_hash
     from prtusd.store.provenance import transfer_input_hash as input_hash
-
     from prtusd.usd.stage import open_stage, read_scene
 
     stage = sphere_over_plane()

@@ -1,4 +1,4 @@
-"""The renderer on analytic prims (``prt:transfer:mode = "analytic"``, issue 7).
+"""The renderer on analytic prims (``prt:transfer:mode = "analytic"``).
 
 An analytic prim has no texture because nothing occludes it: the renderer
 shades it with the unshadowed clamped cosine, exactly as a mesh without
@@ -15,8 +15,8 @@ import pytest
 from pxr import Sdf, Usd, UsdGeom, Vt
 
 from prtusd.render import Renderer, RenderSettings
-from prtusd.testing import synthetic
 from prtusd.store import provenance
+from prtusd.testing import synthetic
 from prtusd.usd import schema
 from prtusd.usd.stage import read_scene
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from prtusd.render import shaders
-from prtusd.render.methods import METHODS
+from prtusd.render.methods import method as shading_method
 from prtusd.shmath import sh
 
 
@@ -95,7 +95,7 @@ def test_compile_error_names_the_included_file_and_line(ctx, tmp_path):
 @pytest.mark.parametrize("method", ["diffuse"])
 @pytest.mark.parametrize("vertex", [0, 1])
 def test_shipped_programs_compile(ctx, method, vertex):
-    defines = {"SH_BANDS": 5, "METHOD": METHODS[method], "SHADING_VERTEX": vertex}
+    defines = {"SH_BANDS": 5, "METHOD": shading_method(method).define, "SHADING_VERTEX": vertex}
     for frag in ("shade.frag", "depth.frag"):
         shaders.compile_program(ctx, "mesh.vert", frag, defines).release()
     for samples in (1, 4):

@@ -16,7 +16,7 @@ from prtusd.core.errors import PrtError
 from prtusd.shmath import latlong
 from prtusd.testing import meshes
 from prtusd.testing import stages as G
-from prtusd.usd import light, material
+from prtusd.usd import material
 from prtusd.usd import mesh as mesh_m
 from prtusd.usd import stage as S
 

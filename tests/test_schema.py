@@ -14,8 +14,7 @@ import prtusd
 from prtusd.core.errors import PrtError
 from prtusd.usd import schema
 
-# DESIGN.md's table plus the attributes issue 2 added (UV packing, version,
-# settings, precision) and issue 7 (mode, decisions): the contract the schema must keep.
+# The schema table of docs/conventions.md: the contract the schema must keep.
 DESIGN_ATTRIBUTES = {
     "prt:transfer:file": ("asset", Sdf.VariabilityVarying),
     "prt:transfer:bands": ("int", Sdf.VariabilityUniform),

@@ -22,7 +22,7 @@ F64_TOL = 1e-12
 # Quadrature that is exact in exact arithmetic: only rounding of sums of a
 # few thousand O(1) terms remains (≲ 1e-14).
 EXACT_QUAD_TOL = 1e-12
-# The orthonormality requirement of issue 6.
+# Orthonormality to 1e-12 at up to 20 bands.
 ORTHO_TOL = 1e-10
 # Fast path vs recurrence: monomial coefficients of N_lm·P_l^(m) for l ≤ 5
 # are at most ~20, so Horner rounding is ≲ 20·eps ≈ 5e-15.

@@ -13,7 +13,7 @@ The unshadowed transfer ``c(n)`` (the clamped cosine rotated to n) has band
 norms ``|z_l|`` for every n, ``z = sh.clamped_cosine_zonal``.
 
 Bands (:func:`band_weights`, :func:`choose_bands`)
-    Shading (DESIGN.md) is ``Lo = w_d Σ_i L_i T_i + w_s Σ_j T_j (Lρ)_j`` with
+    Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + w_s Σ_j T_j (Lρ)_j`` with
     ``(Lρ)_j = Σ_ik C_ijk L_i ρ_k = (M ρ)_j`` (``M = sh.tpfl_matrix(L)``).
     Truncating T at B drops the bands l ≥ B, and per band Cauchy–Schwarz
     bounds what they carried:
@@ -67,6 +67,7 @@ import numpy as np
 from prtusd.shmath import brdf, color, sh, triple, zonal
 from prtusd.shmath.vec import unit
 from prtusd.store import textures
+from prtusd.usd.material import Material
 
 #: Texels across the diagonal of the scene's bounding box at the default density.
 DEFAULT_TEXELS_ACROSS = 1024
@@ -114,7 +115,6 @@ def band_norms(coeffs: np.ndarray) -> np.ndarray:
 
 def default_material():
     """The material of a prim with none bound: UsdPreviewSurface's defaults."""
-    from prtusd.usd.material import Material
 
     return Material(path=None, source="default")
 
@@ -344,7 +344,7 @@ def default_texel_density(scene) -> float:
     return DEFAULT_TEXELS_ACROSS / scene.size()
 
 
-def _nice_sizes(lo: int, hi: int) -> np.ndarray:
+def nice_sizes(lo: int, hi: int) -> np.ndarray:
     sizes = {int(lo), int(hi)}
     j = 0
     while (1 << j) <= hi:
@@ -360,7 +360,7 @@ def nice_resolution(x: float, lo: int = 16, hi: int = 4096) -> int:
     [lo, hi] the rounding moves x by at most a factor √1.5 ≈ 1.22 per axis.
     Non-finite or non-positive x gives ``lo``.
     """
-    sizes = _nice_sizes(lo, hi)
+    sizes = nice_sizes(lo, hi)
     if not np.isfinite(x) or x <= 0:
         return int(sizes[0])
     return int(sizes[np.argmin(np.abs(np.log(sizes) - math.log(x)))])
@@ -405,7 +405,7 @@ def choose_resolutions(areas, fractions, density: float, *, budget_bytes: float,
     density : float
         Texels per scene unit (:func:`default_texel_density`).
     budget_bytes : float
-        In-memory texture budget (DESIGN.md's ``textureBytes``).
+        In-memory texture budget (``textureBytes``, docs/conventions.md).
     bytes_per_texel : float or (P,) array_like
         Per prim, e.g. ``B²·2`` for half.
     lo, hi : int
@@ -525,7 +525,7 @@ def interreflection_share(t1: np.ndarray, light: np.ndarray, bands: int) -> floa
     Parameters
     ----------
     t1 : (n, k, 3) array
-        Inter-reflection texels, per unit light scale as stored (DESIGN.md).
+        Inter-reflection texels, per unit light scale as stored (docs/conventions.md).
     light : (k, 3) array
         The light in T1's units: per unit scale,
         :func:`prtusd.shmath.lighting.light_coefficients`, so the share does not

@@ -6,8 +6,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prtusd.bake import choices as adaptive
 from prtusd.bake import settings as bk
+from prtusd.bake import transfer
 from prtusd.core.progress import Reporter
+from prtusd.geometry import gbuffer
 from prtusd.shmath import lighting
 from prtusd.store import textures
 
@@ -62,7 +65,6 @@ def bake_light(plan: BakePlan) -> dict:
 
 def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
     """Per band, the largest weight among the materials ``w`` is bound to (:func:`prtusd.bake.choices.band_weights`)."""
-    from prtusd.bake import choices as adaptive
 
     b = plan.settings.trace_bands()
     mats = plan.scene.materials
@@ -78,8 +80,6 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
     Returns ``{"mode", "bands", "precision", "decisions", "rays", "data"}``
     with ``data`` the (R², bands²) coefficients to store, None when analytic.
     """
-    from prtusd.bake import choices as adaptive
-    from prtusd.bake import transfer
 
     s = plan.settings
     b = s.trace_bands()
@@ -150,7 +150,6 @@ def analytic_tolerance(settings: bk.BakeSettings) -> float:
 
 def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, bands: int) -> dict:
     """One prim's T1 cut to its T0's bands, or dropped when its light changes nothing (``data`` None)."""
-    from prtusd.bake import choices as adaptive
 
     s = plan.settings
     k = bands * bands
@@ -174,8 +173,6 @@ def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, band
 def store_texture(path, data: np.ndarray, mask: np.ndarray, bands: int, kind: str, mode: str, prim: str,
                   report: Reporter) -> tuple[str, str]:
     """Dilate and write one SH texture at the precision ``mode`` asks for; (precision, why)."""
-    from prtusd.bake import choices as adaptive
-    from prtusd.geometry import gbuffer
 
     data, _ = gbuffer.dilate(data, mask, texels=bk.DILATE_TEXELS)
     precision, why = adaptive.choose_precision(data, mask, mode)

@@ -23,7 +23,7 @@ Conventions
   died); a task that still fails fails the bake with one line naming the
   mesh and the texels, after cancelling the rest — no output is written
   (the client's ``OutputSet`` discards its temporaries).
-- On connecting, every worker imports the pipeline (:func:`_warm_up`), so a
+- On connecting, every worker imports the tile kernels (:func:`_warm_up`), so a
   worker without prtusd fails the bake at once, and the first tiles do not
   pay for importing pxr and Embree.
 - Dask is optional (``pip install 'prtusd[distributed]'``); without it
@@ -40,6 +40,8 @@ from typing import Iterator
 
 import numpy as np
 
+from prtusd.bake import executor
+from prtusd.bake.executor import TileContext
 from prtusd.bake.plan import Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
@@ -55,7 +57,6 @@ _contexts_lock = threading.Lock()
 
 def _context(job):
     """This process's :class:`~prtusd.bake.executor.TileContext` for ``job`` (opened once per job)."""
-    from prtusd.bake.executor import TileContext
 
     with _contexts_lock:
         ctx = _contexts.get(job.token)
@@ -81,11 +82,10 @@ def _task(job, tiles):
 
 
 def _warm_up() -> bool:
-    """Run on every worker when the executor connects: import the pipeline (pxr, Embree, OIIO)
+    """Run on every worker when the executor connects: import the tile kernels (pxr, Embree, OIIO)
     before the first task, and fail early where prtusd is missing."""
-    from prtusd.bake import pipeline
 
-    return pipeline.__name__ == "prtusd.bake.pipeline"
+    return executor.__name__ == "prtusd.bake.executor"
 
 
 def _groups(tiles: list[Tile]) -> list[list[Tile]]:

@@ -25,9 +25,11 @@ from prtusd.bake.plan import BakePlan, Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.output import OutputSet
 from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry import gbuffer
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import lighting, sampling, zonal
 from prtusd.store import provenance, textures
+from prtusd.usd import stage as scenemod
 
 # ----------------------------------------------------------------- jobs and contexts
 
@@ -106,7 +108,7 @@ class TileContext:
         self.job = job
         self.settings = bk.BakeSettings(**job.settings)
         self.tracer = tracer if tracer is not None else Tracer(scene)
-        self._gbufs = dict(gbuffers or {})
+        self.gbuffers = dict(gbuffers or {})
         self._texels: dict[int, tuple] = {}
         self._surfaces = None
         self._report = ensure(report)
@@ -116,7 +118,6 @@ class TileContext:
     @classmethod
     def open(cls, job: PhaseJob) -> "TileContext":
         """A worker's context: open STAGE at the job's time and check its geometry."""
-        from prtusd.usd import stage as scenemod
 
         stage = scenemod.open_stage(job.stage_path)
         scene = scenemod.read_scene(stage, time=job.time)
@@ -129,12 +130,11 @@ class TileContext:
     def _tile_inputs(self, g: int) -> tuple:
         with self._lock:
             if g not in self._texels:
-                if g not in self._gbufs:
-                    from prtusd.geometry import gbuffer
+                if g not in self.gbuffers:
 
-                    self._gbufs[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
+                    self.gbuffers[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
                                                        int(self.job.resolutions[g]))
-                gbuf = self._gbufs[g]
+                gbuf = self.gbuffers[g]
                 flat = np.flatnonzero(gbuf.mask.ravel())
                 self._texels[g] = (flat.astype(np.int64), gbuf.position.reshape(-1, 3)[flat],
                                    gbuf.geo_normal.reshape(-1, 3)[flat], gbuf.normal.reshape(-1, 3)[flat])

@@ -4,7 +4,7 @@ For a texel's surface point p, the scene itself is an environment: every ray
 from p that hits a secondary point q brings the radiance leaving q towards p,
 computed from q's **0-bounce** transfer texture T0 with q's material and the
 bake's light. T1 is the SH projection of that indirect radiance times p's
-clamped cosine (DESIGN.md, "inter-reflection T1"):
+clamped cosine (docs/conventions.md, "inter-reflection T1"):
 
 .. math::
 

@@ -20,7 +20,7 @@ The pieces every backend shares, so that they give the same bytes:
   renames everything at once (``OutputSet``, the layer last), then removes
   the files the new bake no longer references.
 
-Per-prim decisions (issue 7), made by the :class:`Assembler` once a prim's
+Per-prim decisions (:mod:`prtusd.bake.decisions`), made by the :class:`Assembler` once a prim's
 texels are all traced, each recorded with its reason in ``prt:bake:decisions``:
 
 - **mode** — ``analytic`` (no texture) when no coefficient of any texel departs
@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
+from prtusd.bake import distributed, uvs
 from prtusd.bake import settings as bk
-from prtusd.bake import uvs
 from prtusd.bake.executor import (
     Assembler,
     LocalExecutor,
@@ -127,7 +127,6 @@ def executor_for(settings: bk.BakeSettings, scheduler: str | None, retries: int,
     """LocalExecutor, or a DaskExecutor for ``scheduler`` (``"local"`` or an address)."""
     if scheduler is None:
         return LocalExecutor(settings.workers())
-    from prtusd.bake import distributed
 
     return distributed.DaskExecutor(scheduler, workers=settings.jobs or 2, retries=retries, report=report)
 
@@ -177,7 +176,7 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: bk.BakeRes
         if rec is None:
             continue
         if w.uv.generated:
-            uvs._author_uv(overlay, w.mesh, w.uv)
+            uvs.author_uv(overlay, w.mesh, w.uv)
         layer.author_transfer(overlay, w.path, schema.TransferRecord(**rec))
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
@@ -257,7 +256,7 @@ def bake(stage_path: str, output: str, settings: bk.BakeSettings, *, report: Rep
             job = make_job(plan, kind, t0_files(plan, written) if kind == "interreflection" else None)
             if executor.name == "local":
                 tracer = tracer or Tracer(plan.scene)
-                job.context = TileContext(plan.scene, job, tracer, plan._gbufs, report)
+                job.context = TileContext(plan.scene, job, tracer, plan.gbuffers, report)
             sink = Assembler(plan, kind, tiles, outputs, writer, written, report)
             run_phase(plan, kind, tiles, executor, job, sink, result, report)
             sink.close()

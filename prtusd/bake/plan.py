@@ -68,22 +68,24 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pxr import Sdf
 
-from prtusd import __version__
 from prtusd.bake import settings as bk
 from prtusd.bake import uvs
 from prtusd.bake.sizing import (
-    _bytes_per_texel,
-    _choose_resolutions,
-    _refine_resolutions,
+    assign_resolutions,
+    bytes_per_texel,
+    refine_resolutions,
 )
-from prtusd.bake.uvs import _choose_uvs
+from prtusd.bake.uvs import choose_uvs
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
+from prtusd.core.version import __version__
 from prtusd.geometry import gbuffer
 from prtusd.store import provenance, record
 from prtusd.store.record import (
@@ -93,7 +95,7 @@ from prtusd.store.record import (
     PrimRecord,
     read_record,
 )
-from prtusd.usd import schema
+from prtusd.usd import overlay, schema
 from prtusd.usd import stage as scenemod
 from prtusd.usd.mesh import Mesh
 
@@ -103,24 +105,23 @@ BAKE, KEEP, NONE = "bake", "keep", "none"
 
 def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
     """Prim path → the ``primvars:prtUV`` values OUT's layer authors (read without the stage)."""
-    from pxr import Sdf
 
     if not Path(out).is_file():
         return {}
     try:
-        layer = Sdf.Layer.OpenAsAnonymous(str(out))
+        old = Sdf.Layer.OpenAsAnonymous(str(out))
     except Exception:  # noqa: BLE001 - an unreadable old layer just means no UVs to reuse
         return {}
-    if layer is None:
+    if old is None:
         return {}
     found = {}
 
     def visit(path):
         if path.IsPropertyPath() and path.name == f"primvars:{bk.UV_PRIMVAR}":
-            spec = layer.GetAttributeAtPath(path)
+            spec = old.GetAttributeAtPath(path)
             if spec is not None and spec.default is not None:
                 found[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
-    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    old.Traverse(Sdf.Path.absoluteRootPath, visit)
     return found
 
 
@@ -194,9 +195,9 @@ class BakePlan:
         self.light_hash: str | None = None
         self.materials_hash: str | None = None
         self.timings: dict[str, float] = {}
-        self._gbufs: dict[int, gbuffer.GBuffer] = {}
+        self.gbuffers: dict[int, gbuffer.GBuffer] = {}
         self._texels: dict[int, np.ndarray] = {}
-        self._min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
+        self.min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
         self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
         self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
         self.report: Reporter | None = None
@@ -216,11 +217,11 @@ class BakePlan:
 
     # -- G-buffers
     def gbuffer(self, g: int) -> gbuffer.GBuffer:
-        if g not in self._gbufs:
+        if g not in self.gbuffers:
             w = self.work[g]
-            self._gbufs[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
+            self.gbuffers[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
                                                report=self.report)
-        return self._gbufs[g]
+        return self.gbuffers[g]
 
     def covered(self, g: int) -> np.ndarray:
         """(n,) int64 row-major indices of mesh g's covered texels."""
@@ -300,14 +301,12 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
         Bad STAGE or OUT (as :func:`prtusd.usd.overlay.check_output_path`), or a
         ``prims`` path that names no renderable mesh.
     """
-    import time
 
-    from prtusd.usd import overlay as layer
 
     report = ensure(report)
     t = time.perf_counter()
     plan = BakePlan(stage_path, Path(out), settings, force, prims, resume)
-    layer.check_output_path(stage_path, plan.out)
+    overlay.check_output_path(stage_path, plan.out)
     plan.stage = scenemod.open_stage(stage_path)
     plan.report = report
     plan.scene = scenemod.read_scene(plan.stage, time=settings.time, report=report)
@@ -324,11 +323,11 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
 
     t = time.perf_counter()
     plan.old_uvs = _layer_uvs(plan.out) if plan.previous else {}
-    _choose_resolutions(plan, first=True)
-    _choose_uvs(plan, report)
+    assign_resolutions(plan, first=True)
+    choose_uvs(plan, report)
     if settings.resolution is None:
-        _refine_resolutions(plan, report)
-        used = sum(int(w.resolution) ** 2 for w in plan.work if w.uv is not None) * _bytes_per_texel(settings)
+        refine_resolutions(plan, report)
+        used = sum(int(w.resolution) ** 2 for w in plan.work if w.uv is not None) * bytes_per_texel(settings)
         if used > settings.budget_mb * 1e6:
             report.warn(f"the texture budget of {settings.budget_mb:g} MB cannot hold even the smallest textures "
                         f"({used / 1e6:.3g} MB at most); raise --budget-mb")

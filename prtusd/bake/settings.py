@@ -8,7 +8,7 @@ rays against every mesh of the scene (``raytrace.py``), the transfer
 (``sh.py``), dilation, and one OpenEXR texture (``textures.py``) referenced
 from a new overlay layer (``layer.py``, ``schema.py``).
 
-Estimator (DESIGN.md): the unshadowed clamped cosine is a control variate,
+Estimator (docs/conventions.md): the unshadowed clamped cosine is a control variate,
 
     T_i = c_i(n) − (π/N) Σ_s (1 − V(ω_s)) y_i(ω_s),   ω_s ~ cos θ / π,
 
@@ -57,7 +57,7 @@ UV_PRIMVAR = "prtUV"
 
 @dataclass
 class BakeSettings:
-    """What a bake is asked for (DESIGN.md's defaults, issue 7's per-prim decisions).
+    """What a bake is asked for: fixed settings, or what to decide per prim (docs/conventions.md).
 
     ``None`` for ``resolution`` or ``bands`` means *decide per prim*
     (:mod:`prtusd.bake.choices`): the resolution from the prim's world-space area
@@ -138,7 +138,7 @@ class BakeResult:
     ``rebaked`` and ``kept`` hold one entry per texture (``{"prim", "texture":
     "transfer" | "interreflection", "reasons" | "state"}``); ``timings`` are
     seconds per phase; ``bytes`` what was written (``textureBytes``, the
-    in-memory measure of DESIGN.md, and ``fileBytes`` on disk).
+    in-memory measure of docs/conventions.md, and ``fileBytes`` on disk).
     """
 
     layer_path: str

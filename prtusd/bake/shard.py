@@ -159,7 +159,7 @@ def bake_shard(stage_path: str, output: str, settings: bk.BakeSettings, index: i
         result.timings["gbuffer"] = time.perf_counter() - t
         t = time.perf_counter()
         job = make_job(plan, kind, t0_files(plan, {}) if kind == "interreflection" else None)
-        job.context = TileContext(plan.scene, job, Tracer(plan.scene), plan._gbufs, report)
+        job.context = TileContext(plan.scene, job, Tracer(plan.scene), plan.gbuffers, report)
         sink = _PieceWriter(plan, kind)
         with LocalExecutor(settings.workers()) as executor:
             run_phase(plan, kind, mine, executor, job, sink, result, report)

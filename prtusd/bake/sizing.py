@@ -10,7 +10,7 @@ import numpy as np
 from prtusd.bake import choices as adaptive
 from prtusd.bake import settings as bk
 from prtusd.bake import uvs
-from prtusd.bake.uvs import _uv_for
+from prtusd.bake.uvs import uv_for
 from prtusd.core.progress import Reporter
 from prtusd.store import provenance
 
@@ -21,13 +21,13 @@ if TYPE_CHECKING:
 DEFAULT_UV_FRACTION = 0.6
 
 
-def _bytes_per_texel(settings: bk.BakeSettings) -> int:
+def bytes_per_texel(settings: bk.BakeSettings) -> int:
     """Budgeted bytes per texel: every coefficient the bake may keep (T1 too with bounces)."""
     per = 4 if settings.precision == "float" else 2
     return settings.trace_bands() ** 2 * per * (1 + 3 * int(settings.bounces))
 
 
-def _fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[float, str]]:
+def uv_fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[float, str]]:
     """(UV area fraction, where it comes from) per prim of ``todo``."""
     out = []
     for w in todo:
@@ -47,7 +47,7 @@ def _fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[fl
     return out
 
 
-def _choose_resolutions(plan: BakePlan, first: bool = False) -> None:
+def assign_resolutions(plan: BakePlan, first: bool = False) -> None:
     """``w.resolution`` of every prim: forced, kept, or from area and texel density under the budget."""
     s = plan.settings
     for w in plan.work:
@@ -61,7 +61,7 @@ def _choose_resolutions(plan: BakePlan, first: bool = False) -> None:
         return
     if not todo:
         return
-    if first and _same_as_before(plan):
+    if first and same_as_before(plan):
         # Nothing the sizes depend on changed: the previous bake's sizes (the search below is not
         # guaranteed to land on the same size twice from a different start, so do not start it).
         plan.sizes_kept = True
@@ -74,17 +74,17 @@ def _choose_resolutions(plan: BakePlan, first: bool = False) -> None:
             w.decisions["resolution"] = before or {"value": w.resolution, "reason": "as the previous bake chose"}
         return
     old = plan.old_uvs
-    per_texel = _bytes_per_texel(s)
+    per_texel = bytes_per_texel(s)
     kept = sum(int(w.resolution) ** 2 * per_texel for w in plan.work if not w.selected and w.prev is not None)
     budget = max(0.0, s.budget_mb * 1e6 - kept)
     density = s.texel_density if s.texel_density else adaptive.default_texel_density(plan.scene)
     areas = [float(adaptive.mesh_world_area(w.mesh)) for w in todo]
-    fracs = _fractions(plan, todo, old)
+    fracs = uv_fractions(plan, todo, old)
     choices = adaptive.choose_resolutions(areas, [f for f, _ in fracs], density, budget_bytes=budget,
                                           bytes_per_texel=per_texel)
     origin = f"{density:.4g} texels per unit" + ("" if s.texel_density else " (derived from the scene's size)")
     for w, area, (frac, source), ch in zip(todo, areas, fracs, choices):
-        w.resolution = max(int(ch.resolution), plan._min_size.get(w.g, 0))
+        w.resolution = max(int(ch.resolution), plan.min_size.get(w.g, 0))
         w.decisions["resolution"] = {"value": int(w.resolution), "density": float(ch.density),
                                      "requested": float(density), "area": area, "uvFraction": frac,
                                      "reason": f"{ch.reason}; area {area:.4g}, UV coverage {frac:.0%} ({source}), "
@@ -95,7 +95,7 @@ def _choose_resolutions(plan: BakePlan, first: bool = False) -> None:
 REFINE_ROUNDS = 4
 
 
-def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
+def refine_resolutions(plan: BakePlan, report: Reporter) -> None:
     """Choose again with the UV coverage the charts really have; re-pack the prims whose size changed.
 
     Charts keep a fixed padding in texels, so a small atlas covers less of its
@@ -111,16 +111,16 @@ def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
     seen: dict[int, set] = {w.g: {w.resolution} for w in plan.work if w.selected}
     for _ in range(REFINE_ROUNDS):
         before = {w.g: w.resolution for w in plan.work if w.selected}
-        _choose_resolutions(plan)
+        assign_resolutions(plan)
         changed = [w for w in plan.work if w.selected and w.resolution != before[w.g]]
         if not changed:
             return
         for w in changed:
             if w.resolution in seen[w.g]:           # back to a size it had: search between the two
-                _settle(plan, w, min(w.resolution, before[w.g]), max(w.resolution, before[w.g]), old, report)
+                settle(plan, w, min(w.resolution, before[w.g]), max(w.resolution, before[w.g]), old, report)
                 continue
             seen[w.g].add(w.resolution)
-            _uv_for(plan, w, old, report)
+            uv_for(plan, w, old, report)
 
 
 #: Share of the asked density a settled size must give: the nearest nice size (log scale,
@@ -128,7 +128,7 @@ def _refine_resolutions(plan: BakePlan, report: Reporter) -> None:
 SETTLE_SHARE = 0.8
 
 
-def _settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Reporter) -> None:
+def settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Reporter) -> None:
     """The smallest nice size in [lo, hi] whose packed charts give :data:`SETTLE_SHARE` of the density asked.
 
     For a prim whose size alternates between lo and hi: its coverage at lo
@@ -137,10 +137,10 @@ def _settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Re
     """
     entry = w.decisions["resolution"]
     want, area = float(entry["density"]), float(entry["area"])
-    sizes = [int(r) for r in adaptive._nice_sizes(lo, hi) if lo <= r <= hi]
+    sizes = [int(r) for r in adaptive.nice_sizes(lo, hi) if lo <= r <= hi]
     for r in sizes:
         w.resolution = r
-        _uv_for(plan, w, old, report)
+        uv_for(plan, w, old, report)
         frac = float(adaptive.uv_area_fraction(w.mesh, w.uv.uv)) if w.uv is not None else 0.0
         got = r * np.sqrt(frac / area) if area > 0 else float("inf")
         if got >= SETTLE_SHARE * want or r == sizes[-1]:
@@ -150,7 +150,7 @@ def _settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Re
             return
 
 
-def _same_as_before(plan: BakePlan) -> bool:
+def same_as_before(plan: BakePlan) -> bool:
     """OUT's record holds every prim of the scene, with the same geometry and settings (sizes aside)."""
     prev = plan.previous
     if prev is None or plan.prims or set(prev.prims) != {w.path for w in plan.work}:

@@ -45,7 +45,7 @@ def stage_uv(stage, mesh: Mesh):
     return info, values
 
 
-def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
+def existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     """The mesh's prtusd UVs from the stage, if packed well enough for ``resolution``.
 
     UVs packed for N with p texels of padding keep p·R/N texels at R; they are
@@ -61,12 +61,12 @@ def _existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     return MeshUV(values, False, info.resolution, info.padding)
 
 
-def _mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
+def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
 
     out = []
     report.begin("uv", len(scene.meshes), "meshes")
     for mesh in scene.meshes:
-        found = _existing_uv(stage, mesh, resolution)
+        found = existing_uv(stage, mesh, resolution)
         if found is None:
             res = uvmod.generate_uvs(mesh, resolution, report=report)
             found = MeshUV(res.uv, True, res.resolution, res.padding)
@@ -85,12 +85,12 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
     layer.check_output_path(stage_path, out)
     stage = scenemod.open_stage(stage_path)
     scene = scenemod.read_scene(stage, time=time, report=report)
-    uvs = _mesh_uvs(stage, scene, resolution, report)
+    uvs = mesh_uvs(stage, scene, resolution, report)
     overlay = layer.create_overlay(stage_path, out)
     count = 0
     for mesh, muv in zip(scene.meshes, uvs):
         if muv.generated:
-            _author_uv(overlay, mesh, muv)
+            author_uv(overlay, mesh, muv)
             count += 1
     overlay.save()
 
@@ -102,25 +102,25 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
     return UVLayerResult(str(out), count)
 
 
-def _author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
+def author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
 
     # The layer's authoring helpers turn instanceable off above instance proxies.
     layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
                             padding=muv.padding)
 
 
-def _choose_uvs(plan: BakePlan, report: Reporter) -> None:
+def choose_uvs(plan: BakePlan, report: Reporter) -> None:
     """Stage UVs, else the previous bake's generated UVs where xatlas's inputs match, else xatlas."""
     todo = [w for w in plan.work if w.selected or w.prev is not None]
     report.begin("uv", len(todo), "meshes")
     for w in todo:
-        _uv_for(plan, w, plan.old_uvs, report)
+        uv_for(plan, w, plan.old_uvs, report)
         report.advance(1)
     report.end()
 
 
-def _uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
-    """``w.uv`` for ``w.resolution`` (:func:`_choose_uvs`)."""
+def uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
+    """``w.uv`` for ``w.resolution`` (:func:`choose_uvs`)."""
     res = w.resolution
     corners = len(w.mesh.face_vertex_indices)
     reuse = old.get(w.path)
@@ -133,20 +133,20 @@ def _uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
                 report.warn(f"{w.path}: its UVs in {plan.out.name} no longer fit the mesh; it is dropped "
                             "from the layer (bake it with --prim)")
         else:
-            w.uv = _stage_uv(plan, w)
+            w.uv = kept_stage_uv(plan, w)
         return
-    w.uv = _existing_uv(plan.stage, w.mesh, res)
+    w.uv = existing_uv(plan.stage, w.mesh, res)
     if w.uv is None:
         w.uv_inputs = provenance.uv_inputs_hash(w.mesh, res)
         if (usable and w.prev.uv_inputs == w.uv_inputs and w.prev.uv_resolution == res
                 and provenance.uv_hash(reuse) == w.prev.uv_hash):
             w.uv = MeshUV(reuse, True, w.prev.uv_resolution, w.prev.uv_padding)
         else:
-            made = _pack(plan, w, report)
+            made = pack_uvs(plan, w, report)
             w.uv = MeshUV(made.uv, True, made.resolution, made.padding)
 
 
-def _pack(plan: BakePlan, w: MeshWork, report: Reporter):
+def pack_uvs(plan: BakePlan, w: MeshWork, report: Reporter):
     """xatlas at ``w.resolution``; a chosen (not forced) size too small for the charts grows until they fit."""
     while True:
         try:
@@ -154,11 +154,11 @@ def _pack(plan: BakePlan, w: MeshWork, report: Reporter):
         except PrtError:
             if plan.settings.resolution is not None or w.resolution >= 4096:
                 raise
-            bigger = next(int(r) for r in adaptive._nice_sizes(16, 4096) if r > w.resolution)
-            if w.g not in plan._min_size:
+            bigger = next(int(r) for r in adaptive.nice_sizes(16, 4096) if r > w.resolution)
+            if w.g not in plan.min_size:
                 report.warn(f"{w.path}: its UV charts do not fit {w.resolution}x{w.resolution}; using "
                             f"{bigger}x{bigger} or more")
-            plan._min_size[w.g] = bigger
+            plan.min_size[w.g] = bigger
             w.resolution = bigger
             w.uv_inputs = provenance.uv_inputs_hash(w.mesh, bigger)
             entry = w.decisions.get("resolution")
@@ -167,7 +167,7 @@ def _pack(plan: BakePlan, w: MeshWork, report: Reporter):
                 entry["reason"] += f"; grown to {bigger}x{bigger}: its charts do not fit a smaller atlas"
 
 
-def _stage_uv(plan: BakePlan, w: MeshWork) -> MeshUV | None:
+def kept_stage_uv(plan: BakePlan, w: MeshWork) -> MeshUV | None:
     """The UV primvar a kept prim's record names, as the stage has it now."""
     name = w.prev.record.get("uv_primvar")
     values = w.mesh.primvars.get(name) if name else None

@@ -118,7 +118,7 @@ def texel_coords(uv: np.ndarray, resolution: int) -> np.ndarray:
     return out
 
 
-def _nondegenerate(txy: np.ndarray) -> np.ndarray:
+def nondegenerate(txy: np.ndarray) -> np.ndarray:
     """(T, 3, 2) texel-space triangles → (T,) bool: not collinear in UV."""
     e1 = txy[:, 1] - txy[:, 0]
     e2 = txy[:, 2] - txy[:, 0]
@@ -344,7 +344,7 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
     tris = np.asarray(mesh.triangles, dtype=np.int64).reshape(-1, 3)
     T = len(tris)
     txy = texel_coords(uv, R)[tris]                       # (T, 3, 2)
-    valid = _nondegenerate(txy)
+    valid = nondegenerate(txy)
     skipped = int(T - np.count_nonzero(valid))
     if skipped:
         ensure(report).warn(f"{skipped} triangle(s) of {mesh.path} have no UV area: they get no texels "

@@ -4,7 +4,7 @@ One :class:`Tracer` holds all meshes in one Embree scene, so every mesh
 occludes every other; geometry id ``g`` is ``scene.meshes[g]``. Embree works
 in float32 world coordinates.
 
-Ray offsets (DESIGN.md "units"): a ray leaves its surface point from
+Ray offsets (docs/conventions.md, "units"): a ray leaves its surface point from
 ``p + ε·n_g`` where ``n_g`` is the geometric normal on the side of the
 shading normal, and ``ε = max(RAY_OFFSET · scene size, ULP_FACTOR · ulp(max
 |coordinate|))``. The first term scales with the scene (no absolute

@@ -64,7 +64,12 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry import gbuffer
 from prtusd.geometry.uv_coherence import fix_split_polygons, split_faces
-from prtusd.geometry.uv_verify import label_image, separation_of, triangle_areas, uv_keys
+from prtusd.geometry.uv_verify import (
+    label_image,
+    separation_of,
+    triangle_areas,
+    uv_keys,
+)
 
 DILATE_TEXELS = gbuffer.DILATE_TEXELS
 

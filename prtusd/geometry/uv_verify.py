@@ -75,7 +75,7 @@ def label_image(uv: np.ndarray, triangles: np.ndarray, resolution: int, chart: n
     R = int(resolution)
     tris = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     txy = gbuffer.texel_coords(uv, R)[tris]
-    valid = gbuffer._nondegenerate(txy) & (np.asarray(chart) >= 0)
+    valid = gbuffer.nondegenerate(txy) & (np.asarray(chart) >= 0)
     coef = gbuffer.bary_coefficients(txy, valid)
     label = np.full(R * R, -1, dtype=np.int64)
     inside = np.zeros(R * R, dtype=np.int64)

@@ -47,7 +47,7 @@ What a pixel holds
   surface q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω) / pdf(ω)`` where
   ``L_q(−ω)`` is q's **direct** lighting only (q's material, ``v = −ω``,
   the same estimator as above): light → q → p → eye, exactly the path
-  set PRT's T1 models (DESIGN.md "inter-reflection T1"), and nothing more.
+  set PRT's T1 models (docs/conventions.md, "inter-reflection T1"), and nothing more.
   Rays that escape add nothing to this term (the dome is already in the
   direct term). The back of a one-sided (not ``doubleSided``) surface
   reflects nothing toward p (it is the inside of the object).
@@ -79,6 +79,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
+from pxr import Usd
 
 from prtusd.core.progress import Reporter, ensure
 from prtusd.reference.integrator import Integrator
@@ -92,6 +93,8 @@ from prtusd.reference.settings import (
 )
 from prtusd.shmath.sampling import texel_points
 from prtusd.shmath.vec import unit
+from prtusd.usd.camera import choose_camera, image_size, view_setup
+from prtusd.usd.stage import open_stage, read_scene
 
 
 @dataclass
@@ -209,10 +212,7 @@ def render(stage, settings: ReferenceSettings, report: Reporter | None = None) -
     -------
     ReferenceImage
     """
-    from pxr import Usd
 
-    from prtusd.usd.camera import choose_camera, image_size, view_setup
-    from prtusd.usd.stage import open_stage, read_scene
 
     settings.validate()
     report = ensure(report)

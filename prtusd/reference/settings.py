@@ -23,7 +23,7 @@ TILE = 16
 BATCH_PATHS = 16384
 #: Multiple-importance-sampling heuristics.
 HEURISTICS = ("power", "balance")
-#: Material models: ``full`` is DESIGN.md's shading (what TP/TPFL render);
+#: Material models: ``full`` is the shading of docs/conventions.md (what TP/TPFL render);
 #: ``diffuse`` shades every material as Lambertian ``albedo/π`` (no Fresnel,
 #: no lobe), what ``prtusd render --method diffuse`` renders.
 MODELS = ("full", "diffuse")

@@ -20,7 +20,7 @@ normal):
 
 - ``method="diffuse"``: ``Lo = albedo/π · Σ_i L_i T_i`` (every material
   Lambertian);
-- ``method="tp"`` / ``"tpfl"``: DESIGN.md's whole expression,
+- ``method="tp"`` / ``"tpfl"``: the whole expression of docs/conventions.md,
   ``(1−m)(1−F)·albedo/π·Σ L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k`` with Schlick's
   F at n·v per fragment and ρ the material's lobe about the reflection
   direction (:mod:`prtusd.shmath.brdf`); TP sums the sparse tripling list per

@@ -17,6 +17,7 @@ them.
 from __future__ import annotations
 
 from prtusd.core.errors import PrtError
+from prtusd.render import shaders
 
 GL_REQUIRE = 430
 """Minimum OpenGL version (moderngl's version code)."""
@@ -62,7 +63,6 @@ class GLContext:
         Raises :class:`prtusd.render.shaders.ShaderError` as
         :func:`prtusd.render.shaders.compile_program`.
         """
-        from prtusd.render import shaders
 
         key = (vertex, fragment, tuple(sorted((defines or {}).items())))
         prog = self._programs.get(key)

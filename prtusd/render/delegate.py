@@ -90,11 +90,10 @@ from prtusd.render.gpu import (
 )
 from prtusd.render.methods import (
     BOUNCES,
-    IMPLEMENTED_METHODS,
-    METHODS,
     SHADINGS,
     TEXTURE_PRECISIONS,
 )
+from prtusd.render.methods import method as method_named
 from prtusd.render.packing import (
     dome_key,
     fit_coefficients,
@@ -206,11 +205,7 @@ class RenderDelegate:
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
                  bounces: int = 0) -> None:
-        if method not in METHODS:
-            raise PrtError(f"unknown method {method!r}; choose {', '.join(METHODS)}")
-        if method not in IMPLEMENTED_METHODS:
-            raise PrtError(f"--method {method} is not implemented yet (glossy PRT comes with the TP/TPFL issue); "
-                           "use --method diffuse")
+        self.shading_method = method_named(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
         if texture_precision not in TEXTURE_PRECISIONS:
@@ -264,7 +259,7 @@ class RenderDelegate:
 
     @property
     def defines(self) -> dict:
-        return {"SH_BANDS": self.bands, "METHOD": METHODS[self.method],
+        return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
                 "TP_DENSE": int(self.method == "tp" and self.tp_variant == "dense"),
                 "BOUNCES": self.bounces}

@@ -32,22 +32,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pxr import Usd
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
-from prtusd.render.methods import (
-    IMPLEMENTED_METHODS,
-    METHODS,
-    SHADINGS,
-    TEXTURE_PRECISIONS,
-)
+from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS
+from prtusd.render.methods import method as method_named
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.store.images import TONE_CURVES, check_output, frame_path, write_image
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
+from prtusd.usd.stage import open_stage
 
 DEFAULT_BANDS = 5
 """Bands when no mesh has a transfer texture (the fallback then needs only 3)."""
@@ -117,11 +115,7 @@ class RenderSettings:
 
     def validate(self) -> None:
         """PrtError on a value no render can use."""
-        if self.method not in METHODS:
-            raise PrtError(f"unknown method {self.method!r}; choose {', '.join(METHODS)}")
-        if self.method not in IMPLEMENTED_METHODS:
-            raise PrtError(f"--method {self.method} is not implemented yet (glossy PRT comes with the "
-                           "TP/TPFL issue); use --method diffuse")
+        method_named(self.method)
         if self.shading not in SHADINGS:
             raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
         if self.bounces not in (0, 1):
@@ -223,9 +217,7 @@ class Renderer:
 
     def __init__(self, stage, settings: RenderSettings, report: Reporter | None = None,
                  gl: GLContext | None = None) -> None:
-        from pxr import Usd
 
-        from prtusd.usd.stage import open_stage
 
         settings.validate()
         self.settings = settings

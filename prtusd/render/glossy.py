@@ -44,6 +44,7 @@ from itertools import permutations
 
 import numpy as np
 
+from prtusd.render.gpu import set_uniform
 from prtusd.shmath import brdf, triple
 
 LOBE_WINDOWS = ("none", "hann", "lanczos")
@@ -138,7 +139,6 @@ def tpfl_block_size(bands: int) -> int:
 
 def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
     """Write ``u_lobe_zonal``, ``u_f0_dielectric`` and ``u_metallic_effective`` (those the program kept)."""
-    from prtusd.render.gpu import set_uniform
 
     set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
     set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)

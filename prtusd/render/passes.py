@@ -32,6 +32,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import moderngl
 import numpy as np
 
 from prtusd.core.errors import PrtError
@@ -61,7 +62,6 @@ class Targets:
     """Render targets for one image size and sample count."""
 
     def __init__(self, ctx, width: int, height: int, samples: int) -> None:
-        import moderngl
 
         self.ctx = ctx
         self.size = (int(width), int(height))
@@ -165,7 +165,6 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
     PassTimings
         Zero readback time; :func:`read_aovs` measures that.
     """
-    import moderngl
 
     ctx = delegate.ctx
     shade_prog, depth_prog = delegate.programs(aux)

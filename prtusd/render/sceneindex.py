@@ -51,6 +51,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pxr import Tf, Usd
 
 from prtusd.core.progress import Reporter, ensure
 from prtusd.store.provenance import StageInputs, digest
@@ -202,7 +203,6 @@ class SceneIndex:
 
     def __init__(self, stage, camera_path: str | None = None, aspect: float | None = None,
                  report: Reporter | None = None) -> None:
-        from pxr import Tf, Usd
 
         self.stage = stage
         self.camera_path = camera_path
@@ -232,7 +232,6 @@ class SceneIndex:
     # ------------------------------------------------------------- syncing
 
     def _record_time_varying(self) -> None:
-        from pxr import Usd
 
         varying = []
         for prim in Usd.PrimRange.Stage(self.stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):

@@ -24,7 +24,10 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import moderngl
+
 from prtusd.core.errors import PrtError
+from prtusd.render.methods import shader_constants
 
 GLSL_DIR = Path(__file__).resolve().parents[2] / "glsl"
 """The repository's shader folder (``glsl/`` beside the ``prtusd`` package)."""
@@ -84,7 +87,9 @@ def load_source(name: str, defines: dict | None = None, search_dir: Path | None 
     name : str
         Stage file, e.g. ``"mesh.vert"``.
     defines : dict, optional
-        ``{NAME: value}`` injected after ``#version`` (bools become 0/1).
+        ``{NAME: value}`` injected after ``#version`` (bools become 0/1),
+        after the method constants of :func:`prtusd.render.methods.shader_constants`
+        (``METHOD_DIFFUSE`` …), which every shader gets.
     search_dir : Path, optional
         Shader folder; :data:`GLSL_DIR` by default.
 
@@ -99,7 +104,7 @@ def load_source(name: str, defines: dict | None = None, search_dir: Path | None 
         raise ShaderError(f"shader {path} does not exist")
     src = ShaderSource(name=name)
     out: list[str] = []
-    header = [_format_define(k, v) for k, v in sorted((defines or {}).items())]
+    header = [_format_define(k, v) for k, v in sorted({**shader_constants(), **(defines or {})}.items())]
     _expand(path, root, src, out, set(), stack=[], header=header)
     src.text = "\n".join(out) + "\n"
     return src
@@ -179,7 +184,6 @@ def compile_program(ctx, vertex: str, fragment: str, defines: dict | None = None
         Naming the first failing file and line, followed by the compiler's log
         with locations rewritten to ``file:LINE``.
     """
-    import moderngl
 
     stages = {
         "vertex_shader": load_source(vertex, defines, search_dir),

@@ -5,7 +5,7 @@ inter-reflection bake and ``prtusd reference`` all follow these functions, so
 the difference between a PRT frame and the reference is PRT's own error (SH
 band limit, transfer noise, texture resolution), never a material mismatch.
 
-Model (DESIGN.md "shading")
+Model (docs/conventions.md, "shading")
 ---------------------------
 At a surface point with unit shading normal ``n``, unit direction toward the
 viewer ``v`` and incident direction ``ω``
@@ -23,7 +23,7 @@ vector (GLSL ``reflect(-v, n)``) and ``e`` the lobe exponent. ``f`` holds
 **no cosine**: the cosine ``max(0, n·ω)`` is the transfer's (T carries it),
 so the glossy lobe ρ is the BRDF slice alone, normalized as a BRDF,
 :math:`\int \rho\,(r\cdot\omega)\,d\omega = 1` over the lobe's hemisphere.
-Projected on SH this is DESIGN.md's
+Projected on SH this is the shading of docs/conventions.md,
 
 .. math::
 
@@ -244,7 +244,7 @@ def lobe_sh(material, r_dirs: np.ndarray, bands: int, window=None) -> np.ndarray
 
 def shade_reference(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, material, *,
                     albedo: np.ndarray | None = None, window=None) -> np.ndarray:
-    """DESIGN.md's shading expression in float64: the ground truth for the GLSL.
+    """The shading expression (docs/conventions.md) in float64: the ground truth for the GLSL.
 
     ``Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k``,
     ``F = Schlick(F0, n·v)``, ρ the lobe about ``reflect(v, n)``.
@@ -292,7 +292,7 @@ def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, sc
                    albedo: np.ndarray | None = None, model: str = "full", window=None) -> np.ndarray:
     r"""The indirect radiance a renderer adds from T1, in float64 (the ground truth for the GLSL).
 
-    DESIGN.md "inter-reflection T1", with ``s`` the dome's current
+    docs/conventions.md, "inter-reflection T1", with ``s`` the dome's current
     ``intensity·2^exposure·color`` (T1 is stored per unit scale):
 
     - ``model="full"`` (TP/TPFL):

@@ -1,6 +1,6 @@
 """Deterministic sample patterns: a counter-based RNG and stratified directions.
 
-Determinism (DESIGN.md): a texel's rays depend only on ``(seed, prim key,
+Determinism (docs/conventions.md): a texel's rays depend only on ``(seed, prim key,
 texel index, sample index)``, never on tiles, threads or shards. The RNG is a
 counter-based hash (SplitMix64's finalizer, Steele et al., "Fast splittable
 pseudorandom number generators", OOPSLA 2014): ``hash(key)`` is a pure

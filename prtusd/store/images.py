@@ -30,6 +30,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
@@ -138,7 +139,6 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
     -------
     Path
     """
-    import OpenImageIO as oiio
 
     path = Path(path)
     ext = path.suffix.lower()
@@ -173,7 +173,6 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """(H, W, C) float32 pixels of an image file (row 0 = top; PNG as stored, 0..1)."""
-    import OpenImageIO as oiio
 
     path = os.fspath(path)
     if not os.path.isfile(path):

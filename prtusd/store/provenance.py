@@ -173,26 +173,12 @@ def scene_fingerprint(paths: Sequence[str], geometry: Mapping[str, str]) -> str:
 
 
 class OcclusionIndex:
-    """The scene-level inputs of T0 hashes: per mesh its geometry hash and box, the ray offset.
+    """The scene-level inputs of T0 hashes, built once per scene.
 
-    Parameters
-    ----------
-    scene : Scene
-
-    Attributes
-    ----------
-    paths : list of str
-        Mesh paths in scene order.
-    geometry : dict
-        Path → :func:`mesh_geometry_hash`.
-    bounds : (M, 2, 3) float64
-        World boxes (:func:`prtusd.geometry.reach.mesh_bounds`).
-    epsilon : float
-        :func:`prtusd.geometry.raytrace.ray_epsilon`, what the tracer offsets rays by.
-    margin : float
-        The reach test's margin, ``REACH_MARGIN_OFFSETS · epsilon``.
-    fingerprint : str
-        :func:`scene_fingerprint` of the scene.
+    ``paths`` (scene order), ``geometry`` (path → :func:`mesh_geometry_hash`),
+    ``bounds`` ((M, 2, 3) world boxes), ``epsilon`` (the tracer's ray offset),
+    ``margin`` (the reach test's, ``REACH_MARGIN_OFFSETS · epsilon``) and
+    ``fingerprint`` (:func:`scene_fingerprint`).
     """
 
     def __init__(self, scene: Scene) -> None:
@@ -273,21 +259,8 @@ def materials_hash(scene: Scene) -> str:
 
 def interreflection_input_hash(t0_hash: str, seen_t0_hashes: Sequence[str | None], light_hash: str,
                                materials_digest: str, settings: Mapping | str) -> str:
-    """What a mesh's T1 read (module docs).
-
-    Parameters
-    ----------
-    t0_hash : str
-        The mesh's own T0 input hash.
-    seen_t0_hashes : sequence of (str or None)
-        The T0 hashes of the mesh and of every mesh its rays reach, None for a
-        mesh without a T0 texture (unshadowed). Order does not matter (each
-        hash names its mesh).
-    light_hash, materials_digest : str
-        :func:`light_distribution_hash`, :func:`materials_hash`.
-    settings : dict or str
-        The hashed bake settings.
-    """
+    """What a mesh's T1 read (module docs): its own T0 hash, the T0 hashes it sees (any order; None for
+    an unshadowed mesh), :func:`light_distribution_hash`, :func:`materials_hash` and the settings."""
     others = sorted("unshadowed" if h is None else h for h in seen_t0_hashes)
     return digest("T1", INTERREFLECTION_ESTIMATOR, t0_hash, *others, light_hash, materials_digest,
                   canonical_settings(settings))
@@ -370,7 +343,7 @@ def transfer_freshness(record: schema.TransferRecord, mesh: Mesh | None, index: 
     previous : BakeRecord, optional
         The bake record of the texture: it makes the reasons specific.
     size : int, optional
-        The file size the bake record holds.
+        The file size that record holds.
     """
     when = _when(time)
     stale, expected = _transfer_inputs(record, mesh, index, uv, settings, time)
@@ -449,25 +422,11 @@ def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness
                               seen_states: Mapping[str, str] | None = None, size: int | None = None) -> Freshness:
     """The one T1 rule (module docs).
 
-    Parameters
-    ----------
-    record : TransferRecord
-        With ``interreflection_file`` and ``interreflection_input_hash``.
-    transfer : Freshness
-        The prim's own T0 state.
-    seen : mapping
-        Path → T0 hash of the prim itself (first) and of every mesh its rays
-        reach (None: unshadowed), as T1 reads them.
-    light, materials : str
-        :func:`light_distribution_hash`, :func:`materials_hash` now.
-    settings : dict, optional
-        Default the record's own.
-    previous : BakeRecord, optional
-        The bake record of the texture (the light, materials and T0 hashes then).
-    seen_states : mapping, optional
-        Path → T0 state of the meshes it sees, for the reasons.
-    size : int, optional
-        The file size the bake record holds.
+    ``transfer`` is the prim's own T0 state; ``seen`` maps the prim itself
+    (first) and every mesh its rays reach to the T0 hash T1 reads of it (None:
+    unshadowed); ``light`` and ``materials`` are the hashes now. ``settings``,
+    ``time``, ``previous`` and ``size`` as :func:`transfer_freshness`;
+    ``seen_states`` (path → T0 state) sharpens the reasons.
     """
     when = _when(time)
     problem = texture_problem(record.interreflection_file, record.interreflection_asset, size)

@@ -45,6 +45,7 @@ import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
+from prtusd.core.version import __version__
 
 KINDS = ("transfer", "interreflection")
 PRECISIONS = ("half", "float")
@@ -225,7 +226,6 @@ def write_sh_texture_to(
     spec.attribute("openexr:lineOrder", "increasingY")
     # An empty DateTime stops OpenImageIO from stamping the current time.
     spec.attribute("DateTime", "")
-    from prtusd import __version__
 
     spec.attribute(ATTR_BANDS, int(bands))
     spec.attribute(ATTR_KIND, kind)
@@ -431,7 +431,6 @@ def read_texture_header(path: str | os.PathLike) -> TextureHeader:
 
 @functools.lru_cache(maxsize=256)
 def _read_header_cached(path: str, _mtime_ns: int, size: int) -> TextureHeader:
-    import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(path)
     if inp is None:

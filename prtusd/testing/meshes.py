@@ -226,12 +226,12 @@ def write_latlong_exr(path: str | os.PathLike, image: np.ndarray, *, half: bool 
     return path
 
 
-def _rot_y(deg: float) -> np.ndarray:
+def rot_y(deg: float) -> np.ndarray:
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def _rigid(R: np.ndarray, t: Sequence[float]) -> np.ndarray:
+def rigid(R: np.ndarray, t: Sequence[float]) -> np.ndarray:
     m = np.eye(4)
     m[:3, :3], m[:3, 3] = R, t
     return m

@@ -17,6 +17,7 @@ counterpart.
 
 from __future__ import annotations
 
+import moderngl
 import numpy as np
 
 from prtusd.render.delegate import RenderDelegate
@@ -64,7 +65,6 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
         ``lo``, ``diffuse`` and ``glossy``, each (N, 3) float32: Lo and the
         two terms of ``prt_shade`` (see glsl/prt.glsl).
     """
-    import moderngl
 
     light = np.asarray(light, dtype=np.float64)
     k = light.shape[0]

@@ -21,6 +21,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from pxr import Sdf, UsdGeom, Vt
 
 from prtusd.testing import meshes
 from prtusd.testing.stages import StageBuilder
@@ -40,7 +41,6 @@ def write_reach_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float =
                       uvs: dict | None = None) -> Path:
     """The scene of the module docs; ``uvs`` (path → (uv, resolution, padding)) authors packed
     lightmap UVs on the stage itself, so bakes use them instead of running xatlas."""
-    from pxr import Sdf, UsdGeom, Vt
 
     rz = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # +y -> +x
     b = StageBuilder(path)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from prtusd.shmath import sampling, sh
+from prtusd.shmath.vec import unit
 from prtusd.usd.light import DomeLight
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
@@ -41,8 +42,7 @@ def make_mesh(path, points, triangles, normals=None) -> Mesh:
     corners = np.arange(len(fvi), dtype=np.int32).reshape(-1, 3)
     if normals is None:
         p = points[triangles]
-        fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+        fn = unit(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
         normals = np.repeat(fn, 3, axis=0)
     else:
         normals = np.asarray(normals, dtype=np.float64)[fvi]

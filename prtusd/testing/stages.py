@@ -36,13 +36,14 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, UsdUtils, Vt
 
 from prtusd.testing.meshes import (
     MeshData,
-    _rigid,
-    _rot_y,
     box,
     plane,
+    rigid,
+    rot_y,
     torus,
     up_rotation,
     uv_sphere,
@@ -87,7 +88,6 @@ class StageBuilder:
 
     def __init__(self, path: str | os.PathLike, *, up_axis: str = "Y",
                  meters_per_unit: float = 1.0) -> None:
-        from pxr import Usd, UsdGeom
 
         self.path = Path(path).absolute()
         self.up_axis = up_axis
@@ -123,7 +123,6 @@ class StageBuilder:
         return f"{parent or WORLD}/{name}"
 
     def _xform(self, prim, translate=None, rotate_xyz=None, scale=None, transform=None):
-        from pxr import Gf, UsdGeom
 
         x = UsdGeom.Xformable(prim)
         if transform is not None:
@@ -148,7 +147,6 @@ class StageBuilder:
         ``references`` / ``payloads`` are ``(file, prim_path)`` pairs; a
         ``None`` file references ``prim_path`` inside this stage.
         """
-        from pxr import Sdf, UsdGeom
 
         path = self._child(parent, name)
         prim = UsdGeom.Xform.Define(self.stage, path).GetPrim()
@@ -181,7 +179,6 @@ class StageBuilder:
         is still authored on the input (the reader's fallback when the file
         is missing). ``specular_color`` switches on the specular workflow.
         """
-        from pxr import Gf, Sdf, UsdShade
 
         path = f"{WORLD}/Looks/{name}"
         mat = UsdShade.Material.Define(self.stage, path)
@@ -235,7 +232,6 @@ class StageBuilder:
         ``subsets`` are ``(name, face_indices, material_path)`` GeomSubsets of
         family ``materialBind`` (``material_path`` None: no binding).
         """
-        from pxr import Gf, Sdf, UsdGeom, UsdShade, Vt
 
         path = self._child(parent, name)
         m = UsdGeom.Mesh.Define(self.stage, path)
@@ -291,7 +287,6 @@ class StageBuilder:
         (``OrientToStageUpAxis``) unless ``orient_to_up_axis`` is False;
         ``rotate_xyz`` (degrees) is appended after it.
         """
-        from pxr import Gf, Sdf, UsdGeom, UsdLux
 
         path = self._child(None, name)
         if pole_axis is None:
@@ -335,7 +330,6 @@ class StageBuilder:
         in the root layer's ``customLayerData["primaryCamera"]`` (USD core has
         no primary-camera metadata; :func:`prtusd.usd.stage.read_scene` reads it).
         """
-        from pxr import Gf, UsdGeom
 
         path = self._child(None, name)
         cam = UsdGeom.Camera.Define(self.stage, path)
@@ -357,7 +351,6 @@ class StageBuilder:
 
         Asset paths below the stage's folder become ``./relative``.
         """
-        from pxr import Sdf, UsdUtils
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         out = Sdf.Layer.CreateAnonymous(".usda")
@@ -435,7 +428,7 @@ def demo(path: str | os.PathLike, *, up_axis: str = "Y",
     b.mesh("Sphere", uv_sphere(0.5, segments=24, rings=12).transformed(R), material=m_sphere,
            translate=R @ [-0.8, 0.9, 0.0])
     b.mesh("Box", box(0.35), material=m_box,
-           transform=_rigid(R @ _rot_y(30.0), R @ [0.8, 0.35, -0.4]))
+           transform=rigid(R @ rot_y(30.0), R @ [0.8, 0.35, -0.4]))
     b.mesh("Torus", torus(0.4, 0.15, segments=20, sides=10).transformed(R), material=m_torus,
            translate=R @ [0.5, 0.15, 0.9])
     b.dome(intensity=1.0, texture=environment)

@@ -2,7 +2,7 @@
 
 The renderer must be testable without the bake (and against something
 independent of it): :func:`write_overlay` writes an overlay layer exactly as
-``prtusd bake`` lays it out (DESIGN.md "Stage layout after a bake": a UV
+``prtusd bake`` lays it out (docs/conventions.md, "Stage layout after a bake": a UV
 primvar named by ``prt:uvPrimvar``, ``PrtTransferAPI``, an EXR with
 channels ``sh00…``) whose textures come from a Python function of the
 texels' world positions and normals.
@@ -19,9 +19,9 @@ Conventions
   the others are filled from the nearest covered texel (a dilation to the
   whole texture), so bilinear fetches near chart edges read surface data.
 - Transfer functions (:func:`unshadowed`, :func:`sphere_occluded`) follow
-  DESIGN.md's T0: SH of ``V(ω)·max(0, n·ω)``, no albedo, no 1/π.
+  docs/conventions.md's T0: SH of ``V(ω)·max(0, n·ω)``, no albedo, no 1/π.
 - Inter-reflection functions (:func:`constant_indirect`, :func:`no_indirect`)
-  follow DESIGN.md's T1: per colour channel the SH of
+  follow docs/conventions.md's T1: per colour channel the SH of
   ``L_ind(ω)·max(0, n·ω)``, per unit light scale, shape ``(N, k, 3)``;
   ``write_overlay(..., interreflections=...)`` writes them as
   ``<mesh name>.interreflection.exr`` and authors ``prt:interreflection:file``.
@@ -37,11 +37,20 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from pxr import Gf, UsdShade
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath import sh
 from prtusd.shmath import zonal as zonal_m
 from prtusd.shmath.vec import unit
+from prtusd.store import provenance
+from prtusd.store.textures import write_sh_texture
+from prtusd.testing import meshes
+from prtusd.testing import stages as stagegen
+from prtusd.usd import overlay as layer
+from prtusd.usd import schema
+from prtusd.usd import stage as scene_mod
+from prtusd.usd.stage import read_scene
 
 TransferFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``f(positions (N, 3), normals (N, 3)) -> (N, k)`` transfer coefficients."""
@@ -222,11 +231,6 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     (settings ``{}``), so every reader judges the hand-made textures fresh
     until the stage changes.
     """
-    from prtusd.store import provenance
-    from prtusd.store.textures import write_sh_texture
-    from prtusd.usd import overlay as layer
-    from prtusd.usd import schema
-    from prtusd.usd.stage import read_scene
 
     out = Path(out)
     scene = read_scene(source)
@@ -300,11 +304,7 @@ def glossy_figure2(folder: str | os.PathLike, *, bands: int = 5, resolution: int
     Path
         The baked overlay ``folder/figure2_baked.usda``.
     """
-    from pxr import Gf, UsdShade
 
-    from prtusd.testing import meshes
-    from prtusd.testing import stages as stagegen
-    from prtusd.usd import stage as scene_mod
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ References
     ``background="black"`` and cached in ``DIR/reference/`` (reused by any
     later run with the same stage files, camera, size, spp and seed):
     ``--method diffuse`` is compared with ``model="diffuse"``, ``tp`` and
-    ``tpfl`` with ``model="full"`` (DESIGN.md's shading).
+    ``tpfl`` with ``model="full"`` (the shading of docs/conventions.md).
 Error figures (columns ``rmse`` … ``flip``)
     Over the pixels that geometry covers **fully in both** frames
     (alpha 1): silhouettes measure the rasterizer's MSAA against the
@@ -76,19 +76,27 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
+from pxr import Sdf, Usd, UsdUtils
 
-from prtusd import __version__
+from prtusd.bake import pipeline
+from prtusd.bake import settings as bake
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
+from prtusd.core.version import __version__
+from prtusd.reference.renderer import ReferenceSettings, render
+from prtusd.render import Renderer, RenderSettings
+from prtusd.render.context import GLContext
+from prtusd.render.methods import method as shading_method
+from prtusd.store.images import read_image, write_image
 from prtusd.tools.bench_plan import (
-    REFERENCE_MODEL,
-    unique,
     BenchSettings,
     Setting,
     append_row,
     converged_pairs,
     plan,
     read_rows,
+    unique,
 )
 from prtusd.tools.bench_report import (
     frame_errors,
@@ -96,11 +104,11 @@ from prtusd.tools.bench_report import (
     write_markdown,
     write_plot,
 )
+from prtusd.usd import schema
 
 
 def stage_digest(stage_path: str | Path) -> str:
     """SHA-256 of the bytes of every file the stage uses (layers and assets)."""
-    from pxr import Sdf, UsdUtils
 
     layers, assets, _ = UsdUtils.ComputeAllDependencies(Sdf.AssetPath(str(Path(stage_path).absolute())))
     files = sorted({lay.realPath for lay in layers if lay.realPath} | {a for a in assets if a})
@@ -196,7 +204,6 @@ class _Bench:
     @property
     def gl(self):
         if self._gl is None:
-            from prtusd.render.context import GLContext
 
             self._gl = GLContext()
         return self._gl
@@ -211,7 +218,6 @@ class _Bench:
         """``color, alpha, stderr`` of the cached reference of ``model`` (rendered when missing)."""
         if model in self._refs:
             return self._refs[model]
-        from prtusd.reference.renderer import ReferenceSettings, render
 
         s = self.settings
         path = self.dir / "reference" / f"{model}-{self.view}.npz"
@@ -233,8 +239,6 @@ class _Bench:
     # -- bakes
     def bake(self, setting: Setting, label: str) -> tuple[Path, dict]:
         """The baked layer of ``setting`` and its figures (reused when the stage is unchanged)."""
-        from prtusd.bake import pipeline
-        from prtusd.bake import settings as bake
 
         s = self.settings
         bs = bake.BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
@@ -259,7 +263,6 @@ class _Bench:
     # -- frames
     def render(self, layer_path: Path, method: str, timed: bool) -> tuple[np.ndarray, float]:
         """(H, W, 4) colour frame of ``method`` and its frames per second (NaN unless ``timed``)."""
-        from prtusd.render import Renderer, RenderSettings
 
         s = self.settings
         rs = RenderSettings(width=self.width, height=s.height, camera=s.camera, method=method, msaa=s.msaa,
@@ -277,14 +280,12 @@ class _Bench:
         return frame, fps
 
     def save_frame(self, name: str, frame: np.ndarray) -> None:
-        from prtusd.store.images import write_image
 
         self.frames_dir.mkdir(parents=True, exist_ok=True)
         write_image(self.frames_dir / f"{name}.exr", frame.astype(np.float32))
 
     def converged(self, setting: Setting, method: str) -> np.ndarray:
         """The method's frame from the converged bake of ``setting``'s bands and resolution."""
-        from prtusd.store.images import read_image
 
         target = Setting(self.settings.converged(), setting.bands, setting.resolution, "float")
         key = (target.key, method)
@@ -304,10 +305,7 @@ class _Bench:
 def _texture_bytes(layer_path: Path) -> int:
     """Σ width·height·channels·bytes of the transfer (and inter-reflection) textures of a baked layer,
     from the EXR headers (each file's own precision: T1 may be float beside a half T0)."""
-    import OpenImageIO as oiio
-    from pxr import Usd
 
-    from prtusd.usd import schema
 
     stage = Usd.Stage.Open(str(layer_path))
     total = 0
@@ -324,18 +322,6 @@ def _texture_bytes(layer_path: Path) -> int:
             total += spec.width * spec.height * spec.nchannels * (2 if spec.format == oiio.HALF else 4)
     return total
 
-
-
-def _available_methods(methods, warn) -> list[str]:
-    from prtusd.render.methods import IMPLEMENTED_METHODS
-
-    out = []
-    for m in unique(methods):
-        if m in IMPLEMENTED_METHODS:
-            out.append(m)
-        else:
-            warn(f"--method {m} is not implemented by this renderer; skipped")
-    return out
 
 
 def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Reporter | None = None) -> BenchResult:
@@ -364,9 +350,7 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
         raise PrtError(f"-o {out_dir} is a file; bench writes a folder")
     out.mkdir(parents=True, exist_ok=True)
     bench = _Bench(stage_path, out_dir, settings, report)
-    methods = _available_methods(settings.methods, bench.warn)
-    if not methods:
-        raise PrtError("none of the requested methods is implemented by this renderer")
+    methods = unique(settings.methods)
     todo = plan(settings)
     pairs = converged_pairs(todo)
     csv_path = out / "results.csv"
@@ -380,7 +364,7 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
             label = f"[{index}/{len(todo)} {setting.key}]"
             layer_path, info = bench.bake(setting, label)
             for method in missing:
-                ref = bench.reference(REFERENCE_MODEL[method])
+                ref = bench.reference(shading_method(method).reference_model)
                 frame, fps = bench.render(layer_path, method, timed=True)
                 bench.save_frame(f"{setting.key}.{method}", frame)
                 errors = frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])

@@ -18,13 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prtusd.core.errors import PrtError
+from prtusd.render.methods import METHOD_NAMES, method
 
 #: The centre of the one-factor-at-a-time sweep.
 CENTRE = {"samples": 64, "bands": 5, "resolution": 256, "precision": "half"}
 #: Factors in sweep order.
 FACTORS = ("samples", "bands", "resolution", "precision")
-#: Reference material model of each render method.
-REFERENCE_MODEL = {"diffuse": "diffuse", "tp": "full", "tpfl": "full"}
 #: results.csv columns, in order.
 COLUMNS = ("stage", "view", "key", "samples", "bands", "resolution", "precision", "method", "bake_s", "rays",
            "rays_per_s", "texels", "texture_bytes", "render_fps", "rmse", "rmse_debiased", "rel_rmse", "psnr",
@@ -86,7 +85,7 @@ class BenchSettings:
     bands: tuple = (2, 3, 5)
     resolution: tuple = (128, 256, 512)
     precision: tuple = ("half", "float")
-    methods: tuple = ("diffuse", "tp", "tpfl")
+    methods: tuple = METHOD_NAMES
     camera: str | None = None
     width: int | None = None
     height: int | None = None
@@ -113,9 +112,8 @@ class BenchSettings:
         bad = [p for p in self.precision if p not in ("half", "float")]
         if bad:
             raise PrtError(f"unknown precision {bad[0]!r}; choose half or float")
-        bad = [m for m in self.methods if m not in REFERENCE_MODEL]
-        if bad:
-            raise PrtError(f"unknown method {bad[0]!r}; choose {', '.join(REFERENCE_MODEL)}")
+        for m in self.methods:
+            method(m)                                  # PrtError naming the choices
         if self.ref_spp < 1 or self.timed_frames < 1:
             raise PrtError("--ref-spp and the timed frames must be at least 1")
 

@@ -7,9 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from prtusd import __version__
 from prtusd.core.errors import PrtError
-from prtusd.tools.bench_plan import FACTORS, REFERENCE_MODEL, unique
+from prtusd.core.version import __version__
+from prtusd.render.methods import METHOD_NAMES
+from prtusd.render.methods import method as shading_method
+from prtusd.store.images import read_image
+from prtusd.tools import metrics
+from prtusd.tools.bench_plan import FACTORS, unique
 
 # ----------------------------------------------------------------- error figures
 
@@ -33,7 +37,6 @@ def frame_errors(test: np.ndarray, reference: np.ndarray, alpha_ref: np.ndarray,
     dict
         ``rmse, rmse_debiased, rel_rmse, psnr, flip, ref_noise, pixels``.
     """
-    from prtusd.tools import metrics
 
     test = np.asarray(test, dtype=np.float64)
     ref = np.asarray(reference, dtype=np.float64)[..., :3]
@@ -117,7 +120,6 @@ def sample_slopes(rows: list[dict], column: str = "rmse_converged") -> dict:
 
 def precision_differences(rows: list[dict], frames_dir: Path | None) -> list[dict]:
     """For each half row with a float twin: RMSE between the two frames and both errors."""
-    from prtusd.store.images import read_image
 
     out = []
     by_key = {(r["samples"], r["bands"], r["resolution"], r["precision"], r["method"]): r for r in rows}
@@ -177,7 +179,8 @@ def markdown_trends(rows: list[dict], frames_dir: Path | None = None) -> str:
     lines = []
     noise = {}
     for r in rows:
-        noise.setdefault(REFERENCE_MODEL.get(r["method"], r["method"]), r["ref_noise"])
+        noise.setdefault(shading_method(r["method"]).reference_model if r["method"] in METHOD_NAMES
+                         else r["method"], r["ref_noise"])
     if noise:
         lines.append("- Reference noise (RMS of the per-pixel standard error): "
                      + ", ".join(f"{m} {_fmt(v, 3)}" for m, v in noise.items()) + ".")

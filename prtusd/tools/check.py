@@ -68,6 +68,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from pxr import Plug, Sdf, Tf
+from pxr import UsdValidation as V
+
 from prtusd.core.progress import Reporter
 from prtusd.tools.check_rules import (
     ERROR,
@@ -80,6 +83,7 @@ from prtusd.tools.check_rules import (
     error,
 )
 from prtusd.usd import schema
+from prtusd.usd.stage import open_stage
 
 STOCK_VALIDATORS = (
     "usdValidation:CompositionErrorTest",
@@ -133,8 +137,6 @@ _registered = False
 
 
 def _to_usd_errors(stage, rule: Rule, issues: Iterable[Issue], default_path):
-    from pxr import Sdf
-    from pxr import UsdValidation as V
 
     kinds = {ERROR: V.ValidationErrorType.Error, WARNING: V.ValidationErrorType.Warn,
              INFO: V.ValidationErrorType.Info}
@@ -164,7 +166,6 @@ def _prim_task(rule: Rule):
 
 def _stage_task(rule: Rule):
     def task(stage, _time_range):
-        from pxr import Sdf
 
         return _to_usd_errors(stage, rule, _guarded(rule, stage), Sdf.Path.absoluteRootPath)
     return task
@@ -179,8 +180,6 @@ def register_validators() -> list[str]:
         The validator names, in :data:`RULES` order.
     """
     global _registered
-    from pxr import Plug
-    from pxr import UsdValidation as V
 
     registry = V.ValidationRegistry()
     if not _registered:
@@ -279,8 +278,6 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
     stock : bool
         Include :data:`STOCK_VALIDATORS` (default); False runs prtusd's alone.
     """
-    from pxr import Tf
-    from pxr import UsdValidation as V
 
     registry = V.ValidationRegistry()
     names = register_validators()
@@ -309,6 +306,5 @@ def check_stage(stage_path: str | os.PathLike, report: Reporter | None = None, *
     PrtError
         The stage is missing or unparsable (exit 2 at the CLI).
     """
-    from prtusd.usd.stage import open_stage
 
     return validate(open_stage(stage_path), stock=stock)

@@ -8,6 +8,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
+from pxr import Usd, UsdGeom
+
 from prtusd.core.errors import PrtError
 from prtusd.store import textures
 from prtusd.store.provenance import StageInputs, bake_time
@@ -72,7 +74,6 @@ def _asset(prim, name: str) -> tuple[str, str]:
     An asset that does not resolve is anchored to the layer of its strongest
     opinion, as :func:`prtusd.usd.schema.read_transfer` does.
     """
-    from pxr import Usd
 
     attr = prim.GetAttribute(name)
     value = attr.Get() if attr and attr.HasAuthoredValue() else None
@@ -124,7 +125,6 @@ def _settings_time(prim) -> float | None:
 # -- prim rules
 
 def _rule_on_mesh(prim) -> Iterable[Issue]:
-    from pxr import UsdGeom
 
     if not prim.IsA(UsdGeom.Mesh):
         yield error(f"PrtTransferAPI is applied to a {prim.GetTypeName() or 'typeless prim'}, not a UsdGeomMesh")
@@ -305,7 +305,6 @@ def _rule_uv_primvar(prim) -> Iterable[Issue]:
 # -- stage rule
 
 def _rule_input_hash(stage) -> Iterable[Issue]:
-    from pxr import Usd
 
     prims = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
              if schema.has_transfer(p)]
@@ -332,7 +331,6 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
 
 
 def _rule_interreflection_hash(stage) -> Iterable[Issue]:
-    from pxr import Usd
 
     scenes = StageInputs(stage)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):

@@ -82,6 +82,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from pxr import Usd, UsdLux
+
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter
 from prtusd.store.provenance import BAKE_TIME, STATES, T1_STATES, StageInputs, bake_time
@@ -90,7 +92,7 @@ from prtusd.usd import schema
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.primvars import read_uv_primvar
-from prtusd.usd.stage import Scene
+from prtusd.usd.stage import Scene, open_stage
 
 DOC_FORMAT = "prtusd.inspect/1"
 """Identifier of the document layout; bumped when keys change meaning."""
@@ -220,7 +222,6 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
 
 
 def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
-    from pxr import Usd, UsdLux
 
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
@@ -231,7 +232,6 @@ def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
 
 
 def _baked_prims(stage) -> list:
-    from pxr import Usd
 
     return [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
             if schema.has_transfer(p)]
@@ -273,7 +273,6 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         The stage is missing or unparsable, or the scene cannot be read
         (see :func:`prtusd.usd.stage.read_scene`).
     """
-    from prtusd.usd.stage import open_stage
 
     stage = open_stage(stage_path)
     scenes = StageInputs(stage, report)

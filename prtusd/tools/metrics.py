@@ -32,13 +32,15 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
+from prtusd.shmath.color import srgb_decode
+from prtusd.store.images import read_image, write_image
 
 
 def _load(image) -> np.ndarray:
     if isinstance(image, (str, os.PathLike)):
-        from prtusd.store.images import read_image
 
         return read_image(image)
     arr = np.asarray(image, dtype=np.float64)
@@ -86,7 +88,6 @@ def psnr(a, b, peak: float = 1.0) -> float:
 
 
 def _imagebuf(arr: np.ndarray):
-    import OpenImageIO as oiio
 
     arr = np.ascontiguousarray(arr, dtype=np.float32)
     spec = oiio.ImageSpec(arr.shape[1], arr.shape[0], arr.shape[2], "float")
@@ -115,7 +116,6 @@ def flip(test, reference, hdr: bool | None = None) -> tuple[float, np.ndarray]:
         Mean FLIP error in [0, 1].
     error_map : (H, W) float32
     """
-    import OpenImageIO as oiio
 
     a, b = _pair(test, reference)
     a, b = _rgb3(a), _rgb3(b)
@@ -225,7 +225,6 @@ def compare(test, reference, fail: float = DEFAULT_FAIL, fail_percent: float = 0
     -------
     Comparison
     """
-    import OpenImageIO as oiio
 
     a, b = _pair(test, reference)
     res = oiio.ImageBufAlgo.compare(_imagebuf(a), _imagebuf(b), float(fail), float(warn))
@@ -256,8 +255,6 @@ def write_diff_image(path: str | os.PathLike, comparison: Comparison) -> None:
     The PNG holds the colours as they are (already display-encoded); the EXR
     holds the raw FLIP error in R, G, B.
     """
-    from prtusd.shmath.color import srgb_decode
-    from prtusd.store.images import write_image
 
     path = os.fspath(path)
     if path.lower().endswith(".exr"):

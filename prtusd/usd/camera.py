@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pxr import UsdGeom
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath.vec import unit
@@ -57,7 +58,6 @@ class Camera:
 
 
 def _read_camera(prim, tc, xcache) -> Camera:
-    from pxr import UsdGeom
 
     cam = UsdGeom.Camera(prim)
     near, far = cam.GetClippingRangeAttr().Get(tc)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pxr import UsdGeom
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath.vec import unit
@@ -87,7 +88,6 @@ def _instance_roots(prim) -> tuple[str, ...]:
 
 def _read_raw_mesh(prim, tc, xcache, warn) -> _RawMesh | None:
     """Topology, validation and world points of a visible render mesh, or None."""
-    from pxr import UsdGeom
 
     mesh = UsdGeom.Mesh(prim)
     if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
@@ -179,7 +179,6 @@ def _primvar_values(pv, tc) -> np.ndarray | None:
 
 
 def _authored_normals(raw: _RawMesh, corner_face, tc, warn) -> np.ndarray | None:
-    from pxr import UsdGeom
 
     mesh = UsdGeom.Mesh(raw.prim)
     pv = UsdGeom.PrimvarsAPI(raw.prim).GetPrimvar("normals")
@@ -202,7 +201,6 @@ def _authored_normals(raw: _RawMesh, corner_face, tc, warn) -> np.ndarray | None
 
 def _finish_mesh(raw: _RawMesh, area_tol: float, materials: "MaterialBindings", tc,
                  warn) -> Mesh | None:
-    from pxr import UsdGeom
 
     tri, tri_face = _fan(raw.counts)
     if raw.flip:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from pxr import Usd, UsdGeom
 
 UV_RANGE_TOL = 1e-6
 """UVs this far outside [0, 1] still count as inside (float32 round-off)."""
@@ -55,7 +56,6 @@ class UvPrimvarInfo:
 
 def read_uv_primvar(prim, name: str, time: float | None = None) -> UvPrimvarInfo:
     """The UV primvar ``primvars:<name>`` of a mesh prim, measured against its topology."""
-    from pxr import Usd, UsdGeom
 
     tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(name)

@@ -15,7 +15,7 @@ Conventions
   with it see the same values, and an unauthored attribute means "no value".
 - Attribute names live in this module as constants (``TRANSFER_FILE`` ...);
   :data:`ATTRIBUTES` lists every one with its value type and variability, in
-  the order of DESIGN.md's table.
+  the order of the schema table of docs/conventions.md.
 - Asset paths are authored as given (the overlay layer passes ``./name.exr``,
   relative to the layer); :func:`read_transfer` resolves them to absolute
   file paths, anchored to the layer that authored the opinion when the file
@@ -60,6 +60,7 @@ from typing import Any
 from pxr import Plug, Sdf, Usd
 
 from prtusd.core.errors import PrtError
+from prtusd.core.version import __version__
 
 SCHEMA_NAME = "PrtTransferAPI"
 """The schema identifier: ``prim.HasAPI(SCHEMA_NAME)``, ``apiSchemas = ["PrtTransferAPI"]``."""
@@ -445,7 +446,7 @@ def apply_transfer(
                          "interreflection_input_hash must be empty")
     decisions = decisions_json(decisions)
     if version is None:
-        from prtusd import __version__ as version
+        version = __version__
     settings = settings_json(settings)
     uv = read_uv(prim) if prim.HasAPI(SCHEMA_NAME) else None
     if uv_resolution is None:

@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from pxr import Tf, Usd, UsdGeom, UsdLux
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
@@ -124,7 +125,6 @@ def _tf_reason(exc: Exception) -> str:
 
 def open_stage(path: str | os.PathLike):
     """Open a stage (payloads loaded); PrtError for a missing or unparsable file."""
-    from pxr import Tf, Usd
 
     p = Path(path)
     if not p.exists():
@@ -180,7 +180,6 @@ def read_scene(stage_or_path, time: float | None = None,
         of range or bad face counts; a DomeLight texture that is missing,
         unreadable or not latlong; a stage with no renderable mesh.
     """
-    from pxr import Usd, UsdGeom
 
     report = ensure(report)
     warn = _Warnings(report)
@@ -268,7 +267,6 @@ def read_scene(stage_or_path, time: float | None = None,
 
 
 def _classify(prim) -> str | None:
-    from pxr import UsdGeom, UsdLux
 
     if prim.IsA(UsdGeom.Mesh):
         return "meshlight" if prim.HasAPI(UsdLux.LightAPI) else "mesh"
