@@ -455,7 +455,7 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
     warned about. Inside-out boxes shoot their rays into themselves: T = 0 there (fully occluded).
 
     Safeguard: zero-length normals replaced by the face normal (``scene._unit``'s fallback; without
-    it the glossy frames are NaN). Zero-area faces (dropped by ``scene._finish_mesh``) and triangles
+    it the glossy frames are NaN). Zero-area faces (dropped by ``scene.finish_mesh``) and triangles
     of zero UV area (skipped by ``gbuffer.nondegenerate``) are layered: with either or both checks
     removed the G-buffer's NaN-safe coverage tests still leave every texel finite.
     """

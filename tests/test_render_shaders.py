@@ -11,6 +11,7 @@ import pytest
 
 from prtusd.render import shaders
 from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import shader_constants
 from prtusd.shmath import sh
 
 
@@ -29,10 +30,12 @@ def _write(folder, files: dict) -> None:
 # ------------------------------------------------------------------ loader
 
 def test_defines_come_right_after_version_in_sorted_order(tmp_path):
+    """The given defines and the method registry's constants, sorted, right after ``#version``."""
     _write(tmp_path, {"a.frag": "#version 430 core\nvoid main() {}\n"})
     src = shaders.load_source("a.frag", {"SH_BANDS": 5, "METHOD": 0, "FLAG": True}, search_dir=tmp_path)
     lines = src.text.splitlines()
-    assert lines[:4] == ["#version 430 core", "#define FLAG 1", "#define METHOD 0", "#define SH_BANDS 5"]
+    given = {"FLAG": 1, "METHOD": 0, "SH_BANDS": 5, **shader_constants()}
+    assert lines[:1 + len(given)] == ["#version 430 core"] + [f"#define {k} {v}" for k, v in sorted(given.items())]
 
 
 def test_include_is_expanded_once_and_lines_map_back(tmp_path):

@@ -92,6 +92,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from prtusd.bake import settings as bake
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
@@ -338,7 +339,6 @@ def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, sett
     texture : (R, R, k, 3) float32
     rays : int
     """
-    from prtusd.bake import settings as bake
 
     if settings.bands != surfaces.bands:
         raise ValueError(f"settings ask for {settings.bands} bands, the surfaces hold {surfaces.bands}")

@@ -16,6 +16,8 @@ them.
 
 from __future__ import annotations
 
+import moderngl
+
 from prtusd.core.errors import PrtError
 from prtusd.render import shaders
 
@@ -36,10 +38,6 @@ class GLContext:
     """
 
     def __init__(self) -> None:
-        try:
-            import moderngl
-        except ImportError as exc:  # pragma: no cover - a dependency
-            raise PrtError(f"cannot render: moderngl is not importable ({exc})") from None
         try:
             self.ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRE)
         except Exception as exc:  # noqa: BLE001 - moderngl raises bare Exception subclasses

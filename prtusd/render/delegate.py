@@ -60,6 +60,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 
+import moderngl
 import numpy as np
 
 from prtusd.core.errors import PrtError
@@ -105,6 +106,8 @@ from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
+from prtusd.store.textures import read_sh_texture
+from prtusd.usd import material as material_m
 from prtusd.usd.material import Material
 
 
@@ -328,7 +331,6 @@ class RenderDelegate:
             self.env_texture = self.ctx.texture((img.shape[1], img.shape[0]), 4, gl_rows(rgba).tobytes(), dtype="f4")
         self.env_texture.repeat_x = True
         self.env_texture.repeat_y = False
-        import moderngl
 
         self.env_texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.env_scale = np.broadcast_to(np.asarray(dome.scale, dtype=np.float32), (3,)).copy()
@@ -362,9 +364,7 @@ class RenderDelegate:
             self.stats.material_uploads += 1
 
     def _albedo_texture(self, tex, mat: Material):
-        import moderngl
 
-        from prtusd.usd import material as material_m
 
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
@@ -392,7 +392,6 @@ class RenderDelegate:
         return texture
 
     def _transfer_texture(self, record) -> TransferTexture:
-        from prtusd.store.textures import read_sh_texture
 
         path = record.file
         try:
@@ -419,7 +418,6 @@ class RenderDelegate:
 
     def _interreflection_texture(self, record) -> TransferTexture:
         """T1 of ``record`` packed for this delegate's method (glsl/interreflection.glsl)."""
-        from prtusd.store.textures import read_sh_texture
 
         path = record.interreflection_file
         try:
@@ -444,7 +442,6 @@ class RenderDelegate:
 
     def _upload_layers(self, data: np.ndarray, bands: int, keep: bool) -> TransferTexture:
         """(H, W, 4·layers) image rows → a bilinear, clamped RGBA texture array (rows bottom-up)."""
-        import moderngl
 
         h, w = data.shape[:2]
         layers = data.shape[2] // 4

@@ -106,7 +106,7 @@ import math
 
 import numpy as np
 
-from prtusd.shmath import brdf, sh, triple, zonal
+from prtusd.shmath import sh, triple, zonal
 from prtusd.shmath.vec import unit
 
 # --------------------------------------------------------------------------
@@ -333,7 +333,7 @@ def shade_indirect(t1: np.ndarray, n: np.ndarray, v: np.ndarray, material, *, sc
         return s * a / math.pi * irradiance
     if model != "full":
         raise ValueError(f"model must be 'full' or 'diffuse', got {model!r}")
-    F = brdf.schlick(brdf.fresnel_f0(material, a), np.sum(n2 * v2, axis=1))
-    rho = brdf.lobe_sh(material, brdf.reflect(v2, n2), sh.bands_of(t1.shape[1]), window)   # (N, k)
+    F = schlick(fresnel_f0(material, a), np.sum(n2 * v2, axis=1))
+    rho = lobe_sh(material, reflect(v2, n2), sh.bands_of(t1.shape[1]), window)   # (N, k)
     glossy = np.einsum("nk,nkc->nc", rho, t1)
-    return s * (brdf.diffuse_weight(material, F) * a / math.pi * irradiance + F * glossy)
+    return s * (diffuse_weight(material, F) * a / math.pi * irradiance + F * glossy)

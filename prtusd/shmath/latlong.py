@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from prtusd.shmath.sh import _check_bands, eval_basis
+from prtusd.shmath.sh import check_bands, eval_basis
 from prtusd.shmath.texlookup import bilinear
 from prtusd.shmath.vec import unit
 
@@ -84,7 +84,7 @@ def project_latlong(image: np.ndarray, to_world: np.ndarray, bands: int,
     -------
     (B², ) or (B², C) float64
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     img = np.asarray(image)
     if img.ndim not in (2, 3):
         raise ValueError(f"latlong image must be (H, W) or (H, W, C), got {img.shape}.")

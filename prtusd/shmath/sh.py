@@ -168,7 +168,7 @@ def expand_bands(per_band: np.ndarray) -> np.ndarray:
     return np.repeat(per_band, 2 * np.arange(b) + 1, axis=-1)
 
 
-def _check_bands(bands: int) -> int:
+def check_bands(bands: int) -> int:
     if int(bands) != bands or bands < 1:
         raise ValueError(f"bands must be a positive integer, got {bands!r}.")
     return int(bands)
@@ -315,7 +315,7 @@ def eval_basis(dirs: np.ndarray, bands: int, dtype=np.float64, *,
     (..., B²) ndarray of ``dtype``
         ``Y[..., index(l, m)] = y_lm(dirs)``.
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     dtype = np.dtype(dtype)
     if dtype not in (np.float32, np.float64):
         raise ValueError(f"eval_basis supports float32 and float64, got {dtype}.")
@@ -441,7 +441,7 @@ def project_function(f: Callable[[np.ndarray], np.ndarray], bands: int,
     (B²,) or (B², C) float64
         ``∫ f y_i dω``.
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     n_theta = 2 * bands if n_theta is None else int(n_theta)
     dirs, w = _quadrature_nodes(n_theta, 2 * n_theta)
     vals = np.asarray(f(dirs), dtype=np.float64)
@@ -477,7 +477,7 @@ def rotation_matrix(R: np.ndarray, bands: int) -> np.ndarray:
     (k, k) float64
         A lobe about ``d`` maps to the same lobe about ``R d``.
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9):
         raise ValueError("rotation_matrix needs an orthogonal (3, 3) matrix.")

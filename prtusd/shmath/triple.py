@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prtusd.shmath.sh import _check_bands, bands_of, eval_basis, quadrature
+from prtusd.shmath.sh import bands_of, check_bands, eval_basis, quadrature
 
 #: Entries of the tripling tensor computed by quadrature below this are
 #: zero by the selection rules: the quadrature is exact, so what remains of
@@ -78,7 +78,7 @@ def tripling_dense(bands: int) -> np.ndarray:
     -------
     (k, k, k) float64, read-only
     """
-    return _tripling_dense_cached(_check_bands(bands))
+    return _tripling_dense_cached(check_bands(bands))
 
 
 @functools.lru_cache(maxsize=8)
@@ -91,7 +91,7 @@ def tripling(bands: int) -> Tripling:
     -------
     Tripling
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     dense = tripling_dense(bands)
     i, j, k = np.nonzero(dense)  # row-major: lexicographic (i, j, k)
     arrays = [a.astype(np.int32) for a in (i, j, k)] + [dense[i, j, k].astype(np.float64)]

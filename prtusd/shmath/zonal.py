@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prtusd.shmath.sh import _check_bands, eval_basis, expand_bands
+from prtusd.shmath.sh import check_bands, eval_basis, expand_bands
 from prtusd.shmath.vec import unit
 
 #: Lobe exponent range of :func:`roughness_to_exponent`. n = 0 is the
@@ -48,7 +48,7 @@ def cosine_power_integral(n, bands: int) -> np.ndarray:
     -------
     (B,) or (M, B) float64
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     n_arr = np.asarray(n, dtype=np.float64)
     if not np.all(np.isfinite(n_arr)) or np.any(n_arr < 0):
         raise ValueError("cosine-power exponents must be finite and >= 0.")
@@ -74,7 +74,7 @@ def clamped_cosine_zonal(bands: int) -> np.ndarray:
     -------
     (B,) float64
     """
-    l = np.arange(_check_bands(bands))
+    l = np.arange(check_bands(bands))
     return np.sqrt(np.pi * (2 * l + 1)) * cosine_power_integral(1.0, bands)
 
 
@@ -98,7 +98,7 @@ def cosine_power_zonal(n, bands: int) -> np.ndarray:
     (B,) or (M, B) float64
     """
     n_arr = np.asarray(n, dtype=np.float64)
-    l = np.arange(_check_bands(bands))
+    l = np.arange(check_bands(bands))
     norm = (n_arr[..., None] + 2.0) * np.sqrt((2 * l + 1) / (4.0 * np.pi))
     return norm * cosine_power_integral(n_arr, bands)
 
@@ -177,7 +177,7 @@ def window(bands: int, kind: str = "hann", width: float | None = None) -> np.nda
     -------
     (B,) float64
     """
-    bands = _check_bands(bands)
+    bands = check_bands(bands)
     l = np.arange(bands, dtype=np.float64)
     if kind == "none":
         return np.ones(bands)

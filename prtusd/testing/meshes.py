@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import OpenImageIO as oiio
 
 from prtusd.shmath.latlong import latlong_directions
 
@@ -204,7 +205,6 @@ def sky_image(height: int = 64, width: int = 128, *,
 
 def write_latlong_exr(path: str | os.PathLike, image: np.ndarray, *, half: bool = True) -> Path:
     """Write ``image`` (H, W, 3) as an RGB OpenEXR (half float unless ``half=False``)."""
-    import OpenImageIO as oiio
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

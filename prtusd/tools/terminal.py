@@ -7,6 +7,7 @@ import sys
 import time
 
 import click
+import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter
@@ -111,13 +112,8 @@ def emit_json(doc) -> None:
 
 
 def _json_default(obj):
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
     return str(obj)

@@ -57,7 +57,7 @@ class Camera:
     clipping_range: tuple[float, float] = (1.0, 1.0e6)
 
 
-def _read_camera(prim, tc, xcache) -> Camera:
+def read_camera(prim, tc, xcache) -> Camera:
 
     cam = UsdGeom.Camera(prim)
     near, far = cam.GetClippingRangeAttr().Get(tc)

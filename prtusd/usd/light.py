@@ -6,6 +6,8 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+import OpenImageIO as oiio
+from pxr import UsdLux
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath.color import srgb_decode
@@ -80,8 +82,7 @@ class DomeLight:
 POLE_Z_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-def _read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
-    from pxr import UsdLux
+def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
 
     path = str(prim.GetPath())
     light = UsdLux.LightAPI(prim)
@@ -122,7 +123,6 @@ def _read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
 
 def _read_latlong(file: str, light_path: str) -> np.ndarray:
     """(H, W, 3) float32 linear radiance, row 0 = top; PrtError when unreadable."""
-    import OpenImageIO as oiio
 
     inp = oiio.ImageInput.open(file)
     if inp is None:

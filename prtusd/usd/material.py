@@ -6,12 +6,14 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+import OpenImageIO as oiio
+from pxr import UsdGeom, UsdShade
 
 from prtusd.core.progress import ensure
 from prtusd.shmath.brdf import effective_metallic, fresnel_f0_dielectric
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
-from prtusd.usd.mesh import _expand, _primvar_values, _RawMesh
+from prtusd.usd.mesh import RawMesh, expand_primvar, primvar_values
 
 #: ``sourceColorSpace`` values and ``output`` names a diffuseColor texture may have.
 _CHANNELS = {"rgb": None, "r": 0, "g": 1, "b": 2, "a": 3}
@@ -33,7 +35,6 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     (H, W, 4) float32 or None
         Row 0 is the image's top row; None when the file cannot be read.
     """
-    import OpenImageIO as oiio
 
     if not tex.file or not os.path.isfile(tex.file):
         return None
@@ -183,7 +184,6 @@ class MaterialBindings:
         return self._index[key]
 
     def _bound(self, prim) -> int | None:
-        from pxr import UsdShade
 
         mat, _rel = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial(
             UsdShade.Tokens.full)
@@ -192,14 +192,13 @@ class MaterialBindings:
         path = str(mat.GetPath())
         return self._add(path, lambda: _read_material(mat, self.tc, self.warn))
 
-    def _fallback(self, raw: _RawMesh, corner_face) -> int:
-        from pxr import UsdGeom
+    def _fallback(self, raw: RawMesh, corner_face) -> int:
 
         pv = UsdGeom.PrimvarsAPI(raw.prim).FindPrimvarWithInheritance("displayColor")
         if pv and pv.HasValue():
-            vals = _primvar_values(pv, self.tc)
+            vals = primvar_values(pv, self.tc)
             if vals is not None and len(vals):
-                exp = _expand(vals.reshape(-1, 3), str(pv.GetInterpolation()), raw, corner_face,
+                exp = expand_primvar(vals.reshape(-1, 3), str(pv.GetInterpolation()), raw, corner_face,
                               "primvars:displayColor", self.warn)
                 if exp is not None:
                     color = exp.mean(0)
@@ -209,9 +208,8 @@ class MaterialBindings:
         return self._add(("default",), lambda: Material(
             path=None, diffuse_color=np.full(3, DEFAULT_GREY), source="default"))
 
-    def for_mesh(self, raw: _RawMesh, corner_face) -> np.ndarray:
+    def for_mesh(self, raw: RawMesh, corner_face) -> np.ndarray:
         """(F,) int32 material index per face: mesh binding, then subsets."""
-        from pxr import UsdGeom, UsdShade
 
         n_faces = len(raw.counts)
         mesh_mat = self._bound(raw.prim)
@@ -237,7 +235,6 @@ class MaterialBindings:
 
 def _value_source(inp):
     """(value, None) or (None, (shader, output name)) for a shader input."""
-    from pxr import UsdShade
 
     attrs = inp.GetValueProducingAttributes()
     if not attrs:

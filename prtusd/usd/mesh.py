@@ -62,7 +62,7 @@ class Mesh:
 
 
 @dataclass
-class _RawMesh:
+class RawMesh:
     prim: object
     path: str
     points: np.ndarray           # (P, 3) world
@@ -86,7 +86,7 @@ def _instance_roots(prim) -> tuple[str, ...]:
     return tuple(reversed(roots))
 
 
-def _read_raw_mesh(prim, tc, xcache, warn) -> _RawMesh | None:
+def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
     """Topology, validation and world points of a visible render mesh, or None."""
 
     mesh = UsdGeom.Mesh(prim)
@@ -125,7 +125,7 @@ def _read_raw_mesh(prim, tc, xcache, warn) -> _RawMesh | None:
         raise PrtError(f"mesh {path} has a non-finite world transform.")
     left = mesh.GetOrientationAttr().Get(tc) == UsdGeom.Tokens.leftHanded
     flip = left != (np.linalg.det(lin) < 0)
-    return _RawMesh(
+    return RawMesh(
         prim=prim, path=path, points=world, counts=counts, indices=indices, linear=lin,
         local_to_world=m, flip=bool(flip),
         scheme=str(mesh.GetSubdivisionSchemeAttr().Get(tc)),
@@ -149,7 +149,7 @@ def _fan(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 
-def _expand(values: np.ndarray, interp: str, raw: _RawMesh, corner_face: np.ndarray,
+def expand_primvar(values: np.ndarray, interp: str, raw: RawMesh, corner_face: np.ndarray,
             what: str, warn) -> np.ndarray | None:
     """Per-element primvar values → (C, d) per corner, or None (warned) on a size mismatch."""
     n_faces, n_corners, n_points = len(raw.counts), len(raw.indices), len(raw.points)
@@ -171,19 +171,19 @@ def _expand(values: np.ndarray, interp: str, raw: _RawMesh, corner_face: np.ndar
     return values
 
 
-def _primvar_values(pv, tc) -> np.ndarray | None:
+def primvar_values(pv, tc) -> np.ndarray | None:
     vals = pv.ComputeFlattened(tc)
     if vals is None:
         return None
     return np.asarray(vals, dtype=np.float64)
 
 
-def _authored_normals(raw: _RawMesh, corner_face, tc, warn) -> np.ndarray | None:
+def _authored_normals(raw: RawMesh, corner_face, tc, warn) -> np.ndarray | None:
 
     mesh = UsdGeom.Mesh(raw.prim)
     pv = UsdGeom.PrimvarsAPI(raw.prim).GetPrimvar("normals")
     if pv and pv.HasAuthoredValue():
-        vals, interp, what = _primvar_values(pv, tc), pv.GetInterpolation(), "primvars:normals"
+        vals, interp, what = primvar_values(pv, tc), pv.GetInterpolation(), "primvars:normals"
     else:
         attr = mesh.GetNormalsAttr()
         if not attr.HasAuthoredValue():
@@ -196,10 +196,10 @@ def _authored_normals(raw: _RawMesh, corner_face, tc, warn) -> np.ndarray | None
     if not np.isfinite(vals).all():
         warn(f"{what} of mesh {raw.path} has NaN or infinite values; normals computed instead.")
         return None
-    return _expand(vals, str(interp), raw, corner_face, what, warn)
+    return expand_primvar(vals, str(interp), raw, corner_face, what, warn)
 
 
-def _finish_mesh(raw: _RawMesh, area_tol: float, materials: "MaterialBindings", tc,
+def finish_mesh(raw: RawMesh, area_tol: float, materials: "MaterialBindings", tc,
                  warn) -> Mesh | None:
 
     tri, tri_face = _fan(raw.counts)
@@ -252,10 +252,10 @@ def _finish_mesh(raw: _RawMesh, area_tol: float, materials: "MaterialBindings", 
         if str(pv.GetTypeName()) not in _UV_TYPES:
             continue
         name = str(pv.GetPrimvarName())
-        vals = _primvar_values(pv, tc)
+        vals = primvar_values(pv, tc)
         if vals is None:
             continue
-        exp = _expand(vals.reshape(-1, 2), str(pv.GetInterpolation()), raw, corner_face,
+        exp = expand_primvar(vals.reshape(-1, 2), str(pv.GetInterpolation()), raw, corner_face,
                       f"primvars:{name}", warn)
         if exp is not None:
             primvars[name] = exp.astype(np.float32)

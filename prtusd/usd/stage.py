@@ -77,10 +77,10 @@ from pxr import Tf, Usd, UsdGeom, UsdLux
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
-from prtusd.usd.camera import Camera, _read_camera
-from prtusd.usd.light import DomeLight, _read_dome
+from prtusd.usd.camera import Camera, read_camera
+from prtusd.usd.light import DomeLight, read_dome
 from prtusd.usd.material import Material, MaterialBindings
-from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, _finish_mesh, _RawMesh, _read_raw_mesh
+from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
 
 
 @dataclass
@@ -189,7 +189,7 @@ def read_scene(stage_or_path, time: float | None = None,
     tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
     xcache = UsdGeom.XformCache(tc)
 
-    raws: list[_RawMesh] = []
+    raws: list[RawMesh] = []
     domes = []
     cameras: list[Camera] = []
     it = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
@@ -201,14 +201,14 @@ def read_scene(stage_or_path, time: float | None = None,
             warn(f"the light emission of mesh {prim.GetPath()} is not supported yet; ignored "
                  "(its geometry is read).")
         if kind in ("mesh", "meshlight"):
-            raw = _read_raw_mesh(prim, tc, xcache, warn)
+            raw = read_raw_mesh(prim, tc, xcache, warn)
             if raw is not None:
                 raws.append(raw)
         elif kind == "dome":
             if UsdGeom.Imageable(prim).ComputeVisibility(tc) != UsdGeom.Tokens.invisible:
                 domes.append(prim)
         elif kind == "camera":
-            cameras.append(_read_camera(prim, tc, xcache))
+            cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
             warn(f"UsdGeomPointInstancer {prim.GetPath()} is not supported yet; ignored.")
             it.PruneChildren()
@@ -229,7 +229,7 @@ def read_scene(stage_or_path, time: float | None = None,
     materials = MaterialBindings(tc, warn)
     meshes = []
     for raw in raws:
-        mesh = _finish_mesh(raw, area_tol, materials, tc, warn)
+        mesh = finish_mesh(raw, area_tol, materials, tc, warn)
         if mesh is not None:
             meshes.append(mesh)
     if not meshes:
@@ -241,7 +241,7 @@ def read_scene(stage_or_path, time: float | None = None,
         warn(f"stage {stage_path} has {len(domes)} DomeLights; using the first, "
              f"{domes[0].GetPath()}.")
     if domes:
-        dome = _read_dome(domes[0], tc, xcache, up_axis)
+        dome = read_dome(domes[0], tc, xcache, up_axis)
         world_up = np.eye(3)[1 if up_axis == "Y" else 2]
         if dome.pole_axis is None and float(dome.to_world[:, 1] @ world_up) < 0.5:
             warn(f"DomeLight {dome.path}'s top pole (+Y of its frame, as UsdLux specifies) is "
