@@ -22,6 +22,7 @@ from prtusd.render.methods import METHOD_NAMES
 from prtusd.store.images import check_output, write_image
 from prtusd.tools import bench, check, inspect_table, inspection, metrics
 from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
+from prtusd.usd import schema
 
 
 def common_options(func):
@@ -68,10 +69,10 @@ time_option = click.option("--time", "time_code", type=float, default=None,
               help="Adaptive sampling: a texel stops once every SH coefficient's standard error is below this, "
                    "--samples being the cap (0: every texel gets --samples rays); also the largest deviation "
                    "from the unshadowed cosine an analytic prim may have (0: 0.005).")
-@click.option("--bands", type=click.IntRange(1, 16), default=None,
+@click.option("--bands", type=click.IntRange(schema.MIN_BANDS, schema.MAX_BANDS), default=None,
               help="Force SH bands B for every prim (B² coefficients; 5 gives the paper's 25). Default: per "
                    "prim, the fewest whose truncation error is under --band-error.")
-@click.option("--max-bands", type=click.IntRange(1, 16), default=5, show_default=True,
+@click.option("--max-bands", type=click.IntRange(schema.MIN_BANDS, schema.MAX_BANDS), default=5, show_default=True,
               help="Cap of the per-prim band choice (the bands rays are projected on).")
 @click.option("--band-error", type=click.FloatRange(min=0, min_open=True), default=0.01, show_default=True,
               help="Error target of the per-prim decisions, relative to the unshadowed radiance: band "

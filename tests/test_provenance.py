@@ -196,3 +196,12 @@ def test_one_digest():
     assert provenance.digest({"b": 1, "a": a}) == provenance.digest({"a": a, "b": 1})
     assert provenance.digest({"a": a}) != provenance.digest({"a": a + 1})
     assert provenance.digest(a) != provenance.digest(a.astype(np.float64))
+
+
+def test_every_digest_goes_through_provenance():
+    """One hash function, one home: hashlib appears only in provenance (and the RNG's key derivation,
+    which must keep its SHA-256 bytes so rays stay the same)."""
+    root = Path(__file__).resolve().parents[1] / "prtusd"
+    users = sorted(str(p.relative_to(root)) for p in root.rglob("*.py") if "hashlib" in p.read_text())
+    assert users == ["shmath/sampling.py", "store/provenance.py"]
+    assert "blake2" not in "".join(p.read_text() for p in root.rglob("*.py"))

@@ -1,8 +1,9 @@
 r"""Per-prim decisions of a default bake: bands, resolution, precision, analytic, T1.
 
-Pure functions over plain arrays (numpy; no USD, no GL): the pipeline
-(:mod:`prtusd.bake.pipeline`) feeds them a prim's baked transfer, the bake-time
-light and its material, and records each answer with its reason.
+Pure functions over plain arrays (numpy; no stage reading, no GL):
+:mod:`prtusd.bake.decisions` feeds them a prim's baked transfer, the bake-time
+light and its material, and records each answer with its reason;
+:mod:`prtusd.bake.sizing` asks them for the resolutions.
 
 Conventions
 -----------
@@ -10,11 +11,12 @@ SH as in :mod:`prtusd.shmath.sh` (index ``i = l(l+1)+m``, B bands, k = B²).
 Luminance is Rec. 709 (:data:`prtusd.shmath.color.LUMINANCE`) of linear RGB; a band
 norm is ``‖f_l‖ = sqrt(Σ_m f_lm²)`` (:func:`band_norms`), rotation-invariant.
 The unshadowed transfer ``c(n)`` (the clamped cosine rotated to n) has band
-norms ``|z_l|`` for every n, ``z = sh.clamped_cosine_zonal``.
+norms ``|z_l|`` for every n, ``z = zonal.clamped_cosine_zonal``
+(:func:`prtusd.shmath.zonal.clamped_cosine_zonal`).
 
 Bands (:func:`band_weights`, :func:`choose_bands`)
     Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + w_s Σ_j T_j (Lρ)_j`` with
-    ``(Lρ)_j = Σ_ik C_ijk L_i ρ_k = (M ρ)_j`` (``M = sh.tpfl_matrix(L)``).
+    ``(Lρ)_j = Σ_ik C_ijk L_i ρ_k = (M ρ)_j`` (``M = triple.tpfl_matrix(L)``, :func:`prtusd.shmath.triple.tpfl_matrix`).
     Truncating T at B drops the bands l ≥ B, and per band Cauchy–Schwarz
     bounds what they carried:
 
@@ -236,7 +238,7 @@ def choose_bands(coeffs: np.ndarray, noise: np.ndarray | None, weights: np.ndarr
     coeffs : (n, k) array
         Transfer of the prim's texels (k = B_bake², B_bake ≥ the candidates).
     noise : (n, B_bake) array or None
-        Per-band noise power Σ_m Var(T̂_lm) (:func:`split_tile`); None: exact.
+        Per-band noise power Σ_m Var(T̂_lm) (:func:`prtusd.bake.transfer.split_tile`); None: exact.
     weights : (≥ B_bake,) array
         :func:`band_weights`.
     target : float

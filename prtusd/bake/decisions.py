@@ -1,4 +1,29 @@
-"""TODO: prtusd.bake.decisions (from prtusd.bake.choices, prtusd.bake.pipeline)."""
+"""Applying the per-prim policy: a traced prim's decisions, their reasons, and its texture written.
+
+:mod:`prtusd.bake.choices` holds the rules as pure functions over arrays;
+this module applies them to a :class:`~prtusd.bake.plan.BakePlan`'s prims once
+their texels are all traced (the :class:`~prtusd.bake.executor.Assembler`
+calls it from its writer thread):
+
+- :func:`bake_light` — the light every decision is judged with, once per
+  plan: the dome at bake time at the trace bands, with and without its scale
+  (T1 is stored per unit scale), and its :func:`light_description`.
+- :func:`decide_transfer` — a prim's T0: ``samples`` (mean rays, share of
+  the cap saved), ``mode`` (``analytic`` when no coefficient departs from the
+  unshadowed cosine by more than :func:`analytic_tolerance`), ``bands``
+  (forced, or :func:`prtusd.bake.choices.choose_bands` with the heaviest band
+  weights of the prim's materials) and the coefficients to store.
+- :func:`decide_interreflection` — a prim's T1, cut to its T0's bands, or
+  dropped when its share of the unshadowed direct light (measured against
+  the unit light) stays under ``band_error`` and analytic prims are on.
+- :func:`store_texture` — dilation (:data:`prtusd.bake.settings.DILATE_TEXELS`
+  rings), the precision choice (:func:`prtusd.bake.choices.choose_precision`,
+  float where half would overflow) and the EXR write.
+
+Every decision is a JSON-able entry ``{"value", "reason", figures…}`` as
+``prt:bake:decisions`` records it (docs/conventions.md, "Per-prim
+decisions"); decisions are outputs of the bake, not inputs of its hashes.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,29 @@
-"""TODO: prtusd.bake.executor (from prtusd.bake.pipeline)."""
+"""Running tiles: the job a phase sends, the context that computes a tile, and the assembler.
+
+The pieces every backend shares, so that local threads, a Dask cluster and
+farm shards give the same bytes:
+
+- :class:`PhaseJob` — what the tiles of one phase need besides their own
+  numbers (the stage path, time, settings, UVs and resolutions, for T1 the T0
+  files, the plan's fingerprint); plain data a Dask worker receives
+  (:func:`make_job`; :func:`t0_files` names the T0 each mesh's T1 reads).
+- :class:`TileContext` — a scene, its tracer and the G-buffers: computes a
+  tile (:func:`prtusd.bake.transfer.transfer_tile`,
+  :func:`prtusd.bake.interreflection.interreflection_tile`) in this process
+  or on a worker (:meth:`TileContext.open` opens the stage and refuses
+  geometry other than what the client planned).
+- :class:`LocalExecutor` — tiles on a thread pool (Embree releases the GIL);
+  :class:`prtusd.bake.distributed.DaskExecutor` is the cluster twin. Both
+  yield ``(tile, data, seconds)``; a tile's result depends on the tile alone
+  (counter-based RNG, fixed tiles), never on where or in which order it ran.
+- :class:`Assembler` — puts tiles into each mesh's texture and, once its last
+  tile is in, decides and writes it in a writer thread
+  (:mod:`prtusd.bake.decisions`) to a temporary name of the run's
+  :class:`~prtusd.core.output.OutputSet`; :mod:`prtusd.bake.shard` feeds it
+  shard parts.
+
+The stage-level loop over phases and the commit are :mod:`prtusd.bake.pipeline`'s.
+"""
 
 from __future__ import annotations
 

@@ -81,8 +81,12 @@ T1 goes stale when anything it read changes: its own T0's inputs, every
 secondary surface's T0 (geometry, UVs, settings: the T0 input hashes of all
 meshes), the light's **distribution** (texture content and transform, not its
 scale), and the materials and their bindings (conservatively every material
-of the scene). :func:`interreflection_input_hash` combines
-:func:`light_distribution_hash` and :func:`materials_hash`.
+of the scene). Those hashes and the rule that compares them are
+:mod:`prtusd.store.provenance`'s:
+:func:`~prtusd.store.provenance.interreflection_input_hash` combines
+:func:`~prtusd.store.provenance.light_distribution_hash` and
+:func:`~prtusd.store.provenance.materials_hash`, and
+:func:`~prtusd.store.provenance.interreflection_freshness` judges a T1.
 """
 
 from __future__ import annotations

@@ -1,32 +1,31 @@
 """Running a :class:`~prtusd.bake.plan.BakePlan`: tiles on an executor, textures assembled, outputs committed.
 
-The pieces every backend shares, so that they give the same bytes:
+:func:`bake_stage` is ``prtusd bake`` on one machine or one cluster
+(:func:`bake` does the work): it builds the plan (:func:`prtusd.bake.plan.build_plan`),
+then per phase (T0, then T1 with ``bounces=1``) makes the phase's
+:class:`~prtusd.bake.executor.PhaseJob`, runs its tiles on an executor
+(:func:`executor_for`: :class:`~prtusd.bake.executor.LocalExecutor` threads,
+or :class:`prtusd.bake.distributed.DaskExecutor` on a cluster) and hands each
+result to an :class:`~prtusd.bake.executor.Assembler` (:func:`run_phase`, which
+also accounts texels, rays and seconds per mesh). The job, the tile context,
+the executors and the assembler are :mod:`prtusd.bake.executor`'s, shared
+with :mod:`prtusd.bake.shard`, so every backend gives the same bytes.
 
-- :class:`PhaseJob` — what a tile needs besides its own numbers (the stage
-  path, time, settings, UVs, for T1 the T0 files); plain data a Dask worker
-  receives. :class:`TileContext` turns it into a scene, a tracer and
-  G-buffers, in this process (from the plan) or on a worker (opening the
-  stage itself).
-- An executor maps tiles to arrays: :class:`LocalExecutor` (threads) here,
-  :class:`prtusd.bake.distributed.DaskExecutor` on a cluster. A tile's result
-  depends on the tile alone (counter-based RNG, fixed tiles), never on
-  where or in which order it ran.
-- :class:`Assembler` puts tiles into each mesh's texture, dilates it and
-  writes the EXR to a temporary name once its last tile is in (in a writer
-  thread, overlapping the next tiles); :mod:`prtusd.bake.shard` feeds it tiles
-  read from shard parts instead.
-- :func:`commit` authors the layer over STAGE (kept prims re-authored from
-  OUT's bake record, their textures untouched), writes the bake record and
-  renames everything at once (``OutputSet``, the layer last), then removes
-  the files the new bake no longer references.
+:func:`commit` authors the layer over STAGE (kept prims re-authored from
+OUT's bake record, their textures untouched), writes the bake record
+(:mod:`prtusd.store.record`) and renames everything at once
+(:class:`~prtusd.core.output.OutputSet`, the layer last; a layer or record
+whose bytes did not change is not rewritten), then removes the files the new
+bake no longer references.
 
-Per-prim decisions (:mod:`prtusd.bake.decisions`), made by the :class:`Assembler` once a prim's
-texels are all traced, each recorded with its reason in ``prt:bake:decisions``:
+Per-prim decisions (:mod:`prtusd.bake.decisions`), made by the
+:class:`~prtusd.bake.executor.Assembler` once a prim's texels are all traced,
+each recorded with its reason in ``prt:bake:decisions``:
 
 - **mode** — ``analytic`` (no texture) when no coefficient of any texel departs
   from the unshadowed clamped cosine by more than the sampling tolerance:
   nothing occludes the prim, the renderer evaluates it from the normal, and it
-  gets no T1 (no secondary hit can light it);
+  gets no T1 (no secondary hit can light it: :func:`drop_analytic_interreflection`);
 - **bands** — unless forced, the fewest B ≤ ``max_bands`` whose truncation
   error (:func:`prtusd.bake.choices.choose_bands`, with the bake-time light and the
   prim's materials) is under ``band_error``; the texture keeps B² channels;
@@ -245,7 +244,7 @@ def bake(stage_path: str, output: str, settings: bk.BakeSettings, *, report: Rep
         for kind in KINDS:
             if kind == "interreflection":
                 drop_analytic_interreflection(plan, written)
-            if kind == "interreflection" and not settings.bounces or not plan.baking(kind):
+            if (kind == "interreflection" and not settings.bounces) or not plan.baking(kind):
                 continue
             if executor is None:        # only when there is work: a cluster takes seconds to start
                 executor = stack.enter_context(executor_for(settings, scheduler, retries, report))

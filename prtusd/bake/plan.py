@@ -7,7 +7,9 @@ so they agree on every decision and every tile.
 Conventions
 -----------
 Bake record
-    ``OUT.textures/bake.json`` (:data:`RECORD_NAME`), written with the layer
+    ``OUT.textures/bake.json`` (:mod:`prtusd.store.record`,
+    :data:`prtusd.store.record.RECORD_NAME`; :func:`new_record` and
+    :func:`output_record` fill it), written with the layer
     and the textures (one ``OutputSet``, the layer last). Per baked prim it
     holds its geometry hash and world box, its UV hash (and for UVs the bake
     generated, the hash of xatlas's inputs), the ``PrtTransferAPI`` record
@@ -21,14 +23,17 @@ What re-bakes (T0)
     it, when its input hash (:func:`prtusd.store.provenance.transfer_input_hash`: own
     geometry and transform, UVs, settings, ε, and every mesh whose box its
     rays can reach, :mod:`prtusd.geometry.reach`) differs from the recorded one, or
-    when its texture file is gone or changed size. A change to mesh A
-    therefore re-bakes B only if A's old or new box is within B's reach.
+    when its texture file is gone or changed size: the one freshness rule,
+    :func:`prtusd.store.provenance.transfer_freshness`, judged with the
+    settings and UVs this bake is asked for. A change to mesh A therefore
+    re-bakes B only if A's old or new box is within B's reach.
 What re-bakes (T1, ``bounces=1``)
     T1 of B reads the T0 of B and of every mesh B's rays can reach, the
     materials (all of them, conservatively) and the light's distribution;
     its hash (:func:`prtusd.store.provenance.interreflection_input_hash`) is
-    over exactly those T0 hashes. A material or light edit changes T1
-    hashes only, so it re-bakes T1 and no T0.
+    over exactly those T0 hashes, and a kept T1 is judged by
+    :func:`prtusd.store.provenance.interreflection_freshness`. A material or
+    light edit changes T1 hashes only, so it re-bakes T1 and no T0.
 Selection
     ``prims`` limits the bake to those paths; every other prim keeps its
     record and textures exactly as OUT holds them (stale or not), and T1 of
@@ -38,7 +43,7 @@ UVs
     Packed UVs the stage already has are used as they are; UVs a previous
     bake generated are reused when xatlas's inputs (points, topology,
     resolution) are unchanged — xatlas is deterministic, so they are the UVs
-    it would produce — and generated afresh otherwise.
+    it would produce — and generated afresh otherwise (:mod:`prtusd.bake.uvs`).
 Per-prim resolution (``settings.resolution`` None)
     Each selected prim's texture size comes from its world-space area A,
     the UV coverage f of its charts and the texel density d (texels per
@@ -47,11 +52,11 @@ Per-prim resolution (``settings.resolution`` None)
     with d scaled down until every selected prim fits ``budget_mb`` at the
     bytes per texel the bake may keep (trace bands², 2 or 4 bytes, ×4 with
     T1). f is measured on the UVs the prim has (stage, previous bake) or
-    assumed (:data:`DEFAULT_UV_FRACTION`) until xatlas has packed it; then
+    assumed (:data:`prtusd.bake.sizing.DEFAULT_UV_FRACTION`) until xatlas has packed it; then
     the choice is made once more with the measured f and the prims whose
     size changed are packed again. Kept prims keep their size and their
-    bytes come off the budget.
-Decisions after tracing (:mod:`prtusd.bake.pipeline`)
+    bytes come off the budget (:mod:`prtusd.bake.sizing`).
+Decisions after tracing (:mod:`prtusd.bake.decisions`)
     Bands, analytic mode, precision and whether T1 is kept are decided from
     the traced texels when a prim's last tile is in; they are outputs of
     the bake, recorded in ``prt:bake:decisions``, not inputs of its hash.

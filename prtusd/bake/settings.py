@@ -1,43 +1,34 @@
-"""The bake: the paper's Alg. 1 for every mesh of a stage.
+"""What a bake is asked for and what it did: :class:`BakeSettings`, :class:`BakeResult`, the fixed constants.
 
-For each mesh: lightmap UVs (``uv.py``, where the stage has none packed for
-this resolution), a UV-space G-buffer of world positions and normals
-(``gbuffer.py``), then for every covered texel ``samples`` cosine-weighted
-rays against every mesh of the scene (``raytrace.py``), the transfer
-``T(ω) = V(ω)·max(0, n·ω)`` projected on real SH with ``bands`` bands
-(``sh.py``), dilation, and one OpenEXR texture (``textures.py``) referenced
-from a new overlay layer (``layer.py``, ``schema.py``).
+A bake is the paper's Alg. 1 for every mesh of a stage: lightmap UVs where
+the stage has none packed for the resolution (:mod:`prtusd.bake.uvs`), a
+UV-space G-buffer of world positions and normals
+(:mod:`prtusd.geometry.gbuffer`), then for every covered texel ``samples``
+cosine-weighted rays against every mesh of the scene
+(:mod:`prtusd.geometry.raytrace`), the transfer ``T(ω) = V(ω)·max(0, n·ω)``
+projected on real SH (:mod:`prtusd.bake.transfer` holds the estimator),
+dilation, and one OpenEXR texture (:mod:`prtusd.store.textures`) referenced
+from a new overlay layer (:mod:`prtusd.usd.overlay`, :mod:`prtusd.usd.schema`).
+:func:`prtusd.bake.bake_stage` is the front door; :mod:`prtusd.bake.plan`
+and :mod:`prtusd.bake.pipeline` run it.
 
-Estimator (docs/conventions.md): the unshadowed clamped cosine is a control variate,
+This module holds the data those share:
 
-    T_i = c_i(n) − (π/N) Σ_s (1 − V(ω_s)) y_i(ω_s),   ω_s ~ cos θ / π,
-
-where ``c_i(n)`` are the closed-form clamped-cosine coefficients rotated to
-the texel's normal. It is exact where nothing occludes and only occluded rays
-need SH evaluation. A texel whose rays are mostly occluded uses the plain
-estimator ``T_i = (π/N) Σ_s V(ω_s) y_i(ω_s)`` over its visible rays instead:
-both are unbiased, they differ by the pattern's quadrature error of the
-unshadowed cosine (independent of V), and SH evaluation never exceeds half the
-rays.
+- :class:`BakeSettings` — the options; :meth:`BakeSettings.hashed` is the
+  part that changes a texture's bytes, which enters the input hashes
+  (:mod:`prtusd.store.provenance` computes and checks every hash, including
+  ``prt:bake:inputHash``); :meth:`BakeSettings.fixed` is the bake before
+  per-prim decisions.
+- :class:`BakeResult` and :class:`MeshBake` — what a bake, shard or merge
+  did (re-baked, kept, removed, timings, rays, bytes, decisions);
+  :meth:`BakeResult.summary` is the ``--json`` document and
+  :func:`describe_decisions` one line of a prim's decisions.
+- :data:`TILE_TEXELS`, :data:`DILATE_TEXELS`, :data:`UV_PRIMVAR`.
 
 Determinism: each texel's rays depend on ``(seed, prim path, texel index)``
-alone (``sampling.py``); tiles are fixed runs of :data:`TILE_TEXELS` covered
-texels; results do not depend on ``jobs``, shards or workers.
-
-Input hashes (``prt:bake:inputHash``, what :mod:`prtusd.tools.inspection` and
-:mod:`prtusd.tools.check` recompute): a mesh's T0 hash covers its own geometry
-(points, topology, shading normals, world transform: all in
-:func:`mesh_geometry_hash`), its transfer UVs, the hashed settings, the
-scene's ray offset ε (:func:`prtusd.geometry.raytrace.ray_epsilon`: it moves every
-ray origin), and the geometry of **every other mesh whose box its rays can
-reach** (:mod:`prtusd.geometry.reach`). A mesh that cannot be reached does not enter
-the hash, so moving it leaves the texture fresh — and a moved mesh that
-enters or leaves the reach changes the set, so the hash changes then. The
-scene-level part lives in an :class:`OcclusionIndex`, built once per scene.
-
-The stage-level pipeline (incremental decisions, shards, backends) is
-:mod:`prtusd.bake.plan` and :mod:`prtusd.bake.pipeline`; :func:`bake_stage` is its
-front door.
+alone (:mod:`prtusd.shmath.sampling`); tiles are fixed runs of
+:data:`TILE_TEXELS` covered texels; results do not depend on ``jobs``, shards
+or workers.
 """
 
 from __future__ import annotations

@@ -35,7 +35,6 @@ stage or OUT changed between the shards and the merge).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -59,7 +58,7 @@ from prtusd.core.errors import PrtError
 from prtusd.core.output import OutputSet, atomic_output
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
-from prtusd.store import record
+from prtusd.store import provenance, record
 
 #: The part manifest's format identifier.
 PART_FORMAT = "prtusd.shard/1"
@@ -84,14 +83,6 @@ def parse_shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 class _PieceWriter:
     """Keeps a shard's tiles per mesh (they arrive in tile order) and writes them as .npy."""
 
@@ -111,7 +102,7 @@ class _PieceWriter:
             data = np.concatenate([d for _, d in items]).astype(np.float32)
             np.save(folder / name, data, allow_pickle=False)
             pieces.append({"mesh": path, "index": g, "start": first.start, "count": int(len(data)), "file": name,
-                           "sha256": _sha256(folder / name)})
+                           "sha256": provenance.file_digest(folder / name)})
         return pieces
 
 
@@ -174,7 +165,7 @@ def bake_shard(stage_path: str, output: str, settings: bk.BakeSettings, index: i
     with atomic_output(folder / MANIFEST) as tmp:
         tmp.write_text(text)
     with atomic_output(folder / MARKER) as tmp:     # last: the part is complete
-        tmp.write_text(hashlib.sha256(text.encode()).hexdigest() + "\n")
+        tmp.write_text(provenance.bytes_digest(text.encode()) + "\n")
     result.seconds = time.perf_counter() - t_start
     result.timings["total"] = result.seconds
     result.shard = {"index": index, "count": count, "phase": kind, "tiles": len(mine), "folder": str(folder),
@@ -192,14 +183,14 @@ def read_part(folder: str | os.PathLike) -> dict:
         raise PrtError(f"shard part {folder} is incomplete (no {MARKER} marker): its shard did not finish; "
                        "run it again")
     text = manifest.read_bytes()
-    if marker.read_text().strip() != hashlib.sha256(text).hexdigest():
+    if marker.read_text().strip() != provenance.bytes_digest(text):
         raise PrtError(f"shard part {folder}: {MANIFEST} does not match its {MARKER} marker; run the shard again")
     doc = json.loads(text)
     if doc.get("format") != PART_FORMAT:
         raise PrtError(f"shard part {folder} has format {doc.get('format')!r}, expected {PART_FORMAT}")
     for piece in doc["pieces"]:
         path = folder / piece["file"]
-        if not path.is_file() or _sha256(path) != piece["sha256"]:
+        if not path.is_file() or provenance.file_digest(path) != piece["sha256"]:
             raise PrtError(f"shard part {folder}: {piece['file']} is missing or damaged; run the shard again")
     doc["folder"] = str(folder)
     return doc

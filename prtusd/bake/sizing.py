@@ -1,4 +1,27 @@
-"""TODO: prtusd.bake.sizing (from prtusd.bake.plan)."""
+"""Texture sizes of a bake's prims: forced, kept, or chosen from area and density under the budget.
+
+:func:`assign_resolutions` sets every prim's ``resolution`` (docs/conventions.md,
+"Per-prim decisions"): a prim that is not selected keeps the size OUT
+holds; a selected prim gets ``--resolution`` when it is forced, else, of
+world area A with charts covering a fraction f of the UV square,
+``R = nice(d·√(A/f))`` (:func:`prtusd.bake.choices.choose_resolutions`), d the
+texel density (default 1024 texels across the scene's diagonal) scaled down
+until the selected prims fit ``budget_mb`` at :func:`bytes_per_texel` (every
+coefficient the bake may keep, T1 included) after the kept prims' bytes.
+When nothing the sizes depend on changed since OUT's bake
+(:func:`same_as_before`) the previous sizes are kept as they are.
+
+f comes from the UVs the prim has (:func:`uv_fractions`: its own, the
+stage's, the previous bake's), else :data:`DEFAULT_UV_FRACTION` until xatlas
+has packed it. :func:`refine_resolutions` then chooses again with the
+coverage the packed charts really have (a fixed padding in texels makes
+small atlases cover less) for up to :data:`REFINE_ROUNDS` rounds, re-packing
+the prims whose size changed; a prim that alternates between two sizes is
+settled (:func:`settle`) on the smallest size giving
+:data:`SETTLE_SHARE` of the density asked. Each choice is recorded with its
+figures and reason in the prim's ``resolution`` decision; the UVs
+themselves are :mod:`prtusd.bake.uvs`'.
+"""
 
 from __future__ import annotations
 

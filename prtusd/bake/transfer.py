@@ -1,4 +1,28 @@
-"""TODO: prtusd.bake.transfer (from prtusd.bake.choices, prtusd.bake)."""
+"""The T0 kernel: SH of visibility × cosine for a run of texels (the paper's Alg. 1, per texel).
+
+Estimator (docs/conventions.md, "Transfer T0"): the unshadowed clamped
+cosine is a control variate,
+
+    T_i = c_i(n) − (π/N) Σ_s (1 − V(ω_s)) y_i(ω_s),   ω_s ~ cos θ / π,
+
+where ``c_i(n)`` are the closed-form clamped-cosine coefficients rotated to
+the texel's shading normal (:func:`prtusd.shmath.zonal.rotate_zonal`). It is
+exact where nothing occludes, and only occluded rays need SH evaluation. A
+texel whose rays are mostly occluded uses the plain estimator
+``T_i = (π/N) Σ_s V(ω_s) y_i(ω_s)`` over its visible rays instead: both are
+unbiased, they differ by the pattern's quadrature error of the unshadowed
+cosine (independent of V), and SH evaluation never exceeds half the rays.
+
+:func:`transfer_tile` traces a tile's rays (origins from
+:meth:`prtusd.geometry.raytrace.Tracer.offset`) with fixed sampling, or
+adaptively in rounds (:func:`first_round_samples`, :func:`round_key`) until
+every coefficient's standard error is under the tolerance, and returns the
+coefficients with each band's noise power and the rays traced;
+:func:`split_tile` splits that array. Determinism: a texel's rays depend on
+``(seed, prim key, texel index)`` alone
+(:func:`prtusd.shmath.sampling.texel_directions`), never on the tile, the
+threads, the shards or the workers.
+"""
 
 from __future__ import annotations
 

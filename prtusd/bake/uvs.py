@@ -1,4 +1,28 @@
-"""TODO: prtusd.bake.uvs (from prtusd.bake, prtusd.bake.plan)."""
+"""Which transfer UVs each prim gets, and ``prtusd uv``: packed UVs reused, else xatlas.
+
+A prim's UVs (:class:`MeshUV`: one ``st`` per corner, whether this run
+generated them, the resolution and padding they were packed for) come, in
+order, from:
+
+- the stage: prtusd UVs it already has (``prt:uvPrimvar`` of
+  ``PrtTransferAPI``, :func:`stage_uv`), reused when packed well enough for
+  the resolution asked (:func:`existing_uv`: UVs packed for N with p texels
+  of padding keep p·R/N texels at R, at least what a fresh packing for R
+  gets, :func:`prtusd.geometry.uv_atlas.default_padding`);
+- the previous bake: UVs OUT's layer generated, reused when xatlas's inputs
+  (points, topology, resolution: :func:`prtusd.store.provenance.uv_inputs_hash`)
+  are unchanged, since xatlas is deterministic;
+- xatlas (:func:`prtusd.geometry.uv_atlas.generate_uvs`); a chosen (not
+  forced) size too small for the charts grows to the next nice size until
+  they fit (:func:`pack_uvs`).
+
+A prim the bake does not select keeps the UVs OUT holds for it (its
+generated ones from OUT's layer, :func:`kept_stage_uv` otherwise).
+:func:`choose_uvs` and :func:`uv_for` do this for a plan;
+:func:`generate_uv_layer` is ``prtusd uv`` (an overlay with lightmap UVs for
+every mesh lacking them), and :func:`author_uv` authors one prim's UVs as the
+faceVarying primvar :data:`prtusd.bake.settings.UV_PRIMVAR` in an overlay.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +46,14 @@ from prtusd.usd.stage import Scene
 
 if TYPE_CHECKING:
     from prtusd.bake.plan import BakePlan, MeshWork
+
+
+@dataclass
+class UVLayerResult:
+    """What ``prtusd uv`` wrote: the layer, and how many meshes got new UVs."""
+
+    layer_path: str
+    meshes: int
 
 
 @dataclass
@@ -93,12 +125,6 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
             author_uv(overlay, mesh, muv)
             count += 1
     overlay.save()
-
-    @dataclass
-    class UVLayerResult:
-        layer_path: str
-        meshes: int
-
     return UVLayerResult(str(out), count)
 
 

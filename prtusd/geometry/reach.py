@@ -41,7 +41,8 @@ box that touches B's plane counts as reachable.
 What the rule does not claim: that a reachable box *does* change B's
 transfer (a third mesh may hide it). It is a conservative superset, computed
 from bounds only, so the same scene always gives the same sets, at bake time
-and when :mod:`prtusd.tools.inspection` recomputes an input hash.
+and whenever :mod:`prtusd.store.provenance` recomputes an input hash (for
+``inspect``, ``check`` and the renderer).
 
 What it assumes: that a ray's result depends on the triangles along it, not
 on how Embree's BVH groups the scene (which every mesh changes). Embree's

@@ -3,7 +3,9 @@
 :func:`generate_uvs` charts a mesh with xatlas, makes every source polygon
 coherent (its triangles agree on their shared corners), and packs the charts
 into one R × R atlas with enough padding for the bake's dilation.
-:func:`uv_overlap_fraction` and :func:`chart_separation` verify a result.
+:func:`prtusd.geometry.uv_verify.uv_overlap_fraction` and
+:func:`prtusd.geometry.uv_verify.chart_separation` verify a result; the
+fix-up of split polygons is :mod:`prtusd.geometry.uv_coherence`'s.
 
 Conventions
 -----------
@@ -43,7 +45,8 @@ Conventions
   are then re-packed together (``Atlas.add_uv_mesh``, one "material" per
   chart so none merge) and the result is verified: padding measured on the
   conservative footprints (re-packed with more xatlas padding if short),
-  overlap by :func:`uv_overlap_fraction` (a warning if not 0).
+  overlap as :func:`prtusd.geometry.uv_verify.uv_overlap_fraction` measures
+  it (a warning if not 0).
 - Degenerate triangles (zero area: xatlas leaves them out) take their UVs
   from their polygon, or collapse onto a UV their points already have;
   corners of faces with no triangles do likewise. No NaN is produced.
@@ -135,7 +138,8 @@ class UVResult:
         Measured minimum empty texels between charts (≥ ``padding``; capped
         at ``padding + 1``).
     overlap : float
-        :func:`uv_overlap_fraction` of the result (0 for a valid atlas).
+        :func:`prtusd.geometry.uv_verify.uv_overlap_fraction` of the result
+        (0 for a valid atlas).
     incoherent_polygons : int
         Polygons whose triangles still disagree on a corner's UV or chart
         after packing (0 for a valid atlas; the verification of the fix).

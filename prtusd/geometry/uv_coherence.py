@@ -1,4 +1,22 @@
-"""TODO: prtusd.geometry.uv_coherence (from prtusd.geometry.uv_atlas)."""
+"""Coherent polygons: xatlas's charts fixed so every source polygon has one UV per corner.
+
+xatlas charts triangles and may cut a polygon between charts (non-planar
+quads often are), or give one corner different UVs in two of its triangles.
+:func:`split_faces` finds those polygons (triangles in different charts, or
+corner UVs that disagree by more than :data:`COHERENCE_TOL` texels);
+:func:`fix_split_polygons` repairs them, as :mod:`prtusd.geometry.uv_atlas`
+documents ("Coherent polygons"): the polygon moves whole into the chart of
+its largest triangle, which keeps its UVs; corners whose points that chart
+already holds keep those UVs; every other corner is unfolded across a
+shared edge from the triangle's own 3D shape, on the side that keeps the
+chart's orientation; what no edge reaches takes the reference triangle's
+affine map. A polygon whose moved triangles still flip, or overlap another
+polygon of the new chart at a shared point (a separating-axis test with
+:data:`OVERLAP_EPS`), becomes a chart of its own, projected on its Newell
+plane. Arrays follow :mod:`prtusd.geometry.uv_atlas`: ``slot_uv`` (T, 3, 2)
+per triangle corner in texels, ``chart`` (T,) with −1 for none; the result
+is deterministic (stable sorts, lowest index on ties).
+"""
 
 from __future__ import annotations
 
@@ -12,7 +30,6 @@ COHERENCE_TOL = 1e-4
 
 OVERLAP_EPS = 1e-6
 """Relative depth below which two UV triangles only touch (the fixer's local check)."""
-"""Barycentric margin for 'strictly inside' in the fold test of the checker."""
 
 
 def split_faces(tris: np.ndarray, tri_face: np.ndarray, slot_uv: np.ndarray, chart: np.ndarray,
@@ -140,8 +157,7 @@ def fix_split_polygons(points: np.ndarray, face_vertex_indices: np.ndarray, tria
     fvi = np.asarray(face_vertex_indices, dtype=np.int64)
     slot_uv = np.array(slot_uv, dtype=np.float64, copy=True).reshape(-1, 3, 2)
     chart = np.array(chart, dtype=np.int64, copy=True)
-    T = len(tris)
-    if T == 0:
+    if len(tris) == 0:
         return slot_uv, chart, 0, 0
     bad = split_faces(tris, tri_face, slot_uv, chart, face_count)
     bad_faces = np.flatnonzero(bad)
@@ -150,61 +166,107 @@ def fix_split_polygons(points: np.ndarray, face_vertex_indices: np.ndarray, tria
     P = np.asarray(points, dtype=np.float64)
     corner_pts = P[fvi]
     area = triangle_areas(corner_pts[tris])
-    # reference triangle per bad face: the largest charted one, lowest index on ties
-    cand = np.flatnonzero(bad[tri_face] & (chart >= 0))
-    order = cand[np.lexsort((cand, -area[cand], tri_face[cand]))]
-    fo = tri_face[order]
-    head = np.r_[True, fo[1:] != fo[:-1]]
-    ref_of_face = np.full(face_count, -1, dtype=np.int64)
-    ref_of_face[fo[head]] = order[head]
-
-    # (chart, point) → UV for every charted triangle corner
-    npts = max(len(P), 1)
-    slot_pt = fvi[tris.ravel()]
-    slot_chart = np.repeat(chart, 3)
-    have = slot_chart >= 0
-    keys = slot_chart[have] * npts + slot_pt[have]
-    kuv = slot_uv.reshape(-1, 2)[have]
-    korder = np.argsort(keys, kind="stable")
-    ks = keys[korder]
-    khead = np.r_[True, ks[1:] != ks[:-1]]
-    grp = np.cumsum(khead) - 1
-    table_keys = ks[khead]
-    table_uv = kuv[korder][khead]
-    # keys whose UVs disagree inside one chart are not trusted
-    dev = np.abs(kuv[korder] - table_uv[grp]).max(1) > COHERENCE_TOL
-    trusted = np.ones(len(table_keys), dtype=bool)
-    trusted[grp[dev]] = False
-
-    def signed(u):
-        return (u[:, 1, 0] - u[:, 0, 0]) * (u[:, 2, 1] - u[:, 0, 1]) - \
-               (u[:, 2, 0] - u[:, 0, 0]) * (u[:, 1, 1] - u[:, 0, 1])
+    ref_of_face = _reference_triangles(bad, tri_face, chart, area, face_count)
+    table = _ChartPoints(tris, fvi, slot_uv, chart, max(len(P), 1))
 
     # corners of bad faces, their reference triangle and target chart
     bad_tris = np.flatnonzero(bad[tri_face])
     corner_list = np.unique(tris[bad_tris].ravel())
     cface = np.empty(len(fvi), dtype=np.int64)
     cface[tris.ravel()] = np.repeat(tri_face, 3)
-    ref = ref_of_face[cface[corner_list]]
-    target = chart[ref]
+    target = chart[ref_of_face[cface[corner_list]]]
     corner_uv = np.zeros((len(fvi), 2))
     placed = np.zeros(len(fvi), dtype=bool)
     # 1. corners whose point the target chart already holds keep that UV
-    q = target * npts + fvi[corner_list]
-    pos = np.minimum(np.searchsorted(table_keys, q), len(table_keys) - 1)
-    found = (table_keys[pos] == q) & trusted[pos]
-    corner_uv[corner_list[found]] = table_uv[pos[found]]
-    placed[corner_list[found]] = True
+    known, uv = table.lookup(target, fvi[corner_list])
+    corner_uv[corner_list[known]] = uv
+    placed[corner_list[known]] = True
     # 2. the reference triangle keeps its own UVs exactly
     refs = ref_of_face[bad_faces]
     corner_uv[tris[refs]] = slot_uv[refs]
     placed[tris[refs]] = True
-    # 3. unfold across shared edges, wave by wave: a triangle with two placed
-    #    corners gets its third from its own 3D shape, on the side that keeps
-    #    the reference triangle's UV orientation (no flip, exact when planar)
+    # 3. unfold across shared edges; 4. the reference's affine map for the rest
     sigma_face = np.ones(face_count)
-    sigma_face[bad_faces] = np.where(signed(slot_uv[refs]) < 0, -1.0, 1.0)
-    pending = bad_tris
+    sigma_face[bad_faces] = np.where(_signed(slot_uv[refs]) < 0, -1.0, 1.0)
+    _unfold(bad_tris, tris, corner_pts, corner_uv, placed, sigma_face, cface)
+    rest = corner_list[~placed[corner_list]]
+    if rest.size:
+        corner_uv[rest] = _affine_extension(corner_pts, tris, slot_uv, ref_of_face[cface[rest]], rest)
+
+    corner_chart = np.full(len(fvi), -1, dtype=np.int64)
+    corner_chart[corner_list] = target
+    slot_uv[bad_tris] = corner_uv[tris[bad_tris]]
+    chart[bad_tris] = corner_chart[tris[bad_tris, 0]]
+
+    # a flipped triangle (an existing corner or the affine map disagreed with
+    # the unfolding): the polygon becomes a chart of its own
+    s = _signed(slot_uv[bad_tris])
+    sref = _signed(slot_uv[ref_of_face[tri_face[bad_tris]]])
+    flipped = (s * sref <= 0) & (area[bad_tris] > 0)
+    # ... or a moved triangle that overlaps a triangle of its new chart near it
+    moved = bad_tris[~flipped & ~np.isin(bad_tris, refs)]
+    clash = _local_overlaps(moved, tris, fvi, tri_face, slot_uv, chart)
+    isolate = np.unique(np.concatenate([tri_face[bad_tris[flipped]], tri_face[clash]]))
+    if isolate.size:
+        _own_charts(isolate, tris, tri_face, corner_pts, slot_uv, chart, texels_per_unit)
+    return slot_uv, chart, int(bad_faces.size), int(isolate.size)
+
+
+def _signed(u: np.ndarray) -> np.ndarray:
+    """(n, 3, 2) UV triangles → (n,) twice their signed areas."""
+    return (u[:, 1, 0] - u[:, 0, 0]) * (u[:, 2, 1] - u[:, 0, 1]) - \
+           (u[:, 2, 0] - u[:, 0, 0]) * (u[:, 1, 1] - u[:, 0, 1])
+
+
+def _reference_triangles(bad: np.ndarray, tri_face: np.ndarray, chart: np.ndarray, area: np.ndarray,
+                         face_count: int) -> np.ndarray:
+    """(F,) the reference triangle of each bad face: its largest charted one, lowest index on ties (−1: none)."""
+    cand = np.flatnonzero(bad[tri_face] & (chart >= 0))
+    order = cand[np.lexsort((cand, -area[cand], tri_face[cand]))]
+    fo = tri_face[order]
+    head = np.r_[True, fo[1:] != fo[:-1]]
+    ref_of_face = np.full(face_count, -1, dtype=np.int64)
+    ref_of_face[fo[head]] = order[head]
+    return ref_of_face
+
+
+class _ChartPoints:
+    """(chart, point) → UV of every charted triangle corner; keys whose UVs disagree inside a chart are
+    not trusted."""
+
+    def __init__(self, tris, fvi, slot_uv, chart, npts: int) -> None:
+        self.npts = npts
+        slot_pt = fvi[tris.ravel()]
+        slot_chart = np.repeat(chart, 3)
+        have = slot_chart >= 0
+        keys = slot_chart[have] * npts + slot_pt[have]
+        kuv = slot_uv.reshape(-1, 2)[have]
+        korder = np.argsort(keys, kind="stable")
+        ks = keys[korder]
+        khead = np.r_[True, ks[1:] != ks[:-1]]
+        grp = np.cumsum(khead) - 1
+        self.keys = ks[khead]
+        self.uv = kuv[korder][khead]
+        dev = np.abs(kuv[korder] - self.uv[grp]).max(1) > COHERENCE_TOL
+        self.trusted = np.ones(len(self.keys), dtype=bool)
+        self.trusted[grp[dev]] = False
+
+    def lookup(self, chart: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(found mask, UVs of the found) for (chart, point) pairs."""
+        q = chart * self.npts + point
+        pos = np.minimum(np.searchsorted(self.keys, q), len(self.keys) - 1)
+        found = (self.keys[pos] == q) & self.trusted[pos]
+        return found, self.uv[pos[found]]
+
+
+def _unfold(pending: np.ndarray, tris, corner_pts, corner_uv, placed, sigma_face, cface) -> None:
+    """Place corners across shared edges, wave by wave (in place).
+
+    A triangle with two placed corners gets its third from its own 3D shape,
+    on the side that keeps the reference triangle's UV orientation
+    (``sigma_face``: ±1 per face; ``cface``: the face of each corner): no
+    flip, exact when planar.
+    """
     while pending.size:
         tp = tris[pending]
         pc = placed[tp]
@@ -229,51 +291,38 @@ def fix_split_polygons(points: np.ndarray, face_vertex_indices: np.ndarray, tria
         n = np.stack([-e[:, 1], e[:, 0]], 1)
         corner_uv[x] = corner_uv[a] + along[:, None] * e + (sig * height)[:, None] * n
         placed[x] = True
-    # 4. anything not reached through an edge: the reference's affine map, extended
-    rest = corner_list[~placed[corner_list]]
-    if rest.size:
-        rref = ref_of_face[cface[rest]]
-        rp = corner_pts[tris[rref]]                               # (n, 3, 3)
-        ru = slot_uv[rref]                                        # (n, 3, 2)
-        e1, e2 = rp[:, 1] - rp[:, 0], rp[:, 2] - rp[:, 0]
-        d = corner_pts[rest] - rp[:, 0]
-        g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
-        det = g11 * g22 - g12 * g12
-        r1, r2 = (e1 * d).sum(1), (e2 * d).sum(1)
-        safe = np.where(det > 0, det, 1.0)
-        a = (g22 * r1 - g12 * r2) / safe
-        b = (g11 * r2 - g12 * r1) / safe
-        ext = ru[:, 0] + a[:, None] * (ru[:, 1] - ru[:, 0]) + b[:, None] * (ru[:, 2] - ru[:, 0])
-        corner_uv[rest] = np.where((det > 0)[:, None], ext, ru[:, 0])
 
-    corner_chart = np.full(len(fvi), -1, dtype=np.int64)
-    corner_chart[corner_list] = target
-    slot_uv[bad_tris] = corner_uv[tris[bad_tris]]
-    chart[bad_tris] = corner_chart[tris[bad_tris, 0]]
 
-    # a flipped triangle (an existing corner or the affine map disagreed with
-    # the unfolding): the polygon becomes a chart of its own
-    s = signed(slot_uv[bad_tris])
-    sref = signed(slot_uv[ref_of_face[tri_face[bad_tris]]])
-    flipped = (s * sref <= 0) & (area[bad_tris] > 0)
-    # ... or a moved triangle that overlaps a triangle of its new chart near it
-    moved = bad_tris[~flipped & ~np.isin(bad_tris, refs)]
-    clash = _local_overlaps(moved, tris, fvi, tri_face, slot_uv, chart)
-    isolate = np.unique(np.concatenate([tri_face[bad_tris[flipped]], tri_face[clash]]))
+def _affine_extension(corner_pts, tris, slot_uv, rref: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """UVs of corners ``rest`` from the affine map of their reference triangles ``rref``, extended."""
+    rp = corner_pts[tris[rref]]                               # (n, 3, 3)
+    ru = slot_uv[rref]                                        # (n, 3, 2)
+    e1, e2 = rp[:, 1] - rp[:, 0], rp[:, 2] - rp[:, 0]
+    d = corner_pts[rest] - rp[:, 0]
+    g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    det = g11 * g22 - g12 * g12
+    r1, r2 = (e1 * d).sum(1), (e2 * d).sum(1)
+    safe = np.where(det > 0, det, 1.0)
+    a = (g22 * r1 - g12 * r2) / safe
+    b = (g11 * r2 - g12 * r1) / safe
+    ext = ru[:, 0] + a[:, None] * (ru[:, 1] - ru[:, 0]) + b[:, None] * (ru[:, 2] - ru[:, 0])
+    return np.where((det > 0)[:, None], ext, ru[:, 0])
+
+
+def _own_charts(isolate: np.ndarray, tris, tri_face, corner_pts, slot_uv, chart, texels_per_unit: float) -> None:
+    """Give each polygon of ``isolate`` a chart of its own: its Newell-plane projection (in place)."""
     next_chart = int(chart.max()) + 1
-    if isolate.size:
-        by_face = np.argsort(tri_face, kind="stable")
-        start = np.searchsorted(tri_face[by_face], isolate, side="left")
-        stop = np.searchsorted(tri_face[by_face], isolate, side="right")
-        for f, i0, i1 in zip(isolate, start, stop):
-            ft = by_face[i0:i1]
-            cs = np.unique(tris[ft].ravel())
-            local = _newell_uv(corner_pts[cs]) * texels_per_unit
-            lookup = np.searchsorted(cs, tris[ft])
-            u = local[lookup]
-            if signed(u).sum() < 0:
-                u[..., 0] = -u[..., 0]
-            slot_uv[ft] = u
-            chart[ft] = next_chart
-            next_chart += 1
-    return slot_uv, chart, int(bad_faces.size), int(isolate.size)
+    by_face = np.argsort(tri_face, kind="stable")
+    start = np.searchsorted(tri_face[by_face], isolate, side="left")
+    stop = np.searchsorted(tri_face[by_face], isolate, side="right")
+    for f, i0, i1 in zip(isolate, start, stop):
+        ft = by_face[i0:i1]
+        cs = np.unique(tris[ft].ravel())
+        local = _newell_uv(corner_pts[cs]) * texels_per_unit
+        lookup = np.searchsorted(cs, tris[ft])
+        u = local[lookup]
+        if _signed(u).sum() < 0:
+            u[..., 0] = -u[..., 0]
+        slot_uv[ft] = u
+        chart[ft] = next_chart
+        next_chart += 1

@@ -1,4 +1,21 @@
-"""TODO: prtusd.geometry.uv_verify (from prtusd.geometry.uv_atlas)."""
+"""Verifying lightmap UVs: charts, overlap and the empty texels between charts.
+
+A *chart* is a set of triangles connected through shared UV values
+(bitwise equal ``st``, :func:`uv_charts`, by :func:`components` over
+:func:`uv_keys`). Footprints are conservative, as the bake rasterizes them:
+a triangle claims every texel its closed UV footprint touches, on the texel
+grid of :mod:`prtusd.geometry.gbuffer` (row 0 at the top, v ≈ 1);
+degenerate UV triangles claim nothing. :func:`label_image` gives the chart
+owning each texel (−1 empty, −2 claimed by several) and the texels whose
+centre lies strictly inside two triangles (folds).
+:func:`uv_overlap_fraction` is the share of covered texels that overlap or
+fold (0 for a valid atlas); :func:`chart_separation` (:func:`separation_of`
+on the label image) the smallest number of empty texels between two charts,
+−1 when two share a texel. :mod:`prtusd.geometry.uv_atlas` checks its
+packing's padding and overlap with these, and the tests hold atlases to
+them. :func:`triangle_areas` is shared with
+:mod:`prtusd.geometry.uv_coherence`.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +24,7 @@ import numpy as np
 from prtusd.geometry import gbuffer
 
 FOLD_EPS = 1e-9
+"""Barycentric margin for 'strictly inside' in the fold test of :func:`label_image`."""
 
 
 def triangle_areas(p: np.ndarray) -> np.ndarray:

@@ -1,4 +1,29 @@
-"""TODO: prtusd.reference.integrator (from prtusd.reference)."""
+"""The reference's estimators: shading points, MIS direct light and one bounce.
+
+:class:`Integrator` holds one render's per-triangle scene tables, the
+per-material table (:func:`prtusd.usd.material.material_table`), the Embree
+tracer and the dome (:class:`prtusd.reference.environment.Environment`), and
+counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
+
+- **Surfaces** (:meth:`Integrator.surface`): position and normal
+  interpolated with Embree's barycentrics ``(u, v)`` of corners 1 and 2, in
+  float64; the shading normal flipped on the back of ``doubleSided`` meshes
+  only; albedo the ``diffuseColor`` or its texture at ``st``
+  (:func:`prtusd.usd.material.sample_albedo`); the BRDF a
+  :class:`prtusd.shmath.brdf_sampling.PointBRDF` (Lambertian ``albedo/π``
+  for ``model="diffuse"``); ray origins by
+  :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets.
+- **Direct light** (:meth:`Integrator.direct`): one dome sample and one
+  BRDF sample per path, combined by MIS (:meth:`Integrator.mis`: power
+  heuristic, β = 2, or balance), each with its shadow ray.
+- **One bounce** (:meth:`Integrator.shade`, ``bounces=1``): the BRDF
+  sample's ray, when it hits q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω)/pdf(ω)``
+  with ``L_q`` q's **direct** light only: light → q → p → eye, the path set
+  of PRT's T1 (docs/conventions.md) and nothing more; an escaping ray adds
+  nothing here, the back of a one-sided surface reflects nothing.
+- **Random numbers** are counter-based (:meth:`Integrator.uniforms`, the
+  streams of :mod:`prtusd.reference.settings`), alike on any thread and tile.
+"""
 
 from __future__ import annotations
 

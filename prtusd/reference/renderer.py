@@ -24,41 +24,27 @@ What a pixel holds
   (:meth:`prtusd.reference.environment.Environment.background`), exactly as
   ``glsl/resolve.frag`` does for its background samples
   (``background="black"``: 0, the renderer's ``background`` setting).
-- **Surfaces**: closest hit ``(u, v)`` (Embree's barycentrics of corners 1
-  and 2 of ``mesh.triangles``); position ``(1−u−v)p0 + u p1 + v p2`` in
-  float64; shading normal the normalized interpolated corner normal (the
-  rasterizer's ``normalize(v_normal)``), flipped on the back of
-  ``doubleSided`` meshes only (as the rasterizer flips it there); albedo the
-  material's ``diffuseColor`` or its texture at the interpolated ``st``
-  (:func:`prtusd.usd.material.sample_albedo`); ``F = Schlick(F0, n·v)`` with ``v``
-  toward the camera.
-- **Direct lighting** ``Lo = ∫ L(ω) V(ω) f(ω) max(0, n·ω) dω``, ``f`` of
-  :class:`prtusd.shmath.brdf_sampling.PointBRDF` (no cosine in ``f``: the cosine is T's),
-  ``L`` the piecewise-constant dome PRT projects. Per path one
-  environment sample (:meth:`~prtusd.reference.environment.Environment.sample`) and one
-  BRDF sample (the cosine / lobe mixture of :class:`~prtusd.shmath.brdf_sampling.PointBRDF`)
-  combined by multiple importance sampling, the power heuristic (β = 2) by
-  default or the balance heuristic; each with a shadow ray from
-  :meth:`prtusd.geometry.raytrace.Tracer.offset` (the bake's offsets).
-- **Material model** ``model="diffuse"`` shades every material as
-  Lambertian ``albedo/π`` (no Fresnel, no lobe): the reference of
-  ``prtusd render --method diffuse``.
-- **One bounce** (``bounces=1``): the BRDF sample's ray, when it hits a
-  surface q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω) / pdf(ω)`` where
-  ``L_q(−ω)`` is q's **direct** lighting only (q's material, ``v = −ω``,
-  the same estimator as above): light → q → p → eye, exactly the path
-  set PRT's T1 models (docs/conventions.md, "inter-reflection T1"), and nothing more.
-  Rays that escape add nothing to this term (the dome is already in the
-  direct term). The back of a one-sided (not ``doubleSided``) surface
-  reflects nothing toward p (it is the inside of the object).
+- **Surfaces, direct light, one bounce**: :class:`prtusd.reference.integrator.Integrator`
+  shades a camera ray's closest hit as the rasterizer does (interpolated
+  shading normal flipped on the back of ``doubleSided`` meshes only, albedo
+  or its texture at ``st``, ``F = Schlick(F0, n·v)`` with ``v`` toward the
+  camera), lights it with the piecewise-constant dome PRT projects by
+  multiple importance sampling of the dome and the BRDF, and with
+  ``bounces=1`` adds q's direct light along the BRDF sample's ray: exactly
+  the path set PRT's T1 models. ``model="diffuse"`` shades every material
+  as Lambertian ``albedo/π``, the reference of ``prtusd render --method
+  diffuse``.
 
 Determinism: every random number is a counter-based hash of ``(seed,
 pixel, sample, dimension)`` (:func:`prtusd.shmath.sampling.hash_key`), so sample s
 of a pixel draws the same directions whatever ``spp`` is (its pixel
 position comes from the ``spp``-point pattern and does change); tiles of
-:data:`TILE` × :data:`TILE` pixels and their batches are fixed, so the image
-does not depend on ``jobs``. Embree releases the GIL, so tiles run on a
-thread pool.
+:data:`~prtusd.reference.settings.TILE` × :data:`~prtusd.reference.settings.TILE`
+pixels and their batches are fixed, so the image does not depend on
+``jobs``. Embree releases the GIL, so tiles run on a thread pool.
+:func:`render` takes a :class:`~prtusd.reference.settings.ReferenceSettings`
+and returns a :class:`ReferenceImage`; :func:`render_reference` is the
+keyword front door that returns the colour alone.
 
 The per-pixel **standard error** (:attr:`ReferenceImage.stderr`) is the
 samples' spread, ``√(s²/spp)``; stratified pixel positions make it an

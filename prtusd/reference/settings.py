@@ -54,7 +54,7 @@ class ReferenceSettings:
     spp : int
         Samples (paths) per pixel.
     bounces : {0, 1}
-        0: direct lighting; 1: plus exactly one bounce (module docs).
+        0: direct lighting; 1: plus exactly one bounce (:mod:`prtusd.reference.integrator`).
     seed : int
     jobs : int
         Worker threads; 0 uses every core. The image does not depend on it.

@@ -8,7 +8,7 @@ Resources
   sorted by material so each material is one draw range; the transfer
   texture; for ``shading="vertex"`` a storage buffer with the transfer of
   every corner (``ceil(k/4)`` vec4, zero-padded), fetched on the CPU at the corner's transfer UV with GL's
-  bilinear rule (:func:`prtusd.shmath.texlookup.sample_bilinear`) or, when
+  bilinear rule (:func:`prtusd.shmath.texlookup.sample_st`) or, when
   unbaked, the unshadowed transfer of its normal.
 - Transfer textures (:class:`TransferTexture`): a ``sampler2DArray`` of
   ``ceil(k/4)`` RGBA layers (coefficient ``i`` in layer ``i // 4``, channel
@@ -28,8 +28,8 @@ Resources
   light. With ``bounces=0`` T1 is never read.
 - The light: a uniform block ``LightSH`` (RGB SH of the dome, scale applied,
   per coefficient and packed per channel, then the scale itself:
-  :func:`light_block_bytes`), re-projected only when the dome changes, and the dome's
-  latlong image as a texture for the background.
+  :func:`prtusd.render.gpu.light_block_bytes`), re-projected only when the
+  dome changes, and the dome's latlong image as a texture for the background.
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
@@ -44,7 +44,7 @@ Resources
   ``black`` as ``clamp``).
 - Programs, per ``(method, shading, bands, bounces)``: the shading program
   and its depth pre-pass twin (the same vertex shader text), and the
-  resolve program per sample count (prtusd/render/passes.py draws with
+  resolve program per sample count (:mod:`prtusd.render.passes` draws with
   them); compiled once per GL context and owned by it
   (:meth:`prtusd.render.context.GLContext.program`).
 

@@ -1,4 +1,16 @@
-"""TODO: prtusd.render.gpu (from prtusd.render.delegate)."""
+"""GPU plumbing the delegate, the passes and the probe share: binding points, block packing, uniforms.
+
+- Binding points and texture units (``BINDING_*``, ``UNIT_*``) repeat the
+  ``#define`` values of ``glsl/common.glsl``, the numbers the shaders bind
+  to.
+- :func:`light_block_bytes` packs the std140 ``LightSH`` uniform block from
+  (k, 3) light coefficients (:func:`light_block_size` is its size);
+  :func:`pack_vec4` pads (N, k) coefficients to vec4s, the packed transfer
+  layout of the per-corner storage buffers.
+- :func:`mat_bytes` turns a numpy column-vector matrix (the package's
+  convention, :mod:`prtusd.usd.xform`) into GL's column-major float32
+  bytes; :func:`set_uniform` sets a uniform only if the compiler kept it.
+"""
 
 from __future__ import annotations
 

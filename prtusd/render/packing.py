@@ -1,13 +1,20 @@
-"""CPU side of shading data: light SH, unshadowed transfer, bilinear fetches.
+"""CPU layouts of the shading data: GL row order, coefficient fitting, packed T1, the dome's key.
+
+:func:`gl_rows` flips a texture to GL's upload order, :func:`fit_coefficients`
+zero-pads or truncates coefficients to the render's band count,
+:func:`pack_interreflection` (with :func:`interreflection_layers`) packs T1
+for the shaders, and :func:`dome_key` says when the light must be
+re-projected. The light's SH itself is :func:`prtusd.shmath.lighting.light_coefficients`'s
+and the unshadowed transfer :func:`prtusd.shmath.zonal.unshadowed_transfer`'s.
 
 Conventions
 -----------
 - SH as in :mod:`prtusd.shmath.sh` (index ``l(l+1)+m``, +Z polar, no
   Condon–Shortley phase); the GLSL of ``glsl/sh.glsl`` evaluates the same
   basis.
-- Light: ``L = scale · project_latlong(image, to_world, B)``, (k, 3) RGB,
-  world space; a dome without an image is the constant radiance ``scale``,
-  ``L_0 = √(4π)·scale``.
+- Light (:mod:`prtusd.shmath.lighting`): ``L = scale · project_latlong(image,
+  to_world, B)``, (k, 3) RGB, world space; a dome without an image is the
+  constant radiance ``scale``, ``L_0 = √(4π)·scale``.
 - Transfer textures are given in image row order (row 0 = top = v ≈ 1, as
   :func:`prtusd.store.textures.read_sh_texture` returns them) and uploaded
   *bottom-up* (:func:`gl_rows`), so GL's t = 0 is the image's bottom row and
@@ -26,24 +33,17 @@ Conventions
 
 from __future__ import annotations
 
-import hashlib
-
 import numpy as np
 
+from prtusd.store.provenance import digest
 from prtusd.usd.light import DomeLight
 
 
 def dome_key(dome: DomeLight, bands: int) -> str:
-    """A digest of what :func:`light_coefficients` reads (to re-project only on change)."""
-    h = hashlib.blake2b(digest_size=16)
-    h.update(str(bands).encode())
-    h.update(np.ascontiguousarray(dome.scale, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(dome.to_world, dtype=np.float64).tobytes())
-    if dome.image is not None:
-        img = np.ascontiguousarray(dome.image)
-        h.update(str(img.shape).encode())
-        h.update(img.tobytes())
-    return h.hexdigest()
+    """A digest of what :func:`prtusd.shmath.lighting.light_coefficients` reads (to re-project only on change)."""
+    image = None if dome.image is None else np.asarray(dome.image)
+    return digest("dome-sh", int(bands), np.asarray(dome.scale, dtype=np.float64),
+                  np.asarray(dome.to_world, dtype=np.float64), image)
 
 
 def gl_rows(image_rows: np.ndarray) -> np.ndarray:

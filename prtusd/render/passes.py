@@ -37,7 +37,7 @@ import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.gpu import mat_bytes, set_uniform
+from prtusd.render.gpu import UNIT_ENV, mat_bytes, set_uniform
 from prtusd.usd.camera import ViewSetup
 
 AOVS = ("color", "depth", "normal", "primId")
@@ -212,7 +212,7 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         targets.normal_ms.use(location=4)
         targets.prim_ms.use(location=5)
         targets.depth_ms.use(location=6)
-        delegate.env_texture.use(location=2)
+        delegate.env_texture.use(location=UNIT_ENV)
         set_uniform(prog, "u_background", int(background))
         set_uniform(prog, "u_env_scale", delegate.env_scale)
         if "u_world_to_light" in prog:

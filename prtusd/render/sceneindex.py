@@ -22,7 +22,7 @@ Render prim ids are the mesh's position in :attr:`RenderScene.meshes`
 (traversal order), stable across syncs while the set of meshes is the same;
 the ``primId`` AOV holds them.
 
-Camera choice (:func:`choose_camera`): ``camera_path`` when given (PrtError
+Camera choice (:func:`prtusd.usd.camera.choose_camera`): ``camera_path`` when given (PrtError
 when it names no camera), else the stage's primary camera
 (``customLayerData["primaryCamera"]`` of the root layer, or of the first
 layer of the layer stack that has one, so a baked overlay over a stage keeps
@@ -42,7 +42,10 @@ it stale).
 
 Staleness: a baked mesh is *stale* when the input hash the bake recorded
 (``prt:bake:inputHash``) differs from the hash of the mesh as read at the
-render's time code (prtusd/bake/settings.py computes both the same way); it still
+render's time code: the one freshness rule of :mod:`prtusd.store.provenance`
+(:class:`~prtusd.store.provenance.StageInputs`), which the bake, ``inspect``
+and ``check`` call too; with ``bounces=1`` T1 is judged the same way
+(:meth:`RenderScene.stale_interreflection_prims`). A stale mesh still
 renders from its texture and is reported.
 """
 

@@ -57,7 +57,7 @@ Lobe exponent
     [0, 1e6]. Roughness 1 gives e = 0 (ρ = 1/π over r's hemisphere);
     roughness below ≈ 0.0376 gives e = :data:`prtusd.shmath.zonal.EXPONENT_MAX` = 1e6,
     the **mirror limit**: its SH coefficients equal a delta's to 2e-4 at
-    ≤ 20 bands, and the reference samples it exactly (:func:`sample_lobe`
+    ≤ 20 bands, and the reference samples it exactly (:func:`prtusd.shmath.brdf_sampling.sample_lobe`
     draws ``cos θ = u^{1/(e+1)}`` in log space, finite for any e), so a
     mirror needs no special case anywhere.
 Zonal coefficients
@@ -66,24 +66,19 @@ Zonal coefficients
     multiplied by a window σ_l (:func:`prtusd.shmath.zonal.window`: Hann or Lanczos)
     to tame ringing; σ_0 = 1 keeps the lobe's mean.
 
-diffuseColor textures (what the renderer does; prtusd/render/delegate.py)
-------------------------------------------------------------------------
-``albedo = texel · scale + bias`` (rgb, or one of r, g, b, a broadcast)
-with the texel linear: decoded from sRGB when ``sourceColorSpace`` is
-``sRGB``, or ``auto`` and the file is 8-bit; one channel is grey, two are
-grey + alpha. Sampled bilinearly at ``st`` ((0, 0) the image's lower-left,
-texel centres at (i + ½)/W) with ``repeat`` wrapping unless
-``wrapS``/``wrapT`` is ``clamp`` or ``black`` (both clamp to the edge, as the
-renderer does). The renderer mipmaps; the reference supersamples the
-pixel instead (:func:`load_albedo_texture`, :func:`sample_albedo`).
+diffuseColor textures
+---------------------
+The albedo where ``diffuseColor`` is textured is :mod:`prtusd.usd.material`'s
+(:func:`prtusd.usd.material.load_albedo_texture`,
+:func:`prtusd.usd.material.sample_albedo`: scale, bias, sRGB decoding,
+wrapping, bilinear at ``st`` as the renderer samples it). The renderer
+mipmaps; the reference supersamples the pixel instead.
 
-Pointwise evaluation for Monte Carlo (:class:`PointBRDF`)
----------------------------------------------------------
-Sampling is a one-sample mixture: the glossy lobe with probability
-``P_s = lum(F)/(lum(F) + lum(k_d))`` (Rec. 709 luminance), else the cosine
-about ``n``; the pdf is the mixture's, ``(1 − P_s)·max(0, n·ω)/π +
-P_s·(e+1)/(2π)·max(0, r·ω)^e``, so MIS against environment sampling sees
-one BRDF strategy (Veach 1997, ch. 9; pbrt-v4 §13.4).
+Pointwise evaluation for Monte Carlo
+------------------------------------
+:mod:`prtusd.shmath.brdf_sampling` (:class:`prtusd.shmath.brdf_sampling.PointBRDF`)
+evaluates and samples this BRDF at shading points for the reference and
+its MIS, with these same parameters.
 
 References
 ----------

@@ -1,4 +1,22 @@
-"""TODO: prtusd.shmath.brdf_sampling (from prtusd.shmath.brdf)."""
+"""The BRDF of :mod:`prtusd.shmath.brdf` pointwise, for Monte Carlo: evaluation, pdf and sampling.
+
+:class:`PointBRDF` is the BRDF at N shading points,
+``f(ω) = kd/π + ks·(e+2)/(2π)·max(0, r·ω)^e`` with **no cosine** (the
+integrand's ``max(0, n·ω)`` is applied by the caller, as T carries it in
+PRT), ``kd = (1−m)(1−F)·albedo``, ``ks = F = Schlick(F0, n·v)`` and ``r``
+the reflected view direction (:meth:`PointBRDF.at` assembles it from a
+material's parameters). :mod:`prtusd.reference.integrator` shades with it.
+
+Sampling is a one-sample mixture: the glossy lobe with probability
+``P_s = lum(ks)/(lum(ks) + lum(kd))`` (Rec. 709 luminance, ½ where both
+vanish), else the cosine about ``n``; the pdf is the mixture's,
+``(1 − P_s)·max(0, n·ω)/π + P_s·(e+1)/(2π)·max(0, r·ω)^e``, so MIS against
+environment sampling sees one BRDF strategy (Veach 1997, ch. 9; pbrt-v4
+§13.4). The building blocks: :func:`lobe_value`, :func:`lobe_pdf` and
+:func:`sample_lobe` (Lafortune–Willems cosⁿ sampling in log space, so the
+mirror limit e = 1e6 stays accurate) and :func:`sample_cosine` (Malley's
+method), in the frames of :func:`prtusd.shmath.sampling.orthonormal_frames`.
+"""
 
 from __future__ import annotations
 
@@ -127,11 +145,11 @@ class PointBRDF:
             Shading normal; direction toward the viewer.
         albedo : (N, 3)
         f0_dielectric : (N, 3)
-            :func:`fresnel_f0_dielectric` of each point's material.
+            :func:`prtusd.shmath.brdf.fresnel_f0_dielectric` of each point's material.
         metallic : (N,)
-            :func:`effective_metallic` of each point's material.
+            :func:`prtusd.shmath.brdf.effective_metallic` of each point's material.
         exponent : (N,)
-            :func:`lobe_exponent` of each point's material.
+            :func:`prtusd.shmath.brdf.lobe_exponent` of each point's material.
         """
         n = np.asarray(normal, np.float64)
         v = np.asarray(view, np.float64)

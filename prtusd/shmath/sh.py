@@ -1,8 +1,16 @@
-r"""Real spherical harmonics: basis, projection, zonal lobes, rotation, tripling.
+r"""Real spherical harmonics: the basis, its evaluation, quadrature and projection, rotation.
 
 Everything else in prtusd (the bake, the renderer, the glossy triple product,
-the reference) goes through this module, so its conventions are the package's.
-Pure numpy plus the standard library.
+the reference) evaluates SH through this module, so its basis conventions
+are the package's: indexing (:func:`index`, :func:`lm`, :func:`n_coeffs`,
+:func:`bands_of`, :func:`expand_bands`), evaluation (:func:`eval_basis`,
+:func:`eval_sh`), quadrature and projection (:func:`quadrature`,
+:func:`project_function`) and rotation (:func:`rotation_matrix`). What is
+built on the basis lives beside it: zonal lobes (the clamped cosine, the
+glossy lobe, roughness → exponent, windows, rotating a lobe) in
+:mod:`prtusd.shmath.zonal`, the latlong mapping and its projection in
+:mod:`prtusd.shmath.latlong`, the tripling tensor, the triple product and
+TPFL in :mod:`prtusd.shmath.triple`. Pure numpy plus the standard library.
 
 Conventions
 -----------
@@ -48,26 +56,19 @@ Zonal rotation
     A function symmetric about unit direction ``d`` with zonal coefficients
     :math:`z_l` (its coefficients on :math:`y_{l0}` when ``d = +Z``) has
     :math:`f_{lm} = \sqrt{4\pi/(2l+1)}\,z_l\,y_{lm}(d)` (the addition
-    theorem).
-Glossy lobe
-    The normalized Phong lobe without the cosine,
-    :math:`\rho(\omega) = \tfrac{n+2}{2\pi}\max(0, r\cdot\omega)^n`, which
-    satisfies :math:`\int \rho\,(r\cdot\omega)\,d\omega = 1`; its zonal
-    coefficients use the closed form of :math:`\int_0^1 x^n P_l(x)\,dx`.
-    UsdPreviewSurface ``roughness`` maps to ``n`` in
-    :func:`roughness_to_exponent` (the one place that mapping lives).
-Latlong
-    The UsdLux latlong light-frame convention: the image centre looks toward
-    +Z, ``u = 0.25`` toward +X, the top row toward +Y; see
-    :func:`latlong_directions`.
+    theorem; :func:`prtusd.shmath.zonal.rotate_zonal`). The lobes themselves
+    (the clamped cosine, the normalized cosⁿ glossy lobe without the cosine,
+    UsdPreviewSurface ``roughness`` → n) are :mod:`prtusd.shmath.zonal`'s.
 Rotation matrices
     ``D = rotation_matrix(R)`` maps the coefficients of ``f`` to those of
     ``f ∘ R⁻¹`` (``f`` rotated by ``R``): a lobe about ``d`` goes to a lobe
     about ``R d``.
-Tripling
-    :math:`C_{ijk} = \int y_i y_j y_k\,d\omega`, stored as the *full* list of
-    non-zero entries over all ordered triples (every permutation present),
-    sorted lexicographically by ``(i, j, k)``; see :func:`tripling`.
+Elsewhere
+    The UsdLux latlong light-frame convention (image centre toward +Z,
+    ``u = 0.25`` toward +X, top row toward +Y) is
+    :mod:`prtusd.shmath.latlong`'s; the tripling tensor
+    :math:`C_{ijk} = \int y_i y_j y_k\,d\omega` and its storage
+    :mod:`prtusd.shmath.triple`'s.
 
 Numerics
 --------

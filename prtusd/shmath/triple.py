@@ -1,4 +1,28 @@
-"""TODO: prtusd.shmath.triple (from prtusd.shmath.sh)."""
+r"""SH tripling: the tensor :math:`C_{ijk} = \int y_i y_j y_k\,d\omega`, the triple product and TPFL.
+
+The glossy shading of docs/conventions.md is ``Σ_ijk C_ijk L_i T_j ρ_k``
+(TP); TPFL fixes the light, ``M_jk = Σ_i C_ijk L_i`` once per light change,
+then ``Lo = Tᵀ M ρ`` per point. SH as in :mod:`prtusd.shmath.sh`.
+
+Conventions
+-----------
+Computation
+    :func:`tripling_dense` integrates the products by the quadrature of
+    :func:`prtusd.shmath.sh.quadrature` of degree 3(B−1), exact for them, so
+    entries are exact to float64 rounding; entries below
+    :data:`TRIPLING_ZERO` are zero by the selection rules and set to 0, and
+    every permutation of a triple takes the value of its sorted triple (the
+    tensor, and hence M, is exactly symmetric).
+Sparse storage
+    :func:`tripling` (a :class:`Tripling`) stores the *full* list of non-zero
+    entries over all ordered triples (every permutation present, no
+    multiplicities to apply), sorted lexicographically by ``(i, j, k)``,
+    read-only and cached per band count (1,158 entries for B = 5; the GPU
+    buffer of :mod:`prtusd.render.glossy` keeps the unique sorted triples).
+Products
+    :func:`tpfl_matrix` gives M per colour channel, :func:`triple_product`
+    the float64 reference of the whole sum.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,26 @@
-"""TODO: prtusd.shmath.zonal (from prtusd.render.packing, prtusd.shmath.sh)."""
+r"""Zonal lobes: the clamped cosine, the normalized cosⁿ lobe, windows, and their rotation.
+
+A function symmetric about +Z has SH coefficients on the ``m = 0``
+harmonics only, its *zonal coefficients* :math:`z_l` (B of them; SH as in
+:mod:`prtusd.shmath.sh`). This module is the one home of those lobes:
+
+- :func:`clamped_cosine_zonal` — :math:`\max(0, \cos\theta)`, the unshadowed
+  transfer (Ramamoorthi and Hanrahan 2001); :func:`unshadowed_transfer` is
+  it rotated to each normal (what an unbaked or analytic mesh is shaded
+  with) and :func:`cosine_zonal_factors` the per-band factors the shaders
+  rotate it with (``u_cosine_zonal``).
+- :func:`cosine_power_zonal` — the glossy lobe ρ without the cosine,
+  :math:`\tfrac{n+2}{2\pi}\max(0,\cos\theta)^n`, normalized as a BRDF, from
+  the exact closed form of :math:`\int_0^1 x^n P_l(x)\,dx`
+  (:func:`cosine_power_integral`, Gradshteyn–Ryzhik 7.126.2).
+- :func:`roughness_to_exponent` — UsdPreviewSurface ``roughness`` → n
+  (``α = roughness²``, ``n = 2/α² − 2``, clipped to
+  [:data:`EXPONENT_MIN`, :data:`EXPONENT_MAX`]): the one mapping, shared by
+  the renderer, the bake's T1 and the reference.
+- :func:`window` — per-band σ factors (Hann, Lanczos) that tame ringing.
+- :func:`rotate_zonal` — the addition theorem: a lobe about unit ``d`` has
+  :math:`f_{lm} = \sqrt{4\pi/(2l+1)}\,z_l\,y_{lm}(d)`.
+"""
 
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ Conventions
   number zero-padded to that many digits (``frame.####.png`` →
   ``frame.0012.png``); fractional frames keep their fraction
   (``0012.5``). A range of frames needs at least one ``#``.
-- Files are written to a temporary name and renamed (prtusd/core/output.py), and
+- Files are written to a temporary name and renamed (:mod:`prtusd.core.output`), and
   carry no time stamps: the same frame gives the same bytes.
 """
 

@@ -1,4 +1,14 @@
-"""OpenEXR transfer textures: writing and reading SH coefficient images with OpenImageIO.
+"""OpenEXR transfer textures: writing and reading SH coefficient images, and their headers.
+
+:func:`write_sh_texture` writes a T0 or T1 atomically
+(:func:`~prtusd.core.output.atomic_output`), :func:`write_sh_texture_to` to a
+name the caller made temporary; :func:`read_sh_texture` reads the pixels back
+into an :class:`ShTexture`, by channel name. :func:`read_texture_header`
+reads only the EXR header into a :class:`TextureHeader` (size, channel
+names, precision, the ``prt:`` attributes, file and texture bytes), cached
+per path, modification time and size: what ``inspect``, the ``check`` rules
+and freshness read without touching pixels. :func:`texture_bytes` is the
+in-memory measure ``width·height·channels·bytes per channel``.
 
 Conventions
 -----------

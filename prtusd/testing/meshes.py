@@ -1,4 +1,23 @@
-"""TODO: prtusd.testing.meshes (from prtusd.testing.stages)."""
+"""Mesh data and environments in code, for the stage builders, the tests and the benchmarks.
+
+Conventions
+-----------
+- Geometry helpers (:func:`plane`, :func:`box`, :func:`uv_sphere`,
+  :func:`torus`) return :class:`MeshData` in *Y-up* coordinates with USD's
+  default ``rightHanded`` winding: polygons are counter-clockwise seen from
+  their front (outer) side. :meth:`MeshData.transformed` moves them;
+  :func:`up_rotation` is the rotation that turns a Y-up layout into the
+  layout of a stage with the given ``upAxis`` (identity for ``"Y"``;
+  ``Rx(+90°)`` for ``"Z"``: Y-up ``(x, y, z)`` becomes ``(x, -z, y)``).
+- Matrices are numpy *column-vector* matrices (``p_world = M @ [p, 1]``):
+  :func:`rot_y` (3, 3) and :func:`rigid` (4, 4) build them.
+- :func:`sky_image` is a procedural HDR sky in the latlong convention of
+  :mod:`prtusd.shmath.latlong` (light frame, +Y up, row 0 the top);
+  :func:`write_latlong_exr` writes it as an RGB OpenEXR with no time stamp,
+  so the same image gives the same bytes.
+
+:mod:`prtusd.testing.stages` authors these as USD prims.
+"""
 
 from __future__ import annotations
 

@@ -1,17 +1,18 @@
 """Small USD stages written in code: for tests, samples and benchmarks.
 
+:class:`StageBuilder` authors meshes, materials, the dome and cameras on a
+new stage; :func:`sphere_over_plane` and :func:`demo` are ready-made
+scenes. The mesh data and the latlong skies they author are
+:mod:`prtusd.testing.meshes`' (:class:`~prtusd.testing.meshes.MeshData`
+and its helpers, in Y-up coordinates with USD's ``rightHanded`` winding).
+
 Conventions
 -----------
-- Geometry helpers (:func:`plane`, :func:`box`, :func:`uv_sphere`,
-  :func:`torus`) return :class:`MeshData` in *Y-up* coordinates with USD's
-  default ``rightHanded`` winding: polygons are counter-clockwise seen from
-  their front (outer) side. :meth:`MeshData.transformed` moves them;
-  :func:`up_rotation` is the rotation that turns a Y-up layout into the
-  layout of a stage with the given ``upAxis`` (identity for ``"Y"``;
-  ``Rx(+90°)`` for ``"Z"``: Y-up ``(x, y, z)`` becomes ``(x, -z, y)``).
-  The Z-up variant of a scene is therefore its Y-up twin rotated by
-  ``Rx(+90°)``, dome included (``xformOp:rotateX = 90``, what
-  ``UsdLuxDomeLight.OrientToStageUpAxis`` authors), so both render alike.
+- Z-up stages: the sample scenes place their Y-up data through
+  :func:`prtusd.testing.meshes.up_rotation`, so the Z-up variant of a scene
+  is its Y-up twin rotated by ``Rx(+90°)``, dome included
+  (``xformOp:rotateX = 90``, what ``UsdLuxDomeLight.OrientToStageUpAxis``
+  authors), and both render alike.
 - :class:`StageBuilder` writes through the USD API (never text templates) and
   exports the root layer as ``.usda`` text: the same calls give the same
   bytes. Asset paths (textures, references, payloads) are authored absolute
@@ -20,9 +21,10 @@ Conventions
 - Matrices passed in are numpy *column-vector* matrices
   (``p_world = M @ [p, 1]``); USD's row-vector ``GfMatrix4d`` is their
   transpose, and the builder converts.
-- :func:`sky_image` and :func:`write_latlong_exr` produce latlong
-  environments in the UsdLux / OpenEXR convention documented in
-  :mod:`prtusd.usd.stage` (:func:`prtusd.shmath.latlong.latlong_directions`).
+- Dome textures are latlong environments in the UsdLux / OpenEXR
+  convention of :mod:`prtusd.shmath.latlong`
+  (:func:`prtusd.testing.meshes.sky_image`,
+  :func:`prtusd.testing.meshes.write_latlong_exr`).
 
 The builders take a short list of knobs; anything unusual (odd primvars,
 broken input for error tests) is easiest to author on ``builder.stage``

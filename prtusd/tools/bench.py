@@ -6,16 +6,20 @@ method, and compares the frames with one Monte Carlo reference frame of
 the same view (:mod:`prtusd.reference`). It writes ``results.csv`` (one row
 per setting and method), ``results.md`` (the table and the trends) and
 ``pareto.png`` (error against bake time and against texture bytes).
+:func:`run_bench` runs it; the sweep and the CSV are
+:mod:`prtusd.tools.bench_plan`'s, the error figures and the report
+:mod:`prtusd.tools.bench_report`'s.
 
 Conventions
 -----------
 Sweep
-    By default one factor at a time around the **centre** :data:`CENTRE`
-    (samples 64, bands 5, resolution 256, half): for each factor, every
-    value of its list with the other factors at their centre. A factor's
-    centre is :data:`CENTRE`'s value when its list holds it, else the
-    middle entry of its list. ``grid=True`` takes the full product.
-    Settings are named by :func:`Setting.key`, e.g. ``s64-b5-r256-half``.
+    By default one factor at a time around the **centre**
+    :data:`prtusd.tools.bench_plan.CENTRE` (samples 64, bands 5, resolution
+    256, half): for each factor, every value of its list with the other
+    factors at their centre. A factor's centre is ``CENTRE``'s value when its
+    list holds it, else the middle entry of its list. ``grid=True`` takes the
+    full product (:func:`prtusd.tools.bench_plan.plan`). Settings are named
+    by :attr:`prtusd.tools.bench_plan.Setting.key`, e.g. ``s64-b5-r256-half``.
 References
     One reference frame per stage, view and material model, rendered with
     ``background="black"`` and cached in ``DIR/reference/`` (reused by any
@@ -65,7 +69,6 @@ Plot
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import math
@@ -88,6 +91,7 @@ from prtusd.reference.renderer import ReferenceSettings, render
 from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext
 from prtusd.render.methods import method as shading_method
+from prtusd.store import provenance
 from prtusd.store.images import read_image, write_image
 from prtusd.tools.bench_plan import (
     BenchSettings,
@@ -112,16 +116,11 @@ def stage_digest(stage_path: str | Path) -> str:
 
     layers, assets, _ = UsdUtils.ComputeAllDependencies(Sdf.AssetPath(str(Path(stage_path).absolute())))
     files = sorted({lay.realPath for lay in layers if lay.realPath} | {a for a in assets if a})
-    h = hashlib.sha256()
-    for f in files:
-        p = Path(f)
-        h.update(p.name.encode() + b"\0")
-        h.update(p.read_bytes() if p.is_file() else b"<missing>")
-    return h.hexdigest()
+    return provenance.digest("stage-files", *[(Path(f).name, provenance.file_digest(f)) for f in files])
 
 
 def _short(*parts) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:12]
+    return provenance.digest(json.dumps(parts, sort_keys=True, default=str))[:12]
 
 
 # ----------------------------------------------------------------- the run

@@ -118,7 +118,7 @@ class BenchSettings:
             raise PrtError("--ref-spp and the timed frames must be at least 1")
 
     def centre(self) -> dict:
-        """Each factor's centre value (module docs)."""
+        """Each factor's centre value (:mod:`prtusd.tools.bench`, "Sweep")."""
         out = {}
         for name in FACTORS:
             values = list(getattr(self, name))

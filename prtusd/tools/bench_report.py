@@ -1,4 +1,21 @@
-"""TODO: prtusd.tools.bench_report (from prtusd.tools.bench)."""
+"""The figures and the report of ``prtusd bench``: frame errors, Pareto fronts, ``results.md``, ``pareto.png``.
+
+:func:`frame_errors` measures a PRT frame against the reference frame over
+the pixels geometry covers fully in both (alpha 1): ``rmse``,
+``rmse_debiased`` (the reference's noise removed), ``rel_rmse``, ``psnr``
+(peak 1, linear radiance), ``flip`` (HDR-FLIP, :func:`prtusd.tools.metrics.flip`,
+the images made equal outside those pixels) and ``ref_noise``;
+:func:`masked_rmse` compares two PRT frames (the ``rmse_converged`` column).
+:mod:`prtusd.tools.bench` documents each column. From the rows of
+``results.csv`` (:mod:`prtusd.tools.bench_plan`): :func:`pareto_front` (no
+other point is as cheap and as accurate, one of them strictly),
+:func:`sample_slopes` (log error against log samples, −0.5 being 1/√N),
+:func:`precision_differences` (half against float twins);
+:func:`write_markdown` writes ``results.md`` (:func:`markdown_table` with
+the fronts marked, :func:`markdown_trends`) and :func:`write_plot`
+``pareto.png`` (RMSE against bake time and texture bytes per method), or
+nothing when matplotlib, an optional dependency, is missing.
+"""
 
 from __future__ import annotations
 

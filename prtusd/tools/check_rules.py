@@ -1,4 +1,21 @@
-"""TODO: prtusd.tools.check_rules (from prtusd.tools.check)."""
+"""prtusd's own validators of ``prtusd check``: the :class:`Rule` table and the rule functions.
+
+:data:`RULES` lists every rule in the order they are documented: a
+``prtusd:`` name, a one-sentence doc and a function that yields
+:class:`Issue` records (:func:`error`, :func:`warning`). Prim rules
+(``scope="prim"``) run on every prim applying ``PrtTransferAPI``: it is on a
+mesh, its attributes are complete, its mode is coherent, its decisions are
+well-formed, bands and precision are valid, its textures resolve and their
+headers (:func:`prtusd.store.textures.read_texture_header`) and channel
+counts agree with the prim, its UV primvar
+(:func:`prtusd.usd.primvars.read_uv_primvar`) fits the mesh and [0, 1]. The
+two stage rules recompute the T0 and T1 input hashes with the one freshness
+rule (:class:`prtusd.store.provenance.StageInputs`) and report a stale
+texture as an error. Attributes are read without raising (a rule whose
+precondition another rule reports stays silent, so each problem is reported
+once). :mod:`prtusd.tools.check` registers these functions as UsdValidation
+validators and runs them with USD's own.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +35,7 @@ from prtusd.usd import schema
 from prtusd.usd.primvars import read_uv_primvar
 
 ERROR, WARNING, INFO = "ERROR", "WARNING", "INFO"
-MIN_BANDS, MAX_BANDS = 1, 16
+MIN_BANDS, MAX_BANDS = schema.MIN_BANDS, schema.MAX_BANDS
 """Bands ``check`` accepts: the range of ``prtusd bake --bands``."""
 
 

@@ -1,4 +1,16 @@
-"""TODO: prtusd.tools.inspect_table (from prtusd.tools.inspection)."""
+"""The plain-text table ``prtusd inspect`` prints on a terminal, from the inspection document.
+
+:func:`format_table` turns the document of
+:func:`prtusd.tools.inspection.inspect_stage` into aligned text: one row per
+mesh (triangles, UV primvar, mode, texture size, bands, channels,
+precision, T0/T1/texture/file bytes, state with T1's), the reasons of what
+is not fresh, the decisions, the materials and their users, the light, the
+cameras and a summary line of the counts and bytes. :func:`decision_lines`
+gives one line per recorded decision (``bands 4 (error 0.61 % ≤ 1 %, max
+5): <reason>``, in :data:`prtusd.usd.schema.DECISION_ORDER`);
+:func:`human_bytes` prints sizes in binary units. It only formats: every
+figure and state comes from the document, which ``--json`` prints as it is.
+"""
 
 from __future__ import annotations
 
@@ -112,7 +124,7 @@ def _color(c) -> str:
 
 
 def format_table(doc: dict[str, Any]) -> str:
-    """The document of :func:`inspect_stage` as aligned plain text."""
+    """The document of :func:`prtusd.tools.inspection.inspect_stage` as aligned plain text."""
     time = "default time" if doc["time"] is None else f"time {doc['time']:g}"
     out = [f"stage {doc['stage']}  (upAxis {doc['upAxis']}, {doc['metersPerUnit']:g} m/unit, {time})", ""]
     rows, notes = [], []

@@ -1,56 +1,33 @@
 """What a stage holds and the state of its PRT data (``prtusd inspect``).
 
 :func:`inspect_stage` reads a stage and returns a JSON-able document;
-:func:`format_table` turns it into the aligned plain-text table the CLI
-prints on a terminal. The helpers below it (:func:`read_texture_header`,
-:func:`read_uv_primvar`, :func:`transfer_state`) are shared with
-:mod:`prtusd.tools.check`, so inspect and check can never disagree.
+:func:`prtusd.tools.inspect_table.format_table` turns it into the aligned
+plain-text table the CLI prints on a terminal. The state of every texture
+is not decided here: it is the one freshness rule of
+:mod:`prtusd.store.provenance` (:class:`~prtusd.store.provenance.StageInputs`,
+:func:`~prtusd.store.provenance.transfer_freshness`,
+:func:`~prtusd.store.provenance.interreflection_freshness`), which
+:mod:`prtusd.tools.check`, the bake's plan and the renderer call too, so they
+can never disagree. Headers come from
+:func:`prtusd.store.textures.read_texture_header`, UV primvars from
+:func:`prtusd.usd.primvars.read_uv_primvar`.
 
 Conventions
 -----------
-- **States** of a mesh's transfer texture T0 (:data:`STATES`), in order of
-  precedence:
-
-  ``missing``
-      the prim names a texture that does not exist or that OpenImageIO
-      cannot open;
-  ``stale``
-      the texture exists but the stage no longer gives the inputs it was
-      baked from: the recomputed input hash differs from
-      ``prt:bake:inputHash``, the UV primvar is gone or has the wrong length,
-      or the mesh is no longer renderable;
-  ``fresh``
-      the recomputed hash equals the stored one;
-  ``unbaked``
-      a renderable mesh without ``prt:transfer:file``.
-
-- **The input hash** is recomputed exactly as the bake computes it:
-  ``bake.transfer_input_hash(bake.occlusion_index(scene), mesh,
-  mesh.primvars[record.uv_primvar], record.settings_dict)``, with ``scene``
-  read at the bake's time code (``settings["time"]``) unless ``time`` is
-  given, in which case every texture is judged at that time (a mesh that
-  moved since the bake is then stale). A hash cannot say *which* input
-  changed; the reason says what can be told cheaply (texture gone, UV
-  primvar gone or resized, mesh not renderable) and otherwise "input hash
-  differs".
+- **States.** Per mesh ``state`` and ``reason`` are its T0's, one of
+  :data:`prtusd.store.provenance.STATES` (``fresh``, ``stale``, ``missing``,
+  or ``unbaked`` for a renderable mesh without a transfer record; a prim
+  whose record is incomplete is ``stale`` with the reading error as its
+  reason). ``counts`` counts the meshes per state.
+- **Time.** Without ``time`` every record is judged at its own bake time
+  (its settings' ``time``); with ``time`` every texture is judged at that
+  time code (a mesh that moved since the bake is then stale there).
 - **T1** (``prt:interreflection:file``) has its own state
-  (:data:`T1_STATES`, :func:`interreflection_state`), judged at the same
-  time code as T0 and counted apart (``interreflectionCounts``): ``missing``
-  as for T0; ``stale`` when its own T0 is not fresh, or when
-  ``prt:interreflection:inputHash`` differs from the hash recomputed as the
-  bake computes it (:mod:`prtusd.bake.plan`):
-  ``interreflection.interreflection_input_hash(T0 hash of the mesh, T0 hashes
-  of the mesh and of every mesh its rays reach, light_distribution_hash(dome),
-  materials_hash(scene), record.settings_dict)``, every T0 hash recomputed
-  from the stage (None for an unbaked mesh). So a change of the dome's
-  texture or transform, of a material or binding, or of a surface the mesh
-  sees makes T1 stale while T0 stays fresh; a change of the dome's intensity,
-  exposure or colour does not (T1 is stored per unit light scale). The
-  reason names what changed where it can be told: a reached mesh whose T0 is
-  not fresh, and — from the bake record beside the texture
-  (``bake.json``, :data:`prtusd.store.record.RECORD_NAME`) — the light or the
-  materials; otherwise it lists what may have. The mesh's ``state`` stays
-  T0's.
+  (:data:`prtusd.store.provenance.T1_STATES`) and reason in
+  ``prt.interreflection``, judged at the same time code as T0 and counted
+  apart (``interreflectionCounts``); the reasons name what changed where
+  the bake record beside the texture (``bake.json``,
+  :data:`prtusd.store.record.RECORD_NAME`) tells.
 - **Modes.** A prim in ``"analytic"`` mode (``prt:transfer:mode``, see
   :mod:`prtusd.usd.schema`) has no texture: it is never ``missing``; its state
   is ``fresh`` or ``stale`` by the same input hash as a texture (the hash
@@ -65,7 +42,8 @@ Conventions
   only (OpenImageIO ``ImageInput.spec``): no pixels are read.
 - **Decisions** (``prt:bake:decisions``): ``prt.decisions`` is the parsed
   object (``{}`` when none was recorded; None with ``prt.decisionsError``
-  when it is not a JSON object); :func:`decision_lines` turns it into one
+  when it is not a JSON object);
+  :func:`prtusd.tools.inspect_table.decision_lines` turns it into one
   line per decision, value, figures and reason
   (``bands 4 (error 0.61 % ≤ 1 %, max 5): ...``), which the table prints
   under the meshes.

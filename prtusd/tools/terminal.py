@@ -1,4 +1,17 @@
-"""TODO: prtusd.tools.terminal (from prtusd.cli)."""
+"""The command line's plumbing: the terminal reporter, one-line errors, JSON output.
+
+- :class:`TerminalReporter` implements :class:`prtusd.core.progress.Reporter`
+  for a terminal: a progress bar on stderr (phase, bar, count, rays per
+  second from the ``rays`` figure, ETA) when stderr is a terminal, warnings
+  as ``prtusd: warning: …`` always, nothing with ``--quiet``.
+- :class:`PrtGroup` is the click group of :mod:`prtusd.cli`: a
+  :class:`~prtusd.core.errors.PrtError` becomes ``prtusd: <message>`` on
+  stderr and its exit code (2), an unexpected exception one ``internal
+  error`` line and exit 2, Ctrl-C exit 130; ``--debug`` re-raises with the
+  traceback.
+- :func:`emit_json` prints a document as sorted, indented JSON (numpy
+  scalars and arrays as numbers and lists).
+"""
 
 from __future__ import annotations
 

@@ -1,10 +1,23 @@
-"""Cameras: which one renders, the image size, and the GL matrices.
+"""Cameras: reading them, which one renders, the image size, and the GL matrices.
+
+:func:`read_camera` reads a ``UsdGeomCamera`` into a :class:`Camera` (for
+:func:`prtusd.usd.stage.read_scene`); :func:`choose_camera` picks the camera
+of a render; :func:`image_size`, :func:`screen_window`,
+:func:`projection_matrix` and :func:`view_setup` (a :class:`ViewSetup`) give
+what the rasterizer and :mod:`prtusd.reference` both draw with;
+:func:`framing_camera` frames a stage without a camera.
 
 Conventions
 -----------
 - Matrices are numpy column-vector matrices, ``p' = M @ [p, 1]``
-  (prtusd/usd/stage.py), float64; they are uploaded transposed to GL's
-  column-major layout by the delegate.
+  (:mod:`prtusd.usd.xform`), float64; they are uploaded transposed to GL's
+  column-major layout by the delegate (:func:`prtusd.render.gpu.mat_bytes`).
+- Choice (:func:`choose_camera`): ``camera_path`` when given (a PrtError
+  when it names no camera), else the stage's primary camera
+  (:func:`primary_camera_path`: ``customLayerData["primaryCamera"]`` of the
+  root layer, or of the first layer of the layer stack that names a camera,
+  so a baked overlay keeps its stage's camera), else the first camera in
+  traversal order, else :func:`framing_camera`.
 - A USD camera looks down its −Z with +Y up. Its *screen window* is
   ``[(-h/2 + ho)/f, (h/2 + ho)/f] × [(-v/2 + vo)/f, (v/2 + vo)/f]`` at unit
   distance (``h``, ``v`` apertures, ``ho``, ``vo`` offsets, ``f`` focal

@@ -1,4 +1,29 @@
-"""TODO: prtusd.usd.light (from prtusd.usd.stage)."""
+"""The DomeLight: a ``UsdLux.DomeLight`` (or ``DomeLight_1``) read into a :class:`DomeLight`.
+
+:func:`read_dome` reads the light at a time code (for
+:func:`prtusd.usd.stage.read_scene`, which also makes the default
+environment, a constant white dome of radiance 1, when the stage has none).
+
+Conventions
+-----------
+- ``image`` is the latlong texture as linear radiance (H, W, 3) float32,
+  row 0 the top, *without* the scale; sRGB-tagged files are decoded
+  (:func:`prtusd.shmath.color.srgb_decode`). The latlong mapping is
+  :mod:`prtusd.shmath.latlong`'s: in the light frame the image centre looks
+  toward +Z, ``u = 0.25`` toward +X, the top row toward +Y.
+- ``to_world`` is the light prim's world rotation (polar factor of its
+  transform, :func:`prtusd.usd.xform.rotation_part`: a mirror stays a
+  reflection) times :data:`POLE_Z_ROTATION` for ``DomeLight_1``'s
+  ``poleAxis = "Z"`` (or ``"scene"`` on a Z-up stage).
+- ``scale`` is ``intensity · 2^exposure · color``, times the blackbody
+  colour of ``colorTemperature`` when ``enableColorTemperature`` is on.
+- Only latlong textures are read (``texture:format`` in
+  :data:`LATLONG_FORMATS`); another format, a missing or unreadable file, or
+  NaN/Inf texels raise :class:`~prtusd.core.errors.PrtError` naming the light.
+
+The light → SH projection is :mod:`prtusd.shmath.lighting`'s; the reference's
+sampler of the dome is :mod:`prtusd.reference.environment`.
+"""
 
 from __future__ import annotations
 
@@ -25,7 +50,7 @@ class DomeLight:
 
     ``image`` is linear radiance in the light's latlong convention (row 0 is
     the top, +Y of the light frame; column centre looks toward +Z; u = 0.25
-    toward +X; :func:`latlong_directions`), *without* ``scale``.
+    toward +X; :func:`prtusd.shmath.latlong.latlong_directions`), *without* ``scale``.
     ``to_world`` (3, 3) maps light-frame directions to world directions
     (``d_world = to_world @ d_light``): the light prim's world rotation
     (scale and shear removed by polar decomposition; a mirroring transform
@@ -72,7 +97,7 @@ class DomeLight:
         return self.image[row, col].astype(np.float64) * self.scale
 
 
-# -- lights and cameras ------------------------------------------------------
+# -- reading ------------------------------------------------------------------
 
 
 

@@ -1,4 +1,29 @@
-"""TODO: prtusd.usd.material (from prtusd.shmath.brdf, prtusd.usd.stage)."""
+"""Materials: UsdPreviewSurface inputs, their diffuseColor textures, bindings and the per-material table.
+
+Reading (for :func:`prtusd.usd.stage.read_scene`): :class:`MaterialBindings`
+resolves each mesh's bound material per face (the mesh's binding, then its
+``materialBind`` GeomSubsets; without one a ``displayColor`` material, else
+the shared :data:`DEFAULT_GREY` ``default``), deduplicated into
+``Scene.materials``; a :class:`Material` holds the UsdPreviewSurface
+constants prtusd shades with and, when ``diffuseColor`` is connected to a
+``UsdUVTexture`` whose file resolves, that texture (:class:`UVTexture`).
+Other connections and textures on other inputs are warned about and read
+as constants.
+
+diffuseColor textures (what the renderer does, and what the bake's T1 and
+the reference sample on the CPU: :func:`load_albedo_texture`,
+:func:`sample_albedo`): ``albedo = texel · scale + bias`` (rgb, or one of
+r, g, b, a broadcast) with the texel linear: decoded from sRGB when
+``sourceColorSpace`` is ``sRGB``, or ``auto`` and the file is 8-bit; one
+channel is grey, two are grey + alpha. Sampled bilinearly at ``st`` ((0, 0)
+the image's lower-left, :func:`prtusd.shmath.texlookup.sample_st`) with
+``repeat`` wrapping unless ``wrapS``/``wrapT`` is ``clamp`` or ``black``
+(both clamp to the edge, as the renderer does); the ``st`` primvar is the
+one the texture's ``UsdPrimvarReader`` names, else ``st``.
+
+:func:`material_table` packs them into per-material arrays (albedo,
+dielectric F0, effective metallic, textures); the model is :mod:`prtusd.shmath.brdf`'s.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +40,7 @@ from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
 from prtusd.usd.mesh import RawMesh, expand_primvar, primvar_values
 
-#: ``sourceColorSpace`` values and ``output`` names a diffuseColor texture may have.
+#: ``output`` names a diffuseColor texture may be read through, and the RGBA channel each picks.
 _CHANNELS = {"rgb": None, "r": 0, "g": 1, "b": 2, "a": 3}
 
 

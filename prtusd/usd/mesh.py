@@ -1,4 +1,25 @@
-"""TODO: prtusd.usd.mesh (from prtusd.usd.stage)."""
+"""Meshes: a ``UsdGeomMesh`` read into a world-space :class:`Mesh` of corners, triangles and normals.
+
+Reading is two steps, so that the zero-area tolerance can be relative to
+the size of every renderable mesh: :func:`read_raw_mesh` reads and validates
+the topology and the world-space points of a visible render-purpose mesh
+(a :class:`RawMesh`; None for an invisible, guide or proxy mesh, and with a
+warning for an empty one; a malformed mesh raises
+:class:`~prtusd.core.errors.PrtError`), then :func:`finish_mesh`
+fan-triangulates it over its corners, drops zero-area faces (below
+:data:`ZERO_AREA_REL` · size²), computes or transforms the corner normals,
+expands the 2-component float primvars to corners and binds the materials
+(:class:`prtusd.usd.material.MaterialBindings`). :func:`expand_primvar`
+(per element → per corner, any interpolation) and :func:`primvar_values`
+are shared with :mod:`prtusd.usd.material`.
+
+The conventions (corners, front-facing winding with ``leftHanded`` and
+mirroring transforms accounted for, unit world-space corner normals from the
+inverse-transpose, faceted or smooth computed normals, subdivision surfaces
+read on their cage, instance proxies and their ``instance_roots``) are the
+reading contract of :mod:`prtusd.usd.stage`; matrices are
+:mod:`prtusd.usd.xform`'s column-vector ones.
+"""
 
 from __future__ import annotations
 

@@ -32,8 +32,8 @@ Conventions
   themselves; every instance opened is listed in
   ``Overlay.opened_instances`` so the caller can say so.
 - **Atomic saves.** :meth:`Overlay.save` exports to a temporary name in OUT's
-  folder and renames it (``fsutil.atomic_output``); :meth:`Overlay.save_to`
-  writes to a path the caller made temporary (``fsutil.OutputSet``, which
+  folder and renames it (:func:`prtusd.core.output.atomic_output`); :meth:`Overlay.save_to`
+  writes to a path the caller made temporary (:class:`prtusd.core.output.OutputSet`, which
   renames the layer last, after its textures).
 """
 

@@ -1,4 +1,17 @@
-"""TODO: prtusd.usd.primvars (from prtusd.tools.inspection)."""
+"""UV primvars as authored: what ``inspect`` and ``check`` report about a transfer UV primvar.
+
+:func:`read_uv_primvar` reads ``primvars:<name>`` of a mesh prim at a time
+code *before* expansion to corners and measures it against the mesh's
+topology: an :class:`UvPrimvarInfo` with its type, interpolation, the
+element count it addresses (the indices when indexed) against the count the
+interpolation needs (corners for faceVarying, points for vertex/varying,
+faces for uniform, 1 for constant), whether every index addresses a value,
+whether the values are finite, and their range (in [0, 1] up to
+:data:`UV_RANGE_TOL`). :meth:`UvPrimvarInfo.to_dict` is its entry in the
+``prtusd inspect`` document. It never raises for a bad primvar: a missing
+one reads as ``present=False``. The expanded per-corner values the pipeline
+uses are :mod:`prtusd.usd.mesh`'s.
+"""
 
 from __future__ import annotations
 

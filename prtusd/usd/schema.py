@@ -113,8 +113,9 @@ MODES = (MODE_TEXTURE, MODE_ANALYTIC)
 """The ``prt:transfer:mode`` tokens (the schema's allowedTokens)."""
 DECISION_ORDER = ("bands", "resolution", "mode", "samples", "precision", "interreflection")
 """The decisions a bake records in ``prt:bake:decisions``, in the order reports list them."""
-MAX_BANDS = 32
-"""Upper bound accepted for ``bands`` (1024 coefficients; far past any bake)."""
+MIN_BANDS, MAX_BANDS = 1, 16
+"""The range of ``prt:transfer:bands``: what a bake may be asked for (``--bands``, ``--max-bands``), what
+authoring accepts and what ``check`` accepts."""
 
 _PLACEHOLDERS = {
     # A codeless ("resource") plugin has no library; its generatedSchema.usda
@@ -399,7 +400,7 @@ def apply_transfer(
         (``./name.exr``, relative to the edit target's layer); "" for an
         analytic prim (authored as the empty asset path).
     bands : int
-        SH bands B (1 … ``MAX_BANDS``).
+        SH bands B (``MIN_BANDS`` … ``MAX_BANDS``).
     uv_primvar : str
         Name of the UV primvar, without ``primvars:``.
     samples, seed : int
@@ -431,8 +432,8 @@ def apply_transfer(
         with ``mode``; nothing is authored then.
     """
     _check_uv_primvar(uv_primvar)
-    if not 1 <= int(bands) <= MAX_BANDS:
-        raise ValueError(f"bands must be in 1..{MAX_BANDS}, got {bands}")
+    if not MIN_BANDS <= int(bands) <= MAX_BANDS:
+        raise ValueError(f"bands must be in {MIN_BANDS}..{MAX_BANDS}, got {bands}")
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     if int(samples) < 1:

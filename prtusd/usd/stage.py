@@ -1,11 +1,17 @@
-"""USD stage → plain scene data: meshes, materials, lights, cameras.
+"""USD stage → plain scene data: the :class:`Scene` of meshes, materials, the dome and cameras.
 
-This module is the one door from USD into the pipeline (schema.py and
-layer.py write; everything else reads plain arrays from here).
-:func:`read_scene` is the entry point, :func:`open_stage` the way to open a
-file with a clear error.
+The reading door of :mod:`prtusd.usd` (:mod:`prtusd.usd.schema` and
+:mod:`prtusd.usd.overlay` write). :func:`read_scene` is the entry point: it
+traverses the stage once, classifies each prim, and assembles what the
+modules of each concern read: meshes :mod:`prtusd.usd.mesh`
+(:class:`~prtusd.usd.mesh.Mesh`), materials and their bindings
+:mod:`prtusd.usd.material` (:class:`~prtusd.usd.material.Material`), the
+DomeLight :mod:`prtusd.usd.light` (:class:`~prtusd.usd.light.DomeLight`),
+cameras :mod:`prtusd.usd.camera` (:class:`~prtusd.usd.camera.Camera`).
+:func:`open_stage` opens a file with every payload loaded, or raises a clear
+error.
 
-Contract (the dataclasses below are what every later stage consumes):
+Contract (the dataclasses of those modules are what every later layer consumes):
 
 - Renderable meshes: every ``UsdGeomMesh`` whose computed visibility is not
   ``invisible`` and whose computed purpose is ``default`` or ``render``,
@@ -20,8 +26,10 @@ Contract (the dataclasses below are what every later stage consumes):
   ``Scene.time = None``.
 - Matrices are numpy **column-vector** matrices: ``p_world = M @ [p, 1]``
   (``Mesh.local_to_world``, ``Camera.camera_to_world``). USD's
-  ``GfMatrix4d`` is row-vector, i.e. the transpose.
-- A mesh keeps USD's face-vertex *corners*: ``face_vertex_indices[c]`` is the
+  ``GfMatrix4d`` is row-vector, i.e. the transpose (:mod:`prtusd.usd.xform`).
+- Meshes (:func:`prtusd.usd.mesh.read_raw_mesh`, then
+  :func:`prtusd.usd.mesh.finish_mesh` once the scene's size is known).
+  A mesh keeps USD's face-vertex *corners*: ``face_vertex_indices[c]`` is the
   point of corner ``c``. Triangles index corners, not points (n-gons are
   fan-triangulated over their corners: ``(c0, c_i, c_i+1)``), so
   faceVarying data stays addressable and every corner has exactly one UV.
@@ -50,13 +58,20 @@ Contract (the dataclasses below are what every later stage consumes):
   material, a mesh with ``primvars:displayColor`` gets one ``displayColor``
   material whose colour is the **mean over corners** of the (expanded)
   displayColor; otherwise the shared 0.18 grey ``default``. Materials are
-  deduplicated by prim path (displayColor ones by colour).
-- Warnings go to ``report.warn`` and into ``Scene.warnings``; the module
-  never prints. Bad input raises :class:`~prtusd.core.errors.PrtError` with one
-  sentence naming the path.
+  deduplicated by prim path (displayColor ones by colour)
+  (:class:`prtusd.usd.material.MaterialBindings`).
+- The dome: the first visible DomeLight (or ``DomeLight_1``; more are
+  warned about), read by :func:`prtusd.usd.light.read_dome`; without one the
+  default environment, a constant white dome of radiance 1 (a warning says
+  so). ``Scene.primary_camera`` is the root layer's
+  ``customLayerData["primaryCamera"]`` when it names a camera.
+- Warnings go to ``report.warn`` and into ``Scene.warnings``, each distinct
+  message once; the module never prints. Bad input raises
+  :class:`~prtusd.core.errors.PrtError` with one sentence naming the path.
 
-Latlong convention (UsdLux DomeLight = OpenEXR latitude-longitude map, see
-:class:`DomeLight`): in the light frame, pixel column ``u ∈ [0, 1)`` has
+Latlong convention (UsdLux DomeLight = OpenEXR latitude-longitude map; the
+mapping's one home is :mod:`prtusd.shmath.latlong`, the light's frame
+:class:`prtusd.usd.light.DomeLight`): in the light frame, pixel column ``u ∈ [0, 1)`` has
 longitude ``φ = π(1 − 2u)`` and row ``v ∈ [0, 1]`` (top = 0) latitude
 ``θ = π(½ − v)``; the direction is ``(cos θ sin φ, sin θ, cos θ cos φ)``.
 So the image centre looks toward +Z, ``u = 0.25`` toward +X, the top row
