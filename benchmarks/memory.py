@@ -69,7 +69,7 @@ sys.path.insert(0, str(REPO))
 import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.bake.pipeline import bake_stage
 from prtusd.bake.settings import BakeSettings
-from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import by_name
 from prtusd.store import textures  # noqa: E402
 from prtusd.store.record import texture_folder  # noqa: E402
 from prtusd.testing import meshes
@@ -205,7 +205,7 @@ def errors(layer: str, refs: dict, gl, width: int) -> dict:
 
     out = {}
     for method in METHODS:
-        ref = refs[shading_method(method).reference_model]
+        ref = refs[by_name(method).reference_model]
         with Renderer(layer, RenderSettings(width=width, method=method, background="black"), gl=gl) as r:
             frame = r.render(aovs=("color",)).color
         e = bench_report.frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])
@@ -264,7 +264,7 @@ def decisions_table(decisions: dict) -> str:
 def noise_line(result: dict, args) -> str:
     """The reference's spp, noise (relative RMS standard error) and render time."""
     any_row = next(iter(result["rows"].values()))
-    parts = [f"{shading_method(m).reference_model} {any_row['errors'][m]['rel_ref_noise']:.4f}" for m in METHODS]
+    parts = [f"{by_name(m).reference_model} {any_row['errors'][m]['rel_ref_noise']:.4f}" for m in METHODS]
     secs = ", ".join(f"{m} {float(result['refs'][m]['seconds']):.0f} s" for m in ("diffuse", "full"))
     return (f"Reference: {args.ref_spp} spp, relative RMS noise {', '.join(parts)} (rendered in {secs}); "
             f"frames {args.width} px wide, the stage's camera, black background.")

@@ -36,7 +36,7 @@ sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.render import Renderer, RenderSettings  # noqa: E402
-from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import by_name
 from prtusd.store.images import read_image  # noqa: E402
 from prtusd.tools import bench, bench_plan, bench_report  # noqa: E402
 
@@ -76,7 +76,7 @@ def per_prim_table(folder: Path, rows: list[dict]) -> str:
              "|:---|---:|:---|" + "---:|" * len(bands)]
     for pid, path in sorted(names.items(), key=lambda kv: -rough[kv[1]]):
         for method in bench_plan.unique(r["method"] for r in sweep):
-            model = shading_method(method).reference_model
+            model = by_name(method).reference_model
             if model not in refs:
                 with np.load(folder / "reference" / f"{model}-{view}.npz") as z:
                     refs[model] = {k: z[k] for k in ("color", "alpha", "stderr")}

@@ -4,6 +4,8 @@
 //   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL
 //                   the method constants, from the one registry
 //                   (prtusd/render/methods.py); every shader gets them
+//   BINDING_*, UNIT_*
+//                   binding points and texture units (prtusd/render/gpu.py)
 //   SH_BANDS        bands B (SH_K = B^2 coefficients)
 //   METHOD          METHOD_DIFFUSE | METHOD_TP | METHOD_TPFL
 //   SHADING_VERTEX  1: transfer sampled per corner, colour terms per vertex;
@@ -43,15 +45,8 @@
 #define T1_LAYERS (3 * SH_VEC4)
 #endif
 
-// Binding points (prtusd/render/delegate.py uses the same numbers).
-#define BINDING_LIGHT_BLOCK 0      // uniform block LightSH
-#define BINDING_METHOD_BLOCK 1     // TPFL: uniform block TpflMatrix; TP: storage buffer Tripling
-#define BINDING_CORNER_TRANSFER 0  // shader storage: per-corner transfer (vertex shading)
-#define BINDING_CORNER_INTERREFLECTION 2  // shader storage: per-corner T1 (vertex shading, BOUNCES 1)
-#define UNIT_TRANSFER 0            // sampler2DArray: transfer texture, SH_VEC4 RGBA layers
-#define UNIT_ALBEDO 1              // sampler2D: diffuseColor texture
-#define UNIT_ENV 2                 // sampler2D: the dome's latlong image (background)
-#define UNIT_INTERREFLECTION 7     // sampler2DArray: T1, T1_LAYERS RGBA layers (BOUNCES 1)
+// Binding points and texture units (BINDING_*, UNIT_*) are injected from
+// their one definition, prtusd/render/gpu.py, as the METHOD_* constants are.
 
 // The dome projected to SH, already multiplied by the light's scale:
 // radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts of the same numbers:

@@ -19,16 +19,16 @@
 in vec2 v_ndc;
 
 #if MSAA_SAMPLES > 1
-layout(binding = 3) uniform sampler2DMS u_color_ms;
-layout(binding = 4) uniform sampler2DMS u_normal_ms;
-layout(binding = 5) uniform isampler2DMS u_prim_ms;
-layout(binding = 6) uniform sampler2DMS u_depth_ms;
+layout(binding = UNIT_MS_COLOR) uniform sampler2DMS u_color_ms;
+layout(binding = UNIT_MS_NORMAL) uniform sampler2DMS u_normal_ms;
+layout(binding = UNIT_MS_PRIM) uniform isampler2DMS u_prim_ms;
+layout(binding = UNIT_MS_DEPTH) uniform sampler2DMS u_depth_ms;
 #define FETCH(tex, s) texelFetch(tex, ivec2(gl_FragCoord.xy), s)
 #else
-layout(binding = 3) uniform sampler2D u_color_ms;
-layout(binding = 4) uniform sampler2D u_normal_ms;
-layout(binding = 5) uniform isampler2D u_prim_ms;
-layout(binding = 6) uniform sampler2D u_depth_ms;
+layout(binding = UNIT_MS_COLOR) uniform sampler2D u_color_ms;
+layout(binding = UNIT_MS_NORMAL) uniform sampler2D u_normal_ms;
+layout(binding = UNIT_MS_PRIM) uniform isampler2D u_prim_ms;
+layout(binding = UNIT_MS_DEPTH) uniform sampler2D u_depth_ms;
 #define FETCH(tex, s) texelFetch(tex, ivec2(gl_FragCoord.xy), 0)
 #endif
 

@@ -13,12 +13,12 @@ import sys
 import click
 
 from prtusd.bake import pipeline
-from prtusd.bake import settings as bake
 from prtusd.bake import shard as sharding
+from prtusd.bake.settings import BakeSettings
 from prtusd.core.errors import PrtError
 from prtusd.reference.renderer import ReferenceSettings, render
 from prtusd.render import RenderSettings, parse_frames, render_to_files
-from prtusd.render.methods import METHOD_NAMES
+from prtusd.render.methods import METHOD_NAMES, SHADINGS
 from prtusd.store.images import check_output, write_image
 from prtusd.tools import bench, check, inspect_table, inspection, metrics
 from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
@@ -111,10 +111,9 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
-
     if bands is not None and bands > max_bands:
         max_bands = bands
-    settings = bake.BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
+    settings = BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
                                  seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
                                  texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
                                  band_error=band_error, analytic=analytic)
@@ -145,7 +144,6 @@ def merge_command(output, parts, as_json, report) -> None:
     Writes exactly the layer and textures of a one-machine bake. With
     --bounces 1, merge the T0 round, run the shards again for T1, merge again.
     """
-
     result = sharding.merge_shards(output, list(parts), report=report)
     if as_json:
         emit_json(result.summary())
@@ -189,7 +187,7 @@ def frames_options(func):
               help="diffuse: albedo/π·Σ L_i T_i (every material Lambertian); tp: Fresnel-weighted diffuse plus the "
                    "glossy triple product over the sparse tripling list; tpfl: the same with the light "
                    "folded into a k×k matrix per channel (faster, same image).")
-@click.option("--shading", type=click.Choice(["fragment", "vertex"]), default="fragment", show_default=True,
+@click.option("--shading", type=click.Choice(SHADINGS), default="fragment", show_default=True,
               help="Fetch transfer per fragment (transfer textures) or per vertex (classic PRT baseline).")
 @click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
               help="1 adds one bounce of inter-reflected light from each mesh's inter-reflection texture "
@@ -208,7 +206,6 @@ def frames_options(func):
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
                    exposure, tone, background, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
-
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
                               msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background)
@@ -243,7 +240,6 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
                       background, model, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
-
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
                                  jobs=jobs, time=time_code, background=background, model=model)
@@ -269,7 +265,6 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
 @common_options
 def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
     """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
-
     result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
     if diff_image:
         metrics.write_diff_image(diff_image, result)
@@ -297,7 +292,6 @@ def inspect_command(stage, time_code, as_json, report) -> None:
     unbaked), the lights and cameras, and the byte totals. Exit 0 whatever
     the state: use `prtusd check` to fail on stale data.
     """
-
     doc = inspection.inspect_stage(stage, time=time_code, report=report)
     if as_json:
         emit_json(doc)
@@ -316,7 +310,6 @@ def check_command(stage, as_json, report) -> None:
     [<validator>]`, then a summary. Exit 0 when there is no error (warnings
     allowed), 1 when there is one, 2 when STAGE cannot be read.
     """
-
     result = check.check_stage(stage, report=report)
     if as_json:
         emit_json(result.to_dict())
@@ -375,7 +368,6 @@ def _list_of(kind):
 def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
                   converged_samples, grid, jobs, report) -> None:
     """Measure error against bake time and texture bytes over a sweep of bake settings."""
-
     settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
                                    methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,
                                    grid=grid, jobs=jobs, converged_samples=converged_samples)

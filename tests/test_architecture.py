@@ -19,6 +19,10 @@ from pathlib import Path
 
 import pytest
 
+from prtusd.cli import main
+from prtusd.render import gpu, methods
+from prtusd.render.shaders import load_source
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "prtusd"
 MAX_LINES = 600
@@ -46,6 +50,7 @@ def test_docs_layers_are_the_import_contract():
     assert forbidden["forbidden_modules"] == ["prtusd.testing"]
     assert sorted(forbidden["source_modules"]) == sorted(p.strip() for layer in layers for p in layer.split("|"))
     assert any(c["type"] == "acyclic_siblings" and c["ancestors"] == ["prtusd"] for c in config["contracts"])
+    assert not config.get("exclude_type_checking_imports"), "a cycle must not hide behind TYPE_CHECKING"
     # every subpackage is in a layer or is prtusd.testing
     packages = {f"prtusd.{p.name}" for p in PACKAGE.iterdir() if (p / "__init__.py").is_file()}
     placed = {p.strip() for layer in layers for p in layer.split("|")}
@@ -101,20 +106,22 @@ def test_no_issue_numbers_or_outside_design_files(folder):
 
 
 def test_the_method_registry_drives_cli_and_shaders():
-    from prtusd.cli import main
-    from prtusd.render import methods
-
     render = main.commands["render"]
     option = next(p for p in render.params if p.name == "method")
     assert tuple(option.type.choices) == methods.METHOD_NAMES
     bench = main.commands["bench"]
     assert next(p for p in bench.params if p.name == "methods").default == ",".join(methods.METHOD_NAMES)
-    common = (ROOT / "glsl" / "common.glsl").read_text()
-    assert not re.search(r"#define\s+METHOD_\w+\s+\d", common), "glsl/ must take the method constants from the registry"
-    from prtusd.render.shaders import load_source
+    for path in sorted((ROOT / "glsl").iterdir()):
+        text = path.read_text()
+        assert not re.search(r"#define\s+(METHOD_|BINDING_|UNIT_)\w+\s+\d", text), \
+            f"{path.name}: method constants, binding points and texture units come from prtusd/render/"
+        if not path.name.endswith("_probe.frag"):      # test targets bind their inputs where they like
+            assert not re.search(r"binding\s*=\s*\d", text), f"{path.name}: a binding by number, not by name"
 
-    text = load_source("shade.frag", {"METHOD": methods.method("tpfl").define}).text
+    text = load_source("shade.frag", {"METHOD": methods.by_name("tpfl").define}).text
     for m in methods.METHODS:
         assert f"#define {m.define_name} {m.define}" in text
+    for name, value in gpu.shader_constants().items():
+        assert f"#define {name} {value}" in text
     assert [m.define for m in methods.METHODS] == list(range(len(methods.METHODS)))
     assert {m.reference_model for m in methods.METHODS} <= {"full", "diffuse"}

@@ -36,8 +36,7 @@ from click.testing import CliRunner
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import RecordingReporter
-from prtusd.render.methods import GLOSSY_METHODS
-from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import GLOSSY_METHODS, by_name
 from prtusd.testing import stages as stagegen
 from prtusd.tools import bench, bench_report
 from prtusd.tools.bench import BenchSettings, Setting
@@ -143,7 +142,7 @@ def test_bench_writes_the_csv_the_table_and_the_plot(sweep):
     if result.plot_path is not None:
         assert result.plot_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in (out / "reference").iterdir()) == sorted(
-        f"{m}-{result.rows[0]['view']}.npz" for m in {shading_method(x).reference_model for x in methods})
+        f"{m}-{result.rows[0]['view']}.npz" for m in {by_name(x).reference_model for x in methods})
 
 
 @pytest.mark.parametrize("method", ["diffuse", GLOSSY])
@@ -154,8 +153,6 @@ def test_error_falls_strictly_with_samples(sweep, method):
     Measured (diffuse): against the converged bake 0.0193, 0.0062, 0.0023; against the reference 0.0374,
     0.0335, 0.0327 with the reference's noise 0.032 (so 0.0198, 0.0109, 0.0083 with it removed).
     """
-    if method is None:
-        pytest.skip("no glossy method in this renderer")
     _, result = sweep
     rows = sorted(by(result.rows, method=method, precision="half"), key=lambda r: r["samples"])
     assert [r["samples"] for r in rows] == [16, 64, 256]

@@ -51,11 +51,12 @@ from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
-from prtusd.render import Renderer, RenderSettings, read_image
+from prtusd.render import Renderer, RenderSettings
 from prtusd.render.methods import METHOD_NAMES
 from prtusd.shmath import brdf, zonal
 from prtusd.shmath import brdf as brdf_m
 from prtusd.shmath import triple as triple_m
+from prtusd.store.images import read_image
 from prtusd.testing import meshes, synthetic
 from prtusd.testing import stages as stagegen
 from prtusd.testing.probe import shade_points
@@ -482,7 +483,7 @@ def test_t1_goes_stale_while_t0_stays_fresh(sky_baked, change, reason):
     assert {m["prt"]["interreflection"]["state"] for m in doc_cli["meshes"]} == {"stale"}
 
 
-def test_moving_a_mesh_makes_both_stale_and_check_reports_both(sky_baked):
+def test_moving_a_mesh_makes_both_stale_and_check_reports_t0_alone(sky_baked):
     stage = copy_overlay(sky_baked, "moved.usda")
 
     def lift(st):
@@ -496,9 +497,7 @@ def test_moving_a_mesh_makes_both_stale_and_check_reports_both(sky_baked):
     result = check.check_stage(stage)
     assert result.exit_code == 1
     assert {f.path for f in result.findings if f.validator == "prtusd:TransferInputHash"} == {FLOOR, SPHERE}
-    t1 = [f for f in result.findings if f.validator == "prtusd:InterreflectionInputHash"]
-    assert {f.path for f in t1} == {FLOOR, SPHERE}        # the same rule as inspect: T1 stale with its T0
-    assert all("its transfer texture is stale" in f.message for f in t1)
+    assert not [f for f in result.findings if f.validator == "prtusd:InterreflectionInputHash"]
 
 
 def test_empty_or_missing_t1_is_reported(sky_baked):

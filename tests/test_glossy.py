@@ -58,6 +58,7 @@ import pytest
 
 from prtusd.render import Renderer, RenderSettings
 from prtusd.render.glossy import symmetric_tripling
+from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.shmath import brdf, sh, triple
 from prtusd.shmath import zonal as zonal_m
 from prtusd.testing import meshes, synthetic
@@ -161,7 +162,7 @@ def expected_error(L, T, normals, views, material, window="none"):
 
 
 @pytest.mark.parametrize("name", list(MATERIALS))
-@pytest.mark.parametrize("method", ["tp", "tpfl"])
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
 def test_glsl_shading_equals_the_float64_reference(gl, method, name):
     """Lo, its diffuse sum and its triple product equal brdf.shade_reference / sh.triple_product."""
     material = MATERIALS[name]
@@ -178,7 +179,7 @@ def test_glsl_shading_equals_the_float64_reference(gl, method, name):
 
 
 @pytest.mark.parametrize("bands", [1, 2, 3, 8])
-@pytest.mark.parametrize("method", ["tp", "tpfl"])
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
 def test_other_band_counts(gl, method, bands):
     """Every band count the renderer accepts (1 … 8): the tripling list and the TPFL block sizes follow B.
 
@@ -225,7 +226,7 @@ def test_symmetric_tripling_list_sums_every_ordered_entry():
 # ------------------------------------------------------------------ closed forms on frames
 
 @pytest.mark.parametrize("roughness", [0.0, 0.4, 1.0])
-@pytest.mark.parametrize("method", ["tp", "tpfl"])
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
 def test_white_furnace(gl, stage_builder, stage_dir, method, roughness):
     """Constant dome L, unoccluded floor, F = 1 (metallic 1, albedo 1), v = n: Lo = L·S_B, |Lo − L| ≤ e_B·L."""
     L = np.array([0.7, 1.1, 1.6])
@@ -247,7 +248,7 @@ def test_white_furnace(gl, stage_builder, stage_dir, method, roughness):
     assert_within((got - L), e_b * L + TP_FLOAT32 * scale + 1e-7)
 
 
-@pytest.mark.parametrize("method", ["tp", "tpfl"])
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
 def test_roughest_lobe_at_normal_view_approaches_diffuse(gl, stage_builder, sky_exr, method):
     """Roughness 1 (ρ = 1/π over r's hemisphere), F = 1, v = n: the glossy frame is diffuse, within the bound."""
     material = dict(diffuse_color=(1.0, 1.0, 1.0), metallic=1.0, roughness=1.0)
@@ -329,7 +330,7 @@ def test_rotating_the_dome_rotates_the_highlight(gl, stage_builder, stage_dir):
     op.Set(0.0, 0.0)
     op.Set(90.0, 1.0)
     stage = b.save()
-    for method in ("tp", "tpfl"):
+    for method in GLOSSY_METHODS:
         with Renderer(stage, RenderSettings(width=48, height=48, method=method, msaa=1), gl=gl) as r:
             before = r.render(0.0)
             after = r.render(1.0)
@@ -458,10 +459,10 @@ def test_render_command_accepts_tp_and_tpfl(tmp_path, figure2):
     from click.testing import CliRunner
 
     from prtusd.cli import main
-    from prtusd.render import read_image
+    from prtusd.store.images import read_image
 
     runner = CliRunner()
-    for method in ("tp", "tpfl"):
+    for method in GLOSSY_METHODS:
         for shading in ("fragment", "vertex"):
             out = tmp_path / f"{method}_{shading}.exr"
             res = runner.invoke(main, ["render", str(figure2), "-o", str(out), "--width", "24", "--method", method,

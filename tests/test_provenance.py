@@ -1,7 +1,8 @@
 """One freshness rule: the bake's plan, ``inspect``, ``check`` and the renderer agree on every edit.
 
 The scene is :mod:`prtusd.testing.reachscene`'s (a floor, a sphere above it, a
-basement below it, a wall), baked once with one bounce. Each edit below is
+basement below it, a wall, and an anchor far below that holds the scene's
+box), baked once with one bounce. Each edit below is
 applied to a copy of the stage, then the four readers say which textures are
 stale (or missing):
 
@@ -10,10 +11,11 @@ stale (or missing):
 - :func:`prtusd.tools.check.check_stage`: its stale-texture errors;
 - the renderer's scene index: ``stale_prims`` and ``stale_interreflection_prims()``.
 
-All four must give the same set, and that set must be the one the reach rule
-predicts (written out per edit below, so a rule that went lax or strict in all
-four at once still fails). The readers judge the baked overlay; the plan
-re-plans the same OUT from the edited stage.
+All four must give the set the reach rule predicts (written out per edit
+below, so a rule that went lax or strict in all four at once still fails);
+``check`` reports a T1 whose own T0 is not fresh through that T0 alone. The
+readers judge the baked overlay; the plan re-plans the same OUT from the
+edited stage.
 """
 
 from __future__ import annotations
@@ -26,18 +28,21 @@ import numpy as np
 import pytest
 
 from prtusd.bake import plan as planmod
+from prtusd.bake import work
 from prtusd.bake.pipeline import bake_stage
 from prtusd.bake.settings import BakeSettings
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.render.sceneindex import SceneIndex
 from prtusd.store import provenance
-from prtusd.testing.reachscene import PRIMS, grid_uvs, write_reach_scene
+from prtusd.testing.reachscene import ANCHOR, grid_uvs, write_reach_scene
+from prtusd.testing.reachscene import PRIMS as SCENE_PRIMS
 from prtusd.tools import check, inspection
 from prtusd.usd import schema
 from prtusd.usd.stage import open_stage, read_scene
 
 SETTINGS = dict(resolution=32, samples=8, bands=2, bounces=1)
-FLOOR, SPHERE, BASEMENT, WALL = PRIMS
+PRIMS = (*SCENE_PRIMS, ANCHOR)
+FLOOR, SPHERE, BASEMENT, WALL = SCENE_PRIMS
 T0, T1 = "transfer", "interreflection"
 
 
@@ -50,8 +55,9 @@ def t1(*prims):
 
 
 #: edit name -> (scene changes, overlay record edit, what goes stale)
-#: T1 reads every mesh its rays reach (PRIMS' REACH) and every material, and the light's
-#: distribution (not its scale); T0 reads the geometry its rays reach.
+#: T1 reads every mesh its rays reach and every material, and the light's distribution (not its
+#: scale); T0 reads the geometry its rays reach. The anchor reaches nothing and only the closed
+#: meshes (sphere, basement) reach it.
 EDITS = {
     "nothing": ({}, None, set()),
     # geometry of the sphere: itself, and the floor and basement whose rays reach it; T1 of each
@@ -60,6 +66,8 @@ EDITS = {
     # a neighbour out of the floor's reach moves: the basement and the sphere (closed: reaches it)
     # go stale; the floor's T0 stays fresh, its T1 sees the sphere's new T0.
     "neighbour out of reach": (dict(basement_x=0.5), None, both(BASEMENT, SPHERE) | t1(FLOOR)),
+    # ... and one that rises into the floor's reach: the floor's T0 now sees it.
+    "neighbour enters reach": (dict(basement_y=-0.2), None, both(BASEMENT, SPHERE, FLOOR)),
     # the floor's own UVs: its T0, and T1 of whatever sees the floor.
     "uvs": ({"uv_shift": 1e-3}, None, {(FLOOR, T0)} | t1(FLOOR, SPHERE, BASEMENT)),
     # a material: every T1 (materials are hashed conservatively), no T0.
@@ -71,6 +79,9 @@ EDITS = {
     # the settings the textures are judged with: the overlay says seed 1, the textures were
     # baked with seed 0 (and the plan is asked for seed 1).
     "settings": ({}, {"seed": 1}, both(*PRIMS)),
+    # another file in place of the floor's T0 (its size differs from the bake record's): its T0 and
+    # the T1 built on it; what sees the floor reads the floor's inputs, which did not change.
+    "texture replaced": ({"replace": "World_Floor.transfer.exr"}, None, both(FLOOR)),
 }
 
 
@@ -78,14 +89,14 @@ EDITS = {
 def baked(tmp_path_factory):
     root = tmp_path_factory.mktemp("baked")
     uvs = _uvs(root)
-    stage = write_reach_scene(root / "scene.usda", uvs=uvs)
+    stage = write_reach_scene(root / "scene.usda", uvs=uvs, anchor=True)
     out = root / "out" / "baked.usda"
     bake_stage(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
     return root
 
 
 def _uvs(root: Path, shift: float = 0.0) -> dict:
-    scene = read_scene(write_reach_scene(root / "plain.usda"))
+    scene = read_scene(write_reach_scene(root / "plain.usda", anchor=True))
     res = SETTINGS["resolution"]
     out = {}
     for m in scene.meshes:
@@ -101,8 +112,12 @@ def _edit(baked: Path, tmp_path: Path, changes: dict, settings_edit: dict | None
     shutil.copytree(baked, root)
     changes = dict(changes)
     shift = changes.pop("uv_shift", 0.0)
-    write_reach_scene(root / "scene.usda", uvs=_uvs(root, shift), **changes)
+    replace = changes.pop("replace", None)
+    write_reach_scene(root / "scene.usda", uvs=_uvs(root, shift), anchor=True, **changes)
     out = root / "out" / "baked.usda"
+    if replace:
+        texture = out.parent / "baked.textures" / replace
+        texture.write_bytes(texture.read_bytes() + b"\0" * 64)     # still a readable EXR
     if settings_edit:
         from pxr import Sdf
 
@@ -119,8 +134,8 @@ def _plan(stage: Path, out: Path, settings_edit: dict | None) -> set:
     if settings_edit:
         s = BakeSettings.fixed(**{**SETTINGS, **settings_edit})
     plan = planmod.build_plan(str(stage), str(out), s)
-    return ({(w.path, T0) for w in plan.work if w.t0 == planmod.BAKE}
-            | {(w.path, T1) for w in plan.work if w.t1 == planmod.BAKE})
+    return ({(w.path, T0) for w in plan.work if w.t0 == work.BAKE}
+            | {(w.path, T1) for w in plan.work if w.t1 == work.BAKE})
 
 
 def _inspect(out: Path) -> set:
@@ -155,10 +170,12 @@ def _render(out: Path) -> set:
 def test_plan_inspect_check_and_renderer_agree(baked, tmp_path, edit):
     changes, settings_edit, expected = EDITS[edit]
     stage, out = _edit(baked, tmp_path, changes, settings_edit)
-    readers = {"inspect": _inspect(out), "check": _check(out), "render": _render(out)}
-    readers["plan"] = _plan(stage, out, settings_edit)
+    readers = {"inspect": _inspect(out), "render": _render(out), "plan": _plan(stage, out, settings_edit)}
     for name, found in readers.items():
         assert found == expected, f"{name} on edit {edit!r}: {sorted(found)} != {sorted(expected)}"
+    # check reports a T1 whose own T0 is not fresh through that T0 alone (one cause, one error)
+    through_t0 = {(p, T1) for p, kind in expected if kind == T0}
+    assert _check(out) == expected - through_t0, f"check on edit {edit!r}"
 
 
 def test_a_missing_texture_is_missing_everywhere_and_its_t1_still_judged(baked, tmp_path):

@@ -9,9 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prtusd.render import shaders
-from prtusd.render.methods import method as shading_method
-from prtusd.render.methods import shader_constants
+from prtusd.render import gpu, shaders
+from prtusd.render.methods import by_name, shader_constants
 from prtusd.shmath import sh
 
 
@@ -30,11 +29,12 @@ def _write(folder, files: dict) -> None:
 # ------------------------------------------------------------------ loader
 
 def test_defines_come_right_after_version_in_sorted_order(tmp_path):
-    """The given defines and the method registry's constants, sorted, right after ``#version``."""
+    """The given defines and the constants every shader gets (methods, binding points, texture units),
+    sorted, right after ``#version``."""
     _write(tmp_path, {"a.frag": "#version 430 core\nvoid main() {}\n"})
     src = shaders.load_source("a.frag", {"SH_BANDS": 5, "METHOD": 0, "FLAG": True}, search_dir=tmp_path)
     lines = src.text.splitlines()
-    given = {"FLAG": 1, "METHOD": 0, "SH_BANDS": 5, **shader_constants()}
+    given = {"FLAG": 1, "METHOD": 0, "SH_BANDS": 5, **shader_constants(), **gpu.shader_constants()}
     assert lines[:1 + len(given)] == ["#version 430 core"] + [f"#define {k} {v}" for k, v in sorted(given.items())]
 
 
@@ -98,7 +98,7 @@ def test_compile_error_names_the_included_file_and_line(ctx, tmp_path):
 @pytest.mark.parametrize("method", ["diffuse"])
 @pytest.mark.parametrize("vertex", [0, 1])
 def test_shipped_programs_compile(ctx, method, vertex):
-    defines = {"SH_BANDS": 5, "METHOD": shading_method(method).define, "SHADING_VERTEX": vertex}
+    defines = {"SH_BANDS": 5, "METHOD": by_name(method).define, "SHADING_VERTEX": vertex}
     for frag in ("shade.frag", "depth.frag"):
         shaders.compile_program(ctx, "mesh.vert", frag, defines).release()
     for samples in (1, 4):

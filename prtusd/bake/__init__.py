@@ -4,9 +4,11 @@ Modules, in the order a bake runs them:
 
 - :mod:`.settings` — what a bake is asked for (:class:`BakeSettings`) and
   what it did (:class:`BakeResult`);
-- :mod:`.plan` — what OUT already holds, what to (re-)bake and why, the work
-  tiles; :mod:`.sizing` (texture sizes under the budget) and :mod:`.uvs`
-  (which UVs each prim gets) help it;
+- :mod:`.work` — the plan's data (:class:`~prtusd.bake.work.BakePlan`, the
+  per-mesh work, the tiles), which every module below reads;
+- :mod:`.plan` — what OUT already holds, what to (re-)bake and why;
+  :mod:`.sizing` (texture sizes under the budget) and :mod:`.uvs` (which
+  UVs each prim gets) help it;
 - :mod:`.transfer` and :mod:`.interreflection` — the kernels: T0 (SH of
   visibility × cosine per texel) and T1 (one bounce) for a tile of texels;
 - :mod:`.choices` and :mod:`.decisions` — the per-prim policy (bands,

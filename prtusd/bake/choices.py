@@ -117,7 +117,6 @@ def band_norms(coeffs: np.ndarray) -> np.ndarray:
 
 def default_material():
     """The material of a prim with none bound: UsdPreviewSurface's defaults."""
-
     return Material(path=None, source="default")
 
 

@@ -1,7 +1,7 @@
 """Applying the per-prim policy: a traced prim's decisions, their reasons, and its texture written.
 
 :mod:`prtusd.bake.choices` holds the rules as pure functions over arrays;
-this module applies them to a :class:`~prtusd.bake.plan.BakePlan`'s prims once
+this module applies them to a :class:`~prtusd.bake.work.BakePlan`'s prims once
 their texels are all traced (the :class:`~prtusd.bake.executor.Assembler`
 calls it from its writer thread):
 
@@ -27,20 +27,15 @@ decisions"); decisions are outputs of the bake, not inputs of its hashes.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-from prtusd.bake import choices as adaptive
-from prtusd.bake import settings as bk
-from prtusd.bake import transfer
+from prtusd.bake import choices, transfer
+from prtusd.bake.settings import DILATE_TEXELS, BakeSettings
+from prtusd.bake.work import BakePlan
 from prtusd.core.progress import Reporter
 from prtusd.geometry import gbuffer
 from prtusd.shmath import lighting
 from prtusd.store import textures
-
-if TYPE_CHECKING:
-    from prtusd.bake.plan import BakePlan
 
 # --------------------------------------------------------------------------
 # light
@@ -90,11 +85,10 @@ def bake_light(plan: BakePlan) -> dict:
 
 def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
     """Per band, the largest weight among the materials ``w`` is bound to (:func:`prtusd.bake.choices.band_weights`)."""
-
     b = plan.settings.trace_bands()
     mats = plan.scene.materials
     used = np.unique(np.asarray(w.mesh.face_material)) if len(w.mesh.face_material) else np.array([-1])
-    weights = [adaptive.band_weights(mats[int(i)] if 0 <= int(i) < len(mats) else None, light["sh"], b)
+    weights = [choices.band_weights(mats[int(i)] if 0 <= int(i) < len(mats) else None, light["sh"], b)
                for i in used]
     return np.max(np.stack(weights), axis=0)
 
@@ -105,7 +99,6 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
     Returns ``{"mode", "bands", "precision", "decisions", "rays", "data"}``
     with ``data`` the (R², bands²) coefficients to store, None when analytic.
     """
-
     s = plan.settings
     b = s.trace_bands()
     coeffs, noise, rays = transfer.split_tile(img, b)
@@ -125,7 +118,7 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
     mode = "texture"
     if s.analytic and len(covered):
         normals = plan.gbuffer(w.g).normal.reshape(-1, 3)[covered]
-        dev = float(adaptive.unshadowed_deviation(cov_coeffs, normals, b))
+        dev = float(choices.unshadowed_deviation(cov_coeffs, normals, b))
         limit = analytic_tolerance(s)
         if dev <= limit:
             mode = "analytic"
@@ -147,7 +140,7 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
         bands = 1
         decisions["bands"] = {"value": bands, "light": light["description"], "reason": "no covered texel"}
     else:
-        choice = adaptive.choose_bands(cov_coeffs, cov_noise, _band_weights(plan, w, light), target=s.band_error,
+        choice = choices.choose_bands(cov_coeffs, cov_noise, _band_weights(plan, w, light), target=s.band_error,
                                        max_bands=b)
         bands = int(choice.bands)
         decisions["bands"] = {"value": bands, "max": b, "target": float(s.band_error),
@@ -168,20 +161,19 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
 ANALYTIC_TOLERANCE = 0.005
 
 
-def analytic_tolerance(settings: bk.BakeSettings) -> float:
+def analytic_tolerance(settings: BakeSettings) -> float:
     """Largest coefficient deviation from the unshadowed cosine an analytic prim may have."""
     return float(settings.tolerance) if settings.tolerance else ANALYTIC_TOLERANCE
 
 
 def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, bands: int) -> dict:
     """One prim's T1 cut to its T0's bands, or dropped when its light changes nothing (``data`` None)."""
-
     s = plan.settings
     k = bands * bands
     data = np.ascontiguousarray(img[:, :k])
     covered = plan.covered(w.g)
     # T1 is stored per unit light scale: measured against the unit light.
-    share = float(adaptive.interreflection_share(data[covered], light["unit"][:k], bands)) if len(covered) else 0.0
+    share = float(choices.interreflection_share(data[covered], light["unit"][:k], bands)) if len(covered) else 0.0
     keep = share >= s.band_error or not s.analytic
     reason = (f"secondary light reaches {share:.2%} of the unshadowed direct light "
               f"({'≥' if share >= s.band_error else '<'} the {s.band_error:g} target)")
@@ -198,9 +190,8 @@ def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, band
 def store_texture(path, data: np.ndarray, mask: np.ndarray, bands: int, kind: str, mode: str, prim: str,
                   report: Reporter) -> tuple[str, str]:
     """Dilate and write one SH texture at the precision ``mode`` asks for; (precision, why)."""
-
-    data, _ = gbuffer.dilate(data, mask, texels=bk.DILATE_TEXELS)
-    precision, why = adaptive.choose_precision(data, mask, mode)
+    data, _ = gbuffer.dilate(data, mask, texels=DILATE_TEXELS)
+    precision, why = choices.choose_precision(data, mask, mode)
     if precision == "half" and textures.needs_float(data):
         report.warn(f"{prim}: {kind} values exceed the half-float range; stored as 32-bit float")
         precision, why = "float", "half was asked but values exceed the half-float range"

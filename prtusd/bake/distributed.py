@@ -42,7 +42,7 @@ import numpy as np
 
 from prtusd.bake import executor
 from prtusd.bake.executor import TileContext
-from prtusd.bake.plan import Tile
+from prtusd.bake.work import Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 
@@ -57,7 +57,6 @@ _contexts_lock = threading.Lock()
 
 def _context(job):
     """This process's :class:`~prtusd.bake.executor.TileContext` for ``job`` (opened once per job)."""
-
     with _contexts_lock:
         ctx = _contexts.get(job.token)
         if ctx is None:
@@ -84,7 +83,6 @@ def _task(job, tiles):
 def _warm_up() -> bool:
     """Run on every worker when the executor connects: import the tile kernels (pxr, Embree, OIIO)
     before the first task, and fail early where prtusd is missing."""
-
     return executor.__name__ == "prtusd.bake.executor"
 
 

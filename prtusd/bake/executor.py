@@ -38,7 +38,6 @@ from typing import Iterator
 import numpy as np
 
 from prtusd.bake import interreflection as ir
-from prtusd.bake import settings as bk
 from prtusd.bake import transfer
 from prtusd.bake.decisions import (
     bake_light,
@@ -46,7 +45,8 @@ from prtusd.bake.decisions import (
     decide_transfer,
     store_texture,
 )
-from prtusd.bake.plan import BakePlan, Tile
+from prtusd.bake.settings import BakeSettings
+from prtusd.bake.work import BakePlan, Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.output import OutputSet
 from prtusd.core.progress import Reporter, ensure
@@ -54,7 +54,7 @@ from prtusd.geometry import gbuffer
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import lighting, sampling, zonal
 from prtusd.store import provenance, textures
-from prtusd.usd import stage as scenemod
+from prtusd.usd.stage import open_stage, read_scene
 
 # ----------------------------------------------------------------- jobs and contexts
 
@@ -66,7 +66,7 @@ class PhaseJob:
     ----------
     kind : {"transfer", "interreflection"}
     key : str
-        The plan hash of the phase (:meth:`prtusd.bake.plan.BakePlan.plan_hash`).
+        The plan hash of the phase (:meth:`prtusd.bake.work.BakePlan.plan_hash`).
     stage_path : str
         Absolute path of STAGE (workers open it from shared storage).
     time : float or None
@@ -77,7 +77,7 @@ class PhaseJob:
     t0_files : list of (str or None), optional
         T1 phase: per mesh, the T0 EXR to read (None: unshadowed).
     fingerprint : str
-        :meth:`prtusd.bake.plan.BakePlan.fingerprint`: a worker that reads other
+        :meth:`prtusd.bake.work.BakePlan.fingerprint`: a worker that reads other
         geometry refuses to work.
     paths : list of str
         Mesh paths in scene order (for messages).
@@ -131,7 +131,7 @@ class TileContext:
                  report: Reporter | None = None) -> None:
         self.scene = scene
         self.job = job
-        self.settings = bk.BakeSettings(**job.settings)
+        self.settings = BakeSettings(**job.settings)
         self.tracer = tracer if tracer is not None else Tracer(scene)
         self.gbuffers = dict(gbuffers or {})
         self._texels: dict[int, tuple] = {}
@@ -143,10 +143,10 @@ class TileContext:
     @classmethod
     def open(cls, job: PhaseJob) -> "TileContext":
         """A worker's context: open STAGE at the job's time and check its geometry."""
-
-        stage = scenemod.open_stage(job.stage_path)
-        scene = scenemod.read_scene(stage, time=job.time)
-        got = provenance.OcclusionIndex(scene).fingerprint
+        stage = open_stage(job.stage_path)
+        scene = read_scene(stage, time=job.time)
+        got = provenance.scene_fingerprint([m.path for m in scene.meshes],
+                                           {m.path: provenance.mesh_geometry_hash(m) for m in scene.meshes})
         if got != job.fingerprint:
             raise PrtError(f"{job.stage_path} as this worker reads it differs from what the client planned "
                            "(is the stage on shared storage, and unchanged since the bake started?)")

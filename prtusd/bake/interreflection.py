@@ -96,7 +96,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from prtusd.bake import settings as bake
+from prtusd.bake.settings import TILE_TEXELS
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
@@ -343,7 +343,6 @@ def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, sett
     texture : (R, R, k, 3) float32
     rays : int
     """
-
     if settings.bands != surfaces.bands:
         raise ValueError(f"settings ask for {settings.bands} bands, the surfaces hold {surfaces.bands}")
     res, k = gbuf.mask.shape[0], settings.bands ** 2
@@ -354,11 +353,11 @@ def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, sett
     out = np.zeros((res * res, k, 3), dtype=np.float32)
 
     def work(start: int) -> tuple[int, np.ndarray]:
-        sl = slice(start, start + bake.TILE_TEXELS)
+        sl = slice(start, start + TILE_TEXELS)
         return start, interreflection_tile(tracer, surfaces, pos[sl], geo[sl], nrm[sl],
                                            flat[sl].astype(np.int64), settings.samples, settings.seed, prim_key)
 
-    for start, coeffs in pool.map(work, range(0, len(flat), bake.TILE_TEXELS)):
+    for start, coeffs in pool.map(work, range(0, len(flat), TILE_TEXELS)):
         out[flat[start:start + len(coeffs)]] = coeffs
         report.advance(len(coeffs), rays=len(coeffs) * settings.samples)
     return out.reshape(res, res, k, 3), len(flat) * settings.samples

@@ -1,4 +1,4 @@
-"""Running a :class:`~prtusd.bake.plan.BakePlan`: tiles on an executor, textures assembled, outputs committed.
+"""Running a :class:`~prtusd.bake.work.BakePlan`: tiles on an executor, textures assembled, outputs committed.
 
 :func:`bake_stage` is ``prtusd bake`` on one machine or one cluster
 (:func:`bake` does the work): it builds the plan (:func:`prtusd.bake.plan.build_plan`),
@@ -51,7 +51,6 @@ from pathlib import Path
 import numpy as np
 
 from prtusd.bake import distributed, uvs
-from prtusd.bake import settings as bk
 from prtusd.bake.executor import (
     Assembler,
     LocalExecutor,
@@ -60,22 +59,15 @@ from prtusd.bake.executor import (
     make_job,
     t0_files,
 )
-from prtusd.bake.plan import (
-    BAKE,
-    NONE,
-    BakePlan,
-    Tile,
-    build_plan,
-    new_record,
-    output_record,
-)
-from prtusd.bake.settings import BakeResult, BakeSettings
+from prtusd.bake.plan import build_plan, new_record, output_record
+from prtusd.bake.settings import BakeResult, BakeSettings, MeshBake
+from prtusd.bake.work import BAKE, NONE, BakePlan, Tile
 from prtusd.core.output import OutputSet
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.store.record import KINDS, record_path
-from prtusd.usd import overlay as layer
 from prtusd.usd import schema
+from prtusd.usd.overlay import author_transfer, create_overlay
 
 
 def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Reporter | None = None, *,
@@ -114,7 +106,6 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
     textures and the bake record appear together (temporary names, renamed
     at the end). T1 reads every mesh's T0, so it runs once all T0 exist.
     """
-
     return bake(stage_path, output, settings, report=report, force=force, prims=prims,
                          scheduler=scheduler, retries=retries)
 
@@ -122,7 +113,7 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
 TASKS = {"transfer": "bake", "interreflection": "bounce"}
 
 
-def executor_for(settings: bk.BakeSettings, scheduler: str | None, retries: int, report: Reporter):
+def executor_for(settings: BakeSettings, scheduler: str | None, retries: int, report: Reporter):
     """LocalExecutor, or a DaskExecutor for ``scheduler`` (``"local"`` or an address)."""
     if scheduler is None:
         return LocalExecutor(settings.workers())
@@ -137,13 +128,13 @@ def tile_rays(plan: BakePlan, tile: Tile, data: np.ndarray) -> int:
     return tile.count * plan.settings.samples
 
 
-def account(result: bk.BakeResult, plan: BakePlan, tile: Tile, seconds: float, rays: int) -> None:
+def account(result: BakeResult, plan: BakePlan, tile: Tile, seconds: float, rays: int) -> None:
     """Add a tile's texels, rays and seconds to its mesh's entry of ``result``."""
     entries = {m.path: m for m in result.meshes}
     w = plan.work[tile.mesh]
     entry = entries.get(w.path)
     if entry is None:
-        entry = bk.MeshBake(w.path, str(plan.texture_path(w.path, "transfer")), 0, 0, 0.0, w.uv.generated,
+        entry = MeshBake(w.path, str(plan.texture_path(w.path, "transfer")), 0, 0, 0.0, w.uv.generated,
                             w.t0_hash or "")
         result.meshes.append(entry)
     if tile.kind == "transfer":
@@ -152,7 +143,7 @@ def account(result: bk.BakeResult, plan: BakePlan, tile: Tile, seconds: float, r
     entry.seconds += seconds
 
 
-def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: PhaseJob, sink, result: bk.BakeResult,
+def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: PhaseJob, sink, result: BakeResult,
               report: Reporter) -> None:
     """Run ``tiles`` on ``executor`` and hand each result to ``sink.add(tile, data)``."""
     report.begin(TASKS[kind], sum(t.count for t in tiles), "texels")
@@ -166,9 +157,9 @@ def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: Phase
 
 # ----------------------------------------------------------------- committing
 
-def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: bk.BakeResult) -> None:
+def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult) -> None:
     """Author the layer and the bake record, rename everything, remove what is no longer referenced."""
-    overlay = layer.create_overlay(plan.stage_path, plan.out)
+    overlay = create_overlay(plan.stage_path, plan.out)
     records = {}
     for w in plan.work:
         rec = output_record(plan, w, written)
@@ -176,7 +167,7 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: bk.BakeRes
             continue
         if w.uv.generated:
             uvs.author_uv(overlay, w.mesh, w.uv)
-        layer.author_transfer(overlay, w.path, schema.TransferRecord(**rec))
+        author_transfer(overlay, w.path, schema.TransferRecord(**rec))
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
@@ -223,16 +214,16 @@ def _stage_file(outputs: OutputSet, final: Path, content: bytes, write) -> int:
     return temp.stat().st_size
 
 
-def new_result(plan: BakePlan, backend: str) -> bk.BakeResult:
-    result = bk.BakeResult(layer_path=str(plan.out), warnings=list(plan.scene.warnings), backend=backend)
+def new_result(plan: BakePlan, backend: str) -> BakeResult:
+    result = BakeResult(layer_path=str(plan.out), warnings=list(plan.scene.warnings), backend=backend)
     result.rebaked, result.kept = plan.decisions()
     result.timings = dict(plan.timings)
     return result
 
 
-def bake(stage_path: str, output: str, settings: bk.BakeSettings, *, report: Reporter | None = None,
+def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Reporter | None = None,
          force: bool = False, prims: list[str] | None = None, scheduler: str | None = None,
-         retries: int = 2) -> bk.BakeResult:
+         retries: int = 2) -> BakeResult:
     """A whole bake on one machine or one cluster: :func:`prtusd.bake.bake_stage` documents it."""
     report = ensure(report)
     t_start = time.perf_counter()

@@ -74,43 +74,34 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from pxr import Sdf
 
-from prtusd.bake import settings as bk
-from prtusd.bake import uvs
+from prtusd.bake.settings import UV_PRIMVAR, BakeSettings
 from prtusd.bake.sizing import (
     assign_resolutions,
     bytes_per_texel,
     refine_resolutions,
 )
 from prtusd.bake.uvs import choose_uvs
+from prtusd.bake.work import BAKE, KEEP, NONE, BakePlan, MeshWork, Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.core.version import __version__
-from prtusd.geometry import gbuffer
-from prtusd.store import provenance, record
+from prtusd.store import provenance
 from prtusd.store.record import (
-    KINDS,
-    RECORD_FORMAT,
     BakeRecord,
     PrimRecord,
     read_record,
 )
 from prtusd.usd import overlay, schema
-from prtusd.usd import stage as scenemod
-from prtusd.usd.mesh import Mesh
-
-#: Decisions.
-BAKE, KEEP, NONE = "bake", "keep", "none"
+from prtusd.usd.stage import open_stage, read_scene
 
 
 def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
     """Prim path → the ``primvars:prtUV`` values OUT's layer authors (read without the stage)."""
-
     if not Path(out).is_file():
         return {}
     try:
@@ -122,7 +113,7 @@ def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
     found = {}
 
     def visit(path):
-        if path.IsPropertyPath() and path.name == f"primvars:{bk.UV_PRIMVAR}":
+        if path.IsPropertyPath() and path.name == f"primvars:{UV_PRIMVAR}":
             spec = old.GetAttributeAtPath(path)
             if spec is not None and spec.default is not None:
                 found[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
@@ -130,160 +121,10 @@ def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
     return found
 
 
-# ----------------------------------------------------------------- the plan
-
-@dataclass(frozen=True)
-class Tile:
-    """A run of covered texels of one mesh: ``flat[start:start + count]`` of its G-buffer."""
-
-    kind: str
-    mesh: int
-    start: int
-    count: int
-    cost: float
-
-
-@dataclass
-class MeshWork:
-    """One mesh of the scene and what the plan does with it."""
-
-    g: int
-    mesh: Mesh
-    selected: bool
-    prev: PrimRecord | None
-    uv: uvs.MeshUV | None = None
-    uv_inputs: str | None = None
-    t0_hash: str | None = None
-    t0: str = NONE
-    t0_reasons: list[str] = field(default_factory=list)
-    t1_hash: str | None = None
-    t1: str = NONE
-    t1_reasons: list[str] = field(default_factory=list)
-    resolution: int = 0
-    decisions: dict = field(default_factory=dict)
-
-    @property
-    def path(self) -> str:
-        return self.mesh.path
-
-    def t0_out_hash(self) -> str | None:
-        """The T0 hash of the texture OUT will hold for this mesh (None: no T0)."""
-        if self.t0 == BAKE or (self.t0 == KEEP and self.selected):
-            return self.t0_hash
-        if self.t0 == KEEP:
-            return self.prev.record["input_hash"]
-        return None
-
-    def kept_analytic(self) -> bool:
-        """OUT holds this prim's T0 as analytic (no texture) and keeps it."""
-        return self.t0 == KEEP and self.prev is not None and self.prev.record.get("mode") == "analytic"
-
-
-class BakePlan:
-    """Decisions and tiles of one bake (module docs); built by :func:`build_plan`."""
-
-    def __init__(self, stage_path: str, out: Path, settings: bk.BakeSettings, force: bool,
-                 prims: list[str] | None, resume: bool) -> None:
-        self.stage_path = os.path.abspath(stage_path)
-        self.out = Path(os.path.abspath(out))
-        self.folder = record.texture_folder(self.out)
-        self.settings = settings
-        self.hashed = settings.hashed()
-        self.force = force
-        self.prims = sorted(set(prims)) if prims else None
-        self.resume = resume
-        self.stage = None
-        self.scene = None
-        self.index: provenance.OcclusionIndex | None = None
-        self.previous: BakeRecord | None = None
-        self.work: list[MeshWork] = []
-        self.light_hash: str | None = None
-        self.materials_hash: str | None = None
-        self.timings: dict[str, float] = {}
-        self.gbuffers: dict[int, gbuffer.GBuffer] = {}
-        self._texels: dict[int, np.ndarray] = {}
-        self.min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
-        self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
-        self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
-        self.report: Reporter | None = None
-        self.light: dict | None = None           # the bake-time light of the decisions (pipeline.bake_light)
-
-    # -- files
-    def texture_path(self, path: str, kind: str) -> Path:
-        return self.folder / record.texture_name(path, kind)
-
-    def asset(self, path: str, kind: str) -> str:
-        return f"./{self.folder.name}/{record.texture_name(path, kind)}"
-
-    # -- settings of one prim
-    def prim_hashed(self, w: MeshWork) -> dict:
-        """The hashed settings of ``w``'s textures: the bake's, with the prim's own resolution."""
-        return {**self.hashed, "resolution": int(w.resolution)}
-
-    # -- G-buffers
-    def gbuffer(self, g: int) -> gbuffer.GBuffer:
-        if g not in self.gbuffers:
-            w = self.work[g]
-            self.gbuffers[g] = gbuffer.rasterize(w.mesh, w.uv.uv, w.resolution,
-                                               report=self.report)
-        return self.gbuffers[g]
-
-    def covered(self, g: int) -> np.ndarray:
-        """(n,) int64 row-major indices of mesh g's covered texels."""
-        if g not in self._texels:
-            self._texels[g] = np.flatnonzero(self.gbuffer(g).mask.ravel()).astype(np.int64)
-        return self._texels[g]
-
-    # -- work
-    def baking(self, kind: str) -> list[MeshWork]:
-        return [w for w in self.work if (w.t0 if kind == "transfer" else w.t1) == BAKE]
-
-    def tiles(self, kind: str) -> list[Tile]:
-        """Every tile of a phase, in mesh then offset order (module docs)."""
-        out = []
-        for w in self.baking(kind):
-            n = len(self.covered(w.g))
-            for start in range(0, n, bk.TILE_TEXELS):
-                count = min(bk.TILE_TEXELS, n - start)
-                out.append(Tile(kind, w.g, start, count, float(count * self.settings.samples)))
-        return out
-
-    def first_phase(self) -> str | None:
-        """The phase a shard runs now: T0 while any T0 is due, then T1; None when nothing is."""
-        for kind in KINDS:
-            if self.baking(kind):
-                return kind
-        return None
-
-    def plan_hash(self, kind: str | None) -> str:
-        """Identifies the work of a phase: shards and their merge must agree on it."""
-        items = [(w.path, w.t0_hash if kind == "transfer" else w.t1_hash, int(w.resolution),
-                  int(len(self.covered(w.g))))
-                 for w in (self.baking(kind) if kind else [])]
-        return provenance.digest("plan", RECORD_FORMAT, kind, bk.TILE_TEXELS, json.dumps(self.hashed, sort_keys=True),
-                          self.settings.bounces, self.prims, [w.t0 + w.t1 for w in self.work], items)
-
-    def fingerprint(self) -> str:
-        """Digest of the scene's meshes (paths and geometry), for workers to check what they read."""
-        return self.index.fingerprint
-
-    # -- reporting
-    def decisions(self) -> tuple[list[dict], list[dict]]:
-        """(re-baked, kept): one entry per texture, for the result and ``--json``."""
-        rebaked, kept = [], []
-        for w in self.work:
-            for kind, action, reasons in (("transfer", w.t0, w.t0_reasons), ("interreflection", w.t1, w.t1_reasons)):
-                if action == BAKE:
-                    rebaked.append({"prim": w.path, "texture": kind, "reasons": list(reasons)})
-                elif action == KEEP:
-                    kept.append({"prim": w.path, "texture": kind,
-                                 "state": "fresh" if w.selected else "not selected"})
-        return rebaked, kept
-
 
 # ----------------------------------------------------------------- building
 
-def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSettings, *, force: bool = False,
+def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, *, force: bool = False,
                prims: list[str] | None = None, resume: bool = False, report: Reporter | None = None) -> BakePlan:
     """Read STAGE and OUT and decide (module docs).
 
@@ -306,15 +147,13 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: bk.BakeSetting
         Bad STAGE or OUT (as :func:`prtusd.usd.overlay.check_output_path`), or a
         ``prims`` path that names no renderable mesh.
     """
-
-
     report = ensure(report)
     t = time.perf_counter()
     plan = BakePlan(stage_path, Path(out), settings, force, prims, resume)
     overlay.check_output_path(stage_path, plan.out)
-    plan.stage = scenemod.open_stage(stage_path)
+    plan.stage = open_stage(stage_path)
     plan.report = report
-    plan.scene = scenemod.read_scene(plan.stage, time=settings.time, report=report)
+    plan.scene = read_scene(plan.stage, time=settings.time, report=report)
     plan.previous = read_record(plan.out)
     paths = [m.path for m in plan.scene.meshes]
     if plan.prims:
@@ -454,7 +293,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
         got = written[(w.g, "transfer")]
         analytic = got["mode"] == "analytic"
         rec = dict(file="" if analytic else plan.asset(w.path, "transfer"), bands=int(got["bands"]),
-                   uv_primvar=bk.UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
+                   uv_primvar=UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
                    precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
                    version=__version__, mode=got["mode"])

@@ -44,7 +44,6 @@ from pathlib import Path
 
 import numpy as np
 
-from prtusd.bake import settings as bk
 from prtusd.bake.executor import (
     Assembler,
     LocalExecutor,
@@ -53,7 +52,9 @@ from prtusd.bake.executor import (
     t0_files,
 )
 from prtusd.bake.pipeline import commit, new_result, run_phase
-from prtusd.bake.plan import Tile, build_plan, partition
+from prtusd.bake.plan import build_plan, partition
+from prtusd.bake.settings import BakeResult, BakeSettings
+from prtusd.bake.work import Tile
 from prtusd.core.errors import PrtError
 from prtusd.core.output import OutputSet, atomic_output
 from prtusd.core.progress import Reporter, ensure
@@ -121,9 +122,9 @@ def _clear(folder: Path) -> None:
             item.unlink()
 
 
-def bake_shard(stage_path: str, output: str, settings: bk.BakeSettings, index: int, count: int, *,
+def bake_shard(stage_path: str, output: str, settings: BakeSettings, index: int, count: int, *,
                force: bool = False, prims: list[str] | None = None,
-               report: Reporter | None = None) -> bk.BakeResult:
+               report: Reporter | None = None) -> BakeResult:
     """``prtusd bake ... --shard I/N``: trace piece ``index`` of ``count`` of the phase due (module docs).
 
     Returns
@@ -217,7 +218,7 @@ def _check_parts(parts: list[dict], out: Path) -> dict:
     return first
 
 
-def merge_shards(output: str, parts: list[str], report: Reporter | None = None) -> bk.BakeResult:
+def merge_shards(output: str, parts: list[str], report: Reporter | None = None) -> BakeResult:
     """``prtusd merge OUT PARTS...``: the layer and textures of the whole bake from its shards.
 
     Returns
@@ -234,7 +235,7 @@ def merge_shards(output: str, parts: list[str], report: Reporter | None = None) 
     docs = [read_part(p) for p in parts]
     out = Path(os.path.abspath(output))
     first = _check_parts(docs, out)
-    settings = bk.BakeSettings(**first["settings"])
+    settings = BakeSettings(**first["settings"])
     plan = build_plan(first["stage"], out, settings, force=first["force"], prims=first["prims"], resume=True,
                       report=report)
     kind = plan.first_phase()

@@ -26,25 +26,21 @@ themselves are :mod:`prtusd.bake.uvs`'.
 from __future__ import annotations
 
 import json
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from prtusd.bake import choices as adaptive
-from prtusd.bake import settings as bk
-from prtusd.bake import uvs
+from prtusd.bake import choices, uvs
+from prtusd.bake.settings import BakeSettings
 from prtusd.bake.uvs import uv_for
+from prtusd.bake.work import BakePlan, MeshWork
 from prtusd.core.progress import Reporter
 from prtusd.store import provenance
-
-if TYPE_CHECKING:
-    from prtusd.bake.plan import BakePlan, MeshWork
 
 #: UV-space fraction a mesh's charts are assumed to cover before its UVs exist.
 DEFAULT_UV_FRACTION = 0.6
 
 
-def bytes_per_texel(settings: bk.BakeSettings) -> int:
+def bytes_per_texel(settings: BakeSettings) -> int:
     """Budgeted bytes per texel: every coefficient the bake may keep (T1 too with bounces)."""
     per = 4 if settings.precision == "float" else 2
     return settings.trace_bands() ** 2 * per * (1 + 3 * int(settings.bounces))
@@ -65,7 +61,7 @@ def uv_fractions(plan: BakePlan, todo: list[MeshWork], old: dict) -> list[tuple[
         if uv is None:
             out.append((DEFAULT_UV_FRACTION, "assumed until its UVs exist"))
             continue
-        frac = float(adaptive.uv_area_fraction(w.mesh, uv))
+        frac = float(choices.uv_area_fraction(w.mesh, uv))
         out.append((frac if frac > 0 else DEFAULT_UV_FRACTION, source))
     return out
 
@@ -100,13 +96,13 @@ def assign_resolutions(plan: BakePlan, first: bool = False) -> None:
     per_texel = bytes_per_texel(s)
     kept = sum(int(w.resolution) ** 2 * per_texel for w in plan.work if not w.selected and w.prev is not None)
     budget = max(0.0, s.budget_mb * 1e6 - kept)
-    density = s.texel_density if s.texel_density else adaptive.default_texel_density(plan.scene)
-    areas = [float(adaptive.mesh_world_area(w.mesh)) for w in todo]
+    density = s.texel_density if s.texel_density else choices.default_texel_density(plan.scene)
+    areas = [float(choices.mesh_world_area(w.mesh)) for w in todo]
     fracs = uv_fractions(plan, todo, old)
-    choices = adaptive.choose_resolutions(areas, [f for f, _ in fracs], density, budget_bytes=budget,
-                                          bytes_per_texel=per_texel)
+    chosen = choices.choose_resolutions(areas, [f for f, _ in fracs], density, budget_bytes=budget,
+                                        bytes_per_texel=per_texel)
     origin = f"{density:.4g} texels per unit" + ("" if s.texel_density else " (derived from the scene's size)")
-    for w, area, (frac, source), ch in zip(todo, areas, fracs, choices):
+    for w, area, (frac, source), ch in zip(todo, areas, fracs, chosen):
         w.resolution = max(int(ch.resolution), plan.min_size.get(w.g, 0))
         w.decisions["resolution"] = {"value": int(w.resolution), "density": float(ch.density),
                                      "requested": float(density), "area": area, "uvFraction": frac,
@@ -160,11 +156,11 @@ def settle(plan: BakePlan, w: MeshWork, lo: int, hi: int, old: dict, report: Rep
     """
     entry = w.decisions["resolution"]
     want, area = float(entry["density"]), float(entry["area"])
-    sizes = [int(r) for r in adaptive.nice_sizes(lo, hi) if lo <= r <= hi]
+    sizes = [int(r) for r in choices.nice_sizes(lo, hi) if lo <= r <= hi]
     for r in sizes:
         w.resolution = r
         uv_for(plan, w, old, report)
-        frac = float(adaptive.uv_area_fraction(w.mesh, w.uv.uv)) if w.uv is not None else 0.0
+        frac = float(choices.uv_area_fraction(w.mesh, w.uv.uv)) if w.uv is not None else 0.0
         got = r * np.sqrt(frac / area) if area > 0 else float("inf")
         if got >= SETTLE_SHARE * want or r == sizes[-1]:
             entry.update(value=r, uvFraction=frac)

@@ -32,8 +32,8 @@ import numpy as np
 
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import sampling, sh
-from prtusd.shmath import zonal as zonal_m
 from prtusd.shmath.vec import unit
+from prtusd.shmath.zonal import rotate_zonal
 
 # ----------------------------------------------------------------- transfer
 
@@ -129,7 +129,7 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     if tolerance is not None and not tolerance >= 0.0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
     n = unit(np.asarray(normals, dtype=np.float64))
-    coeffs = zonal_m.rotate_zonal(zonal, n)                              # control variate, exact
+    coeffs = rotate_zonal(zonal, n)                              # control variate, exact
     origins = tracer.offset(positions, geo_normals, n)
     t, k = len(texels), bands * bands
     s1 = np.zeros((t, k))

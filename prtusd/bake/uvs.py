@@ -28,24 +28,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from prtusd.bake import choices as adaptive
+from prtusd.bake import choices
 from prtusd.bake.settings import UV_PRIMVAR
+from prtusd.bake.work import BakePlan, MeshUV, MeshWork
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
-from prtusd.geometry import uv_atlas as uvmod
+from prtusd.geometry.uv_atlas import default_padding, generate_uvs
 from prtusd.store import provenance
-from prtusd.usd import overlay as layer
 from prtusd.usd import schema
-from prtusd.usd import stage as scenemod
 from prtusd.usd.mesh import Mesh
-from prtusd.usd.stage import Scene
-
-if TYPE_CHECKING:
-    from prtusd.bake.plan import BakePlan, MeshWork
+from prtusd.usd.overlay import author_uv_primvar, check_output_path, create_overlay
+from prtusd.usd.stage import Scene, open_stage, read_scene
 
 
 @dataclass
@@ -54,14 +50,6 @@ class UVLayerResult:
 
     layer_path: str
     meshes: int
-
-
-@dataclass
-class MeshUV:
-    uv: np.ndarray          # (C, 2) float32 per corner
-    generated: bool         # True: new, to be authored in the overlay
-    resolution: int         # what it was packed for
-    padding: int
 
 
 def stage_uv(stage, mesh: Mesh):
@@ -83,12 +71,11 @@ def existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     UVs packed for N with p texels of padding keep p·R/N texels at R; they are
     reused when that is at least the padding a fresh packing for R would get.
     """
-
     found = stage_uv(stage, mesh)
     if found is None:
         return None
     info, values = found
-    if info.padding * resolution / max(info.resolution, 1) < uvmod.default_padding(resolution):
+    if info.padding * resolution / max(info.resolution, 1) < default_padding(resolution):
         return None
     return MeshUV(values, False, info.resolution, info.padding)
 
@@ -100,7 +87,7 @@ def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[Mes
     for mesh in scene.meshes:
         found = existing_uv(stage, mesh, resolution)
         if found is None:
-            res = uvmod.generate_uvs(mesh, resolution, report=report)
+            res = generate_uvs(mesh, resolution, report=report)
             found = MeshUV(res.uv, True, res.resolution, res.padding)
         out.append(found)
         report.advance(1)
@@ -111,14 +98,13 @@ def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[Mes
 def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, time=None,
                       report: Reporter | None = None):
     """``prtusd uv``: an overlay layer with lightmap UVs for every mesh lacking them."""
-
     report = ensure(report)
     out = Path(output)
-    layer.check_output_path(stage_path, out)
-    stage = scenemod.open_stage(stage_path)
-    scene = scenemod.read_scene(stage, time=time, report=report)
+    check_output_path(stage_path, out)
+    stage = open_stage(stage_path)
+    scene = read_scene(stage, time=time, report=report)
     uvs = mesh_uvs(stage, scene, resolution, report)
-    overlay = layer.create_overlay(stage_path, out)
+    overlay = create_overlay(stage_path, out)
     count = 0
     for mesh, muv in zip(scene.meshes, uvs):
         if muv.generated:
@@ -131,7 +117,7 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
 def author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
 
     # The layer's authoring helpers turn instanceable off above instance proxies.
-    layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
+    author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
                             padding=muv.padding)
 
 
@@ -176,11 +162,11 @@ def pack_uvs(plan: BakePlan, w: MeshWork, report: Reporter):
     """xatlas at ``w.resolution``; a chosen (not forced) size too small for the charts grows until they fit."""
     while True:
         try:
-            return uvmod.generate_uvs(w.mesh, w.resolution, report=report)
+            return generate_uvs(w.mesh, w.resolution, report=report)
         except PrtError:
             if plan.settings.resolution is not None or w.resolution >= 4096:
                 raise
-            bigger = next(int(r) for r in adaptive.nice_sizes(16, 4096) if r > w.resolution)
+            bigger = next(int(r) for r in choices.nice_sizes(16, 4096) if r > w.resolution)
             if w.g not in plan.min_size:
                 report.warn(f"{w.path}: its UV charts do not fit {w.resolution}x{w.resolution}; using "
                             f"{bigger}x{bigger} or more")

@@ -43,8 +43,8 @@ from prtusd.reference.settings import (
     PATH_KEY,
     ReferenceSettings,
 )
-from prtusd.shmath import brdf as brdf_mod
 from prtusd.shmath import brdf_sampling
+from prtusd.shmath.brdf import lobe_exponent, reflect
 from prtusd.shmath.sampling import hash_key, to_unit
 from prtusd.shmath.vec import unit
 from prtusd.usd import material
@@ -84,7 +84,7 @@ class Integrator:
         self.mat_texture = table.textures
         self.mat_exponent = np.zeros(len(table.metallic))
         for i, mat in enumerate(scene.materials or []):
-            self.mat_exponent[i] = brdf_mod.lobe_exponent(mat)
+            self.mat_exponent[i] = lobe_exponent(mat)
 
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
@@ -167,7 +167,7 @@ class Integrator:
                 st = b0[sel] * S[:, 0] + u[sel] * S[:, 1] + v[sel] * S[:, 2]
                 albedo[sel] = material.sample_albedo(texels, tex, st)
         if self.settings.model == "diffuse":
-            point = brdf_sampling.PointBRDF(normal=ns, reflected=brdf_mod.reflect(-dirs, ns), kd=albedo,
+            point = brdf_sampling.PointBRDF(normal=ns, reflected=reflect(-dirs, ns), kd=albedo,
                                        ks=np.zeros_like(albedo), exponent=self.mat_exponent[mat])
         else:
             point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], self.mat_metallic[mat],

@@ -198,8 +198,6 @@ def render(stage, settings: ReferenceSettings, report: Reporter | None = None) -
     -------
     ReferenceImage
     """
-
-
     settings.validate()
     report = ensure(report)
     stage = stage if isinstance(stage, Usd.Stage) else open_stage(stage)

@@ -69,10 +69,8 @@ from prtusd.render.engine import (
     render_to_files,
 )
 from prtusd.render.passes import AOVS, PassTimings
-from prtusd.store.images import frame_path, read_image, write_image
 
 __all__ = [
     "AOVS", "DEFAULT_BANDS", "Frame", "GLContext", "PassTimings", "RenderSettings", "Renderer",
-    "frame_path", "frame_times", "parse_frames", "read_image", "render_frames", "render_to_files",
-    "write_image",
+    "frame_times", "parse_frames", "render_frames", "render_to_files",
 ]

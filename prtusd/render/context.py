@@ -61,7 +61,6 @@ class GLContext:
         Raises :class:`prtusd.render.shaders.ShaderError` as
         :func:`prtusd.render.shaders.compile_program`.
         """
-
         key = (vertex, fragment, tuple(sorted((defines or {}).items())))
         prog = self._programs.get(key)
         if prog is None:

@@ -93,8 +93,8 @@ from prtusd.render.methods import (
     BOUNCES,
     SHADINGS,
     TEXTURE_PRECISIONS,
+    by_name,
 )
-from prtusd.render.methods import method as method_named
 from prtusd.render.packing import (
     dome_key,
     fit_coefficients,
@@ -107,8 +107,7 @@ from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
-from prtusd.usd import material as material_m
-from prtusd.usd.material import Material
+from prtusd.usd.material import Material, load_albedo_texture
 
 
 @dataclass
@@ -208,7 +207,7 @@ class RenderDelegate:
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
                  bounces: int = 0) -> None:
-        self.shading_method = method_named(method)
+        self.shading_method = by_name(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
         if texture_precision not in TEXTURE_PRECISIONS:
@@ -252,10 +251,10 @@ class RenderDelegate:
         self.dummy_storage = self.ctx.buffer(np.zeros(4 * self.t1_layers, np.float32).tobytes())
         self.cosine_zonal = cosine_zonal_factors(self.bands)
         self.method_buffer = None      # binding point 1: TP's tripling list or TPFL's matrices
-        if method == "tp":
+        if self.shading_method.block == "tripling":
             data = dense_tripling_bytes(self.bands) if tp_variant == "dense" else tripling_buffer_bytes(self.bands)
             self.method_buffer = self.ctx.buffer(data)
-        elif method == "tpfl":
+        elif self.shading_method.block == "tpfl":
             self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
 
     # ------------------------------------------------------------ programs
@@ -264,7 +263,7 @@ class RenderDelegate:
     def defines(self) -> dict:
         return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
-                "TP_DENSE": int(self.method == "tp" and self.tp_variant == "dense"),
+                "TP_DENSE": int(self.shading_method.block == "tripling" and self.tp_variant == "dense"),
                 "BOUNCES": self.bounces}
 
     def programs(self, aux: bool = True):
@@ -348,7 +347,7 @@ class RenderDelegate:
         self.light_sh = light
         self.light_scale = np.broadcast_to(np.asarray(1.0 if scale is None else scale, np.float64), (3,)).copy()
         self.light_block.write(light_block_bytes(light, self.light_scale))
-        if self.method == "tpfl":
+        if self.shading_method.block == "tpfl":
             self.method_buffer.write(tpfl_block_bytes(light))
             self.stats.tpfl_updates += 1
 
@@ -375,7 +374,7 @@ class RenderDelegate:
             self._albedo_cache[key] = None
             return None
         # One reader (channels, sourceColorSpace) for the renderer, T1 and the reference.
-        rgba = material_m.load_albedo_texture(tex)
+        rgba = load_albedo_texture(tex)
         if rgba is None:
             self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
                              "using its fallback colour.")
@@ -418,7 +417,6 @@ class RenderDelegate:
 
     def _interreflection_texture(self, record) -> TransferTexture:
         """T1 of ``record`` packed for this delegate's method (glsl/interreflection.glsl)."""
-
         path = record.interreflection_file
         try:
             st = os.stat(path)
@@ -426,7 +424,7 @@ class RenderDelegate:
             raise PrtError(f"inter-reflection texture {path} does not exist (re-run prtusd bake --bounces 1, "
                            "or render with --bounces 0)") from None
         keep = self.shading == "vertex"
-        key = ("interreflection", path, st.st_mtime_ns, st.st_size, self.k, self.method == "diffuse",
+        key = ("interreflection", path, st.st_mtime_ns, st.st_size, self.k, not self.shading_method.glossy,
                self.texture_precision)
         cached = self._transfer_cache.get(key)
         if cached is not None and (cached.data is not None or not keep):
@@ -442,7 +440,6 @@ class RenderDelegate:
 
     def _upload_layers(self, data: np.ndarray, bands: int, keep: bool) -> TransferTexture:
         """(H, W, 4·layers) image rows → a bilinear, clamped RGBA texture array (rows bottom-up)."""
-
         h, w = data.shape[:2]
         layers = data.shape[2] // 4
         arr = np.ascontiguousarray(np.moveaxis(gl_rows(data).reshape(h, w, layers, 4), 2, 0))
@@ -513,9 +510,9 @@ class RenderDelegate:
     def bind_light(self) -> None:
         """The light block, and the glossy method's buffer at binding point 1."""
         self.light_block.bind_to_uniform_block(BINDING_LIGHT_BLOCK)
-        if self.method == "tp":
+        if self.shading_method.block == "tripling":
             self.method_buffer.bind_to_storage_buffer(BINDING_METHOD_BLOCK)
-        elif self.method == "tpfl":
+        elif self.shading_method.block == "tpfl":
             self.method_buffer.bind_to_uniform_block(BINDING_METHOD_BLOCK)
 
     def bind_mesh(self, prog, res: MeshResource) -> None:

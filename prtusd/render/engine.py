@@ -39,8 +39,7 @@ from prtusd.core.progress import Reporter, ensure
 from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
-from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS
-from prtusd.render.methods import method as method_named
+from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.store.images import TONE_CURVES, check_output, frame_path, write_image
@@ -115,7 +114,7 @@ class RenderSettings:
 
     def validate(self) -> None:
         """PrtError on a value no render can use."""
-        method_named(self.method)
+        by_name(self.method)
         if self.shading not in SHADINGS:
             raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
         if self.bounces not in (0, 1):
@@ -276,11 +275,13 @@ class Renderer:
             if msg not in self._warned:
                 self._warned.add(msg)
                 self.report.warn(msg)
-        stale_t1 = scene.stale_interreflection_prims() if self.settings.bounces else []
+        # T1 of a mesh whose T0 is stale is said above: one cause, one warning
+        stale_t1 = [p for p in (scene.stale_interreflection_prims() if self.settings.bounces else [])
+                    if p not in stale]
         if stale_t1:
             when = "the default time" if scene.time is None else f"time {scene.time:g}"
-            msg = (f"{len(stale_t1)} inter-reflection texture(s) are stale at {when} (the light, a material or a "
-                   f"surface they see changed; re-run prtusd bake): {', '.join(stale_t1)}")
+            msg = (f"{len(stale_t1)} inter-reflection texture(s) no longer match what they see (stale at {when}; "
+                   f"re-run prtusd bake): {', '.join(stale_t1)}")
             if msg not in self._warned:
                 self._warned.add(msg)
                 self.report.warn(msg)

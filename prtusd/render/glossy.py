@@ -139,7 +139,6 @@ def tpfl_block_size(bands: int) -> int:
 
 def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
     """Write ``u_lobe_zonal``, ``u_f0_dielectric`` and ``u_metallic_effective`` (those the program kept)."""
-
     set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
     set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)
     set_uniform(prog, "u_metallic_effective", float(glossy.metallic))

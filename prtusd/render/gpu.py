@@ -1,8 +1,8 @@
 """GPU plumbing the delegate, the passes and the probe share: binding points, block packing, uniforms.
 
-- Binding points and texture units (``BINDING_*``, ``UNIT_*``) repeat the
-  ``#define`` values of ``glsl/common.glsl``, the numbers the shaders bind
-  to.
+- Binding points and texture units (``BINDING_*``, ``UNIT_*``): defined
+  here once; every shader gets them as ``#define``s
+  (:func:`shader_constants`, injected by :mod:`prtusd.render.shaders`).
 - :func:`light_block_bytes` packs the std140 ``LightSH`` uniform block from
   (k, 3) light coefficients (:func:`light_block_size` is its size);
   :func:`pack_vec4` pads (N, k) coefficients to vec4s, the packed transfer
@@ -16,15 +16,24 @@ from __future__ import annotations
 
 import numpy as np
 
-# Binding points and texture units: the numbers of glsl/common.glsl.
-BINDING_LIGHT_BLOCK = 0
-BINDING_METHOD_BLOCK = 1
-BINDING_CORNER_TRANSFER = 0
-BINDING_CORNER_INTERREFLECTION = 2
-UNIT_TRANSFER = 0
-UNIT_ALBEDO = 1
-UNIT_ENV = 2
-UNIT_INTERREFLECTION = 7
+BINDING_LIGHT_BLOCK = 0             #: uniform block LightSH
+BINDING_METHOD_BLOCK = 1            #: TPFL: uniform block TpflMatrix; TP: storage buffer Tripling
+BINDING_CORNER_TRANSFER = 0         #: storage: per-corner transfer (vertex shading)
+BINDING_CORNER_INTERREFLECTION = 2  #: storage: per-corner T1 (vertex shading, BOUNCES 1)
+UNIT_TRANSFER = 0                   #: sampler2DArray: transfer texture, SH_VEC4 RGBA layers
+UNIT_ALBEDO = 1                     #: sampler2D: diffuseColor texture
+UNIT_ENV = 2                        #: sampler2D: the dome's latlong image (background)
+UNIT_MS_COLOR = 3                   #: resolve pass: multisampled colour
+UNIT_MS_NORMAL = 4                  #: resolve pass: multisampled normal
+UNIT_MS_PRIM = 5                    #: resolve pass: multisampled prim id
+UNIT_MS_DEPTH = 6                   #: resolve pass: multisampled depth
+UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers (BOUNCES 1)
+
+
+def shader_constants() -> dict[str, int]:
+    """Every binding point and texture unit above, by name: the ``#define``s every shader gets."""
+    return {name: value for name, value in globals().items()
+            if name.startswith(("BINDING_", "UNIT_")) and isinstance(value, int)}
 
 
 def mat_bytes(m: np.ndarray) -> bytes:

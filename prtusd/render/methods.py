@@ -4,8 +4,9 @@ Each :class:`Method` is one value of ``prtusd render --method``: its name,
 the ``METHOD`` value the shaders are compiled with (``glsl/prt.glsl``
 switches on it; the ``METHOD_<NAME>`` constants are injected into every
 shader from here by :mod:`prtusd.render.shaders`), whether it evaluates the
-glossy triple product, and the material model of ``prtusd reference`` a
-frame of it is compared with (``prtusd bench``). The CLI's choices, the
+glossy triple product (and which buffer it reads for it), and the material
+model of ``prtusd reference`` a frame of it is compared with (``prtusd
+bench``). The CLI's choices, the
 delegate, the benchmarks and the tests all read this table.
 
 ========  ======  ======  ==================================================
@@ -28,12 +29,19 @@ from prtusd.core.errors import PrtError
 
 @dataclass(frozen=True)
 class Method:
-    """One shading method (module docs)."""
+    """One shading method (module docs).
+
+    ``block`` is what it reads at ``BINDING_METHOD_BLOCK``: ``"none"``, the
+    ``"tripling"`` storage buffer (TP) or the ``"tpfl"`` matrix block;
+    ``glossy`` methods also read every coefficient of T1 (three channels),
+    the diffuse one T1_00 alone.
+    """
 
     name: str
     define: int
     glossy: bool
     reference_model: str
+    block: str
     summary: str
 
     @property
@@ -44,9 +52,9 @@ class Method:
 
 #: Every method, in ``--method`` order.
 METHODS: tuple[Method, ...] = (
-    Method("diffuse", 0, False, "diffuse", "every material as Lambertian albedo/π"),
-    Method("tp", 1, True, "full", "triple product over the sparse tripling list, per fragment"),
-    Method("tpfl", 2, True, "full", "triple product with the light folded in on the CPU (TPFL)"),
+    Method("diffuse", 0, False, "diffuse", "none", "every material as Lambertian albedo/π"),
+    Method("tp", 1, True, "full", "tripling", "triple product over the sparse tripling list, per fragment"),
+    Method("tpfl", 2, True, "full", "tpfl", "triple product with the light folded in on the CPU (TPFL)"),
 )
 #: Their names, for option choices.
 METHOD_NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
@@ -61,7 +69,7 @@ BOUNCES = (0, 1)
 """``--bounces``: direct light only, or plus the one-bounce texture T1."""
 
 
-def method(name: str) -> Method:
+def by_name(name: str) -> Method:
     """The :class:`Method` called ``name``; PrtError naming the choices otherwise."""
     for m in METHODS:
         if m.name == name:

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from prtusd.render.methods import by_name
 from prtusd.store.provenance import digest
 from prtusd.usd.light import DomeLight
 
@@ -64,7 +65,7 @@ def fit_coefficients(data: np.ndarray, k: int) -> np.ndarray:
 
 def interreflection_layers(k: int, method: str) -> int:
     """RGBA layers of one packed T1 vector (``T1_LAYERS`` of glsl/common.glsl)."""
-    return 1 if method == "diffuse" else 3 * ((k + 3) // 4)
+    return 3 * ((k + 3) // 4) if by_name(method).glossy else 1
 
 
 def pack_interreflection(t1: np.ndarray, k: int, method: str) -> np.ndarray:
@@ -78,7 +79,7 @@ def pack_interreflection(t1: np.ndarray, k: int, method: str) -> np.ndarray:
     k : int
         Coefficients of the shaders (B²).
     method : {"diffuse", "tp", "tpfl"}
-        ``diffuse`` keeps T1_00 alone (module docs).
+        A method that is not glossy keeps T1_00 alone (module docs).
 
     Returns
     -------
@@ -87,7 +88,7 @@ def pack_interreflection(t1: np.ndarray, k: int, method: str) -> np.ndarray:
     """
     t1 = np.asarray(t1, dtype=np.float32)
     lead = t1.shape[:-2]
-    if method == "diffuse":
+    if not by_name(method).glossy:
         out = np.zeros(lead + (4,), dtype=np.float32)
         out[..., :3] = t1[..., 0, :]
         return out

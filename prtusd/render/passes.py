@@ -37,7 +37,15 @@ import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.gpu import UNIT_ENV, mat_bytes, set_uniform
+from prtusd.render.gpu import (
+    UNIT_ENV,
+    UNIT_MS_COLOR,
+    UNIT_MS_DEPTH,
+    UNIT_MS_NORMAL,
+    UNIT_MS_PRIM,
+    mat_bytes,
+    set_uniform,
+)
 from prtusd.usd.camera import ViewSetup
 
 AOVS = ("color", "depth", "normal", "primId")
@@ -165,7 +173,6 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
     PassTimings
         Zero readback time; :func:`read_aovs` measures that.
     """
-
     ctx = delegate.ctx
     shade_prog, depth_prog = delegate.programs(aux)
     fbo_shade = targets.fbo_shade if aux else targets.fbo_shade_color
@@ -208,10 +215,10 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         ctx.disable(moderngl.DEPTH_TEST)
         prog = delegate.resolve_program(targets.samples, aux)
         fbo_resolve.use()
-        targets.color_ms.use(location=3)
-        targets.normal_ms.use(location=4)
-        targets.prim_ms.use(location=5)
-        targets.depth_ms.use(location=6)
+        targets.color_ms.use(location=UNIT_MS_COLOR)
+        targets.normal_ms.use(location=UNIT_MS_NORMAL)
+        targets.prim_ms.use(location=UNIT_MS_PRIM)
+        targets.depth_ms.use(location=UNIT_MS_DEPTH)
         delegate.env_texture.use(location=UNIT_ENV)
         set_uniform(prog, "u_background", int(background))
         set_uniform(prog, "u_env_scale", delegate.env_scale)

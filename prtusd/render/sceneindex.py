@@ -59,12 +59,11 @@ from pxr import Tf, Usd
 from prtusd.core.progress import Reporter, ensure
 from prtusd.store.provenance import StageInputs, digest
 from prtusd.usd import schema
-from prtusd.usd import stage as scene_mod
 from prtusd.usd.camera import Camera, choose_camera
 from prtusd.usd.light import DomeLight
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
-from prtusd.usd.stage import Scene
+from prtusd.usd.stage import Scene, read_scene
 
 
 @dataclass
@@ -215,6 +214,7 @@ class SceneIndex:
         self._time_varying: list[str] = []
         self._touched: set[str] = set()
         self._resynced = False
+        self._index = None                  # (geometry digest, OcclusionIndex) of the last sync that judged
         self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_objects_changed, stage)
 
     # ------------------------------------------------------------- notices
@@ -260,15 +260,20 @@ class SceneIndex:
         if first or self._resynced:
             self._record_time_varying()
             self._resynced = False
-        scene = scene_mod.read_scene(self.stage, time=time, report=self.report)
+        scene = read_scene(self.stage, time=time, report=self.report)
         new = self._build(scene, time)
         dirty = self._diff(self.current, new)
         self.current = new
         return new, dirty
 
     def _build(self, scene: Scene, time: float | None) -> RenderScene:
-        # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read.
+        # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
+        # occlusion index is kept while the geometry is the same (a light or camera change re-hashes nothing).
         inputs = StageInputs(self.stage, scenes={time: scene})
+        geometry = digest(*[part for m in scene.meshes
+                            for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
+        if self._index is not None and self._index[0] == geometry:
+            inputs.use_index(time, self._index[1])
         meshes = []
         for i, mesh in enumerate(scene.meshes):
             prim = self.stage.GetPrimAtPath(mesh.path)
@@ -290,6 +295,8 @@ class SceneIndex:
                     uv = np.ascontiguousarray(uv[:, :2], dtype=np.float32)
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
                                      fingerprint=_mesh_fingerprint(mesh, record, uv), analytic=analytic))
+        if any(m.transfer is not None or m.analytic for m in meshes):
+            self._index = (geometry, inputs.index(time))
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,

@@ -27,7 +27,7 @@ from pathlib import Path
 import moderngl
 
 from prtusd.core.errors import PrtError
-from prtusd.render.methods import shader_constants
+from prtusd.render import gpu, methods
 
 GLSL_DIR = Path(__file__).resolve().parents[2] / "glsl"
 """The repository's shader folder (``glsl/`` beside the ``prtusd`` package)."""
@@ -88,8 +88,10 @@ def load_source(name: str, defines: dict | None = None, search_dir: Path | None 
         Stage file, e.g. ``"mesh.vert"``.
     defines : dict, optional
         ``{NAME: value}`` injected after ``#version`` (bools become 0/1),
-        after the method constants of :func:`prtusd.render.methods.shader_constants`
-        (``METHOD_DIFFUSE`` …), which every shader gets.
+        after the constants every shader gets: the methods of
+        :func:`prtusd.render.methods.shader_constants` (``METHOD_DIFFUSE`` …)
+        and the binding points and texture units of
+        :func:`prtusd.render.gpu.shader_constants`.
     search_dir : Path, optional
         Shader folder; :data:`GLSL_DIR` by default.
 
@@ -104,7 +106,8 @@ def load_source(name: str, defines: dict | None = None, search_dir: Path | None 
         raise ShaderError(f"shader {path} does not exist")
     src = ShaderSource(name=name)
     out: list[str] = []
-    header = [_format_define(k, v) for k, v in sorted({**shader_constants(), **(defines or {})}.items())]
+    constants = {**methods.shader_constants(), **gpu.shader_constants()}
+    header = [_format_define(k, v) for k, v in sorted({**constants, **(defines or {})}.items())]
     _expand(path, root, src, out, set(), stack=[], header=header)
     src.text = "\n".join(out) + "\n"
     return src
@@ -184,7 +187,6 @@ def compile_program(ctx, vertex: str, fragment: str, defines: dict | None = None
         Naming the first failing file and line, followed by the compiler's log
         with locations rewritten to ``file:LINE``.
     """
-
     stages = {
         "vertex_shader": load_source(vertex, defines, search_dir),
         "fragment_shader": load_source(fragment, defines, search_dir),

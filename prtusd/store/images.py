@@ -139,7 +139,6 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
     -------
     Path
     """
-
     path = Path(path)
     ext = path.suffix.lower()
     image = np.ascontiguousarray(image, dtype=np.float32)
@@ -173,7 +172,6 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """(H, W, C) float32 pixels of an image file (row 0 = top; PNG as stored, 0..1)."""
-
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise PrtError(f"image {path} does not exist")

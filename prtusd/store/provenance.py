@@ -8,32 +8,25 @@ call these two functions, so they cannot disagree.
 
 Digests
 -------
-:func:`digest` is the one hash: SHA-256 over the parts in order, each part
-followed by a NUL byte; an array contributes its dtype, shape and bytes, a
-mapping its items in key order, anything else its ``repr``. The authored
-input hashes, the bake record, the plan's work identity, the scene
-fingerprint, file digests and the renderer's change fingerprints all use it.
-(The ray RNG keys prim paths with the first 8 bytes of SHA-256 too,
+One hash, SHA-256. :func:`digest` hashes parts in order, each followed by a
+NUL byte: an array by its dtype, shape and bytes, a mapping by its items in
+key order, anything else by its ``repr`` (so pass large arrays as parts of
+their own, never inside a tuple: numpy's repr elides). Input hashes, the bake record, the
+plan's identity, the scene fingerprint, shard pieces and the renderer's
+change fingerprints use it or :func:`file_digest` / :func:`bytes_digest`.
+(The ray RNG keys prim paths with SHA-256 too,
 :func:`prtusd.shmath.sampling.string_key`.)
 
-What T0 reads (:func:`transfer_input_hash`, ``prt:bake:inputHash``)
-    The mesh's own geometry (points, topology, shading normals, world
-    transform, path: :func:`mesh_geometry_hash`), its transfer UVs
-    (float32), the hashed bake settings (canonical JSON), the scene's ray
-    offset ε (:func:`prtusd.geometry.raytrace.ray_epsilon`: it moves every
-    ray origin) and the geometry of **every other mesh whose box its rays can
-    reach** (:mod:`prtusd.geometry.reach`). A mesh out of reach does not
-    enter the hash: moving it leaves the texture fresh; a mesh that enters
-    or leaves the reach changes the set. :class:`OcclusionIndex` holds the
-    scene-level part, built once per scene.
-What T1 reads (:func:`interreflection_input_hash`, ``prt:interreflection:inputHash``)
-    Its own T0 hash, the T0 hashes of the meshes its rays reach (None: an
-    unshadowed mesh), the light's distribution (texture content and
-    transform, not its scale: :func:`light_distribution_hash`), every
-    material and binding (:func:`materials_hash`) and the settings.
-The scene fingerprint (:func:`scene_fingerprint`)
-    Paths and geometry hashes of every mesh, in scene order: what a farm
-    worker checks it read the same stage as the client that planned.
+What the hashes cover
+    T0 (:func:`transfer_input_hash`, ``prt:bake:inputHash``): the mesh's own
+    geometry, transform and path (:func:`mesh_geometry_hash`), its transfer
+    UVs, the hashed settings, the ray offset ε (it moves every ray origin) and
+    the geometry of every other mesh whose box its rays can reach
+    (:mod:`prtusd.geometry.reach`; :class:`OcclusionIndex` holds the scene's
+    part). T1 (:func:`interreflection_input_hash`): its own T0 hash, the T0
+    hashes of what it sees, the light's distribution (not its scale), every
+    material and binding, and the settings. :func:`scene_fingerprint`: paths
+    and geometry hashes in scene order, what a farm worker checks it read.
 
 Freshness
 ---------
@@ -43,10 +36,10 @@ States of T0 (:data:`STATES`), in order of precedence:
     the record names a texture that does not exist or cannot be read
     (never for an analytic prim, which has none);
 ``stale``
-    the stage no longer gives the inputs the texture was baked from: the
+    the stage no longer gives the inputs the texture was baked from (the
     mesh is not renderable at the time judged, its UV primvar is gone or has
     the wrong length, the recorded settings are not JSON, or the recomputed
-    input hash differs from the recorded one;
+    input hash differs), or the file is not the size the bake record holds;
 ``fresh``
     the recomputed hash equals the recorded one;
 ``unbaked``
@@ -59,10 +52,10 @@ differs, else ``fresh``. The reasons name what changed where the bake record
 occluder that changed, appeared or went; the light, the materials, a surface
 it sees), else what may have.
 
-The time judged: a record is judged at the bake's own time code (its
-settings' ``time``) unless a time is given (the renderer judges at the
-frame's time: a mesh that moved since the bake is stale there).
-:class:`StageInputs` reads a stage once per time code and answers for any prim.
+The time judged: a record's own bake time (its settings' ``time``) unless
+a time is given (the renderer judges at the frame's: a mesh that moved
+since the bake is stale there). :class:`StageInputs` reads a stage once per
+time code and answers for any prim.
 """
 
 from __future__ import annotations
@@ -92,11 +85,8 @@ from prtusd.usd.stage import Scene, read_scene
 TRANSFER_ESTIMATOR = "cv-cosine-hammersley-v1"
 INTERREFLECTION_ESTIMATOR = "t1-cosine-hammersley-tpfl-clamp0-v1"
 
-STATES = ("fresh", "stale", "missing", "unbaked")
-"""States of a mesh's transfer texture (module docs)."""
-
-T1_STATES = ("fresh", "stale", "missing")
-"""States of an inter-reflection texture."""
+STATES = ("fresh", "stale", "missing", "unbaked")   #: of a transfer texture (module docs)
+T1_STATES = ("fresh", "stale", "missing")            #: of an inter-reflection texture
 
 
 # ----------------------------------------------------------------- digests
@@ -125,9 +115,15 @@ def _update(h, parts) -> None:
 
 
 def file_digest(path: str | os.PathLike | None) -> str:
-    """Hex SHA-256 of a file's bytes; ``"missing"`` when there is no such file."""
+    """Hex SHA-256 of a file's bytes (cached by path, size and mtime); ``"missing"`` when there is none."""
     if not path or not os.path.isfile(path):
         return "missing"
+    st = os.stat(path)
+    return _file_digest(os.path.abspath(path), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _file_digest(path: str, _size: int, _mtime_ns: int) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -138,6 +134,15 @@ def file_digest(path: str | os.PathLike | None) -> str:
 def bytes_digest(data: bytes) -> str:
     """Hex SHA-256 of ``data``."""
     return hashlib.sha256(data).hexdigest()
+
+
+def files_digest(paths) -> str:
+    """Hex SHA-256 of files in order: each name, a NUL, its bytes (``<missing>`` for a missing file)."""
+    h = hashlib.sha256()
+    for path in map(Path, paths):
+        h.update(path.name.encode() + b"\0")
+        h.update(path.read_bytes() if path.is_file() else b"<missing>")
+    return h.hexdigest()
 
 
 def canonical_settings(settings: Mapping | str) -> str:
@@ -214,11 +219,8 @@ def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, setti
 # ----------------------------------------------------------------- what T1 reads
 
 def light_distribution_hash(dome) -> str:
-    """Hash of the dome's radiance *distribution*: texture content and transform.
-
-    Not its ``scale`` (intensity, exposure, colour, colour temperature): T1 is
-    stored per unit scale and stays valid when only the scale changes.
-    """
+    """Hash of the dome's radiance *distribution* (texture content and transform), not its ``scale``:
+    T1 is stored per unit scale and stays valid when only intensity, exposure or colour change."""
     image = "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32)
     return digest("dome", image, np.asarray(dome.to_world, dtype=np.float64))
 
@@ -235,13 +237,8 @@ def _material_parts(mat) -> tuple:
 
 
 def materials_hash(scene: Scene) -> str:
-    """Hash of what every surface looks like: all materials, conservatively.
-
-    Covers each material's inputs (a diffuseColor texture by its file's
-    bytes and its reader settings), and per mesh its bindings
-    (``face_material``, ``tri_face``), ``doubleSided`` and the ``st``
-    primvars a texture may read.
-    """
+    """Hash of what every surface looks like, conservatively: every material's inputs (a texture by its
+    file's bytes and reader settings), and per mesh its bindings, ``doubleSided`` and the ``st`` primvars."""
     parts = []
     for mat in scene.materials:
         parts.extend(_material_parts(mat))
@@ -270,12 +267,9 @@ def interreflection_input_hash(t0_hash: str, seen_t0_hashes: Sequence[str | None
 
 @dataclass(frozen=True)
 class Freshness:
-    """A texture's state (:data:`STATES`), why (short phrases), and the input hash recomputed.
-
-    ``expected`` is the hash a bake would record now (None where it cannot be
-    computed); a missing texture keeps it, so a T1 that sees the prim can
-    still be judged.
-    """
+    """A texture's state (:data:`STATES`), why (short phrases), and ``expected``, the input hash a bake
+    would record now (None where it cannot be computed; a missing texture keeps it, so a T1 that sees the
+    prim can still be judged)."""
 
     state: str
     reasons: tuple[str, ...] = ()
@@ -292,7 +286,7 @@ class Freshness:
         if not self.reasons:
             return None
         text = "; ".join(self.reasons)
-        return f"{text} (at {self.when})" if self.when and self.state == "stale" else text
+        return f"{text}, at {self.when}" if self.when and self.state == "stale" else text
 
 
 #: The reason when the hash differs and no bake record tells why.
@@ -301,17 +295,18 @@ T1_DIFFERS = ("input hash differs: the dome's texture or transform, a material, 
               "since the bake")
 
 
-def texture_problem(file: str, asset: str = "", size: int | None = None) -> str | None:
-    """Why a texture file is unusable (missing, unreadable, not the recorded size), or None."""
+def texture_problem(file: str, asset: str = "", size: int | None = None) -> tuple[str, str] | None:
+    """(state, why) of an unusable texture file, or None: ``missing`` when it is gone or unreadable,
+    ``stale`` when it is not the size the bake record holds (another file in its place)."""
     shown = asset or file or "(none)"
     if not file or not os.path.isfile(file):
-        return f"texture {shown} not found"
-    if size is not None and os.path.getsize(file) != int(size):
-        return f"texture {shown} changed on disk"
+        return "missing", f"texture {shown} not found"
     try:
         read_texture_header(file)
     except PrtError as exc:
-        return str(exc)
+        return "missing", str(exc)
+    if size is not None and os.path.getsize(file) != int(size):
+        return "stale", f"texture {shown} changed on disk since the bake"
     return None
 
 
@@ -351,10 +346,10 @@ def transfer_freshness(record: schema.TransferRecord, mesh: Mesh | None, index: 
         stale = tuple(_transfer_reasons(record, mesh, index, uv if uv is not None else
                                         mesh.primvars[record.uv_primvar], settings, previous))
     problem = None if record.analytic else texture_problem(record.file, record.file_asset, size)
-    if problem is not None:
-        return Freshness("missing", (problem,), expected, when)
-    if stale is not None:
-        return Freshness("stale", stale, expected, when)
+    if problem is not None and problem[0] == "missing":
+        return Freshness("missing", (problem[1],), expected, when)
+    if problem is not None or stale is not None:
+        return Freshness("stale", ((problem[1],) if problem else ()) + (stale or ()), expected, when)
     return Freshness("fresh", (), expected, when)
 
 
@@ -431,7 +426,7 @@ def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness
     when = _when(time)
     problem = texture_problem(record.interreflection_file, record.interreflection_asset, size)
     if problem is not None:
-        return Freshness("missing", (problem,), None, when)
+        return Freshness(problem[0], (problem[1],), None, when)
     if not record.interreflection_input_hash:
         return Freshness("stale", (f"{schema.INTERREFLECTION_INPUT_HASH} is empty: staleness cannot be checked",),
                          None, when)
@@ -491,6 +486,12 @@ def record_beside(file: str) -> BakeRecord | None:
     except OSError:
         return None
     return _record_in(folder, mtime)
+
+
+def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) -> int | None:
+    """The size the bake record holds for ``path``'s texture of ``kind`` (None: it does not describe it)."""
+    prim = previous.prims.get(path) if previous is not None else None
+    return prim.file_bytes(kind) if prim is not None and prim.record.get("input_hash") == record.input_hash else None
 
 
 class StageInputs:
@@ -559,8 +560,9 @@ class StageInputs:
     def transfer(self, path: str, record: schema.TransferRecord, time=BAKE_TIME) -> Freshness:
         """:func:`transfer_freshness` of ``path``'s record judged at ``time`` (None: the default time)."""
         at = self._at(record, time)
-        return transfer_freshness(record, self.mesh(path, at), self.index(at), time=at,
-                                  previous=record_beside(record.file))
+        previous = record_beside(record.file)
+        return transfer_freshness(record, self.mesh(path, at), self.index(at), time=at, previous=previous,
+                                  size=_recorded_size(previous, path, record, "transfer"))
 
     def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:
         """(T0 hash a bake would give ``path`` now or "unavailable"; its state) of a mesh a T1 sees."""
@@ -591,5 +593,7 @@ class StageInputs:
         for p in deps:
             seen[p], states[p] = self._seen_t0(p, at)
         light, materials = self.interreflection_inputs(at)
-        return interreflection_freshness(record, own, seen, light, materials, time=at,
-                                         previous=record_beside(record.interreflection_file), seen_states=states)
+        previous = record_beside(record.interreflection_file)
+        return interreflection_freshness(record, own, seen, light, materials, time=at, previous=previous,
+                                         seen_states=states,
+                                         size=_recorded_size(previous, path, record, "interreflection"))

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Usd, UsdGeom
 
-from prtusd.bake import settings as bake
+from prtusd.bake.settings import BakeSettings
 from prtusd.store import provenance, textures
-from prtusd.store import record as record_m
-from prtusd.usd import overlay as layer
+from prtusd.store.record import texture_folder, texture_name
 from prtusd.usd import schema
+from prtusd.usd.overlay import author_transfer, author_uv_primvar, create_overlay
 from prtusd.usd.stage import open_stage, read_scene
 
 UV_PRIMVAR = "prtUV"
@@ -61,10 +61,10 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
     its ``prt:bake:decisions``.
     """
     scene = read_scene(open_stage(source), time=time)
-    hashed = bake.BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
+    hashed = BakeSettings(resolution=resolution, samples=8, bands=bands, precision=precision,
                                time=time).hashed()
-    overlay = layer.create_overlay(source, out)
-    folder = record_m.texture_folder(Path(out))
+    overlay = create_overlay(source, out)
+    folder = texture_folder(Path(out))
     folder.mkdir(parents=True, exist_ok=True)
     scene_hash = provenance.OcclusionIndex(scene)
     rng = np.random.default_rng(7)
@@ -73,23 +73,23 @@ def hand_bake(source: Path, out: Path, *, only: list[str] | None = None, bands: 
         if only is not None and mesh.path not in only:
             continue
         uv = corner_uvs(mesh)
-        layer.author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
+        author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, uv, resolution=resolution, padding=2)
         input_hash = provenance.transfer_input_hash(scene_hash, mesh, uv, hashed)
         chosen = (decisions or {}).get(mesh.path, "")
         if mesh.path in analytic:
-            layer.author_transfer(overlay, mesh.path, schema.TransferRecord(
+            author_transfer(overlay, mesh.path, schema.TransferRecord(
                 file="", bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0, input_hash=input_hash,
                 precision=precision, settings=json.dumps(hashed, sort_keys=True), mode="analytic",
                 decisions=chosen))
             continue
-        tex = folder / record_m.texture_name(mesh.path, "transfer")
+        tex = folder / texture_name(mesh.path, "transfer")
         data = rng.normal(size=(resolution, resolution, bands * bands)).astype(np.float32)
         textures.write_sh_texture(tex, data, bands=bands, precision=precision)
         record = schema.TransferRecord(
             file=str(tex), bands=bands, uv_primvar=UV_PRIMVAR, samples=8, seed=0,
             input_hash=input_hash, precision=precision, settings=json.dumps(hashed, sort_keys=True),
             decisions=chosen)
-        layer.author_transfer(overlay, mesh.path, record)
+        author_transfer(overlay, mesh.path, record)
         written[mesh.path] = tex
     overlay.save()
     return written

@@ -224,7 +224,6 @@ def sky_image(height: int = 64, width: int = 128, *,
 
 def write_latlong_exr(path: str | os.PathLike, image: np.ndarray, *, half: bool = True) -> Path:
     """Write ``image`` (H, W, 3) as an RGB OpenEXR (half float unless ``half=False``)."""
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     img = np.ascontiguousarray(image, dtype=np.float32)

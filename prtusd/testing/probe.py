@@ -22,7 +22,13 @@ import numpy as np
 
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import glossy_material, set_material_uniforms
-from prtusd.render.gpu import UNIT_INTERREFLECTION, pack_vec4, set_uniform
+from prtusd.render.gpu import (
+    BINDING_LIGHT_BLOCK,
+    BINDING_METHOD_BLOCK,
+    UNIT_INTERREFLECTION,
+    pack_vec4,
+    set_uniform,
+)
 from prtusd.render.packing import pack_interreflection
 
 PROBE_WIDTH = 64
@@ -65,7 +71,6 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
         ``lo``, ``diffuse`` and ``glossy``, each (N, 3) float32: Lo and the
         two terms of ``prt_shade`` (see glsl/prt.glsl).
     """
-
     light = np.asarray(light, dtype=np.float64)
     k = light.shape[0]
     bands = int(round(np.sqrt(k)))
@@ -109,9 +114,9 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
         for tex in inputs:
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
         if "LightSH" in prog:
-            prog["LightSH"].binding = 0
+            prog["LightSH"].binding = BINDING_LIGHT_BLOCK
         if "TpflMatrix" in prog:
-            prog["TpflMatrix"].binding = 1
+            prog["TpflMatrix"].binding = BINDING_METHOD_BLOCK
         for unit, tex in zip(units, inputs):
             tex.use(location=unit)
         set_uniform(prog, "u_diffuse_color", np.asarray(material.diffuse_color, np.float32))

@@ -12,6 +12,11 @@ wall's rays reach nothing; the closed meshes reach everything
 (:data:`REACH`). Moving the basement sideways (or the sphere up) keeps the
 scene's box, so the ray offset ε and every unaffected hash stay put.
 
+``anchor=True`` adds ``/World/Anchor``, a small plane at y = −5 facing −y:
+its rays reach nothing, only the closed meshes reach it, and it holds the
+bottom of the scene's box, so the basement may also rise into the floor's
+reach (``basement_y``) without moving ε.
+
 :func:`grid_uvs` gives packed lightmap UVs without xatlas, authored on the
 stage by ``write_reach_scene(uvs=...)`` so bakes do not run the packer.
 """
@@ -27,8 +32,9 @@ from prtusd.testing import meshes
 from prtusd.testing.stages import StageBuilder
 from prtusd.usd import schema
 
-#: Every mesh of the scene.
+#: Every mesh of the scene (and the anchor of ``anchor=True``).
 PRIMS = ("/World/Floor", "/World/Sphere", "/World/Basement", "/World/Wall")
+ANCHOR = "/World/Anchor"
 #: What each mesh's rays can reach (module docs).
 REACH = {"/World/Floor": {"/World/Sphere", "/World/Wall"},
          "/World/Sphere": {"/World/Floor", "/World/Basement", "/World/Wall"},
@@ -36,20 +42,22 @@ REACH = {"/World/Floor": {"/World/Sphere", "/World/Wall"},
          "/World/Wall": set()}
 
 
-def write_reach_scene(path: Path, *, basement_x: float = -1.0, sphere_y: float = 1.0,
+def write_reach_scene(path: Path, *, basement_x: float = -1.0, basement_y: float = -1.0, sphere_y: float = 1.0,
                       sphere_color=(0.8, 0.8, 0.8), intensity: float = 1.0, dome_rotate_y: float = 0.0,
-                      uvs: dict | None = None) -> Path:
+                      anchor: bool = False, uvs: dict | None = None) -> Path:
     """The scene of the module docs; ``uvs`` (path → (uv, resolution, padding)) authors packed
     lightmap UVs on the stage itself, so bakes use them instead of running xatlas."""
-
     rz = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # +y -> +x
     b = StageBuilder(path)
     grey = b.material("Grey", diffuse_color=(0.6, 0.6, 0.6))
     ball = b.material("Ball", diffuse_color=sphere_color)
     b.mesh("Floor", meshes.plane(2.0), material=grey)
     b.mesh("Sphere", meshes.uv_sphere(0.4, segments=8, rings=4), material=ball, translate=(0.0, sphere_y, 0.0))
-    b.mesh("Basement", meshes.box(0.3), material=grey, translate=(basement_x, -1.0, 0.0))
+    b.mesh("Basement", meshes.box(0.3), material=grey, translate=(basement_x, basement_y, 0.0))
     b.mesh("Wall", meshes.plane(1.0).transformed(rz), material=grey, translate=(2.5, 1.0, 0.0))
+    if anchor:
+        down = np.diag([1.0, -1.0, -1.0])                                 # +y -> -y
+        b.mesh("Anchor", meshes.plane(0.5).transformed(down), material=grey, translate=(0.0, -5.0, 0.0))
     b.dome(intensity=intensity, rotate_xyz=(0.0, dome_rotate_y, 0.0) if dome_rotate_y else None)
     for prim_path, (uv, resolution, padding) in (uvs or {}).items():
         prim = b.stage.GetPrimAtPath(prim_path)

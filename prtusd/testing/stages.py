@@ -149,7 +149,6 @@ class StageBuilder:
         ``references`` / ``payloads`` are ``(file, prim_path)`` pairs; a
         ``None`` file references ``prim_path`` inside this stage.
         """
-
         path = self._child(parent, name)
         prim = UsdGeom.Xform.Define(self.stage, path).GetPrim()
         self._xform(prim, translate, rotate_xyz, scale, transform)
@@ -181,7 +180,6 @@ class StageBuilder:
         is still authored on the input (the reader's fallback when the file
         is missing). ``specular_color`` switches on the specular workflow.
         """
-
         path = f"{WORLD}/Looks/{name}"
         mat = UsdShade.Material.Define(self.stage, path)
         sh = UsdShade.Shader.Define(self.stage, f"{path}/PreviewSurface")
@@ -234,7 +232,6 @@ class StageBuilder:
         ``subsets`` are ``(name, face_indices, material_path)`` GeomSubsets of
         family ``materialBind`` (``material_path`` None: no binding).
         """
-
         path = self._child(parent, name)
         m = UsdGeom.Mesh.Define(self.stage, path)
         m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.asarray(data.points, np.float32)))
@@ -289,7 +286,6 @@ class StageBuilder:
         (``OrientToStageUpAxis``) unless ``orient_to_up_axis`` is False;
         ``rotate_xyz`` (degrees) is appended after it.
         """
-
         path = self._child(None, name)
         if pole_axis is None:
             light = UsdLux.DomeLight.Define(self.stage, path)
@@ -332,7 +328,6 @@ class StageBuilder:
         in the root layer's ``customLayerData["primaryCamera"]`` (USD core has
         no primary-camera metadata; :func:`prtusd.usd.stage.read_scene` reads it).
         """
-
         path = self._child(None, name)
         cam = UsdGeom.Camera.Define(self.stage, path)
         upv = up if up is not None else up_rotation(self.up_axis) @ [0.0, 1.0, 0.0]
@@ -353,7 +348,6 @@ class StageBuilder:
 
         Asset paths below the stage's folder become ``./relative``.
         """
-
         self.path.parent.mkdir(parents=True, exist_ok=True)
         out = Sdf.Layer.CreateAnonymous(".usda")
         out.TransferContent(self.stage.GetRootLayer())

@@ -41,16 +41,15 @@ from pxr import Gf, UsdShade
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath import sh
-from prtusd.shmath import zonal as zonal_m
 from prtusd.shmath.vec import unit
+from prtusd.shmath.zonal import clamped_cosine_zonal, rotate_zonal
 from prtusd.store import provenance
 from prtusd.store.textures import write_sh_texture
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
-from prtusd.usd import overlay as layer
 from prtusd.usd import schema
-from prtusd.usd import stage as scene_mod
-from prtusd.usd.stage import read_scene
+from prtusd.usd.overlay import author_transfer, author_uv_primvar, create_overlay
+from prtusd.usd.stage import open_stage, read_scene
 
 TransferFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``f(positions (N, 3), normals (N, 3)) -> (N, k)`` transfer coefficients."""
@@ -61,10 +60,10 @@ InterreflectionFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 def unshadowed(bands: int) -> TransferFunction:
     """Transfer of a surface nothing occludes: the clamped cosine rotated to n (exact)."""
-    zonal = zonal_m.clamped_cosine_zonal(bands)
+    zonal = clamped_cosine_zonal(bands)
 
     def f(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        return zonal_m.rotate_zonal(zonal, normals)
+        return rotate_zonal(zonal, normals)
 
     return f
 
@@ -75,11 +74,11 @@ def constant_indirect(radiance, bands: int) -> InterreflectionFunction:
     ``T1_{·,c} = radiance_c ·`` the clamped cosine rotated to n, so the diffuse
     indirect irradiance ``√(4π)·T1_00`` is ``π·radiance``.
     """
-    zonal = zonal_m.clamped_cosine_zonal(bands)
+    zonal = clamped_cosine_zonal(bands)
     rgb = np.broadcast_to(np.asarray(radiance, dtype=np.float64), (3,))
 
     def f(positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        return zonal_m.rotate_zonal(zonal, normals)[:, :, None] * rgb[None, None, :]
+        return rotate_zonal(zonal, normals)[:, :, None] * rgb[None, None, :]
 
     return f
 
@@ -231,11 +230,10 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     (settings ``{}``), so every reader judges the hand-made textures fresh
     until the stage changes.
     """
-
     out = Path(out)
     scene = read_scene(source)
     by_path = {m.path: m for m in scene.meshes}
-    overlay = layer.create_overlay(source, out)
+    overlay = create_overlay(source, out)
     folder = out.parent / f"{out.stem}.textures"
     index = provenance.OcclusionIndex(scene)
     t0_hashes = {}
@@ -269,10 +267,10 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
             t1_path = folder / f"{stem}.interreflection.exr"
             write_sh_texture(t1_path, t1.astype(np.float32), bands=bands, kind="interreflection",
                              precision=precision)
-        layer.author_uv_primvar(overlay, path, uv_primvar, uv.astype(np.float32), resolution=resolution, padding=0)
+        author_uv_primvar(overlay, path, uv_primvar, uv.astype(np.float32), resolution=resolution, padding=0)
         seen = [t0_hashes.get(p) for p in (path, *index.reach(mesh))]
         t1_hash = provenance.interreflection_input_hash(t0_hashes[path], seen, light, materials, {}) if t1_path else ""
-        layer.author_transfer(overlay, path, schema.TransferRecord(
+        author_transfer(overlay, path, schema.TransferRecord(
             file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0,
             input_hash=t0_hashes[path], precision=precision, settings="{}", interreflection_file=str(t1_path),
             interreflection_input_hash=t1_hash))
@@ -304,8 +302,6 @@ def glossy_figure2(folder: str | os.PathLike, *, bands: int = 5, resolution: int
     Path
         The baked overlay ``folder/figure2_baked.usda``.
     """
-
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     sky = meshes.write_latlong_exr(folder / "figure2_sky.exr",
@@ -314,7 +310,7 @@ def glossy_figure2(folder: str | os.PathLike, *, bands: int = 5, resolution: int
     stage_path = stagegen.sphere_over_plane(folder / "figure2.usda", environment=sky, roughness=sphere_roughness,
                                             metallic=sphere_metallic, sphere_color=(1.0, 0.78, 0.34),
                                             floor_color=(0.8, 0.8, 0.8))
-    stage = scene_mod.open_stage(stage_path)
+    stage = open_stage(stage_path)
     floor = UsdShade.Shader(stage.GetPrimAtPath("/World/Looks/FloorMat/PreviewSurface"))
     floor.GetInput("roughness").Set(float(floor_roughness))
     floor.GetInput("metallic").Set(float(floor_metallic))

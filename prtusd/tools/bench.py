@@ -58,7 +58,7 @@ Resuming
     A row is identified by ``(view, key, method)``; rows already in
     ``results.csv`` are kept and skipped, and the CSV is appended row by row,
     so an interrupted run loses at most the setting in progress. Bakes live
-    in ``DIR/bakes/<key>/`` with a ``bake.json`` of their figures and are
+    in ``DIR/bakes/<key>/`` with a ``json`` of their figures and are
     reused while the stage's files are unchanged; frames are kept in
     ``DIR/frames/<view>/`` (EXR).
 Plot
@@ -83,14 +83,14 @@ import OpenImageIO as oiio
 from pxr import Sdf, Usd, UsdUtils
 
 from prtusd.bake import pipeline
-from prtusd.bake import settings as bake
+from prtusd.bake.settings import BakeSettings
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.core.version import __version__
 from prtusd.reference.renderer import ReferenceSettings, render
 from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext
-from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import by_name
 from prtusd.store import provenance
 from prtusd.store.images import read_image, write_image
 from prtusd.tools.bench_plan import (
@@ -113,14 +113,13 @@ from prtusd.usd import schema
 
 def stage_digest(stage_path: str | Path) -> str:
     """SHA-256 of the bytes of every file the stage uses (layers and assets)."""
-
     layers, assets, _ = UsdUtils.ComputeAllDependencies(Sdf.AssetPath(str(Path(stage_path).absolute())))
     files = sorted({lay.realPath for lay in layers if lay.realPath} | {a for a in assets if a})
-    return provenance.digest("stage-files", *[(Path(f).name, provenance.file_digest(f)) for f in files])
+    return provenance.files_digest(files)
 
 
 def _short(*parts) -> str:
-    return provenance.digest(json.dumps(parts, sort_keys=True, default=str))[:12]
+    return provenance.bytes_digest(json.dumps(parts, sort_keys=True, default=str).encode())[:12]
 
 
 # ----------------------------------------------------------------- the run
@@ -238,14 +237,13 @@ class _Bench:
     # -- bakes
     def bake(self, setting: Setting, label: str) -> tuple[Path, dict]:
         """The baked layer of ``setting`` and its figures (reused when the stage is unchanged)."""
-
         s = self.settings
-        bs = bake.BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
+        bs = BakeSettings(resolution=setting.resolution, samples=setting.samples, bands=setting.bands,
                                precision=setting.precision, seed=s.seed, jobs=s.jobs, max_bands=setting.bands,
                                tolerance=0.0, analytic=False)    # the sweep measures fixed settings
         folder = self.dir / "bakes" / setting.key
         layer_path = folder / "baked.usda"
-        info_path = folder / "bake.json"
+        info_path = folder / "json"
         if info_path.is_file() and layer_path.is_file():
             info = json.loads(info_path.read_text())
             if info.get("stage_digest") == self.digest and info.get("settings") == bs.hashed():
@@ -262,7 +260,6 @@ class _Bench:
     # -- frames
     def render(self, layer_path: Path, method: str, timed: bool) -> tuple[np.ndarray, float]:
         """(H, W, 4) colour frame of ``method`` and its frames per second (NaN unless ``timed``)."""
-
         s = self.settings
         rs = RenderSettings(width=self.width, height=s.height, camera=s.camera, method=method, msaa=s.msaa,
                             background="black")
@@ -285,7 +282,6 @@ class _Bench:
 
     def converged(self, setting: Setting, method: str) -> np.ndarray:
         """The method's frame from the converged bake of ``setting``'s bands and resolution."""
-
         target = Setting(self.settings.converged(), setting.bands, setting.resolution, "float")
         key = (target.key, method)
         if key in self._converged:
@@ -304,8 +300,6 @@ class _Bench:
 def _texture_bytes(layer_path: Path) -> int:
     """Σ width·height·channels·bytes of the transfer (and inter-reflection) textures of a baked layer,
     from the EXR headers (each file's own precision: T1 may be float beside a half T0)."""
-
-
     stage = Usd.Stage.Open(str(layer_path))
     total = 0
     for prim in stage.Traverse():
@@ -363,7 +357,7 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
             label = f"[{index}/{len(todo)} {setting.key}]"
             layer_path, info = bench.bake(setting, label)
             for method in missing:
-                ref = bench.reference(shading_method(method).reference_model)
+                ref = bench.reference(by_name(method).reference_model)
                 frame, fps = bench.render(layer_path, method, timed=True)
                 bench.save_frame(f"{setting.key}.{method}", frame)
                 errors = frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prtusd.core.errors import PrtError
-from prtusd.render.methods import METHOD_NAMES, method
+from prtusd.render.methods import METHOD_NAMES, by_name
 
 #: The centre of the one-factor-at-a-time sweep.
 CENTRE = {"samples": 64, "bands": 5, "resolution": 256, "precision": "half"}
@@ -113,7 +113,7 @@ class BenchSettings:
         if bad:
             raise PrtError(f"unknown precision {bad[0]!r}; choose half or float")
         for m in self.methods:
-            method(m)                                  # PrtError naming the choices
+            by_name(m)                                 # PrtError naming the choices
         if self.ref_spp < 1 or self.timed_frames < 1:
             raise PrtError("--ref-spp and the timed frames must be at least 1")
 

@@ -26,8 +26,7 @@ import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.core.version import __version__
-from prtusd.render.methods import METHOD_NAMES
-from prtusd.render.methods import method as shading_method
+from prtusd.render.methods import METHOD_NAMES, by_name
 from prtusd.store.images import read_image
 from prtusd.tools import metrics
 from prtusd.tools.bench_plan import FACTORS, unique
@@ -54,7 +53,6 @@ def frame_errors(test: np.ndarray, reference: np.ndarray, alpha_ref: np.ndarray,
     dict
         ``rmse, rmse_debiased, rel_rmse, psnr, flip, ref_noise, pixels``.
     """
-
     test = np.asarray(test, dtype=np.float64)
     ref = np.asarray(reference, dtype=np.float64)[..., :3]
     mask = (np.asarray(alpha_ref) == 1.0) & (test[..., 3] == 1.0)
@@ -137,7 +135,6 @@ def sample_slopes(rows: list[dict], column: str = "rmse_converged") -> dict:
 
 def precision_differences(rows: list[dict], frames_dir: Path | None) -> list[dict]:
     """For each half row with a float twin: RMSE between the two frames and both errors."""
-
     out = []
     by_key = {(r["samples"], r["bands"], r["resolution"], r["precision"], r["method"]): r for r in rows}
     for r in rows:
@@ -196,7 +193,7 @@ def markdown_trends(rows: list[dict], frames_dir: Path | None = None) -> str:
     lines = []
     noise = {}
     for r in rows:
-        noise.setdefault(shading_method(r["method"]).reference_model if r["method"] in METHOD_NAMES
+        noise.setdefault(by_name(r["method"]).reference_model if r["method"] in METHOD_NAMES
                          else r["method"], r["ref_noise"])
     if noise:
         lines.append("- Reference noise (RMS of the per-pixel standard error): "

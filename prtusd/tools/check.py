@@ -43,9 +43,10 @@ Conventions
   differs from ``prt:bake:inputHash`` no longer shows the stage; so is an
   inter-reflection texture T1 whose ``prt:interreflection:inputHash``
   differs (the dome's texture or transform, a material or a surface it
-  sees changed) or whose own T0 is stale. Both are judged by the one rule
-  of :mod:`prtusd.store.provenance`, as ``inspect``, the bake and the
-  renderer judge them.
+  sees changed). Both are judged by the one rule of
+  :mod:`prtusd.store.provenance`, as ``inspect``, the bake and the renderer
+  judge them; a T1 whose own T0 is not fresh is reported through that T0
+  (re-baking T0 re-bakes T1), so one cause gives one error.
 - **Modes** (``prt:transfer:mode``, :mod:`prtusd.usd.schema`): a texture-mode
   prim (or one without the attribute: a layer from before it) needs its
   texture, checked by the texture rules; an analytic prim needs the empty
@@ -278,7 +279,6 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
     stock : bool
         Include :data:`STOCK_VALIDATORS` (default); False runs prtusd's alone.
     """
-
     registry = V.ValidationRegistry()
     names = register_validators()
     unavailable = []
@@ -306,5 +306,4 @@ def check_stage(stage_path: str | os.PathLike, report: Reporter | None = None, *
     PrtError
         The stage is missing or unparsable (exit 2 at the CLI).
     """
-
     return validate(open_stage(stage_path), stock=stock)

@@ -91,7 +91,6 @@ def _asset(prim, name: str) -> tuple[str, str]:
     An asset that does not resolve is anchored to the layer of its strongest
     opinion, as :func:`prtusd.usd.schema.read_transfer` does.
     """
-
     attr = prim.GetAttribute(name)
     value = attr.Get() if attr and attr.HasAuthoredValue() else None
     if value is None or not getattr(value, "path", ""):
@@ -325,7 +324,7 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
 
     prims = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
              if schema.has_transfer(p)]
-    scenes = StageInputs(stage)
+    inputs = StageInputs(stage)
     for prim in prims:
         path = str(prim.GetPath())
         try:
@@ -335,11 +334,11 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
         if not _uv_usable(prim, record):
             continue  # TransferUvPrimvar reports it
         try:
-            if scenes.mesh(path, bake_time(record)) is None:
+            if inputs.mesh(path, bake_time(record)) is None:
                 yield warning("the mesh is not renderable at its bake time (invisible, guide, or no "
                               "faces left); its input hash is not checked", path)
                 continue
-            fresh = scenes.transfer(path, record)
+            fresh = inputs.transfer(path, record)
         except PrtError as exc:
             yield error(f"the scene cannot be read, so input hashes cannot be checked: {exc}", "/")
             return
@@ -349,7 +348,7 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
 
 def _rule_interreflection_hash(stage) -> Iterable[Issue]:
 
-    scenes = StageInputs(stage)
+    inputs = StageInputs(stage)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if not schema.has_transfer(prim):
             continue
@@ -361,9 +360,11 @@ def _rule_interreflection_hash(stage) -> Iterable[Issue]:
         if not record.interreflection_file or not _uv_usable(prim, record):
             continue  # nothing to check, or TransferUvPrimvar reports it
         try:
-            if scenes.mesh(path, bake_time(record)) is None:
+            if inputs.mesh(path, bake_time(record)) is None:
                 continue  # TransferInputHash warns about it
-            fresh = scenes.interreflection(path, record)
+            if not inputs.transfer(path, record).fresh:
+                continue  # reported through its T0 (TransferInputHash, TransferTextureResolves)
+            fresh = inputs.interreflection(path, record)
         except PrtError as exc:
             yield error(f"the scene cannot be read, so inter-reflection hashes cannot be checked: {exc}", "/")
             return

@@ -113,9 +113,9 @@ def material_summary(material: Material) -> dict[str, Any]:
             "roughness": float(material.roughness), "metallic": float(material.metallic)}
 
 
-def _prt_doc(scenes: StageInputs, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
+def _prt_doc(inputs: StageInputs, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
     at = BAKE_TIME if time is None else time        # not given: each record at its own bake time
-    fresh = scenes.transfer(str(prim.GetPath()), record, at)
+    fresh = inputs.transfer(str(prim.GetPath()), record, at)
     state, reason = fresh.state, fresh.reason
     t0 = None
     if not record.analytic:
@@ -141,7 +141,7 @@ def _prt_doc(scenes: StageInputs, prim, record: schema.TransferRecord, time: flo
         doc["decisionsError"] = decisions_error
     if record.interreflection_asset:
         h1, e1 = _header_or_error(record.interreflection_file)
-        t1 = scenes.interreflection(str(prim.GetPath()), record, at)
+        t1 = inputs.interreflection(str(prim.GetPath()), record, at)
         t1_state, t1_reason = t1.state, t1.reason
         t1 = _texture_doc(record.interreflection_asset, record.interreflection_file, h1,
                           e1 if t1_state == "missing" else None)
@@ -162,7 +162,7 @@ def _uv_doc(prim, record: schema.TransferRecord | None, time: float | None) -> d
     return doc
 
 
-def _mesh_doc(scenes: StageInputs, prim, mesh: Mesh | None, scene: Scene, time: float | None) -> dict[str, Any]:
+def _mesh_doc(inputs: StageInputs, prim, mesh: Mesh | None, scene: Scene, time: float | None) -> dict[str, Any]:
     record, broken = None, None
     try:
         record = schema.read_transfer(prim) if prim else None
@@ -182,7 +182,7 @@ def _mesh_doc(scenes: StageInputs, prim, mesh: Mesh | None, scene: Scene, time: 
     if broken is not None:
         doc.update(state="stale", reason=broken)
     if record is not None:
-        prt = _prt_doc(scenes, prim, record, time)
+        prt = _prt_doc(inputs, prim, record, time)
         doc.update(prt=prt, state=prt["state"], reason=prt["reason"])
         for key, tex in (("transferBytes", prt["transfer"]), ("interreflectionBytes", prt["interreflection"])):
             if tex is not None:
@@ -251,13 +251,12 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         The stage is missing or unparsable, or the scene cannot be read
         (see :func:`prtusd.usd.stage.read_scene`).
     """
-
     stage = open_stage(stage_path)
-    scenes = StageInputs(stage, report)
-    scene = scenes.scene(time)
+    inputs = StageInputs(stage, report)
+    scene = inputs.scene(time)
     by_path = {m.path: m for m in scene.meshes}
     paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})
-    meshes = [_mesh_doc(scenes, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
+    meshes = [_mesh_doc(inputs, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
     counts = {s: sum(1 for m in meshes if m["state"] == s) for s in STATES}
     t1s = [m["prt"]["interreflection"] for m in meshes if m["prt"] and m["prt"]["interreflection"]]
     t1_counts = {s: sum(1 for t in t1s if t["state"] == s) for s in T1_STATES}

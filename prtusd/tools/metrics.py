@@ -116,7 +116,6 @@ def flip(test, reference, hdr: bool | None = None) -> tuple[float, np.ndarray]:
         Mean FLIP error in [0, 1].
     error_map : (H, W) float32
     """
-
     a, b = _pair(test, reference)
     a, b = _rgb3(a), _rgb3(b)
     if hdr is None:
@@ -225,7 +224,6 @@ def compare(test, reference, fail: float = DEFAULT_FAIL, fail_percent: float = 0
     -------
     Comparison
     """
-
     a, b = _pair(test, reference)
     res = oiio.ImageBufAlgo.compare(_imagebuf(a), _imagebuf(b), float(fail), float(warn))
     mean_flip, flip_map = flip(a, b)
@@ -255,7 +253,6 @@ def write_diff_image(path: str | os.PathLike, comparison: Comparison) -> None:
     The PNG holds the colours as they are (already display-encoded); the EXR
     holds the raw FLIP error in R, G, B.
     """
-
     path = os.fspath(path)
     if path.lower().endswith(".exr"):
         write_image(path, np.repeat(comparison.flip_map[..., None], 3, axis=-1))

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pxr import UsdGeom
@@ -50,9 +49,6 @@ from pxr import UsdGeom
 from prtusd.core.errors import PrtError
 from prtusd.shmath.vec import unit
 from prtusd.usd.xform import to_matrix
-
-if TYPE_CHECKING:
-    from prtusd.usd.stage import Scene
 
 
 @dataclass
@@ -258,8 +254,11 @@ def framing_camera(bounds: np.ndarray, up_axis: str, aspect: float = FRAMING_ASP
                   clipping_range=(near, far))
 
 
-def primary_camera_path(stage, scene: Scene) -> str | None:
-    """The stage's primary camera: ``scene.primary_camera``, else the layer stack's."""
+def primary_camera_path(stage, scene) -> str | None:
+    """The stage's primary camera: ``scene.primary_camera``, else the layer stack's.
+
+    ``scene`` is the stage's :class:`prtusd.usd.stage.Scene` (its cameras and ``primary_camera``).
+    """
     if scene.primary_camera:
         return scene.primary_camera
     paths = {c.path for c in scene.cameras}
@@ -270,8 +269,11 @@ def primary_camera_path(stage, scene: Scene) -> str | None:
     return None
 
 
-def choose_camera(stage, scene: Scene, camera_path: str | None, aspect: float | None) -> Camera:
-    """The camera a render uses (see the module docs)."""
+def choose_camera(stage, scene, camera_path: str | None, aspect: float | None) -> Camera:
+    """The camera a render uses (see the module docs).
+
+    ``scene`` is the stage's :class:`prtusd.usd.stage.Scene` (read for its cameras, bounds and up axis).
+    """
     by_path = {c.path: c for c in scene.cameras}
     if camera_path:
         if camera_path not in by_path:

@@ -148,7 +148,6 @@ def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
 
 def _read_latlong(file: str, light_path: str) -> np.ndarray:
     """(H, W, 3) float32 linear radiance, row 0 = top; PrtError when unreadable."""
-
     inp = oiio.ImageInput.open(file)
     if inp is None:
         raise PrtError(f"DomeLight {light_path}: texture {file} could not be read "

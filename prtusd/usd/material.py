@@ -60,7 +60,6 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     (H, W, 4) float32 or None
         Row 0 is the image's top row; None when the file cannot be read.
     """
-
     if not tex.file or not os.path.isfile(tex.file):
         return None
     buf = oiio.ImageBuf(tex.file)
@@ -129,7 +128,6 @@ class MaterialTable:
 
 def material_table(materials, report=None, *, fallback: str = "using its constant diffuseColor") -> MaterialTable:
     """The :class:`MaterialTable` of ``materials``; unreadable textures are warned about."""
-
     report = ensure(report)
     materials = list(materials or [])
     m = max(len(materials), 1)
@@ -235,7 +233,6 @@ class MaterialBindings:
 
     def for_mesh(self, raw: RawMesh, corner_face) -> np.ndarray:
         """(F,) int32 material index per face: mesh binding, then subsets."""
-
         n_faces = len(raw.counts)
         mesh_mat = self._bound(raw.prim)
         if mesh_mat is None:
@@ -260,7 +257,6 @@ class MaterialBindings:
 
 def _value_source(inp):
     """(value, None) or (None, (shader, output name)) for a shader input."""
-
     attrs = inp.GetValueProducingAttributes()
     if not attrs:
         return inp.Get(), None
@@ -272,7 +268,6 @@ def _value_source(inp):
 
 def _read_material(mat, tc, warn) -> Material:
     """A UsdShadeMaterial's UsdPreviewSurface inputs."""
-
     path = str(mat.GetPath())
     out = Material(path=path)
     shader = mat.ComputeSurfaceSource()[0]

@@ -24,7 +24,6 @@ reading contract of :mod:`prtusd.usd.stage`; matrices are
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pxr import UsdGeom
@@ -32,9 +31,6 @@ from pxr import UsdGeom
 from prtusd.core.errors import PrtError
 from prtusd.shmath.vec import unit
 from prtusd.usd.xform import normal_matrix, to_matrix
-
-if TYPE_CHECKING:
-    from prtusd.usd.material import MaterialBindings
 
 #: Faces with area below ``ZERO_AREA_REL · size²`` are zero-area.
 ZERO_AREA_REL = 1e-12
@@ -109,7 +105,6 @@ def _instance_roots(prim) -> tuple[str, ...]:
 
 def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
     """Topology, validation and world points of a visible render mesh, or None."""
-
     mesh = UsdGeom.Mesh(prim)
     if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
         return None
@@ -220,9 +215,12 @@ def _authored_normals(raw: RawMesh, corner_face, tc, warn) -> np.ndarray | None:
     return expand_primvar(vals, str(interp), raw, corner_face, what, warn)
 
 
-def finish_mesh(raw: RawMesh, area_tol: float, materials: "MaterialBindings", tc,
-                 warn) -> Mesh | None:
+def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | None:
+    """The :class:`Mesh` of ``raw``: fan triangles, zero-area faces left out, normals, primvars, materials.
 
+    ``materials`` is the stage's :class:`prtusd.usd.material.MaterialBindings` (its ``for_mesh``);
+    None when no face is left.
+    """
     tri, tri_face = _fan(raw.counts)
     if raw.flip:
         tri = tri[:, [0, 2, 1]]

@@ -69,7 +69,6 @@ class UvPrimvarInfo:
 
 def read_uv_primvar(prim, name: str, time: float | None = None) -> UvPrimvarInfo:
     """The UV primvar ``primvars:<name>`` of a mesh prim, measured against its topology."""
-
     tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
     pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar(name)
     if not pv or not pv.HasValue():

@@ -140,7 +140,6 @@ def _tf_reason(exc: Exception) -> str:
 
 def open_stage(path: str | os.PathLike):
     """Open a stage (payloads loaded); PrtError for a missing or unparsable file."""
-
     p = Path(path)
     if not p.exists():
         raise PrtError(f"stage file {p} does not exist.")
@@ -195,7 +194,6 @@ def read_scene(stage_or_path, time: float | None = None,
         of range or bad face counts; a DomeLight texture that is missing,
         unreadable or not latlong; a stage with no renderable mesh.
     """
-
     report = ensure(report)
     warn = _Warnings(report)
     stage = stage_or_path if isinstance(stage_or_path, Usd.Stage) else open_stage(stage_or_path)
