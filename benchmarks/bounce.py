@@ -46,8 +46,8 @@ sys.path.insert(0, str(HERE.parent))
 import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.bake.pipeline import bake_stage  # noqa: E402
 from prtusd.bake.settings import BakeSettings
-from prtusd.render import Renderer, RenderSettings  # noqa: E402
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.engine import Renderer, RenderSettings  # noqa: E402
 from prtusd.render.methods import METHOD_NAMES
 from prtusd.testing import stages as stagegen  # noqa: E402
 

@@ -42,8 +42,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.store.images import write_image  # noqa: E402
 from prtusd.testing import synthetic  # noqa: E402
 

@@ -184,7 +184,7 @@ def reference(stage: Path, folder: Path, model: str, args) -> dict:
     """``color, alpha, stderr, seconds`` of the reference of ``model`` (cached)."""
     from prtusd.reference import ReferenceSettings, render
 
-    key = bench._short(bench.stage_digest(stage), model, args.width, args.ref_spp, args.seed)
+    key = bench.short_key(bench.stage_digest(stage), model, args.width, args.ref_spp, args.seed)
     path = folder / "reference" / f"{model}-{key}.npz"
     if path.is_file():
         with np.load(path) as z:
@@ -201,7 +201,7 @@ def reference(stage: Path, folder: Path, model: str, args) -> dict:
 
 def errors(layer: str, refs: dict, gl, width: int) -> dict:
     """Per method: :func:`prtusd.tools.bench_report.frame_errors` plus the relative figures of the module docs."""
-    from prtusd.render import Renderer, RenderSettings
+    from prtusd.render.engine import Renderer, RenderSettings
 
     out = {}
     for method in METHODS:

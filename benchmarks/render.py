@@ -35,8 +35,8 @@ sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
 from prtusd.core.errors import PrtError  # noqa: E402
-from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import METHOD_NAMES
 from prtusd.testing import stages as stagegen  # noqa: E402
 from prtusd.testing import synthetic  # noqa: E402

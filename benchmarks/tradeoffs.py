@@ -35,7 +35,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 import prtusd  # noqa: E402,F401  (registers the schema)
-from prtusd.render import Renderer, RenderSettings  # noqa: E402
+from prtusd.render.engine import Renderer, RenderSettings  # noqa: E402
 from prtusd.render.methods import by_name
 from prtusd.store.images import read_image  # noqa: E402
 from prtusd.tools import bench, bench_plan, bench_report  # noqa: E402

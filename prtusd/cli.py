@@ -3,6 +3,10 @@
 Each command parses its flags, calls one library function and maps the
 result to an exit code: 0 success, 1 a check or comparison failed, 2 bad input
 or usage (one line on stderr, a traceback only with ``--debug``).
+
+A command imports the library it runs when it runs (the one place in the
+package that imports inside functions, and only for startup: ``prtusd
+--version`` and ``--help`` need neither Embree nor OpenImageIO nor OpenGL).
 """
 
 from __future__ import annotations
@@ -12,15 +16,8 @@ import sys
 
 import click
 
-from prtusd.bake import pipeline
-from prtusd.bake import shard as sharding
-from prtusd.bake.settings import BakeSettings
 from prtusd.core.errors import PrtError
-from prtusd.reference.renderer import ReferenceSettings, render
-from prtusd.render import RenderSettings, parse_frames, render_to_files
 from prtusd.render.methods import METHOD_NAMES, SHADINGS
-from prtusd.store.images import check_output, write_image
-from prtusd.tools import bench, check, inspect_table, inspection, metrics
 from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
 from prtusd.usd import schema
 
@@ -111,14 +108,17 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
+    from prtusd.bake import pipeline
+    from prtusd.bake import shard as sharding
+    from prtusd.bake.settings import BakeSettings
+
     if bands is not None and bands > max_bands:
         max_bands = bands
     settings = BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
-                                 seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
-                                 texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
-                                 band_error=band_error, analytic=analytic)
+                            seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
+                            texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
+                            band_error=band_error, analytic=analytic)
     if shard is not None:
-
         if scheduler is not None:
             raise PrtError("--shard and --scheduler exclude each other")
         index, count = sharding.parse_shard(shard)
@@ -126,7 +126,7 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
                                      report=report)
     else:
         result = pipeline.bake_stage(stage, output, settings, report=report, force=force, prims=list(prims),
-                                 scheduler=scheduler, retries=retries)
+                                     scheduler=scheduler, retries=retries)
     if as_json:
         emit_json(result.summary())
     elif not report.quiet:
@@ -144,6 +144,8 @@ def merge_command(output, parts, as_json, report) -> None:
     Writes exactly the layer and textures of a one-machine bake. With
     --bounces 1, merge the T0 round, run the shards again for T1, merge again.
     """
+    from prtusd.bake import shard as sharding
+
     result = sharding.merge_shards(output, list(parts), report=report)
     if as_json:
         emit_json(result.summary())
@@ -206,6 +208,8 @@ def frames_options(func):
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
                    exposure, tone, background, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
+    from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
+
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
                               msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background)
@@ -240,6 +244,9 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
                       background, model, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
+    from prtusd.reference import ReferenceSettings, render
+    from prtusd.store.images import check_output, write_image
+
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
                                  jobs=jobs, time=time_code, background=background, model=model)
@@ -265,6 +272,8 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
 @common_options
 def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
     """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
+    from prtusd.tools import metrics
+
     result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
     if diff_image:
         metrics.write_diff_image(diff_image, result)
@@ -292,6 +301,8 @@ def inspect_command(stage, time_code, as_json, report) -> None:
     unbaked), the lights and cameras, and the byte totals. Exit 0 whatever
     the state: use `prtusd check` to fail on stale data.
     """
+    from prtusd.tools import inspect_table, inspection
+
     doc = inspection.inspect_stage(stage, time=time_code, report=report)
     if as_json:
         emit_json(doc)
@@ -310,6 +321,8 @@ def check_command(stage, as_json, report) -> None:
     [<validator>]`, then a summary. Exit 0 when there is no error (warnings
     allowed), 1 when there is one, 2 when STAGE cannot be read.
     """
+    from prtusd.tools import check
+
     result = check.check_stage(stage, report=report)
     if as_json:
         emit_json(result.to_dict())
@@ -368,6 +381,8 @@ def _list_of(kind):
 def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
                   converged_samples, grid, jobs, report) -> None:
     """Measure error against bake time and texture bytes over a sweep of bake settings."""
+    from prtusd.tools import bench
+
     settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
                                    methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,
                                    grid=grid, jobs=jobs, converged_samples=converged_samples)

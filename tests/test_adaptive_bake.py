@@ -51,7 +51,7 @@ from pxr import Usd
 
 from prtusd.bake import pipeline, transfer
 from prtusd.bake import settings as bk
-from prtusd.render import Renderer, RenderSettings
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath import sampling
 from prtusd.shmath import zonal as zonal_m
 from prtusd.store import record

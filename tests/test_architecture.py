@@ -3,7 +3,8 @@
 - The layer list of docs/architecture.md is the import contract of
   pyproject.toml (which ``make test`` runs with ``lint-imports``).
 - No import of prtusd's own code hides inside a function (the only
-  function-local imports are the optional dependencies).
+  function-local imports are the optional dependencies, and the CLI's
+  commands, which import what they run when they run, for startup).
 - No module is over 600 lines; every module says what it is.
 - Code, comments, messages and docs cite no issue numbers and no design file
   outside the repository.
@@ -58,8 +59,11 @@ def test_docs_layers_are_the_import_contract():
 
 
 def test_no_function_local_imports_of_our_own_code():
+    """The library imports at the top; the CLI alone imports a command's library when it runs (startup)."""
     found = []
     for path in modules():
+        if path == PACKAGE / "cli.py":
+            continue
         tree = ast.parse(path.read_text())
         for fn in ast.walk(tree):
             if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):

@@ -51,7 +51,7 @@ from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
-from prtusd.render import Renderer, RenderSettings
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import METHOD_NAMES
 from prtusd.shmath import brdf, zonal
 from prtusd.shmath import brdf as brdf_m

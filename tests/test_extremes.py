@@ -89,7 +89,7 @@ def floor_coverage(layer: Path, prim: str = "/World/Floor") -> np.ndarray:
 
 
 def render_frame(layer, method="diffuse", **kw):
-    from prtusd.render import Renderer, RenderSettings
+    from prtusd.render.engine import Renderer, RenderSettings
 
     with Renderer(str(layer), RenderSettings(method=method, msaa=1, **kw)) as r:
         return r.render(aovs=("color",)).color

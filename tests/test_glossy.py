@@ -56,7 +56,7 @@ import math
 import numpy as np
 import pytest
 
-from prtusd.render import Renderer, RenderSettings
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.glossy import symmetric_tripling
 from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.shmath import brdf, sh, triple

@@ -432,7 +432,7 @@ def test_matches_the_rasterizer_pixels(demo_stage):
     from prtusd.core.errors import PrtError
 
     try:
-        from prtusd.render import RenderSettings, render_frames
+        from prtusd.render.engine import RenderSettings, render_frames
 
         frame = render_frames(demo_stage, RenderSettings(width=64, height=36, msaa=4))[0]
     except PrtError as exc:  # no OpenGL here

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from prtusd.core.errors import PrtError
-from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath import sh
 from prtusd.testing import meshes, synthetic
 from prtusd.testing import stages as stagegen
@@ -327,7 +327,7 @@ def test_animated_dome_reprojects_per_frame_and_uploads_geometry_once(gl, stage_
 
 
 def test_frames_are_deterministic(gl, tmp_path, sphere_over_plane):
-    from prtusd.render import render_to_files
+    from prtusd.render.engine import render_to_files
 
     stage = sphere_over_plane()
     one = render_to_files(stage, tmp_path / "a.####.png", RenderSettings(width=64, frames=(1, 2, 1)), gl=gl)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd, UsdGeom, Vt
 
-from prtusd.render import Renderer, RenderSettings
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.store import provenance
 from prtusd.testing import synthetic
 from prtusd.usd import schema

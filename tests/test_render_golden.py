@@ -28,7 +28,7 @@ import pytest
 
 from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
-from prtusd.render import RenderSettings, render_frames
+from prtusd.render.engine import RenderSettings, render_frames
 from prtusd.store.images import read_image, write_image
 from prtusd.testing import stages as stagegen
 from prtusd.testing import synthetic

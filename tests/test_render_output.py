@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
-from prtusd.render import Renderer, RenderSettings, parse_frames
+from prtusd.render.engine import Renderer, RenderSettings, parse_frames
 from prtusd.shmath.color import srgb_decode, srgb_encode
 from prtusd.store.images import frame_path, read_image, write_image
 from prtusd.testing import meshes

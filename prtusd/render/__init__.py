@@ -54,23 +54,3 @@ normal):
   and ρ as the direct term. Meshes without T1 get no indirect light and
   are reported; ``bounces=0`` never reads T1.
 """
-
-from __future__ import annotations
-
-from prtusd.render.context import GLContext
-from prtusd.render.engine import (
-    DEFAULT_BANDS,
-    Frame,
-    Renderer,
-    RenderSettings,
-    frame_times,
-    parse_frames,
-    render_frames,
-    render_to_files,
-)
-from prtusd.render.passes import AOVS, PassTimings
-
-__all__ = [
-    "AOVS", "DEFAULT_BANDS", "Frame", "GLContext", "PassTimings", "RenderSettings", "Renderer",
-    "frame_times", "parse_frames", "render_frames", "render_to_files",
-]

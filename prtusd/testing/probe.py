@@ -57,7 +57,7 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
     albedo : (N, 3) or (3,) array, optional
         Default the material's ``diffuse_color``.
     tp_variant, lobe_window
-        As :class:`prtusd.render.RenderSettings`.
+        As :class:`prtusd.render.engine.RenderSettings`.
     interreflection : (N, k, 3) array, optional
         T1 at the points, per unit light scale; given, the points are shaded
         with one bounce (``BOUNCES 1``).

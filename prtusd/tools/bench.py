@@ -52,7 +52,7 @@ Costs
     ``texture_bytes``: Σ width·height·channels·bytes of the transfer
     textures as stored (the paper's measure, ``inspect``'s
     ``textureBytes``); ``render_fps``: 1 / the median wall time of
-    ``timed_frames`` frames (:meth:`prtusd.render.Renderer.render`, colour
+    ``timed_frames`` frames (:meth:`prtusd.render.engine.Renderer.render`, colour
     read back) after one warm-up frame, on whatever OpenGL the machine has.
 Resuming
     A row is identified by ``(view, key, method)``; rows already in
@@ -88,8 +88,8 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.core.version import __version__
 from prtusd.reference.renderer import ReferenceSettings, render
-from prtusd.render import Renderer, RenderSettings
 from prtusd.render.context import GLContext
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import by_name
 from prtusd.store import provenance
 from prtusd.store.images import read_image, write_image
@@ -118,7 +118,8 @@ def stage_digest(stage_path: str | Path) -> str:
     return provenance.files_digest(files)
 
 
-def _short(*parts) -> str:
+def short_key(*parts) -> str:
+    """A 12-hex-digit key of ``parts`` (JSON), naming cached views and references."""
     return provenance.bytes_digest(json.dumps(parts, sort_keys=True, default=str).encode())[:12]
 
 
@@ -186,7 +187,7 @@ class _Bench:
         self.digest = stage_digest(self.stage)
         s = settings
         self.width = s.width if (s.width or s.height) else 320
-        self.view = _short(self.digest, s.camera, self.width, s.height, s.ref_spp, s.seed)
+        self.view = short_key(self.digest, s.camera, self.width, s.height, s.ref_spp, s.seed)
         self.frames_dir = self.dir / "frames" / self.view
         self._refs: dict[str, dict] = {}
         self._converged: dict[tuple, np.ndarray] = {}
