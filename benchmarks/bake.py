@@ -75,8 +75,8 @@ def main() -> None:
 
     walls, doc = [], None
     with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(args.repeat):
-            out = Path(tmp) / "baked.usda"
+        for i in range(args.repeat):
+            out = Path(tmp) / f"run{i}" / "baked.usda"     # a fresh OUT: a second bake into one is incremental
             cmd = [str(Path(sys.executable).parent / "prtusd"), "bake", args.stage, "-o", str(out),
                    "--resolution", str(args.resolution), "--samples", str(args.samples),
                    "--jobs", str(args.jobs), "--json", "--quiet"]
