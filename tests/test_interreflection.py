@@ -29,11 +29,10 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, lighting, sampling, sh, zonal
 from prtusd.shmath.texlookup import sample_st
 from prtusd.store import provenance
+from prtusd.testing.scenes import make_mesh, make_scene, sphere
 from prtusd.usd import material as material_m
 from prtusd.usd.light import DomeLight
 from prtusd.usd.material import Material, UVTexture
-from prtusd.usd.mesh import Mesh
-from prtusd.usd.stage import Scene
 
 BANDS = 4
 K = BANDS * BANDS
@@ -47,25 +46,6 @@ GLOSSY = Material(path="/Glossy", diffuse_color=np.array([0.8, 0.5, 0.2]), rough
 #: grazing term (1 − μ)^5 remains, so T1 is small but not zero.
 BLACK = Material(path="/Black", diffuse_color=np.zeros(3), ior=1.0)
 ROUGH = Material(path="/Rough", diffuse_color=np.array([0.3, 0.6, 0.9]), roughness=1.0)
-
-
-def make_mesh(path, points, triangles, normals=None, uv=None, double_sided=False):
-    points = np.asarray(points, dtype=np.float64)
-    triangles = np.asarray(triangles, dtype=np.int32)
-    fvi = triangles.reshape(-1).astype(np.int32)
-    corners = np.arange(len(fvi), dtype=np.int32).reshape(-1, 3)
-    if normals is None:
-        p = points[triangles]
-        fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        fn /= np.linalg.norm(fn, axis=1, keepdims=True)
-        normals = np.repeat(fn, 3, axis=0)
-    else:
-        normals = np.asarray(normals, dtype=np.float64)[fvi]
-    primvars = {} if uv is None else {"st": np.asarray(uv, np.float32)[fvi]}
-    return Mesh(path=path, points=points, face_vertex_counts=np.full(len(triangles), 3, np.int32),
-                face_vertex_indices=fvi, triangles=corners, tri_face=np.arange(len(triangles), dtype=np.int32),
-                normals=normals.astype(np.float32), face_material=np.zeros(len(triangles), np.int32),
-                primvars=primvars, double_sided=double_sided)
 
 
 def floor(half=3.0):
@@ -82,13 +62,6 @@ def roof(s=2.0, h=1.0, facing_down=True, double_sided=False):
     pts = np.array([[-s, h, -s], [s, h, -s], [s, h, s], [-s, h, s]])
     tris = [[0, 1, 2], [0, 2, 3]] if facing_down else [[0, 2, 1], [0, 3, 2]]
     return make_mesh("/Roof", pts, tris, uv=roof_uv(pts[:, 0], pts[:, 2], s), double_sided=double_sided)
-
-
-def make_scene(*meshes, materials=(Material(path=None),), dome=None):
-    for g, m in enumerate(meshes):
-        m.face_material[:] = min(g, len(materials) - 1)
-    return Scene(stage_path="<memory>", meshes=list(meshes), materials=list(materials),
-                 dome=dome or DomeLight(path=None, image=None, scale=np.ones(3)), cameras=[])
 
 
 def constant_light(bands=BANDS):
@@ -324,26 +297,6 @@ def test_same_rays_as_the_transfer():
         assert np.allclose(t1[:, :, ch], occluded, atol=1e-5)
 
 
-def sphere(center, radius, n_theta=8, n_phi=16):
-    th = np.linspace(0, np.pi, n_theta + 1)
-    ph = np.linspace(0, 2 * np.pi, n_phi, endpoint=False)
-    t, p = np.meshgrid(th, ph, indexing="ij")
-    dirs = np.stack([np.sin(t) * np.cos(p), np.cos(t), np.sin(t) * np.sin(p)], -1).reshape(-1, 3)
-    pts = np.asarray(center) + radius * dirs
-    tris = []
-    for i in range(n_theta):
-        for j in range(n_phi):
-            a, b = i * n_phi + j, i * n_phi + (j + 1) % n_phi
-            tris += [[a, b, b + n_phi], [a, b + n_phi, a + n_phi]]
-    tris = np.array(tris)
-    p3 = pts[tris]
-    tris = tris[np.linalg.norm(np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]), axis=1) > 1e-12]
-    p3 = pts[tris]
-    inward = np.einsum("ij,ij->i", np.cross(p3[:, 1] - p3[:, 0], p3[:, 2] - p3[:, 0]), p3.mean(1) - center) < 0
-    tris[inward] = tris[inward][:, [0, 2, 1]]
-    return make_mesh("/Sphere", pts, tris, normals=dirs)
-
-
 def test_finite_non_negative_deterministic_under_a_ringing_light():
     """A sphere over a floor under a sharp (ringing) light, points on both meshes:
     every T1 finite, T1_00 ≥ 0 and the diffuse indirect albedo/π·√(4π)·T1_00 ≥ 0
@@ -352,7 +305,7 @@ def test_finite_non_negative_deterministic_under_a_ringing_light():
     sun = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
     light = np.repeat(zonal.rotate_zonal(zonal.cosine_power_zonal(40.0, BANDS) * 30, sun[None])[0][:, None], 3, 1)
     center = np.array([0.0, 1.2, 0.0])
-    ball = sphere(center, 1.0)
+    ball = sphere(center, 1.0, n_theta=8, n_phi=16)
     scene = make_scene(floor(), ball, materials=(ROUGH, GLOSSY))
     rng = np.random.default_rng(5)
     fl = np.c_[rng.uniform(-2, 2, 24), np.zeros(24), rng.uniform(-2, 2, 24)]

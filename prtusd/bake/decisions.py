@@ -74,7 +74,6 @@ def bake_light(plan: BakePlan) -> dict:
     """
     cached = plan.light
     if cached is None:
-
         dome = plan.scene.dome
         cached = {"sh": lighting.light_coefficients(dome, plan.settings.trace_bands()),
                   "unit": lighting.light_coefficients(dome, plan.settings.trace_bands(), unit=True),

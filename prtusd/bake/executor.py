@@ -156,7 +156,6 @@ class TileContext:
         with self._lock:
             if g not in self._texels:
                 if g not in self.gbuffers:
-
                     self.gbuffers[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
                                                        int(self.job.resolutions[g]))
                 gbuf = self.gbuffers[g]

@@ -81,7 +81,6 @@ def existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
 
 
 def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
-
     out = []
     report.begin("uv", len(scene.meshes), "meshes")
     for mesh in scene.meshes:

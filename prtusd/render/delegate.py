@@ -363,8 +363,6 @@ class RenderDelegate:
             self.stats.material_uploads += 1
 
     def _albedo_texture(self, tex, mat: Material):
-
-
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
             return self._albedo_cache[key]
@@ -391,7 +389,6 @@ class RenderDelegate:
         return texture
 
     def _transfer_texture(self, record) -> TransferTexture:
-
         path = record.file
         try:
             st = os.stat(path)

@@ -216,8 +216,6 @@ class Renderer:
 
     def __init__(self, stage, settings: RenderSettings, report: Reporter | None = None,
                  gl: GLContext | None = None) -> None:
-
-
         settings.validate()
         self.settings = settings
         self.report = ensure(report)
@@ -253,38 +251,31 @@ class Renderer:
         return scene
 
     def _report(self, scene: RenderScene) -> None:
+        when = "the default time" if scene.time is None else f"time {scene.time:g}"
         fallback = scene.fallback_prims
         if fallback:
-            msg = (f"{len(fallback)} mesh(es) have no transfer texture and are shaded with unshadowed SH "
-                   f"irradiance: {', '.join(fallback)}")
-            if msg not in self._warned:
-                self._warned.add(msg)
-                self.report.warn(msg)
+            self._warn_once(f"{len(fallback)} mesh(es) have no transfer texture and are shaded with unshadowed "
+                            f"SH irradiance: {', '.join(fallback)}")
         unbounced = scene.unbounced_prims if self.settings.bounces else []
         if unbounced:
-            msg = (f"{len(unbounced)} mesh(es) have no inter-reflection texture and get no indirect light "
-                   f"(bake with --bounces 1): {', '.join(unbounced)}")
-            if msg not in self._warned:
-                self._warned.add(msg)
-                self.report.warn(msg)
+            self._warn_once(f"{len(unbounced)} mesh(es) have no inter-reflection texture and get no indirect "
+                            f"light (bake with --bounces 1): {', '.join(unbounced)}")
         stale = scene.stale_prims
         if stale:
-            when = "the default time" if scene.time is None else f"time {scene.time:g}"
-            msg = (f"{len(stale)} baked mesh(es) changed since the bake (stale at {when}; re-run prtusd bake): "
-                   f"{', '.join(stale)}")
-            if msg not in self._warned:
-                self._warned.add(msg)
-                self.report.warn(msg)
+            self._warn_once(f"{len(stale)} baked mesh(es) changed since the bake (stale at {when}; re-run "
+                            f"prtusd bake): {', '.join(stale)}")
         # T1 of a mesh whose T0 is stale is said above: one cause, one warning
         stale_t1 = [p for p in (scene.stale_interreflection_prims() if self.settings.bounces else [])
                     if p not in stale]
         if stale_t1:
-            when = "the default time" if scene.time is None else f"time {scene.time:g}"
-            msg = (f"{len(stale_t1)} inter-reflection texture(s) no longer match what they see (stale at {when}; "
-                   f"re-run prtusd bake): {', '.join(stale_t1)}")
-            if msg not in self._warned:
-                self._warned.add(msg)
-                self.report.warn(msg)
+            self._warn_once(f"{len(stale_t1)} inter-reflection texture(s) no longer match what they see (stale "
+                            f"at {when}; re-run prtusd bake): {', '.join(stale_t1)}")
+
+    def _warn_once(self, message: str) -> None:
+        """Warn, once per renderer, however many frames repeat the message."""
+        if message not in self._warned:
+            self._warned.add(message)
+            self.report.warn(message)
 
     def render(self, time: float | None = None, timed: bool = False, aovs=AOVS) -> Frame:
         """Render one frame at ``time`` (None: the stage's default time).

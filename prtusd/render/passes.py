@@ -70,7 +70,6 @@ class Targets:
     """Render targets for one image size and sample count."""
 
     def __init__(self, ctx, width: int, height: int, samples: int) -> None:
-
         self.ctx = ctx
         self.size = (int(width), int(height))
         self.samples = int(samples)

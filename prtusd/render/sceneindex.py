@@ -205,7 +205,6 @@ class SceneIndex:
 
     def __init__(self, stage, camera_path: str | None = None, aspect: float | None = None,
                  report: Reporter | None = None) -> None:
-
         self.stage = stage
         self.camera_path = camera_path
         self.aspect = aspect
@@ -235,7 +234,6 @@ class SceneIndex:
     # ------------------------------------------------------------- syncing
 
     def _record_time_varying(self) -> None:
-
         varying = []
         for prim in Usd.PrimRange.Stage(self.stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
             if any(attr.ValueMightBeTimeVarying() for attr in prim.GetAttributes()):
@@ -270,14 +268,17 @@ class SceneIndex:
         # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
         # occlusion index is kept while the geometry is the same (a light or camera change re-hashes nothing).
         inputs = StageInputs(self.stage, scenes={time: scene})
-        geometry = digest(*[part for m in scene.meshes
-                            for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
-        if self._index is not None and self._index[0] == geometry:
-            inputs.use_index(time, self._index[1])
+        records = [schema.read_transfer(prim) if (prim := self.stage.GetPrimAtPath(m.path)) else None
+                   for m in scene.meshes]
+        if any(r is not None for r in records):
+            geometry = digest(*[part for m in scene.meshes
+                                for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
+            if self._index is not None and self._index[0] == geometry:
+                inputs.use_index(time, self._index[1])
+            else:
+                self._index = (geometry, inputs.index(time))
         meshes = []
-        for i, mesh in enumerate(scene.meshes):
-            prim = self.stage.GetPrimAtPath(mesh.path)
-            record = schema.read_transfer(prim) if prim else None
+        for i, (mesh, record) in enumerate(zip(scene.meshes, records)):
             uv = None
             stale = False
             analytic = record is not None and record.analytic
@@ -295,8 +296,6 @@ class SceneIndex:
                     uv = np.ascontiguousarray(uv[:, :2], dtype=np.float32)
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
                                      fingerprint=_mesh_fingerprint(mesh, record, uv), analytic=analytic))
-        if any(m.transfer is not None or m.analytic for m in meshes):
-            self._index = (geometry, inputs.index(time))
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,

@@ -197,6 +197,10 @@ class OcclusionIndex:
         self.fingerprint = scene_fingerprint(self.paths, self.geometry)
         self._reach: dict[str, list[str]] = {}
 
+    def geometry_of(self, mesh: Mesh) -> str:
+        """:func:`mesh_geometry_hash` of ``mesh``: the index's own when it was built on this mesh."""
+        return self.geometry[mesh.path] if self._meshes.get(mesh.path) is mesh else mesh_geometry_hash(mesh)
+
     def reach(self, mesh: Mesh) -> list[str]:
         """Paths of the other meshes (scene order) whose boxes ``mesh``'s rays can reach."""
         cached = self._meshes.get(mesh.path) is mesh
@@ -212,7 +216,7 @@ class OcclusionIndex:
 def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, settings: Mapping | str) -> str:
     """What a mesh's T0 read (module docs)."""
     occluders = [index.geometry[p] for p in index.reach(mesh)]
-    return digest("T0", "reach-v1", mesh_geometry_hash(mesh), repr(index.epsilon), *occluders,
+    return digest("T0", "reach-v1", index.geometry_of(mesh), repr(index.epsilon), *occluders,
                   np.asarray(uv, np.float32), canonical_settings(settings))
 
 
@@ -320,25 +324,12 @@ def transfer_freshness(record: schema.TransferRecord, mesh: Mesh | None, index: 
                        size: int | None = None) -> Freshness:
     """The one T0 rule (module docs): is ``record`` the texture a bake would make from these inputs?
 
-    Parameters
-    ----------
-    record : TransferRecord
-        The prim's record (``input_hash``, ``mode``, ``file``, ``uv_primvar``, ``settings``).
-    mesh : Mesh or None
-        The prim as the stage gives it at the time judged (None: not renderable).
-    index : OcclusionIndex
-        Of the scene at that time.
-    uv : (C, 2) array, optional
-        The transfer UVs to judge with; default the mesh's ``record.uv_primvar``.
-    settings : dict, optional
-        The hashed settings to judge with; default the record's own (a bake's
-        plan passes the settings it is asked for).
-    time : float or None
-        The time judged, for the reasons.
-    previous : BakeRecord, optional
-        The bake record of the texture: it makes the reasons specific.
-    size : int, optional
-        The file size that record holds.
+    ``mesh`` is the prim as the stage gives it at the time judged (None: not
+    renderable) and ``index`` that scene's :class:`OcclusionIndex`. ``uv`` and
+    ``settings`` default to the mesh's ``record.uv_primvar`` and the record's
+    own settings (a bake's plan passes the UVs it chose and the settings it is
+    asked for). ``time`` is for the reasons; ``previous`` (the bake record of
+    the texture) makes them specific, and ``size`` is the file size it holds.
     """
     when = _when(time)
     stale, expected = _transfer_inputs(record, mesh, index, uv, settings, time)
@@ -387,7 +378,7 @@ def _transfer_reasons(record, mesh: Mesh, index: OcclusionIndex, uv, settings, p
     prev = previous.prims.get(mesh.path) if previous is not None else None
     if prev is None or prev.record.get("input_hash") != record.input_hash:
         return reasons or [T0_DIFFERS]
-    own = index.geometry.get(mesh.path, mesh_geometry_hash(mesh)) != prev.geometry
+    own = index.geometry_of(mesh) != prev.geometry
     if own:
         reasons.append("its geometry or transform changed")
     if uv_hash(uv) != prev.uv_hash:
@@ -515,6 +506,7 @@ class StageInputs:
         self._index: dict[float | None, OcclusionIndex] = {}
         self._t1: dict[float | None, tuple[str, str]] = {}
         self._t0: dict[tuple[str, float | None], Freshness | None] = {}
+        self._fresh: dict[tuple, Freshness] = {}
 
     # -- reading
     def scene(self, time: float | None) -> Scene:
@@ -560,9 +552,13 @@ class StageInputs:
     def transfer(self, path: str, record: schema.TransferRecord, time=BAKE_TIME) -> Freshness:
         """:func:`transfer_freshness` of ``path``'s record judged at ``time`` (None: the default time)."""
         at = self._at(record, time)
-        previous = record_beside(record.file)
-        return transfer_freshness(record, self.mesh(path, at), self.index(at), time=at, previous=previous,
-                                  size=_recorded_size(previous, path, record, "transfer"))
+        key = (path, at, record)                         # records are frozen: one answer per record and time
+        if key not in self._fresh:
+            previous = record_beside(record.file)
+            self._fresh[key] = transfer_freshness(record, self.mesh(path, at), self.index(at), time=at,
+                                                  previous=previous,
+                                                  size=_recorded_size(previous, path, record, "transfer"))
+        return self._fresh[key]
 
     def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:
         """(T0 hash a bake would give ``path`` now or "unavailable"; its state) of a mesh a T1 sees."""

@@ -236,7 +236,6 @@ def write_sh_texture_to(
     spec.attribute("openexr:lineOrder", "increasingY")
     # An empty DateTime stops OpenImageIO from stamping the current time.
     spec.attribute("DateTime", "")
-
     spec.attribute(ATTR_BANDS, int(bands))
     spec.attribute(ATTR_KIND, kind)
     spec.attribute(ATTR_BASIS, BASIS)
@@ -441,7 +440,6 @@ def read_texture_header(path: str | os.PathLike) -> TextureHeader:
 
 @functools.lru_cache(maxsize=256)
 def _read_header_cached(path: str, _mtime_ns: int, size: int) -> TextureHeader:
-
     inp = oiio.ImageInput.open(path)
     if inp is None:
         reason = oiio.geterror().strip() or "unknown format"

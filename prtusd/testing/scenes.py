@@ -17,8 +17,8 @@ estimator (:func:`prtusd.bake.transfer.transfer_tile`) and of the ray offsets
   per-ray variance of the bake's estimator of them: the reference the floor
   texels under a floating sphere are held to (T0 = c(n) − cap_transfer).
 
-Used by ``tests/test_transfer.py``, ``tests/test_adaptive.py`` and
-``tests/test_bake.py``.
+Used by ``tests/test_transfer.py``, ``tests/test_adaptive.py``,
+``tests/test_bake.py`` and ``tests/test_interreflection.py``.
 """
 
 from __future__ import annotations
@@ -33,9 +33,10 @@ from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene
 
 
-def make_mesh(path, points, triangles, normals=None) -> Mesh:
+def make_mesh(path, points, triangles, normals=None, uv=None, double_sided=False) -> Mesh:
     """A triangle mesh: ``points`` (P, 3), ``triangles`` (T, 3) point indices; ``normals`` (P, 3) per point
-    (interpolated per corner) or None for each triangle's face normal (right-handed winding)."""
+    (interpolated per corner) or None for each triangle's face normal (right-handed winding); ``uv`` (P, 2)
+    per point, the ``st`` primvar, or None."""
     points = np.asarray(points, dtype=np.float64)
     triangles = np.asarray(triangles, dtype=np.int32)
     fvi = triangles.reshape(-1).astype(np.int32)
@@ -46,9 +47,11 @@ def make_mesh(path, points, triangles, normals=None) -> Mesh:
         normals = np.repeat(fn, 3, axis=0)
     else:
         normals = np.asarray(normals, dtype=np.float64)[fvi]
+    primvars = {} if uv is None else {"st": np.asarray(uv, np.float32)[fvi]}
     return Mesh(path=path, points=points, face_vertex_counts=np.full(len(triangles), 3, np.int32),
                 face_vertex_indices=fvi, triangles=corners, tri_face=np.arange(len(triangles), dtype=np.int32),
-                normals=normals.astype(np.float32), face_material=np.zeros(len(triangles), np.int32))
+                normals=normals.astype(np.float32), face_material=np.zeros(len(triangles), np.int32),
+                primvars=primvars, double_sided=double_sided)
 
 
 def plane(half, height=0.0) -> Mesh:
@@ -84,10 +87,13 @@ def sphere(center, radius, n_theta=48, n_phi=96) -> Mesh:
     return make_mesh("/Sphere", pts, tris, normals=dirs)
 
 
-def make_scene(*meshes) -> Scene:
-    """A scene of ``meshes``: one default material (index 0), a constant unit dome, no camera."""
-    return Scene(stage_path="<memory>", meshes=list(meshes), materials=[Material(path=None)],
-                 dome=DomeLight(path=None, image=None, scale=np.ones(3)), cameras=[])
+def make_scene(*meshes, materials=(Material(path=None),), dome=None) -> Scene:
+    """A scene of ``meshes`` (mesh g bound to material min(g, last)), by default one default material, a
+    constant unit dome, no camera."""
+    for g, m in enumerate(meshes):
+        m.face_material[:] = min(g, len(materials) - 1)
+    return Scene(stage_path="<memory>", meshes=list(meshes), materials=list(materials),
+                 dome=dome or DomeLight(path=None, image=None, scale=np.ones(3)), cameras=[])
 
 
 def cap_transfer(p, n, center, radius, bands, order=96) -> tuple[np.ndarray, np.ndarray]:

@@ -90,7 +90,6 @@ class StageBuilder:
 
     def __init__(self, path: str | os.PathLike, *, up_axis: str = "Y",
                  meters_per_unit: float = 1.0) -> None:
-
         self.path = Path(path).absolute()
         self.up_axis = up_axis
         self.stage = Usd.Stage.CreateInMemory()
@@ -125,7 +124,6 @@ class StageBuilder:
         return f"{parent or WORLD}/{name}"
 
     def _xform(self, prim, translate=None, rotate_xyz=None, scale=None, transform=None):
-
         x = UsdGeom.Xformable(prim)
         if transform is not None:
             m = np.asarray(transform, float).T  # column-vector → GfMatrix4d rows

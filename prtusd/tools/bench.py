@@ -203,7 +203,6 @@ class _Bench:
     @property
     def gl(self):
         if self._gl is None:
-
             self._gl = GLContext()
         return self._gl
 
@@ -277,7 +276,6 @@ class _Bench:
         return frame, fps
 
     def save_frame(self, name: str, frame: np.ndarray) -> None:
-
         self.frames_dir.mkdir(parents=True, exist_ok=True)
         write_image(self.frames_dir / f"{name}.exr", frame.astype(np.float32))
 

@@ -138,7 +138,6 @@ _registered = False
 
 
 def _to_usd_errors(stage, rule: Rule, issues: Iterable[Issue], default_path):
-
     kinds = {ERROR: V.ValidationErrorType.Error, WARNING: V.ValidationErrorType.Warn,
              INFO: V.ValidationErrorType.Info}
     short = rule.name.split(":", 1)[-1]
@@ -167,7 +166,6 @@ def _prim_task(rule: Rule):
 
 def _stage_task(rule: Rule):
     def task(stage, _time_range):
-
         return _to_usd_errors(stage, rule, _guarded(rule, stage), Sdf.Path.absoluteRootPath)
     return task
 

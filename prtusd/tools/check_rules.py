@@ -141,7 +141,6 @@ def _settings_time(prim) -> float | None:
 # -- prim rules
 
 def _rule_on_mesh(prim) -> Iterable[Issue]:
-
     if not prim.IsA(UsdGeom.Mesh):
         yield error(f"PrtTransferAPI is applied to a {prim.GetTypeName() or 'typeless prim'}, not a UsdGeomMesh")
 
@@ -321,7 +320,6 @@ def _rule_uv_primvar(prim) -> Iterable[Issue]:
 # -- stage rule
 
 def _rule_input_hash(stage) -> Iterable[Issue]:
-
     prims = [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
              if schema.has_transfer(p)]
     inputs = StageInputs(stage)
@@ -347,7 +345,6 @@ def _rule_input_hash(stage) -> Iterable[Issue]:
 
 
 def _rule_interreflection_hash(stage) -> Iterable[Issue]:
-
     inputs = StageInputs(stage)
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if not schema.has_transfer(prim):

@@ -200,7 +200,6 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
 
 
 def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
-
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != dome_path:
@@ -210,7 +209,6 @@ def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
 
 
 def _baked_prims(stage) -> list:
-
     return [p for p in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
             if schema.has_transfer(p)]
 

@@ -41,7 +41,6 @@ from prtusd.store.images import read_image, write_image
 
 def _load(image) -> np.ndarray:
     if isinstance(image, (str, os.PathLike)):
-
         return read_image(image)
     arr = np.asarray(image, dtype=np.float64)
     if arr.ndim == 2:
@@ -88,7 +87,6 @@ def psnr(a, b, peak: float = 1.0) -> float:
 
 
 def _imagebuf(arr: np.ndarray):
-
     arr = np.ascontiguousarray(arr, dtype=np.float32)
     spec = oiio.ImageSpec(arr.shape[1], arr.shape[0], arr.shape[2], "float")
     buf = oiio.ImageBuf(spec)

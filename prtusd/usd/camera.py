@@ -67,7 +67,6 @@ class Camera:
 
 
 def read_camera(prim, tc, xcache) -> Camera:
-
     cam = UsdGeom.Camera(prim)
     near, far = cam.GetClippingRangeAttr().Get(tc)
     return Camera(

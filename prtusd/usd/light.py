@@ -108,7 +108,6 @@ POLE_Z_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
-
     path = str(prim.GetPath())
     light = UsdLux.LightAPI(prim)
     intensity = float(light.GetIntensityAttr().Get(tc))

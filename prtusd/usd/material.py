@@ -207,7 +207,6 @@ class MaterialBindings:
         return self._index[key]
 
     def _bound(self, prim) -> int | None:
-
         mat, _rel = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial(
             UsdShade.Tokens.full)
         if not mat:
@@ -216,7 +215,6 @@ class MaterialBindings:
         return self._add(path, lambda: _read_material(mat, self.tc, self.warn))
 
     def _fallback(self, raw: RawMesh, corner_face) -> int:
-
         pv = UsdGeom.PrimvarsAPI(raw.prim).FindPrimvarWithInheritance("displayColor")
         if pv and pv.HasValue():
             vals = primvar_values(pv, self.tc)

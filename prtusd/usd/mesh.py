@@ -195,7 +195,6 @@ def primvar_values(pv, tc) -> np.ndarray | None:
 
 
 def _authored_normals(raw: RawMesh, corner_face, tc, warn) -> np.ndarray | None:
-
     mesh = UsdGeom.Mesh(raw.prim)
     pv = UsdGeom.PrimvarsAPI(raw.prim).GetPrimvar("normals")
     if pv and pv.HasAuthoredValue():

@@ -280,7 +280,6 @@ def read_scene(stage_or_path, time: float | None = None,
 
 
 def _classify(prim) -> str | None:
-
     if prim.IsA(UsdGeom.Mesh):
         return "meshlight" if prim.HasAPI(UsdLux.LightAPI) else "mesh"
     if prim.IsA(UsdLux.DomeLight) or prim.IsA(UsdLux.DomeLight_1):
