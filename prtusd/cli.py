@@ -2,7 +2,10 @@
 
 Each command parses its flags, calls one library function and maps the
 result to an exit code: 0 success, 1 a check or comparison failed, 2 bad input
-or usage (one line on stderr, a traceback only with ``--debug``).
+or usage (one line on stderr, a traceback only with ``--debug``), 3 an
+internal error (a bug), 130 Ctrl-C (:mod:`prtusd.core.errors`). ``--json``
+prints one strict JSON document on stdout whose ``format`` names it
+(:func:`prtusd.tools.terminal.emit_json`).
 
 A command imports the library it runs when it runs (the one place in the
 package that imports inside functions, and only for startup: ``prtusd
@@ -13,12 +16,19 @@ from __future__ import annotations
 
 import functools
 import sys
+import time
 
 import click
 
+from prtusd import PXR_UNUSABLE
+
+if PXR_UNUSABLE is not None:  # the imports below need pxr: one line and exit 2, not a traceback
+    click.echo(f"prtusd: {PXR_UNUSABLE}", err=True)
+    sys.exit(2)
+
 from prtusd.core.errors import PrtError
 from prtusd.render.methods import METHOD_NAMES, SHADINGS
-from prtusd.tools.terminal import PrtGroup, TerminalReporter, emit_json
+from prtusd.tools.terminal import PrtGroup, emit_json
 from prtusd.usd import schema
 
 
@@ -29,7 +39,13 @@ def common_options(func):
     @click.option("--debug", is_flag=True, help="Show a traceback on errors.")
     @functools.wraps(func)
     def wrapper(*args, quiet: bool, debug: bool, **kwargs):
-        return func(*args, report=TerminalReporter(quiet=quiet), **kwargs)
+        from prtusd.tools.display import TerminalReporter
+
+        report = TerminalReporter(quiet=quiet, command=click.get_current_context().info_name or "prtusd")
+        try:
+            return func(*args, report=report, **kwargs)
+        finally:
+            report.close()
 
     return wrapper
 
@@ -40,13 +56,51 @@ def main() -> None:
     """Precomputed Radiance Transfer with transfer textures for USD stages."""
 
 
+@main.command("plugin-path", cls=click.Command)
+def plugin_path_command() -> None:
+    """Print the folder of prtusd's USD schema plugin, for PXR_PLUGINPATH_NAME.
+
+    With `export PXR_PLUGINPATH_NAME=$(prtusd plugin-path)`, usdview, DCCs and
+    plain pxr scripts know PrtTransferAPI and its documentation. Works when
+    every other command refuses (exit 2 when the install lacks the plugin).
+    """
+    from prtusd.usd import plugin
+
+    click.echo(str(plugin.plugin_dir()))
+
+
 # ----------------------------------------------------------------- commands
 
 stage_argument = click.argument("stage", type=click.Path(dir_okay=False, path_type=str))
 output_option = click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=str),
-                             help="The overlay layer to write (a new .usda that sublayers STAGE).")
+                             help="The overlay layer to write: a new .usda (or binary .usdc) that sublayers STAGE.")
 time_option = click.option("--time", "time_code", type=float, default=None,
                            help="Time code to read the stage at. Default: the stage's default time.")
+
+
+@main.command("uv")
+@stage_argument
+@output_option
+@click.option("--resolution", type=click.IntRange(16, 16384), default=None,
+              help="Pack every mesh's charts for this many texels per side (a bake reuses them at this size or "
+                   "larger). Default: per mesh, the size a default `prtusd bake` chooses.")
+@time_option
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@common_options
+def uv_command(stage, output, resolution, time_code, as_json, report) -> None:
+    """Give the meshes of STAGE lightmap UVs (xatlas) in a new layer, without baking.
+
+    Writes the UVs a bake would generate; meshes that already have prtusd
+    UVs packed well enough keep them. `prtusd bake OUT` (with the same
+    --resolution) then reuses these UVs instead of generating new ones.
+    """
+    from prtusd.bake.uvlayer import uv_layer
+
+    result = uv_layer(stage, output, resolution=resolution, time=time_code, report=report)
+    if as_json:
+        emit_json(result.summary())
+    elif not report.quiet:
+        click.echo(result.describe(), err=True)
 
 
 @main.command()
@@ -105,6 +159,10 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
                  retries, as_json, report) -> None:
     """Bake transfer textures for the meshes of STAGE into a new layer.
 
+    STAGE is a .usda, .usdc, .usd or .usdz (read through USD's asset
+    resolver, textures inside the package included); OUT a .usda or .usdc
+    (`prtusd package` makes a .usdz of it).
+
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
@@ -155,18 +213,52 @@ def merge_command(output, parts, as_json, report) -> None:
             click.echo("next: run the shards again (interreflection), then merge", err=True)
 
 
+@main.command("package")
+@click.argument("baked", type=click.Path(dir_okay=False, path_type=str))
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=str),
+              help="The .usdz package to write.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@common_options
+def package_command(baked, output, as_json, report) -> None:
+    """Write the baked layer BAKED, its layers and every texture it uses into one .usdz.
+
+    The layer structure is kept (BAKED first, its sublayers as their own
+    files) and the transfer textures go in as they are: multichannel EXRs,
+    which the usdz format allows by file type and a generic viewer ignores.
+    A dependency the format does not allow (a .hdr dome: convert it to .exr)
+    or that does not resolve is refused. The bake record is not packaged.
+    The package passes USD's usdz validators before it appears; render,
+    inspect and check read it directly.
+    """
+    from prtusd.tools.package import package_stage
+
+    result = package_stage(baked, output, report=report)
+    if as_json:
+        emit_json(result.summary())
+    elif not report.quiet:
+        click.echo(result.describe(), err=True)
+
+
 # ----------------------------------------------------------------- render, diff
 
 def camera_options(func):
     """``--camera``, ``--width``, ``--height`` (shared by ``render`` and ``reference``)."""
     func = click.option("--height", type=click.IntRange(1, 16384), default=None,
-                        help="Image height in pixels. Default: from the width and the camera's aspect.")(func)
+                        help="Image height in pixels. Default: from the width and the camera's aspect; without "
+                             "--width too, the render settings' resolution.")(func)
     func = click.option("--width", type=click.IntRange(1, 16384), default=None,
-                        help="Image width in pixels. Default: 960, or from the height and the camera's aspect.")(func)
+                        help="Image width in pixels. Default: from the height and the camera's aspect; without "
+                             "--height too, the resolution of the stage's UsdRender.Settings, else 960.")(func)
     func = click.option("--camera", "camera", default=None,
-                        help="Camera prim path. Default: the stage's primary camera, else its first camera, "
-                             "else a 50 mm camera framing every mesh.")(func)
+                        help="Camera prim path. Default: the camera of the stage's UsdRender.Settings "
+                             "(renderSettingsPrimPath, else the only one under /Render), else the primary "
+                             "camera, else the first camera, else a 50 mm camera framing every mesh.")(func)
     return func
+
+
+BACKGROUND_CHOICES = ["dome", "black", "transparent"]
+BACKGROUND_HELP = ("What shows behind the geometry: the dome or opaque black (alpha 1 in the file), or nothing "
+                   "(transparent: alpha is the geometry's coverage).")
 
 
 def frames_options(func):
@@ -202,19 +294,25 @@ def frames_options(func):
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
 @click.option("--tone", type=click.Choice(["none", "reinhard"]), default="none", show_default=True,
               help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
-@click.option("--background", type=click.Choice(["dome", "black"]), default="dome", show_default=True,
-              help="What shows behind the geometry.")
+@click.option("--background", type=click.Choice(BACKGROUND_CHOICES), default="dome", show_default=True,
+              help=BACKGROUND_HELP)
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
-                   exposure, tone, background, report) -> None:
+                   exposure, tone, background, as_json, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
     from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
                               msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background)
+    started = time.perf_counter()
     written = render_to_files(stage, output, settings, report=report)
-    if not report.quiet:
+    if as_json:
+        from prtusd.tools.summaries import render_summary
+
+        emit_json(render_summary(stage, settings, written, time.perf_counter() - started, report.warnings))
+    elif not report.quiet:
         for path in written:
             click.echo(f"wrote {path}", err=True)
 
@@ -235,14 +333,15 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 @click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
               help="Worker threads; 0 uses every core. The image does not depend on it.")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
-@click.option("--background", type=click.Choice(["dome", "black"]), default="dome", show_default=True,
-              help="What shows behind the geometry.")
+@click.option("--background", type=click.Choice(BACKGROUND_CHOICES), default="dome", show_default=True,
+              help=BACKGROUND_HELP)
 @click.option("--model", type=click.Choice(["full", "diffuse"]), default="full", show_default=True,
               help="full: the shading of render --method tp/tpfl (Fresnel, glossy lobe); diffuse: every "
                    "material as Lambertian albedo/π, the reference of render --method diffuse.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
-                      background, model, report) -> None:
+                      background, model, as_json, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
     from prtusd.reference import ReferenceSettings, render
     from prtusd.store.images import check_output, write_image
@@ -250,9 +349,15 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
                                  jobs=jobs, time=time_code, background=background, model=model)
+    started = time.perf_counter()
     result = render(stage, settings, report=report)
-    path = write_image(output, result.color, "color", exposure)
-    if not report.quiet:
+    path = write_image(output, result.file_image(), "color", exposure)
+    if as_json:
+        from prtusd.tools.summaries import reference_summary
+
+        emit_json(reference_summary(stage, settings, path, result, time.perf_counter() - started, exposure,
+                                    report.warnings))
+    elif not report.quiet:
         click.echo(f"wrote {path} ({result.color.shape[1]}x{result.color.shape[0]}, {spp} spp, "
                    f"{result.samples_per_second / 1e3:.0f} k samples/s)", err=True)
 
@@ -315,7 +420,8 @@ def inspect_command(stage, time_code, as_json, report) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the findings as JSON on stdout.")
 @common_options
 def check_command(stage, as_json, report) -> None:
-    """Validate STAGE with USD's validators and prtusd's.
+    """Validate STAGE with USD's validators and prtusd's (and USD's usdz package validators when STAGE
+    is or uses a .usdz).
 
     Prints one line per finding, `ERROR|WARNING <prim path>: <message>
     [<validator>]`, then a summary. Exit 0 when there is no error (warnings

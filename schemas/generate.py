@@ -1,13 +1,15 @@
 """Regenerate generatedSchema.usda and plugInfo.json from schema.usda.
 
 Usage: ``.venv/bin/python schemas/generate.py`` (from the repository root).
-The committed files must come from the usd-core pinned in pyproject.toml;
-tests/test_schema.py regenerates them and fails when they differ.
+Run it with the usd-core named by ``GENERATED_WITH`` in tests/test_schema.py
+(and update that constant when you regenerate with another one): the test
+regenerates the files and compares them, by content on any usd-core and
+byte for byte on that one.
 """
 
 from pathlib import Path
 
-from prtusd.usd.schema import generate
+from prtusd.usd.plugin import generate
 
 if __name__ == "__main__":
     for path in generate(Path(__file__).resolve().parent):

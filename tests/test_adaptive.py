@@ -9,6 +9,8 @@ estimator's own variance; random inputs are seeded.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 
 import numpy as np
@@ -263,16 +265,22 @@ def sky_dome(sun=60.0):
                      texture_file="/tmp/sky.exr")
 
 
-def test_light_sh_and_description():
+def test_light_sh_and_description(tmp_path):
     const = DomeLight(path=None, image=None, scale=np.array([2.0, 2.0, 2.0]), is_default=True)
     L = lighting.light_coefficients(const, 3)
     assert L.shape == (9, 3) and np.allclose(L[0], 2.0 * math.sqrt(4 * math.pi)) and np.all(L[1:] == 0)
     d = decisions.light_description(const)
     assert d["kind"] == "constant" and d["texture"] is None and d["scale"] == [2.0, 2.0, 2.0]
     assert "default" in d["text"]
-    d = decisions.light_description(sky_dome())
-    assert d["kind"] == "dome" and d["texture"] == "/tmp/sky.exr" and d["path"] == "/World/Dome"
-    assert "/tmp/sky.exr" in d["text"]
+    # the texture as the stage authors it (no resolved path: the same bake elsewhere gives the same bytes)
+    d = decisions.light_description(sky_dome(), "./env/sky.exr")
+    assert d["kind"] == "dome" and d["texture"] == "./env/sky.exr" and d["path"] == "/World/Dome"
+    assert "./env/sky.exr" in d["text"] and "/tmp" not in json.dumps(d) and "textureHash" not in d  # no file
+    assert decisions.light_description(sky_dome())["texture"] == "sky.exr"
+    sky = meshes.write_latlong_exr(tmp_path / "sky.exr", meshes.sky_image(8, 16))
+    dome = DomeLight(path="/World/Dome", image=meshes.sky_image(8, 16), scale=np.ones(3), texture_file=str(sky))
+    d = decisions.light_description(dome, "sky.exr")
+    assert d["textureHash"] == hashlib.sha256(sky.read_bytes()).hexdigest()[:16] and str(tmp_path) not in json.dumps(d)
 
 
 def test_band_norms_are_rotation_invariant_luminance_norms():

@@ -162,7 +162,8 @@ def test_unoccluded_prim_gets_no_texture_and_check_accepts_it(open_top_baked):
     assert rec["/World/Ball"].mode == "texture" and Path(rec["/World/Ball"].file).is_file()
     assert json.loads(rec["/World/Top"].decisions)["mode"]["value"] == "analytic"
     exrs = sorted(p.name for p in record.texture_folder(out).glob("*.exr"))
-    assert exrs == [record.texture_name("/World/Ball", "transfer")]
+    assert exrs == [Path(rec["/World/Ball"].file).name] and record.is_texture_name(exrs[0])
+    assert exrs[0].startswith(record.texture_stem("/World/Ball") + ".transfer.")
     # Bytes count the ball's texture alone: R²·B²·(2 | 4).
     ball = d["/World/Ball"]
     per_channel = 2 if ball["precision"]["value"] == "half" else 4

@@ -22,7 +22,7 @@ import pytest
 
 from prtusd.cli import main
 from prtusd.render import gpu, methods
-from prtusd.render.shaders import load_source
+from prtusd.render.shaders import SHADER_SUFFIXES, load_source
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "prtusd"
@@ -115,7 +115,7 @@ def test_the_method_registry_drives_cli_and_shaders():
     assert tuple(option.type.choices) == methods.METHOD_NAMES
     bench = main.commands["bench"]
     assert next(p for p in bench.params if p.name == "methods").default == ",".join(methods.METHOD_NAMES)
-    for path in sorted((ROOT / "glsl").iterdir()):
+    for path in sorted(p for p in (ROOT / "glsl").iterdir() if p.suffix in SHADER_SUFFIXES):
         text = path.read_text()
         assert not re.search(r"#define\s+(METHOD_|BINDING_|UNIT_)\w+\s+\d", text), \
             f"{path.name}: method constants, binding points and texture units come from prtusd/render/"

@@ -13,7 +13,7 @@ from pxr import Sdf, Usd
 from prtusd.bake import pipeline, uvs
 from prtusd.bake.settings import BakeSettings
 from prtusd.shmath import zonal
-from prtusd.store import textures
+from prtusd.store import record, textures
 from prtusd.usd import schema
 
 SMALL = dict(resolution=48, samples=16, bands=3)
@@ -98,8 +98,11 @@ def test_same_seed_same_bytes_whatever_the_jobs(sphere_over_plane, tmp_path):
     pipeline.bake_stage(str(src), str(c), BakeSettings.fixed(**SMALL, jobs=2, seed=1))
     da, db, dc = tree_digest(a.parent), tree_digest(b.parent), tree_digest(c.parent)
     assert da == db
-    exrs = [k for k in da if k.endswith(".exr")]
-    assert exrs and all(da[k] != dc[k] for k in exrs)
+    # another seed: other bytes, hence other (content) names, for every texture
+    fa, fc = record.texture_files(a), record.texture_files(c)
+    assert fa and fa.keys() == fc.keys()
+    for key in fa:
+        assert fa[key].read_bytes() != fc[key].read_bytes() and fa[key].name != fc[key].name
 
 
 def test_precision_float_is_32_bit(sphere_over_plane, tmp_path):

@@ -9,9 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from prtusd.cli import main
+from prtusd.core.errors import PrtError
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
+from prtusd.tools import inspection
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
 
@@ -122,3 +126,30 @@ def test_quiet_non_interactive_bake_prints_nothing_but_json(sphere_over_plane, t
     assert proc.stderr == ""
     doc = json.loads(proc.stdout)
     assert doc["rays"] == doc["texels"] * 4 and len(doc["meshes"]) == 2
+
+
+# --------------------------------------------------------------------------
+# exit codes: 2 bad input, 3 a bug, 130 Ctrl-C, 141 a closed pipe (prtusd.core.errors)
+
+
+def _raises(exc):
+    def boom(*args, **kwargs):
+        raise exc
+    return boom
+
+
+@pytest.mark.parametrize("exc, code, first", [
+    (RuntimeError("boom\n  and a second line"), 3,
+     "prtusd: internal error: RuntimeError: boom and a second line (a bug; rerun with --debug"),
+    (KeyError("/World/Sphere"), 3, "prtusd: internal error: KeyError: '/World/Sphere'"),
+    (PrtError("stage /x.usda does not exist"), 2, "prtusd: stage /x.usda does not exist"),
+    (KeyboardInterrupt(), 130, "prtusd: interrupted"),
+    (BrokenPipeError(32, "Broken pipe"), 141, None),
+])
+def test_exit_codes_tell_a_bug_from_bad_input(sphere_over_plane, monkeypatch, exc, code, first):
+    monkeypatch.setattr(inspection, "inspect_stage", _raises(exc))
+    result = CliRunner().invoke(main, ["inspect", str(sphere_over_plane(segments=8, rings=4))])
+    assert result.exit_code == code, result.stderr
+    lines = result.stderr.splitlines()
+    assert lines == [] if first is None else len(lines) == 1 and lines[0].startswith(first), result.stderr
+    assert result.stdout == ""

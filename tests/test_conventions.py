@@ -52,7 +52,7 @@ def _sources() -> dict[str, ast.Module]:
 
 
 SOURCES = _sources()
-GLSL_FILES = sorted(p for p in shaders.GLSL_DIR.iterdir() if p.is_file())
+GLSL_FILES = sorted(p for p in shaders.GLSL_DIR.iterdir() if p.suffix in shaders.SHADER_SUFFIXES)
 
 
 def _glsl_code(text: str) -> str:

@@ -197,8 +197,10 @@ def test_composed_metadata_matches_the_source(tmp_path, authored):
         vb = b.GetPrimAtPath("/World").GetAttribute(op).Get(t)
         assert va == vb, t
     saved = Sdf.Layer.OpenAsAnonymous(str(out))
-    for key in L.COPIED_METADATA:
-        assert saved.pseudoRoot.HasInfo(key) == authored, key
+    source = Sdf.Layer.OpenAsAnonymous(str(src))
+    for key in L.COPIED_METADATA:   # every key, tests/test_stage_metadata.py
+        assert saved.pseudoRoot.HasInfo(key) == source.pseudoRoot.HasInfo(key), key
+    assert all(saved.pseudoRoot.HasInfo(key) == authored for key in ("upAxis", "metersPerUnit", "startTimeCode"))
     if authored:
         assert UsdGeom.GetStageUpAxis(b) == "Z" and UsdGeom.GetStageMetersPerUnit(b) == 1.0
 
@@ -241,7 +243,7 @@ def test_bad_paths_are_prt_errors(tmp_path, case):
     elif case == "unparsable":
         src.write_text("#usda 1.0\ndef Mesh {{{ broken")
     elif case == "suffix":
-        out = tmp_path / "out.usdc"
+        out = tmp_path / "out.usdz"             # .usda/.usd/.usdc only: a package is `prtusd package`'s
     else:
         (tmp_path / "blocker").write_text("a file")
         out = tmp_path / "blocker" / "out.usda"

@@ -56,6 +56,11 @@ def tree(folder: Path) -> dict[str, str]:
             if p.is_file() and ".shard-" not in p.as_posix()}
 
 
+def texture_key(out: Path, prim: str, kind: str = "transfer") -> str:
+    """The texture OUT's record names for ``prim``, relative to OUT's folder (as :func:`tree` keys it)."""
+    return record_m.texture_files(out)[(prim, kind)].relative_to(out.parent).as_posix()
+
+
 def mtimes(folder: Path) -> dict[str, int]:
     return {p.relative_to(folder).as_posix(): p.stat().st_mtime_ns for p in sorted(folder.rglob("*")) if p.is_file()}
 
@@ -171,9 +176,8 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
     assert reasons[moved] == ["its geometry or transform changed"]
     for prim in expected - {moved}:
         assert reasons[prim] == [f"occluder {moved} changed"]
-    folder = record_m.texture_folder(out).name
     for prim in set(PRIMS) - expected:               # untouched: same file, same mtime
-        name = f"{folder}/{record_m.texture_name(prim, 'transfer')}"
+        name = texture_key(out, prim)
         assert mtimes(out.parent)[name] == times[name]
     # The incremental result is exactly a fresh bake of the edited stage.
     fresh = tmp_path / "fresh" / "baked.usda"
@@ -194,7 +198,7 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     assert rebaked(result) == {(p, "interreflection") for p in PRIMS}
     assert all("a material or material binding changed" in r["reasons"] for r in result.rebaked)
     for prim in PRIMS:
-        name = f"{record_m.texture_folder(out).name}/{record_m.texture_name(prim, 'transfer')}"
+        name = texture_key(out, prim)
         assert mtimes(out.parent)[name] == times[name]
     fresh = tmp_path / "fresh" / "baked.usda"      # T1 read the kept T0 files: as a fresh bake does
     pipeline_m.bake_stage(str(scene_path), str(fresh), settings)
@@ -205,8 +209,8 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     # Back to bounces 0: no T0 re-bakes, the T1 files and their attributes go.
     result = pipeline_m.bake_stage(str(scene_path), str(out), BakeSettings.fixed(**SMALL))
     assert result.rebaked == [] and len(result.removed) == len(PRIMS)
-    assert not list(record_m.texture_folder(out).glob("*.interreflection.exr"))
-    assert "interreflection.exr" not in out.read_text()
+    assert not list(record_m.texture_folder(out).glob("*.interreflection.*"))
+    assert ".interreflection." not in out.read_text()
 
 
 def test_moving_a_prim_with_bounces_rebakes_t1_of_what_reads_it(baked, edit_scene, tmp_path):
@@ -239,7 +243,7 @@ def test_force_and_prim_selection(baked, edit_scene, tmp_path):
     only = pipeline_m.bake_stage(str(src), str(out), BakeSettings.fixed(**SMALL), prims=["/World/Basement"])
     assert rebaked(only) == {("/World/Basement", "transfer")}
     assert {"prim": "/World/Sphere", "texture": "transfer", "state": "not selected"} in only.kept
-    sphere = f"{record_m.texture_folder(out).name}/{record_m.texture_name('/World/Sphere', 'transfer')}"
+    sphere = texture_key(out, "/World/Sphere")
     assert mtimes(out.parent)[sphere] == times[sphere]
     states = {m["path"]: m["state"] for m in inspection.inspect_stage(out)["meshes"]}
     assert states["/World/Sphere"] == "stale" and states["/World/Basement"] == "fresh"
@@ -284,7 +288,7 @@ def test_three_shards_merged_equal_the_single_bake(scene_path, tmp_path):
     merged = shard.merge_shards(str(out), [r.shard["folder"] for r in parts])
     assert merged.shard["pending"] is None
     assert tree(out.parent) == tree(single.parent)      # layer, record and every EXR, byte for byte
-    assert any(k.endswith(".interreflection.exr") for k in tree(out.parent))
+    assert any(".interreflection." in k for k in tree(out.parent))
 
 
 def test_merge_refuses_incomplete_damaged_missing_and_outdated_parts(baked, edit_scene, tmp_path, monkeypatch):

@@ -33,7 +33,7 @@ from prtusd.bake.pipeline import bake_stage
 from prtusd.bake.settings import BakeSettings
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.render.sceneindex import SceneIndex
-from prtusd.store import provenance
+from prtusd.store import provenance, record
 from prtusd.testing.reachscene import ANCHOR, grid_uvs, write_reach_scene
 from prtusd.testing.reachscene import PRIMS as SCENE_PRIMS
 from prtusd.tools import check, inspection
@@ -81,7 +81,7 @@ EDITS = {
     "settings": ({}, {"seed": 1}, both(*PRIMS)),
     # another file in place of the floor's T0 (its size differs from the bake record's): its T0 and
     # the T1 built on it; what sees the floor reads the floor's inputs, which did not change.
-    "texture replaced": ({"replace": "World_Floor.transfer.exr"}, None, both(FLOOR)),
+    "texture replaced": ({"replace": FLOOR}, None, both(FLOOR)),
 }
 
 
@@ -116,7 +116,7 @@ def _edit(baked: Path, tmp_path: Path, changes: dict, settings_edit: dict | None
     write_reach_scene(root / "scene.usda", uvs=_uvs(root, shift), anchor=True, **changes)
     out = root / "out" / "baked.usda"
     if replace:
-        texture = out.parent / "baked.textures" / replace
+        texture = record.texture_files(out)[(replace, T0)]
         texture.write_bytes(texture.read_bytes() + b"\0" * 64)     # still a readable EXR
     if settings_edit:
         from pxr import Sdf
@@ -182,7 +182,7 @@ def test_a_missing_texture_is_missing_everywhere_and_its_t1_still_judged(baked, 
     """A deleted T0 file: missing for the readers, re-baked by the plan; the T1 that sees it stays fresh
     (its expected hash is still computed: the texture a re-bake gives is the same)."""
     stage, out = _edit(baked, tmp_path, {}, None)
-    (out.parent / "baked.textures" / "World_Sphere.transfer.exr").unlink()
+    record.texture_files(out)[(SPHERE, T0)].unlink()
     doc = {m["path"]: m for m in inspection.inspect_stage(str(out))["meshes"]}
     assert doc[SPHERE]["state"] == "missing" and "not found" in doc[SPHERE]["reason"]
     assert doc[FLOOR]["prt"]["interreflection"]["state"] == "fresh"
@@ -217,8 +217,9 @@ def test_one_digest():
 
 def test_every_digest_goes_through_provenance():
     """One hash function, one home: hashlib appears only in provenance (and the RNG's key derivation,
-    which must keep its SHA-256 bytes so rays stay the same)."""
+    which must keep its SHA-256 bytes so rays stay the same, and the asset reader, which names its cache
+    copies by content and streams the bytes ``provenance.file_digest`` hashes through USD's resolver)."""
     root = Path(__file__).resolve().parents[1] / "prtusd"
     users = sorted(str(p.relative_to(root)) for p in root.rglob("*.py") if "hashlib" in p.read_text())
-    assert users == ["shmath/sampling.py", "store/provenance.py"]
+    assert users == ["shmath/sampling.py", "store/provenance.py", "usd/assets.py"]
     assert "blake2" not in "".join(p.read_text() for p in root.rglob("*.py"))

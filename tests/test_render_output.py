@@ -118,3 +118,93 @@ def test_render_command(tmp_path, sphere_over_plane):
     assert np.all(np.isfinite(read_image(tmp_path / "b.exr")))
     wrong_ext = runner.invoke(main, ["render", stage, "-o", str(tmp_path / "x.jpg")])
     assert wrong_ext.exit_code == 2 and ".exr or .png" in wrong_ext.stderr
+
+
+# ------------------------------------------------------------------ alpha and background
+
+def _raw_png(path):
+    """A PNG's 8-bit values as stored (straight alpha, no premultiplication on reading)."""
+    import OpenImageIO as oiio
+
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = oiio.ImageInput.open(str(path), config)
+    try:
+        return inp.read_image(oiio.UINT8)
+    finally:
+        inp.close()
+
+
+def test_png_stores_straight_alpha_and_opaque_backgrounds_alpha_one(tmp_path):
+    from prtusd.store.images import file_color
+
+    img = np.zeros((1, 3, 4), np.float32)
+    img[0, 0] = [0.25, 0.125, 0.0, 0.5]        # half covered, premultiplied: straight (0.5, 0.25, 0)
+    img[0, 1] = [0.5, 0.25, 0.0, 1.0]
+    img[0, 2] = [0.5, 0.25, 0.0, 0.0]          # only background: what a dome frame holds there
+    write_image(tmp_path / "t.png", file_color(img, "transparent"))
+    raw = _raw_png(tmp_path / "t.png")
+    np.testing.assert_array_equal(raw[0, 0], [188, 137, 0, 128])     # sRGB(0.5) = 0.7354, sRGB(0.25) = 0.5371
+    np.testing.assert_array_equal(raw[0, 1], [188, 137, 0, 255])
+    assert raw[0, 2, 3] == 0
+    write_image(tmp_path / "d.png", file_color(img, "dome"))
+    raw = _raw_png(tmp_path / "d.png")
+    np.testing.assert_array_equal(raw[0, :, 3], [255, 255, 255])
+    np.testing.assert_array_equal(raw[0, 2], [188, 137, 0, 255])      # the dome shows, unchanged
+    np.testing.assert_array_equal(raw[0, 0, :3], [137, 99, 0])        # sRGB(0.25), sRGB(0.125): no division
+    write_image(tmp_path / "d.exr", file_color(img, "dome"))
+    np.testing.assert_array_equal(read_image(tmp_path / "d.exr")[..., 3], 1.0)
+    with pytest.raises(PrtError, match="background"):
+        file_color(img, "grey")
+
+
+@pytest.mark.parametrize("background", ["dome", "black", "transparent"])
+def test_render_and_reference_files_alpha_by_background(demo_stage, tmp_path, background):
+    """dome/black: opaque files (alpha 1; the dome's radiance where no mesh is); transparent: alpha is
+    coverage and nothing is behind the geometry. The reference writes what the renderer does."""
+    from prtusd.reference import ReferenceSettings
+    from prtusd.reference import render as reference
+
+    from prtusd.render.context import GLContext
+    from prtusd.render.engine import render_to_files
+
+    runner = CliRunner()
+    for command in ("render", "reference"):
+        option = next(p for p in main.commands[command].params if p.name == "background")
+        assert background in option.type.choices
+    settings = RenderSettings(width=48, background=background)
+    exr, png = tmp_path / "r.exr", tmp_path / "r.png"
+    with GLContext() as gl:     # its own: the command tests above leave another context current
+        for out in (exr, png):  # what `prtusd render` calls
+            render_to_files(str(demo_stage), out, settings, gl=gl)
+        with Renderer(str(demo_stage), settings, None, gl) as r:
+            frame = r.render()
+    coverage = frame.color[..., 3]
+    sky = coverage == 0
+    assert sky.any() and (coverage == 1).any()
+    color = read_image(exr)
+    np.testing.assert_array_equal(color[..., :3], frame.color[..., :3])
+    raw = _raw_png(png)
+    if background == "transparent":
+        np.testing.assert_array_equal(color[..., 3], coverage)
+        assert np.all(color[sky, :3] == 0) and np.all(raw[sky, 3] == 0)
+        np.testing.assert_array_equal(raw[..., 3], np.rint(coverage * 255))
+    else:
+        assert np.all(color[..., 3] == 1) and np.all(raw[..., 3] == 255)
+        lit = color[sky, :3].min() > 0.05
+        assert lit if background == "dome" else np.all(color[sky, :3] == 0)
+
+    ref_png = tmp_path / "ref.png"
+    res = runner.invoke(main, ["reference", str(demo_stage), "-o", str(ref_png), "--width", "48", "--spp", "1",
+                               "--jobs", "2", "--quiet", "--background", background])
+    assert res.exit_code == 0, res.output
+    ref = reference(str(demo_stage), ReferenceSettings(width=48, spp=1, jobs=2, background=background))
+    raw = _raw_png(ref_png)
+    ref_sky = ref.alpha == 0
+    assert ref_sky.any()
+    if background == "transparent":
+        assert raw.shape[-1] == 4 and np.all(raw[ref_sky, 3] == 0)
+        np.testing.assert_array_equal(raw[..., 3], np.rint(ref.alpha * 255))
+    else:
+        assert raw.shape[-1] == 3                                        # opaque RGB
+        assert (raw[ref_sky].min() > 0) == (background == "dome")

@@ -1,4 +1,10 @@
-"""PrtTransferAPI: generated files, registry definitions, authoring and reading."""
+"""PrtTransferAPI: generated files, registry definitions, authoring and reading.
+
+The generated files are compared with what the running usd-core's
+``usdGenSchema`` writes by content (every property's type, variability,
+tokens, fallback and documentation), on any usd-core prtusd supports; byte
+for byte only on :data:`GENERATED_WITH`, the usd-core that wrote them.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +18,7 @@ from pxr import Plug, Sdf, Usd, UsdGeom
 
 import prtusd
 from prtusd.core.errors import PrtError
-from prtusd.usd import schema
+from prtusd.usd import plugin, schema
 
 # The schema table of docs/conventions.md: the contract the schema must keep.
 DESIGN_ATTRIBUTES = {
@@ -65,29 +71,68 @@ def _mesh_stage(path=None):
 
 # -- generated files -----------------------------------------------------------
 
+GENERATED_WITH = (0, 26, 11)
+"""``Usd.GetVersion()`` of the usd-core that wrote the committed generatedSchema.usda and plugInfo.json."""
+
+
+def _brief(spec) -> str:
+    """The documentation usdGenSchema carried over: ``userDocBrief`` (usd-core 26) or ``doc``."""
+    return " ".join((spec.customData.get("userDocBrief") or spec.documentation or "").split())
+
+
+def _generated_content(path) -> dict:
+    """What a generatedSchema.usda says about PrtTransferAPI, without its formatting."""
+    layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    cls = layer.GetPrimAtPath("/PrtTransferAPI")
+    assert cls is not None, f"{path} has no /PrtTransferAPI"
+    return {"brief": _brief(cls), "properties": {
+        p.name: (str(p.typeName), p.variability, p.HasDefaultValue(), list(p.allowedTokens), _brief(p))
+        for p in cls.properties}}
+
+
+def _plug_info(path) -> dict:
+    text = path.read_text()
+    assert "@PLUG_INFO" not in text
+    return json.loads("\n".join(l for l in text.splitlines() if not l.lstrip().startswith("#")))
+
 
 def test_committed_generated_files_match_regeneration(tmp_path):
-    written = schema.generate(tmp_path)
+    written = plugin.generate(tmp_path)
     assert [p.name for p in written] == ["generatedSchema.usda", "plugInfo.json"]
-    for path in written:
-        committed = schema.SCHEMAS_DIR / path.name
-        assert committed.read_bytes() == path.read_bytes(), (
-            f"{committed} is stale: run `.venv/bin/python schemas/generate.py` "
-            f"with the pinned usd-core (running {Usd.GetVersion()})"
-        )
+    hint = (f"run `.venv/bin/python schemas/generate.py` (running usd-core {Usd.GetVersion()}, "
+            f"the committed files come from {GENERATED_WITH})")
+    committed, regenerated = plugin.plugin_dir() / "generatedSchema.usda", tmp_path / "generatedSchema.usda"
+    assert _generated_content(committed) == _generated_content(regenerated), f"{committed} is stale: {hint}"
+    assert _plug_info(plugin.plugin_dir() / "plugInfo.json") == _plug_info(tmp_path / "plugInfo.json"), hint
+    if Usd.GetVersion() == GENERATED_WITH:       # the same generator: the same bytes
+        for path in written:
+            assert (plugin.plugin_dir() / path.name).read_bytes() == path.read_bytes(), f"{path.name}: {hint}"
+
+
+def test_generated_schema_carries_schema_usda():
+    """The committed generatedSchema.usda says what schema.usda says (on any usd-core)."""
+    source_layer = Sdf.Layer.OpenAsAnonymous(str(plugin.plugin_dir() / "schema.usda"))
+    source = source_layer.GetPrimAtPath("/PrtTransferAPI")
+    generated = _generated_content(plugin.plugin_dir() / "generatedSchema.usda")
+    assert generated["brief"] and " ".join(source.documentation.split()).startswith(generated["brief"])
+    assert set(generated["properties"]) == set(source.properties.keys()) == set(DESIGN_ATTRIBUTES)
+    for name, (type_name, variability, has_default, tokens, brief) in generated["properties"].items():
+        spec = source.properties[name]
+        assert (type_name, variability, tokens) == (str(spec.typeName), spec.variability,
+                                                    list(spec.allowedTokens)), name
+        assert (type_name, variability) == DESIGN_ATTRIBUTES[name], name
+        assert not has_default, f"{name} declares a fallback"
+        assert brief and " ".join(spec.documentation.split()).startswith(brief), name
 
 
 def test_plug_info_has_no_placeholders_and_names_the_plugin():
-    text = (schema.SCHEMAS_DIR / "plugInfo.json").read_text()
-    assert "@PLUG_INFO" not in text
-    body = json.loads("\n".join(l for l in text.splitlines() if not l.lstrip().startswith("#")))
-    (plugin,) = body["Plugins"]
-    assert plugin["Name"] == schema.PLUGIN_NAME and plugin["Type"] == "resource"
-    assert plugin["Info"]["Types"]["PrtTransferAPI"]["schemaKind"] == "singleApplyAPI"
+    (entry,) = _plug_info(plugin.plugin_dir() / "plugInfo.json")["Plugins"]
+    assert entry["Name"] == schema.PLUGIN_NAME and entry["Type"] == "resource"
+    assert entry["Info"]["Types"]["PrtTransferAPI"]["schemaKind"] == "singleApplyAPI"
 
 
 def test_schema_usda_documents_every_attribute_without_fallbacks():
-    layer = Sdf.Layer.FindOrOpen(str(schema.SCHEMAS_DIR / "schema.usda"))
+    layer = Sdf.Layer.FindOrOpen(str(plugin.plugin_dir() / "schema.usda"))
     cls = layer.GetPrimAtPath("/PrtTransferAPI")
     assert cls.documentation.strip()
     props = {p.name: p for p in cls.properties}
@@ -117,9 +162,10 @@ def test_registry_knows_every_attribute_with_its_type_and_variability():
 
 
 def test_register_is_idempotent():
-    schema.register()
-    schema.register()
+    plugin.register()
+    plugin.register()
     plugins = [p for p in Plug.Registry().GetAllPlugins() if p.name == schema.PLUGIN_NAME]
+    assert plugin.registration_error() is None
     assert len(plugins) == 1
 
 

@@ -7,7 +7,8 @@ calls it from its writer thread):
 
 - :func:`bake_light` — the light every decision is judged with, once per
   plan: the dome at bake time at the trace bands, with and without its scale
-  (T1 is stored per unit scale), and its :func:`light_description`.
+  (T1 is stored per unit scale), and its :func:`light_description` (the
+  texture as authored and its content hash, never a resolved path).
 - :func:`decide_transfer` — a prim's T0: ``samples`` (mean rays, share of
   the cap saved), ``mode`` (``analytic`` when no coefficient departs from the
   unshadowed cosine by more than :func:`analytic_tolerance`), ``bands``
@@ -27,7 +28,10 @@ decisions"); decisions are outputs of the bake, not inputs of its hashes.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+from pxr import Usd
 
 from prtusd.bake import choices, transfer
 from prtusd.bake.settings import DILATE_TEXELS, BakeSettings
@@ -35,22 +39,29 @@ from prtusd.bake.work import BakePlan
 from prtusd.core.progress import Reporter
 from prtusd.geometry import gbuffer
 from prtusd.shmath import lighting
-from prtusd.store import textures
+from prtusd.store import provenance, textures
 
 # --------------------------------------------------------------------------
 # light
 
 
-def light_description(dome) -> dict:
+def light_description(dome, asset: str | None = None) -> dict:
     """What light a decision assumed, for the layer's record.
+
+    ``asset`` is the dome's ``inputs:texture:file`` as the stage authors it
+    (:func:`authored_texture`); without it the file's name stands for it. No
+    resolved path enters the description, so the same bake from another
+    folder records the same bytes; the file is identified by its content.
 
     Returns
     -------
     dict
-        ``{"kind": "dome", "path", "texture": file or None, "scale": [r, g, b],
-        "text"}`` for an authored DomeLight, ``{"kind": "constant", "path": None,
-        "texture": None, "scale", "text"}`` for the default environment (no
-        dome on the stage: constant radiance ``scale``).
+        ``{"kind": "dome", "path", "texture": the authored asset path or None,
+        "textureHash": the first 16 hex digits of the SHA-256 of its bytes (with
+        a texture), "scale": [r, g, b], "text"}`` for an authored DomeLight,
+        ``{"kind": "constant", "path": None, "texture": None, "scale", "text"}``
+        for the default environment (no dome on the stage: constant radiance
+        ``scale``).
     """
     scale = [float(s) for s in np.broadcast_to(np.asarray(dome.scale, dtype=np.float64), (3,))]
     grey = scale[0] == scale[1] == scale[2]
@@ -58,10 +69,23 @@ def light_description(dome) -> dict:
     if getattr(dome, "is_default", False):
         return {"kind": "constant", "path": None, "texture": None, "scale": scale,
                 "text": f"no DomeLight: the default constant environment of radiance {amount}"}
-    texture = dome.texture_file if dome.image is not None else None
+    file = dome.texture_file if dome.image is not None else None
+    texture = (asset or os.path.basename(file)) if file else None
     what = f"latlong {texture}" if texture else ("its image" if dome.image is not None else "constant radiance")
-    return {"kind": "dome", "path": dome.path, "texture": texture, "scale": scale,
-            "text": f"DomeLight {dome.path}: {what} times {amount}"}
+    found = {"kind": "dome", "path": dome.path, "texture": texture, "scale": scale,
+             "text": f"DomeLight {dome.path}: {what} times {amount}"}
+    digest = provenance.file_digest(file) if file else "missing"
+    if digest != "missing":
+        found["textureHash"] = digest[:16]
+    return found
+
+
+def authored_texture(stage, dome_path: str | None, time: float | None) -> str | None:
+    """The dome's ``inputs:texture:file`` asset path as authored (not resolved), None when unauthored."""
+    prim = stage.GetPrimAtPath(dome_path) if stage is not None and dome_path else None
+    attr = prim.GetAttribute("inputs:texture:file") if prim else None
+    value = attr.Get(Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))) if attr else None
+    return value.path if value is not None and value.path else None
 
 
 # ----------------------------------------------------------------- per-prim decisions
@@ -77,7 +101,8 @@ def bake_light(plan: BakePlan) -> dict:
         dome = plan.scene.dome
         cached = {"sh": lighting.light_coefficients(dome, plan.settings.trace_bands()),
                   "unit": lighting.light_coefficients(dome, plan.settings.trace_bands(), unit=True),
-                  "description": light_description(dome)}
+                  "description": light_description(
+                      dome, authored_texture(plan.stage, dome.path, plan.settings.time))}
         plan.light = cached
     return cached
 

@@ -220,7 +220,7 @@ def t0_files(plan: BakePlan, written: dict) -> list:
         elif w.kept_analytic():
             out.append(None)
         elif w.t0_out_hash() is not None:
-            path = plan.texture_path(w.path, "transfer")
+            path = plan.kept_file(w, "transfer") or plan.texture_path(w.path, "transfer")
             if not path.is_file():
                 raise PrtError(f"{w.path}: its kept transfer texture {path} is missing; re-bake it "
                                "(--prim or --force)")

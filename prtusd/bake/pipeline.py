@@ -12,11 +12,28 @@ the executors and the assembler are :mod:`prtusd.bake.executor`'s, shared
 with :mod:`prtusd.bake.shard`, so every backend gives the same bytes.
 
 :func:`commit` authors the layer over STAGE (kept prims re-authored from
-OUT's bake record, their textures untouched), writes the bake record
-(:mod:`prtusd.store.record`) and renames everything at once
-(:class:`~prtusd.core.output.OutputSet`, the layer last; a layer or record
-whose bytes did not change is not rewritten), then removes the files the new
-bake no longer references.
+OUT's bake record, their textures untouched) and the bake record
+(:mod:`prtusd.store.record`), and commits them.
+
+Commit
+    Every texture is written to a temporary and renamed to its **content
+    name** (:func:`prtusd.store.record.texture_name`: the SHA-256 of its
+    bytes is in the name), so a new texture never takes the name of a file
+    the layer on disk references; a re-baked texture with the same bytes
+    keeps its file. The renames (:class:`~prtusd.core.output.OutputSet`) run
+    in this order: the textures, then the layer — **the commit point** —
+    then the record; a layer or record whose bytes did not change is not
+    rewritten. Only then are the files removed that the new record no
+    longer names, content-named textures that no record names, and the
+    temporaries of bakes that are no longer running. A bake that fails or
+    is killed before the layer's rename leaves OUT's layer, record and every
+    file they name byte-identical (a first bake: no layer); it may leave
+    temporaries and unnamed content-named textures, which the next bake
+    that commits removes. Killed between the layer's and the record's
+    renames, the new layer and its textures are complete and the record is
+    the previous bake's, whose files are all still there: readers use a
+    record's entry only for the file it names, and the next bake plans from
+    that record and rewrites it.
 
 Per-prim decisions (:mod:`prtusd.bake.decisions`), made by the
 :class:`~prtusd.bake.executor.Assembler` once a prim's texels are all traced,
@@ -44,6 +61,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -62,10 +80,12 @@ from prtusd.bake.executor import (
 from prtusd.bake.plan import build_plan, new_record, output_record
 from prtusd.bake.settings import BakeResult, BakeSettings, MeshBake
 from prtusd.bake.work import BAKE, NONE, BakePlan, Tile
-from prtusd.core.output import OutputSet
+from prtusd.core.errors import PrtError
+from prtusd.core.output import OutputSet, remove_stale_temporaries
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
-from prtusd.store.record import KINDS, record_path
+from prtusd.store import provenance
+from prtusd.store.record import KINDS, is_texture_name, record_path, texture_name
 from prtusd.usd import schema
 from prtusd.usd.overlay import author_transfer, create_overlay
 
@@ -111,6 +131,37 @@ def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Rep
 
 #: Progress task names of the two phases.
 TASKS = {"transfer": "bake", "interreflection": "bounce"}
+#: Seconds per unit of a phase's work on the project's 2-core machine (the demo stage, 256², 64 rays,
+#: bounces 1: G-buffers 0.08 s, T0 1.2 s, T1 8.0 s): a G-buffer per texel (R²), T0 and T1 per texel and ray
+#: (R²·samples, the charts' coverage included). Only their ratios count: they weigh the phases of the
+#: overall progress (:func:`progress_phases`).
+PHASE_COST = {"gbuffer": 3e-7, "transfer": 7.3e-8, "interreflection": 4.8e-7}
+
+
+def progress_phases(plan: BakePlan | None) -> list[tuple[str, float]]:
+    """The phases :func:`bake` will report and their estimated cost, for ``report.plan``.
+
+    Before the plan (None): the UVs, a twentieth of the whole, then the rest.
+    After it: one G-buffer (task ``gbuffer`` of
+    :func:`prtusd.geometry.gbuffer.rasterize`) per mesh still to rasterize,
+    the T0 rays, the G-buffers only T1 needs, the T1 rays, weighed by
+    :data:`PHASE_COST`; nothing to bake gives ``[]`` (done).
+    """
+    if plan is None:
+        return [("uv", 0.05), (TASKS["transfer"], 0.95)]
+    phases, rasterized = [], set(plan.gbuffers)
+    for kind in KINDS:
+        if kind == "interreflection" and not plan.settings.bounces:
+            continue
+        baking = plan.baking(kind)
+        for w in baking:
+            if w.g not in rasterized:
+                rasterized.add(w.g)
+                phases.append(("gbuffer", PHASE_COST["gbuffer"] * int(w.resolution) ** 2))
+        rays = sum(int(w.resolution) ** 2 for w in baking) * plan.settings.samples
+        if rays:
+            phases.append((TASKS[kind], PHASE_COST[kind] * rays))
+    return phases
 
 
 def executor_for(settings: BakeSettings, scheduler: str | None, retries: int, report: Reporter):
@@ -158,7 +209,15 @@ def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: Phase
 # ----------------------------------------------------------------- committing
 
 def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult) -> None:
-    """Author the layer and the bake record, rename everything, remove what is no longer referenced."""
+    """Name the new textures by content, author the layer and the bake record, rename, then clean up.
+
+    The order (module docs, "Commit"): textures (new content names, never a
+    file the layer on disk references: same bytes keep the file as it is),
+    then the layer (**the commit point**), then the record; only then the
+    files nothing names any more and the temporaries and textures a killed
+    bake left behind are removed.
+    """
+    name_textures(plan, outputs, written)
     overlay = create_overlay(plan.stage_path, plan.out)
     records = {}
     for w in plan.work:
@@ -172,23 +231,77 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
     record = new_record(plan, written, records)
+    _check_names(record)
     text = record.to_json().encode()
-    result.bytes["recordBytes"] = _stage_file(outputs, record_path(plan.out), text, lambda p: p.write_bytes(text))
+    # The layer before the record: OutputSet renames in this order, the layer's rename is the commit point.
     result.bytes["layerBytes"] = _stage_file(outputs, plan.out, overlay.to_string().encode(), overlay.save_to)
+    result.bytes["recordBytes"] = _stage_file(outputs, record_path(plan.out), text, lambda p: p.write_bytes(text))
     result.bytes["fileBytes"] = sum(v["fileBytes"] for v in written.values())
     result.bytes["textureBytes"] = sum(v["textureBytes"] for v in written.values())
     result.bytes["files"] = len(written) + (result.bytes["recordBytes"] > 0) + (result.bytes["layerBytes"] > 0)
     outputs.commit()
-    # Files of the previous bake the new record no longer names (gone prims, dropped T1, prims now analytic).
+    index = {w.path: w.g for w in plan.work}
+    for entry in result.meshes:
+        got = written.get((index[entry.path], "transfer"))
+        if got is not None:
+            entry.texture = str(got["file"]) if got.get("file") else None
+    result.removed = _remove_unreferenced(plan, record)
+
+
+def name_textures(plan: BakePlan, outputs: OutputSet, written: dict) -> None:
+    """Give every texture this run wrote its content name (:func:`prtusd.store.record.texture_name`).
+
+    Sets ``written[...]["asset"]`` (relative to OUT's folder) and ``["file"]``.
+    A texture whose content name exists with the same bytes (re-baked,
+    unchanged) keeps that file untouched and its temporary is dropped.
+    """
+    for (g, kind), got in sorted(written.items()):
+        temp = got.get("temp")
+        if temp is None:
+            continue
+        digest = provenance.bytes_digest(Path(temp).read_bytes())       # uncached: a temporary's name repeats
+        name = texture_name(plan.work[g].path, kind, digest)
+        final = plan.folder / name
+        if final.is_file() and provenance.bytes_digest(final.read_bytes()) == digest:
+            outputs.drop(temp)
+        else:
+            outputs.retarget(temp, final)
+        got["asset"], got["file"] = f"./{plan.folder.name}/{name}", final
+
+
+def _check_names(record) -> None:
+    """PrtError when two files the record names differ only in case (a case-insensitive file system)."""
+    seen: dict[str, str] = {}
+    for path, prim in record.prims.items():
+        for info in prim.files.values():
+            key = info["path"].casefold()
+            if key in seen and seen[key] != path:
+                raise PrtError(f"texture names of {seen[key]} and {path} collide ({info['path']})")
+            seen[key] = path
+
+
+def _remove_unreferenced(plan: BakePlan, record) -> list[str]:
+    """After the commit: files of the previous bake the new record no longer names (gone prims, dropped
+    T1, prims now analytic, re-baked textures), content-named textures no record names (a bake killed
+    after renaming them), and temporaries of bakes that are no longer running. Returns what went."""
     named = {info["path"] for prim in record.prims.values() for info in prim.files.values() if info}
     before = ({info["path"] for prim in plan.previous.prims.values() for info in prim.files.values() if info}
               if plan.previous is not None else set())
-    removed = before - named
-    for rel in sorted(removed):
+    kept = {os.path.normpath(plan.out.parent / rel) for rel in named}
+    removed = set()
+    for rel in sorted(before - named):
         path = plan.out.parent / rel
-        if path.is_file():
+        if os.path.normpath(path) not in kept and path.is_file():
             path.unlink()
-    result.removed = sorted(removed)
+            removed.add(rel)
+    if plan.folder.is_dir():
+        for item in sorted(plan.folder.iterdir()):
+            if is_texture_name(item.name) and os.path.normpath(item) not in kept and item.is_file():
+                item.unlink()
+                removed.add(f"./{plan.folder.name}/{item.name}")
+    remove_stale_temporaries(plan.folder)
+    remove_stale_temporaries(plan.out.parent, match=lambda name: name == plan.out.name)
+    return sorted(removed | (before - named))
 
 
 def drop_analytic_interreflection(plan: BakePlan, written: dict) -> None:
@@ -227,7 +340,9 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
     """A whole bake on one machine or one cluster: :func:`prtusd.bake.bake_stage` documents it."""
     report = ensure(report)
     t_start = time.perf_counter()
+    report.plan(progress_phases(None))
     plan = build_plan(stage_path, output, settings, force=force, prims=prims, report=report)
+    report.plan(progress_phases(plan))
     result = new_result(plan, "local" if scheduler is None else "dask")
     written: dict = {}
     tracer = executor = None
@@ -256,4 +371,5 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
         result.timings["write"] = time.perf_counter() - t
     result.seconds = time.perf_counter() - t_start
     result.timings["total"] = result.seconds
+    report.plan([])
     return result

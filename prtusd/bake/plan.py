@@ -282,7 +282,9 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
     """The ``TransferRecord`` fields OUT's layer authors for ``w`` after this run.
 
     ``written`` maps ``(mesh, kind)`` to what this run decided and wrote
-    (``mode``, ``bands``, ``precision``, ``decisions``; ``temp`` None where no
+    (``mode``, ``bands``, ``precision``, ``decisions``, ``asset`` its content
+    name relative to OUT's folder, :func:`prtusd.bake.pipeline.name_textures`;
+    ``temp`` None where no
     file was written: an analytic T0, a T1 that changed nothing); a T1 due but
     not written (a T0 merge before the T1 shards) is left out (pending).
     """
@@ -292,7 +294,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
     if w.t0 == BAKE:
         got = written[(w.g, "transfer")]
         analytic = got["mode"] == "analytic"
-        rec = dict(file="" if analytic else plan.asset(w.path, "transfer"), bands=int(got["bands"]),
+        rec = dict(file="" if analytic else got["asset"], bands=int(got["bands"]),
                    uv_primvar=UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
                    precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
@@ -302,7 +304,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
     if w.selected:
         if w.t1 == BAKE and (w.g, "interreflection") in written:
             got = written[(w.g, "interreflection")]
-            rec.update(interreflection_file=plan.asset(w.path, "interreflection") if got["temp"] is not None else "",
+            rec.update(interreflection_file=got["asset"] if got["temp"] is not None else "",
                        interreflection_input_hash=w.t1_hash, version=__version__)
             decisions = json.loads(rec.get("decisions") or "{}")
             decisions.update(got["decisions"])

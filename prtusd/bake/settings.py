@@ -21,7 +21,8 @@ This module holds the data those share:
   per-prim decisions.
 - :class:`BakeResult` and :class:`MeshBake` — what a bake, shard or merge
   did (re-baked, kept, removed, timings, rays, bytes, decisions);
-  :meth:`BakeResult.summary` is the ``--json`` document and
+  :meth:`BakeResult.summary` is the ``--json`` document (:data:`BAKE_FORMAT`,
+  :data:`MERGE_FORMAT`) and
   :func:`describe_decisions` one line of a prim's decisions.
 - :data:`TILE_TEXELS`, :data:`DILATE_TEXELS`, :data:`UV_PRIMVAR`.
 
@@ -34,7 +35,7 @@ or workers.
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 from prtusd.store.provenance import TRANSFER_ESTIMATOR
 
@@ -44,6 +45,9 @@ TILE_TEXELS = 256
 DILATE_TEXELS = 3
 #: Name of the UV primvar prtusd authors (without ``primvars:``).
 UV_PRIMVAR = "prtUV"
+#: ``format`` of the ``--json`` documents of ``bake`` (and ``bake --shard``) and of ``merge``.
+BAKE_FORMAT = "prtusd.bake/1"
+MERGE_FORMAT = "prtusd.merge/1"
 
 
 @dataclass
@@ -121,6 +125,11 @@ class MeshBake:
     uv_generated: bool
     input_hash: str
 
+    def summary(self) -> dict:
+        """This mesh in the ``--json`` document (camelCase keys)."""
+        return {"path": self.path, "texture": self.texture, "texels": self.texels, "rays": self.rays,
+                "seconds": self.seconds, "uvGenerated": self.uv_generated, "inputHash": self.input_hash}
+
 
 @dataclass
 class BakeResult:
@@ -154,10 +163,16 @@ class BakeResult:
         return sum(m.texels for m in self.meshes)
 
     def summary(self) -> dict:
-        doc = {"format": "prtusd.bake-result/1", "layer": self.layer_path, "backend": self.backend,
+        """The ``--json`` document of ``bake`` (:data:`BAKE_FORMAT`) or ``merge`` (:data:`MERGE_FORMAT`).
+
+        Keys are camelCase; the keys of ``decisions`` are prim paths and those
+        of ``timings`` phase names (data, not renamed).
+        """
+        doc = {"format": MERGE_FORMAT if self.backend == "merge" else BAKE_FORMAT,
+               "layer": self.layer_path, "backend": self.backend,
                "seconds": self.seconds, "rays": self.rays, "texels": self.texels,
-               "rays_per_s": self.rays / self.seconds if self.seconds else 0.0,
-               "meshes": [asdict(m) for m in self.meshes], "rebaked": self.rebaked, "kept": self.kept,
+               "raysPerSecond": self.rays / self.seconds if self.seconds else 0.0,
+               "meshes": [m.summary() for m in self.meshes], "rebaked": self.rebaked, "kept": self.kept,
                "removed": self.removed, "timings": self.timings, "bytes": self.bytes,
                "warnings": self.warnings, "decisions": self.decisions}
         if self.shard is not None:

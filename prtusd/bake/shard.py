@@ -12,7 +12,8 @@ writes (the same :class:`prtusd.bake.executor.Assembler` and
 
 A part folder, ``OUT.shard-I-of-N/`` beside OUT (:func:`shard_folder`):
 
-- ``<mesh>.<kind>.npy`` — per mesh, its texels of this piece, in tile order:
+- ``<stem>.<kind>.npy`` — per mesh (:func:`prtusd.store.record.texture_stem`:
+  one name per prim path, case-insensitively), its texels of this piece, in tile order:
   ``(n, k)`` float32 for T0, ``(n, k, 3)`` for T1;
 - ``manifest.json`` — the piece (:data:`PART_FORMAT`): shard and count, the
   phase and its plan hash (every input hash of the work, the settings, the
@@ -99,7 +100,7 @@ class _PieceWriter:
         for g, items in sorted(self._parts.items()):
             path = self.plan.work[g].path
             first = items[0][0]
-            name = record.texture_name(path, self.kind).replace(".exr", ".npy")
+            name = f"{record.texture_stem(path)}.{self.kind}.npy"
             data = np.concatenate([d for _, d in items]).astype(np.float32)
             np.save(folder / name, data, allow_pickle=False)
             pieces.append({"mesh": path, "index": g, "start": first.start, "count": int(len(data)), "file": name,

@@ -1,4 +1,4 @@
-"""Which transfer UVs each prim gets, and ``prtusd uv``: packed UVs reused, else xatlas.
+"""Which transfer UVs each prim gets: packed UVs reused, else xatlas.
 
 A prim's UVs (:class:`MeshUV`: one ``st`` per corner, whether this run
 generated them, the resolution and padding they were packed for) come, in
@@ -19,14 +19,15 @@ order, from:
 A prim the bake does not select keeps the UVs OUT holds for it (its
 generated ones from OUT's layer, :func:`kept_stage_uv` otherwise).
 :func:`choose_uvs` and :func:`uv_for` do this for a plan;
-:func:`generate_uv_layer` is ``prtusd uv`` (an overlay with lightmap UVs for
-every mesh lacking them), and :func:`author_uv` authors one prim's UVs as the
-faceVarying primvar :data:`prtusd.bake.settings.UV_PRIMVAR` in an overlay.
+:func:`author_uv` authors one prim's UVs as the faceVarying primvar
+:data:`prtusd.bake.settings.UV_PRIMVAR` in an overlay; ``prtusd uv`` writes
+the plan's UVs alone (:mod:`prtusd.bake.uvlayer`), and
+:func:`generate_uv_layer` is the fixed-size variant of it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,13 +44,54 @@ from prtusd.usd.mesh import Mesh
 from prtusd.usd.overlay import author_uv_primvar, check_output_path, create_overlay
 from prtusd.usd.stage import Scene, open_stage, read_scene
 
+DEFAULT_UV_RESOLUTION = 1024
+""":func:`generate_uv_layer`'s packing size: a bake reuses the UVs at this many texels per side or more."""
+
 
 @dataclass
 class UVLayerResult:
-    """What ``prtusd uv`` wrote: the layer, and how many meshes got new UVs."""
+    """What ``prtusd uv`` wrote.
+
+    Attributes
+    ----------
+    layer_path : str
+    meshes : int
+        Meshes that got new UVs (``len(generated)``).
+    resolution : int
+        Texels per side asked for every mesh; 0: per mesh, as a bake sizes it.
+    generated, kept : list of str
+        Mesh paths given new UVs, and those whose prtusd UVs on the stage
+        were kept (packed well enough).
+    opened_instances : list of str
+        Instance prims the layer turned ``instanceable`` off on.
+    resolutions : dict of str to int
+        Per mesh (generated and kept), the texels per side its UVs are packed for.
+    """
 
     layer_path: str
     meshes: int
+    resolution: int = 0
+    generated: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)
+    opened_instances: list[str] = field(default_factory=list)
+    resolutions: dict[str, int] = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The ``--json`` document (``prtusd.uv-result/1``)."""
+        return {"format": "prtusd.uv-result/1", "layer": self.layer_path, "resolution": self.resolution or None,
+                "generated": list(self.generated), "kept": list(self.kept),
+                "resolutions": dict(self.resolutions), "openedInstances": list(self.opened_instances)}
+
+    def describe(self) -> str:
+        """One line for the terminal."""
+        kept = f", {len(self.kept)} kept their UVs" if self.kept else ""
+        sizes = sorted({self.resolutions[p] for p in self.generated if p in self.resolutions})
+        if self.resolution or len(sizes) == 1:
+            size = self.resolution or sizes[0]
+            at = f" at {size}x{size}"
+        else:
+            at = f" at {sizes[0]}..{sizes[-1]} texels per side" if sizes else ""
+        return f"wrote {self.layer_path}: lightmap UVs for {len(self.generated)} mesh(es){at}{kept}"
 
 
 def stage_uv(stage, mesh: Mesh):
@@ -94,9 +136,21 @@ def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[Mes
     return out
 
 
-def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, time=None,
-                      report: Reporter | None = None):
-    """``prtusd uv``: an overlay layer with lightmap UVs for every mesh lacking them."""
+def generate_uv_layer(stage_path: str, output: str, *, resolution: int = DEFAULT_UV_RESOLUTION, time=None,
+                      report: Reporter | None = None) -> UVLayerResult:
+    """An overlay layer OUT over STAGE with lightmap UVs at one size for every mesh lacking them.
+
+    ``prtusd uv`` is :func:`prtusd.bake.uvlayer.uv_layer` (the bake's own
+    plan, per-mesh sizes); this is the fixed-size helper tests build UV
+    layers with.
+
+    The UVs are what a bake would generate at ``resolution`` (xatlas,
+    :data:`prtusd.bake.settings.UV_PRIMVAR` with ``prt:uv:resolution`` and
+    ``prt:uv:padding``), so a bake of OUT at that size or larger reuses them
+    (:func:`existing_uv`). OUT is an overlay as a bake writes it
+    (:mod:`prtusd.usd.overlay`: sublayer, copied stage metadata, written
+    atomically; STAGE is never written).
+    """
     report = ensure(report)
     out = Path(output)
     check_output_path(stage_path, out)
@@ -104,20 +158,21 @@ def generate_uv_layer(stage_path: str, output: str, *, resolution: int = 1024, t
     scene = read_scene(stage, time=time, report=report)
     uvs = mesh_uvs(stage, scene, resolution, report)
     overlay = create_overlay(stage_path, out)
-    count = 0
+    generated, kept = [], []
     for mesh, muv in zip(scene.meshes, uvs):
         if muv.generated:
             author_uv(overlay, mesh, muv)
-            count += 1
+            generated.append(mesh.path)
+        else:
+            kept.append(mesh.path)
     overlay.save()
-    return UVLayerResult(str(out), count)
+    return UVLayerResult(str(out), len(generated), resolution, generated, kept, list(overlay.opened_instances),
+                         {m.path: int(u.resolution) for m, u in zip(scene.meshes, uvs)})
 
 
 def author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:
-
-    # The layer's authoring helpers turn instanceable off above instance proxies.
-    author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution,
-                            padding=muv.padding)
+    """Author ``muv`` on ``mesh`` as :data:`prtusd.bake.settings.UV_PRIMVAR` (instances above it are opened)."""
+    author_uv_primvar(overlay, mesh.path, UV_PRIMVAR, muv.uv, resolution=muv.resolution, padding=muv.padding)
 
 
 def choose_uvs(plan: BakePlan, report: Reporter) -> None:

@@ -122,10 +122,13 @@ class BakePlan:
 
     # -- files
     def texture_path(self, path: str, kind: str) -> Path:
+        """The staging name a texture's temporary is written beside (its content name comes at commit)."""
         return self.folder / record.texture_name(path, kind)
 
-    def asset(self, path: str, kind: str) -> str:
-        return f"./{self.folder.name}/{record.texture_name(path, kind)}"
+    def kept_file(self, w: "MeshWork", kind: str) -> Path | None:
+        """The file OUT's bake record names for ``w``'s texture of ``kind`` (None: it names none)."""
+        info = w.prev.files.get(kind) if w.prev is not None else None
+        return self.out.parent / info["path"] if info else None
 
     # -- settings of one prim
     def prim_hashed(self, w: MeshWork) -> dict:

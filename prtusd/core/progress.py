@@ -8,9 +8,21 @@ The library never prints. Long-running functions take ``report``, a
   ``rays=...`` let a front end show rays per second),
 - ``report.end()`` when the phase is done,
 - ``report.warn(message)`` for anything the user should know (skipped faces,
-  unsupported lights, a default environment).
+  unsupported lights, a default environment),
+- ``report.plan(phases)``, optionally, to announce the phases still to come
+  so that a front end can show one overall figure: ``phases`` is a list of
+  ``(task, weight)`` in the order they will begin, weights the relative
+  cost (any positive unit; only ratios count). A task may appear more than
+  once (once per ``begin``, e.g. one G-buffer per mesh); a phase begun with
+  a task of the plan completes every entry before it; a nested phase
+  (``begin`` inside another) or a task that is not planned only adds detail.
+  A new plan shares out what is left of the figure, so it never goes back;
+  ``plan([])`` says the work is done. Without a plan each phase is its own
+  0 → 100 %.
 
-The CLI implements a bar on a terminal; tests implement a recorder.
+The CLI implements the terminal display (:class:`prtusd.tools.display.TerminalReporter`:
+one bar on a terminal, a plain line at a steady interval otherwise); tests
+implement a recorder.
 """
 
 from __future__ import annotations
@@ -31,6 +43,9 @@ class Reporter:
     def warn(self, message: str) -> None:
         pass
 
+    def plan(self, phases) -> None:
+        pass
+
 
 class RecordingReporter(Reporter):
     """Keeps every call; used by tests and by ``--json`` summaries."""
@@ -40,6 +55,7 @@ class RecordingReporter(Reporter):
         self.done: dict[str, int] = {}
         self.figures: dict[str, float] = {}
         self.warnings: list[str] = []
+        self.plans: list[list[tuple[str, float]]] = []
         self._task: str | None = None
 
     def begin(self, task: str, total: int, unit: str = "") -> None:
@@ -55,6 +71,9 @@ class RecordingReporter(Reporter):
 
     def warn(self, message: str) -> None:
         self.warnings.append(message)
+
+    def plan(self, phases) -> None:
+        self.plans.append([(str(task), float(weight)) for task, weight in phases])
 
 
 SILENT = Reporter()

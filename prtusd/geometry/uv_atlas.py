@@ -52,20 +52,23 @@ Conventions
   corners of faces with no triangles do likewise. No NaN is produced.
 - Deterministic: the same mesh gives the same UVs (xatlas is deterministic
   for the same input and the clustering is a stable sort).
+- **xatlas runs in a child process** (:mod:`prtusd.geometry.xatlas_client`):
+  destroying an ``xatlas.Atlas`` can deadlock joining its worker threads,
+  with the GIL held. The child never destroys one and ends with
+  ``os._exit``; this process never loads xatlas. The results are the
+  in-process ones bit for bit; a job that hangs or a child that dies raises
+  RuntimeError instead of wedging the bake.
 """
 
 from __future__ import annotations
 
-import ctypes
-import os
 from dataclasses import dataclass
 
 import numpy as np
-import xatlas
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
-from prtusd.geometry import gbuffer
+from prtusd.geometry import gbuffer, xatlas_client
 from prtusd.geometry.uv_coherence import fix_split_polygons, split_faces
 from prtusd.geometry.uv_verify import (
     label_image,
@@ -207,36 +210,31 @@ def _chart_pass(points: np.ndarray, pt_tris: np.ndarray, tri_face: np.ndarray,
     order = np.argsort(tri_group, kind="stable")
     bounds = np.searchsorted(tri_group[order], np.arange(len(groups) + 1))
 
-    atlas = _new_atlas()
-    members = []
+    meshes, members = [], []
     for g in range(len(groups)):
         ids = order[bounds[g]:bounds[g + 1]]
         if ids.size == 0:
             continue
         used, local = np.unique(pt_tris[ids], return_inverse=True)
-        atlas.add_mesh(points[used].astype(np.float32), local.reshape(-1, 3).astype(np.uint32))
+        meshes.append(("mesh", points[used].astype(np.float32), local.reshape(-1, 3).astype(np.uint32)))
         members.append(ids)
-    copts = xatlas.ChartOptions()
-    copts.max_chart_area = total * min(1.0, CHART_TRIANGLES / max(T, 1)) if total > 0 else 0.0
-    popts = xatlas.PackOptions()
-    popts.texels_per_unit = float(np.sqrt(PASS1_TEXELS / total)) if total > 0 else 1.0
-    popts.padding = 1
-    popts.rotate_charts_to_axis = False        # it shears charts (measured)
-    atlas.generate(copts, popts)
+    copts = {"max_chart_area": total * min(1.0, CHART_TRIANGLES / max(T, 1)) if total > 0 else 0.0}
+    popts = {"texels_per_unit": float(np.sqrt(PASS1_TEXELS / total)) if total > 0 else 1.0,
+             "padding": 1,
+             "rotate_charts_to_axis": False}   # it shears charts (measured)
+    atlas = xatlas_client.generate(meshes, copts, popts)
 
     uv = np.zeros((T, 3, 2))
     chart = np.full(T, -1, dtype=np.int64)
     offset = 0
     scale = np.array([atlas.width, atlas.height], dtype=np.float64)
-    for m, ids in enumerate(members):
-        _, ind, uvs = atlas[m]
-        _, ch = atlas.get_mesh_vertex_assignment(m)
+    for ids, (ind, uvs, ch, mesh_charts) in zip(members, atlas.meshes):
         ind = ind.astype(np.int64)
         uv[ids] = uvs.astype(np.float64)[ind] * scale
         c = ch[ind[:, 0]].astype(np.int64)
         ok = c != 0xFFFFFFFF
         chart[ids[ok]] = c[ok] + offset
-        offset += atlas.get_mesh_chart_count(m)   # unique whether ids are per mesh or global
+        offset += mesh_charts                  # unique whether ids are per mesh or global
     return uv, chart
 
 
@@ -250,21 +248,13 @@ def _pack(slot_uv: np.ndarray, chart: np.ndarray, resolution: int, scale: float,
     nv = int(vid.max()) + 1
     verts = np.zeros((nv, 2), dtype=np.float32)
     verts[vid] = slot_uv.reshape(-1, 2)
-    atlas = _new_atlas()
-    atlas.add_uv_mesh(verts, vid.reshape(-1, 3).astype(np.uint32),
-                      chart.astype(np.uint32).reshape(-1, 1))
-    popts = xatlas.PackOptions()
-    popts.resolution = int(resolution)
-    popts.texels_per_unit = float(scale)
-    popts.padding = int(xpad)
-    popts.bilinear = True
-    popts.rotate_charts = True
-    popts.rotate_charts_to_axis = False
-    atlas.generate(xatlas.ChartOptions(), popts)
-    if atlas.atlas_count != 1 or atlas.width != resolution or atlas.height != resolution:
+    mesh = ("uv", verts, vid.reshape(-1, 3).astype(np.uint32), chart.astype(np.uint32).reshape(-1, 1))
+    popts = {"resolution": int(resolution), "texels_per_unit": float(scale), "padding": int(xpad),
+             "bilinear": True, "rotate_charts": True, "rotate_charts_to_axis": False}
+    atlas = xatlas_client.generate([mesh], pack=popts, fit=int(resolution))
+    if atlas.meshes is None:
         return None
-    _, ind, uvs = atlas[0]
-    _, ch = atlas.get_mesh_vertex_assignment(0)
+    ind, uvs, ch, _ = atlas.meshes[0]
     ind = ind.astype(np.int64)
     out = uvs.astype(np.float64)[ind] * float(resolution)
     return out, ch[ind[:, 0]].astype(np.int64), int(atlas.chart_count)
@@ -324,32 +314,6 @@ def _search_pack(slot_uv, chart, resolution, xpad, report):
             scale = float(np.sqrt(lo * hi))
     report.end()
     return best
-
-
-_KEPT_ALIVE = 0
-#: Most xatlas worker threads parked by :func:`_new_atlas` in one process.
-KEEP_ALIVE_THREADS = 4096
-
-
-def _new_atlas() -> "xatlas.Atlas":
-    """An ``xatlas.Atlas`` that is never destroyed (up to a thread budget).
-
-    xatlas's TaskScheduler destructor wakes its workers without holding their
-    lock, so destroying an Atlas can deadlock while joining a worker that went
-    back to sleep (seen under gdb: the main thread stuck in the join, about 1
-    run in 10 of a UV-heavy test file; the GIL is held, so the whole process
-    hangs). An extra reference keeps each Atlas (and its parked workers,
-    ``cores − 1`` threads) alive until the process exits, where nothing joins
-    them. Past ``KEEP_ALIVE_THREADS`` parked threads, atlases are destroyed
-    normally again.
-    """
-    global _KEPT_ALIVE
-    atlas = xatlas.Atlas()
-    workers = max(1, (os.cpu_count() or 2) - 1)
-    if (_KEPT_ALIVE + 1) * workers <= KEEP_ALIVE_THREADS:
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(atlas))
-        _KEPT_ALIVE += 1
-    return atlas
 
 
 def _check_mesh(mesh) -> None:

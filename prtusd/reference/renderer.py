@@ -9,7 +9,9 @@ noise and texture resolution.
 What a pixel holds
 ------------------
 - **Camera**: the rasterizer's (:mod:`prtusd.usd.camera`): the same
-  camera choice (:func:`prtusd.usd.camera.choose_camera`), image size
+  camera choice (:func:`prtusd.usd.camera.choose_camera`, the stage's
+  ``UsdRender.Settings`` camera and resolution when no flag overrides them,
+  :func:`prtusd.usd.rendersettings.view_request`), image size
   and ``proj @ view``. A sample at image position (x, y) (pixels from the
   top-left corner) has NDC ``(2x/W − 1, 1 − 2y/H)``; its ray runs from the
   unprojected near-plane point to the far-plane point, so near and far
@@ -23,7 +25,11 @@ What a pixel holds
   through the *pixel centre*, fetched bilinearly
   (:meth:`prtusd.reference.environment.Environment.background`), exactly as
   ``glsl/resolve.frag`` does for its background samples
-  (``background="black"``: 0, the renderer's ``background`` setting).
+  (``background="black"`` or ``"transparent"``: 0, the renderer's
+  ``background`` setting). Files (:meth:`ReferenceImage.file_image`) are
+  RGB, opaque, with ``dome`` and ``black``; RGBA with ``transparent``,
+  alpha the coverage and colour the geometry's alone (premultiplied), as
+  :func:`prtusd.store.images.file_color` writes the rasterizer's.
 - **Surfaces, direct light, one bounce**: :class:`prtusd.reference.integrator.Integrator`
   shades a camera ray's closest hit as the rasterizer does (interpolated
   shading normal flipped on the back of ``doubleSided`` meshes only, albedo
@@ -79,7 +85,9 @@ from prtusd.reference.settings import (
 )
 from prtusd.shmath.sampling import texel_points
 from prtusd.shmath.vec import unit
+from prtusd.store.images import file_color
 from prtusd.usd.camera import choose_camera, image_size, view_setup
+from prtusd.usd.rendersettings import view_request
 from prtusd.usd.stage import open_stage, read_scene
 
 
@@ -102,6 +110,8 @@ class ReferenceImage:
         Rays traced (primary, shadow and bounce).
     seconds : float
         Wall time of the tracing (scene reading excluded).
+    background : {"dome", "black", "transparent"}
+        What was drawn behind the geometry.
     """
 
     color: np.ndarray
@@ -111,6 +121,13 @@ class ReferenceImage:
     spp: int
     rays: int
     seconds: float
+    background: str = "dome"
+
+    def file_image(self) -> np.ndarray:
+        """What a file stores: RGB (opaque) for ``dome``/``black``, RGBA with coverage for ``transparent``."""
+        if self.background != "transparent":
+            return self.color
+        return file_color(np.dstack([self.color, self.alpha]), self.background)
 
     @property
     def samples_per_second(self) -> float:
@@ -202,10 +219,10 @@ def render(stage, settings: ReferenceSettings, report: Reporter | None = None) -
     report = ensure(report)
     stage = stage if isinstance(stage, Usd.Stage) else open_stage(stage)
     scene = read_scene(stage, time=settings.time, report=report)
-    aspect = settings.width / settings.height if settings.width and settings.height else None
-    cam = choose_camera(stage, scene, settings.camera, aspect)
-    width, height = image_size(cam, settings.width, settings.height)
-    view = view_setup(cam, width, height)
+    request = view_request(stage, settings.camera, settings.width, settings.height, report)
+    cam = choose_camera(stage, scene, request.camera, request.aspect)
+    width, height = image_size(cam, request.width, request.height)
+    view = view_setup(cam, width, height, request.pixel_aspect)
     camera = _Camera(view)
     integ = Integrator(scene, settings, report)
     env_bg = settings.background == "dome"
@@ -240,7 +257,7 @@ def render(stage, settings: ReferenceSettings, report: Reporter | None = None) -
         stderr = np.zeros_like(mean)
     return ReferenceImage(color=mean.astype(np.float32), alpha=(covered / spp).astype(np.float32),
                           stderr=stderr.astype(np.float32), camera=view.path, spp=spp,
-                          rays=int(integ.rays), seconds=seconds)
+                          rays=int(integ.rays), seconds=seconds, background=settings.background)
 
 
 def render_reference(stage_path, *, camera: str | None = None, width: int | None = None,

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from prtusd.core.errors import PrtError
 from prtusd.shmath.sampling import string_key
+from prtusd.store.images import BACKGROUNDS
 
 #: Samples per pixel of ``prtusd reference`` by default.
 DEFAULT_SPP = 64
@@ -27,7 +28,6 @@ HEURISTICS = ("power", "balance")
 #: ``diffuse`` shades every material as Lambertian ``albedo/π`` (no Fresnel,
 #: no lobe), what ``prtusd render --method diffuse`` renders.
 MODELS = ("full", "diffuse")
-BACKGROUNDS = ("dome", "black")
 
 PIXEL_KEY = string_key("prtusd.reference.pixel")
 PATH_KEY = string_key("prtusd.reference.path")
@@ -47,10 +47,12 @@ class ReferenceSettings:
     ----------
     width, height : int or None
         Image size as ``prtusd render``: one alone gives the other from the
-        camera's aspect; neither gives width 960.
+        camera's aspect; neither gives the render settings' resolution, else
+        width 960.
     camera : str or None
-        Camera prim path; None: the primary camera, else the first, else a
-        framing camera (the rasterizer's choice).
+        Camera prim path; None: the render settings' camera, else the
+        primary camera, else the first, else a framing camera (the
+        rasterizer's choice).
     spp : int
         Samples (paths) per pixel.
     bounces : {0, 1}
@@ -60,7 +62,8 @@ class ReferenceSettings:
         Worker threads; 0 uses every core. The image does not depend on it.
     time : float or None
         Time code; None is the stage's default time.
-    background : {"dome", "black"}
+    background : {"dome", "black", "transparent"}
+        What shows behind the geometry (the renderer's setting).
     heuristic : {"power", "balance"}
     model : {"full", "diffuse"}
         ``diffuse``: every material as Lambertian albedo/π (:data:`MODELS`).

@@ -57,7 +57,6 @@ tests can check that a light change uploads no geometry.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import moderngl
@@ -107,6 +106,7 @@ from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
+from prtusd.usd import assets
 from prtusd.usd.material import Material, load_albedo_texture
 
 
@@ -366,7 +366,7 @@ class RenderDelegate:
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
             return self._albedo_cache[key]
-        if not tex.file or not os.path.isfile(tex.file):
+        if not tex.file or not assets.exists(tex.file):
             self.report.warn(f"material {mat.path}: diffuseColor texture {tex.file or '(none)'} does not exist; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
@@ -390,12 +390,11 @@ class RenderDelegate:
 
     def _transfer_texture(self, record) -> TransferTexture:
         path = record.file
-        try:
-            st = os.stat(path)
-        except OSError:
-            raise PrtError(f"transfer texture {path} does not exist (re-run prtusd bake)") from None
+        sig = assets.signature(path)        # through Ar: a texture inside a .usdz too
+        if sig is None:
+            raise PrtError(f"transfer texture {path} does not exist (re-run prtusd bake)")
         keep = self.shading == "vertex"
-        key = (path, st.st_mtime_ns, st.st_size, self.k, self.texture_precision)
+        key = (path, sig[2], sig[1], self.k, self.texture_precision)
         cached = self._transfer_cache.get(key)
         if cached is not None and (cached.data is not None or not keep):
             return cached
@@ -415,13 +414,12 @@ class RenderDelegate:
     def _interreflection_texture(self, record) -> TransferTexture:
         """T1 of ``record`` packed for this delegate's method (glsl/interreflection.glsl)."""
         path = record.interreflection_file
-        try:
-            st = os.stat(path)
-        except OSError:
+        sig = assets.signature(path)
+        if sig is None:
             raise PrtError(f"inter-reflection texture {path} does not exist (re-run prtusd bake --bounces 1, "
-                           "or render with --bounces 0)") from None
+                           "or render with --bounces 0)")
         keep = self.shading == "vertex"
-        key = ("interreflection", path, st.st_mtime_ns, st.st_size, self.k, not self.shading_method.glossy,
+        key = ("interreflection", path, sig[2], sig[1], self.k, not self.shading_method.glossy,
                self.texture_precision)
         cached = self._transfer_cache.get(key)
         if cached is not None and (cached.data is not None or not keep):

@@ -8,8 +8,16 @@ renders a frame per time code. :func:`render_frames` and
 
 Conventions
 -----------
-- Colour is linear radiance (RGB) with alpha = geometry coverage; the dome
-  is visible behind the geometry unless ``background="black"``.
+- Colour is linear radiance (RGB) with alpha = geometry coverage (the share
+  of a pixel's samples that hit a mesh) in memory (:class:`Frame`); the dome
+  is drawn behind the geometry with ``background="dome"``, black with
+  ``"black"`` and ``"transparent"``. Files carry the compositing alpha
+  (:func:`prtusd.store.images.file_color`): 1 where the dome or black is
+  drawn, coverage with ``"transparent"`` (colour then premultiplied, nothing
+  behind the geometry).
+- Camera and size: ``camera``/``width``/``height`` when given, else the
+  stage's ``UsdRender.Settings`` (:mod:`prtusd.usd.rendersettings`: its
+  camera, resolution and pixel aspect), else the usual defaults.
 - Frames are deterministic: the same stage, settings and time give the same
   pixels (no random numbers, no accumulation, fixed draw order).
 - SH bands: ``bands`` when given, else the largest band count among the
@@ -42,15 +50,15 @@ from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
-from prtusd.store.images import TONE_CURVES, check_output, frame_path, write_image
+from prtusd.store.images import BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, write_image
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
+from prtusd.usd.rendersettings import view_request
 from prtusd.usd.stage import open_stage
 
 DEFAULT_BANDS = 5
 """Bands when no mesh has a transfer texture (the fallback then needs only 3)."""
 
 DEFAULT_MSAA = 4
-BACKGROUNDS = ("dome", "black")
 
 
 @dataclass
@@ -61,10 +69,10 @@ class RenderSettings:
     ----------
     width, height : int or None
         Image size; one alone gives the other from the camera's aspect;
-        neither gives width 960.
+        neither gives the render settings' resolution, else width 960.
     camera : str or None
-        Camera prim path; None: the primary camera, else the first, else a
-        framing camera.
+        Camera prim path; None: the render settings' camera, else the
+        primary camera, else the first, else a framing camera.
     method : {"diffuse", "tp", "tpfl"}
     shading : {"fragment", "vertex"}
     bounces : {0, 1}
@@ -83,7 +91,8 @@ class RenderSettings:
         Tone curve of PNG output.
     bands : int or None
         SH bands of the shaders (see module docs).
-    background : {"dome", "black"}
+    background : {"dome", "black", "transparent"}
+        What files show behind the geometry (module docs).
     texture_precision : {"float", "half"}
         Transfer textures on the GPU as RGBA32F or RGBA16F.
     tp_variant : {"sparse", "dense"}
@@ -220,13 +229,13 @@ class Renderer:
         self.settings = settings
         self.report = ensure(report)
         self.stage = stage if isinstance(stage, Usd.Stage) else open_stage(stage)
+        self.request = view_request(self.stage, settings.camera, settings.width, settings.height, self.report)
         self._owns_gl = gl is None
         self.gl = gl or GLContext()
         if settings.msaa > self.gl.max_samples:
             raise PrtError(f"--msaa {settings.msaa} is more than this OpenGL context offers "
                            f"({self.gl.max_samples} samples on {self.gl.renderer})")
-        aspect = settings.width / settings.height if settings.width and settings.height else None
-        self.index = SceneIndex(self.stage, settings.camera, aspect, self.report)
+        self.index = SceneIndex(self.stage, self.request.camera, self.request.aspect, self.report)
         self.delegate: RenderDelegate | None = None
         self.targets: Targets | None = None
         self._warned: set[str] = set()
@@ -289,8 +298,8 @@ class Renderer:
             The AOVs to read back (all by default; reading fewer is faster).
         """
         scene = self.sync(time)
-        width, height = image_size(scene.camera, self.settings.width, self.settings.height)
-        view = view_setup(scene.camera, width, height)
+        width, height = image_size(scene.camera, self.request.width, self.request.height)
+        view = view_setup(scene.camera, width, height, self.request.pixel_aspect)
         if self.targets is None or self.targets.size != (width, height):
             if self.targets is not None:
                 self.targets.release(self.gl)
@@ -370,8 +379,10 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
             frame = renderer.render(t, aovs=(settings.aov,))
             frame_number = t if t is not None else (0 if "#" in output else None)
             path = frame_path(output, frame_number)
-            written.append(write_image(path, frame.aovs[settings.aov], settings.aov, settings.exposure,
-                                       settings.tone))
+            image = frame.aovs[settings.aov]
+            if settings.aov == "color":
+                image = file_color(image, settings.background)
+            written.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
             report.advance(1)
         report.end()
     return written

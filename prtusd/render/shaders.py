@@ -6,6 +6,9 @@ Conventions
   ``#define``s right after it (``SH_BANDS``, ``METHOD``, ``SHADING_VERTEX``,
   ``MSAA_SAMPLES``, ...), in sorted order so the same settings give the same
   text.
+- The shaders are the data package ``prtusd.glsl`` (the repository's
+  ``glsl/``, mapped by pyproject.toml), found with :mod:`importlib.resources`
+  as :data:`GLSL_DIR`.
 - ``#include "name"`` is resolved against the including file's folder, then
   against :data:`GLSL_DIR`. A file is included at most once per program
   (include-once, so ``common.glsl`` and ``sh.glsl`` need no guards); nesting
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
 import moderngl
@@ -29,8 +33,22 @@ import moderngl
 from prtusd.core.errors import PrtError
 from prtusd.render import gpu, methods
 
-GLSL_DIR = Path(__file__).resolve().parents[2] / "glsl"
-"""The repository's shader folder (``glsl/`` beside the ``prtusd`` package)."""
+GLSL_PACKAGE = "prtusd.glsl"
+"""The data package holding the shader files (the repository's ``glsl/``)."""
+
+
+def _glsl_dir() -> Path:
+    try:
+        return Path(str(resources.files(GLSL_PACKAGE)))
+    except ModuleNotFoundError:  # an install without the shaders: load_source says so
+        return Path(__file__).resolve().parents[1] / "glsl"
+
+
+GLSL_DIR = _glsl_dir()
+"""The installed shader folder (``prtusd.glsl``; ``glsl/`` of a checkout in an editable install)."""
+
+SHADER_SUFFIXES = (".glsl", ".vert", ".frag")
+"""The shader files of :data:`GLSL_DIR` (beside them: the package's ``__init__.py``)."""
 
 MAX_INCLUDE_DEPTH = 8
 """Deepest ``#include`` nesting accepted; deeper is reported as an error."""
@@ -103,7 +121,8 @@ def load_source(name: str, defines: dict | None = None, search_dir: Path | None 
     root = Path(search_dir) if search_dir is not None else GLSL_DIR
     path = root / name
     if not path.is_file():
-        raise ShaderError(f"shader {path} does not exist")
+        hint = "" if search_dir is not None else ": this install lacks prtusd's shaders (reinstall prtusd)"
+        raise ShaderError(f"shader {path} does not exist{hint}")
     src = ShaderSource(name=name)
     out: list[str] = []
     constants = {**methods.shader_constants(), **gpu.shader_constants()}

@@ -6,12 +6,23 @@ Conventions
   order OpenImageIO writes.
 - ``.exr``: linear float32 as rendered, no exposure, no tone curve (channels
   R, G, B, A for colour; Z for depth; N.x/N.y/N.z as X, Y, Z for normals;
-  ``primId`` for prim ids, exact as float up to 2^24).
+  ``primId`` for prim ids, exact as float up to 2^24). Colour is
+  premultiplied (associated) alpha, OpenEXR's convention.
+- Alpha (:func:`file_color`, :data:`BACKGROUNDS`): a file's alpha says what
+  was drawn, not what a mesh covers. ``dome`` and ``black`` backgrounds are
+  drawn, so alpha is 1 everywhere (the sky or black shows in every viewer);
+  ``transparent`` draws nothing behind the geometry, so alpha is the
+  geometry's coverage and colour is the geometry's radiance alone.
 - ``.png``: 8-bit sRGB. Colour is multiplied by ``2^exposure``, passed
   through the tone curve (``"none"``: clamp to [0, 1], the default, so a
   PNG shows the rendered radiance unchanged where it is below 1;
   ``"reinhard"``: ``x / (1 + x)`` per channel), then encoded with the sRGB
-  transfer function (IEC 61966-2-1) and rounded. Non-colour AOVs are
+  transfer function (IEC 61966-2-1) and rounded. PNG stores straight
+  (unassociated) alpha: where 0 < alpha < 1 the premultiplied colour is
+  divided by alpha first (in linear radiance, before exposure and tone), and
+  the file is written as unassociated so OpenImageIO leaves it alone;
+  :func:`read_image` gives it back premultiplied, as OpenImageIO reads PNGs.
+  Non-colour AOVs are
   visualized: depth as near = white → far = black over the finite range;
   normals as ``0.5 + 0.5·n``; prim ids as distinct colours (background
   black).
@@ -37,6 +48,8 @@ from prtusd.core.output import atomic_output
 from prtusd.shmath.color import srgb_encode
 
 TONE_CURVES = ("none", "reinhard")
+BACKGROUNDS = ("dome", "black", "transparent")
+"""What shows behind the geometry: the dome, opaque black, or nothing (alpha 0)."""
 IMAGE_EXTENSIONS = (".exr", ".png")
 _HASHES = re.compile(r"#+")
 
@@ -68,6 +81,22 @@ def check_output(pattern: str, frame_count: int) -> None:
         raise PrtError(f"{frame_count} frames need a frame number in the file name: put #### in {pattern}")
 
 
+def file_color(color: np.ndarray, background: str) -> np.ndarray:
+    """A colour frame (RGB + coverage alpha, the renderers' arrays) as files store it (module docs).
+
+    ``dome``/``black``: alpha 1 everywhere (a copy); ``transparent``: as
+    given (colour without background is already premultiplied by coverage).
+    """
+    if background not in BACKGROUNDS:
+        raise PrtError(f"unknown background {background!r}; choose {', '.join(BACKGROUNDS)}")
+    color = np.asarray(color, dtype=np.float32)
+    if background == "transparent" or color.shape[-1] < 4:
+        return color
+    out = np.array(color, copy=True)
+    out[..., 3] = 1.0
+    return out
+
+
 def tone_map(color: np.ndarray, exposure: float = 0.0, tone: str = "none") -> np.ndarray:
     """Linear radiance → display-linear [0, 1]: ``2^exposure`` then the tone curve."""
     if tone not in TONE_CURVES:
@@ -83,10 +112,14 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
     """(H, W, C) AOV → (H, W, 3 or 4) uint8 for a PNG (see the module docs)."""
     image = np.asarray(image, dtype=np.float32)
     if aov == "color":
-        rgb = srgb_encode(tone_map(image[..., :3], exposure, tone))
-        out = [rgb]
+        rgb = image[..., :3]
+        out = []
         if image.shape[-1] > 3:
-            out.append(np.clip(image[..., 3:4], 0.0, 1.0))
+            alpha = np.clip(image[..., 3:4], 0.0, 1.0)
+            partial = (alpha > 0) & (alpha < 1)
+            rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
+            out.append(alpha)
+        out.insert(0, srgb_encode(tone_map(rgb, exposure, tone)))
         return np.rint(np.concatenate(out, axis=-1) * 255.0).astype(np.uint8)
     if aov == "depth":
         z = image[..., 0].astype(np.float64)
@@ -154,6 +187,7 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         pixels = display_8bit(image, aov, exposure, tone)
         spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "uint8")
         spec.attribute("oiio:ColorSpace", "sRGB")
+        spec.attribute("oiio:UnassociatedAlpha", 1)   # display_8bit already un-premultiplied
     else:
         raise PrtError(f"cannot write {path}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
     # An empty DateTime stops OpenImageIO from stamping the current time (EXR capDate): same frame, same bytes.

@@ -77,7 +77,7 @@ from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
-from prtusd.usd import schema
+from prtusd.usd import assets, schema
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
 
@@ -115,20 +115,17 @@ def _update(h, parts) -> None:
 
 
 def file_digest(path: str | os.PathLike | None) -> str:
-    """Hex SHA-256 of a file's bytes (cached by path, size and mtime); ``"missing"`` when there is none."""
-    if not path or not os.path.isfile(path):
+    """Hex SHA-256 of an asset's bytes read through Ar (:mod:`prtusd.usd.assets`: the same inside a
+    ``.usdz`` as outside), cached by path, size and mtime; ``"missing"`` when there is none."""
+    key = assets.signature(os.fspath(path)) if path else None
+    if key is None:
         return "missing"
-    st = os.stat(path)
-    return _file_digest(os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    return assets.sha256(key[0]) if key[2] is None else _file_digest(*key)   # no timestamp: never cached
 
 
 @functools.lru_cache(maxsize=256)
-def _file_digest(path: str, _size: int, _mtime_ns: int) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+def _file_digest(path: str, _size: int, _mtime) -> str:
+    return assets.sha256(path)
 
 
 def bytes_digest(data: bytes) -> str:
@@ -303,13 +300,13 @@ def texture_problem(file: str, asset: str = "", size: int | None = None) -> tupl
     """(state, why) of an unusable texture file, or None: ``missing`` when it is gone or unreadable,
     ``stale`` when it is not the size the bake record holds (another file in its place)."""
     shown = asset or file or "(none)"
-    if not file or not os.path.isfile(file):
+    if not file or not assets.exists(file):
         return "missing", f"texture {shown} not found"
     try:
         read_texture_header(file)
     except PrtError as exc:
         return "missing", str(exc)
-    if size is not None and os.path.getsize(file) != int(size):
+    if size is not None and assets.size(file) != int(size):
         return "stale", f"texture {shown} changed on disk since the bake"
     return None
 
@@ -480,9 +477,12 @@ def record_beside(file: str) -> BakeRecord | None:
 
 
 def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) -> int | None:
-    """The size the bake record holds for ``path``'s texture of ``kind`` (None: it does not describe it)."""
+    """The size the bake record holds for ``path``'s texture of ``kind`` (None: it does not describe it:
+    another input hash, or another file than the layer names, as a record one bake behind its layer)."""
     prim = previous.prims.get(path) if previous is not None else None
-    return prim.file_bytes(kind) if prim is not None and prim.record.get("input_hash") == record.input_hash else None
+    info = prim.files.get(kind) if prim is not None and prim.record.get("input_hash") == record.input_hash else None
+    file = record.file if kind == "transfer" else record.interreflection_file
+    return int(info["bytes"]) if info and os.path.basename(info["path"]) == os.path.basename(file or "") else None
 
 
 class StageInputs:

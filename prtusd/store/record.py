@@ -3,9 +3,34 @@
 Where the files go
     A bake writing the overlay ``OUT`` puts its textures in the folder
     ``<OUT stem>.textures/`` beside it (:func:`texture_folder`), one file per
-    prim and kind, named from the prim path (:func:`texture_name`:
-    ``/World/Floor`` → ``World_Floor.transfer.exr``), and the record
-    :data:`RECORD_NAME` in the same folder.
+    prim and kind, and the record :data:`RECORD_NAME` in the same folder.
+How textures are named
+    ``<stem>.<kind>.<content>.exr`` (:func:`texture_name`). ``stem``
+    (:func:`texture_stem`) spells the prim path in an injective code whose
+    every character is a lower-case ASCII letter, a digit, ``-``, ``_`` or
+    ``~``: ``a``–``z`` and ``0``–``9`` stand for themselves, ``/`` becomes
+    ``-``, an upper-case letter ``X`` becomes ``_x``, and every other byte of
+    the path's UTF-8 (``_`` included) becomes ``~`` and two hex digits. The
+    code is prefix-free, so two prim paths never share a stem: not
+    ``/World/A_B`` and ``/World/A/B`` (``_world-_a~5f_b``, ``_world-_a-_b``),
+    not ``/World/Ä`` and ``/World/A``, and, since a stem has no upper-case
+    letter, not ``/World/ab`` and ``/World/AB`` on a case-insensitive file
+    system either. A stem longer than :data:`STEM_CHARS` keeps its first
+    ``STEM_CHARS − 20`` characters and ends in ``~~`` and the 16 hex digits
+    of the path's 64-bit SHA-256 key (:func:`prtusd.shmath.sampling.string_key`;
+    ``~~`` never occurs in a short stem): file names stay far below 255
+    bytes, and only there does distinctness rest on a hash, which the commit
+    checks (two names that agree case-insensitively are refused).
+    ``content`` is the first :data:`CONTENT_DIGITS` hex digits of the
+    SHA-256 of the EXR's bytes. ``/World/Floor``'s T0 is
+    ``_world-_floor.transfer.<16 hex>.exr``. A texture whose bytes
+    change gets a new name, so a bake never overwrites a file the layer
+    on disk still references; an unchanged texture keeps its name and file.
+    A bake writes each texture to a temporary beside the *staging* name
+    ``<stem>.<kind>.exr`` (:func:`texture_name` without a digest) and gives
+    it its content name when it commits (:mod:`prtusd.bake.pipeline`).
+    :func:`is_texture_name` recognises content names (what a commit may
+    remove once nothing names it).
 What the record holds
     Per baked prim (:class:`PrimRecord`) its geometry hash and world box, its
     UV hash (and for UVs the bake generated, the hash of xatlas's inputs), the
@@ -31,6 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
+from prtusd.shmath.sampling import string_key
 from prtusd.usd.schema import TransferRecord
 
 #: The bake record's file name inside OUT's texture folder.
@@ -47,10 +73,46 @@ def texture_folder(layer_path: Path) -> Path:
     return layer_path.with_name(layer_path.stem + ".textures")
 
 
-def texture_name(prim_path: str, kind: str) -> str:
-    """The file name of a prim's texture of ``kind`` (``transfer``, ``interreflection``)."""
-    stem = re.sub(r"[^A-Za-z0-9_]+", "_", prim_path.strip("/")) or "root"
-    return f"{stem}.{kind}.exr"
+#: Longest texture stem (file names stay far below 255 bytes); longer ones end in a hash.
+STEM_CHARS = 120
+#: Hex digits of the EXR bytes' SHA-256 in a texture name.
+CONTENT_DIGITS = 16
+_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join(KINDS)})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
+
+
+def _code(ch: str) -> str:
+    if ch.isascii() and (ch.islower() or ch.isdigit()):
+        return ch
+    if ch == "/":
+        return "-"
+    if ch.isascii() and ch.isupper():
+        return "_" + ch.lower()
+    return "".join(f"~{b:02x}" for b in ch.encode("utf-8"))
+
+
+def texture_stem(prim_path: str) -> str:
+    """The prim path in the injective, case-free code of the module docs ("How textures are named")."""
+    stem = "".join(_code(ch) for ch in prim_path.lstrip("/")) or "~"
+    if len(stem) <= STEM_CHARS:
+        return stem
+    return f"{stem[:STEM_CHARS - 20]}~~{string_key(prim_path):016x}"
+
+
+def texture_name(prim_path: str, kind: str, content: str | None = None) -> str:
+    """The file name of a prim's texture of ``kind`` (``transfer``, ``interreflection``).
+
+    ``content`` is the hex SHA-256 of the EXR's bytes (its first
+    :data:`CONTENT_DIGITS` digits are used); without it, the staging name a
+    bake writes its temporary beside (module docs).
+    """
+    if content is None:
+        return f"{texture_stem(prim_path)}.{kind}.exr"
+    return f"{texture_stem(prim_path)}.{kind}.{content[:CONTENT_DIGITS]}.exr"
+
+
+def is_texture_name(name: str) -> bool:
+    """Whether ``name`` is a content name :func:`texture_name` gives."""
+    return _CONTENT_NAME.match(name) is not None
 
 
 # ----------------------------------------------------------------- the bake record
@@ -146,3 +208,13 @@ def read_record_in(folder: Path) -> BakeRecord | None:
                           prims={p: PrimRecord.from_json(p, d) for p, d in doc["prims"].items()})
     except (ValueError, KeyError, TypeError):
         return None
+
+
+def texture_files(out: Path) -> dict[tuple[str, str], Path]:
+    """``(prim path, kind)`` → the texture file OUT's bake record names (empty without a record)."""
+    record = read_record(out)
+    if record is None:
+        return {}
+    base = Path(out).parent
+    return {(path, kind): base / info["path"] for path, prim in record.prims.items()
+            for kind, info in prim.files.items() if info}

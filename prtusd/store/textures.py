@@ -36,6 +36,9 @@ Conventions
   beyond the half range (|x| > 65504) would become Inf: :func:`needs_float`
   detects them and the writers raise :class:`HalfOverflow` rather than
   write them; the caller picks ``float`` or fails.
+- **Reading** goes through USD's asset resolver (:mod:`prtusd.usd.assets`):
+  ``path`` is a resolved path, a file on disk or an asset inside a ``.usdz``
+  (``/a/pkg.usdz[out.textures/x.exr]``), decoded from the same bytes.
 - **Errors.** Files that are missing, unreadable, or lack the expected
   channels or header raise :class:`~prtusd.core.errors.PrtError` naming the path;
   wrong arrays from code raise ``ValueError``.
@@ -56,6 +59,7 @@ import OpenImageIO as oiio
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
 from prtusd.core.version import __version__
+from prtusd.usd import assets
 
 KINDS = ("transfer", "interreflection")
 PRECISIONS = ("half", "float")
@@ -337,9 +341,9 @@ def read_sh_texture(
         missing channel, or a mismatch with ``expect_*``.
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not assets.exists(path):
         raise PrtError(f"texture {path} does not exist")
-    inp = oiio.ImageInput.open(path)
+    inp = oiio.ImageInput.open(assets.local_file(path))
     if inp is None:
         raise PrtError(f"cannot read texture {path}: {oiio.geterror().strip() or 'unknown format'}")
     try:
@@ -402,7 +406,7 @@ def read_sh_texture(
 class TextureHeader:
     """What an EXR header says about an SH texture (no pixels read)."""
 
-    path: str                      # absolute file path
+    path: str                      # absolute resolved path (``pkg.usdz[x.exr]`` inside a package)
     width: int
     height: int
     channel_names: tuple[str, ...]
@@ -430,17 +434,16 @@ def read_texture_header(path: str | os.PathLike) -> TextureHeader:
     PrtError
         The file does not exist or OpenImageIO cannot open it.
     """
-    path = os.path.abspath(os.fspath(path))
-    try:
-        st = os.stat(path)
-    except OSError:
-        raise PrtError(f"texture {path} does not exist") from None
-    return _read_header_cached(path, st.st_mtime_ns, st.st_size)
+    path = assets.shown(os.fspath(path))
+    key = assets.signature(path)
+    if key is None:
+        raise PrtError(f"texture {path} does not exist")
+    return _read_header_cached(path, key[2], key[1])
 
 
 @functools.lru_cache(maxsize=256)
-def _read_header_cached(path: str, _mtime_ns: int, size: int) -> TextureHeader:
-    inp = oiio.ImageInput.open(path)
+def _read_header_cached(path: str, _mtime, size: int) -> TextureHeader:
+    inp = oiio.ImageInput.open(assets.local_file(path))
     if inp is None:
         reason = oiio.geterror().strip() or "unknown format"
         raise PrtError(f"texture {path} cannot be read: {reason}")

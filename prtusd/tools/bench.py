@@ -79,7 +79,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 from pxr import Sdf, Usd, UsdUtils
 
 from prtusd.bake import pipeline
@@ -93,6 +92,7 @@ from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import by_name
 from prtusd.store import provenance
 from prtusd.store.images import read_image, write_image
+from prtusd.store.textures import read_texture_header
 from prtusd.tools.bench_plan import (
     BenchSettings,
     Setting,
@@ -306,12 +306,11 @@ def _texture_bytes(layer_path: Path) -> int:
         for file in (rec.file, rec.interreflection_file) if rec is not None else ():
             if not file:
                 continue
-            inp = oiio.ImageInput.open(file)
-            if inp is None:
-                raise PrtError(f"cannot read the header of {file}: {oiio.geterror()}")
-            spec = inp.spec()
-            inp.close()
-            total += spec.width * spec.height * spec.nchannels * (2 if spec.format == oiio.HALF else 4)
+            try:
+                header = read_texture_header(file)
+            except PrtError as exc:
+                raise PrtError(f"cannot read the header of {file}: {exc}") from None
+            total += header.texture_bytes
     return total
 
 

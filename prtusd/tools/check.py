@@ -6,7 +6,7 @@
 (:data:`RULES`). It returns a :class:`CheckResult` whose findings print as
 one line each::
 
-    ERROR /World/Sphere: texture ./out.textures/World_Sphere.transfer.exr not found [prtusd:TransferTextureResolves]
+    ERROR /World/Sphere: texture ./out.textures/_world-_sphere.transfer.0123456789abcdef.exr not found [prtusd:TransferTextureResolves]
 
 Conventions
 -----------
@@ -30,11 +30,12 @@ Conventions
   (``usdValidation:*``), geometry (``usdGeomValidators:*``), shading
   (``usdShadeValidators:*``), light (``usdLuxValidators:*``) families and
   ``usdUtilsValidators:MissingReferenceValidator`` (unresolvable assets:
-  sublayers, references, dome and material textures). Left out: the usdz
-  package rules (``FileExtensionValidator``, ``RootPackageValidator``,
-  ``UsdzPackageValidator``, ``PackageEncapsulationValidator``: prtusd writes
-  loose layers and EXRs), and the physics, skeleton and media families
-  (schemas prtusd never reads). A name this build lacks is skipped and
+  sublayers, references, dome and material textures). The usdz package
+  rules (:data:`USDZ_VALIDATORS`: file types the usdz format allows,
+  stored uncompressed and 64-byte aligned, no reference out of the
+  package) run when the stage uses a package (a ``.usdz`` input, a bake
+  that sublayers one, a ``prtusd package`` output). Left out: the physics,
+  skeleton and media families (schemas prtusd never reads). A name this build lacks is skipped and
   listed in :attr:`CheckResult.unavailable`. USD's own diagnostic warnings
   emitted while validating (they repeat the findings) are trapped.
 - **Severity**: ``ERROR`` (exit 1) and ``WARNING`` (reported, exit 0);
@@ -107,6 +108,22 @@ STOCK_VALIDATORS = (
     "usdUtilsValidators:MissingReferenceValidator",
 )
 """USD's validators that ``check`` runs (see the module docstring for the choice)."""
+
+CHECK_FORMAT = "prtusd.check/1"
+"""``format`` of :meth:`CheckResult.to_dict`."""
+
+USDZ_VALIDATORS = (
+    "usdUtilsValidators:FileExtensionValidator",
+    "usdUtilsValidators:RootPackageValidator",
+    "usdUtilsValidators:UsdzPackageValidator",
+    "usdUtilsValidators:PackageEncapsulationValidator",
+)
+"""USD's usdz package validators, run on stages that use a package (:func:`uses_package`)."""
+
+
+def uses_package(stage) -> bool:
+    """True when a layer of ``stage`` is a package (``.usdz``): its root, a sublayer or a reference."""
+    return any(layer.GetFileFormat().IsPackage() for layer in stage.GetUsedLayers())
 
 
 # --------------------------------------------------------------------------
@@ -239,7 +256,8 @@ class CheckResult:
                 f"from {len(self.validators)} validators on {self.stage_path}")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"stage": self.stage_path, "ok": self.ok, "errors": len(self.errors),
+        """The ``--json`` document of ``prtusd check`` (:data:`CHECK_FORMAT`)."""
+        return {"format": CHECK_FORMAT, "stage": self.stage_path, "ok": self.ok, "errors": len(self.errors),
                 "warnings": len(self.warnings), "findings": [f.to_dict() for f in self.findings],
                 "validators": list(self.validators), "unavailable": list(self.unavailable)}
 
@@ -281,8 +299,9 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
     names = register_validators()
     unavailable = []
     if stock:
-        present = [n for n in STOCK_VALIDATORS if registry.HasValidator(n)]
-        unavailable = [n for n in STOCK_VALIDATORS if n not in present]
+        wanted = STOCK_VALIDATORS + (USDZ_VALIDATORS if uses_package(stage) else ())
+        present = [n for n in wanted if registry.HasValidator(n)]
+        unavailable = [n for n in wanted if n not in present]
         names = present + names
     validators = registry.GetOrLoadValidatorsByName(names)
     context = V.ValidationContext(validators)

@@ -31,7 +31,7 @@ from prtusd.core.errors import PrtError
 from prtusd.store import textures
 from prtusd.store.provenance import StageInputs, bake_time
 from prtusd.store.textures import read_texture_header
-from prtusd.usd import schema
+from prtusd.usd import assets, schema
 from prtusd.usd.primvars import read_uv_primvar
 
 ERROR, WARNING, INFO = "ERROR", "WARNING", "INFO"
@@ -96,7 +96,7 @@ def _asset(prim, name: str) -> tuple[str, str]:
     if value is None or not getattr(value, "path", ""):
         return "", ""
     if value.resolvedPath:
-        return os.path.normpath(value.resolvedPath), value.path
+        return assets.shown(value.resolvedPath), value.path
     for spec in attr.GetPropertyStack(Usd.TimeCode.Default()):
         if spec.HasDefaultValue():
             return os.path.normpath(spec.layer.ComputeAbsolutePath(value.path)), value.path
@@ -241,7 +241,7 @@ def _rule_precision(prim) -> Iterable[Issue]:
 
 def _rule_texture_resolves(prim) -> Iterable[Issue]:
     for attr, _kind, _per, file, asset in _textures(prim):
-        if not file or not os.path.isfile(file):
+        if not file or not assets.exists(file):
             yield error(f"texture {asset} ({attr}) not found" + (f" at {file}" if file else ""))
             continue
         try:

@@ -66,7 +66,7 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter
 from prtusd.store.provenance import BAKE_TIME, STATES, T1_STATES, StageInputs, bake_time
 from prtusd.store.textures import TextureHeader, read_texture_header
-from prtusd.usd import schema
+from prtusd.usd import assets, schema
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.primvars import read_uv_primvar
@@ -81,7 +81,7 @@ DOC_FORMAT = "prtusd.inspect/1"
 
 
 def _texture_doc(asset: str, file: str, header: TextureHeader | None, error: str | None) -> dict[str, Any]:
-    doc: dict[str, Any] = {"asset": asset, "file": file, "exists": bool(file) and os.path.isfile(file)}
+    doc: dict[str, Any] = {"asset": asset, "file": file, "exists": bool(file) and assets.exists(file)}
     if header is not None:
         doc.update(width=header.width, height=header.height, channels=header.channels,
                    precision=header.precision, headerBands=header.bands, kind=header.kind,
@@ -89,7 +89,7 @@ def _texture_doc(asset: str, file: str, header: TextureHeader | None, error: str
     else:
         doc.update(width=None, height=None, channels=None, precision=None, headerBands=None,
                    kind=None, basis=None, textureBytes=0,
-                   fileBytes=os.path.getsize(file) if doc["exists"] else 0)
+                   fileBytes=(assets.size(file) or 0) if doc["exists"] else 0)
     if error:
         doc["error"] = error
     return doc

@@ -38,6 +38,9 @@ from prtusd.core.errors import PrtError
 from prtusd.shmath.color import srgb_decode
 from prtusd.store.images import read_image, write_image
 
+DIFF_FORMAT = "prtusd.diff/1"
+"""``format`` of :meth:`Comparison.summary`."""
+
 
 def _load(image) -> np.ndarray:
     if isinstance(image, (str, os.PathLike)):
@@ -170,8 +173,14 @@ class Comparison:
         return self.n_warn > 0
 
     def summary(self) -> dict:
-        """The figures as a JSON-able dict."""
+        """The figures as a JSON-able dict: the ``--json`` document of ``prtusd diff`` (:data:`DIFF_FORMAT`).
+
+        ``psnr`` is ``inf`` for identical images and ``relativeRmse`` when only
+        the reference is black: the CLI writes them ``null`` with
+        ``"nonFinite": {"psnr": "Infinity"}`` (strict JSON).
+        """
         return {
+            "format": DIFF_FORMAT,
             "width": self.width, "height": self.height, "channels": self.channels,
             "meanError": self.mean_error, "rmsError": self.rms_error, "maxError": self.max_error,
             "maxPixel": list(self.max_pixel), "psnr": self.psnr, "relativeRmse": self.relative_rmse,

@@ -1,100 +1,57 @@
-"""The command line's plumbing: the terminal reporter, one-line errors, JSON output.
+"""The command line's plumbing: one-line errors and exit codes, strict JSON.
 
-- :class:`TerminalReporter` implements :class:`prtusd.core.progress.Reporter`
-  for a terminal: a progress bar on stderr (phase, bar, count, rays per
-  second from the ``rays`` figure, ETA) when stderr is a terminal, warnings
-  as ``prtusd: warning: …`` always, nothing with ``--quiet``.
+(The progress display, :class:`prtusd.tools.display.TerminalReporter`, is
+imported when a command runs: it brings in tqdm, and ``prtusd --version``
+stays fast.)
+
 - :class:`PrtGroup` is the click group of :mod:`prtusd.cli`: a
   :class:`~prtusd.core.errors.PrtError` becomes ``prtusd: <message>`` on
-  stderr and its exit code (2), an unexpected exception one ``internal
-  error`` line and exit 2, Ctrl-C exit 130; ``--debug`` re-raises with the
-  traceback.
-- :func:`emit_json` prints a document as sorted, indented JSON (numpy
-  scalars and arrays as numbers and lists).
+  stderr and its exit code (2), an unexpected exception (a bug) one
+  ``prtusd: internal error: …`` line and exit 3, Ctrl-C exit 130, a closed
+  stdout pipe exit 141 without a word (:mod:`prtusd.core.errors` lists the
+  codes); ``--debug`` re-raises with the traceback.
+- Its commands are :class:`PrtCommand` instances: each refuses to run (one line,
+  exit 2) while :func:`prtusd.usd.plugin.registration_error` says USD does
+  not know ``PrtTransferAPI``, for without it a baked stage reads as unbaked
+  and a stale bake could pass ``check``. ``--help``, ``--version`` and a
+  command declared with ``cls=click.Command`` (``plugin-path``) still run.
+- :func:`emit_json` prints a document as strict JSON (:func:`strict_json`):
+  sorted, indented, numpy scalars and arrays as numbers and lists, and no
+  ``Infinity`` or ``NaN``: such a number is written ``null`` and the object
+  holding it gets ``"nonFinite": {key: "Infinity" | "-Infinity" | "NaN"}``
+  (for a list, a list of those strings and ``null`` in the same places).
+  Key names are the builders' (camelCase); nothing here renames keys.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 import sys
-import time
 
 import click
 import numpy as np
 
-from prtusd.core.errors import PrtError
-from prtusd.core.progress import Reporter
-
-# ----------------------------------------------------------------- reporting
-
-class TerminalReporter(Reporter):
-    """A progress bar on stderr when it is a terminal; warnings always.
-
-    Shows the phase, a bar, the count, rays per second (from the ``rays``
-    figure) and an ETA. Quiet (``--quiet``) hides the bar and warnings.
-    """
-
-    def __init__(self, quiet: bool = False, stream=None) -> None:
-        self.stream = stream or sys.stderr
-        self.quiet = quiet
-        self.bar = (not quiet) and self.stream.isatty()
-        self._task = ""
-        self._total = 0
-        self._done = 0
-        self._rays = 0.0
-        self._t0 = 0.0
-        self._last = 0.0
-
-    def begin(self, task: str, total: int, unit: str = "") -> None:
-        self._task, self._total, self._done, self._rays = task, max(int(total), 0), 0, 0.0
-        self._unit = unit
-        self._t0 = self._last = time.perf_counter()
-        self._draw(force=True)
-
-    def advance(self, n: int = 1, **figures: float) -> None:
-        self._done += n
-        self._rays += figures.get("rays", 0.0)
-        self._draw()
-
-    def end(self) -> None:
-        if self.bar and self._task:
-            self._draw(force=True)
-            self.stream.write("\n")
-            self.stream.flush()
-        self._task = ""
-
-    def warn(self, message: str) -> None:
-        if self.quiet:
-            return
-        if self.bar and self._task:
-            self.stream.write("\r\033[K")
-        self.stream.write(f"prtusd: warning: {message}\n")
-        self.stream.flush()
-
-    def _draw(self, force: bool = False) -> None:
-        if not self.bar:
-            return
-        now = time.perf_counter()
-        if not force and now - self._last < 0.1:
-            return
-        self._last = now
-        elapsed = max(now - self._t0, 1e-9)
-        frac = self._done / self._total if self._total else 1.0
-        width = 28
-        filled = int(round(width * min(frac, 1.0)))
-        text = f"\r\033[K{self._task:<10} [{'#' * filled}{'-' * (width - filled)}] {self._done}/{self._total}"
-        if self._rays:
-            text += f"  {self._rays / elapsed / 1e6:6.2f} Mrays/s"
-        if 0 < frac < 1:
-            text += f"  ETA {elapsed * (1 - frac) / frac:5.0f} s"
-        self.stream.write(text)
-        self.stream.flush()
-
+from prtusd.core.errors import EXIT_BROKEN_PIPE, EXIT_INTERNAL, EXIT_INTERRUPTED, PrtError
+from prtusd.usd import plugin
 
 # ----------------------------------------------------------------- plumbing
 
+class PrtCommand(click.Command):
+    """A command that needs the ``PrtTransferAPI`` schema: refuses with a PrtError without it."""
+
+    def invoke(self, ctx: click.Context):
+        error = plugin.registration_error()
+        if error is not None:
+            raise PrtError(error)
+        return super().invoke(ctx)
+
+
 class PrtGroup(click.Group):
-    """Turns PrtError (and any unexpected error) into one line and exit 2."""
+    """Turns PrtError into one line and exit 2, an unexpected error (a bug) into one line and exit 3."""
+
+    command_class = PrtCommand
 
     def invoke(self, ctx: click.Context):
         try:
@@ -108,25 +65,71 @@ class PrtGroup(click.Group):
             raise
         except KeyboardInterrupt:
             click.echo("prtusd: interrupted", err=True)
-            sys.exit(130)
+            sys.exit(EXIT_INTERRUPTED)
+        except BrokenPipeError:
+            _silence_stdout()
+            sys.exit(EXIT_BROKEN_PIPE)
         except Exception as exc:  # noqa: BLE001 - the one place that catches all
             if _debug_requested():
                 raise
-            click.echo(f"prtusd: internal error: {type(exc).__name__}: {exc} (rerun with --debug)", err=True)
-            sys.exit(2)
+            message = " ".join(str(exc).split())     # one line, whatever the exception holds
+            click.echo(f"prtusd: internal error: {type(exc).__name__}: {message} (a bug; rerun with --debug "
+                       "for the traceback)", err=True)
+            sys.exit(EXIT_INTERNAL)
 
 
 def _debug_requested() -> bool:
     return "--debug" in sys.argv[1:]
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that Python's last flush of a closed pipe raises nothing."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):       # not a file (click's test runner)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
+
+
 def emit_json(doc) -> None:
-    click.echo(json.dumps(doc, indent=2, sort_keys=True, default=_json_default))
+    """Print ``doc`` on stdout as strict JSON (:func:`strict_json`)."""
+    click.echo(strict_json(doc))
 
 
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    return str(obj)
+def strict_json(doc) -> str:
+    """``doc`` as strict JSON text (RFC 8259): sorted keys, indented, non-finite numbers as the module says."""
+    return json.dumps(finite(doc), indent=2, sort_keys=True, allow_nan=False, default=str)
+
+
+_SPELLING = {math.inf: "Infinity", -math.inf: "-Infinity"}
+
+
+def finite(value):
+    """``value`` with numpy types as Python's and every non-finite number None, flagged in ``nonFinite``."""
+    return _finite(value)[0]
+
+
+def _finite(value):
+    """(clean value, marker): the marker is None unless ``value`` held a non-finite number outside an object."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return (value, None) if math.isfinite(value) else (None, _SPELLING.get(value, "NaN"))
+    if isinstance(value, dict):
+        out, flags = {}, {}
+        for key, item in value.items():
+            out[key], marker = _finite(item)
+            if marker is not None:
+                flags[key] = marker
+        if flags:
+            out["nonFinite"] = flags
+        return out, None
+    if isinstance(value, (list, tuple)):
+        pairs = [_finite(item) for item in value]
+        markers = [m for _, m in pairs]
+        return [c for c, _ in pairs], (markers if any(m is not None for m in markers) else None)
+    return value, None

@@ -9,9 +9,9 @@ primvars), :mod:`.material` UsdPreviewSurface inputs, their diffuseColor
 textures and the per-material table, :mod:`.light` the DomeLight (or the
 default environment), :mod:`.camera` cameras, the view and projection
 matrices and which camera a render uses, and :mod:`.primvars` inspects an
-authored UV primvar against its topology. Writing: :mod:`.schema`
-(``PrtTransferAPI``: registration, generation, authoring and reading its
-records) and :mod:`.overlay` (the new layer of ``over`` prims that ``prtusd
+authored UV primvar against its topology. :mod:`.plugin` locates and
+registers the schema plugin (and says why USD does not know it). Writing:
+:mod:`.schema` (``PrtTransferAPI``: authoring and reading its records) and :mod:`.overlay` (the new layer of ``over`` prims that ``prtusd
 uv`` and ``prtusd bake`` write). The layers above read a scene as the plain
 arrays of these dataclasses. It may import :mod:`prtusd.shmath` and
 :mod:`prtusd.core` only.

@@ -13,7 +13,9 @@ Conventions
   (:mod:`prtusd.usd.xform`), float64; they are uploaded transposed to GL's
   column-major layout by the delegate (:func:`prtusd.render.gpu.mat_bytes`).
 - Choice (:func:`choose_camera`): ``camera_path`` when given (a PrtError
-  when it names no camera), else the stage's primary camera
+  when it names no camera; the renderers pass ``--camera``, else the
+  camera of the stage's ``UsdRender.Settings``,
+  :mod:`prtusd.usd.rendersettings`), else the stage's primary camera
   (:func:`primary_camera_path`: ``customLayerData["primaryCamera"]`` of the
   root layer, or of the first layer of the layer stack that names a camera,
   so a baked overlay keeps its stage's camera), else the first camera in
@@ -27,7 +29,10 @@ Conventions
 - Aspect: when only one of width and height is given, the other follows the
   aperture's aspect (rounded, at least 1). When both are given and the image
   aspect differs from the aperture's, the window is widened along one axis so
-  the whole aperture stays visible (Hydra's ``CameraUtilFit`` policy).
+  the whole aperture stays visible (Hydra's ``CameraUtilFit`` policy, the
+  ``expandAperture`` conform policy of ``UsdRender.Settings``). The image
+  aspect is ``width · pixel_aspect / height``; pixels are square (1) unless
+  the render settings give a ``pixelAspectRatio``.
 - Clip space is OpenGL's (z in [−1, 1]); the camera's clipping range is
   honoured as is.
 - Without a camera the renderer *frames* every mesh: a 50 mm lens on a
@@ -152,16 +157,18 @@ def image_size(camera: Camera, width: int | None, height: int | None) -> tuple[i
     return int(width), int(height)
 
 
-def screen_window(camera: Camera, width: int, height: int) -> tuple[float, float, float, float]:
+def screen_window(camera: Camera, width: int, height: int,
+                  pixel_aspect: float = 1.0) -> tuple[float, float, float, float]:
     """(left, right, bottom, top) at unit distance (perspective) or in scene units (ortho).
 
-    The aperture, fitted to the image aspect (``CameraUtilFit``).
+    The aperture, fitted to the image aspect ``width · pixel_aspect / height``
+    (``CameraUtilFit``; ``pixel_aspect`` is a pixel's width / height).
     """
     h, v = camera.horizontal_aperture, camera.vertical_aperture
     ho, vo = camera.horizontal_aperture_offset, camera.vertical_aperture_offset
     if h <= 0 or v <= 0:
         raise PrtError(f"camera {camera.path} has a non-positive aperture ({h} x {v})")
-    image_aspect = width / height
+    image_aspect = width * pixel_aspect / height
     if image_aspect > h / v:
         h = v * image_aspect
     else:
@@ -175,14 +182,14 @@ def screen_window(camera: Camera, width: int, height: int) -> tuple[float, float
     return ((-h / 2 + ho) * scale, (h / 2 + ho) * scale, (-v / 2 + vo) * scale, (v / 2 + vo) * scale)
 
 
-def projection_matrix(camera: Camera, width: int, height: int) -> np.ndarray:
-    """(4, 4) eye → clip for ``camera`` at ``width`` × ``height``."""
+def projection_matrix(camera: Camera, width: int, height: int, pixel_aspect: float = 1.0) -> np.ndarray:
+    """(4, 4) eye → clip for ``camera`` at ``width`` × ``height`` pixels of aspect ``pixel_aspect``."""
     near, far = (float(x) for x in camera.clipping_range)
     if not (0 < near < far) and camera.projection != "orthographic":
         raise PrtError(f"camera {camera.path} has an invalid clipping range {camera.clipping_range}")
     if not near < far:
         raise PrtError(f"camera {camera.path} has an invalid clipping range {camera.clipping_range}")
-    l, r, b, t = screen_window(camera, width, height)
+    l, r, b, t = screen_window(camera, width, height, pixel_aspect)
     m = np.zeros((4, 4))
     if camera.projection == "orthographic":
         m[0, 0], m[0, 3] = 2 / (r - l), -(r + l) / (r - l)
@@ -198,12 +205,12 @@ def projection_matrix(camera: Camera, width: int, height: int) -> np.ndarray:
     return m
 
 
-def view_setup(camera: Camera, width: int, height: int) -> ViewSetup:
-    """Resolve ``camera`` for an image of ``width`` × ``height``."""
+def view_setup(camera: Camera, width: int, height: int, pixel_aspect: float = 1.0) -> ViewSetup:
+    """Resolve ``camera`` for an image of ``width`` × ``height`` pixels (``pixel_aspect``: width / height)."""
     c2w = np.asarray(camera.camera_to_world, dtype=np.float64)
     view = np.linalg.inv(c2w)
     forward = unit(-c2w[:3, 2])
-    return ViewSetup(view=view, proj=projection_matrix(camera, width, height), eye=c2w[:3, 3].copy(),
+    return ViewSetup(view=view, proj=projection_matrix(camera, width, height, pixel_aspect), eye=c2w[:3, 3].copy(),
                      forward=forward, orthographic=camera.projection == "orthographic",
                      width=width, height=height, path=camera.path)
 

@@ -18,8 +18,10 @@ Conventions
 - ``scale`` is ``intensity · 2^exposure · color``, times the blackbody
   colour of ``colorTemperature`` when ``enableColorTemperature`` is on.
 - Only latlong textures are read (``texture:format`` in
-  :data:`LATLONG_FORMATS`); another format, a missing or unreadable file, or
-  NaN/Inf texels raise :class:`~prtusd.core.errors.PrtError` naming the light.
+  :data:`LATLONG_FORMATS`), through USD's asset resolver
+  (:mod:`prtusd.usd.assets`: a texture inside a ``.usdz`` reads as one on
+  disk; ``texture_file`` is the resolved path, ``pkg.usdz[sky.exr]`` there);
+  another format, a missing or unreadable file, or NaN/Inf texels raise :class:`~prtusd.core.errors.PrtError` naming the light.
 
 The light → SH projection is :mod:`prtusd.shmath.lighting`'s; the reference's
 sampler of the dome is :mod:`prtusd.reference.environment`.
@@ -27,7 +29,6 @@ sampler of the dome is :mod:`prtusd.reference.environment`.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ from prtusd.core.errors import PrtError
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.latlong import latlong_texel
 from prtusd.shmath.vec import unit
+from prtusd.usd import assets
 from prtusd.usd.xform import rotation_part, to_matrix
 
 #: ``texture:format`` tokens read as latlong maps.
@@ -136,18 +138,18 @@ def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
         if fmt not in LATLONG_FORMATS:
             raise PrtError(f"DomeLight {path}: texture:format {fmt!r} is not supported yet "
                            "(only latlong).")
-        resolved = asset.resolvedPath
-        if not resolved or not os.path.isfile(resolved):
+        resolved = assets.resolve(asset)
+        if not assets.exists(resolved):
             raise PrtError(f"DomeLight {path}: texture {asset.path} was not found.")
-        file = os.path.abspath(resolved)
+        file = assets.shown(resolved)
         image = _read_latlong(file, path)
     return DomeLight(path=path, image=image, scale=scale, to_world=R, texture_file=file,
                      pole_axis=pole)
 
 
 def _read_latlong(file: str, light_path: str) -> np.ndarray:
-    """(H, W, 3) float32 linear radiance, row 0 = top; PrtError when unreadable."""
-    inp = oiio.ImageInput.open(file)
+    """(H, W, 3) float32 linear radiance, row 0 = top; PrtError when unreadable (read through Ar)."""
+    inp = oiio.ImageInput.open(assets.local_file(file))
     if inp is None:
         raise PrtError(f"DomeLight {light_path}: texture {file} could not be read "
                        f"({oiio.geterror().strip() or 'unknown format'}).")

@@ -19,7 +19,9 @@ channel is grey, two are grey + alpha. Sampled bilinearly at ``st`` ((0, 0)
 the image's lower-left, :func:`prtusd.shmath.texlookup.sample_st`) with
 ``repeat`` wrapping unless ``wrapS``/``wrapT`` is ``clamp`` or ``black``
 (both clamp to the edge, as the renderer does); the ``st`` primvar is the
-one the texture's ``UsdPrimvarReader`` names, else ``st``.
+one the texture's ``UsdPrimvarReader`` names, else ``st``. Files are
+resolved and read through USD's asset resolver (:mod:`prtusd.usd.assets`),
+so a texture inside a ``.usdz`` reads as one on disk.
 
 :func:`material_table` packs them into per-material arrays (albedo,
 dielectric F0, effective metallic, textures); the model is :mod:`prtusd.shmath.brdf`'s.
@@ -27,7 +29,6 @@ dielectric F0, effective metallic, textures); the model is :mod:`prtusd.shmath.b
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ from prtusd.core.progress import ensure
 from prtusd.shmath.brdf import effective_metallic, fresnel_f0_dielectric
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
+from prtusd.usd import assets
 from prtusd.usd.mesh import RawMesh, expand_primvar, primvar_values
 
 #: ``output`` names a diffuseColor texture may be read through, and the RGBA channel each picks.
@@ -60,9 +62,9 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     (H, W, 4) float32 or None
         Row 0 is the image's top row; None when the file cannot be read.
     """
-    if not tex.file or not os.path.isfile(tex.file):
+    if not tex.file or not assets.exists(tex.file):
         return None
-    buf = oiio.ImageBuf(tex.file)
+    buf = oiio.ImageBuf(assets.local_file(tex.file))
     pixels = buf.get_pixels(oiio.FLOAT) if not buf.has_error else None
     if pixels is None:
         return None
@@ -153,7 +155,7 @@ DEFAULT_GREY = 0.18
 class UVTexture:
     """A ``UsdUVTexture`` connected to a material input."""
 
-    file: str                      # resolved absolute path
+    file: str                      # resolved path (absolute; ``pkg.usdz[tex.png]`` inside a package)
     st_primvar: str = "st"         # primvar read by the UsdPrimvarReader feeding st
     wrap_s: str = "useMetadata"
     wrap_t: str = "useMetadata"
@@ -336,8 +338,8 @@ def _read_uv_texture(shader, output: str, tc) -> UVTexture:
 
     asset = get("file", None)
     resolved = ""
-    if asset is not None and asset.resolvedPath and os.path.isfile(asset.resolvedPath):
-        resolved = os.path.abspath(asset.resolvedPath)
+    if asset is not None and assets.exists(assets.resolve(asset)):
+        resolved = assets.shown(assets.resolve(asset))
     st_name = "st"
     st = shader.GetInput("st")
     if st:

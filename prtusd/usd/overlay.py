@@ -1,6 +1,6 @@
 """The overlay layer written by ``prtusd uv`` and ``prtusd bake``.
 
-An overlay is a new text ``.usda`` layer OUT that sublayers the source stage
+An overlay is a new layer OUT (text ``.usda``/``.usd``, or binary ``.usdc``) that sublayers the source stage
 IN and holds only ``over``s: the UV primvars, ``PrtTransferAPI`` and its
 attributes, and ``instanceable = false`` on the instances it had to open.
 
@@ -56,17 +56,30 @@ COPIED_METADATA = (
     "defaultPrim",
     "upAxis",
     "metersPerUnit",
+    "kilogramsPerUnit",
     "timeCodesPerSecond",
     "framesPerSecond",
     "startTimeCode",
     "endTimeCode",
+    "startFrame",
+    "endFrame",
+    "renderSettingsPrimPath",
+    "colorConfiguration",
+    "colorManagementSystem",
+    "expressionVariables",
+    "fallbackPrimTypes",
 )
-"""Root-layer metadata copied from IN to OUT when IN authors it."""
+"""Root-layer metadata copied from IN to OUT when IN authors it: every stage
+metadatum that changes how the composed stage reads (``startFrame``/``endFrame``
+are the legacy spellings the time codes fall back to; ``colorConfiguration`` is
+an asset path, re-anchored to OUT's folder by :func:`_copied_info`)."""
 
 COPIED_CUSTOM_DATA = ("primaryCamera",)
 """``customLayerData`` keys copied from IN (the sample stages' primary camera)."""
 
 TEXT_SUFFIXES = (".usda", ".usd")
+LAYER_SUFFIXES = (*TEXT_SUFFIXES, ".usdc")
+"""Suffixes OUT may have: text (``.usd`` is written as text) or ``.usdc`` (binary crate)."""
 _counter = itertools.count()
 
 
@@ -81,6 +94,22 @@ def _tf_message(exc: Exception) -> str:
     text = str(exc).strip()
     match = re.search(r" : '(.*)'\s*$", text, re.S)
     return " ".join((match.group(1) if match else text).split())
+
+
+def _copied_info(src_layer: Sdf.Layer, key: str, value, folder: Path):
+    """``value`` of IN's metadatum ``key`` as OUT must author it.
+
+    An asset path (``colorConfiguration``) that IN's layer resolves relative to
+    itself (``./``, ``../``, or a search path found beside IN) is re-anchored
+    to OUT's folder; anything else is copied as it is.
+    """
+    path = value.path if isinstance(value, Sdf.AssetPath) else ""
+    if not path or os.path.isabs(path) or ":" in path.split("/")[0] or not src_layer.realPath:
+        return value      # nothing, absolute, a URI or a layer without a file: as it is
+    local = Path(os.path.normpath(Path(src_layer.realPath).parent / path))
+    if path.startswith(("./", "../")) or local.exists():
+        return Sdf.AssetPath(_anchored(local, folder))
+    return value          # a search path the resolver looks up elsewhere
 
 
 def _open_source_layer(source: Path) -> Sdf.Layer:
@@ -154,7 +183,7 @@ class Overlay:
         return self.layer.ExportToString()
 
     def save_to(self, path: str | os.PathLike) -> None:
-        """Write the layer as .usda text to ``path`` (not atomic; for ``OutputSet`` temporaries).
+        """Write the layer to ``path`` in OUT's format (not atomic; for ``OutputSet`` temporaries).
 
         ``path`` must be in OUT's folder, or the relative paths would be wrong.
         """
@@ -171,15 +200,18 @@ class Overlay:
 
 
 def _export_layer(layer: Sdf.Layer, path: Path) -> None:
-    # Text whatever the suffix: a .usd file would default to crate.
+    # The format follows the suffix (.usdc: crate), and .usd is text (it would default to crate).
     args = {"format": "usda"} if path.suffix == ".usd" else {}
     if not layer.Export(str(path), args=args):
         raise PrtError(f"cannot write layer {path}")
 
 
 def _check_out_name(out: Path) -> None:
-    if out.suffix not in TEXT_SUFFIXES:
-        raise PrtError(f"output {out} must be a .usda file")
+    if out.suffix == ".usdz":
+        raise PrtError(f"output {out}: a bake writes a .usda or .usdc layer beside its textures; "
+                       f"package it afterwards with `prtusd package`")
+    if out.suffix not in LAYER_SUFFIXES:
+        raise PrtError(f"output {out} must be a .usda, .usdc or .usd file")
     if out.is_dir():
         raise PrtError(f"output {out} is a folder")
     _check_out_folder(out.parent)
@@ -195,7 +227,7 @@ def _check_not_input(out: Path, stage: Usd.Stage, overlay: Sdf.Layer | None = No
 def check_output_path(source_path: str | os.PathLike, out_path: str | os.PathLike) -> None:
     """Refuse an OUT that :func:`create_overlay` would refuse, before any work is done.
 
-    PrtError when IN is missing or unparsable, OUT is not ``.usda``/``.usd``,
+    PrtError when IN is missing or unparsable, OUT is not ``.usda``/``.usdc``/``.usd``,
     its folder cannot be written or created, or OUT is IN or one of the
     layers IN's stage uses (sublayers, references, payloads).
     """
@@ -215,7 +247,7 @@ def create_overlay(source_path: str | os.PathLike, out_path: str | os.PathLike) 
     source_path : path
         IN, a USD stage file.
     out_path : path
-        OUT, a ``.usda`` (or text ``.usd``) file; its folder must be writable
+        OUT, a ``.usda`` (or text ``.usd``) or ``.usdc`` file; its folder must be writable
         or creatable (it is created by ``save``, not here).
 
     Returns
@@ -242,7 +274,7 @@ def create_overlay(source_path: str | os.PathLike, out_path: str | os.PathLike) 
     src_root = src_layer.pseudoRoot
     for key in COPIED_METADATA:
         if src_root.HasInfo(key):
-            layer.pseudoRoot.SetInfo(key, src_root.GetInfo(key))
+            layer.pseudoRoot.SetInfo(key, _copied_info(src_layer, key, src_root.GetInfo(key), out.parent))
     # customLayerData is per layer too: keep the keys prtusd reads.
     src_custom = dict(src_layer.customLayerData)
     kept = {k: src_custom[k] for k in COPIED_CUSTOM_DATA if k in src_custom}

@@ -1,15 +1,17 @@
-"""The ``PrtTransferAPI`` schema: registration, authoring and reading of prt: attributes.
+"""The ``PrtTransferAPI`` schema: authoring and reading of prt: attributes.
 
 ``PrtTransferAPI`` is a codeless, single-apply API schema defined in
 ``schemas/schema.usda``; ``usdGenSchema`` turns it into
-``schemas/generatedSchema.usda`` and ``schemas/plugInfo.json`` (regenerate with
-``python schemas/generate.py``, which calls :func:`generate`).
+``schemas/generatedSchema.usda`` and ``schemas/plugInfo.json``. Where the
+plugin is installed, its registration with USD and its regeneration are
+:mod:`prtusd.usd.plugin`'s (``SCHEMA_NAME`` and ``PLUGIN_NAME`` come from
+there).
 
 Conventions
 -----------
-- :func:`register` runs on ``import prtusd``. It must run before the first
-  stage is opened: USD builds its schema registry once, and a schema that
-  registers later is unknown to ``ApplyAPI``/``HasAPI``.
+- Authoring needs USD to know the schema
+  (:func:`prtusd.usd.plugin.require_schema`): without it a
+  :class:`~prtusd.core.errors.PrtError` says why, and nothing is authored.
 - The schema declares **no fallback values**. :func:`apply_transfer` authors
   every attribute explicitly, so a reader without the plugin and a reader
   with it see the same values, and an unauthored attribute means "no value".
@@ -47,29 +49,15 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import subprocess
-import sys
-import tempfile
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from pxr import Plug, Sdf, Usd
+from pxr import Sdf, Usd
 
 from prtusd.core.errors import PrtError
 from prtusd.core.version import __version__
-
-SCHEMA_NAME = "PrtTransferAPI"
-"""The schema identifier: ``prim.HasAPI(SCHEMA_NAME)``, ``apiSchemas = ["PrtTransferAPI"]``."""
-
-PLUGIN_NAME = "prtUsd"
-"""The plugin's name in ``plugInfo.json``."""
-
-SCHEMAS_DIR = Path(__file__).resolve().parents[2] / "schemas"
-"""The folder holding schema.usda, generatedSchema.usda and plugInfo.json."""
+from prtusd.usd.plugin import PLUGIN_NAME, SCHEMA_NAME, require_schema  # the names readers use as schema.*
 
 TRANSFER_FILE = "prt:transfer:file"
 TRANSFER_BANDS = "prt:transfer:bands"
@@ -116,98 +104,6 @@ DECISION_ORDER = ("bands", "resolution", "mode", "samples", "precision", "interr
 MIN_BANDS, MAX_BANDS = 1, 16
 """The range of ``prt:transfer:bands``: what a bake may be asked for (``--bands``, ``--max-bands``), what
 authoring accepts and what ``check`` accepts."""
-
-_PLACEHOLDERS = {
-    # A codeless ("resource") plugin has no library; its generatedSchema.usda
-    # sits beside plugInfo.json.
-    "@PLUG_INFO_LIBRARY_PATH@": "",
-    "@PLUG_INFO_RESOURCE_PATH@": ".",
-    "@PLUG_INFO_ROOT@": ".",
-}
-
-_registered = False
-
-
-# --------------------------------------------------------------------------
-# Registration and generation
-
-
-def register() -> None:
-    """Register the ``prtUsd`` schema plugin with USD (idempotent).
-
-    Called by ``import prtusd``. When ``schemas/plugInfo.json`` is missing (a
-    broken install, or a checkout before ``schemas/generate.py`` ran) it warns
-    and returns, so the package still imports; authoring then fails with a
-    clear error.
-    """
-    global _registered
-    if _registered:
-        return
-    plug_info = SCHEMAS_DIR / "plugInfo.json"
-    if not plug_info.is_file():
-        warnings.warn(
-            f"prtusd's schema plugin {plug_info} is missing: run schemas/generate.py "
-            "or reinstall prtusd from a checkout that has schemas/",
-            RuntimeWarning, stacklevel=2,
-        )
-        return
-    Plug.Registry().RegisterPlugins(str(SCHEMAS_DIR))
-    _registered = True
-
-
-def _require_schema() -> None:
-    if Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(SCHEMA_NAME) is None:
-        raise RuntimeError(
-            f"USD does not know {SCHEMA_NAME}: its schema registry was built before "
-            "prtusd registered the schema; import prtusd before opening any stage"
-        )
-
-
-def generate(outdir: str | os.PathLike, *, schema_usda: str | os.PathLike | None = None) -> list[Path]:
-    """Run ``usdGenSchema`` on ``schema.usda`` and write the plugin files to ``outdir``.
-
-    ``usdGenSchema`` runs in a subprocess (a process with no plugin of ours
-    registered) into a temporary folder; the placeholders it leaves in
-    ``plugInfo.json`` are filled for a codeless plugin, then
-    ``generatedSchema.usda`` and ``plugInfo.json`` are copied to ``outdir``.
-
-    Parameters
-    ----------
-    outdir : path
-        Destination folder (created if needed); ``SCHEMAS_DIR`` regenerates
-        the committed files.
-    schema_usda : path, optional
-        The schema definition; default ``SCHEMAS_DIR / "schema.usda"``.
-
-    Returns
-    -------
-    list of Path
-        The two files written, ``[generatedSchema.usda, plugInfo.json]``.
-    """
-    source = Path(schema_usda) if schema_usda is not None else SCHEMAS_DIR / "schema.usda"
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
-    env = {k: v for k, v in os.environ.items() if k != "PXR_PLUGINPATH_NAME"}
-    with tempfile.TemporaryDirectory(prefix="prtusd-genschema-") as tmp:
-        proc = subprocess.run(
-            [sys.executable, "-m", "pxr.Usd.usdGenSchema", "-q", str(source.resolve()), tmp],
-            capture_output=True, text=True, env=env, check=False,
-        )
-        generated = Path(tmp) / "generatedSchema.usda"
-        plug_info = Path(tmp) / "plugInfo.json"
-        if proc.returncode != 0 or not generated.is_file() or not plug_info.is_file():
-            raise RuntimeError(f"usdGenSchema failed on {source}:\n{proc.stdout}{proc.stderr}")
-        text = plug_info.read_text()
-        for placeholder, value in _PLACEHOLDERS.items():
-            text = text.replace(placeholder, value)
-        plug_info.write_text(text)
-        written = []
-        for path in (generated, plug_info):
-            target = outdir / path.name
-            shutil.copyfile(path, target)
-            written.append(target)
-    return written
-
 
 # --------------------------------------------------------------------------
 # Records
@@ -341,7 +237,7 @@ def _set(prim: Usd.Prim, name: str, value: Any) -> None:
 
 
 def _apply(prim: Usd.Prim) -> None:
-    _require_schema()
+    require_schema()
     if not prim or not prim.IsValid():
         raise ValueError(f"not a valid prim: {prim}")
     if prim.IsInstanceProxy() or prim.IsInPrototype():

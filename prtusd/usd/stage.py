@@ -92,6 +92,7 @@ from pxr import Tf, Usd, UsdGeom, UsdLux
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
+from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
 from prtusd.usd.light import DomeLight, read_dome
 from prtusd.usd.material import Material, MaterialBindings
@@ -139,14 +140,18 @@ def _tf_reason(exc: Exception) -> str:
 
 
 def open_stage(path: str | os.PathLike):
-    """Open a stage (payloads loaded); PrtError for a missing or unparsable file."""
+    """Open a stage (payloads loaded); PrtError for a missing or unparsable file.
+
+    ``path`` is a file (``.usda``, ``.usdc``, ``.usd``, a ``.usdz`` package) or
+    anything else USD's asset resolver resolves (:mod:`prtusd.usd.assets`).
+    """
     p = Path(path)
-    if not p.exists():
+    if not p.exists() and not assets.exists(assets.resolve(os.fspath(path))):
         raise PrtError(f"stage file {p} does not exist.")
     if p.is_dir():
         raise PrtError(f"stage file {p} is a folder, not a USD layer.")
     try:
-        stage = Usd.Stage.Open(str(p), Usd.Stage.LoadAll)
+        stage = Usd.Stage.Open(os.fspath(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as exc:
         raise PrtError(f"stage file {p} could not be read: {_tf_reason(exc)}.") from None
     if stage is None:
