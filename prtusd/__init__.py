@@ -12,7 +12,9 @@ still imports and :data:`PXR_UNUSABLE` says so in one line, which the command
 line prints before exiting 2; every module that reads USD fails to import.
 A ``pxr`` older than :data:`MIN_USD_VERSION` (the lower bound of usd-core in
 pyproject.toml, which ``pip install --no-deps`` into a DCC does not enforce)
-is reported the same way.
+is reported the same way. What newer usd-cores add (USD's validators for
+``prtusd check``, ``Tf.DiagnosticTrap``) is used where present
+(:mod:`prtusd.usd.compat`).
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ from prtusd.core.version import __version__
 
 __all__ = ["MIN_USD_VERSION", "PXR_UNUSABLE", "__version__"]
 
-MIN_USD_VERSION = (0, 26, 8)
-"""The oldest USD prtusd runs on, as ``pxr.Usd.GetVersion()`` gives it (usd-core 26.8)."""
+MIN_USD_VERSION = (0, 24, 3)
+"""The oldest USD prtusd runs on, as ``pxr.Usd.GetVersion()`` gives it (usd-core 24.3, the oldest wheel for
+Python 3.11; Houdini 20.5 ships USD 24.03). ``prtusd check`` runs USD's validators from 26.5 on."""
 
 PXR_UNUSABLE: str | None = None
 """Why ``pxr`` cannot serve prtusd (missing, or older than :data:`MIN_USD_VERSION`), in one line; None when it can."""

@@ -61,8 +61,9 @@ def plugin_path_command() -> None:
     """Print the folder of prtusd's USD schema plugin, for PXR_PLUGINPATH_NAME.
 
     With `export PXR_PLUGINPATH_NAME=$(prtusd plugin-path)`, usdview, DCCs and
-    plain pxr scripts know PrtTransferAPI and its documentation. Works when
-    every other command refuses (exit 2 when the install lacks the plugin).
+    plain pxr scripts know PrtTransferAPI and its documentation. Works where
+    the other commands refuse for want of a registered schema (not without
+    pxr itself); exit 2 when the install lacks the plugin.
     """
     from prtusd.usd import plugin
 
@@ -313,7 +314,7 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 
         emit_json(render_summary(stage, settings, written, time.perf_counter() - started, report.warnings))
     elif not report.quiet:
-        for path in written:
+        for path in written.files:
             click.echo(f"wrote {path}", err=True)
 
 

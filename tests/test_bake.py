@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd
 
-from prtusd.bake import pipeline, uvs
+from prtusd.bake import pipeline, uvlayer
 from prtusd.bake.settings import BakeSettings
 from prtusd.shmath import zonal
 from prtusd.store import record, textures
@@ -118,7 +118,7 @@ def test_precision_float_is_32_bit(sphere_over_plane, tmp_path):
 def test_uv_layer_then_bake_reuses_the_uvs(sphere_over_plane, tmp_path):
     src = sphere_over_plane(segments=12, rings=6)
     uv_out = tmp_path / "uv" / "uv.usda"
-    uvs.generate_uv_layer(str(src), str(uv_out), resolution=64)
+    uvlayer.uv_layer(str(src), str(uv_out), resolution=64)
     baked = tmp_path / "uv" / "baked.usda"
     result = pipeline.bake_stage(str(uv_out), str(baked), BakeSettings.fixed(**{**SMALL, "resolution": 64}))
     assert not any(m.uv_generated for m in result.meshes)

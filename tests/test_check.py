@@ -15,7 +15,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 from click.testing import CliRunner
-from pxr import Sdf, UsdGeom, UsdValidation, Vt
+from pxr import Sdf, UsdGeom, Vt
 
 from prtusd.cli import main
 from prtusd.store import textures
@@ -28,8 +28,10 @@ from prtusd.testing.bakes import (
     hand_bake,
     move_sphere,
 )
+from prtusd.core.progress import RecordingReporter
 from prtusd.tools import check, check_rules
-from prtusd.usd import schema
+from prtusd.usd import compat, plugin, schema
+from prtusd.usd.compat import UsdValidation
 
 SPHERE, FLOOR = "/World/Sphere", "/World/Floor"
 
@@ -83,7 +85,7 @@ def test_rules_are_registered_usd_validators():
         meta = registry.GetOrLoadValidatorByName(rule.name).GetMetadata()
         assert meta.doc == rule.doc
         if rule.scope == "prim":
-            assert list(meta.GetSchemaTypes()) == [schema.SCHEMA_NAME]
+            assert list(meta.GetSchemaTypes()) == [plugin.TYPE_NAME]     # the TfType name, as USD's own
 
 
 # --------------------------------------------------------------------------
@@ -412,3 +414,42 @@ def test_real_bake_is_fresh_and_clean(sphere_over_plane, stage_dir):
     assert result.errors == [], result.lines()
     move_sphere(src)
     assert check.check_stage(out).exit_code == 1
+
+
+# --------------------------------------------------------------------------
+# a usd-core whose Python has no UsdValidation validators (before 26.5)
+
+
+def test_without_usd_validators_the_rules_run_alone_with_the_same_findings(baked, monkeypatch):
+    src, out, files = baked
+    files[FLOOR].unlink()
+    move_sphere(src)
+    set_attr(out, SPHERE, schema.TRANSFER_PRECISION, "fp8")
+    with_usd = check.check_stage(out, stock=False)
+    assert with_usd.usd_validators == compat.PYTHON_VALIDATORS
+    monkeypatch.setattr(compat, "PYTHON_VALIDATORS", False)
+    report = RecordingReporter()
+    alone = check.check_stage(out, report=report)
+    # the same rule functions on the same prims: the same findings, three rules' worth
+    assert alone.findings == with_usd.findings
+    assert {f.validator for f in alone.findings} >= {"prtusd:TransferTextureResolves", "prtusd:TransferInputHash",
+                                                     "prtusd:TransferPrecision"}
+    assert alone.validators == [rule.name for rule in check_rules.RULES]
+    assert alone.unavailable == list(check.STOCK_VALIDATORS) and not alone.usd_validators
+    assert report.warnings == [check.NO_USD_VALIDATORS]
+    assert "USD's validators are not available on this usd-core" in check.NO_USD_VALIDATORS
+    assert alone.to_dict()["usdValidators"] is False and alone.exit_code == 1
+
+    cli = CliRunner().invoke(main, ["check", str(out), "--json"])
+    doc = json.loads(cli.stdout)
+    assert cli.exit_code == 1 and doc["usdValidators"] is False and doc["errors"] == len(alone.errors)
+    assert cli.stderr.splitlines() == [f"prtusd: warning: {check.NO_USD_VALIDATORS}"]
+
+
+def test_without_usd_validators_a_clean_stage_passes_with_the_one_warning(baked, monkeypatch):
+    _src, out, _files = baked
+    monkeypatch.setattr(compat, "PYTHON_VALIDATORS", False)
+    report = RecordingReporter()
+    result = check.check_stage(out, report=report)
+    assert result.findings == [] and result.ok and report.warnings == [check.NO_USD_VALIDATORS]
+    assert check.check_stage(out, stock=False, report=report).ok and len(report.warnings) == 1

@@ -287,3 +287,42 @@ def test_record_paths_are_relative_to_out(tmp_path):
     for prim in doc["prims"].values():
         for info in prim["files"].values():
             assert info["path"].startswith("./baked.textures/") and record.is_texture_name(Path(info["path"]).name)
+
+
+# ----------------------------------------------------------------- layers beside OUT
+
+def test_a_crate_out_is_byte_stable_and_a_sibling_layer_keeps_its_textures(tmp_path):
+    stage = write_stage(tmp_path)
+    crate = tmp_path / "out" / "baked.usdc"
+    bake_cli(stage, crate)
+    before = {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(crate.parent.rglob("*")) if p.is_file()}
+    res = CliRunner().invoke(main, ["bake", str(stage), "-o", str(crate), *FLAGS, "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["bytes"]["layerBytes"] == 0           # an unchanged crate is not rewritten
+    assert {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(crate.parent.rglob("*"))
+            if p.is_file()} == before
+    # baked.usda would share baked.textures/ (and remove baked.usdc's textures): refused, nothing written
+    res = CliRunner().invoke(main, ["bake", str(stage), "-o", str(crate.with_suffix(".usda")), *FLAGS])
+    assert res.exit_code == 2 and "already owns" in res.output
+    assert not crate.with_suffix(".usda").exists() and check_exit(crate) == 0
+
+
+def test_a_record_one_bake_behind_its_layer_is_not_trusted(tmp_path):
+    """The state a kill between the layer's and the record's renames leaves: the next bake re-bakes what
+    the record does not describe (even outside --prim) and leaves every other prim fresh."""
+    stage = write_stage(tmp_path)
+    out = tmp_path / "out" / "baked.usda"
+    bake_cli(stage, out)
+    old_record = record.record_path(out).read_bytes()
+    bake_cli(stage, out, "--seed", "5")                                   # every texture re-baked, new names
+    record.record_path(out).write_bytes(old_record)                       # the record one bake behind
+    res = CliRunner().invoke(main, ["bake", str(stage), "-o", str(out), *FLAGS, "--seed", "5",
+                                    "--prim", "/World/Top", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    rebaked = {r["prim"]: r["reasons"] for r in doc["rebaked"] if r["texture"] == "transfer"}
+    assert sorted(rebaked) == ["/World/Floor", "/World/Top"]
+    assert any("one bake behind" in why for why in rebaked["/World/Floor"])
+    assert check_exit(out) == 0
+    states = inspection.inspect_stage(str(out))
+    assert [p["prt"]["state"] for p in states["meshes"]] == ["fresh", "fresh"]

@@ -36,7 +36,7 @@ import pytest
 from pxr import Sdf, Usd, Vt
 
 import prtusd
-from prtusd.bake import pipeline, uvs
+from prtusd.bake import pipeline, uvlayer
 from prtusd.bake import settings as bake
 from prtusd.bake.settings import BakeSettings
 from prtusd.core.errors import PrtError
@@ -318,7 +318,7 @@ def test_shadowed_bake_is_identical_from_a_millimetre_to_ten_kilometres(tmp_path
     below float32's ulp of 1e4).
     """
     uv_layer = tmp_path / "uv.usda"
-    uvs.generate_uv_layer(str(floor_stage(tmp_path / "s1.usda", 1.0, "near")), str(uv_layer), resolution=32)
+    uvlayer.uv_layer(str(floor_stage(tmp_path / "s1.usda", 1.0, "near")), str(uv_layer), resolution=32)
     baked = {}
     for scale in (1.0, 1e-3, 1e4):
         src = floor_stage(tmp_path / f"s{scale:g}.usda", scale, "near")
@@ -462,7 +462,7 @@ def test_degenerate_geometry_bakes_and_renders_without_nan(tmp_path):
     src = degenerate_stage(tmp_path / "degenerate.usda")
     uv_layer = tmp_path / "uv.usda"
     report = RecordingReporter()
-    uvs.generate_uv_layer(str(src), str(uv_layer), resolution=32, report=report)
+    uvlayer.uv_layer(str(src), str(uv_layer), resolution=32, report=report)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))          # the quad sharing the duplicated point
     out = tmp_path / "baked" / "degenerate.usda"
     result = pipeline.bake_stage(str(uv_layer), str(out), BakeSettings.fixed(resolution=32, samples=16, bands=3,
@@ -485,7 +485,7 @@ def test_triangles_without_uv_area_are_warned_about(tmp_path):
     texel their collapsed UV lands on): that data is skipped, so it should be said."""
     src = degenerate_stage(tmp_path / "degenerate.usda")
     uv_layer = tmp_path / "uv.usda"
-    uvs.generate_uv_layer(str(src), str(uv_layer), resolution=32)
+    uvlayer.uv_layer(str(src), str(uv_layer), resolution=32)
     collapse_uvs(uv_layer, "/World/Junk", slice(4, 8))
     report = RecordingReporter()
     pipeline.bake_stage(str(uv_layer), str(tmp_path / "b" / "out.usda"), BakeSettings.fixed(resolution=32, samples=4,

@@ -4,13 +4,16 @@
   top-level ``schemas/`` and ``glsl/`` to ``prtusd.schemas`` and
   ``prtusd.glsl``, and its package data covers every file the code reads
   there; ``py.typed`` and the Apache-2.0 LICENSE exist.
-- The usd-core lower bound is :data:`prtusd.MIN_USD_VERSION`.
+- The usd-core lower bound is :data:`prtusd.MIN_USD_VERSION`, and the
+  README and docs/conventions.md state it.
 - ``prtusd plugin-path`` gives a plain ``pxr`` process (no prtusd import) the
   schema and its documentation.
 - Without the schema (the plugin missing from the install, or USD's schema
   registry built before prtusd registered it) every command exits 2 in one
-  line, and ``check`` never passes a stale bake; without a usable ``pxr`` the
-  command line says so in one line, exit 2, no traceback.
+  line, and ``check`` never passes a stale bake; the library raises the same
+  reason (``inspect_stage``, ``check_stage``, the renderer), never reading a
+  baked prim as unbaked; without a usable ``pxr`` the command line says so in
+  one line, exit 2, no traceback.
 
 The end-to-end proof on a real wheel is ``.ci/wheel_smoke.sh`` (run by
 ``.ci/run``).
@@ -86,6 +89,9 @@ def test_usd_core_is_a_lower_bound_equal_to_the_runtime_minimum():
     assert m, f"usd-core must be a lower bound, not {spec!r}"
     assert (0, int(m.group(1)), int(m.group(2))) == prtusd.MIN_USD_VERSION
     assert Usd.GetVersion() >= prtusd.MIN_USD_VERSION and prtusd.PXR_UNUSABLE is None
+    floor = ".".join(map(str, prtusd.MIN_USD_VERSION[1:]))
+    assert f"usd-core`, **{floor} or newer**" in (ROOT / "README.md").read_text()
+    assert f"**Supported USD: usd-core {floor}–" in (ROOT / "docs" / "conventions.md").read_text()
 
 
 def test_readme_installs_every_dependency_but_usd_core_into_a_dcc():
@@ -216,6 +222,31 @@ def test_check_fails_a_stale_bake_and_refuses_without_the_schema(stale_bake, tmp
     assert proc.returncode == 0 and Path(proc.stdout.strip()) == plugin.plugin_dir()
 
 
+def test_library_readers_raise_the_cause_without_the_schema(stale_bake, tmp_path):
+    """A Python caller whose process built USD's schema registry before ``import prtusd``: PrtError, not "unbaked"."""
+    code = f"""
+        from pxr import Usd
+        Usd.SchemaRegistry()
+        Usd.Stage.Open({str(stale_bake)!r})
+        from prtusd.core.errors import PrtError
+        from prtusd.render.engine import RenderSettings, render_frames
+        from prtusd.tools.check import check_stage
+        from prtusd.tools.inspection import inspect_stage
+        render = lambda path: render_frames(path, RenderSettings(width=8, msaa=1))
+        for name, call in (("inspect", inspect_stage), ("check", check_stage), ("render", render)):
+            try:
+                call({str(stale_bake)!r})
+            except PrtError as exc:
+                print(name, "refused:", exc)
+            else:
+                print(name, "read it")
+    """
+    proc = _run([], cwd=tmp_path, code=code)
+    lines = proc.stdout.splitlines()
+    assert [line.split(" refused: ")[0] for line in lines] == ["inspect", "check", "render"], proc.stdout + proc.stderr
+    assert all("its schema registry was built before prtusd registered" in line for line in lines), proc.stdout
+
+
 def test_library_authoring_refuses_without_the_schema(tmp_path):
     code = """
         from pxr import Usd, UsdGeom
@@ -234,7 +265,7 @@ def test_library_authoring_refuses_without_the_schema(tmp_path):
 
 @pytest.mark.parametrize("setup, message", [
     ("sys.modules['pxr'] = None", "cannot import pxr (USD's Python modules): install usd-core"),
-    ("from pxr import Usd; Usd.GetVersion = lambda: (0, 26, 5)", "this pxr is USD 26.5 and prtusd needs"),
+    ("from pxr import Usd; Usd.GetVersion = lambda: (0, 23, 11)", "this pxr is USD 23.11 and prtusd needs 24.3"),
 ])
 def test_without_a_usable_pxr_the_command_line_says_so_in_one_line(tmp_path, setup, message):
     code = f"""

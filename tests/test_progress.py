@@ -4,13 +4,15 @@
 forms on a hand-written sequence of phases; the bake's plan
 (:func:`prtusd.bake.pipeline.progress_phases`) drives it on a real (tiny)
 bake, whose plain progress lines must rise monotonically to 100 % across
-uv, G-buffer, T0 and T1.
+uv, G-buffer, T0 and T1. Off a terminal a timer writes the line at the
+interval through a long step that reports nothing.
 """
 
 from __future__ import annotations
 
 import io
 import re
+import time
 
 import pytest
 from click.testing import CliRunner
@@ -160,3 +162,27 @@ def test_a_terminal_gets_one_bar_and_the_warning_above_it():
     assert text.endswith("\n") and text.count("\n") == 2              # the warning, then the closed bar
     draws = re.findall(r"bake +(\d+)%\|", text)
     assert draws[-1] == "100" and [int(d) for d in draws] == sorted(int(d) for d in draws)
+
+
+def test_a_long_step_without_events_still_writes_lines_at_the_interval(monkeypatch):
+    monkeypatch.setenv(display.INTERVAL_ENV, "0.05")
+    stream = io.StringIO()
+    report = TerminalReporter(stream=stream, command="bake")
+    report.begin("uv", 2, "meshes")
+    report.advance(1)
+    time.sleep(0.3)                                 # one long step: no event at all
+    report.end()                                    # the display's end stops the timer
+    time.sleep(0.15)
+    lines = stream.getvalue().splitlines()
+    ticks = [line for line in lines if line.startswith("prtusd: bake 50% (uv 1/2 meshes, elapsed ")]
+    assert 2 <= len(ticks) <= 7, lines              # 0.3 s / 0.05 s, give or take a busy scheduler
+    assert all(re.fullmatch(r"prtusd: bake 50% \(uv 1/2 meshes, elapsed [\d.]+ s, ETA [\d.]+ s\)", t) for t in ticks)
+    assert len(ticks) < 4 or len(set(ticks)) > 1    # 4 lines span ≥ 0.15 s: the elapsed time moves on
+    assert lines[-1].startswith("prtusd: bake 100% (done in ") and len(lines) == len(ticks) + 1
+    report.close()
+    quiet = io.StringIO()
+    silent = TerminalReporter(stream=quiet, command="bake", quiet=True, interval=0.05)
+    silent.begin("uv", 2)
+    time.sleep(0.15)
+    silent.close()
+    assert quiet.getvalue() == ""

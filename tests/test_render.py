@@ -333,8 +333,9 @@ def test_frames_are_deterministic(gl, tmp_path, sphere_over_plane):
     one = render_to_files(stage, tmp_path / "a.####.png", RenderSettings(width=64, frames=(1, 2, 1)), gl=gl)
     two = render_to_files(stage, tmp_path / "b.####.exr", RenderSettings(width=64, frames=(1, 2, 1)), gl=gl)
     again = render_to_files(stage, tmp_path / "c.####.exr", RenderSettings(width=64, frames=(1, 2, 1)), gl=gl)
-    assert [p.name for p in one] == ["a.0001.png", "a.0002.png"]
-    assert [p.read_bytes() for p in two] == [p.read_bytes() for p in again]
+    assert [p.name for p in one.files] == ["a.0001.png", "a.0002.png"]
+    assert [p.read_bytes() for p in two.files] == [p.read_bytes() for p in again.files]
+    assert one.cameras == ["/World/Camera"] * 2             # the camera each frame looked through
 
 
 def test_moved_mesh_is_reported_stale(gl, stage_dir, sphere_over_plane, recorder):

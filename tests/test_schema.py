@@ -2,8 +2,10 @@
 
 The generated files are compared with what the running usd-core's
 ``usdGenSchema`` writes by content (every property's type, variability,
-tokens, fallback and documentation), on any usd-core prtusd supports; byte
-for byte only on :data:`GENERATED_WITH`, the usd-core that wrote them.
+tokens, fallback and documentation), on any usd-core that can generate them
+(:data:`GENERATES_FROM`; an older one must say that ``usdGenSchema``
+failed); byte for byte only on :data:`GENERATED_WITH`, the usd-core that
+wrote them.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 import textwrap
 
 import pytest
-from pxr import Plug, Sdf, Usd, UsdGeom
+from pxr import Plug, Sdf, Tf, Usd, UsdGeom
 
 import prtusd
 from prtusd.core.errors import PrtError
@@ -74,6 +76,9 @@ def _mesh_stage(path=None):
 GENERATED_WITH = (0, 26, 11)
 """``Usd.GetVersion()`` of the usd-core that wrote the committed generatedSchema.usda and plugInfo.json."""
 
+GENERATES_FROM = (0, 26, 8)
+"""The oldest usd-core whose wheel runs usdGenSchema on schema.usda (24.x has none, 25.x-26.5 no usd/schema.usda)."""
+
 
 def _brief(spec) -> str:
     """The documentation usdGenSchema carried over: ``userDocBrief`` (usd-core 26) or ``doc``."""
@@ -97,6 +102,10 @@ def _plug_info(path) -> dict:
 
 
 def test_committed_generated_files_match_regeneration(tmp_path):
+    if Usd.GetVersion() < GENERATES_FROM:            # a developer tool: it fails, and says so
+        with pytest.raises(RuntimeError, match="usdGenSchema failed"):
+            plugin.generate(tmp_path)
+        return
     written = plugin.generate(tmp_path)
     assert [p.name for p in written] == ["generatedSchema.usda", "plugInfo.json"]
     hint = (f"run `.venv/bin/python schemas/generate.py` (running usd-core {Usd.GetVersion()}, "
@@ -128,7 +137,14 @@ def test_generated_schema_carries_schema_usda():
 def test_plug_info_has_no_placeholders_and_names_the_plugin():
     (entry,) = _plug_info(plugin.plugin_dir() / "plugInfo.json")["Plugins"]
     assert entry["Name"] == schema.PLUGIN_NAME and entry["Type"] == "resource"
-    assert entry["Info"]["Types"]["PrtTransferAPI"]["schemaKind"] == "singleApplyAPI"
+    (declared,) = entry["Info"]["Types"].values()
+    assert entry["Info"]["Types"] == {plugin.TYPE_NAME: declared} and plugin.TYPE_NAME != "PrtTransferAPI"
+    assert declared["schemaKind"] == "singleApplyAPI" and declared["schemaIdentifier"] == "PrtTransferAPI"
+    # USD before 25.x finds the identifier only through this alias (an alias may not repeat the type's name)
+    assert declared["alias"] == {"UsdSchemaBase": "PrtTransferAPI"}
+    declared_type = Tf.Type.FindByName(plugin.TYPE_NAME)
+    assert Tf.Type.FindByName("UsdSchemaBase").GetAliases(declared_type) == ("PrtTransferAPI",)
+    assert Usd.SchemaRegistry.GetSchemaTypeName(declared_type) == "PrtTransferAPI"
 
 
 def test_schema_usda_documents_every_attribute_without_fallbacks():

@@ -71,10 +71,14 @@ def _frame(stage, gl, method="tp", bounces=1) -> np.ndarray:
         return np.asarray(r.render().color)
 
 
+REAL_CACHE_FOLDER = assets.cache_folder
+
+
 @pytest.fixture(autouse=True)
 def asset_cache(tmp_path, monkeypatch) -> Path:
     """The asset reader's cache copies go under the test's folder, not the user's temporary folder."""
     folder = tmp_path / "asset-cache"
+    folder.mkdir()
     monkeypatch.setattr(assets, "cache_folder", lambda: folder)
     return folder
 
@@ -182,7 +186,8 @@ def test_assets_read_inside_a_package(tmp_path, asset_cache):
 
     local = Path(assets.local_file(inner))                    # the cache copy, named by content
     assert local.parent == asset_cache and local.name == f"{_sha(loose)}.exr"
-    assert asset_cache.stat().st_mode & 0o777 == 0o700
+    real = REAL_CACHE_FOLDER()                                 # the process's own, private folder
+    assert real.is_dir() and real.stat().st_mode & 0o777 == 0o700 and real == REAL_CACHE_FOLDER()
     assert local.read_bytes() == loose.read_bytes()
     mtime = local.stat().st_mtime_ns
     assert assets.local_file(inner) == str(local) and local.stat().st_mtime_ns == mtime   # written once

@@ -42,7 +42,7 @@ def test_uv_writes_an_overlay_of_lightmap_uvs_that_a_bake_reuses(tmp_path):
     res = _uv(src, out, "--resolution", "64", "--json", "--quiet")
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    assert doc["format"] == "prtusd.uv-result/1" and doc["resolution"] == 64
+    assert doc["format"] == "prtusd.uv/1" and doc["resolution"] == 64
     assert sorted(doc["generated"]) == sorted(MESHES) and doc["kept"] == []
     assert src.read_bytes() == before                                    # the input is never written
 

@@ -5,24 +5,34 @@ threads, children retired on a small thread budget) in a subprocess under a
 time-out, so a deadlock fails the test instead of wedging pytest; it also
 checks that the results equal in-process xatlas bit for bit. The other tests
 drive the pytest process's own xatlas child: a stopped child times out, a
-killed one raises, xatlas's own errors come back, and the next job always
-gets a working process.
+killed one raises (with its last stderr line), xatlas's own errors come
+back, and the next job always gets a working process. A Python without
+xatlas (``PRTUSD_PYTHON``, a wrapper running ``-I -S``) is one PrtError line
+(``prtusd uv``: exit 2), and a Python with no site-packages of its own finds
+xatlas through the ``PYTHONPATH`` the client builds from ``sys.path``.
 """
 
 from __future__ import annotations
 
 import json
+import operator
 import os
 import signal
 import subprocess
 import sys
+import sysconfig
 import textwrap
 import threading
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from prtusd.cli import main
+from prtusd.core.errors import PrtError
 from prtusd.geometry import xatlas_client
+from prtusd.testing import meshes
+from prtusd.testing.stages import StageBuilder
 
 STRESS = textwrap.dedent(r"""
     import json, os, sys
@@ -148,3 +158,98 @@ def test_xatlas_errors_are_raised_and_the_child_lives_on():
     assert xatlas_client.worker_pid() == pid
     got = xatlas_client.generate(soup_job(), pack=PACK, fit=4)     # 8 texels per unit: needs more than 4
     assert got.meshes is None and (got.width, got.height) != (4, 4)
+
+
+# ------------------------------------------------------------------ the interpreter and a failed start
+
+@pytest.fixture
+def fresh_child():
+    """A child started after the test's settings, and a normal one again after the test."""
+    xatlas_client._discard(False)
+    yield
+    xatlas_client._discard(False)
+
+
+def python_script(folder, flags):
+    """An interpreter wrapper: this Python with ``flags`` (``-S``: no site-packages of its own)."""
+    script = folder / "python-wrapper"
+    script.write_text(f'#!/bin/sh\nexec "{sys.executable}" {flags} "$@"\n')
+    script.chmod(0o755)
+    return script
+
+
+needs_sh = pytest.mark.skipif(os.name != "posix", reason="a /bin/sh wrapper script")
+
+
+@needs_sh
+def test_a_python_without_xatlas_is_one_line_and_an_environment_error(tmp_path, monkeypatch, fresh_child):
+    wrapper = python_script(tmp_path, "-I -S")          # no site, no PYTHONPATH: no xatlas
+    monkeypatch.setenv(xatlas_client.PYTHON_ENV, str(wrapper))
+    with pytest.raises(PrtError) as caught:
+        first_uvs(soup_job())
+    assert str(caught.value) == (f"cannot start the xatlas process with {wrapper}: ModuleNotFoundError: "
+                                 f"No module named 'xatlas' (set PRTUSD_PYTHON to a Python that has xatlas)")
+    monkeypatch.setenv(xatlas_client.PYTHON_ENV, str(tmp_path / "no-such-python"))
+    with pytest.raises(PrtError, match="no-such-python: FileNotFoundError"):
+        first_uvs(soup_job())
+
+
+@needs_sh
+def test_prtusd_uv_with_a_python_without_xatlas_exits_2_with_one_line(tmp_path, fresh_child):
+    b = StageBuilder(tmp_path / "scene.usda")
+    b.mesh("Floor", meshes.plane(1.0))
+    b.dome()
+    src = b.save()
+    wrapper = python_script(tmp_path, "-I -S")
+    res = CliRunner().invoke(main, ["uv", str(src), "-o", str(tmp_path / "uv.usda"), "--resolution", "32"],
+                             env={xatlas_client.PYTHON_ENV: str(wrapper)})
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("prtusd: cannot start the xatlas process with "), lines
+    assert "No module named 'xatlas'" in lines[0] and not (tmp_path / "uv.usda").exists()
+
+
+@needs_sh
+def test_the_child_finds_xatlas_through_the_parents_sys_path(tmp_path, monkeypatch, fresh_child):
+    expected = first_uvs(soup_job())
+    xatlas_client._discard(False)
+    monkeypatch.setenv(xatlas_client.PYTHON_ENV, str(python_script(tmp_path, "-S")))   # finds only PYTHONPATH
+    assert first_uvs(soup_job()).tobytes() == expected.tobytes()
+
+
+def test_the_search_path_is_sys_path_without_the_standard_library_then_pythonpath(tmp_path, monkeypatch):
+    added = str(tmp_path / "host-added")
+    monkeypatch.syspath_prepend(added)
+    monkeypatch.setenv("PYTHONPATH", "/already/set")
+    parts = xatlas_client.search_path().split(os.pathsep)
+    assert parts[0] == added and parts[-1] == "/already/set"
+    assert sysconfig.get_path("stdlib") not in parts
+    assert [p for p in sys.path if p.endswith("site-packages")][0] in parts
+
+
+def test_the_interpreter_is_a_python(monkeypatch):
+    monkeypatch.delenv(xatlas_client.PYTHON_ENV, raising=False)
+    monkeypatch.setattr(sys, "executable", "/opt/dcc/bin/python3.11")
+    assert xatlas_client.interpreter() == "/opt/dcc/bin/python3.11"
+    monkeypatch.setattr(sys, "executable", "/opt/dcc/bin/dcc")              # an embedding application
+    monkeypatch.setattr(sys, "_base_executable", "/opt/dcc/bin/python3", raising=False)
+    assert xatlas_client.interpreter() == "/opt/dcc/bin/python3"
+    monkeypatch.setattr(sys, "_base_executable", "/opt/dcc/bin/dcc")
+    assert xatlas_client.interpreter() == os.path.join(sys.exec_prefix, "bin", "python3")
+    monkeypatch.setenv(xatlas_client.PYTHON_ENV, "/somewhere/mypython")
+    assert xatlas_client.interpreter() == "/somewhere/mypython"
+
+
+class Bomb:
+    """Unpickled in the child as ``1 / 0``: its process dies mid-job with a traceback."""
+
+    def __reduce__(self):
+        return operator.truediv, (1, 0)
+
+
+def test_a_child_that_dies_mid_job_says_its_last_stderr_line():
+    first_uvs(soup_job())
+    with pytest.raises(RuntimeError, match=r"ended during a job \(exit status 1\): "
+                                           r"ZeroDivisionError: division by zero$"):
+        xatlas_client.generate([("mesh", Bomb(), np.zeros((1, 3), np.uint32))])
+    assert first_uvs(soup_job()).shape == (24, 2)

@@ -15,7 +15,8 @@ Modules, in the order a bake runs them:
   analytic mode, precision, keeping T1) from the traced texels;
 - :mod:`.executor`, :mod:`.distributed`, :mod:`.pipeline`, :mod:`.shard` —
   running the plan on threads, a Dask cluster or farm shards, assembling
-  and committing the outputs.
+  and committing the outputs;
+- :mod:`.uvlayer` — ``prtusd uv``: the plan's UVs alone in an overlay.
 
 It reads the stage through :mod:`prtusd.usd`, traces with
 :mod:`prtusd.geometry`, and writes through :mod:`prtusd.store`.
@@ -25,6 +26,6 @@ from __future__ import annotations
 
 from prtusd.bake.pipeline import bake_stage
 from prtusd.bake.settings import BakeResult, BakeSettings, MeshBake
-from prtusd.bake.uvs import generate_uv_layer
+from prtusd.bake.uvlayer import uv_layer
 
-__all__ = ["BakeResult", "BakeSettings", "MeshBake", "bake_stage", "generate_uv_layer"]
+__all__ = ["BakeResult", "BakeSettings", "MeshBake", "bake_stage", "uv_layer"]

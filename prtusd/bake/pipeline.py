@@ -234,17 +234,20 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult
     _check_names(record)
     text = record.to_json().encode()
     # The layer before the record: OutputSet renames in this order, the layer's rename is the commit point.
-    result.bytes["layerBytes"] = _stage_file(outputs, plan.out, overlay.to_string().encode(), overlay.save_to)
-    result.bytes["recordBytes"] = _stage_file(outputs, record_path(plan.out), text, lambda p: p.write_bytes(text))
+    result.bytes["layerBytes"] = _stage_file(outputs, plan.out, overlay.save_to)
+    result.bytes["recordBytes"] = _stage_file(outputs, record_path(plan.out), lambda p: p.write_bytes(text))
     result.bytes["fileBytes"] = sum(v["fileBytes"] for v in written.values())
     result.bytes["textureBytes"] = sum(v["textureBytes"] for v in written.values())
     result.bytes["files"] = len(written) + (result.bytes["recordBytes"] > 0) + (result.bytes["layerBytes"] > 0)
     outputs.commit()
     index = {w.path: w.g for w in plan.work}
-    for entry in result.meshes:
+    for entry in result.meshes:                 # the committed file, written now or kept (a T1-only re-bake)
         got = written.get((index[entry.path], "transfer"))
         if got is not None:
             entry.texture = str(got["file"]) if got.get("file") else None
+        else:
+            info = record.prims[entry.path].files.get("transfer") if entry.path in record.prims else None
+            entry.texture = str(plan.out.parent / info["path"]) if info else None
     result.removed = _remove_unreferenced(plan, record)
 
 
@@ -314,16 +317,19 @@ def drop_analytic_interreflection(plan: BakePlan, written: dict) -> None:
                 "value": False, "reason": "nothing occludes it, so no secondary hit carries light to it"}
 
 
-def _stage_file(outputs: OutputSet, final: Path, content: bytes, write) -> int:
-    """Write ``final`` through ``outputs`` unless it already holds ``content``; bytes written (0: kept).
+def _stage_file(outputs: OutputSet, final: Path, write) -> int:
+    """Write ``final``'s temporary through ``outputs``, or drop it when ``final`` already holds its bytes;
+    bytes written (0: kept).
 
     An unchanged layer or record keeps its modification time, as kept
-    textures do: a build system sees nothing new.
+    textures do: a build system sees nothing new. The bytes compared are the
+    file's own (text or crate, as OUT's suffix says).
     """
-    if final.is_file() and final.read_bytes() == content:
-        return 0
     temp = outputs.temp(final)
     write(temp)
+    if final.is_file() and final.stat().st_size == temp.stat().st_size and final.read_bytes() == temp.read_bytes():
+        outputs.drop(temp)
+        return 0
     return temp.stat().st_size
 
 

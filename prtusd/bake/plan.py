@@ -71,6 +71,7 @@ Tiles
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -95,30 +96,69 @@ from prtusd.store.record import (
     BakeRecord,
     PrimRecord,
     read_record,
+    texture_folder,
 )
 from prtusd.usd import overlay, schema
 from prtusd.usd.stage import open_stage, read_scene
 
 
-def _layer_uvs(out: Path) -> dict[str, np.ndarray]:
-    """Prim path → the ``primvars:prtUV`` values OUT's layer authors (read without the stage)."""
+_FILE_ATTRIBUTES = {schema.TRANSFER_FILE: "transfer", schema.INTERREFLECTION_FILE: "interreflection"}
+
+
+def _old_layer(out: Path) -> tuple[dict[str, np.ndarray], dict[tuple[str, str], str]]:
+    """What OUT's layer authors, read without the stage: prim path → ``primvars:prtUV`` values, and
+    ``(prim path, kind)`` → the texture asset path it names."""
     if not Path(out).is_file():
-        return {}
+        return {}, {}
     try:
         old = Sdf.Layer.OpenAsAnonymous(str(out))
-    except Exception:  # noqa: BLE001 - an unreadable old layer just means no UVs to reuse
-        return {}
+    except Exception:  # noqa: BLE001 - an unreadable old layer just means nothing to reuse
+        return {}, {}
     if old is None:
-        return {}
-    found = {}
+        return {}, {}
+    uvs, files = {}, {}
 
     def visit(path):
-        if path.IsPropertyPath() and path.name == f"primvars:{UV_PRIMVAR}":
-            spec = old.GetAttributeAtPath(path)
-            if spec is not None and spec.default is not None:
-                found[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
+        if not path.IsPropertyPath():
+            return
+        spec = old.GetAttributeAtPath(path)
+        if spec is None or spec.default is None:
+            return
+        if path.name == f"primvars:{UV_PRIMVAR}":
+            uvs[str(path.GetPrimPath())] = np.asarray(spec.default, dtype=np.float32).reshape(-1, 2)
+        elif path.name in _FILE_ATTRIBUTES and spec.default.path:
+            files[(str(path.GetPrimPath()), _FILE_ATTRIBUTES[path.name])] = os.path.normpath(spec.default.path)
     old.Traverse(Sdf.Path.absoluteRootPath, visit)
-    return found
+    return uvs, files
+
+
+def _consistent(previous: BakeRecord, files: dict[tuple[str, str], str]) -> tuple[BakeRecord, set[str]]:
+    """The record's entries that describe OUT's layer, and the prims left out.
+
+    A bake killed between its layer's rename and its record's leaves the
+    record one bake behind; texture names carry their content, so an entry
+    whose files are not the ones the layer names describes other textures.
+    Such a prim is planned as if OUT had never baked it, and baked even when
+    ``--prim`` does not name it (what OUT holds of it is not known).
+    """
+    def agrees(path: str, prim) -> bool:
+        named = {kind: os.path.normpath(info["path"]) for kind, info in prim.files.items() if info}
+        return named == {kind: f for (p, kind), f in files.items() if p == path}
+    behind = {p for p, r in previous.prims.items() if not agrees(p, r)}
+    return dataclasses.replace(previous, prims={p: r for p, r in previous.prims.items() if p not in behind}), behind
+
+
+def _check_sibling_layers(out: Path) -> None:
+    """PrtError when another USD layer beside OUT shares OUT's texture folder (``b.usda`` and ``b.usdc``
+    would both own ``b.textures/``, and each bake would remove the other's textures)."""
+    for suffix in overlay.LAYER_SUFFIXES:
+        other = out.with_suffix(suffix)
+        if other == out or not other.is_file():
+            continue
+        folder = texture_folder(out).name
+        if any(Path(f).parts[:1] == (folder,) for f in _old_layer(other)[1].values()):
+            raise PrtError(f"{other} already owns {texture_folder(out)}; bake {out.name} into another "
+                           f"folder or under another name")
 
 
 
@@ -154,19 +194,25 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
     plan.stage = open_stage(stage_path)
     plan.report = report
     plan.scene = read_scene(plan.stage, time=settings.time, report=report)
+    _check_sibling_layers(plan.out)
     plan.previous = read_record(plan.out)
+    old_uvs, old_files = _old_layer(plan.out) if plan.previous else ({}, {})
+    behind: set[str] = set()
+    if plan.previous is not None:
+        plan.previous, behind = _consistent(plan.previous, old_files)
     paths = [m.path for m in plan.scene.meshes]
     if plan.prims:
         unknown = [p for p in plan.prims if p not in paths]
         if unknown:
             raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
     prev = plan.previous.prims if plan.previous else {}
-    plan.work = [MeshWork(g, m, plan.prims is None or m.path in plan.prims, prev.get(m.path))
+    plan.work = [MeshWork(g, m, plan.prims is None or m.path in plan.prims or m.path in behind, prev.get(m.path))
                  for g, m in enumerate(plan.scene.meshes)]
+    plan.behind = behind
     plan.timings["read"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    plan.old_uvs = _layer_uvs(plan.out) if plan.previous else {}
+    plan.old_uvs = old_uvs
     assign_resolutions(plan, first=True)
     choose_uvs(plan, report)
     if settings.resolution is None:
@@ -202,7 +248,9 @@ def _decide_transfer(plan: BakePlan) -> None:
             continue
         if forced or plan.previous is None or w.prev is None:
             w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
-            w.t0, w.t0_reasons = BAKE, ["forced (--force)" if forced else "not baked in OUT before" if w.prev is None
+            w.t0, w.t0_reasons = BAKE, ["forced (--force)" if forced else
+                                        "OUT's bake record is one bake behind its layer (an interrupted bake)"
+                                        if w.path in plan.behind else "not baked in OUT before" if w.prev is None
                                         and plan.previous is not None else "OUT holds no bake record"
                                         if plan.out.exists() else "new bake"]
             continue

@@ -16,8 +16,8 @@ atomically; STAGE is never written).
   :mod:`prtusd.bake.sizing`), so a default bake of OUT reuses every one.
 
 Meshes whose prtusd UVs on STAGE are packed well enough are kept (listed in
-:attr:`UVLayerResult.kept`, nothing authored). :func:`prtusd.bake.uvs.generate_uv_layer`
-is the older fixed-size helper (tests build UV layers with it).
+:attr:`UVLayerResult.kept`, nothing authored). Tests build their UV layers
+with it too (``resolution`` given).
 """
 
 from __future__ import annotations

@@ -21,14 +21,12 @@ generated ones from OUT's layer, :func:`kept_stage_uv` otherwise).
 :func:`choose_uvs` and :func:`uv_for` do this for a plan;
 :func:`author_uv` authors one prim's UVs as the faceVarying primvar
 :data:`prtusd.bake.settings.UV_PRIMVAR` in an overlay; ``prtusd uv`` writes
-the plan's UVs alone (:mod:`prtusd.bake.uvlayer`), and
-:func:`generate_uv_layer` is the fixed-size variant of it.
+the plan's UVs alone (:mod:`prtusd.bake.uvlayer`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -36,17 +34,12 @@ from prtusd.bake import choices
 from prtusd.bake.settings import UV_PRIMVAR
 from prtusd.bake.work import BakePlan, MeshUV, MeshWork
 from prtusd.core.errors import PrtError
-from prtusd.core.progress import Reporter, ensure
+from prtusd.core.progress import Reporter
 from prtusd.geometry.uv_atlas import default_padding, generate_uvs
 from prtusd.store import provenance
 from prtusd.usd import schema
 from prtusd.usd.mesh import Mesh
-from prtusd.usd.overlay import author_uv_primvar, check_output_path, create_overlay
-from prtusd.usd.stage import Scene, open_stage, read_scene
-
-DEFAULT_UV_RESOLUTION = 1024
-""":func:`generate_uv_layer`'s packing size: a bake reuses the UVs at this many texels per side or more."""
-
+from prtusd.usd.overlay import author_uv_primvar
 
 @dataclass
 class UVLayerResult:
@@ -77,8 +70,8 @@ class UVLayerResult:
     resolutions: dict[str, int] = field(default_factory=dict)
 
     def summary(self) -> dict:
-        """The ``--json`` document (``prtusd.uv-result/1``)."""
-        return {"format": "prtusd.uv-result/1", "layer": self.layer_path, "resolution": self.resolution or None,
+        """The ``--json`` document (``prtusd.uv/1``)."""
+        return {"format": "prtusd.uv/1", "layer": self.layer_path, "resolution": self.resolution or None,
                 "generated": list(self.generated), "kept": list(self.kept),
                 "resolutions": dict(self.resolutions), "openedInstances": list(self.opened_instances)}
 
@@ -120,54 +113,6 @@ def existing_uv(stage, mesh: Mesh, resolution: int) -> MeshUV | None:
     if info.padding * resolution / max(info.resolution, 1) < default_padding(resolution):
         return None
     return MeshUV(values, False, info.resolution, info.padding)
-
-
-def mesh_uvs(stage, scene: Scene, resolution: int, report: Reporter) -> list[MeshUV]:
-    out = []
-    report.begin("uv", len(scene.meshes), "meshes")
-    for mesh in scene.meshes:
-        found = existing_uv(stage, mesh, resolution)
-        if found is None:
-            res = generate_uvs(mesh, resolution, report=report)
-            found = MeshUV(res.uv, True, res.resolution, res.padding)
-        out.append(found)
-        report.advance(1)
-    report.end()
-    return out
-
-
-def generate_uv_layer(stage_path: str, output: str, *, resolution: int = DEFAULT_UV_RESOLUTION, time=None,
-                      report: Reporter | None = None) -> UVLayerResult:
-    """An overlay layer OUT over STAGE with lightmap UVs at one size for every mesh lacking them.
-
-    ``prtusd uv`` is :func:`prtusd.bake.uvlayer.uv_layer` (the bake's own
-    plan, per-mesh sizes); this is the fixed-size helper tests build UV
-    layers with.
-
-    The UVs are what a bake would generate at ``resolution`` (xatlas,
-    :data:`prtusd.bake.settings.UV_PRIMVAR` with ``prt:uv:resolution`` and
-    ``prt:uv:padding``), so a bake of OUT at that size or larger reuses them
-    (:func:`existing_uv`). OUT is an overlay as a bake writes it
-    (:mod:`prtusd.usd.overlay`: sublayer, copied stage metadata, written
-    atomically; STAGE is never written).
-    """
-    report = ensure(report)
-    out = Path(output)
-    check_output_path(stage_path, out)
-    stage = open_stage(stage_path)
-    scene = read_scene(stage, time=time, report=report)
-    uvs = mesh_uvs(stage, scene, resolution, report)
-    overlay = create_overlay(stage_path, out)
-    generated, kept = [], []
-    for mesh, muv in zip(scene.meshes, uvs):
-        if muv.generated:
-            author_uv(overlay, mesh, muv)
-            generated.append(mesh.path)
-        else:
-            kept.append(mesh.path)
-    overlay.save()
-    return UVLayerResult(str(out), len(generated), resolution, generated, kept, list(overlay.opened_instances),
-                         {m.path: int(u.resolution) for m, u in zip(scene.meshes, uvs)})
 
 
 def author_uv(overlay, mesh: Mesh, muv: MeshUV) -> None:

@@ -108,6 +108,7 @@ class BakePlan:
         self.scene = None
         self.index: provenance.OcclusionIndex | None = None
         self.previous: BakeRecord | None = None
+        self.behind: set[str] = set()           # prims whose record entry is not what OUT's layer holds
         self.work: list[MeshWork] = []
         self.light_hash: str | None = None
         self.materials_hash: str | None = None

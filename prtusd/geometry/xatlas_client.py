@@ -40,20 +40,41 @@ The contract
   · triangles`` has its process killed and raises :class:`RuntimeError`;
   a child that dies raises :class:`RuntimeError`; an error xatlas raises is
   raised again here. Nothing is retried: the next job simply gets a fresh
-  process.
+  process. The child's stderr is captured (its last lines, read by a
+  daemon thread), so a child that dies has its last stderr line in the
+  error.
+
+The interpreter
+---------------
+The child runs on :func:`interpreter`: ``PRTUSD_PYTHON`` when it is set,
+else ``sys.executable`` when that is a Python (its name starts with
+``python``), else ``sys._base_executable``, else
+``<sys.exec_prefix>/bin/python3``. In an application that embeds Python (a
+DCC), ``sys.executable`` is the application itself. The child gets a
+``PYTHONPATH`` made of this process's ``sys.path`` (its standard library
+left out), placed before any ``PYTHONPATH`` that is already set, so it finds
+the xatlas and numpy this process finds, including paths the host added at
+run time. It sends a hello message once it has imported xatlas, before it
+takes any job. A child that cannot start (no such interpreter, no xatlas)
+raises :class:`prtusd.core.errors.PrtError` with one line that ends with its
+last stderr line: an environment problem, not a bug.
 """
 
 from __future__ import annotations
 
 import atexit
+import collections
 import os
 import pickle
 import struct
 import subprocess
 import sys
+import sysconfig
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+
+from prtusd.core.errors import PrtError
 
 WORKER = Path(__file__).with_name("xatlas_worker.py")
 """The child's script (run by path: it imports numpy and xatlas, not prtusd)."""
@@ -70,11 +91,54 @@ THREAD_BUDGET = 4096
 TRIANGLE_BUDGET = 2_000_000
 """Most triangles the kept atlases of one child hold (≈ 130 B each, measured: ≈ 260 MB)."""
 
-PYTHON = sys.executable
-"""The interpreter the child runs on; set it where ``sys.executable`` is not a
-Python (an application embedding one), as for ``multiprocessing.set_executable``."""
+PYTHON: str | None = None
+"""The child's interpreter when set and ``PRTUSD_PYTHON`` is not (as for
+``multiprocessing.set_executable``); None: :func:`interpreter` finds one."""
+
+PYTHON_ENV = "PRTUSD_PYTHON"
+"""Environment variable naming the child's interpreter (module docs)."""
+
+HELLO = "xatlas ready"
+"""The child's first message, once it has imported xatlas."""
+
+STDERR_LINES = 20
+"""Last lines of the child's stderr kept for error messages."""
 
 _HEADER = struct.Struct("<Q")                  # the framing of xatlas_worker: length, pickle
+
+
+def _is_python(path: str | None) -> bool:
+    return bool(path) and os.path.basename(path).lower().startswith("python")
+
+
+def interpreter() -> str:
+    """The child's interpreter: ``PRTUSD_PYTHON``, :data:`PYTHON`, a Python ``sys.executable``, the base one."""
+    chosen = os.environ.get(PYTHON_ENV, "").strip() or PYTHON
+    if chosen:
+        return chosen
+    for candidate in (sys.executable, getattr(sys, "_base_executable", None)):
+        if _is_python(candidate):
+            return candidate
+    name = "python.exe" if os.name == "nt" else os.path.join("bin", "python3")
+    return os.path.join(sys.exec_prefix, name)
+
+
+def search_path() -> str:
+    """The child's ``PYTHONPATH``: this process's ``sys.path`` (no standard library), then any set already."""
+    stdlib = {os.path.realpath(p) for p in (sysconfig.get_path("stdlib"), sysconfig.get_path("platstdlib")) if p}
+    parents = {os.path.dirname(p) for p in stdlib}
+    keep = []
+    for entry in sys.path:
+        if not isinstance(entry, str) or not entry:
+            continue
+        real = os.path.realpath(entry)
+        up, name = os.path.split(real)
+        standard = (real in stdlib or (up in stdlib and name not in ("site-packages", "dist-packages"))
+                    or (up in parents and name.endswith(".zip")))       # lib-dynload, python3XY.zip
+        if not standard and entry not in keep:
+            keep.append(entry)
+    before = os.environ.get("PYTHONPATH", "")
+    return os.pathsep.join(keep + ([before] if before else []))
 
 
 @dataclass
@@ -96,18 +160,49 @@ class _Child:
     """One xatlas process and its pipes."""
 
     def __init__(self) -> None:
-        env = dict(os.environ, OPENBLAS_NUM_THREADS="1")      # it does no BLAS
-        args = [PYTHON, str(WORKER), str(int(THREAD_BUDGET)), str(int(TRIANGLE_BUDGET))]
-        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        self.python = interpreter()
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=search_path())   # it does no BLAS
+        args = [self.python, str(WORKER), str(int(THREAD_BUDGET)), str(int(TRIANGLE_BUDGET))]
         self.owner = os.getpid()
         self.expired = False
+        self.ready = False                     # the hello came
+        self.tail: collections.deque[str] = collections.deque(maxlen=STDERR_LINES)
+        self.reader: threading.Thread | None = None
+        try:
+            self.proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                         stderr=subprocess.PIPE, env=env)
+        except OSError as exc:                 # no such interpreter: said by the first job
+            self.proc, self.failure = None, f"{type(exc).__name__}: {exc.strerror or exc}"
+            return
+        self.failure = None
+        self.reader = threading.Thread(target=self._drain, name="xatlas-stderr", daemon=True)
+        self.reader.start()
+
+    def _drain(self) -> None:
+        """Read the child's stderr to its end, keeping the last lines."""
+        stream = self.proc.stderr
+        try:
+            for raw in iter(stream.readline, b""):
+                self.tail.append(raw.decode("utf-8", "replace").rstrip())
+        except (OSError, ValueError):
+            pass
+        finally:
+            stream.close()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def last_line(self) -> str:
+        """The child's last non-empty stderr line (after it ended), or ``""``."""
+        if self.reader is not None:
+            self.reader.join(timeout=2.0)
+        return next((line.strip() for line in reversed(self.tail) if line.strip()), "")
 
     def kill(self) -> None:
         """SIGKILL (never joins anything) and reap."""
-        try:
-            self.proc.kill()
-        except OSError:
-            pass
+        if self.proc is None:
+            return
+        self._sigkill()
         self.proc.wait()
         for pipe in (self.proc.stdin, self.proc.stdout):
             try:
@@ -116,28 +211,57 @@ class _Child:
                 pass
 
     def ask(self, job: dict, limit: float):
-        """Send ``job``, wait for the reply; None if the process ends first (or is stopped at ``limit``)."""
+        """Send ``job``, wait for the reply; None if the process ends first (or is stopped at ``limit``).
+
+        Raises :class:`PrtError` when the process never said hello (it could not start).
+        """
+        if self.proc is None:
+            raise PrtError(self.start_failure(self.failure))
         timer = threading.Timer(limit, self.stop)
         timer.daemon = True
         timer.start()
         try:
+            if not self.ready:
+                try:
+                    self.ready = self._read() == HELLO
+                except Exception:                  # not the worker talking: no hello
+                    pass
+                if not self.ready:
+                    raise PrtError(self.start_failure())
             body = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
             self.proc.stdin.write(_HEADER.pack(len(body)) + body)
             self.proc.stdin.flush()
-            head = self.proc.stdout.read(_HEADER.size)
-            if len(head) < _HEADER.size:
-                return None
-            size = _HEADER.unpack(head)[0]
-            body = self.proc.stdout.read(size)
-            return pickle.loads(body) if len(body) == size else None
+            return self._read()
         except (BrokenPipeError, ConnectionResetError):
             return None
         finally:
             timer.cancel()
 
+    def _read(self):
+        head = self.proc.stdout.read(_HEADER.size)
+        if len(head) < _HEADER.size:
+            return None
+        size = _HEADER.unpack(head)[0]
+        body = self.proc.stdout.read(size)
+        return pickle.loads(body) if len(body) == size else None
+
+    def start_failure(self, reason: str | None = None) -> str:
+        """The one line for a child that never said hello."""
+        if reason is None:
+            if self.expired:
+                reason = "it did not start in time"
+            else:
+                rc = self.status()
+                reason = self.last_line() or f"it ended with exit status {rc} before it was ready"
+        return (f"cannot start the xatlas process with {self.python}: {reason} "
+                f"(set {PYTHON_ENV} to a Python that has xatlas)")
+
     def stop(self) -> None:
         """The time-out: kill the process (the waiting read then ends)."""
         self.expired = True
+        self._sigkill()
+
+    def _sigkill(self) -> None:
         try:
             self.proc.kill()
         except OSError:
@@ -159,7 +283,7 @@ _child: _Child | None = None
 def _current() -> _Child:
     """The live child of this process, started if there is none."""
     global _child
-    if _child is not None and (_child.owner != os.getpid() or _child.proc.poll() is not None):
+    if _child is not None and (_child.owner != os.getpid() or not _child.alive()):
         if _child.owner == os.getpid():
             _child.kill()                      # it ended while idle: reap it
         _child = None                          # a forked copy leaves its parent's child alone
@@ -211,6 +335,8 @@ def generate(meshes: list[tuple], chart: dict | None = None, pack: dict | None =
 
     Raises
     ------
+    PrtError
+        The xatlas process cannot start (no such interpreter, no xatlas).
     RuntimeError
         The job timed out or the xatlas process died (xatlas's own errors
         are raised as they are).
@@ -231,7 +357,9 @@ def generate(meshes: list[tuple], chart: dict | None = None, pack: dict | None =
             if child.expired:
                 raise RuntimeError(f"xatlas did not finish a job of {triangles} triangles in "
                                    f"{limit:.0f} s; its process was stopped")
-            raise RuntimeError(f"the xatlas process ended during a job (exit status {rc})")
+            said = child.last_line()
+            raise RuntimeError(f"the xatlas process ended during a job (exit status {rc})"
+                               + (f": {said}" if said else ""))
         (status, value), retire = reply
         if retire:
             _discard(True)

@@ -2,10 +2,12 @@
 
 Started by the client as a script (``python xatlas_worker.py THREADS
 TRIANGLES``, the budgets below; it imports only numpy and xatlas, not
-prtusd). It reads jobs from stdin and writes
-replies to its own copy of stdout (fd 1 itself goes to stderr, so nothing
-xatlas prints can corrupt a reply); each message is an 8-byte little-endian
-length and a pickle.
+prtusd; the client's ``PYTHONPATH`` says where they are). Once xatlas is
+imported it sends the hello ``"xatlas ready"``; then it reads jobs from
+stdin and writes replies to its own copy of stdout (fd 1 itself goes to
+stderr, which the client captures, so nothing xatlas prints can corrupt a
+reply); each message is an 8-byte little-endian length and a pickle. If it
+cannot import xatlas it says so on stderr and ends before the hello.
 
 A job is ``{"meshes": [("mesh", points, indices) | ("uv", uvs, indices,
 materials), ...], "chart": {...}, "pack": {...}, "fit": R or None}``: one
@@ -40,6 +42,7 @@ import traceback
 import xatlas
 
 HEADER = struct.Struct("<Q")
+HELLO = "xatlas ready"                         # the first message: the client's HELLO
 
 
 def read_message(stream):
@@ -126,6 +129,7 @@ def main() -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         out = os.fdopen(os.dup(1), "wb")
         os.dup2(2, 1)
+        write_message(out, HELLO)              # xatlas imported: ready for jobs
         serve(sys.stdin.buffer, out, int(sys.argv[1]), int(sys.argv[2]))
     except BaseException:                      # a broken pipe, a bad message: say so, then leave
         traceback.print_exc()

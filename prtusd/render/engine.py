@@ -4,7 +4,9 @@
 index (stage → render prims, dirty tracking), the render delegate (GPU
 resources) and the passes — for one stage in one headless GL context, and
 renders a frame per time code. :func:`render_frames` and
-:func:`render_to_files` are the library calls behind ``prtusd render``.
+:func:`render_to_files` are the library calls behind ``prtusd render``;
+the latter says which camera each file looked through
+(:class:`WrittenFrames`, for ``render --json``).
 
 Conventions
 -----------
@@ -359,20 +361,36 @@ def render_frames(stage, settings: RenderSettings, report: Reporter | None = Non
     return out
 
 
+@dataclass
+class WrittenFrames:
+    """What :func:`render_to_files` wrote.
+
+    Attributes
+    ----------
+    files : list of Path
+        The files written, in frame order.
+    cameras : list of str
+        Per file, the camera its frame looked through (:attr:`Frame.camera`).
+    """
+
+    files: list[Path] = field(default_factory=list)
+    cameras: list[str] = field(default_factory=list)
+
+
 def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
-                    report: Reporter | None = None, gl: GLContext | None = None) -> list[Path]:
+                    report: Reporter | None = None, gl: GLContext | None = None) -> WrittenFrames:
     """Render every frame of ``settings`` to ``output`` (``####`` numbers frames).
 
     Returns
     -------
-    list of Path
-        The files written, in frame order.
+    WrittenFrames
+        The files written and the camera of each, in frame order.
     """
     report = ensure(report)
     output = os.fspath(output)
     times = frame_times(settings)
     check_output(output, len(times))
-    written = []
+    written = WrittenFrames()
     with Renderer(stage, settings, report, gl) as renderer:
         report.begin("render", len(times), "frames")
         for t in times:
@@ -382,7 +400,8 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
             image = frame.aovs[settings.aov]
             if settings.aov == "color":
                 image = file_color(image, settings.background)
-            written.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
+            written.files.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
+            written.cameras.append(frame.camera)
             report.advance(1)
         report.end()
     return written

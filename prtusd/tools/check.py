@@ -16,8 +16,10 @@ Conventions
   ``RegisterStageValidator``); :func:`register_validators` registers every
   :class:`Rule` of :data:`RULES` under its ``prtusd:`` name, keyword
   ``prtusd``, with the ``prtUsd`` plugin as owner. Prim rules declare the
-  schema type ``PrtTransferAPI``, so UsdValidation calls them only on prims
-  that apply it. (Plugin-declared registration,
+  schema's type (its ``TfType`` name, :data:`prtusd.usd.plugin.TYPE_NAME`,
+  as USD's validators name ``UsdShadeMaterialBindingAPI``), so
+  UsdValidation calls them only on prims that apply ``PrtTransferAPI``.
+  (Plugin-declared registration,
   ``RegisterPluginPrimValidator``, would need the validators listed in
   ``schemas/plugInfo.json``; explicit registration needs nothing there.)
 - **A rule** is a name, a one-sentence doc and a function prim → findings
@@ -38,6 +40,18 @@ Conventions
   skeleton and media families (schemas prtusd never reads). A name this build lacks is skipped and
   listed in :attr:`CheckResult.unavailable`. USD's own diagnostic warnings
   emitted while validating (they repeat the findings) are trapped.
+- **Without Python validators** (a usd-core before 26.5, which has no
+  ``UsdValidation`` or cannot register validators from Python:
+  :data:`prtusd.usd.compat.PYTHON_VALIDATORS`) prtusd's rules run alone, the
+  same functions on the same prims (every prim applying ``PrtTransferAPI``,
+  instance proxies included, and the stage), giving the same findings;
+  every stock name is listed in :attr:`CheckResult.unavailable`,
+  :attr:`CheckResult.usd_validators` is False (``usdValidators`` in the JSON
+  document) and :func:`check_stage` warns once that USD's validators are
+  not available on this usd-core.
+- **The schema must be known**: without it every prim reads as unbaked, so
+  :func:`validate` raises :class:`~prtusd.core.errors.PrtError` with the
+  reason (:func:`prtusd.usd.plugin.require_schema`) instead of passing.
 - **Severity**: ``ERROR`` (exit 1) and ``WARNING`` (reported, exit 0);
   UsdValidation ``Info`` findings print as ``INFO``.
 - **Stale is an error**: a transfer texture whose recomputed input hash
@@ -70,10 +84,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from pxr import Plug, Sdf, Tf
-from pxr import UsdValidation as V
+from pxr import Plug, Sdf, Usd
 
-from prtusd.core.progress import Reporter
+from prtusd.core.progress import Reporter, ensure
 from prtusd.tools.check_rules import (
     ERROR,
     INFO,
@@ -84,7 +97,9 @@ from prtusd.tools.check_rules import (
     Rule,
     error,
 )
-from prtusd.usd import schema
+from prtusd.usd import compat, schema
+from prtusd.usd.compat import UsdValidation as V
+from prtusd.usd.plugin import TYPE_NAME, require_schema
 from prtusd.usd.stage import open_stage
 
 STOCK_VALIDATORS = (
@@ -207,7 +222,7 @@ def register_validators() -> list[str]:
             if plugin is not None:
                 kw["plugin"] = plugin
             if rule.scope == "prim":
-                meta = V.ValidatorMetadata(schemaTypes=[schema.SCHEMA_NAME], **kw)
+                meta = V.ValidatorMetadata(schemaTypes=[TYPE_NAME], **kw)
                 registry.RegisterPrimValidator(meta, _prim_task(rule))
             else:
                 meta = V.ValidatorMetadata(**kw)
@@ -228,6 +243,7 @@ class CheckResult:
     findings: list[Finding] = field(default_factory=list)
     validators: list[str] = field(default_factory=list)   # names that ran
     unavailable: list[str] = field(default_factory=list)  # stock names this build lacks
+    usd_validators: bool = True                           # False: prtusd's rules ran alone (no UsdValidation)
 
     @property
     def errors(self) -> list[Finding]:
@@ -259,7 +275,8 @@ class CheckResult:
         """The ``--json`` document of ``prtusd check`` (:data:`CHECK_FORMAT`)."""
         return {"format": CHECK_FORMAT, "stage": self.stage_path, "ok": self.ok, "errors": len(self.errors),
                 "warnings": len(self.warnings), "findings": [f.to_dict() for f in self.findings],
-                "validators": list(self.validators), "unavailable": list(self.unavailable)}
+                "validators": list(self.validators), "unavailable": list(self.unavailable),
+                "usdValidators": self.usd_validators}
 
 
 _SEVERITY = {"Error": ERROR, "Warn": WARNING, "Info": INFO}
@@ -294,7 +311,15 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
     stage : Usd.Stage
     stock : bool
         Include :data:`STOCK_VALIDATORS` (default); False runs prtusd's alone.
+
+    Raises
+    ------
+    PrtError
+        USD does not know ``PrtTransferAPI`` (the module docstring).
     """
+    require_schema()
+    if not compat.PYTHON_VALIDATORS:
+        return _validate_alone(stage, stock=stock)
     registry = V.ValidationRegistry()
     names = register_validators()
     unavailable = []
@@ -305,7 +330,7 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
         names = present + names
     validators = registry.GetOrLoadValidatorsByName(names)
     context = V.ValidationContext(validators)
-    with Tf.DiagnosticTrap() as trap:
+    with compat.diagnostic_trap() as trap:
         errors = context.Validate(stage)
         trap.Clear()
     findings = sorted({f for f in (_finding(e) for e in errors) if f is not None})
@@ -316,11 +341,36 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
 
 def check_stage(stage_path: str | os.PathLike, report: Reporter | None = None, *,
                 stock: bool = True) -> CheckResult:
-    """Open ``stage_path`` and :func:`validate` it.
+    """Open ``stage_path`` and :func:`validate` it; warn once when USD's validators are not available.
 
     Raises
     ------
     PrtError
-        The stage is missing or unparsable (exit 2 at the CLI).
+        The stage is missing or unparsable (exit 2 at the CLI), or USD does
+        not know the schema.
     """
-    return validate(open_stage(stage_path), stock=stock)
+    result = validate(open_stage(stage_path), stock=stock)
+    if stock and not result.usd_validators:
+        ensure(report).warn(NO_USD_VALIDATORS)
+    return result
+
+
+NO_USD_VALIDATORS = (f"USD's validators are not available on this usd-core ({'.'.join(map(str, Usd.GetVersion()[1:]))};"
+                     " they need usd-core 26.5 or newer): prtusd's rules ran alone")
+"""The one warning of :func:`check_stage` without :data:`prtusd.usd.compat.PYTHON_VALIDATORS`."""
+
+
+def _validate_alone(stage, *, stock: bool) -> CheckResult:
+    """:func:`validate` without UsdValidation: each rule of :data:`RULES` called directly."""
+    prims = [p for p in stage.Traverse(Usd.TraverseInstanceProxies()) if p.HasAPI(schema.SCHEMA_NAME)]
+    found = set()
+    for rule in RULES:
+        for target in (prims if rule.scope == "prim" else [stage]):
+            default = str(target.GetPath()) if rule.scope == "prim" else "/"
+            found.update(Finding(path=issue.path or default, validator=rule.name,
+                                 message=re.sub(r"\s+", " ", issue.message).strip(), severity=issue.severity)
+                         for issue in _guarded(rule, target))
+    wanted = (STOCK_VALIDATORS + (USDZ_VALIDATORS if uses_package(stage) else ())) if stock else ()
+    root = stage.GetRootLayer()
+    return CheckResult(stage_path=root.realPath or root.identifier, findings=sorted(found),
+                       validators=[rule.name for rule in RULES], unavailable=list(wanted), usd_validators=False)

@@ -10,8 +10,13 @@ running phase's count, rays per second (the ``rays`` figure) and an ETA.
   :data:`REDRAW_INTERVAL` seconds, closed at 100 % when the work is done.
 - Otherwise (farm logs, CI): a plain line every :data:`PROGRESS_INTERVAL`
   seconds (``PRTUSD_PROGRESS_INTERVAL`` overrides; 0 writes one at every
-  step), ``prtusd: bake 42% (bake 1200/5000 texels, 12.3 Mrays/s, ETA
-  35 s)``, and a last ``prtusd: bake 100% (done in …)`` when it wrote any.
+  step), ``prtusd: bake 42% (bake 1200/5000 texels, 12.3 Mrays/s, elapsed
+  25 s, ETA 35 s)``, and a last ``prtusd: bake 100% (done in …)`` when it
+  wrote any. A daemon timer thread, running from the first ``plan`` or
+  ``begin`` to the display's end (or :meth:`TerminalReporter.close`), writes
+  the line at that interval even when no progress event comes (one long
+  step: a big xatlas pack, Dask starting); a lock keeps its lines, the
+  event-driven ones and the warnings whole.
 - Warnings: ``prtusd: warning: …`` on stderr, each distinct message once.
 - ``--quiet`` hides progress and warnings; every warning is still kept in
   :attr:`TerminalReporter.warnings` for the ``--json`` documents.
@@ -25,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -200,52 +206,90 @@ class TerminalReporter(Reporter):
         self._drawn = -math.inf
         self._line_at: float | None = None
         self._lines = 0
+        self._lock = threading.RLock()          # the timer's lines, the events' and the warnings stay whole
+        self._ticking: threading.Event | None = None     # set: the timer thread stops
 
     # -- Reporter
     def plan(self, phases) -> None:
-        if self.progress.plan(phases):
-            self._done()
-        else:
-            self._show()
+        with self._lock:
+            if self.progress.plan(phases):
+                self._done()
+            else:
+                self._start_timer()
+                self._show()
 
     def begin(self, task: str, total: int, unit: str = "") -> None:
-        self.progress.begin(task, total, unit)
-        self._show(force=True)
+        with self._lock:
+            self.progress.begin(task, total, unit)
+            self._start_timer()
+            self._show(force=True)
 
     def advance(self, n: int = 1, **figures: float) -> None:
-        self.progress.advance(n, figures.get("rays", 0.0))
-        self._show()
-
-    def end(self) -> None:
-        if self.progress.end():
-            self._done()
-        else:
+        with self._lock:
+            self.progress.advance(n, figures.get("rays", 0.0))
             self._show()
 
+    def end(self) -> None:
+        with self._lock:
+            if self.progress.end():
+                self._done()
+            else:
+                self._show()
+
     def warn(self, message: str) -> None:
-        if message in self.warnings:
-            return
-        self.warnings.append(message)
-        if self.quiet:
-            return
-        line = f"prtusd: warning: {message}"
-        if self._tqdm is not None:
-            self._tqdm.write(line, file=self.stream)
-        else:
-            self.stream.write(line + "\n")
-            self.stream.flush()
+        with self._lock:
+            if message in self.warnings:
+                return
+            self.warnings.append(message)
+            if self.quiet:
+                return
+            line = f"prtusd: warning: {message}"
+            if self._tqdm is not None:
+                self._tqdm.write(line, file=self.stream)
+            else:
+                self.stream.write(line + "\n")
+                self.stream.flush()
 
     def close(self) -> None:
-        """End the display where it stands (the command is over, or failed)."""
-        if self._tqdm is not None:
-            self._tqdm.close()
-            self._tqdm = None
-        self._line_at, self._lines = None, 0
+        """End the display where it stands (the command is over, or failed); the timer stops."""
+        with self._lock:
+            if self._ticking is not None:
+                self._ticking.set()
+                self._ticking = None
+            if self._tqdm is not None:
+                self._tqdm.close()
+                self._tqdm = None
+            self._line_at, self._lines = None, 0
+
+    # -- the timer (plain lines only)
+    def _start_timer(self) -> None:
+        if self.quiet or self.bar or self.interval <= 0 or self._ticking is not None:
+            return
+        self._ticking = threading.Event()
+        threading.Thread(target=self._tick, args=(self._ticking,), name="prtusd-progress", daemon=True).start()
+
+    def _tick(self, stop: threading.Event) -> None:
+        """Write the line whenever :attr:`interval` passed since the last one, until ``stop`` is set."""
+        while True:
+            with self._lock:
+                if stop.is_set():
+                    return
+                now = time.perf_counter()
+                if self._line_at is None:
+                    self._line_at = now
+                wait = self._line_at + self.interval - now
+                if wait <= 0:
+                    self._line(*self._status(elapsed=True))
+                    self._line_at, wait = now, self.interval
+            if stop.wait(wait):
+                return
 
     # -- drawing
-    def _status(self) -> tuple[float, str]:
+    def _status(self, elapsed: bool = False) -> tuple[float, str]:
         f = self.progress.fraction()
         parts = [p for p in (self.progress.detail(),) if p]
+        if elapsed and self.progress.started is not None:
+            parts.append(f"elapsed {_interval(self.progress.elapsed())}")
         eta = self.progress.eta()
         if eta is not None:
             parts.append(f"ETA {_interval(eta)}")
@@ -268,7 +312,7 @@ class TerminalReporter(Reporter):
         if self._line_at is None:
             self._line_at = now
         if now - self._line_at >= self.interval:
-            f, text = self._status()
+            f, text = self._status(elapsed=True)
             self._line(f, text)
             self._line_at = now
 

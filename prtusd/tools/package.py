@@ -33,7 +33,10 @@ Conventions
   beside OUT, validated with USD's usdz validators
   (:data:`prtusd.tools.check.USDZ_VALIDATORS`), then renamed
   (:func:`prtusd.core.output.atomic_output`); a failure leaves OUT as it
-  was. BAKED and its files are only read.
+  was. BAKED and its files are only read. A usd-core without those
+  validators (before 25.8) gets the layout rules read from the zip itself
+  instead: files stored uncompressed and 64-byte aligned, of allowed types,
+  a USD layer first.
 """
 
 from __future__ import annotations
@@ -43,13 +46,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pxr import Sdf, Tf, Usd, UsdUtils
-from pxr import UsdValidation as V
 
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
 from prtusd.core.progress import Reporter, ensure
 from prtusd.tools.check import USDZ_VALIDATORS
-from prtusd.usd import assets, schema
+from prtusd.usd import assets, compat, schema
+from prtusd.usd.compat import UsdValidation as V
 from prtusd.usd.stage import open_stage
 
 USDZ_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz", ".exr", ".jpg", ".jpeg", ".png", ".m4a", ".mp3", ".wav")
@@ -70,7 +73,7 @@ class PackageResult:
         return os.path.getsize(self.package)
 
     def summary(self) -> dict:
-        return {"format": "prtusd.package-result/1", "package": self.package, "source": self.source,
+        return {"format": "prtusd.package/1", "package": self.package, "source": self.source,
                 "bakedPrims": self.baked_prims, "bytes": self.bytes,
                 "files": [{"name": n, "bytes": b} for n, b in self.files]}
 
@@ -83,7 +86,7 @@ class PackageResult:
 
 def _dependencies(source: str) -> tuple[list[str], list[str]]:
     """(resolved layers and assets BAKED uses, unresolved asset paths)."""
-    with Tf.DiagnosticTrap() as trap:
+    with compat.diagnostic_trap() as trap:
         layers, found, unresolved = UsdUtils.ComputeAllDependencies(Sdf.AssetPath(source))
         trap.Clear()
     files = [layer.realPath or layer.identifier for layer in layers] + [str(a) for a in found]
@@ -91,9 +94,11 @@ def _dependencies(source: str) -> tuple[list[str], list[str]]:
 
 
 def _usdz_problems(path: Path) -> list[str]:
-    registry = V.ValidationRegistry()
-    validators = registry.GetOrLoadValidatorsByName([n for n in USDZ_VALIDATORS if registry.HasValidator(n)])
-    with Tf.DiagnosticTrap() as trap:
+    registry = V.ValidationRegistry() if V is not None else None
+    if registry is None or not all(registry.HasValidator(n) for n in USDZ_VALIDATORS):
+        return _layout_problems(path)
+    validators = registry.GetOrLoadValidatorsByName(list(USDZ_VALIDATORS))
+    with compat.diagnostic_trap() as trap:
         stage = Usd.Stage.Open(str(path))
         errors = V.ValidationContext(validators).Validate(stage) if stage is not None else []
         trap.Clear()
@@ -101,6 +106,29 @@ def _usdz_problems(path: Path) -> list[str]:
         return [f"{path} cannot be opened"]
     return [" ".join(e.GetMessage().split()) for e in errors
             if e.GetType() == V.ValidationErrorType.Error]
+
+
+def _layout_problems(path: Path) -> list[str]:
+    """The usdz layout rules read from the zip itself, where this usd-core lacks its usdz validators.
+
+    Every file stored uncompressed, unencrypted and 64-byte aligned, of a
+    type usdz allows, the first one a USD layer.
+    """
+    zipped = compat.ZipFile.Open(str(path))
+    if zipped is None:
+        return [f"{path} cannot be opened"]
+    names = list(zipped.GetFileNames())
+    problems = [] if names and assets.extension(names[0]) in (".usd", ".usda", ".usdc") else \
+        [f"the first file of {path} is not a USD layer"]
+    for name in names:
+        info = zipped.GetFileInfo(name)
+        if info.compressionMethod != 0 or info.encrypted:
+            problems.append(f"{name} is compressed or encrypted (usdz stores files as they are)")
+        if info.dataOffset % 64:
+            problems.append(f"{name} does not start on a 64-byte boundary")
+        if assets.extension(name) not in USDZ_EXTENSIONS:
+            problems.append(f"{name} has a file type usdz does not allow")
+    return problems
 
 
 def package_stage(baked: str | os.PathLike, out: str | os.PathLike,
@@ -144,16 +172,21 @@ def package_stage(baked: str | os.PathLike, out: str | os.PathLike,
                            f"files ({', '.join(USDZ_EXTENSIONS)}); convert it (a .hdr dome to .exr) and re-bake")
 
     with atomic_output(target) as tmp:
-        with Tf.DiagnosticTrap() as trap:
-            ok = UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(source), str(tmp))
-            messages = [d.commentary for d in trap.GetErrors()]
+        with compat.diagnostic_trap() as trap:
+            try:
+                ok = UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(source), str(tmp))
+            except Tf.ErrorException as exc:              # e.g. an unwritable folder, a full disk
+                ok, raised = False, [str(exc).strip().splitlines()[-1]]
+            else:
+                raised = []
+            messages = raised + [d.commentary for d in trap.GetErrors()]
             trap.Clear()
         if not ok or not tmp.is_file():
             raise PrtError(f"cannot write package {target}" + (f": {messages[0]}" if messages else ""))
         problems = _usdz_problems(tmp)
         if problems:
             raise PrtError(f"package {target} fails USD's usdz validators: {problems[0]}")
-        zipped = Sdf.ZipFile.Open(str(tmp))
+        zipped = compat.ZipFile.Open(str(tmp))
         names = [(n, int(zipped.GetFileInfo(n).size)) for n in zipped.GetFileNames()]
         del zipped
     return PackageResult(package=str(target), source=source, files=names, baked_prims=baked_prims)

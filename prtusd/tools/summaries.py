@@ -11,10 +11,11 @@ Conventions
   when a key changes meaning.
 - ``files`` are absolute paths in frame order; ``images`` gives each file's
   time code and size as its header says (OpenImageIO, no pixels read).
-- ``camera`` is the camera the render looked through, chosen as the
-  renderer chooses it (:func:`prtusd.usd.rendersettings.view_request`, then
-  :func:`prtusd.usd.camera.choose_camera`; ``"<framing>"`` for the framing
-  camera); for ``render`` the builder reads the stage's scene again for it.
+- ``camera`` is the camera the render looked through, as the renderer
+  returns it (``"<framing>"`` for the framing camera): for ``render`` the
+  first frame's of :class:`prtusd.render.engine.WrittenFrames`, for
+  ``reference`` :attr:`prtusd.reference.renderer.ReferenceImage.camera`; the
+  stage is not read again.
 - ``seconds`` is the command's wall time around the library call;
   ``warnings`` what the command reported (each distinct message once).
 """
@@ -28,12 +29,9 @@ from typing import Any
 import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
-from prtusd.render.engine import RenderSettings, frame_times
+from prtusd.render.engine import RenderSettings, WrittenFrames, frame_times
 from prtusd.reference.renderer import ReferenceImage
 from prtusd.reference.settings import ReferenceSettings
-from prtusd.usd.camera import choose_camera
-from prtusd.usd.rendersettings import view_request
-from prtusd.usd.stage import open_stage, read_scene
 
 RENDER_FORMAT = "prtusd.render/1"
 REFERENCE_FORMAT = "prtusd.reference/1"
@@ -59,15 +57,7 @@ def _images(files, times) -> list[dict[str, Any]]:
     return out
 
 
-def render_camera(stage_path, settings: RenderSettings, time: float | None) -> str:
-    """The camera path ``prtusd render`` looks through at ``time`` (``"<framing>"``: the framing camera)."""
-    stage = open_stage(stage_path)
-    request = view_request(stage, settings.camera, settings.width, settings.height)
-    scene = read_scene(stage, time=time)
-    return choose_camera(stage, scene, request.camera, request.aspect).path
-
-
-def render_summary(stage_path, settings: RenderSettings, written: list, seconds: float,
+def render_summary(stage_path, settings: RenderSettings, written: WrittenFrames, seconds: float,
                    warnings: list[str]) -> dict[str, Any]:
     """The document of ``prtusd render --json`` (:data:`RENDER_FORMAT`).
 
@@ -76,14 +66,15 @@ def render_summary(stage_path, settings: RenderSettings, written: list, seconds:
     stage_path : path
     settings : RenderSettings
         What was rendered.
-    written : list of path
-        The files :func:`prtusd.render.engine.render_to_files` wrote, in frame order.
+    written : WrittenFrames
+        What :func:`prtusd.render.engine.render_to_files` wrote: the files
+        in frame order and the camera of each.
     seconds : float
         Wall time of the render.
     warnings : list of str
     """
     times = frame_times(settings)
-    images = _images(written, times)
+    images = _images(written.files, times)
     first = images[0] if images else {"width": None, "height": None}
     return {
         "format": RENDER_FORMAT,
@@ -92,7 +83,7 @@ def render_summary(stage_path, settings: RenderSettings, written: list, seconds:
         "frames": list(times),
         "images": images,
         "width": first["width"], "height": first["height"],
-        "camera": render_camera(stage_path, settings, times[0] if times else None),
+        "camera": written.cameras[0] if written.cameras else None,
         "method": settings.method, "shading": settings.shading, "bounces": settings.bounces,
         "aov": settings.aov, "msaa": settings.msaa, "background": settings.background,
         "exposure": settings.exposure, "tone": settings.tone,

@@ -10,13 +10,16 @@ reads like a file on disk.
   resolver finds nothing.
 - :func:`exists`, :func:`size`, :func:`signature` (a cache key: path, size,
   modification time) and :func:`read_bytes` answer through
-  ``ArResolver.OpenAsset`` (``ArAsset.GetSize``/``GetBuffer``).
+  ``ArResolver.OpenAsset`` (``ArAsset.GetSize``/``GetBuffer``; on usd-core
+  24.x, whose Python lacks it, :func:`prtusd.usd.compat.open_asset` reads
+  packages with zipfile).
 - :func:`local_file` gives a path OpenImageIO can open: a resolved path that
   is a plain file on disk is returned as it is (no copy); any other (inside
-  a package, a custom resolver's) is written once to a cache file named by
-  the SHA-256 of its bytes, ``<tmp>/prtusd-assets-<uid>/<sha256><ext>``
-  (written to a temporary name and renamed, so concurrent readers never
-  see half a file), and that file's path is returned. OpenImageIO's Python
+  a package, a custom resolver's) is written once to a file named by the
+  SHA-256 of its bytes in a folder of this process's own
+  (``tempfile.mkdtemp``: private to the user, never shared, removed when the
+  process exits, so copies neither pile up nor can be planted by someone
+  else), and that file's path is returned. OpenImageIO's Python
   bindings take no in-memory reader; a content-named copy is decoded the
   same way as the original, so the pixels are identical.
 
@@ -26,16 +29,19 @@ reads them here too, so it is the same inside or outside a package.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
 import os
 import posixpath
+import shutil
 import tempfile
 from pathlib import Path
 
-from pxr import Ar, Sdf
+from pxr import Ar, Sdf, Tf
 
 from prtusd.core.errors import PrtError
+from prtusd.usd.compat import open_asset
 
 
 def resolve(asset, anchor=None) -> str:
@@ -93,8 +99,8 @@ def _open(resolved: str):
     if not resolved:
         return None
     try:
-        return Ar.GetResolver().OpenAsset(Ar.ResolvedPath(resolved))
-    except Exception:  # noqa: BLE001 - a resolver that raises means "cannot be read"
+        return open_asset(resolved)            # ArResolver.OpenAsset (prtusd.usd.compat: usd-core 24.x)
+    except Tf.ErrorException:                  # a resolver that raises means "cannot be read"
         return None
 
 
@@ -154,10 +160,15 @@ def extension(resolved: str) -> str:
     return f".{ext.lower()}" if ext else ""
 
 
+_FOLDER: list[Path] = []
+
+
 def cache_folder() -> Path:
-    """``<tmp>/prtusd-assets-<uid>``: the per-user folder of :func:`local_file`'s copies."""
-    uid = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
-    return Path(tempfile.gettempdir()) / f"prtusd-assets-{uid}"
+    """This process's folder of :func:`local_file`'s copies (made on first use, removed at exit)."""
+    if not _FOLDER:
+        _FOLDER.append(Path(tempfile.mkdtemp(prefix="prtusd-assets-")))
+        atexit.register(shutil.rmtree, _FOLDER[0], ignore_errors=True)
+    return _FOLDER[0]
 
 
 def local_file(resolved: str) -> str:
@@ -180,9 +191,6 @@ _LOCAL: dict[tuple, str] = {}
 def _write_cached(data: bytes, ext: str) -> str:
     folder = cache_folder()
     try:
-        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if hasattr(os, "getuid") and folder.stat().st_uid != os.getuid():
-            raise PrtError(f"the asset cache {folder} belongs to another user; remove it")
         target = folder / f"{hashlib.sha256(data).hexdigest()}{ext}"
         if target.is_file() and target.stat().st_size == len(data):
             return str(target)

@@ -20,13 +20,22 @@ Conventions
   refuses every command then (exit 2; :class:`prtusd.tools.terminal.PrtCommand`)
   and authoring raises :class:`~prtusd.core.errors.PrtError`
   (:func:`require_schema`).
+- Library readers need the schema too: :func:`require_schema` (called by
+  the readers of :mod:`prtusd.usd.schema`, ``has_transfer`` and
+  ``read_uv``, and by :func:`prtusd.tools.check.validate`) raises the
+  reason, and costs one flag test once USD is known to have the schema.
 - :func:`generate` (``python schemas/generate.py`` in a checkout) rewrites
   the generated files; tests/test_schema.py compares them with what the
-  running usd-core generates.
+  running usd-core generates. It also gives the schema's ``TfType`` a name
+  of its own (:data:`TYPE_NAME`) and the alias ``UsdSchemaBase`` →
+  ``PrtTransferAPI``, the way USD's own schemas declare theirs: USD before
+  25.x finds a schema's identifier only through that alias (26.x reads
+  ``schemaIdentifier``), and an alias may not repeat its type's name.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -45,6 +54,11 @@ SCHEMA_NAME = "PrtTransferAPI"
 PLUGIN_NAME = "prtUsd"
 """The plugin's name in ``plugInfo.json``."""
 
+TYPE_NAME = "PrtPrtTransferAPI"
+"""The schema's ``TfType`` in plugInfo.json: library prefix + identifier, as ``UsdLuxDomeLight`` is
+``DomeLight``'s. Stages and ``HasAPI`` use :data:`SCHEMA_NAME`; only what takes type names (a
+UsdValidation validator's ``schemaTypes``) uses this."""
+
 PLUGIN_PACKAGE = "prtusd.schemas"
 """The data package holding schema.usda, generatedSchema.usda and plugInfo.json (``schemas/``)."""
 
@@ -62,6 +76,7 @@ _PLACEHOLDERS = {
 _registered = False
 _registration_failure: str | None = None   # why register() could not register, remembered
 _known = False                              # USD's schema registry knows PrtTransferAPI
+_usable = False                             # registration_error() said None: nothing left to ask
 
 
 def plugin_dir() -> Path:
@@ -117,7 +132,9 @@ def registration_error() -> str | None:
     loaded a ``prtUsd`` plugin from another folder (``PXR_PLUGINPATH_NAME``
     naming another copy), whose schema may differ from this version's.
     """
-    global _known
+    global _known, _usable
+    if _usable:
+        return None
     if _registration_failure is not None:
         return _registration_failure
     if not _registered:
@@ -133,11 +150,17 @@ def registration_error() -> str | None:
         return (f"USD does not know {SCHEMA_NAME}: its schema registry was built before prtusd "
                 f"registered {ours}; import prtusd before opening any stage, or set "
                 "PXR_PLUGINPATH_NAME=$(prtusd plugin-path)")
+    _usable = True          # USD's registries only grow: once known, the schema stays ours
     return None
 
 
 def require_schema() -> None:
-    """Raise :class:`~prtusd.core.errors.PrtError` with :func:`registration_error` unless USD knows the schema."""
+    """Raise :class:`~prtusd.core.errors.PrtError` with :func:`registration_error` unless USD knows the schema.
+
+    Once the schema is known this is one flag test: readers call it for every prim.
+    """
+    if _usable:
+        return
     error = registration_error()
     if error is not None:
         raise PrtError(error)
@@ -181,10 +204,28 @@ def generate(outdir: str | os.PathLike, *, schema_usda: str | os.PathLike | None
         text = plug_info.read_text()
         for placeholder, value in _PLACEHOLDERS.items():
             text = text.replace(placeholder, value)
-        plug_info.write_text(text)
+        plug_info.write_text(_with_alias(text))
         written = []
         for path in (generated, plug_info):
             target = outdir / path.name
             shutil.copyfile(path, target)
             written.append(target)
     return written
+
+
+def _with_alias(text: str) -> str:
+    """``plugInfo.json`` text with the schema's type named :data:`TYPE_NAME` and aliased to its identifier.
+
+    usdGenSchema's leading ``#`` comment lines are kept; the JSON below them
+    is rewritten (indented by 4, keys sorted as usdGenSchema sorts them).
+    """
+    lines = text.splitlines()
+    header = [line for line in lines if line.lstrip().startswith("#")]
+    info = json.loads("\n".join(line for line in lines if not line.lstrip().startswith("#")))
+    for entry in info["Plugins"]:
+        types = entry.get("Info", {}).get("Types", {})
+        if SCHEMA_NAME in types:
+            declared = types.pop(SCHEMA_NAME)
+            declared.setdefault("schemaIdentifier", SCHEMA_NAME)
+            types[TYPE_NAME] = {**declared, "alias": {"UsdSchemaBase": SCHEMA_NAME}}
+    return "\n".join(header + [json.dumps(info, indent=4, sort_keys=True)]) + "\n"

@@ -9,9 +9,10 @@ there).
 
 Conventions
 -----------
-- Authoring needs USD to know the schema
+- Authoring and reading need USD to know the schema
   (:func:`prtusd.usd.plugin.require_schema`): without it a
-  :class:`~prtusd.core.errors.PrtError` says why, and nothing is authored.
+  :class:`~prtusd.core.errors.PrtError` says why, nothing is authored, and
+  no prim reads as unbaked (``HasAPI`` would be false on every prim).
 - The schema declares **no fallback values**. :func:`apply_transfer` authors
   every attribute explicitly, so a reader without the plugin and a reader
   with it see the same values, and an unauthored attribute means "no value".
@@ -405,7 +406,14 @@ def has_transfer(prim: Usd.Prim) -> bool:
     That is: it names a transfer texture, or it authors ``prt:transfer:mode``
     (an analytic prim names no texture). A prim only ``prtusd uv`` touched
     has neither.
+
+    Raises
+    ------
+    PrtError
+        USD does not know the schema (:func:`prtusd.usd.plugin.require_schema`):
+        every prim would read as unbaked.
     """
+    require_schema()
     if not prim or not prim.HasAPI(SCHEMA_NAME):
         return False
     if _get(prim, TRANSFER_MODE) is not None:
@@ -426,8 +434,10 @@ def read_mode(prim: Usd.Prim) -> str:
 def read_uv(prim: Usd.Prim) -> UvRecord | None:
     """The UV attributes of ``prim``, or None when it has no ``prt:uvPrimvar``.
 
-    Missing ``prt:uv:resolution``/``padding`` read as 0 (unknown).
+    Missing ``prt:uv:resolution``/``padding`` read as 0 (unknown). PrtError
+    when USD does not know the schema, as :func:`has_transfer`.
     """
+    require_schema()
     if not prim or not prim.HasAPI(SCHEMA_NAME):
         return None
     name = _get(prim, UV_PRIMVAR)

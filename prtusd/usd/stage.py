@@ -176,9 +176,6 @@ class _Warnings:
             self.report.warn(message)
 
 
-
-
-
 def read_scene(stage_or_path, time: float | None = None,
                report: Reporter | None = None) -> Scene:
     """Read a stage into a :class:`Scene` (see the module docstring).
