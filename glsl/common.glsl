@@ -55,11 +55,22 @@
 //                            zero past SH_K: dot products with packed T.
 // and the scale itself (intensity * 2^exposure * color, per channel; w
 // unused): T1 is stored per unit light scale and multiplied by it.
+// One block per drawn prim (prtusd/render/primlight.py; the delegate binds
+// the prim's range before its draw): the light is expressed in the prim's
+// own frame R (the frame its transfer is stored in; R = I for a world-frame
+// record), and light_to_prim holds the rows of R^T (xyz; w unused), which
+// carry world directions (n, r) into that frame (to_prim).
 layout(std140, binding = BINDING_LIGHT_BLOCK) uniform LightSH {
     vec4 light_sh[SH_K];
     vec4 light_packed[3 * SH_VEC4];
     vec4 light_scale;
+    vec4 light_to_prim[3];
 };
+
+// A world direction in the drawn prim's frame: R^T d.
+vec3 to_prim(vec3 d) {
+    return vec3(dot(light_to_prim[0].xyz, d), dot(light_to_prim[1].xyz, d), dot(light_to_prim[2].xyz, d));
+}
 
 uniform mat4 u_view_proj;     // world -> clip
 uniform vec3 u_eye;           // camera position, world space (perspective)

@@ -10,7 +10,9 @@
 //     METHOD_TP/TPFL:  (1-m)(1-F) albedo * diffuse + F * glossy,
 //                      F = Schlick(mix(F0, albedo, m), n.v) (material.glsl)
 // rho is the lobe about the reflection direction r = reflect(-v, n):
-// rho_lm = u_lobe_zonal[l] * y_lm(r) (the zonal rotation of docs/conventions.md).
+// rho_lm = u_lobe_zonal[l] * y_lm(R^T r) (the zonal rotation of docs/conventions.md),
+// evaluated in the drawn prim's frame like T and L (common.glsl, to_prim;
+// R = I for a world-frame record). Fresnel's n.v is frame-free.
 //
 // Glossy methods (the buffers at BINDING_METHOD_BLOCK are described in
 // prtusd/render/glossy.py):
@@ -158,7 +160,7 @@ vec3 prt_glossy(vec4 t[SH_VEC4], float rho[SH_K]) {
 PrtTerms prt_direct(vec4 t[SH_VEC4], vec3 n, vec3 v, out float rho[SH_K]) {
     PrtTerms terms;
     terms.diffuse = prt_light_dot(t) / PI;
-    prt_lobe(normalize(reflect(-v, n)), rho);
+    prt_lobe(to_prim(normalize(reflect(-v, n))), rho);   // the lobe in the prim's frame, as T and L
     terms.glossy = prt_glossy(t, rho);
     return terms;
 }

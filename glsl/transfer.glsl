@@ -8,7 +8,8 @@
 // own count are zero-padded layers.
 //
 // Unbaked meshes (u_has_transfer == 0) fall back to the unshadowed transfer
-// of their normal: T_i = u_cosine_zonal[l] * y_i(n), with
+// of their normal, in the prim's frame like the light (common.glsl, to_prim):
+// T_i = u_cosine_zonal[l] * y_i(R^T n), with
 // u_cosine_zonal[l] = sqrt(4 pi / (2l+1)) * z_l of the clamped cosine.
 
 layout(binding = UNIT_TRANSFER) uniform sampler2DArray u_transfer;
@@ -17,7 +18,7 @@ uniform float u_cosine_zonal[SH_BANDS];
 
 void transfer_unshadowed(vec3 n, out vec4 t[SH_VEC4]) {
     float y[SH_K];
-    sh_eval(n, y);
+    sh_eval(to_prim(n), y);
     for (int i = 0; i < SH_K; ++i) {
         y[i] *= u_cosine_zonal[sh_band(i)];
     }

@@ -406,7 +406,7 @@ def test_tp_and_tpfl_give_the_same_frame(gl, figure2, shading, monkeypatch):
     Measured (llvmpipe): max |TP − TPFL| 1.3e-6 per fragment, 5.4e-6 per vertex, against a bound of
     2.3e-4 (max S ≈ 3.4, the frame's peak 1.34); the sign slip moves pixels by 1.2e-2.
     """
-    import prtusd.render.delegate as delegate
+    import prtusd.render.primlight as primlight
 
     tp, _, light = render(figure2, gl, width=96, method="tp", shading=shading)
     tpfl, _, _ = render(figure2, gl, width=96, method="tpfl", shading=shading)
@@ -414,14 +414,14 @@ def test_tp_and_tpfl_give_the_same_frame(gl, figure2, shading, monkeypatch):
     assert np.all(bound < 1e-3 * tp.color[..., :3].max())          # the bound is tight: 1e-3 of the peak
     assert_within(tpfl.color[..., :3] - tp.color[..., :3], bound, "TP − TPFL")
 
-    honest = delegate.tpfl_block_bytes
+    honest = primlight.tpfl_blocks_bytes       # the matrices every drawn prim reads (one per rotation)
 
-    def one_sign_wrong(L):
+    def one_sign_wrong(L, stride=None):
         L = np.array(L, dtype=np.float64)
-        L[-1] *= -1.0
-        return honest(L)
+        L[:, -1] *= -1.0
+        return honest(L, stride)
 
-    monkeypatch.setattr(delegate, "tpfl_block_bytes", one_sign_wrong)
+    monkeypatch.setattr(primlight, "tpfl_blocks_bytes", one_sign_wrong)
     wrong, _, _ = render(figure2, gl, width=96, method="tpfl", shading=shading)
     assert np.abs(wrong.color[..., :3] - tp.color[..., :3]).max() > 10 * bound.max()
 

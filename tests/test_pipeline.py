@@ -173,9 +173,9 @@ def test_moving_a_prim_rebakes_what_it_can_reach(baked, edit_scene, tmp_path, ed
     assert rebaked(result) == {(p, "transfer") for p in expected}
     moved = "/World/Basement" if "basement_x" in edit else "/World/Sphere"
     reasons = {r["prim"]: r["reasons"] for r in result.rebaked}
-    assert reasons[moved] == ["its geometry or transform changed"]
+    assert reasons[moved] == [provenance.MOVED]          # its own-frame geometry is the same: it moved
     for prim in expected - {moved}:
-        assert reasons[prim] == [f"occluder {moved} changed"]
+        assert reasons[prim] == [f"occluder {moved} moved"]
     for prim in set(PRIMS) - expected:               # untouched: same file, same mtime
         name = texture_key(out, prim)
         assert mtimes(out.parent)[name] == times[name]
@@ -195,7 +195,9 @@ def test_material_edit_rebakes_t1_only_and_intensity_nothing(scene_path, edit_sc
     times = mtimes(out.parent)
     edit_scene(sphere_color=(0.2, 0.5, 0.9))
     result = pipeline_m.bake_stage(str(scene_path), str(out), settings)
-    assert rebaked(result) == {(p, "interreflection") for p in PRIMS}
+    # a T1 hashes the materials of its prim and of what its rays reach: the wall reaches nothing
+    assert rebaked(result) == {(p, "interreflection") for p in PRIMS if p == "/World/Sphere"
+                               or "/World/Sphere" in REACH[p]}
     assert all("a material or material binding changed" in r["reasons"] for r in result.rebaked)
     for prim in PRIMS:
         name = texture_key(out, prim)
@@ -407,8 +409,8 @@ def test_cli_json_for_bake_shards_merge_inspect_check(scene_path, edit_scene, tm
     edit_scene(basement_x=0.5)
     doc = json.loads(cli("bake", scene_path, "-o", out, *args).stdout)
     assert {(r["prim"], tuple(r["reasons"])) for r in doc["rebaked"]} == {
-        ("/World/Basement", ("its geometry or transform changed",)),
-        ("/World/Sphere", ("occluder /World/Basement changed",))}
+        ("/World/Basement", (provenance.MOVED,)),
+        ("/World/Sphere", ("occluder /World/Basement moved",))}
     assert {k["prim"] for k in doc["kept"]} == {"/World/Floor", "/World/Wall"}
     # Shards and merge through the CLI.
     farm = tmp_path / "farm" / "baked.usda"

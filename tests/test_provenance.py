@@ -34,7 +34,7 @@ from prtusd.bake.settings import BakeSettings
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.render.sceneindex import SceneIndex
 from prtusd.store import provenance, record
-from prtusd.testing.reachscene import ANCHOR, grid_uvs, write_reach_scene
+from prtusd.testing.reachscene import ANCHOR, FAR, grid_uvs, write_reach_scene
 from prtusd.testing.reachscene import PRIMS as SCENE_PRIMS
 from prtusd.tools import check, inspection
 from prtusd.usd import schema
@@ -54,6 +54,16 @@ def t1(*prims):
     return {(p, T1) for p in prims}
 
 
+def _rigid() -> np.ndarray:
+    """A rotation about an oblique axis by 1.1 rad, then a translation (column-vector 4×4)."""
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    m = np.eye(4)
+    m[:3, :3] = np.eye(3) + np.sin(1.1) * k + (1 - np.cos(1.1)) * (k @ k)
+    m[:3, 3] = (3.0, -2.0, 5.0)
+    return m
+
+
 #: edit name -> (scene changes, overlay record edit, what goes stale)
 #: T1 reads every mesh its rays reach and every material, and the light's distribution (not its
 #: scale); T0 reads the geometry its rays reach. The anchor reaches nothing and only the closed
@@ -70,8 +80,9 @@ EDITS = {
     "neighbour enters reach": (dict(basement_y=-0.2), None, both(BASEMENT, SPHERE, FLOOR)),
     # the floor's own UVs: its T0, and T1 of whatever sees the floor.
     "uvs": ({"uv_shift": 1e-3}, None, {(FLOOR, T0)} | t1(FLOOR, SPHERE, BASEMENT)),
-    # a material: every T1 (materials are hashed conservatively), no T0.
-    "material": (dict(sphere_color=(0.2, 0.8, 0.2)), None, t1(*PRIMS)),
+    # a material: the T1 of every mesh whose rays reach the sphere, and its own (a mesh's T1 hashes
+    # the materials of itself and its reach set), no T0.
+    "material": (dict(sphere_color=(0.2, 0.8, 0.2)), None, t1(FLOOR, SPHERE, BASEMENT)),
     # the light's distribution: every T1, no T0.
     "light": (dict(dome_rotate_y=30.0), None, t1(*PRIMS)),
     # the light's scale: nothing (T1 is stored per unit light scale).
@@ -82,6 +93,17 @@ EDITS = {
     # another file in place of the floor's T0 (its size differs from the bake record's): its T0 and
     # the T1 built on it; what sees the floor reads the floor's inputs, which did not change.
     "texture replaced": ({"replace": FLOOR}, None, both(FLOOR)),
+    # the whole scene (dome included) rotated and moved: transfer is stored in each prim's own
+    # frame and hashed relative to it, so nothing changes.
+    "rigid motion of everything": (dict(world=_rigid()), None, set()),
+    # a far-away prim only the closed meshes reach: they (and the floor's T1, which sees the
+    # sphere) go stale; the floor, wall and anchor keep T0 (ε is relative to a prim's reach set).
+    "far prim added": (dict(far=True), None, both(SPHERE, BASEMENT) | t1(FLOOR)),
+    # a non-uniform scale of the wall: its own transfer, and every mesh whose rays reach it.
+    "wall scaled": (dict(wall_scale=(1.0, 1.5, 1.0)), None, both(WALL, FLOOR, SPHERE, BASEMENT)),
+    # the wall turned about its normal: its T0 (nothing in reach) stays; its T1 holds the light in its
+    # frame and goes stale; what reaches the wall sees it moved.
+    "wall turned": (dict(wall_turn=30.0), None, {(WALL, T1)} | both(FLOOR, SPHERE, BASEMENT)),
 }
 
 
@@ -96,7 +118,7 @@ def baked(tmp_path_factory):
 
 
 def _uvs(root: Path, shift: float = 0.0) -> dict:
-    scene = read_scene(write_reach_scene(root / "plain.usda", anchor=True))
+    scene = read_scene(write_reach_scene(root / "plain.usda", anchor=True, far=True))
     res = SETTINGS["resolution"]
     out = {}
     for m in scene.meshes:
@@ -170,7 +192,9 @@ def _render(out: Path) -> set:
 def test_plan_inspect_check_and_renderer_agree(baked, tmp_path, edit):
     changes, settings_edit, expected = EDITS[edit]
     stage, out = _edit(baked, tmp_path, changes, settings_edit)
-    readers = {"inspect": _inspect(out), "render": _render(out), "plan": _plan(stage, out, settings_edit)}
+    # a prim the bake never saw is unbaked for the readers and a new bake for the plan
+    plan = {(p, kind) for p, kind in _plan(stage, out, settings_edit) if p != FAR}
+    readers = {"inspect": _inspect(out), "render": _render(out), "plan": plan}
     for name, found in readers.items():
         assert found == expected, f"{name} on edit {edit!r}: {sorted(found)} != {sorted(expected)}"
     # check reports a T1 whose own T0 is not fresh through that T0 alone (one cause, one error)
@@ -193,12 +217,12 @@ def test_reasons_name_what_changed_from_the_bake_record(baked, tmp_path):
     """With the bake record beside the textures, inspect's reasons are the plan's: specific."""
     stage, out = _edit(baked, tmp_path, dict(sphere_y=1.1), None)
     doc = {m["path"]: m for m in inspection.inspect_stage(str(out))["meshes"]}
-    assert doc[SPHERE]["reason"].startswith("its geometry or transform changed")
-    assert doc[FLOOR]["reason"].startswith(f"occluder {SPHERE} changed")
+    assert doc[SPHERE]["reason"].startswith(provenance.MOVED)
+    assert doc[FLOOR]["reason"].startswith(f"occluder {SPHERE} moved")
     plan = planmod.build_plan(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
     reasons = {w.path: w.t0_reasons for w in plan.work}
-    assert reasons[SPHERE] == ["its geometry or transform changed"]
-    assert reasons[FLOOR] == [f"occluder {SPHERE} changed"]
+    assert reasons[SPHERE] == [provenance.MOVED]
+    assert reasons[FLOOR] == [f"occluder {SPHERE} moved"]
 
 
 def test_one_digest():
@@ -223,3 +247,15 @@ def test_every_digest_goes_through_provenance():
     users = sorted(str(p.relative_to(root)) for p in root.rglob("*.py") if "hashlib" in p.read_text())
     assert users == ["shmath/sampling.py", "store/provenance.py", "usd/assets.py"]
     assert "blake2" not in "".join(p.read_text() for p in root.rglob("*.py"))
+
+
+def test_scale_and_reach_reasons_are_named(baked, tmp_path):
+    """A non-uniform scale says so; a prim that rises into reach is named."""
+    stage, out = _edit(baked, tmp_path, dict(wall_scale=(1.0, 1.5, 1.0)), None)
+    doc = {m["path"]: m for m in inspection.inspect_stage(str(out))["meshes"]}
+    assert doc[WALL]["reason"].startswith(provenance.SCALE_CHANGED)
+    plan = planmod.build_plan(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
+    assert {w.path: w.t0_reasons for w in plan.work}[WALL] == [provenance.SCALE_CHANGED]
+    stage, out = _edit(baked, tmp_path / "b", dict(basement_y=-0.2), None)
+    plan = planmod.build_plan(str(stage), str(out), BakeSettings.fixed(**SETTINGS))
+    assert f"{BASEMENT} came within reach" in {w.path: w.t0_reasons for w in plan.work}[FLOOR]

@@ -38,6 +38,7 @@ DESIGN_ATTRIBUTES = {
     "prt:bake:settings": ("string", Sdf.VariabilityUniform),
     "prt:transfer:precision": ("string", Sdf.VariabilityUniform),
     "prt:transfer:mode": ("token", Sdf.VariabilityUniform),
+    "prt:transfer:frame": ("token", Sdf.VariabilityUniform),
     "prt:bake:decisions": ("string", Sdf.VariabilityUniform),
 }
 

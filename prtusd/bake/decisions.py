@@ -38,7 +38,7 @@ from prtusd.bake.settings import DILATE_TEXELS, BakeSettings
 from prtusd.bake.work import BakePlan
 from prtusd.core.progress import Reporter
 from prtusd.geometry import gbuffer
-from prtusd.shmath import lighting
+from prtusd.shmath import lighting, sh
 from prtusd.store import provenance, textures
 
 # --------------------------------------------------------------------------
@@ -112,7 +112,10 @@ def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
     b = plan.settings.trace_bands()
     mats = plan.scene.materials
     used = np.unique(np.asarray(w.mesh.face_material)) if len(w.mesh.face_material) else np.array([-1])
-    weights = [choices.band_weights(mats[int(i)] if 0 <= int(i) < len(mats) else None, light["sh"], b)
+    # T0 is in the prim's frame: weigh it against the light rotated into that frame (L(R ω)).
+    frame = transfer.prim_rotation(provenance.mesh_frame(w.mesh)[0])
+    sh_light = light["sh"] if frame is None else sh.rotation_matrix(frame.T, b) @ light["sh"]
+    weights = [choices.band_weights(mats[int(i)] if 0 <= int(i) < len(mats) else None, sh_light, b)
                for i in used]
     return np.max(np.stack(weights), axis=0)
 
@@ -142,6 +145,8 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
     mode = "texture"
     if s.analytic and len(covered):
         normals = plan.gbuffer(w.g).normal.reshape(-1, 3)[covered]
+        frame = transfer.prim_rotation(provenance.mesh_frame(w.mesh)[0])
+        normals = normals if frame is None else normals.astype(np.float64) @ frame   # Rᵀn: T0's frame
         dev = float(choices.unshadowed_deviation(cov_coeffs, normals, b))
         limit = analytic_tolerance(s)
         if dev <= limit:
@@ -219,5 +224,5 @@ def store_texture(path, data: np.ndarray, mask: np.ndarray, bands: int, kind: st
     if precision == "half" and textures.needs_float(data):
         report.warn(f"{prim}: {kind} values exceed the half-float range; stored as 32-bit float")
         precision, why = "float", "half was asked but values exceed the half-float range"
-    textures.write_sh_texture_to(path, data, bands=bands, kind=kind, precision=precision)
+    textures.write_sh_texture_to(path, data, bands=bands, kind=kind, precision=precision, frame="object")
     return precision, why

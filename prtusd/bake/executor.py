@@ -52,7 +52,7 @@ from prtusd.core.output import OutputSet
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry import gbuffer
 from prtusd.geometry.raytrace import Tracer
-from prtusd.shmath import lighting, sampling, zonal
+from prtusd.shmath import lighting, zonal
 from prtusd.store import provenance, textures
 from prtusd.usd.stage import open_stage, read_scene
 
@@ -85,6 +85,10 @@ class PhaseJob:
         Per mesh, its texture size (0: not baked).
     token : str
         Unique per job: workers cache their context under it.
+    keys, epsilons : list, optional
+        Per mesh, its ray RNG key (:func:`prtusd.store.provenance.content_key`) and ray
+        offset (:meth:`prtusd.store.provenance.OcclusionIndex.ray_offset`; 0: not baked);
+        recomputed from the scene where absent.
     context : TileContext or None
         The in-process context; never serialized.
     """
@@ -100,6 +104,8 @@ class PhaseJob:
     paths: list
     resolutions: list = None
     token: str = ""
+    keys: list = None
+    epsilons: list = None
     context: "TileContext | None" = None
 
     def spec(self) -> "PhaseJob":
@@ -139,6 +145,14 @@ class TileContext:
         self._report = ensure(report)
         self._lock = threading.Lock()
         self._zonal = zonal.clamped_cosine_zonal(self.settings.trace_bands())
+        self.frames = [provenance.mesh_frame(m)[0] for m in scene.meshes]
+        if job.keys is None or job.epsilons is None:
+            index = provenance.OcclusionIndex(scene)
+            self.keys = [provenance.content_key(m) for m in scene.meshes]
+            self.epsilons = [index.ray_offset(m) if job.uvs[g] is not None else 0.0
+                             for g, m in enumerate(scene.meshes)]
+        else:
+            self.keys, self.epsilons = list(job.keys), list(job.epsilons)
 
     @classmethod
     def open(cls, job: PhaseJob) -> "TileContext":
@@ -185,7 +199,9 @@ class TileContext:
                     uvs.append(self.job.uvs[g])
                 self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
                                                       lighting.light_coefficients(self.scene.dome, bands, unit=True),
-                                                      bands, self._report)
+                                                      bands, self._report,
+                                                      frames=[f if tex[g] is not None else None
+                                                              for g, f in enumerate(self.frames)])
             return self._surfaces
 
     def compute(self, tile: Tile) -> np.ndarray:
@@ -193,12 +209,14 @@ class TileContext:
         flat, pos, geo, nrm = self._tile_inputs(tile.mesh)
         sl = slice(tile.start, tile.start + tile.count)
         s = self.settings
-        key = sampling.string_key(self.scene.meshes[tile.mesh].path)
+        g = tile.mesh
+        key, frame, eps = self.keys[g], self.frames[g], self.epsilons[g]
         if tile.kind == "transfer":
             return transfer.transfer_tile(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples, s.trace_bands(),
-                                    s.seed, key, self._zonal, tolerance=s.tolerance or None)
+                                    s.seed, key, self._zonal, tolerance=s.tolerance or None, frame=frame,
+                                    epsilon=eps)
         return ir.interreflection_tile(self.tracer, self.surfaces(), pos[sl], geo[sl], nrm[sl], flat[sl],
-                                       s.samples, s.seed, key)
+                                       s.samples, s.seed, key, frame=frame, epsilon=eps)
 
 
 def make_job(plan: BakePlan, kind: str, t0_files: list | None = None) -> PhaseJob:
@@ -207,7 +225,9 @@ def make_job(plan: BakePlan, kind: str, t0_files: list | None = None) -> PhaseJo
                     settings=asdict(plan.settings), uvs=[w.uv.uv if w.uv is not None else None for w in plan.work],
                     t0_files=t0_files, fingerprint=plan.fingerprint(), paths=[w.path for w in plan.work],
                     resolutions=[int(w.resolution) if w.uv is not None else 0 for w in plan.work],
-                    token=uuid.uuid4().hex)
+                    token=uuid.uuid4().hex,
+                    keys=[provenance.content_key(w.mesh) for w in plan.work],
+                    epsilons=[plan.index.ray_offset(w.mesh) if w.uv is not None else 0.0 for w in plan.work])
 
 
 def t0_files(plan: BakePlan, written: dict) -> list:

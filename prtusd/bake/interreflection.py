@@ -74,18 +74,26 @@ Units
 Determinism
     A texel's rays depend on ``(seed, prim key, texel)`` only; work is cut
     in fixed blocks of :data:`RAYS_PER_BLOCK` rays at texel boundaries.
+Frames
+    As T0 (:mod:`prtusd.bake.transfer`), T1 is stored in p's prim frame R_p:
+    the rays are drawn about ``R_pᵀ n_p`` and projected on ``y_i(R_pᵀ ω)``.
+    Each secondary mesh's T0 is in *its* frame R_q, so q is shaded with the
+    light rotated into that frame (``D(R_qᵀ)·L``, :func:`prtusd.shmath.sh.rotation_matrix`:
+    the coefficients of ``L(R_q ω)``), its lobe about ``R_qᵀ r_q`` and its
+    unshadowed fallback about ``R_qᵀ n_q``: the products are rotation
+    invariant, so this equals the world-frame shading of the rotated-back T0.
 
 Hashes
 ------
-T1 goes stale when anything it read changes: its own T0's inputs, every
-secondary surface's T0 (geometry, UVs, settings: the T0 input hashes of all
-meshes), the light's **distribution** (texture content and transform, not its
-scale), and the materials and their bindings (conservatively every material
-of the scene). Those hashes and the rule that compares them are
+T1 goes stale when anything it read changes: its own T0's inputs, the T0
+of every secondary surface it can reach (their T0 input hashes), the dome's
+image and its orientation **relative to the prim** (T1 holds the bake-time
+light in the prim frame; not its scale), and the materials of the prim and
+its reach set. Those hashes and the rule that compares them are
 :mod:`prtusd.store.provenance`'s:
 :func:`~prtusd.store.provenance.interreflection_input_hash` combines
-:func:`~prtusd.store.provenance.light_distribution_hash` and
-:func:`~prtusd.store.provenance.materials_hash`, and
+:func:`~prtusd.store.provenance.t1_light_inputs` (image, relative
+orientation, :func:`~prtusd.store.provenance.materials_hash`), and
 :func:`~prtusd.store.provenance.interreflection_freshness` judges a T1.
 """
 
@@ -97,6 +105,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from prtusd.bake.settings import TILE_TEXELS
+from prtusd.bake.transfer import prim_rotation
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
@@ -135,7 +144,7 @@ class SecondarySurfaces:
 
     def __init__(self, scene: Scene, t0_textures: Sequence[np.ndarray | None],
                  uvs: Sequence[np.ndarray | None], light_unit: np.ndarray, bands: int,
-                 report: Reporter | None = None) -> None:
+                 report: Reporter | None = None, frames: Sequence[np.ndarray | None] | None = None) -> None:
         report = ensure(report)
         k = bands * bands
         if len(t0_textures) != len(scene.meshes) or len(uvs) != len(scene.meshes):
@@ -148,6 +157,13 @@ class SecondarySurfaces:
         self.bands = int(bands)
         self.light = light
         self.tpfl = triple.tpfl_matrix(light)                               # (3, k, k), symmetric
+        # Per mesh its frame R_q (None: world) and the light in it (module docs, "Frames").
+        self.frames = [prim_rotation(f) for f in (frames or [None] * len(scene.meshes))]
+        self._frame_light: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        for g, f in enumerate(self.frames):
+            if f is not None:
+                lg = sh.rotation_matrix(f.T, bands) @ light
+                self._frame_light[g] = (lg, triple.tpfl_matrix(lg))
         self.cosine_zonal = zonal.clamped_cosine_zonal(bands)
         self.textures = []
         for g, (tex, uv) in enumerate(zip(t0_textures, uvs)):
@@ -232,9 +248,12 @@ class SecondarySurfaces:
         ng_unit = unit(ng, np.array([0.0, 0.0, 1.0]))
         n = unit((b * mesh.normals[corners].astype(np.float64)).sum(axis=1), ng_unit)
         n[back] *= -1.0                                                  # double-sided backs only
+        frame = self.frames[g]
+        to_local = (lambda d: d) if frame is None else (lambda d: d @ frame)   # Rᵀd per row
+        light, tpfl = self._frame_light.get(g, (self.light, self.tpfl))
         entry = self.textures[g]
         if entry is None:
-            t0 = zonal.rotate_zonal(self.cosine_zonal, n)
+            t0 = zonal.rotate_zonal(self.cosine_zonal, to_local(n))
         else:
             tex, uv = entry
             t0 = sample_st(tex, (b * uv[corners]).sum(axis=1))
@@ -249,9 +268,9 @@ class SecondarySurfaces:
         metallic = self.mat_metallic[mat][:, None]
         f0 = (1.0 - metallic) * self.mat_f0[mat] + metallic * albedo
         F = brdf.schlick(f0, np.einsum("ij,ij->i", n, w_o))              # (h, 3)
-        diffuse = (1.0 - metallic) * (1.0 - F) * albedo / math.pi * (t0 @ self.light)
-        rho = zonal.rotate_zonal(self.mat_lobe[mat], brdf.reflect(w_o, n))  # (h, k)
-        glossy = np.stack([np.einsum("ij,ij->i", rho @ self.tpfl[c], t0) for c in range(3)], axis=1)
+        diffuse = (1.0 - metallic) * (1.0 - F) * albedo / math.pi * (t0 @ light)
+        rho = zonal.rotate_zonal(self.mat_lobe[mat], to_local(brdf.reflect(w_o, n)))  # (h, k)
+        glossy = np.stack([np.einsum("ij,ij->i", rho @ tpfl[c], t0) for c in range(3)], axis=1)
         out[live] = np.maximum(diffuse + F * glossy, 0.0)
         return out
 
@@ -260,8 +279,9 @@ class SecondarySurfaces:
 
 def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions: np.ndarray,
                          geo_normals: np.ndarray, normals: np.ndarray, texels: np.ndarray, samples: int,
-                         seed: int, prim_key: int) -> np.ndarray:
-    """T1 for a run of texels (module docs: estimator, back faces, units).
+                         seed: int, prim_key: int, *, frame: np.ndarray | None = None,
+                         epsilon: float | None = None) -> np.ndarray:
+    """T1 for a run of texels (module docs: estimator, back faces, units, frames).
 
     Parameters
     ----------
@@ -278,7 +298,9 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     samples : int
         Rays per texel, N.
     seed, prim_key : int
-        As T0's (:func:`prtusd.shmath.sampling.string_key` of the prim path).
+        As T0's (the prim's content key).
+    frame, epsilon : optional
+        As T0's: the prim's own frame R (None: world) and ray offset.
 
     Returns
     -------
@@ -292,26 +314,29 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     if t == 0:
         return out.astype(np.float32)
     n_all = unit(np.asarray(normals, dtype=np.float64))
-    origins_all = tracer.offset(positions, geo_normals, n_all)
+    origins_all = tracer.offset(positions, geo_normals, n_all, epsilon=epsilon)
+    frame = prim_rotation(frame)
+    n_local_all = n_all if frame is None else n_all @ frame
     texels = np.asarray(texels, dtype=np.int64)
     step = max(1, RAYS_PER_BLOCK // samples)
     for t0 in range(0, t, step):
         blk = slice(t0, min(t, t0 + step))
-        n = n_all[blk]
-        dirs = sampling.texel_directions(samples, seed, prim_key, texels[blk], n).reshape(-1, 3)  # (b·N, 3)
+        local = sampling.texel_directions(samples, seed, prim_key, texels[blk], n_local_all[blk]).reshape(-1, 3)
+        dirs = local if frame is None else (local.astype(np.float64) @ frame.T).astype(np.float32)
         origins = np.repeat(origins_all[blk], samples, axis=0)
         hits = tracer.intersect(origins, dirs)
         hit = np.flatnonzero(np.asarray(hits["geomID"]) >= 0)
         if hit.size == 0:
             continue
         d = unit(dirs[hit].astype(np.float64))
+        d_local = d if frame is None else unit(local[hit].astype(np.float64))
         radiance = surfaces.radiance(np.asarray(hits["geomID"])[hit], np.asarray(hits["primID"])[hit],
                                      np.asarray(hits["u"])[hit], np.asarray(hits["v"])[hit],
                                      np.asarray(hits["Ng"])[hit], d)
         lit = np.flatnonzero(np.any(radiance != 0.0, axis=1))
         if lit.size == 0:
             continue
-        y = sh.eval_basis(d[lit], bands)                                        # (h, k)
+        y = sh.eval_basis(d_local[lit], bands)                                  # (h, k), prim frame
         terms = y[:, :, None] * radiance[lit][:, None, :]                       # (h, k, 3)
         owner = hit[lit] // samples                                            # sorted
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])

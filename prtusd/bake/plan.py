@@ -243,11 +243,13 @@ def _decide_transfer(plan: BakePlan) -> None:
             w.t0 = NONE
             continue
         if not w.selected:
-            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
+            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w),
+                                                       schema.FRAME_OBJECT)
             w.t0 = KEEP
             continue
         if forced or plan.previous is None or w.prev is None:
-            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w))
+            w.t0_hash = provenance.transfer_input_hash(plan.index, w.mesh, w.uv.uv, plan.prim_hashed(w),
+                                                       schema.FRAME_OBJECT)
             w.t0, w.t0_reasons = BAKE, ["forced (--force)" if forced else
                                         "OUT's bake record is one bake behind its layer (an interrupted bake)"
                                         if w.path in plan.behind else "not baked in OUT before" if w.prev is None
@@ -255,7 +257,9 @@ def _decide_transfer(plan: BakePlan) -> None:
                                         if plan.out.exists() else "new bake"]
             continue
         # The one freshness rule, with the settings this bake is asked for and the UVs it chose.
-        state = provenance.transfer_freshness(w.prev.transfer_record(plan.out.parent), w.mesh, plan.index,
+        # judged as the object-frame record this bake would write (a world-frame one is stale)
+        record = dataclasses.replace(w.prev.transfer_record(plan.out.parent), frame=schema.FRAME_OBJECT)
+        state = provenance.transfer_freshness(record, w.mesh, plan.index,
                                               uv=w.uv.uv, settings=plan.prim_hashed(w), previous=plan.previous,
                                               size=w.prev.file_bytes("transfer"))
         w.t0_hash = state.expected
@@ -267,8 +271,9 @@ def _decide_transfer(plan: BakePlan) -> None:
 
 def _decide_interreflection(plan: BakePlan) -> None:
     dome = plan.scene.dome
-    plan.light_hash = provenance.light_distribution_hash(dome)
+    plan.light_hash = provenance.light_distribution_hash(dome)     # recorded: names a reason
     plan.materials_hash = provenance.materials_hash(plan.scene)
+
     forced = plan.force
     by_path = {w.path: w for w in plan.work}
     for w in plan.work:
@@ -279,8 +284,9 @@ def _decide_interreflection(plan: BakePlan) -> None:
             w.t1 = NONE     # nothing occludes it: no secondary hit carries light to it
             continue
         deps = [w.path, *plan.index.reach(w.mesh)]
-        w.t1_hash = provenance.interreflection_input_hash(own, [by_path[p].t0_out_hash() for p in deps], plan.light_hash,
-                                                  plan.materials_hash, plan.prim_hashed(w))
+        image, materials, light_frame = provenance.t1_light_inputs(plan.scene, w.mesh, deps, schema.FRAME_OBJECT)
+        w.t1_hash = provenance.interreflection_input_hash(own, [by_path[p].t0_out_hash() for p in deps], image,
+                                                  materials, plan.prim_hashed(w), light_frame)
         has_prev = w.prev is not None and bool(w.prev.record.get("interreflection_file"))
         if not w.selected:
             w.t1 = KEEP if has_prev else NONE
@@ -297,8 +303,9 @@ def _decide_interreflection(plan: BakePlan) -> None:
             # The one freshness rule; its own T0 is kept, hence fresh.
             state = provenance.interreflection_freshness(
                 w.prev.transfer_record(plan.out.parent), provenance.Freshness("fresh"),
-                {p: by_path[p].t0_out_hash() for p in deps}, plan.light_hash, plan.materials_hash,
-                settings=plan.prim_hashed(w), previous=plan.previous, size=w.prev.file_bytes("interreflection"))
+                {p: by_path[p].t0_out_hash() for p in deps}, image, materials,
+                settings=plan.prim_hashed(w), previous=plan.previous, size=w.prev.file_bytes("interreflection"),
+                light_frame=light_frame, scene_light=plan.light_hash, scene_materials=plan.materials_hash)
             if state.fresh:
                 w.t1 = KEEP
             else:
@@ -346,7 +353,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
                    uv_primvar=UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
                    precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
-                   version=__version__, mode=got["mode"])
+                   version=__version__, mode=got["mode"], frame=schema.FRAME_OBJECT)
         rec.update(interreflection_file="", interreflection_input_hash="")
         rec["decisions"] = json.dumps({**w.decisions, **got["decisions"]}, sort_keys=True, separators=(",", ":"))
     if w.selected:

@@ -26,7 +26,7 @@ This module holds the data those share:
   :func:`describe_decisions` one line of a prim's decisions.
 - :data:`TILE_TEXELS`, :data:`DILATE_TEXELS`, :data:`UV_PRIMVAR`.
 
-Determinism: each texel's rays depend on ``(seed, prim path, texel index)``
+Determinism: each texel's rays depend on ``(seed, prim content key, texel index)``
 alone (:mod:`prtusd.shmath.sampling`); tiles are fixed runs of
 :data:`TILE_TEXELS` covered texels; results do not depend on ``jobs``, shards
 or workers.

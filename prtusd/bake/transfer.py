@@ -22,6 +22,14 @@ coefficients with each band's noise power and the rays traced;
 ``(seed, prim key, texel index)`` alone
 (:func:`prtusd.shmath.sampling.texel_directions`), never on the tile, the
 threads, the shards or the workers.
+
+Frame: with ``frame`` R (the prim's own frame, :func:`prtusd.usd.xform.prim_frame`)
+the coefficients are those of the prim-frame function, ``T_i = ∫ V(ω) max(n·ω, 0)
+y_i(Rᵀω) dω``: the directions are generated about the prim-frame normal ``Rᵀn``
+(so a rigidly moved prim draws the very same prim-frame directions), traced as
+``R d`` in world space and projected as drawn; the control variate is the
+clamped cosine about ``Rᵀn``. R = I (or None) is the world-frame computation,
+bit for bit.
 """
 
 from __future__ import annotations
@@ -55,7 +63,8 @@ def first_round_samples(samples: int, tolerance: float) -> int:
 def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray,
                   texels: np.ndarray, samples: int, bands: int, seed: int, prim_key: int,
                   zonal: np.ndarray, *, tolerance: float | None = None,
-                  min_samples: int | None = None) -> np.ndarray:
+                  min_samples: int | None = None, frame: np.ndarray | None = None,
+                  epsilon: float | None = None) -> np.ndarray:
     r"""T0 for a run of texels, with its noise and ray count; fixed or adaptive sampling.
 
     Per texel the estimator (module docs) is the control variate
@@ -118,6 +127,10 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
         Target standard error of every coefficient (adaptive when > 0).
     min_samples : int, optional
         Rays of round 0 (adaptive only), clipped to [1, samples].
+    frame : (3, 3) array, optional
+        The prim's own frame R (module docs); None: world.
+    epsilon : float, optional
+        The prim's ray offset (default the tracer's).
 
     Returns
     -------
@@ -129,13 +142,15 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     if tolerance is not None and not tolerance >= 0.0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
     n = unit(np.asarray(normals, dtype=np.float64))
-    coeffs = rotate_zonal(zonal, n)                              # control variate, exact
-    origins = tracer.offset(positions, geo_normals, n)
+    frame = prim_rotation(frame)
+    n_local = n if frame is None else n @ frame                  # Rᵀn per row
+    coeffs = rotate_zonal(zonal, n_local)                        # control variate, exact
+    origins = tracer.offset(positions, geo_normals, n, epsilon=epsilon)
     t, k = len(texels), bands * bands
     s1 = np.zeros((t, k))
     hits = np.zeros(t, dtype=np.int64)
     if not tolerance:
-        dirs, occluded = _trace_round(tracer, origins, n, texels, samples, seed, prim_key)
+        dirs, occluded = _trace_round(tracer, origins, n_local, texels, samples, seed, prim_key, frame)
         # Mostly occluded texels use the plain estimator over their visible rays
         # instead: it needs SH values of the fewer rays (at most half of them).
         plain = occluded.sum(axis=1) > samples // 2
@@ -155,8 +170,8 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
         r = 0
         while active.size:
             total = min(n0 << r, samples)
-            dirs, occluded = _trace_round(tracer, origins[active], n[active], texels[active],
-                                          total - rays[active[0]], seed, round_key(prim_key, r))
+            dirs, occluded = _trace_round(tracer, origins[active], n_local[active], texels[active],
+                                          total - rays[active[0]], seed, round_key(prim_key, r), frame)
             if r == 0:
                 plain = occluded.sum(axis=1) > n0 // 2
             texel, g1, count, g2 = _chosen_sums(dirs, np.where(plain[active, None], ~occluded, occluded),
@@ -188,11 +203,21 @@ def round_key(prim_key: int, r: int) -> int:
     return int(sampling.mix64(sampling.mix64(np.uint64(prim_key & 0xFFFFFFFFFFFFFFFF)) ^ np.uint64(r)))
 
 
+def prim_rotation(frame: np.ndarray | None) -> np.ndarray | None:
+    """``frame`` as float64 (3, 3), or None where it is absent or exactly the identity (the world path)."""
+    if frame is None:
+        return None
+    frame = np.asarray(frame, dtype=np.float64)
+    return None if np.array_equal(frame, np.eye(3)) else frame
+
+
 def _trace_round(tracer: Tracer, origins: np.ndarray, normals: np.ndarray, texels: np.ndarray, count: int,
-                 seed: int, key: int) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` rays per texel: directions (t·count, 3) float32 and occlusion (t, count) bool."""
+                 seed: int, key: int, frame: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` rays per texel about the prim-frame ``normals``: prim-frame directions (t·count, 3)
+    float32 and occlusion (t, count) bool of the world rays ``R d``."""
     dirs = sampling.texel_directions(count, seed, key, texels, normals).reshape(-1, 3)  # (t·N, 3)
-    occluded = tracer.occluded(np.repeat(origins, count, axis=0), dirs).reshape(len(texels), count)
+    world = dirs if frame is None else (dirs.astype(np.float64) @ frame.T).astype(np.float32)
+    occluded = tracer.occluded(np.repeat(origins, count, axis=0), world).reshape(len(texels), count)
     return dirs, occluded
 
 

@@ -10,8 +10,10 @@ order, from:
   of padding keep p·R/N texels at R, at least what a fresh packing for R
   gets, :func:`prtusd.geometry.uv_atlas.default_padding`);
 - the previous bake: UVs OUT's layer generated, reused when xatlas's inputs
-  (points, topology, resolution: :func:`prtusd.store.provenance.uv_inputs_hash`)
-  are unchanged, since xatlas is deterministic;
+  (points in the prim's own frame, topology, resolution:
+  :func:`prtusd.store.provenance.uv_inputs_hash`) are unchanged, since
+  xatlas is deterministic; xatlas runs on the prim-frame points, so moving
+  or rotating a prim keeps its UVs;
 - xatlas (:func:`prtusd.geometry.uv_atlas.generate_uvs`); a chosen (not
   forced) size too small for the charts grows to the next nice size until
   they fit (:func:`pack_uvs`).
@@ -26,7 +28,7 @@ the plan's UVs alone (:mod:`prtusd.bake.uvlayer`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -159,9 +161,10 @@ def uv_for(plan: BakePlan, w: MeshWork, old: dict, report: Reporter) -> None:
 
 def pack_uvs(plan: BakePlan, w: MeshWork, report: Reporter):
     """xatlas at ``w.resolution``; a chosen (not forced) size too small for the charts grows until they fit."""
+    local = replace(w.mesh, points=provenance.prim_points(w.mesh))    # its own frame: the UVs move with it
     while True:
         try:
-            return generate_uvs(w.mesh, w.resolution, report=report)
+            return generate_uvs(local, w.resolution, report=report)
         except PrtError:
             if plan.settings.resolution is not None or w.resolution >= 4096:
                 raise

@@ -10,7 +10,9 @@ shading normal, and ``ε = max(RAY_OFFSET · scene size, ULP_FACTOR · ulp(max
 |coordinate|))``. The first term scales with the scene (no absolute
 constant); the second keeps the offset above float32 rounding of large
 coordinates, where an intersection's position error is a few ulps of the
-coordinate's magnitude.
+coordinate's magnitude. That is the scene's default; the bake passes each
+prim its own ε (``offset(..., epsilon=)``: the first term relative to the
+prim and its reach set, :meth:`prtusd.store.provenance.OcclusionIndex.ray_offset`).
 
 embreex releases the GIL inside ``run``, so callers thread over batches.
 """
@@ -64,8 +66,9 @@ class Tracer:
         # threads share the scene.
         self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
 
-    def offset(self, points: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """Ray origins (t, 3) float32 lifted off the surface by ε.
+    def offset(self, points: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray, *,
+               epsilon: float | None = None) -> np.ndarray:
+        """Ray origins (t, 3) float32 lifted off the surface by ε (``epsilon``, default the scene's).
 
         ``geo_normals`` are flipped to the side of ``normals`` (the shading
         normals the rays are distributed about).
@@ -73,7 +76,8 @@ class Tracer:
         ng = np.asarray(geo_normals, dtype=np.float64)
         side = np.sign(np.einsum("ij,ij->i", ng, np.asarray(normals, dtype=np.float64)))
         side[side == 0] = 1.0
-        return (np.asarray(points, dtype=np.float64) + (self.epsilon * side)[:, None] * ng).astype(np.float32)
+        eps = self.epsilon if epsilon is None else float(epsilon)
+        return (np.asarray(points, dtype=np.float64) + (eps * side)[:, None] * ng).astype(np.float32)
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(n,) bool: does the ray hit anything?

@@ -31,9 +31,9 @@ curved ones (a closed mesh reaches every box around it).
 
 Margin
 ------
-``margin = REACH_MARGIN_OFFSETS · ε`` with ε the tracer's ray offset
-(:func:`prtusd.geometry.raytrace.ray_epsilon`, itself ≥ 1e-5 · scene size and ≥ 64
-float32 ulps of the largest coordinate): it covers the float32 rounding of
+``margin = REACH_MARGIN_OFFSETS · ε`` with ε ≥ 1e-5 · the prim's own size and ≥ 64
+float32 ulps of its largest coordinate (:class:`prtusd.store.framereach.FrameReach`,
+which runs this test in the prim's own frame): it covers the float32 rounding of
 vertices, origins and directions in Embree (directions leave the hemisphere
 by at most ~1e-7 rad; ``z = √(1 − u) ≥ 2⁻¹²`` keeps them well inside), so a
 box that touches B's plane counts as reachable.

@@ -27,14 +27,19 @@ Resources
   A mesh without T1 gets T1 = 0 (``u_has_interreflection`` 0): no indirect
   light. With ``bounces=0`` T1 is never read.
 - The light: a uniform block ``LightSH`` (RGB SH of the dome, scale applied,
-  per coefficient and packed per channel, then the scale itself:
-  :func:`prtusd.render.gpu.light_block_bytes`), re-projected only when the
-  dome changes, and the dome's latlong image as a texture for the background.
+  per coefficient and packed per channel, then the scale itself, then the
+  world → prim rotation: :func:`prtusd.render.gpu.light_block_bytes`),
+  re-projected only when the dome changes, and the dome's latlong image as a
+  texture for the background. Every drawn prim reads its own copy, the light
+  rotated into the prim's frame (:mod:`prtusd.render.primlight`: one block
+  per prim, its range bound per draw; identity for world-frame records),
+  rewritten when the dome or the prim's rotation changes.
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
   count); TPFL's ``TpflMatrix`` uniform block, rewritten with
-  ``tpfl_matrix(L)`` whenever the light is re-projected. Per material: the
+  ``tpfl_matrix(L)`` whenever the light is re-projected, and one per distinct
+  prim rotation in the per-prim table (bound per draw). Per material: the
   lobe's zonal factors (``lobe_window`` applied), F0 and the effective
   metallic, from :mod:`prtusd.shmath.brdf`.
 - Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
@@ -95,12 +100,14 @@ from prtusd.render.methods import (
     by_name,
 )
 from prtusd.render.packing import (
+    corner_st,
     dome_key,
     fit_coefficients,
     gl_rows,
     interreflection_layers,
     pack_interreflection,
 )
+from prtusd.render.primlight import PrimLightTable
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
@@ -256,6 +263,9 @@ class RenderDelegate:
             self.method_buffer = self.ctx.buffer(data)
         elif self.shading_method.block == "tpfl":
             self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
+        # The light in every drawn prim's frame (and TPFL's matrices per distinct rotation), bound per draw.
+        self.prim_lights = PrimLightTable(self.ctx, self.bands, tpfl=self.shading_method.block == "tpfl")
+        self._light_version = 0
 
     # ------------------------------------------------------------ programs
 
@@ -308,6 +318,8 @@ class RenderDelegate:
             for i in sorted(dirty.meshes):
                 self.meshes[i].release()
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
+        frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
+        self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version)
         self.gl.check("scene sync")
 
     def _sync_light(self, scene: RenderScene) -> None:
@@ -347,6 +359,7 @@ class RenderDelegate:
         self.light_sh = light
         self.light_scale = np.broadcast_to(np.asarray(1.0 if scale is None else scale, np.float64), (3,)).copy()
         self.light_block.write(light_block_bytes(light, self.light_scale))
+        self._light_version += 1            # the per-prim blocks follow at the next sync
         if self.shading_method.block == "tpfl":
             self.method_buffer.write(tpfl_block_bytes(light))
             self.stats.tpfl_updates += 1
@@ -453,7 +466,7 @@ class RenderDelegate:
         pos = np.ascontiguousarray(mesh.corner_points, dtype=np.float32)
         nrm = np.ascontiguousarray(mesh.normals, dtype=np.float32)
         uv = rm.transfer_uv if rm.transfer_uv is not None else np.zeros((corners, 2), np.float32)
-        st = self._st(rm, scene.materials, corners)
+        st = corner_st(mesh, scene.materials, corners)
         buffers = {
             "a_position": (self.ctx.buffer(pos.tobytes()), "3f"),
             "a_normal": (self.ctx.buffer(nrm.tobytes()), "3f"),
@@ -477,28 +490,16 @@ class RenderDelegate:
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_st(transfer.data, uv)
-            else:
-                per_corner = unshadowed_transfer(mesh.normals, self.bands)
+            else:   # in the prim's frame, as the light of its block (Rᵀ n)
+                identity = np.array_equal(rm.to_prim, np.eye(3))
+                per_corner = unshadowed_transfer(mesh.normals if identity else mesh.normals @ rm.to_prim.T,
+                                                 self.bands)
             res.corner_transfer = self.ctx.buffer(pack_vec4(per_corner).tobytes())
             if t1 is not None:
                 res.corner_interreflection = self.ctx.buffer(
                     np.ascontiguousarray(sample_st(t1.data, uv), np.float32).tobytes())
         self.stats.mesh_uploads += 1
         return res
-
-    @staticmethod
-    def _st(rm: RenderMesh, materials: list[Material], corners: int) -> np.ndarray:
-        names = ["st"]
-        for idx in np.unique(rm.mesh.face_material):
-            tex = materials[int(idx)].diffuse_texture if 0 <= idx < len(materials) else None
-            if tex is not None:
-                names.insert(0, tex.st_primvar)
-                break
-        for name in names:
-            value = rm.mesh.primvars.get(name)
-            if value is not None and value.ndim == 2 and value.shape[1] >= 2 and value.shape[0] == corners:
-                return np.ascontiguousarray(value[:, :2], dtype=np.float32)
-        return np.zeros((corners, 2), dtype=np.float32)
 
     # ------------------------------------------------------------ binding
 
@@ -513,6 +514,7 @@ class RenderDelegate:
     def bind_mesh(self, prog, res: MeshResource) -> None:
         """Per-mesh uniforms, the transfer texture and the corner transfer buffer."""
         set_uniform(prog, "u_prim_id", int(res.rmesh.prim_id))
+        self.prim_lights.bind(res.rmesh.prim_id)
         set_uniform(prog, "u_double_sided", int(bool(res.rmesh.mesh.double_sided)))
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
@@ -571,6 +573,7 @@ class RenderDelegate:
         for res in self.meshes:
             res.release()
         self.meshes = []
+        self.prim_lights.release()
         for t in self._transfer_cache.values():
             t.texture.release()
         for t in self._albedo_cache.values():

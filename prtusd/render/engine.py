@@ -271,6 +271,11 @@ class Renderer:
         if unbounced:
             self._warn_once(f"{len(unbounced)} mesh(es) have no inter-reflection texture and get no indirect "
                             f"light (bake with --bounces 1): {', '.join(unbounced)}")
+        mirrored = [m.path for m in scene.meshes if m.mirrored]
+        if mirrored:
+            self._warn_once(f"{len(mirrored)} mesh(es) with a transfer in their own frame have a mirroring "
+                            "transform (det < 0): shaded right only while it is the bake's scale and mirroring "
+                            f"(else they are stale: re-run prtusd bake): {', '.join(mirrored)}")
         stale = scene.stale_prims
         if stale:
             self._warn_once(f"{len(stale)} baked mesh(es) changed since the bake (stale at {when}; re-run "

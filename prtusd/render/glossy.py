@@ -23,11 +23,14 @@ TP, sparse (:func:`tripling_buffer_bytes`)
     Uploaded once per band count (per delegate).
 TP, dense (:func:`dense_tripling_bytes`; the benchmark's baseline)
     The whole ``k³`` tensor, float32, index ``(i·k + j)·k + k'``.
-TPFL (:func:`tpfl_block_bytes`)
+TPFL (:func:`tpfl_block_bytes`, batched :func:`tpfl_blocks_bytes`)
     A std140 uniform block ``TpflMatrix`` of ``M_c = tpfl_matrix(L)`` per
     colour channel: ``vec4 tpfl_m[3·k·⌈k/4⌉]``, row j of channel c at
-    ``(c·k + j)·⌈k/4⌉``, columns four to a vec4 (zero-padded). Rewritten
-    whenever the light changes.
+    ``(c·k + j)·⌈k/4⌉``, columns four to a vec4 (zero-padded). L is the
+    light in the drawn prim's frame, so there is one block per distinct prim
+    rotation, each drawn prim bound to its range
+    (:mod:`prtusd.render.primlight`). Rewritten whenever the light or a
+    rotation changes.
 
 Windows
 -------
@@ -129,6 +132,27 @@ def tpfl_block_bytes(light: np.ndarray) -> bytes:
     packed = np.zeros((3, k, 4 * vec4s), dtype=np.float32)
     packed[:, :, :k] = mats
     return packed.tobytes()
+
+
+def tpfl_blocks_bytes(lights: np.ndarray, stride: int | None = None) -> bytes:
+    """N ``TpflMatrix`` blocks of (N, k, 3) lights, block n at byte ``n·stride`` (zero-padded).
+
+    One product with the dense tripling tensor for the whole batch,
+    ``M_n,c = L_n,cᵀ · C.reshape(k, k²)``; equal to :func:`tpfl_block_bytes`
+    per light to float32 rounding.
+    """
+    lights = np.asarray(lights, dtype=np.float64)
+    n, k = lights.shape[:2]
+    vec4s = (k + 3) // 4
+    size = tpfl_block_size(int(round(k ** 0.5)))
+    stride = size if stride is None else int(stride)
+    dense = triple.tripling_dense(int(round(k ** 0.5))).reshape(k, k * k)
+    mats = (np.swapaxes(lights, 1, 2).reshape(n * 3, k) @ dense).reshape(n, 3, k, k)
+    packed = np.zeros((n, 3, k, 4 * vec4s), dtype=np.float32)
+    packed[..., :k] = mats
+    out = np.zeros((n, stride // 4), dtype=np.float32)
+    out[:, :size // 4] = packed.reshape(n, -1)
+    return out.tobytes()
 
 
 def tpfl_block_size(bands: int) -> int:

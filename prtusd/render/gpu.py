@@ -4,7 +4,9 @@
   here once; every shader gets them as ``#define``s
   (:func:`shader_constants`, injected by :mod:`prtusd.render.shaders`).
 - :func:`light_block_bytes` packs the std140 ``LightSH`` uniform block from
-  (k, 3) light coefficients (:func:`light_block_size` is its size);
+  (k, 3) light coefficients and the world → prim rotation (:func:`light_block_size`
+  is its size; :func:`light_blocks_bytes` packs many, one per prim, at a
+  stride: the per-prim light table of :mod:`prtusd.render.primlight`);
   :func:`pack_vec4` pads (N, k) coefficients to vec4s, the packed transfer
   layout of the per-corner storage buffers.
 - :func:`mat_bytes` turns a numpy column-vector matrix (the package's
@@ -16,8 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-BINDING_LIGHT_BLOCK = 0             #: uniform block LightSH
-BINDING_METHOD_BLOCK = 1            #: TPFL: uniform block TpflMatrix; TP: storage buffer Tripling
+from prtusd.shmath.sh import bands_of
+
+BINDING_LIGHT_BLOCK = 0             #: uniform block LightSH (bound per draw: the prim's range of the light table)
+BINDING_METHOD_BLOCK = 1            #: TPFL: uniform block TpflMatrix (per draw); TP: storage buffer Tripling
 BINDING_CORNER_TRANSFER = 0         #: storage: per-corner transfer (vertex shading)
 BINDING_CORNER_INTERREFLECTION = 2  #: storage: per-corner T1 (vertex shading, BOUNCES 1)
 UNIT_TRANSFER = 0                   #: sampler2DArray: transfer texture, SH_VEC4 RGBA layers
@@ -41,29 +45,53 @@ def mat_bytes(m: np.ndarray) -> bytes:
     return np.ascontiguousarray(np.asarray(m, dtype=np.float32).T).tobytes()
 
 
-def light_block_bytes(light: np.ndarray, scale=None) -> bytes:
+def light_block_bytes(light: np.ndarray, scale=None, to_prim=None) -> bytes:
     """The std140 ``LightSH`` block of glsl/common.glsl for (k, 3) light coefficients.
 
     ``light_sh[k]`` (RGB per coefficient, w unused), then ``light_packed``:
     per channel, the coefficients four to a vec4, zero-padded; then
     ``light_scale``: the dome's ``intensity·2^exposure·color`` (RGB, default
-    1), what T1 (stored per unit scale) is multiplied by.
+    1), what T1 (stored per unit scale) is multiplied by; then
+    ``light_to_prim[3]``: the rows of ``Rᵀ`` (world → the prim's frame, xyz;
+    w unused), identity by default. ``light`` is the light *in that frame*.
     """
-    k = light.shape[0]
+    return light_blocks_bytes(np.asarray(light)[None], scale, None if to_prim is None else np.asarray(to_prim)[None])
+
+
+def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int | None = None) -> bytes:
+    """N ``LightSH`` blocks (:func:`light_block_bytes`), block n at byte ``n·stride`` (zero-padded).
+
+    ``lights`` (N, k, 3), ``to_prim`` (N, 3, 3) or None (identity);
+    ``stride`` defaults to :func:`light_block_size` (it must be at least that
+    and a multiple of 16).
+    """
+    lights = np.asarray(lights, dtype=np.float32)
+    n, k = lights.shape[:2]
     vec4s = (k + 3) // 4
-    per_coeff = np.zeros((k, 4), dtype=np.float32)
-    per_coeff[:, :3] = light
-    packed = np.zeros((3, vec4s * 4), dtype=np.float32)
-    packed[:, :k] = np.asarray(light, dtype=np.float32).T
-    tail = np.zeros(4, dtype=np.float32)
-    tail[:3] = np.broadcast_to(np.asarray(1.0 if scale is None else scale, dtype=np.float32), (3,))
-    return per_coeff.tobytes() + packed.tobytes() + tail.tobytes()
+    size = light_block_size(bands_of(k))
+    stride = size if stride is None else int(stride)
+    per_coeff = np.zeros((n, k, 4), dtype=np.float32)
+    per_coeff[..., :3] = lights
+    packed = np.zeros((n, 3, 4 * vec4s), dtype=np.float32)
+    packed[..., :k] = np.swapaxes(lights, 1, 2)
+    tail = np.zeros((n, 4, 4), dtype=np.float32)
+    tail[:, 0, :3] = np.broadcast_to(np.asarray(1.0 if scale is None else scale, dtype=np.float32), (3,))
+    tail[:, 1:, :3] = np.eye(3, dtype=np.float32) if to_prim is None else np.asarray(to_prim, dtype=np.float32)
+    out = np.zeros((n, stride // 4), dtype=np.float32)
+    out[:, :size // 4] = np.concatenate([per_coeff.reshape(n, -1), packed.reshape(n, -1), tail.reshape(n, -1)], 1)
+    return out.tobytes()
 
 
 def light_block_size(bands: int) -> int:
     """Bytes of the ``LightSH`` block at ``bands`` bands."""
     k = bands * bands
-    return 16 * (k + 3 * ((k + 3) // 4) + 1)
+    return 16 * (k + 3 * ((k + 3) // 4) + 1 + 3)
+
+
+def aligned(size: int, alignment: int) -> int:
+    """``size`` rounded up to a multiple of ``alignment`` (a per-draw uniform range's stride)."""
+    alignment = max(int(alignment), 16)
+    return -(-int(size) // alignment) * alignment
 
 
 def pack_vec4(coeffs: np.ndarray) -> np.ndarray:

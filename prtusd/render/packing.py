@@ -1,6 +1,7 @@
 """CPU layouts of the shading data: GL row order, coefficient fitting, packed T1, the dome's key.
 
-:func:`gl_rows` flips a texture to GL's upload order, :func:`fit_coefficients`
+:func:`gl_rows` flips a texture to GL's upload order, :func:`corner_st` picks
+the albedo ``st`` of every corner, :func:`fit_coefficients`
 zero-pads or truncates coefficients to the render's band count,
 :func:`pack_interreflection` (with :func:`interreflection_layers`) packs T1
 for the shaders, and :func:`dome_key` says when the light must be
@@ -45,6 +46,22 @@ def dome_key(dome: DomeLight, bands: int) -> str:
     image = None if dome.image is None else np.asarray(dome.image)
     return digest("dome-sh", int(bands), np.asarray(dome.scale, dtype=np.float64),
                   np.asarray(dome.to_world, dtype=np.float64), image)
+
+
+def corner_st(mesh, materials, corners: int) -> np.ndarray:
+    """(C, 2) float32 albedo ``st`` per corner: the primvar the mesh's first textured material names,
+    else ``st``, else zeros."""
+    names = ["st"]
+    for idx in np.unique(mesh.face_material):
+        tex = materials[int(idx)].diffuse_texture if 0 <= idx < len(materials) else None
+        if tex is not None:
+            names.insert(0, tex.st_primvar)
+            break
+    for name in names:
+        value = mesh.primvars.get(name)
+        if value is not None and value.ndim == 2 and value.shape[1] >= 2 and value.shape[0] == corners:
+            return np.ascontiguousarray(value[:, :2], dtype=np.float32)
+    return np.zeros((corners, 2), dtype=np.float32)
 
 
 def gl_rows(image_rows: np.ndarray) -> np.ndarray:

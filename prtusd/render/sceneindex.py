@@ -40,6 +40,13 @@ match). Its staleness is judged like a texture's when it has its UVs (the
 input hash covers the occluders: something that comes to occlude it makes
 it stale).
 
+Frames: a record with ``prt:transfer:frame = "object"`` (:func:`record_frame`)
+gives its render prim ``to_prim = Rᵀ``, R the prim's own frame at the
+sync's time code (:func:`prtusd.usd.xform.prim_frame`); world-frame records
+and unbaked meshes get the identity. A rotation change is in the mesh's
+fingerprint (its points move too), so the delegate re-syncs the prim and
+the per-prim light table rewrites its block (:mod:`prtusd.render.primlight`).
+
 Staleness: a baked mesh is *stale* when the input hash the bake recorded
 (``prt:bake:inputHash``) differs from the hash of the mesh as read at the
 render's time code: the one freshness rule of :mod:`prtusd.store.provenance`
@@ -64,6 +71,7 @@ from prtusd.usd.light import DomeLight
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
+from prtusd.usd.xform import prim_frame
 
 
 @dataclass
@@ -88,6 +96,15 @@ class RenderMesh:
     analytic : bool
         The prim's ``prt:transfer:mode`` is ``"analytic"``: unshadowed by
         design, not for want of a texture.
+    to_prim : (3, 3) float64
+        ``Rᵀ``, world → the frame the prim's transfer is stored in: ``R`` is
+        :func:`prtusd.usd.xform.prim_frame` of its ``local_to_world`` for an
+        object-frame record (``prt:transfer:frame = "object"``), the identity
+        for a world-frame record or an unbaked mesh. The light is rotated
+        into it per prim (:mod:`prtusd.render.primlight`).
+    mirrored : bool
+        An object-frame prim whose transform mirrors (det < 0): its transfer
+        is right only for the scale and mirroring it was baked with.
     """
 
     prim_id: int
@@ -97,6 +114,8 @@ class RenderMesh:
     stale: bool
     fingerprint: str
     analytic: bool = False
+    to_prim: np.ndarray = field(default_factory=lambda: np.eye(3))
+    mirrored: bool = False
 
     @property
     def path(self) -> str:
@@ -165,9 +184,22 @@ class DirtySet:
         return not (self.meshes or self.all_meshes or self.materials or self.light or self.camera)
 
 
-def _mesh_fingerprint(mesh: Mesh, transfer, uv) -> str:
+def _mesh_fingerprint(mesh: Mesh, transfer, uv, to_prim) -> str:
     return digest(mesh.path, mesh.points, mesh.triangles, mesh.normals, mesh.face_material,
-                   mesh.tri_face, mesh.primvars, mesh.double_sided, repr(transfer), uv)
+                   mesh.tri_face, mesh.primvars, mesh.double_sided, repr(transfer), uv, to_prim)
+
+
+def record_frame(record) -> str:
+    """``"world"`` or ``"object"``: the frame ``record``'s transfer is stored in (world when unrecorded)."""
+    return "world" if record is None else str(getattr(record, "frame", "world") or "world")
+
+
+def _frame(mesh: Mesh, record) -> tuple[np.ndarray, bool]:
+    """(Rᵀ, mirrored) of a render prim (:class:`RenderMesh`)."""
+    if record_frame(record) != "object":
+        return np.eye(3), False
+    linear = np.asarray(mesh.local_to_world, dtype=np.float64)[:3, :3]
+    return prim_frame(linear)[0].T.copy(), bool(np.linalg.det(linear) < 0)
 
 
 def _material_fingerprint(mat: Material) -> str:
@@ -282,6 +314,7 @@ class SceneIndex:
             uv = None
             stale = False
             analytic = record is not None and record.analytic
+            to_prim, mirrored = _frame(mesh, record)
             if record is not None:
                 stale = inputs.transfer(mesh.path, record, time).state == "stale"
             if analytic:
@@ -295,7 +328,8 @@ class SceneIndex:
                 else:
                     uv = np.ascontiguousarray(uv[:, :2], dtype=np.float32)
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
-                                     fingerprint=_mesh_fingerprint(mesh, record, uv), analytic=analytic))
+                                     fingerprint=_mesh_fingerprint(mesh, record, uv, to_prim), analytic=analytic,
+                                     to_prim=to_prim, mirrored=mirrored))
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,

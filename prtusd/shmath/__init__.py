@@ -1,7 +1,8 @@
 """The math every layer shares, one home per convention: pure numpy, no USD, no GL.
 
 :mod:`.sh` holds the real SH basis (index ``l(l+1)+m``, +Z polar, no
-Condon–Shortley phase: evaluation, quadrature, projection, rotation);
+Condon–Shortley phase: evaluation, quadrature, projection, rotation) and
+:mod:`.shrotation` batches of rotations (the light in thousands of prim frames);
 :mod:`.zonal` the zonal lobes built on it (clamped cosine, normalized cosⁿ
 lobes, windows, roughness → exponent, rotation of a lobe to a direction);
 :mod:`.triple` the tripling tensor, the triple product and the TPFL matrix;

@@ -39,7 +39,7 @@ def mix64(x: np.ndarray) -> np.ndarray:
 
 
 def string_key(text: str) -> int:
-    """A stable 64-bit key for a string (a prim path): first 8 bytes of SHA-256."""
+    """A stable 64-bit key for a string (the bake's prim key hashes the prim's topology): first 8 bytes of SHA-256."""
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
 
 
@@ -81,10 +81,17 @@ def texel_points(n: int, seed: int, prim_key: int, texels: np.ndarray) -> np.nda
     return pts - np.floor(pts)
 
 
+#: Duff's frame branches on the sign of n_z; normals within this of n_z = 0 take the n_z ≥ 0 branch, so
+#: the float rounding of a rotated normal (an axis-aligned face: n_z exactly 0, or ±1e-9) picks the
+#: same tangent frame, hence the same ray pattern (transfer stored in the prim's frame, docs/conventions.md).
+FRAME_BRANCH_TOLERANCE = 1e-6
+
+
 def orthonormal_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tangent and bitangent for unit normals, (t, 3) each (Duff et al. 2017)."""
+    """Tangent and bitangent for unit normals, (t, 3) each (Duff et al. 2017; branch at
+    ``n_z ≥ −FRAME_BRANCH_TOLERANCE``)."""
     n = np.asarray(normals, dtype=np.float64)
-    sign = np.where(n[:, 2] >= 0.0, 1.0, -1.0)
+    sign = np.where(n[:, 2] >= -FRAME_BRANCH_TOLERANCE, 1.0, -1.0)
     a = -1.0 / (sign + n[:, 2])
     b = n[:, 0] * n[:, 1] * a
     t = np.stack([1.0 + sign * n[:, 0] ** 2 * a, sign * b, -sign * n[:, 0]], axis=1)

@@ -5,7 +5,8 @@ the reference) evaluates SH through this module, so its basis conventions
 are the package's: indexing (:func:`index`, :func:`lm`, :func:`n_coeffs`,
 :func:`bands_of`, :func:`expand_bands`), evaluation (:func:`eval_basis`,
 :func:`eval_sh`), quadrature and projection (:func:`quadrature`,
-:func:`project_function`) and rotation (:func:`rotation_matrix`). What is
+:func:`project_function`) and rotation (:func:`rotation_matrix`; batches of
+rotations in :mod:`prtusd.shmath.shrotation`). What is
 built on the basis lives beside it: zonal lobes (the clamped cosine, the
 glossy lobe, roughness → exponent, windows, rotating a lobe) in
 :mod:`prtusd.shmath.zonal`, the latlong mapping and its projection in

@@ -14,19 +14,19 @@ key order, anything else by its ``repr`` (so pass large arrays as parts of
 their own, never inside a tuple: numpy's repr elides). Input hashes, the bake record, the
 plan's identity, the scene fingerprint, shard pieces and the renderer's
 change fingerprints use it or :func:`file_digest` / :func:`bytes_digest`.
-(The ray RNG keys prim paths with SHA-256 too,
+(The ray RNG's key, :func:`content_key`, is SHA-256 too:
 :func:`prtusd.shmath.sampling.string_key`.)
 
-What the hashes cover
-    T0 (:func:`transfer_input_hash`, ``prt:bake:inputHash``): the mesh's own
-    geometry, transform and path (:func:`mesh_geometry_hash`), its transfer
-    UVs, the hashed settings, the ray offset ε (it moves every ray origin) and
-    the geometry of every other mesh whose box its rays can reach
-    (:mod:`prtusd.geometry.reach`; :class:`OcclusionIndex` holds the scene's
-    part). T1 (:func:`interreflection_input_hash`): its own T0 hash, the T0
-    hashes of what it sees, the light's distribution (not its scale), every
-    material and binding, and the settings. :func:`scene_fingerprint`: paths
-    and geometry hashes in scene order, what a farm worker checks it read.
+What the hashes cover (content only, in the prim's own frame: :mod:`prtusd.store.framereach`)
+    T0 (:func:`transfer_input_hash`): the mesh's geometry in its frame
+    (:func:`mesh_geometry_hash`: no path, no placement; S kept), its UVs, the
+    settings, its ε and the geometry of every mesh its rays can reach, in
+    its frame (:meth:`OcclusionIndex.relative_reach`). T1
+    (:func:`interreflection_input_hash`): its own T0 hash, the T0 hashes of
+    what it sees, the dome's image and its orientation relative to the
+    prim (not its scale), the materials of itself and its reach set, the
+    settings. :func:`scene_fingerprint`: paths and geometry hashes in scene
+    order, what a farm worker checks it read.
 
 Freshness
 ---------
@@ -75,6 +75,9 @@ from prtusd.core.progress import SILENT, Reporter, ensure
 from prtusd.geometry import reach
 from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
+from prtusd.shmath.sampling import string_key
+from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, SCALE_CHANGED, T0_DIFFERS, FrameReach, mesh_frame,
+                                     prim_points, quantized, transfer_reasons)
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
@@ -152,9 +155,18 @@ def canonical_settings(settings: Mapping | str) -> str:
 # ----------------------------------------------------------------- what T0 reads
 
 def mesh_geometry_hash(mesh: Mesh) -> str:
-    """Hash of a mesh's path, world-space geometry and shading normals."""
-    return digest(mesh.path, mesh.points.astype(np.float64), mesh.face_vertex_indices.astype(np.int64),
-                  mesh.triangles.astype(np.int64), mesh.normals.astype(np.float32))
+    """Hash of a mesh's geometry and normals *in its own frame* (no path, no placement), ``"<shape>.<scale>"``: the points ``Rᵀ(p − t)`` (keeping S: scale, mirror), topology and normals
+    ``Rᵀn``; then S alone (a reason can say so). Quantized (:func:`quantized`): rigid motion keeps it."""
+    r, s, _t = mesh_frame(mesh)
+    shape = digest("geometry-v2", quantized(prim_points(mesh)), mesh.face_vertex_indices.astype(np.int64),
+                   mesh.triangles.astype(np.int64), quantized(np.asarray(mesh.normals, np.float64) @ r, NORMAL_QUANTUM))
+    return f"{shape[:48]}.{digest('S', quantized(s, NORMAL_QUANTUM))[:16]}"
+
+
+def content_key(mesh: Mesh) -> int:
+    """The ray RNG's prim key: ``string_key`` of its topology's digest (content, not path or size or place)."""
+    topology = (a.astype(np.int64) for a in (mesh.face_vertex_counts, mesh.face_vertex_indices, mesh.triangles))
+    return string_key("prim:" + digest(*topology))
 
 
 def uv_hash(uv: np.ndarray) -> str:
@@ -163,8 +175,8 @@ def uv_hash(uv: np.ndarray) -> str:
 
 
 def uv_inputs_hash(mesh: Mesh, resolution: int) -> str:
-    """Hash of everything xatlas reads (:func:`prtusd.geometry.uv_atlas.generate_uvs`): equal hashes, equal UVs."""
-    return digest("xatlas", mesh.points.astype(np.float64), mesh.face_vertex_counts.astype(np.int64),
+    """Hash of what xatlas reads (the prim-frame points ``Rᵀ(p − t)``, quantized, and the topology): equal UVs."""
+    return digest("xatlas-v2", quantized(prim_points(mesh)), mesh.face_vertex_counts.astype(np.int64),
                   mesh.face_vertex_indices.astype(np.int64), mesh.triangles.astype(np.int64),
                   mesh.tri_face.astype(np.int64), int(resolution), default_padding(resolution))
 
@@ -174,47 +186,40 @@ def scene_fingerprint(paths: Sequence[str], geometry: Mapping[str, str]) -> str:
     return digest("scene", *[(p, geometry[p]) for p in paths])
 
 
-class OcclusionIndex:
-    """The scene-level inputs of T0 hashes, built once per scene.
-
-    ``paths`` (scene order), ``geometry`` (path → :func:`mesh_geometry_hash`),
-    ``bounds`` ((M, 2, 3) world boxes), ``epsilon`` (the tracer's ray offset),
-    ``margin`` (the reach test's, ``REACH_MARGIN_OFFSETS · epsilon``) and
-    ``fingerprint`` (:func:`scene_fingerprint`).
+class OcclusionIndex(FrameReach):
+    """The scene-level inputs of T0 hashes, built once per scene (reach and ε per prim, in its frame:
+    :class:`FrameReach`): ``paths`` (scene order), ``geometry`` (path → :func:`mesh_geometry_hash`),
+    ``bounds`` ((M, 2, 3) world boxes, for the bake record), ``epsilon`` (the scene's ray offset, recorded)
+    and ``fingerprint`` (:func:`scene_fingerprint`); :meth:`relative_reach` the reached meshes in a prim's frame.
     """
 
     def __init__(self, scene: Scene) -> None:
-        self._meshes = {m.path: m for m in scene.meshes}
-        self.paths = [m.path for m in scene.meshes]
+        super().__init__(scene)
         self.geometry = {m.path: mesh_geometry_hash(m) for m in scene.meshes}
         self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
                        else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
-        self.margin = reach.REACH_MARGIN_OFFSETS * self.epsilon
         self.fingerprint = scene_fingerprint(self.paths, self.geometry)
-        self._reach: dict[str, list[str]] = {}
 
     def geometry_of(self, mesh: Mesh) -> str:
         """:func:`mesh_geometry_hash` of ``mesh``: the index's own when it was built on this mesh."""
         return self.geometry[mesh.path] if self._meshes.get(mesh.path) is mesh else mesh_geometry_hash(mesh)
 
-    def reach(self, mesh: Mesh) -> list[str]:
-        """Paths of the other meshes (scene order) whose boxes ``mesh``'s rays can reach."""
-        cached = self._meshes.get(mesh.path) is mesh
-        if cached and mesh.path in self._reach:
-            return self._reach[mesh.path]
-        mask = reach.reach_mask(mesh, self.bounds, self.margin)
-        found = [p for p, hit in zip(self.paths, mask) if hit and p != mesh.path]
-        if cached:
-            self._reach[mesh.path] = found
-        return found
+    def relative_reach(self, mesh: Mesh) -> list[str]:
+        """The relative reach hash's parts, sorted: per mesh in reach its geometry hash and its frame
+        relative to ``mesh``'s (:meth:`FrameReach.relative_frames`)."""
+        paths, rel_r, rel_t = self.relative_frames(mesh)
+        return sorted(f"{self.geometry[p]}:{r.tobytes().hex()}:{t.tobytes().hex()}" for p, r, t in zip(paths, rel_r, rel_t))
 
 
-def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, settings: Mapping | str) -> str:
-    """What a mesh's T0 read (module docs)."""
-    occluders = [index.geometry[p] for p in index.reach(mesh)]
-    return digest("T0", "reach-v1", index.geometry_of(mesh), repr(index.epsilon), *occluders,
-                  np.asarray(uv, np.float32), canonical_settings(settings))
+def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, settings: Mapping | str,
+                        frame: str = schema.FRAME_WORLD) -> str:
+    """What a mesh's T0 read (module docs): its own-frame geometry, its ε, the relative reach hash; for a
+    ``world``-frame record (its coefficients depend on the prim's orientation) its R as well."""
+    occluders = index.relative_reach(mesh)
+    world = () if frame == schema.FRAME_OBJECT else ("world", quantized(mesh_frame(mesh)[0], NORMAL_QUANTUM))
+    return digest("T0", "frame-v2", index.geometry_of(mesh), repr(index.epsilon_of(mesh)), *occluders,
+                  np.asarray(uv, np.float32), canonical_settings(settings), *world)
 
 
 # ----------------------------------------------------------------- what T1 reads
@@ -224,6 +229,12 @@ def light_distribution_hash(dome) -> str:
     T1 is stored per unit scale and stays valid when only intensity, exposure or colour change."""
     image = "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32)
     return digest("dome", image, np.asarray(dome.to_world, dtype=np.float64))
+
+
+def light_frame_hash(dome, mesh: Mesh) -> str:
+    """Hash of the dome's orientation relative to the prim, ``Rᵀ·to_world`` (T1 holds the light in its frame)."""
+    rel = mesh_frame(mesh)[0].T @ np.asarray(dome.to_world, np.float64)[:3, :3]
+    return digest("light-frame", quantized(rel, NORMAL_QUANTUM))
 
 
 def _material_parts(mat) -> tuple:
@@ -237,31 +248,54 @@ def _material_parts(mat) -> tuple:
             float(mat.opacity))
 
 
-def materials_hash(scene: Scene) -> str:
-    """Hash of what every surface looks like, conservatively: every material's inputs (a texture by its
-    file's bytes and reader settings), and per mesh its bindings, ``doubleSided`` and the ``st`` primvars."""
-    parts = []
-    for mat in scene.materials:
-        parts.extend(_material_parts(mat))
+def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
+    """Hash of what the surfaces of ``paths`` (default every mesh) look like: per mesh, the inputs of
+    each material it binds (a texture by its file's bytes and reader settings) face by face, its
+    ``doubleSided`` and the ``st`` primvars it would be sampled with. Content only: no prim or material
+    path, no order (a mesh's part is its own digest; the parts are sorted), so a mesh added out of
+    reach or a renamed prim changes nothing."""
+    mats = [digest(*_material_parts(m)) for m in scene.materials]
     textured = {t.st_primvar for t in (m.diffuse_texture for m in scene.materials) if t is not None}
     if textured:
         textured.add("st")
-    for mesh in sorted(scene.meshes, key=lambda m: m.path):
-        parts += [mesh.path, np.asarray(mesh.face_material, np.int64), np.asarray(mesh.tri_face, np.int64),
-                  bool(mesh.double_sided)]
+    chosen = set(paths) if paths is not None else None
+    per_mesh = []
+    for mesh in scene.meshes:
+        if chosen is not None and mesh.path not in chosen:
+            continue
+        fm = np.asarray(mesh.face_material, np.int64)
+        used = sorted(set(fm.tolist()))
+        parts = [tuple(mats[i] if 0 <= i < len(mats) else "none" for i in used),
+                 np.searchsorted(np.asarray(used, np.int64), fm), np.asarray(mesh.tri_face, np.int64),
+                 bool(mesh.double_sided)]
         for name in sorted(textured):
             pv = mesh.primvars.get(name)
             parts += [name, None if pv is None else np.asarray(pv, np.float32)]
-    return digest("materials", len(scene.materials), *parts)
+        per_mesh.append(digest(*parts))
+    return digest("materials-v2", *sorted(per_mesh))
+
+
+def light_image_hash(dome) -> str:
+    """Hash of the dome's image alone (no orientation, no scale); with :func:`light_frame_hash` an object T1's light."""
+    return digest("dome-image", "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32))
+
+
+def t1_light_inputs(scene: Scene, mesh: Mesh, deps: Sequence[str], frame: str) -> tuple[str, str, str]:
+    """(light, materials, light_frame) of a T1 hash: for an ``object`` record the dome's image, the materials
+    of ``deps`` (the prim and its reach set), :func:`light_frame_hash`; ``world``: distribution, all, ""."""
+    if frame == schema.FRAME_OBJECT:
+        return light_image_hash(scene.dome), materials_hash(scene, deps), light_frame_hash(scene.dome, mesh)
+    return light_distribution_hash(scene.dome), materials_hash(scene), ""
 
 
 def interreflection_input_hash(t0_hash: str, seen_t0_hashes: Sequence[str | None], light_hash: str,
-                               materials_digest: str, settings: Mapping | str) -> str:
+                               materials_digest: str, settings: Mapping | str, light_frame: str = "") -> str:
     """What a mesh's T1 read (module docs): its own T0 hash, the T0 hashes it sees (any order; None for
-    an unshadowed mesh), :func:`light_distribution_hash`, :func:`materials_hash` and the settings."""
+    an unshadowed mesh), :func:`light_distribution_hash`, :func:`materials_hash`, the settings and
+    :func:`light_frame_hash` (the light's orientation relative to the prim)."""
     others = sorted("unshadowed" if h is None else h for h in seen_t0_hashes)
     return digest("T1", INTERREFLECTION_ESTIMATOR, t0_hash, *others, light_hash, materials_digest,
-                  canonical_settings(settings))
+                  canonical_settings(settings), light_frame)
 
 
 # ----------------------------------------------------------------- the freshness rule
@@ -290,10 +324,8 @@ class Freshness:
         return f"{text}, at {self.when}" if self.when and self.state == "stale" else text
 
 
-#: The reason when the hash differs and no bake record tells why.
-T0_DIFFERS = "input hash differs: geometry, transforms, an occluder, the UVs or the settings changed since the bake"
-T1_DIFFERS = ("input hash differs: the dome's texture or transform, a material, or a surface it sees changed "
-              "since the bake")
+T1_DIFFERS = ("input hash differs: the dome's texture or transform, a material, or a surface it sees changed, "
+              "or the prim turned relative to the light, since the bake")
 
 
 def texture_problem(file: str, asset: str = "", size: int | None = None) -> tuple[str, str] | None:
@@ -331,8 +363,8 @@ def transfer_freshness(record: schema.TransferRecord, mesh: Mesh | None, index: 
     when = _when(time)
     stale, expected = _transfer_inputs(record, mesh, index, uv, settings, time)
     if stale is None and expected != record.input_hash:
-        stale = tuple(_transfer_reasons(record, mesh, index, uv if uv is not None else
-                                        mesh.primvars[record.uv_primvar], settings, previous))
+        stale = tuple(transfer_reasons(record, mesh, index, uv_hash(uv if uv is not None else
+                                       mesh.primvars[record.uv_primvar]), settings, previous))
     problem = None if record.analytic else texture_problem(record.file, record.file_asset, size)
     if problem is not None and problem[0] == "missing":
         return Freshness("missing", (problem[1],), expected, when)
@@ -357,59 +389,25 @@ def _transfer_inputs(record, mesh, index, uv, settings, time) -> tuple[tuple[str
             settings = record.settings_dict
         except ValueError:
             return ("prt:bake:settings is not valid JSON; the hash cannot be recomputed",), None
-    return None, transfer_input_hash(index, mesh, uv, settings)
-
-
-def _transfer_reasons(record, mesh: Mesh, index: OcclusionIndex, uv, settings, previous) -> list[str]:
-    """What changed since the bake, as far as the record and the bake record tell."""
-    try:
-        before = record.settings_dict
-    except ValueError:
-        before = {}
-    now = dict(before if settings is None else settings)
-    reasons = []
-    changed = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
-    if changed:
-        reasons.append("settings changed: " + ", ".join(f"{k} {before.get(k)!r} -> {now.get(k)!r}"
-                                                       for k in changed))
-    prev = previous.prims.get(mesh.path) if previous is not None else None
-    if prev is None or prev.record.get("input_hash") != record.input_hash:
-        return reasons or [T0_DIFFERS]
-    own = index.geometry_of(mesh) != prev.geometry
-    if own:
-        reasons.append("its geometry or transform changed")
-    if uv_hash(uv) != prev.uv_hash:
-        reasons.append("its UVs changed")
-    if index.epsilon != previous.epsilon:
-        reasons.append("the ray offset changed (the scene's bounds changed)")
-    new_reach = set(index.reach(mesh))
-    old_reach = set()
-    if not own:
-        others = [p for p in previous.prims if p != mesh.path]
-        if others:
-            boxes = np.stack([previous.prims[p].bounds for p in others])
-            mask = reach.reach_mask(mesh, boxes, reach.REACH_MARGIN_OFFSETS * previous.epsilon)
-            old_reach = {p for p, hit in zip(others, mask) if hit}
-    for p in sorted(new_reach | old_reach):
-        then = previous.prims[p].geometry if p in previous.prims else None
-        now_geo = index.geometry.get(p)
-        if then != now_geo:
-            what = "appeared" if then is None else "was removed" if now_geo is None else "changed"
-            reasons.append(f"occluder {p} {what}")
-    return reasons or [T0_DIFFERS]
+    return None, transfer_input_hash(index, mesh, uv, settings, record.frame)
 
 
 def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness, seen: Mapping[str, str | None],
                               light: str, materials: str, *, settings: Mapping | None = None,
                               time: float | None = None, previous: BakeRecord | None = None,
-                              seen_states: Mapping[str, str] | None = None, size: int | None = None) -> Freshness:
+                              seen_states: Mapping[str, str] | None = None, size: int | None = None,
+                              light_frame: str = "", scene_light: str | None = None,
+                              scene_materials: str | None = None) -> Freshness:
     """The one T1 rule (module docs).
 
     ``transfer`` is the prim's own T0 state; ``seen`` maps the prim itself
     (first) and every mesh its rays reach to the T0 hash T1 reads of it (None:
     unshadowed); ``light`` and ``materials`` are the hashes now. ``settings``,
     ``time``, ``previous`` and ``size`` as :func:`transfer_freshness`;
-    ``seen_states`` (path → T0 state) sharpens the reasons.
+    ``seen_states`` (path → T0 state) sharpens the reasons; ``light_frame`` is
+    :func:`light_frame_hash` now. ``scene_light`` and ``scene_materials`` (the scene's
+    :func:`light_distribution_hash` and :func:`materials_hash` of every mesh, what the bake record
+    holds) name the reason; they default to ``light`` and ``materials``.
     """
     when = _when(time)
     problem = texture_problem(record.interreflection_file, record.interreflection_asset, size)
@@ -424,14 +422,16 @@ def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness
     if settings is None:
         settings = record.settings_dict
     paths = list(seen)
-    expected = interreflection_input_hash(seen[paths[0]], list(seen.values()), light, materials, settings)
+    expected = interreflection_input_hash(seen[paths[0]], list(seen.values()), light, materials, settings,
+                                          light_frame)
     if expected == record.interreflection_input_hash:
         return Freshness("fresh", (), expected, when)
     reasons = []
     if previous is not None:
-        if previous.light is not None and previous.light != light:
+        if previous.light is not None and previous.light != (light if scene_light is None else scene_light):
             reasons.append("the dome's texture or transform changed")
-        if previous.materials is not None and previous.materials != materials:
+        if previous.materials is not None and previous.materials != (
+                materials if scene_materials is None else scene_materials):
             reasons.append("a material or material binding changed")
     for p in paths[1:]:
         state = (seen_states or {}).get(p, "fresh")
@@ -532,7 +532,7 @@ class StageInputs:
         self._index[None if time is None else float(time)] = index
 
     def interreflection_inputs(self, time: float | None) -> tuple[str, str]:
-        """(light distribution hash, materials hash) at ``time``."""
+        """(light distribution hash, every mesh's materials hash) at ``time``: what the bake record holds."""
         key = None if time is None else float(time)
         if key not in self._t1:
             scene = self.scene(key)
@@ -588,8 +588,10 @@ class StageInputs:
         seen, states = {}, {}
         for p in deps:
             seen[p], states[p] = self._seen_t0(p, at)
-        light, materials = self.interreflection_inputs(at)
+        world_light, all_materials = self.interreflection_inputs(at)
+        light, materials, light_frame = t1_light_inputs(self.scene(at), mesh, deps, record.frame)
         previous = record_beside(record.interreflection_file)
-        return interreflection_freshness(record, own, seen, light, materials, time=at, previous=previous,
-                                         seen_states=states,
+        return interreflection_freshness(record, own, seen, light, materials, time=at,
+                                         previous=previous, seen_states=states, light_frame=light_frame,
+                                         scene_light=world_light, scene_materials=all_materials,
                                          size=_recorded_size(previous, path, record, "interreflection"))

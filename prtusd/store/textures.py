@@ -28,7 +28,9 @@ Conventions
   makes both irrelevant.
 - **Header.** ``prt:bands`` (int), ``prt:kind`` (``transfer`` |
   ``interreflection``), ``prt:basis`` (:data:`BASIS`), ``prt:version``
-  (package version); extra ``metadata`` keys are written as ``prt:<key>``.
+  (package version), ``prt:frame`` (``object``: the coefficients are in the
+  prim's own frame, what every bake writes; ``world``; absent in files from
+  before it existed, read as ``world``); extra ``metadata`` keys are written as ``prt:<key>``.
 - **Determinism.** Same inputs → same bytes: no ``DateTime`` (OpenImageIO
   adds the current time unless told otherwise), no software version, fixed
   ZIP compression (lossless) and scanline order.
@@ -78,7 +80,9 @@ ATTR_BANDS = "prt:bands"
 ATTR_KIND = "prt:kind"
 ATTR_BASIS = "prt:basis"
 ATTR_VERSION = "prt:version"
-_RESERVED = (ATTR_BANDS, ATTR_KIND, ATTR_BASIS, ATTR_VERSION)
+ATTR_FRAME = "prt:frame"
+_RESERVED = (ATTR_BANDS, ATTR_KIND, ATTR_BASIS, ATTR_VERSION, ATTR_FRAME)
+FRAMES = ("world", "object")
 
 
 class HalfOverflow(ValueError):
@@ -104,6 +108,7 @@ class ShTexture:
     precision: str                 # half | float (the file's channel type)
     version: str = ""
     metadata: dict[str, Any] = field(default_factory=dict)  # extra prt:* header keys, prefix stripped
+    frame: str = "world"           # prt:frame; "world" when absent
 
     @property
     def width(self) -> int:
@@ -215,6 +220,7 @@ def write_sh_texture_to(
     precision: str = "half",
     metadata: Mapping[str, Any] | None = None,
     channel_order: np.ndarray | None = None,
+    frame: str = "world",
 ) -> None:
     """Write an SH texture straight to ``path`` (not atomic).
 
@@ -225,6 +231,8 @@ def write_sh_texture_to(
     file must read back the same, since readers go by name.
     """
     data = _validate(data, bands, kind, precision)
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     height, width = data.shape[:2]
     names = channel_names(bands, kind)
     flat = data.reshape(height, width, len(names))
@@ -244,6 +252,7 @@ def write_sh_texture_to(
     spec.attribute(ATTR_KIND, kind)
     spec.attribute(ATTR_BASIS, BASIS)
     spec.attribute(ATTR_VERSION, __version__)
+    spec.attribute(ATTR_FRAME, frame)
     for key, value in sorted((metadata or {}).items()):
         name = f"prt:{key}"
         if name in _RESERVED:
@@ -273,6 +282,7 @@ def write_sh_texture(
     kind: str = "transfer",
     precision: str = "half",
     metadata: Mapping[str, Any] | None = None,
+    frame: str = "world",
 ) -> Path:
     """Write an SH texture atomically (temporary name in the same folder, then rename).
 
@@ -290,6 +300,8 @@ def write_sh_texture(
         Channel type on disk.
     metadata : mapping of str to int, float or str, optional
         Extra header attributes, written as ``prt:<key>``.
+    frame : {"world", "object"}
+        ``prt:frame``: the frame the coefficients are in.
 
     Returns
     -------
@@ -306,7 +318,8 @@ def write_sh_texture(
         The file cannot be written.
     """
     with atomic_output(path) as tmp:
-        write_sh_texture_to(tmp, data, bands=bands, kind=kind, precision=precision, metadata=metadata)
+        write_sh_texture_to(tmp, data, bands=bands, kind=kind, precision=precision, metadata=metadata,
+                            frame=frame)
     return Path(path)
 
 
@@ -380,6 +393,7 @@ def read_sh_texture(
         }
         basis = spec.getattribute(ATTR_BASIS) or ""
         version = spec.getattribute(ATTR_VERSION) or ""
+        frame = str(spec.getattribute(ATTR_FRAME) or "world")
     finally:
         inp.close()
 
@@ -395,6 +409,7 @@ def read_sh_texture(
         precision=precision,
         version=version,
         metadata=metadata,
+        frame=frame,
     )
 
 

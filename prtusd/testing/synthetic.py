@@ -50,6 +50,7 @@ from prtusd.testing import stages as stagegen
 from prtusd.usd import schema
 from prtusd.usd.overlay import author_transfer, author_uv_primvar, create_overlay
 from prtusd.usd.stage import open_stage, read_scene
+from prtusd.usd.xform import prim_frame
 
 TransferFunction = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """``f(positions (N, 3), normals (N, 3)) -> (N, k)`` transfer coefficients."""
@@ -201,7 +202,8 @@ def _dilate_sources(covered: np.ndarray) -> np.ndarray:
 def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: dict[str, TransferFunction],
                   *, bands: int, resolution: int = 64, uv_source: str = "st", uv_primvar: str = "prtUV",
                   precision: str = "float",
-                  interreflections: dict[str, InterreflectionFunction] | None = None) -> Path:
+                  interreflections: dict[str, InterreflectionFunction] | None = None,
+                  frame: str = "world") -> Path:
     """Write a baked-looking overlay of ``source`` with hand-made transfer textures.
 
     Parameters
@@ -220,6 +222,10 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
     interreflections : dict, optional
         Mesh prim path (one of ``transfers``) → T1 function, written as the
         mesh's inter-reflection texture.
+    frame : {"world", "object"}
+        The frame the textures are stored in (``prt:transfer:frame``): the
+        functions give world-frame SH, which ``"object"`` rotates into each
+        prim's own frame R (:func:`prtusd.usd.xform.prim_frame`), ``D(Rᵀ)·T``.
 
     Returns
     -------
@@ -241,7 +247,8 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
         mesh = by_path.get(path)
         uv = mesh.primvars.get(uv_source) if mesh is not None else None
         if uv is not None:
-            t0_hashes[path] = provenance.transfer_input_hash(index, mesh, np.asarray(uv[:, :2], np.float32), {})
+            t0_hashes[path] = provenance.transfer_input_hash(index, mesh, np.asarray(uv[:, :2], np.float32), {},
+                                                             frame)
     light, materials = provenance.light_distribution_hash(scene.dome), provenance.materials_hash(scene)
     unknown = sorted(set(interreflections or {}) - set(transfers))
     if unknown:
@@ -256,14 +263,18 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
         uv = np.asarray(uv[:, :2], dtype=np.float64)
         pos, nrm, _ = rasterize_uv(uv, mesh.triangles, mesh.corner_points, mesh.normals.astype(np.float64),
                                    resolution)
-        data = fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)).reshape(resolution, resolution, bands * bands)
+        to_frame = sh.rotation_matrix(prim_frame(mesh.local_to_world[:3, :3])[0].T, bands) \
+            if frame == "object" else np.eye(bands * bands)
+        data = fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)) @ to_frame.T
+        data = data.reshape(resolution, resolution, bands * bands)
         stem = path.strip('/').replace('/', '_')
         tex_path = folder / f"{stem}.exr"
         write_sh_texture(tex_path, data.astype(np.float32), bands=bands, precision=precision)
         t1_path = ""
         t1_fn = (interreflections or {}).get(path)
         if t1_fn is not None:
-            t1 = t1_fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)).reshape(resolution, resolution, bands * bands, 3)
+            t1 = np.einsum("ij,njc->nic", to_frame, t1_fn(pos.reshape(-1, 3), nrm.reshape(-1, 3)))
+            t1 = t1.reshape(resolution, resolution, bands * bands, 3)
             t1_path = folder / f"{stem}.interreflection.exr"
             write_sh_texture(t1_path, t1.astype(np.float32), bands=bands, kind="interreflection",
                              precision=precision)
@@ -273,7 +284,7 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
         author_transfer(overlay, path, schema.TransferRecord(
             file=str(tex_path), bands=bands, uv_primvar=uv_primvar, samples=1, seed=0,
             input_hash=t0_hashes[path], precision=precision, settings="{}", interreflection_file=str(t1_path),
-            interreflection_input_hash=t1_hash))
+            interreflection_input_hash=t1_hash, frame=frame))
     return overlay.save()
 
 

@@ -427,4 +427,5 @@ def author_transfer(overlay: Overlay, prim_path: str | Sdf.Path, record: schema.
         uv_padding=record.uv_padding or None,
         mode=record.mode,
         decisions=record.decisions,
+        frame=record.frame,
     )

@@ -74,6 +74,7 @@ BAKE_VERSION = "prt:bake:version"
 BAKE_SETTINGS = "prt:bake:settings"
 TRANSFER_PRECISION = "prt:transfer:precision"
 TRANSFER_MODE = "prt:transfer:mode"
+TRANSFER_FRAME = "prt:transfer:frame"
 BAKE_DECISIONS = "prt:bake:decisions"
 
 ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
@@ -91,6 +92,7 @@ ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     BAKE_SETTINGS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
     TRANSFER_PRECISION: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
     TRANSFER_MODE: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
+    TRANSFER_FRAME: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
     BAKE_DECISIONS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
 }
 """Every attribute of ``PrtTransferAPI``: name → (value type, variability)."""
@@ -100,6 +102,11 @@ MODE_TEXTURE = "texture"
 MODE_ANALYTIC = "analytic"
 MODES = (MODE_TEXTURE, MODE_ANALYTIC)
 """The ``prt:transfer:mode`` tokens (the schema's allowedTokens)."""
+FRAME_WORLD = "world"
+FRAME_OBJECT = "object"
+FRAMES = (FRAME_WORLD, FRAME_OBJECT)
+"""The ``prt:transfer:frame`` tokens: ``object`` (every bake now: T0/T1 in the prim's own frame,
+:func:`prtusd.usd.xform.prim_frame`), ``world`` (the fallback: layers from before it existed)."""
 DECISION_ORDER = ("bands", "resolution", "mode", "samples", "precision", "interreflection")
 """The decisions a bake records in ``prt:bake:decisions``, in the order reports list them."""
 MIN_BANDS, MAX_BANDS = 1, 16
@@ -154,6 +161,7 @@ class TransferRecord:
     interreflection_asset: str = ""
     mode: str = MODE_TEXTURE
     decisions: str = ""            # JSON, sorted keys; "" = none recorded
+    frame: str = FRAME_WORLD       # FRAMES; "world" where unauthored (older layers)
 
     @property
     def analytic(self) -> bool:
@@ -283,6 +291,7 @@ def apply_transfer(
     uv_padding: int | None = None,
     mode: str = MODE_TEXTURE,
     decisions: Mapping[str, Any] | str | None = "",
+    frame: str = FRAME_WORLD,
 ) -> None:
     """Apply ``PrtTransferAPI`` to ``prim`` and author every one of its attributes.
 
@@ -337,6 +346,8 @@ def apply_transfer(
         raise ValueError(f"samples must be >= 1, got {samples}")
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     if mode == MODE_TEXTURE and not file:
         raise ValueError("file must name the transfer texture")
     if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash):
@@ -368,6 +379,7 @@ def apply_transfer(
         BAKE_SETTINGS: settings,
         TRANSFER_PRECISION: precision,
         TRANSFER_MODE: mode,
+        TRANSFER_FRAME: frame,
         BAKE_DECISIONS: decisions,
     }
     assert values.keys() == ATTRIBUTES.keys()
@@ -498,4 +510,16 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
         interreflection_asset=t1_asset,
         mode=mode,
         decisions=_get(prim, BAKE_DECISIONS) or "",
+        frame=_read_frame(prim),
     )
+
+
+def _read_frame(prim: Usd.Prim) -> str:
+    """``prt:transfer:frame``; ``world`` when unauthored. PrtError for another token."""
+    value = _get(prim, TRANSFER_FRAME)
+    if value is None or value == "":
+        return FRAME_WORLD
+    if value not in FRAMES:
+        raise PrtError(f"{prim.GetPath()} has {TRANSFER_FRAME} = {value!r}; it must be one of "
+                       f"{', '.join(FRAMES)}: re-run prtusd bake")
+    return str(value)

@@ -6,7 +6,8 @@ USD's ``GfMatrix4d`` is row-vector (``p' = p M``); everything after
 transform by the inverse-transpose (:func:`normal_matrix`, defined for
 singular matrices too); directions of lights and environments by the
 orthonormal factor of the linear part (:func:`rotation_part`, a reflection
-stays a reflection).
+stays a reflection). A prim's own frame, the frame its transfer is stored
+in, is the *proper* rotation of its linear part (:func:`prim_frame`).
 """
 
 from __future__ import annotations
@@ -33,3 +34,21 @@ def rotation_part(linear: np.ndarray) -> np.ndarray:
     """Orthonormal factor of a (3, 3) matrix (polar decomposition by SVD)."""
     u, _s, vt = np.linalg.svd(linear)
     return u @ vt
+
+
+def prim_frame(linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, S)`` with ``linear = R @ S``: ``R`` the proper rotation (det +1) of the polar decomposition,
+    ``S = Rᵀ · linear`` the rest (symmetric positive semi-definite, or with one negative eigenvalue
+    when ``linear`` mirrors).
+
+    ``R`` is the prim's own frame: a world direction ``d`` has the prim-frame
+    coordinates ``Rᵀ d``. Rotating or moving a prim changes ``R`` (and its
+    translation) only; scaling changes ``S``; a mirror stays in ``S``.
+    """
+    linear = np.asarray(linear, dtype=np.float64)
+    u, _s, vt = np.linalg.svd(linear)
+    if np.linalg.det(u @ vt) < 0:
+        u = u.copy()
+        u[:, -1] = -u[:, -1]
+    r = u @ vt
+    return r, r.T @ linear
