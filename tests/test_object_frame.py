@@ -28,7 +28,7 @@ from prtusd.shmath import sampling, sh, zonal
 from prtusd.store import provenance, record, textures
 from prtusd.testing.reachscene import grid_uvs, write_reach_scene
 from prtusd.testing.scenes import cap_transfer, make_scene, plane, sphere
-from prtusd.usd import schema
+from prtusd.usd import schema, xform
 from prtusd.usd.stage import open_stage, read_scene
 
 
@@ -164,3 +164,19 @@ def test_unauthored_frame_reads_as_world():
     assert schema.read_transfer(prim).frame == "world"
     with pytest.raises(ValueError):
         schema.apply_transfer(prim, **args, frame="camera")
+
+
+@pytest.mark.parametrize("linear", [np.diag([-1.0, 1.0, 1.0]), np.diag([1.0, 1.0, -1.0]),
+                                    np.diag([-1.0, 1.5, 1.0]), np.diag([2.0, 0.5, 3.0]), np.eye(3)])
+def test_prim_frame_turns_with_the_prim_mirrors_included(linear):
+    """R·S = linear, det R = +1, and a rotation Q of the prim gives (Q·R, S): the same S, so rotating a
+    mirrored or scaled prim keeps its hash, and R turns with it (a pure reflection has no preferred axis)."""
+    r0, s0 = xform.prim_frame(linear)
+    assert np.isclose(np.linalg.det(r0), 1.0) and np.allclose(r0 @ s0, linear)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        q *= np.sign(np.linalg.det(q))
+        r, s = xform.prim_frame(q @ linear)
+        np.testing.assert_allclose(s, s0, atol=1e-12)
+        np.testing.assert_allclose(r, q @ r0, atol=1e-12)

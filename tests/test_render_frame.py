@@ -22,11 +22,12 @@ from prtusd.render import sceneindex
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.glossy import tpfl_block_bytes
 from prtusd.render.gpu import light_block_bytes
-from prtusd.render.primlight import PrimLightTable, lights_in_frames
+from prtusd.render.primlight import PrimLightTable, lights_in_frames, rotation_key
 from prtusd.shmath import sh, shrotation
 from prtusd.shmath.zonal import clamped_cosine_zonal, rotate_zonal
 from prtusd.testing import meshes, synthetic
 from prtusd.testing import stages as stagegen
+from prtusd.usd.xform import prim_frame
 
 pytestmark = pytest.mark.usefixtures("no_gl_error")
 
@@ -274,3 +275,16 @@ def test_the_table_holds_each_prims_block_at_its_aligned_offset(gl, alignment):
         assert table.tpfl_slot[1] == table.tpfl_slot[2]
     finally:
         table.release()
+
+
+def test_equal_orientations_share_a_rotation_key_despite_rounding():
+    """Prims with one orientation under different uniform scales (their R carries float rounding) share
+    one rotated light and one TPFL matrix; a turn of 1e-4 rad does not."""
+    rng = np.random.default_rng(5)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))
+    keys = {rotation_key(prim_frame(q * s)[0].T) for s in rng.uniform(0.1, 10.0, 1000)}
+    assert len(keys) == 1
+    c, s = np.cos(1e-4), np.sin(1e-4)
+    turned = q @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    assert rotation_key(prim_frame(turned)[0].T) not in keys

@@ -184,13 +184,18 @@ class TileContext:
             if self._surfaces is None:
                 bands = self.settings.trace_bands()
                 k = bands * bands
-                tex, uvs = [], []
+                tex, uvs, frames = [], [], []
                 for g, path in enumerate(self.job.t0_files):
                     if path is None:
                         tex.append(None)
                         uvs.append(None)
+                        frames.append(None)
                         continue
-                    data = textures.read_sh_texture(path, expect_kind="transfer").data
+                    got = textures.read_sh_texture(path, expect_kind="transfer")
+                    data = got.data
+                    # A kept texture baked before the object frame (an out-of-date OUT under --prim) is in
+                    # world coordinates: light it unrotated.
+                    frames.append(self.frames[g] if got.frame == "object" else np.eye(3))
                     # Per-prim band counts: fewer bands are zero (what the prim's texture says), more are cut.
                     fitted = np.zeros(data.shape[:2] + (k,), np.float32)
                     n = min(k, data.shape[2])
@@ -200,8 +205,7 @@ class TileContext:
                 self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
                                                       lighting.light_coefficients(self.scene.dome, bands, unit=True),
                                                       bands, self._report,
-                                                      frames=[f if tex[g] is not None else None
-                                                              for g, f in enumerate(self.frames)])
+                                                      frames=frames)
             return self._surfaces
 
     def compute(self, tile: Tile) -> np.ndarray:

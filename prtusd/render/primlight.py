@@ -58,13 +58,18 @@ from prtusd.render.gpu import (
 )
 from prtusd.shmath.shrotation import rotate_coefficients
 
-_IDENTITY = np.eye(3)
-_IDENTITY_KEY = (_IDENTITY + 0.0).tobytes()
+ROTATION_QUANTUM = 2.0 ** -20
+"""Rotations whose entries agree to this share one rotated light and one TPFL matrix (a prim's R
+carries its parents' float rounding, so equal orientations are rarely equal bit for bit)."""
 
 
 def rotation_key(to_prim: np.ndarray) -> bytes:
-    """Bytes that equal for equal rotations (-0 folded into +0)."""
-    return (np.asarray(to_prim, dtype=np.float64) + 0.0).tobytes()
+    """Bytes that equal for rotations equal to :data:`ROTATION_QUANTUM` (entries rounded to it)."""
+    return np.rint(np.asarray(to_prim, dtype=np.float64) / ROTATION_QUANTUM).astype(np.int64).tobytes()
+
+
+_IDENTITY = np.eye(3)
+_IDENTITY_KEY = rotation_key(_IDENTITY)
 
 
 def lights_in_frames(light: np.ndarray, to_prim: np.ndarray) -> np.ndarray:

@@ -38,8 +38,8 @@ def rotation_part(linear: np.ndarray) -> np.ndarray:
 
 def prim_frame(linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(R, S)`` with ``linear = R @ S``: ``R`` the proper rotation (det +1) of the polar decomposition,
-    ``S = Rᵀ · linear`` the rest (symmetric positive semi-definite, or with one negative eigenvalue
-    when ``linear`` mirrors).
+    ``S = Rᵀ · linear`` the rest (symmetric positive semi-definite, or its negative when ``linear``
+    mirrors: ``R = −U·Vᵀ``).
 
     ``R`` is the prim's own frame: a world direction ``d`` has the prim-frame
     coordinates ``Rᵀ d``. Rotating or moving a prim changes ``R`` (and its
@@ -47,8 +47,9 @@ def prim_frame(linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     linear = np.asarray(linear, dtype=np.float64)
     u, _s, vt = np.linalg.svd(linear)
-    if np.linalg.det(u @ vt) < 0:
-        u = u.copy()
-        u[:, -1] = -u[:, -1]
     r = u @ vt
+    if np.linalg.det(r) < 0:
+        # A mirror: R = −U·Vᵀ (det +1) and S = −V·Σ·Vᵀ, the unique split that turns with the prim
+        # (flipping one singular vector instead would pick an arbitrary axis for a pure reflection).
+        r = -r
     return r, r.T @ linear
