@@ -23,7 +23,9 @@ demo: setup
 	$(PRTUSD) check $(DEMO)/demo_baked.usda
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo.png --width 960
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo_glossy.png --width 960 --method tpfl
-	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL)"
+	$(PRTUSD) bake stages/set.usda -o $(DEMO)/set_baked.usda --texel-density 64 --samples 64
+	$(PRTUSD) render $(DEMO)/set_baked.usda -o $(DEMO)/set.png --width 960
+	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL), $(DEMO)/set.png (the crate set)"
 
 PYTEST_FLAGS ?=
 ## The import contract of docs/architecture.md (pyproject.toml [tool.importlinter]), then the tests.

@@ -6,7 +6,10 @@
 
 Writes ``env/sky.exr`` (a procedural 128×64 half-float latlong sky, see
 :func:`prtusd.testing.meshes.sky_image`), ``demo.usda`` (Y-up) and
-``demo_zup.usda`` (the same scene rotated to Z-up, dome included). The same
+``demo_zup.usda`` (the same scene rotated to Z-up, dome included), and a set
+shaped like production assets: ``assets/crate.usda`` (a ``component`` with a
+payload, ``assets/crate_payload.usda``, and a ``look`` variant set) referenced
+five times by ``set.usda``, some copies instanceable. The same
 code gives the same bytes, so ``--check`` guards the committed files.
 """
 
@@ -36,6 +39,9 @@ def generate(out: Path) -> list[Path]:
         sky,
         stagegen.demo(out / "demo.usda", up_axis="Y", environment=sky),
         stagegen.demo(out / "demo_zup.usda", up_axis="Z", environment=sky),
+        stagegen.crate_asset(out / "assets" / "crate.usda"),
+        out / "assets" / "crate_payload.usda",
+        stagegen.crate_set(out / "set.usda", asset=out / "assets" / "crate.usda", environment=sky),
     ]
 
 

@@ -55,6 +55,14 @@ each recorded with its reason in ``prt:bake:decisions``:
 
 The T1 phase reads every T0 back from its EXR (just written, or kept), so it
 sees exactly what the renderer and a later T1-only re-bake see.
+
+Opened instances
+    USD takes no opinions inside an instance, so the layer authors
+    ``instanceable = false`` on every instance above a baked mesh
+    (:func:`prtusd.usd.overlay.make_editable`). :func:`commit` says so: one
+    warning per opened instance (:func:`prtusd.usd.overlay.opened_instance_warning`,
+    reason :data:`prtusd.usd.overlay.OPENED_INSTANCE_REASON`), and ``BakeResult.opened_instances``
+    (``openedInstances`` in ``--json``, as ``prtusd uv`` has it).
 """
 
 from __future__ import annotations
@@ -87,7 +95,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.store import provenance
 from prtusd.store.record import KINDS, is_texture_name, record_path, texture_name
 from prtusd.usd import schema
-from prtusd.usd.overlay import author_transfer, create_overlay
+from prtusd.usd.overlay import author_transfer, create_overlay, opened_instance_warning
 
 
 def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Reporter | None = None, *,
@@ -230,6 +238,12 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
+    result.opened_instances = list(overlay.opened_instances)
+    for prim in overlay.opened_instances:
+        message = opened_instance_warning(prim)
+        result.warnings.append(message)
+        if plan.report is not None:
+            plan.report.warn(message)
     record = new_record(plan, written, records)
     _check_names(record)
     text = record.to_json().encode()

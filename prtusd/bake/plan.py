@@ -47,7 +47,9 @@ UVs
 Per-prim resolution (``settings.resolution`` None)
     Each selected prim's texture size comes from its world-space area A,
     the UV coverage f of its charts and the texel density d (texels per
-    scene unit; default 1024 across the scene's bounding-box diagonal):
+    scene unit; default: the density OUT's previous bake derived, else 1024
+    across the scene's bounding-box diagonal; a prim whose geometry, UVs and
+    settings are unchanged keeps its recorded size, :mod:`prtusd.bake.sizing`):
     ``R = nice(d·√(A/f))`` (:func:`prtusd.bake.choices.choose_resolutions`),
     with d scaled down until every selected prim fits ``budget_mb`` at the
     bytes per texel the bake may keep (trace bands², 2 or 4 bytes, ×4 with

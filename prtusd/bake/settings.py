@@ -153,6 +153,8 @@ class BakeResult:
     bytes: dict[str, int] = field(default_factory=lambda: {"textureBytes": 0, "fileBytes": 0, "files": 0})
     shard: dict | None = None
     decisions: dict = field(default_factory=dict)
+    #: instance prims whose ``instanceable`` the layer turned off (``openedInstances``)
+    opened_instances: list[str] = field(default_factory=list)
 
     @property
     def rays(self) -> int:
@@ -174,7 +176,8 @@ class BakeResult:
                "raysPerSecond": self.rays / self.seconds if self.seconds else 0.0,
                "meshes": [m.summary() for m in self.meshes], "rebaked": self.rebaked, "kept": self.kept,
                "removed": self.removed, "timings": self.timings, "bytes": self.bytes,
-               "warnings": self.warnings, "decisions": self.decisions}
+               "warnings": self.warnings, "decisions": self.decisions,
+               "openedInstances": list(self.opened_instances)}
         if self.shard is not None:
             doc["shard"] = self.shard
         return doc

@@ -86,18 +86,30 @@ class StageBuilder:
         relative to its folder.
     up_axis : {"Y", "Z"}
     meters_per_unit : float
+    root : str
+        The defaultPrim, parent of every prim and of ``Looks`` (an asset file's
+        ``/Crate``); :data:`WORLD` by default.
+    kind : str, optional
+        Model kind of the root (``component`` for an asset, ``assembly``).
+    looks : bool
+        Define the ``<root>/Looks`` scope (a geometry-only payload layer has none).
     """
 
     def __init__(self, path: str | os.PathLike, *, up_axis: str = "Y",
-                 meters_per_unit: float = 1.0) -> None:
+                 meters_per_unit: float = 1.0, root: str = WORLD, kind: str | None = None,
+                 looks: bool = True) -> None:
         self.path = Path(path).absolute()
         self.up_axis = up_axis
+        self.root = root
         self.stage = Usd.Stage.CreateInMemory()
         UsdGeom.SetStageUpAxis(self.stage, up_axis)
         UsdGeom.SetStageMetersPerUnit(self.stage, meters_per_unit)
-        world = UsdGeom.Xform.Define(self.stage, WORLD).GetPrim()
+        world = UsdGeom.Xform.Define(self.stage, root).GetPrim()
         self.stage.SetDefaultPrim(world)
-        self.stage.DefinePrim(f"{WORLD}/Looks", "Scope")
+        if kind is not None:
+            Usd.ModelAPI(world).SetKind(kind)
+        if looks:
+            self.stage.DefinePrim(f"{root}/Looks", "Scope")
 
     # -- helpers
     def asset_path(self, file: str | os.PathLike) -> str:
@@ -121,7 +133,7 @@ class StageBuilder:
         return "./" + rel.as_posix()
 
     def _child(self, parent: str | None, name: str) -> str:
-        return f"{parent or WORLD}/{name}"
+        return f"{parent or self.root}/{name}"
 
     def _xform(self, prim, translate=None, rotate_xyz=None, scale=None, transform=None):
         x = UsdGeom.Xformable(prim)
@@ -170,7 +182,7 @@ class StageBuilder:
                  texture_scale: Sequence[float] | None = None,
                  texture_bias: Sequence[float] | None = None,
                  wrap: str | None = None, texture_fallback: Sequence[float] | None = None) -> str:
-        """A UsdPreviewSurface material under ``/World/Looks``; returns its path.
+        """A UsdPreviewSurface material under ``<root>/Looks``; returns its path.
 
         ``diffuse_texture`` connects ``diffuseColor`` to a ``UsdUVTexture``
         output ``texture_output`` (rgb, r, g, b or a) reading ``st_primvar``
@@ -178,7 +190,7 @@ class StageBuilder:
         is still authored on the input (the reader's fallback when the file
         is missing). ``specular_color`` switches on the specular workflow.
         """
-        path = f"{WORLD}/Looks/{name}"
+        path = f"{self.root}/Looks/{name}"
         mat = UsdShade.Material.Define(self.stage, path)
         sh = UsdShade.Shader.Define(self.stage, f"{path}/PreviewSurface")
         sh.CreateIdAttr("UsdPreviewSurface")
@@ -427,4 +439,85 @@ def demo(path: str | os.PathLike, *, up_axis: str = "Y",
            translate=R @ [0.5, 0.15, 0.9])
     b.dome(intensity=1.0, texture=environment)
     b.camera(eye=R @ [0.0, 2.2, 5.0], target=R @ [0.0, 0.45, 0.0])
+    return b.save()
+
+
+# --------------------------------------------------------------------------
+# a set built from a production-shaped asset
+
+#: Root prim (defaultPrim, kind ``component``) of the crate asset and its payload layer.
+CRATE = "/Crate"
+
+#: Variants of the crate's ``look`` variant set: the material each binds to ``Geom/Body``.
+CRATE_LOOKS = {"wood": (0.55, 0.36, 0.2), "painted": (0.15, 0.5, 0.45)}
+
+#: The bundled set's copies of the crate: (name, translate, rotateXYZ degrees, instanceable, look or
+#: None for the asset's default ``wood``). The wood instances share one prototype, the painted one
+#: has its own, so the set has 2 prototypes.
+SET_COPIES = (
+    ("Crate_1", (-1.5, 0.0, 0.5), (0.0, 0.0, 0.0), True, None),
+    ("Crate_2", (-0.1, 0.0, -0.9), (0.0, 35.0, 0.0), True, None),
+    ("Crate_3", (1.4, 0.0, 0.4), (0.0, -60.0, 0.0), True, "painted"),
+    ("Crate_4", (0.2, 0.0, 1.3), (0.0, 90.0, 0.0), False, None),
+    ("Crate_5", (1.5, 0.0, -1.1), (0.0, 150.0, 0.0), False, "painted"),
+)
+
+
+def crate_asset(path: str | os.PathLike, *, payload: str | os.PathLike | None = None) -> Path:
+    """An asset file shaped like production assets: kind, payload, variant set.
+
+    ``path`` gets ``/Crate`` (the defaultPrim, kind ``component``) with its
+    materials under ``/Crate/Looks``, a **payload** on ``payload`` (default
+    ``<stem>_payload.usda`` beside it) holding the geometry ``/Crate/Geom/Body``
+    (a 0.7 × 0.6 × 0.7 box standing on y = 0) and ``/Crate/Geom/Knob`` (a
+    small sphere off-centre on its top, so rotations show), and a **variant
+    set** ``look`` (:data:`CRATE_LOOKS`, selection ``wood``) whose variants
+    bind ``Body`` to another material. Returns ``path``.
+    """
+    path = Path(path).absolute()
+    payload = Path(payload).absolute() if payload is not None else path.with_name(f"{path.stem}_payload.usda")
+    g = StageBuilder(payload, root=CRATE, looks=False)
+    geom = g.xform("Geom")
+    g.mesh("Body", box((0.35, 0.3, 0.35)), parent=geom, translate=(0.0, 0.3, 0.0))
+    g.mesh("Knob", uv_sphere(0.12, segments=10, rings=5), parent=geom, translate=(0.17, 0.64, 0.12))
+    g.save()
+    b = StageBuilder(path, root=CRATE, kind="component")
+    looks = {name: b.material(name.capitalize(), diffuse_color=c, roughness=0.7)
+             for name, c in CRATE_LOOKS.items()}
+    metal = b.material("Metal", diffuse_color=(0.9, 0.8, 0.55), roughness=0.3, metallic=1.0)
+    root = b.stage.GetPrimAtPath(CRATE)
+    root.GetPayloads().AddPayload(b.asset_path(payload), Sdf.Path(CRATE))
+    knob = b.stage.GetPrimAtPath(f"{CRATE}/Geom/Knob")
+    UsdShade.MaterialBindingAPI.Apply(knob).Bind(UsdShade.Material(b.stage.GetPrimAtPath(metal)))
+    vset = root.GetVariantSets().AddVariantSet("look")
+    for name, material in looks.items():
+        vset.AddVariant(name)
+        vset.SetVariantSelection(name)
+        with vset.GetVariantEditContext():
+            body = b.stage.OverridePrim(f"{CRATE}/Geom/Body")
+            UsdShade.MaterialBindingAPI.Apply(body).Bind(UsdShade.Material(b.stage.GetPrimAtPath(material)))
+    vset.SetVariantSelection("wood")
+    return b.save()
+
+
+def crate_set(path: str | os.PathLike, *, asset: str | os.PathLike,
+              environment: str | os.PathLike | None = None) -> Path:
+    """A set referencing the :func:`crate_asset` file ``asset`` once per :data:`SET_COPIES` entry.
+
+    ``/World`` (kind ``assembly``) holds ``/World/Floor`` (a 2-triangle
+    plane, half-size 3), the copies ``/World/Crate_N`` (each a reference to
+    the asset's defaultPrim with its own translation and rotation; some
+    ``instanceable``, some with the ``painted`` look selected), a DomeLight with the latlong
+    ``environment`` and the primary camera ``/World/Camera``. Y-up.
+    """
+    b = StageBuilder(path, kind="assembly")
+    floor = b.material("Floor", diffuse_color=(0.6, 0.6, 0.6), roughness=0.9)
+    b.mesh("Floor", plane(3.0), material=floor)
+    for name, translate, rotate, instanceable, look in SET_COPIES:
+        prim = b.stage.GetPrimAtPath(b.xform(name, translate=translate, rotate_xyz=rotate,
+                                             instanceable=instanceable, references=[(asset, None)]))
+        if look is not None:
+            prim.GetVariantSets().GetVariantSet("look").SetVariantSelection(look)
+    b.dome(intensity=1.0, texture=environment)
+    b.camera(eye=(0.0, 2.6, 5.0), target=(0.0, 0.35, 0.0))
     return b.save()

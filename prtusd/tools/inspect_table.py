@@ -5,7 +5,7 @@
 mesh (triangles, UV primvar, mode, texture size, bands, channels,
 precision, T0/T1/texture/file bytes, state with T1's), the reasons of what
 is not fresh, the decisions, the materials and their users, the light, the
-cameras and a summary line of the counts and bytes. :func:`decision_lines`
+cameras, the de-instanced prims and a summary line of the counts and bytes. :func:`decision_lines`
 gives one line per recorded decision (``bands 4 (error 0.61 % ≤ 1 %, max
 5): <reason>``, in :data:`prtusd.usd.schema.DECISION_ORDER`);
 :func:`human_bytes` prints sizes in binary units. It only formats: every
@@ -180,6 +180,11 @@ def format_table(doc: dict[str, Any]) -> str:
                   f"{mat['roughness']:.2f}", f"{mat['metallic']:.2f}", ", ".join(users)]
                  for mat, users in materials.values()]
         out += _table(["MATERIAL", "SOURCE", "DIFFUSE", "ROUGH", "METAL", "USED BY"], mrows, right={3, 4})
+
+    opened = doc.get("openedInstances") or []
+    if opened:
+        out += ["", "de-instanced (instanceable = false over an instance)"]
+        out += [f"  {item['path']}: {item['reason']}" for item in opened]
 
     out.append("")
     dome = doc["dome"]

@@ -50,6 +50,10 @@ Conventions
 - **Document keys** are camelCase; paths are prim paths or absolute file
   paths, ``asset`` fields hold asset paths as authored. ``format`` names the
   document's version (:data:`DOC_FORMAT`).
+- **De-instanced prims** (``openedInstances``): the instances a layer
+  opened, i.e. prims whose strongest ``instanceable`` opinion is false over
+  a weaker true, with the layers and the reason
+  (:func:`prtusd.usd.overlay.de_instanced`).
 - The module never prints; scene warnings go to ``report`` and into the
   document's ``warnings``.
 """
@@ -69,6 +73,7 @@ from prtusd.store.textures import TextureHeader, read_texture_header
 from prtusd.usd import assets, schema
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
+from prtusd.usd.overlay import de_instanced
 from prtusd.usd.primvars import read_uv_primvar
 from prtusd.usd.stage import Scene, open_stage
 
@@ -241,7 +246,9 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         ``textureBytes``, ``fileBytes``, ``counts`` (per state of
         :data:`STATES`), ``modeCounts`` (baked prims per mode of
         :data:`prtusd.usd.schema.MODES`), ``interreflectionCounts`` (T1
-        textures per state of :data:`T1_STATES`) and ``warnings``.
+        textures per state of :data:`T1_STATES`), ``openedInstances``
+        (``path``, ``layer``, ``instancedIn``, ``reason`` per de-instanced
+        prim) and ``warnings``.
 
     Raises
     ------
@@ -278,5 +285,6 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         "modeCounts": {mode: sum(1 for m in meshes if m["prt"] and m["prt"]["mode"] == mode)
                        for mode in schema.MODES},
         "interreflectionCounts": t1_counts,
+        "openedInstances": de_instanced(stage),
         "warnings": list(scene.warnings),
     }

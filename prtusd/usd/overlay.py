@@ -30,7 +30,9 @@ Conventions
   own opinions); :func:`make_editable` does it for every instance above a
   path, outermost first. The authoring helpers call :func:`make_editable`
   themselves; every instance opened is listed in
-  ``Overlay.opened_instances`` so the caller can say so.
+  ``Overlay.opened_instances`` so the caller can say so (the bake warns
+  :func:`opened_instance_warning` per instance); :func:`de_instanced` finds
+  them again on a composed stage (``prtusd inspect``).
 - **Atomic saves.** :meth:`Overlay.save` exports to a temporary name in OUT's
   folder and renames it (:func:`prtusd.core.output.atomic_output`); :meth:`Overlay.save_to`
   writes to a path the caller made temporary (:class:`prtusd.core.output.OutputSet`, which
@@ -76,6 +78,15 @@ an asset path, re-anchored to OUT's folder by :func:`_copied_info`)."""
 
 COPIED_CUSTOM_DATA = ("primaryCamera",)
 """``customLayerData`` keys copied from IN (the sample stages' primary camera)."""
+
+OVERLAY_DOC = "prtusd overlay: overs on the sublayered stage, which is never written."
+"""The ``documentation`` of every overlay layer; :func:`de_instanced` tells prtusd's layers by it."""
+
+OPENED_INSTANCE_REASON = (
+    "stage-scope bake: each instance is baked on its own (every copy sees a different neighbourhood, "
+    "and USD takes no per-copy opinions inside an instance), so the layer authors instanceable = false "
+    "on it; prtusd has no bake that keeps instancing yet")
+"""Why a bake opens instances: its warnings and ``prtusd inspect`` give this reason."""
 
 TEXT_SUFFIXES = (".usda", ".usd")
 LAYER_SUFFIXES = (*TEXT_SUFFIXES, ".usdc")
@@ -270,7 +281,7 @@ def create_overlay(source_path: str | os.PathLike, out_path: str | os.PathLike) 
     ident = out.parent / f".{out.stem}.overlay-{os.getpid()}-{next(_counter)}.usda"
     layer = Sdf.Layer.New(Sdf.FileFormat.FindByExtension("usda"), str(ident))
     layer.subLayerPaths.append(_anchored(source, out.parent))
-    layer.documentation = "prtusd overlay: overs on the sublayered stage, which is never written."
+    layer.documentation = OVERLAY_DOC
     src_root = src_layer.pseudoRoot
     for key in COPIED_METADATA:
         if src_root.HasInfo(key):
@@ -299,6 +310,42 @@ def _open_instance(overlay: Overlay, prim: Usd.Prim) -> str:
     if path not in overlay.opened_instances:
         overlay.opened_instances.append(path)
     return path
+
+
+def opened_instance_warning(prim: str) -> str:
+    """The warning a bake gives for the instance ``prim`` its layer opened."""
+    return f"de-instanced {prim}: {OPENED_INSTANCE_REASON}"
+
+
+def de_instanced(stage: Usd.Stage) -> list[dict[str, str]]:
+    """The prims of ``stage`` whose strongest ``instanceable`` opinion is false over a weaker true.
+
+    Returns
+    -------
+    list of dict
+        Per such prim, sorted by path: ``path``, ``layer`` (identifier of the
+        layer saying false), ``instancedIn`` (the strongest layer saying
+        true) and ``reason``: :data:`OPENED_INSTANCE_REASON` when the false
+        opinion is in a prtusd overlay (:data:`OVERLAY_DOC`), else which
+        layer turned it off.
+    """
+    found = []
+    for prim in Usd.PrimRange.Stage(stage):
+        if not prim.HasAuthoredInstanceable():
+            continue
+        opinions = [(spec.layer, spec.GetInfo("instanceable")) for spec in prim.GetPrimStack()
+                    if spec.HasInfo("instanceable")]
+        if not opinions or opinions[0][1]:
+            continue
+        weaker = next((layer for layer, value in opinions[1:] if value), None)
+        if weaker is None:
+            continue
+        layer = opinions[0][0]
+        reason = (OPENED_INSTANCE_REASON if layer.documentation == OVERLAY_DOC
+                  else f"instanceable = false authored in {layer.identifier}")
+        found.append({"path": str(prim.GetPath()), "layer": layer.identifier,
+                      "instancedIn": weaker.identifier, "reason": reason})
+    return sorted(found, key=lambda d: d["path"])
 
 
 def make_editable(overlay: Overlay, prim_path: str | Sdf.Path) -> list[str]:
