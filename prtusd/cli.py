@@ -153,11 +153,15 @@ def uv_command(stage, output, resolution, time_code, as_json, report) -> None:
                    "(needs prtusd[distributed]). Default: threads of this process.")
 @click.option("--retries", type=click.IntRange(0, 100), default=2, show_default=True,
               help="With --scheduler: retries of a failed task before the bake fails.")
+@click.option("--scope", type=click.Choice(["stage", "asset"]), default="stage", show_default=True,
+              help="stage: every mesh occluded by the whole stage. asset: each component asset baked once "
+                   "per (asset file, variant selections), self-occlusion only, into a prt layer its "
+                   "instances share (instancing kept); the other meshes in stage scope.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @common_options
 def bake_command(stage, output, resolution, texel_density, budget_mb, samples, tolerance, bands, max_bands,
                  band_error, analytic, bounces, precision, seed, jobs, time_code, force, prims, shard, scheduler,
-                 retries, as_json, report) -> None:
+                 retries, scope, as_json, report) -> None:
     """Bake transfer textures for the meshes of STAGE into a new layer.
 
     STAGE is a .usda, .usdc, .usd or .usdz (read through USD's asset
@@ -177,7 +181,13 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
                             seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
                             texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
                             band_error=band_error, analytic=analytic)
-    if shard is not None:
+    if scope == "asset":
+        from prtusd.bake import assetscope
+
+        if shard is not None or scheduler is not None or prims:
+            raise PrtError("--scope asset takes no --shard, --scheduler or --prim")
+        result, _ = assetscope.bake_assets(stage, output, settings, report=report, force=force)
+    elif shard is not None:
         if scheduler is not None:
             raise PrtError("--shard and --scheduler exclude each other")
         index, count = sharding.parse_shard(shard)

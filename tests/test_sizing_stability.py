@@ -148,3 +148,30 @@ def test_a_budget_that_cannot_hold_the_new_prim_resizes_all_and_says_so(tmp_path
         entry = w.decisions["resolution"]
         assert "cannot hold 1 new or changed prim(s)" in entry["reason"] and not entry.get("kept")
     assert any("settings changed: resolution" in " ".join(plan[p].t0_reasons) for p in (FLOOR, WALL))
+
+
+def test_a_forced_size_is_not_kept_once_the_density_decides(tmp_path):
+    """A bake forced to --resolution 64, then a default bake: every prim is sized by the density again
+    (a forced size is not one the density chose), none reads 'kept'."""
+    _write(tmp_path)
+    out = tmp_path / "out" / "baked.usda"
+    bake_stage(str(tmp_path / "scene.usda"), str(out), BakeSettings(resolution=64, **SETTINGS))
+    work = _plan(tmp_path)
+    assert not any(w.decisions["resolution"].get("kept") for w in work.values())
+    assert all("requested" in w.decisions["resolution"] for w in work.values())
+
+
+def test_kept_sizes_that_outgrow_the_budget_are_sized_again(baked, tmp_path):
+    """Kept sizes at --bounces 1 (4× the bytes per texel) over the budget: re-sized, under the budget,
+    and the reason says why; at --bounces 0 the same budget keeps them."""
+    per_texel0 = sizing.bytes_per_texel(BakeSettings(**SETTINGS))
+    budget = 2.0 * sum(r * r for r in _sizes(baked / "out" / "baked.usda").values()) * per_texel0 / 1e6
+    _write(tmp_path)
+    bake_stage(str(tmp_path / "scene.usda"), str(tmp_path / "out" / "baked.usda"),
+               BakeSettings(budget_mb=budget, **SETTINGS))              # fits: half the budget
+    assert all(w.decisions["resolution"].get("kept") for w in _plan(tmp_path, budget_mb=budget).values())
+    work = _plan(tmp_path, budget_mb=budget, bounces=1)
+    per_texel1 = sizing.bytes_per_texel(BakeSettings(**SETTINGS, bounces=1))
+    assert per_texel1 == 4 * per_texel0
+    assert sum(int(w.resolution) ** 2 for w in work.values()) * per_texel1 <= budget * 1e6
+    assert all("re-sized" in w.decisions["resolution"]["reason"] for w in work.values())

@@ -216,7 +216,7 @@ def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: Phase
 
 # ----------------------------------------------------------------- committing
 
-def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult) -> None:
+def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult, finish=None) -> None:
     """Name the new textures by content, author the layer and the bake record, rename, then clean up.
 
     The order (module docs, "Commit"): textures (new content names, never a
@@ -238,6 +238,8 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
+    if finish is not None:                      # last edits before the commit (prtusd.bake.assetscope)
+        finish(overlay.layer)
     result.opened_instances = list(overlay.opened_instances)
     for prim in overlay.opened_instances:
         message = opened_instance_warning(prim)
@@ -356,8 +358,11 @@ def new_result(plan: BakePlan, backend: str) -> BakeResult:
 
 def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Reporter | None = None,
          force: bool = False, prims: list[str] | None = None, scheduler: str | None = None,
-         retries: int = 2) -> BakeResult:
-    """A whole bake on one machine or one cluster: :func:`prtusd.bake.bake_stage` documents it."""
+         retries: int = 2, finish=None) -> BakeResult:
+    """A whole bake on one machine or one cluster: :func:`prtusd.bake.bake_stage` documents it.
+
+    ``finish(layer)``, when given, edits the layer last, before it is committed.
+    """
     report = ensure(report)
     t_start = time.perf_counter()
     report.plan(progress_phases(None))
@@ -387,7 +392,7 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
             sink.close()
             result.timings[kind] = time.perf_counter() - t
         t = time.perf_counter()
-        commit(plan, outputs, written, result)
+        commit(plan, outputs, written, result, finish)
         result.timings["write"] = time.perf_counter() - t
     result.seconds = time.perf_counter() - t_start
     result.timings["total"] = result.seconds

@@ -87,6 +87,7 @@ class BakeSettings:
     tolerance: float = 0.0
     band_error: float = 0.01
     analytic: bool = True
+    scope: str = "stage"           # "asset": :mod:`prtusd.bake.assetscope` (recorded, hashed only then)
 
     def hashed(self) -> dict:
         """The settings that change a texture's content (not ``jobs``)."""
@@ -94,7 +95,7 @@ class BakeSettings:
                 "precision": self.precision, "seed": self.seed, "time": self.time,
                 "estimator": TRANSFER_ESTIMATOR, "maxBands": self.max_bands, "texelDensity": self.texel_density,
                 "budgetMB": self.budget_mb, "tolerance": self.tolerance, "bandError": self.band_error,
-                "analytic": self.analytic}
+                "analytic": self.analytic, **({"scope": self.scope} if self.scope != "stage" else {})}
 
     @classmethod
     def fixed(cls, resolution: int = 1024, samples: int = 256, bands: int = 5, precision: str = "half",

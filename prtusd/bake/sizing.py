@@ -130,6 +130,9 @@ def size_unchanged(plan: BakePlan, w: MeshWork) -> bool:
     rec = w.prev
     if rec is None or w.path in plan.behind or rec.geometry != provenance.mesh_geometry_hash(w.mesh):
         return False
+    entry = _decision_of(rec)
+    if entry is None or "requested" not in entry:
+        return False                     # a size --resolution forced is not a size the density chose
     then = _settings_of(rec)
     now = {k: v for k, v in plan.hashed.items() if k != "resolution"}
     if then is None or {k: v for k, v in then.items() if k != "resolution"} != now:
@@ -173,7 +176,15 @@ def assign_resolutions(plan: BakePlan, first: bool = False) -> None:
     rest = [w for w in todo if w.g not in kept_g]
     kept = sum(int(w.resolution) ** 2 * per_texel for w in plan.work
                if (not w.selected and w.prev is not None) or w.g in kept_g)
-    if first and rest and kept_here:
+    if first and kept_here and kept > s.budget_mb * 1e6:
+        # The kept sizes alone no longer fit (more bytes per texel: --bounces 1, float): size them again.
+        for w in kept_here:
+            w.decisions.pop("resolution", None)
+        kept -= sum(int(w.resolution) ** 2 * per_texel for w in kept_here)
+        note = (f"; re-sized: the {len(kept_here)} size(s) the previous bake chose need more than the budget "
+                f"of {s.budget_mb:g} MB at {per_texel} bytes per texel")
+        kept_here, rest = [], todo
+    elif first and rest and kept_here:
         chosen = _choose(plan, rest, density, max(0.0, s.budget_mb * 1e6 - kept), per_texel)
         if any(ch.density < density * (1 - 1e-9) for _, _, ch in chosen):
             # The budget cannot hold the other prims at the density beside the kept sizes: a real

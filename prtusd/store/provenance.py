@@ -76,6 +76,7 @@ from prtusd.geometry import reach
 from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.shmath.sampling import string_key
+from prtusd.store.assetinputs import judged_inputs
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, SCALE_CHANGED, T0_DIFFERS, FrameReach, mesh_frame,
                                      prim_points, quantized, transfer_reasons)
 from prtusd.store.record import BakeRecord, read_record_in
@@ -555,8 +556,8 @@ class StageInputs:
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
             previous = record_beside(record.file)
-            self._fresh[key] = transfer_freshness(record, self.mesh(path, at), self.index(at), time=at,
-                                                  previous=previous,
+            self._fresh[key] = transfer_freshness(record, **judged_inputs(self, path, record, at, OcclusionIndex),
+                                                  time=at, previous=previous,
                                                   size=_recorded_size(previous, path, record, "transfer"))
         return self._fresh[key]
 

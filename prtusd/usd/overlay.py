@@ -85,7 +85,7 @@ OVERLAY_DOC = "prtusd overlay: overs on the sublayered stage, which is never wri
 OPENED_INSTANCE_REASON = (
     "stage-scope bake: each instance is baked on its own (every copy sees a different neighbourhood, "
     "and USD takes no per-copy opinions inside an instance), so the layer authors instanceable = false "
-    "on it; prtusd has no bake that keeps instancing yet")
+    "on it; `--scope asset` keeps instancing (component assets baked once, on their own)")
 """Why a bake opens instances: its warnings and ``prtusd inspect`` give this reason."""
 
 TEXT_SUFFIXES = (".usda", ".usd")

@@ -1,0 +1,60 @@
+"""What an asset-scope record is judged against: its asset on its own, not the set around it.
+
+A record whose ``prt:bake:settings`` say ``scope: asset`` was baked by
+``prtusd bake --scope asset`` (:mod:`prtusd.bake.assetscope`) on the asset
+alone. :func:`judged_inputs` gives
+:func:`prtusd.store.provenance.transfer_freshness` the mesh at its path in
+that asset stage (:func:`prtusd.usd.assetref.asset_layer`: the asset's
+meshes in the asset's own frame, so its reach set is the asset itself) with
+the UVs the set gives the prim (the generated UV primvar lives in the prt
+layer), and that stage's occlusion index. Every other record, and a prim
+that is in no asset any more, is judged in the stage as before.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+from pxr import Sdf, Usd
+
+from prtusd.core.progress import SILENT
+from prtusd.usd import schema
+from prtusd.usd.assetref import asset_layer, enclosing_asset
+from prtusd.usd.stage import read_scene
+
+#: scope value of an asset-scope record's settings.
+ASSET_SCOPE = "asset"
+
+# per StageInputs: (asset key, time) -> ({asset path: mesh}, occlusion index)
+_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def is_asset_scope(record: schema.TransferRecord) -> bool:
+    """True for a record of an asset-scope bake (``scope: asset`` in its settings)."""
+    try:
+        return record.settings_dict.get("scope") == ASSET_SCOPE
+    except ValueError:
+        return False
+
+
+def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float | None, index_type) -> dict:
+    """``mesh``, ``index`` (and ``uv`` for an asset-scope record) to judge ``path``'s record with.
+
+    ``inputs`` is the :class:`prtusd.store.provenance.StageInputs` asking and
+    ``index_type`` its :class:`~prtusd.store.provenance.OcclusionIndex` (passed in: this module is
+    below provenance).
+    """
+    mesh = inputs.mesh(path, time)
+    prim = inputs.stage.GetPrimAtPath(path) if is_asset_scope(record) else None
+    found = enclosing_asset(prim) if prim else None
+    if found is None:
+        return {"mesh": mesh, "index": inputs.index(time)}
+    top, key = found
+    cache = _CACHE.setdefault(inputs, {})
+    if (key, time) not in cache:
+        scene = read_scene(Usd.Stage.Open(asset_layer(key)), time=time, report=SILENT)
+        cache[key, time] = ({m.path: m for m in scene.meshes}, index_type(scene))
+    meshes, index = cache[key, time]
+    own = meshes.get(str(prim.GetPath().ReplacePrefix(top.GetPath(), Sdf.Path(key.root))))
+    uv = mesh.primvars.get(record.uv_primvar) if mesh is not None else None
+    return {"mesh": own, "index": index, "uv": uv}
