@@ -25,7 +25,10 @@ demo: setup
 	$(PRTUSD) render $(DEMO)/demo_baked.usda -o $(DEMO)/demo_glossy.png --width 960 --method tpfl
 	$(PRTUSD) bake stages/set.usda -o $(DEMO)/set_baked.usda --texel-density 64 --samples 64
 	$(PRTUSD) render $(DEMO)/set_baked.usda -o $(DEMO)/set.png --width 960
-	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL), $(DEMO)/set.png (the crate set)"
+	$(PRTUSD) bake stages/set.usda -o $(DEMO)/set_asset_baked.usda --scope asset --texel-density 64 --samples 64
+	$(PRTUSD) check $(DEMO)/set_asset_baked.usda
+	$(PRTUSD) render $(DEMO)/set_asset_baked.usda -o $(DEMO)/set_asset.png --width 960
+	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL), $(DEMO)/set.png (the crate set, stage scope), $(DEMO)/set_asset.png (asset scope: instancing kept)"
 
 PYTEST_FLAGS ?=
 ## The import contract of docs/architecture.md (pyproject.toml [tool.importlinter]), then the tests.
