@@ -278,10 +278,11 @@ def name_textures(plan: BakePlan, outputs: OutputSet, written: dict) -> None:
         temp = got.get("temp")
         if temp is None:
             continue
-        digest = provenance.bytes_digest(Path(temp).read_bytes())       # uncached: a temporary's name repeats
+        data = Path(temp).read_bytes()
+        digest = provenance.bytes_digest(data)                        # uncached: a temporary's name repeats
         name = texture_name(plan.work[g].path, kind, digest)
         final = plan.folder / name
-        if final.is_file() and provenance.bytes_digest(final.read_bytes()) == digest:
+        if final.is_file() and final.stat().st_size == len(data) and final.read_bytes() == data:
             outputs.drop(temp)
         else:
             outputs.retarget(temp, final)

@@ -191,7 +191,7 @@ def _mesh_fingerprint(mesh: Mesh, transfer, uv, to_prim) -> str:
 
 def record_frame(record) -> str:
     """``"world"`` or ``"object"``: the frame ``record``'s transfer is stored in (world when unrecorded)."""
-    return "world" if record is None else str(getattr(record, "frame", "world") or "world")
+    return "world" if record is None else record.frame
 
 
 def _frame(mesh: Mesh, record) -> tuple[np.ndarray, bool]:
