@@ -6,7 +6,7 @@ PRTUSD := $(VENV)/bin/prtusd
 STAMP  := $(VENV)/.installed
 DEMO   := build/demo
 
-.PHONY: setup demo test baselines bench clean
+.PHONY: setup demo test baselines bench images clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +48,25 @@ bench: setup
 	    --resolution 64,128,256,512 --precision half,float --methods diffuse,tp,tpfl --width 320 \
 	    --ref-spp 2048 --converged-samples 8192
 	$(PY) benchmarks/tradeoffs.py $(BENCH) docs/tradeoffs.md
+
+## The README's pictures (docs/images/, small PNGs to commit): the demo frame diffuse and glossy, the
+## ground's AO map, the crate set in asset scope and a small speed-accuracy plot (a few minutes on 2 cores).
+IMAGES := docs/images
+IMGWORK := build/images
+images: setup
+	mkdir -p $(IMAGES)
+	$(PRTUSD) bake stages/demo.usda -o $(IMGWORK)/demo_baked.usda --texel-density 64 --samples 128 --quiet
+	$(PRTUSD) render $(IMGWORK)/demo_baked.usda -o $(IMAGES)/demo.png --width 480 --quiet
+	$(PRTUSD) render $(IMGWORK)/demo_baked.usda -o $(IMAGES)/demo_glossy.png --width 480 --method tpfl --quiet
+	$(PRTUSD) inspect $(IMGWORK)/demo_baked.usda --thumbnails $(IMGWORK)/thumbnails --json > $(IMGWORK)/inspect.json
+	$(PY) -c "import json, shutil; d = json.load(open('$(IMGWORK)/inspect.json')); \
+	    m = max((m for m in d['meshes'] if m['thumbnails']), key=lambda m: m['transferBytes']); \
+	    shutil.copy(m['thumbnails']['ao'], '$(IMAGES)/demo_ao.png')"
+	$(PRTUSD) bake stages/set.usda -o $(IMGWORK)/set_baked.usda --scope asset --texel-density 64 --samples 64 --quiet
+	$(PRTUSD) render $(IMGWORK)/set_baked.usda -o $(IMAGES)/set.png --width 480 --quiet
+	$(PRTUSD) bench stages/demo.usda -o $(IMGWORK)/bench --samples 16,64,256 --bands 2,3,4 --resolution 64,128 \
+	    --precision half --methods diffuse,tpfl --width 160 --ref-spp 256 --quiet
+	cp $(IMGWORK)/bench/pareto.png $(IMAGES)/pareto.png
 
 clean:
 	rm -rf build tests/output

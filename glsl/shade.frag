@@ -3,7 +3,7 @@
 //
 // Outputs, all world space / linear:
 //   0 o_color   rgb = Lo, a = 1 (coverage; the resolve turns it into alpha)
-//               Lo = prt_combine(terms, albedo, n, v) (prt.glsl), the terms
+//               Lo = max(0, prt_combine(terms, albedo, n, v)) (prt.glsl), the terms
 //               from this fragment's transfer, or interpolated from the
 //               corners' (SHADING_VERTEX 1); Fresnel always per fragment;
 //               BOUNCES 1 adds this fragment's T1 (prt_shade_bounce), or
@@ -63,7 +63,7 @@ void main() {
     PrtTerms terms = prt_shade(t, n, v);
 #endif
 #endif
-    vec3 lo = prt_combine(terms, albedo, n, v);
+    vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
     o_color = vec4(lo, 1.0);
 #if WRITE_AUX
     o_normal = vec4(n, 0.0);

@@ -157,11 +157,14 @@ def uv_command(stage, output, resolution, time_code, as_json, report) -> None:
               help="stage: every mesh occluded by the whole stage. asset: each component asset baked once "
                    "per (asset file, variant selections), self-occlusion only, into a prt layer its "
                    "instances share (instancing kept); the other meshes in stage scope.")
+@click.option("--preview", is_flag=True,
+              help="Also author each baked prim's look (diffuse, under the bake-time lights) as an unlit "
+                   "preview-purpose material (material:binding:preview) that USD viewers show.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @common_options
 def bake_command(stage, output, resolution, texel_density, budget_mb, samples, tolerance, bands, max_bands,
                  band_error, analytic, bounces, precision, seed, jobs, time_code, force, prims, shard, scheduler,
-                 retries, scope, as_json, report) -> None:
+                 retries, scope, preview, as_json, report) -> None:
     """Bake transfer textures for the meshes of STAGE into a new layer.
 
     STAGE is a .usda, .usdc, .usd or .usdz (read through USD's asset
@@ -171,7 +174,7 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     Where OUT exists, only textures whose inputs changed are re-baked; the
     summary says which and why.
     """
-    from prtusd.bake import pipeline
+    from prtusd.bake import assetscope
     from prtusd.bake import shard as sharding
     from prtusd.bake.settings import BakeSettings
 
@@ -180,13 +183,12 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
     settings = BakeSettings(resolution=resolution, samples=samples, bands=bands, precision=precision,
                             seed=seed, jobs=jobs, time=time_code, bounces=bounces, max_bands=max_bands,
                             texel_density=texel_density, budget_mb=budget_mb, tolerance=tolerance,
-                            band_error=band_error, analytic=analytic)
+                            band_error=band_error, analytic=analytic, preview=preview)
     if scope == "asset":
-        from prtusd.bake import assetscope
-
-        if shard is not None or scheduler is not None or prims:
-            raise PrtError("--scope asset takes no --shard, --scheduler or --prim")
-        result, _ = assetscope.bake_assets(stage, output, settings, report=report, force=force)
+        if shard is not None or prims:
+            raise PrtError("--scope asset takes no --shard or --prim")
+        result, _ = assetscope.bake_assets(stage, output, settings, report=report, force=force,
+                                           scheduler=scheduler, retries=retries)
     elif shard is not None:
         if scheduler is not None:
             raise PrtError("--shard and --scheduler exclude each other")
@@ -194,8 +196,8 @@ def bake_command(stage, output, resolution, texel_density, budget_mb, samples, t
         result = sharding.bake_shard(stage, output, settings, index, count, force=force, prims=list(prims),
                                      report=report)
     else:
-        result = pipeline.bake_stage(stage, output, settings, report=report, force=force, prims=list(prims),
-                                     scheduler=scheduler, retries=retries)
+        result = assetscope.bake_stage_scope(stage, output, settings, report=report, force=force,
+                                             prims=list(prims), scheduler=scheduler, retries=retries)
     if as_json:
         emit_json(result.summary())
     elif not report.quiet:
@@ -307,16 +309,19 @@ def frames_options(func):
               help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
 @click.option("--background", type=click.Choice(BACKGROUND_CHOICES), default="dome", show_default=True,
               help=BACKGROUND_HELP)
+@click.option("--light-window", type=click.Choice(["none", "hann", "lanczos"]), default="none", show_default=True,
+              help="Window on the DistantLights' SH caps: rings less, a softer and slightly weaker sun.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
-                   exposure, tone, background, as_json, report) -> None:
+                   exposure, tone, background, light_window, as_json, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
     from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
-                              msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background)
+                              msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background,
+                              light_window=light_window)
     started = time.perf_counter()
     written = render_to_files(stage, output, settings, report=report)
     if as_json:
@@ -408,8 +413,12 @@ def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json
 @time_option
 @click.option("--json", "as_json", is_flag=True,
               help="Print the whole document as JSON on stdout instead of the table.")
+@click.option("--thumbnails", "thumbnails", default=None, metavar="DIR",
+              type=click.Path(file_okay=False, dir_okay=True),
+              help="Also write per baked prim its AO map and UV chart layout as PNGs into DIR "
+                   "(the JSON names them).")
 @common_options
-def inspect_command(stage, time_code, as_json, report) -> None:
+def inspect_command(stage, time_code, as_json, thumbnails, report) -> None:
     """Show what STAGE holds and the state of its PRT data.
 
     Lists every mesh (triangles, materials, UV primvar, transfer texture with
@@ -418,8 +427,11 @@ def inspect_command(stage, time_code, as_json, report) -> None:
     the state: use `prtusd check` to fail on stale data.
     """
     from prtusd.tools import inspect_table, inspection
+    from prtusd.tools import thumbnails as thumbs
 
     doc = inspection.inspect_stage(stage, time=time_code, report=report)
+    if thumbnails is not None:
+        thumbs.write_thumbnails(stage, doc, thumbnails, time=time_code, report=report)
     if as_json:
         emit_json(doc)
     else:

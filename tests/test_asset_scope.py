@@ -3,9 +3,9 @@
 The five crates reference one asset (two looks); three are instanceable.
 An asset-scope bake writes exactly one prt layer per look, prepends it on
 every crate, opens no instance, keeps the prototype count, passes ``check``,
-is fresh for ``inspect`` and the renderer, and renders every crate close to
-a stage-scope bake of the same set (the crates barely occlude each other;
-the floor under them is the residual: asset scope leaves it out).
+is fresh for ``inspect`` and the renderer, and renders every crate as a
+stage-scope bake of the same set does up to the set's occlusion, which asset
+scope leaves out (the neighbouring crates, and the floor under them).
 """
 
 from __future__ import annotations
@@ -165,10 +165,15 @@ def _relative_rmse(a, b, ids, crate) -> float:
 
 
 def test_renders_every_crate_as_a_stage_scope_bake_does(baked, gl):
-    """Without the floor no crate reaches another: asset scope is within 1.5× the seed-to-seed RMSE of
-    stage scope (measured: 0, the same textures). With the floor, stage scope shades the crates' lower
-    hemisphere and asset scope does not: that residual is bounded, not small (measured 0.20-0.36)."""
+    """Asset scope leaves the set's occlusion out; the residual against stage scope is that occlusion.
+    Without the floor the crates, 1.4 apart, still shade each other's sides (measured relative RMSE
+    0.002-0.13, seed-to-seed 0.02-0.06): Crate_4, whose visible faces face away from every other crate,
+    is within 1.5x the seed-to-seed RMSE, the rest within 0.2. With the floor, stage scope also shades
+    the crates' lower hemisphere: a larger residual on every crate (measured 0.20-0.36)."""
     root, _ = baked
+    nofloor = Usd.Stage.Open(str(root / "nf_asset.usda"))    # no mesh outside the assets: OUT bakes none
+    assert de_instanced(nofloor) == [] and all(nofloor.GetPrimAtPath(c).IsInstance() for c in CRATES[:3])
+    assert not any(nofloor.GetRootLayer().GetPrimAtPath(f"{c}/Geom/Body") for c in CRATES)
     frames = {}
     for name in ("asset", "stage", "nf_asset", "nf_stage", "nf_seed1"):
         frames[name] = _render(gl, root / f"{name}.usda")
@@ -181,6 +186,6 @@ def test_renders_every_crate_as_a_stage_scope_bake_does(baked, gl):
         residual = _relative_rmse(frames["nf_asset"][0], frames["nf_stage"][0], ids, crate)
         seeds = _relative_rmse(frames["nf_seed1"][0], frames["nf_stage"][0], ids, crate)
         assert seeds > 0.005, crate                                     # the bound means something
-        assert residual <= 1.5 * seeds, (crate, residual, seeds)
+        assert residual <= (1.5 * seeds if crate == "/World/Crate_4" else 0.2), (crate, residual, seeds)
         floor = _relative_rmse(frames["asset"][0], frames["stage"][0], frames["asset"][1], crate)
-        assert seeds < floor < 0.5, (crate, floor)
+        assert max(seeds, residual) < floor < 0.5, (crate, floor, residual)

@@ -26,8 +26,11 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.shmath import sampling, sh, zonal
 from prtusd.store import provenance, record, textures
+from prtusd.testing.meshes import box as box_data
+from prtusd.testing.meshes import uv_sphere
 from prtusd.testing.reachscene import grid_uvs, write_reach_scene
 from prtusd.testing.scenes import cap_transfer, make_scene, plane, sphere
+from prtusd.testing.stages import StageBuilder
 from prtusd.usd import schema, xform
 from prtusd.usd.stage import open_stage, read_scene
 
@@ -45,8 +48,9 @@ def moved(mesh, m3, t=(0.0, 0.0, 0.0)):
     """``mesh`` carried by the rigid motion (m3, t): world points, normals and its local_to_world."""
     l2w = np.eye(4)
     l2w[:3, :3], l2w[:3, 3] = m3, t
-    return replace(mesh, points=mesh.points @ m3.T + t, normals=(mesh.normals.astype(np.float64) @ m3.T)
-                   .astype(np.float32), local_to_world=l2w @ mesh.local_to_world)
+    n64 = (mesh.normals if mesh.normals64 is None else mesh.normals64).astype(np.float64) @ m3.T
+    return replace(mesh, points=mesh.points @ m3.T + t, normals=n64.astype(np.float32), normals64=n64,
+                   local_to_world=l2w @ mesh.local_to_world)
 
 
 def test_prim_frame_transfer_is_the_rotated_closed_form():
@@ -180,3 +184,21 @@ def test_prim_frame_turns_with_the_prim_mirrors_included(linear):
         r, s = xform.prim_frame(q @ linear)
         np.testing.assert_allclose(s, s0, atol=1e-12)
         np.testing.assert_allclose(r, q @ r0, atol=1e-12)
+
+
+def test_read_copies_keep_their_hash_at_any_rotation(tmp_path):
+    """Float32 authored points and normals, read at seven rotations about tilted axes: one geometry
+    hash per mesh (the hash reads float64 positions and normals with cell edges off the float32 grid)."""
+    asset = StageBuilder(tmp_path / "asset.usda", root="/A", kind="component")
+    asset.mesh("S", uv_sphere(0.7, segments=64, rings=32), translate=(0.1, 0.2, 0.3))
+    asset.mesh("B", box_data((0.3, 0.2, 0.5)), translate=(0.4, 0.1, -0.2), rotate_xyz=(10, 35, 0))
+    asset.save()
+    shot = StageBuilder(tmp_path / "set.usda")
+    for i, angle in enumerate((0.0, 17.0, 35.0, 90.0, 123.4, 200.0, 271.0)):
+        shot.xform(f"C{i}", translate=(3.1 * i, 0.7 * i, -1.3 * i), rotate_xyz=(0.3 * angle, angle, 0.1 * angle),
+                   references=[(tmp_path / "asset.usda", None)])
+    shot.save()
+    hashes: dict[str, set] = {}
+    for mesh in read_scene(str(tmp_path / "set.usda")).meshes:
+        hashes.setdefault(mesh.path.rsplit("/", 1)[1], set()).add(provenance.mesh_geometry_hash(mesh))
+    assert {k: len(v) for k, v in hashes.items()} == {"S": 1, "B": 1}

@@ -89,7 +89,11 @@ def test_stage_bake_reports_opened_instances_and_renders_every_copy(crate_set, t
     assert len(warned) == len(INSTANCED)
     for prim, line in zip(INSTANCED, warned):
         assert f"de-instanced {prim}: " in line and "stage-scope bake" in line
-    assert sum(OPENED_INSTANCE_REASON in w for w in doc["warnings"]) == len(INSTANCED)
+    reasons = {w.split(": ", 1)[0].removeprefix("de-instanced "): w.split(": ", 1)[1]
+               for w in doc["warnings"] if w.startswith("de-instanced ")}
+    assert sorted(reasons) == INSTANCED and doc["keptInstances"] == []
+    for prim, why in reasons.items():   # each copy is opened for a mesh its rays reach (floor, neighbours)
+        assert "is within reach of its rays" in why and why.split(" ", 3)[2].startswith("/World/"), why
     textures = [Path(m["texture"]) for m in doc["meshes"]]
     assert len(textures) == 2 * len(stagegen.SET_COPIES) + 1
     assert len({t.name for t in textures}) == len(textures) and all(t.is_file() for t in textures)
@@ -104,7 +108,7 @@ def test_stage_bake_reports_opened_instances_and_renders_every_copy(crate_set, t
     assert inspect.returncode == 0, inspect.stderr
     opened = json.loads(inspect.stdout)["openedInstances"]
     assert [o["path"] for o in opened] == INSTANCED
-    assert all(o["reason"] == OPENED_INSTANCE_REASON for o in opened)
+    assert all(o["reason"] == reasons[o["path"]] for o in opened)   # inspect says why, as the bake did
     table = run("inspect", out)
     assert table.returncode == 0 and all(f"  {p}: stage-scope bake" in table.stdout for p in INSTANCED)
 

@@ -240,12 +240,13 @@ def test_one_digest():
 
 
 def test_every_digest_goes_through_provenance():
-    """One hash function, one home: hashlib appears only in provenance (and the RNG's key derivation,
+    """One hash function, one home: hashlib appears only in provenance and the digest it re-exports
+    (store/digests.py, below provenance so the light hashes can use it) (and the RNG's key derivation,
     which must keep its SHA-256 bytes so rays stay the same, and the asset reader, which names its cache
     copies by content and streams the bytes ``provenance.file_digest`` hashes through USD's resolver)."""
     root = Path(__file__).resolve().parents[1] / "prtusd"
     users = sorted(str(p.relative_to(root)) for p in root.rglob("*.py") if "hashlib" in p.read_text())
-    assert users == ["shmath/sampling.py", "store/provenance.py", "usd/assets.py"]
+    assert users == ["shmath/sampling.py", "store/digests.py", "store/provenance.py", "usd/assets.py"]
     assert "blake2" not in "".join(p.read_text() for p in root.rglob("*.py"))
 
 

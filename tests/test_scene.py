@@ -439,7 +439,7 @@ def test_dome_texture_errors(stage_builder, stage_dir):
         assert words in str(exc.value) and "\n" not in str(exc.value)
 
 
-def test_two_domes_use_the_first_and_other_lights_warn(stage_builder, recorder):
+def test_two_domes_add_and_other_lights_warn(stage_builder, recorder):
     b = stage_builder()
     b.mesh("Floor", meshes.plane(1.0))
     b.dome(name="DomeA", intensity=2.0)
@@ -451,10 +451,11 @@ def test_two_domes_use_the_first_and_other_lights_warn(stage_builder, recorder):
     inst.CreatePrototypesRel().SetTargets(["/World/Scatter/Proto"])
     UsdGeom.Sphere.Define(b.stage, "/World/Ball")
     sc = read(b, recorder)
-    assert sc.dome.path == "/World/DomeA" and sc.dome.scale[0] == 2.0
+    assert sc.dome.path == "/World/DomeA" and sc.dome.scale[0] == 2.0     # the background: the first dome
+    assert [light.path for light in sc.lights.lights] == ["/World/DomeA", "/World/DomeB", "/World/Sun"]
     w = recorder.warnings
-    assert any("2 DomeLights" in x for x in w)
-    for path in ("/World/Bulb", "/World/Sun", "/World/Scatter", "/World/Ball"):
+    assert not any("/World/Sun" in x or "DomeB" in x for x in w)          # both are read (and add up)
+    for path in ("/World/Bulb", "/World/Scatter", "/World/Ball"):
         hits = [x for x in w if path + " " in x]
         assert len(hits) == 1 and "not supported yet" in hits[0], path
     assert [m.path for m in sc.meshes] == ["/World/Floor"]   # instancer prototypes not read

@@ -24,7 +24,7 @@ It reads the stage through :mod:`prtusd.usd`, traces with
 
 from __future__ import annotations
 
-from prtusd.bake.pipeline import bake_stage
+from prtusd.bake.assetscope import bake_stage_scope as bake_stage
 from prtusd.bake.settings import BakeResult, BakeSettings, MeshBake
 from prtusd.bake.uvlayer import uv_layer
 

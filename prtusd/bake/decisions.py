@@ -6,9 +6,9 @@ their texels are all traced (the :class:`~prtusd.bake.executor.Assembler`
 calls it from its writer thread):
 
 - :func:`bake_light` — the light every decision is judged with, once per
-  plan: the dome at bake time at the trace bands, with and without its scale
-  (T1 is stored per unit scale), and its :func:`light_description` (the
-  texture as authored and its content hash, never a resolved path).
+  plan: the light set at bake time at the trace bands, with and without its scale
+  (T1 is stored per unit scale), and its :func:`light_description` (the dome's
+  texture as authored and its content hash, never a resolved path; the suns).
 - :func:`decide_transfer` — a prim's T0: ``samples`` (mean rays, share of
   the cap saved), ``mode`` (``analytic`` when no coefficient departs from the
   unshadowed cosine by more than :func:`analytic_tolerance`), ``bands``
@@ -98,13 +98,27 @@ def bake_light(plan: BakePlan) -> dict:
     """
     cached = plan.light
     if cached is None:
-        dome = plan.scene.dome
-        cached = {"sh": lighting.light_coefficients(dome, plan.settings.trace_bands()),
-                  "unit": lighting.light_coefficients(dome, plan.settings.trace_bands(), unit=True),
-                  "description": light_description(
-                      dome, authored_texture(plan.stage, dome.path, plan.settings.time))}
+        lights, dome = plan.scene.lights, plan.scene.dome
+        cached = {"sh": lighting.light_coefficients(lights, plan.settings.trace_bands()),
+                  "unit": lighting.light_coefficients(lights, plan.settings.trace_bands(), unit=True),
+                  "description": _with_suns(light_description(
+                      dome, authored_texture(plan.stage, dome.path, plan.settings.time)), lights)}
         plan.light = cached
     return cached
+
+
+def _with_suns(found: dict, lights) -> dict:
+    """The dome's description with every sun of the set added (``"suns"``, and the text); only suns: theirs."""
+    suns = [{"path": s.path, "angle": float(s.angle_deg), "normalize": bool(s.normalize),
+             "illuminance": [float(v) for v in s.illuminance()]} for s in lights.distant]
+    if not suns:
+        return found
+    text = "; ".join(f"DistantLight {s['path']}: angle {s['angle']:g}°, illuminance "
+                     f"{max(s['illuminance']):g}" for s in suns)
+    if not lights.domes:
+        return {"kind": "distant", "path": suns[0]["path"], "texture": None, "scale": found["scale"],
+                "suns": suns, "text": text}
+    return {**found, "suns": suns, "text": f"{found['text']}; {text}"}
 
 
 def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:

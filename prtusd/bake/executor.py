@@ -203,7 +203,7 @@ class TileContext:
                     tex.append(fitted)
                     uvs.append(self.job.uvs[g])
                 self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
-                                                      lighting.light_coefficients(self.scene.dome, bands, unit=True),
+                                                      lighting.light_coefficients(self.scene.lights, bands, unit=True),
                                                       bands, self._report,
                                                       frames=frames)
             return self._surfaces

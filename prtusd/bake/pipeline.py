@@ -68,6 +68,7 @@ Opened instances
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import time
@@ -76,7 +77,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prtusd.bake import distributed, uvs
+from prtusd.bake import distributed, preview, uvs
 from prtusd.bake.executor import (
     Assembler,
     LocalExecutor,
@@ -95,14 +96,18 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.store import provenance
 from prtusd.store.record import KINDS, is_texture_name, record_path, texture_name
 from prtusd.usd import schema
-from prtusd.usd.overlay import author_transfer, create_overlay, opened_instance_warning
+from prtusd.usd.overlay import author_transfer, create_overlay, note_open_reason, opened_instance_warning
 
 
 def bake_stage(stage_path: str, output: str, settings: BakeSettings, report: Reporter | None = None, *,
                force: bool = False, prims: list[str] | None = None, scheduler: str | None = None,
                retries: int = 2) -> BakeResult:
-    """``prtusd bake``: UVs where missing, T0 for every mesh (and T1 with
-    ``bounces=1``), as a new layer; incremental where OUT exists.
+    """One overlay layer: UVs where missing, T0 for every mesh (and T1 with
+    ``bounces=1``), as a new layer; incremental where OUT exists. Every
+    instance above a baked mesh is opened: this is the bake of the bake's
+    own tests and benchmarks; ``prtusd bake`` (:func:`prtusd.bake.bake_stage`,
+    :func:`prtusd.bake.assetscope.bake_stage_scope`) also keeps the
+    instances nothing else reaches.
 
     Parameters
     ----------
@@ -216,7 +221,8 @@ def run_phase(plan: BakePlan, kind: str, tiles: list[Tile], executor, job: Phase
 
 # ----------------------------------------------------------------- committing
 
-def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult, finish=None) -> None:
+def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult, finish=None,
+           opened_reasons: dict[str, str] | None = None) -> None:
     """Name the new textures by content, author the layer and the bake record, rename, then clean up.
 
     The order (module docs, "Commit"): textures (new content names, never a
@@ -238,15 +244,19 @@ def commit(plan: BakePlan, outputs: OutputSet, written: dict, result: BakeResult
         records[w.g] = rec
         if w.selected and (w.t0 == BAKE or w.t1 == BAKE) and rec.get("decisions"):
             result.decisions[w.path] = json.loads(rec["decisions"])
+    previews = preview.author_previews(plan, overlay, outputs, written, records) if plan.settings.preview else {}
     if finish is not None:                      # last edits before the commit (prtusd.bake.assetscope)
         finish(overlay.layer)
     result.opened_instances = list(overlay.opened_instances)
     for prim in overlay.opened_instances:
-        message = opened_instance_warning(prim)
+        reason = (opened_reasons or {}).get(prim)
+        if reason is not None:
+            note_open_reason(overlay, prim, reason)
+        message = opened_instance_warning(prim, reason)
         result.warnings.append(message)
         if plan.report is not None:
             plan.report.warn(message)
-    record = new_record(plan, written, records)
+    record = dataclasses.replace(new_record(plan, written, records), previews=previews)
     _check_names(record)
     text = record.to_json().encode()
     # The layer before the record: OutputSet renames in this order, the layer's rename is the commit point.
@@ -305,7 +315,9 @@ def _remove_unreferenced(plan: BakePlan, record) -> list[str]:
     T1, prims now analytic, re-baked textures), content-named textures no record names (a bake killed
     after renaming them), and temporaries of bakes that are no longer running. Returns what went."""
     named = {info["path"] for prim in record.prims.values() for info in prim.files.values() if info}
+    named |= {info["path"] for info in record.previews.values()}
     before = ({info["path"] for prim in plan.previous.prims.values() for info in prim.files.values() if info}
+              | {info["path"] for info in plan.previous.previews.values()}
               if plan.previous is not None else set())
     kept = {os.path.normpath(plan.out.parent / rel) for rel in named}
     removed = set()
@@ -359,15 +371,19 @@ def new_result(plan: BakePlan, backend: str) -> BakeResult:
 
 def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Reporter | None = None,
          force: bool = False, prims: list[str] | None = None, scheduler: str | None = None,
-         retries: int = 2, finish=None) -> BakeResult:
+         retries: int = 2, finish=None, exclude: set[str] | None = None,
+         opened_reasons: dict[str, str] | None = None) -> BakeResult:
     """A whole bake on one machine or one cluster: :func:`prtusd.bake.bake_stage` documents it.
 
-    ``finish(layer)``, when given, edits the layer last, before it is committed.
+    ``finish(layer)``, when given, edits the layer last, before it is committed; the meshes in
+    ``exclude`` get nothing in OUT, not even what OUT held (their data comes through a prepended prt
+    layer, :mod:`prtusd.bake.assetscope`); ``opened_reasons`` says why an instance was opened, per instance
+    (else :data:`prtusd.usd.overlay.OPENED_INSTANCE_REASON`).
     """
     report = ensure(report)
     t_start = time.perf_counter()
     report.plan(progress_phases(None))
-    plan = build_plan(stage_path, output, settings, force=force, prims=prims, report=report)
+    plan = build_plan(stage_path, output, settings, force=force, prims=prims, report=report, exclude=exclude)
     report.plan(progress_phases(plan))
     result = new_result(plan, "local" if scheduler is None else "dask")
     written: dict = {}
@@ -393,7 +409,7 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
             sink.close()
             result.timings[kind] = time.perf_counter() - t
         t = time.perf_counter()
-        commit(plan, outputs, written, result, finish)
+        commit(plan, outputs, written, result, finish, opened_reasons)
         result.timings["write"] = time.perf_counter() - t
     result.seconds = time.perf_counter() - t_start
     result.timings["total"] = result.seconds

@@ -167,7 +167,8 @@ def _check_sibling_layers(out: Path) -> None:
 # ----------------------------------------------------------------- building
 
 def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, *, force: bool = False,
-               prims: list[str] | None = None, resume: bool = False, report: Reporter | None = None) -> BakePlan:
+               prims: list[str] | None = None, resume: bool = False, report: Reporter | None = None,
+               exclude: set[str] | None = None) -> BakePlan:
     """Read STAGE and OUT and decide (module docs).
 
     Parameters
@@ -182,6 +183,9 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
         Shards and merges: when OUT's record says T1 is ``pending`` after a
         T0 merge, ``force`` applies to T1 only (T0 was just forced).
     report : Reporter, optional
+    exclude : set of str, optional
+        Meshes this OUT holds nothing for, whatever it held before (their
+        data comes through a prepended prt layer).
 
     Raises
     ------
@@ -208,7 +212,9 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
         if unknown:
             raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
     prev = plan.previous.prims if plan.previous else {}
-    plan.work = [MeshWork(g, m, plan.prims is None or m.path in plan.prims or m.path in behind, prev.get(m.path))
+    gone = exclude or set()
+    plan.work = [MeshWork(g, m, m.path not in gone and (plan.prims is None or m.path in plan.prims or m.path in behind),
+                          None if m.path in gone else prev.get(m.path))
                  for g, m in enumerate(plan.scene.meshes)]
     plan.behind = behind
     plan.timings["read"] = time.perf_counter() - t
@@ -272,8 +278,7 @@ def _decide_transfer(plan: BakePlan) -> None:
 
 
 def _decide_interreflection(plan: BakePlan) -> None:
-    dome = plan.scene.dome
-    plan.light_hash = provenance.light_distribution_hash(dome)     # recorded: names a reason
+    plan.light_hash = provenance.light_distribution_hash(plan.scene.lights)     # recorded: names a reason
     plan.materials_hash = provenance.materials_hash(plan.scene)
 
     forced = plan.force
@@ -407,5 +412,8 @@ def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: di
     pending = None
     if any(w.t1 == BAKE and (w.g, "interreflection") not in written for w in plan.work):
         pending = "interreflection"
+    occluders = {p: {"geometry": plan.index.geometry[p], "bounds": plan.index.bounds[g]}
+                 for g, p in enumerate(plan.index.paths) if p not in prims}
     return BakeRecord(settings=plan.hashed, bounces=plan.settings.bounces, epsilon=plan.index.epsilon,
-                      light=plan.light_hash, materials=plan.materials_hash, prims=prims, pending=pending)
+                      light=plan.light_hash, materials=plan.materials_hash, prims=prims, pending=pending,
+                      occluders=occluders)

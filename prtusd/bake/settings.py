@@ -88,6 +88,9 @@ class BakeSettings:
     band_error: float = 0.01
     analytic: bool = True
     scope: str = "stage"           # "asset": :mod:`prtusd.bake.assetscope` (recorded, hashed only then)
+    #: also author each baked prim's look as a preview-purpose material (:mod:`prtusd.bake.preview`);
+    #: an output, not an input: not hashed
+    preview: bool = False
 
     def hashed(self) -> dict:
         """The settings that change a texture's content (not ``jobs``)."""
@@ -156,6 +159,8 @@ class BakeResult:
     decisions: dict = field(default_factory=dict)
     #: instance prims whose ``instanceable`` the layer turned off (``openedInstances``)
     opened_instances: list[str] = field(default_factory=list)
+    #: instance prims a stage-scope bake kept instanced (nothing else in reach; ``keptInstances``)
+    kept_instances: list[str] = field(default_factory=list)
 
     @property
     def rays(self) -> int:
@@ -178,7 +183,7 @@ class BakeResult:
                "meshes": [m.summary() for m in self.meshes], "rebaked": self.rebaked, "kept": self.kept,
                "removed": self.removed, "timings": self.timings, "bytes": self.bytes,
                "warnings": self.warnings, "decisions": self.decisions,
-               "openedInstances": list(self.opened_instances)}
+               "openedInstances": list(self.opened_instances), "keptInstances": list(self.kept_instances)}
         if self.shard is not None:
             doc["shard"] = self.shard
         return doc

@@ -13,9 +13,13 @@ counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
   :class:`prtusd.shmath.brdf_sampling.PointBRDF` (Lambertian ``albedo/π``
   for ``model="diffuse"``); ray origins by
   :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets.
-- **Direct light** (:meth:`Integrator.direct`): one dome sample and one
-  BRDF sample per path, combined by MIS (:meth:`Integrator.mis`: power
-  heuristic, β = 2, or balance), each with its shadow ray.
+- **Direct light** (:meth:`Integrator.direct`): per dome one dome sample and,
+  per path, one BRDF sample, combined by MIS (:meth:`Integrator.mis`: power
+  heuristic, β = 2, or balance; each dome is its own term of the sum, the
+  BRDF sample weighed against each dome's pdf), each with its shadow ray;
+  per DistantLight one cone sample of its disk (next-event estimation,
+  :class:`prtusd.reference.sun.Sun`; no MIS, BRDF samples never count a sun).
+  Every light of ``Scene.lights`` adds.
 - **One bounce** (:meth:`Integrator.shade`, ``bounces=1``): the BRDF
   sample's ray, when it hits q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω)/pdf(ω)``
   with ``L_q`` q's **direct** light only: light → q → p → eye, the path set
@@ -40,9 +44,12 @@ from prtusd.reference.settings import (
     BRDF_Q,
     ENV_P,
     ENV_Q,
+    LIGHT_STREAM_STEP,
     PATH_KEY,
+    SUN_STREAM,
     ReferenceSettings,
 )
+from prtusd.reference.sun import Sun
 from prtusd.shmath import brdf_sampling
 from prtusd.shmath.brdf import lobe_exponent, reflect
 from prtusd.shmath.sampling import hash_key, to_unit
@@ -69,7 +76,10 @@ class Integrator:
     def __init__(self, scene: Scene, settings: ReferenceSettings, report: Reporter) -> None:
         self.settings = settings
         self.tracer = Tracer(scene)
-        self.env = Environment(scene.dome)
+        self.env = Environment(scene.dome)                 # the background (the first dome)
+        domes = scene.lights.domes
+        self.envs = [self.env] + [Environment(d) for d in domes[1:]] if domes else []
+        self.suns = [Sun(light) for light in scene.lights.distant]
         self.seed = int(settings.seed)
         self.rays = 0
         self._rays_lock = threading.Lock()
@@ -190,19 +200,31 @@ class Integrator:
         b = surf.brdf
         n = len(b)
         lo = np.zeros((n, 3))
-        # Environment sampling.
-        d_e, p_e, L_e = self.env.sample(self.uniforms(sid, env_stream, 3))
-        cos_e = np.einsum("ij,ij->i", b.normal, d_e)
-        sel = np.flatnonzero(cos_e > 0.0)
-        if sel.size:
-            bs = b.subset(sel)
-            contrib = bs.eval(d_e[sel]) * L_e[sel] * (cos_e[sel] / p_e[sel])[:, None]
-            live = np.any(contrib != 0.0, axis=1)
-            sel, contrib, bs = sel[live], contrib[live], bs.subset(live)
+        # Environment sampling, per dome.
+        for j, env in enumerate(self.envs):
+            d_e, p_e, L_e = env.sample(self.uniforms(sid, env_stream + LIGHT_STREAM_STEP * j, 3))
+            cos_e = np.einsum("ij,ij->i", b.normal, d_e)
+            sel = np.flatnonzero(cos_e > 0.0)
             if sel.size:
-                w = self.mis(p_e[sel], bs.pdf(d_e[sel]))
-                vis = ~self.occluded(surf.origin[sel], d_e[sel])
-                lo[sel] += contrib * (w * vis)[:, None]
+                bs = b.subset(sel)
+                contrib = bs.eval(d_e[sel]) * L_e[sel] * (cos_e[sel] / p_e[sel])[:, None]
+                live = np.any(contrib != 0.0, axis=1)
+                sel, contrib, bs = sel[live], contrib[live], bs.subset(live)
+                if sel.size:
+                    w = self.mis(p_e[sel], bs.pdf(d_e[sel]))
+                    vis = ~self.occluded(surf.origin[sel], d_e[sel])
+                    lo[sel] += contrib * (w * vis)[:, None]
+        # The suns: next-event estimation of each disk.
+        for j, sun in enumerate(self.suns):
+            d_s, weight = sun.sample(self.uniforms(sid, env_stream + SUN_STREAM + LIGHT_STREAM_STEP * j, 2))
+            cos_s = np.einsum("ij,ij->i", b.normal, d_s)
+            sel = np.flatnonzero(cos_s > 0.0)
+            if sel.size:
+                contrib = b.subset(sel).eval(d_s[sel]) * weight[sel] * cos_s[sel, None]
+                live = np.any(contrib != 0.0, axis=1)
+                sel, contrib = sel[live], contrib[live]
+                if sel.size:
+                    lo[sel] += contrib * (~self.occluded(surf.origin[sel], d_s[sel]))[:, None]
         # BRDF sampling.
         d_b, p_b = b.sample(self.uniforms(sid, brdf_stream, 3))
         cos_b = np.einsum("ij,ij->i", b.normal, d_b)
@@ -213,8 +235,13 @@ class Integrator:
             live = np.any(weight != 0.0, axis=1)
             sel, weight = sel[live], weight[live]
         if sel.size:
-            L_b = self.env.radiance(d_b[sel])
-            w = self.mis(p_b[sel], self.env.pdf(d_b[sel]))
+            if len(self.envs) == 1:
+                L_b = self.env.radiance(d_b[sel])
+                w = self.mis(p_b[sel], self.env.pdf(d_b[sel]))
+            else:                                   # each dome's term, MIS-weighed against its own pdf
+                L_b, w = np.zeros((sel.size, 3)), 1.0
+                for env in self.envs:
+                    L_b += env.radiance(d_b[sel]) * self.mis(p_b[sel], env.pdf(d_b[sel]))[:, None]
             if keep_brdf_hits:
                 hits = self.intersect(surf.origin[sel], d_b[sel])
                 escaped = hits["geomID"] < 0

@@ -37,6 +37,9 @@ SAMPLE_BITS = 24
 MAX_SPP = 1 << SAMPLE_BITS
 # Hash streams of the random dimensions (3 uniforms each).
 ENV_P, BRDF_P, ENV_Q, BRDF_Q = 10, 20, 30, 40
+#: Light j of a kind draws from its strategy's stream + j·LIGHT_STREAM_STEP (the first dome: the stream itself);
+#: the suns from the dome's stream + SUN_STREAM + j·LIGHT_STREAM_STEP (2 uniforms each).
+LIGHT_STREAM_STEP, SUN_STREAM = 100, 1000
 
 
 @dataclass

@@ -101,10 +101,10 @@ from prtusd.render.methods import (
 )
 from prtusd.render.packing import (
     corner_st,
-    dome_key,
     fit_coefficients,
     gl_rows,
     interreflection_layers,
+    lights_key,
     pack_interreflection,
 )
 from prtusd.render.primlight import PrimLightTable
@@ -114,6 +114,7 @@ from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
 from prtusd.usd import assets
+from prtusd.usd.lights import LightSet
 from prtusd.usd.material import Material, load_albedo_texture
 
 
@@ -209,11 +210,13 @@ class RenderDelegate:
         Window on the glossy lobe's zonal coefficients.
     bounces : {0, 1}
         1 reads every mesh's inter-reflection texture T1 (``BOUNCES``).
+    light_window : {"none", "hann", "lanczos"}
+        Window on the suns' SH caps (:func:`prtusd.shmath.lighting.light_coefficients`).
     """
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
-                 bounces: int = 0) -> None:
+                 bounces: int = 0, light_window: str = "none") -> None:
         self.shading_method = by_name(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
@@ -221,8 +224,9 @@ class RenderDelegate:
             raise PrtError(f"unknown texture precision {texture_precision!r}; choose float or half")
         if tp_variant not in TP_VARIANTS:
             raise PrtError(f"unknown TP variant {tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
-        if lobe_window not in LOBE_WINDOWS:
-            raise PrtError(f"unknown lobe window {lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
+        for name, win in (("lobe", lobe_window), ("light", light_window)):
+            if win not in LOBE_WINDOWS:
+                raise PrtError(f"unknown {name} window {win!r}; choose {', '.join(LOBE_WINDOWS)}")
         if bounces not in BOUNCES:
             raise PrtError(f"--bounces must be 0 or 1, got {bounces}")
         self.gl = gl
@@ -234,6 +238,7 @@ class RenderDelegate:
         self.texture_precision = texture_precision
         self.tp_variant = tp_variant
         self.lobe_window = lobe_window
+        self.light_window = light_window
         self.bounces = int(bounces)
         self.report = ensure(report)
         self.meshes: list[MeshResource] = []
@@ -323,11 +328,13 @@ class RenderDelegate:
         self.gl.check("scene sync")
 
     def _sync_light(self, scene: RenderScene) -> None:
-        dome = scene.dome
-        key = dome_key(dome, self.bands)
+        dome = scene.dome                   # the background; the SH light is every light of the set
+        lights = getattr(scene, "lights", None) or LightSet.of(dome)
+        key = lights_key(lights, self.bands, self.light_window)
         if key != self._light_key:
             self.stats.light_projections += 1
-            self.set_light_coefficients(light_coefficients(dome, self.bands), dome.scale)
+            self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window),
+                                        lights.scale)
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()

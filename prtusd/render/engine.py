@@ -103,6 +103,8 @@ class RenderSettings:
     lobe_window : {"none", "hann", "lanczos"}
         Window on the glossy lobe's zonal coefficients (tames ringing of
         sharp lobes; :func:`prtusd.shmath.zonal.window`). ``tp``/``tpfl`` only.
+    light_window : {"none", "hann", "lanczos"}
+        Window on the DistantLights' SH caps (rings less, a softer and weaker sun; docs/lights.md).
     """
 
     width: int | None = None
@@ -122,6 +124,7 @@ class RenderSettings:
     texture_precision: str = "float"
     tp_variant: str = "sparse"
     lobe_window: str = "none"
+    light_window: str = "none"
 
     def validate(self) -> None:
         """PrtError on a value no render can use."""
@@ -144,6 +147,8 @@ class RenderSettings:
             raise PrtError(f"unknown TP variant {self.tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
         if self.lobe_window not in LOBE_WINDOWS:
             raise PrtError(f"unknown lobe window {self.lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
+        if self.light_window not in LOBE_WINDOWS:
+            raise PrtError(f"unknown light window {self.light_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         if self.bands is not None and not 1 <= self.bands <= 8:
             raise PrtError(f"bands must be between 1 and 8, got {self.bands}")
 
@@ -256,7 +261,8 @@ class Renderer:
                                            self._bands(scene), self.settings.texture_precision, self.report,
                                            tp_variant=self.settings.tp_variant,
                                            lobe_window=self.settings.lobe_window,
-                                           bounces=self.settings.bounces)
+                                           bounces=self.settings.bounces,
+                                           light_window=self.settings.light_window)
         self.delegate.sync(scene, dirty)
         self._report(scene)
         return scene

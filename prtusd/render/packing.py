@@ -4,7 +4,7 @@
 the albedo ``st`` of every corner, :func:`fit_coefficients`
 zero-pads or truncates coefficients to the render's band count,
 :func:`pack_interreflection` (with :func:`interreflection_layers`) packs T1
-for the shaders, and :func:`dome_key` says when the light must be
+for the shaders, and :func:`dome_key` (:func:`lights_key` for a light set) says when the light must be
 re-projected. The light's SH itself is :func:`prtusd.shmath.lighting.light_coefficients`'s
 and the unshadowed transfer :func:`prtusd.shmath.zonal.unshadowed_transfer`'s.
 
@@ -46,6 +46,14 @@ def dome_key(dome: DomeLight, bands: int) -> str:
     image = None if dome.image is None else np.asarray(dome.image)
     return digest("dome-sh", int(bands), np.asarray(dome.scale, dtype=np.float64),
                   np.asarray(dome.to_world, dtype=np.float64), image)
+
+
+def lights_key(lights, bands: int, window: str = "none") -> str:
+    """:func:`dome_key` of a light set (every dome; every sun's direction, angle, normalize, scale) and window."""
+    parts = [dome_key(light, bands) if light.kind == "dome" else
+             digest("sun", np.asarray(light.direction, np.float64), float(light.angle_deg), bool(light.normalize),
+                    np.asarray(light.scale, np.float64)) for light in lights.lights]
+    return digest("lights-sh", int(bands), window, *parts)
 
 
 def corner_st(mesh, materials, corners: int) -> np.ndarray:

@@ -68,6 +68,7 @@ from prtusd.store.provenance import StageInputs, digest
 from prtusd.usd import schema
 from prtusd.usd.camera import Camera, choose_camera
 from prtusd.usd.light import DomeLight
+from prtusd.usd.lights import LightSet
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
@@ -137,6 +138,7 @@ class RenderScene:
     dome_fingerprint: str = ""
     camera_fingerprint: str = ""
     inputs: StageInputs | None = None      # what freshness read, for the T1 question below
+    lights: LightSet | None = None         # every light (None: the set of ``dome`` alone)
     _stale_t1: list[str] | None = field(default=None, repr=False)
 
     def stale_interreflection_prims(self) -> list[str]:
@@ -213,6 +215,13 @@ def _material_fingerprint(mat: Material) -> str:
 def _dome_fingerprint(dome: DomeLight) -> str:
     return digest(dome.path, np.asarray(dome.scale, float), np.asarray(dome.to_world, float),
                    dome.texture_file, None if dome.image is None else dome.image)
+
+
+def _lights_fingerprint(lights: LightSet) -> str:
+    """Every light of the set: the domes' fingerprints, the suns' direction, angle, normalize and scale."""
+    return digest(*[_dome_fingerprint(light) if light.kind == "dome" else
+                    digest(light.path, np.asarray(light.direction, float), light.angle_deg, light.normalize,
+                           np.asarray(light.scale, float)) for light in lights.lights])
 
 
 def _camera_fingerprint(cam: Camera) -> str:
@@ -334,7 +343,7 @@ class SceneIndex:
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,
                            material_fingerprints=[_material_fingerprint(m) for m in scene.materials],
-                           dome_fingerprint=_dome_fingerprint(scene.dome),
+                           dome_fingerprint=_lights_fingerprint(scene.lights), lights=scene.lights,
                            camera_fingerprint=_camera_fingerprint(camera), inputs=inputs)
 
     @staticmethod

@@ -13,13 +13,14 @@ that is in no asset any more, is judged in the stage as before.
 
 from __future__ import annotations
 
+import dataclasses
 import weakref
 
 from pxr import Sdf, Usd
 
 from prtusd.core.progress import SILENT
 from prtusd.usd import schema
-from prtusd.usd.assetref import asset_layer, enclosing_asset
+from prtusd.usd.assetref import KEPT_IN_STAGE, SCOPE_KEY, asset_layer, baked_asset
 from prtusd.usd.stage import read_scene
 
 #: scope value of an asset-scope record's settings.
@@ -46,7 +47,7 @@ def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float 
     """
     mesh = inputs.mesh(path, time)
     prim = inputs.stage.GetPrimAtPath(path) if is_asset_scope(record) else None
-    found = enclosing_asset(prim) if prim else None
+    found = baked_asset(prim) if prim else None
     if found is None:
         return {"mesh": mesh, "index": inputs.index(time)}
     top, key = found
@@ -55,6 +56,25 @@ def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float 
         scene = read_scene(Usd.Stage.Open(asset_layer(key)), time=time, report=SILENT)
         cache[key, time] = ({m.path: m for m in scene.meshes}, index_type(scene))
     meshes, index = cache[key, time]
-    own = meshes.get(str(prim.GetPath().ReplacePrefix(top.GetPath(), Sdf.Path(key.root))))
+    own = meshes.get(str(prim.GetPath().ReplacePrefix(top.GetPath(), Sdf.Path(key.own_root))))
     uv = mesh.primvars.get(record.uv_primvar) if mesh is not None else None
     return {"mesh": own, "index": index, "uv": uv}
+
+
+def watch_kept_reach(inputs, path: str, record: schema.TransferRecord, time: float | None, judged):
+    """``judged`` (a :class:`~prtusd.store.provenance.Freshness`), stale where ``path`` lies in an instance a
+    stage-scope bake kept (``prt:scope = "stage"`` in the instance's customData) and a mesh outside the
+    instance has come within reach of its rays since: that bake would open the instance now."""
+    prim = inputs.stage.GetPrimAtPath(path) if is_asset_scope(record) and judged.state != "missing" else None
+    found = baked_asset(prim) if prim else None
+    if found is None or found[0].GetCustomData().get(SCOPE_KEY) != KEPT_IN_STAGE:
+        return judged
+    mesh = inputs.mesh(path, time)
+    root = f"{found[0].GetPath()}/"
+    seen = [p for p in inputs.index(time).reach(mesh) if not p.startswith(root)] if mesh is not None else []
+    if not seen:
+        return judged
+    more = f" (and {len(seen) - 1} more)" if len(seen) > 1 else ""
+    reason = (f"{seen[0]}{more} came within reach of instance {found[0].GetPath()}, which a stage-scope bake "
+              "kept instanced (a re-bake opens it)")
+    return dataclasses.replace(judged, state="stale", reasons=(*judged.reasons, reason), expected=None)

@@ -30,6 +30,12 @@ from prtusd.usd.xform import prim_frame
 QUANTUM_BITS = 20
 #: The quantum of unit vectors and of S in hashes.
 NORMAL_QUANTUM = 2.0 ** -20
+#: Where :func:`quantized` puts the cell edges of positions: at ``(n + 1 − QUANTUM_PHASE)·quantum``, a
+#: non-dyadic fraction. USD's float32 points lie on a dyadic grid that holds the half-quantum points
+#: ``(n + ½)·quantum`` (one float32 coordinate in 16 in the top binade): plain rounding put those exactly on
+#: an edge, and the 1e-16 rounding of a rigid motion flipped them (every rotated copy of a 2,000-vertex
+#: sphere read stale). No float32 coordinate sits within 2⁻²⁸ quanta of these edges.
+QUANTUM_PHASE = 1.0 / 3.0
 
 #: The reason when a prim moved and not everything within its reach moved with it.
 MOVED = "it moved relative to what its rays reach"
@@ -47,14 +53,23 @@ def mesh_frame(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return r, s, m[:3, 3].copy()
 
 
-def quantized(values: np.ndarray, quantum: float | None = None) -> np.ndarray:
+def quantized(values: np.ndarray, quantum: float | None = None, *, phase: float | None = None) -> np.ndarray:
     """``values`` as int64 multiples of a power-of-two ``quantum`` (default ``2^-20`` of their largest
     magnitude, rounded to a power of two): what every frame-relative hash reads, so that the float
-    rounding of a rigid motion (about 1e-16 relative) does not change a hash."""
+    rounding of a rigid motion (about 1e-16 relative) does not change a hash.
+
+    The default (positions: float64 world points of float32 data) puts its cell edges off the dyadic
+    grid (:data:`QUANTUM_PHASE`), and so does ``phase`` (the geometry hash's normals, float64
+    :attr:`prtusd.usd.mesh.Mesh.normals64`: float32 normals' rounding, up to 0.05 quantum after a generic
+    turn, would cross some edge wherever edges are put); otherwise an explicit ``quantum`` (frames, S)
+    rounds to the nearest multiple."""
     values = np.asarray(values, dtype=np.float64)
     if quantum is None:
         top = float(np.abs(values).max()) if values.size else 0.0
         quantum = 2.0 ** (round(np.log2(top)) - QUANTUM_BITS) if top > 0 else 1.0
+        phase = QUANTUM_PHASE if phase is None else phase
+    if phase is not None:
+        return np.floor(values / quantum + phase).astype(np.int64)
     return np.rint(values / quantum).astype(np.int64)
 
 
@@ -117,7 +132,8 @@ class FrameReach:
 
     def _local_mesh(self, mesh: Mesh) -> Mesh:
         r = mesh_frame(mesh)[0]
-        return replace(mesh, points=prim_points(mesh), normals=(np.asarray(mesh.normals, np.float64) @ r))
+        return replace(mesh, points=prim_points(mesh), normals=(np.asarray(mesh.normals, np.float64) @ r),
+                       normals64=None)
 
     def _own_margin(self, mesh: Mesh) -> float:
         lo, hi = box(prim_points(mesh))
@@ -172,6 +188,8 @@ def transfer_reasons(record, mesh: Mesh, index, uv_digest: str, settings, previo
         reasons.append("settings changed: " + ", ".join(f"{k} {before.get(k)!r} -> {now.get(k)!r}"
                                                        for k in changed))
     prev = previous.prims.get(mesh.path) if previous is not None else None
+    if prev is None and previous is not None:
+        return reasons or baked_elsewhere_reasons(record, mesh, index, uv_digest, previous)
     if prev is None or prev.record.get("input_hash") != record.input_hash:
         return reasons or [T0_DIFFERS]
     geo_now = index.geometry_of(mesh)
@@ -190,20 +208,41 @@ def transfer_reasons(record, mesh: Mesh, index, uv_digest: str, settings, previo
     box_now = dict(zip(index.paths, index.bounds))
     old_reach = set()
     if not own:
-        others = [p for p in previous.prims if p != mesh.path]
+        others = [p for p in (*previous.prims, *previous.occluders) if p != mesh.path]
         if others:
-            boxes = np.stack([previous.prims[p].bounds for p in others])
+            boxes = np.stack([previous.bounds_of(p) for p in others])
             mask = reach.reach_mask(mesh, boxes, reach.REACH_MARGIN_OFFSETS * previous.epsilon)
             old_reach = {p for p, hit in zip(others, mask) if hit}
     for p in sorted(new_reach | old_reach):
-        then = previous.prims[p].geometry if p in previous.prims else None
+        then = previous.geometry_of(p)
         now_geo = index.geometry.get(p)
         if then != now_geo:
             what = "appeared" if then is None else "was removed" if now_geo is None else "changed"
             reasons.append(f"occluder {p} {what}")
         elif p in new_reach and p not in old_reach:
             reasons.append(f"{p} came within reach")
-        elif p in box_now and p in previous.prims and not np.allclose(box_now[p], previous.prims[p].bounds,
-                                                                      rtol=0.0, atol=1e-9):
+        elif p in box_now and previous.bounds_of(p) is not None and not np.allclose(
+                box_now[p], previous.bounds_of(p), rtol=0.0, atol=1e-9):
             reasons.append(f"occluder {p} moved")
+    return reasons or [T0_DIFFERS]
+
+
+def baked_elsewhere_reasons(record, mesh: Mesh, index, uv_digest: str, previous) -> list[str]:
+    """The reasons for a texture baked at another path (a referenced asset: its bake record names the
+    asset's path, not the prim's). World boxes of another stage say nothing about this one, so only what
+    is frame-free is compared: its own-frame geometry, its UVs and, when the bake saw no other mesh (the
+    asset alone), its reach set, all of which then came within reach."""
+    src = next((p for p in previous.prims.values() if p.record.get("input_hash") == record.input_hash), None)
+    if src is None:
+        return [T0_DIFFERS]
+    reasons = []
+    geo_now = index.geometry_of(mesh)
+    if geo_now != src.geometry:
+        reasons.append(SCALE_CHANGED if geo_now.split(".")[-1] != src.geometry.split(".")[-1]
+                       else "its geometry changed")
+    if uv_digest != src.uv_hash:
+        reasons.append("its UVs changed")
+    alone = len(previous.prims) == 1 and not previous.occluders
+    if alone:
+        reasons += [f"{p} came within reach (baked alone at {src.path})" for p in sorted(index.reach(mesh))]
     return reasons or [T0_DIFFERS]

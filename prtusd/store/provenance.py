@@ -8,7 +8,7 @@ call these two functions, so they cannot disagree.
 
 Digests
 -------
-One hash, SHA-256. :func:`digest` hashes parts in order, each followed by a
+One hash, SHA-256. :func:`digest` (:mod:`prtusd.store.digests`) hashes parts in order, each followed by a
 NUL byte: an array by its dtype, shape and bytes, a mapping by its items in
 key order, anything else by its ``repr`` (so pass large arrays as parts of
 their own, never inside a tuple: numpy's repr elides). Input hashes, the bake record, the
@@ -23,8 +23,8 @@ What the hashes cover (content only, in the prim's own frame: :mod:`prtusd.store
     settings, its ε and the geometry of every mesh its rays can reach, in
     its frame (:meth:`OcclusionIndex.relative_reach`). T1
     (:func:`interreflection_input_hash`): its own T0 hash, the T0 hashes of
-    what it sees, the dome's image and its orientation relative to the
-    prim (not its scale), the materials of itself and its reach set, the
+    what it sees, the light set's shape and its orientation relative to the
+    prim (not the scale of a single light: :mod:`prtusd.store.lighthash`), the materials of itself and its reach set, the
     settings. :func:`scene_fingerprint`: paths and geometry hashes in scene
     order, what a farm worker checks it read.
 
@@ -76,9 +76,11 @@ from prtusd.geometry import reach
 from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.shmath.sampling import string_key
-from prtusd.store.assetinputs import judged_inputs
-from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, SCALE_CHANGED, T0_DIFFERS, FrameReach, mesh_frame,
-                                     prim_points, quantized, transfer_reasons)
+from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
+from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
+                                     FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
+from prtusd.store.digests import digest
+from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, light_image_hash
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
@@ -94,29 +96,6 @@ T1_STATES = ("fresh", "stale", "missing")            #: of an inter-reflection t
 
 
 # ----------------------------------------------------------------- digests
-
-def digest(*parts) -> str:
-    """Hex SHA-256 of ``parts`` (module docs: arrays by dtype, shape and bytes; mappings by sorted key)."""
-    h = hashlib.sha256()
-    _update(h, parts)
-    return h.hexdigest()
-
-
-def _update(h, parts) -> None:
-    for p in parts:
-        if isinstance(p, np.ndarray):
-            h.update(str(p.dtype).encode())
-            h.update(str(p.shape).encode())
-            h.update(np.ascontiguousarray(p).tobytes())
-        elif isinstance(p, Mapping):
-            h.update(b"{")
-            for key in sorted(p, key=str):
-                _update(h, (str(key), p[key]))
-            h.update(b"}")
-        else:
-            h.update(repr(p).encode())
-        h.update(b"\0")
-
 
 def file_digest(path: str | os.PathLike | None) -> str:
     """Hex SHA-256 of an asset's bytes read through Ar (:mod:`prtusd.usd.assets`: the same inside a
@@ -159,8 +138,10 @@ def mesh_geometry_hash(mesh: Mesh) -> str:
     """Hash of a mesh's geometry and normals *in its own frame* (no path, no placement), ``"<shape>.<scale>"``: the points ``Rᵀ(p − t)`` (keeping S: scale, mirror), topology and normals
     ``Rᵀn``; then S alone (a reason can say so). Quantized (:func:`quantized`): rigid motion keeps it."""
     r, s, _t = mesh_frame(mesh)
-    shape = digest("geometry-v2", quantized(prim_points(mesh)), mesh.face_vertex_indices.astype(np.int64),
-                   mesh.triangles.astype(np.int64), quantized(np.asarray(mesh.normals, np.float64) @ r, NORMAL_QUANTUM))
+    normals = mesh.normals if mesh.normals64 is None else mesh.normals64
+    shape = digest("geometry-v3", quantized(prim_points(mesh)), mesh.face_vertex_indices.astype(np.int64),
+                   mesh.triangles.astype(np.int64),
+                   quantized(np.asarray(normals, np.float64) @ r, NORMAL_QUANTUM, phase=QUANTUM_PHASE))
     return f"{shape[:48]}.{digest('S', quantized(s, NORMAL_QUANTUM))[:16]}"
 
 
@@ -225,18 +206,7 @@ def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, setti
 
 # ----------------------------------------------------------------- what T1 reads
 
-def light_distribution_hash(dome) -> str:
-    """Hash of the dome's radiance *distribution* (texture content and transform), not its ``scale``:
-    T1 is stored per unit scale and stays valid when only intensity, exposure or colour change."""
-    image = "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32)
-    return digest("dome", image, np.asarray(dome.to_world, dtype=np.float64))
-
-
-def light_frame_hash(dome, mesh: Mesh) -> str:
-    """Hash of the dome's orientation relative to the prim, ``Rᵀ·to_world`` (T1 holds the light in its frame)."""
-    rel = mesh_frame(mesh)[0].T @ np.asarray(dome.to_world, np.float64)[:3, :3]
-    return digest("light-frame", quantized(rel, NORMAL_QUANTUM))
-
+# The light's hashes (light_distribution_hash, light_image_hash, light_frame_hash) are prtusd.store.lighthash's.
 
 def _material_parts(mat) -> tuple:
     tex = mat.diffuse_texture
@@ -276,17 +246,13 @@ def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
     return digest("materials-v2", *sorted(per_mesh))
 
 
-def light_image_hash(dome) -> str:
-    """Hash of the dome's image alone (no orientation, no scale); with :func:`light_frame_hash` an object T1's light."""
-    return digest("dome-image", "constant" if dome.image is None else np.asarray(dome.image, dtype=np.float32))
-
-
 def t1_light_inputs(scene: Scene, mesh: Mesh, deps: Sequence[str], frame: str) -> tuple[str, str, str]:
-    """(light, materials, light_frame) of a T1 hash: for an ``object`` record the dome's image, the materials
-    of ``deps`` (the prim and its reach set), :func:`light_frame_hash`; ``world``: distribution, all, ""."""
+    """(light, materials, light_frame) of a T1 hash: for an ``object`` record the light set's image, the
+    materials of ``deps`` (the prim and its reach set), :func:`light_frame_hash`; ``world``: distribution, all,
+    "" (every light of the set: :mod:`prtusd.store.lighthash`)."""
     if frame == schema.FRAME_OBJECT:
-        return light_image_hash(scene.dome), materials_hash(scene, deps), light_frame_hash(scene.dome, mesh)
-    return light_distribution_hash(scene.dome), materials_hash(scene), ""
+        return light_image_hash(scene.lights), materials_hash(scene, deps), light_frame_hash(scene.lights, mesh)
+    return light_distribution_hash(scene.lights), materials_hash(scene), ""
 
 
 def interreflection_input_hash(t0_hash: str, seen_t0_hashes: Sequence[str | None], light_hash: str,
@@ -430,7 +396,7 @@ def interreflection_freshness(record: schema.TransferRecord, transfer: Freshness
     reasons = []
     if previous is not None:
         if previous.light is not None and previous.light != (light if scene_light is None else scene_light):
-            reasons.append("the dome's texture or transform changed")
+            reasons.append("the dome's texture or transform changed, or a light was added, removed or turned")
         if previous.materials is not None and previous.materials != (
                 materials if scene_materials is None else scene_materials):
             reasons.append("a material or material binding changed")
@@ -537,7 +503,7 @@ class StageInputs:
         key = None if time is None else float(time)
         if key not in self._t1:
             scene = self.scene(key)
-            self._t1[key] = (light_distribution_hash(scene.dome), materials_hash(scene))
+            self._t1[key] = (light_distribution_hash(scene.lights), materials_hash(scene))
         return self._t1[key]
 
     def record(self, path: str) -> schema.TransferRecord | None:
@@ -556,9 +522,9 @@ class StageInputs:
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
             previous = record_beside(record.file)
-            self._fresh[key] = transfer_freshness(record, **judged_inputs(self, path, record, at, OcclusionIndex),
-                                                  time=at, previous=previous,
-                                                  size=_recorded_size(previous, path, record, "transfer"))
+            self._fresh[key] = watch_kept_reach(self, path, record, at, transfer_freshness(
+                record, **judged_inputs(self, path, record, at, OcclusionIndex), time=at, previous=previous,
+                size=_recorded_size(previous, path, record, "transfer")))
         return self._fresh[key]
 
     def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:

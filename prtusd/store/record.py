@@ -36,8 +36,12 @@ What the record holds
     UV hash (and for UVs the bake generated, the hash of xatlas's inputs), the
     ``PrtTransferAPI`` fields as authored, its covered texels and each
     texture file's size; per bake (:class:`BakeRecord`) the hashed settings,
-    the ray offset ε, the light and materials hashes (T1), and ``pending``
-    when a sharded two-phase bake has merged T0 but not T1. JSON with sorted
+    the ray offset ε, the light and materials hashes (T1), ``pending``
+    when a sharded two-phase bake has merged T0 but not T1, and ``occluders``:
+    the geometry hash and world box of every other mesh of the scene (one
+    whose data comes through a prepended prt layer, or that has no UVs), so
+    a reason can tell a mesh that appeared from one that was there, and
+    ``previews``: each baked look's texture (``bake --preview``). JSON with sorted
     keys and no timings: the same bake gives the same bytes. The hashes are
     :mod:`prtusd.store.provenance`'s; this module only reads and writes them.
 Readers
@@ -77,7 +81,9 @@ def texture_folder(layer_path: Path) -> Path:
 STEM_CHARS = 120
 #: Hex digits of the EXR bytes' SHA-256 in a texture name.
 CONTENT_DIGITS = 16
-_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join(KINDS)})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
+#: The kind of a baked look's texture (``bake --preview``: :mod:`prtusd.bake.preview`), named like the others.
+PREVIEW_KIND = "preview"
+_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join((*KINDS, PREVIEW_KIND))})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
 
 
 def _code(ch: str) -> str:
@@ -172,6 +178,23 @@ class BakeRecord:
     materials: str | None
     prims: dict[str, PrimRecord] = field(default_factory=dict)
     pending: str | None = None
+    #: path -> {"geometry": hash, "bounds": (2, 3) world box} of the scene's meshes without a PrimRecord
+    occluders: dict[str, dict] = field(default_factory=dict)
+    #: prim path -> {"path": its look's texture, relative to OUT's folder, "bytes"} (``bake --preview``)
+    previews: dict[str, dict] = field(default_factory=dict)
+
+    def geometry_of(self, path: str) -> str | None:
+        """The geometry hash the bake saw at ``path`` (a baked prim or another mesh), None if none was there."""
+        if path in self.prims:
+            return self.prims[path].geometry
+        return self.occluders.get(path, {}).get("geometry")
+
+    def bounds_of(self, path: str) -> np.ndarray | None:
+        """The world box the bake saw at ``path``, None if no mesh was there."""
+        if path in self.prims:
+            return self.prims[path].bounds
+        got = self.occluders.get(path)
+        return np.asarray(got["bounds"], np.float64) if got else None
 
     def to_json(self) -> str:
         doc = {"format": RECORD_FORMAT, "settings": self.settings, "bounces": self.bounces,
@@ -179,6 +202,11 @@ class BakeRecord:
                "prims": {p: r.to_json() for p, r in self.prims.items()}}
         if self.pending:
             doc["pending"] = self.pending
+        if self.previews:
+            doc["previews"] = {p: dict(v) for p, v in sorted(self.previews.items())}
+        if self.occluders:
+            doc["occluders"] = {p: {"geometry": o["geometry"], "bounds": np.asarray(o["bounds"]).tolist()}
+                                for p, o in sorted(self.occluders.items())}
         return json.dumps(doc, indent=1, sort_keys=True) + "\n"
 
 
@@ -205,7 +233,9 @@ def read_record_in(folder: Path) -> BakeRecord | None:
             return None
         return BakeRecord(settings=doc["settings"], bounces=int(doc["bounces"]), epsilon=float(doc["epsilon"]),
                           light=doc.get("light"), materials=doc.get("materials"), pending=doc.get("pending"),
-                          prims={p: PrimRecord.from_json(p, d) for p, d in doc["prims"].items()})
+                          prims={p: PrimRecord.from_json(p, d) for p, d in doc["prims"].items()},
+                          occluders={p: dict(d) for p, d in (doc.get("occluders") or {}).items()},
+                          previews={p: dict(d) for p, d in (doc.get("previews") or {}).items()})
     except (ValueError, KeyError, TypeError):
         return None
 

@@ -51,7 +51,7 @@ def make_mesh(path, points, triangles, normals=None, uv=None, double_sided=False
     return Mesh(path=path, points=points, face_vertex_counts=np.full(len(triangles), 3, np.int32),
                 face_vertex_indices=fvi, triangles=corners, tri_face=np.arange(len(triangles), dtype=np.int32),
                 normals=normals.astype(np.float32), face_material=np.zeros(len(triangles), np.int32),
-                primvars=primvars, double_sided=double_sided)
+                primvars=primvars, double_sided=double_sided, normals64=np.asarray(normals, np.float64))
 
 
 def plane(half, height=0.0) -> Mesh:

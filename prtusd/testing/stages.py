@@ -321,6 +321,34 @@ class StageBuilder:
             UsdGeom.Xformable(light).AddRotateXYZOp().Set(Gf.Vec3f(*map(float, rotate_xyz)))
         return path
 
+    def distant(self, *, name: str = "Sun", intensity: float = 1.0, exposure: float = 0.0,
+                color: Sequence[float] = (1.0, 1.0, 1.0), angle: float = 0.53, normalize: bool = False,
+                direction: Sequence[float] = (0.0, 0.0, 1.0), color_temperature: float | None = None,
+                **inputs) -> str:
+        """A DistantLight whose source lies toward the world ``direction`` (its +Z turned onto it).
+
+        ``inputs`` are further ``inputs:`` floats/bools by name (``diffuse``, ``specular``, …).
+        """
+        path = self._child(None, name)
+        light = UsdLux.DistantLight.Define(self.stage, path)
+        light.CreateIntensityAttr(float(intensity))
+        light.CreateAngleAttr(float(angle))
+        if exposure:
+            light.CreateExposureAttr(float(exposure))
+        if normalize:
+            light.CreateNormalizeAttr(True)
+        if tuple(color) != (1.0, 1.0, 1.0):
+            light.CreateColorAttr(Gf.Vec3f(*map(float, color)))
+        if color_temperature is not None:
+            light.CreateEnableColorTemperatureAttr(True)
+            light.CreateColorTemperatureAttr(float(color_temperature))
+        for key, value in inputs.items():
+            kind = Sdf.ValueTypeNames.Bool if isinstance(value, bool) else Sdf.ValueTypeNames.Float
+            light.GetPrim().CreateAttribute(f"inputs:{key}", kind).Set(value)
+        rot = Gf.Rotation(Gf.Vec3d(0, 0, 1), Gf.Vec3d(*map(float, direction)))
+        UsdGeom.Xformable(light).AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(rot.GetQuat())
+        return path
+
     def light(self, kind: str, name: str) -> str:
         """Any other UsdLux light by schema name (``"SphereLight"``, …); defaults only."""
         path = self._child(None, name)

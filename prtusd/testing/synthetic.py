@@ -249,7 +249,7 @@ def write_overlay(source: str | os.PathLike, out: str | os.PathLike, transfers: 
         if uv is not None:
             t0_hashes[path] = provenance.transfer_input_hash(index, mesh, np.asarray(uv[:, :2], np.float32), {},
                                                              frame)
-    light, materials = provenance.light_distribution_hash(scene.dome), provenance.materials_hash(scene)
+    light, materials = provenance.light_distribution_hash(scene.lights), provenance.materials_hash(scene)
     unknown = sorted(set(interreflections or {}) - set(transfers))
     if unknown:
         raise PrtError(f"{unknown[0]} has an inter-reflection function but no transfer function")

@@ -27,11 +27,13 @@ from typing import Any
 
 from pxr import Usd, UsdGeom
 
+from prtusd.bake.preview import preview_inputs
 from prtusd.core.errors import PrtError
 from prtusd.store import textures
 from prtusd.store.provenance import StageInputs, bake_time
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
+from prtusd.usd.preview import preview_of, preview_texture
 from prtusd.usd.primvars import read_uv_primvar
 
 ERROR, WARNING, INFO = "ERROR", "WARNING", "INFO"
@@ -369,6 +371,44 @@ def _rule_interreflection_hash(stage) -> Iterable[Issue]:
             yield error(f"stale inter-reflection texture: {fresh.reason}", path)
 
 
+def _rule_preview(stage) -> Iterable[Issue]:
+    inputs = StageInputs(stage)
+    now: dict = {}
+    for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+        if not schema.has_transfer(prim):
+            continue
+        found = preview_of(prim)
+        if found is None:
+            continue
+        path, (material, made) = str(prim.GetPath()), found
+        texture = preview_texture(material)
+        if texture is None or not texture.resolvedPath or not assets.exists(texture.resolvedPath):
+            yield error(f"the preview material {material.GetPath()} names a texture that does not resolve "
+                        f"({texture.path if texture else 'none'})", path)
+            continue
+        try:
+            record = schema.read_transfer(prim)
+        except PrtError:
+            continue  # TransferAttributes reports it
+        at = bake_time(record)
+        if at not in now:
+            try:
+                now[at] = preview_inputs(inputs.scene(at))
+            except PrtError as exc:
+                yield error(f"the scene cannot be read, so previews cannot be checked: {exc}", "/")
+                return
+        changed = [what for what, key, value in (
+            ("its transfer texture", "transfer", record.input_hash),
+            ("its inter-reflection texture", "interreflection", record.interreflection_input_hash),
+            ("the lights", "light", now[at]["light"]), ("the lights' intensity", "scale", now[at]["scale"]),
+            ("a material", "materials", now[at]["materials"])) if made.get(key, "") != value]
+        if made.get("prim") != path and made.get("prim") is not None and not changed:
+            changed = [f"the prim it was made for ({made.get('prim')})"]
+        if changed:
+            yield error(f"stale preview look ({material.GetPath()}): {', '.join(changed)} changed since the "
+                        "bake; re-bake with --preview", path)
+
+
 def _uv_usable(prim, record) -> bool:
     info = read_uv_primvar(prim, record.uv_primvar, _settings_time(prim))
     return info.present and info.length_ok and info.finite
@@ -413,5 +453,10 @@ RULES: tuple[Rule, ...] = (
          "(the dome's texture and transform, the materials, the transfer textures it sees), recomputed "
          "from the stage (a stale texture is an error).",
          _rule_interreflection_hash, scope="stage"),
+    Rule("prtusd:PreviewLook",
+         "A preview-purpose material a bake authored (bake --preview) names a texture that resolves and was "
+         "made from the prim's current textures, the stage's lights (their intensity too) and materials "
+         "(a stale look is an error).",
+         _rule_preview, scope="stage"),
 )
 """prtusd's validators, in the order they are documented."""

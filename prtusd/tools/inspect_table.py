@@ -185,6 +185,10 @@ def format_table(doc: dict[str, Any]) -> str:
     if opened:
         out += ["", "de-instanced (instanceable = false over an instance)"]
         out += [f"  {item['path']}: {item['reason']}" for item in opened]
+    kept = doc.get("keptInstances") or []
+    if kept:
+        out += ["", "kept instanced"]
+        out += [f"  {item['path']}: {item['reason']}" for item in kept]
 
     out.append("")
     dome = doc["dome"]

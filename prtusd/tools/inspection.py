@@ -73,6 +73,7 @@ from prtusd.store.textures import TextureHeader, read_texture_header
 from prtusd.usd import assets, schema
 from prtusd.usd.material import Material
 from prtusd.usd.mesh import Mesh
+from prtusd.usd.assetref import kept_in_stage
 from prtusd.usd.overlay import de_instanced
 from prtusd.usd.primvars import read_uv_primvar
 from prtusd.usd.stage import Scene, open_stage
@@ -204,12 +205,14 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
             "resolution": [int(d.image.shape[1]), int(d.image.shape[0])] if d.image is not None else None}
 
 
-def _other_lights(stage, dome_path: str | None) -> list[dict[str, Any]]:
+def _other_lights(stage, scene: Scene) -> list[dict[str, Any]]:
+    """Every light but the background dome; ``supported`` when the scene's light set holds it."""
+    read = {light.path for light in scene.lights.lights}
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
-        if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != dome_path:
+        if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != scene.dome.path:
             out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()),
-                        "supported": False})
+                        "supported": str(prim.GetPath()) in read})
     return out
 
 
@@ -248,7 +251,8 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         :data:`prtusd.usd.schema.MODES`), ``interreflectionCounts`` (T1
         textures per state of :data:`T1_STATES`), ``openedInstances``
         (``path``, ``layer``, ``instancedIn``, ``reason`` per de-instanced
-        prim) and ``warnings``.
+        prim), ``keptInstances`` (``path``, ``reason`` per instance a
+        stage-scope bake kept, :func:`prtusd.usd.assetref.kept_in_stage`) and ``warnings``.
 
     Raises
     ------
@@ -274,7 +278,7 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
         "metersPerUnit": scene.meters_per_unit,
         "meshes": meshes,
         "dome": _dome_doc(scene),
-        "otherLights": _other_lights(stage, scene.dome.path),
+        "otherLights": _other_lights(stage, scene),
         "cameras": [{"path": c.path, "projection": c.projection, "focalLength": c.focal_length,
                      "primary": c.path == primary} for c in scene.cameras],
         "transferBytes": sum(m["transferBytes"] for m in meshes),
@@ -286,5 +290,6 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
                        for mode in schema.MODES},
         "interreflectionCounts": t1_counts,
         "openedInstances": de_instanced(stage),
+        "keptInstances": kept_in_stage(stage),
         "warnings": list(scene.warnings),
     }

@@ -7,7 +7,8 @@ the :class:`~prtusd.usd.stage.Scene` dataclass and the reading contract):
 :mod:`.mesh` reads meshes (corners, fan triangles, world normals, UV
 primvars), :mod:`.material` UsdPreviewSurface inputs, their diffuseColor
 textures and the per-material table, :mod:`.light` the DomeLight (or the
-default environment), :mod:`.camera` cameras, the view and projection
+default environment), :mod:`.lights` the DistantLight and the scene's light
+set (:mod:`.luxinputs` the inputs every light has), :mod:`.camera` cameras, the view and projection
 matrices and which camera a render uses, and :mod:`.primvars` inspects an
 authored UV primvar against its topology. :mod:`.plugin` locates and
 registers the schema plugin (and says why USD does not know it). Writing:

@@ -19,22 +19,36 @@ from pxr import Kind, Pcp, Sdf, Usd
 
 from prtusd.usd.overlay import OVERLAY_DOC
 
+#: The customData key a bake authors on an instance it prepended a prt layer on, and its values: the
+#: instance was kept by a stage-scope bake (nothing else in reach), so freshness also watches its reach.
+SCOPE_KEY = "prt:scope"
+KEPT_IN_STAGE = "stage"
+
 #: Layer metadata the isolated asset layer copies from the asset file.
 ASSET_METADATA = ("upAxis", "metersPerUnit")
 
 
 class AssetKey(NamedTuple):
-    """One asset bake: the asset file (real path), its root prim, the variant selections (sorted pairs)."""
+    """One asset bake: the asset file (real path), the prim it targets there, the variant selections
+    (sorted pairs); ``inline`` for a component with no asset file (``file`` is then the stage's root
+    layer, ``root`` the component's own path in it)."""
 
     file: str
     root: str
     selections: tuple[tuple[str, str], ...]
+    inline: bool = False
+
+    @property
+    def own_root(self) -> str:
+        """The asset's root path on its own (:func:`asset_layer`): ``/<name of the target prim>``."""
+        return "/" + Sdf.Path(self.root).name
 
 
 def _reference_arc(prim: Usd.Prim) -> tuple[str, str] | None:
-    """(asset file, target prim path) of the first reference arc of ``prim`` into a file, or None."""
+    """(asset file, target prim path) of the first reference arc ``prim`` itself introduces into a file
+    (not one of an ancestor's, such as a set referenced into a shot), or None."""
     for arc in Usd.PrimCompositionQuery(prim).GetCompositionArcs():
-        if arc.GetArcType() != Pcp.ArcTypeReference:
+        if arc.GetArcType() != Pcp.ArcTypeReference or arc.IsAncestral():
             continue
         layer = arc.GetTargetNode().layerStack.identifier.rootLayer
         if layer is None or layer.anonymous or not layer.realPath or layer.documentation == OVERLAY_DOC:
@@ -44,21 +58,42 @@ def _reference_arc(prim: Usd.Prim) -> tuple[str, str] | None:
 
 
 def asset_of(prim: Usd.Prim) -> AssetKey | None:
-    """``prim``'s :class:`AssetKey` when it is an asset (module docs), else None."""
-    if Usd.ModelAPI(prim).GetKind() != Kind.Tokens.component:
+    """``prim``'s :class:`AssetKey` when it is an asset (module docs), else None.
+
+    A component referencing an asset file, an instance (its prototype's
+    file and prim), or an **inline** component (no asset file: its own path
+    in the stage's root layer, whose layer stack holds all its opinions).
+    """
+    instance = prim.IsInstance()
+    if Usd.ModelAPI(prim).GetKind() != Kind.Tokens.component and not instance:
         return None
+    selections = tuple(sorted(prim.GetVariantSets().GetAllVariantSelections().items()))
     arc = _reference_arc(prim)
     if arc is None:
-        return None
-    return AssetKey(arc[0], arc[1], tuple(sorted(prim.GetVariantSets().GetAllVariantSelections().items())))
+        root = prim.GetStage().GetRootLayer()
+        if instance or root.anonymous or not root.realPath:
+            return None
+        return AssetKey(root.realPath, str(prim.GetPath()), selections, inline=True)
+    return AssetKey(arc[0], arc[1], selections)
 
 
-def enclosing_asset(prim: Usd.Prim) -> tuple[Usd.Prim, AssetKey] | None:
-    """The nearest ancestor of ``prim`` (itself included) that is an asset, with its key; None outside one."""
+def _prt_reference(prim: Usd.Prim) -> bool:
+    """Whether ``prim`` itself references a prt layer (a bake prepended its asset's layer on it)."""
+    for arc in Usd.PrimCompositionQuery(prim).GetCompositionArcs():
+        if arc.GetArcType() == Pcp.ArcTypeReference and not arc.IsAncestral():
+            layer = arc.GetTargetNode().layerStack.identifier.rootLayer
+            if layer is not None and layer.documentation == OVERLAY_DOC:
+                return True
+    return False
+
+
+def baked_asset(prim: Usd.Prim) -> tuple[Usd.Prim, AssetKey] | None:
+    """The asset ``prim`` was baked in: the nearest ancestor (itself included) on which a bake prepended a
+    prt layer, with its key; None where there is none (or it is no asset any more)."""
     while prim and not prim.IsPseudoRoot():
-        key = asset_of(prim)
-        if key is not None:
-            return prim, key
+        if _prt_reference(prim):
+            key = asset_of(prim)
+            return (prim, key) if key is not None else None
         prim = prim.GetParent()
     return None
 
@@ -66,10 +101,10 @@ def enclosing_asset(prim: Usd.Prim) -> tuple[Usd.Prim, AssetKey] | None:
 def asset_layer(key: AssetKey, path: str | None = None) -> Sdf.Layer:
     """The asset on its own (module docs): written to ``path`` when given, else an anonymous layer."""
     layer = Sdf.Layer.CreateNew(path) if path else Sdf.Layer.CreateAnonymous(".usda")
-    root = Sdf.Path(key.root)
+    root = Sdf.Path(key.own_root)
     spec = Sdf.CreatePrimInLayer(layer, root)
     spec.specifier = Sdf.SpecifierDef
-    spec.referenceList.Prepend(Sdf.Reference(key.file, root))
+    spec.referenceList.Prepend(Sdf.Reference(key.file, Sdf.Path(key.root)))
     for name, value in key.selections:
         spec.variantSelections[name] = value
     layer.defaultPrim = root.name
@@ -80,3 +115,14 @@ def asset_layer(key: AssetKey, path: str | None = None) -> Sdf.Layer:
     if path:
         layer.Save()
     return layer
+
+
+#: What ``prtusd inspect`` says of an instance a stage-scope bake kept.
+KEPT_REASON = ("kept instanced by a stage-scope bake: when it was baked no other mesh was within reach of its "
+               "rays, so its asset's own bake was its stage-scope bake (check says if that changed)")
+
+
+def kept_in_stage(stage: Usd.Stage) -> list[dict[str, str]]:
+    """The instances of ``stage`` a stage-scope bake kept (``prt:scope = "stage"``): ``path``, ``reason``."""
+    return [{"path": str(prim.GetPath()), "reason": KEPT_REASON} for prim in stage.Traverse()
+            if prim.IsInstance() and prim.GetCustomData().get(SCOPE_KEY) == KEPT_IN_STAGE]

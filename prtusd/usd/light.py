@@ -16,7 +16,9 @@ Conventions
   reflection) times :data:`POLE_Z_ROTATION` for ``DomeLight_1``'s
   ``poleAxis = "Z"`` (or ``"scene"`` on a Z-up stage).
 - ``scale`` is ``intensity · 2^exposure · color``, times the blackbody
-  colour of ``colorTemperature`` when ``enableColorTemperature`` is on.
+  colour of ``colorTemperature`` when ``enableColorTemperature`` is on, times
+  the ``diffuse`` multiplier (:mod:`prtusd.usd.luxinputs`, the inputs every
+  light shares; ``normalize`` changes nothing for a dome).
 - Only latlong textures are read (``texture:format`` in
   :data:`LATLONG_FORMATS`), through USD's asset resolver
   (:mod:`prtusd.usd.assets`: a texture inside a ``.usdz`` reads as one on
@@ -40,6 +42,7 @@ from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.latlong import latlong_texel
 from prtusd.shmath.vec import unit
 from prtusd.usd import assets
+from prtusd.usd.luxinputs import LightInputs, read_light_inputs
 from prtusd.usd.xform import rotation_part, to_matrix
 
 #: ``texture:format`` tokens read as latlong maps.
@@ -84,6 +87,8 @@ class DomeLight:
     texture_file: str | None = None
     is_default: bool = False
     pole_axis: str | None = None   # DomeLight_1's token as authored; None for DomeLight
+    inputs: LightInputs | None = field(default=None, repr=False)   # as authored; None: default environment
+    kind = "dome"
 
     def directions_to_light(self, dirs_world: np.ndarray) -> np.ndarray:
         """(N, 3) world directions → (N, 3) light-frame directions."""
@@ -102,23 +107,14 @@ class DomeLight:
 # -- reading ------------------------------------------------------------------
 
 
-
-
-
 #: DomeLight_1 poleAxis "Z": Rx(+90°) — light +Y → +Z, light +Z → −Y.
 POLE_Z_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
     path = str(prim.GetPath())
-    light = UsdLux.LightAPI(prim)
-    intensity = float(light.GetIntensityAttr().Get(tc))
-    exposure = float(light.GetExposureAttr().Get(tc))
-    color = np.array(light.GetColorAttr().Get(tc), dtype=np.float64)
-    scale = intensity * 2.0 ** exposure * color
-    if light.GetEnableColorTemperatureAttr().Get(tc):
-        kelvin = float(light.GetColorTemperatureAttr().Get(tc))
-        scale = scale * np.array(UsdLux.BlackbodyTemperatureAsRgb(kelvin), dtype=np.float64)
+    inputs = read_light_inputs(prim, tc)
+    scale = inputs.scale
 
     pole = None
     R = rotation_part(to_matrix(xcache.GetLocalToWorldTransform(prim))[:3, :3])
@@ -144,7 +140,7 @@ def read_dome(prim, tc, xcache, up_axis: str) -> DomeLight:
         file = assets.shown(resolved)
         image = _read_latlong(file, path)
     return DomeLight(path=path, image=image, scale=scale, to_world=R, texture_file=file,
-                     pole_axis=pole)
+                     pole_axis=pole, inputs=inputs)
 
 
 def _read_latlong(file: str, light_path: str) -> np.ndarray:

@@ -60,6 +60,10 @@ class Mesh:
     #: an overlay must turn ``instanceable`` off on all of them to author on the mesh
     instance_roots: tuple[str, ...] = ()
     normals_source: str = "computed"  # authored | computed
+    #: (C, 3) float64: ``normals`` before their float32 rounding, what the geometry hash reads (a rigid
+    #: motion's 1e-16 rounding of them keeps the hash; float32's 6e-8 does not). None: hash ``normals``.
+    #: Code that changes ``normals`` sets this too (or None).
+    normals64: np.ndarray | None = None
 
     @property
     def corner_points(self) -> np.ndarray:
@@ -288,4 +292,5 @@ def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | No
         primvars=primvars, double_sided=raw.double_sided, subdivision_scheme=raw.scheme,
         local_to_world=raw.local_to_world,
         instance_root=raw.instance_roots[-1] if raw.instance_roots else None,
-        instance_roots=raw.instance_roots, skipped_faces=skipped, normals_source=source)
+        instance_roots=raw.instance_roots, skipped_faces=skipped, normals_source=source,
+        normals64=np.asarray(normals, np.float64))

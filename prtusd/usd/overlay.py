@@ -312,9 +312,21 @@ def _open_instance(overlay: Overlay, prim: Usd.Prim) -> str:
     return path
 
 
-def opened_instance_warning(prim: str) -> str:
-    """The warning a bake gives for the instance ``prim`` its layer opened."""
-    return f"de-instanced {prim}: {OPENED_INSTANCE_REASON}"
+#: customData key on an opened instance in the overlay: why the bake opened it (read by :func:`de_instanced`).
+OPEN_REASON_KEY = "prt:deInstanced"
+
+
+def note_open_reason(overlay: Overlay, prim: str, reason: str) -> None:
+    """Record in the overlay why the instance ``prim`` was opened (``customData``, :data:`OPEN_REASON_KEY`)."""
+    spec = overlay.layer.GetPrimAtPath(prim)
+    if spec is not None:
+        spec.SetInfo("customData", {**dict(spec.GetInfo("customData") or {}), OPEN_REASON_KEY: reason})
+
+
+def opened_instance_warning(prim: str, reason: str | None = None) -> str:
+    """The warning a bake gives for the instance ``prim`` its layer opened (``reason``: why, else the general
+    :data:`OPENED_INSTANCE_REASON`)."""
+    return f"de-instanced {prim}: {reason or OPENED_INSTANCE_REASON}"
 
 
 def de_instanced(stage: Usd.Stage) -> list[dict[str, str]]:
@@ -325,9 +337,9 @@ def de_instanced(stage: Usd.Stage) -> list[dict[str, str]]:
     list of dict
         Per such prim, sorted by path: ``path``, ``layer`` (identifier of the
         layer saying false), ``instancedIn`` (the strongest layer saying
-        true) and ``reason``: :data:`OPENED_INSTANCE_REASON` when the false
-        opinion is in a prtusd overlay (:data:`OVERLAY_DOC`), else which
-        layer turned it off.
+        true) and ``reason``: the reason the bake noted (:func:`note_open_reason`),
+        else :data:`OPENED_INSTANCE_REASON`, when the false opinion is in a
+        prtusd overlay (:data:`OVERLAY_DOC`); else which layer turned it off.
     """
     found = []
     for prim in Usd.PrimRange.Stage(stage):
@@ -341,7 +353,8 @@ def de_instanced(stage: Usd.Stage) -> list[dict[str, str]]:
         if weaker is None:
             continue
         layer = opinions[0][0]
-        reason = (OPENED_INSTANCE_REASON if layer.documentation == OVERLAY_DOC
+        noted = (layer.GetPrimAtPath(prim.GetPath()).customData or {}).get(OPEN_REASON_KEY)
+        reason = ((noted or OPENED_INSTANCE_REASON) if layer.documentation == OVERLAY_DOC
                   else f"instanceable = false authored in {layer.identifier}")
         found.append({"path": str(prim.GetPath()), "layer": layer.identifier,
                       "instancedIn": weaker.identifier, "reason": reason})

@@ -19,8 +19,8 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   instanceable prim is its own :class:`Mesh`, path through the instance
   proxy, ``instance_root`` set) on a stage opened with every payload loaded.
   Implicit gprims (Sphere, Cube, …), ``UsdGeomPointInstancer`` (and its
-  prototypes), and UsdLux lights other than DomeLight are warned about once
-  each and ignored.
+  prototypes), and UsdLux lights other than DomeLight and DistantLight are
+  warned about once each and ignored.
 - All geometry is in **world space** at the scene's time code, float64.
   ``time=None`` reads ``Usd.TimeCode.Default()`` and records
   ``Scene.time = None``.
@@ -60,10 +60,12 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   displayColor; otherwise the shared 0.18 grey ``default``. Materials are
   deduplicated by prim path (displayColor ones by colour)
   (:class:`prtusd.usd.material.MaterialBindings`).
-- The dome: the first visible DomeLight (or ``DomeLight_1``; more are
-  warned about), read by :func:`prtusd.usd.light.read_dome`; without one the
+- The lights: every visible DomeLight (or ``DomeLight_1``) and
+  DistantLight, read into ``Scene.lights`` (:class:`prtusd.usd.lights.LightSet`,
+  :func:`prtusd.usd.lights.read_lights`); they add up. Without any light the
   default environment, a constant white dome of radiance 1 (a warning says
-  so). ``Scene.primary_camera`` is the root layer's
+  so). ``Scene.dome`` is the set's first dome (the background; a black
+  constant dome when the stage has only suns). ``Scene.primary_camera`` is the root layer's
   ``customLayerData["primaryCamera"]`` when it names a camera.
 - Warnings go to ``report.warn`` and into ``Scene.warnings``, each distinct
   message once; the module never prints. Bad input raises
@@ -94,7 +96,8 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
-from prtusd.usd.light import DomeLight, read_dome
+from prtusd.usd.light import DomeLight
+from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
 from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
 
@@ -112,6 +115,12 @@ class Scene:
     warnings: list[str] = field(default_factory=list)
     #: root layer ``customLayerData["primaryCamera"]`` when it names a camera, else None
     primary_camera: str | None = None
+    #: every light (:class:`prtusd.usd.lights.LightSet`); None: the set of ``dome`` alone
+    lights: LightSet | None = None
+
+    def __post_init__(self) -> None:
+        if self.lights is None:
+            self.lights = LightSet.of(self.dome)
 
     def bounds(self) -> np.ndarray:
         """(2, 3) world-space box of every mesh point."""
@@ -205,7 +214,7 @@ def read_scene(stage_or_path, time: float | None = None,
     xcache = UsdGeom.XformCache(tc)
 
     raws: list[RawMesh] = []
-    domes = []
+    domes, suns = [], []
     cameras: list[Camera] = []
     it = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
     for prim in it:
@@ -219,9 +228,9 @@ def read_scene(stage_or_path, time: float | None = None,
             raw = read_raw_mesh(prim, tc, xcache, warn)
             if raw is not None:
                 raws.append(raw)
-        elif kind == "dome":
+        elif kind in ("dome", "distant"):
             if UsdGeom.Imageable(prim).ComputeVisibility(tc) != UsdGeom.Tokens.invisible:
-                domes.append(prim)
+                (domes if kind == "dome" else suns).append(prim)
         elif kind == "camera":
             cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
@@ -229,7 +238,7 @@ def read_scene(stage_or_path, time: float | None = None,
             it.PruneChildren()
         elif kind == "light":
             warn(f"{prim.GetTypeName() or 'light'} {prim.GetPath()} is not supported yet "
-                 "(only DomeLight is); ignored.")
+                 "(only DomeLight and DistantLight are); ignored.")
         elif kind == "gprim":
             warn(f"UsdGeom{prim.GetTypeName()} {prim.GetPath()} is not a mesh and is not "
                  "supported yet; ignored.")
@@ -252,21 +261,17 @@ def read_scene(stage_or_path, time: float | None = None,
                        "zero-area faces.")
 
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
-    if len(domes) > 1:
-        warn(f"stage {stage_path} has {len(domes)} DomeLights; using the first, "
-             f"{domes[0].GetPath()}.")
-    if domes:
-        dome = read_dome(domes[0], tc, xcache, up_axis)
-        world_up = np.eye(3)[1 if up_axis == "Y" else 2]
-        if dome.pole_axis is None and float(dome.to_world[:, 1] @ world_up) < 0.5:
+    lights = read_lights(domes, suns, tc, xcache, up_axis, warn)
+    world_up = np.eye(3)[1 if up_axis == "Y" else 2]
+    for dome in lights.domes:
+        if not dome.is_default and dome.pole_axis is None and float(dome.to_world[:, 1] @ world_up) < 0.5:
             warn(f"DomeLight {dome.path}'s top pole (+Y of its frame, as UsdLux specifies) is "
                  f"not near the stage's up axis {up_axis}; author xformOp:rotateX = 90 "
                  "(UsdLuxDomeLight.OrientToStageUpAxis) or use DomeLight_1 poleAxis if the sky "
                  "should be up.")
-    else:
+    if lights.is_default:
         warn(f"stage {stage_path} has no DomeLight; using the default environment, "
              "a constant white dome of radiance 1.")
-        dome = DomeLight(path=None, image=None, scale=np.ones(3), is_default=True)
 
     primary = root.customLayerData.get("primaryCamera")
     if primary is not None and str(primary) not in {c.path for c in cameras}:
@@ -274,7 +279,7 @@ def read_scene(stage_or_path, time: float | None = None,
         primary = None
 
     return Scene(
-        stage_path=stage_path, meshes=meshes, materials=materials.list, dome=dome,
+        stage_path=stage_path, meshes=meshes, materials=materials.list, dome=lights.dome, lights=lights,
         cameras=cameras, up_axis=up_axis,
         meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
         time=None if time is None else float(time), warnings=warn.messages,
@@ -286,6 +291,8 @@ def _classify(prim) -> str | None:
         return "meshlight" if prim.HasAPI(UsdLux.LightAPI) else "mesh"
     if prim.IsA(UsdLux.DomeLight) or prim.IsA(UsdLux.DomeLight_1):
         return "dome"
+    if prim.IsA(UsdLux.DistantLight):
+        return "distant"
     if prim.IsA(UsdGeom.Camera):
         return "camera"
     if prim.IsA(UsdGeom.PointInstancer):

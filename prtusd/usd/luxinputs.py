@@ -1,0 +1,73 @@
+"""The inputs every UsdLux light has, read once: :func:`read_light_inputs` → :class:`LightInputs`.
+
+One path for every light kind (:mod:`prtusd.usd.light` for DomeLight,
+:mod:`prtusd.usd.lights` for DistantLight and the light set):
+
+- ``scale`` = ``intensity · 2^exposure · color`` times
+  ``UsdLuxBlackbodyTemperatureAsRgb(colorTemperature)`` when
+  ``enableColorTemperature`` is on, times the ``diffuse`` multiplier.
+- ``diffuse`` and ``specular`` multipliers: prtusd carries **one** SH light per
+  light, so both the diffuse and the glossy term see the light times its
+  ``diffuse`` multiplier; when ``specular`` differs a warning says so.
+- ``normalize`` is read (what it means is the light kind's: DistantLight
+  divides by the disk's ``π·sin²(angle/2)``; a DomeLight has no size and
+  ignores it, as UsdLux says).
+- ``shadow:enable`` (``UsdLuxShadowAPI``): prtusd's transfer always holds the
+  occlusion, so an authored ``false`` is warned about and the light still
+  casts shadows.
+
+Nothing here warns by itself: :func:`light_input_warnings` returns the
+messages for the stage reader to report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pxr import UsdLux
+
+
+@dataclass
+class LightInputs:
+    """The common UsdLux inputs of one light at one time code (module docs)."""
+
+    path: str
+    kind: str                  # the prim's type name (DomeLight, DistantLight, …)
+    scale: np.ndarray          # (3,) intensity · 2^exposure · color · blackbody · diffuse
+    normalize: bool
+    diffuse: float
+    specular: float
+    shadow: bool               # shadow:enable (True when not authored)
+
+
+def read_light_inputs(prim, tc) -> LightInputs:
+    """The common inputs of the light ``prim`` at ``tc`` (module docs)."""
+    light = UsdLux.LightAPI(prim)
+    intensity = float(light.GetIntensityAttr().Get(tc))
+    exposure = float(light.GetExposureAttr().Get(tc))
+    color = np.array(light.GetColorAttr().Get(tc), dtype=np.float64)
+    scale = intensity * 2.0 ** exposure * color
+    if light.GetEnableColorTemperatureAttr().Get(tc):
+        kelvin = float(light.GetColorTemperatureAttr().Get(tc))
+        scale = scale * np.array(UsdLux.BlackbodyTemperatureAsRgb(kelvin), dtype=np.float64)
+    diffuse = float(light.GetDiffuseAttr().Get(tc))
+    specular = float(light.GetSpecularAttr().Get(tc))
+    shadow_attr = prim.GetAttribute("inputs:shadow:enable")
+    shadow = shadow_attr.Get(tc) if shadow_attr and shadow_attr.HasAuthoredValue() else None
+    return LightInputs(path=str(prim.GetPath()), kind=prim.GetTypeName() or "light",
+                       scale=scale * diffuse, normalize=bool(light.GetNormalizeAttr().Get(tc)),
+                       diffuse=diffuse, specular=specular, shadow=shadow is None or bool(shadow))
+
+
+def light_input_warnings(inputs: LightInputs) -> list[str]:
+    """What prtusd does differently from the authored inputs, one sentence each."""
+    out = []
+    if inputs.specular != inputs.diffuse:
+        out.append(f"{inputs.kind} {inputs.path}: inputs:specular ({inputs.specular:g}) differs from "
+                   f"inputs:diffuse ({inputs.diffuse:g}); prtusd carries one SH per light, so the glossy "
+                   f"term uses the diffuse multiplier too.")
+    if not inputs.shadow:
+        out.append(f"{inputs.kind} {inputs.path}: inputs:shadow:enable = false is not supported "
+                   "(transfer always holds occlusion); it casts shadows.")
+    return out
