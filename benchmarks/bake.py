@@ -1,17 +1,30 @@
 """Bake throughput against raw Embree occlusion throughput on the same geometry.
 
-    .venv/bin/python benchmarks/bake.py [--stage stages/demo.usda] [--resolution 1024] [--samples 256] [--jobs N]
+    .venv/bin/python benchmarks/bake.py [--stage STAGE | --cheap] [--resolution 1024] [--samples 256]
+                                        [--jobs N] [--repeat 3] [--kernels numba,numpy]
 
-Prints, for the stage:
+Prints, for the stage (the bundled demo by default; ``--cheap`` builds the
+cheap-ray scene, a 2-triangle 60×60 floor under a floating sphere, where
+most rays escape) and each T0 kernel backend (``PRTUSD_KERNELS``,
+:mod:`prtusd.bake.kernels`):
 
 - bake rays/s = covered texels × samples ÷ wall time of the whole
   ``prtusd bake`` command (a subprocess: stage reading, UVs, G-buffer,
-  rays, SH projection, dilation, EXR and layer writing all included);
+  rays, SH projection, dilation, EXR and layer writing all included), the
+  median of ``--repeat`` runs, and the same over the T0 phase alone;
 - raw rays/s = embreex ``OCCLUDED`` queries on the same triangles, the same
   number of threads, batches of the bake's size, on the bake's own rays (the
   same texels' surface points and directions, up to 40 M of them, drawn evenly
-  from every mesh), generated before the clock starts;
-- their ratio (the issue's target: at least 0.70).
+  from every mesh), generated before the clock starts (median of as many runs);
+- their ratios (the targets: ≥ 0.85 on the demo, ≥ 0.75 on the cheap-ray scene), and
+  the same per CPU second (the bake subprocess's user + system time against the
+  raw run's), which other jobs sharing the machine move far less than wall time;
+- the phase breakdown of the median run (the bake's own ``timings``: read, UVs,
+  plan, G-buffer, T0 — tracing with the writer thread's decisions, dilation and
+  EXR writing overlapped —, the layer commit, and the process start-up);
+- the numba kernels' first-call compile time in a fresh cache, and their load
+  time from a warm one: both kept out of the steady-state figures (the bakes
+  run on a warm cache).
 """
 
 from __future__ import annotations
@@ -19,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,10 +45,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def raw_throughput(stage: str, resolution: int, samples: int, rays: int, jobs: int, batch: int) -> float:
-    """Embree alone on the bake's own rays: the same texels' surface points
-    (UV G-buffers at the bake's resolution, texels drawn evenly from every
-    mesh's covered texels), the same directions, generated before the clock."""
+def raw_rays(stage: str, resolution: int, samples: int, rays: int, batch: int):
+    """The bake's own rays for Embree alone: the same texels' surface points (UV
+    G-buffers at the bake's resolution, texels drawn evenly from every mesh's
+    covered texels), the same directions; (tracer, batches of ``batch`` rays)."""
     from prtusd.geometry import gbuffer
     from prtusd.geometry import uv_atlas as uvmod
     from prtusd.geometry.raytrace import Tracer
@@ -57,47 +71,99 @@ def raw_throughput(stage: str, resolution: int, samples: int, rays: int, jobs: i
         dirs.append(sampling.texel_directions(samples, 0, key, flat, n).reshape(-1, 3))
         origins.append(np.repeat(tracer.offset(p, geo, n), samples, axis=0))
     origins, dirs = np.concatenate(origins), np.concatenate(dirs)
-    batches = [(origins[i:i + batch], dirs[i:i + batch]) for i in range(0, len(dirs), batch)]
+    return tracer, [(origins[i:i + batch], dirs[i:i + batch]) for i in range(0, len(dirs), batch)]
+
+
+def raw_throughput(tracer, batches, jobs: int) -> tuple[float, float]:
+    """Rays per second and per CPU second of embreex ``OCCLUDED`` on ``batches`` over ``jobs`` threads
+    (rays generated before the clock)."""
+    rays = sum(len(b[0]) for b in batches)
     with ThreadPoolExecutor(jobs) as pool:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         list(pool.map(lambda b: tracer.occluded(*b), batches))
-        return len(dirs) / (time.perf_counter() - t0)
+        return rays / (time.perf_counter() - t0), rays / (time.process_time() - c0)
+
+
+def compile_times() -> tuple[float, float]:
+    """Seconds of :func:`prtusd.bake.kernels.warm_up` in a subprocess: in an empty cache (compiling), then warm."""
+    code = ("import time; from prtusd.bake import kernels; t = time.perf_counter(); kernels.warm_up(); "
+            "print(time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cold = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                                    env={**os.environ, "NUMBA_CACHE_DIR": tmp}).stdout)
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)    # the cache the bakes use
+    warm = float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout)
+    return cold, warm
+
+
+def bake_once(stage: str, args, kernels: str, tmp: str, tag: str) -> tuple[float, dict]:
+    """Wall time and ``bake --json`` document of one fresh bake on ``kernels``."""
+    out = Path(tmp) / tag / "baked.usda"       # a fresh OUT: a second bake into one is incremental
+    cmd = [str(Path(sys.executable).parent / "prtusd"), "bake", stage, "-o", str(out),
+           "--resolution", str(args.resolution), "--samples", str(args.samples),
+           "--jobs", str(args.jobs), "--json", "--quiet"]
+    t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
+    proc = subprocess.run(cmd, check=True, capture_output=True, text=True, env={**os.environ, "PRTUSD_KERNELS": kernels})
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    doc = json.loads(proc.stdout)
+    doc["cpuSeconds"] = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+    return time.perf_counter() - t0, doc
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", default=str(ROOT / "stages" / "demo.usda"))
+    ap.add_argument("--cheap", action="store_true", help="the cheap-ray scene (a 60×60 floor under a sphere)")
     ap.add_argument("--resolution", type=int, default=1024)
     ap.add_argument("--samples", type=int, default=256)
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--repeat", type=int, default=1, help="bake runs; the median is reported")
+    ap.add_argument("--repeat", type=int, default=1, help="bake and raw runs; the medians are reported")
+    ap.add_argument("--kernels", default="numba,numpy", help="T0 kernel backends to bake with, in order")
     args = ap.parse_args()
-
-    walls, doc = [], None
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.repeat):
-            out = Path(tmp) / f"run{i}" / "baked.usda"     # a fresh OUT: a second bake into one is incremental
-            cmd = [str(Path(sys.executable).parent / "prtusd"), "bake", args.stage, "-o", str(out),
-                   "--resolution", str(args.resolution), "--samples", str(args.samples),
-                   "--jobs", str(args.jobs), "--json", "--quiet"]
-            t0 = time.perf_counter()
-            proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
-            walls.append(time.perf_counter() - t0)
-            doc = json.loads(proc.stdout)
-    wall = float(np.median(walls))
-    rays = doc["texels"] * args.samples
-    bake_rate = rays / wall
     from prtusd.bake.settings import TILE_TEXELS
+    from prtusd.testing import stages
 
-    raw_rate = raw_throughput(args.stage, args.resolution, args.samples, min(rays, 40_000_000), args.jobs,
-                              TILE_TEXELS * args.samples)
-    print(f"stage            {args.stage}")
-    print(f"resolution       {args.resolution}   samples {args.samples}   jobs {args.jobs}")
-    print(f"covered texels   {doc['texels']}")
-    print(f"bake wall time   {wall:.2f} s (median of {len(walls)})")
-    print(f"bake rays/s      {bake_rate / 1e6:.2f} M")
-    print(f"raw embree /s    {raw_rate / 1e6:.2f} M")
-    print(f"ratio            {bake_rate / raw_rate:.2f}")
+    with tempfile.TemporaryDirectory() as scratch:
+        stage = args.stage
+        if args.cheap:
+            stage = str(stages.sphere_over_plane(Path(scratch) / "cheap.usda", half_size=30.0))
+        cold, warm = compile_times()
+        print(f"stage            {stage}")
+        print(f"resolution       {args.resolution}   samples {args.samples}   jobs {args.jobs}")
+        print(f"numba compile    {cold:.2f} s first call (empty cache), {warm:.2f} s from the cache")
+        backends = args.kernels.split(",")
+        runs = {name: [] for name in backends}        # (wall, doc, raw rays/s of the same round)
+        tracer = batches = None
+        for i in range(args.repeat):                  # raw and bakes interleaved: other load hits them alike
+            for name in backends:
+                wall, doc = bake_once(stage, args, name, scratch, f"{name}{i}")
+                if tracer is None:
+                    rays = doc["texels"] * args.samples
+                    tracer, batches = raw_rays(stage, args.resolution, args.samples, min(rays, 40_000_000),
+                                               TILE_TEXELS * args.samples)
+                runs[name].append((wall, doc, raw_throughput(tracer, batches, args.jobs)))
+        raws = [r[2][0] for name in backends for r in runs[name]]
+        print(f"covered texels   {runs[backends[0]][0][1]['texels']}")
+        print(f"raw embree /s    {np.median(raws) / 1e6:.2f} M (median of {len(raws)}, one after each bake)")
+        for name in backends:
+            got = runs[name]
+            rays = got[0][1]["texels"] * args.samples
+            ratio = [rays / w / raw[0] for w, _, raw in got]
+            t0_ratio = [rays / d["timings"]["transfer"] / raw[0] for _, d, raw in got]
+            cpu_ratio = [rays / d["cpuSeconds"] / raw[1] for _, d, raw in got]
+            i = int(np.argsort([w for w, _, _ in got])[len(got) // 2])
+            wall, doc, _ = got[i]
+            t = doc["timings"]
+            print(f"[{name}] bake wall time   {wall:.2f} s (median of {len(got)}: "
+                  + ", ".join(f"{w:.1f}" for w, _, _ in got) + ")")
+            print(f"[{name}] bake rays/s      {rays / wall / 1e6:.2f} M end to end; ratio to raw {np.median(ratio):.2f} "
+                  "(median of the rounds: " + ", ".join(f"{r:.2f}" for r in ratio) + ")")
+            print(f"[{name}] T0 phase rays/s  {rays / t['transfer'] / 1e6:.2f} M; ratio to raw {np.median(t0_ratio):.2f}")
+            print(f"[{name}] per CPU second   ratio to raw {np.median(cpu_ratio):.2f} (the bake's CPU time against Embree's)")
+            phases = [(key, t.get(key, 0.0)) for key in ("read", "uv", "plan", "gbuffer", "transfer", "write")]
+            phases.append(("start-up", wall - t["total"]))
+            print(f"[{name}] phases           " + ", ".join(f"{key} {sec:.2f} s ({100 * sec / wall:.0f}%)"
+                                                          for key, sec in phases))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@
 //               corners' (SHADING_VERTEX 1); Fresnel always per fragment;
 //               BOUNCES 1 adds this fragment's T1 (prt_shade_bounce), or
 //               the corners' indirect terms interpolated with the direct ones
+//               SUN_SHADOWS > 0 adds each sharp sun's direct term (sun.glsl)
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 //   1 o_normal  xyz = shading normal on the viewer's side
 //   2 o_prim    render-prim index of the mesh (prtusd/render/sceneindex.py)
@@ -15,6 +16,7 @@
 #include "common.glsl"
 #include "material.glsl"
 #include "prt.glsl"
+#include "sun.glsl"
 
 in vec3 v_position;
 in vec3 v_normal;
@@ -62,6 +64,9 @@ void main() {
 #else
     PrtTerms terms = prt_shade(t, n, v);
 #endif
+#endif
+#if SUN_SHADOWS > 0
+    sun_add(terms, v_position, n, v);   // the sharp suns' direct term (sun.glsl)
 #endif
     vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
     o_color = vec4(lo, 1.0);

@@ -15,6 +15,7 @@ package that imports inside functions, and only for startup: ``prtusd
 from __future__ import annotations
 
 import functools
+import os
 import sys
 import time
 
@@ -302,8 +303,10 @@ def frames_options(func):
                    "meshes without one are reported and get none. 0 ignores those textures.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
               help="Samples per pixel, box-filtered; 1 turns multisampling off.")
-@click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId"]), default="color",
-              show_default=True, help="What the image holds.")
+@click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId", "ao", "bands", "stale"]),
+              default="color", show_default=True,
+              help="What the image holds; ao, bands and stale are debug views of the bake (T00 against the "
+                   "open sky, bands per prim, fresh/stale/missing/unbaked per prim: docs/conventions.md).")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
 @click.option("--tone", type=click.Choice(["none", "reinhard"]), default="none", show_default=True,
               help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
@@ -311,17 +314,20 @@ def frames_options(func):
               help=BACKGROUND_HELP)
 @click.option("--light-window", type=click.Choice(["none", "hann", "lanczos"]), default="none", show_default=True,
               help="Window on the DistantLights' SH caps: rings less, a softer and slightly weaker sun.")
+@click.option("--sun", "sun", type=click.Choice(["auto", "prt", "sharp"]), default="auto", show_default=True,
+              help="DistantLights' direct term: sharp (shadow map, the sky and the bounce stay PRT), prt (the "
+                   "disk in SH), or auto: sharp for angle <= 30 degrees (docs/lights.md: measured).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
-                   exposure, tone, background, light_window, as_json, report) -> None:
+                   exposure, tone, background, light_window, sun, as_json, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
     from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
                               msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background,
-                              light_window=light_window)
+                              light_window=light_window, sun=sun)
     started = time.perf_counter()
     written = render_to_files(stage, output, settings, report=report)
     if as_json:
@@ -331,6 +337,58 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
     elif not report.quiet:
         for path in written.files:
             click.echo(f"wrote {path}", err=True)
+
+
+@main.command("view")
+@stage_argument
+@camera_options
+@time_option
+@click.option("--method", type=click.Choice(METHOD_NAMES), default="diffuse", show_default=True,
+              help="Shading method at start (keys 1, 2, 3 switch it in the window).")
+@click.option("--shading", type=click.Choice(SHADINGS), default="fragment", show_default=True,
+              help="Per fragment or per vertex at start (key V switches).")
+@click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
+              help="One bounce from the inter-reflection textures at start (key B switches).")
+@click.option("--headless", "frames", type=click.IntRange(1, 100000), default=None, metavar="N",
+              help="No window: render N frames offscreen (EGL), frame i after the i-th line of --script.")
+@click.option("--script", type=click.Path(exists=True, dir_okay=False, path_type=str), default=None,
+              help="View commands, one per frame (orbit YAW PITCH, pan DX DY, dolly F, camera PATH|next, "
+                   "dome DEG, method M, shading S, bounces B, reset; # comments).")
+@click.option("-o", "--output", "output", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="With --headless: write the last frame (.exr linear, .png sRGB).")
+@click.option("--json", "as_json", is_flag=True, help="With --headless: frame times and the final camera as JSON.")
+@common_options
+def view_command(stage, camera, width, height, time_code, method, shading, bounces, frames, script, output,
+                 as_json, report) -> None:
+    """Look at STAGE in a window: orbit (left drag), pan (right drag), dolly (wheel), stage cameras (C),
+    the dome turned live (arrow keys), method/shading/bounces by key; the frame time in the title.
+
+    Without a display, --headless N drives the same loop offscreen, for tests and scripts.
+    """
+    from prtusd.render.engine import RenderSettings
+    from prtusd.render.viewer import Viewer, run_headless
+    from prtusd.store.images import file_color, write_image
+
+    settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
+                              bounces=bounces, time=time_code)
+    if frames is None:
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise PrtError("no display to open a window on (DISPLAY is not set); use --headless N to drive "
+                           "the viewer offscreen")
+        from prtusd.render.window import run_window
+
+        run_window(stage, settings, report)
+        return
+    lines = open(script).read().splitlines() if script else []
+    with Viewer(stage, settings, report) as viewer:
+        last = run_headless(viewer, frames, lines)
+        if output is not None:
+            write_image(output, file_color(last.color, "dome"), "color")
+        if as_json:
+            emit_json({"format": "prtusd.view/1", "frames": frames, "frameMs": viewer.frame_ms,
+                       "eye": viewer.orbit.eye.tolist(), "target": viewer.orbit.target.tolist(),
+                       "method": viewer.settings.method, "domeTurn": viewer.turn,
+                       "output": os.path.abspath(output) if output else None, "warnings": report.warnings})
 
 
 # ----------------------------------------------------------------- reference
@@ -354,17 +412,20 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 @click.option("--model", type=click.Choice(["full", "diffuse"]), default="full", show_default=True,
               help="full: the shading of render --method tp/tpfl (Fresnel, glossy lobe); diffuse: every "
                    "material as Lambertian albedo/π, the reference of render --method diffuse.")
+@click.option("--lobe", type=click.Choice(["ggx", "phong"]), default="ggx", show_default=True,
+              help="Glossy lobe of --model full: ggx is UsdPreviewSurface's GGX microfacet specular (exact, "
+                   "visible-normal sampling); phong the normalized cosⁿ lobe about r, for comparison.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def reference_command(stage, output, camera, width, height, time_code, spp, bounces, seed, jobs, exposure,
-                      background, model, as_json, report) -> None:
+                      background, model, lobe, as_json, report) -> None:
     """Render STAGE by Monte Carlo with Embree: the ground truth PRT is compared with."""
     from prtusd.reference import ReferenceSettings, render
     from prtusd.store.images import check_output, write_image
 
     check_output(output, 1)
     settings = ReferenceSettings(width=width, height=height, camera=camera, spp=spp, bounces=bounces, seed=seed,
-                                 jobs=jobs, time=time_code, background=background, model=model)
+                                 jobs=jobs, time=time_code, background=background, model=model, lobe=lobe)
     started = time.perf_counter()
     result = render(stage, settings, report=report)
     path = write_image(output, result.file_image(), "color", exposure)

@@ -115,7 +115,8 @@ def test_fixed_coefficients_are_bit_identical_to_the_fixed_count_estimator(trace
     old = legacy_transfer_tile(tracer, pts, n.copy(), n.copy(), texels, samples, bands, 3, 77,
                                zonal_m.clamped_cosine_zonal(bands))
     for tol in (None, 0.0):
-        arr = tile(tracer, pts, n, samples, bands, tolerance=tol)
+        # the numpy oracle keeps the old bytes; the compiled kernels agree to rounding (tests/test_kernels.py)
+        arr = tile(tracer, pts, n, samples, bands, tolerance=tol, kernels="numpy")
         assert arr.shape == (len(pts), 25 + 5 + 1) and arr.dtype == np.float32
         coeffs, noise, rays = transfer.split_tile(arr, bands)
         assert np.array_equal(coeffs.view(np.uint32), old.view(np.uint32))

@@ -99,7 +99,8 @@ def test_surface_points_lie_on_their_triangle():
     t = g.triangle[g.mask]
     corner_pts = mesh.points[mesh.face_vertex_indices][mesh.triangles[t]]
     np.testing.assert_allclose(g.position[g.mask], np.einsum("nk,nkd->nd", b, corner_pts), atol=1e-5)
-    # texels whose centre is outside every triangle get a point on an edge
+    # texels whose centre is outside every triangle get a point just inside an edge: EDGE_INSET of the
+    # mesh's size in, never more than half way to the centroid
     R = 32
     rr, cc = np.nonzero(g.mask)
     centre = np.c_[cc + 0.5, rr + 0.5]
@@ -107,7 +108,13 @@ def test_surface_points_lie_on_their_triangle():
     _, dist = gb.closest_barycentrics(xy, np.arange(len(t)), centre)
     on_edge = dist > 0
     assert on_edge.any()
-    assert (b[on_edge].min(1) <= F32).all()
+    size = 2 * np.linalg.norm(mesh.points - mesh.points.mean(0), axis=1).max()
+    here = g.position[g.mask][on_edge]
+    tri_pts = corner_pts[on_edge]
+    edge_dist = np.min([np.linalg.norm(np.cross(here - tri_pts[:, i], tri_pts[:, (i + 1) % 3] - tri_pts[:, i]), axis=1)
+                        / np.linalg.norm(tri_pts[:, (i + 1) % 3] - tri_pts[:, i], axis=1) for i in range(3)], axis=0)
+    assert (edge_dist > 0).all() and (edge_dist < 2 * gb.EDGE_INSET * size).all()
+    assert (b[on_edge].min(1) > 0).all()
 
 
 def test_quad_with_uv_equal_xy_maps_texel_centres_to_world_exactly():
@@ -167,8 +174,10 @@ def test_centre_containing_triangle_wins_then_nearest_then_lowest_index():
     assert g.triangle[1, 1] == 0          # only t0
     # texel (0, 1), centre (0.1875, 0.9375): t0 is 0.0625 away (its top edge), t3 0.054
     assert g.triangle[0, 1] == 3
-    np.testing.assert_allclose(g.position[0, 1, :2], [0.24, 0.95], atol=EXACT)
-    np.testing.assert_allclose(g.bary[0, 1], [1, 0, 0], atol=F32)
+    size = 2 * np.linalg.norm(mesh.points - mesh.points.mean(0), axis=1).max()       # its corner (0.24, 0.95), moved just inside
+    np.testing.assert_allclose(g.position[0, 1, :2], [0.24, 0.95], atol=1.01 * gb.EDGE_INSET * size)
+    assert (g.bary[0, 1] > 0).all()
+    np.testing.assert_allclose(g.bary[0, 1], [1, 0, 0], atol=1e-3)
 
 
 def test_zero_uv_area_triangles_are_skipped_without_nan():

@@ -198,7 +198,7 @@ def test_plane_irradiance_through_bake_and_render(gl, stage_builder, stage_dir, 
                        sun=dict(intensity=L, angle=2 * alpha_deg, direction=sun_direction(beta)))
     out = stage_dir / "plane_baked.usda"
     pipeline.bake_stage(str(path), str(out), bake.BakeSettings.fixed(resolution=8, samples=16, bands=bands, jobs=2))
-    with Renderer(out, RenderSettings(width=12, height=12, msaa=1), None, gl=gl) as r:
+    with Renderer(out, RenderSettings(width=12, height=12, msaa=1, sun="prt"), None, gl=gl) as r:
         frame = r.render()
     lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
     assert lo.shape[0] > 100
@@ -216,7 +216,8 @@ def test_ringing_below_the_horizon_is_clamped_at_zero(gl, stage_builder, stage_d
                                                               direction=sun_direction(beta)))
     out = stage_dir / "below_baked.usda"
     pipeline.bake_stage(str(path), str(out), bake.BakeSettings.fixed(resolution=8, samples=16, bands=bands, jobs=2))
-    with Renderer(out, RenderSettings(width=8, height=8, msaa=1, background="black"), None, gl=gl) as r:
+    with Renderer(out, RenderSettings(width=8, height=8, msaa=1, background="black", sun="prt"), None,
+                  gl=gl) as r:
         frame = r.render()
     covered = frame.color[..., 3] == 1.0
     assert covered.sum() > 30 and np.all(frame.color[..., :3][covered] == 0.0)

@@ -24,7 +24,7 @@ from scipy import stats
 
 from prtusd import reference
 from prtusd.reference import environment as envmap
-from prtusd.shmath import latlong
+from prtusd.shmath import ggx, latlong
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
 from prtusd.usd.light import DomeLight
@@ -220,13 +220,44 @@ def test_white_furnace_lambertian(stage_dir):
 
 
 def test_white_furnace_glossy(stage_dir):
-    """Metallic 1, albedo 1 (F = 1, no diffuse), roughness 0.4, view along n: Lo = L·∫ρ cos = L."""
+    """Metallic 1, albedo 1 (F = 1, no diffuse), roughness 0.4, view along n, the Phong lobe: Lo = L·∫ρ cos = L."""
     L = np.array([2.0, 1.0, 0.5])
     path = flat_stage(stage_dir / "metal.usda", radiance=L,
                       floor={"diffuse_color": (1.0, 1.0, 1.0), "metallic": 1.0, "roughness": 0.4})
-    img = render(path)
+    img = render(path, lobe="phong")
     mean, se = mean_and_se(img)
     assert np.all(np.abs(mean - L) < MC_SIGMAS * se), (mean, L, se)
+
+
+@pytest.mark.parametrize("roughness", [0.4, 1.0])
+def test_furnace_ggx_metal_is_its_directional_albedo(stage_dir, roughness):
+    """GGX (the default lobe), metallic 1, albedo 1, v = n: Lo = L·E(1), single scattering loses energy.
+
+    E by quadrature (:func:`prtusd.shmath.ggx.directional_albedo`); at roughness 1,
+    D = 1/π and E(1) = 1 − ln 2 in closed form.
+    """
+    L = np.array([2.0, 1.0, 0.5])
+    path = flat_stage(stage_dir / "ggx.usda", radiance=L,
+                      floor={"diffuse_color": (1.0, 1.0, 1.0), "metallic": 1.0, "roughness": roughness})
+    e = ggx.directional_albedo(1.0, float(ggx.alpha_of(roughness)), n_s=256, n_phi=512)
+    if roughness == 1.0:
+        assert abs(e - (1 - math.log(2))) < 1e-4
+    img = render(path)
+    mean, se = mean_and_se(img)
+    assert np.all(np.abs(mean - L * e) < MC_SIGMAS * se), (mean, L * e, se)
+    assert np.all(L * e < L - 10 * se)        # the energy loss is measured, not lost in the noise
+
+
+def test_furnace_ggx_dielectric_mixture(stage_dir):
+    """specularColor 0.3, albedo 0.5, roughness 0.7, v = n: Lo = L·[(1 − F0)·a + E(F0)] (F(n·v) = F0)."""
+    a, f0 = np.array([0.5, 0.4, 0.2]), 0.3
+    path = flat_stage(stage_dir / "plastic.usda", radiance=(1.0, 1.0, 1.0),
+                      floor={"diffuse_color": tuple(a), "roughness": 0.7,
+                             "specular_color": (f0, f0, f0)})
+    exact = (1 - f0) * a + ggx.directional_albedo(1.0, float(ggx.alpha_of(0.7)), f0, n_s=256, n_phi=512)
+    img = render(path, spp=128)
+    mean, se = mean_and_se(img)
+    assert np.all(np.abs(mean - exact) < MC_SIGMAS * se), (mean, exact, se)
 
 
 def test_diffuse_model_is_lambertian(stage_dir):
@@ -281,14 +312,15 @@ def test_mirror_under_a_bright_sun_is_finite_and_reflects_the_zenith(stage_dir):
 
     The lobe (width ~1 mrad) lies inside the top latlong row, which is
     constant: Lo = albedo·L_top·∫ρ cos = albedo·L_top, and the sun adds
-    nothing (the lobe is 0 there to float64 underflow).
+    nothing (the lobe is 0 there to float64 underflow). The Phong lobe: GGX's
+    tail reaches the 10⁶ texel (:func:`test_mirror_ggx_reflects_the_zenith`).
     """
     image = linear_dome(16, 32).copy()
     image[5, 7] = 1e6
     albedo = np.array([0.9, 0.7, 0.4])
     path = flat_stage(stage_dir / "mirror.usda", dome_image=image,
                       floor={"diffuse_color": tuple(albedo), "metallic": 1.0, "roughness": 0.0})
-    img = render(path, size=8, spp=16)
+    img = render(path, size=8, spp=16, lobe="phong")
     assert np.isfinite(img.color).all() and np.isfinite(img.stderr).all()
     top = read_scene(path).dome.image[0, 0].astype(np.float64)
     mean, se = mean_and_se(img)
@@ -296,6 +328,25 @@ def test_mirror_under_a_bright_sun_is_finite_and_reflects_the_zenith(stage_dir):
     # image (2⁻²⁴ ≈ 6e-8 relative rounding per pixel) bounds the agreement too.
     assert np.all(np.abs(mean - albedo * top) < MC_SIGMAS * se + 4 * 2.0 ** -24 * albedo * top), \
         (mean, albedo * top, se)
+
+
+def test_mirror_ggx_reflects_the_zenith(stage_dir):
+    """Roughness 0 (α = ALPHA_MIN), metallic 1, v = n, a linear dome: Lo = L_top·E(1, F0 = albedo).
+
+    The lobe is ~2α = 2 mrad wide; the GGX tail beyond the top latlong row
+    (5.6° off n for h) holds α²/(α² + tan²5.6°) ≈ 1e-4 of the energy, the
+    tolerance.
+    """
+    image = linear_dome(16, 32)
+    albedo = np.array([0.9, 0.7, 0.4])
+    path = flat_stage(stage_dir / "mirror_ggx.usda", dome_image=image,
+                      floor={"diffuse_color": tuple(albedo), "metallic": 1.0, "roughness": 0.0})
+    img = render(path, size=8, spp=16)
+    top = read_scene(path).dome.image[0, 0].astype(np.float64)
+    e = np.array([ggx.directional_albedo(1.0, ggx.ALPHA_MIN, f0) for f0 in albedo])
+    assert np.all(e > 0.999 * albedo)
+    mean, se = mean_and_se(img)
+    assert np.all(np.abs(mean - e * top) < MC_SIGMAS * se + 3e-4 * e * top), (mean, e * top, se)
 
 
 def test_converges_at_one_over_sqrt_n(stage_dir):
@@ -393,10 +444,10 @@ def test_one_bounce_closed_form(stage_dir):
     direct = FLOOR_ALBEDO * (1 - ff)
     bounce = one_bounce_exact()
     np.testing.assert_allclose(bounce, one_bounce_exact(64), rtol=1e-9)  # the quadrature converged
-    img0 = render(path, spp=64)
+    img0 = render(path, spp=64, lobe="phong")
     mean0, se0 = mean_and_se(img0)
     assert np.all(np.abs(mean0 - direct) < MC_SIGMAS * se0), (mean0, direct, se0)
-    img1 = render(path, spp=256, bounces=1)
+    img1 = render(path, spp=256, bounces=1, lobe="phong")   # the roof's closed form is the Phong lobe's
     mean1, se1 = mean_and_se(img1)
     exact = direct + bounce
     assert np.all(bounce > 20 * se1)   # the bounce is measured, not lost in the noise
@@ -475,7 +526,7 @@ def test_settings_are_validated():
     from prtusd.core.errors import PrtError
 
     for bad in (dict(spp=0), dict(bounces=2), dict(background="grey"), dict(heuristic="max"),
-                dict(model="phong"), dict(spp=reference.MAX_SPP + 1)):
+                dict(model="phong"), dict(lobe="beckmann"), dict(spp=reference.MAX_SPP + 1)):
         with pytest.raises(PrtError):
             reference.ReferenceSettings(**bad).validate()
 

@@ -30,6 +30,13 @@ y_i(Rᵀω) dω``: the directions are generated about the prim-frame normal ``R�
 ``R d`` in world space and projected as drawn; the control variate is the
 clamped cosine about ``Rᵀn``. R = I (or None) is the world-frame computation,
 bit for bit.
+
+Kernels: the per-ray work (directions in the texel's frame, origins, the
+chosen rays' SH sums, the noise sums) runs on :mod:`prtusd.bake.kernels`
+(numba, GIL-free, preallocated per-thread ray buffers, sums in sample order)
+unless ``kernels="numpy"`` or ``PRTUSD_KERNELS=numpy`` selects the numpy
+code kept here as the oracle. Everything above holds for both; they agree to
+float32 rounding of the directions, not bit for bit (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ import math
 
 import numpy as np
 
+from prtusd.bake import kernels as kernels_mod
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import sampling, sh
 from prtusd.shmath.vec import unit
@@ -64,7 +72,7 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
                   texels: np.ndarray, samples: int, bands: int, seed: int, prim_key: int,
                   zonal: np.ndarray, *, tolerance: float | None = None,
                   min_samples: int | None = None, frame: np.ndarray | None = None,
-                  epsilon: float | None = None) -> np.ndarray:
+                  epsilon: float | None = None, kernels: str | None = None) -> np.ndarray:
     r"""T0 for a run of texels, with its noise and ray count; fixed or adaptive sampling.
 
     Per texel the estimator (module docs) is the control variate
@@ -94,8 +102,9 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     Sampling
     --------
     ``tolerance`` None or 0 (fixed)
-        Every texel traces exactly ``samples`` rays; the coefficients are
-        bit-identical to the fixed-count implementation this replaced.
+        Every texel traces exactly ``samples`` rays; on the numpy kernels the
+        coefficients are bit-identical to the fixed-count implementation this
+        replaced (the compiled ones agree to float32 rounding).
     ``tolerance > 0`` (adaptive, in rounds)
         Round 0 traces ``n0 = min_samples`` rays per texel (default
         :func:`first_round_samples`: ``min(samples, max(16, ⌈0.89/tolerance⌉))``,
@@ -131,6 +140,10 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
         The prim's own frame R (module docs); None: world.
     epsilon : float, optional
         The prim's ray offset (default the tracer's).
+    kernels : {"numba", "numpy"}, optional
+        The per-ray code (:func:`prtusd.bake.kernels.backend`; default ``$PRTUSD_KERNELS``, else
+        numba): compiled batches, or the numpy oracle. Both give these results up to float32
+        rounding of the directions (statistically equal, not bit for bit); each is deterministic.
 
     Returns
     -------
@@ -141,6 +154,9 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
     """
     if tolerance is not None and not tolerance >= 0.0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance!r}")
+    if kernels_mod.backend(kernels) == "numba":
+        return _compiled_tile(tracer, positions, geo_normals, normals, texels, samples, bands, seed, prim_key,
+                              zonal, tolerance, min_samples, frame, epsilon)
     n = unit(np.asarray(normals, dtype=np.float64))
     frame = prim_rotation(frame)
     n_local = n if frame is None else n @ frame                  # Rᵀn per row
@@ -192,6 +208,62 @@ def transfer_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray
         coeffs[texel] += np.where(plain[texel, None], sums, -sums)
     noise = _band_noise(s1, hits, rays, bands)
     return np.concatenate([coeffs, noise, rays[:, None]], axis=1).astype(np.float32)
+
+
+#: Rays per traced batch of the compiled path: a tile's rays go in batches of whole texels of about
+#: this many, so the buffers stay in cache between filling, tracing and summing.
+BATCH_RAYS = 1 << 14
+
+
+def _compiled_tile(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray,
+                   texels: np.ndarray, samples: int, bands: int, seed: int, prim_key: int, zonal: np.ndarray,
+                   tolerance: float | None, min_samples: int | None, frame: np.ndarray | None,
+                   epsilon: float | None) -> np.ndarray:
+    """:func:`transfer_tile` on :mod:`prtusd.bake.kernels`: the same estimator, rounds and result."""
+    t, k = len(texels), bands * bands
+    frame = prim_rotation(frame)
+    rotation = np.eye(3) if frame is None else frame
+    tables = kernels_mod.cached_tables(bands)
+    zonal = np.asarray(zonal, dtype=np.float64)
+    factor = sh.expand_bands(zonal * np.sqrt(4.0 * np.pi / (2 * np.arange(bands) + 1)))
+    origins, local, coeffs = np.empty((t, 3), np.float32), np.empty((t, 3)), np.empty((t, k))
+    kernels_mod.prepare(_f64(positions), _f64(geo_normals), _f64(normals), rotation,
+                        float(tracer.epsilon if epsilon is None else epsilon), factor, bands, *tables,
+                        origins, local, coeffs)
+    texels = np.ascontiguousarray(texels, dtype=np.int64)
+    s1, s2 = np.zeros((t, k)), np.zeros((t, k))
+    hits, rays = np.zeros(t, dtype=np.int64), np.zeros(t, dtype=np.int64)
+    plain = np.zeros(t, dtype=bool)
+    adaptive = bool(tolerance)
+    n0 = samples if not adaptive else int(np.clip(
+        first_round_samples(samples, tolerance) if min_samples is None else min_samples, 1, max(samples, 1)))
+    active, r = np.arange(t, dtype=np.int64), 0
+    while active.size:
+        total = min(n0 << r, samples)
+        count = total - int(rays[active[0]])
+        base1, base2 = kernels_mod.stream_bases(seed, round_key(prim_key, r))
+        u0, cphi, sphi = sampling.base_pattern(count)
+        step = max(1, BATCH_RAYS // max(count, 1))
+        for start in range(0, len(active), step):
+            rows = active[start:start + step]
+            org, dirs, world = kernels_mod.ray_buffers(len(rows) * count)
+            kernels_mod.fill_rays(origins, local, texels, rows, base1, base2, u0, cphi, sphi,
+                                  rotation, frame is not None, org, dirs, world)
+            occluded = tracer.occluded(org, dirs if frame is None else world)
+            kernels_mod.accumulate(occluded, dirs, count, rows, plain, r == 0, n0 // 2, bands, *tables,
+                                   s1, s2 if adaptive else s1, adaptive, hits)
+        rays[active] = total
+        if total >= samples:
+            break
+        active = kernels_mod.unconverged(active, s1, s2, rays, float(tolerance) ** 2)
+        r += 1
+    out = np.empty((t, k + bands + 1), np.float32)
+    kernels_mod.finish(coeffs, plain, s1, hits, rays, bands, out)
+    return out
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def round_key(prim_key: int, r: int) -> int:

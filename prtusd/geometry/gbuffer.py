@@ -26,6 +26,15 @@ Conventions
 - **Surface point**: the point of the triangle closest in UV to the texel
   centre (barycentrics clamped to the triangle), so chart-edge texels hold a
   valid point on the surface and none lands off it.
+- **Off the edges**: a point on a chart's border (its texel centre lay
+  outside every triangle and was clamped onto an edge, or lay exactly on a
+  border edge; an edge two triangles share in UV is no border) is moved
+  :data:`EDGE_INSET` of the mesh's diameter into the triangle (at most half way
+  to its centroid). An edge point belongs to the neighbouring face too: at
+  a right-angled concave crease (a box's side on the floor, a 90° groove)
+  the ray origin lifted along the normal would lie exactly on the other
+  face's plane, and every ray would hit it at t = 0 (a black texel where
+  half the hemisphere is open).
 - **Which triangle**: among the triangles covering a texel, the one whose UV
   footprint is nearest the centre (distance 0 when it contains the centre);
   ties go to the lowest triangle index.
@@ -107,6 +116,12 @@ class GBuffer:
 
 # --------------------------------------------------------------------------
 # coverage
+
+
+#: How far a texel's surface point on a chart border is moved inside its triangle, relative to the mesh's
+#: diameter about its centroid (ten times the ray offset's 1e-5: the origin stays clear of an adjacent
+#: face's plane; a rotation does not change it).
+EDGE_INSET = 1e-4
 
 
 def texel_coords(uv: np.ndarray, resolution: int) -> np.ndarray:
@@ -306,6 +321,37 @@ def bary_coefficients(txy: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return coef
 
 
+def _border_edges(txy: np.ndarray) -> np.ndarray:
+    """(T, 3) bool: whether the UV edge opposite each corner is a chart border (no other triangle has it)."""
+    key = np.round(np.asarray(txy, np.float64) * 2 ** 20).astype(np.int64)     # (T, 3, 2)
+    ends = [(key[:, (i + 1) % 3], key[:, (i + 2) % 3]) for i in range(3)]
+    # each edge as (lower end, higher end) in lexicographic order, so both windings give one key
+    edges = [np.where((a[:, :1] < b[:, :1]) | ((a[:, :1] == b[:, :1]) & (a[:, 1:] <= b[:, 1:])),
+                      np.concatenate([a, b], 1), np.concatenate([b, a], 1)) for a, b in ends]   # (T, 4) each
+    flat = np.concatenate(edges)                                                 # (3T, 4)
+    _, inverse, counts = np.unique(flat, axis=0, return_inverse=True, return_counts=True)
+    return (counts[inverse.ravel()] == 1).reshape(3, -1).T
+
+
+def _inset_edges(b: np.ndarray, clamped: np.ndarray, tri_pts: np.ndarray, all_pts: np.ndarray) -> np.ndarray:
+    """Barycentrics of the ``clamped`` texels (centre outside their triangle, or on a chart border: the point
+    on its edge) moved :data:`EDGE_INSET` of the mesh's size into the triangle (at most half way to its
+    centroid; module docs, "Off the edges")."""
+    on_edge = clamped & (b <= 0.0).any(axis=1)
+    if not on_edge.any():
+        return b
+    # the mesh's diameter about its centroid: unlike a world box's diagonal it does not change with rotation
+    size = 2.0 * float(np.linalg.norm(all_pts - all_pts.mean(axis=0), axis=1).max()) if len(all_pts) else 0.0
+    pts = tri_pts[on_edge]                                                  # (E, 3, 3)
+    here = np.einsum("ej,ejk->ek", b[on_edge], pts)
+    away = np.linalg.norm(pts.mean(axis=1) - here, axis=1)
+    # the share of the way to the centroid that moves the point EDGE_INSET · size (a scalar per texel)
+    step = np.minimum(EDGE_INSET * size * np.reciprocal(np.maximum(away, 1e-300)), 0.5)[:, None]
+    out = b.copy()
+    out[on_edge] = (1.0 - step) * b[on_edge] + step / 3.0
+    return out
+
+
 def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = None) -> GBuffer:
     """Rasterize ``mesh`` in UV space with conservative coverage.
 
@@ -406,6 +452,8 @@ def rasterize(mesh, uv: np.ndarray, resolution: int, report: Reporter | None = N
     b /= b.sum(1, keepdims=True)
 
     corner_pts = np.asarray(mesh.points, dtype=np.float64)[np.asarray(mesh.face_vertex_indices)]
+    on_border = (b <= 0.0) & _border_edges(txy)[t]          # the zero's opposite edge is a chart border
+    b = _inset_edges(b, (best_d[idx] > 0) | on_border.any(axis=1), corner_pts[tris[t]], corner_pts)
     corner_nrm = np.asarray(mesh.normals, dtype=np.float64)
     # per triangle (only those that won a texel): face normal and world area per texel
     used, t_local = np.unique(t, return_inverse=True)

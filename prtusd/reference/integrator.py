@@ -10,8 +10,10 @@ counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
   float64; the shading normal flipped on the back of ``doubleSided`` meshes
   only; albedo the ``diffuseColor`` or its texture at ``st``
   (:func:`prtusd.usd.material.sample_albedo`); the BRDF a
-  :class:`prtusd.shmath.brdf_sampling.PointBRDF` (Lambertian ``albedo/π``
-  for ``model="diffuse"``); ray origins by
+  :class:`prtusd.shmath.ggx_sampling.PointGGX` (UsdPreviewSurface's GGX,
+  ``lobe="ggx"``, the default) or :class:`prtusd.shmath.brdf_sampling.PointBRDF`
+  (the cosⁿ lobe, ``lobe="phong"``; Lambertian ``albedo/π`` for
+  ``model="diffuse"``); ray origins by
   :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets.
 - **Direct light** (:meth:`Integrator.direct`): per dome one dome sample and,
   per path, one BRDF sample, combined by MIS (:meth:`Integrator.mis`: power
@@ -50,8 +52,9 @@ from prtusd.reference.settings import (
     ReferenceSettings,
 )
 from prtusd.reference.sun import Sun
-from prtusd.shmath import brdf_sampling
+from prtusd.shmath import brdf_sampling, ggx
 from prtusd.shmath.brdf import lobe_exponent, reflect
+from prtusd.shmath.ggx_sampling import PointGGX
 from prtusd.shmath.sampling import hash_key, to_unit
 from prtusd.shmath.vec import unit
 from prtusd.usd import material
@@ -64,7 +67,7 @@ class _Surface:
 
     geo_normal: np.ndarray     # (N, 3) unit, on the shading normal's side after a double-sided flip
     origin: np.ndarray         # (N, 3) float32 ray origins (Tracer.offset)
-    brdf: brdf_sampling.PointBRDF
+    brdf: brdf_sampling.PointBRDF | PointGGX
     backface: np.ndarray       # (N,) bool: the back of a one-sided surface faces the ray's origin
 
 
@@ -93,8 +96,10 @@ class Integrator:
         self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
         self.mat_texture = table.textures
         self.mat_exponent = np.zeros(len(table.metallic))
+        self.mat_alpha = np.ones(len(table.metallic))
         for i, mat in enumerate(scene.materials or []):
             self.mat_exponent[i] = lobe_exponent(mat)
+            self.mat_alpha[i] = ggx.alpha_of(mat.roughness)
 
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
@@ -179,6 +184,8 @@ class Integrator:
         if self.settings.model == "diffuse":
             point = brdf_sampling.PointBRDF(normal=ns, reflected=reflect(-dirs, ns), kd=albedo,
                                        ks=np.zeros_like(albedo), exponent=self.mat_exponent[mat])
+        elif self.settings.lobe == "ggx":
+            point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], self.mat_metallic[mat], self.mat_alpha[mat])
         else:
             point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], self.mat_metallic[mat],
                                           self.mat_exponent[mat])

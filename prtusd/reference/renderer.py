@@ -1,10 +1,12 @@
 r"""Monte Carlo ground truth of a stage: the same scene, camera and materials as PRT.
 
 ``prtusd reference`` renders what PRT approximates, with Embree
-(:mod:`prtusd.geometry.raytrace`) on the same triangles, the material model of
-:mod:`prtusd.shmath.brdf` and the dome of :mod:`prtusd.reference.environment`, so that
-``render − reference`` measures PRT's own error: the SH band limit, transfer
-noise and texture resolution.
+(:mod:`prtusd.geometry.raytrace`) on the same triangles, UsdPreviewSurface's GGX
+specular (:mod:`prtusd.shmath.ggx`, the default ``lobe="ggx"``; ``lobe="phong"``: the
+cosⁿ lobe of :mod:`prtusd.shmath.brdf` that TP/TPFL render) and the dome of
+:mod:`prtusd.reference.environment`, so that ``render − reference`` measures
+PRT's error: the SH band limit, transfer noise and texture resolution, and,
+against the GGX reference, the glossy lobe's approximation.
 
 What a pixel holds
 ------------------

@@ -28,6 +28,10 @@ HEURISTICS = ("power", "balance")
 #: ``diffuse`` shades every material as Lambertian ``albedo/π`` (no Fresnel,
 #: no lobe), what ``prtusd render --method diffuse`` renders.
 MODELS = ("full", "diffuse")
+#: Glossy lobes of the ``full`` model: ``ggx`` is UsdPreviewSurface's GGX microfacet specular
+#: (:mod:`prtusd.shmath.ggx`, evaluated exactly, visible-normal sampling); ``phong`` the
+#: normalized cosⁿ lobe about r that TP/TPFL render today (:mod:`prtusd.shmath.brdf`), for comparison.
+LOBES = ("ggx", "phong")
 
 PIXEL_KEY = string_key("prtusd.reference.pixel")
 PATH_KEY = string_key("prtusd.reference.path")
@@ -70,6 +74,8 @@ class ReferenceSettings:
     heuristic : {"power", "balance"}
     model : {"full", "diffuse"}
         ``diffuse``: every material as Lambertian albedo/π (:data:`MODELS`).
+    lobe : {"ggx", "phong"}
+        The glossy lobe of ``model="full"`` (:data:`LOBES`).
     """
 
     width: int | None = None
@@ -83,6 +89,7 @@ class ReferenceSettings:
     background: str = "dome"
     heuristic: str = "power"
     model: str = "full"
+    lobe: str = "ggx"
 
     def validate(self) -> None:
         """PrtError on a value no reference render can use."""
@@ -96,6 +103,8 @@ class ReferenceSettings:
             raise PrtError(f"unknown MIS heuristic {self.heuristic!r}; choose {', '.join(HEURISTICS)}")
         if self.model not in MODELS:
             raise PrtError(f"unknown material model {self.model!r}; choose {', '.join(MODELS)}")
+        if self.lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {self.lobe!r}; choose {', '.join(LOBES)}")
         if self.jobs < 0:
             raise PrtError(f"--jobs must be 0 (every core) or more, got {self.jobs}")
 

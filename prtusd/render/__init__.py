@@ -11,8 +11,10 @@
   CPU layouts of T0 and T1: GL row order, coefficient padding, the packed
   T1 layers) and :mod:`.glossy` (the TP/TPFL buffers and the material
   uniforms).
-- :mod:`.passes` draws a frame: depth pre-pass, shading with depth test
-  EQUAL, multisample resolve, readback into AOVs.
+- :mod:`.passes` draws a frame: the sharp suns' shadow maps, depth
+  pre-pass, shading with depth test EQUAL, multisample resolve, readback
+  into AOVs; :mod:`.shadow` is the sun's sharp path (a DistantLight's
+  direct term by shadow map, removed from the T0 term's SH; ``--sun``).
 - :mod:`.shaders` loads ``glsl/`` (``#include``, defines, errors by file
   and line); :mod:`.context` is the headless GL context that compiles and
   caches the programs.

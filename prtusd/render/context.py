@@ -37,13 +37,19 @@ class GLContext:
         Largest MSAA sample count the context offers.
     """
 
-    def __init__(self) -> None:
-        try:
-            self.ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRE)
-        except Exception as exc:  # noqa: BLE001 - moderngl raises bare Exception subclasses
-            detail = " ".join(str(exc).split()) or type(exc).__name__
-            raise PrtError(f"cannot create a headless OpenGL {GL_REQUIRE // 100}.{GL_REQUIRE // 10 % 10} "
-                           f"context through EGL: {detail}") from None
+    def __init__(self, ctx: moderngl.Context | None = None) -> None:
+        if ctx is not None:                   # a window's context (prtusd view): GL 4.3 core as well
+            if ctx.version_code < GL_REQUIRE:
+                raise PrtError(f"the window's OpenGL context is {ctx.version_code}; the renderer needs "
+                               f"{GL_REQUIRE // 100}.{GL_REQUIRE // 10 % 10} core")
+            self.ctx = ctx
+        else:
+            try:
+                self.ctx = moderngl.create_standalone_context(backend="egl", require=GL_REQUIRE)
+            except Exception as exc:  # noqa: BLE001 - moderngl raises bare Exception subclasses
+                detail = " ".join(str(exc).split()) or type(exc).__name__
+                raise PrtError(f"cannot create a headless OpenGL {GL_REQUIRE // 100}.{GL_REQUIRE // 10 % 10} "
+                               f"context through EGL: {detail}") from None
         self.renderer = str(self.ctx.info.get("GL_RENDERER", "unknown"))
         self.version = str(self.ctx.info.get("GL_VERSION", "unknown"))
         self.max_samples = int(self.ctx.max_samples)

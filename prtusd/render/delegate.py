@@ -109,6 +109,7 @@ from prtusd.render.packing import (
 )
 from prtusd.render.primlight import PrimLightTable
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
+from prtusd.render.uploads import TransferTexture, albedo_texture, upload_layers
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -116,22 +117,6 @@ from prtusd.store.textures import read_sh_texture
 from prtusd.usd import assets
 from prtusd.usd.lights import LightSet
 from prtusd.usd.material import Material, load_albedo_texture
-
-
-@dataclass
-class TransferTexture:
-    """A transfer (T0) or packed inter-reflection (T1) texture on the GPU.
-
-    ``data`` is the CPU copy vertex shading samples: T0 as (H, W, k), T1 in
-    the packed layout (H, W, 4·layers), float32 image rows.
-    """
-
-    texture: object                 # moderngl.TextureArray
-    bands: int
-    width: int
-    height: int
-    data: np.ndarray | None = None
-    nbytes: int = 0
 
 
 @dataclass
@@ -271,6 +256,8 @@ class RenderDelegate:
         # The light in every drawn prim's frame (and TPFL's matrices per distinct rotation), bound per draw.
         self.prim_lights = PrimLightTable(self.ctx, self.bands, tpfl=self.shading_method.block == "tpfl")
         self._light_version = 0
+        self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
+        self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
 
     # ------------------------------------------------------------ programs
 
@@ -279,17 +266,20 @@ class RenderDelegate:
         return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
                 "TP_DENSE": int(self.shading_method.block == "tripling" and self.tp_variant == "dense"),
-                "BOUNCES": self.bounces}
+                "BOUNCES": self.bounces, **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
 
         ``aux``: the shading program also writes normal and prim id.
         """
-        key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux)
+        key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux, self.sun_shadows,
+               self.debug_view)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
-            shade = self.gl.program("mesh.vert", "shade.frag", defines)
+            if self.debug_view:                      # a debug view of the bake (prtusd/render/debugviews.py)
+                defines.update(SHADING_VERTEX=0, BOUNCES=0, SUN_SHADOWS=0, DEBUG_VIEW=self.debug_view)
+            shade = self.gl.program("mesh.vert", "debug.frag" if self.debug_view else "shade.frag", defines)
             depth = self.gl.program("mesh.vert", "depth.frag", defines)
             for prog in (shade, depth):
                 if "LightSH" in prog:
@@ -398,12 +388,7 @@ class RenderDelegate:
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
-        height, width = rgba.shape[:2]
-        texture = self.ctx.texture((width, height), 4, gl_rows(rgba).tobytes(), dtype="f4")
-        texture.build_mipmaps()
-        texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-        texture.repeat_x = tex.wrap_s not in ("clamp", "black")
-        texture.repeat_y = tex.wrap_t not in ("clamp", "black")
+        texture = albedo_texture(self.ctx, rgba, tex)
         self._albedo_cache[key] = texture
         self.stats.texture_uploads += 1
         return texture
@@ -454,18 +439,8 @@ class RenderDelegate:
         return result
 
     def _upload_layers(self, data: np.ndarray, bands: int, keep: bool) -> TransferTexture:
-        """(H, W, 4·layers) image rows → a bilinear, clamped RGBA texture array (rows bottom-up)."""
-        h, w = data.shape[:2]
-        layers = data.shape[2] // 4
-        arr = np.ascontiguousarray(np.moveaxis(gl_rows(data).reshape(h, w, layers, 4), 2, 0))
-        dtype = TEXTURE_PRECISIONS[self.texture_precision]
-        payload = arr.astype(np.float16) if dtype == "f2" else arr
-        texture = self.ctx.texture_array((w, h, layers), 4, payload.tobytes(), dtype=dtype)
-        texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
-        texture.repeat_x = False
-        texture.repeat_y = False
-        return TransferTexture(texture=texture, bands=bands, width=w, height=h, data=data if keep else None,
-                               nbytes=payload.nbytes)
+        """(H, W, 4·layers) image rows → a texture array in this render's precision (:mod:`.uploads`)."""
+        return upload_layers(self.ctx, data, bands, keep, TEXTURE_PRECISIONS[self.texture_precision])
 
     def _build_mesh(self, rm: RenderMesh, scene: RenderScene) -> MeshResource:
         mesh = rm.mesh
@@ -521,6 +496,7 @@ class RenderDelegate:
     def bind_mesh(self, prog, res: MeshResource) -> None:
         """Per-mesh uniforms, the transfer texture and the corner transfer buffer."""
         set_uniform(prog, "u_prim_id", int(res.rmesh.prim_id))
+        set_uniform(prog, "u_debug_value", float(self.debug_values.get(res.rmesh.prim_id, 0.0)))
         self.prim_lights.bind(res.rmesh.prim_id)
         set_uniform(prog, "u_double_sided", int(bool(res.rmesh.mesh.double_sided)))
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))

@@ -28,6 +28,10 @@ Conventions
 - ``bounces=1`` adds each mesh's inter-reflection texture T1 (stored per
   unit light scale, multiplied by the dome's current scale per channel;
   glsl/prt.glsl); ``bounces=0`` never reads it.
+- ``sun``: each DistantLight's direct term by shadow map (``"sharp"``), by
+  PRT (``"prt"``), or by the rule of ``"auto"`` (the default; sharp for a
+  disk of at most :data:`prtusd.render.shadow.AUTO_MAX_ANGLE_DEG`):
+  :mod:`prtusd.render.shadow`. :attr:`Frame.suns` says which.
 - Reported through ``report.warn`` once per renderer: meshes shaded with
   the unshadowed fallback (no transfer texture), stale bakes, and with
   ``bounces=1`` meshes without T1 (they get no indirect light).
@@ -35,6 +39,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -50,8 +55,10 @@ from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
+from prtusd.render.debugviews import DEBUG_VIEWS, debug_values
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
+from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
 from prtusd.store.images import BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, write_image
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
 from prtusd.usd.rendersettings import view_request
@@ -105,6 +112,9 @@ class RenderSettings:
         sharp lobes; :func:`prtusd.shmath.zonal.window`). ``tp``/``tpfl`` only.
     light_window : {"none", "hann", "lanczos"}
         Window on the DistantLights' SH caps (rings less, a softer and weaker sun; docs/lights.md).
+    sun : {"auto", "prt", "sharp"}
+        The DistantLights' direct term: by shadow map, by PRT, or ``auto``
+        (:mod:`prtusd.render.shadow`; docs/lights.md).
     """
 
     width: int | None = None
@@ -125,6 +135,7 @@ class RenderSettings:
     tp_variant: str = "sparse"
     lobe_window: str = "none"
     light_window: str = "none"
+    sun: str = "auto"
 
     def validate(self) -> None:
         """PrtError on a value no render can use."""
@@ -133,8 +144,8 @@ class RenderSettings:
             raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
         if self.bounces not in (0, 1):
             raise PrtError(f"--bounces must be 0 or 1, got {self.bounces}")
-        if self.aov not in AOVS:
-            raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join(AOVS)}")
+        if self.aov not in AOVS and self.aov not in DEBUG_VIEWS:
+            raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join((*AOVS, *DEBUG_VIEWS))}")
         if self.msaa < 1:
             raise PrtError(f"--msaa must be at least 1 (1 turns multisampling off), got {self.msaa}")
         if self.tone not in TONE_CURVES:
@@ -149,6 +160,7 @@ class RenderSettings:
             raise PrtError(f"unknown lobe window {self.lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         if self.light_window not in LOBE_WINDOWS:
             raise PrtError(f"unknown light window {self.light_window!r}; choose {', '.join(LOBE_WINDOWS)}")
+        check_sun_path(self.sun)
         if self.bands is not None and not 1 <= self.bands <= 8:
             raise PrtError(f"bands must be between 1 and 8, got {self.bands}")
 
@@ -211,6 +223,7 @@ class Frame:
     fallback_prims: list[str] = field(default_factory=list)
     stale_prims: list[str] = field(default_factory=list)
     unbounced_prims: list[str] = field(default_factory=list)
+    suns: dict = field(default_factory=dict)    # :meth:`prtusd.render.shadow.SunShadows.summary`
 
     @property
     def color(self) -> np.ndarray:
@@ -245,6 +258,7 @@ class Renderer:
         self.index = SceneIndex(self.stage, self.request.camera, self.request.aspect, self.report)
         self.delegate: RenderDelegate | None = None
         self.targets: Targets | None = None
+        self.suns = SunShadows(self.gl, settings.sun)
         self._warned: set[str] = set()
 
     def _bands(self, scene: RenderScene) -> int:
@@ -263,7 +277,10 @@ class Renderer:
                                            lobe_window=self.settings.lobe_window,
                                            bounces=self.settings.bounces,
                                            light_window=self.settings.light_window)
-        self.delegate.sync(scene, dirty)
+        sharp = self.suns.select(scene.lights)
+        self.delegate.sun_shadows = len(sharp)        # T0's SH light: the set without its sharp suns
+        self.delegate.sync(dataclasses.replace(scene, lights=sky_lights(scene.lights, sharp)) if sharp else scene,
+                           dirty)
         self._report(scene)
         return scene
 
@@ -299,7 +316,7 @@ class Renderer:
             self._warned.add(message)
             self.report.warn(message)
 
-    def render(self, time: float | None = None, timed: bool = False, aovs=AOVS) -> Frame:
+    def render(self, time: float | None = None, timed: bool = False, aovs=AOVS, camera=None) -> Frame:
         """Render one frame at ``time`` (None: the stage's default time).
 
         Parameters
@@ -309,21 +326,33 @@ class Renderer:
             Measure the passes with GL timer queries.
         aovs : sequence of str
             The AOVs to read back (all by default; reading fewer is faster).
+        camera : prtusd.usd.camera.Camera, optional
+            Look through this camera instead of the stage's (``prtusd view``'s orbit camera).
         """
         scene = self.sync(time)
-        width, height = image_size(scene.camera, self.request.width, self.request.height)
-        view = view_setup(scene.camera, width, height, self.request.pixel_aspect)
-        if self.targets is None or self.targets.size != (width, height):
+        camera = scene.camera if camera is None else camera
+        width, height = image_size(camera, self.request.width, self.request.height)
+        view = view_setup(camera, width, height, self.request.pixel_aspect)
+        debug = self.settings.aov if self.settings.aov in DEBUG_VIEWS else None     # prtusd/render/debugviews.py
+        self.delegate.debug_view = DEBUG_VIEWS.get(debug, 0)
+        self.delegate.debug_values = debug_values(debug, scene, self.stage) if debug else {}
+        samples = 1 if debug else self.settings.msaa
+        if self.targets is None or self.targets.size != (width, height) or self.targets.samples != samples:
             if self.targets is not None:
                 self.targets.release(self.gl)
-            self.targets = Targets(self.gl.ctx, width, height, self.settings.msaa)
-        aux = any(a != "color" for a in aovs)
-        timings = draw_frame(self.delegate, self.targets, view, self.settings.background == "dome", timed, aux)
-        images, timings.readback = read_aovs(self.targets, aovs)
+            self.targets = Targets(self.gl.ctx, width, height, samples)
+        wanted = tuple(a for a in aovs if a in AOVS) + (("color", "primId") if debug else ())
+        aux = any(a != "color" for a in wanted) or bool(debug)
+        timings = draw_frame(self.delegate, self.targets, view, self.settings.background == "dome" and not debug,
+                             timed, aux, sun=self.suns, bounds=scene.bounds)
+        images, timings.readback = read_aovs(self.targets, tuple(dict.fromkeys(wanted)))
+        if debug:
+            images[debug] = np.where(images["primId"] >= 0, images["color"][..., :1], -1.0).astype(np.float32)
         self.gl.check("reading the frame back")
         return Frame(time=time, aovs=images, timings=timings, camera=view.path, view=view,
                      fallback_prims=scene.fallback_prims, stale_prims=scene.stale_prims,
-                     unbounced_prims=scene.unbounced_prims if self.settings.bounces else [])
+                     unbounced_prims=scene.unbounced_prims if self.settings.bounces else [],
+                     suns=self.suns.summary())
 
     def close(self) -> None:
         """Free GPU resources (and the context when the renderer made it)."""
@@ -331,6 +360,7 @@ class Renderer:
         if self.targets is not None:
             self.targets.release(self.gl)
             self.targets = None
+        self.suns.release()
         if self.delegate is not None:
             self.delegate.release()
             self.delegate = None
@@ -386,6 +416,7 @@ class WrittenFrames:
 
     files: list[Path] = field(default_factory=list)
     cameras: list[str] = field(default_factory=list)
+    suns: dict = field(default_factory=dict)     # the last frame's :attr:`Frame.suns`
 
 
 def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
@@ -413,6 +444,7 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
                 image = file_color(image, settings.background)
             written.files.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
             written.cameras.append(frame.camera)
+            written.suns = frame.suns
             report.advance(1)
         report.end()
     return written

@@ -32,6 +32,8 @@ UNIT_MS_NORMAL = 4                  #: resolve pass: multisampled normal
 UNIT_MS_PRIM = 5                    #: resolve pass: multisampled prim id
 UNIT_MS_DEPTH = 6                   #: resolve pass: multisampled depth
 UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers (BOUNCES 1)
+UNIT_SUN_SHADOW = 8                 #: sampler2DShadow[SUN_SHADOWS]: the sharp suns' shadow maps (8 onward)
+UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no compare (blocker search)
 
 
 def shader_constants() -> dict[str, int]:
@@ -109,6 +111,9 @@ def set_uniform(prog, name: str, value) -> None:
     except KeyError:
         return
     if isinstance(value, np.ndarray):
-        member.write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
+        data = np.ascontiguousarray(value, dtype=np.float32).tobytes()
+        size = getattr(member, "array_length", 0) * 4 * max(getattr(member, "dimension", 1), 1)
+        # a float array the compiler trimmed to the elements a program reads (a debug view's T_00 alone)
+        member.write(data[:size] if 0 < size < len(data) and getattr(member, "dimension", 1) == 1 else data)
     else:
         member.value = value

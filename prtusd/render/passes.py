@@ -1,5 +1,8 @@
 """The passes of one frame: depth pre-pass, shading (depth test EQUAL), resolve, readback.
 
+0. **Sun shadow maps** (only with sharp suns, :mod:`prtusd.render.shadow`):
+   one orthographic depth pass per sharp DistantLight; the shading pass
+   then reads them (``glsl/sun.glsl``).
 1. **Depth pre-pass**: every mesh with the shading program's vertex shader
    text (``invariant gl_Position``) and an empty fragment shader, depth test
    LESS, depth writes on, into a depth-only framebuffer.
@@ -58,12 +61,13 @@ class PassTimings:
 
     depth: float = 0.0
     shading: float = 0.0
+    shadow: float = 0.0         # the sharp suns' shadow-map passes (0 without)
     resolve: float = 0.0
     readback: float = 0.0
 
     @property
     def total(self) -> float:
-        return self.depth + self.shading + self.resolve + self.readback
+        return self.shadow + self.depth + self.shading + self.resolve + self.readback
 
 
 class Targets:
@@ -151,7 +155,7 @@ def _set_camera(prog, view: ViewSetup) -> None:
 
 
 def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, background: bool = True,
-               timed: bool = False, aux: bool = True) -> PassTimings:
+               timed: bool = False, aux: bool = True, sun=None, bounds=None) -> PassTimings:
     """Run the depth, shading and resolve passes into ``targets``.
 
     Parameters
@@ -166,6 +170,9 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         Measure each pass with GL timer queries (adds a sync per pass).
     aux : bool
         Also produce the normal, depth and prim id AOVs (else colour alone).
+    sun : SunShadows, optional
+        The sharp suns (:class:`prtusd.render.shadow.SunShadows`): their
+        shadow maps are drawn over the world box ``bounds`` first.
 
     Returns
     -------
@@ -179,6 +186,10 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
     timings = PassTimings()
     ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
     ctx.enable(moderngl.DEPTH_TEST)
+    if sun is not None and sun.suns:
+        with _Timer(ctx, timed) as t_sun:
+            sun.draw(delegate, bounds)
+        timings.shadow = t_sun.seconds
     delegate.bind_light()
 
     # 1. depth pre-pass
@@ -202,6 +213,8 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         fbo_shade.depth_mask = False
         ctx.depth_func = "=="
         _set_camera(shade_prog, view)
+        if sun is not None:
+            sun.bind(shade_prog)
         for res in delegate.meshes:
             delegate.bind_mesh(shade_prog, res)
             vao = res.vao(ctx, shade_prog)

@@ -125,6 +125,13 @@ def _pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 _PATTERNS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
+def base_pattern(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The unrotated pattern of :func:`texel_directions`: (n,) float32 ``u₀``, ``cos φ``, ``sin φ`` (cached)."""
+    if n not in _PATTERNS:
+        _PATTERNS[n] = _pattern(n)
+    return _PATTERNS[n]
+
+
 def texel_directions(n: int, seed: int, prim_key: int, texels: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """(t, n, 3) float32 cosine-weighted ray directions of each texel.
 
@@ -136,9 +143,7 @@ def texel_directions(n: int, seed: int, prim_key: int, texels: np.ndarray, norma
     per sample count. Only the radial shift, two square roots and a 3×3
     frame product remain per ray.
     """
-    if n not in _PATTERNS:
-        _PATTERNS[n] = _pattern(n)
-    u0, cphi, sphi = _PATTERNS[n]
+    u0, cphi, sphi = base_pattern(n)
     normals = np.asarray(normals, dtype=np.float64)
     s0 = to_unit(hash_key(seed, prim_key, texels, 1)).astype(np.float32)
     alpha = 2.0 * np.pi * to_unit(hash_key(seed, prim_key, texels, 2))

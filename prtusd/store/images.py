@@ -134,6 +134,13 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         n = image[..., :3].astype(np.float64)
         covered = np.linalg.norm(n, axis=-1, keepdims=True) > 0
         return np.rint(np.where(covered, 0.5 + 0.5 * n, 0.0) * 255.0).astype(np.uint8)
+    if aov == "ao":
+        return np.rint(np.repeat(srgb_encode(np.clip(image[..., :1], 0.0, 1.0)), 3, axis=-1) * 255.0).astype(np.uint8)
+    if aov in DEBUG_PALETTES:
+        palette = np.asarray(DEBUG_PALETTES[aov], np.float64)
+        code = np.clip(np.rint(image[..., 0]).astype(np.int64), 0, len(palette) - 1)
+        rgb = np.where((image[..., :1] < 0), 0.0, palette[code])           # −1: no prim (background)
+        return np.rint(srgb_encode(rgb) * 255.0).astype(np.uint8)
     if aov == "primId":
         ids = image[..., 0].astype(np.int64)
         h = (ids * 2654435761) & 0xFFFFFF
@@ -144,11 +151,20 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
     raise PrtError(f"unknown AOV {aov!r}")
 
 
+#: Linear colours of the per-mesh debug views' values (prtusd/render/debugviews.py): ``bands`` 0…8 (0, no
+#: texture, grey; then blue to red), ``stale`` 0 fresh green, 1 stale red, 2 unbaked grey.
+DEBUG_PALETTES = {
+    "bands": [(0.2, 0.2, 0.2), (0.05, 0.05, 0.6), (0.0, 0.25, 0.9), (0.0, 0.6, 0.8), (0.1, 0.7, 0.2),
+              (0.7, 0.7, 0.0), (0.9, 0.4, 0.0), (0.85, 0.1, 0.05), (0.6, 0.0, 0.4)],
+    "stale": [(0.1, 0.6, 0.1), (0.8, 0.05, 0.05), (0.25, 0.25, 0.25)],
+}
+
 _EXR_CHANNELS = {
     "color": ["R", "G", "B", "A"],
     "depth": ["Z"],
     "normal": ["X", "Y", "Z"],
     "primId": ["primId"],
+    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"],
 }
 
 

@@ -224,7 +224,8 @@ class _Bench:
                 ref = {k: z[k] for k in ("color", "alpha", "stderr")}
         else:
             rs = ReferenceSettings(width=self.width, height=s.height, camera=s.camera, spp=s.ref_spp, seed=s.seed,
-                                   jobs=s.jobs, background="black", model=model)
+                                   jobs=s.jobs, background="black", model=model,
+                                   lobe="phong")   # the lobe TP/TPFL render: the bench measures PRT's own error
             img = render(self.stage, rs, report=self.scoped(f"[reference {model}]"))
             ref = {"color": img.color, "alpha": img.alpha, "stderr": img.stderr}
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -198,7 +198,9 @@ def format_table(doc: dict[str, Any]) -> str:
         tex = dome["texture"] or "constant"
         out.append(f"light   {dome['path']}  texture {tex}  scale {_color(dome['scale'])}")
     for light in doc["otherLights"]:
-        out.append(f"light   {light['path']}  {light['type']} (not supported, ignored)")
+        state = f"sun by the {light['sunPath']} path" if "sunPath" in light else \
+            "read" if light.get("supported") else "not supported, ignored"
+        out.append(f"light   {light['path']}  {light['type']} ({state})")
     for cam in doc["cameras"]:
         out.append(f"camera  {cam['path']}  {cam['projection']} {cam['focalLength']:g} mm"
                    + ("  (primary)" if cam["primary"] else ""))

@@ -68,6 +68,7 @@ from pxr import Usd, UsdLux
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter
+from prtusd.render.shadow import sun_path_of
 from prtusd.store.provenance import BAKE_TIME, STATES, T1_STATES, StageInputs, bake_time
 from prtusd.store.textures import TextureHeader, read_texture_header
 from prtusd.usd import assets, schema
@@ -206,13 +207,15 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
 
 
 def _other_lights(stage, scene: Scene) -> list[dict[str, Any]]:
-    """Every light but the background dome; ``supported`` when the scene's light set holds it."""
-    read = {light.path for light in scene.lights.lights}
+    """Every light but the background dome; ``supported`` when the scene's light set holds it; a read
+    DistantLight's ``sunPath``: how ``render --sun auto`` takes its direct term (``sharp`` or ``prt``)."""
+    read = {light.path: light for light in scene.lights.lights}
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != scene.dome.path:
-            out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()),
-                        "supported": str(prim.GetPath()) in read})
+            light = read.get(str(prim.GetPath()))
+            out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()), "supported": light is not None,
+                        **({"sunPath": sun_path_of(light)} if getattr(light, "kind", None) == "distant" else {})})
     return out
 
 

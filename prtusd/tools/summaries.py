@@ -16,6 +16,9 @@ Conventions
   first frame's of :class:`prtusd.render.engine.WrittenFrames`, for
   ``reference`` :attr:`prtusd.reference.renderer.ReferenceImage.camera`; the
   stage is not read again.
+- ``sun`` (render): ``option`` (``--sun``), ``lights`` (each DistantLight's
+  path, ``"sharp"`` or ``"prt"``) and ``shadowMapSize`` (None without a sharp
+  sun): :meth:`prtusd.render.shadow.SunShadows.summary` of the last frame.
 - ``seconds`` is the command's wall time around the library call;
   ``warnings`` what the command reported (each distinct message once).
 """
@@ -87,6 +90,7 @@ def render_summary(stage_path, settings: RenderSettings, written: WrittenFrames,
         "method": settings.method, "shading": settings.shading, "bounces": settings.bounces,
         "aov": settings.aov, "msaa": settings.msaa, "background": settings.background,
         "exposure": settings.exposure, "tone": settings.tone,
+        "sun": written.suns or {"option": settings.sun, "lights": {}, "shadowMapSize": None},
         "seconds": seconds,
         "framesPerSecond": len(images) / seconds if seconds > 0 else 0.0,
         "warnings": list(warnings),

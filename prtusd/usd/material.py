@@ -12,7 +12,8 @@ as constants.
 
 diffuseColor textures (what the renderer does, and what the bake's T1 and
 the reference sample on the CPU: :func:`load_albedo_texture`,
-:func:`sample_albedo`): ``albedo = texel · scale + bias`` (rgb, or one of
+:func:`sample_albedo`) are read with straight (unassociated) alpha, so a
+PNG's RGB is as stored where its alpha is 0: ``albedo = texel · scale + bias`` (rgb, or one of
 r, g, b, a broadcast) with the texel linear: decoded from sRGB when
 ``sourceColorSpace`` is ``sRGB``, or ``auto`` and the file is 8-bit; one
 channel is grey, two are grey + alpha. Sampled bilinearly at ``st`` ((0, 0)
@@ -39,7 +40,7 @@ from prtusd.core.progress import ensure
 from prtusd.shmath.brdf import effective_metallic, fresnel_f0_dielectric
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
-from prtusd.usd import assets
+from prtusd.usd import assets, mtlx
 from prtusd.usd.mesh import RawMesh, expand_primvar, primvar_values
 
 #: ``output`` names a diffuseColor texture may be read through, and the RGBA channel each picks.
@@ -64,7 +65,9 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     """
     if not tex.file or not assets.exists(tex.file):
         return None
-    buf = oiio.ImageBuf(assets.local_file(tex.file))
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)     # straight alpha: RGB as stored where alpha is 0
+    buf = oiio.ImageBuf(assets.local_file(tex.file), 0, 0, config)
     pixels = buf.get_pixels(oiio.FLOAT) if not buf.has_error else None
     if pixels is None:
         return None
@@ -212,9 +215,25 @@ class MaterialBindings:
         mat, _rel = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial(
             UsdShade.Tokens.full)
         if not mat:
-            return None
+            return self._typeless(prim)
         path = str(mat.GetPath())
         return self._add(path, lambda: _read_material(mat, self.tc, self.warn))
+
+    def _typeless(self, prim) -> int | None:
+        """A binding to a prim that is no Material: a ``.mtlx`` reference usd-core cannot compose
+        (:func:`prtusd.usd.mtlx.read_referenced_document`)."""
+        path = mtlx.bound_path(prim)
+        target = prim.GetStage().GetPrimAtPath(path) if path is not None else None
+        if not target or target.IsA(UsdShade.Material):
+            return None
+        key = ("mtlx", str(path))
+        if key not in self._index:
+            read = mtlx.read_referenced_document(target, str(path), self.warn, Material, _texture_from_file)
+            if read is None:
+                return None
+            self._index[key] = len(self.list)
+            self.list.append(read)
+        return self._index[key]
 
     def _fallback(self, raw: RawMesh, corner_face) -> int:
         pv = UsdGeom.PrimvarsAPI(raw.prim).FindPrimvarWithInheritance("displayColor")
@@ -266,9 +285,19 @@ def _value_source(inp):
     return a.Get(), None
 
 
+def _texture_from_file(file: str) -> UVTexture:
+    """A base-colour image of a ``.mtlx`` document as a texture read at ``st`` (file empty when unresolved)."""
+    resolved = assets.resolve(file) or file
+    return UVTexture(file=assets.shown(resolved) if assets.exists(resolved) else "", st_primvar="st")
+
+
 def _read_material(mat, tc, warn) -> Material:
-    """A UsdShadeMaterial's UsdPreviewSurface inputs."""
+    """A UsdShadeMaterial's surface: the ``mtlx`` render context's MaterialX surface
+    (:mod:`prtusd.usd.mtlx`), else the universal UsdPreviewSurface inputs."""
     path = str(mat.GetPath())
+    found = mtlx.mtlx_surface(mat)
+    if found is not None:
+        return mtlx.read_usd_network(found[0], found[1], path, tc, warn, _read_uv_texture, Material)
     out = Material(path=path)
     shader = mat.ComputeSurfaceSource()[0]
     if not shader or shader.GetShaderId() != "UsdPreviewSurface":

@@ -1,0 +1,50 @@
+#version 430 core
+// Debug views of the bake (`render --aov ao|bands|stale`, prtusd/render/debugviews.py): the shading
+// pass writes one value per fragment into o_color (rgb = value, a = 1); the resolve and readback are the
+// colour AOV's (no MSAA for these views: a band count or a state must not be averaged).
+//   DEBUG_VIEW 1  ao     T_00 / (sqrt(pi) / 2): 1 where nothing occludes, 0 fully occluded. A mesh with
+//                        no texture (analytic or unbaked) has the unshadowed transfer: exactly 1
+//   DEBUG_VIEW 2  bands  u_debug_value: the mesh's transfer bands (0: no texture)
+//   DEBUG_VIEW 3  stale  u_debug_value: 0 fresh, 1 stale, 2 unbaked
+// The AOVs of WRITE_AUX are shade.frag's.
+
+#include "common.glsl"
+#include "transfer.glsl"
+
+in vec3 v_position;
+in vec3 v_normal;
+centroid in vec2 v_transfer_uv;
+in vec2 v_st;
+
+uniform int u_prim_id;
+uniform int u_double_sided;
+uniform float u_debug_value;
+
+#ifndef WRITE_AUX
+#define WRITE_AUX 1
+#endif
+
+layout(location = 0) out vec4 o_color;
+#if WRITE_AUX
+layout(location = 1) out vec4 o_normal;
+layout(location = 2) out int o_prim;
+#endif
+
+void main() {
+    vec3 n = normalize(v_normal);
+    if (u_double_sided != 0 && !gl_FrontFacing) {
+        n = -n;
+    }
+#if DEBUG_VIEW == 1
+    vec4 t[SH_VEC4];
+    transfer_at(v_transfer_uv, n, t);
+    float value = t[0].x / (0.5 * sqrt(PI));
+#else
+    float value = u_debug_value;
+#endif
+    o_color = vec4(vec3(value), 1.0);
+#if WRITE_AUX
+    o_normal = vec4(n, 0.0);
+    o_prim = u_prim_id;
+#endif
+}
