@@ -306,7 +306,7 @@ def frames_options(func):
 @click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId", "ao", "bands", "stale"]),
               default="color", show_default=True,
               help="What the image holds; ao, bands and stale are debug views of the bake (T00 against the "
-                   "open sky, bands per prim, fresh/stale/missing/unbaked per prim: docs/conventions.md).")
+                   "open sky, bands per prim, 0 fresh / 1 stale / 2 unbaked per prim: docs/conventions.md).")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
 @click.option("--tone", type=click.Choice(["none", "reinhard"]), default="none", show_default=True,
               help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
@@ -353,7 +353,7 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
               help="No window: render N frames offscreen (EGL), frame i after the i-th line of --script.")
 @click.option("--script", type=click.Path(exists=True, dir_okay=False, path_type=str), default=None,
               help="View commands, one per frame (orbit YAW PITCH, pan DX DY, dolly F, camera PATH|next, "
-                   "dome DEG, method M, shading S, bounces B, reset; # comments).")
+                   "dome DEG, method M, shading S, bounces B, aov color|ao|bands|stale, reset; # comments).")
 @click.option("-o", "--output", "output", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="With --headless: write the last frame (.exr linear, .png sRGB).")
 @click.option("--json", "as_json", is_flag=True, help="With --headless: frame times and the final camera as JSON.")
@@ -372,7 +372,9 @@ def view_command(stage, camera, width, height, time_code, method, shading, bounc
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, time=time_code)
     if frames is None:
-        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        if script or output or as_json:
+            raise PrtError("--script, -o and --json go with --headless N (the window takes keys and the mouse)")
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             raise PrtError("no display to open a window on (DISPLAY is not set); use --headless N to drive "
                            "the viewer offscreen")
         from prtusd.render.window import run_window
@@ -383,7 +385,8 @@ def view_command(stage, camera, width, height, time_code, method, shading, bounc
     with Viewer(stage, settings, report) as viewer:
         last = run_headless(viewer, frames, lines)
         if output is not None:
-            write_image(output, file_color(last.color, "dome"), "color")
+            aov = viewer.settings.aov
+            write_image(output, file_color(last.color, "dome") if aov == "color" else last.aovs[aov], aov)
         if as_json:
             emit_json({"format": "prtusd.view/1", "frames": frames, "frameMs": viewer.frame_ms,
                        "eye": viewer.orbit.eye.tolist(), "target": viewer.orbit.target.tolist(),

@@ -100,7 +100,7 @@ def test_surface_points_lie_on_their_triangle():
     corner_pts = mesh.points[mesh.face_vertex_indices][mesh.triangles[t]]
     np.testing.assert_allclose(g.position[g.mask], np.einsum("nk,nkd->nd", b, corner_pts), atol=1e-5)
     # texels whose centre is outside every triangle get a point just inside an edge: EDGE_INSET of the
-    # mesh's size in, never more than half way to the centroid
+    # mesh's size in, never more than INSET_CAP of the way to the centroid
     R = 32
     rr, cc = np.nonzero(g.mask)
     centre = np.c_[cc + 0.5, rr + 0.5]

@@ -138,3 +138,25 @@ def test_colour_textures_keep_their_rgb_where_alpha_is_zero(tmp_path):
     np.testing.assert_allclose(texels[..., :3], np.broadcast_to(np.array([51, 153, 230]) / 255, (8, 8, 3)),
                                atol=1e-6)
     np.testing.assert_array_equal(texels[0, :, 3], np.tile([1.0, 0.0], 4))
+
+
+def test_unauthored_inputs_take_the_nodes_defaults_and_an_ancestor_reference_is_found(tmp_path):
+    """MaterialX 1.39's standard_surface: base 1, base_color 0.8 (read from the package's own node
+    definition); a document referenced on /World/Looks and bound as /World/Looks/M_grey is found."""
+    lib = mx.createDocument()
+    mx.loadLibraries(mx.getDefaultDataLibraryFolders(), mx.getDefaultDataSearchPath(), lib)
+    nodedef = lib.getNodeDef("ND_standard_surface_surfaceshader")
+    expected = float(nodedef.getInput("base").getValue()) * np.array(tuple(nodedef.getInput("base_color").getValue()))
+    doc = mx.createDocument()
+    node = doc.addNode("standard_surface", "SR_grey", "surfaceshader")
+    node.setInputValue("metalness", 0.5)
+    doc.addMaterialNode("M_grey", node)
+    mx.writeToXmlFile(doc, str(tmp_path / "grey.mtlx"))
+
+    def bind(stage, prim):
+        looks = stage.DefinePrim("/World/Looks")
+        looks.GetReferences().AddReference("./grey.mtlx", "/MaterialX/Materials")
+        UsdShade.MaterialBindingAPI.Apply(prim).GetDirectBindingRel().SetTargets(["/World/Looks/M_grey"])
+    material, _ = _read(_ball_stage(tmp_path / "anc.usda", bind))
+    np.testing.assert_allclose(material.diffuse_color, expected, rtol=1e-6)
+    assert material.metallic == 0.5

@@ -4,10 +4,10 @@ The floating sphere over a floor is baked with ``--preview`` (T0, and T1 with
 ``--bounces 1``). With plain ``pxr``, ``ComputeBoundMaterial`` with the
 preview purpose finds an unlit UsdPreviewSurface whose emissive texture,
 read at the ``prtUV`` primvar, gives at known floor points (pixel centres
-unprojected from the depth AOV) what ``render --method diffuse`` draws
-there, shadow included; the full-purpose binding is still the stage's own
+unprojected from the depth AOV) what ``render --method diffuse --sun prt``
+draws there, shadow included, under a dome or a sun alone; the full-purpose binding is still the stage's own
 material. ``check`` validates it (a dome made brighter makes the look
-stale), ``package`` keeps it, a bake without ``--preview`` removes it.
+stale, and so does turning the prims together), ``package`` keeps it, a bake without ``--preview`` removes it.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import zipfile
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-from pxr import Sdf, Usd, UsdGeom, UsdShade
+from pxr import Sdf, Usd, UsdGeom, UsdLux, UsdShade
 
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath.texlookup import sample_st
@@ -38,8 +38,17 @@ def run(*args):
 def baked(tmp_path_factory):
     root = tmp_path_factory.mktemp("preview")
     sphere_over_plane(root / "scene.usda", radius=0.5, height=0.8, floor_color=(0.7, 0.6, 0.5))
-    for name, extra in (("b0", []), ("b1", ["--bounces", "1"])):
-        got = run("bake", root / "scene.usda", "-o", root / f"{name}.usda", *BAKE, *extra, "--json")
+    sun = Sdf.Layer.CreateNew(str(root / "sun.usda"))               # the dome off, a 5° sun on
+    sun.subLayerPaths.append("./scene.usda")
+    stage = Usd.Stage.Open(sun)
+    UsdLux.DomeLight(stage.GetPrimAtPath("/World/DomeLight")).GetIntensityAttr().Set(0.0)
+    light = UsdLux.DistantLight.Define(stage, "/World/Sun")
+    light.CreateIntensityAttr(2.0)
+    light.CreateAngleAttr(5.0)
+    UsdGeom.Xformable(light).AddRotateXYZOp().Set((-50.0, 30.0, 0.0))
+    sun.Save()
+    for name, src, extra in (("b0", "scene", []), ("b1", "scene", ["--bounces", "1"]), ("bs", "sun", [])):
+        got = run("bake", root / f"{src}.usda", "-o", root / f"{name}.usda", *BAKE, *extra, "--json")
         assert got.returncode == 0, got.stderr
     return root
 
@@ -76,7 +85,7 @@ def _uv_on_floor(stage, points):
     return out
 
 
-@pytest.mark.parametrize("name,bounces", [("b0", 0), ("b1", 1)])
+@pytest.mark.parametrize("name,bounces", [("b0", 0), ("b1", 1), ("bs", 0)])
 def test_the_preview_look_is_the_diffuse_render(baked, gl, name, bounces):
     stage = Usd.Stage.Open(str(baked / f"{name}.usda"))
     floor = stage.GetPrimAtPath("/World/Floor")
@@ -97,7 +106,8 @@ def test_the_preview_look_is_the_diffuse_render(baked, gl, name, bounces):
     path = shader.GetInput("file").Get().resolvedPath
     image = oiio.ImageBuf(path).get_pixels(oiio.FLOAT)
 
-    settings = RenderSettings(width=240, height=135, method="diffuse", bounces=bounces, msaa=1, aov="depth")
+    settings = RenderSettings(width=240, height=135, method="diffuse", bounces=bounces, msaa=1, aov="depth",
+                              sun="prt")                           # a look holds the suns in SH, as --sun prt
     with Renderer(str(baked / f"{name}.usda"), settings, None, gl=gl) as r:
         frame = r.render(None)
         floor_id = next(m.prim_id for m in r.index.current.meshes if m.path == "/World/Floor")
@@ -112,6 +122,25 @@ def test_the_preview_look_is_the_diffuse_render(baked, gl, name, bounces):
     rel = np.abs(look - drawn).max(1) / drawn.max(1)
     assert np.median(rel) < 0.005 and np.quantile(rel, 0.99) < 0.03, (np.median(rel), np.quantile(rel, 0.99))
     assert drawn[:, 0].min() < 0.8 * drawn[:, 0].max()                # the sphere's shadow is in it
+
+
+def test_turning_the_prims_together_makes_the_look_stale(baked):
+    """T0 is frame-relative (still fresh when everything turns together); the look is not."""
+    turned = Sdf.Layer.CreateNew(str(baked / "turned.usda"))
+    turned.subLayerPaths.append("./b0.usda")
+    stage = Usd.Stage.Open(turned)
+    for path in ("/World/Floor", "/World/Sphere"):
+        xf = UsdGeom.Xformable(stage.GetPrimAtPath(path))
+        order = [o.GetOpName() for o in xf.GetOrderedXformOps()]
+        op = xf.AddRotateYOp(opSuffix="turn")
+        op.Set(90.0)
+        xf.GetXformOpOrderAttr().Set([op.GetOpName(), *order])
+    turned.Save()
+    check = run("check", baked / "turned.usda")
+    assert check.returncode == 1
+    lines = [line for line in check.stdout.splitlines() if line.startswith("ERROR") and "[prtusd:" in line]
+    assert {line.split()[1].rstrip(":") for line in lines} == {"/World/Floor", "/World/Sphere"}
+    assert all("stale preview look" in line and "orientation to the lights" in line for line in lines)
 
 
 def test_check_validates_package_keeps_and_a_plain_bake_removes_it(baked, tmp_path):

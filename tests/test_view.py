@@ -116,3 +116,23 @@ def test_a_debug_view_is_the_render_of_that_aov(stage, gl):
         frame = viewer.frame().aovs["ao"]
     with Renderer(str(stage), dataclasses.replace(SETTINGS, aov="ao"), None, gl=gl) as r:
         np.testing.assert_array_equal(frame, r.render(None).aovs["ao"])
+
+
+def test_a_top_down_camera_orbits_and_a_bad_command_changes_nothing(stage, gl, tmp_path):
+    top = Sdf.Layer.CreateNew(str(tmp_path / "top.usda"))
+    top.subLayerPaths.append(str(stage))
+    authored = Usd.Stage.Open(top)
+    cam = UsdGeom.Camera.Define(authored, "/World/Top")
+    cam.AddTranslateOp().Set((0.0, 6.0, 0.0))
+    cam.AddRotateXOp().Set(-90.0)                                   # looking straight down the up axis
+    top.Save()
+    settings = dataclasses.replace(SETTINGS, camera="/World/Top")
+    with Viewer(str(tmp_path / "top.usda"), settings, gl=gl) as viewer:
+        first = viewer.frame().color
+        for line in ("orbit 10 0", "pan 0.1 0", "orbit 0 -20"):
+            viewer.command(line)
+            assert np.isfinite(viewer.frame().color).all(), line
+        with pytest.raises(Exception, match="Nope"):
+            viewer.command("camera /World/Nope")
+        viewer.command("reset")
+        np.testing.assert_allclose(viewer.frame().color, first, atol=1e-6)   # the viewer still works

@@ -302,12 +302,12 @@ def name_textures(plan: BakePlan, outputs: OutputSet, written: dict) -> None:
 def _check_names(record) -> None:
     """PrtError when two files the record names differ only in case (a case-insensitive file system)."""
     seen: dict[str, str] = {}
-    for path, prim in record.prims.items():
-        for info in prim.files.values():
-            key = info["path"].casefold()
-            if key in seen and seen[key] != path:
-                raise PrtError(f"texture names of {seen[key]} and {path} collide ({info['path']})")
-            seen[key] = path
+    files = [(path, info) for path, prim in record.prims.items() for info in prim.files.values()]
+    for path, info in files + list(record.previews.items()):          # a look's texture too
+        key = info["path"].casefold()
+        if key in seen and seen[key] != path:
+            raise PrtError(f"texture names of {seen[key]} and {path} collide ({info['path']})")
+        seen[key] = path
 
 
 def _remove_unreferenced(plan: BakePlan, record) -> list[str]:

@@ -1,7 +1,10 @@
 """``bake --preview``: per baked prim, its diffuse look under the bake-time lights as a texture any viewer shows.
 
 Per texel of a baked prim (the T0 texture's size, its G-buffer), the
-outgoing diffuse radiance of ``prtusd render --method diffuse``:
+outgoing diffuse radiance of ``prtusd render --method diffuse --sun prt``
+(every light of the set in SH, suns as their exact caps; the default
+``--sun auto`` draws small suns sharp, by shadow map, which a baked look
+cannot hold):
 
     Lo = albedo · (Σ_i L'_i T_i + s · √(4π) · T1_00) / π
 
@@ -12,7 +15,7 @@ clamped cosine about its normal), the T1 term where a T1 texture is baked
 (its constant ``diffuseColor``, or its ``UsdUVTexture`` at the texel's
 ``st``). Texels outside the charts are filled by dilation
 (:func:`prtusd.geometry.gbuffer.dilate`), so a viewer's bilinear filter at
-chart edges reads the look. The EXR (half, RGB ``R G B``, content-named
+chart edges reads the look. The EXR (half, or float above :data:`HALF_LIMIT`; RGB ``R G B``, content-named
 ``<stem>.preview.<digest>.exr`` in OUT's folder) joins the bake's other
 outputs: written to a temporary, renamed with them at the commit, listed in
 the bake record (``previews``) and removed when no bake names it any more.
@@ -97,7 +100,7 @@ def preview_image(plan: BakePlan, w, rec: dict, written: dict, light: np.ndarray
     irradiance = coeffs @ frame_light                                      # (R, R, 3)
     t1 = _texture(plan, written, w.g, "interreflection", rec, "interreflection_file")
     if t1 is not None:
-        scale = np.broadcast_to(np.asarray(plan.scene.dome.scale, np.float64), (3,))
+        scale = np.broadcast_to(np.asarray(plan.scene.lights.scale, np.float64), (3,))   # T1's unit
         irradiance = irradiance + scale * SQRT_4PI * np.asarray(t1.data, np.float64)[..., 0, :]
     look = np.maximum(_albedo(plan, w.mesh, gbuf, table) * irradiance / math.pi, 0.0)
     look = np.where(gbuf.mask[..., None], look, 0.0)
@@ -105,8 +108,13 @@ def preview_image(plan: BakePlan, w, rec: dict, written: dict, light: np.ndarray
     return np.asarray(filled, np.float32)
 
 
+#: Largest radiance a half-float look holds (half's maximum is 65504); brighter looks are written as float.
+HALF_LIMIT = 6.0e4
+
+
 def _write(path: Path, image: np.ndarray) -> None:
-    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3, "half")
+    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3,
+                          "half" if float(np.max(image, initial=0.0)) <= HALF_LIMIT else "float")
     spec.channelnames = ("R", "G", "B")
     spec.attribute("compression", "zip")
     spec.attribute("DateTime", "")
@@ -120,12 +128,19 @@ def _write(path: Path, image: np.ndarray) -> None:
 
 
 def preview_inputs(scene) -> dict[str, str]:
-    """What every look of ``scene`` depends on besides its prim's textures: the lights' distribution and
-    scale (a look holds absolute radiance, unlike T1) and the materials (:mod:`prtusd.store.provenance`)."""
-    scale = np.broadcast_to(np.asarray(scene.dome.scale, np.float64), (3,))
+    """What every look of ``scene`` depends on besides its prim's textures and its orientation
+    (:func:`preview_frame`): the lights' distribution, every light's scale (a look holds absolute radiance,
+    unlike T1) and the materials (:mod:`prtusd.store.provenance`)."""
+    scales = [np.broadcast_to(np.asarray(one.scale, np.float64), (3,)) for one in scene.lights.lights]
     return {"light": provenance.light_distribution_hash(scene.lights),
-            "scale": provenance.digest("preview-scale", scale)[:16],
+            "scale": provenance.digest("preview-scale", *scales)[:16],
             "materials": provenance.materials_hash(scene)}
+
+
+def preview_frame(scene, mesh) -> str:
+    """The lights' orientation relative to ``mesh`` (:func:`prtusd.store.lighthash.light_frame_hash`): a
+    look is baked for it, so turning the prim (or a group of prims together) makes it stale."""
+    return provenance.light_frame_hash(scene.lights, mesh)
 
 
 def author_previews(plan: BakePlan, overlay: Overlay, outputs: OutputSet, written: dict,
@@ -137,7 +152,7 @@ def author_previews(plan: BakePlan, overlay: Overlay, outputs: OutputSet, writte
     if not records or plan.settings.scope != "stage":
         return {}
     bands = max(int(rec.get("bands") or 1) for rec in records.values())
-    light = light_coefficients(plan.scene.dome, bands)
+    light = light_coefficients(plan.scene.lights, bands)          # every light of the set, suns as SH caps
     table = materials.material_table(plan.scene.materials, plan.report)
     made_from = preview_inputs(plan.scene)
     done = {}
@@ -157,7 +172,7 @@ def author_previews(plan: BakePlan, overlay: Overlay, outputs: OutputSet, writte
         asset = f"./{plan.folder.name}/{final.name}"
         make_editable(overlay, w.path)
         author_preview(overlay.stage, w.path, asset, rec["uv_primvar"], {
-            **made_from, "prim": w.path, "transfer": rec.get("input_hash", ""),
-            "interreflection": rec.get("interreflection_input_hash", "")})
+            **made_from, "prim": w.path, "frame": preview_frame(plan.scene, w.mesh),
+            "transfer": rec.get("input_hash", ""), "interreflection": rec.get("interreflection_input_hash", "")})
         done[w.path] = {"path": asset, "bytes": len(data)}
     return done

@@ -29,8 +29,8 @@ Conventions
 - **Off the edges**: a point on a chart's border (its texel centre lay
   outside every triangle and was clamped onto an edge, or lay exactly on a
   border edge; an edge two triangles share in UV is no border) is moved
-  :data:`EDGE_INSET` of the mesh's diameter into the triangle (at most half way
-  to its centroid). An edge point belongs to the neighbouring face too: at
+  :data:`EDGE_INSET` of the mesh's diameter into the triangle (at most
+  :data:`INSET_CAP` of the way to its centroid). An edge point belongs to the neighbouring face too: at
   a right-angled concave crease (a box's side on the floor, a 90° groove)
   the ray origin lifted along the normal would lie exactly on the other
   face's plane, and every ray would hit it at t = 0 (a black texel where
@@ -122,6 +122,8 @@ class GBuffer:
 #: diameter about its centroid (ten times the ray offset's 1e-5: the origin stays clear of an adjacent
 #: face's plane; a rotation does not change it).
 EDGE_INSET = 1e-4
+#: At most this share of the way to the triangle's centroid (small triangles of a large mesh stay put).
+INSET_CAP = 0.05
 
 
 def texel_coords(uv: np.ndarray, resolution: int) -> np.ndarray:
@@ -335,7 +337,7 @@ def _border_edges(txy: np.ndarray) -> np.ndarray:
 
 def _inset_edges(b: np.ndarray, clamped: np.ndarray, tri_pts: np.ndarray, all_pts: np.ndarray) -> np.ndarray:
     """Barycentrics of the ``clamped`` texels (centre outside their triangle, or on a chart border: the point
-    on its edge) moved :data:`EDGE_INSET` of the mesh's size into the triangle (at most half way to its
+    on its edge) moved :data:`EDGE_INSET` of the mesh's size into the triangle (at most INSET_CAP of the way to its
     centroid; module docs, "Off the edges")."""
     on_edge = clamped & (b <= 0.0).any(axis=1)
     if not on_edge.any():
@@ -346,7 +348,7 @@ def _inset_edges(b: np.ndarray, clamped: np.ndarray, tri_pts: np.ndarray, all_pt
     here = np.einsum("ej,ejk->ek", b[on_edge], pts)
     away = np.linalg.norm(pts.mean(axis=1) - here, axis=1)
     # the share of the way to the centroid that moves the point EDGE_INSET · size (a scalar per texel)
-    step = np.minimum(EDGE_INSET * size * np.reciprocal(np.maximum(away, 1e-300)), 0.5)[:, None]
+    step = np.minimum(EDGE_INSET * size * np.reciprocal(np.maximum(away, 1e-300)), INSET_CAP)[:, None]
     out = b.copy()
     out[on_edge] = (1.0 - step) * b[on_edge] + step / 3.0
     return out

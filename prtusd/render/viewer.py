@@ -19,8 +19,9 @@ what the window's keys and mouse send):
 ``camera PATH`` / ``camera next``
     Looks through a stage camera (its lens and placement) and orbits from there.
 ``dome DEGREES``
-    Turns every DomeLight and DistantLight about the up axis by that much
-    more, on the stage's session layer (the inputs are never written). T1 is
+    Turns every DomeLight and DistantLight by that much more about its
+    parent's up axis (the stage's up axis for lights under unrotated
+    parents), on the stage's session layer (the inputs are never written). T1 is
     baked for the lights as they were: the renderer reports it stale once.
 ``method NAME`` / ``shading fragment|vertex`` / ``bounces 0|1`` / ``aov color|ao|bands|stale``
     A new renderer with that setting (the stage, its session edits and the
@@ -86,8 +87,20 @@ class Orbit:
 
     def camera(self) -> Camera:
         """The :class:`~prtusd.usd.camera.Camera` to render through (path ``<view>``)."""
-        m = look_at(self.eye, self.target, self.up) if not self._is_lens_pose() else self.lens.camera_to_world
+        if self._is_lens_pose():
+            m = self.lens.camera_to_world
+        else:
+            back = unit(self.eye - self.target)
+            # looking along the up axis (a top-down camera): the lens's own up gives the roll instead
+            up = self.up if abs(float(back @ self.up)) < 1.0 - 1e-9 else \
+                np.asarray(self.lens.camera_to_world, np.float64)[:3, 1]
+            m = look_at(self.eye, self.target, up)
         return dataclasses.replace(self.lens, camera_to_world=np.asarray(m, np.float64), path="<view>")
+
+    def _axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(back, right, up) of the current view; the lens's axes where the view runs along the up axis."""
+        c2w = np.asarray(self.camera().camera_to_world, np.float64)
+        return c2w[:3, 2], c2w[:3, 0], c2w[:3, 1]
 
     def _is_lens_pose(self) -> bool:
         """Still where the stage camera stands (its roll kept: no look-at re-derivation)."""
@@ -97,18 +110,15 @@ class Orbit:
                     and np.allclose(unit(self.target - self.eye), forward, atol=1e-12))
 
     def orbit(self, yaw: float, pitch: float) -> None:
+        _back, right, _up = self._axes()
         offset = _rotate(self.eye - self.target, self.up, yaw)
-        right = np.cross(self.up, unit(offset))
-        if np.linalg.norm(right) > 1e-12:
-            elevation = 90.0 - math.degrees(math.acos(float(np.clip(unit(offset) @ self.up, -1.0, 1.0))))
-            pitch = float(np.clip(pitch, -90.0 + POLE_MARGIN - elevation, 90.0 - POLE_MARGIN - elevation))
-            offset = _rotate(offset, unit(right), -pitch)
-        self.eye = self.target + offset
+        right = _rotate(right, self.up, yaw)
+        elevation = 90.0 - math.degrees(math.acos(float(np.clip(unit(offset) @ self.up, -1.0, 1.0))))
+        pitch = float(np.clip(pitch, -90.0 + POLE_MARGIN - elevation, 90.0 - POLE_MARGIN - elevation))
+        self.eye = self.target + _rotate(offset, unit(right), -pitch)
 
     def pan(self, dx: float, dy: float) -> None:
-        back = unit(self.eye - self.target)
-        right = unit(np.cross(self.up, back))
-        up = np.cross(back, right)
+        _back, right, up = self._axes()
         shift = (right * dx + up * dy) * float(np.linalg.norm(self.eye - self.target))
         self.eye, self.target = self.eye + shift, self.target + shift
 
@@ -180,10 +190,16 @@ class Viewer:
         self.orbit = Orbit.from_camera(scene.camera, self.bounds, self.up)
 
     def _restart(self, settings: RenderSettings) -> None:
+        """A renderer with ``settings``; built before the old one goes, so a bad setting changes nothing."""
         settings.validate()
+        fresh = Renderer(self.stage, settings, self.report, self.gl)
+        try:
+            fresh.sync(settings.time)
+        except PrtError:
+            fresh.close()
+            raise
         self.renderer.close()
-        self.settings = settings
-        self.renderer = Renderer(self.stage, settings, self.report, self.gl)
+        self.renderer, self.settings = fresh, settings
 
     def _turn_lights(self, degrees: float) -> None:
         """Every DomeLight and DistantLight turned by ``degrees`` about the up axis (session layer)."""

@@ -137,7 +137,12 @@ def _loop(viewer: Viewer, window, ctx) -> None:
             except PrtError as exc:
                 viewer.report.warn(str(exc))
         if show:
-            frame = viewer.frame() if state["frame"] is None else state["frame"]
+            try:
+                frame = viewer.frame() if state["frame"] is None else state["frame"]
+            except PrtError as exc:                   # a view the stage cannot give: say so, keep the last
+                viewer.report.warn(str(exc))
+                show = False
+                continue
             state["frame"] = None
             aov = viewer.settings.aov
             pixels = display_8bit(frame.aovs.get(aov, frame.color), aov)

@@ -27,7 +27,7 @@ from typing import Any
 
 from pxr import Usd, UsdGeom
 
-from prtusd.bake.preview import preview_inputs
+from prtusd.bake.preview import preview_frame, preview_inputs
 from prtusd.core.errors import PrtError
 from prtusd.store import textures
 from prtusd.store.provenance import StageInputs, bake_time
@@ -397,7 +397,10 @@ def _rule_preview(stage) -> Iterable[Issue]:
             except PrtError as exc:
                 yield error(f"the scene cannot be read, so previews cannot be checked: {exc}", "/")
                 return
+        mesh = inputs.mesh(path, at)
+        frame = preview_frame(inputs.scene(at), mesh) if mesh is not None else ""
         changed = [what for what, key, value in (
+            ("its orientation to the lights", "frame", frame),
             ("its transfer texture", "transfer", record.input_hash),
             ("its inter-reflection texture", "interreflection", record.interreflection_input_hash),
             ("the lights", "light", now[at]["light"]), ("the lights' intensity", "scale", now[at]["scale"]),

@@ -223,12 +223,20 @@ class MaterialBindings:
         """A binding to a prim that is no Material: a ``.mtlx`` reference usd-core cannot compose
         (:func:`prtusd.usd.mtlx.read_referenced_document`)."""
         path = mtlx.bound_path(prim)
-        target = prim.GetStage().GetPrimAtPath(path) if path is not None else None
-        if not target or target.IsA(UsdShade.Material):
+        if path is None:
+            return None
+        target = prim.GetStage().GetPrimAtPath(path)
+        if target and target.IsA(UsdShade.Material):
             return None
         key = ("mtlx", str(path))
         if key not in self._index:
-            read = mtlx.read_referenced_document(target, str(path), self.warn, Material, _texture_from_file)
+            found = mtlx.referenced_material(prim.GetStage(), path)
+            if found is None:
+                self.warn(f"mesh {prim.GetPath()} is bound to {path}, which is no material (and no .mtlx "
+                          "reference reaches it); shaded as its fallback.")
+                return None
+            read = mtlx.read_referenced_document(found[0], str(path), self.warn, Material, _texture_from_file,
+                                                 found=found[1])
             if read is None:
                 return None
             self._index[key] = len(self.list)

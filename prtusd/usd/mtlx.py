@@ -28,8 +28,9 @@ opacity (the mean of a colour opacity) onto :class:`prtusd.usd.material.Material
 Every other *authored* input (coat, sheen, subsurface, emission, …) is named
 in one warning per material: what is not mapped changes the look, and the
 user should know. Unauthored inputs take the node's defaults (MaterialX
-1.39: ``base 0.8``/``base_color 1``; OpenPBR ``base_weight 1``/``base_color
-0.8``, ``specular_roughness 0.3``).
+1.39's node definitions: ``standard_surface`` ``base 1``/``base_color 0.8``,
+``specular_roughness 0.2``; OpenPBR ``base_weight 1``/``base_color 0.8``,
+``specular_roughness 0.3``).
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ SURFACE_IDS = {"ND_standard_surface_surfaceshader": "standard_surface",
 
 #: Per surface kind: defaults of the inputs the model reads (MaterialX 1.39 node definitions).
 DEFAULTS = {
-    "standard_surface": {"base": 0.8, "base_color": (1.0, 1.0, 1.0), "metalness": 0.0,
+    "standard_surface": {"base": 1.0, "base_color": (0.8, 0.8, 0.8), "metalness": 0.0,
                          "specular_roughness": 0.2, "specular_IOR": 1.5, "opacity": (1.0, 1.0, 1.0)},
     "open_pbr_surface": {"base_weight": 1.0, "base_color": (0.8, 0.8, 0.8), "base_metalness": 0.0,
                          "specular_roughness": 0.3, "specular_ior": 1.5, "geometry_opacity": 1.0},
@@ -173,6 +174,24 @@ def bound_path(prim: Usd.Prim, purpose=UsdShade.Tokens.full) -> Sdf.Path | None:
     return None
 
 
+def referenced_material(stage: Usd.Stage, path: Sdf.Path):
+    """(prim holding a ``.mtlx`` reference, material name) for a bound ``path`` that is no Material: the prim
+    itself when it exists, else its nearest existing ancestor (``def "Looks" (references =
+    @looks.mtlx@</MaterialX/Materials>)`` bound as ``/Looks/M_red``: the name is what is left of the path)."""
+    at = Sdf.Path(path)
+    while not at.isEmpty and at != Sdf.Path.absoluteRootPath:
+        prim = stage.GetPrimAtPath(at)
+        if prim:
+            found = mtlx_reference(prim)
+            if found is None:
+                return None
+            file, name = found
+            rest = Sdf.Path(path).MakeRelativePath(at)
+            return prim, (file, str(rest).split("/")[-1] if str(rest) not in ("", ".") else name)
+        at = at.GetParentPath()
+    return None
+
+
 def mtlx_reference(prim: Usd.Prim) -> tuple[str, str] | None:
     """(resolved ``.mtlx`` file, material name) of the first ``.mtlx`` reference in ``prim``'s prim stack (or
     an ancestor's), resolved against the layer that authored it; None without one."""
@@ -189,9 +208,10 @@ def mtlx_reference(prim: Usd.Prim) -> tuple[str, str] | None:
     return None
 
 
-def read_referenced_document(prim: Usd.Prim, path: str, warn, new_material, texture_from_file):
-    """The material of a typeless prim that references a ``.mtlx`` document (module docs), or None."""
-    found = mtlx_reference(prim)
+def read_referenced_document(prim: Usd.Prim, path: str, warn, new_material, texture_from_file, found=None):
+    """The material of a typeless prim that references a ``.mtlx`` document (module docs), or None;
+    ``found`` is :func:`referenced_material`'s (file, name) when already looked up."""
+    found = found or mtlx_reference(prim)
     if found is None:
         return None
     file, name = found
