@@ -6,6 +6,8 @@
 //                        no texture (analytic or unbaked) has the unshadowed transfer: exactly 1
 //   DEBUG_VIEW 2  bands  u_debug_value: the mesh's transfer bands (0: no texture)
 //   DEBUG_VIEW 3  stale  u_debug_value: 0 fresh, 1 stale, 2 unbaked
+//   DEBUG_VIEW 4  charts u_debug_map at the transfer UV (nearest): the texel's chart, 1…; 0 off every chart
+//   DEBUG_VIEW 5  density u_debug_map likewise: texels per world unit
 // The AOVs of WRITE_AUX are shade.frag's.
 
 #include "common.glsl"
@@ -19,6 +21,9 @@ in vec2 v_st;
 uniform int u_prim_id;
 uniform int u_double_sided;
 uniform float u_debug_value;
+#if DEBUG_VIEW >= 4
+layout(binding = UNIT_DEBUG) uniform sampler2D u_debug_map;
+#endif
 
 #ifndef WRITE_AUX
 #define WRITE_AUX 1
@@ -39,6 +44,8 @@ void main() {
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n, t);
     float value = t[0].x / (0.5 * sqrt(PI));
+#elif DEBUG_VIEW >= 4
+    float value = texture(u_debug_map, v_transfer_uv).r;
 #else
     float value = u_debug_value;
 #endif

@@ -303,10 +303,15 @@ def frames_options(func):
                    "meshes without one are reported and get none. 0 ignores those textures.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
               help="Samples per pixel, box-filtered; 1 turns multisampling off.")
-@click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId", "ao", "bands", "stale"]),
+@click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId", "ao", "bands", "stale", "charts",
+                                        "density", "error"]),
               default="color", show_default=True,
-              help="What the image holds; ao, bands and stale are debug views of the bake (T00 against the "
-                   "open sky, bands per prim, 0 fresh / 1 stale / 2 unbaked per prim: docs/conventions.md).")
+              help="What the image holds; ao, bands, stale, charts and density are debug views of the bake (T00 "
+                   "against the open sky, bands per prim, 0 fresh / 1 stale / 2 unbaked per prim, the UV chart "
+                   "under each pixel, texels per world unit: docs/conventions.md); error: the difference to "
+                   "--reference.")
+@click.option("--reference", "reference_image", default=None, type=click.Path(exists=True, dir_okay=False),
+              help="With --aov error: the frame to compare with (linear EXR, or sRGB PNG), same size.")
 @click.option("--exposure", type=float, default=0.0, show_default=True, help="Stops applied to PNG output.")
 @click.option("--tone", type=click.Choice(["none", "reinhard"]), default="none", show_default=True,
               help="PNG tone curve: none clamps to [0, 1]; reinhard is x/(1+x).")
@@ -320,14 +325,14 @@ def frames_options(func):
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
 def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
-                   exposure, tone, background, light_window, sun, as_json, report) -> None:
+                   reference_image, exposure, tone, background, light_window, sun, as_json, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
     from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
                               bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
                               msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background,
-                              light_window=light_window, sun=sun)
+                              light_window=light_window, sun=sun, reference=reference_image)
     started = time.perf_counter()
     written = render_to_files(stage, output, settings, report=report)
     if as_json:
@@ -353,7 +358,8 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
               help="No window: render N frames offscreen (EGL), frame i after the i-th line of --script.")
 @click.option("--script", type=click.Path(exists=True, dir_okay=False, path_type=str), default=None,
               help="View commands, one per frame (orbit YAW PITCH, pan DX DY, dolly F, camera PATH|next, "
-                   "dome DEG, method M, shading S, bounces B, aov color|ao|bands|stale, reset; # comments).")
+                   "dome DEG, method M, shading S, bounces B, aov color|ao|bands|stale|charts|density, reset; "
+                   "# comments).")
 @click.option("-o", "--output", "output", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="With --headless: write the last frame (.exr linear, .png sRGB).")
 @click.option("--json", "as_json", is_flag=True, help="With --headless: frame times and the final camera as JSON.")

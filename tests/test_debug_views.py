@@ -6,19 +6,24 @@
 - ``bands`` is each mesh's recorded band count.
 - ``stale`` is 0 fresh after the bake, 1 for a mesh whose reach changed,
   2 for a mesh never baked; the background is −1.
+- ``charts`` numbers the crate's faces apart; ``density`` on the floor is
+  its texture's texels per world unit.
+- ``error`` against the same render is 0, against another method not.
 """
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from pxr import Sdf
+from pxr import Sdf, Usd
 
 from prtusd.render.debugviews import STATE_CODES
 from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.store.images import read_image
 from prtusd.testing.meshes import box, plane
 from prtusd.testing.stages import StageBuilder
 
@@ -77,3 +82,38 @@ def test_bands_and_states(baked, gl):
     stale, prim, ids = _view(baked / "moved.usda", gl, "stale")
     codes = {p: set(np.unique(stale[prim == i]).tolist()) for p, i in ids.items()}
     assert codes["/World/Floor"] == {STATE_CODES["stale"]} and codes["/World/Loose"] == {STATE_CODES["unbaked"]}
+
+
+def test_charts_and_density(baked, gl):
+    """Chart numbers: the crate's two visible faces are distinct charts; density: what the bake's resolution
+    decision records for the floor, within 5%."""
+    charts, prim, ids = _view(baked / "baked.usda", gl, "charts")
+    crate = charts[prim == ids["/World/Crate"]]
+    assert (crate >= 1).all() and len(np.unique(crate)) >= 2             # its top and front faces
+    assert (charts[prim == ids["/World/Loose"]] == 0).all()         # no texture: no chart
+    density, prim, ids = _view(baked / "baked.usda", gl, "density")
+    stage = Usd.Stage.Open(str(baked / "baked.usda"))
+    decided = json.loads(stage.GetPrimAtPath("/World/Floor").GetAttribute("prt:bake:decisions").Get())
+    res = decided["resolution"]["value"]
+    expected = res / 4.0                                           # a 4 × 4 floor at res × res texels
+    floor = density[prim == ids["/World/Floor"]]
+    assert abs(np.median(floor) / expected - 1.0) < 0.05, (np.median(floor), expected)
+
+
+def test_error_against_a_reference_frame(baked, tmp_path):
+    """The same render as reference: 0 everywhere; another method: a difference; mismatches refused."""
+    stage = baked / "baked.usda"
+
+    def run(*a):
+        return subprocess.run([*PRTUSD, "render", stage, *map(str, a)], capture_output=True, text=True)
+    assert run("-o", tmp_path / "ref.exr", "--width", 96).returncode == 0
+    same = run("-o", tmp_path / "same.exr", "--width", 96, "--aov", "error", "--reference", tmp_path / "ref.exr")
+    assert same.returncode == 0, same.stderr
+    other = run("-o", tmp_path / "tp.exr", "--width", 96, "--method", "tp", "--aov", "error",
+                "--reference", tmp_path / "ref.exr")
+    assert other.returncode == 0, other.stderr
+    assert read_image(tmp_path / "same.exr").max() == 0.0
+    assert read_image(tmp_path / "tp.exr").max() > 0.01
+    assert run("-o", tmp_path / "x.exr", "--width", 64, "--aov", "error", "--reference",
+               tmp_path / "ref.exr").returncode == 2                          # another size
+    assert run("-o", tmp_path / "x.exr", "--width", 96, "--aov", "error").returncode == 2   # no reference

@@ -22,7 +22,8 @@ from prtusd.store.images import read_image
 from prtusd.testing.meshes import box, plane
 from prtusd.testing.stages import StageBuilder
 from prtusd.shmath.color import srgb_decode, srgb_encode
-from prtusd.tools.thumbnails import EMPTY, MIN_PIXELS, chart_ids
+from prtusd.geometry.charts import chart_ids
+from prtusd.tools.thumbnails import EMPTY, MIN_PIXELS
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
 

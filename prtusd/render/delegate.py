@@ -86,6 +86,7 @@ from prtusd.render.gpu import (
     BINDING_LIGHT_BLOCK,
     BINDING_METHOD_BLOCK,
     UNIT_ALBEDO,
+    UNIT_DEBUG,
     UNIT_INTERREFLECTION,
     UNIT_TRANSFER,
     light_block_bytes,
@@ -258,6 +259,7 @@ class RenderDelegate:
         self._light_version = 0
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
         self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
+        self.debug_maps, self.debug_empty = {}, None   # a map view's texture per prim id, and the one for none
 
     # ------------------------------------------------------------ programs
 
@@ -497,6 +499,8 @@ class RenderDelegate:
         """Per-mesh uniforms, the transfer texture and the corner transfer buffer."""
         set_uniform(prog, "u_prim_id", int(res.rmesh.prim_id))
         set_uniform(prog, "u_debug_value", float(self.debug_values.get(res.rmesh.prim_id, 0.0)))
+        if self.debug_empty is not None:
+            self.debug_maps.get(res.rmesh.prim_id, self.debug_empty).use(location=UNIT_DEBUG)
         self.prim_lights.bind(res.rmesh.prim_id)
         set_uniform(prog, "u_double_sided", int(bool(res.rmesh.mesh.double_sided)))
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))

@@ -55,7 +55,7 @@ from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
-from prtusd.render.debugviews import DEBUG_VIEWS, debug_values
+from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
@@ -135,6 +135,8 @@ class RenderSettings:
     tp_variant: str = "sparse"
     lobe_window: str = "none"
     light_window: str = "none"
+    #: ``aov="error"``: the frame (an image file, linear EXR or sRGB PNG) the colour is compared with
+    reference: str | None = None
     sun: str = "auto"
 
     def validate(self) -> None:
@@ -144,8 +146,10 @@ class RenderSettings:
             raise PrtError(f"unknown shading {self.shading!r}; choose {', '.join(SHADINGS)}")
         if self.bounces not in (0, 1):
             raise PrtError(f"--bounces must be 0 or 1, got {self.bounces}")
-        if self.aov not in AOVS and self.aov not in DEBUG_VIEWS:
-            raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join((*AOVS, *DEBUG_VIEWS))}")
+        if self.aov not in AOVS and self.aov not in DEBUG_VIEWS and self.aov != "error":
+            raise PrtError(f"unknown AOV {self.aov!r}; choose {', '.join((*AOVS, *DEBUG_VIEWS, 'error'))}")
+        if (self.aov == "error") != (self.reference is not None):
+            raise PrtError("--aov error compares with a reference frame: give both --aov error and --reference")
         if self.msaa < 1:
             raise PrtError(f"--msaa must be at least 1 (1 turns multisampling off), got {self.msaa}")
         if self.tone not in TONE_CURVES:
@@ -259,6 +263,7 @@ class Renderer:
         self.delegate: RenderDelegate | None = None
         self.targets: Targets | None = None
         self.suns = SunShadows(self.gl, settings.sun)
+        self._maps: DebugMaps | None = None            # the map views' textures (render/debugviews.py)
         self._warned: set[str] = set()
 
     def _bands(self, scene: RenderScene) -> int:
@@ -336,18 +341,24 @@ class Renderer:
         debug = self.settings.aov if self.settings.aov in DEBUG_VIEWS else None     # prtusd/render/debugviews.py
         self.delegate.debug_view = DEBUG_VIEWS.get(debug, 0)
         self.delegate.debug_values = debug_values(debug, scene, self.stage) if debug else {}
+        if debug in MAP_VIEWS:
+            self._maps = self._maps or DebugMaps(self.gl.ctx)
+            self.delegate.debug_maps, self.delegate.debug_empty = self._maps.for_scene(debug, scene), self._maps.empty
         samples = 1 if debug else self.settings.msaa
         if self.targets is None or self.targets.size != (width, height) or self.targets.samples != samples:
             if self.targets is not None:
                 self.targets.release(self.gl)
             self.targets = Targets(self.gl.ctx, width, height, samples)
-        wanted = tuple(a for a in aovs if a in AOVS) + (("color", "primId") if debug else ())
+        wanted = tuple(a for a in aovs if a in AOVS) + (("color", "primId") if debug else ()) + \
+            (("color",) if self.settings.aov == "error" else ())
         aux = any(a != "color" for a in wanted) or bool(debug)
         timings = draw_frame(self.delegate, self.targets, view, self.settings.background == "dome" and not debug,
                              timed, aux, sun=self.suns, bounds=scene.bounds)
         images, timings.readback = read_aovs(self.targets, tuple(dict.fromkeys(wanted)))
         if debug:
             images[debug] = np.where(images["primId"] >= 0, images["color"][..., :1], -1.0).astype(np.float32)
+        if self.settings.aov == "error":
+            images["error"] = error_image(images["color"], self.settings.reference)
         self.gl.check("reading the frame back")
         return Frame(time=time, aovs=images, timings=timings, camera=view.path, view=view,
                      fallback_prims=scene.fallback_prims, stale_prims=scene.stale_prims,
@@ -361,6 +372,9 @@ class Renderer:
             self.targets.release(self.gl)
             self.targets = None
         self.suns.release()
+        if self._maps is not None:
+            self._maps.release()
+            self._maps = None
         if self.delegate is not None:
             self.delegate.release()
             self.delegate = None

@@ -34,6 +34,7 @@ UNIT_MS_DEPTH = 6                   #: resolve pass: multisampled depth
 UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers (BOUNCES 1)
 UNIT_SUN_SHADOW = 8                 #: sampler2DShadow[SUN_SHADOWS]: the sharp suns' shadow maps (8 onward)
 UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no compare (blocker search)
+UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (render/debugviews.py)
 
 
 def shader_constants() -> dict[str, int]:

@@ -23,7 +23,7 @@ what the window's keys and mouse send):
     parent's up axis (the stage's up axis for lights under unrotated
     parents), on the stage's session layer (the inputs are never written). T1 is
     baked for the lights as they were: the renderer reports it stale once.
-``method NAME`` / ``shading fragment|vertex`` / ``bounces 0|1`` / ``aov color|ao|bands|stale``
+``method NAME`` / ``shading fragment|vertex`` / ``bounces 0|1`` / ``aov color|ao|bands|stale|charts|density``
     A new renderer with that setting (the stage, its session edits and the
     camera are kept); ``aov`` switches to a debug view of the bake
     (:mod:`prtusd.render.debugviews`) and back.

@@ -10,7 +10,7 @@ something changed. Input:
 - left drag: ``orbit`` (0.3° per pixel); right drag: ``pan``; wheel: ``dolly``;
 - ``1``/``2``/``3``: ``method diffuse|tp|tpfl``; ``V``: ``shading`` fragment ↔
   vertex; ``B``: ``bounces`` 0 ↔ 1; ``A``: the view, colour → ``ao`` → ``bands`` →
-  ``stale`` (debug views of the bake); ``C``: ``camera next``; ``←``/``→``:
+  ``stale`` → ``charts`` → ``density`` (debug views of the bake); ``C``: ``camera next``; ``←``/``→``:
   ``dome ∓15``; ``R``: ``reset``; ``Esc``/``Q``: quit.
 
 The title shows the method, shading, bounces, the lights' turn and the last
@@ -39,7 +39,7 @@ except ImportError:                              # pragma: no cover - depends on
 ORBIT_PER_PIXEL, PAN_PER_PIXEL, DOLLY_PER_STEP = 0.3, 0.002, 0.9
 KEYS = {"1": "method diffuse", "2": "method tp", "3": "method tpfl", "C": "camera next", "R": "reset"}
 #: The views key A cycles through (colour, then the debug views of the bake).
-AOV_CYCLE = ("color", "ao", "bands", "stale")
+AOV_CYCLE = ("color", "ao", "bands", "stale", "charts", "density")
 
 
 def run_window(stage: str, settings: RenderSettings, report: Reporter) -> None:

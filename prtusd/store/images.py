@@ -136,6 +136,17 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         return np.rint(np.where(covered, 0.5 + 0.5 * n, 0.0) * 255.0).astype(np.uint8)
     if aov == "ao":
         return np.rint(np.repeat(srgb_encode(np.clip(image[..., :1], 0.0, 1.0)), 3, axis=-1) * 255.0).astype(np.uint8)
+    if aov == "charts":                                    # each chart number its own colour (as primId)
+        ids = np.rint(image[..., 0]).astype(np.int64)
+        h = (ids * 2654435761) & 0xFFFFFF
+        rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1) // 2 + 96
+        return np.where((ids[..., None] > 0), rgb, 0).astype(np.uint8)
+    if aov in ("density", "error"):                        # heat ramp from 0 to the frame's largest value
+        d = np.asarray(image[..., 0], np.float64)
+        top = float(d.max()) if (d > 0).any() else 1.0
+        t = np.clip(d / top, 0.0, 1.0)[..., None]
+        ramp = np.concatenate([np.clip(1.5 * t, 0, 1), np.clip(1.5 * t - 0.5, 0, 1), np.clip(0.8 - 1.6 * abs(t - 0.3), 0, 1)], -1)
+        return np.rint(np.where(d[..., None] > 0, srgb_encode(ramp), 0.0) * 255.0).astype(np.uint8)
     if aov in DEBUG_PALETTES:
         palette = np.asarray(DEBUG_PALETTES[aov], np.float64)
         code = np.clip(np.rint(image[..., 0]).astype(np.int64), 0, len(palette) - 1)
@@ -164,7 +175,8 @@ _EXR_CHANNELS = {
     "depth": ["Z"],
     "normal": ["X", "Y", "Z"],
     "primId": ["primId"],
-    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"],
+    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"], "charts": ["charts"], "density": ["density"],
+    "error": ["error"],
 }
 
 

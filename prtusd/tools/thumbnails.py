@@ -9,7 +9,7 @@ noise):
   linear AO written as an sRGB PNG like every prtusd image. An analytic prim
   (no texture: nothing occludes it) is 1 on its charts.
 - **Chart layout** ``<stem>.charts.png``: each UV chart (triangles joined by
-  UV-space edges, :func:`chart_ids`) in its own colour, texel by texel, with
+  UV-space edges, :func:`prtusd.geometry.charts.chart_ids`) in its own colour, texel by texel, with
   the texel grid drawn where a texel is at least 4 pixels.
 
 Texels outside every chart are a dark slate grey in both. Texel (r, c) is
@@ -30,6 +30,7 @@ import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
+from prtusd.geometry.charts import chart_ids
 from prtusd.geometry.gbuffer import rasterize
 from prtusd.store.images import write_image
 from prtusd.store.record import texture_stem
@@ -43,35 +44,6 @@ UNOCCLUDED_T00 = math.sqrt(math.pi) / 2.0
 MIN_PIXELS = 256
 #: Colour of texels outside every chart (linear RGB).
 EMPTY = (0.02, 0.025, 0.035)
-
-
-def chart_ids(triangles: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(T,) int chart of each triangle: triangles sharing an edge whose two UV endpoints coincide
-    (to 2⁻²⁴) are in one chart; charts are numbered by their first triangle."""
-    tri = np.asarray(triangles, np.int64)
-    key = np.round(np.asarray(uv, np.float64) * 2 ** 24).astype(np.int64)
-    parent = np.arange(len(tri))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = int(parent[i])
-        return i
-
-    seen: dict[tuple, int] = {}
-    for t, corners in enumerate(tri):
-        for a, b in ((0, 1), (1, 2), (2, 0)):
-            ends = sorted((tuple(key[corners[a]]), tuple(key[corners[b]])))
-            edge = (ends[0], ends[1])
-            if edge in seen:
-                ra, rb = find(seen[edge]), find(t)
-                if ra != rb:
-                    parent[max(ra, rb)] = min(ra, rb)
-            else:
-                seen[edge] = t
-    roots = np.array([find(i) for i in range(len(tri))], dtype=np.int64)
-    _, ids = np.unique(roots, return_inverse=True)
-    return ids.astype(np.int64)
 
 
 def chart_colours(count: int) -> np.ndarray:
