@@ -459,17 +459,22 @@ def reference_command(stage, output, camera, width, height, time_code, spp, boun
               help="A pixel warns when a channel's absolute error exceeds this.")
 @click.option("-o", "--output", "diff_image", default=None, type=click.Path(dir_okay=False, path_type=str),
               help="Write the FLIP error map here (.png coloured, .exr raw).")
+@click.option("--contact-sheet", "sheet", default=None, type=click.Path(dir_okay=False, path_type=str),
+              help="Write a PNG with IMAGE_A, IMAGE_B and the error map side by side, labelled with the figures "
+                   "(needs matplotlib: prtusd[plot]).")
 @click.option("--json", "as_json", is_flag=True, help="Print the figures as JSON on stdout.")
 @common_options
-def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, as_json, report) -> None:
+def diff_command(image_a, image_b, fail, fail_percent, warn, diff_image, sheet, as_json, report) -> None:
     """Compare IMAGE_A (test) with IMAGE_B (reference); exit 1 above the thresholds."""
-    from prtusd.tools import metrics
+    from prtusd.tools import contact, metrics
 
     result = metrics.compare(image_a, image_b, fail=fail, fail_percent=fail_percent, warn=warn)
     if diff_image:
         metrics.write_diff_image(diff_image, result)
+    if sheet:
+        contact.write_contact_sheet(sheet, image_a, image_b, result)
     if as_json:
-        emit_json(result.summary())
+        emit_json({**result.summary(), "contactSheet": os.path.abspath(sheet) if sheet else None})
     else:
         click.echo(result.describe())
     if result.warned() and result.passed():
