@@ -25,6 +25,7 @@ uniform mat4 u_sun_lookup[SUN_SHADOWS];        // world -> (u, v, depth) of the 
 uniform float u_sun_texel[SUN_SHADOWS];        // world size of one texel
 uniform float u_sun_depth_range[SUN_SHADOWS];  // world length of depth 0..1
 uniform float u_sun_tan[SUN_SHADOWS];          // tan of the disk's half-angle (0: a delta light)
+uniform float u_sun_casts[SUN_SHADOWS];        // 1, or 0 for inputs:shadow:enable = false (no occlusion)
 layout(binding = UNIT_SUN_SHADOW) uniform sampler2DShadow u_sun_shadow[SUN_SHADOWS];
 layout(binding = UNIT_SUN_DEPTH) uniform sampler2D u_sun_depth[SUN_SHADOWS];   // the same maps, no compare
 
@@ -117,7 +118,8 @@ void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v) {
         if (cos_nl <= 0.0) {
             continue;
         }
-        vec3 e = u_sun_illuminance[s] * (cos_nl * sun_visibility(s, p, n, dp_dx, dp_dy, cos_nl));
+        float visible = u_sun_casts[s] > 0.5 ? sun_visibility(s, p, n, dp_dx, dp_dy, cos_nl) : 1.0;
+        vec3 e = u_sun_illuminance[s] * (cos_nl * visible);
         terms.diffuse += e / PI;
 #if METHOD != METHOD_DIFFUSE
         terms.glossy += e * sun_lobe(dot(normalize(reflect(-v, n)), l));

@@ -17,7 +17,7 @@ import math
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from pxr import UsdGeom
+from pxr import Sdf, Usd, UsdGeom
 
 from prtusd import reference
 from prtusd.bake import pipeline
@@ -213,6 +213,29 @@ def test_t0_light_drops_the_sharp_sun_and_t1_keeps_its_scale(gl, stage_builder, 
     assert sky.lights == [] and np.array_equal(sky.scale, alone.lights.scale)
     np.testing.assert_array_equal(lighting.light_coefficients(sky, 3), np.zeros((9, 3)))
     np.testing.assert_allclose(sky.scale, [4.0, 2.0, 1.0])
+
+
+def test_shadow_enable_false_lights_through_occluders_on_the_sharp_path(gl, stage_builder):
+    """``inputs:shadow:enable = false``: the floor under the sphere is as lit as the open floor (the sun's
+    term alone: no dome), where the default casts the sphere's shadow."""
+    frames = {}
+    for casts in (True, False):
+        path = sphere_floor(stage_builder(f"casts_{casts}.usda"),
+                            sun=dict(intensity=2.0, angle=1.0, direction=sun_direction(math.radians(80.0))))
+        if not casts:
+            stage = Usd.Stage.Open(str(path))
+            stage.GetPrimAtPath("/World/Sun").CreateAttribute("inputs:shadow:enable",
+                                                              Sdf.ValueTypeNames.Bool).Set(False)
+            stage.GetRootLayer().Save()
+        with Renderer(str(path), RenderSettings(width=96, height=54, msaa=1), None, gl=gl) as r:
+            frame = r.render()
+            floor = next(m.prim_id for m in r.index.current.meshes if m.path == "/World/Floor")
+        frames[casts] = (frame.color[..., 0], frame.aovs["primId"][..., 0] == floor)
+    lit, mask = frames[False]
+    shaded, _ = frames[True]
+    assert mask.sum() > 500
+    assert np.ptp(lit[mask]) < 1e-3 * lit[mask].max()                 # one radiance over the whole floor
+    assert shaded[mask].min() < 0.2 * lit[mask].max()                  # the default: the sphere's shadow
 
 
 def test_auto_rule_and_bad_option(stage_builder):

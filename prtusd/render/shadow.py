@@ -235,6 +235,9 @@ class SunShadows:
         set_uniform(prog, "u_sun_texel", np.array([f[2] for f in self.frames], np.float32))
         set_uniform(prog, "u_sun_depth_range", np.array([f[3] for f in self.frames], np.float32))
         set_uniform(prog, "u_sun_tan", np.array([math.tan(s.half_angle) for s in self.suns], np.float32))
+        # inputs:shadow:enable = false: the sun lights everything it faces, occluded or not
+        set_uniform(prog, "u_sun_casts", np.array([float(s.inputs is None or s.inputs.shadow) for s in self.suns],
+                                                  np.float32))
         for i, tex in enumerate(self.maps[:n]):
             tex.use(location=UNIT_SUN_SHADOW + i)
             tex.use(location=UNIT_SUN_DEPTH + i)

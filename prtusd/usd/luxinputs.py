@@ -12,7 +12,8 @@ One path for every light kind (:mod:`prtusd.usd.light` for DomeLight,
 - ``normalize`` is read (what it means is the light kind's: DistantLight
   divides by the disk's ``π·sin²(angle/2)``; a DomeLight has no size and
   ignores it, as UsdLux says).
-- ``shadow:enable`` (``UsdLuxShadowAPI``): prtusd's transfer always holds the
+- ``shadow:enable`` (``UsdLuxShadowAPI``): honoured by a DistantLight the
+  renderer takes sharp (its shadow-map visibility is then 1); otherwise prtusd's transfer always holds the
   occlusion, so an authored ``false`` is warned about and the light still
   casts shadows.
 
@@ -68,6 +69,8 @@ def light_input_warnings(inputs: LightInputs) -> list[str]:
                    f"inputs:diffuse ({inputs.diffuse:g}); prtusd carries one SH per light, so the glossy "
                    f"term uses the diffuse multiplier too.")
     if not inputs.shadow:
-        out.append(f"{inputs.kind} {inputs.path}: inputs:shadow:enable = false is not supported "
-                   "(transfer always holds occlusion); it casts shadows.")
+        where = ("honoured where the renderer takes it sharp (render --sun sharp, or auto for a small sun); in "
+                 "the SH light (the PRT path, the bake, T1) " if inputs.kind == "DistantLight" else "")
+        out.append(f"{inputs.kind} {inputs.path}: inputs:shadow:enable = false is {where}not supported "
+                   "(transfer always holds occlusion): it casts shadows there.")
     return out
