@@ -277,6 +277,10 @@ def bake_stage_scope(stage_path: str, output: str, settings: BakeSettings, repor
     report, prims = ensure(report), (list(prims) or None) if prims is not None else None
     check_output_path(stage_path, Path(os.path.abspath(output)))     # STAGE readable, OUT not one of its layers
     stage = open_stage(stage_path)
+    if not any(prim.IsInstance() for prim in stage.Traverse()):
+        # nothing to keep: the plan reads the scene once (and checks --prim), old prt layers still go
+        return _bake_with_assets(stage_path, output, settings, report, [], [], force=force, prims=prims,
+                                 scheduler=scheduler, retries=retries, opened={}, mark=KEPT_IN_STAGE)
     scene = read_scene(stage, time=settings.time, report=SILENT)
     paths = {m.path for m in scene.meshes}
     unknown = [p for p in prims or [] if p not in paths]

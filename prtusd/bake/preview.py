@@ -33,7 +33,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import OpenImageIO as oiio
 
 from prtusd.bake.work import BakePlan
 from prtusd.core.output import OutputSet
@@ -42,6 +41,7 @@ from prtusd.shmath import zonal
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.shrotation import rotate_coefficients
 from prtusd.store import provenance
+from prtusd.store.images import write_image
 from prtusd.store.record import texture_name
 from prtusd.store.textures import read_sh_texture
 from prtusd.usd import material as materials
@@ -112,21 +112,6 @@ def preview_image(plan: BakePlan, w, rec: dict, written: dict, light: np.ndarray
 HALF_LIMIT = 6.0e4
 
 
-def _write(path: Path, image: np.ndarray) -> None:
-    spec = oiio.ImageSpec(image.shape[1], image.shape[0], 3,
-                          "half" if float(np.max(image, initial=0.0)) <= HALF_LIMIT else "float")
-    spec.channelnames = ("R", "G", "B")
-    spec.attribute("compression", "zip")
-    spec.attribute("DateTime", "")
-    out = oiio.ImageOutput.create(str(path))
-    if out is None or not out.open(str(path), spec):
-        raise OSError(f"cannot write {path}: {oiio.geterror().strip()}")
-    try:
-        out.write_image(np.ascontiguousarray(image))
-    finally:
-        out.close()
-
-
 def preview_inputs(scene) -> dict[str, str]:
     """What every look of ``scene`` depends on besides its prim's textures and its orientation
     (:func:`preview_frame`): the lights' distribution, every light's scale (a look holds absolute radiance,
@@ -162,7 +147,7 @@ def author_previews(plan: BakePlan, overlay: Overlay, outputs: OutputSet, writte
             continue
         image = preview_image(plan, w, rec, written, light, table)
         temp = outputs.temp(plan.folder / texture_name(w.path, PREVIEW_KIND))
-        _write(temp, image)
+        write_image(temp, image, "color", half=float(np.max(image, initial=0.0)) <= HALF_LIMIT)
         data = temp.read_bytes()
         final = plan.folder / texture_name(w.path, PREVIEW_KIND, provenance.bytes_digest(data))
         if final.is_file() and final.read_bytes() == data:

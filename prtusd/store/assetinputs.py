@@ -38,6 +38,16 @@ def is_asset_scope(record: schema.TransferRecord) -> bool:
         return False
 
 
+def _baked(inputs, prim: Usd.Prim):
+    """:func:`prtusd.usd.assetref.baked_asset` of ``prim``, once per stage's inputs (a composition query per
+    ancestor: both the judgement and the kept-instance watch ask it)."""
+    cache = _CACHE.setdefault(inputs, {})
+    key = ("baked", str(prim.GetPath()))
+    if key not in cache:
+        cache[key] = baked_asset(prim)
+    return cache[key]
+
+
 def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float | None, index_type) -> dict:
     """``mesh``, ``index`` (and ``uv`` for an asset-scope record) to judge ``path``'s record with.
 
@@ -47,7 +57,7 @@ def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float 
     """
     mesh = inputs.mesh(path, time)
     prim = inputs.stage.GetPrimAtPath(path) if is_asset_scope(record) else None
-    found = baked_asset(prim) if prim else None
+    found = _baked(inputs, prim) if prim else None
     if found is None:
         return {"mesh": mesh, "index": inputs.index(time)}
     top, key = found
@@ -66,7 +76,7 @@ def watch_kept_reach(inputs, path: str, record: schema.TransferRecord, time: flo
     stage-scope bake kept (``prt:scope = "stage"`` in the instance's customData) and a mesh outside the
     instance has come within reach of its rays since: that bake would open the instance now."""
     prim = inputs.stage.GetPrimAtPath(path) if is_asset_scope(record) and judged.state != "missing" else None
-    found = baked_asset(prim) if prim else None
+    found = _baked(inputs, prim) if prim else None
     if found is None or found[0].GetCustomData().get(SCOPE_KEY) != KEPT_IN_STAGE:
         return judged
     mesh = inputs.mesh(path, time)

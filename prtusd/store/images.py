@@ -181,13 +181,13 @@ _EXR_CHANNELS = {
 
 
 def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
-                exposure: float = 0.0, tone: str = "none") -> Path:
+                exposure: float = 0.0, tone: str = "none", half: bool = False) -> Path:
     """Write one AOV image atomically.
 
     Parameters
     ----------
     path : path
-        ``.exr`` (linear float32) or ``.png`` (8-bit, see the module docs).
+        ``.exr`` (linear float32, or float16 with ``half``) or ``.png`` (8-bit, see the module docs).
     image : (H, W, C) float32
         Row 0 is the top of the image.
     aov : {"color", "depth", "normal", "primId"}
@@ -206,7 +206,7 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
     if ext == ".exr":
         pixels = image
         names = _EXR_CHANNELS[aov][: pixels.shape[-1]]
-        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "float")
+        spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "half" if half else "float")
         spec.channelnames = tuple(names)
         if aov == "color" and pixels.shape[2] == 4:
             spec.alpha_channel = 3
