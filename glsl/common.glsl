@@ -49,10 +49,14 @@
 // their one definition, prtusd/render/gpu.py, as the METHOD_* constants are.
 
 // The dome projected to SH, already multiplied by the light's scale:
-// radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts of the same numbers:
-//   light_sh[i].rgb        = L_i (w unused): per-coefficient access (TP)
+// radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts:
+//   light_sh[i].rgb        = L_i (w unused): per-coefficient access, the
+//                            glossy term's light (TP; TPFL's matrices too)
 //   light_packed[c*SH_VEC4 + j][q] = L_{4j+q} of channel c (0 r, 1 g, 2 b),
-//                            zero past SH_K: dot products with packed T.
+//                            zero past SH_K: dot products with packed T, the
+//                            diffuse term's light.
+// The same numbers unless a light's specular multiplier differs from its
+// diffuse one (light_sh then carries the specular multipliers).
 // and the scale itself (intensity * 2^exposure * color, per channel; w
 // unused): T1 is stored per unit light scale and multiplied by it.
 // One block per drawn prim (prtusd/render/primlight.py; the delegate binds

@@ -79,13 +79,14 @@ class Tracer:
         eps = self.epsilon if epsilon is None else float(epsilon)
         return (np.asarray(points, dtype=np.float64) + (eps * side)[:, None] * ng).astype(np.float32)
 
-    def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """(n,) bool: does the ray hit anything?
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray | None = None) -> np.ndarray:
+        """(n,) bool: does the ray hit anything (closer than ``distances``, in units of the direction, if given)?
 
         origins, directions : (n, 3) float32 (directions need not be unit).
         """
+        extra = {} if distances is None else {"dists": np.ascontiguousarray(distances, np.float32)}
         hit = self._scene.run(np.ascontiguousarray(origins, np.float32),
-                              np.ascontiguousarray(directions, np.float32), query="OCCLUDED")
+                              np.ascontiguousarray(directions, np.float32), query="OCCLUDED", **extra)
         return np.asarray(hit) != -1
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> dict[str, np.ndarray]:

@@ -20,7 +20,9 @@ counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
   heuristic, β = 2, or balance; each dome is its own term of the sum, the
   BRDF sample weighed against each dome's pdf), each with its shadow ray;
   per DistantLight one cone sample of its disk (next-event estimation,
-  :class:`prtusd.reference.sun.Sun`; no MIS, BRDF samples never count a sun).
+  :class:`prtusd.reference.sun.Sun`; no MIS, BRDF samples never count a sun);
+  per area light one point on its surface (:class:`prtusd.reference.arealights.Emitter`,
+  a shadow ray stopping short of it; no MIS either).
   Every light of ``Scene.lights`` adds.
 - **One bounce** (:meth:`Integrator.shade`, ``bounces=1``): the BRDF
   sample's ray, when it hits q, adds ``f_p(ω) max(0, n_p·ω) L_q(−ω)/pdf(ω)``
@@ -40,6 +42,7 @@ import numpy as np
 
 from prtusd.core.progress import Reporter
 from prtusd.geometry.raytrace import Tracer
+from prtusd.reference.arealights import SHADOW_SHORTEN, Emitter
 from prtusd.reference.environment import Environment
 from prtusd.reference.settings import (
     BRDF_P,
@@ -83,6 +86,7 @@ class Integrator:
         domes = scene.lights.domes
         self.envs = [self.env] + [Environment(d) for d in domes[1:]] if domes else []
         self.suns = [Sun(light) for light in scene.lights.distant]
+        self.emitters = [Emitter(light) for light in scene.lights.area]
         self.seed = int(settings.seed)
         self.rays = 0
         self._rays_lock = threading.Lock()
@@ -147,9 +151,9 @@ class Integrator:
         with self._rays_lock:
             self.rays += n
 
-    def occluded(self, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray, distances: np.ndarray | None = None) -> np.ndarray:
         self.count(len(dirs))
-        return self.tracer.occluded(origins, dirs.astype(np.float32))
+        return self.tracer.occluded(origins, dirs.astype(np.float32), distances)
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> dict:
         self.count(len(dirs))
@@ -232,6 +236,19 @@ class Integrator:
                 sel, contrib = sel[live], contrib[live]
                 if sel.size:
                     lo[sel] += contrib * (~self.occluded(surf.origin[sel], d_s[sel]))[:, None]
+        # The area lights: next-event estimation on each emitting surface.
+        for j, emitter in enumerate(self.emitters):
+            stream = env_stream + SUN_STREAM + LIGHT_STREAM_STEP * (len(self.suns) + j)
+            d_a, dist, weight = emitter.sample(self.uniforms(sid, stream, 2), surf.origin)
+            cos_a = np.einsum("ij,ij->i", b.normal, d_a)
+            sel = np.flatnonzero((cos_a > 0.0) & np.any(weight > 0.0, axis=1))
+            if sel.size:
+                contrib = b.subset(sel).eval(d_a[sel]) * weight[sel] * cos_a[sel, None]
+                live = np.any(contrib != 0.0, axis=1)
+                sel, contrib = sel[live], contrib[live]
+                if sel.size:
+                    reach = dist[sel] * (1.0 - SHADOW_SHORTEN) - self.tracer.epsilon
+                    lo[sel] += contrib * (~self.occluded(surf.origin[sel], d_a[sel], reach))[:, None]
         # BRDF sampling.
         d_b, p_b = b.sample(self.uniforms(sid, brdf_stream, 3))
         cos_b = np.einsum("ij,ij->i", b.normal, d_b)

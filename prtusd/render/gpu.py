@@ -61,12 +61,15 @@ def light_block_bytes(light: np.ndarray, scale=None, to_prim=None) -> bytes:
     return light_blocks_bytes(np.asarray(light)[None], scale, None if to_prim is None else np.asarray(to_prim)[None])
 
 
-def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int | None = None) -> bytes:
+def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int | None = None,
+                       glossy: np.ndarray | None = None) -> bytes:
     """N ``LightSH`` blocks (:func:`light_block_bytes`), block n at byte ``n·stride`` (zero-padded).
 
     ``lights`` (N, k, 3), ``to_prim`` (N, 3, 3) or None (identity);
     ``stride`` defaults to :func:`light_block_size` (it must be at least that
-    and a multiple of 16).
+    and a multiple of 16). ``glossy`` (N, k, 3): the glossy term's light
+    (``light_sh``) where it differs from the diffuse term's (``light_packed``,
+    ``lights``); default ``lights``.
     """
     lights = np.asarray(lights, dtype=np.float32)
     n, k = lights.shape[:2]
@@ -74,7 +77,7 @@ def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int
     size = light_block_size(bands_of(k))
     stride = size if stride is None else int(stride)
     per_coeff = np.zeros((n, k, 4), dtype=np.float32)
-    per_coeff[..., :3] = lights
+    per_coeff[..., :3] = lights if glossy is None else np.asarray(glossy, dtype=np.float32)
     packed = np.zeros((n, 3, 4 * vec4s), dtype=np.float32)
     packed[..., :k] = np.swapaxes(lights, 1, 2)
     tail = np.zeros((n, 4, 4), dtype=np.float32)

@@ -48,11 +48,23 @@ def dome_key(dome: DomeLight, bands: int) -> str:
                   np.asarray(dome.to_world, dtype=np.float64), image)
 
 
+def _specular(light):
+    inputs = getattr(light, "inputs", None)
+    return None if inputs is None else np.asarray(inputs.specular_scale, np.float64)
+
+
+def _area_key(light) -> str:
+    return digest("area", light.shape, np.asarray(light.to_world, np.float64), float(light.radius),
+                  float(light.width), float(light.height), float(light.length), light.triangles,
+                  bool(light.two_sided), bool(light.normalize), np.asarray(light.scale, np.float64),
+                  _specular(light))
+
+
 def lights_key(lights, bands: int, window: str = "none") -> str:
     """:func:`dome_key` of a light set (every dome; every sun's direction, angle, normalize, scale) and window."""
-    parts = [dome_key(light, bands) if light.kind == "dome" else
+    parts = [digest(dome_key(light, bands), _specular(light)) if light.kind == "dome" else _area_key(light) if light.kind == "area" else
              digest("sun", np.asarray(light.direction, np.float64), float(light.angle_deg), bool(light.normalize),
-                    np.asarray(light.scale, np.float64)) for light in lights.lights]
+                    np.asarray(light.scale, np.float64), _specular(light)) for light in lights.lights]
     return digest("lights-sh", int(bands), window, *parts)
 
 

@@ -25,6 +25,15 @@ Light table
     divergence, uniform-buffer reads. 800 bytes a prim at 5 bands (1 KiB with
     a 256-byte alignment): 10 MB for 10,000 prims. A light evaluated per prim
     (an area light's SH at the prim) is added into the same block.
+Diffuse and glossy light
+    ``light_packed`` is the diffuse term's light, ``light_sh`` (and TPFL's
+    matrices) the glossy term's: equal unless a light's ``specular``
+    multiplier differs from its ``diffuse`` one (docs/lights.md).
+Per-prim lights
+    Area lights (Sphere, Disk, Rect, Cylinder, mesh) are seen from each prim's
+    bounding-box centre: ``local`` (N, k, 3, world) is added to the light of
+    prim n before its rotation. A prim's key (what shares a rotated light and
+    a TPFL matrix) is then its rotation and its local light's bytes.
 TPFL matrices
     ``M_c = Σ_i C_ijk L'_i`` depends on the rotated light, so there is one
     ``TpflMatrix`` block (:func:`prtusd.render.glossy.tpfl_blocks_bytes`) per
@@ -56,6 +65,7 @@ from prtusd.render.gpu import (
     light_block_size,
     light_blocks_bytes,
 )
+from prtusd.shmath.lighting import area_light_coefficients, has_specular_split
 from prtusd.shmath.shrotation import rotate_coefficients
 
 ROTATION_QUANTUM = 2.0 ** -20
@@ -85,6 +95,24 @@ def lights_in_frames(light: np.ndarray, to_prim: np.ndarray) -> np.ndarray:
     if (~ident).any():
         out[~ident] = rotate_coefficients(light, to_prim[~ident])
     return out
+
+
+def local_lights(lights, meshes, bands: int, light_key, cached, cached_key):
+    """((N, k, 3) diffuse, glossy) area lights of the set seen from each mesh's box centre, and its cache key.
+
+    ``(None, None)`` without area lights; ``cached`` is returned while the
+    light (``light_key``) and the centres are unchanged.
+    """
+    if lights is None or not lights.area:
+        return (None, None), None
+    centres = np.array([0.5 * (m.points.min(0) + m.points.max(0)) for m in meshes]).reshape(-1, 3)
+    key = (light_key, centres.tobytes())
+    if key == cached_key:
+        return cached, key
+    diffuse = area_light_coefficients(lights, centres, bands)
+    glossy = area_light_coefficients(lights, centres, bands, term="specular") if has_specular_split(lights) \
+        else diffuse
+    return (diffuse, glossy), key
 
 
 @dataclass
@@ -128,28 +156,43 @@ class PrimLightTable:
         self._light_version = None
         self._light = None
         self._frames = None
+        self._extra: list[bytes] = []
+        self._world: dict = {}
         self.stats = PrimLightStats()
 
     # ------------------------------------------------------------ update
 
-    def update(self, light: np.ndarray, scale, to_prim: np.ndarray, light_version) -> None:
+    def update(self, light: np.ndarray, scale, to_prim: np.ndarray, light_version, *, glossy=None,
+               local=None, local_glossy=None) -> None:
         """Bring the table to ``light`` (k, 3, world) and the prims' ``to_prim`` (N, 3, 3) rotations.
 
-        ``light_version`` changes whenever the light did (then every block is rewritten).
+        ``light_version`` changes whenever the light did (then every block is
+        rewritten). ``glossy`` (k, 3): the glossy term's light when it differs
+        (the lights' ``specular`` multipliers; default ``light``); ``local`` and
+        ``local_glossy`` (N, k, 3): each prim's area lights as seen from its
+        centre, added to ``light`` and ``glossy`` (module docs: "Per-prim lights").
         """
         to_prim = np.asarray(to_prim, dtype=np.float64).reshape(-1, 3, 3)
-        if light_version == self._light_version and self._frames is not None \
-                and np.array_equal(to_prim, self._frames):
-            return                              # the usual frame: nothing turned (one vectorized compare)
-        self._frames = to_prim.copy()
         n = to_prim.shape[0]
-        keys = [rotation_key(r) for r in to_prim]
+        light = np.asarray(light, dtype=np.float64)
+        if local is not None and local_glossy is None:
+            local_glossy = local
+        extra = [b""] * n if local is None else \
+            [local[i].tobytes() + (b"" if local_glossy is local else local_glossy[i].tobytes()) for i in range(n)]
+        if light_version == self._light_version and self._frames is not None \
+                and np.array_equal(to_prim, self._frames) and extra == self._extra:
+            return                              # the usual frame: nothing turned (one vectorized compare)
+        self._frames, self._extra = to_prim.copy(), extra
+        keys = [rotation_key(r) + e for r, e in zip(to_prim, extra)]
         full = light_version != self._light_version or n != len(self.keys) or self.buffer is None
         changed = list(range(n)) if full else [i for i in range(n) if keys[i] != self.keys[i]]
         if not changed:
             return
         self._light_version = light_version
-        self._light = np.asarray(light, dtype=np.float64)
+        self._light = light
+        gl_light = light if glossy is None else np.asarray(glossy, dtype=np.float64)
+        self._world = {keys[i]: (to_prim[i], gl_light if local is None else gl_light + local_glossy[i])
+                       for i in range(n)}
         scale = np.broadcast_to(np.asarray(scale, dtype=np.float64), (3,))
         if full:
             self._release_buffers()
@@ -158,11 +201,19 @@ class PrimLightTable:
         for i in changed:
             distinct.setdefault(keys[i], i)
         order = list(distinct)
-        rotated = lights_in_frames(light, to_prim[[distinct[k] for k in order]])
-        self.stats.rotations += sum(k != _IDENTITY_KEY for k in order)
+        firsts = [distinct[k] for k in order]
+        frames = to_prim[firsts]
+        rotated = lights_in_frames(light, frames)
+        self.stats.rotations += sum(k[:len(_IDENTITY_KEY)] != _IDENTITY_KEY for k in order)
+        rotated_glossy = rotated if glossy is None else lights_in_frames(gl_light, frames)
+        if local is not None:
+            rotated = rotated + np.stack([lights_in_frames(local[i], r[None])[0] for i, r in zip(firsts, frames)])
+            rotated_glossy = rotated if local_glossy is local and glossy is None else rotated_glossy + np.stack(
+                [lights_in_frames(local_glossy[i], r[None])[0] for i, r in zip(firsts, frames)])
         slot_of = {k: j for j, k in enumerate(order)}
-        lights = rotated[[slot_of[keys[i]] for i in changed]]
-        data = light_blocks_bytes(lights, scale, to_prim[changed], self.stride)
+        pick = [slot_of[keys[i]] for i in changed]
+        data = light_blocks_bytes(rotated[pick], scale, to_prim[changed], self.stride,
+                                  glossy=None if rotated_glossy is rotated else rotated_glossy[pick])
         if full:
             self.buffer.write(data)
         else:
@@ -171,7 +222,7 @@ class PrimLightTable:
         self.stats.block_writes += len(changed)
         self.keys = keys
         if self.tpfl:
-            self._update_tpfl(full, order, rotated, keys)
+            self._update_tpfl(full, order, rotated_glossy, keys)
 
     def _update_tpfl(self, full: bool, order: list[bytes], rotated: np.ndarray, keys: list[bytes]) -> None:
         used = set(keys)
@@ -203,13 +254,13 @@ class PrimLightTable:
 
     def _rebuild_tpfl(self, keys: list[bytes], order: list[bytes] | None = None,
                       rotated: np.ndarray | None = None) -> None:
-        """Every distinct rotation of ``keys`` its TPFL block; room for a quarter more (and 16)."""
+        """Every distinct key of ``keys`` its TPFL block; room for a quarter more (and 16)."""
         distinct = list(dict.fromkeys(keys))
         have = {} if order is None else {k: j for j, k in enumerate(order)}
         if any(k not in have for k in distinct):
-            frames = np.stack([np.frombuffer(k, dtype=np.float64).reshape(3, 3) for k in distinct]) \
-                if distinct else np.zeros((0, 3, 3))
-            rotated = lights_in_frames(self._light, frames)
+            # Each key's glossy light in the world and its frame, as update() recorded them.
+            rotated = np.stack([lights_in_frames(self._world[k][1], self._world[k][0][None])[0] for k in distinct]) \
+                if distinct else np.zeros((0, self.bands ** 2, 3))
             have = {k: j for j, k in enumerate(distinct)}
         lights = rotated[[have[k] for k in distinct]] if distinct else np.zeros((0, self.bands ** 2, 3))
         self.tpfl_buffer = self.ctx.buffer(reserve=(len(distinct) + len(distinct) // 4 + 16) * self.tpfl_stride)

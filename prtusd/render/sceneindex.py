@@ -219,9 +219,21 @@ def _dome_fingerprint(dome: DomeLight) -> str:
 
 def _lights_fingerprint(lights: LightSet) -> str:
     """Every light of the set: the domes' fingerprints, the suns' direction, angle, normalize and scale."""
-    return digest(*[_dome_fingerprint(light) if light.kind == "dome" else
+    return digest(*[digest(_dome_fingerprint(light), _specular(light)) if light.kind == "dome" else _area_fingerprint(light)
+                    if light.kind == "area" else
                     digest(light.path, np.asarray(light.direction, float), light.angle_deg, light.normalize,
-                           np.asarray(light.scale, float)) for light in lights.lights])
+                           np.asarray(light.scale, float), _specular(light)) for light in lights.lights])
+
+
+def _specular(light):
+    inputs = getattr(light, "inputs", None)
+    return None if inputs is None else np.asarray(inputs.specular_scale, float)
+
+
+def _area_fingerprint(light) -> str:
+    return digest(light.path, light.shape, np.asarray(light.to_world, float), light.radius, light.width,
+                  light.height, light.length, light.triangles, light.two_sided, light.normalize,
+                  np.asarray(light.scale, float), _specular(light))
 
 
 def _camera_fingerprint(cam: Camera) -> str:

@@ -22,6 +22,14 @@ Conventions
   delta light of illuminance ``scale`` for angle 0. ``window`` (a
   :func:`prtusd.shmath.zonal.window` kind, default ``"none"``) tapers the
   suns' caps only (a dome's image is projected as it is).
+- An area light (``kind == "area"``, :class:`prtusd.usd.arealights.AreaLight`)
+  is its radiance as seen from the point ``at``
+  (:func:`prtusd.shmath.arealight.area_coefficients`): a set's ``centre``
+  unless given. ``area=False`` leaves area lights out (the renderer adds
+  them per prim, :func:`area_light_coefficients`, at each prim's centre).
+- ``term="specular"`` gives the glossy term's light: each light's
+  ``inputs.specular_scale`` (``intensity·2^exposure·color·…·specular``) in
+  place of ``scale`` (which carries ``diffuse``); ``unit`` ignores it.
 - A light set (anything with ``lights`` and ``scale``,
   :class:`prtusd.usd.lights.LightSet`) is the sum of its lights;
   ``unit=True`` divides by the set's ``scale`` (the one light's, else 1), so
@@ -35,34 +43,58 @@ import math
 import numpy as np
 
 from prtusd.shmath import latlong
+from prtusd.shmath.arealight import area_coefficients
 from prtusd.shmath.cap import distant_coefficients
 
 
-def light_coefficients(dome, bands: int, *, unit: bool = False, window: str = "none") -> np.ndarray:
+def _scale(light, unit: bool, term: str) -> np.ndarray:
+    if unit:
+        return np.ones(3)
+    inputs = getattr(light, "inputs", None)
+    value = inputs.specular_scale if term == "specular" and inputs is not None else light.scale
+    return np.broadcast_to(np.asarray(value, dtype=np.float64), (3,))
+
+
+def light_coefficients(dome, bands: int, *, unit: bool = False, window: str = "none", term: str = "diffuse",
+                       at=None, area: bool = True) -> np.ndarray:
     """(k, 3) float64 world-space SH of the light's radiance (module docs).
 
     Parameters
     ----------
-    dome : DomeLight, DistantLight or LightSet
+    dome : DomeLight, DistantLight, AreaLight or LightSet
         A dome's ``image``, ``to_world`` and ``scale`` are read; a sun's and a set's as the module says.
     bands : int
     unit : bool
         Leave the ``scale`` out (T1's unit light).
     window : str
         Window of the suns' caps (``"none"``, ``"hann"``, ``"lanczos"``).
+    term : {"diffuse", "specular"}
+        Whose multiplier the lights carry (module docs).
+    at : (3,) array_like, optional
+        Where area lights are seen from (default: the set's ``centre``).
+    area : bool
+        Include the area lights.
     """
     if hasattr(dome, "lights"):
+        if at is None:
+            at = getattr(dome, "centre", np.zeros(3))
+        chosen = [light for light in dome.lights if area or getattr(light, "kind", "dome") != "area"]
         if len(dome.lights) == 1:
-            return light_coefficients(dome.lights[0], bands, unit=unit, window=window)
-        return sum((light_coefficients(light, bands, window=window) for light in dome.lights),
+            if not chosen:
+                return np.zeros((bands * bands, 3))
+            return light_coefficients(dome.lights[0], bands, unit=unit, window=window, term=term, at=at)
+        return sum((light_coefficients(light, bands, window=window, term=term, at=at) for light in chosen),
                    np.zeros((bands * bands, 3)))     # the set's scale is 1: unit or not alike
+    scale = _scale(dome, unit, term)
+    if getattr(dome, "kind", "dome") == "area":
+        radiance = scale / max(dome.area, 1e-300) if dome.normalize else scale
+        point = np.zeros(3) if at is None else np.asarray(at, dtype=np.float64)
+        return area_coefficients(dome, point, bands)[:, None] * radiance[None, :]
     if getattr(dome, "kind", "dome") == "distant":
-        scale = np.ones(3) if unit else np.broadcast_to(np.asarray(dome.scale, dtype=np.float64), (3,))
         normalized = bool(dome.normalize) or dome.half_angle == 0.0
         sh = distant_coefficients(dome.direction, dome.half_angle, bands, normalized=normalized,
                                   window_kind=window)
         return sh[:, None] * scale[None, :]
-    scale = np.ones(3) if unit else np.broadcast_to(np.asarray(dome.scale, dtype=np.float64), (3,))
     k = bands * bands
     if dome.image is None:
         out = np.zeros((k, 3))
@@ -75,3 +107,20 @@ def light_coefficients(dome, bands: int, *, unit: bool = False, window: str = "n
         image = np.repeat(image, 3, axis=2)
     coeffs = latlong.project_latlong(image[..., :3], np.asarray(dome.to_world, dtype=np.float64), bands)
     return coeffs * scale[None, :]
+
+
+def area_light_coefficients(lights, points, bands: int, *, term: str = "diffuse") -> np.ndarray:
+    """(N, k, 3) world SH of the set's area lights as seen from each of ``points`` (N, 3) (module docs)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((len(points), bands * bands, 3))
+    for light in getattr(lights, "area", []):
+        for i, p in enumerate(points):
+            out[i] += light_coefficients(light, bands, term=term, at=p)
+    return out
+
+
+def has_specular_split(lights) -> bool:
+    """Does any light of the set give its glossy term another multiplier than its diffuse one?"""
+    members = lights.lights if hasattr(lights, "lights") else [lights]
+    return any(getattr(one, "inputs", None) is not None and one.inputs.specular != one.inputs.diffuse
+               for one in members)

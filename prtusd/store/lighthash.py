@@ -18,7 +18,10 @@ Three hashes, as :mod:`prtusd.store.provenance` has always used them:
 :func:`light_image_hash` (shape only) with :func:`light_frame_hash` (each
 light's orientation relative to the prim: an object-frame T1 holds the light
 in the prim's frame, so a rigid motion of prim and lights together keeps it).
-Each function takes a DomeLight, a DistantLight or a LightSet (duck-typed).
+An area light (Sphere/Disk/Rect/Cylinder/mesh) hashes its shape, sizes,
+``normalize`` and its whole transform (position included: its T1 light is
+the light seen from the scene's centre, so moving it changes T1).
+Each function takes a DomeLight, a DistantLight, an AreaLight or a LightSet (duck-typed).
 """
 
 from __future__ import annotations
@@ -46,6 +49,10 @@ def _shape(light) -> tuple:
     """What a light's radiance looks like in its own frame, without scale."""
     if _kind(light) == "distant":
         return ("distant", float(light.angle_deg), bool(light.normalize))
+    if _kind(light) == "area":
+        tri = None if light.triangles is None else np.asarray(light.triangles, np.float64)
+        return ("area", light.shape, float(light.radius), float(light.width), float(light.height),
+                float(light.length), bool(light.two_sided), bool(light.normalize), tri)
     return ("dome-image", _image(light))
 
 
@@ -66,6 +73,8 @@ def light_distribution_hash(light) -> str:
         return digest("lights", len(light.lights), *parts)
     if _kind(light) == "distant":
         return digest("distant", float(light.angle_deg), bool(light.normalize), _orientation(light))
+    if _kind(light) == "area":
+        return digest(*_shape(light), _orientation(light))
     return digest("dome", _image(light), np.asarray(light.to_world, dtype=np.float64))
 
 
@@ -76,13 +85,21 @@ def light_image_hash(light) -> str:
             return light_image_hash(light.lights[0])
         parts = [p for one in _ordered(light) for p in (*_shape(one), _scale(one))]
         return digest("lights-image", len(light.lights), *parts)
-    if _kind(light) == "distant":
+    if _kind(light) in ("distant", "area"):
         return digest(*_shape(light))
     return digest("dome-image", _image(light))
 
 
 def _relative(light, mesh: Mesh) -> np.ndarray:
     R = mesh_frame(mesh)[0]
+    if _kind(light) == "area":
+        # Where the light is relative to the prim's frame and centre (the T1 light is the light seen from the
+        # scene's centre, so this is a stand-in: any move of the light or the prim turns it stale).
+        m = np.asarray(light.to_world, np.float64)
+        pts = np.asarray(mesh.points, np.float64)
+        centre = 0.5 * (pts.min(0) + pts.max(0))
+        return np.concatenate([quantized(R.T @ m[:3, :3], NORMAL_QUANTUM).ravel(),
+                               quantized(R.T @ (m[:3, 3] - centre), NORMAL_QUANTUM).ravel()])
     return quantized(R.T @ _orientation(light)[:3] if _kind(light) == "distant"
                      else R.T @ _orientation(light)[:3, :3], NORMAL_QUANTUM)
 

@@ -1,8 +1,9 @@
-r"""The scene's light set: every visible DomeLight and DistantLight, read through one path.
+r"""The scene's light set: every visible DomeLight, DistantLight and area light, read through one path.
 
 :func:`read_lights` turns the light prims :func:`prtusd.usd.stage.read_scene`
 found into a :class:`LightSet` (domes by :func:`prtusd.usd.light.read_dome`,
-suns by :func:`read_distant`; the inputs every light has by
+suns by :func:`read_distant`, Sphere/Disk/Rect/CylinderLights and mesh
+lights by :mod:`prtusd.usd.arealights`; the inputs every light has by
 :mod:`prtusd.usd.luxinputs`). Several lights add up (in SH:
 :func:`prtusd.shmath.lighting.light_coefficients`; in the reference: each
 light is sampled and the estimates summed).
@@ -23,7 +24,10 @@ DistantLight (UsdLux)
 
 The light set
 -------------
-``LightSet.lights`` holds the domes then the suns, each in stage order.
+``LightSet.lights`` holds the domes, the suns, then the area lights, each in
+stage order. ``LightSet.centre`` is the scene's bounding-box centre: where a
+projection of the whole set (the bake's T1) sees the area lights from (the
+renderer sees them from each prim's centre instead: docs/lights.md).
 ``LightSet.scale`` is what T1 is stored per unit of and what the renderer
 multiplies it by: the one light's ``scale`` when the set has exactly one
 light (so its intensity, exposure and colour change no bake), else
@@ -43,6 +47,7 @@ import numpy as np
 from pxr import UsdLux
 
 from prtusd.core.errors import PrtError
+from prtusd.usd.arealights import AreaLight, close_prims, is_mesh_light, read_area, read_mesh_light
 from prtusd.usd.light import DomeLight, read_dome
 from prtusd.usd.luxinputs import LightInputs, light_input_warnings, read_light_inputs
 from prtusd.usd.xform import rotation_part, to_matrix
@@ -128,6 +133,7 @@ class LightSet:
     """The scene's lights (module docs): domes then suns; sums in SH."""
 
     lights: list = field(default_factory=list)
+    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))   # where the set's SH sees area lights
 
     @classmethod
     def of(cls, dome: DomeLight | None) -> LightSet:
@@ -141,6 +147,11 @@ class LightSet:
     @property
     def distant(self) -> list[DistantLight]:
         return [light for light in self.lights if light.kind == "distant"]
+
+    @property
+    def area(self) -> list[AreaLight]:
+        """The area lights (Sphere, Disk, Rect, Cylinder, mesh): seen per prim by the renderer."""
+        return [light for light in self.lights if light.kind == "area"]
 
     @property
     def is_default(self) -> bool:
@@ -160,8 +171,15 @@ class LightSet:
         return np.ones(3)
 
 
-def read_lights(dome_prims, distant_prims, tc, xcache, up_axis: str, warn) -> LightSet:
-    """The :class:`LightSet` of the visible light prims (the default environment when there is none)."""
+def read_lights(dome_prims, distant_prims, tc, xcache, up_axis: str, warn, area_prims=(), mesh_lights=(),
+                meshes=()) -> LightSet:
+    """The :class:`LightSet` of the visible light prims (the default environment when there is none).
+
+    ``area_prims``: Sphere/Disk/Rect/CylinderLight prims; ``mesh_lights``:
+    ``(prim, Mesh)`` pairs; ``meshes``: the scene's meshes (their box is
+    ``centre``; an area light close to one is warned about and keeps the list
+    in ``close_prims``).
+    """
     lights: list = []
     for prim in dome_prims:
         dome = read_dome(prim, tc, xcache, up_axis)
@@ -169,4 +187,23 @@ def read_lights(dome_prims, distant_prims, tc, xcache, up_axis: str, warn) -> Li
             warn(message)
         lights.append(dome)
     lights += [read_distant(prim, tc, xcache, warn) for prim in distant_prims]
-    return LightSet(lights) if lights else LightSet.of(None)
+    area = [read_area(prim, tc, xcache, warn) for prim in area_prims]
+    area += [read_mesh_light(prim, mesh, tc, warn) for prim, mesh in mesh_lights]
+    for light in area:
+        light.close_prims = close_prims(light, meshes)
+        if light.close_prims:
+            names = ", ".join(f"{p} ({r:.2g})" for p, r in light.close_prims[:3])
+            more = f" and {len(light.close_prims) - 3} more" if len(light.close_prims) > 3 else ""
+            warn(f"{light.inputs.kind} {light.path} is close to {names}{more} relative to their size (half-"
+                 "diagonal over the gap to the light); prtusd lights each prim with the light as seen from its "
+                 "bounding-box centre, which is only approximate there.")
+    lights += area
+    out = LightSet(lights) if lights else LightSet.of(None)
+    if meshes:
+        pts = np.concatenate([np.asarray(m.points, np.float64) for m in meshes])
+        out.centre = 0.5 * (pts.min(0) + pts.max(0))
+    return out
+
+
+__all__ = ["AreaLight", "DistantLight", "LightSet", "default_dome", "is_mesh_light", "read_distant",
+           "read_lights"]

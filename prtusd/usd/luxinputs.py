@@ -6,9 +6,12 @@ One path for every light kind (:mod:`prtusd.usd.light` for DomeLight,
 - ``scale`` = ``intensity · 2^exposure · color`` times
   ``UsdLuxBlackbodyTemperatureAsRgb(colorTemperature)`` when
   ``enableColorTemperature`` is on, times the ``diffuse`` multiplier.
-- ``diffuse`` and ``specular`` multipliers: prtusd carries **one** SH light per
-  light, so both the diffuse and the glossy term see the light times its
-  ``diffuse`` multiplier; when ``specular`` differs a warning says so.
+- ``diffuse`` and ``specular`` multipliers: ``scale`` carries ``diffuse``;
+  ``specular_scale`` (``base_scale · specular``) is what the glossy term sees
+  (:func:`prtusd.shmath.lighting.light_coefficients` with ``term="specular"``;
+  the renderer keeps a second SH for the glossy term when any light's
+  multipliers differ). A DistantLight the renderer takes sharp still lights
+  its glossy term with ``scale`` (a warning says so).
 - ``normalize`` is read (what it means is the light kind's: DistantLight
   divides by the disk's ``π·sin²(angle/2)``; a DomeLight has no size and
   ignores it, as UsdLux says).
@@ -40,6 +43,12 @@ class LightInputs:
     diffuse: float
     specular: float
     shadow: bool               # shadow:enable (True when not authored)
+    base_scale: np.ndarray | None = None   # (3,) the scale without the diffuse multiplier
+
+    @property
+    def specular_scale(self) -> np.ndarray:
+        """(3,) what the glossy term sees: ``base_scale · specular``."""
+        return self.scale if self.base_scale is None else self.base_scale * self.specular
 
 
 def read_light_inputs(prim, tc) -> LightInputs:
@@ -58,16 +67,17 @@ def read_light_inputs(prim, tc) -> LightInputs:
     shadow = shadow_attr.Get(tc) if shadow_attr and shadow_attr.HasAuthoredValue() else None
     return LightInputs(path=str(prim.GetPath()), kind=prim.GetTypeName() or "light",
                        scale=scale * diffuse, normalize=bool(light.GetNormalizeAttr().Get(tc)),
-                       diffuse=diffuse, specular=specular, shadow=shadow is None or bool(shadow))
+                       diffuse=diffuse, specular=specular, shadow=shadow is None or bool(shadow),
+                       base_scale=scale)
 
 
 def light_input_warnings(inputs: LightInputs) -> list[str]:
     """What prtusd does differently from the authored inputs, one sentence each."""
     out = []
-    if inputs.specular != inputs.diffuse:
+    if inputs.specular != inputs.diffuse and inputs.kind == "DistantLight":
         out.append(f"{inputs.kind} {inputs.path}: inputs:specular ({inputs.specular:g}) differs from "
-                   f"inputs:diffuse ({inputs.diffuse:g}); prtusd carries one SH per light, so the glossy "
-                   f"term uses the diffuse multiplier too.")
+                   f"inputs:diffuse ({inputs.diffuse:g}); honoured in the SH light (the PRT path), but where "
+                   f"the renderer takes the sun sharp its glossy term uses the diffuse multiplier too.")
     if not inputs.shadow:
         where = ("honoured where the renderer takes it sharp (render --sun sharp, or auto for a small sun); in "
                  "the SH light (the PRT path, the bake, T1) " if inputs.kind == "DistantLight" else "")

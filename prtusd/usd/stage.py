@@ -19,7 +19,7 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   instanceable prim is its own :class:`Mesh`, path through the instance
   proxy, ``instance_root`` set) on a stage opened with every payload loaded.
   Implicit gprims (Sphere, Cube, …), ``UsdGeomPointInstancer`` (and its
-  prototypes), and UsdLux lights other than DomeLight and DistantLight are
+  prototypes), and UsdLux lights other than the ones below are
   warned about once each and ignored.
 - All geometry is in **world space** at the scene's time code, float64.
   ``time=None`` reads ``Usd.TimeCode.Default()`` and records
@@ -60,8 +60,9 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   displayColor; otherwise the shared 0.18 grey ``default``. Materials are
   deduplicated by prim path (displayColor ones by colour)
   (:class:`prtusd.usd.material.MaterialBindings`).
-- The lights: every visible DomeLight (or ``DomeLight_1``) and
-  DistantLight, read into ``Scene.lights`` (:class:`prtusd.usd.lights.LightSet`,
+- The lights: every visible DomeLight (or ``DomeLight_1``),
+  DistantLight, Sphere/Disk/Rect/CylinderLight and mesh light (``MeshLightAPI``:
+  its geometry is a mesh too), read into ``Scene.lights`` (:class:`prtusd.usd.lights.LightSet`,
   :func:`prtusd.usd.lights.read_lights`); they add up. Without any light the
   default environment, a constant white dome of radiance 1 (a warning says
   so). ``Scene.dome`` is the set's first dome (the background; a black
@@ -97,6 +98,7 @@ from prtusd.core.progress import Reporter, ensure
 from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
 from prtusd.usd.light import DomeLight
+from prtusd.usd.arealights import SHAPES as AREA_SHAPES
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
 from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
@@ -214,23 +216,23 @@ def read_scene(stage_or_path, time: float | None = None,
     xcache = UsdGeom.XformCache(tc)
 
     raws: list[RawMesh] = []
-    domes, suns = [], []
+    domes, suns, areas = [], [], []
+    mesh_light_prims: dict = {}
     cameras: list[Camera] = []
     it = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
     for prim in it:
         kind = _classify(prim)
         if kind is None:
             continue
-        if kind == "meshlight":
-            warn(f"the light emission of mesh {prim.GetPath()} is not supported yet; ignored "
-                 "(its geometry is read).")
         if kind in ("mesh", "meshlight"):
             raw = read_raw_mesh(prim, tc, xcache, warn)
             if raw is not None:
                 raws.append(raw)
-        elif kind in ("dome", "distant"):
+                if kind == "meshlight":
+                    mesh_light_prims[raw.path] = prim
+        elif kind in ("dome", "distant", "area"):
             if UsdGeom.Imageable(prim).ComputeVisibility(tc) != UsdGeom.Tokens.invisible:
-                (domes if kind == "dome" else suns).append(prim)
+                {"dome": domes, "distant": suns, "area": areas}[kind].append(prim)
         elif kind == "camera":
             cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
@@ -238,7 +240,7 @@ def read_scene(stage_or_path, time: float | None = None,
             it.PruneChildren()
         elif kind == "light":
             warn(f"{prim.GetTypeName() or 'light'} {prim.GetPath()} is not supported yet "
-                 "(only DomeLight and DistantLight are); ignored.")
+                 "(DomeLight, DistantLight, Sphere/Disk/Rect/CylinderLight and mesh lights are); ignored.")
         elif kind == "gprim":
             warn(f"UsdGeom{prim.GetTypeName()} {prim.GetPath()} is not a mesh and is not "
                  "supported yet; ignored.")
@@ -261,7 +263,8 @@ def read_scene(stage_or_path, time: float | None = None,
                        "zero-area faces.")
 
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
-    lights = read_lights(domes, suns, tc, xcache, up_axis, warn)
+    mesh_lights = [(mesh_light_prims[m.path], m) for m in meshes if m.path in mesh_light_prims]
+    lights = read_lights(domes, suns, tc, xcache, up_axis, warn, areas, mesh_lights, meshes)
     world_up = np.eye(3)[1 if up_axis == "Y" else 2]
     for dome in lights.domes:
         if not dome.is_default and dome.pole_axis is None and float(dome.to_world[:, 1] @ world_up) < 0.5:
@@ -293,6 +296,8 @@ def _classify(prim) -> str | None:
         return "dome"
     if prim.IsA(UsdLux.DistantLight):
         return "distant"
+    if str(prim.GetTypeName()) in AREA_SHAPES:
+        return "area"
     if prim.IsA(UsdGeom.Camera):
         return "camera"
     if prim.IsA(UsdGeom.PointInstancer):
