@@ -445,6 +445,7 @@ def test_two_domes_add_and_other_lights_warn(stage_builder, recorder):
     b.dome(name="DomeA", intensity=2.0)
     b.dome(name="DomeB", intensity=5.0)
     b.light("SphereLight", "Bulb")
+    b.light("PortalLight", "Portal")
     b.light("DistantLight", "Sun")
     inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
     b.mesh("Proto", meshes.box(0.1), parent="/World/Scatter")
@@ -452,10 +453,10 @@ def test_two_domes_add_and_other_lights_warn(stage_builder, recorder):
     UsdGeom.Sphere.Define(b.stage, "/World/Ball")
     sc = read(b, recorder)
     assert sc.dome.path == "/World/DomeA" and sc.dome.scale[0] == 2.0     # the background: the first dome
-    assert [light.path for light in sc.lights.lights] == ["/World/DomeA", "/World/DomeB", "/World/Sun"]
+    assert [light.path for light in sc.lights.lights] == ["/World/DomeA", "/World/DomeB", "/World/Sun", "/World/Bulb"]
     w = recorder.warnings
     assert not any("/World/Sun" in x or "DomeB" in x for x in w)          # both are read (and add up)
-    for path in ("/World/Bulb", "/World/Scatter", "/World/Ball"):
+    for path in ("/World/Portal", "/World/Scatter", "/World/Ball"):
         hits = [x for x in w if path + " " in x]
         assert len(hits) == 1 and "not supported yet" in hits[0], path
     assert [m.path for m in sc.meshes] == ["/World/Floor"]   # instancer prototypes not read

@@ -43,8 +43,8 @@ def area_light(b: StageBuilder, kind: str, name: str, *, translate: Sequence[flo
 
 
 #: The rect light of :func:`dome_sun_rect`: far (its size and the prims' small beside the gap) or close.
-RECT_FAR = dict(translate=(3.0, 9.0, 2.0), width=2.0, height=2.0, intensity=6.0)
-RECT_CLOSE = dict(translate=(1.2, 2.9, 0.6), width=0.8, height=0.8, intensity=6.0)
+RECT_FAR = dict(translate=(2.0, 16.0, 2.0), width=10.0, height=10.0, intensity=6.0)
+RECT_CLOSE = dict(translate=(1.5, 4.5, 0.75), width=4.0, height=4.0, intensity=6.0)
 
 
 def dome_sun_rect(path: str | os.PathLike, *, dome: bool = True, sun: bool = True, rect: str | None = "far",

@@ -200,6 +200,9 @@ def format_table(doc: dict[str, Any]) -> str:
     for light in doc["otherLights"]:
         state = f"sun by the {light['sunPath']} path" if "sunPath" in light else \
             "read" if light.get("supported") else "not supported, ignored"
+        close = light.get("closePrims")
+        if close:
+            state += f"; close to {', '.join(c['prim'] for c in close[:3])}{' …' if len(close) > 3 else ''}: approximate"
         out.append(f"light   {light['path']}  {light['type']} ({state})")
     for cam in doc["cameras"]:
         out.append(f"camera  {cam['path']}  {cam['projection']} {cam['focalLength']:g} mm"

@@ -208,14 +208,17 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
 
 def _other_lights(stage, scene: Scene) -> list[dict[str, Any]]:
     """Every light but the background dome; ``supported`` when the scene's light set holds it; a read
-    DistantLight's ``sunPath``: how ``render --sun auto`` takes its direct term (``sharp`` or ``prt``)."""
+    DistantLight's ``sunPath``: how ``render --sun auto`` takes its direct term (``sharp`` or ``prt``); an area
+    light's ``closePrims``: the prims too close to it for the per-prim approximation (docs/lights.md)."""
     read = {light.path: light for light in scene.lights.lights}
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != scene.dome.path:
             light = read.get(str(prim.GetPath()))
             out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()), "supported": light is not None,
-                        **({"sunPath": sun_path_of(light)} if getattr(light, "kind", None) == "distant" else {})})
+                        **({"sunPath": sun_path_of(light)} if getattr(light, "kind", None) == "distant" else {}),
+                        **({"closePrims": [{"prim": p, "ratio": float(r)} for p, r in light.close_prims]}
+                           if getattr(light, "kind", None) == "area" else {})})
     return out
 
 
