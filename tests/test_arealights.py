@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, UsdLux, UsdShade
 
+from prtusd import reference
 from prtusd.reference.arealights import Emitter
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath import arealight, lighting, zonal
@@ -254,3 +255,27 @@ def test_renderer_lights_each_prim_from_its_centre(stage_builder, gl):
         np.testing.assert_allclose(px, want, rtol=2e-5)
         got.append(want)
     assert got[1] < 0.8 * got[0]              # the shifted floor's centre sees the disk lower and farther
+
+
+def test_reference_samples_the_disk_and_stops_short_of_it(stage_builder):
+    """``prtusd reference`` on a floor patch on the disk's axis: ρ/π·E within its standard error; a ceiling
+    above the light (hit by an unbounded shadow ray) does not shadow it; a blocker below it does."""
+    R, h, L, rho = 0.5, 2.0, 3.0, 0.5
+    E = math.pi * L * R * R / (h * h + R * R)
+    kw = dict(width=6, height=6, spp=32, jobs=2, model="diffuse", background="black")
+    out = {}
+    for blocker in ("ceiling", "below"):
+        b = stage_builder(f"ref_{blocker}.usda")
+        b.mesh("Floor", meshes.plane(1.0), material=b.material("Grey", diffuse_color=(rho,) * 3,
+                                                                  specular_color=(0, 0, 0), roughness=1.0))
+        b.mesh("Blocker", meshes.plane(3.0), translate=(0.0, 3.0 if blocker == "ceiling" else 1.0, 0.0))
+        area_light(b, "DiskLight", "Light", translate=(0.0, h, 0.0), facing=(0.0, -1.0, 0.0), radius=R, intensity=L)
+        b.camera(eye=(0.0, 0.5, 0.001), target=(0.0, 0.0, 0.0), focal_length=2000.0)   # a ~1 mm patch
+        img = reference.render(b.save(), reference.ReferenceSettings(**kw))
+        m = img.color.reshape(-1, 3).astype(np.float64)
+        se = np.sqrt(np.sum(img.stderr.reshape(-1, 3).astype(np.float64) ** 2, axis=0)) / m.shape[0]
+        out[blocker] = (m.mean(0), se)
+    mean, se = out["ceiling"]
+    want = rho / math.pi * E
+    assert np.all(np.abs(mean - want) <= MC_SIGMAS * se + 1e-6 * want), (mean, want, se)
+    assert np.all(out["below"][0] == 0.0)
