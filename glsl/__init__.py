@@ -2,6 +2,6 @@
 
 pyproject.toml maps this top-level folder to ``prtusd.glsl`` (wheel and
 editable install alike); :mod:`prtusd.render.shaders` finds the ``.glsl``,
-``.vert`` and ``.frag`` files here through :mod:`importlib.resources`.
+``.vert``, ``.frag`` and ``.comp`` files here through :mod:`importlib.resources`.
 Nothing here is imported code.
 """

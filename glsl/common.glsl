@@ -1,7 +1,7 @@
 // Constants and the uniform blocks every shading program shares.
 //
 // Defines injected by prtusd/render/shaders.py after #version:
-//   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL
+//   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL, METHOD_TPFL_TEXTURE
 //                   the method constants, from the one registry
 //                   (prtusd/render/methods.py); every shader gets them
 //   BINDING_*, UNIT_*
@@ -21,6 +21,16 @@
 
 #ifndef METHOD
 #define METHOD METHOD_DIFFUSE
+#endif
+// METHOD_TPFL_TEXTURE is TPFL whose terms come from a per-texel u texture where
+// one exists (prtusd/render/texspace.py): its programs are METHOD_TPFL, with
+// TPFL_TEXTURE = the u texture's bands in the program that reads u (0: per-fragment TPFL).
+#if METHOD == METHOD_TPFL_TEXTURE
+#undef METHOD
+#define METHOD METHOD_TPFL
+#endif
+#ifndef TPFL_TEXTURE
+#define TPFL_TEXTURE 0
 #endif
 #ifndef SHADING_VERTEX
 #define SHADING_VERTEX 0

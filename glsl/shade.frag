@@ -7,7 +7,8 @@
 //               from this fragment's transfer, or interpolated from the
 //               corners' (SHADING_VERTEX 1); Fresnel always per fragment;
 //               BOUNCES 1 adds this fragment's T1 (prt_shade_bounce), or
-//               the corners' indirect terms interpolated with the direct ones
+//               the corners' indirect terms interpolated with the direct ones;
+//               TPFL_TEXTURE > 0: both terms from the u texture (tpfl_texture.glsl)
 //               SUN_SHADOWS > 0 adds each sharp sun's direct term (sun.glsl)
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 //   1 o_normal  xyz = shading normal on the viewer's side
@@ -25,6 +26,8 @@ in vec2 v_st;
 #if SHADING_VERTEX
 in vec3 v_diffuse;
 in vec3 v_glossy;
+#elif TPFL_TEXTURE
+#include "tpfl_texture.glsl"
 #else
 #include "transfer.glsl"
 #if BOUNCES
@@ -54,6 +57,8 @@ void main() {
     vec3 v = view_vector(v_position);
 #if SHADING_VERTEX
     PrtTerms terms = PrtTerms(v_diffuse, v_glossy);   // interpolated corner terms
+#elif TPFL_TEXTURE
+    PrtTerms terms = tpfl_texture_terms(v_transfer_uv, n, v);   // T, T1 and the light in u (tpfl_texture.glsl)
 #else
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n, t);

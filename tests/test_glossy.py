@@ -335,7 +335,7 @@ def test_rotating_the_dome_rotates_the_highlight(gl, stage_builder, stage_dir):
             before = r.render(0.0)
             after = r.render(1.0)
             assert r.delegate.stats.mesh_uploads == 1
-            assert r.delegate.stats.tpfl_updates == (2 if method == "tpfl" else 0)
+            assert r.delegate.stats.tpfl_updates == (2 if method in ("tpfl", "tpfl-texture") else 0)
         a, c = before.color[..., :3], after.color[..., :3]
         R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])   # rotateY(90°)
         P = np.array([[0.8, 0.0, 0.3]])

@@ -74,6 +74,15 @@ class GLContext:
             self._programs[key] = prog
         return prog
 
+    def compute(self, name: str, defines: dict | None = None):
+        """The compute shader of one ``glsl/`` file with ``defines``, compiled once per context (owned by it)."""
+        key = (name, tuple(sorted((defines or {}).items())))
+        prog = self._programs.get(key)
+        if prog is None:
+            prog = shaders.compile_compute(self.ctx, name, defines)
+            self._programs[key] = prog
+        return prog
+
     def park(self) -> None:
         """Bind the context's own 1x1 framebuffer (call before releasing a bound one)."""
         self._park.use()

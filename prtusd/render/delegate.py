@@ -110,6 +110,7 @@ from prtusd.render.packing import (
 )
 from prtusd.render.primlight import PrimLightTable
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
+from prtusd.render.texspace import TextureSpace
 from prtusd.render.uploads import TransferTexture, albedo_texture, upload_layers
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
@@ -260,6 +261,10 @@ class RenderDelegate:
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
         self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
         self.debug_maps, self.debug_empty = {}, None   # a map view's texture per prim id, and the one for none
+        # tpfl-texture: the u textures (render/texspace.py; per vertex it is TPFL); defer: keep per-fragment
+        self.texture_space = TextureSpace(gl, self.bands, TEXTURE_PRECISIONS[texture_precision], self.bounces) \
+            if method == "tpfl-texture" and shading == "fragment" else None
+        self.defer_texture_space = False
 
     # ------------------------------------------------------------ programs
 
@@ -291,6 +296,11 @@ class RenderDelegate:
             self._programs[key] = (shade, depth)
         return self._programs[key]
 
+    def shade_program(self, index: int, aux: bool = True):
+        """The shading program of mesh ``index``: texture-space TPFL's where its u is ready (render/texspace.py)."""
+        u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None
+        return self.programs(aux)[0] if u is None else self.texture_space.program(dict(self.defines, WRITE_AUX=int(aux)), u)
+
     def resolve_program(self, samples: int, aux: bool = True):
         key = ("resolve", samples, aux)
         if key not in self._programs:
@@ -317,6 +327,9 @@ class RenderDelegate:
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
         frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
         self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version)
+        if self.texture_space is not None:
+            self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
+                                      self.defer_texture_space)
         self.gl.check("scene sync")
 
     def _sync_light(self, scene: RenderScene) -> None:
@@ -506,6 +519,8 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        if self.texture_space is not None:
+            self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
         if self.bounces:
@@ -561,6 +576,8 @@ class RenderDelegate:
             res.release()
         self.meshes = []
         self.prim_lights.release()
+        if self.texture_space is not None:
+            self.texture_space.release()
         for t in self._transfer_cache.values():
             t.texture.release()
         for t in self._albedo_cache.values():

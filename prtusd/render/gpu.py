@@ -1,6 +1,6 @@
 """GPU plumbing the delegate, the passes and the probe share: binding points, block packing, uniforms.
 
-- Binding points and texture units (``BINDING_*``, ``UNIT_*``): defined
+- Binding points, texture and image units (``BINDING_*``, ``UNIT_*``, ``IMAGE_*``): defined
   here once; every shader gets them as ``#define``s
   (:func:`shader_constants`, injected by :mod:`prtusd.render.shaders`).
 - :func:`light_block_bytes` packs the std140 ``LightSH`` uniform block from
@@ -35,12 +35,14 @@ UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers
 UNIT_SUN_SHADOW = 8                 #: sampler2DShadow[SUN_SHADOWS]: the sharp suns' shadow maps (8 onward)
 UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no compare (blocker search)
 UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (render/debugviews.py)
+UNIT_TPFL_TEXTURE = 17              #: sampler2DArray: texture-space TPFL's u (render/texspace.py)
+IMAGE_TPFL_TEXTURE = 0              #: image2DArray: the u texture its compute shader writes (image unit)
 
 
 def shader_constants() -> dict[str, int]:
     """Every binding point and texture unit above, by name: the ``#define``s every shader gets."""
     return {name: value for name, value in globals().items()
-            if name.startswith(("BINDING_", "UNIT_")) and isinstance(value, int)}
+            if name.startswith(("BINDING_", "UNIT_", "IMAGE_")) and isinstance(value, int)}
 
 
 def mat_bytes(m: np.ndarray) -> bytes:

@@ -17,6 +17,10 @@ tp        1       yes     the whole expression; the triple product summed over
                           the sparse tripling list per fragment, the light free
 tpfl      2       yes     the same expression; the light folded into
                           ``M_jk = Σ_i C_ijk L_i`` on the CPU, ``Tᵀ M ρ`` per fragment
+tpfl-     3       yes     TPFL in texture space: ``u_c = M_cᵀ T`` (and the diffuse
+texture                   sum) per texel once per light change, ``Σ_k u_k ρ_k`` per
+                          fragment (:mod:`prtusd.render.texspace`); per-fragment
+                          TPFL where a texture has no single ``u``
 ========  ======  ======  ==================================================
 """
 
@@ -47,7 +51,7 @@ class Method:
     @property
     def define_name(self) -> str:
         """The GLSL constant of this method (``METHOD_TPFL``)."""
-        return f"METHOD_{self.name.upper()}"
+        return f"METHOD_{self.name.upper().replace('-', '_')}"
 
 
 #: Every method, in ``--method`` order.
@@ -55,6 +59,8 @@ METHODS: tuple[Method, ...] = (
     Method("diffuse", 0, False, "diffuse", "none", "every material as Lambertian albedo/π"),
     Method("tp", 1, True, "full", "tripling", "triple product over the sparse tripling list, per fragment"),
     Method("tpfl", 2, True, "full", "tpfl", "triple product with the light folded in on the CPU (TPFL)"),
+    Method("tpfl-texture", 3, True, "full", "tpfl",
+           "TPFL in texture space: u = Mᵀ T per texel once per light change, u·ρ per fragment"),
 )
 #: Their names, for option choices.
 METHOD_NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)

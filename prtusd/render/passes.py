@@ -180,7 +180,7 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         Zero readback time; :func:`read_aovs` measures that.
     """
     ctx = delegate.ctx
-    shade_prog, depth_prog = delegate.programs(aux)
+    _shade, depth_prog = delegate.programs(aux)
     fbo_shade = targets.fbo_shade if aux else targets.fbo_shade_color
     fbo_resolve = targets.fbo_resolve if aux else targets.fbo_resolve_color
     timings = PassTimings()
@@ -212,14 +212,18 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         fbo_shade.use()
         fbo_shade.depth_mask = False
         ctx.depth_func = "=="
-        _set_camera(shade_prog, view)
-        if sun is not None:
-            sun.bind(shade_prog)
-        for res in delegate.meshes:
-            delegate.bind_mesh(shade_prog, res)
-            vao = res.vao(ctx, shade_prog)
+        primed = set()
+        for i, res in enumerate(delegate.meshes):
+            prog = delegate.shade_program(i, aux)      # texture-space TPFL's where the mesh has a u
+            if prog.glo not in primed:
+                primed.add(prog.glo)
+                _set_camera(prog, view)
+                if sun is not None:
+                    sun.bind(prog)
+            delegate.bind_mesh(prog, res)
+            vao = res.vao(ctx, prog)
             for d in res.draws:
-                delegate.bind_material(shade_prog, d.material)
+                delegate.bind_material(prog, d.material)
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
         fbo_shade.depth_mask = True
     # 3. resolve

@@ -47,7 +47,7 @@ def _glsl_dir() -> Path:
 GLSL_DIR = _glsl_dir()
 """The installed shader folder (``prtusd.glsl``; ``glsl/`` of a checkout in an editable install)."""
 
-SHADER_SUFFIXES = (".glsl", ".vert", ".frag")
+SHADER_SUFFIXES = (".glsl", ".vert", ".frag", ".comp")
 """The shader files of :data:`GLSL_DIR` (beside them: the package's ``__init__.py``)."""
 
 MAX_INCLUDE_DEPTH = 8
@@ -213,6 +213,15 @@ def compile_program(ctx, vertex: str, fragment: str, defines: dict | None = None
     try:
         return ctx.program(vertex_shader=stages["vertex_shader"].text,
                            fragment_shader=stages["fragment_shader"].text)
+    except moderngl.Error as exc:
+        raise _shader_error(str(exc), stages) from None
+
+
+def compile_compute(ctx, name: str, defines: dict | None = None, search_dir: Path | None = None):
+    """A ``moderngl.ComputeShader`` from one stage file (errors as :func:`compile_program`'s)."""
+    stages = {"compute_shader": load_source(name, defines, search_dir)}
+    try:
+        return ctx.compute_shader(stages["compute_shader"].text)
     except moderngl.Error as exc:
         raise _shader_error(str(exc), stages) from None
 
