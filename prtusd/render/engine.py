@@ -43,6 +43,8 @@ import dataclasses
 import math
 import os
 import re
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -447,18 +449,32 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
     times = frame_times(settings)
     check_output(output, len(times))
     written = WrittenFrames()
-    with Renderer(stage, settings, report, gl) as renderer:
+
+    def encode(path: str, image: np.ndarray) -> Path:
+        if settings.aov == "color":
+            image = file_color(image, settings.background)
+        return write_image(path, image, settings.aov, settings.exposure, settings.tone)
+
+    # Frame i is encoded and written on one writer thread while frame i + 1 renders (OpenImageIO and
+    # numpy release the GIL); at most one frame waits, and every write finishes before this returns.
+    with Renderer(stage, settings, report, gl) as renderer, ThreadPoolExecutor(1, "prtusd-write") as writer:
         report.begin("render", len(times), "frames")
-        for t in times:
-            frame = renderer.render(t, aovs=(settings.aov,))
-            frame_number = t if t is not None else (0 if "#" in output else None)
-            path = frame_path(output, frame_number)
-            image = frame.aovs[settings.aov]
-            if settings.aov == "color":
-                image = file_color(image, settings.background)
-            written.files.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
-            written.cameras.append(frame.camera)
-            written.suns = frame.suns
-            report.advance(1)
+        pending: deque = deque()
+        try:
+            for t in times:
+                frame = renderer.render(t, aovs=(settings.aov,))
+                frame_number = t if t is not None else (0 if "#" in output else None)
+                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov]))
+                written.cameras.append(frame.camera)
+                written.suns = frame.suns
+                while len(pending) > 1:
+                    written.files.append(pending.popleft().result())
+                    report.advance(1)
+            while pending:
+                written.files.append(pending.popleft().result())
+                report.advance(1)
+        finally:
+            for job in pending:
+                job.cancel()
         report.end()
     return written

@@ -17,7 +17,8 @@ Conventions
   through the tone curve (``"none"``: clamp to [0, 1], the default, so a
   PNG shows the rendered radiance unchanged where it is below 1;
   ``"reinhard"``: ``x / (1 + x)`` per channel), then encoded with the sRGB
-  transfer function (IEC 61966-2-1) and rounded. PNG stores straight
+  transfer function (IEC 61966-2-1) and rounded (by an exact table lookup
+  of the float32 value, :func:`_display_codes`). PNG stores straight
   (unassociated) alpha: where 0 < alpha < 1 the premultiplied colour is
   divided by alpha first (in linear radiance, before exposure and tone), and
   the file is written as unassociated so OpenImageIO leaves it alone;
@@ -36,6 +37,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 from pathlib import Path
@@ -51,6 +53,9 @@ TONE_CURVES = ("none", "reinhard")
 BACKGROUNDS = ("dome", "black", "transparent")
 """What shows behind the geometry: the dome, opaque black, or nothing (alpha 0)."""
 IMAGE_EXTENSIONS = (".exr", ".png")
+#: zlib level and row filter (libpng's SUB) of PNGs: a 1080p frame in a third of the default's
+#: (level 6, adaptive filters) time at the same size (benchmarks/frames.py; docs/performance.md).
+PNG_LEVEL, PNG_FILTER = 4, 0x10
 _HASHES = re.compile(r"#+")
 
 
@@ -108,6 +113,63 @@ def tone_map(color: np.ndarray, exposure: float = 0.0, tone: str = "none") -> np
     return np.clip(x, 0.0, 1.0)
 
 
+def _codes_exact(x: np.ndarray, exposure: float, tone: str) -> np.ndarray:
+    """8-bit display codes of float32 radiance: the definition (module docs), evaluated in float64."""
+    return np.rint(srgb_encode(tone_map(x, exposure, tone)) * 255.0).astype(np.uint8)
+
+
+#: Buckets of :func:`_code_table`: a float32 is looked up by its top 17 bits (sign, exponent, 8 mantissa bits).
+_BUCKET_SHIFT = 15
+
+
+@functools.lru_cache(maxsize=8)
+def _code_table(exposure: float, tone: str):
+    """(first code, threshold) per bucket of float32 bit patterns, or None where a bucket holds two steps.
+
+    :func:`_codes_exact` is monotone in its float32 input and non-negative
+    float32 bit patterns are ordered as their values, so each bucket of
+    2¹⁵ consecutive patterns starts at one code and steps at most once (the
+    codes are ≥ 0.4% apart in value, a bucket spans < 0.4%): the step is
+    found by bisection on the bit patterns, and a lookup gives exactly the
+    definition's code. Negative values are code 0 and +inf 255 (clipped, as
+    the definition); NaN, which has no code, 255 (0 with the sign bit).
+    """
+    buckets = 1 << (32 - _BUCKET_SHIFT)
+    half = buckets // 2                                   # the non-negative patterns; the rest is negative
+    start = (np.arange(half, dtype=np.uint64) << _BUCKET_SHIFT).astype(np.uint32)
+    last = start + np.uint32((1 << _BUCKET_SHIFT) - 1)
+    finite = (start >> np.uint32(23)) < 255               # exponent 255: inf and NaN
+    start, last = start[finite], last[finite]
+
+    def code(bits):
+        return _codes_exact(bits.view(np.float32), exposure, tone).astype(np.int64)
+    lo, hi = code(start), code(last)
+    if (hi - lo > 1).any():
+        return None
+    below, above = start.copy(), last.copy()              # code(below) = lo, code(above) = hi where a step is
+    for _ in range(_BUCKET_SHIFT):
+        mid = below + (above - below) // np.uint32(2)
+        up = code(mid) > lo
+        above = np.where(up, mid, above)
+        below = np.where(up, below, mid)
+    threshold = np.where(hi > lo, above.view(np.float32), np.float32(np.nan)).astype(np.float32)
+    first = np.zeros(buckets, np.uint8)
+    steps = np.full(buckets, np.nan, np.float32)          # NaN: no step (every comparison is false)
+    first[: len(lo)], steps[: len(lo)] = lo, threshold
+    first[len(lo): half] = _codes_exact(np.array([np.finfo(np.float32).max], np.float32), exposure, tone)[0]
+    return first, steps
+
+
+def _display_codes(rgb: np.ndarray, exposure: float, tone: str) -> np.ndarray:
+    """:func:`_codes_exact` of float32 ``rgb`` by table lookup (the same bytes, a fraction of the time)."""
+    table = _code_table(exposure, tone) if np.isfinite(exposure) else None
+    if table is None or rgb.size < 4096:
+        return _codes_exact(rgb, exposure, tone)
+    first, steps = table
+    bucket = np.ascontiguousarray(rgb).view(np.uint32) >> np.uint32(_BUCKET_SHIFT)
+    return first[bucket] + (rgb >= steps[bucket]).astype(np.uint8)
+
+
 def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, tone: str = "none") -> np.ndarray:
     """(H, W, C) AOV → (H, W, 3 or 4) uint8 for a PNG (see the module docs)."""
     image = np.asarray(image, dtype=np.float32)
@@ -117,10 +179,12 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         if image.shape[-1] > 3:
             alpha = np.clip(image[..., 3:4], 0.0, 1.0)
             partial = (alpha > 0) & (alpha < 1)
-            rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
+            if partial.any():
+                rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
             out.append(alpha)
-        out.insert(0, srgb_encode(tone_map(rgb, exposure, tone)))
-        return np.rint(np.concatenate(out, axis=-1) * 255.0).astype(np.uint8)
+        out = [np.rint(a.astype(np.float64) * 255.0).astype(np.uint8) for a in out]
+        out.insert(0, _display_codes(np.asarray(rgb, np.float32), float(exposure), tone))
+        return np.concatenate(out, axis=-1) if len(out) > 1 else out[0]
     if aov == "depth":
         z = image[..., 0].astype(np.float64)
         finite = np.isfinite(z)
@@ -216,6 +280,8 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "uint8")
         spec.attribute("oiio:ColorSpace", "sRGB")
         spec.attribute("oiio:UnassociatedAlpha", 1)   # display_8bit already un-premultiplied
+        spec.attribute("png:compressionLevel", PNG_LEVEL)
+        spec.attribute("png:filter", PNG_FILTER)
     else:
         raise PrtError(f"cannot write {path}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
     # An empty DateTime stops OpenImageIO from stamping the current time (EXR capDate): same frame, same bytes.

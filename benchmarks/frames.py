@@ -1,0 +1,98 @@
+#!/usr/bin/env python3
+"""Per-frame wall time of ``prtusd render --frames`` against ``Renderer.render`` in the same run.
+
+    .venv/bin/python benchmarks/frames.py                       # 1920x1080, demo bake if made, png and exr
+    .venv/bin/python benchmarks/frames.py --stage S.usda --frames 9 --method tpfl --ext png
+
+The CLI runs twice as a subprocess, ``--frames 1:1`` and ``--frames 1:N``;
+its per-frame time is ``(wall(N) − wall(1)) / (N − 1)``, so start-up, stage
+load, shader compilation and uploads cancel and what is left is what every
+further frame costs: the scene sync at the next time code, the frame,
+readback, encoding and writing. ``Renderer.render``'s frame time is the
+median of ``N`` warm frames in this process (``aovs=("color",)``, what the
+CLI reads back). Each CLI figure is the median of ``--repeat`` runs.
+
+Stage: ``--stage``, else ``build/demo/demo_baked.usda`` when ``make demo``
+made it, else the synthetic sphere over a floor of ``benchmarks/render.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import prtusd  # noqa: E402,F401  (registers the schema)
+from prtusd.render.context import GLContext  # noqa: E402
+from prtusd.render.engine import Renderer, RenderSettings  # noqa: E402
+
+DEMO = HERE.parent / "build" / "demo" / "demo_baked.usda"
+
+
+def cli_wall(stage, out: Path, frames: int, args, ext: str) -> float:
+    """Wall clock of one ``prtusd render --frames 1:frames`` subprocess."""
+    cmd = [sys.executable, "-m", "prtusd", "render", str(stage), "-o", str(out / f"f.####.{ext}"), "--frames",
+           f"1:{frames}", "--width", str(args.width), "--height", str(args.height), "--method", args.method,
+           "--quiet"]
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    return time.perf_counter() - t0
+
+
+def render_frame_time(stage, args) -> float:
+    settings = RenderSettings(width=args.width, height=args.height, method=args.method)
+    with GLContext() as gl, Renderer(str(stage), settings, gl=gl) as r:
+        r.render(1.0, aovs=("color",))                     # warm-up: compile, upload
+        walls = []
+        for i in range(args.frames):
+            t0 = time.perf_counter()
+            r.render(2.0 + i, aovs=("color",))
+            walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stage", help="A (baked) stage; default: the demo bake, else the synthetic sphere.")
+    ap.add_argument("--width", type=int, default=1920)
+    ap.add_argument("--height", type=int, default=1080)
+    ap.add_argument("--frames", type=int, default=9, help="Frames of the long CLI run (and timed render frames).")
+    ap.add_argument("--method", default="diffuse")
+    ap.add_argument("--ext", action="append", choices=("png", "exr"), help="Output format(s); default both.")
+    ap.add_argument("--repeat", type=int, default=3, help="CLI runs per figure (median).")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        if args.stage:
+            stage = Path(args.stage)
+        elif DEMO.exists():
+            stage = DEMO
+        else:
+            from render import default_stage
+            stage = default_stage(tmp, 256, 5)
+        print(f"stage {stage}, {args.width}x{args.height}, {args.method}, {args.frames} frames")
+        frame = render_frame_time(stage, args)
+        print(f"Renderer.render               {1e3 * frame:8.1f} ms/frame")
+        for ext in args.ext or ("png", "exr"):
+            one, many = [], []
+            for _ in range(args.repeat):
+                one.append(cli_wall(stage, tmp, 1, args, ext))
+                many.append(cli_wall(stage, tmp, args.frames, args, ext))
+            per = (statistics.median(many) - statistics.median(one)) / (args.frames - 1)
+            print(f"render --frames 1:{args.frames} -o .{ext}   {1e3 * per:8.1f} ms/frame   "
+                  f"{per / frame:5.2f}x Renderer.render")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
