@@ -33,10 +33,7 @@ Resources
   texture for the background. Every drawn prim reads its own copy, the light
   rotated into the prim's frame (:mod:`prtusd.render.primlight`: one block
   per prim, its range bound per draw; identity for world-frame records),
-  rewritten when the dome or the prim's rotation changes. Area lights are
-  added per prim, seen from its bounding-box centre; where a light's
-  ``specular`` multiplier differs from its ``diffuse`` one the glossy term
-  reads a second SH (``glossy_sh``; docs/lights.md).
+  rewritten when the dome or the prim's rotation changes (area lights and ``glossy_sh``: docs/lights.md).
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
@@ -111,11 +108,11 @@ from prtusd.render.packing import (
     lights_key,
     pack_interreflection,
 )
-from prtusd.render.primlight import PrimLightTable, local_lights
+from prtusd.render.primlight import PrimLightTable, glossy_light, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.render.texspace import TextureSpace
 from prtusd.render.uploads import TransferTexture, albedo_texture, upload_layers
-from prtusd.shmath.lighting import has_specular_split, light_coefficients
+from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
@@ -240,8 +237,7 @@ class RenderDelegate:
         self._vaos: dict[tuple, object] = {}
         self._light_key: str | None = None
         self.light_sh = np.zeros((self.k, 3))
-        self.glossy_sh = None          # the glossy term's light where a light's specular multiplier differs
-        self._local, self._local_key = (None, None), None    # area lights per prim (_local_lights)
+        self.glossy_sh, self._local, self._local_key = None, (None, None), None   # primlight: glossy_light, local_lights
         self.light_scale = np.ones(3)
         self.vec4s = (self.k + 3) // 4
         self.t1_layers = interreflection_layers(self.k, method)
@@ -331,19 +327,13 @@ class RenderDelegate:
                 self.meshes[i].release()
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
         frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
-        local, local_glossy = self._local_lights(scene)
+        self._local, self._local_key = local_lights(scene, self.bands, self._light_key, self._local, self._local_key)
         self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version,
-                                glossy=self.glossy_sh, local=local, local_glossy=local_glossy)
+                                glossy=self.glossy_sh, local=self._local[0], local_glossy=self._local[1])
         if self.texture_space is not None:
             self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
                                       self.defer_texture_space)
         self.gl.check("scene sync")
-
-    def _local_lights(self, scene: RenderScene):
-        """Each prim's area lights at its box centre, (diffuse, glossy) (N, k, 3); (None, None) without any."""
-        self._local, self._local_key = local_lights(getattr(scene, "lights", None), [rm.mesh for rm in scene.meshes],
-                                                    self.bands, self._light_key, self._local, self._local_key)
-        return self._local
 
     def _sync_light(self, scene: RenderScene) -> None:
         dome = scene.dome                   # the background; the SH light is every light of the set
@@ -353,8 +343,7 @@ class RenderDelegate:
             self.stats.light_projections += 1
             self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window, area=False),
                                         lights.scale)
-            self.glossy_sh = light_coefficients(lights, self.bands, window=self.light_window, area=False,
-                                                term="specular") if has_specular_split(lights) else None
+            self.glossy_sh = glossy_light(lights, self.bands, self.light_window)
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()

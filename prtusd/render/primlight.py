@@ -65,7 +65,7 @@ from prtusd.render.gpu import (
     light_block_size,
     light_blocks_bytes,
 )
-from prtusd.shmath.lighting import area_light_coefficients, has_specular_split
+from prtusd.shmath.lighting import area_light_coefficients, has_specular_split, light_coefficients
 from prtusd.shmath.shrotation import rotate_coefficients
 
 ROTATION_QUANTUM = 2.0 ** -20
@@ -97,15 +97,24 @@ def lights_in_frames(light: np.ndarray, to_prim: np.ndarray) -> np.ndarray:
     return out
 
 
-def local_lights(lights, meshes, bands: int, light_key, cached, cached_key):
-    """((N, k, 3) diffuse, glossy) area lights of the set seen from each mesh's box centre, and its cache key.
+def glossy_light(lights, bands: int, window: str):
+    """(k, 3) the glossy term's world light without area lights where a light's specular multiplier differs
+    from its diffuse one, else None (the glossy term reads the diffuse light)."""
+    if not has_specular_split(lights):
+        return None
+    return light_coefficients(lights, bands, window=window, area=False, term="specular")
+
+
+def local_lights(scene, bands: int, light_key, cached, cached_key):
+    """((N, k, 3) diffuse, glossy) the scene's area lights seen from each render mesh's box centre, and the key.
 
     ``(None, None)`` without area lights; ``cached`` is returned while the
     light (``light_key``) and the centres are unchanged.
     """
+    lights = getattr(scene, "lights", None)
     if lights is None or not lights.area:
         return (None, None), None
-    centres = np.array([0.5 * (m.points.min(0) + m.points.max(0)) for m in meshes]).reshape(-1, 3)
+    centres = np.array([0.5 * (rm.mesh.points.min(0) + rm.mesh.points.max(0)) for rm in scene.meshes]).reshape(-1, 3)
     key = (light_key, centres.tobytes())
     if key == cached_key:
         return cached, key
