@@ -8,6 +8,9 @@ noise: the reference's per-pixel standard error plus Mitsuba's, estimated
 from independent seeds. No model difference is allowed for:
 
 - a diffuse sphere over a floor: Lambertian ``albedo/π`` on both sides;
+- the same under a tilted Rect or Disk light alone: the reference's next-event
+  estimate on the light's surface against Mitsuba's ``area`` emitter (a
+  light turned the wrong way misses by z² ≈ 2,000);
 - a white GGX metal ball (F = 1) at roughness 0.3 and 0.7, the ball's
   pixels: Mitsuba's ``roughconductor`` (GGX, separable exact Smith G₁) is
   :mod:`prtusd.shmath.ggx` exactly. Measured (96 px, 512 spp against
@@ -24,6 +27,7 @@ import mitsuba as mi  # the test extra installs it
 
 from prtusd import reference
 from prtusd.testing import meshes, mitsuba_scene
+from prtusd.testing.arealights import area_light
 from prtusd.testing import stages as stagegen
 from prtusd.usd.camera import choose_camera, image_size, view_setup
 from prtusd.usd.stage import open_stage, read_scene
@@ -116,3 +120,29 @@ def test_reference_matches_mitsuba_on_a_ggx_metal_ball(tmp_path, roughness):
     mean = ref.color[ball].astype(np.float64).mean(0)
     assert np.all(se < 0.006 * mean)             # 5σ resolves a 3 % model difference (Phong: 25–30 %)
     assert np.all(np.abs(diff[ball].mean(0)) < MC_SIGMAS * se), (diff[ball].mean(0), se, mean)
+
+
+@pytest.mark.parametrize("kind", ["RectLight", "DiskLight"])
+def test_reference_matches_mitsuba_under_an_area_light(tmp_path, kind):
+    """A Rect or Disk light (one-sided along −Z, tilted, off to the side) over a sphere and a floor: the reference's
+    next-event estimate on the light's surface and Mitsuba's area emitter agree within their noise."""
+    b = stagegen.StageBuilder(tmp_path / "area.usda")
+    mat = b.material("Grey", diffuse_color=(0.7, 0.6, 0.5), specular_color=(0, 0, 0), roughness=1.0)
+    b.mesh("Floor", meshes.plane(2.0), material=mat)
+    b.mesh("Ball", meshes.uv_sphere(0.5, segments=24, rings=12), material=mat, translate=(0.0, 0.75, 0.0))
+    size = dict(width=1.5, height=0.8) if kind == "RectLight" else dict(radius=0.6)
+    area_light(b, kind, "Lamp", translate=(1.2, 2.2, 0.4), facing=(-1.2, -1.6, -0.4), intensity=4.0, **size)
+    b.camera(eye=(0.0, 1.6, 4.5), target=(0.0, 0.4, 0.0))
+    stage = b.save()
+    width = 48
+    m, var_m = mitsuba_render(mitsuba_scene.mitsuba_scene(stage, tmp_path / "ply", width=width, spp=MI_SPP))
+    ref = reference.render(stage, reference.ReferenceSettings(width=width, spp=128, model="diffuse",
+                                                              background="black", jobs=2))
+    inside = ref.alpha == 1.0
+    assert inside.sum() > 300
+    var_r = ref.stderr.astype(np.float64) ** 2
+    diff = ref.color.astype(np.float64) - m
+    z2 = diff[inside] ** 2 / (var_r[inside] + var_m[inside] + 1e-30)
+    assert 0.6 < z2.mean() < 1.5, z2.mean()
+    se = np.sqrt(var_r[inside].sum(0) + var_m[inside].sum(0)) / inside.sum()
+    assert np.all(np.abs(diff[inside].mean(0)) < MC_SIGMAS * se), (diff[inside].mean(0), se)

@@ -20,7 +20,11 @@ stages hold, and refuses the rest with a ``ValueError``:
   (Mitsuba has no Schlick Fresnel). One-sided, as a one-sided USD mesh is to
   the reference's camera.
 - **Light**: one DomeLight of constant radiance (``image`` None or
-  constant) → ``constant`` emitter; textured domes and DistantLights are refused.
+  constant) → ``constant`` emitter; Rect and Disk lights → ``rectangle`` and
+  ``disk`` shapes with an ``area`` emitter of their radiance (one-sided along
+  the light's −Z, as UsdLux says; the shapes are geometry to Mitsuba, so a
+  test keeps them out of the camera's view and lights with them alone);
+  textured domes, DistantLights and other area lights are refused.
 - **Camera**: the rasterizer's (:func:`prtusd.usd.camera.choose_camera`,
   :func:`prtusd.usd.camera.view_setup`): a ``perspective`` sensor at the eye,
   looking along −Z of the camera frame with its +Y up, ``fov`` the
@@ -73,6 +77,17 @@ def _bsdf(mat) -> dict:
     raise ValueError("mitsuba_scene: only dielectrics (as Lambertian) and white metals are converted")
 
 
+def _area_shape(light) -> dict:
+    """A Rect or Disk light as Mitsuba's ``rectangle``/``disk`` (normal +Z, so turned about X onto −Z) with an
+    ``area`` emitter of the light's radiance."""
+    if light.shape not in ("rect", "disk"):
+        raise ValueError("mitsuba_scene: only Rect and Disk lights are converted")
+    half = (0.5 * light.width, 0.5 * light.height) if light.shape == "rect" else (light.radius, light.radius)
+    m = np.asarray(light.to_world, np.float64) @ np.diag([half[0], half[1], 1.0, 1.0]) @ np.diag([1.0, -1.0, -1.0, 1.0])
+    return {"type": "rectangle" if light.shape == "rect" else "disk", "to_world": m.tolist(),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": light.radiance().tolist()}}}
+
+
 def mitsuba_scene(stage_path, folder, *, width: int, height: int | None = None, spp: int = 64,
                   seed: int = 0) -> dict:
     """The Mitsuba 3 scene dictionary of a test stage (module docs); PLY files go into ``folder``.
@@ -87,18 +102,19 @@ def mitsuba_scene(stage_path, folder, *, width: int, height: int | None = None, 
     if scene.lights.distant:
         raise ValueError("mitsuba_scene: DistantLights are not converted")
     domes = scene.lights.domes
-    if len(domes) != 1:
-        raise ValueError("mitsuba_scene: exactly one DomeLight is converted")
-    dome = domes[0]
-    radiance = np.broadcast_to(np.asarray(dome.scale, np.float64), (3,)).copy()
-    if dome.image is not None:
-        img = np.asarray(dome.image, np.float64)
-        if np.ptp(img.reshape(-1, img.shape[-1])[:, :3], axis=0).max() > 0:
-            raise ValueError("mitsuba_scene: only constant domes are converted")
-        radiance *= img.reshape(-1, img.shape[-1])[0, :3]
-    out: dict = {"type": "scene",
-                 "integrator": {"type": "path", "max_depth": 2, "hide_emitters": True},
-                 "dome": {"type": "constant", "radiance": {"type": "rgb", "value": radiance.tolist()}}}
+    if len(domes) != 1 and not (scene.lights.area and not domes):
+        raise ValueError("mitsuba_scene: exactly one DomeLight (or area lights alone) is converted")
+    out: dict = {"type": "scene", "integrator": {"type": "path", "max_depth": 2, "hide_emitters": True}}
+    for dome in domes:
+        radiance = np.broadcast_to(np.asarray(dome.scale, np.float64), (3,)).copy()
+        if dome.image is not None:
+            img = np.asarray(dome.image, np.float64)
+            if np.ptp(img.reshape(-1, img.shape[-1])[:, :3], axis=0).max() > 0:
+                raise ValueError("mitsuba_scene: only constant domes are converted")
+            radiance *= img.reshape(-1, img.shape[-1])[0, :3]
+        out["dome"] = {"type": "constant", "radiance": {"type": "rgb", "value": radiance.tolist()}}
+    for j, light in enumerate(scene.lights.area):
+        out[f"light{j}"] = _area_shape(light)
     for mi_, mesh in enumerate(scene.meshes):
         pos = mesh.triangle_positions()
         nrm = np.asarray(mesh.normals, np.float64)[mesh.triangles]
@@ -135,4 +151,7 @@ def load(scene: dict):
     la = sensor.pop("look_at")
     sensor["to_world"] = mi.ScalarTransform4f().look_at(origin=la["origin"], target=la["target"], up=la["up"])
     d["sensor"] = sensor
+    for key, value in d.items():
+        if isinstance(value, dict) and isinstance(value.get("to_world"), list):
+            d[key] = dict(value, to_world=mi.ScalarTransform4f(value["to_world"]))
     return mi.load_dict(d)
