@@ -6,8 +6,10 @@
 - ``bands`` is each mesh's recorded band count.
 - ``stale`` is 0 fresh after the bake, 1 for a mesh whose reach changed,
   2 for a mesh never baked; the background is −1.
-- ``charts`` numbers the crate's faces apart; ``density`` on the floor is
-  its texture's texels per world unit.
+- ``charts`` numbers the crate's faces apart; close up its texel grid
+  covers the share of the floor that lines a texel apart do (the texel's
+  size from the density view and the projection) and fades out from afar;
+  ``density`` on the floor is its texture's texels per world unit.
 - ``error`` against the same render is 0, against another method not.
 """
 
@@ -19,10 +21,11 @@ import sys
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd
+from pxr import Gf, Sdf, Usd, UsdGeom
 
 from prtusd.render.debugviews import STATE_CODES
 from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.store import images
 from prtusd.store.images import read_image
 from prtusd.testing.meshes import box, plane
 from prtusd.testing.stages import StageBuilder
@@ -98,6 +101,68 @@ def test_charts_and_density(baked, gl):
     expected = res / 4.0                                           # a 4 × 4 floor at res × res texels
     floor = density[prim == ids["/World/Floor"]]
     assert abs(np.median(floor) / expected - 1.0) < 0.05, (np.median(floor), expected)
+
+
+def _close_up(baked):
+    """A layer over the bake with a camera 0.8 above the floor looking straight down (texels ≫ 4 px)."""
+    path = baked / "close.usda"
+    if not path.exists():
+        stage = Usd.Stage.CreateNew(str(path))
+        stage.GetRootLayer().subLayerPaths.append("./baked.usda")
+        cam = UsdGeom.Camera.Define(stage, "/Close")
+        cam.CreateFocalLengthAttr(18.0)
+        cam.CreateClippingRangeAttr(Gf.Vec2f(0.01, 100.0))
+        xf = UsdGeom.Xformable(cam.GetPrim())
+        xf.AddTranslateOp().Set(Gf.Vec3d(1.0, 0.8, 1.2))
+        xf.AddRotateXOp().Set(-90.0)
+        stage.GetRootLayer().Save()
+    return path
+
+
+def _pixels_per_unit(view, point) -> float:
+    """Pixels a world unit along x spans at ``point`` (the view's projection)."""
+    ends = []
+    for p in (np.asarray(point, float), np.asarray(point, float) + [0.01, 0.0, 0.0]):
+        clip = view.proj @ view.view @ np.append(p, 1.0)
+        ends.append(clip[:2] / clip[3] * 0.5 * np.array([view.width, view.height]))
+    return float(np.linalg.norm(ends[1] - ends[0]) / 0.01)
+
+
+def test_charts_texel_grid_at_magnification(baked, gl):
+    """Close up, the grid lines cover the share of the floor that lines one texel apart cover (texel size
+    from the density view and the projection), they darken the chart colour in the PNG, and distinct
+    charts keep distinct colours; from afar (texels under 2 px) the grid fades out."""
+    close = _close_up(baked)
+    settings = dict(width=240, height=135, camera="/Close")
+    with Renderer(str(close), RenderSettings(aov="charts", **settings), None, gl=gl) as r:
+        frame = r.render(None)
+        floor_id = {m.path: m.prim_id for m in r.index.current.meshes}["/World/Floor"]
+    with Renderer(str(close), RenderSettings(aov="density", **settings), None, gl=gl) as r:
+        density = r.render(None).aovs["density"][..., 0]
+    charts, prim = frame.aovs["charts"], frame.aovs["primId"][..., 0]
+    floor = prim == floor_id
+    assert floor.mean() > 0.9
+    texel_px = _pixels_per_unit(frame.view, (1.0, 0.0, 1.2)) / np.median(density[floor])
+    assert texel_px > 8.0, texel_px
+    # a line is 1.5 px wide where the weight is > 0.5; lines one texel apart both ways cover 3/T − (1.5/T)²
+    expected = 3.0 / texel_px - (1.5 / texel_px) ** 2
+    on_line = floor & (charts[..., 1] > 0.5)
+    assert 0.6 * expected < on_line.sum() / floor.sum() < 1.4 * expected, (on_line.mean(), expected)
+    rgb = images.display_8bit(charts, "charts").astype(int)
+    one_chart = floor & (charts[..., 0] == np.median(charts[..., 0][floor]))
+    inside = rgb[one_chart & (charts[..., 1] == 0.0)]
+    assert (inside == inside[0]).all()                           # one chart, one colour between the lines
+    assert (rgb[one_chart & on_line].sum(-1) < inside[0].sum() - 30).all()   # lines darker
+    with Renderer(str(baked / "baked.usda"), RenderSettings(width=240, height=135, aov="charts"), None,
+                  gl=gl) as r:
+        far = r.render(None)
+        ids = {m.path: m.prim_id for m in r.index.current.meshes}
+    grid_far, prim_far = far.aovs["charts"], far.aovs["primId"][..., 0]
+    assert grid_far[..., 1][prim_far == ids["/World/Floor"]].max() < 0.05     # texels < 2 px: no grid
+    crate = grid_far[prim_far == ids["/World/Crate"]]
+    colours = images.display_8bit(crate[:, None, :], "charts")[:, 0]
+    plain = crate[:, 1] == 0.0
+    assert len({tuple(c) for c in colours[plain]}) >= len(np.unique(crate[plain, 0])) >= 2   # charts apart
 
 
 def test_error_against_a_reference_frame(baked, tmp_path):

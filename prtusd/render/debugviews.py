@@ -12,6 +12,11 @@ read back as an (H, W, 1) float32 AOV:
 - ``charts``: the UV chart of the texel under the fragment, numbered from 1
   per mesh (:func:`prtusd.geometry.charts.chart_ids`: triangles joined by
   UV edges), 0 off every chart; the PNG gives each number its own colour.
+  A second channel ``grid`` is the texel grid at magnification: 1 on a
+  boundary between the map's texels (the transfer texture's, at its
+  resolution; lines about a pixel wide, from the UV's screen-space
+  derivatives), fading to 0 as a texel shrinks from 4 to 2 pixels; the PNG
+  darkens the chart colour by it.
 - ``density``: texels per world unit at the texel under the fragment,
   ``1 / √(world area of a texel)`` from the mesh's G-buffer at its texture
   size: what the bake's ``resolution`` decision aimed at (its ``density`` in
@@ -65,6 +70,16 @@ def debug_values(view: str, scene, stage=None) -> dict[int, float]:
                 state = "fresh" if m.transfer is not None or m.analytic else "unbaked"
             out[m.prim_id] = float(STATE_CODES[state])
     return out
+
+
+def debug_image(view: str, color: np.ndarray, prim: np.ndarray) -> np.ndarray:
+    """The view's AOV from the drawn frame: (H, W, 1) float32, −1 where no prim is; ``charts`` (H, W, 2),
+    the chart number and the texel grid's weight (0 where no prim is)."""
+    covered = prim[..., :1] >= 0
+    out = np.where(covered, color[..., :1], -1.0)
+    if view == "charts":
+        out = np.concatenate([out, np.where(covered, color[..., 1:2], 0.0)], axis=-1)
+    return out.astype(np.float32)
 
 
 def _map(mesh, uv, resolution: int, view: str) -> np.ndarray:

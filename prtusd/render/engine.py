@@ -57,7 +57,7 @@ from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
-from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
+from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_image, debug_values, error_image
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
@@ -358,7 +358,7 @@ class Renderer:
                              timed, aux, sun=self.suns, bounds=scene.bounds)
         images, timings.readback = read_aovs(self.targets, tuple(dict.fromkeys(wanted)))
         if debug:
-            images[debug] = np.where(images["primId"] >= 0, images["color"][..., :1], -1.0).astype(np.float32)
+            images[debug] = debug_image(debug, images["color"], images["primId"])
         if self.settings.aov == "error":
             images["error"] = error_image(images["color"], self.settings.reference)
         self.gl.check("reading the frame back")

@@ -204,7 +204,9 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         ids = np.rint(image[..., 0]).astype(np.int64)
         h = (ids * 2654435761) & 0xFFFFFF
         rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1) // 2 + 96
-        return np.where((ids[..., None] > 0), rgb, 0).astype(np.uint8)
+        if image.shape[-1] > 1:                            # the texel grid's weight darkens the colour
+            rgb = rgb * (1.0 - 0.6 * np.clip(image[..., 1:2], 0.0, 1.0))
+        return np.where((ids[..., None] > 0), np.rint(rgb), 0).astype(np.uint8)
     if aov in ("density", "error"):                        # heat ramp from 0 to the frame's largest value
         d = np.asarray(image[..., 0], np.float64)
         top = float(d.max()) if (d > 0).any() else 1.0
@@ -239,7 +241,7 @@ _EXR_CHANNELS = {
     "depth": ["Z"],
     "normal": ["X", "Y", "Z"],
     "primId": ["primId"],
-    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"], "charts": ["charts"], "density": ["density"],
+    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"], "charts": ["charts", "grid"], "density": ["density"],
     "error": ["error"],
 }
 
