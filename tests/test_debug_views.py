@@ -9,7 +9,8 @@
 - ``charts`` numbers the crate's faces apart; close up its texel grid
   covers the share of the floor that lines a texel apart do (the texel's
   size from the density view and the projection) and fades out from afar;
-  ``density`` on the floor is its texture's texels per world unit.
+  ``density`` on the floor is its texture's texels per world unit; its
+  PNG's legend is the frame's ramp with a tick at the recorded density.
 - ``error`` against the same render is 0, against another method not.
 """
 
@@ -24,9 +25,11 @@ import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom
 
 from prtusd.render.debugviews import STATE_CODES
-from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.render.engine import Renderer, RenderSettings, render_to_files
+from prtusd.shmath.color import srgb_encode
 from prtusd.store import images
 from prtusd.store.images import read_image
+from prtusd.store.legend import BAR_ROWS, BOX_HEIGHT, MARGIN, ramp_colours
 from prtusd.testing.meshes import box, plane
 from prtusd.testing.stages import StageBuilder
 
@@ -163,6 +166,38 @@ def test_charts_texel_grid_at_magnification(baked, gl):
     colours = images.display_8bit(crate[:, None, :], "charts")[:, 0]
     plain = crate[:, 1] == 0.0
     assert len({tuple(c) for c in colours[plain]}) >= len(np.unique(crate[plain, 0])) >= 2   # charts apart
+
+
+def test_density_png_legend_ticks_the_decided_density(baked, gl, tmp_path):
+    """The density PNG's legend: the heat ramp the frame is drawn with (0 left, the frame's largest density
+    right), text, and a tick where the floor's recorded decision density lies on it."""
+    stage = Usd.Stage.Open(str(baked / "baked.usda"))
+    decided = json.loads(stage.GetPrimAtPath("/World/Floor").GetAttribute("prt:bake:decisions").Get())
+    decided.setdefault("resolution", {})["density"] = 11.0          # the forced size records none: mark one
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "decided.usda"))
+    layer.subLayerPaths.append(str(baked / "baked.usda"))
+    spec = Sdf.CreatePrimInLayer(layer, "/World/Floor")
+    Sdf.AttributeSpec(spec, "prt:bake:decisions", Sdf.ValueTypeNames.String).default = json.dumps(decided)
+    layer.Save()
+    out = render_to_files(str(tmp_path / "decided.usda"), tmp_path / "density.png",
+                          RenderSettings(width=240, height=135, aov="density"), gl=gl)
+    exr = render_to_files(str(tmp_path / "decided.usda"), tmp_path / "density.exr",
+                          RenderSettings(width=240, height=135, aov="density"), gl=gl)
+    top = float(read_image(exr.files[0]).max())
+    png = np.rint(read_image(out.files[0])[..., :3] * 255.0)
+    assert png.shape[:2] == (135, 240)                              # drawn over the corner: the frame's size
+    box = png[135 - 4 - BOX_HEIGHT:135 - 4, 4:4 + 232]
+    x0, x1 = MARGIN, 232 - MARGIN
+    bar = box[(BAR_ROWS[0] + BAR_ROWS[1]) // 2, x0:x1]
+    t = (np.arange(x1 - x0) + 0.5) / (x1 - x0)
+    ramp = np.rint(srgb_encode(ramp_colours(t, "heat")) * 255.0)
+    tick = int(round(11.0 / top * (x1 - x0 - 1)))
+    off_tick = np.abs(np.arange(x1 - x0) - tick) > 1
+    np.testing.assert_array_equal(bar[off_tick], ramp[off_tick])   # the frame's ramp, 0 → largest value
+    assert (bar[tick - 1:tick + 1] == 255).all()                    # the decision's tick, white
+    assert (box[BAR_ROWS[0] - 3, x0:x1].max(-1) == 255).sum() <= 3   # above the bar: the tick alone
+    assert (box[:BAR_ROWS[0] - 4].max(-1) > 200).sum() > 40          # the title's letters
+    assert (box[BAR_ROWS[1] + 3:, x1 - 40:x1].max(-1) > 200).any()   # the largest value, right
 
 
 def test_error_against_a_reference_frame(baked, tmp_path):

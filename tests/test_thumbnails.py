@@ -6,6 +6,8 @@
   are one chart, split UVs make two; on a baked box every chart boundary
   texel pair has distinct colours.
 - ``inspect --json`` names the files, which exist; unbaked prims get none.
+- The AO map carries its legend in a strip under it: the grey ramp as the
+  map encodes AO, with its title and ends as text.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from prtusd.testing.meshes import box, plane
 from prtusd.testing.stages import StageBuilder
 from prtusd.shmath.color import srgb_decode, srgb_encode
 from prtusd.geometry.charts import chart_ids
+from prtusd.store.legend import BAR_ROWS, BOX_HEIGHT, MARGIN
 from prtusd.tools.thumbnails import EMPTY, MIN_PIXELS
 
 PRTUSD = [sys.executable, "-m", "prtusd"]
@@ -64,10 +67,28 @@ def thumbs(tmp_path_factory):
 
 
 def _rgb(path):
-    """The PNG's pixels as stored (sRGB-encoded, 0..1)."""
+    """The map's pixels as stored (sRGB-encoded, 0..1): the square above an AO map's legend strip."""
     image = read_image(path)
     assert image.shape[1] >= MIN_PIXELS
-    return image[..., :3]
+    return image[: image.shape[1], :, :3]
+
+
+def test_ao_map_has_its_legend_strip(thumbs):
+    """Under the AO map: the grey ramp 0 → 1 as the map encodes AO, with text; the chart layout has none."""
+    _, meshes = thumbs
+    ao = read_image(meshes["/World/Floor"]["thumbnails"]["ao"])[..., :3]
+    w = ao.shape[1]
+    assert ao.shape[0] == w + BOX_HEIGHT
+    strip = ao[w:]
+    bar = strip[(BAR_ROWS[0] + BAR_ROWS[1]) // 2, MARGIN:w - MARGIN, 0]
+    t = (np.arange(len(bar)) + 0.5) / len(bar)
+    np.testing.assert_allclose(bar, srgb_encode(t), atol=0.6 / 255)           # the ramp, left 0 to right 1
+    text = strip[: BAR_ROWS[0] - 4]
+    assert (text.max(-1) > 0.8).sum() > 40 and (text.max(-1) < 0.1).mean() > 0.5   # white letters on dark
+    numbers = strip[BAR_ROWS[1] + 2:]
+    assert (numbers[:, : w // 4].max(-1) > 0.8).any() and (numbers[:, -w // 4:].max(-1) > 0.8).any()  # 0 and 1
+    charts = read_image(meshes["/World/Floor"]["thumbnails"]["charts"])
+    assert charts.shape[0] == charts.shape[1]
 
 
 def _ao(path):

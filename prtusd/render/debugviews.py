@@ -21,7 +21,9 @@ read back as an (H, W, 1) float32 AOV:
   ``1 / √(world area of a texel)`` from the mesh's G-buffer at its texture
   size: what the bake's ``resolution`` decision aimed at (its ``density`` in
   ``prt:bake:decisions``). The PNG is a heat ramp from 0 to the frame's
-  largest value (the EXR holds the values).
+  largest value (the EXR holds the values) with a legend
+  (:mod:`prtusd.store.legend`) that ticks the densities the decisions
+  record (:func:`decided_densities`) on the ramp.
 - ``stale``: :data:`STATE_CODES` per mesh, the renderer's own freshness
   (what ``inspect`` and ``check`` say): 0 fresh, 1 stale, 2 unbaked. A
   record whose texture is missing is no state a frame shows: the renderer
@@ -70,6 +72,20 @@ def debug_values(view: str, scene, stage=None) -> dict[int, float]:
                 state = "fresh" if m.transfer is not None or m.analytic else "unbaked"
             out[m.prim_id] = float(STATE_CODES[state])
     return out
+
+
+def decided_densities(scene) -> list[float]:
+    """The texel densities the bake's ``resolution`` decisions record for ``scene``'s baked meshes (distinct,
+    ascending): the marks on the ``density`` PNG's legend."""
+    out = set()
+    for m in scene.meshes:
+        try:
+            entry = (m.transfer.decisions_dict or {}).get("resolution") if m.transfer is not None else None
+        except ValueError:                                   # unreadable decisions: nothing to mark
+            entry = None
+        if isinstance(entry, dict) and isinstance(entry.get("density"), (int, float)):
+            out.add(float(entry["density"]))
+    return sorted(out)
 
 
 def debug_image(view: str, color: np.ndarray, prim: np.ndarray) -> np.ndarray:

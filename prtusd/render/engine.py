@@ -57,11 +57,13 @@ from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
-from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_image, debug_values, error_image
+from prtusd.render.debugviews import (DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_image, debug_values, decided_densities,
+                                      error_image)
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
-from prtusd.store.images import BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, write_image
+from prtusd.store.images import (BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, ramp_legend,
+                                 write_image)
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
 from prtusd.usd.rendersettings import view_request
 from prtusd.usd.stage import open_stage
@@ -450,10 +452,11 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
     check_output(output, len(times))
     written = WrittenFrames()
 
-    def encode(path: str, image: np.ndarray) -> Path:
+    def encode(path: str, image: np.ndarray, marks) -> Path:
         if settings.aov == "color":
             image = file_color(image, settings.background)
-        return write_image(path, image, settings.aov, settings.exposure, settings.tone)
+        legend = ramp_legend(image, "density", marks) if settings.aov == "density" else None
+        return write_image(path, image, settings.aov, settings.exposure, settings.tone, legend=legend)
 
     # Frame i is encoded and written on one writer thread while frame i + 1 renders (OpenImageIO and
     # numpy release the GIL); at most one frame waits, and every write finishes before this returns.
@@ -464,7 +467,9 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
             for t in times:
                 frame = renderer.render(t, aovs=(settings.aov,))
                 frame_number = t if t is not None else (0 if "#" in output else None)
-                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov]))
+                marks = decided_densities(renderer.index.current) if settings.aov == "density" else ()
+                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov],
+                                             marks))
                 written.cameras.append(frame.camera)
                 written.suns = frame.suns
                 while len(pending) > 1:

@@ -47,6 +47,7 @@ import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
+from prtusd.store.legend import Legend, draw_legend, ramp_colours
 from prtusd.shmath.color import srgb_encode
 
 TONE_CURVES = ("none", "reinhard")
@@ -210,8 +211,7 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
     if aov in ("density", "error"):                        # heat ramp from 0 to the frame's largest value
         d = np.asarray(image[..., 0], np.float64)
         top = float(d.max()) if (d > 0).any() else 1.0
-        t = np.clip(d / top, 0.0, 1.0)[..., None]
-        ramp = np.concatenate([np.clip(1.5 * t, 0, 1), np.clip(1.5 * t - 0.5, 0, 1), np.clip(0.8 - 1.6 * abs(t - 0.3), 0, 1)], -1)
+        ramp = ramp_colours(d / top, "heat")
         return np.rint(np.where(d[..., None] > 0, srgb_encode(ramp), 0.0) * 255.0).astype(np.uint8)
     if aov in DEBUG_PALETTES:
         palette = np.asarray(DEBUG_PALETTES[aov], np.float64)
@@ -246,8 +246,20 @@ _EXR_CHANNELS = {
 }
 
 
+#: The legend titles of the heat-mapped AOVs' PNGs (:mod:`prtusd.store.legend`; the ramp runs from 0).
+RAMP_TITLES = {"density": "texels / world unit", "error": "max over RGB of |Lo - ref|, linear"}
+
+
+def ramp_legend(image: np.ndarray, aov: str, marks=()) -> Legend:
+    """The legend of a heat-mapped AOV's PNG: 0 to the frame's largest value (what :func:`display_8bit` maps)."""
+    d = np.asarray(image[..., 0], np.float64)
+    top = float(d.max()) if (d > 0).any() else 1.0
+    return Legend(RAMP_TITLES[aov], 0.0, top, "heat", tuple(float(m) for m in marks))
+
+
 def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
-                exposure: float = 0.0, tone: str = "none", half: bool = False) -> Path:
+                exposure: float = 0.0, tone: str = "none", half: bool = False,
+                legend: Legend | None = None) -> Path:
     """Write one AOV image atomically.
 
     Parameters
@@ -261,6 +273,9 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         Stops, PNG only.
     tone : {"none", "reinhard"}
         PNG only.
+    legend : Legend, optional
+        PNG only: drawn into the picture (:mod:`prtusd.store.legend`); a
+        ``density`` or ``error`` PNG gets :func:`ramp_legend` without one.
 
     Returns
     -------
@@ -279,6 +294,10 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         spec.attribute("compression", "zip")
     elif ext == ".png":
         pixels = display_8bit(image, aov, exposure, tone)
+        if legend is None and aov in RAMP_TITLES:
+            legend = ramp_legend(image, aov)
+        if legend is not None:
+            pixels = draw_legend(pixels, legend)
         spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "uint8")
         spec.attribute("oiio:ColorSpace", "sRGB")
         spec.attribute("oiio:UnassociatedAlpha", 1)   # display_8bit already un-premultiplied

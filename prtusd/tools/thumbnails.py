@@ -7,7 +7,9 @@ noise):
   normalised by its unoccluded value, ``T₀₀ / (√π / 2)`` (the clamped
   cosine's ``c₀ = π·y₀₀``), so open sky is 1 and a contact shadow is dark;
   linear AO written as an sRGB PNG like every prtusd image. An analytic prim
-  (no texture: nothing occludes it) is 1 on its charts.
+  (no texture: nothing occludes it) is 1 on its charts. A strip under the
+  map holds its legend (:mod:`prtusd.store.legend`: the grey ramp from 0 to
+  1 and its title), :data:`prtusd.store.legend.BOX_HEIGHT` rows.
 - **Chart layout** ``<stem>.charts.png``: each UV chart (triangles joined by
   UV-space edges, :func:`prtusd.geometry.charts.chart_ids`) in its own colour, texel by texel, with
   the texel grid drawn where a texel is at least 4 pixels.
@@ -33,6 +35,7 @@ from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.charts import chart_ids
 from prtusd.geometry.gbuffer import rasterize
 from prtusd.store.images import write_image
+from prtusd.store.legend import Legend
 from prtusd.store.record import texture_stem
 from prtusd.store.textures import read_sh_texture
 from prtusd.usd import schema
@@ -42,6 +45,8 @@ from prtusd.usd.stage import open_stage, read_scene
 UNOCCLUDED_T00 = math.sqrt(math.pi) / 2.0
 #: Smallest width of a thumbnail in pixels (textures are upscaled by an integer factor).
 MIN_PIXELS = 256
+#: The AO map's legend title (its ramp: linear AO 0…1, grey, in a strip under the map).
+AO_TITLE = "AO: T00 / unoccluded T00"
 #: Colour of texels outside every chart (linear RGB).
 EMPTY = (0.02, 0.025, 0.035)
 
@@ -89,7 +94,8 @@ def thumbnails_for(mesh, record: schema.TransferRecord, folder: Path) -> dict[st
     for name, rgb, grid in (("ao", ao_rgb, False), ("charts", chart_rgb, True)):
         rgba = np.concatenate([rgb, np.ones((res, res, 1), np.float32)], -1).astype(np.float32)
         path = folder / f"{stem}.{name}.png"
-        write_image(path, _upscaled(rgba, grid), "color")
+        legend = None if grid else Legend(AO_TITLE, 0.0, 1.0, "grey", below=True)
+        write_image(path, _upscaled(rgba, grid), "color", legend=legend)
         out[name] = str(path)
     return out
 
