@@ -581,15 +581,18 @@ def _list_of(kind):
                                           "samples 64, bands 5, resolution 256, half.")
 @click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
               help="Worker threads of bakes and references; 0 uses every core.")
+@click.option("--contact-sheet", "contact_sheet", default=None, type=click.Path(dir_okay=False),
+              help="Also write a PNG with, per row of the table, the frame, the reference and the FLIP error map "
+                   "side by side, labelled with the row's figures (needs matplotlib: prtusd[plot]).")
 @common_options
 def bench_command(stage, output, samples, bands, resolution, precision, methods, camera, width, height, ref_spp,
-                  converged_samples, grid, jobs, report) -> None:
+                  converged_samples, grid, jobs, contact_sheet, report) -> None:
     """Measure error against bake time and texture bytes over a sweep of bake settings."""
     from prtusd.tools import bench
 
     settings = bench.BenchSettings(samples=samples, bands=bands, resolution=resolution, precision=precision,
                                    methods=methods, camera=camera, width=width, height=height, ref_spp=ref_spp,
                                    grid=grid, jobs=jobs, converged_samples=converged_samples)
-    result = bench.run_bench(stage, output, settings, report=report)
+    result = bench.run_bench(stage, output, settings, report=report, contact_sheet=contact_sheet)
     if not report.quiet:
         click.echo(result.describe(), err=True)

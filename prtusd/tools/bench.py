@@ -61,6 +61,11 @@ Resuming
     in ``DIR/bakes/<key>/`` with a ``json`` of their figures and are
     reused while the stage's files are unchanged; frames are kept in
     ``DIR/frames/<view>/`` (EXR).
+Contact sheet
+    ``--contact-sheet SHEET.png``: per table row its frame, the reference
+    and the FLIP map of the ``flip`` column side by side, labelled with the
+    row's errors and costs (:func:`bench_sheet_rows`, drawn by
+    :func:`prtusd.tools.contact.write_sheet` as ``diff``'s sheet is).
 Plot
     ``pareto.png`` needs matplotlib (``pip install 'prtusd[plot]'``);
     without it the plot is skipped with a warning and everything else is
@@ -103,11 +108,14 @@ from prtusd.tools.bench_plan import (
     unique,
 )
 from prtusd.tools.bench_report import (
+    flip_map,
     frame_errors,
     masked_rmse,
     write_markdown,
     write_plot,
 )
+from prtusd.tools.contact import SheetRow, display, require_matplotlib, write_sheet
+from prtusd.tools.metrics import magma
 from prtusd.usd import schema
 
 
@@ -138,6 +146,8 @@ class BenchResult:
     csv_path, md_path : Path
     plot_path : Path or None
         None when matplotlib is missing.
+    sheet_path : Path or None
+        The contact sheet, when one was asked for.
     warnings : list of str
     """
 
@@ -146,10 +156,11 @@ class BenchResult:
     csv_path: Path | None = None
     md_path: Path | None = None
     plot_path: Path | None = None
+    sheet_path: Path | None = None
     warnings: list = field(default_factory=list)
 
     def describe(self) -> str:
-        wrote = [str(p) for p in (self.csv_path, self.md_path, self.plot_path) if p is not None]
+        wrote = [str(p) for p in (self.csv_path, self.md_path, self.plot_path, self.sheet_path) if p is not None]
         return f"{len(self.rows)} rows ({self.new_rows} new) -> {', '.join(wrote)}"
 
 
@@ -316,8 +327,34 @@ def _texture_bytes(layer_path: Path) -> int:
 
 
 
-def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Reporter | None = None) -> BenchResult:
+def sheet_figures(row: dict) -> str:
+    """The figures line of a row on the contact sheet: its errors and costs."""
+    psnr = "inf" if not math.isfinite(row["psnr"]) else f"{row['psnr']:.2f} dB"
+    return (f"relative RMSE {row['rel_rmse']:.3%}   PSNR {psnr}   FLIP {row['flip']:.4f}   bake {row['bake_s']:.2f} s"
+            f"   {row['texture_bytes'] / 2 ** 20:.2f} MiB   {row['render_fps']:.1f} FPS")
+
+
+def bench_sheet_rows(bench: "_Bench", rows: list[dict]) -> list[SheetRow]:
+    """Per table row: its frame (``DIR/frames``), the reference it was measured against, the FLIP map of the
+    ``flip`` column (the same pixels) and :func:`sheet_figures`."""
+    out = []
+    for row in rows:
+        model = by_name(row["method"]).reference_model
+        ref = bench.reference(model)
+        frame = read_image(bench.frames_dir / f"{row['key']}.{row['method']}.exr")
+        out.append(SheetRow([(f"{row['method']} {row['key']}", display(frame)),
+                             (f"reference ({model}, {bench.settings.ref_spp} spp)", display(ref["color"])),
+                             ("FLIP error", magma(flip_map(frame, ref["color"], ref["alpha"])))],
+                            sheet_figures(row)))
+    return out
+
+
+def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Reporter | None = None,
+              contact_sheet: str | None = None) -> BenchResult:
     """Run the sweep (module docs) and write ``results.csv``, ``results.md`` and ``pareto.png``.
+
+    ``contact_sheet``: also write a contact sheet there (:mod:`prtusd.tools.contact`), one row per table row:
+    the frame, its reference and the FLIP map, labelled with the row's figures (matplotlib, checked first).
 
     Parameters
     ----------
@@ -335,6 +372,8 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
     """
     report = ensure(report)
     settings.validate()
+    if contact_sheet is not None:
+        require_matplotlib()
     if not Path(stage_path).is_file():
         raise PrtError(f"stage {stage_path} does not exist")
     out = Path(out_dir)
@@ -387,4 +426,6 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
             result.plot_path = out / "pareto.png"
         else:
             bench.warn("matplotlib is not installed: pareto.png skipped (pip install 'prtusd[plot]')")
+    if contact_sheet is not None:
+        result.sheet_path = Path(write_sheet(contact_sheet, bench_sheet_rows(bench, result.rows)))
     return result

@@ -63,8 +63,7 @@ def frame_errors(test: np.ndarray, reference: np.ndarray, alpha_ref: np.ndarray,
     mse = float(np.mean(d * d))
     noise2 = float(np.mean(np.asarray(stderr, np.float64)[mask] ** 2)) if stderr is not None else 0.0
     ref_ms = float(np.mean(ref[mask] ** 2))
-    inside = np.where(mask[..., None], test[..., :3], ref)
-    _, fmap = metrics.flip(inside.astype(np.float32), ref.astype(np.float32), hdr=True)
+    fmap = flip_map(test, ref, alpha_ref)
     return {
         "rmse": math.sqrt(mse),
         "rmse_debiased": math.sqrt(max(mse - noise2, 0.0)),
@@ -74,6 +73,15 @@ def frame_errors(test: np.ndarray, reference: np.ndarray, alpha_ref: np.ndarray,
         "ref_noise": math.sqrt(noise2),
         "pixels": int(mask.sum()),
     }
+
+
+def flip_map(test: np.ndarray, reference: np.ndarray, alpha_ref: np.ndarray) -> np.ndarray:
+    """(H, W) HDR-FLIP map of ``frame_errors``: the frames made equal outside the pixels both cover fully."""
+    test = np.asarray(test, dtype=np.float64)
+    ref = np.asarray(reference, dtype=np.float64)[..., :3]
+    mask = (np.asarray(alpha_ref) == 1.0) & (test[..., 3] == 1.0)
+    inside = np.where(mask[..., None], test[..., :3], ref)
+    return metrics.flip(inside.astype(np.float32), ref.astype(np.float32), hdr=True)[1]
 
 
 def masked_rmse(a: np.ndarray, b: np.ndarray, alpha_ref: np.ndarray) -> float:
