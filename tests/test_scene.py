@@ -455,10 +455,11 @@ def test_two_domes_add_and_other_lights_warn(stage_builder, recorder):
     assert [light.path for light in sc.lights.lights] == ["/World/DomeA", "/World/DomeB", "/World/Sun"]
     w = recorder.warnings
     assert not any("/World/Sun" in x or "DomeB" in x for x in w)          # both are read (and add up)
-    for path in ("/World/Bulb", "/World/Scatter", "/World/Ball"):
+    for path in ("/World/Bulb", "/World/Ball"):
         hits = [x for x in w if path + " " in x]
         assert len(hits) == 1 and "not supported yet" in hits[0], path
-    assert [m.path for m in sc.meshes] == ["/World/Floor"]   # instancer prototypes not read
+    assert not any("/World/Scatter" in x for x in w)          # a PointInstancer is read (tests/test_instancer.py)
+    assert [m.path for m in sc.meshes] == ["/World/Floor"]   # its prototype is no prim of its own; no positions
 
 
 def test_latlong_helpers_agree():

@@ -35,6 +35,10 @@ rays, so their asset's own bake is their stage-scope bake), marks them
 ``prt:scope = "stage"`` (freshness then watches their reach), and opens the
 others with the reason per instance.
 
+Every PointInstancer prototype root (:func:`add_prototypes`) is baked the same way in both scopes, its
+prt layer prepended on the prototype root and marked ``prt:scope = "prototype"``; its instances are
+occluders of the stage-scope part (flattened, :func:`prtusd.usd.instancer.occluding_scene`).
+
 Left out: T1 in asset scope (``--bounces``: an asset alone has neither the
 set's light nor its neighbours; a stage-scope bake with ``--bounces`` opens
 every instance); ``--prim`` and ``--shard`` with ``--scope asset``
@@ -61,7 +65,9 @@ from prtusd.core.progress import SILENT, Reporter, ensure
 from prtusd.store.framereach import FrameReach
 from prtusd.store.provenance import digest, mesh_geometry_hash
 from prtusd.store.record import read_record, texture_folder, texture_stem
-from prtusd.usd.assetref import KEPT_IN_STAGE, SCOPE_KEY, AssetKey, asset_layer, asset_of
+from prtusd.usd.assetref import (KEPT_IN_STAGE, PROTOTYPE, SCOPE_KEY, AssetKey, asset_layer, asset_of,
+                                 prototype_asset)
+from prtusd.usd.instancer import instancers, prototype_roots
 from prtusd.usd.overlay import OVERLAY_DOC, check_output_path
 from prtusd.usd.stage import Scene, open_stage, read_scene
 
@@ -71,6 +77,8 @@ class AssetGroup:
 
     key: AssetKey
     prims: list[str] = field(default_factory=list)
+    #: those of ``prims`` that are PointInstancer prototype roots (marked ``prt:scope = "prototype"``)
+    prototypes: list[str] = field(default_factory=list)
     #: the prt layer's file name (:func:`name_layers`); empty: :func:`base_layer_name`
     name: str = ""
 
@@ -178,6 +186,31 @@ def find_assets(stage: Usd.Stage, scene: Scene | None = None,
     return list(groups.values()), rejected
 
 
+def add_prototypes(groups: list[AssetGroup], stage: Usd.Stage, report: Reporter) -> list[AssetGroup]:
+    """``groups`` with every PointInstancer prototype root of ``stage`` added to its asset's group
+    (:func:`prtusd.usd.assetref.prototype_asset`; a new group when no other prim uses that asset): each
+    prototype is baked once, alone, in its own frame, whatever ``--scope`` says (the stage-scope part
+    traces the instances flattened: :func:`prtusd.usd.instancer.occluding_scene`)."""
+    by_key = {g.key: g for g in groups}
+    for inst in instancers(stage):
+        for root in prototype_roots(inst):
+            key = prototype_asset(root) if root else None
+            if key is None:
+                if root:
+                    report.warn(f"prototype {root.GetPath()} of PointInstancer {inst.GetPath()} lies inside an "
+                                "instance, where nothing can be authored; its instances render unbaked.")
+                continue
+            group = by_key.get(key)
+            if group is None:
+                group = by_key[key] = AssetGroup(key)
+                groups.append(group)
+            path = str(root.GetPath())
+            if path not in group.prims:
+                group.prims.append(path)
+                group.prototypes.append(path)
+    return groups
+
+
 class _AssetReport(Reporter):
     """Forwards to ``report``; an asset bake's warnings name the asset, not the private wrapper stage, and
     its missing DomeLight is not one (T0 reads no light)."""
@@ -219,6 +252,7 @@ def bake_assets(stage_path: str, output: str, settings: BakeSettings, report: Re
     groups, rejected = find_assets(stage, scene, settings.time)
     for path, why in rejected.items():
         report.warn(f"{path} is baked in stage scope, not as its asset: {why}")
+    add_prototypes(groups, stage, report)
     name_layers(groups, os.path.dirname(os.path.abspath(stage_path)))
     return _bake_with_assets(stage_path, output, settings, report, groups, scene.meshes,
                              force=force, scheduler=scheduler, retries=retries), groups
@@ -277,7 +311,7 @@ def bake_stage_scope(stage_path: str, output: str, settings: BakeSettings, repor
     report, prims = ensure(report), (list(prims) or None) if prims is not None else None
     check_output_path(stage_path, Path(os.path.abspath(output)))     # STAGE readable, OUT not one of its layers
     stage = open_stage(stage_path)
-    if not any(prim.IsInstance() for prim in stage.Traverse()):
+    if not any(prim.IsInstance() for prim in stage.Traverse()) and not instancers(stage):
         # nothing to keep: the plan reads the scene once (and checks --prim), old prt layers still go
         return _bake_with_assets(stage_path, output, settings, report, [], [], force=force, prims=prims,
                                  scheduler=scheduler, retries=retries, opened={}, mark=KEPT_IN_STAGE)
@@ -287,6 +321,7 @@ def bake_stage_scope(stage_path: str, output: str, settings: BakeSettings, repor
     if unknown:
         raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
     groups, opened = kept_instances(stage, scene, settings)
+    add_prototypes(groups, stage, report)
     kept = [p for g in groups for p in g.prims]
     inside_kept = [p for p in prims or [] if any(p.startswith(r + "/") for r in kept)]
     if inside_kept:
@@ -332,8 +367,9 @@ def _bake_with_assets(stage_path: str, output: str, settings: BakeSettings, repo
                 ref = Sdf.Reference(asset, Sdf.Path(group.root))
                 if ref not in items:
                     spec.referenceList.prependedItems = [ref] + items
-                if mark is not None:
-                    spec.SetInfo("customData", {**dict(spec.GetInfo("customData") or {}), SCOPE_KEY: mark})
+                value = PROTOTYPE if prim in group.prototypes else mark
+                if value is not None:
+                    spec.SetInfo("customData", {**dict(spec.GetInfo("customData") or {}), SCOPE_KEY: value})
     selected = None if prims is None and not inside else [p for p in (prims or [m.path for m in meshes])
                                                              if p not in inside]
     result = pipeline.bake(stage_path, str(out), settings, report=report, force=force, prims=selected,
@@ -341,7 +377,7 @@ def _bake_with_assets(stage_path: str, output: str, settings: BakeSettings, repo
                            opened_reasons=opened)
     for part, sub in results:
         _merge(result, part, sub)
-    result.kept_instances = list(roots) if mark is not None else []
+    result.kept_instances = [p for g in groups for p in g.prims if p not in g.prototypes] if mark is not None else []
     result.removed.extend(_remove_unused_asset_layers(folder, {g.layer_name for g in groups}))
     return result
 

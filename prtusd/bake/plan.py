@@ -101,6 +101,7 @@ from prtusd.store.record import (
     texture_folder,
 )
 from prtusd.usd import overlay, schema
+from prtusd.usd.instancer import occluding_scene
 from prtusd.usd.stage import open_stage, read_scene
 
 
@@ -199,7 +200,8 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
     overlay.check_output_path(stage_path, plan.out)
     plan.stage = open_stage(stage_path)
     plan.report = report
-    plan.scene = read_scene(plan.stage, time=settings.time, report=report)
+    scene = read_scene(plan.stage, time=settings.time, report=report)
+    plan.scene = occluding_scene(scene, lambda message: (scene.warnings.append(message), report.warn(message)))
     _check_sibling_layers(plan.out)
     plan.previous = read_record(plan.out)
     old_uvs, old_files = _old_layer(plan.out) if plan.previous else ({}, {})
@@ -212,7 +214,8 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
         if unknown:
             raise PrtError(f"--prim {unknown[0]} names no renderable mesh of {stage_path}")
     prev = plan.previous.prims if plan.previous else {}
-    gone = exclude or set()
+    # instance meshes of PointInstancers are occluders only: their prototype's prim holds their record
+    gone = (exclude or set()) | {m.path for m in plan.scene.meshes if m.source is not None}
     plan.work = [MeshWork(g, m, m.path not in gone and (plan.prims is None or m.path in plan.prims or m.path in behind),
                           None if m.path in gone else prev.get(m.path))
                  for g, m in enumerate(plan.scene.meshes)]

@@ -47,6 +47,12 @@ and unbaked meshes get the identity. A rotation change is in the mesh's
 fingerprint (its points move too), so the delegate re-syncs the prim and
 the per-prim light table rewrites its block (:mod:`prtusd.render.primlight`).
 
+PointInstancers: each instance is a render prim of its own (its mesh's
+``source`` is the prototype mesh, :mod:`prtusd.usd.instancer`), drawn with
+the prototype's record and texture (the delegate loads a texture once per
+record) and its own frame, so the light is rotated into every instance's
+frame; their staleness is the prototype's, judged once.
+
 Staleness: a baked mesh is *stale* when the input hash the bake recorded
 (``prt:bake:inputHash``) differs from the hash of the mesh as read at the
 render's time code: the one freshness rule of :mod:`prtusd.store.provenance`
@@ -309,8 +315,13 @@ class SceneIndex:
         # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
         # occlusion index is kept while the geometry is the same (a light or camera change re-hashes nothing).
         inputs = StageInputs(self.stage, scenes={time: scene})
-        records = [schema.read_transfer(prim) if (prim := self.stage.GetPrimAtPath(m.path)) else None
-                   for m in scene.meshes]
+        records, by_prim = [], {}
+        for m in scene.meshes:     # a PointInstancer's instances share their prototype mesh's record
+            prim_path = m.source or m.path
+            if prim_path not in by_prim:
+                prim = self.stage.GetPrimAtPath(prim_path)
+                by_prim[prim_path] = schema.read_transfer(prim) if prim else None
+            records.append(by_prim[prim_path])
         if any(r is not None for r in records):
             geometry = digest(*[part for m in scene.meshes
                                 for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
@@ -325,7 +336,7 @@ class SceneIndex:
             analytic = record is not None and record.analytic
             to_prim, mirrored = _frame(mesh, record)
             if record is not None:
-                stale = inputs.transfer(mesh.path, record, time).state == "stale"
+                stale = inputs.transfer(mesh.source or mesh.path, record, time).state == "stale"
             if analytic:
                 record = None   # no texture to sample: shaded as unbaked, without the fallback warning
             elif record is not None:

@@ -84,6 +84,7 @@ from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, li
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
+from prtusd.usd.instancer import occluding_scene
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
 
@@ -452,6 +453,16 @@ def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) ->
     return int(info["bytes"]) if info and os.path.basename(info["path"]) == os.path.basename(file or "") else None
 
 
+def _by_path(scene: Scene) -> dict[str, Mesh]:
+    """``{path: mesh}`` of a scene; a PointInstancer prototype mesh's path (``Mesh.source``) answers with its
+    first instance, which carries the prototype's primvars (the UVs its record is judged with)."""
+    found = {m.path: m for m in scene.meshes}
+    for m in scene.meshes:
+        if m.source is not None:
+            found.setdefault(m.source, m)
+    return found
+
+
 class StageInputs:
     """What freshness reads from one stage, once per time code: scenes, occlusion indices, T1's inputs.
 
@@ -469,7 +480,7 @@ class StageInputs:
         self.stage = stage
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = dict(scenes or {})
-        self._by_path = {t: {m.path: m for m in s.meshes} for t, s in self._scenes.items()}
+        self._by_path = {t: _by_path(s) for t, s in self._scenes.items()}
         self._index: dict[float | None, OcclusionIndex] = {}
         self._t1: dict[float | None, tuple[str, str]] = {}
         self._t0: dict[tuple[str, float | None], Freshness | None] = {}
@@ -481,7 +492,7 @@ class StageInputs:
         if key not in self._scenes:
             report = self._report if not self._scenes else SILENT
             self._scenes[key] = read_scene(self.stage, time=key, report=report)
-            self._by_path[key] = {m.path: m for m in self._scenes[key].meshes}
+            self._by_path[key] = _by_path(self._scenes[key])
         return self._scenes[key]
 
     def mesh(self, path: str, time: float | None) -> Mesh | None:
@@ -491,7 +502,7 @@ class StageInputs:
     def index(self, time: float | None) -> OcclusionIndex:
         key = None if time is None else float(time)
         if key not in self._index:
-            self._index[key] = OcclusionIndex(self.scene(key))
+            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
         return self._index[key]
 
     def use_index(self, time: float | None, index: OcclusionIndex) -> None:

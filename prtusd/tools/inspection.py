@@ -266,7 +266,10 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
     stage = open_stage(stage_path)
     inputs = StageInputs(stage, report)
     scene = inputs.scene(time)
-    by_path = {m.path: m for m in scene.meshes}
+    by_path = {m.path: m for m in scene.meshes if m.source is None}
+    for m in scene.meshes:         # a PointInstancer's instances: one row, their prototype mesh's
+        if m.source is not None:
+            by_path.setdefault(m.source, m)
     paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})
     meshes = [_mesh_doc(inputs, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
     counts = {s: sum(1 for m in meshes if m["state"] == s) for s in STATES}

@@ -8,7 +8,10 @@ the layer that stands for the asset in isolation: a ``def`` at the asset's
 own root path referencing the file with those selections. The asset-scope
 bake traces that stage, and freshness of an asset-scope record
 (:class:`prtusd.store.provenance.StageInputs`) judges against the same
-stage, so both read the asset's meshes in the asset's own frame.
+stage, so both read the asset's meshes in the asset's own frame. A
+PointInstancer's prototype root is baked the same way whatever its kind
+(:func:`prototype_asset`; marked ``prt:scope = "prototype"`` where its prt
+layer is prepended).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from prtusd.usd.overlay import OVERLAY_DOC
 #: instance was kept by a stage-scope bake (nothing else in reach), so freshness also watches its reach.
 SCOPE_KEY = "prt:scope"
 KEPT_IN_STAGE = "stage"
+#: ``prt:scope`` of a PointInstancer's prototype root a bake prepended its prt layer on (baked alone, always).
+PROTOTYPE = "prototype"
 
 #: Layer metadata the isolated asset layer copies from the asset file.
 ASSET_METADATA = ("upAxis", "metersPerUnit")
@@ -77,6 +82,22 @@ def asset_of(prim: Usd.Prim) -> AssetKey | None:
     return AssetKey(arc[0], arc[1], selections)
 
 
+def prototype_asset(prim: Usd.Prim) -> AssetKey | None:
+    """The :class:`AssetKey` a PointInstancer prototype root ``prim`` is baked as, whatever its kind: the file
+    and prim of its own reference arc, else inline (its path in the stage's root layer); None for a
+    prototype inside an instance (nothing can be authored on it) or on an anonymous stage."""
+    if prim.IsInstanceProxy():
+        return None
+    selections = tuple(sorted(prim.GetVariantSets().GetAllVariantSelections().items()))
+    arc = _reference_arc(prim)
+    if arc is not None:
+        return AssetKey(arc[0], arc[1], selections)
+    root = prim.GetStage().GetRootLayer()
+    if root.anonymous or not root.realPath:
+        return None
+    return AssetKey(root.realPath, str(prim.GetPath()), selections, inline=True)
+
+
 def _prt_reference(prim: Usd.Prim) -> bool:
     """Whether ``prim`` itself references a prt layer (a bake prepended its asset's layer on it)."""
     for arc in Usd.PrimCompositionQuery(prim).GetCompositionArcs():
@@ -92,7 +113,7 @@ def baked_asset(prim: Usd.Prim) -> tuple[Usd.Prim, AssetKey] | None:
     prt layer, with its key; None where there is none (or it is no asset any more)."""
     while prim and not prim.IsPseudoRoot():
         if _prt_reference(prim):
-            key = asset_of(prim)
+            key = prototype_asset(prim) if prim.GetCustomData().get(SCOPE_KEY) == PROTOTYPE else asset_of(prim)
             return (prim, key) if key is not None else None
         prim = prim.GetParent()
     return None

@@ -64,6 +64,9 @@ class Mesh:
     #: motion's 1e-16 rounding of them keeps the hash; float32's 6e-8 does not). None: hash ``normals``.
     #: Code that changes ``normals`` sets this too (or None).
     normals64: np.ndarray | None = None
+    #: the prim whose transfer record this mesh shares: a PointInstancer prototype's mesh, for each of its
+    #: instances (:mod:`prtusd.usd.instancer`; ``path`` then names no prim); None: ``path`` itself
+    source: str | None = None
 
     @property
     def corner_points(self) -> np.ndarray:
@@ -95,6 +98,7 @@ class RawMesh:
     scheme: str
     double_sided: bool
     instance_roots: tuple[str, ...]
+    source: str | None = None     # the prototype mesh of a PointInstancer instance (Mesh.source)
 
 
 def _instance_roots(prim) -> tuple[str, ...]:
@@ -107,8 +111,11 @@ def _instance_roots(prim) -> tuple[str, ...]:
     return tuple(reversed(roots))
 
 
-def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
-    """Topology, validation and world points of a visible render mesh, or None."""
+def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = None) -> RawMesh | None:
+    """Topology, validation and world points of a visible render mesh, or None.
+
+    ``local_to_world`` (column-vector) replaces the cache's transform: a PointInstancer prototype's mesh is
+    read relative to its prototype root (:mod:`prtusd.usd.instancer`)."""
     mesh = UsdGeom.Mesh(prim)
     if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
         return None
@@ -138,7 +145,7 @@ def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
         bad = int(indices.max()) if indices.max() >= len(pts) else int(indices.min())
         raise PrtError(f"mesh {path} has faceVertexIndices out of range (index {bad}, "
                        f"{len(pts)} points).")
-    m = to_matrix(xcache.GetLocalToWorldTransform(prim))
+    m = to_matrix(xcache.GetLocalToWorldTransform(prim)) if local_to_world is None else local_to_world
     lin = m[:3, :3]
     world = pts @ lin.T + m[:3, 3]
     if not np.isfinite(world).all():
@@ -293,4 +300,4 @@ def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | No
         local_to_world=raw.local_to_world,
         instance_root=raw.instance_roots[-1] if raw.instance_roots else None,
         instance_roots=raw.instance_roots, skipped_faces=skipped, normals_source=source,
-        normals64=np.asarray(normals, np.float64))
+        normals64=np.asarray(normals, np.float64), source=raw.source)

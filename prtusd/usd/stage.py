@@ -18,9 +18,12 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   traversed with ``Usd.TraverseInstanceProxies`` (each placement of an
   instanceable prim is its own :class:`Mesh`, path through the instance
   proxy, ``instance_root`` set) on a stage opened with every payload loaded.
-  Implicit gprims (Sphere, Cube, …), ``UsdGeomPointInstancer`` (and its
-  prototypes), and UsdLux lights other than DomeLight and DistantLight are
-  warned about once each and ignored.
+  ``UsdGeomPointInstancer`` instances are meshes of their own, one per
+  instance and prototype mesh, named by :func:`prtusd.usd.instancer.instance_path`
+  with ``Mesh.source`` the prototype mesh (:mod:`prtusd.usd.instancer`); the
+  instancer's children are not read as plain prims. Implicit gprims
+  (Sphere, Cube, …) and UsdLux lights other than DomeLight and
+  DistantLight are warned about once each and ignored.
 - All geometry is in **world space** at the scene's time code, float64.
   ``time=None`` reads ``Usd.TimeCode.Default()`` and records
   ``Scene.time = None``.
@@ -96,6 +99,7 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
+from prtusd.usd.instancer import read_instancer
 from prtusd.usd.light import DomeLight
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
@@ -234,7 +238,7 @@ def read_scene(stage_or_path, time: float | None = None,
         elif kind == "camera":
             cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
-            warn(f"UsdGeomPointInstancer {prim.GetPath()} is not supported yet; ignored.")
+            raws.extend(read_instancer(prim, tc, xcache, warn))
             it.PruneChildren()
         elif kind == "light":
             warn(f"{prim.GetTypeName() or 'light'} {prim.GetPath()} is not supported yet "

@@ -1,0 +1,167 @@
+"""PointInstancers: every instance of every prototype mesh as a world-space mesh of its own.
+
+:func:`read_instancer` reads one ``UsdGeomPointInstancer`` at a time code
+into :class:`~prtusd.usd.mesh.RawMesh` es, one per (instance, prototype
+mesh), that :func:`prtusd.usd.stage.read_scene` finishes like any mesh:
+
+- Per-instance matrices come from USD
+  (``ComputeInstanceTransformsAtTime``: ``positions``, ``orientations``,
+  ``scales``, the prototype root's own transform), with the mask of
+  ``invisibleIds`` and ``inactiveIds`` applied (``ComputeMaskAtTime``), and
+  ``protoIndices`` masked in step, since the masked matrices drop the
+  masked instances.
+- Those matrices are in instancer space and include the prototype root's
+  transform, so an instance's mesh is placed at
+  ``instancer local-to-world · instance matrix · (prototype root → mesh)``,
+  the last factor the mesh's transform relative to its prototype root (the
+  cache's world transform of a prototype under the instancer would count
+  the instancer twice).
+- Each instance mesh is named :func:`instance_path`
+  (``<instancer>/__prtInstance<i>/<prototype root name>/<path inside it>``,
+  ``i`` the point's index; no prim is there) and carries ``source``, the
+  prototype mesh's prim path: the prim whose transfer record every instance
+  shares. Prototypes are baked once each, in their own frame
+  (:mod:`prtusd.bake.assetscope`), whatever ``--scope`` says.
+
+Occlusion: the instances are flattened into the ray-tracing scene, since
+Embree (embreex) offers no instancing there. :func:`occluding_scene` is the
+scene the bake traces and freshness judges with: all meshes, or, when the
+instances hold more than :data:`OCCLUSION_TRIANGLE_CAP` triangles, the
+scene without them (and a warning says so).
+
+Not read: nested instancers (a PointInstancer inside a prototype),
+``velocities`` (instances are read at the time code itself), and gprims
+other than meshes in a prototype (warned about, as on the stage).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from pxr import Usd, UsdGeom
+
+from prtusd.usd.mesh import RawMesh, read_raw_mesh
+from prtusd.usd.xform import to_matrix
+
+#: Above this many instanced triangles the instances are left out of occlusion (with a warning).
+OCCLUSION_TRIANGLE_CAP = 5_000_000
+
+#: The name of an instance's stand-in prim (:func:`instance_path`), ``<prefix><index>``.
+INSTANCE_PREFIX = "__prtInstance"
+
+
+def instance_path(instancer: str, index: int, rel: str) -> str:
+    """The path of instance ``index``'s mesh ``rel`` (relative to its prototype root's parent, e.g.
+    ``Rock/Geom``) of ``instancer``: ``<instancer>/__prtInstance<index>/<rel>``."""
+    return f"{instancer}/{INSTANCE_PREFIX}{int(index)}/{rel}"
+
+
+def prototype_roots(prim: Usd.Prim) -> list[Usd.Prim]:
+    """The prototypes of a PointInstancer ``prim``, in ``prototypes`` order (targets that name no prim are
+    kept as invalid prims, so ``protoIndices`` still index the list)."""
+    targets = UsdGeom.PointInstancer(prim).GetPrototypesRel().GetForwardedTargets()
+    return [prim.GetStage().GetPrimAtPath(t) for t in targets]
+
+
+def instancers(stage: Usd.Stage) -> list[Usd.Prim]:
+    """Every PointInstancer of ``stage`` (through instance proxies), nested ones left out."""
+    found = []
+    it = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+    for prim in it:
+        if prim.IsA(UsdGeom.PointInstancer):
+            found.append(prim)
+            it.PruneChildren()
+    return found
+
+
+def _prototype_meshes(root: Usd.Prim, tc, xcache, warn) -> list[tuple[RawMesh, str]]:
+    """(the mesh read in its prototype root's space, its path relative to the root's parent) per mesh."""
+    root_to_world = np.linalg.inv(to_matrix(xcache.GetLocalToWorldTransform(root)))
+    out = []
+    it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+    for prim in it:
+        if prim.IsA(UsdGeom.PointInstancer):
+            warn(f"UsdGeomPointInstancer {prim.GetPath()} inside a prototype (nested instancing) is not "
+                 "supported yet; ignored.")
+            it.PruneChildren()
+        elif prim.IsA(UsdGeom.Mesh):
+            rel = root_to_world @ to_matrix(xcache.GetLocalToWorldTransform(prim))
+            raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel)
+            if raw is not None:
+                out.append((raw, str(prim.GetPath().MakeRelativePath(root.GetPath().GetParentPath()))))
+        elif prim.IsA(UsdGeom.Gprim):
+            warn(f"UsdGeom{prim.GetTypeName()} {prim.GetPath()} (in a prototype) is not a mesh and is not "
+                 "supported yet; ignored.")
+    return out
+
+
+def instance_matrices(prim: Usd.Prim, tc) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(point indices, prototype indices, (N, 4, 4) column-vector matrices in instancer space) of the
+    instances the mask keeps."""
+    inst = UsdGeom.PointInstancer(prim)
+    time = tc if not tc.IsDefault() else Usd.TimeCode.Default()
+    proto = inst.GetProtoIndicesAttr().Get(time)
+    proto = np.asarray(proto if proto is not None else [], dtype=np.int64)
+    mask = np.asarray(inst.ComputeMaskAtTime(time) or [True] * len(proto), dtype=bool)
+    if len(mask) != len(proto):
+        mask = np.ones(len(proto), bool)
+    xforms = inst.ComputeInstanceTransformsAtTime(time, time)
+    if xforms is None or len(proto) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
+    matrices = np.array(xforms, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+    kept = np.flatnonzero(mask)
+    if len(matrices) != len(kept):      # USD could not compute them (mismatched arrays): no instance
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
+    return kept, proto[kept], matrices
+
+
+def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
+    """Every instance of ``prim``'s prototype meshes as a world-space :class:`RawMesh` (module docs)."""
+    if UsdGeom.Imageable(prim).ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
+        return []
+    path = str(prim.GetPath())
+    roots = prototype_roots(prim)
+    protos = [_prototype_meshes(root, tc, xcache, warn) if root else [] for root in roots]
+    points, indices, matrices = instance_matrices(prim, tc)
+    bad = indices[(indices < 0) | (indices >= len(roots))]
+    if len(bad):
+        warn(f"UsdGeomPointInstancer {path} has protoIndices out of range (index {int(bad[0])}, "
+             f"{len(roots)} prototypes); those instances are ignored.")
+    to_world = to_matrix(xcache.GetLocalToWorldTransform(prim))
+    out = []
+    for point, proto, matrix in zip(points, indices, matrices):
+        if proto < 0 or proto >= len(roots):
+            continue
+        place = to_world @ matrix
+        for raw, rel in protos[proto]:
+            m = place @ raw.local_to_world
+            lin = m[:3, :3]
+            left = raw.flip != (np.linalg.det(raw.linear) < 0)
+            out.append(replace(raw, path=instance_path(path, point, rel),
+                               points=raw.points @ place[:3, :3].T + place[:3, 3], linear=lin, local_to_world=m,
+                               flip=bool(left != (np.linalg.det(lin) < 0)), source=raw.path))
+    return out
+
+
+def instanced_triangles(meshes) -> int:
+    """Triangles of the instance meshes (``source`` set) among ``meshes``."""
+    return sum(m.triangle_count for m in meshes if m.source is not None)
+
+
+def occluding_scene(scene, warn=None):
+    """``scene`` as the bake traces it and freshness judges it (module docs): unchanged, or without its
+    instance meshes when they hold more than :data:`OCCLUSION_TRIANGLE_CAP` triangles; ``warn`` is told the
+    instanced triangle count either way."""
+    count = instanced_triangles(scene.meshes)
+    if count <= OCCLUSION_TRIANGLE_CAP:
+        if count and warn is not None:
+            warn(f"PointInstancer instances: {count:,} triangles flattened into the ray-tracing scene "
+                 f"(occluders only, cap {OCCLUSION_TRIANGLE_CAP:,}; each prototype is baked once, alone).")
+        return scene
+    if warn is not None:
+        warn(f"the PointInstancers' {count:,} instanced triangles exceed the occlusion cap of "
+             f"{OCCLUSION_TRIANGLE_CAP:,}; the instances are left out of occlusion (nothing they would "
+             "shadow is shadowed by them).")
+    return replace(scene, meshes=[m for m in scene.meshes if m.source is None])
+

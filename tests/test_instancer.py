@@ -1,0 +1,151 @@
+"""PointInstancers: read through USD's per-instance matrices, prototypes baked once alone, instances occluding.
+
+The scatter of :mod:`prtusd.testing.scatter`: copies of a rock asset over a
+floor, as a PointInstancer and as references to the component asset. The
+instances read as the references do (same points); a 1,000-copy scatter bakes
+the prototype's two textures once; a 50-copy scatter renders as the same
+copies referenced and baked ``--scope asset``; the floor under the instancer
+is the floor a stage-scope bake of the flattened copies gives (within the
+seed-to-seed noise) and not the bare floor's; above the occlusion cap the
+instances occlude nothing, and the bake says so.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Gf, Usd, UsdGeom, Vt
+
+from prtusd.bake import BakeSettings, bake_stage
+from prtusd.bake.assetscope import bake_assets
+from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.store.provenance import StageInputs
+from prtusd.store.textures import read_sh_texture
+from prtusd.testing import meshes
+from prtusd.testing.scatter import PROTOTYPE, rock_asset, scatter_set
+from prtusd.testing.stages import StageBuilder
+from prtusd.tools.metrics import relative_rmse
+from prtusd.usd import instancer, schema
+from prtusd.usd.stage import read_scene
+
+SETTINGS = BakeSettings(resolution=32, samples=16, bands=3)
+PARTS = ("Body", "Knob")
+
+
+def _floor(out: Path) -> np.ndarray:
+    stage = Usd.Stage.Open(str(out))
+    record = schema.read_transfer(stage.GetPrimAtPath("/World/Floor"))
+    return read_sh_texture(record.file).data.astype(np.float64) if record.mode == "texture" else None
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scatter")
+    asset = rock_asset(root / "rock.usda")
+    return (root, scatter_set(root / "set.usda", asset=asset, count=50, invisible_ids=[3]),
+            scatter_set(root / "refs.usda", asset=asset, count=50, invisible_ids=[3], as_references=True))
+
+
+@pytest.fixture(scope="module")
+def baked(sets):
+    root, scatter, refs = sets
+    out = {"set": root / "set_baked.usda", "refs": root / "refs_baked.usda", "flat": root / "flat.usda",
+           "flat1": root / "flat1.usda"}
+    bake_stage(str(scatter), str(out["set"]), SETTINGS)
+    bake_assets(str(refs), str(out["refs"]), SETTINGS)
+    bake_stage(str(refs), str(out["flat"]), SETTINGS)                     # every copy baked in the set
+    bake_stage(str(refs), str(out["flat1"]), BakeSettings(resolution=32, samples=16, bands=3, seed=1))
+    return out
+
+
+def test_instances_read_as_the_referenced_copies(sets):
+    _, scatter, refs = sets
+    a, b = read_scene(str(scatter)), read_scene(str(refs))
+    inst = [m for m in a.meshes if m.source is not None]
+    assert len(inst) == len(b.meshes) - 1 == 2 * 49                       # invisibleIds [3] masked
+    assert {m.source for m in inst} == {f"{PROTOTYPE}/Geom/{p}" for p in PARTS}
+    assert not any("__prtInstance3/" in m.path for m in inst)
+    pa = np.concatenate([m.points for m in a.meshes])
+    pb = np.concatenate([m.points for m in b.meshes])
+    np.testing.assert_allclose(pa, pb, atol=1e-6)                          # float vs float64 quaternions
+
+
+def test_mask_and_proto_indices_in_step_and_transforms_counted_once(tmp_path):
+    b = StageBuilder(tmp_path / "two.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    UsdGeom.Xformable(inst).AddTranslateOp().Set(Gf.Vec3d(10, 0, 0))
+    box = b.xform("Box", parent="/World/Scatter/Protos", translate=(0, 1, 0))
+    b.mesh("M", meshes.box(0.1), parent=box)
+    ball = b.xform("Ball", parent="/World/Scatter/Protos")
+    b.mesh("M", meshes.uv_sphere(0.1, segments=6, rings=3), parent=ball, translate=(0, 0, 2))
+    inst.CreatePrototypesRel().SetTargets([box, ball])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 1, 0, 1]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(4)]))
+    inst.CreateInvisibleIdsAttr(Vt.Int64Array([1]))
+    inst.DeactivateId(2)
+    sc = read_scene(b.save())
+    got = {m.path: m for m in sc.meshes}
+    assert sorted(got) == ["/World/Scatter/__prtInstance0/Box/M", "/World/Scatter/__prtInstance3/Ball/M"]
+    box_mesh, ball_mesh = got["/World/Scatter/__prtInstance0/Box/M"], got["/World/Scatter/__prtInstance3/Ball/M"]
+    assert box_mesh.source == "/World/Scatter/Protos/Box/M" and ball_mesh.source == "/World/Scatter/Protos/Ball/M"
+    # instancer (10, 0, 0) · instance (i, 0, 0) · prototype root (0, 1, 0) · mesh within the root: each once
+    np.testing.assert_allclose(box_mesh.points, meshes.box(0.1).points + [10, 1, 0], atol=1e-6)
+    np.testing.assert_allclose(ball_mesh.points.mean(0), [13, 0, 2], atol=1e-6)
+
+
+def test_a_thousand_copies_bake_one_prototype(tmp_path):
+    asset = rock_asset(tmp_path / "rock.usda")
+    stage = scatter_set(tmp_path / "big.usda", asset=asset, count=1000, spread=4.0)
+    out = tmp_path / "big_baked.usda"
+    result = bake_stage(str(stage), str(out), SETTINGS)
+    assert sorted({e["prim"] for e in result.rebaked}) == ["/Rock/Geom/Body", "/Rock/Geom/Knob", "/World/Floor"]
+    assert any("60,000 triangles flattened" in w for w in result.warnings)    # 1,000 × (12 + 48)
+    textures = sorted(p.name for p in (tmp_path / "big_baked.textures").rglob("*.exr"))
+    assert len(textures) == 3, textures                    # the floor's and the prototype's two, not 2,000
+    one = sum(p.stat().st_size for p in (tmp_path / "big_baked.textures" / "rock.default.prt.textures").glob("*.exr"))
+    assert one < 40_000
+    inputs = StageInputs(Usd.Stage.Open(str(out)))
+    for part in PARTS:
+        path = f"{PROTOTYPE}/Geom/{part}"
+        assert inputs.transfer(path, inputs.record(path)).state == "fresh", path
+    assert inputs.transfer("/World/Floor", inputs.record("/World/Floor")).state == "fresh"
+
+
+def test_scatter_renders_as_the_referenced_asset(baked, gl):
+    images = {}
+    for name in ("set", "refs"):
+        with Renderer(str(baked[name]), RenderSettings(width=160, height=90), None, gl=gl) as r:
+            frame = r.render(None)
+            assert not frame.stale_prims and not frame.fallback_prims, name
+            images[name] = frame.color
+    err = relative_rmse(images["set"], images["refs"])
+    assert err < 0.02, err
+    lit = images["set"][..., :3].mean()
+    assert lit > 0.1                                            # a picture, not a blank frame
+
+
+def test_floor_is_occluded_by_the_instances(baked, sets, tmp_path):
+    root, scatter, _ = sets
+    floor = _floor(baked["set"])
+    flat, flat1 = _floor(baked["flat"]), _floor(baked["flat1"])
+    noise = np.linalg.norm(flat1 - flat) / np.linalg.norm(flat)
+    assert noise > 0
+    assert np.linalg.norm(floor - flat) / np.linalg.norm(flat) <= 1.5 * noise
+    bare = root / "bare.usda"
+    layer = Usd.Stage.Open(str(scatter))
+    layer.GetPrimAtPath("/World/Scatter").SetActive(False)
+    layer.GetRootLayer().Export(str(bare))
+    bake_stage(str(bare), str(tmp_path / "bare_baked.usda"), SETTINGS)
+    assert _floor(tmp_path / "bare_baked.usda") is None        # nothing occludes a bare floor: analytic
+
+
+def test_above_the_cap_instances_occlude_nothing(sets, tmp_path, monkeypatch):
+    _, scatter, _ = sets
+    monkeypatch.setattr(instancer, "OCCLUSION_TRIANGLE_CAP", 100)
+    result = bake_stage(str(scatter), str(tmp_path / "capped.usda"), SETTINGS)
+    assert any("exceed the occlusion cap of 100" in w for w in result.warnings)
+    assert _floor(tmp_path / "capped.usda") is None           # analytic: no instance occludes it
+    inputs = StageInputs(Usd.Stage.Open(str(tmp_path / "capped.usda")))
+    assert inputs.transfer("/World/Floor", inputs.record("/World/Floor")).state == "fresh"
