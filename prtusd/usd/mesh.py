@@ -99,6 +99,7 @@ class RawMesh:
     double_sided: bool
     instance_roots: tuple[str, ...]
     source: str | None = None     # the prototype mesh of a PointInstancer instance (Mesh.source)
+    skinned: bool = False         # posed by UsdSkel (prtusd.usd.skel): authored normals are at rest, not used
 
 
 def _instance_roots(prim) -> tuple[str, ...]:
@@ -111,11 +112,14 @@ def _instance_roots(prim) -> tuple[str, ...]:
     return tuple(reversed(roots))
 
 
-def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = None) -> RawMesh | None:
+def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = None,
+                  skel=None) -> RawMesh | None:
     """Topology, validation and world points of a visible render mesh, or None.
 
     ``local_to_world`` (column-vector) replaces the cache's transform: a PointInstancer prototype's mesh is
-    read relative to its prototype root (:mod:`prtusd.usd.instancer`)."""
+    read relative to its prototype root (:mod:`prtusd.usd.instancer`). ``skel``
+    (:class:`prtusd.usd.skel.SkelPoser`) poses a skinned mesh: its points in skeleton space, placed by
+    the Skeleton's local-to-world instead of the mesh's own transform."""
     mesh = UsdGeom.Mesh(prim)
     if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
         return None
@@ -128,6 +132,9 @@ def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = No
     if pts is None or len(pts) == 0 or counts is None or len(counts) == 0:
         warn(f"mesh {path} has no points or no faces; skipped.")
         return None
+    posed = skel.pose(prim, tc, xcache, warn) if skel is not None else None
+    if posed is not None:
+        pts, local_to_world = posed
     pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(counts, dtype=np.int64)
     indices = np.asarray(indices if indices is not None else [], dtype=np.int64)
@@ -157,7 +164,7 @@ def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = No
         local_to_world=m, flip=bool(flip),
         scheme=str(mesh.GetSubdivisionSchemeAttr().Get(tc)),
         double_sided=bool(mesh.GetDoubleSidedAttr().Get(tc)),
-        instance_roots=_instance_roots(prim) if prim.IsInstanceProxy() else ())
+        instance_roots=_instance_roots(prim) if prim.IsInstanceProxy() else (), skinned=posed is not None)
 
 
 def _fan(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -207,6 +214,11 @@ def primvar_values(pv, tc) -> np.ndarray | None:
 
 def _authored_normals(raw: RawMesh, corner_face, tc, warn) -> np.ndarray | None:
     mesh = UsdGeom.Mesh(raw.prim)
+    if raw.skinned:
+        if mesh.GetNormalsAttr().HasAuthoredValue() or UsdGeom.PrimvarsAPI(raw.prim).HasPrimvar("normals"):
+            warn(f"the authored normals of skinned mesh {raw.path} are the rest pose's; normals computed from "
+                 "the posed points instead.")
+        return None
     pv = UsdGeom.PrimvarsAPI(raw.prim).GetPrimvar("normals")
     if pv and pv.HasAuthoredValue():
         vals, interp, what = primvar_values(pv, tc), pv.GetInterpolation(), "primvars:normals"

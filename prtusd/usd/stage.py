@@ -24,6 +24,10 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   instancer's children are not read as plain prims. Implicit gprims
   (Sphere, Cube, …) and UsdLux lights other than DomeLight and
   DistantLight are warned about once each and ignored.
+- Skinned meshes (``UsdSkelBindingAPI`` with a bound Skeleton) are posed at
+  the scene's time code by UsdSkel, in skeleton space placed by the
+  Skeleton's world transform (:mod:`prtusd.usd.skel`), or refused with one
+  line; never read at rest.
 - All geometry is in **world space** at the scene's time code, float64.
   ``time=None`` reads ``Usd.TimeCode.Default()`` and records
   ``Scene.time = None``.
@@ -104,6 +108,7 @@ from prtusd.usd.light import DomeLight
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
 from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
+from prtusd.usd.skel import SkelPoser
 
 
 @dataclass
@@ -216,6 +221,7 @@ def read_scene(stage_or_path, time: float | None = None,
     stage_path = root.realPath or root.identifier
     tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
     xcache = UsdGeom.XformCache(tc)
+    poser = SkelPoser()
 
     raws: list[RawMesh] = []
     domes, suns = [], []
@@ -229,7 +235,7 @@ def read_scene(stage_or_path, time: float | None = None,
             warn(f"the light emission of mesh {prim.GetPath()} is not supported yet; ignored "
                  "(its geometry is read).")
         if kind in ("mesh", "meshlight"):
-            raw = read_raw_mesh(prim, tc, xcache, warn)
+            raw = read_raw_mesh(prim, tc, xcache, warn, skel=poser)
             if raw is not None:
                 raws.append(raw)
         elif kind in ("dome", "distant"):
