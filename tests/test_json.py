@@ -113,7 +113,8 @@ def test_render_and_reference_say_what_they_wrote(documents):
     for doc, width in ((render, 16), (ref, 8)):
         height, w, _ = read_image(doc["files"][0]).shape
         assert (doc["width"], doc["height"]) == (width, height) == (w, height)
-        assert doc["images"] == [{"file": doc["files"][0], "time": None, "width": width, "height": height}]
+        stale = {"stale": []} if doc is render else {}      # render: the meshes stale at each frame
+        assert doc["images"] == [{"file": doc["files"][0], "time": None, "width": width, "height": height, **stale}]
     assert render["camera"] == "/World/Camera" and render["method"] == "diffuse"
     assert ref["files"][0].endswith("ref.exr")
     assert ref["camera"] == "/World/Camera" and ref["spp"] == 1 and ref["rays"] > 0

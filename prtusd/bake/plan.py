@@ -102,6 +102,7 @@ from prtusd.store.record import (
 )
 from prtusd.usd import overlay, schema
 from prtusd.usd.instancer import occluding_scene
+from prtusd.usd.motion import motion_warnings
 from prtusd.usd.stage import open_stage, read_scene
 
 
@@ -201,7 +202,13 @@ def build_plan(stage_path: str, out: str | os.PathLike, settings: BakeSettings, 
     plan.stage = open_stage(stage_path)
     plan.report = report
     scene = read_scene(plan.stage, time=settings.time, report=report)
-    plan.scene = occluding_scene(scene, lambda message: (scene.warnings.append(message), report.warn(message)))
+
+    def warn(message: str) -> None:
+        scene.warnings.append(message)
+        report.warn(message)
+    plan.scene = occluding_scene(scene, warn)
+    for message in motion_warnings(plan.stage, [m.path for m in scene.meshes if m.source is None], settings.time):
+        warn(message)
     _check_sibling_layers(plan.out)
     plan.previous = read_record(plan.out)
     old_uvs, old_files = _old_layer(plan.out) if plan.previous else ({}, {})

@@ -426,10 +426,13 @@ class WrittenFrames:
         The files written, in frame order.
     cameras : list of str
         Per file, the camera its frame looked through (:attr:`Frame.camera`).
+    stale : list of list of str
+        Per file, the meshes stale at its frame (:attr:`Frame.stale_prims`).
     """
 
     files: list[Path] = field(default_factory=list)
     cameras: list[str] = field(default_factory=list)
+    stale: list[list[str]] = field(default_factory=list)
     suns: dict = field(default_factory=dict)     # the last frame's :attr:`Frame.suns`
 
 
@@ -458,6 +461,7 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
                 image = file_color(image, settings.background)
             written.files.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
             written.cameras.append(frame.camera)
+            written.stale.append(list(frame.stale_prims))
             written.suns = frame.suns
             report.advance(1)
         report.end()

@@ -52,11 +52,12 @@ def image_size(path: str | os.PathLike) -> tuple[int, int]:
         inp.close()
 
 
-def _images(files, times) -> list[dict[str, Any]]:
+def _images(files, times, stale=None) -> list[dict[str, Any]]:
     out = []
-    for path, t in zip(files, times):
+    for i, (path, t) in enumerate(zip(files, times)):
         width, height = image_size(path)
-        out.append({"file": str(Path(path).absolute()), "time": t, "width": width, "height": height})
+        out.append({"file": str(Path(path).absolute()), "time": t, "width": width, "height": height,
+                    **({"stale": list(stale[i])} if stale is not None and i < len(stale) else {})})
     return out
 
 
@@ -77,7 +78,7 @@ def render_summary(stage_path, settings: RenderSettings, written: WrittenFrames,
     warnings : list of str
     """
     times = frame_times(settings)
-    images = _images(written.files, times)
+    images = _images(written.files, times, written.stale)
     first = images[0] if images else {"width": None, "height": None}
     return {
         "format": RENDER_FORMAT,

@@ -1,0 +1,64 @@
+"""What moves over time: meshes with time-sampled transforms or points, and what a bake says of them.
+
+A bake is for one time code. :func:`moving_meshes` finds, among a bake's
+meshes, those whose transform (their own ``xformOp`` s or an ancestor's)
+or points might vary over time (``TransformMightBeTimeVarying``,
+``ValueMightBeTimeVarying``), and :func:`motion_warnings` states what that
+means (docs/conventions.md, "Animation"): T0 is in each prim's own frame,
+so a prim that moves alone stays fresh (asset scope: always, it is judged
+in its asset); a frame where it moves relative to what its rays reach, or
+where a moving prim comes within another's reach, reads stale, and
+``render --frames`` says so per frame; deforming points are stale off the
+baked frame.
+"""
+
+from __future__ import annotations
+
+from pxr import Sdf, UsdGeom
+
+
+def _when(time: float | None) -> str:
+    return "the default time" if time is None else f"time {time:g}"
+
+
+def moving_meshes(stage, paths) -> tuple[list[str], list[str]]:
+    """(meshes among ``paths`` whose transform may vary over time, meshes whose points may), in order;
+    paths that name no prim (PointInstancer instances) are skipped."""
+    varying: dict[Sdf.Path, bool] = {}
+
+    def moves(path: Sdf.Path) -> bool:
+        if path not in varying:
+            prim = stage.GetPrimAtPath(path)
+            own = bool(prim) and prim.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(prim).TransformMightBeTimeVarying()
+            varying[path] = own or (path.GetParentPath() != Sdf.Path.absoluteRootPath
+                                    and moves(path.GetParentPath()))
+        return varying[path]
+
+    moving, deforming = [], []
+    for path in paths:
+        prim = stage.GetPrimAtPath(path)
+        if not prim:
+            continue
+        if moves(prim.GetPath()):
+            moving.append(path)
+        points = prim.GetAttribute("points")
+        if points and points.ValueMightBeTimeVarying():
+            deforming.append(path)
+    return moving, deforming
+
+
+def motion_warnings(stage, paths, time: float | None) -> list[str]:
+    """What a bake at ``time`` of ``paths`` says of the ones that move or deform (module docs)."""
+    moving, deforming = moving_meshes(stage, paths)
+    out = []
+    if moving:
+        more = f" (and {len(moving) - 1} more)" if len(moving) > 1 else ""
+        out.append(f"{len(moving)} baked mesh(es) have time-sampled transforms ({moving[0]}{more}); the bake is for "
+                   f"{_when(time)}: T0 is in each prim's own frame, so a prim moving alone (or baked --scope asset) "
+                   "stays fresh, and the frames where it moves relative to what its rays reach, or where a moving "
+                   "prim comes within another's reach, read stale (render --frames says which, per frame).")
+    if deforming:
+        more = f" (and {len(deforming) - 1} more)" if len(deforming) > 1 else ""
+        out.append(f"{len(deforming)} baked mesh(es) have time-sampled points ({deforming[0]}{more}): the bake "
+                   f"holds their shape at {_when(time)}; other frames read stale.")
+    return out

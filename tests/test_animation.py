@@ -1,0 +1,47 @@
+"""Animation stated honestly: a 24-frame sequence of a stage with one moving prim is stale where it applies.
+
+The ball of :mod:`prtusd.testing.moving` slides every frame, under the floor
+(out of its reach) except on frames 9–16. Baked at frame 1 with ``--scope
+asset`` the ball's T0 (its own frame, judged in its asset) stays fresh on
+every frame and the floor is stale on exactly frames 9–16; baked in stage
+scope the ball is stale on every frame it has moved relative to the floor
+(which is always in its reach) and the floor again on 9–16 alone. The
+bake says that its meshes move; ``render --frames``' JSON lists each
+frame's stale meshes.
+"""
+
+from __future__ import annotations
+
+from prtusd.bake import BakeSettings, bake_stage
+from prtusd.bake.assetscope import bake_assets
+from prtusd.render.engine import RenderSettings, render_to_files
+from prtusd.testing.moving import ABOVE, BALL, FRAMES, moving_stage
+from prtusd.tools.summaries import render_summary
+
+SETTINGS = BakeSettings(resolution=32, samples=16, bands=3, time=1.0)
+FLOOR, BALL_MESH = "/World/Floor", f"{BALL}/Geom"
+
+
+def _stale_per_frame(out, tmp_path, gl, name):
+    settings = RenderSettings(width=32, height=18, frames=(FRAMES[0], FRAMES[-1], 1), msaa=1)
+    written = render_to_files(str(out), tmp_path / f"{name}_####.png", settings, gl=gl)
+    doc = render_summary(out, settings, written, 1.0, [])
+    assert [image["time"] for image in doc["images"]] == [float(f) for f in FRAMES]
+    return {int(image["time"]): set(image["stale"]) for image in doc["images"]}
+
+
+def test_one_moving_prim_is_stale_only_where_it_applies(tmp_path, gl):
+    stage = moving_stage(tmp_path / "moving.usda", component=True, props=0, segments=8)
+    asset_out, stage_out = tmp_path / "asset.usda", tmp_path / "stage.usda"
+    result, _ = bake_assets(str(stage), str(asset_out), SETTINGS)
+    assert any("have time-sampled transforms" in w and "read stale" in w for w in result.warnings)
+    stage_result = bake_stage(str(stage), str(stage_out), SETTINGS)
+    assert any(f"({BALL_MESH})" in w and "time-sampled transforms" in w for w in stage_result.warnings)
+
+    asset_scope = _stale_per_frame(asset_out, tmp_path, gl, "asset")
+    assert {f for f, stale in asset_scope.items() if FLOOR in stale} == set(ABOVE)
+    assert all(not {p for p in stale if p != FLOOR} for stale in asset_scope.values())   # the ball: fresh
+
+    stage_scope = _stale_per_frame(stage_out, tmp_path, gl, "stage")
+    assert {f for f, stale in stage_scope.items() if FLOOR in stale} == set(ABOVE)
+    assert {f for f, stale in stage_scope.items() if BALL_MESH in stale} == set(FRAMES[1:])
