@@ -430,10 +430,13 @@ class WrittenFrames:
         The files written, in frame order.
     cameras : list of str
         Per file, the camera its frame looked through (:attr:`Frame.camera`).
+    stale : list of list of str
+        Per file, the meshes stale at its frame (:attr:`Frame.stale_prims`).
     """
 
     files: list[Path] = field(default_factory=list)
     cameras: list[str] = field(default_factory=list)
+    stale: list[list[str]] = field(default_factory=list)
     suns: dict = field(default_factory=dict)     # the last frame's :attr:`Frame.suns`
 
 
@@ -471,6 +474,7 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
                 pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov],
                                              marks))
                 written.cameras.append(frame.camera)
+                written.stale.append(list(frame.stale_prims))
                 written.suns = frame.suns
                 while len(pending) > 1:
                     written.files.append(pending.popleft().result())
