@@ -25,11 +25,13 @@ layout(location = 0) in vec3 a_position;   // world space
 layout(location = 1) in vec3 a_normal;     // world space, unit, front side
 layout(location = 2) in vec2 a_transfer_uv;
 layout(location = 3) in vec2 a_st;
+layout(location = 4) in vec3 a_color;      // diffuseColor from a primvar reader, per corner (material.glsl)
 
 out vec3 v_position;
 out vec3 v_normal;
 centroid out vec2 v_transfer_uv;   // centroid: MSAA never extrapolates past the chart
 out vec2 v_st;
+out vec3 v_color;
 
 #if SHADING_VERTEX
 #include "prt.glsl"
@@ -52,6 +54,7 @@ void main() {
     v_normal = a_normal;
     v_transfer_uv = a_transfer_uv;
     v_st = a_st;
+    v_color = a_color;
 #if SHADING_VERTEX
     vec4 t[SH_VEC4];
     for (int j = 0; j < SH_VEC4; ++j) {

@@ -220,6 +220,6 @@ vec3 prt_combine(PrtTerms terms, vec3 albedo, vec3 n, vec3 v) {
     return albedo * terms.diffuse;
 #else
     vec3 F = material_fresnel(albedo, dot(n, v));
-    return (1.0 - u_metallic_effective) * (vec3(1.0) - F) * albedo * terms.diffuse + F * terms.glossy;
+    return (1.0 - material_metallic()) * (vec3(1.0) - F) * albedo * terms.diffuse + F * terms.glossy;
 #endif
 }

@@ -10,6 +10,11 @@
 //               the corners' indirect terms interpolated with the direct ones
 //               SUN_SHADOWS > 0 adds each sharp sun's direct term (sun.glsl)
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
+// Material inputs per fragment (material.glsl, inputs.glsl): a cut fragment (opacityThreshold)
+// is discarded as in the depth pass; albedo from the texture or the primvar colour; metallic
+// and roughness from their textures; emissiveColor added to Lo; a normal map bends the shading
+// normal (tangent frame from the st and position derivatives, as Storm) for the glossy
+// direction, Fresnel and the suns, while the transfer is read about the interpolated normal.
 //   1 o_normal  xyz = shading normal on the viewer's side
 //   2 o_prim    render-prim index of the mesh (prtusd/render/sceneindex.py)
 
@@ -22,6 +27,7 @@ in vec3 v_position;
 in vec3 v_normal;
 centroid in vec2 v_transfer_uv;
 in vec2 v_st;
+in vec3 v_color;
 #if SHADING_VERTEX
 in vec3 v_diffuse;
 in vec3 v_glossy;
@@ -45,18 +51,43 @@ layout(location = 1) out vec4 o_normal;
 layout(location = 2) out int o_prim;
 #endif
 
+// The normal through a tangent-space normal map: T = dp/ds, B = dp/dt from the derivatives,
+// T made orthogonal to n, n' = normalize(x T + y B + z n) (prtusd/reference/integrator.py normal_mapped).
+vec3 normal_mapped(vec3 n, vec3 pos, vec2 st) {
+    if (u_input_has[INPUT_NORMAL] == 0) return n;
+    vec3 dp1 = dFdx(pos), dp2 = dFdy(pos);
+    vec2 d1 = dFdx(st), d2 = dFdy(st);
+    float det = d1.x * d2.y - d2.x * d1.y;
+    if (abs(det) < 1e-20) return n;
+    vec3 t = (dp1 * d2.y - dp2 * d1.y) / det;
+    vec3 b = (dp2 * d1.x - dp1 * d2.x) / det;
+    t = t - dot(t, n) * n;
+    if (dot(t, t) <= 0.0) return n;
+    t = normalize(t);
+    vec3 bo = cross(n, t);
+    bo = dot(bo, b) < 0.0 ? -bo : bo;
+    vec3 tn = material_input_vec3(INPUT_NORMAL, st, vec3(0.0, 0.0, 1.0));
+    vec3 m = tn.x * t + tn.y * bo + tn.z * n;
+    return dot(m, m) > 0.0 ? normalize(m) : n;
+}
+
 void main() {
-    vec3 n = normalize(v_normal);
-    if (u_double_sided != 0 && !gl_FrontFacing) {
-        n = -n;
+    if (material_cut(v_st)) {
+        discard;
     }
-    vec3 albedo = material_albedo(v_st);
+    vec3 n_geom = normalize(v_normal);
+    if (u_double_sided != 0 && !gl_FrontFacing) {
+        n_geom = -n_geom;
+    }
+    material_begin(v_st);
+    vec3 n = normal_mapped(n_geom, v_position, v_st);
+    vec3 albedo = u_has_color_primvar != 0 ? v_color : material_albedo(v_st);
     vec3 v = view_vector(v_position);
 #if SHADING_VERTEX
     PrtTerms terms = PrtTerms(v_diffuse, v_glossy);   // interpolated corner terms
 #else
     vec4 t[SH_VEC4];
-    transfer_at(v_transfer_uv, n, t);
+    transfer_at(v_transfer_uv, n_geom, t);
 #if BOUNCES
     vec4 t1[T1_LAYERS];
     interreflection_at(v_transfer_uv, t1);
@@ -69,6 +100,7 @@ void main() {
     sun_add(terms, v_position, n, v);   // the sharp suns' direct term (sun.glsl)
 #endif
     vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
+    lo += material_emission(v_st);
     o_color = vec4(lo, 1.0);
 #if WRITE_AUX
     o_normal = vec4(n, 0.0);

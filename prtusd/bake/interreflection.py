@@ -111,7 +111,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.vec import unit
-from prtusd.usd import material
+from prtusd.usd import material, mattable
 from prtusd.usd.stage import Scene
 
 #: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
@@ -183,7 +183,7 @@ class SecondarySurfaces:
         self._st = [self._mesh_st(mesh) for mesh in scene.meshes]
 
     def _build_materials(self, scene: Scene, report: Reporter) -> None:
-        table = material.material_table(scene.materials, report,
+        table = mattable.material_table(scene.materials, report,
                                     fallback="inter-reflections use its constant diffuseColor")
         self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
         self.mat_texture = table.textures

@@ -45,6 +45,7 @@ from prtusd.store.images import write_image
 from prtusd.store.record import texture_name
 from prtusd.store.textures import read_sh_texture
 from prtusd.usd import material as materials
+from prtusd.usd import mattable
 from prtusd.usd import schema
 from prtusd.usd.overlay import Overlay, make_editable
 from prtusd.usd.preview import author_preview
@@ -138,7 +139,7 @@ def author_previews(plan: BakePlan, overlay: Overlay, outputs: OutputSet, writte
         return {}
     bands = max(int(rec.get("bands") or 1) for rec in records.values())
     light = light_coefficients(plan.scene.lights, bands)          # every light of the set, suns as SH caps
-    table = materials.material_table(plan.scene.materials, plan.report)
+    table = mattable.material_table(plan.scene.materials, plan.report)
     made_from = preview_inputs(plan.scene)
     done = {}
     for w in plan.work:

@@ -1,7 +1,7 @@
 """The reference's estimators: shading points, MIS direct light and one bounce.
 
 :class:`Integrator` holds one render's per-triangle scene tables, the
-per-material table (:func:`prtusd.usd.material.material_table`), the Embree
+per-material table (:func:`prtusd.usd.mattable.material_table`), the Embree
 tracer and the dome (:class:`prtusd.reference.environment.Environment`), and
 counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
 
@@ -52,12 +52,12 @@ from prtusd.reference.settings import (
     ReferenceSettings,
 )
 from prtusd.reference.sun import Sun
-from prtusd.shmath import brdf_sampling, ggx
+from prtusd.shmath import brdf_sampling, ggx, zonal
 from prtusd.shmath.brdf import lobe_exponent, reflect
 from prtusd.shmath.ggx_sampling import PointGGX
 from prtusd.shmath.sampling import hash_key, to_unit
 from prtusd.shmath.vec import unit
-from prtusd.usd import material
+from prtusd.usd import material, mattable
 from prtusd.usd.stage import Scene
 
 
@@ -69,8 +69,30 @@ class _Surface:
     origin: np.ndarray         # (N, 3) float32 ray origins (Tracer.offset)
     brdf: brdf_sampling.PointBRDF | PointGGX
     backface: np.ndarray       # (N,) bool: the back of a one-sided surface faces the ray's origin
+    emission: np.ndarray | None = None   # (N, 3) emissiveColor, None where no material emits
 
 
+
+
+def tangent_frames(tri_pos: np.ndarray, tri_st: np.ndarray) -> np.ndarray:
+    """(T, 2, 3) per-triangle tangent and bitangent: ∂p/∂s and ∂p/∂t (what a fragment's st and
+    position derivatives give, as Storm builds its frame); zero on degenerate st."""
+    e1, e2 = tri_pos[:, 1] - tri_pos[:, 0], tri_pos[:, 2] - tri_pos[:, 0]
+    d1, d2 = tri_st[:, 1] - tri_st[:, 0], tri_st[:, 2] - tri_st[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    inv = np.where(np.abs(det) > 1e-20, 1.0 / np.where(det == 0.0, 1.0, det), 0.0)[:, None]
+    tangent = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * inv
+    bitangent = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * inv
+    return np.stack([tangent, bitangent], axis=1)
+
+
+def normal_mapped(ns: np.ndarray, frames: np.ndarray, tangent_n: np.ndarray) -> np.ndarray:
+    """Shading normals through a tangent-space normal map: T, B made orthonormal to ``ns``
+    (Gram–Schmidt), ``n' = unit(x T + y B + z n)`` (glsl/material.glsl's material_normal)."""
+    t = unit(frames[:, 0] - np.einsum("ij,ij->i", frames[:, 0], ns)[:, None] * ns, ns)
+    b = np.cross(ns, t) * np.sign(np.einsum("ij,ij->i", np.cross(ns, t), frames[:, 1]))[:, None]
+    b = np.where(np.einsum("ij,ij->i", b, b)[:, None] > 0.0, b, np.cross(ns, t))
+    return unit(tangent_n[:, 0:1] * t + tangent_n[:, 1:2] * b + tangent_n[:, 2:3] * ns, ns)
 
 
 class Integrator:
@@ -92,9 +114,13 @@ class Integrator:
     # ------------------------------------------------------------- tables
 
     def _build_materials(self, scene: Scene, report: Reporter) -> None:
-        table = material.material_table(scene.materials, report)
+        table = mattable.material_table(scene.materials, report)
+        self.table = table
         self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
         self.mat_texture = table.textures
+        self.emissive = bool(np.any(table.emission != 0.0)) or any(
+            "emissiveColor" in v for v in table.inputs.values())
+        self.mat_colors = {i: m.color_primvar for i, m in enumerate(scene.materials or []) if m.color_primvar}
         self.mat_exponent = np.zeros(len(table.metallic))
         self.mat_alpha = np.ones(len(table.metallic))
         for i, mat in enumerate(scene.materials or []):
@@ -104,7 +130,9 @@ class Integrator:
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
         self.tri_offset = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        pos, nrm, mat, dbl, st = [], [], [], [], []
+        pos, nrm, mat, dbl, st, col = [], [], [], [], [], []
+        materials = scene.materials or []
+        textured = [i for i in range(len(self.mat_albedo)) if self.table.textured(i)]
         for mesh in scene.meshes:
             corners = mesh.triangles
             pos.append(mesh.triangle_positions())
@@ -112,16 +140,24 @@ class Integrator:
             tri_mat = np.asarray(mesh.face_material, np.int64)[mesh.tri_face]
             mat.append(tri_mat)
             dbl.append(np.full(len(corners), bool(mesh.double_sided)))
-            if self.mat_texture:
+            if textured:
                 tri_st = np.zeros((len(corners), 3, 2))
-                for mi, (tex, _texels) in self.mat_texture.items():
+                for mi in textured:
                     sel = tri_mat == mi
                     if not sel.any():
                         continue
-                    prim = mesh.primvars.get(tex.st_primvar, mesh.primvars.get("st"))
+                    prim = mesh.primvars.get(materials[mi].st_primvar, mesh.primvars.get("st"))
                     if prim is not None and prim.ndim == 2 and prim.shape[1] >= 2:
                         tri_st[sel] = np.asarray(prim, np.float64)[corners[sel], :2]
                 st.append(tri_st)
+            if self.mat_colors:
+                tri_col = np.repeat(self.mat_albedo[tri_mat][:, None, :], 3, axis=1)
+                for mi, name in self.mat_colors.items():
+                    sel = tri_mat == mi
+                    prim = mesh.primvars.get(name)
+                    if sel.any() and prim is not None and prim.shape[1] == 3:
+                        tri_col[sel] = np.asarray(prim, np.float64)[corners[sel]]
+                col.append(tri_col)
         self.tri_pos = np.concatenate(pos)                     # (T, 3, 3)
         self.tri_nrm = np.concatenate(nrm)                     # (T, 3, 3)
         p = self.tri_pos
@@ -129,6 +165,8 @@ class Integrator:
         self.tri_mat = np.concatenate(mat)
         self.tri_double = np.concatenate(dbl)
         self.tri_st = np.concatenate(st) if st else None
+        self.tri_color = np.concatenate(col) if col else None
+        self.tri_tangents = tangent_frames(p, self.tri_st) if self.tri_st is not None else None
 
     # ------------------------------------------------------------- helpers
 
@@ -174,23 +212,35 @@ class Integrator:
         ns[flip] *= -1.0
         ng = np.where(flip[:, None], -ng, ng)
         mat = self.tri_mat[tri]
-        albedo = self.mat_albedo[mat]
-        for mi, (tex, texels) in self.mat_texture.items():
-            sel = mat == mi
-            if sel.any():
-                S = self.tri_st[tri[sel]]
-                st = b0[sel] * S[:, 0] + u[sel] * S[:, 1] + v[sel] * S[:, 2]
-                albedo[sel] = material.sample_albedo(texels, tex, st)
+        st = None
+        if self.tri_st is not None:
+            S = self.tri_st[tri]
+            st = b0 * S[:, 0] + u * S[:, 1] + v * S[:, 2]
+        values = (lambda name: self.table.values(mat, st, name)) if st is not None else \
+            (lambda name: {"albedo": self.mat_albedo, "metallic": self.mat_metallic,
+                           "emission": self.table.emission}[name][mat].copy())
+        albedo = values("albedo")
+        if self.tri_color is not None:
+            C = self.tri_color[tri]
+            albedo = np.where(np.isin(mat, list(self.mat_colors))[:, None],
+                              b0 * C[:, 0] + u * C[:, 1] + v * C[:, 2], albedo)
+        metallic = values("metallic")
+        roughness = self.table.values(mat, st, "roughness") if st is not None else None
+        emission = values("emission") if self.emissive else None
+        tangent_n = self.table.normals(mat, st) if st is not None else None
+        if tangent_n is not None:
+            ns = normal_mapped(ns, self.tri_tangents[tri], tangent_n)
+        alpha = self.mat_alpha[mat] if roughness is None else ggx.alpha_of(roughness)
+        exponent = self.mat_exponent[mat] if roughness is None else zonal.roughness_to_exponent(roughness)
         if self.settings.model == "diffuse":
             point = brdf_sampling.PointBRDF(normal=ns, reflected=reflect(-dirs, ns), kd=albedo,
-                                       ks=np.zeros_like(albedo), exponent=self.mat_exponent[mat])
+                                       ks=np.zeros_like(albedo), exponent=exponent)
         elif self.settings.lobe == "ggx":
-            point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], self.mat_metallic[mat], self.mat_alpha[mat])
+            point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, alpha)
         else:
-            point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], self.mat_metallic[mat],
-                                          self.mat_exponent[mat])
+            point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, exponent)
         return _Surface(geo_normal=ng, origin=self.tracer.offset(pos, ng, ns), brdf=point,
-                        backface=back & ~self.tri_double[tri])
+                        backface=back & ~self.tri_double[tri], emission=emission)
 
     def direct(self, surf: _Surface, sid: np.ndarray, env_stream: int, brdf_stream: int,
                keep_brdf_hits: bool = False):
@@ -262,12 +312,16 @@ class Integrator:
         """(N, 3) radiance toward the camera: direct, plus one bounce when asked."""
         one_bounce = self.settings.bounces == 1
         lo, bounce = self.direct(surf, sid, ENV_P, BRDF_P, keep_brdf_hits=one_bounce)
+        if surf.emission is not None:
+            lo += np.where(surf.backface[:, None], 0.0, surf.emission)
         if bounce is not None:
             idx, weight, dirs, hits = bounce
             hit = hits["geomID"] >= 0
             if hit.any():
                 q = self.surface(hits, hit, dirs[hit])
                 lq, _ = self.direct(q, sid[idx[hit]], ENV_Q, BRDF_Q)
+                if q.emission is not None:
+                    lq += q.emission
                 lq[q.backface] = 0.0
                 lo[idx[hit]] += weight[hit] * lq
         return lo

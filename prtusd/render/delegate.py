@@ -101,6 +101,7 @@ from prtusd.render.methods import (
     by_name,
 )
 from prtusd.render.packing import (
+    corner_colors,
     corner_st,
     fit_coefficients,
     gl_rows,
@@ -110,7 +111,7 @@ from prtusd.render.packing import (
 )
 from prtusd.render.primlight import PrimLightTable
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
-from prtusd.render.uploads import TransferTexture, albedo_texture, upload_layers
+from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, st_rows, upload_layers
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -165,6 +166,7 @@ class MaterialResource:
     texture: object | None = None
     channel: int = 0
     glossy: GlossyMaterial | None = None
+    inputs: dict = field(default_factory=dict)   # input name → its texture (INPUT_NAMES order)
 
 
 @dataclass
@@ -371,22 +373,27 @@ class RenderDelegate:
             if tex is not None:
                 res.texture = self._albedo_texture(tex, mat)
                 res.channel = {"rgb": 0, "r": 1, "g": 2, "b": 3, "a": 4}.get(tex.output, 0)
+            for name, itex in mat.textures.items():
+                if name in INPUT_NAMES:
+                    texture = self._albedo_texture(itex, mat, name)
+                    if texture is not None:
+                        res.inputs[name] = texture
             self.materials.append(res)
             self.stats.material_uploads += 1
 
-    def _albedo_texture(self, tex, mat: Material):
+    def _albedo_texture(self, tex, mat: Material, name: str = "diffuseColor"):
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
             return self._albedo_cache[key]
         if not tex.file or not assets.exists(tex.file):
-            self.report.warn(f"material {mat.path}: diffuseColor texture {tex.file or '(none)'} does not exist; "
+            self.report.warn(f"material {mat.path}: {name} texture {tex.file or '(none)'} does not exist; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
         # One reader (channels, sourceColorSpace) for the renderer, T1 and the reference.
         rgba = load_albedo_texture(tex)
         if rgba is None:
-            self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
+            self.report.warn(f"material {mat.path}: cannot read {name} texture {tex.file}; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
@@ -456,6 +463,7 @@ class RenderDelegate:
             "a_normal": (self.ctx.buffer(nrm.tobytes()), "3f"),
             "a_transfer_uv": (self.ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), "2f"),
             "a_st": (self.ctx.buffer(st.tobytes()), "2f"),
+            "a_color": (self.ctx.buffer(corner_colors(mesh, scene.materials, corners).tobytes()), "3f"),
         }
         tri_mat = mesh.face_material[mesh.tri_face] if mesh.triangle_count else np.zeros(0, np.int32)
         order = np.argsort(tri_mat, kind="stable")
@@ -541,6 +549,14 @@ class RenderDelegate:
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
         set_material_uniforms(prog, mres.glossy)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
+        s_row, t_row = st_rows(tex if has_tex else None)
+        set_uniform(prog, "u_albedo_st_s", s_row)
+        set_uniform(prog, "u_albedo_st_t", t_row)
+        set_uniform(prog, "u_has_color_primvar", int(bool(mat.color_primvar)))
+        set_uniform(prog, "u_emissive_color", np.asarray(mat.emissive_color, dtype=np.float32))
+        set_uniform(prog, "u_opacity", float(mat.opacity))
+        set_uniform(prog, "u_opacity_threshold", float(mat.opacity_threshold))
+        bind_inputs(prog, mat, mres.inputs, self.dummy_2d)
 
     def fullscreen_vao(self, prog):
         """An attribute-less vertex array for a full-screen program (glsl/fullscreen.vert)."""

@@ -61,15 +61,29 @@ def corner_st(mesh, materials, corners: int) -> np.ndarray:
     else ``st``, else zeros."""
     names = ["st"]
     for idx in np.unique(mesh.face_material):
-        tex = materials[int(idx)].diffuse_texture if 0 <= idx < len(materials) else None
-        if tex is not None:
-            names.insert(0, tex.st_primvar)
+        mat = materials[int(idx)] if 0 <= idx < len(materials) else None
+        if mat is not None and (mat.diffuse_texture is not None or mat.textures):
+            names.insert(0, mat.st_primvar)
             break
     for name in names:
         value = mesh.primvars.get(name)
         if value is not None and value.ndim == 2 and value.shape[1] >= 2 and value.shape[0] == corners:
             return np.ascontiguousarray(value[:, :2], dtype=np.float32)
     return np.zeros((corners, 2), dtype=np.float32)
+
+
+def corner_colors(mesh, materials, corners: int) -> np.ndarray:
+    """(C, 3) float32 per-corner diffuseColor of the faces whose material reads it from a primvar
+    (:attr:`prtusd.usd.material.Material.color_primvar`); zeros elsewhere."""
+    out = np.zeros((corners, 3), np.float32)
+    corner_face = np.repeat(np.arange(len(mesh.face_vertex_counts)), mesh.face_vertex_counts)
+    for idx in np.unique(mesh.face_material):
+        mat = materials[int(idx)] if 0 <= idx < len(materials) else None
+        value = mesh.primvars.get(mat.color_primvar) if mat is not None and mat.color_primvar else None
+        if value is not None and value.shape == (corners, 3):
+            sel = mesh.face_material[corner_face] == idx
+            out[sel] = value[sel]
+    return out
 
 
 def gl_rows(image_rows: np.ndarray) -> np.ndarray:

@@ -206,6 +206,7 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
             delegate.bind_mesh(depth_prog, res)
             vao = res.vao(ctx, depth_prog)
             for d in res.draws:
+                delegate.bind_material(depth_prog, d.material)    # cutouts discard here too
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
     # 2. shading, depth EQUAL
     with _Timer(ctx, timed) as t_shade:

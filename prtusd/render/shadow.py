@@ -221,6 +221,7 @@ class SunShadows:
             for res in delegate.meshes:
                 vao = res.vao(ctx, prog)
                 for d in res.draws:
+                    delegate.bind_material(prog, d.material)   # cut fragments cast no shadow
                     vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
 
     def bind(self, prog) -> None:

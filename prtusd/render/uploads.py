@@ -4,7 +4,8 @@ Texture arrays of SH layers are bilinear and clamped, rows uploaded
 bottom-up (:func:`prtusd.render.packing.gl_rows`: the USD ``st``
 convention, ``v = 0`` the image's bottom row), in the precision the render
 asks for (``float`` f4 or ``half`` f2). Albedo maps are RGBA f4 with
-mipmaps, repeating unless their wrap mode clamps.
+mipmaps, repeating unless their wrap mode clamps; so are the other textured inputs
+(:data:`INPUT_NAMES`, glsl/inputs.glsl), bound by :func:`bind_inputs` at ``UNIT_INPUTS + k``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,12 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
+from prtusd.render.gpu import UNIT_INPUTS
 from prtusd.render.packing import gl_rows
+
+#: The textured inputs of glsl/inputs.glsl, in its order (INPUT_ROUGHNESS 0 … INPUT_NORMAL 4).
+INPUT_NAMES = ("roughness", "metallic", "opacity", "emissiveColor", "normal")
+_CHANNEL = {"rgb": 0, "r": 1, "g": 2, "b": 3, "a": 4}
 
 
 @dataclass
@@ -56,3 +62,34 @@ def albedo_texture(ctx, rgba: np.ndarray, tex):
     texture.repeat_x = tex.wrap_s not in ("clamp", "black")
     texture.repeat_y = tex.wrap_t not in ("clamp", "black")
     return texture
+
+
+def st_rows(tex) -> tuple[np.ndarray, np.ndarray]:
+    """The two rows (s, t) of a texture's ``UsdTransform2d`` st map (identity without one)."""
+    m = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]) if tex is None or tex.st_transform is None \
+        else np.asarray(tex.st_transform, np.float64)
+    return m[0].astype(np.float32), m[1].astype(np.float32)
+
+
+def bind_inputs(prog, mat, textures: dict, dummy) -> None:
+    """The uniforms and textures of glsl/inputs.glsl for material ``mat`` (``textures``: input → GL
+    texture of the ones uploaded)."""
+    n = len(INPUT_NAMES)
+    has, channel = np.zeros(n, np.int32), np.zeros(n, np.int32)
+    scale, bias = np.ones((n, 4), np.float32), np.zeros((n, 4), np.float32)
+    s_rows, t_rows = np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32)
+    for k, name in enumerate(INPUT_NAMES):
+        tex = mat.textures.get(name) if name in textures else None
+        s_rows[k], t_rows[k] = st_rows(tex)
+        if tex is not None:
+            has[k], channel[k] = 1, _CHANNEL.get(tex.output, 0)
+            scale[k], bias[k] = np.asarray(tex.scale, np.float32), np.asarray(tex.bias, np.float32)
+        (textures[name] if tex is not None else dummy).use(location=UNIT_INPUTS + k)
+    for uname, value in (("u_input_has", has), ("u_input_channel", channel), ("u_input_scale", scale),
+                         ("u_input_bias", bias), ("u_input_st_s", s_rows), ("u_input_st_t", t_rows)):
+        try:
+            member = prog[uname]
+        except KeyError:
+            continue
+        length = max(int(getattr(member, "array_length", 1)), 1)   # the compiler may trim the array
+        member.write(np.ascontiguousarray(value[:length]).tobytes())

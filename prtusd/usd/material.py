@@ -24,8 +24,9 @@ one the texture's ``UsdPrimvarReader`` names, else ``st``. Files are
 resolved and read through USD's asset resolver (:mod:`prtusd.usd.assets`),
 so a texture inside a ``.usdz`` reads as one on disk.
 
-:func:`material_table` packs them into per-material arrays (albedo,
+:func:`prtusd.usd.mattable.material_table` packs them into per-material arrays (albedo,
 dielectric F0, effective metallic, textures); the model is :mod:`prtusd.shmath.brdf`'s.
+Textured inputs, primvar readers, cutouts, emission and the occlusion policy: docs/materials.md.
 """
 
 from __future__ import annotations
@@ -36,8 +37,6 @@ import numpy as np
 import OpenImageIO as oiio
 from pxr import UsdGeom, UsdShade
 
-from prtusd.core.progress import ensure
-from prtusd.shmath.brdf import effective_metallic, fresnel_f0_dielectric
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
 from prtusd.usd import assets, mtlx
@@ -84,11 +83,19 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     else:
         rgba[..., :3] = img[..., :3]
         rgba[..., 3] = img[..., 3] if c > 3 else 1.0
-    decode = tex.source_color_space == "sRGB" or (
-        tex.source_color_space == "auto" and spec.format == oiio.TypeDesc(oiio.UINT8))
+    decode = tex.source_color_space == "sRGB" or (   # the spec's auto: 8-bit with 3 or 4 channels
+        tex.source_color_space == "auto" and spec.format == oiio.TypeDesc(oiio.UINT8) and c >= 3)
     if decode:
         rgba[..., :3] = srgb_decode(rgba[..., :3])
     return rgba
+
+
+def sample_texture(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
+    """(N, 4) float64 ``texel · scale + bias``, bilinear at ``st`` (through the texture's
+    ``UsdTransform2d``) with its wrap modes."""
+    sampled = sample_st(texels, tex.st_of(st), wrap_s=tex.wrap_s not in ("clamp", "black"),
+                        wrap_t=tex.wrap_t not in ("clamp", "black"))
+    return sampled * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
 
 
 def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
@@ -106,49 +113,20 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
     -------
     (N, 3) float64
     """
-    sampled = sample_st(texels, st, wrap_s=tex.wrap_s not in ("clamp", "black"),
-                        wrap_t=tex.wrap_t not in ("clamp", "black"))
-    rgba = sampled * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
+    return sample_input(texels, tex, st, 3)
+
+
+def sample_input(texels: np.ndarray, tex, st: np.ndarray, dims: int) -> np.ndarray:
+    """A texture read as an input of ``dims`` components: (N, 3) for a colour or vector (``rgb``, or
+    one channel broadcast), (N,) for a float (its channel; ``r`` when connected through ``rgb``)."""
+    rgba = sample_texture(texels, tex, st)
     channel = _CHANNELS.get(tex.output)
+    if dims == 1:
+        return rgba[:, 0 if channel is None else channel]
     if channel is None:
         return rgba[:, :3]
     return np.repeat(rgba[:, channel:channel + 1], 3, axis=1)
 
-
-@dataclass
-class MaterialTable:
-    """Per-material arrays for vectorized shading (index = ``Scene.materials`` index).
-
-    ``albedo`` (m, 3) constant diffuseColor, ``f0`` (m, 3) dielectric F0,
-    ``metallic`` (m,) effective metallic, ``textures`` {index: (UVTexture,
-    (H, W, 4) texels)} for readable diffuseColor textures. An empty material
-    list gives one 0.18-grey dielectric entry.
-    """
-
-    albedo: np.ndarray
-    f0: np.ndarray
-    metallic: np.ndarray
-    textures: dict
-
-
-def material_table(materials, report=None, *, fallback: str = "using its constant diffuseColor") -> MaterialTable:
-    """The :class:`MaterialTable` of ``materials``; unreadable textures are warned about."""
-    report = ensure(report)
-    materials = list(materials or [])
-    m = max(len(materials), 1)
-    table = MaterialTable(np.full((m, 3), 0.18), np.full((m, 3), 0.04), np.zeros(m), {})
-    for i, mat in enumerate(materials):
-        table.albedo[i] = np.broadcast_to(np.asarray(mat.diffuse_color, np.float64), (3,))
-        table.f0[i] = fresnel_f0_dielectric(mat)
-        table.metallic[i] = effective_metallic(mat)
-        tex = mat.diffuse_texture
-        if tex is not None:
-            texels = load_albedo_texture(tex)
-            if texels is None:
-                report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; {fallback}.")
-            else:
-                table.textures[i] = (tex, texels)
-    return table
 
 #: Albedo of meshes with neither a bound material nor displayColor.
 DEFAULT_GREY = 0.18
@@ -167,6 +145,14 @@ class UVTexture:
     source_color_space: str = "auto"  # auto | raw | sRGB
     output: str = "rgb"            # rgb | r | g | b | a
     fallback: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0, 1.0]))
+    st_transform: np.ndarray | None = None   # (2, 3) affine st map of a UsdTransform2d
+
+    def st_of(self, st: np.ndarray) -> np.ndarray:
+        """``st`` through the texture's ``UsdTransform2d`` (unchanged without one)."""
+        if self.st_transform is None:
+            return st
+        m = np.asarray(self.st_transform, np.float64)
+        return np.asarray(st, np.float64) @ m[:, :2].T + m[:, 2]
 
 
 @dataclass
@@ -192,6 +178,24 @@ class Material:
     specular_color: np.ndarray = field(default_factory=lambda: np.zeros(3))
     opacity: float = 1.0
     source: str = "UsdPreviewSurface"  # UsdPreviewSurface | displayColor | default
+    textures: dict = field(default_factory=dict)   # input → UVTexture: roughness, metallic, opacity, ...
+    emissive_color: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    opacity_threshold: float = 0.0
+    opacity_mode: str = "transparent"
+    color_primvar: str | None = None   # diffuseColor from a UsdPrimvarReader's primvar (per corner)
+
+    @property
+    def st_primvar(self) -> str:
+        """The ``st`` primvar of the material's textures (the diffuse texture's, else the first)."""
+        for tex in (self.diffuse_texture, *self.textures.values()):
+            if tex is not None:
+                return tex.st_primvar
+        return "st"
+
+    @property
+    def cutout(self) -> bool:
+        """Masked: ``opacityThreshold > 0`` (rays and fragments below it pass)."""
+        return self.opacity_threshold > 0.0
 
 
 # -- materials ---------------------------------------------------------------
@@ -257,6 +261,29 @@ class MaterialBindings:
                         path=None, diffuse_color=color, source="displayColor"))
         return self._add(("default",), lambda: Material(
             path=None, diffuse_color=np.full(3, DEFAULT_GREY), source="default"))
+
+    def color_primvars(self, raw: RawMesh, corner_face, face_material) -> dict[str, np.ndarray]:
+        """{name: (C, 3) float32} per corner of the primvars a bound material's ``UsdPrimvarReader``
+        feeds diffuseColor with (constant, uniform, vertex or faceVarying; an indexed one flattened).
+        A material whose primvar the mesh lacks shows its reader's fallback."""
+        out = {}
+        api = UsdGeom.PrimvarsAPI(raw.prim)
+        for idx in np.unique(face_material):
+            name = self.list[int(idx)].color_primvar if 0 <= idx < len(self.list) else None
+            if not name or name in out:
+                continue
+            pv = api.FindPrimvarWithInheritance(name)
+            vals = primvar_values(pv, self.tc) if pv and pv.HasValue() else None
+            if vals is None or vals.size == 0:
+                continue
+            flat = vals.reshape(len(vals), -1)
+            if flat.shape[1] == 1:
+                flat = np.repeat(flat, 3, axis=1)
+            exp = expand_primvar(flat[:, :3], str(pv.GetInterpolation()), raw, corner_face,
+                                 f"primvars:{name}", self.warn)
+            if exp is not None:
+                out[name] = exp.astype(np.float32)
+        return out
 
     def for_mesh(self, raw: RawMesh, corner_face) -> np.ndarray:
         """(F,) int32 material index per face: mesh binding, then subsets."""
@@ -324,12 +351,15 @@ def _read_material(mat, tc, warn) -> Material:
             return default
         return default if value is None else value
 
-    out.roughness = float(constant("roughness", 0.5))
-    out.metallic = float(constant("metallic", 0.0))
+    for name, (attr, default) in _TEXTURABLE.items():
+        value = _textured_input(shader, name, default, out, path, tc, warn)
+        if attr:
+            setattr(out, attr, np.array(value, np.float64) if name == "emissiveColor" else float(value))
     out.ior = float(constant("ior", 1.5))
-    out.opacity = float(constant("opacity", 1.0))
     out.use_specular_workflow = bool(int(constant("useSpecularWorkflow", 0)))
     out.specular_color = np.array(constant("specularColor", (0.0, 0.0, 0.0)), dtype=np.float64)
+    out.opacity_threshold = float(constant("opacityThreshold", 0.0))
+    out.opacity_mode = str(constant("opacityMode", "transparent"))
 
     inp = shader.GetInput("diffuseColor")
     if not inp:
@@ -341,6 +371,15 @@ def _read_material(mat, tc, warn) -> Material:
         return out
     tex_shader, output = src
     own = inp.GetAttr().Get(tc)
+    varname = _primvar_reader(tex_shader)
+    if varname is not None:
+        out.color_primvar = varname
+        fb = tex_shader.GetInput("fallback")
+        fb_value = fb.Get(tc) if fb else None
+        base = fb_value if fb_value is not None else own
+        if base is not None:
+            out.diffuse_color = np.broadcast_to(np.asarray(base, np.float64), (3,)).copy()
+        return out
     if tex_shader.GetShaderId() != "UsdUVTexture":
         warn(f"diffuseColor of material {path} is connected to a "
              f"{tex_shader.GetShaderId() or 'non-UsdUVTexture'} shader, not supported yet; "
@@ -364,6 +403,66 @@ def _read_material(mat, tc, warn) -> Material:
     return out
 
 
+#: The inputs read through a texture besides diffuseColor: input → (Material attribute, default).
+#: ``normal`` (tangent space) and ``occlusion`` have no constant attribute; occlusion is ignored by
+#: PRT's methods, which bake visibility (docs/materials.md).
+_TEXTURABLE = {"roughness": ("roughness", 0.5), "metallic": ("metallic", 0.0), "opacity": ("opacity", 1.0),
+               "emissiveColor": ("emissive_color", (0.0, 0.0, 0.0)), "normal": (None, (0.0, 0.0, 1.0)),
+               "occlusion": (None, 1.0)}
+
+
+def _primvar_reader(shader) -> str | None:
+    """The ``varname`` of a ``UsdPrimvarReader_*`` shader, else None."""
+    if not (shader.GetShaderId() or "").startswith("UsdPrimvarReader"):
+        return None
+    vn = shader.GetInput("varname")
+    value = _value_source(vn)[0] if vn else None
+    return str(value) if value else None
+
+
+def _textured_input(shader, name: str, default, out: Material, path: str, tc, warn):
+    """A UsdPreviewSurface input's constant; a ``UsdUVTexture`` on it goes to ``out.textures`` and the
+    constant returned is the texture's fallback (what shows where the file cannot be read)."""
+    inp = shader.GetInput(name)
+    if not inp:
+        return default
+    value, src = _value_source(inp)
+    if src is None:
+        return default if value is None else value
+    node, output = src
+    if name == "occlusion":
+        return default            # the policy: PRT bakes visibility; an occlusion map would count it twice
+    if node.GetShaderId() != "UsdUVTexture":
+        warn(f"input {name} of material {path} is connected to {node.GetPath()} "
+             f"({node.GetShaderId() or 'no shader id'}); only UsdUVTexture is read there, using the constant.")
+        own = inp.GetAttr().Get(tc)
+        return default if own is None else own
+    tex = _read_uv_texture(node, output, tc)
+    channel = _CHANNELS.get(tex.output)
+    fb = tex.fallback[:3] if channel is None else tex.fallback[channel]
+    constant = fb if name in ("emissiveColor", "normal") else float(np.ravel(fb)[0])
+    if tex.file:
+        out.textures[name] = tex
+    else:
+        warn(f"texture of input {name} of material {path} ({node.GetPath()}) was not found; "
+             f"using its fallback {np.round(constant, 4).tolist()}.")
+    return constant
+
+
+def _st_transform(shader, tc) -> np.ndarray | None:
+    """The 2×3 affine map of a ``UsdTransform2d`` (scale, then rotation in degrees, then translation)."""
+    def get(name, default):
+        inp = shader.GetInput(name)
+        value = _value_source(inp)[0] if inp else None
+        return default if value is None else value
+    sx, sy = map(float, get("scale", (1.0, 1.0)))
+    angle = np.radians(float(get("rotation", 0.0)))
+    tx, ty = map(float, get("translation", (0.0, 0.0)))
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c * sx, -s * sy, tx], [s * sx, c * sy, ty]])
+
+
+
 def _read_uv_texture(shader, output: str, tc) -> UVTexture:
     """A UsdUVTexture's inputs; ``file`` is '' when it does not resolve."""
     def get(name, default):
@@ -377,21 +476,19 @@ def _read_uv_texture(shader, output: str, tc) -> UVTexture:
     resolved = ""
     if asset is not None and assets.exists(assets.resolve(asset)):
         resolved = assets.shown(assets.resolve(asset))
-    st_name = "st"
+    st_name, transform = "st", None
     st = shader.GetInput("st")
-    if st:
-        _v, src = _value_source(st)
-        if src is not None and src[0].GetShaderId() and \
-                src[0].GetShaderId().startswith("UsdPrimvarReader"):
-            vn = src[0].GetInput("varname")
-            if vn:
-                v, _s = _value_source(vn)
-                if v:
-                    st_name = str(v)
+    src = _value_source(st)[1] if st else None
+    if src is not None and src[0].GetShaderId() == "UsdTransform2d":
+        transform = _st_transform(src[0], tc)
+        inner = src[0].GetInput("in")
+        src = _value_source(inner)[1] if inner else None
+    if src is not None:
+        st_name = _primvar_reader(src[0]) or st_name
     return UVTexture(
         file=resolved, st_primvar=st_name,
         wrap_s=str(get("wrapS", "useMetadata")), wrap_t=str(get("wrapT", "useMetadata")),
         scale=np.array(get("scale", (1.0, 1.0, 1.0, 1.0)), dtype=np.float64),
         bias=np.array(get("bias", (0.0, 0.0, 0.0, 0.0)), dtype=np.float64),
-        source_color_space=str(get("sourceColorSpace", "auto")), output=str(output),
+        source_color_space=str(get("sourceColorSpace", "auto")), output=str(output), st_transform=transform,
         fallback=np.array(get("fallback", (0.0, 0.0, 0.0, 1.0)), dtype=np.float64))

@@ -283,6 +283,7 @@ def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | No
             primvars[name] = exp.astype(np.float32)
 
     face_material = materials.for_mesh(raw, corner_face)
+    primvars.update(materials.color_primvars(raw, corner_face, face_material))
     return Mesh(
         path=raw.path, points=raw.points,
         face_vertex_counts=raw.counts.astype(np.int32),
