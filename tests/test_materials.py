@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-from pxr import Sdf, UsdGeom, Vt
+from pxr import Sdf, UsdGeom, UsdLux, Vt
 
 from prtusd import reference
 from prtusd.bake import pipeline
@@ -252,3 +252,19 @@ def test_cut_card_pixels_match_the_reference(gl, stage_builder, stage_dir, sky_e
     noise = math.sqrt(np.sum(ref.stderr.astype(np.float64)[silhouette] ** 2) / np.sum(b ** 2))
     assert noise < 0.04                  # measured 0.035: the 8 % below is mostly PRT's own error
     assert err < 0.08, (err, noise)
+
+
+def test_a_mesh_light_is_not_counted_again_as_emission(stage_builder):
+    """The same emissive material on a MeshLightAPI mesh (a light) emits nothing as a surface."""
+    b = stage_builder("meshlight.usda")
+    mat = b.material("Glow", diffuse_color=(0.5, 0.5, 0.5))
+    looks.surface_input(b, mat, "emissiveColor", (2.0, 1.0, 0.5))
+    b.mesh("Surface", plane(1.0), material=mat)
+    light = b.mesh("Lamp", plane(1.0, center=(3, 0, 0)), material=mat)
+    UsdLux.MeshLightAPI.Apply(b.stage.GetPrimAtPath(light))
+    b.dome(intensity=1.0)
+    scene = read_scene(open_stage(str(b.save())))
+    emitted = {m.path.rsplit("/", 1)[-1]: scene.materials[int(m.face_material[0])].emissive_color
+               for m in scene.meshes}
+    np.testing.assert_allclose(emitted["Surface"], [2.0, 1.0, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(emitted["Lamp"], 0.0)

@@ -31,11 +31,11 @@ Textured inputs, primvar readers, cutouts, emission and the occlusion policy: do
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import OpenImageIO as oiio
-from pxr import UsdGeom, UsdShade
+from pxr import UsdGeom, UsdLux, UsdShade
 
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
@@ -306,6 +306,21 @@ class MaterialBindings:
                           "those are ignored.")
                 faces = faces[~bad]
             out[faces] = idx
+        if raw.prim.HasAPI(UsdLux.MeshLightAPI):
+            out = self._without_emission(out)
+        return out
+
+    def _without_emission(self, faces: np.ndarray) -> np.ndarray:
+        """A MeshLightAPI mesh is a light (:mod:`prtusd.usd.lights`): its materials' emissiveColor is
+        not counted again as surface emission (a copy of each emitting material without it)."""
+        out = faces.copy()
+        for idx in np.unique(faces):
+            mat = self.list[int(idx)]
+            if not (np.any(np.asarray(mat.emissive_color) != 0.0) or "emissiveColor" in mat.textures):
+                continue
+            textures = {k: v for k, v in mat.textures.items() if k != "emissiveColor"}
+            out[faces == idx] = self._add(("mesh light", int(idx)), lambda m=mat, t=textures: replace(
+                m, emissive_color=np.zeros(3), textures=t))
         return out
 
 
