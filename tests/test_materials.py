@@ -27,6 +27,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.reference.integrator import Integrator
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath.sampling import cosine_directions
+from prtusd.store.provenance import OcclusionIndex
 from prtusd.testing import looks
 from prtusd.testing.meshes import MeshData, plane, uv_sphere
 from prtusd.usd.mattable import material_table
@@ -268,3 +269,17 @@ def test_a_mesh_light_is_not_counted_again_as_emission(stage_builder):
                for m in scene.meshes}
     np.testing.assert_allclose(emitted["Surface"], [2.0, 1.0, 0.5], rtol=1e-6)
     np.testing.assert_allclose(emitted["Lamp"], 0.0)
+
+
+def test_a_changed_cutout_changes_the_geometry_the_bake_hashes(stage_builder, stage_dir):
+    """The occlusion index's geometry hash of the card (what every reaching prim's T0 hash holds) folds
+    in its cutout: threshold and opacity texture; the floor's is untouched."""
+    hashes = {}
+    cases = (("a", stripes(stage_dir / "s16.png"), 0.5), ("b", stripes(stage_dir / "s6.png", 6), 0.5),
+             ("c", stripes(stage_dir / "s16.png"), 0.0))
+    for name, png, threshold in cases:
+        index = OcclusionIndex(read_scene(open_stage(str(_card_stage(stage_builder(f"{name}.usda"), png,
+                                                                              threshold=threshold)))))
+        hashes[name] = {p.rsplit("/", 1)[-1]: h for p, h in index.geometry.items()}
+    assert len({h["Card"] for h in hashes.values()}) == 3
+    assert len({h["Floor"] for h in hashes.values()}) == 1
