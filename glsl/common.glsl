@@ -1,7 +1,7 @@
 // Constants and the uniform blocks every shading program shares.
 //
 // Defines injected by prtusd/render/shaders.py after #version:
-//   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL
+//   METHOD_DIFFUSE, METHOD_TP, METHOD_TPFL, METHOD_TPFL_TEXTURE
 //                   the method constants, from the one registry
 //                   (prtusd/render/methods.py); every shader gets them
 //   BINDING_*, UNIT_*
@@ -21,6 +21,16 @@
 
 #ifndef METHOD
 #define METHOD METHOD_DIFFUSE
+#endif
+// METHOD_TPFL_TEXTURE is TPFL whose terms come from a per-texel u texture where
+// one exists (prtusd/render/texspace.py): its programs are METHOD_TPFL, with
+// TPFL_TEXTURE = the u texture's bands in the program that reads u (0: per-fragment TPFL).
+#if METHOD == METHOD_TPFL_TEXTURE
+#undef METHOD
+#define METHOD METHOD_TPFL
+#endif
+#ifndef TPFL_TEXTURE
+#define TPFL_TEXTURE 0
 #endif
 #ifndef SHADING_VERTEX
 #define SHADING_VERTEX 0
@@ -49,10 +59,14 @@
 // their one definition, prtusd/render/gpu.py, as the METHOD_* constants are.
 
 // The dome projected to SH, already multiplied by the light's scale:
-// radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts of the same numbers:
-//   light_sh[i].rgb        = L_i (w unused): per-coefficient access (TP)
+// radiance L(w) ~ sum_i L_i y_i(w), RGB. Two layouts:
+//   light_sh[i].rgb        = L_i (w unused): per-coefficient access, the
+//                            glossy term's light (TP; TPFL's matrices too)
 //   light_packed[c*SH_VEC4 + j][q] = L_{4j+q} of channel c (0 r, 1 g, 2 b),
-//                            zero past SH_K: dot products with packed T.
+//                            zero past SH_K: dot products with packed T, the
+//                            diffuse term's light.
+// The same numbers unless a light's specular multiplier differs from its
+// diffuse one (light_sh then carries the specular multipliers).
 // and the scale itself (intensity * 2^exposure * color, per channel; w
 // unused): T1 is stored per unit light scale and multiplied by it.
 // One block per drawn prim (prtusd/render/primlight.py; the delegate binds

@@ -100,20 +100,22 @@ class Tracer:
         eps = self.epsilon if epsilon is None else float(epsilon)
         return (np.asarray(points, dtype=np.float64) + (eps * side)[:, None] * ng).astype(np.float32)
 
-    def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
-        """(n,) bool: does the ray hit anything?
+    def occluded(self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray | None = None) -> np.ndarray:
+        """(n,) bool: does the ray hit anything (closer than ``distances``, in units of the direction, if given)?
 
         origins, directions : (n, 3) float32 (directions need not be unit).
         """
         origins = np.ascontiguousarray(origins, np.float32)
         directions = np.ascontiguousarray(directions, np.float32)
+        extra = {} if distances is None else {"dists": np.ascontiguousarray(distances, np.float32)}
         if self.cut is None:
-            return np.asarray(self._scene.run(origins, directions, query="OCCLUDED")) != -1
+            return np.asarray(self._scene.run(origins, directions, query="OCCLUDED", **extra)) != -1
         hit = np.zeros(len(directions), bool) if self._opaque_empty else \
-            np.asarray(self._opaque.run(origins, directions, query="OCCLUDED")) != -1
+            np.asarray(self._opaque.run(origins, directions, query="OCCLUDED", **extra)) != -1
         rest = np.flatnonzero(~hit)
         if rest.size:
-            hit[rest] = self.cut.blocked(origins[rest], directions[rest], self.epsilon)
+            hit[rest] = self.cut.blocked(origins[rest], directions[rest], self.epsilon,
+                                         None if distances is None else np.asarray(distances, np.float64)[rest])
         return hit
 
     def intersect(self, origins: np.ndarray, directions: np.ndarray) -> dict[str, np.ndarray]:
@@ -219,9 +221,10 @@ class _CutGeometry:
                 out[idx] = self._passes(self.full_mat[g][tri[cut]], self.full_st[g][tri[cut]], u[idx], v[idx])
         return out
 
-    def blocked(self, origins, directions, epsilon: float) -> np.ndarray:
-        """(n,) bool: does an opaque texel of the cut geometry stop the ray?"""
+    def blocked(self, origins, directions, epsilon: float, distances=None) -> np.ndarray:
+        """(n,) bool: does an opaque texel of the cut geometry stop the ray (closer than ``distances``)?"""
         out = np.zeros(len(directions), bool)
+        left = None if distances is None else np.array(distances, np.float64)
         org = origins.astype(np.float64)
         length = np.linalg.norm(directions.astype(np.float64), axis=1)
         step = epsilon / np.where(length > 0.0, length, 1.0)
@@ -229,7 +232,8 @@ class _CutGeometry:
         for _ in range(CUT_LAYERS):
             if not active.size:
                 return out
-            hits = self.scene.run(org[active].astype(np.float32), directions[active], output=1)
+            extra = {} if left is None else {"dists": left[active].astype(np.float32)}
+            hits = self.scene.run(org[active].astype(np.float32), directions[active], output=1, **extra)
             found = np.asarray(hits["geomID"]) >= 0
             active = active[found]
             prim = np.asarray(hits["primID"])[found]
@@ -239,5 +243,8 @@ class _CutGeometry:
             t = np.asarray(hits["tfar"], np.float64)[found][passes]
             active = active[passes]
             org[active] += directions[active] * (t + step[active])[:, None]
+            if left is not None:
+                left[active] -= t + step[active]
+                active = active[left[active] > 0.0]
         out[active] = True
         return out

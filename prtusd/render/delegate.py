@@ -33,7 +33,10 @@ Resources
   texture for the background. Every drawn prim reads its own copy, the light
   rotated into the prim's frame (:mod:`prtusd.render.primlight`: one block
   per prim, its range bound per draw; identity for world-frame records),
-  rewritten when the dome or the prim's rotation changes.
+  rewritten when the dome or the prim's rotation changes. Area lights are
+  added per prim, seen from its bounding-box centre; where a light's
+  ``specular`` multiplier differs from its ``diffuse`` one the glossy term
+  reads a second SH (``glossy_sh``; docs/lights.md).
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
@@ -109,10 +112,11 @@ from prtusd.render.packing import (
     lights_key,
     pack_interreflection,
 )
-from prtusd.render.primlight import PrimLightTable
+from prtusd.render.primlight import PrimLightTable, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
+from prtusd.render.texspace import TextureSpace
 from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, st_rows, upload_layers
-from prtusd.shmath.lighting import light_coefficients
+from prtusd.shmath.lighting import has_specular_split, light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
@@ -238,6 +242,8 @@ class RenderDelegate:
         self._vaos: dict[tuple, object] = {}
         self._light_key: str | None = None
         self.light_sh = np.zeros((self.k, 3))
+        self.glossy_sh = None          # the glossy term's light where a light's specular multiplier differs
+        self._local, self._local_key = (None, None), None    # area lights per prim (_local_lights)
         self.light_scale = np.ones(3)
         self.vec4s = (self.k + 3) // 4
         self.t1_layers = interreflection_layers(self.k, method)
@@ -262,6 +268,10 @@ class RenderDelegate:
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
         self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
         self.debug_maps, self.debug_empty = {}, None   # a map view's texture per prim id, and the one for none
+        # tpfl-texture: the u textures (render/texspace.py; per vertex it is TPFL); defer: keep per-fragment
+        self.texture_space = TextureSpace(gl, self.bands, TEXTURE_PRECISIONS[texture_precision], self.bounces) \
+            if method == "tpfl-texture" and shading == "fragment" else None
+        self.defer_texture_space = False
 
     # ------------------------------------------------------------ programs
 
@@ -293,6 +303,11 @@ class RenderDelegate:
             self._programs[key] = (shade, depth)
         return self._programs[key]
 
+    def shade_program(self, index: int, aux: bool = True):
+        """The shading program of mesh ``index``: texture-space TPFL's where its u is ready (render/texspace.py)."""
+        u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None
+        return self.programs(aux)[0] if u is None else self.texture_space.program(dict(self.defines, WRITE_AUX=int(aux)), u)
+
     def resolve_program(self, samples: int, aux: bool = True):
         key = ("resolve", samples, aux)
         if key not in self._programs:
@@ -318,8 +333,19 @@ class RenderDelegate:
                 self.meshes[i].release()
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
         frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
-        self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version)
+        local, local_glossy = self._local_lights(scene)
+        self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version,
+                                glossy=self.glossy_sh, local=local, local_glossy=local_glossy)
+        if self.texture_space is not None:
+            self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
+                                      self.defer_texture_space)
         self.gl.check("scene sync")
+
+    def _local_lights(self, scene: RenderScene):
+        """Each prim's area lights at its box centre, (diffuse, glossy) (N, k, 3); (None, None) without any."""
+        self._local, self._local_key = local_lights(getattr(scene, "lights", None), [rm.mesh for rm in scene.meshes],
+                                                    self.bands, self._light_key, self._local, self._local_key)
+        return self._local
 
     def _sync_light(self, scene: RenderScene) -> None:
         dome = scene.dome                   # the background; the SH light is every light of the set
@@ -327,8 +353,10 @@ class RenderDelegate:
         key = lights_key(lights, self.bands, self.light_window)
         if key != self._light_key:
             self.stats.light_projections += 1
-            self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window),
+            self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window, area=False),
                                         lights.scale)
+            self.glossy_sh = light_coefficients(lights, self.bands, window=self.light_window, area=False,
+                                                term="specular") if has_specular_split(lights) else None
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()
@@ -358,6 +386,7 @@ class RenderDelegate:
         if light.shape != (self.k, 3):
             raise PrtError(f"light coefficients must have shape ({self.k}, 3), got {light.shape}")
         self.light_sh = light
+        self.glossy_sh = None
         self.light_scale = np.broadcast_to(np.asarray(1.0 if scale is None else scale, np.float64), (3,)).copy()
         self.light_block.write(light_block_bytes(light, self.light_scale))
         self._light_version += 1            # the per-prim blocks follow at the next sync
@@ -514,6 +543,8 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        if self.texture_space is not None:
+            self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
         if self.bounces:
@@ -577,6 +608,8 @@ class RenderDelegate:
             res.release()
         self.meshes = []
         self.prim_lights.release()
+        if self.texture_space is not None:
+            self.texture_space.release()
         for t in self._transfer_cache.values():
             t.texture.release()
         for t in self._albedo_cache.values():

@@ -1,6 +1,6 @@
 """GPU plumbing the delegate, the passes and the probe share: binding points, block packing, uniforms.
 
-- Binding points and texture units (``BINDING_*``, ``UNIT_*``): defined
+- Binding points, texture and image units (``BINDING_*``, ``UNIT_*``, ``IMAGE_*``): defined
   here once; every shader gets them as ``#define``s
   (:func:`shader_constants`, injected by :mod:`prtusd.render.shaders`).
 - :func:`light_block_bytes` packs the std140 ``LightSH`` uniform block from
@@ -35,13 +35,15 @@ UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers
 UNIT_SUN_SHADOW = 8                 #: sampler2DShadow[SUN_SHADOWS]: the sharp suns' shadow maps (8 onward)
 UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no compare (blocker search)
 UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (render/debugviews.py)
+UNIT_TPFL_TEXTURE = 17              #: sampler2DArray: texture-space TPFL's u (render/texspace.py)
+IMAGE_TPFL_TEXTURE = 0              #: image2DArray: the u texture its compute shader writes (image unit)
 UNIT_INPUTS = 20                    #: sampler2D[5]: textured roughness, metallic, opacity, emission, normal
 
 
 def shader_constants() -> dict[str, int]:
     """Every binding point and texture unit above, by name: the ``#define``s every shader gets."""
     return {name: value for name, value in globals().items()
-            if name.startswith(("BINDING_", "UNIT_")) and isinstance(value, int)}
+            if name.startswith(("BINDING_", "UNIT_", "IMAGE_")) and isinstance(value, int)}
 
 
 def mat_bytes(m: np.ndarray) -> bytes:
@@ -62,12 +64,15 @@ def light_block_bytes(light: np.ndarray, scale=None, to_prim=None) -> bytes:
     return light_blocks_bytes(np.asarray(light)[None], scale, None if to_prim is None else np.asarray(to_prim)[None])
 
 
-def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int | None = None) -> bytes:
+def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int | None = None,
+                       glossy: np.ndarray | None = None) -> bytes:
     """N ``LightSH`` blocks (:func:`light_block_bytes`), block n at byte ``n·stride`` (zero-padded).
 
     ``lights`` (N, k, 3), ``to_prim`` (N, 3, 3) or None (identity);
     ``stride`` defaults to :func:`light_block_size` (it must be at least that
-    and a multiple of 16).
+    and a multiple of 16). ``glossy`` (N, k, 3): the glossy term's light
+    (``light_sh``) where it differs from the diffuse term's (``light_packed``,
+    ``lights``); default ``lights``.
     """
     lights = np.asarray(lights, dtype=np.float32)
     n, k = lights.shape[:2]
@@ -75,7 +80,7 @@ def light_blocks_bytes(lights: np.ndarray, scale=None, to_prim=None, stride: int
     size = light_block_size(bands_of(k))
     stride = size if stride is None else int(stride)
     per_coeff = np.zeros((n, k, 4), dtype=np.float32)
-    per_coeff[..., :3] = lights
+    per_coeff[..., :3] = lights if glossy is None else np.asarray(glossy, dtype=np.float32)
     packed = np.zeros((n, 3, 4 * vec4s), dtype=np.float32)
     packed[..., :k] = np.swapaxes(lights, 1, 2)
     tail = np.zeros((n, 4, 4), dtype=np.float32)

@@ -35,11 +35,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import OpenImageIO as oiio
-from pxr import UsdGeom, UsdLux, UsdShade
+from pxr import UsdGeom, UsdShade
 
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
 from prtusd.usd import assets, mtlx
+from prtusd.usd.arealights import is_mesh_light
 from prtusd.usd.mesh import RawMesh, expand_primvar, primvar_values
 
 #: ``output`` names a diffuseColor texture may be read through, and the RGBA channel each picks.
@@ -306,7 +307,7 @@ class MaterialBindings:
                           "those are ignored.")
                 faces = faces[~bad]
             out[faces] = idx
-        if raw.prim.HasAPI(UsdLux.MeshLightAPI):
+        if is_mesh_light(raw.prim):
             out = self._without_emission(out)
         return out
 
