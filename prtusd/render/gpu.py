@@ -37,6 +37,7 @@ UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no
 UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (render/debugviews.py)
 UNIT_TPFL_TEXTURE = 17              #: sampler2DArray: texture-space TPFL's u (render/texspace.py)
 IMAGE_TPFL_TEXTURE = 0              #: image2DArray: the u texture its compute shader writes (image unit)
+UNIT_INPUTS = 20                    #: sampler2D[5]: textured roughness, metallic, opacity, emission, normal
 
 
 def shader_constants() -> dict[str, int]:
