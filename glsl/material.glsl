@@ -23,20 +23,37 @@ uniform float u_ior;
 uniform int u_use_specular_workflow;
 uniform vec3 u_specular_color;
 
-// The glossy model of prtusd/shmath/brdf.py, derived on the CPU per material
-// (prtusd/render/glossy.py) so the renderer and the reference cannot drift:
-//   u_lobe_zonal[l]      sqrt(4 pi/(2l+1)) * z_l of the lobe (e+2)/(2 pi) cos^e
+// The glossy model, derived on the CPU per material (prtusd/render/glossy.py)
+// so the renderer and the reference cannot drift:
+//   u_lobe_zonal[l]      LOBE_GGX 0 (the cos^n lobe of prtusd/shmath/brdf.py):
+//                        sqrt(4 pi/(2l+1)) * z_l of the lobe (e+2)/(2 pi) cos^e
 //                        (window applied): rho_lm = u_lobe_zonal[l] * y_lm(r)
 //   u_f0_dielectric      F0 from ior (or specularColor in the specular workflow)
 //   u_metallic_effective metallic clipped to [0, 1]; 0 in the specular workflow
+// LOBE_GGX 1 (UsdPreviewSurface's GGX, prtusd/shmath/ggx.py) reads the lobe
+// from the table u_lobe_table at (material_roughness, n.v) (prt.glsl).
+#ifndef LOBE_GGX
+#define LOBE_GGX 0
+#endif
 uniform float u_lobe_zonal[SH_BANDS];
 uniform vec3 u_f0_dielectric;
 uniform float u_metallic_effective;
 
+// The roughness at st: the one place per-fragment roughness comes from
+// (today the material's constant input).
+float material_roughness(vec2 st) {
+    return u_roughness;
+}
+
+// Schlick's F0 after the metallic mix: mix(u_f0_dielectric, albedo, u_metallic_effective).
+vec3 material_f0(vec3 albedo) {
+    return mix(u_f0_dielectric, albedo, u_metallic_effective);
+}
+
 // Schlick's Fresnel at cos_nv = n.v (clipped to [0, 1]) with
-// F0 = mix(u_f0_dielectric, albedo, u_metallic_effective): brdf.schlick.
+// F0 = material_f0(albedo): brdf.schlick.
 vec3 material_fresnel(vec3 albedo, float cos_nv) {
-    vec3 f0 = mix(u_f0_dielectric, albedo, u_metallic_effective);
+    vec3 f0 = material_f0(albedo);
     float x = 1.0 - clamp(cos_nv, 0.0, 1.0);
     float x2 = x * x;
     return f0 + (vec3(1.0) - f0) * (x2 * x2 * x);

@@ -38,6 +38,7 @@ layout(std430, binding = BINDING_CORNER_TRANSFER) readonly buffer CornerTransfer
 };
 out vec3 v_diffuse;
 out vec3 v_glossy;
+out vec3 v_glossy_b;
 #if BOUNCES
 layout(std430, binding = BINDING_CORNER_INTERREFLECTION) readonly buffer CornerInterreflection {
     vec4 corner_interreflection[];  // T1_LAYERS vec4 per corner (interreflection.glsl layout)
@@ -62,11 +63,12 @@ void main() {
     for (int j = 0; j < T1_LAYERS; ++j) {
         t1[j] = (u_has_interreflection != 0) ? corner_interreflection[gl_VertexID * T1_LAYERS + j] : vec4(0.0);
     }
-    PrtTerms terms = prt_shade_bounce(t, t1, normalize(a_normal), view_vector(a_position));
+    PrtTerms terms = prt_shade_bounce(t, t1, normalize(a_normal), view_vector(a_position), material_roughness(a_st));
 #else
-    PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position));
+    PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position), material_roughness(a_st));
 #endif
     v_diffuse = terms.diffuse;
     v_glossy = terms.glossy;
+    v_glossy_b = terms.glossy_b;
 #endif
 }

@@ -2,17 +2,25 @@
 //
 // The shading expression of docs/conventions.md, split so the same code runs per fragment
 // or per vertex:
-//   prt_shade(t, n, v) -> the two terms that depend on transfer,
-//     diffuse = (1/pi) sum_i L_i T_i
-//     glossy  = sum_ijk C_ijk L_i T_j rho_k     (0 for METHOD_DIFFUSE)
+//   prt_shade(t, n, v, roughness) -> the terms that depend on transfer,
+//     diffuse  = (1/pi) sum_i L_i T_i
+//     glossy   = sum_ijk C_ijk L_i T_j rho_k     (0 for METHOD_DIFFUSE)
+//     glossy_b = sum_ijk C_ijk L_i T_j rho_B,k   (LOBE_GGX 1; else 0)
 //   prt_combine(terms, albedo, n, v) -> Lo, per fragment:
 //     METHOD_DIFFUSE:  albedo * diffuse          (every material Lambertian)
-//     METHOD_TP/TPFL:  (1-m)(1-F) albedo * diffuse + F * glossy,
-//                      F = Schlick(mix(F0, albedo, m), n.v) (material.glsl)
-// rho is the lobe about the reflection direction r = reflect(-v, n):
-// rho_lm = u_lobe_zonal[l] * y_lm(R^T r) (the zonal rotation of docs/conventions.md),
-// evaluated in the drawn prim's frame like T and L (common.glsl, to_prim;
-// R = I for a world-frame record). Fresnel's n.v is frame-free.
+//     METHOD_TP/TPFL:  (1-m)(1-F) albedo * diffuse + F * glossy           (LOBE_GGX 0)
+//                      (1-m)(1-F) albedo * diffuse + F0 * glossy + glossy_b  (LOBE_GGX 1)
+//                      F0 = material_f0(albedo), F = Schlick(F0, n.v) (material.glsl)
+// LOBE_GGX 0: rho is the cos^n lobe about the reflection direction r = reflect(-v, n):
+// rho_lm = u_lobe_zonal[l] * y_lm(R^T r) (the zonal rotation of docs/conventions.md).
+// LOBE_GGX 1: UsdPreviewSurface's GGX split in F0 (prtusd/shmath/ggx_table.py),
+// rho = rho_A (the F0 part, Fresnel's 1 - w at h.v inside) and rho_B (w), both
+// zonal about the table's dominant direction d (in the n-r plane, theta_d from n):
+// rho_A,lm = z_A[l] * y_lm(R^T d), z_A, z_B and theta_d interpolated bilinearly
+// from u_lobe_table at (roughness, n.v) (prtusd/render/glossy.py's layout), n.v
+// at least GGX_COS_VIEW_MIN as in the reference. Either lobe is evaluated in
+// the drawn prim's frame like T and L (common.glsl, to_prim; R = I for a
+// world-frame record). Fresnel's n.v is frame-free.
 //
 // Glossy methods (the buffers at BINDING_METHOD_BLOCK are described in
 // prtusd/render/glossy.py):
@@ -34,7 +42,7 @@
 //     -> (1-m)(1-F) albedo/pi sqrt(4 pi) T1_00 s   (TP/TPFL)
 //     -> albedo/pi sqrt(4 pi) T1_00 s              (METHOD_DIFFUSE)
 //   glossy  += s * sum_i T1_i rho_i                 (TP/TPFL; 0 for DIFFUSE)
-//     -> F sum_i T1_i rho_i s
+//     -> F sum_i T1_i rho_i s   (LOBE_GGX 1: F0 sum_i T1_i rho_A,i s + sum_i T1_i rho_B,i s)
 // T1 already holds the cosine at p (no second convolution): sqrt(4 pi) T1_00
 // is the indirect irradiance, and rho is the lobe of the direct term about
 // the same reflection direction (computed once).
@@ -43,7 +51,8 @@
 
 struct PrtTerms {
     vec3 diffuse;   // (1/pi) sum_i L_i T_i, RGB
-    vec3 glossy;    // sum_ijk C_ijk L_i T_j rho_k, RGB (before Fresnel)
+    vec3 glossy;    // sum_ijk C_ijk L_i T_j rho_k, RGB (before Fresnel; LOBE_GGX 1: rho_A, before F0)
+    vec3 glossy_b;  // LOBE_GGX 1: sum_ijk C_ijk L_i T_j rho_B,k, RGB; 0 otherwise
 };
 
 #if METHOD == METHOD_TP
@@ -93,6 +102,94 @@ void prt_unpack(vec4 t[SH_VEC4], out float tf[SH_K]) {
         tf[i] = t[i / 4][i % 4];
     }
 }
+
+#if LOBE_GGX
+layout(binding = UNIT_LOBE_TABLE) uniform sampler2DArray u_lobe_table;
+uniform float u_lobe_sqrt_cos_min;             // sqrt of the table's first n.v node
+const float GGX_COS_VIEW_MIN = 0.01;           // prtusd.shmath.ggx.COS_VIEW_MIN
+const float GGX_ALPHA_MIN = 1.0e-3;            // prtusd.shmath.ggx.ALPHA_MIN
+#define LOBE_LAYERS ((2 * SH_BANDS + 4) / 4)   // ceil((2B + 1) / 4) RGBA layers
+
+// theta_d, z_A, z_B at (roughness, n.v): the bilinear arithmetic of ggx_table.lookup
+// (n.v in sqrt, both clipped to the table) on the table's texels.
+void prt_lobe_table(float roughness, float cos_nv, out float theta_d, out float za[SH_BANDS],
+                    out float zb[SH_BANDS]) {
+    ivec3 size = textureSize(u_lobe_table, 0);     // (n.v nodes, roughness nodes, layers)
+    float x = (sqrt(clamp(cos_nv, GGX_COS_VIEW_MIN, 1.0)) - u_lobe_sqrt_cos_min)
+              / (1.0 - u_lobe_sqrt_cos_min) * float(size.x - 1);
+    float y = clamp(roughness, 0.0, 1.0) * float(size.y - 1);
+    x = clamp(x, 0.0, float(size.x - 1));
+    int i = min(int(x), size.x - 2), j = min(int(y), size.y - 2);
+    float fx = x - float(i), fy = y - float(j);
+    float vals[4 * LOBE_LAYERS];
+    for (int q = 0; q < LOBE_LAYERS; ++q) {
+        vec4 c = mix(mix(texelFetch(u_lobe_table, ivec3(i, j, q), 0),
+                         texelFetch(u_lobe_table, ivec3(i + 1, j, q), 0), fx),
+                     mix(texelFetch(u_lobe_table, ivec3(i, j + 1, q), 0),
+                         texelFetch(u_lobe_table, ivec3(i + 1, j + 1, q), 0), fx), fy);
+        for (int e = 0; e < 4; ++e) {
+            vals[4 * q + e] = c[e];
+        }
+    }
+    theta_d = vals[0];
+    for (int l = 0; l < SH_BANDS; ++l) {
+        za[l] = vals[1 + l];
+        zb[l] = vals[1 + SH_BANDS + l];
+    }
+}
+
+// d = cos(theta_d) n + sin(theta_d) t, t the unit tangent of r = reflect(-v, n)
+// (ggx_table.dominant_direction; theta_d ~ 0 where v ~ n and t is undefined).
+vec3 prt_dominant(vec3 n, vec3 v, float theta_d) {
+    vec3 tv = dot(n, v) * n - v;
+    float len = length(tv);
+    vec3 t = len > 1.0e-6 ? tv / len : vec3(0.0);
+    return normalize(cos(theta_d) * n + sin(theta_d) * t);
+}
+
+// rho_A and rho_B of the GGX lobe at this point (top of this file).
+void prt_lobe_ggx(vec3 n, vec3 v, float roughness, out float rho_a[SH_K], out float rho_b[SH_K]) {
+    float theta_d;
+    float za[SH_BANDS], zb[SH_BANDS];
+    prt_lobe_table(roughness, dot(n, v), theta_d, za, zb);
+    float y[SH_K];
+    sh_eval(to_prim(prt_dominant(n, v, theta_d)), y);
+    for (int i = 0; i < SH_K; ++i) {
+        int l = sh_band(i);
+        rho_a[i] = za[l] * y[i];
+        rho_b[i] = zb[l] * y[i];
+    }
+}
+
+// The exact GGX slice (no cosine) at unit l, split in F0 as f_s = F0 a + b:
+// ggx.specular_parts' base (1 - w) and base w, v clamped as ggx.clamp_view does.
+void prt_ggx_slice(vec3 n, vec3 v, vec3 l, float roughness, out float a, out float b) {
+    float r = clamp(roughness, 0.0, 1.0);
+    float alpha = max(r * r, GGX_ALPHA_MIN), a2 = alpha * alpha;
+    float mu_o = dot(n, v), mu_i = dot(n, l);
+    a = 0.0;
+    b = 0.0;
+    if (mu_i <= 0.0) {
+        return;
+    }
+    if (mu_o < GGX_COS_VIEW_MIN) {
+        vec3 tv = v - mu_o * n;
+        float len = length(tv);
+        v = GGX_COS_VIEW_MIN * n + sqrt(1.0 - GGX_COS_VIEW_MIN * GGX_COS_VIEW_MIN) * (len > 1.0e-6 ? tv / len : vec3(0.0));
+        mu_o = GGX_COS_VIEW_MIN;
+    }
+    vec3 h = normalize(v + l);
+    float c2 = dot(n, h) * dot(n, h);
+    float dd = (1.0 - c2) + c2 * a2;
+    float g_o = 2.0 / (mu_o + sqrt(a2 + (1.0 - a2) * mu_o * mu_o));
+    float g_i = 2.0 / (mu_i + sqrt(a2 + (1.0 - a2) * mu_i * mu_i));
+    float base = a2 / (PI * dd * dd) * g_o * g_i / 4.0;
+    float x = 1.0 - clamp(dot(h, v), 0.0, 1.0);
+    float w = x * x * x * x * x;
+    a = base * (1.0 - w);
+    b = base * w;
+}
+#endif
 #endif
 
 #if METHOD == METHOD_TP && !TP_DENSE
@@ -151,29 +248,72 @@ vec3 prt_glossy(vec4 t[SH_VEC4], float rho[SH_K]) {
 }
 #endif
 
+#if METHOD == METHOD_TPFL && LOBE_GGX
+// ga = T^T M rho_a, gb = T^T M rho_b per channel: w = T^T M_c once (the same
+// 3 k ceil(k/4) vec4 operations as prt_glossy), then two short dots.
+void prt_glossy_pair(vec4 t[SH_VEC4], float rho_a[SH_K], float rho_b[SH_K], out vec3 ga, out vec3 gb) {
+    vec4 ra[SH_VEC4], rb[SH_VEC4];
+    sh_pack(rho_a, ra);
+    sh_pack(rho_b, rb);
+    for (int c = 0; c < 3; ++c) {
+        vec4 w[SH_VEC4];
+        for (int q = 0; q < SH_VEC4; ++q) {
+            w[q] = vec4(0.0);
+        }
+        for (int j = 0; j < SH_K; ++j) {
+            int row = (c * SH_K + j) * SH_VEC4;
+            float tj = t[j / 4][j % 4];
+            for (int q = 0; q < SH_VEC4; ++q) {
+                w[q] += tj * tpfl_m[row + q];
+            }
+        }
+        float sa = 0.0, sb = 0.0;
+        for (int q = 0; q < SH_VEC4; ++q) {
+            sa += dot(w[q], ra[q]);
+            sb += dot(w[q], rb[q]);
+        }
+        ga[c] = sa;
+        gb[c] = sb;
+    }
+}
+#elif METHOD != METHOD_DIFFUSE && LOBE_GGX
+void prt_glossy_pair(vec4 t[SH_VEC4], float rho_a[SH_K], float rho_b[SH_K], out vec3 ga, out vec3 gb) {
+    ga = prt_glossy(t, rho_a);
+    gb = prt_glossy(t, rho_b);
+}
+#endif
+
 #if METHOD != METHOD_DIFFUSE && METHOD != METHOD_TP && METHOD != METHOD_TPFL
 #error "METHOD must be METHOD_DIFFUSE, METHOD_TP or METHOD_TPFL"
 #endif
 
 #if METHOD != METHOD_DIFFUSE
-// The direct terms, and the lobe about the reflection direction they used.
-PrtTerms prt_direct(vec4 t[SH_VEC4], vec3 n, vec3 v, out float rho[SH_K]) {
+// The direct terms, and the lobe they used (LOBE_GGX 1: rho_A in rho, rho_B in rho_b).
+PrtTerms prt_direct(vec4 t[SH_VEC4], vec3 n, vec3 v, float roughness, out float rho[SH_K],
+                    out float rho_b[SH_K]) {
     PrtTerms terms;
     terms.diffuse = prt_light_dot(t) / PI;
+#if LOBE_GGX
+    prt_lobe_ggx(n, v, roughness, rho, rho_b);       // in the prim's frame, as T and L
+    prt_glossy_pair(t, rho, rho_b, terms.glossy, terms.glossy_b);
+#else
     prt_lobe(to_prim(normalize(reflect(-v, n))), rho);   // the lobe in the prim's frame, as T and L
     terms.glossy = prt_glossy(t, rho);
+    terms.glossy_b = vec3(0.0);
+#endif
     return terms;
 }
 #endif
 
 // t: packed transfer at the shading point (T_i = t[i / 4][i % 4]);
-// n: unit normal on the viewer's side; v: unit vector toward the viewer.
-PrtTerms prt_shade(vec4 t[SH_VEC4], vec3 n, vec3 v) {
+// n: unit normal on the viewer's side; v: unit vector toward the viewer;
+// roughness: material_roughness at the point (read by LOBE_GGX 1).
+PrtTerms prt_shade(vec4 t[SH_VEC4], vec3 n, vec3 v, float roughness) {
 #if METHOD == METHOD_DIFFUSE
-    return PrtTerms(prt_light_dot(t) / PI, vec3(0.0));
+    return PrtTerms(prt_light_dot(t) / PI, vec3(0.0), vec3(0.0));
 #else
-    float rho[SH_K];
-    return prt_direct(t, n, v, rho);
+    float rho[SH_K], rho_b[SH_K];
+    return prt_direct(t, n, v, roughness, rho, rho_b);
 #endif
 }
 
@@ -201,14 +341,17 @@ vec3 prt_t1_glossy(vec4 t1[T1_LAYERS], float rho[SH_K]) {
 
 // prt_shade plus one bounce from t1 (T1 per unit light scale; the top of
 // this file); t1 = 0 gives prt_shade's terms exactly.
-PrtTerms prt_shade_bounce(vec4 t[SH_VEC4], vec4 t1[T1_LAYERS], vec3 n, vec3 v) {
+PrtTerms prt_shade_bounce(vec4 t[SH_VEC4], vec4 t1[T1_LAYERS], vec3 n, vec3 v, float roughness) {
     vec3 s = light_scale.rgb;
 #if METHOD == METHOD_DIFFUSE
-    PrtTerms terms = prt_shade(t, n, v);
+    PrtTerms terms = prt_shade(t, n, v, roughness);
 #else
-    float rho[SH_K];
-    PrtTerms terms = prt_direct(t, n, v, rho);
+    float rho[SH_K], rho_b[SH_K];
+    PrtTerms terms = prt_direct(t, n, v, roughness, rho, rho_b);
     terms.glossy += s * prt_t1_glossy(t1, rho);
+#if LOBE_GGX
+    terms.glossy_b += s * prt_t1_glossy(t1, rho_b);
+#endif
 #endif
     terms.diffuse += s * (SQRT_4PI / PI) * prt_t1_dc(t1);
     return terms;
@@ -218,6 +361,10 @@ PrtTerms prt_shade_bounce(vec4 t[SH_VEC4], vec4 t1[T1_LAYERS], vec3 n, vec3 v) {
 vec3 prt_combine(PrtTerms terms, vec3 albedo, vec3 n, vec3 v) {
 #if METHOD == METHOD_DIFFUSE
     return albedo * terms.diffuse;
+#elif LOBE_GGX
+    vec3 F = material_fresnel(albedo, max(dot(n, v), GGX_COS_VIEW_MIN));   // the reference's clamped n.v
+    return (1.0 - u_metallic_effective) * (vec3(1.0) - F) * albedo * terms.diffuse
+           + material_f0(albedo) * terms.glossy + terms.glossy_b;
 #else
     vec3 F = material_fresnel(albedo, dot(n, v));
     return (1.0 - u_metallic_effective) * (vec3(1.0) - F) * albedo * terms.diffuse + F * terms.glossy;

@@ -5,8 +5,8 @@
 // u_probe_transfer = coefficients 4j .. 4j+3), unit normal, unit view vector
 // and albedo; with BOUNCES 1 also its packed T1 (layer j of
 // u_probe_interreflection, the layout of interreflection.glsl), shaded with
-// prt_shade_bounce. Outputs: 0 Lo = prt_combine, 1 terms.diffuse,
-// 2 terms.glossy.
+// prt_shade_bounce, at the material's roughness. Outputs: 0 Lo = prt_combine,
+// 1 terms.diffuse, 2 terms.glossy, 3 terms.glossy_b.
 // The light block, the method buffer and the material uniforms are the
 // shading pass's (prtusd/testing/probe.py sets them as the delegate does);
 // tests/test_glossy.py compares the outputs with prtusd.shmath.brdf.shade_reference.
@@ -25,6 +25,7 @@ layout(binding = UNIT_INTERREFLECTION) uniform sampler2DArray u_probe_interrefle
 layout(location = 0) out vec4 o_lo;
 layout(location = 1) out vec4 o_diffuse;
 layout(location = 2) out vec4 o_glossy;
+layout(location = 3) out vec4 o_glossy_b;
 
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
@@ -40,11 +41,12 @@ void main() {
     for (int j = 0; j < T1_LAYERS; ++j) {
         t1[j] = texelFetch(u_probe_interreflection, ivec3(p, j), 0);
     }
-    PrtTerms terms = prt_shade_bounce(t, t1, n, v);
+    PrtTerms terms = prt_shade_bounce(t, t1, n, v, material_roughness(vec2(0.0)));
 #else
-    PrtTerms terms = prt_shade(t, n, v);
+    PrtTerms terms = prt_shade(t, n, v, material_roughness(vec2(0.0)));
 #endif
     o_lo = vec4(prt_combine(terms, albedo, n, v), 1.0);
     o_diffuse = vec4(terms.diffuse, 1.0);
     o_glossy = vec4(terms.glossy, 1.0);
+    o_glossy_b = vec4(terms.glossy_b, 1.0);
 }

@@ -25,6 +25,7 @@ in vec2 v_st;
 #if SHADING_VERTEX
 in vec3 v_diffuse;
 in vec3 v_glossy;
+in vec3 v_glossy_b;
 #else
 #include "transfer.glsl"
 #if BOUNCES
@@ -53,20 +54,20 @@ void main() {
     vec3 albedo = material_albedo(v_st);
     vec3 v = view_vector(v_position);
 #if SHADING_VERTEX
-    PrtTerms terms = PrtTerms(v_diffuse, v_glossy);   // interpolated corner terms
+    PrtTerms terms = PrtTerms(v_diffuse, v_glossy, v_glossy_b);   // interpolated corner terms
 #else
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n, t);
 #if BOUNCES
     vec4 t1[T1_LAYERS];
     interreflection_at(v_transfer_uv, t1);
-    PrtTerms terms = prt_shade_bounce(t, t1, n, v);
+    PrtTerms terms = prt_shade_bounce(t, t1, n, v, material_roughness(v_st));
 #else
-    PrtTerms terms = prt_shade(t, n, v);
+    PrtTerms terms = prt_shade(t, n, v, material_roughness(v_st));
 #endif
 #endif
 #if SUN_SHADOWS > 0
-    sun_add(terms, v_position, n, v);   // the sharp suns' direct term (sun.glsl)
+    sun_add(terms, v_position, n, v, material_roughness(v_st));   // the sharp suns' direct term (sun.glsl)
 #endif
     vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
     o_color = vec4(lo, 1.0);

@@ -5,11 +5,13 @@
 // unit direction toward the source, E its RGB illuminance at normal incidence
 // and V its shadow-map visibility at the fragment, sun_add adds
 //   diffuse += E V max(0, n.l) / pi
-//   glossy  += E V max(0, n.l) max(0, rho(l))       (TP/TPFL)
+//   glossy  += E V max(0, n.l) max(0, rho(l))       (TP/TPFL, LOBE_GGX 0)
 // rho(l) = sum_l u_lobe_zonal[l] (2l+1)/(4 pi) P_l(r.l): the material's lobe
 // about r = reflect(-v, n) as the SH shading sees it (material.glsl; the
-// addition theorem of sum_m y_lm(r) y_lm(l), so frame-free). prt_combine
-// weighs both terms as it weighs the PRT ones.
+// addition theorem of sum_m y_lm(r) y_lm(l), so frame-free). LOBE_GGX 1:
+//   glossy += E V max(0, n.l) a(l),  glossy_b += E V max(0, n.l) b(l)
+// with the exact GGX slice f_s = F0 a + b at l (prt.glsl, prt_ggx_slice; no
+// band limit on a sharp light). prt_combine weighs the terms as it weighs the PRT ones.
 // Visibility (sun_visibility): PCF over the pixel's footprint (MSAA shades
 // once per pixel, so a shadow edge inside a surface is antialiased here or
 // not at all) widened by the disk's penumbra from a blocker search (PCSS).
@@ -95,7 +97,7 @@ float sun_visibility(int s, vec3 p, vec3 n, vec3 dp_dx, vec3 dp_dy, float cos_nl
     return sum / float(nx * ny);
 }
 
-#if METHOD != METHOD_DIFFUSE
+#if METHOD != METHOD_DIFFUSE && !LOBE_GGX
 // rho(l) of the lobe about r (top of this file), by the Legendre recurrence.
 float sun_lobe(float x) {
     float p_prev = 1.0, p = x;
@@ -110,7 +112,7 @@ float sun_lobe(float x) {
 }
 #endif
 
-void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v) {
+void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v, float roughness) {
     vec3 dp_dx = dFdx(p), dp_dy = dFdy(p);     // in uniform control flow
     for (int s = 0; s < SUN_SHADOWS; ++s) {
         vec3 l = u_sun_direction[s];
@@ -121,7 +123,12 @@ void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v) {
         float visible = u_sun_casts[s] > 0.5 ? sun_visibility(s, p, n, dp_dx, dp_dy, cos_nl) : 1.0;
         vec3 e = u_sun_illuminance[s] * (cos_nl * visible);
         terms.diffuse += e / PI;
-#if METHOD != METHOD_DIFFUSE
+#if METHOD != METHOD_DIFFUSE && LOBE_GGX
+        float ga, gb;
+        prt_ggx_slice(n, v, l, roughness, ga, gb);
+        terms.glossy += e * ga;
+        terms.glossy_b += e * gb;
+#elif METHOD != METHOD_DIFFUSE
         terms.glossy += e * sun_lobe(dot(normalize(reflect(-v, n)), l));
 #endif
     }

@@ -301,6 +301,9 @@ def frames_options(func):
               help="1 adds one bounce of inter-reflected light from each mesh's inter-reflection texture "
                    "(prtusd bake --bounces 1), scaled by the dome's current intensity, exposure and colour; "
                    "meshes without one are reported and get none. 0 ignores those textures.")
+@click.option("--lobe", type=click.Choice(["ggx", "phong"]), default="ggx", show_default=True,
+              help="Glossy lobe of tp/tpfl: ggx is UsdPreviewSurface's GGX from its SH table (what prtusd "
+                   "reference renders by default); phong the normalized cosⁿ lobe about r, for comparison.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
               help="Samples per pixel, box-filtered; 1 turns multisampling off.")
 @click.option("--aov", type=click.Choice(["color", "depth", "normal", "primId", "ao", "bands", "stale", "charts",
@@ -324,14 +327,14 @@ def frames_options(func):
                    "disk in SH), or auto: sharp for angle <= 30 degrees (docs/lights.md: measured).")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary of what was written on stdout.")
 @common_options
-def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, msaa, aov,
-                   reference_image, exposure, tone, background, light_window, sun, as_json, report) -> None:
+def render_command(stage, output, camera, width, height, frames, time_code, method, shading, bounces, lobe, msaa,
+                   aov, reference_image, exposure, tone, background, light_window, sun, as_json, report) -> None:
     """Render STAGE offscreen with transfer-texture PRT."""
     from prtusd.render.engine import RenderSettings, parse_frames, render_to_files
 
     settings = RenderSettings(width=width, height=height, camera=camera, method=method, shading=shading,
-                              bounces=bounces, frames=parse_frames(frames) if frames else None, time=time_code,
-                              msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background,
+                              bounces=bounces, lobe=lobe, frames=parse_frames(frames) if frames else None,
+                              time=time_code, msaa=msaa, aov=aov, exposure=exposure, tone=tone, background=background,
                               light_window=light_window, sun=sun, reference=reference_image)
     started = time.perf_counter()
     written = render_to_files(stage, output, settings, report=report)

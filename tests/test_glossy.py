@@ -7,7 +7,9 @@ a white furnace, a rough lobe against the diffuse result, rotations); and
 TP against TPFL, fragment against vertex. Stages come from prtusd.testing.stages
 and prtusd.testing.synthetic (transfer textures from closed forms), so these
 tests do not depend on the bake. Every GL test runs in one headless EGL
-context and asserts GL records no error.
+context and asserts GL records no error. Every test here renders the
+Phong lobe (``lobe="phong"``: the closed forms are the cosⁿ lobe's);
+tests/test_glossy_ggx.py checks the GGX lobe the renderer defaults to.
 
 Tolerances
 ----------
@@ -79,7 +81,7 @@ pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 def render(stage, gl, time=None, **kw):
     """(frame, {path: prim id}, renderer stats, light SH) of one frame."""
-    with Renderer(stage, RenderSettings(**kw), gl=gl) as r:
+    with Renderer(stage, RenderSettings(**{"lobe": "phong", **kw}), gl=gl) as r:
         frame = r.render(time)
         ids = {m.path: m.prim_id for m in r.index.current.meshes}
         light = r.delegate.light_sh.copy()
@@ -167,7 +169,7 @@ def test_glsl_shading_equals_the_float64_reference(gl, method, name):
     """Lo, its diffuse sum and its triple product equal brdf.shade_reference / sh.triple_product."""
     material = MATERIALS[name]
     L, T, n, v = random_points(seed=len(name))
-    out = shade_points(gl, L, T, n, v, material, method=method)
+    out = shade_points(gl, L, T, n, v, material, lobe="phong", method=method)
     bound = expected_error(L, T, n, v, material)
     assert_within((out["lo"] - brdf.shade_reference(L, T, n, v, material)), bound)
     rho = brdf.lobe_sh(material, brdf.reflect(v, n), BANDS)
@@ -188,14 +190,14 @@ def test_other_band_counts(gl, method, bands):
     """
     material = MATERIALS["dielectric-0.4"]
     L, T, n, v = random_points(seed=bands, n=64, bands=bands)
-    out = shade_points(gl, L, T, n, v, material, method=method)
+    out = shade_points(gl, L, T, n, v, material, lobe="phong", method=method)
     assert_within(out["lo"] - brdf.shade_reference(L, T, n, v, material), expected_error(L, T, n, v, material))
 
 
 def test_dense_loop_gives_the_sparse_result(gl):
     material = MATERIALS["dielectric-0.4"]
     L, T, n, v = random_points(seed=7, n=64)
-    dense = shade_points(gl, L, T, n, v, material, method="tp", tp_variant="dense")
+    dense = shade_points(gl, L, T, n, v, material, lobe="phong", method="tp", tp_variant="dense")
     assert_within((dense["lo"] - brdf.shade_reference(L, T, n, v, material)),
                                  expected_error(L, T, n, v, material))
 
@@ -204,7 +206,7 @@ def test_dense_loop_gives_the_sparse_result(gl):
 def test_windowed_lobe_reaches_the_shader(gl, window):
     material = MATERIALS["mirror"]
     L, T, n, v = random_points(seed=11, n=64)
-    out = shade_points(gl, L, T, n, v, material, method="tpfl", lobe_window=window)
+    out = shade_points(gl, L, T, n, v, material, lobe="phong", method="tpfl", lobe_window=window)
     ref = brdf.shade_reference(L, T, n, v, material, window=window)
     assert_within((out["lo"] - ref), expected_error(L, T, n, v, material, window))
     plain = brdf.shade_reference(L, T, n, v, material)
@@ -331,7 +333,7 @@ def test_rotating_the_dome_rotates_the_highlight(gl, stage_builder, stage_dir):
     op.Set(90.0, 1.0)
     stage = b.save()
     for method in GLOSSY_METHODS:
-        with Renderer(stage, RenderSettings(width=48, height=48, method=method, msaa=1), gl=gl) as r:
+        with Renderer(stage, RenderSettings(width=48, height=48, method=method, msaa=1, lobe="phong"), gl=gl) as r:
             before = r.render(0.0)
             after = r.render(1.0)
             assert r.delegate.stats.mesh_uploads == 1

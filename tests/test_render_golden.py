@@ -72,6 +72,10 @@ CASES = {
     # A synthetic shadow on the 2-triangle floor, per fragment and per vertex.
     "sphere_shadow_fragment": (_sphere_shadow, {"shading": "fragment"}),
     "sphere_shadow_vertex": (_sphere_shadow, {"shading": "vertex"}),
+    # The baked stage through TPFL: the Phong lobe (its baseline is the frame from before the GGX lobe
+    # existed, unchanged) and the default GGX lobe.
+    "demo_baked_tpfl_phong": (_demo_baked, {"method": "tpfl", "lobe": "phong"}),
+    "demo_baked_tpfl_ggx": (_demo_baked, {"method": "tpfl"}),
 }
 
 

@@ -71,10 +71,13 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.glossy import (
     LOBE_WINDOWS,
+    LOBES,
     TP_VARIANTS,
     GlossyMaterial,
+    bind_lobe_table,
     dense_tripling_bytes,
     glossy_material,
+    lobe_table_texture,
     set_material_uniforms,
     tpfl_block_bytes,
     tpfl_block_size,
@@ -193,7 +196,9 @@ class RenderDelegate:
     tp_variant : {"sparse", "dense"}
         TP's inner loop (``TP_DENSE``); dense is the benchmark's baseline.
     lobe_window : {"none", "hann", "lanczos"}
-        Window on the glossy lobe's zonal coefficients.
+        Window on the Phong lobe's zonal coefficients.
+    lobe : {"ggx", "phong"}
+        The glossy lobe (``LOBE_GGX``; :mod:`prtusd.render.glossy`): GGX reads the lobe table.
     bounces : {0, 1}
         1 reads every mesh's inter-reflection texture T1 (``BOUNCES``).
     light_window : {"none", "hann", "lanczos"}
@@ -202,7 +207,7 @@ class RenderDelegate:
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
-                 bounces: int = 0, light_window: str = "none") -> None:
+                 bounces: int = 0, light_window: str = "none", lobe: str = "ggx") -> None:
         self.shading_method = by_name(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
@@ -213,6 +218,8 @@ class RenderDelegate:
         for name, win in (("lobe", lobe_window), ("light", light_window)):
             if win not in LOBE_WINDOWS:
                 raise PrtError(f"unknown {name} window {win!r}; choose {', '.join(LOBE_WINDOWS)}")
+        if lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {lobe!r}; choose {', '.join(LOBES)}")
         if bounces not in BOUNCES:
             raise PrtError(f"--bounces must be 0 or 1, got {bounces}")
         self.gl = gl
@@ -224,6 +231,7 @@ class RenderDelegate:
         self.texture_precision = texture_precision
         self.tp_variant = tp_variant
         self.lobe_window = lobe_window
+        self.lobe = lobe
         self.light_window = light_window
         self.bounces = int(bounces)
         self.report = ensure(report)
@@ -255,6 +263,9 @@ class RenderDelegate:
         elif self.shading_method.block == "tpfl":
             self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
         # The light in every drawn prim's frame (and TPFL's matrices per distinct rotation), bound per draw.
+        # GGX: the lobe table at this band count (render/glossy.py), bound with each material.
+        self.lobe_table = (lobe_table_texture(self.ctx, self.bands)
+                           if self.shading_method.glossy and lobe == "ggx" else None)
         self.prim_lights = PrimLightTable(self.ctx, self.bands, tpfl=self.shading_method.block == "tpfl")
         self._light_version = 0
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
@@ -268,7 +279,7 @@ class RenderDelegate:
         return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
                 "TP_DENSE": int(self.shading_method.block == "tripling" and self.tp_variant == "dense"),
-                "BOUNCES": self.bounces, **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
+                "BOUNCES": self.bounces, "LOBE_GGX": int(self.lobe == "ggx"), **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
@@ -276,7 +287,7 @@ class RenderDelegate:
         ``aux``: the shading program also writes normal and prim id.
         """
         key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux, self.sun_shadows,
-               self.debug_view)
+               self.debug_view, self.lobe)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
             if self.debug_view:                      # a debug view of the bake (prtusd/render/debugviews.py)
@@ -540,6 +551,8 @@ class RenderDelegate:
         set_uniform(prog, "u_use_specular_workflow", int(bool(mat.use_specular_workflow)))
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
         set_material_uniforms(prog, mres.glossy)
+        if self.lobe_table is not None:
+            bind_lobe_table(prog, *self.lobe_table)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
 
     def fullscreen_vao(self, prog):
@@ -573,6 +586,6 @@ class RenderDelegate:
         self._albedo_cache.clear()
         self._programs.clear()
         for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d,
-                    self.dummy_storage):
+                    self.dummy_storage, self.lobe_table[0] if self.lobe_table is not None else None):
             if obj is not None:
                 obj.release()

@@ -53,7 +53,7 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
+from prtusd.render.glossy import LOBE_WINDOWS, LOBES, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
 from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
@@ -107,8 +107,12 @@ class RenderSettings:
     tp_variant : {"sparse", "dense"}
         ``method="tp"``: loop over the unique sparse tripling entries, or the
         dense k³ loop (the benchmark's baseline; same result, slower).
+    lobe : {"ggx", "phong"}
+        The glossy lobe of ``tp``/``tpfl``: UsdPreviewSurface's GGX from its SH
+        table (default), or the normalized cosⁿ lobe about r, for comparison
+        (:mod:`prtusd.render.glossy`).
     lobe_window : {"none", "hann", "lanczos"}
-        Window on the glossy lobe's zonal coefficients (tames ringing of
+        Window on the Phong lobe's zonal coefficients (tames ringing of
         sharp lobes; :func:`prtusd.shmath.zonal.window`). ``tp``/``tpfl`` only.
     light_window : {"none", "hann", "lanczos"}
         Window on the DistantLights' SH caps (rings less, a softer and weaker sun; docs/lights.md).
@@ -133,6 +137,7 @@ class RenderSettings:
     background: str = "dome"
     texture_precision: str = "float"
     tp_variant: str = "sparse"
+    lobe: str = "ggx"
     lobe_window: str = "none"
     light_window: str = "none"
     #: ``aov="error"``: the frame (an image file, linear EXR or sRGB PNG) the colour is compared with
@@ -160,6 +165,8 @@ class RenderSettings:
             raise PrtError(f"unknown texture precision {self.texture_precision!r}; choose float or half")
         if self.tp_variant not in TP_VARIANTS:
             raise PrtError(f"unknown TP variant {self.tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
+        if self.lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {self.lobe!r}; choose {', '.join(LOBES)}")
         if self.lobe_window not in LOBE_WINDOWS:
             raise PrtError(f"unknown lobe window {self.lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         if self.light_window not in LOBE_WINDOWS:
@@ -279,7 +286,7 @@ class Renderer:
             self.delegate = RenderDelegate(self.gl, self.settings.method, self.settings.shading,
                                            self._bands(scene), self.settings.texture_precision, self.report,
                                            tp_variant=self.settings.tp_variant,
-                                           lobe_window=self.settings.lobe_window,
+                                           lobe_window=self.settings.lobe_window, lobe=self.settings.lobe,
                                            bounces=self.settings.bounces,
                                            light_window=self.settings.light_window)
         sharp = self.suns.select(scene.lights)

@@ -1,12 +1,35 @@
-"""CPU side of glossy PRT (TP, TPFL): lobe and Fresnel uniforms, the tripling and TPFL buffers.
+"""CPU side of glossy PRT (TP, TPFL): lobe and Fresnel uniforms, the GGX lobe table, the tripling and TPFL buffers.
 
-The material model is :mod:`prtusd.shmath.brdf`'s (the renderer only packs it for
-the GPU): per material the lobe's zonal coefficients (exact closed form,
-optionally windowed), the dielectric F0 and the effective metallic; per
-fragment (``glsl/prt.glsl``) ``F = Schlick(lerp(F0, albedo, m), n·v)``,
-``ρ_lm = √(4π/(2l+1))·z_l·y_lm(r)`` with ``r = reflect(−v, n)`` and
+Two lobes (``lobe``, :data:`LOBES`; the shaders' ``LOBE_GGX``), both packed
+here for the GPU from :mod:`prtusd.shmath` so the renderer and the reference
+cannot drift. Per material the dielectric F0 and the effective metallic;
+per fragment ``F0 = lerp(F0_dielectric, albedo, m)`` and ``F = Schlick(F0, n·v)``.
+
+``ggx`` (default): UsdPreviewSurface's GGX (:mod:`prtusd.shmath.ggx`), the
+split lobe of :mod:`prtusd.shmath.ggx_table` read per fragment from the
+table texture (:func:`lobe_table_texels`) at (roughness, n·v):
+``ρ_A,lm = √(4π/(2l+1))·z_A,l·y_lm(d)``, ρ_B alike, d the table's dominant
+direction in the n–r plane, and
+
+    Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F0·Σ_ijk C_ijk L_i T_j ρ_A,k + Σ_ijk C_ijk L_i T_j ρ_B,k
+
+(Fresnel at h·v inside the lobe). ``phong``: :mod:`prtusd.shmath.brdf`'s
+normalized cosⁿ lobe about ``r = reflect(−v, n)``, per material its zonal
+coefficients (exact closed form, optionally windowed),
+``ρ_lm = √(4π/(2l+1))·z_l·y_lm(r)`` and
 
     Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F·Σ_ijk C_ijk L_i T_j ρ_k.
+
+The GGX lobe table (``u_lobe_table``, ``UNIT_LOBE_TABLE``)
+-----------------------------------------------------------
+A ``sampler2DArray`` RGBA32F of M × R texels (n·v nodes × roughness
+nodes of :func:`prtusd.shmath.ggx_table.grid`, uniform in √μ and in
+roughness) and ``⌈(2B+1)/4⌉`` layers holding, for the shaders' B bands,
+the 2B + 1 values ``θ_d, f_l·z_A,l (l < B), f_l·z_B,l (l < B)``,
+``f_l = √(4π/(2l+1))``, value v at layer v // 4, channel v % 4. The shader
+interpolates it bilinearly with ``texelFetch`` (the arithmetic of
+:func:`prtusd.shmath.ggx_table.lookup`); ``u_lobe_sqrt_cos_min`` is √μ of
+the first n·v node. Uploaded once per band count (per delegate).
 
 Buffers (binding point 1 of ``glsl/common.glsl``, ``BINDING_METHOD_BLOCK``)
 ---------------------------------------------------------------------------
@@ -45,10 +68,14 @@ import math
 from dataclasses import dataclass
 from itertools import permutations
 
+import moderngl
 import numpy as np
 
-from prtusd.render.gpu import set_uniform
-from prtusd.shmath import brdf, triple
+from prtusd.render.gpu import UNIT_LOBE_TABLE, set_uniform
+from prtusd.shmath import brdf, ggx_table, triple
+
+LOBES = ("ggx", "phong")
+"""``lobe`` values: UsdPreviewSurface's GGX (the table) or the normalized cosⁿ lobe about r."""
 
 LOBE_WINDOWS = ("none", "hann", "lanczos")
 """``lobe_window`` values (:func:`prtusd.shmath.zonal.window` kinds)."""
@@ -89,6 +116,37 @@ def glossy_material(material, bands: int, window: str = "none") -> GlossyMateria
                           f0_dielectric=brdf.fresnel_f0_dielectric(material).astype(np.float32),
                           metallic=float(brdf.effective_metallic(material)),
                           exponent=float(brdf.lobe_exponent(material)))
+
+
+def lobe_table_texels(bands: int, table: ggx_table.LobeTable | None = None) -> tuple[np.ndarray, float]:
+    """The GGX lobe table texture of ``bands`` bands (module docs): ``(layers, R, M, 4)`` float32 and √μ₀.
+
+    Raises ValueError where the table's nodes are not uniform in roughness and √μ (the shader's indexing).
+    """
+    t = ggx_table.load_table() if table is None else table
+    s = np.sqrt(t.cos_view.astype(np.float64))
+    for nodes in (t.roughness, s):
+        if not np.allclose(np.diff(nodes), (nodes[-1] - nodes[0]) / (nodes.size - 1), rtol=1e-6, atol=1e-9):
+            raise ValueError("the GGX lobe table's nodes are not uniform in roughness and √(n·v)")
+    if not (t.roughness[0] == 0.0 and t.roughness[-1] == 1.0 and s[-1] == 1.0):
+        raise ValueError("the GGX lobe table must span roughness 0..1 and n·v up to 1")
+    b = int(bands)
+    factors = np.sqrt(4.0 * math.pi / (2 * np.arange(b) + 1))
+    values = np.concatenate([t.theta_d[..., b - 1, None], t.zonal_a[..., b - 1, :b] * factors,
+                             t.zonal_b[..., b - 1, :b] * factors], axis=-1)          # (R, M, 2B+1)
+    layers = (2 * b + 4) // 4
+    padded = np.zeros(values.shape[:2] + (4 * layers,), np.float32)
+    padded[..., :values.shape[-1]] = values
+    return np.ascontiguousarray(np.moveaxis(padded.reshape(values.shape[:2] + (layers, 4)), 2, 0)), float(s[0])
+
+
+def lobe_table_texture(ctx, bands: int):
+    """The GGX lobe table as a moderngl ``texture_array`` (:func:`lobe_table_texels`) and √μ₀."""
+    texels, sqrt_cos_min = lobe_table_texels(bands)
+    layers, rows, cols = texels.shape[:3]
+    tex = ctx.texture_array((cols, rows, layers), 4, texels.tobytes(), dtype="f4")
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return tex, sqrt_cos_min
 
 
 def symmetric_tripling(bands: int) -> tuple[np.ndarray, np.ndarray]:
@@ -166,3 +224,9 @@ def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
     set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
     set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)
     set_uniform(prog, "u_metallic_effective", float(glossy.metallic))
+
+
+def bind_lobe_table(prog, texture, sqrt_cos_min: float) -> None:
+    """Bind the GGX lobe table (:func:`lobe_table_texture`) at ``UNIT_LOBE_TABLE`` and set ``u_lobe_sqrt_cos_min``."""
+    texture.use(location=UNIT_LOBE_TABLE)
+    set_uniform(prog, "u_lobe_sqrt_cos_min", float(sqrt_cos_min))

@@ -35,6 +35,7 @@ UNIT_INTERREFLECTION = 7            #: sampler2DArray: T1, T1_LAYERS RGBA layers
 UNIT_SUN_SHADOW = 8                 #: sampler2DShadow[SUN_SHADOWS]: the sharp suns' shadow maps (8 onward)
 UNIT_SUN_DEPTH = 12                 #: sampler2D[SUN_SHADOWS]: the same maps, no compare (blocker search)
 UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (render/debugviews.py)
+UNIT_LOBE_TABLE = 17                #: sampler2DArray: the GGX lobe table (render/glossy.py, LOBE_GGX 1)
 
 
 def shader_constants() -> dict[str, int]:

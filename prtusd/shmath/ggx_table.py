@@ -56,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prtusd.shmath import ggx
+from prtusd.shmath import brdf, ggx, triple
 from prtusd.shmath.sampling import orthonormal_frames
 from prtusd.shmath.sh import eval_basis, expand_bands
 from prtusd.shmath.vec import unit
@@ -282,3 +282,28 @@ def lobe_sh(n: np.ndarray, v: np.ndarray, roughness, f0: np.ndarray, bands: int,
     z = z * scale[None, :, None]
     y = eval_basis(dominant_direction(n, v, theta), bands)                    # (N, B²)
     return y[:, :, None] * np.moveaxis(expand_bands(np.moveaxis(z, 1, -1)), -1, 1)
+
+
+def shade_table(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, material, *,
+                albedo: np.ndarray | None = None, table: LobeTable | None = None) -> np.ndarray:
+    r"""The renderer's GGX shading expression in float64 (``LOBE_GGX 1`` of ``glsl/prt.glsl``).
+
+    ``Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F0·Σ C L T ρ_A + Σ C L T ρ_B``,
+    ``F = Schlick(F0, n·v)`` at the clamped n·v, ρ_A and ρ_B this table's lobe
+    (:func:`lobe_sh` with F0 = 0 and the difference at F0 = 1). Arguments as
+    :func:`prtusd.shmath.brdf.shade_reference`; returns (N, 3) float64.
+    """
+    L = np.asarray(L, np.float64)
+    T2 = np.atleast_2d(np.asarray(T, np.float64))
+    n2 = unit(np.atleast_2d(np.asarray(n, np.float64)))
+    v2 = unit(np.atleast_2d(np.asarray(v, np.float64)))
+    count = max(T2.shape[0], n2.shape[0], v2.shape[0])
+    T2, n2, v2 = (np.broadcast_to(x, (count, x.shape[1])) for x in (T2, n2, v2))
+    bands = int(round(math.sqrt(L.shape[0])))
+    a = np.broadcast_to(np.asarray(material.diffuse_color if albedo is None else albedo, np.float64), (count, 3))
+    f0 = brdf.fresnel_f0(material, a)
+    F = brdf.schlick(f0, np.sum(n2 * ggx.clamp_view(n2, v2), axis=1))
+    diffuse = brdf.diffuse_weight(material, F) * a / math.pi * (T2 @ L)
+    rho_b = lobe_sh(n2, v2, material.roughness, np.zeros(3), bands, table)[..., 0]
+    rho_a = lobe_sh(n2, v2, material.roughness, np.ones(3), bands, table)[..., 0] - rho_b
+    return diffuse + f0 * triple.triple_product(L, T2, rho_a) + triple.triple_product(L, T2, rho_b)

@@ -8,7 +8,8 @@ render delegate sets them (:class:`prtusd.render.delegate.RenderDelegate`
 owns them here too). One point per texel of an RGBA32F target, fetched
 with ``texelFetch`` (no filtering): the outputs are the shader's float32
 arithmetic on float32 inputs, to compare with
-:func:`prtusd.shmath.brdf.shade_reference` in float64. With ``interreflection``
+:func:`prtusd.shmath.brdf.shade_reference` (``lobe="phong"``) or
+:func:`prtusd.shmath.ggx_table.shade_table` (``lobe="ggx"``) in float64. With ``interreflection``
 (T1 per point, per unit light scale) the probe runs ``prt_shade_bounce``
 instead, the ``BOUNCES 1`` shading, with ``light_scale`` in the light
 block; :func:`prtusd.shmath.brdf.shade_indirect` is its float64
@@ -21,7 +22,7 @@ import moderngl
 import numpy as np
 
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.glossy import glossy_material, set_material_uniforms
+from prtusd.render.glossy import bind_lobe_table, glossy_material, set_material_uniforms
 from prtusd.render.gpu import (
     BINDING_LIGHT_BLOCK,
     BINDING_METHOD_BLOCK,
@@ -38,7 +39,7 @@ PROBE_WIDTH = 64
 def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarray, views: np.ndarray,
                  material, *, method: str = "tp", albedo: np.ndarray | None = None, tp_variant: str = "sparse",
                  lobe_window: str = "none", interreflection: np.ndarray | None = None,
-                 light_scale=None) -> dict[str, np.ndarray]:
+                 light_scale=None, lobe: str = "ggx") -> dict[str, np.ndarray]:
     """Shade N points with the GLSL of ``method``.
 
     Parameters
@@ -56,7 +57,7 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
     method : {"diffuse", "tp", "tpfl"}
     albedo : (N, 3) or (3,) array, optional
         Default the material's ``diffuse_color``.
-    tp_variant, lobe_window
+    tp_variant, lobe_window, lobe
         As :class:`prtusd.render.engine.RenderSettings`.
     interreflection : (N, k, 3) array, optional
         T1 at the points, per unit light scale; given, the points are shaded
@@ -68,8 +69,8 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
     Returns
     -------
     dict
-        ``lo``, ``diffuse`` and ``glossy``, each (N, 3) float32: Lo and the
-        two terms of ``prt_shade`` (see glsl/prt.glsl).
+        ``lo``, ``diffuse``, ``glossy`` and ``glossy_b``, each (N, 3) float32: Lo and the
+        terms of ``prt_shade`` (see glsl/prt.glsl).
     """
     light = np.asarray(light, dtype=np.float64)
     k = light.shape[0]
@@ -92,7 +93,7 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
     ctx = gl.ctx
     bounces = int(interreflection is not None)
     delegate = RenderDelegate(gl, method, "fragment", bands, tp_variant=tp_variant, lobe_window=lobe_window,
-                              bounces=bounces)
+                              bounces=bounces, lobe=lobe)
     objs = []
     try:
         delegate.set_light_coefficients(light, light_scale)
@@ -106,7 +107,7 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
             t1_arr = np.stack([grid(t1[:, 4 * j:4 * j + 4], 4) for j in range(t1_layers)])
             inputs.append(ctx.texture_array((w, h, t1_layers), 4, t1_arr.tobytes(), dtype="f4"))
             units.append(UNIT_INTERREFLECTION)
-        targets = [ctx.texture((w, h), 4, dtype="f4") for _ in range(3)]
+        targets = [ctx.texture((w, h), 4, dtype="f4") for _ in range(4)]
         fbo = ctx.framebuffer(color_attachments=targets)
         prog = gl.program("fullscreen.vert", "prt_probe.frag", delegate.defines)   # the context's
         vao = ctx.vertex_array(prog, [])
@@ -120,14 +121,17 @@ def shade_points(gl, light: np.ndarray, transfer: np.ndarray, normals: np.ndarra
         for unit, tex in zip(units, inputs):
             tex.use(location=unit)
         set_uniform(prog, "u_diffuse_color", np.asarray(material.diffuse_color, np.float32))
+        set_uniform(prog, "u_roughness", float(material.roughness))
         set_material_uniforms(prog, glossy_material(material, bands, lobe_window))
+        if delegate.lobe_table is not None:
+            bind_lobe_table(prog, *delegate.lobe_table)
         delegate.bind_light()
         fbo.use()
         ctx.viewport = (0, 0, w, h)
         ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND | moderngl.CULL_FACE)
         vao.render(moderngl.TRIANGLES, vertices=3)
         out = {name: np.frombuffer(t.read(), dtype=np.float32).reshape(h * w, 4)[:n, :3].copy()
-               for name, t in zip(("lo", "diffuse", "glossy"), targets)}
+               for name, t in zip(("lo", "diffuse", "glossy", "glossy_b"), targets)}
         gl.check("the PRT probe")
         return out
     finally:
