@@ -21,7 +21,7 @@ from pxr import Gf, UsdShade
 
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.glossy import glossy_material
-from prtusd.render.texspace import TextureSpace, lobe_bands, u_bytes_per_texel, u_layers
+from prtusd.render.texspace import TextureSpace, ggx_lobe_bands, lobe_bands, u_bytes_per_texel, u_layers
 from prtusd.shmath.zonal import clamped_cosine_zonal
 from prtusd.testing import stages as stagegen
 from prtusd.testing import synthetic
@@ -58,10 +58,10 @@ def stages(tmp_path_factory):
     return out
 
 
-def _frames(path, gl, bounces=0):
+def _frames(path, gl, bounces=0, lobe="ggx"):
     got = {}
     for method in ("tpfl", "tpfl-texture"):
-        with Renderer(str(path), RenderSettings(method=method, bounces=bounces, **SIZE), gl=gl) as r:
+        with Renderer(str(path), RenderSettings(method=method, bounces=bounces, lobe=lobe, **SIZE), gl=gl) as r:
             got[method] = r.render().color
             space = r.delegate.texture_space
             if space is not None:
@@ -70,17 +70,23 @@ def _frames(path, gl, bounces=0):
     return got
 
 
-@pytest.mark.parametrize("name, bounces", [("sharp", 0), ("sharp", 1), ("rough", 0), ("rough", 1)])
-def test_frames_equal_per_fragment_tpfl(stages, gl, name, bounces):
-    got = _frames(stages[name], gl, bounces)
+@pytest.mark.parametrize("name, bounces, lobe", [("sharp", 0, "ggx"), ("sharp", 1, "ggx"), ("rough", 0, "ggx"),
+                                                 ("rough", 1, "ggx"), ("rough", 0, "phong"), ("sharp", 1, "phong")])
+def test_frames_equal_per_fragment_tpfl(stages, gl, name, bounces, lobe):
+    got = _frames(stages[name], gl, bounces, lobe)
     per_fragment, bands, nbytes, updates = got["space"]
     assert per_fragment == {"/World/Sphere": "no transfer texture (unshadowed fallback)"}
     materials = read_scene(open_stage(stages[name])).materials
-    floor = glossy_material(next(m for m in materials if str(m.path).endswith("FloorMat")), 5)
-    assert bands == {min(4 if name == "sharp" else 5, lobe_bands(floor.lobe_factors))}
-    if name == "rough" and floor.exponent == 0:
-        assert bands == {4}       # 5 bands baked; roughness 1's lobe (cosⁿ, n = 0) is 0 at band 4
-    assert nbytes == 24 * 24 * u_bytes_per_texel(4) and updates == 1
+    floor_mat = next(m for m in materials if str(m.path).endswith("FloorMat"))
+    floor = glossy_material(floor_mat, 5)
+    baked = 4 if name == "sharp" else 5
+    if lobe == "phong":
+        assert bands == {min(baked, lobe_bands(floor.lobe_factors))}
+        if name == "rough" and floor.exponent == 0:
+            assert bands == {4}       # 5 bands baked; roughness 1's lobe (cosⁿ, n = 0) is 0 at band 4
+    else:
+        assert bands == {ggx_lobe_bands(floor_mat.roughness, baked)}
+    assert nbytes == 24 * 24 * u_bytes_per_texel(max(bands)) and updates == 1
     floor_lit = got["tpfl"][..., :3].max()
     assert floor_lit > 0.05
     assert _psnr(got["tpfl"], got["tpfl-texture"]) >= 60.0
