@@ -43,12 +43,20 @@ import math
 
 import numpy as np
 
-from prtusd.shmath.cap import distant_coefficients
+from prtusd.shmath.cap import cap_zonal, distant_coefficients
 from prtusd.shmath.sh import eval_basis
 from prtusd.shmath.vec import unit
+from prtusd.shmath.zonal import rotate_zonal
 
 #: Midpoint-grid size per side of :func:`emitter_quadrature` (64² = 4,096 surface elements).
 QUADRATURE_SIDE = 64
+
+#: :func:`area_coefficients_at` takes a coarser grid where a light looks small: the side is
+#: ``QUADRATURE_SIDE · (angular radius)/(π/4)``, at least this (a light under 5.6° gets 8² elements).
+MIN_SIDE = 8
+
+#: Directions per batch of :func:`area_coefficients_at` (bounds its memory: this × k float64).
+_BATCH = 1 << 17
 
 _LOCAL_NORMAL_RECT = np.array([0.0, 0.0, -1.0])
 
@@ -161,10 +169,10 @@ def solid_angle(light, point) -> float:
     return float(element_solid_angles(light, p)[1].sum())
 
 
-def element_solid_angles(light, point) -> tuple[np.ndarray, np.ndarray]:
+def element_solid_angles(light, point, quadrature=None) -> tuple[np.ndarray, np.ndarray]:
     """(M, 3) unit directions from ``point`` to the quadrature's elements and (M,) their solid angles."""
     p = np.asarray(point, dtype=np.float64)
-    pts, nrm, w = emitter_quadrature(light)
+    pts, nrm, w = emitter_quadrature(light) if quadrature is None else quadrature
     v = pts - p
     d2 = np.einsum("ij,ij->i", v, v)
     omega = unit(v)
@@ -189,3 +197,39 @@ def area_coefficients(light, point, bands: int) -> np.ndarray:
     if not keep.any():
         return np.zeros(bands * bands)
     return eval_basis(omega[keep], bands).T @ dw[keep]
+
+
+def area_coefficients_at(light, points, bands: int) -> np.ndarray:
+    """(N, k) :func:`area_coefficients` at each of ``points`` (N, 3), in batches.
+
+    The grid's side follows the light's angular radius from each point
+    (:data:`MIN_SIDE` … :data:`QUADRATURE_SIDE`: a light looking small gets
+    fewer elements); a uniformly scaled sphere is its exact cap at each point.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    k = bands * bands
+    out = np.zeros((len(points), k))
+    sphere = _uniform_sphere(light)
+    if sphere is not None:
+        v = sphere[0] - points
+        d = np.linalg.norm(v, axis=1)
+        outside = np.flatnonzero(d > sphere[1])
+        for i in outside:
+            out[i] = rotate_zonal(cap_zonal(math.asin(sphere[1] / d[i]), bands), (v[i] / d[i])[None])[0]
+        return out
+    pts16 = emitter_quadrature(light, side=16)[0]
+    centre = 0.5 * (pts16.min(0) + pts16.max(0))
+    radius = float(np.linalg.norm(pts16 - centre, axis=1).max())
+    gap = np.maximum(np.linalg.norm(points - centre, axis=1) - radius, 1e-300)
+    sides = np.clip(np.ceil(QUADRATURE_SIDE * np.arctan(radius / gap) / (0.25 * math.pi)), MIN_SIDE,
+                    QUADRATURE_SIDE).astype(int)
+    for side in np.unique(sides):
+        idx = np.flatnonzero(sides == side)
+        quad = emitter_quadrature(light, side=int(side))
+        per = max(1, _BATCH // len(quad[2]))
+        for start in range(0, len(idx), per):
+            chunk = idx[start:start + per]
+            omega, dw = zip(*(element_solid_angles(light, points[i], quad) for i in chunk))
+            y = eval_basis(np.concatenate(omega), bands).reshape(len(chunk), -1, k)
+            out[chunk] = np.einsum("nmk,nm->nk", y, np.stack(dw))
+    return out

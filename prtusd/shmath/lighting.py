@@ -43,7 +43,7 @@ import math
 import numpy as np
 
 from prtusd.shmath import latlong
-from prtusd.shmath.arealight import area_coefficients
+from prtusd.shmath.arealight import area_coefficients, area_coefficients_at
 from prtusd.shmath.cap import distant_coefficients
 
 
@@ -114,8 +114,9 @@ def area_light_coefficients(lights, points, bands: int, *, term: str = "diffuse"
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.zeros((len(points), bands * bands, 3))
     for light in getattr(lights, "area", []):
-        for i, p in enumerate(points):
-            out[i] += light_coefficients(light, bands, term=term, at=p)
+        scale = _scale(light, False, term)
+        radiance = scale / max(light.area, 1e-300) if light.normalize else scale
+        out += area_coefficients_at(light, points, bands)[:, :, None] * radiance[None, None, :]
     return out
 
 
