@@ -57,11 +57,13 @@ from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
-from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
+from prtusd.render.debugviews import (DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_image, debug_values, decided_densities,
+                                      error_image)
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
-from prtusd.store.images import BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, write_image
+from prtusd.store.images import (BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, ramp_legend,
+                                 write_image)
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
 from prtusd.usd.rendersettings import view_request
 from prtusd.usd.stage import open_stage
@@ -358,7 +360,7 @@ class Renderer:
                              timed, aux, sun=self.suns, bounds=scene.bounds)
         images, timings.readback = read_aovs(self.targets, tuple(dict.fromkeys(wanted)))
         if debug:
-            images[debug] = np.where(images["primId"] >= 0, images["color"][..., :1], -1.0).astype(np.float32)
+            images[debug] = debug_image(debug, images["color"], images["primId"])
         if self.settings.aov == "error":
             images["error"] = error_image(images["color"], self.settings.reference)
         self.gl.check("reading the frame back")
@@ -428,10 +430,13 @@ class WrittenFrames:
         The files written, in frame order.
     cameras : list of str
         Per file, the camera its frame looked through (:attr:`Frame.camera`).
+    stale : list of list of str
+        Per file, the meshes stale at its frame (:attr:`Frame.stale_prims`).
     """
 
     files: list[Path] = field(default_factory=list)
     cameras: list[str] = field(default_factory=list)
+    stale: list[list[str]] = field(default_factory=list)
     suns: dict = field(default_factory=dict)     # the last frame's :attr:`Frame.suns`
 
 
@@ -450,10 +455,11 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
     check_output(output, len(times))
     written = WrittenFrames()
 
-    def encode(path: str, image: np.ndarray) -> Path:
+    def encode(path: str, image: np.ndarray, marks) -> Path:
         if settings.aov == "color":
             image = file_color(image, settings.background)
-        return write_image(path, image, settings.aov, settings.exposure, settings.tone)
+        legend = ramp_legend(image, "density", marks) if settings.aov == "density" else None
+        return write_image(path, image, settings.aov, settings.exposure, settings.tone, legend=legend)
 
     # Frame i is encoded and written on one writer thread while frame i + 1 renders (OpenImageIO and
     # numpy release the GIL); at most one frame waits, and every write finishes before this returns.
@@ -464,8 +470,11 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
             for t in times:
                 frame = renderer.render(t, aovs=(settings.aov,))
                 frame_number = t if t is not None else (0 if "#" in output else None)
-                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov]))
+                marks = decided_densities(renderer.index.current) if settings.aov == "density" else ()
+                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov],
+                                             marks))
                 written.cameras.append(frame.camera)
+                written.stale.append(list(frame.stale_prims))
                 written.suns = frame.suns
                 while len(pending) > 1:
                     written.files.append(pending.popleft().result())

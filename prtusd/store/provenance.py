@@ -84,6 +84,7 @@ from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, li
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
+from prtusd.usd.instancer import occluding_scene
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
 
@@ -145,6 +146,30 @@ def mesh_geometry_hash(mesh: Mesh) -> str:
     return f"{shape[:48]}.{digest('S', quantized(s, NORMAL_QUANTUM))[:16]}"
 
 
+def cut_geometry_hash(geometry: str, mesh: Mesh, materials) -> str:
+    """A geometry hash with the cutouts (``opacityThreshold > 0``) of ``mesh``'s faces folded into its
+    shape part: which faces are cut, each cut material's threshold, opacity and opacity texture (its
+    file's bytes and reader settings), and the ``st`` they are read at; unchanged without cutouts, so
+    rays through cut texels make the T0 of every prim reaching it stale when the cutout changes."""
+    materials = list(materials or [])
+    cut = sorted(int(i) for i in np.unique(mesh.face_material)
+                 if 0 <= i < len(materials) and getattr(materials[int(i)], "cutout", False))
+    if not cut:
+        return geometry
+    parts = []
+    for i in cut:
+        mat = materials[i]
+        tex = mat.textures.get("opacity")
+        tex_part = None if tex is None else (tex.output, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
+                                             np.asarray(tex.bias, np.float64), tex.source_color_space,
+                                             repr(tex.st_transform), file_digest(tex.file))
+        st = mesh.primvars.get(mat.st_primvar)
+        parts.append((float(mat.opacity_threshold), float(mat.opacity), tex_part,
+                      (mesh.face_material == i).astype(np.uint8), None if st is None else quantized(st)))
+    shape, scale = geometry.split(".", 1)
+    return f"{digest('cut-v1', shape, *parts)[:48]}.{scale}"
+
+
 def content_key(mesh: Mesh) -> int:
     """The ray RNG's prim key: ``string_key`` of its topology's digest (content, not path or size or place)."""
     topology = (a.astype(np.int64) for a in (mesh.face_vertex_counts, mesh.face_vertex_indices, mesh.triangles))
@@ -177,7 +202,8 @@ class OcclusionIndex(FrameReach):
 
     def __init__(self, scene: Scene) -> None:
         super().__init__(scene)
-        self.geometry = {m.path: mesh_geometry_hash(m) for m in scene.meshes}
+        self.geometry = {m.path: cut_geometry_hash(mesh_geometry_hash(m), m, scene.materials)
+                         for m in scene.meshes}
         self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
                        else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
@@ -452,6 +478,16 @@ def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) ->
     return int(info["bytes"]) if info and os.path.basename(info["path"]) == os.path.basename(file or "") else None
 
 
+def _by_path(scene: Scene) -> dict[str, Mesh]:
+    """``{path: mesh}`` of a scene; a PointInstancer prototype mesh's path (``Mesh.source``) answers with its
+    first instance, which carries the prototype's primvars (the UVs its record is judged with)."""
+    found = {m.path: m for m in scene.meshes}
+    for m in scene.meshes:
+        if m.source is not None:
+            found.setdefault(m.source, m)
+    return found
+
+
 class StageInputs:
     """What freshness reads from one stage, once per time code: scenes, occlusion indices, T1's inputs.
 
@@ -469,7 +505,7 @@ class StageInputs:
         self.stage = stage
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = dict(scenes or {})
-        self._by_path = {t: {m.path: m for m in s.meshes} for t, s in self._scenes.items()}
+        self._by_path = {t: _by_path(s) for t, s in self._scenes.items()}
         self._index: dict[float | None, OcclusionIndex] = {}
         self._t1: dict[float | None, tuple[str, str]] = {}
         self._t0: dict[tuple[str, float | None], Freshness | None] = {}
@@ -481,7 +517,7 @@ class StageInputs:
         if key not in self._scenes:
             report = self._report if not self._scenes else SILENT
             self._scenes[key] = read_scene(self.stage, time=key, report=report)
-            self._by_path[key] = {m.path: m for m in self._scenes[key].meshes}
+            self._by_path[key] = _by_path(self._scenes[key])
         return self._scenes[key]
 
     def mesh(self, path: str, time: float | None) -> Mesh | None:
@@ -491,7 +527,7 @@ class StageInputs:
     def index(self, time: float | None) -> OcclusionIndex:
         key = None if time is None else float(time)
         if key not in self._index:
-            self._index[key] = OcclusionIndex(self.scene(key))
+            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
         return self._index[key]
 
     def use_index(self, time: float | None, index: OcclusionIndex) -> None:

@@ -64,6 +64,9 @@ class Mesh:
     #: motion's 1e-16 rounding of them keeps the hash; float32's 6e-8 does not). None: hash ``normals``.
     #: Code that changes ``normals`` sets this too (or None).
     normals64: np.ndarray | None = None
+    #: the prim whose transfer record this mesh shares: a PointInstancer prototype's mesh, for each of its
+    #: instances (:mod:`prtusd.usd.instancer`; ``path`` then names no prim); None: ``path`` itself
+    source: str | None = None
 
     @property
     def corner_points(self) -> np.ndarray:
@@ -95,6 +98,8 @@ class RawMesh:
     scheme: str
     double_sided: bool
     instance_roots: tuple[str, ...]
+    source: str | None = None     # the prototype mesh of a PointInstancer instance (Mesh.source)
+    skinned: bool = False         # posed by UsdSkel (prtusd.usd.skel): authored normals are at rest, not used
 
 
 def _instance_roots(prim) -> tuple[str, ...]:
@@ -107,8 +112,14 @@ def _instance_roots(prim) -> tuple[str, ...]:
     return tuple(reversed(roots))
 
 
-def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
-    """Topology, validation and world points of a visible render mesh, or None."""
+def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = None,
+                  skel=None) -> RawMesh | None:
+    """Topology, validation and world points of a visible render mesh, or None.
+
+    ``local_to_world`` (column-vector) replaces the cache's transform: a PointInstancer prototype's mesh is
+    read relative to its prototype root (:mod:`prtusd.usd.instancer`). ``skel``
+    (:class:`prtusd.usd.skel.SkelPoser`) poses a skinned mesh: its points in skeleton space, placed by
+    the Skeleton's local-to-world instead of the mesh's own transform."""
     mesh = UsdGeom.Mesh(prim)
     if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
         return None
@@ -121,6 +132,9 @@ def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
     if pts is None or len(pts) == 0 or counts is None or len(counts) == 0:
         warn(f"mesh {path} has no points or no faces; skipped.")
         return None
+    posed = skel.pose(prim, tc, xcache, warn) if skel is not None else None
+    if posed is not None:
+        pts, local_to_world = posed
     pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
     counts = np.asarray(counts, dtype=np.int64)
     indices = np.asarray(indices if indices is not None else [], dtype=np.int64)
@@ -138,7 +152,7 @@ def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
         bad = int(indices.max()) if indices.max() >= len(pts) else int(indices.min())
         raise PrtError(f"mesh {path} has faceVertexIndices out of range (index {bad}, "
                        f"{len(pts)} points).")
-    m = to_matrix(xcache.GetLocalToWorldTransform(prim))
+    m = to_matrix(xcache.GetLocalToWorldTransform(prim)) if local_to_world is None else local_to_world
     lin = m[:3, :3]
     world = pts @ lin.T + m[:3, 3]
     if not np.isfinite(world).all():
@@ -150,7 +164,7 @@ def read_raw_mesh(prim, tc, xcache, warn) -> RawMesh | None:
         local_to_world=m, flip=bool(flip),
         scheme=str(mesh.GetSubdivisionSchemeAttr().Get(tc)),
         double_sided=bool(mesh.GetDoubleSidedAttr().Get(tc)),
-        instance_roots=_instance_roots(prim) if prim.IsInstanceProxy() else ())
+        instance_roots=_instance_roots(prim) if prim.IsInstanceProxy() else (), skinned=posed is not None)
 
 
 def _fan(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -200,6 +214,11 @@ def primvar_values(pv, tc) -> np.ndarray | None:
 
 def _authored_normals(raw: RawMesh, corner_face, tc, warn) -> np.ndarray | None:
     mesh = UsdGeom.Mesh(raw.prim)
+    if raw.skinned:
+        if mesh.GetNormalsAttr().HasAuthoredValue() or UsdGeom.PrimvarsAPI(raw.prim).HasPrimvar("normals"):
+            warn(f"the authored normals of skinned mesh {raw.path} are the rest pose's; normals computed from "
+                 "the posed points instead.")
+        return None
     pv = UsdGeom.PrimvarsAPI(raw.prim).GetPrimvar("normals")
     if pv and pv.HasAuthoredValue():
         vals, interp, what = primvar_values(pv, tc), pv.GetInterpolation(), "primvars:normals"
@@ -283,6 +302,7 @@ def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | No
             primvars[name] = exp.astype(np.float32)
 
     face_material = materials.for_mesh(raw, corner_face)
+    primvars.update(materials.color_primvars(raw, corner_face, face_material))
     return Mesh(
         path=raw.path, points=raw.points,
         face_vertex_counts=raw.counts.astype(np.int32),
@@ -293,4 +313,4 @@ def finish_mesh(raw: RawMesh, area_tol: float, materials, tc, warn) -> Mesh | No
         local_to_world=raw.local_to_world,
         instance_root=raw.instance_roots[-1] if raw.instance_roots else None,
         instance_roots=raw.instance_roots, skipped_faces=skipped, normals_source=source,
-        normals64=np.asarray(normals, np.float64))
+        normals64=np.asarray(normals, np.float64), source=raw.source)

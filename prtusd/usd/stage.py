@@ -18,9 +18,16 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   traversed with ``Usd.TraverseInstanceProxies`` (each placement of an
   instanceable prim is its own :class:`Mesh`, path through the instance
   proxy, ``instance_root`` set) on a stage opened with every payload loaded.
-  Implicit gprims (Sphere, Cube, …), ``UsdGeomPointInstancer`` (and its
-  prototypes), and UsdLux lights other than the ones below are
+  ``UsdGeomPointInstancer`` instances are meshes of their own, one per
+  instance and prototype mesh, named by :func:`prtusd.usd.instancer.instance_path`
+  with ``Mesh.source`` the prototype mesh (:mod:`prtusd.usd.instancer`); the
+  instancer's children are not read as plain prims. Implicit gprims
+  (Sphere, Cube, …) and UsdLux lights other than the ones below are
   warned about once each and ignored.
+- Skinned meshes (``UsdSkelBindingAPI`` with a bound Skeleton) are posed at
+  the scene's time code by UsdSkel, in skeleton space placed by the
+  Skeleton's world transform (:mod:`prtusd.usd.skel`), or refused with one
+  line; never read at rest.
 - All geometry is in **world space** at the scene's time code, float64.
   ``time=None`` reads ``Usd.TimeCode.Default()`` and records
   ``Scene.time = None``.
@@ -97,11 +104,13 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
+from prtusd.usd.instancer import read_instancer
 from prtusd.usd.light import DomeLight
 from prtusd.usd.arealights import SHAPES as AREA_SHAPES
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
 from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
+from prtusd.usd.skel import SkelPoser
 
 
 @dataclass
@@ -214,6 +223,7 @@ def read_scene(stage_or_path, time: float | None = None,
     stage_path = root.realPath or root.identifier
     tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
     xcache = UsdGeom.XformCache(tc)
+    poser = SkelPoser()
 
     raws: list[RawMesh] = []
     domes, suns, areas = [], [], []
@@ -225,7 +235,7 @@ def read_scene(stage_or_path, time: float | None = None,
         if kind is None:
             continue
         if kind in ("mesh", "meshlight"):
-            raw = read_raw_mesh(prim, tc, xcache, warn)
+            raw = read_raw_mesh(prim, tc, xcache, warn, skel=poser)
             if raw is not None:
                 raws.append(raw)
                 if kind == "meshlight":
@@ -236,7 +246,7 @@ def read_scene(stage_or_path, time: float | None = None,
         elif kind == "camera":
             cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
-            warn(f"UsdGeomPointInstancer {prim.GetPath()} is not supported yet; ignored.")
+            raws.extend(read_instancer(prim, tc, xcache, warn))
             it.PruneChildren()
         elif kind == "light":
             warn(f"{prim.GetTypeName() or 'light'} {prim.GetPath()} is not supported yet "
