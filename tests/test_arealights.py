@@ -166,6 +166,15 @@ def test_mesh_light_is_the_rect_of_its_geometry(stage_builder):
     got = lighting.light_coefficients(mesh_light, 4, at=p)[:, 0]
     want = lighting.light_coefficients(rect_light, 4, at=p)[:, 0]
     np.testing.assert_allclose(got, want, rtol=0, atol=2e-3 * np.abs(want).max())
+    # Above the quad (behind its emitting side) nothing; both ways once doubleSided.
+    above = np.array([0.0, 3.0, 0.0])
+    assert np.all(lighting.light_coefficients(mesh_light, 3, at=above) == 0.0)
+    mesh_light.two_sided = True
+    assert lighting.light_coefficients(mesh_light, 3, at=above)[0, 0] > 0.0
+    # materialSyncMode independent: inputs:color alone (no tint).
+    UsdLux.LightAPI(stage.GetPrimAtPath(lamp)).CreateMaterialSyncModeAttr("independent")
+    (untinted,) = [x for x in read_scene(stage).lights.area if x.shape == "mesh"]
+    np.testing.assert_allclose(untinted.scale, [3.0, 3.0, 3.0])
 
 
 @pytest.mark.parametrize("kind,cone,warned", [("RectLight", 90.0, False), ("DiskLight", 60.0, True),
