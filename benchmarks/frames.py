@@ -10,7 +10,9 @@ load, shader compilation and uploads cancel and what is left is what every
 further frame costs: the scene sync at the next time code, the frame,
 readback, encoding and writing. ``Renderer.render``'s frame time is the
 median of ``N`` warm frames in this process (``aovs=("color",)``, what the
-CLI reads back). Each CLI figure is the median of ``--repeat`` runs.
+CLI reads back), measured just before and just after each pair of CLI
+runs; each ratio pairs the figures taken together, and the medians over
+``--repeat`` such rounds are printed (the machine may be shared).
 
 Stage: ``--stage``, else ``build/demo/demo_baked.usda`` when ``make demo``
 made it, else the synthetic sphere over a floor of ``benchmarks/render.py``.
@@ -80,17 +82,23 @@ def main() -> int:
         else:
             from render import default_stage
             stage = default_stage(tmp, 256, 5)
-        print(f"stage {stage}, {args.width}x{args.height}, {args.method}, {args.frames} frames")
-        frame = render_frame_time(stage, args)
-        print(f"Renderer.render               {1e3 * frame:8.1f} ms/frame")
-        for ext in args.ext or ("png", "exr"):
-            one, many = [], []
-            for _ in range(args.repeat):
-                one.append(cli_wall(stage, tmp, 1, args, ext))
-                many.append(cli_wall(stage, tmp, args.frames, args, ext))
-            per = (statistics.median(many) - statistics.median(one)) / (args.frames - 1)
-            print(f"render --frames 1:{args.frames} -o .{ext}   {1e3 * per:8.1f} ms/frame   "
-                  f"{per / frame:5.2f}x Renderer.render")
+        print(f"stage {stage}, {args.width}x{args.height}, {args.method}, {args.frames} frames, "
+              f"{args.repeat} interleaved repeats (medians)")
+        exts = args.ext or ("png", "exr")
+        frame, per, ratio = [], {e: [] for e in exts}, {e: [] for e in exts}
+        for _ in range(args.repeat):                 # interleaved: each ratio pairs figures taken together
+            for ext in exts:
+                f0 = render_frame_time(stage, args)
+                one = cli_wall(stage, tmp, 1, args, ext)
+                many = cli_wall(stage, tmp, args.frames, args, ext)
+                f1 = render_frame_time(stage, args)
+                frame += [f0, f1]
+                per[ext].append((many - one) / (args.frames - 1))
+                ratio[ext].append(per[ext][-1] / statistics.mean([f0, f1]))
+        print(f"Renderer.render               {1e3 * statistics.median(frame):8.1f} ms/frame")
+        for ext in exts:
+            print(f"render --frames 1:{args.frames} -o .{ext}   {1e3 * statistics.median(per[ext]):8.1f} ms/frame   "
+                  f"{statistics.median(ratio[ext]):5.2f}x Renderer.render")
     return 0
 
 

@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 
+from prtusd.core.errors import PrtError
 from prtusd.store.images import read_image, write_image
 from prtusd.testing import stages as stagegen
 from prtusd.tools import bench, bench_report
@@ -65,3 +66,11 @@ def test_bench_contact_sheet_has_a_row_per_table_row(tmp_path):
         covered = (ref["alpha"] == 1.0) & (frame[..., 3] == 1.0)
         assert float(np.mean(fmap[covered])) == pytest.approx(table["flip"], rel=1e-6)   # the CSV's FLIP
         assert f"{table['rel_rmse']:.3%}" in row.figures and table["key"] in row.panels[0][0]
+
+
+def test_bench_contact_sheet_without_matplotlib_is_refused_first(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)                    # import fails
+    stage = stagegen.sphere_over_plane(tmp_path / "sop.usda", segments=12, rings=6)
+    with pytest.raises(PrtError, match="matplotlib"):
+        bench.run_bench(str(stage), str(tmp_path / "out"), BenchSettings(), contact_sheet=str(tmp_path / "s.png"))
+    assert not (tmp_path / "out").exists()                                  # refused before the sweep
