@@ -441,6 +441,10 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
                     report: Reporter | None = None, gl: GLContext | None = None) -> WrittenFrames:
     """Render every frame of ``settings`` to ``output`` (``####`` numbers frames).
 
+    A frame is encoded and written on a writer thread while the next one
+    renders (one frame waits at most); a ``density`` PNG's legend ticks the
+    densities the bake's decisions record (:func:`decided_densities`).
+
     Returns
     -------
     WrittenFrames

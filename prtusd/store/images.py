@@ -183,7 +183,8 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
             if partial.any():
                 rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
             out.append(alpha)
-        out = [np.rint(a.astype(np.float64) * 255.0).astype(np.uint8) for a in out]
+        out = [np.full(a.shape, 255, np.uint8) if (a == 1.0).all() else np.rint(a.astype(np.float64) * 255.0)
+               .astype(np.uint8) for a in out]                  # opaque (dome, black): no arithmetic
         out.insert(0, _display_codes(np.asarray(rgb, np.float32), float(exposure), tone))
         return np.concatenate(out, axis=-1) if len(out) > 1 else out[0]
     if aov == "depth":
