@@ -12,9 +12,12 @@ frame's stale meshes.
 
 from __future__ import annotations
 
+from pxr import Usd
+
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.bake.assetscope import bake_assets
 from prtusd.render.engine import RenderSettings, render_to_files
+from prtusd.store.provenance import StageInputs
 from prtusd.testing.moving import ABOVE, BALL, FRAMES, moving_stage
 from prtusd.tools.summaries import render_summary
 
@@ -45,3 +48,10 @@ def test_one_moving_prim_is_stale_only_where_it_applies(tmp_path, gl):
     stage_scope = _stale_per_frame(stage_out, tmp_path, gl, "stage")
     assert {f for f, stale in stage_scope.items() if FLOOR in stale} == set(ABOVE)
     assert {f for f, stale in stage_scope.items() if BALL_MESH in stale} == set(FRAMES[1:])
+    # the frames carried judgements over (prtusd.store.sequence); the rule judged afresh agrees
+    baked = Usd.Stage.Open(str(stage_out))
+    for frame in (5, 12, 20):
+        inputs = StageInputs(baked)
+        for path in (FLOOR, BALL_MESH):
+            state = inputs.transfer(path, inputs.record(path), float(frame)).state
+            assert (state == "stale") == (path in stage_scope[frame]), (frame, path, state)

@@ -71,6 +71,7 @@ from pxr import Tf, Usd
 
 from prtusd.core.progress import Reporter, ensure
 from prtusd.store.provenance import StageInputs, digest
+from prtusd.store.sequence import same_geometry
 from prtusd.usd import schema
 from prtusd.usd.camera import Camera, choose_camera
 from prtusd.usd.light import DomeLight
@@ -297,6 +298,7 @@ class SceneIndex:
         """
         first = self.current is None
         touched = set(self._touched)
+        carry = not first and not touched and not self._resynced     # only the time moved: carry judgements
         if not first and time != self.current.time:
             touched.update(self._time_varying)
         if not first and not touched:
@@ -306,15 +308,22 @@ class SceneIndex:
             self._record_time_varying()
             self._resynced = False
         scene = read_scene(self.stage, time=time, report=self.report)
-        new = self._build(scene, time)
+        new = self._build(scene, time, carry)
         dirty = self._diff(self.current, new)
         self.current = new
         return new, dirty
 
-    def _build(self, scene: Scene, time: float | None) -> RenderScene:
+    def _build(self, scene: Scene, time: float | None, carry: bool = False) -> RenderScene:
         # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
         # occlusion index is kept while the geometry is the same (a light or camera change re-hashes nothing).
-        inputs = StageInputs(self.stage, scenes={time: scene})
+        # From frame to frame (only the time moved) a judgement the changed meshes cannot affect is carried
+        # over (prtusd.store.sequence): a sequence hashes its time-varying prims, not the whole stage.
+        old = self.current
+        changed = None
+        if carry and old is not None and [m.path for m in old.meshes] == [m.path for m in scene.meshes]:
+            changed = {m.path for m, o in zip(scene.meshes, old.meshes) if not same_geometry(m, o.mesh)}
+        inputs = StageInputs(self.stage, scenes={time: scene}, previous=old.inputs if changed is not None else None,
+                             changed=changed, remember=True)
         records, by_prim = [], {}
         for m in scene.meshes:     # a PointInstancer's instances share their prototype mesh's record
             prim_path = m.source or m.path
@@ -327,8 +336,6 @@ class SceneIndex:
                                 for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
             if self._index is not None and self._index[0] == geometry:
                 inputs.use_index(time, self._index[1])
-            else:
-                self._index = (geometry, inputs.index(time))
         meshes = []
         for i, (mesh, record) in enumerate(zip(scene.meshes, records)):
             uv = None
@@ -350,6 +357,8 @@ class SceneIndex:
             meshes.append(RenderMesh(prim_id=i, mesh=mesh, transfer=record, transfer_uv=uv, stale=stale,
                                      fingerprint=_mesh_fingerprint(mesh, record, uv, to_prim), analytic=analytic,
                                      to_prim=to_prim, mirrored=mirrored))
+        if any(r is not None for r in records) and inputs.built_index(time) is not None:
+            self._index = (geometry, inputs.built_index(time))       # built only where a judgement needed it
         camera = choose_camera(self.stage, scene, self.camera_path, self.aspect)
         return RenderScene(meshes=meshes, materials=scene.materials, dome=scene.dome, camera=camera,
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,

@@ -48,6 +48,30 @@ def _baked(inputs, prim: Usd.Prim):
     return cache[key]
 
 
+def baked_of(inputs, path: str):
+    """(the prim an asset-scope record of ``path`` was baked in, its key), or None (:func:`_baked`)."""
+    prim = inputs.stage.GetPrimAtPath(path)
+    return _baked(inputs, prim) if prim else None
+
+
+def kept_by_stage(found) -> bool:
+    """Whether the asset prim of :func:`baked_of` is an instance a stage-scope bake kept (reach watched)."""
+    return found is not None and found[0].GetCustomData().get(SCOPE_KEY) == KEPT_IN_STAGE
+
+
+#: Transform ops that move an asset's root rigidly: time-varying, they change no frame-free hash inside it.
+RIGID_OPS = ("xformOp:translate", "xformOp:rotate", "xformOp:orient")
+
+
+def asset_is_static(key) -> bool:
+    """Whether the asset ``key`` on its own has no attribute that may vary over time but its root's rigid
+    transform ops (:data:`RIGID_OPS`), so judging a record in it gives the same answer at every time code."""
+    stage = Usd.Stage.Open(asset_layer(key))
+    root = stage.GetDefaultPrim()
+    return not any(a.ValueMightBeTimeVarying() for p in stage.Traverse() for a in p.GetAttributes()
+                   if not (p == root and a.GetName().startswith(RIGID_OPS)))
+
+
 def judged_inputs(inputs, path: str, record: schema.TransferRecord, time: float | None, index_type) -> dict:
     """``mesh``, ``index`` (and ``uv`` for an asset-scope record) to judge ``path``'s record with.
 

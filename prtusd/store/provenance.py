@@ -60,6 +60,7 @@ time code and answers for any prim.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -76,6 +77,7 @@ from prtusd.geometry import reach
 from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.shmath.sampling import string_key
+from prtusd.store import sequence
 from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
                                      FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
@@ -474,10 +476,21 @@ class StageInputs:
         time codes) are silent, so a warning is not repeated per time.
     scenes : dict, optional
         Scenes already read, by time code (the renderer passes its own).
+    previous, changed : StageInputs and set of str, optional
+        The previous frame's inputs and the meshes whose geometry changed since: T0 judgements those
+        meshes cannot affect are carried over (:mod:`prtusd.store.sequence`).
+    remember : bool
+        Keep what each T0 judgement depended on, for the next frame's ``previous`` (the renderer's).
     """
 
-    def __init__(self, stage, report: Reporter | None = None, scenes: dict | None = None) -> None:
+    def __init__(self, stage, report: Reporter | None = None, scenes: dict | None = None,
+                 previous: StageInputs | None = None, changed: set[str] | None = None,
+                 remember: bool = False) -> None:
         self.stage = stage
+        self._previous, self._changed = (previous, set(changed)) if previous is not None and changed is not None \
+            else (None, set())
+        self._remember = remember
+        self._carry: dict[tuple, tuple] = {}     # (path, record) -> (Freshness, sequence.dependencies)
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = dict(scenes or {})
         self._by_path = {t: _by_path(s) for t, s in self._scenes.items()}
@@ -504,6 +517,10 @@ class StageInputs:
         if key not in self._index:
             self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
         return self._index[key]
+
+    def built_index(self, time: float | None) -> OcclusionIndex | None:
+        """The occlusion index at ``time`` when a judgement built (or was given) one, else None."""
+        return self._index.get(None if time is None else float(time))
 
     def use_index(self, time: float | None, index: OcclusionIndex) -> None:
         """Judge at ``time`` with an index already built on the same scene (the renderer's cache)."""
@@ -532,10 +549,18 @@ class StageInputs:
         at = self._at(record, time)
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
+            last = self._previous._carry.get((path, record)) if self._previous is not None else None
+            if last is not None and last[1] is not None and sequence.carried(last[1], self, path, record, at,
+                                                                             self._changed):
+                self._fresh[key] = dataclasses.replace(last[0], when=_when(at))
+                self._carry[path, record] = last
+                return self._fresh[key]
             previous = record_beside(record.file)
             self._fresh[key] = watch_kept_reach(self, path, record, at, transfer_freshness(
                 record, **judged_inputs(self, path, record, at, OcclusionIndex), time=at, previous=previous,
                 size=_recorded_size(previous, path, record, "transfer")))
+            if self._remember:
+                self._carry[path, record] = (self._fresh[key], sequence.dependencies(self, path, record, at))
         return self._fresh[key]
 
     def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:
