@@ -41,8 +41,9 @@ from dataclasses import replace
 import numpy as np
 from pxr import Usd, UsdGeom
 
-from prtusd.usd.mesh import RawMesh, read_raw_mesh
-from prtusd.usd.xform import to_matrix
+from prtusd.shmath.vec import unit
+from prtusd.usd.mesh import Mesh, RawMesh, finish_mesh, read_raw_mesh
+from prtusd.usd.xform import normal_matrix, to_matrix
 
 #: Above this many instanced triangles the instances are left out of occlusion (with a warning).
 OCCLUSION_TRIANGLE_CAP = 5_000_000
@@ -140,8 +141,30 @@ def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
             left = raw.flip != (np.linalg.det(raw.linear) < 0)
             out.append(replace(raw, path=instance_path(path, point, rel),
                                points=raw.points @ place[:3, :3].T + place[:3, 3], linear=lin, local_to_world=m,
-                               flip=bool(left != (np.linalg.det(lin) < 0)), source=raw.path))
+                               flip=bool(left != (np.linalg.det(lin) < 0)), source=raw.path, template=raw,
+                               place=place))
     return out
+
+
+def finish_instance(raw: RawMesh, finished: dict, area_tol: float, materials, tc, warn) -> Mesh | None:
+    """The :class:`Mesh` of an instance ``raw`` (:func:`read_instancer`): its template finished once per
+    read (``finished``, by template; :func:`prtusd.usd.mesh.finish_mesh` in the prototype root's space),
+    then placed: points and frame by the placement, normals by its inverse-transpose (exact for computed
+    normals, whose area vectors transform so, and for authored ones), winding flipped under a mirror."""
+    key = id(raw.template)
+    if key not in finished:
+        finished[key] = finish_mesh(raw.template, area_tol, materials, tc, warn)
+    base = finished[key]
+    if base is None:
+        return None
+    lin = raw.place[:3, :3]
+    det = np.linalg.det(lin)
+    # normal_matrix is |det| times the inverse-transpose: the same directions (its cross products cost more)
+    inv_t = np.linalg.inv(lin).T if det != 0 else normal_matrix(lin)
+    normals = unit(base.normals64 @ inv_t.T, base.normals64)
+    return replace(base, path=raw.path, points=raw.points, local_to_world=raw.local_to_world, source=raw.source,
+                   triangles=base.triangles if det >= 0 else base.triangles[:, [0, 2, 1]],
+                   normals=normals.astype(np.float32), normals64=normals, primvars=dict(base.primvars))
 
 
 def instanced_triangles(meshes) -> int:

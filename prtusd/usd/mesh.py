@@ -100,6 +100,10 @@ class RawMesh:
     instance_roots: tuple[str, ...]
     source: str | None = None     # the prototype mesh of a PointInstancer instance (Mesh.source)
     skinned: bool = False         # posed by UsdSkel (prtusd.usd.skel): authored normals are at rest, not used
+    #: a PointInstancer instance: its prototype mesh read in its root's space, and the (4, 4) placement of
+    #: that space (prtusd.usd.instancer.finish_instance finishes the template once and places it)
+    template: RawMesh | None = None
+    place: np.ndarray | None = None
 
 
 def _instance_roots(prim) -> tuple[str, ...]:

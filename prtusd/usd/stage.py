@@ -103,7 +103,7 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
-from prtusd.usd.instancer import read_instancer
+from prtusd.usd.instancer import finish_instance, read_instancer
 from prtusd.usd.light import DomeLight
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
@@ -262,8 +262,10 @@ def read_scene(stage_or_path, time: float | None = None,
 
     materials = MaterialBindings(tc, warn)
     meshes = []
+    finished: dict = {}                 # PointInstancer templates, finished once each
     for raw in raws:
-        mesh = finish_mesh(raw, area_tol, materials, tc, warn)
+        mesh = (finish_instance(raw, finished, area_tol, materials, tc, warn) if raw.template is not None
+                else finish_mesh(raw, area_tol, materials, tc, warn))
         if mesh is not None:
             meshes.append(mesh)
     if not meshes:
