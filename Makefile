@@ -28,7 +28,10 @@ demo: setup
 	$(PRTUSD) bake stages/set.usda -o $(DEMO)/set_asset_baked.usda --scope asset --texel-density 64 --samples 64
 	$(PRTUSD) check $(DEMO)/set_asset_baked.usda
 	$(PRTUSD) render $(DEMO)/set_asset_baked.usda -o $(DEMO)/set_asset.png --width 960
-	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL), $(DEMO)/set.png (the crate set, stage scope), $(DEMO)/set_asset.png (asset scope: instancing kept)"
+	$(PRTUSD) bake stages/pbr.usda -o $(DEMO)/pbr_baked.usda --texel-density 64 --samples 64
+	$(PRTUSD) check $(DEMO)/pbr_baked.usda
+	$(PRTUSD) render $(DEMO)/pbr_baked.usda -o $(DEMO)/pbr.png --width 960 --method tp
+	@echo "demo images: $(DEMO)/demo.png (diffuse), $(DEMO)/demo_glossy.png (glossy, TPFL), $(DEMO)/set.png (the crate set, stage scope), $(DEMO)/set_asset.png (asset scope: instancing kept), $(DEMO)/pbr.png (textured PBR, cutout, emission, MaterialX)"
 
 PYTEST_FLAGS ?=
 ## The import contract of docs/architecture.md (pyproject.toml [tool.importlinter]), then the tests.

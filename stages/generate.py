@@ -9,7 +9,9 @@ Writes ``env/sky.exr`` (a procedural 128×64 half-float latlong sky, see
 ``demo_zup.usda`` (the same scene rotated to Z-up, dome included), and a set
 shaped like production assets: ``assets/crate.usda`` (a ``component`` with a
 payload, ``assets/crate_payload.usda``, and a ``look`` variant set) referenced
-five times by ``set.usda``, some copies instanceable. The same
+five times by ``set.usda``, some copies instanceable; ``pbr.usda``, real-content materials
+(:mod:`prtusd.testing.pbrstage`: textured PBR, a cutout leaf, an emissive patch, MaterialX, with
+``textures/*.png`` and ``looks/ball.mtlx``). The same
 code gives the same bytes, so ``--check`` guards the committed files.
 """
 
@@ -25,6 +27,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from prtusd.testing import meshes  # noqa: E402
+from prtusd.testing import pbrstage
 from prtusd.testing import stages as stagegen
 
 #: Sun of the bundled sky: light-frame direction (Y-up), about 40° high.
@@ -42,6 +45,7 @@ def generate(out: Path) -> list[Path]:
         stagegen.crate_asset(out / "assets" / "crate.usda"),
         out / "assets" / "crate_payload.usda",
         stagegen.crate_set(out / "set.usda", asset=out / "assets" / "crate.usda", environment=sky),
+        *pbrstage.pbr_stage(out / "pbr.usda", environment=sky),
     ]
 
 

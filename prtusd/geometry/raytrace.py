@@ -130,8 +130,7 @@ class Tracer:
         hits = {k: np.array(v) for k, v in hits.items()}
         offset = np.zeros(len(directions), np.float64)
         org = origins.astype(np.float64)
-        length = np.linalg.norm(directions.astype(np.float64), axis=1)
-        step = self.epsilon / np.where(length > 0.0, length, 1.0)
+        step = _parameter_step(directions, self.epsilon)
         for _ in range(CUT_LAYERS):
             live = np.flatnonzero(hits["geomID"] >= 0)
             passes = self.cut.passes_full(hits["geomID"][live], hits["primID"][live], hits["u"][live],
@@ -153,6 +152,12 @@ class Tracer:
         found = hits["geomID"] >= 0
         hits["tfar"] = np.where(found, hits["tfar"] + offset, hits["tfar"]).astype(np.float32)
         return hits
+
+
+def _parameter_step(directions: np.ndarray, epsilon: float) -> np.ndarray:
+    """(n,) ε past a hit in each ray's parameter (units of its direction's length; not a normalisation)."""
+    length = np.sqrt(np.einsum("ij,ij->i", directions.astype(np.float64), directions.astype(np.float64)))
+    return epsilon * np.reciprocal(np.where(length > 0.0, length, 1.0))
 
 
 class _CutGeometry:
@@ -226,8 +231,7 @@ class _CutGeometry:
         out = np.zeros(len(directions), bool)
         left = None if distances is None else np.array(distances, np.float64)
         org = origins.astype(np.float64)
-        length = np.linalg.norm(directions.astype(np.float64), axis=1)
-        step = epsilon / np.where(length > 0.0, length, 1.0)
+        step = _parameter_step(directions, epsilon)
         active = np.arange(len(directions))
         for _ in range(CUT_LAYERS):
             if not active.size:

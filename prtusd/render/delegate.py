@@ -115,7 +115,7 @@ from prtusd.render.packing import (
 from prtusd.render.primlight import PrimLightTable, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.render.texspace import TextureSpace
-from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, st_rows, upload_layers
+from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, upload_layers
 from prtusd.shmath.lighting import has_specular_split, light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -580,14 +580,7 @@ class RenderDelegate:
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
         set_material_uniforms(prog, mres.glossy)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
-        s_row, t_row = st_rows(tex if has_tex else None)
-        set_uniform(prog, "u_albedo_st_s", s_row)
-        set_uniform(prog, "u_albedo_st_t", t_row)
-        set_uniform(prog, "u_has_color_primvar", int(bool(mat.color_primvar)))
-        set_uniform(prog, "u_emissive_color", np.asarray(mat.emissive_color, dtype=np.float32))
-        set_uniform(prog, "u_opacity", float(mat.opacity))
-        set_uniform(prog, "u_opacity_threshold", float(mat.opacity_threshold))
-        bind_inputs(prog, mat, mres.inputs, self.dummy_2d)
+        bind_inputs(prog, mat, mres.inputs, self.dummy_2d, tex if has_tex else None)
 
     def fullscreen_vao(self, prog):
         """An attribute-less vertex array for a full-screen program (glsl/fullscreen.vert)."""

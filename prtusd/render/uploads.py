@@ -71,9 +71,19 @@ def st_rows(tex) -> tuple[np.ndarray, np.ndarray]:
     return m[0].astype(np.float32), m[1].astype(np.float32)
 
 
-def bind_inputs(prog, mat, textures: dict, dummy) -> None:
+def bind_inputs(prog, mat, textures: dict, dummy, albedo=None) -> None:
     """The uniforms and textures of glsl/inputs.glsl for material ``mat`` (``textures``: input → GL
-    texture of the ones uploaded)."""
+    texture of the ones uploaded), its constants (emission, opacity, threshold, the primvar colour
+    switch) and the ``UsdTransform2d`` of ``albedo``, its diffuse texture when bound."""
+    albedo_s, albedo_t = st_rows(albedo)
+    for name, value in (("u_albedo_st_s", albedo_s), ("u_albedo_st_t", albedo_t),
+                        ("u_emissive_color", np.asarray(mat.emissive_color, np.float32))):
+        if name in prog:
+            prog[name].write(np.ascontiguousarray(value, np.float32).tobytes())
+    for name, value in (("u_has_color_primvar", int(bool(mat.color_primvar))), ("u_opacity", float(mat.opacity)),
+                        ("u_opacity_threshold", float(mat.opacity_threshold))):
+        if name in prog:
+            prog[name].value = value
     n = len(INPUT_NAMES)
     has, channel = np.zeros(n, np.int32), np.zeros(n, np.int32)
     scale, bias = np.ones((n, 4), np.float32), np.zeros((n, 4), np.float32)

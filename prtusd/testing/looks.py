@@ -27,7 +27,7 @@ def texture_input(builder, material: str, name: str, file: str | os.PathLike, *,
     sh = UsdShade.Shader(builder.stage.GetPrimAtPath(f"{material}/PreviewSurface"))
     rd = UsdShade.Shader.Define(builder.stage, f"{material}/{tag}Reader")
     rd.CreateIdAttr("UsdPrimvarReader_float2")
-    rd.CreateInput("varname", Sdf.ValueTypeNames.Token).Set(st_primvar)
+    rd.CreateInput("varname", Sdf.ValueTypeNames.String).Set(st_primvar)
     st_source = rd.ConnectableAPI()
     if transform is not None:
         xf = UsdShade.Shader.Define(builder.stage, f"{material}/{tag}Transform")
@@ -75,7 +75,7 @@ def primvar_color(builder, material: str, varname: str = "displayColor",
     sh = UsdShade.Shader(builder.stage.GetPrimAtPath(f"{material}/PreviewSurface"))
     rd = UsdShade.Shader.Define(builder.stage, f"{material}/ColorReader")
     rd.CreateIdAttr("UsdPrimvarReader_float3")
-    rd.CreateInput("varname", Sdf.ValueTypeNames.Token).Set(varname)
+    rd.CreateInput("varname", Sdf.ValueTypeNames.String).Set(varname)
     if fallback is not None:
         rd.CreateInput("fallback", Sdf.ValueTypeNames.Float3).Set(Gf.Vec3f(*map(float, fallback)))
     rd.CreateOutput("result", Sdf.ValueTypeNames.Float3)

@@ -97,7 +97,7 @@ from prtusd.tools.check_rules import (
     Rule,
     error,
 )
-from prtusd.usd import compat, schema
+from prtusd.usd import compat, mtlx, schema
 from prtusd.usd.compat import UsdValidation as V
 from prtusd.usd.plugin import TYPE_NAME, require_schema
 from prtusd.usd.stage import open_stage
@@ -303,6 +303,30 @@ def _finding(err) -> Finding | None:
     return Finding(path=path, validator=str(name), message=message, severity=kind)
 
 
+_MTLX_ID = re.compile(r"shaderId '(ND_\w+)' .* not found in sdrRegistry")
+_INVALID_TARGET = re.compile(r"targets an invalid material <([^>]+)>")
+
+
+def _mtlx_handled(stage, finding: Finding) -> Finding:
+    """usd-core has no MaterialX plugin: its validators' errors about what prtusd maps itself (a MaterialX
+    node id in the ``mtlx`` context, a ``.mtlx`` reference that cannot compose and a binding to it) are
+    warnings that say so (docs/materials.md)."""
+    if finding.severity != ERROR:
+        return finding
+    found = _MTLX_ID.search(finding.message)
+    handled = bool(found) and (found.group(1) in mtlx.SURFACE_IDS or
+                               any(found.group(1).startswith(f"ND_{n}_") for n in mtlx.IMAGE_NODES))
+    handled = handled or (".mtlx" in finding.message and "Cannot determine file format" in finding.message)
+    target = _INVALID_TARGET.search(finding.message)
+    if target is not None:
+        handled = mtlx.referenced_material(stage, Sdf.Path(target.group(1))) is not None
+    if not handled:
+        return finding
+    return Finding(path=finding.path, validator=finding.validator, severity=WARNING,
+                   message=f"{finding.message} (usd-core has no MaterialX plugin; prtusd maps this MaterialX "
+                           "material itself)")
+
+
 def validate(stage, *, stock: bool = True) -> CheckResult:
     """Run the validators on an open stage.
 
@@ -333,7 +357,7 @@ def validate(stage, *, stock: bool = True) -> CheckResult:
     with compat.diagnostic_trap() as trap:
         errors = context.Validate(stage)
         trap.Clear()
-    findings = sorted({f for f in (_finding(e) for e in errors) if f is not None})
+    findings = sorted({_mtlx_handled(stage, f) for f in (_finding(e) for e in errors) if f is not None})
     root = stage.GetRootLayer()
     return CheckResult(stage_path=root.realPath or root.identifier, findings=findings,
                        validators=[v.GetMetadata().name for v in validators], unavailable=unavailable)

@@ -91,9 +91,9 @@ def load_albedo_texture(tex) -> np.ndarray | None:
     return rgba
 
 
-def sample_texture(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
-    """(N, 4) float64 ``texel · scale + bias``, bilinear at ``st`` (through the texture's
-    ``UsdTransform2d``) with its wrap modes."""
+def texture_values(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
+    """(N, 4) float64 ``texel · scale + bias`` at ``st`` (through the texture's ``UsdTransform2d``) with
+    its wrap modes, filtered by :func:`prtusd.shmath.texlookup.sample_st`."""
     sampled = sample_st(texels, tex.st_of(st), wrap_s=tex.wrap_s not in ("clamp", "black"),
                         wrap_t=tex.wrap_t not in ("clamp", "black"))
     return sampled * np.asarray(tex.scale, np.float64) + np.asarray(tex.bias, np.float64)
@@ -120,7 +120,7 @@ def sample_albedo(texels: np.ndarray, tex, st: np.ndarray) -> np.ndarray:
 def sample_input(texels: np.ndarray, tex, st: np.ndarray, dims: int) -> np.ndarray:
     """A texture read as an input of ``dims`` components: (N, 3) for a colour or vector (``rgb``, or
     one channel broadcast), (N,) for a float (its channel; ``r`` when connected through ``rgb``)."""
-    rgba = sample_texture(texels, tex, st)
+    rgba = texture_values(texels, tex, st)
     channel = _CHANNELS.get(tex.output)
     if dims == 1:
         return rgba[:, 0 if channel is None else channel]
