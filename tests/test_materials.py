@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-from pxr import Sdf, UsdGeom, UsdLux, Vt
+from pxr import Gf, Sdf, UsdGeom, UsdLux, UsdShade, Vt
 
 from prtusd import reference
 from prtusd.bake import pipeline
@@ -31,6 +31,8 @@ from prtusd.store.provenance import OcclusionIndex
 from prtusd.testing import looks
 from prtusd.testing.meshes import MeshData, plane, uv_sphere
 from prtusd.usd.mattable import material_table
+from prtusd.usd.material import Material
+from prtusd.usd.mtlx import map_inputs
 from prtusd.usd.stage import open_stage, read_scene
 
 STRIPES = 16        #: alternating opaque / clear columns of the cutout card (coverage 1/2)
@@ -283,3 +285,60 @@ def test_a_changed_cutout_changes_the_geometry_the_bake_hashes(stage_builder, st
         hashes[name] = {p.rsplit("/", 1)[-1]: h for p, h in index.geometry.items()}
     assert len({h["Card"] for h in hashes.values()}) == 3
     assert len({h["Floor"] for h in hashes.values()}) == 1
+
+
+# ------------------------------------------------------------------ MaterialX against the reference
+
+
+def _ball(b, bind):
+    mesh = b.mesh("Ball", uv_sphere(0.5, segments=32, rings=16), translate=(0.0, 0.5, 0.0))
+    b.dome(intensity=1.0)
+    b.camera(eye=(0.0, 0.5, 1.6), target=(0.0, 0.5, 0.0))
+    bind(b, b.stage.GetPrimAtPath(mesh))
+    return b.save()
+
+
+def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_twin(gl, stage_builder):
+    """base 1, base_color (0.7, 0.3, 0.3), specular 0 (F0 = 0 through the specular workflow), emission
+    read: the ball's pixels within 4 % relative RMSE of the reference with TP's cosⁿ lobe, as the
+    UsdPreviewSurface ball (both measured 2-3 %; against the GGX reference both miss by the same 8.8 %, the
+    glossy lobe's approximation at the rim, not the mapping)."""
+    def mtlx(b, prim):
+        mat = UsdShade.Material.Define(b.stage, "/World/Looks/Ss")
+        sh = UsdShade.Shader.Define(b.stage, "/World/Looks/Ss/Surface")
+        sh.CreateIdAttr("ND_standard_surface_surfaceshader")
+        sh.CreateInput("base", Sdf.ValueTypeNames.Float).Set(1.0)
+        sh.CreateInput("base_color", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(0.7, 0.3, 0.3))
+        sh.CreateInput("specular", Sdf.ValueTypeNames.Float).Set(0.0)
+        mat.CreateSurfaceOutput("mtlx").ConnectToSource(sh.CreateOutput("out", Sdf.ValueTypeNames.Token))
+        UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+
+    def preview(b, prim):
+        mat = b.material("Ups", diffuse_color=(0.7, 0.3, 0.3), roughness=0.2, specular_color=(0.0, 0.0, 0.0))
+        UsdShade.MaterialBindingAPI.Apply(prim).Bind(UsdShade.Material(b.stage.GetPrimAtPath(mat)))
+
+    kw = dict(width=64, height=64, background="black")
+    errors = {}
+    for name, bind in (("mtlx", mtlx), ("preview", preview)):
+        path = _ball(stage_builder(f"{name}.usda"), bind)
+        scene = read_scene(open_stage(str(path)))
+        m = scene.materials[int(scene.meshes[0].face_material[0])]
+        assert m.use_specular_workflow and np.allclose(m.specular_color, 0.0), name
+        ref = reference.render(path, reference.ReferenceSettings(spp=384, jobs=2, lobe="phong", **kw))
+        with Renderer(path, RenderSettings(method="tp", **kw), None, gl=gl) as r:
+            frame = r.render()
+        ball = (frame.aovs["primId"][..., 0] >= 0) & (ref.alpha == 1.0)
+        a, b = frame.color[..., :3].astype(np.float64)[ball], ref.color[..., :3].astype(np.float64)[ball]
+        errors[name] = math.sqrt(np.sum((a - b) ** 2) / np.sum(b ** 2))
+        noise = math.sqrt(np.sum(ref.stderr.astype(np.float64)[ball] ** 2) / np.sum(b ** 2))
+        assert ball.sum() > 1000 and noise < 0.02
+    assert max(errors.values()) < 0.04, errors
+
+
+def test_materialx_emission_and_specular_weight_are_mapped():
+    warned = []
+    out = map_inputs("standard_surface", {"emission": 2.0, "emission_color": (1.0, 0.5, 0.25), "specular": 0.5},
+                     None, "/M", {"emission", "emission_color", "specular"}, warned.append, lambda p: Material(path=p))
+    np.testing.assert_allclose(out.emissive_color, [2.0, 1.0, 0.5])
+    np.testing.assert_allclose(out.specular_color, 0.5 * 0.04)
+    assert not warned

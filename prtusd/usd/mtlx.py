@@ -23,8 +23,11 @@ reference does not compose: the bound prim is typeless and
   ``surfaceshader`` node.
 
 The mapping (:data:`MAPS`): base colour (``base · base_color``;
-``base_weight · base_color``), metalness, specular roughness, specular IOR and
-opacity (the mean of a colour opacity) onto :class:`prtusd.usd.material.Material`.
+``base_weight · base_color``), metalness, specular roughness, specular IOR,
+opacity (the mean of a colour opacity), emission (``emission · emission_color``;
+``emission_luminance · emission_color``, as radiance; ``emissiveColor``) and, on a
+dielectric, a specular weight or tint (``specular · specular_color``: F0 scaled, through
+the specular workflow) onto :class:`prtusd.usd.material.Material`.
 Every other *authored* input (coat, sheen, subsurface, emission, …) is named
 in one warning per material: what is not mapped changes the look, and the
 user should know. Unauthored inputs take the node's defaults (MaterialX
@@ -55,20 +58,30 @@ SURFACE_IDS = {"ND_standard_surface_surfaceshader": "standard_surface",
 #: Per surface kind: defaults of the inputs the model reads (MaterialX 1.39 node definitions).
 DEFAULTS = {
     "standard_surface": {"base": 1.0, "base_color": (0.8, 0.8, 0.8), "metalness": 0.0,
-                         "specular_roughness": 0.2, "specular_IOR": 1.5, "opacity": (1.0, 1.0, 1.0)},
+                         "specular_roughness": 0.2, "specular_IOR": 1.5, "opacity": (1.0, 1.0, 1.0),
+                         "specular": 1.0, "specular_color": (1.0, 1.0, 1.0), "emission": 0.0,
+                         "emission_color": (1.0, 1.0, 1.0)},
     "open_pbr_surface": {"base_weight": 1.0, "base_color": (0.8, 0.8, 0.8), "base_metalness": 0.0,
-                         "specular_roughness": 0.3, "specular_ior": 1.5, "geometry_opacity": 1.0},
+                         "specular_roughness": 0.3, "specular_ior": 1.5, "geometry_opacity": 1.0,
+                         "specular_weight": 1.0, "specular_color": (1.0, 1.0, 1.0), "emission_luminance": 0.0,
+                         "emission_color": (1.0, 1.0, 1.0)},
     "UsdPreviewSurface": {"diffuseColor": (0.18, 0.18, 0.18), "metallic": 0.0, "roughness": 0.5,
-                          "ior": 1.5, "opacity": 1.0},
+                          "ior": 1.5, "opacity": 1.0, "emissiveColor": (0.0, 0.0, 0.0)},
 }
 #: Per surface kind: the model field each mapped input sets (``weight`` multiplies the base colour).
 MAPS = {
     "standard_surface": {"color": "base_color", "weight": "base", "metallic": "metalness",
-                         "roughness": "specular_roughness", "ior": "specular_IOR", "opacity": "opacity"},
+                         "roughness": "specular_roughness", "ior": "specular_IOR", "opacity": "opacity",
+                         "specular": "specular", "specular_color": "specular_color",
+                         "emission": "emission", "emission_color": "emission_color"},
     "open_pbr_surface": {"color": "base_color", "weight": "base_weight", "metallic": "base_metalness",
-                         "roughness": "specular_roughness", "ior": "specular_ior", "opacity": "geometry_opacity"},
+                         "roughness": "specular_roughness", "ior": "specular_ior", "opacity": "geometry_opacity",
+                         "specular": "specular_weight", "specular_color": "specular_color",
+                         "emission": "emission_luminance", "emission_color": "emission_color"},
     "UsdPreviewSurface": {"color": "diffuseColor", "weight": None, "metallic": "metallic",
-                          "roughness": "roughness", "ior": "ior", "opacity": "opacity"},
+                          "roughness": "roughness", "ior": "ior", "opacity": "opacity",
+                          "specular": None, "specular_color": None, "emission": None,
+                          "emission_color": "emissiveColor"},
 }
 #: Image node categories (and USD ids' stems) read as a base-colour texture.
 IMAGE_NODES = ("image", "tiledimage")
@@ -103,6 +116,15 @@ def map_inputs(kind: str, values: dict, texture, path: str, authored: set, warn,
     out.roughness = float(got[spec["roughness"]])
     out.ior = float(got[spec["ior"]])
     out.opacity = _mean(got[spec["opacity"]])
+    emission = float(got[spec["emission"]]) if spec["emission"] else 1.0
+    out.emissive_color = emission * np.broadcast_to(np.asarray(got[spec["emission_color"]], np.float64), (3,))
+    if spec["specular"] and out.metallic == 0.0:
+        # A specular weight or tint: F0 = weight · tint · F0(ior) through the specular workflow (metal 0).
+        tint = float(got[spec["specular"]]) * np.broadcast_to(np.asarray(got[spec["specular_color"]], np.float64),
+                                                                (3,))
+        if not np.allclose(tint, 1.0):
+            f0 = ((out.ior - 1.0) / (out.ior + 1.0)) ** 2 if out.ior + 1.0 != 0.0 else 1.0
+            out.use_specular_workflow, out.specular_color = True, tint * f0
     out.source = f"MaterialX {kind}"
     if texture is not None:
         texture.scale = np.array([weight, weight, weight, 1.0])
@@ -110,7 +132,7 @@ def map_inputs(kind: str, values: dict, texture, path: str, authored: set, warn,
     unmapped = sorted(authored - {v for v in spec.values() if v})
     if unmapped:
         warn(f"material {path} ({kind}): {', '.join(unmapped)} not mapped onto prtusd's material model "
-             "(base colour, metalness, roughness, IOR, opacity); ignored.")
+             "(base colour, metalness, roughness, IOR, opacity, emission, specular weight); ignored.")
     return out
 
 
