@@ -4,7 +4,7 @@
 convention             Python home                                GLSL twin (what the GPU does)
 =====================  =========================================  ==========================================
 latlong mapping        ``prtusd/shmath/latlong.py`` (latlong_uv,   ``latlong_st`` in glsl/common.glsl (the
-                       latlong_texel, latlong_bilinear)            background of glsl/resolve.frag)
+                       latlong_texel, latlong_bilinear)            background of glsl/dome.frag)
 bilinear lookup        ``prtusd/shmath/texlookup.py`` (bilinear,  GL ``texture()`` with ``LINEAR`` on the
                        sample_st)                                 delegate's uploads (transfer_fetch, u_env)
 sRGB                   ``prtusd/shmath/color.py``                 none: the shaders write linear radiance

@@ -86,6 +86,42 @@ def test_a_turned_dome_is_the_stage_with_that_turn(stage, gl, tmp_path):
     np.testing.assert_allclose(frame, _render(tmp_path / "turned.usda", gl), atol=1e-5)
 
 
+def _turned(stage, dome_path, degrees, path):
+    """The stage with the dome's turn authored (a sublayer over it)."""
+    turned = Sdf.Layer.CreateNew(str(path))
+    turned.subLayerPaths.append(str(stage))
+    authored = Usd.Stage.Open(turned)
+    xf = UsdGeom.Xformable(authored.GetPrimAtPath(dome_path))
+    order = [o.GetOpName() for o in xf.GetOrderedXformOps()]
+    op = xf.AddRotateYOp(opSuffix="turn")
+    op.Set(float(degrees))
+    xf.GetXformOpOrderAttr().Set([op.GetOpName(), *order])
+    turned.Save()
+    return path
+
+
+def test_texture_space_tpfl_once_the_turn_stops(stage, gl, tmp_path):
+    settings = dataclasses.replace(SETTINGS, method="tpfl-texture")
+    with Viewer(str(stage), settings, gl=gl) as viewer:
+        space = viewer.renderer.delegate.texture_space
+        floor = next(i for i, m in enumerate(viewer.renderer.delegate.meshes) if m.transfer is not None)
+        made = len(space.entries)                  # one u per baked mesh, made at the first sync
+        assert space.ready(floor) is not None and made >= 1 and space.stats.updates == made
+        viewer.command("dome 45")
+        viewer.frame()
+        viewer.command("dome 45")                  # still turning: per-fragment TPFL, u not recomputed
+        turning = viewer.frame().color
+        assert space.ready(floor) is None and space.stats.updates == made
+        stopped = viewer.frame().color             # no turn: u for the light as it stands, texture-space TPFL
+        assert space.ready(floor) is not None and space.stats.updates == 2 * made
+        dome_path = next(p for p in viewer.stage.Traverse() if p.GetTypeName().startswith("DomeLight")).GetPath()
+    authored = _turned(stage, dome_path, 90, tmp_path / "turned.usda")
+    np.testing.assert_allclose(stopped, _render(authored, gl, settings), atol=1e-5)
+    np.testing.assert_allclose(turning, _render(authored, gl, dataclasses.replace(SETTINGS, method="tpfl")),
+                               atol=1e-5)
+    assert np.abs(stopped - _render(stage, gl, settings)).max() > 0.01        # the light did turn
+
+
 def test_a_method_switch_is_a_render_with_that_method(stage, gl):
     with Viewer(str(stage), SETTINGS, gl=gl) as viewer:
         viewer.command("method tpfl")

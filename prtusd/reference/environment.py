@@ -21,7 +21,7 @@ Radiance (:meth:`Environment.radiance`)
     for ``y_i`` inside a texel), so the reference lights with the
     environment PRT projects. ``image=None`` is the constant ``scale``.
 Background (:meth:`Environment.background`)
-    What ``glsl/resolve.frag`` draws behind geometry: the latlong fetched
+    What ``glsl/dome.frag`` draws behind geometry: the latlong fetched
     **bilinearly** (GL ``LINEAR``, repeat in u, clamp to edge in θ:
     :func:`prtusd.shmath.latlong.latlong_bilinear`) in the given direction,
     times ``scale``.

@@ -26,7 +26,7 @@ What a pixel holds
 - **Background**: a sample whose ray escapes shows the dome in the direction
   through the *pixel centre*, fetched bilinearly
   (:meth:`prtusd.reference.environment.Environment.background`), exactly as
-  ``glsl/resolve.frag`` does for its background samples
+  ``glsl/dome.frag`` does for its background samples
   (``background="black"`` or ``"transparent"``: 0, the renderer's
   ``background`` setting). Files (:meth:`ReferenceImage.file_image`) are
   RGB, opaque, with ``dome`` and ``black``; RGBA with ``transparent``,

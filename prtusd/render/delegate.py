@@ -301,12 +301,12 @@ class RenderDelegate:
         u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None
         return self.programs(aux)[0] if u is None else self.texture_space.program(dict(self.defines, WRITE_AUX=int(aux)), u)
 
-    def resolve_program(self, samples: int, aux: bool = True):
-        key = ("resolve", samples, aux)
+    def resolve_program(self, samples: int):
+        """The resolve program of normal, depth and prim id at ``samples`` samples (glsl/resolve.frag)."""
+        key = ("resolve", samples)
         if key not in self._programs:
-            self._programs[key] = (self.gl.program(
-                "fullscreen.vert", "resolve.frag",
-                {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples, "WRITE_AUX": int(aux)}),)
+            self._programs[key] = (self.gl.program("fullscreen.vert", "resolve.frag",
+                                                   {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples}),)
         return self._programs[key][0]
 
     # ---------------------------------------------------------------- sync

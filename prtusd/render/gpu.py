@@ -27,7 +27,6 @@ BINDING_CORNER_INTERREFLECTION = 2  #: storage: per-corner T1 (vertex shading, B
 UNIT_TRANSFER = 0                   #: sampler2DArray: transfer texture, SH_VEC4 RGBA layers
 UNIT_ALBEDO = 1                     #: sampler2D: diffuseColor texture
 UNIT_ENV = 2                        #: sampler2D: the dome's latlong image (background)
-UNIT_MS_COLOR = 3                   #: resolve pass: multisampled colour
 UNIT_MS_NORMAL = 4                  #: resolve pass: multisampled normal
 UNIT_MS_PRIM = 5                    #: resolve pass: multisampled prim id
 UNIT_MS_DEPTH = 6                   #: resolve pass: multisampled depth

@@ -11,13 +11,17 @@
    overdraw of the expensive PRT fragment shader). Writes radiance, and
    when an auxiliary AOV is wanted (``aux``) normal and prim id, to
    multisampled targets.
-3. **Resolve**: a full-screen pass that box-filters the samples into the
-   AOVs (glsl/resolve.frag) and puts the dome behind the geometry. With 4
-   samples the depth AOV is the *nearest sample's* depth (and primId that
-   sample's prim), not the depth at the pixel centre; ``msaa=1`` samples
-   the centre.
-4. **Readback**: the AOV textures into numpy, rows flipped to image order
-   (row 0 = top).
+3. **Resolve**: the dome pass (glsl/dome.frag: one full-screen triangle at
+   the far plane, depth test LEQUAL, so the dome lands in exactly the
+   samples no geometry covered, alpha 0; geometry's alpha is 1), then the
+   colour by a blit (GL's box filter: the mean of the samples' radiance and
+   the coverage alpha; no depth read, and about a fifth of a resolve
+   shader's time on llvmpipe), then, when ``aux``, a full-screen pass that
+   resolves normal, depth and prim id (glsl/resolve.frag). With 4 samples
+   the depth AOV is the *nearest sample's* depth (and primId that sample's
+   prim), not the depth at the pixel centre; ``msaa=1`` samples the centre.
+4. **Readback**: the AOV textures asked for into numpy, in image order
+   (row 0 = top) as a row-reversed view of GL's rows (no copy).
 
 Targets (:class:`Targets`): colour RGBA32F, normal RGBA16F, prim id R32I,
 depth DEPTH24 with ``samples`` samples each (plain textures when
@@ -42,7 +46,6 @@ from prtusd.core.errors import PrtError
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.gpu import (
     UNIT_ENV,
-    UNIT_MS_COLOR,
     UNIT_MS_DEPTH,
     UNIT_MS_NORMAL,
     UNIT_MS_PRIM,
@@ -94,7 +97,7 @@ class Targets:
         self.normal = ctx.texture(self.size, 4, dtype="f4")
         self.depth = ctx.texture(self.size, 1, dtype="f4")
         self.prim = ctx.texture(self.size, 1, dtype="i4")
-        self.fbo_resolve = ctx.framebuffer(color_attachments=[self.color, self.normal, self.depth, self.prim])
+        self.fbo_resolve = ctx.framebuffer(color_attachments=[self.normal, self.depth, self.prim])
         # Colour-only frames (WRITE_AUX 0) draw into these.
         self.fbo_shade_color = ctx.framebuffer(color_attachments=[self.color_ms], depth_attachment=self.depth_ms)
         self.fbo_resolve_color = ctx.framebuffer(color_attachments=[self.color])
@@ -182,7 +185,6 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
     ctx = delegate.ctx
     _shade, depth_prog = delegate.programs(aux)
     fbo_shade = targets.fbo_shade if aux else targets.fbo_shade_color
-    fbo_resolve = targets.fbo_resolve if aux else targets.fbo_resolve_color
     timings = PassTimings()
     ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
     ctx.enable(moderngl.DEPTH_TEST)
@@ -226,15 +228,12 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
                 delegate.bind_material(prog, d.material)
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
         fbo_shade.depth_mask = True
-    # 3. resolve
+    # 3. resolve: the dome into the uncovered samples, colour by a blit, the other AOVs by the resolve shader
     with _Timer(ctx, timed) as t_resolve:
-        ctx.disable(moderngl.DEPTH_TEST)
-        prog = delegate.resolve_program(targets.samples, aux)
-        fbo_resolve.use()
-        targets.color_ms.use(location=UNIT_MS_COLOR)
-        targets.normal_ms.use(location=UNIT_MS_NORMAL)
-        targets.prim_ms.use(location=UNIT_MS_PRIM)
-        targets.depth_ms.use(location=UNIT_MS_DEPTH)
+        targets.fbo_shade_color.use()
+        targets.fbo_shade_color.depth_mask = False
+        ctx.depth_func = "<="
+        prog = delegate.gl.program("fullscreen.vert", "dome.frag", {"SH_BANDS": delegate.bands, "FULLSCREEN_FAR": 1})
         delegate.env_texture.use(location=UNIT_ENV)
         set_uniform(prog, "u_background", int(background))
         set_uniform(prog, "u_env_scale", delegate.env_scale)
@@ -242,14 +241,30 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
             prog["u_world_to_light"].write(mat_bytes(delegate.world_to_light))
         if "u_inv_view_proj" in prog:
             prog["u_inv_view_proj"].write(mat_bytes(np.linalg.inv(view.view_proj)))
-        if "u_inv_proj" in prog:
-            prog["u_inv_proj"].write(mat_bytes(np.linalg.inv(view.proj)))
-        vao = delegate.fullscreen_vao(prog)
-        vao.render(moderngl.TRIANGLES, vertices=3)
-        ctx.enable(moderngl.DEPTH_TEST)
+        delegate.fullscreen_vao(prog).render(moderngl.TRIANGLES, vertices=3)
+        targets.fbo_shade_color.depth_mask = True
+        ctx.copy_framebuffer(targets.fbo_resolve_color, targets.fbo_shade_color)   # GL's box-filter resolve
+        if aux:
+            ctx.disable(moderngl.DEPTH_TEST)
+            prog = delegate.resolve_program(targets.samples)
+            targets.fbo_resolve.use()
+            targets.normal_ms.use(location=UNIT_MS_NORMAL)
+            targets.prim_ms.use(location=UNIT_MS_PRIM)
+            targets.depth_ms.use(location=UNIT_MS_DEPTH)
+            if "u_inv_proj" in prog:
+                prog["u_inv_proj"].write(mat_bytes(np.linalg.inv(view.proj)))
+            delegate.fullscreen_vao(prog).render(moderngl.TRIANGLES, vertices=3)
+            ctx.enable(moderngl.DEPTH_TEST)
     delegate.gl.check("drawing the frame")
     timings.depth, timings.shading, timings.resolve = t_depth.seconds, t_shade.seconds, t_resolve.seconds
     return timings
+
+
+def _read(texture, dtype, shape) -> np.ndarray:
+    """A texture's rows into a fresh writable array (GL's row order: bottom first)."""
+    data = bytearray(int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    texture.read_into(data)
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
 
 
 def read_aovs(targets: Targets, aovs=AOVS) -> tuple[dict[str, np.ndarray], float]:
@@ -269,14 +284,14 @@ def read_aovs(targets: Targets, aovs=AOVS) -> tuple[dict[str, np.ndarray], float
     out = {}
     for name in aovs:
         if name == "color":
-            a = np.frombuffer(targets.color.read(), dtype=np.float32).reshape(h, w, 4)
+            a = _read(targets.color, np.float32, (h, w, 4))
         elif name == "normal":
-            a = np.frombuffer(targets.normal.read(), dtype=np.float32).reshape(h, w, 4)[..., :3]
+            a = _read(targets.normal, np.float32, (h, w, 4))[..., :3]
         elif name == "depth":
-            a = np.frombuffer(targets.depth.read(), dtype=np.float32).reshape(h, w, 1)
+            a = _read(targets.depth, np.float32, (h, w, 1))
         elif name == "primId":
-            a = np.frombuffer(targets.prim.read(), dtype=np.int32).reshape(h, w, 1)
+            a = _read(targets.prim, np.int32, (h, w, 1))
         else:
             raise PrtError(f"unknown AOV {name!r}; choose {', '.join(AOVS)}")
-        out[name] = np.ascontiguousarray(a[::-1])
+        out[name] = a[::-1]          # image order by a view: no second pass over the frame's memory
     return out, time.perf_counter() - t0

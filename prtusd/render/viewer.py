@@ -23,6 +23,11 @@ what the window's keys and mouse send):
     parent's up axis (the stage's up axis for lights under unrotated
     parents), on the stage's session layer (the inputs are never written). T1 is
     baked for the lights as they were: the renderer reports it stale once.
+    With ``method tpfl-texture`` the frame after a turn is per-fragment TPFL
+    (only the TPFL matrices are rebuilt, :mod:`prtusd.render.texspace`'s u
+    textures wait); the first frame with no turn before it recomputes u and
+    switches to texture-space TPFL: a turn held for several frames costs one
+    u pass, when it stops.
 ``method NAME`` / ``shading fragment|vertex`` / ``bounces 0|1`` / ``aov color|ao|bands|stale|charts|density``
     A new renderer with that setting (the stage, its session edits and the
     camera are kept); ``aov`` switches to a debug view of the bake
@@ -145,6 +150,7 @@ class Viewer:
         self.start = Orbit.from_camera(scene.camera, self.bounds, self.up)
         self.orbit = dataclasses.replace(self.start)
         self.turn = 0.0
+        self._turning = False                          # the lights turned since the last frame
         self.frame_ms: list[float] = []
 
     # -- commands
@@ -218,12 +224,16 @@ class Viewer:
                     xf.GetXformOpOrderAttr().Set([op.GetOpName()] + [o for o in order if o != op.GetOpName()])
                     attr = op.GetAttr()
                 attr.Set(float(degrees))
+        self._turning = self._turning or degrees != self.turn
         self.turn = degrees
 
     # -- frames
     def frame(self) -> Frame:
         """One frame through the orbit camera; its wall time goes to :attr:`frame_ms`."""
         t0 = time.perf_counter()
+        if self.renderer.delegate is not None:   # tpfl-texture: per-fragment while the lights turn (module docs)
+            self.renderer.delegate.defer_texture_space = self._turning
+        self._turning = False
         got = self.renderer.render(self.settings.time, aovs=("color", "depth", "normal", "primId"),
                                    camera=self.orbit.camera())
         self.frame_ms.append(1e3 * (time.perf_counter() - t0))

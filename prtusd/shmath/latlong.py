@@ -153,7 +153,7 @@ def latlong_texel(dirs_light: np.ndarray, height: int, width: int) -> tuple[np.n
 def latlong_bilinear(image: np.ndarray, dirs_light: np.ndarray) -> np.ndarray:
     """Bilinear latlong lookup, as GL ``LINEAR`` with repeat in u and clamp to edge in v.
 
-    What the renderer's background (``glsl/resolve.frag``) fetches: the point
+    What the renderer's background (``glsl/dome.frag``) fetches: the point
     :func:`latlong_uv` filtered by :func:`prtusd.shmath.texlookup.bilinear`.
 
     Parameters
