@@ -91,6 +91,7 @@ def floor_coverage(layer: Path, prim: str = "/World/Floor") -> np.ndarray:
 def render_frame(layer, method="diffuse", **kw):
     from prtusd.render.engine import Renderer, RenderSettings
 
+    kw.setdefault("lobe", "phong")        # the float64 model's cosⁿ lobe (prtusd.shmath.brdf)
     with Renderer(str(layer), RenderSettings(method=method, msaa=1, **kw)) as r:
         return r.render(aovs=("color",)).color
 
@@ -383,7 +384,7 @@ def test_grazing_views_shade_finite_and_as_the_float64_model(roughness):
     scale = np.abs(L).sum()
     with GLContext() as gl:
         for method in GLOSSY:
-            got = shade_points(gl, L, T, normals, views, mat, method=method)["lo"]
+            got = shade_points(gl, L, T, normals, views, mat, method=method, lobe="phong")["lo"]
             assert np.all(np.isfinite(got)), method
             assert np.abs(got - want).max() < 1e-5 * scale, method
 

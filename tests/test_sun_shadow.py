@@ -27,7 +27,7 @@ from prtusd.core.errors import PrtError
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.glossy import glossy_material
 from prtusd.render.shadow import AUTO_MAX_ANGLE_DEG, light_frame, sky_lights, sun_path_of
-from prtusd.shmath import lighting
+from prtusd.shmath import ggx, lighting
 from prtusd.testing import meshes
 from prtusd.usd.stage import read_scene
 
@@ -99,7 +99,8 @@ def test_glossy_methods_compose_the_sun_as_the_prt_terms(gl, stage_builder, meth
     material = dict(diffuse_color=(rho,) * 3, roughness=0.4, ior=1.5)
     path = floor_stage(stage_builder("glossy.usda"), material=material,
                        sun=dict(intensity=E, angle=0.0, direction=sun_direction(beta)))
-    with Renderer(path, RenderSettings(width=16, height=16, msaa=1, method=method, bands=bands), None, gl=gl) as r:
+    with Renderer(path, RenderSettings(width=16, height=16, msaa=1, method=method, bands=bands, lobe="phong"), None,
+                  gl=gl) as r:
         frame = r.render()
         mat = r.delegate.materials[0].material
     g = glossy_material(mat, bands)
@@ -112,6 +113,28 @@ def test_glossy_methods_compose_the_sun_as_the_prt_terms(gl, stage_builder, meth
     want = (1 - F) * rho / math.pi * E * x + F * E * x * lobe
     lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
     assert lo.shape[0] > 150
+    np.testing.assert_allclose(lo, np.broadcast_to(want, lo.shape), rtol=1e-4)
+
+
+@pytest.mark.parametrize("method", ["tp", "tpfl"])
+def test_ggx_methods_take_the_sun_by_the_exact_slice(gl, stage_builder, method):
+    """GGX: (1−m)(1−F)·ρ/π·E·sin β + E·sin β·(F0·a + b), a, b the exact GGX slice at l (v = n), no band limit."""
+    beta, rho, E, bands = math.radians(50.0), 0.5, 2.0, 5
+    material = dict(diffuse_color=(rho,) * 3, roughness=0.4, ior=1.5)
+    path = floor_stage(stage_builder("glossy_ggx.usda"), material=material,
+                       sun=dict(intensity=E, angle=0.0, direction=sun_direction(beta)))
+    with Renderer(path, RenderSettings(width=16, height=16, msaa=1, method=method, bands=bands, lobe="ggx"), None,
+                  gl=gl) as r:
+        frame = r.render()
+        mat = r.delegate.materials[0].material
+    f0 = float(glossy_material(mat, bands).f0_dielectric[0])      # Schlick at n·v = 1 is F0
+    n = np.array([[0.0, 1.0, 0.0]])
+    l = sun_direction(beta)[None]
+    a, b = ggx.specular_parts(n, n, l, ggx.alpha_of(0.4))
+    x = float(l[0, 1])
+    want = (1 - f0) * rho / math.pi * E * x + E * x * (f0 * float(np.ravel(a)[0]) + float(np.ravel(b)[0]))
+    lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
+    assert lo.shape[0] > 150 and float(np.ravel(a)[0]) > 0.02      # the lobe reaches l
     np.testing.assert_allclose(lo, np.broadcast_to(want, lo.shape), rtol=1e-4)
 
 
