@@ -3,7 +3,8 @@
 // Included by shade.frag when SUN_SHADOWS > 0 (the number of sharp suns; the
 // SH light of the T0 term then holds every other light). For sun s, with l its
 // unit direction toward the source, E its RGB illuminance at normal incidence
-// and V its shadow-map visibility at the fragment, sun_add adds
+// (the glossy terms take E with the light's specular multiplier in place of its
+// diffuse one, u_sun_glossy) and V its shadow-map visibility at the fragment, sun_add adds
 //   diffuse += E V max(0, n.l) / pi
 //   glossy  += E V max(0, n.l) max(0, rho(l))       (TP/TPFL, LOBE_GGX 0)
 // rho(l) = sum_l u_lobe_zonal[l] (2l+1)/(4 pi) P_l(r.l): the material's lobe
@@ -23,6 +24,7 @@
 #if SUN_SHADOWS > 0
 uniform vec3 u_sun_direction[SUN_SHADOWS];     // unit, world, toward the source
 uniform vec3 u_sun_illuminance[SUN_SHADOWS];   // RGB, at normal incidence
+uniform vec3 u_sun_glossy[SUN_SHADOWS];        // the same with the specular multiplier (the glossy terms' E)
 uniform mat4 u_sun_lookup[SUN_SHADOWS];        // world -> (u, v, depth) of the map, [0, 1]
 uniform float u_sun_texel[SUN_SHADOWS];        // world size of one texel
 uniform float u_sun_depth_range[SUN_SHADOWS];  // world length of depth 0..1
@@ -123,13 +125,16 @@ void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v, float roughness) {
         float visible = u_sun_casts[s] > 0.5 ? sun_visibility(s, p, n, dp_dx, dp_dy, cos_nl) : 1.0;
         vec3 e = u_sun_illuminance[s] * (cos_nl * visible);
         terms.diffuse += e / PI;
+#if METHOD != METHOD_DIFFUSE
+        vec3 eg = u_sun_glossy[s] * (cos_nl * visible);
+#endif
 #if METHOD != METHOD_DIFFUSE && LOBE_GGX
         float ga, gb;
         prt_ggx_slice(n, v, l, roughness, ga, gb);
-        terms.glossy += e * ga;
-        terms.glossy_b += e * gb;
+        terms.glossy += eg * ga;
+        terms.glossy_b += eg * gb;
 #elif METHOD != METHOD_DIFFUSE
-        terms.glossy += e * sun_lobe(dot(normalize(reflect(-v, n)), l));
+        terms.glossy += eg * sun_lobe(dot(normalize(reflect(-v, n)), l));
 #endif
     }
 }

@@ -13,8 +13,9 @@ Closed forms, per light kind:
 - a MeshLightAPI quad is the RectLight of the same geometry;
 - ``normalize`` divides by the world emitting area (transform scale included);
 - shaping warns only where it changes something; a close prim is warned about;
-- ``specular`` 0: the glossy SH is 0 and the diffuse one unchanged; rendered,
-  a metallic prim goes black and a diffuse render does not change.
+- ``specular`` 0: the glossy SH is 0 and the diffuse one unchanged; rendered
+  (a sphere light, a dome and a sun on the sharp path), a metallic prim goes
+  black and a diffuse render does not change.
 """
 
 from __future__ import annotations
@@ -217,6 +218,7 @@ def glossy_stage(b, specular: float, metallic: float):
     area_light(b, "SphereLight", "Lamp", translate=(2.0, 3.0, 4.0), radius=0.5, intensity=4.0, specular=specular)
     b.dome(intensity=0.5, name="Sky")
     b.stage.GetPrimAtPath("/World/Sky").CreateAttribute("inputs:specular", Sdf.ValueTypeNames.Float).Set(specular)
+    b.distant(intensity=2.0, angle=1.0, normalize=True, direction=(0.3, 0.5, 0.8), specular=specular)  # sharp
     b.camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0))
     return b.save()
 

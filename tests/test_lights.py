@@ -154,7 +154,8 @@ def test_angle_limits_and_warnings(stage_builder):
     scene = read_scene(path)
     assert scene.lights.distant[0].angle_deg == 180.0
     text = " ".join(scene.warnings)
-    assert "clamped to 180" in text and "inputs:specular" in text and "shadow:enable" in text
+    assert "clamped to 180" in text and "shadow:enable" in text
+    assert "inputs:specular" not in text          # honoured: the glossy term's own SH (tests/test_arealights.py)
     negative = floor_stage(stage_builder("neg.usda"), sun=dict(angle=-1.0))
     with pytest.raises(PrtError, match="inputs:angle -1 must be"):
         read_scene(negative)

@@ -231,6 +231,7 @@ class SunShadows:
             return
         set_uniform(prog, "u_sun_direction", np.array([s.direction for s in self.suns], np.float32).ravel())
         set_uniform(prog, "u_sun_illuminance", np.array([s.illuminance() for s in self.suns], np.float32).ravel())
+        set_uniform(prog, "u_sun_glossy", np.array([s.illuminance("specular") for s in self.suns], np.float32).ravel())
         if "u_sun_lookup" in prog:
             prog["u_sun_lookup"].write(b"".join(mat_bytes(f[1]) for f in self.frames))
         set_uniform(prog, "u_sun_texel", np.array([f[2] for f in self.frames], np.float32))

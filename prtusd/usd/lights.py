@@ -94,11 +94,15 @@ class DistantLight:
             return None
         return self.scale / (math.pi * math.sin(self.half_angle) ** 2) if self.normalize else self.scale.copy()
 
-    def illuminance(self) -> np.ndarray:
-        """(3,) illuminance at normal incidence, ``L·π·sin²α`` (``scale`` when normalized or a delta)."""
+    def illuminance(self, term: str = "diffuse") -> np.ndarray:
+        """(3,) illuminance at normal incidence, ``L·π·sin²α`` (``scale`` when normalized or a delta).
+
+        ``term="specular"``: the same with the ``specular`` multiplier in place of ``diffuse`` (the glossy term's).
+        """
+        scale = self.inputs.specular_scale if term == "specular" and self.inputs is not None else self.scale
         if self.is_delta or self.normalize:
-            return self.scale.copy()
-        return self.scale * math.pi * math.sin(self.half_angle) ** 2
+            return np.array(scale, dtype=np.float64)
+        return scale * math.pi * math.sin(self.half_angle) ** 2
 
 
 def read_distant(prim, tc, xcache, warn) -> DistantLight:

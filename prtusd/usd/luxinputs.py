@@ -10,8 +10,7 @@ One path for every light kind (:mod:`prtusd.usd.light` for DomeLight,
   ``specular_scale`` (``base_scale · specular``) is what the glossy term sees
   (:func:`prtusd.shmath.lighting.light_coefficients` with ``term="specular"``;
   the renderer keeps a second SH for the glossy term when any light's
-  multipliers differ). A DistantLight the renderer takes sharp still lights
-  its glossy term with ``scale`` (a warning says so).
+  multipliers differ; a sun it takes sharp gets a second illuminance).
 - ``normalize`` is read (what it means is the light kind's: DistantLight
   divides by the disk's ``π·sin²(angle/2)``; a DomeLight has no size and
   ignores it, as UsdLux says).
@@ -74,10 +73,6 @@ def read_light_inputs(prim, tc) -> LightInputs:
 def light_input_warnings(inputs: LightInputs) -> list[str]:
     """What prtusd does differently from the authored inputs, one sentence each."""
     out = []
-    if inputs.specular != inputs.diffuse and inputs.kind == "DistantLight":
-        out.append(f"{inputs.kind} {inputs.path}: inputs:specular ({inputs.specular:g}) differs from "
-                   f"inputs:diffuse ({inputs.diffuse:g}); honoured in the SH light (the PRT path), but where "
-                   f"the renderer takes the sun sharp its glossy term uses the diffuse multiplier too.")
     if not inputs.shadow:
         where = ("honoured where the renderer takes it sharp (render --sun sharp, or auto for a small sun); in "
                  "the SH light (the PRT path, the bake, T1) " if inputs.kind == "DistantLight" else "")
