@@ -260,6 +260,9 @@ def test_renderer_lights_each_prim_from_its_centre(stage_builder, gl):
         want = rho / math.pi * irradiance(lighting.light_coefficients(light, bands, at=(shift, 0.0, 0.0)), (0, 1, 0))
         with Renderer(path, RenderSettings(**kw), gl=gl) as r:
             frame = r.render()
+            local = r.delegate._local
+            r.render()
+            assert r.delegate._local is local          # nothing moved: the per-prim lights are not recomputed
         covered = frame.color[..., 3] == 1.0
         px = frame.color[..., 0][covered].astype(np.float64)
         assert covered.sum() > 100

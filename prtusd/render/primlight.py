@@ -109,15 +109,16 @@ def local_lights(scene, bands: int, light_key, cached, cached_key):
     """((N, k, 3) diffuse, glossy) the scene's area lights seen from each render mesh's box centre, and the key.
 
     ``(None, None)`` without area lights; ``cached`` is returned while the
-    light (``light_key``) and the centres are unchanged.
+    light (``light_key``) and every mesh's fingerprint are unchanged (a camera
+    move computes nothing).
     """
     lights = getattr(scene, "lights", None)
     if lights is None or not lights.area:
         return (None, None), None
-    centres = np.array([0.5 * (rm.mesh.points.min(0) + rm.mesh.points.max(0)) for rm in scene.meshes]).reshape(-1, 3)
-    key = (light_key, centres.tobytes())
+    key = (light_key, tuple(rm.fingerprint for rm in scene.meshes))   # a mesh's fingerprint covers its points
     if key == cached_key:
         return cached, key
+    centres = np.array([0.5 * (rm.mesh.points.min(0) + rm.mesh.points.max(0)) for rm in scene.meshes]).reshape(-1, 3)
     diffuse = area_light_coefficients(lights, centres, bands)
     glossy = area_light_coefficients(lights, centres, bands, term="specular") if has_specular_split(lights) \
         else diffuse
