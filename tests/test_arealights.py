@@ -13,8 +13,9 @@ Closed forms, per light kind:
 - a MeshLightAPI quad is the RectLight of the same geometry;
 - ``normalize`` divides by the world emitting area (transform scale included);
 - shaping warns only where it changes something; a close prim is warned about;
-- ``specular`` 0: the glossy SH is 0 and the diffuse one unchanged; rendered,
-  a metallic prim goes black and a diffuse render does not change.
+- ``specular`` 0: the glossy SH is 0 and the diffuse one unchanged; rendered
+  (a sphere light, a dome and a sun on the sharp path), a metallic prim goes
+  black and a diffuse render does not change.
 """
 
 from __future__ import annotations
@@ -217,6 +218,7 @@ def glossy_stage(b, specular: float, metallic: float):
     area_light(b, "SphereLight", "Lamp", translate=(2.0, 3.0, 4.0), radius=0.5, intensity=4.0, specular=specular)
     b.dome(intensity=0.5, name="Sky")
     b.stage.GetPrimAtPath("/World/Sky").CreateAttribute("inputs:specular", Sdf.ValueTypeNames.Float).Set(specular)
+    b.distant(intensity=2.0, angle=1.0, normalize=True, direction=(0.3, 0.5, 0.8), specular=specular)  # sharp
     b.camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0))
     return b.save()
 
@@ -258,6 +260,9 @@ def test_renderer_lights_each_prim_from_its_centre(stage_builder, gl):
         want = rho / math.pi * irradiance(lighting.light_coefficients(light, bands, at=(shift, 0.0, 0.0)), (0, 1, 0))
         with Renderer(path, RenderSettings(**kw), gl=gl) as r:
             frame = r.render()
+            local = r.delegate._local
+            r.render()
+            assert r.delegate._local is local          # nothing moved: the per-prim lights are not recomputed
         covered = frame.color[..., 3] == 1.0
         px = frame.color[..., 0][covered].astype(np.float64)
         assert covered.sum() > 100
