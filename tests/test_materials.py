@@ -190,9 +190,10 @@ def test_textured_roughness_reaches_the_reference_brdf(stage_builder, stage_dir)
 def _card_stage(b, card_png, *, threshold, sky=None):
     """A floor, a striped card standing over it (facing the camera on +z) and a sphere behind it."""
     mat = b.material("Card", diffuse_color=(0.8, 0.8, 0.8))
-    looks.texture_input(b, mat, "opacity", card_png, output="a", wrap="clamp")
+    if threshold > 0:                  # threshold 0 with the texture would be translucent: the opaque card has none
+        looks.texture_input(b, mat, "opacity", card_png, output="a", wrap="clamp")
+        looks.surface_input(b, mat, "opacityThreshold", float(threshold))
     looks.texture_input(b, mat, "diffuseColor", card_png, wrap="clamp")
-    looks.surface_input(b, mat, "opacityThreshold", float(threshold))
     floor = b.material("Floor", diffuse_color=(0.6, 0.6, 0.6))
     ball = b.material("Ball", diffuse_color=(0.7, 0.3, 0.3))
     b.mesh("Floor", plane(2.0), material=floor)
@@ -278,7 +279,7 @@ def test_a_changed_cutout_changes_the_geometry_the_bake_hashes(stage_builder, st
     in its cutout: threshold and opacity texture; the floor's is untouched."""
     hashes = {}
     cases = (("a", stripes(stage_dir / "s16.png"), 0.5), ("b", stripes(stage_dir / "s6.png", 6), 0.5),
-             ("c", stripes(stage_dir / "s16.png"), 0.0))
+             ("c", stripes(stage_dir / "s16.png"), 0.7))
     for name, png, threshold in cases:
         index = OcclusionIndex(read_scene(open_stage(str(_card_stage(stage_builder(f"{name}.usda"), png,
                                                                               threshold=threshold)))))
@@ -342,3 +343,37 @@ def test_materialx_emission_and_specular_weight_are_mapped():
     np.testing.assert_allclose(out.emissive_color, [2.0, 1.0, 0.5])
     np.testing.assert_allclose(out.specular_color, 0.5 * 0.04)
     assert not warned
+
+
+# ------------------------------------------------------------------ translucency
+
+
+def test_translucent_card_transmits_one_minus_its_opacity(gl, stage_builder, stage_dir):
+    """Threshold 0, opacity 0.3: the bake's visibility through the card is 0.7 of the open sky it hides
+    (hashed pass/stop per hit), and the renderer keeps ~30 % of the card's samples (alpha-to-coverage)."""
+    b = stage_builder("glass.usda")
+    mat = b.material("Glass", diffuse_color=(0.9, 0.9, 0.9), opacity=0.3)
+    b.mesh("Floor", plane(2.0))
+    b.mesh("Card", plane(0.5, up_axis="Z", center=(0.0, 0.75, 0.0)), material=mat)
+    b.dome(intensity=1.0)
+    b.camera(eye=(0.0, 0.75, 2.0), target=(0.0, 0.75, 0.0))
+    path = b.save()
+    scene = read_scene(open_stage(str(path)))
+    assert scene.materials[int(scene.meshes[1].face_material[0])].translucent
+    tracer, opaque = Tracer(scene), Tracer(_without_card(scene))
+    n = 200_000
+    rng = np.random.default_rng(5)
+    origins = np.stack([rng.uniform(-0.4, 0.4, n), rng.uniform(0.35, 1.15, n), np.full(n, -1.0)], 1)
+    dirs = np.tile([0.0, 0.0, 1.0], (n, 1))                   # every ray crosses the card
+    assert not opaque.occluded(origins.astype(np.float32), dirs.astype(np.float32)).any()
+    blocked = tracer.occluded(origins.astype(np.float32), dirs.astype(np.float32)).mean()
+    assert abs(blocked - 0.3) < 4 * math.sqrt(0.3 * 0.7 / n) + 0.005, blocked
+    hits = tracer.intersect(origins.astype(np.float32), dirs.astype(np.float32))
+    assert abs((hits["geomID"] >= 0).mean() - 0.3) < 0.01
+    with Renderer(path, RenderSettings(width=64, height=64, background="black", msaa=4), None, gl=gl) as r:
+        frame = r.render()
+    centre = np.zeros((64, 64), bool)
+    centre[20:44, 20:44] = True                               # the card, the open sky behind it
+    assert (frame.aovs["primId"][..., 0][centre] == 1).all()
+    alpha = frame.color[..., 3][centre]                       # the samples the card kept
+    assert abs(alpha.mean() - 0.3) < 0.08, alpha.mean()

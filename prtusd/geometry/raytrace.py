@@ -14,12 +14,16 @@ coordinate's magnitude. That is the scene's default; the bake passes each
 prim its own ε (``offset(..., epsilon=)``: the first term relative to the
 prim and its reach set, :meth:`prtusd.store.provenance.OcclusionIndex.ray_offset`).
 
-Cutouts (a material with ``opacityThreshold > 0``, :attr:`prtusd.usd.material.Material.cutout`):
+Cutouts (a material with ``opacityThreshold > 0``, :attr:`prtusd.usd.material.Material.cutout`)
+and translucent surfaces (threshold 0, opacity below 1: :attr:`~prtusd.usd.material.Material.translucent`):
 their triangles also go into a second Embree scene of their own, and the
 occlusion scene holds only the others. embreex has no filter functions, so a
 ray reaches through cut geometry by a closest-hit loop: hit, read the opacity
 (:meth:`prtusd.usd.mattable.MaterialTable.values`) at the hit's ``st``, and
-where it is below the threshold continue from ε past the hit (at most
+where it is below the threshold continue from ε past the hit; a translucent hit is passed with
+probability ``1 − opacity``, decided by a hash of the hit (its triangle and barycentrics: the same
+ray decides the same, on any thread), so the transmittance ``1 − opacity`` holds on average over a
+texel's rays (at most
 :data:`CUT_LAYERS` layers). :meth:`Tracer.occluded` asks the opaque scene
 first and loops only the rays it lets through; :meth:`Tracer.intersect`
 loops on the full scene where the closest hit is cut. So the bake's T0 and
@@ -36,6 +40,7 @@ import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
 
+from prtusd.shmath.sampling import hash_key, to_unit
 from prtusd.usd.mattable import material_table
 from prtusd.usd.stage import Scene
 
@@ -45,6 +50,8 @@ RAY_OFFSET = 1.0e-5
 ULP_FACTOR = 64.0
 #: Most cut layers a ray passes through before it counts as blocked.
 CUT_LAYERS = 32
+#: Hash stream of the translucent pass/stop decision.
+TRANSMIT_KEY = 0x7472616E736D6974
 
 
 def ray_epsilon(scene: Scene) -> float:
@@ -182,6 +189,9 @@ class _CutGeometry:
             tris.append(mesh.triangle_positions()[cut])
         self.full_st, self.full_mat = st, mats
         self.st = np.concatenate([a[c] for a, c in zip(st, self.is_cut)])
+        # the (mesh, triangle) key of each cut triangle, as passes_full hashes it
+        self.key = np.concatenate([np.flatnonzero(c).astype(np.uint64) + np.uint64(g) * np.uint64(1 << 40)
+                                   for g, c in enumerate(self.is_cut)])
         self.mat = np.concatenate([a[c] for a, c in zip(mats, self.is_cut)])
         self.scene = rtcs.EmbreeScene()
         self._mesh = TriangleMesh(self.scene, np.concatenate(tris).astype(np.float32))
@@ -190,7 +200,8 @@ class _CutGeometry:
     @classmethod
     def of(cls, scene: Scene) -> "_CutGeometry | None":
         materials = scene.materials or []
-        cut_mats = {i for i, m in enumerate(materials) if getattr(m, "cutout", False)}
+        cut_mats = {i for i, m in enumerate(materials)
+                    if getattr(m, "cutout", False) or getattr(m, "translucent", False)}
         if not cut_mats or not any(np.isin(np.asarray(m.face_material), list(cut_mats)).any()
                                    for m in scene.meshes if m.triangle_count):
             return None
@@ -207,12 +218,18 @@ class _CutGeometry:
                 empty = False
         return out, empty
 
-    def _passes(self, mat, st_corners, u, v) -> np.ndarray:
-        """Does a ray pass the hit (opacity below its material's threshold)?"""
+    def _passes(self, mat, st_corners, u, v, prim) -> np.ndarray:
+        """Does a ray pass the hit (opacity below its material's threshold; translucent: a hashed
+        uniform of the hit at least its opacity)?"""
+        bits = (np.asarray(u, np.float32).view(np.uint32).astype(np.uint64) << np.uint64(32)) | \
+            np.asarray(v, np.float32).view(np.uint32).astype(np.uint64)
         u = np.asarray(u, np.float64)[:, None]
         v = np.asarray(v, np.float64)[:, None]
         st = (1.0 - u - v) * st_corners[:, 0] + u * st_corners[:, 1] + v * st_corners[:, 2]
-        return self.table.values(mat, st, "opacity") < self.table.threshold[mat]
+        opacity = self.table.values(mat, st, "opacity")
+        threshold = self.table.threshold[mat]
+        chance = to_unit(hash_key(0, TRANSMIT_KEY, bits ^ np.asarray(prim, np.uint64)))
+        return np.where(threshold > 0.0, opacity < threshold, chance >= opacity)
 
     def passes_full(self, geom, prim, u, v) -> np.ndarray:
         """:meth:`_passes` for hits in the full scene (mesh ``geom``, triangle ``prim``)."""
@@ -223,7 +240,8 @@ class _CutGeometry:
             cut = self.is_cut[g][tri]
             if cut.any():
                 idx = np.flatnonzero(sel)[cut]
-                out[idx] = self._passes(self.full_mat[g][tri[cut]], self.full_st[g][tri[cut]], u[idx], v[idx])
+                out[idx] = self._passes(self.full_mat[g][tri[cut]], self.full_st[g][tri[cut]], u[idx], v[idx],
+                                        tri[cut].astype(np.uint64) + np.uint64(g) * np.uint64(1 << 40))
         return out
 
     def blocked(self, origins, directions, epsilon: float, distances=None) -> np.ndarray:
@@ -242,7 +260,7 @@ class _CutGeometry:
             active = active[found]
             prim = np.asarray(hits["primID"])[found]
             passes = self._passes(self.mat[prim], self.st[prim], np.asarray(hits["u"])[found],
-                                  np.asarray(hits["v"])[found])
+                                  np.asarray(hits["v"])[found], self.key[prim])
             out[active[~passes]] = True
             t = np.asarray(hits["tfar"], np.float64)[found][passes]
             active = active[passes]

@@ -152,7 +152,8 @@ def cut_geometry_hash(geometry: str, mesh: Mesh, materials) -> str:
     rays through cut texels make the T0 of every prim reaching it stale when the cutout changes."""
     materials = list(materials or [])
     cut = sorted(int(i) for i in np.unique(mesh.face_material)
-                 if 0 <= i < len(materials) and getattr(materials[int(i)], "cutout", False))
+                 if 0 <= i < len(materials) and (getattr(materials[int(i)], "cutout", False)
+                                                 or getattr(materials[int(i)], "translucent", False)))
     if not cut:
         return geometry
     parts = []

@@ -198,6 +198,11 @@ class Material:
         """Masked: ``opacityThreshold > 0`` (rays and fragments below it pass)."""
         return self.opacity_threshold > 0.0
 
+    @property
+    def translucent(self) -> bool:
+        """Partly transmitting: threshold 0 and an opacity below 1 (or from a texture)."""
+        return self.opacity_threshold <= 0.0 and (self.opacity < 1.0 or "opacity" in self.textures)
+
 
 # -- materials ---------------------------------------------------------------
 
