@@ -32,6 +32,7 @@ in vec3 v_color;
 #if SHADING_VERTEX
 in vec3 v_diffuse;
 in vec3 v_glossy;
+in vec3 v_glossy_b;
 #elif TPFL_TEXTURE
 #include "tpfl_texture.glsl"
 #else
@@ -87,22 +88,22 @@ void main() {
     vec3 albedo = u_has_color_primvar != 0 ? v_color : material_albedo(v_st);
     vec3 v = view_vector(v_position);
 #if SHADING_VERTEX
-    PrtTerms terms = PrtTerms(v_diffuse, v_glossy);   // interpolated corner terms
+    PrtTerms terms = PrtTerms(v_diffuse, v_glossy, v_glossy_b);   // interpolated corner terms
 #elif TPFL_TEXTURE
-    PrtTerms terms = tpfl_texture_terms(v_transfer_uv, n, v);   // T, T1 and the light in u (tpfl_texture.glsl)
+    PrtTerms terms = tpfl_texture_terms(v_transfer_uv, n, v, material_roughness(v_st));   // T, T1 and the light in u (tpfl_texture.glsl)
 #else
     vec4 t[SH_VEC4];
     transfer_at(v_transfer_uv, n_geom, t);
 #if BOUNCES
     vec4 t1[T1_LAYERS];
     interreflection_at(v_transfer_uv, t1);
-    PrtTerms terms = prt_shade_bounce(t, t1, n, v);
+    PrtTerms terms = prt_shade_bounce(t, t1, n, v, material_roughness(v_st));
 #else
-    PrtTerms terms = prt_shade(t, n, v);
+    PrtTerms terms = prt_shade(t, n, v, material_roughness(v_st));
 #endif
 #endif
 #if SUN_SHADOWS > 0
-    sun_add(terms, v_position, n, v);   // the sharp suns' direct term (sun.glsl)
+    sun_add(terms, v_position, n, v, material_roughness(v_st));   // the sharp suns' direct term (sun.glsl)
 #endif
     vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
     lo += material_emission(v_st);

@@ -33,10 +33,7 @@ Resources
   texture for the background. Every drawn prim reads its own copy, the light
   rotated into the prim's frame (:mod:`prtusd.render.primlight`: one block
   per prim, its range bound per draw; identity for world-frame records),
-  rewritten when the dome or the prim's rotation changes. Area lights are
-  added per prim, seen from its bounding-box centre; where a light's
-  ``specular`` multiplier differs from its ``diffuse`` one the glossy term
-  reads a second SH (``glossy_sh``; docs/lights.md).
+  rewritten when the dome or the prim's rotation changes (area lights and ``glossy_sh``: docs/lights.md).
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
@@ -74,10 +71,13 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.glossy import (
     LOBE_WINDOWS,
+    LOBES,
     TP_VARIANTS,
     GlossyMaterial,
+    bind_lobe_table,
     dense_tripling_bytes,
     glossy_material,
+    lobe_table_texture,
     set_material_uniforms,
     tpfl_block_bytes,
     tpfl_block_size,
@@ -112,11 +112,11 @@ from prtusd.render.packing import (
     lights_key,
     pack_interreflection,
 )
-from prtusd.render.primlight import PrimLightTable, local_lights
+from prtusd.render.primlight import PrimLightTable, glossy_light, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.render.texspace import TextureSpace
 from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, upload_layers
-from prtusd.shmath.lighting import has_specular_split, light_coefficients
+from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
 from prtusd.store.textures import read_sh_texture
@@ -199,7 +199,9 @@ class RenderDelegate:
     tp_variant : {"sparse", "dense"}
         TP's inner loop (``TP_DENSE``); dense is the benchmark's baseline.
     lobe_window : {"none", "hann", "lanczos"}
-        Window on the glossy lobe's zonal coefficients.
+        Window on the Phong lobe's zonal coefficients.
+    lobe : {"ggx", "phong"}
+        The glossy lobe (``LOBE_GGX``; :mod:`prtusd.render.glossy`): GGX reads the lobe table.
     bounces : {0, 1}
         1 reads every mesh's inter-reflection texture T1 (``BOUNCES``).
     light_window : {"none", "hann", "lanczos"}
@@ -208,7 +210,7 @@ class RenderDelegate:
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
-                 bounces: int = 0, light_window: str = "none") -> None:
+                 bounces: int = 0, light_window: str = "none", lobe: str = "ggx") -> None:
         self.shading_method = by_name(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
@@ -219,6 +221,8 @@ class RenderDelegate:
         for name, win in (("lobe", lobe_window), ("light", light_window)):
             if win not in LOBE_WINDOWS:
                 raise PrtError(f"unknown {name} window {win!r}; choose {', '.join(LOBE_WINDOWS)}")
+        if lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {lobe!r}; choose {', '.join(LOBES)}")
         if bounces not in BOUNCES:
             raise PrtError(f"--bounces must be 0 or 1, got {bounces}")
         self.gl = gl
@@ -230,6 +234,7 @@ class RenderDelegate:
         self.texture_precision = texture_precision
         self.tp_variant = tp_variant
         self.lobe_window = lobe_window
+        self.lobe = lobe
         self.light_window = light_window
         self.bounces = int(bounces)
         self.report = ensure(report)
@@ -242,8 +247,7 @@ class RenderDelegate:
         self._vaos: dict[tuple, object] = {}
         self._light_key: str | None = None
         self.light_sh = np.zeros((self.k, 3))
-        self.glossy_sh = None          # the glossy term's light where a light's specular multiplier differs
-        self._local, self._local_key = (None, None), None    # area lights per prim (_local_lights)
+        self.glossy_sh, self._local, self._local_key = None, (None, None), None   # primlight: glossy_light, local_lights
         self.light_scale = np.ones(3)
         self.vec4s = (self.k + 3) // 4
         self.t1_layers = interreflection_layers(self.k, method)
@@ -263,13 +267,17 @@ class RenderDelegate:
         elif self.shading_method.block == "tpfl":
             self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
         # The light in every drawn prim's frame (and TPFL's matrices per distinct rotation), bound per draw.
+        # GGX: the lobe table at this band count (render/glossy.py), bound with each material.
+        self.lobe_table = (lobe_table_texture(self.ctx, self.bands)
+                           if self.shading_method.glossy and lobe == "ggx" else None)
         self.prim_lights = PrimLightTable(self.ctx, self.bands, tpfl=self.shading_method.block == "tpfl")
         self._light_version = 0
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
         self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
         self.debug_maps, self.debug_empty = {}, None   # a map view's texture per prim id, and the one for none
         # tpfl-texture: the u textures (render/texspace.py; per vertex it is TPFL); defer: keep per-fragment
-        self.texture_space = TextureSpace(gl, self.bands, TEXTURE_PRECISIONS[texture_precision], self.bounces) \
+        self.texture_space = TextureSpace(gl, self.bands, TEXTURE_PRECISIONS[texture_precision], self.bounces,
+                                          lobe) \
             if method == "tpfl-texture" and shading == "fragment" else None
         self.defer_texture_space = False
 
@@ -280,7 +288,7 @@ class RenderDelegate:
         return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
                 "TP_DENSE": int(self.shading_method.block == "tripling" and self.tp_variant == "dense"),
-                "BOUNCES": self.bounces, **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
+                "BOUNCES": self.bounces, "LOBE_GGX": int(self.lobe == "ggx"), **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
@@ -288,7 +296,7 @@ class RenderDelegate:
         ``aux``: the shading program also writes normal and prim id.
         """
         key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux, self.sun_shadows,
-               self.debug_view)
+               self.debug_view, self.lobe)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
             if self.debug_view:                      # a debug view of the bake (prtusd/render/debugviews.py)
@@ -308,12 +316,12 @@ class RenderDelegate:
         u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None
         return self.programs(aux)[0] if u is None else self.texture_space.program(dict(self.defines, WRITE_AUX=int(aux)), u)
 
-    def resolve_program(self, samples: int, aux: bool = True):
-        key = ("resolve", samples, aux)
+    def resolve_program(self, samples: int):
+        """The resolve program of normal, depth and prim id at ``samples`` samples (glsl/resolve.frag)."""
+        key = ("resolve", samples)
         if key not in self._programs:
-            self._programs[key] = (self.gl.program(
-                "fullscreen.vert", "resolve.frag",
-                {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples, "WRITE_AUX": int(aux)}),)
+            self._programs[key] = (self.gl.program("fullscreen.vert", "resolve.frag",
+                                                   {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples}),)
         return self._programs[key][0]
 
     # ---------------------------------------------------------------- sync
@@ -333,19 +341,13 @@ class RenderDelegate:
                 self.meshes[i].release()
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
         frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
-        local, local_glossy = self._local_lights(scene)
+        self._local, self._local_key = local_lights(scene, self.bands, self._light_key, self._local, self._local_key)
         self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version,
-                                glossy=self.glossy_sh, local=local, local_glossy=local_glossy)
+                                glossy=self.glossy_sh, local=self._local[0], local_glossy=self._local[1])
         if self.texture_space is not None:
             self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
                                       self.defer_texture_space)
         self.gl.check("scene sync")
-
-    def _local_lights(self, scene: RenderScene):
-        """Each prim's area lights at its box centre, (diffuse, glossy) (N, k, 3); (None, None) without any."""
-        self._local, self._local_key = local_lights(getattr(scene, "lights", None), [rm.mesh for rm in scene.meshes],
-                                                    self.bands, self._light_key, self._local, self._local_key)
-        return self._local
 
     def _sync_light(self, scene: RenderScene) -> None:
         dome = scene.dome                   # the background; the SH light is every light of the set
@@ -355,8 +357,7 @@ class RenderDelegate:
             self.stats.light_projections += 1
             self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window, area=False),
                                         lights.scale)
-            self.glossy_sh = light_coefficients(lights, self.bands, window=self.light_window, area=False,
-                                                term="specular") if has_specular_split(lights) else None
+            self.glossy_sh = glossy_light(lights, self.bands, self.light_window)
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()
@@ -579,6 +580,8 @@ class RenderDelegate:
         set_uniform(prog, "u_use_specular_workflow", int(bool(mat.use_specular_workflow)))
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
         set_material_uniforms(prog, mres.glossy)
+        if self.lobe_table is not None:
+            bind_lobe_table(prog, *self.lobe_table)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
         bind_inputs(prog, mat, mres.inputs, self.dummy_2d, tex if has_tex else None)
 
@@ -615,6 +618,6 @@ class RenderDelegate:
         self._albedo_cache.clear()
         self._programs.clear()
         for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d,
-                    self.dummy_storage):
+                    self.dummy_storage, self.lobe_table[0] if self.lobe_table is not None else None):
             if obj is not None:
                 obj.release()

@@ -18,7 +18,9 @@ The u texture (:class:`UTexture`)
     clamped, no mipmaps (as T). ``k_u = B_u²`` with ``B_u`` the bands where
     the prim's lobe has weight (:func:`lobe_bands`: the bands up to the last
     one whose zonal factor exceeds :data:`U_TOLERANCE` of band 0's, the
-    largest over the prim's materials); the lobe's higher bands multiply u by
+    largest over the prim's materials; the GGX lobe's over every n·v of the
+    table at the material's roughness, :func:`ggx_lobe_bands`, and every band
+    where roughness is textured); the lobe's higher bands multiply u by
     zero, so they are not stored. Bytes per texel: 16·(3⌈B_u²/4⌉ + 1) in
     float, half that in half (:func:`u_bytes_per_texel`): 352 at 5 bands (T0:
     112), 208 at 4, 160 at 3, 64 at 2. T stays on the GPU beside it (the next
@@ -56,6 +58,7 @@ from prtusd.render.gpu import (
     set_uniform,
 )
 from prtusd.render.methods import by_name
+from prtusd.shmath import ggx_table
 
 U_TOLERANCE = 1e-4
 """A band of the lobe has weight when its zonal factor exceeds this share of band 0's."""
@@ -71,6 +74,16 @@ def lobe_bands(factors) -> int:
     f = np.abs(np.asarray(factors, dtype=np.float64))
     heavy = np.nonzero(f > U_TOLERANCE * (f[0] if f[0] > 0 else 1.0))[0]
     return int(heavy.max()) + 1 if heavy.size else 1
+
+
+def ggx_lobe_bands(roughness: float, bands: int) -> int:
+    """:func:`lobe_bands` of the GGX lobe table at ``roughness``: the largest factor of either F0 part
+    over every n·v node and the two roughness nodes around it (the shader interpolates between them)."""
+    t = ggx_table.load_table()
+    j = int(np.clip(np.searchsorted(t.roughness, roughness, side="right") - 1, 0, t.roughness.size - 2))
+    z = np.abs(np.concatenate([t.zonal_a[j:j + 2, :, bands - 1, :bands],
+                               t.zonal_b[j:j + 2, :, bands - 1, :bands]])).max(axis=(0, 1))
+    return lobe_bands(z * np.sqrt(4.0 * np.pi / (2 * np.arange(bands) + 1)))
 
 
 def u_layers(bands: int) -> int:
@@ -119,6 +132,7 @@ class TextureSpace:
     bands: int
     dtype: str = "f4"
     bounces: int = 0
+    lobe: str = "phong"                                    # the delegate's glossy lobe (render/glossy.py)
     entries: dict = field(default_factory=dict)
     of_mesh: list = field(default_factory=list)            # per mesh: its entry's key, or None
     per_fragment: list = field(default_factory=list)       # (prim path, reason) drawn by per-fragment TPFL
@@ -173,10 +187,14 @@ class TextureSpace:
         return (id(res.transfer), id(t1), prim_lights.keys[res.rmesh.prim_id]), ""
 
     def _bands(self, res, materials) -> int:
-        picked = [materials[d.material].glossy.lobe_factors for d in res.draws if 0 <= d.material < len(materials)]
+        picked = [materials[d.material] for d in res.draws if 0 <= d.material < len(materials)]
         if len(picked) < len(res.draws) or not picked:
             return self.bands                  # the fallback material (or none): every band
-        return min(self.bands, max(lobe_bands(f) for f in picked))
+        if self.lobe != "ggx":
+            return min(self.bands, max(lobe_bands(m.glossy.lobe_factors) for m in picked))
+        if any("roughness" in m.material.textures for m in picked):
+            return self.bands                  # textured roughness: any roughness of the table
+        return min(self.bands, max(ggx_lobe_bands(m.material.roughness, self.bands) for m in picked))
 
     def _compute(self, stale: list[UTexture], prim_lights) -> None:
         ctx = self.gl.ctx

@@ -60,6 +60,7 @@ time code and answers for any prim.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -76,6 +77,7 @@ from prtusd.geometry import reach
 from prtusd.geometry.raytrace import ray_epsilon
 from prtusd.geometry.uv_atlas import default_padding
 from prtusd.shmath.sampling import string_key
+from prtusd.store import sequence
 from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
                                      FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
@@ -84,6 +86,7 @@ from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, li
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
+from prtusd.usd.instancer import occluding_scene
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
 
@@ -478,6 +481,16 @@ def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) ->
     return int(info["bytes"]) if info and os.path.basename(info["path"]) == os.path.basename(file or "") else None
 
 
+def _by_path(scene: Scene) -> dict[str, Mesh]:
+    """``{path: mesh}`` of a scene; a PointInstancer prototype mesh's path (``Mesh.source``) answers with its
+    first instance, which carries the prototype's primvars (the UVs its record is judged with)."""
+    found = {m.path: m for m in scene.meshes}
+    for m in scene.meshes:
+        if m.source is not None:
+            found.setdefault(m.source, m)
+    return found
+
+
 class StageInputs:
     """What freshness reads from one stage, once per time code: scenes, occlusion indices, T1's inputs.
 
@@ -489,13 +502,24 @@ class StageInputs:
         time codes) are silent, so a warning is not repeated per time.
     scenes : dict, optional
         Scenes already read, by time code (the renderer passes its own).
+    previous, changed : StageInputs and set of str, optional
+        The previous frame's inputs and the meshes whose geometry changed since: T0 judgements those
+        meshes cannot affect are carried over (:mod:`prtusd.store.sequence`).
+    remember : bool
+        Keep what each T0 judgement depended on, for the next frame's ``previous`` (the renderer's).
     """
 
-    def __init__(self, stage, report: Reporter | None = None, scenes: dict | None = None) -> None:
+    def __init__(self, stage, report: Reporter | None = None, scenes: dict | None = None,
+                 previous: StageInputs | None = None, changed: set[str] | None = None,
+                 remember: bool = False) -> None:
         self.stage = stage
+        self._previous, self._changed = (previous, set(changed)) if previous is not None and changed is not None \
+            else (None, set())
+        self._remember = remember
+        self._carry: dict[tuple, tuple] = {}     # (path, record) -> (Freshness, sequence.dependencies)
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = dict(scenes or {})
-        self._by_path = {t: {m.path: m for m in s.meshes} for t, s in self._scenes.items()}
+        self._by_path = {t: _by_path(s) for t, s in self._scenes.items()}
         self._index: dict[float | None, OcclusionIndex] = {}
         self._t1: dict[float | None, tuple[str, str]] = {}
         self._t0: dict[tuple[str, float | None], Freshness | None] = {}
@@ -507,7 +531,7 @@ class StageInputs:
         if key not in self._scenes:
             report = self._report if not self._scenes else SILENT
             self._scenes[key] = read_scene(self.stage, time=key, report=report)
-            self._by_path[key] = {m.path: m for m in self._scenes[key].meshes}
+            self._by_path[key] = _by_path(self._scenes[key])
         return self._scenes[key]
 
     def mesh(self, path: str, time: float | None) -> Mesh | None:
@@ -517,8 +541,12 @@ class StageInputs:
     def index(self, time: float | None) -> OcclusionIndex:
         key = None if time is None else float(time)
         if key not in self._index:
-            self._index[key] = OcclusionIndex(self.scene(key))
+            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
         return self._index[key]
+
+    def built_index(self, time: float | None) -> OcclusionIndex | None:
+        """The occlusion index at ``time`` when a judgement built (or was given) one, else None."""
+        return self._index.get(None if time is None else float(time))
 
     def use_index(self, time: float | None, index: OcclusionIndex) -> None:
         """Judge at ``time`` with an index already built on the same scene (the renderer's cache)."""
@@ -547,10 +575,18 @@ class StageInputs:
         at = self._at(record, time)
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
+            last = self._previous._carry.get((path, record)) if self._previous is not None else None
+            if last is not None and last[1] is not None and sequence.carried(last[1], self, path, record, at,
+                                                                             self._changed):
+                self._fresh[key] = dataclasses.replace(last[0], when=_when(at))
+                self._carry[path, record] = last
+                return self._fresh[key]
             previous = record_beside(record.file)
             self._fresh[key] = watch_kept_reach(self, path, record, at, transfer_freshness(
                 record, **judged_inputs(self, path, record, at, OcclusionIndex), time=at, previous=previous,
                 size=_recorded_size(previous, path, record, "transfer")))
+            if self._remember:
+                self._carry[path, record] = (self._fresh[key], sequence.dependencies(self, path, record, at))
         return self._fresh[key]
 
     def _seen_t0(self, path: str, time: float | None) -> tuple[str | None, str]:

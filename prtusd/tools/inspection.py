@@ -208,14 +208,17 @@ def _dome_doc(scene: Scene) -> dict[str, Any]:
 
 def _other_lights(stage, scene: Scene) -> list[dict[str, Any]]:
     """Every light but the background dome; ``supported`` when the scene's light set holds it; a read
-    DistantLight's ``sunPath``: how ``render --sun auto`` takes its direct term (``sharp`` or ``prt``)."""
+    DistantLight's ``sunPath``: how ``render --sun auto`` takes its direct term (``sharp`` or ``prt``); an area
+    light's ``closePrims``: the prims too close to it for the per-prim approximation (docs/lights.md)."""
     read = {light.path: light for light in scene.lights.lights}
     out = []
     for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if prim.HasAPI(UsdLux.LightAPI) and str(prim.GetPath()) != scene.dome.path:
             light = read.get(str(prim.GetPath()))
             out.append({"path": str(prim.GetPath()), "type": str(prim.GetTypeName()), "supported": light is not None,
-                        **({"sunPath": sun_path_of(light)} if getattr(light, "kind", None) == "distant" else {})})
+                        **({"sunPath": sun_path_of(light)} if getattr(light, "kind", None) == "distant" else {}),
+                        **({"closePrims": [{"prim": p, "ratio": float(r)} for p, r in light.close_prims]}
+                           if getattr(light, "kind", None) == "area" else {})})
     return out
 
 
@@ -266,7 +269,10 @@ def inspect_stage(stage_path: str | os.PathLike, time: float | None = None,
     stage = open_stage(stage_path)
     inputs = StageInputs(stage, report)
     scene = inputs.scene(time)
-    by_path = {m.path: m for m in scene.meshes}
+    by_path = {m.path: m for m in scene.meshes if m.source is None}
+    for m in scene.meshes:         # a PointInstancer's instances: one row, their prototype mesh's
+        if m.source is not None:
+            by_path.setdefault(m.source, m)
     paths = sorted(set(by_path) | {str(p.GetPath()) for p in _baked_prims(stage)})
     meshes = [_mesh_doc(inputs, stage.GetPrimAtPath(p), by_path.get(p), scene, time) for p in paths]
     counts = {s: sum(1 for m in meshes if m["state"] == s) for s in STATES}
