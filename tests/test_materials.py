@@ -157,8 +157,8 @@ def test_each_textured_input_splits_the_floor_as_the_reference(gl, stage_builder
         pv.Set(Vt.Vec3fArray([(0.9, 0.1, 0.1), (0.1, 0.1, 0.9), (0.1, 0.1, 0.9), (0.9, 0.1, 0.1)]))
     path = b.save()
     kw = dict(width=48, height=48, background="black")
-    ref = reference.render(path, reference.ReferenceSettings(spp=16, jobs=2, lobe="phong", **kw))   # TP's lobe
-    with Renderer(path, RenderSettings(method="tp", **kw), None, gl=gl) as r:
+    ref = reference.render(path, reference.ReferenceSettings(spp=16, jobs=2, lobe="phong", **kw))
+    with Renderer(path, RenderSettings(method="tp", lobe="phong", **kw), None, gl=gl) as r:   # one lobe model
         frame = r.render()
     ours = _halves_of(frame.color[..., :3].astype(np.float64), 48)
     theirs = _halves_of(ref.color[..., :3].astype(np.float64), 48)
@@ -301,9 +301,8 @@ def _ball(b, bind):
 
 def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_twin(gl, stage_builder):
     """base 1, base_color (0.7, 0.3, 0.3), specular 0 (F0 = 0 through the specular workflow), emission
-    read: the ball's pixels within 4 % relative RMSE of the reference with TP's cosⁿ lobe, as the
-    UsdPreviewSurface ball (both measured 2-3 %; against the GGX reference both miss by the same 8.8 %, the
-    glossy lobe's approximation at the rim, not the mapping)."""
+    read: the ball's pixels within 4 % relative RMSE of the (GGX) reference, as the UsdPreviewSurface
+    ball: the same figure for both (the mapping adds nothing)."""
     def mtlx(b, prim):
         mat = UsdShade.Material.Define(b.stage, "/World/Looks/Ss")
         sh = UsdShade.Shader.Define(b.stage, "/World/Looks/Ss/Surface")
@@ -325,7 +324,7 @@ def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_tw
         scene = read_scene(open_stage(str(path)))
         m = scene.materials[int(scene.meshes[0].face_material[0])]
         assert m.use_specular_workflow and np.allclose(m.specular_color, 0.0), name
-        ref = reference.render(path, reference.ReferenceSettings(spp=384, jobs=2, lobe="phong", **kw))
+        ref = reference.render(path, reference.ReferenceSettings(spp=384, jobs=2, **kw))
         with Renderer(path, RenderSettings(method="tp", **kw), None, gl=gl) as r:
             frame = r.render()
         ball = (frame.aovs["primId"][..., 0] >= 0) & (ref.alpha == 1.0)
@@ -333,7 +332,7 @@ def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_tw
         errors[name] = math.sqrt(np.sum((a - b) ** 2) / np.sum(b ** 2))
         noise = math.sqrt(np.sum(ref.stderr.astype(np.float64)[ball] ** 2) / np.sum(b ** 2))
         assert ball.sum() > 1000 and noise < 0.02
-    assert max(errors.values()) < 0.04, errors
+    assert max(errors.values()) < 0.04 and abs(errors["mtlx"] - errors["preview"]) < 1e-6, errors
 
 
 def test_materialx_emission_and_specular_weight_are_mapped():
