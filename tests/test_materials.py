@@ -21,6 +21,7 @@ from pxr import Gf, Sdf, UsdGeom, UsdLux, UsdShade, Vt
 
 from prtusd import reference
 from prtusd.bake import pipeline
+from prtusd.bake.interreflection import SecondarySurfaces
 from prtusd.bake import settings as bake
 from prtusd.core.progress import RecordingReporter
 from prtusd.geometry.raytrace import Tracer
@@ -376,3 +377,34 @@ def test_translucent_card_transmits_one_minus_its_opacity(gl, stage_builder, sta
     assert (frame.aovs["primId"][..., 0][centre] == 1).all()
     alpha = frame.color[..., 3][centre]                       # the samples the card kept
     assert abs(alpha.mean() - 0.3) < 0.08, alpha.mean()
+
+
+def test_secondary_surfaces_see_primvar_colours_and_metallic_textures(stage_builder, stage_dir):
+    """T1's q (SecondarySurfaces.radiance) reads diffuseColor from the primvar reader (red vertices here)
+    and a metallic texture (a metal half reflects no diffuse light): read as constants it would not."""
+    b = stage_builder("t1.usda")
+    mat = b.material("Wall", diffuse_color=(0.5, 0.5, 0.5), roughness=1.0)
+    looks.primvar_color(b, mat, "displayColor")
+    looks.texture_input(b, mat, "metallic", halves(stage_dir / "m.png", 0.0, 1.0, 1), output="r", wrap="clamp")
+    b.mesh("Wall", plane(1.0, up_axis="Z"), material=mat)
+    b.dome(intensity=1.0)
+    pv = UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(f"{b.root}/Wall")).CreatePrimvar(
+        "displayColor", Sdf.ValueTypeNames.Color3fArray, "constant")
+    pv.Set(Vt.Vec3fArray([(0.9, 0.1, 0.1)]))
+    scene = read_scene(open_stage(str(b.save())))
+    bands = 3
+    light = np.zeros((bands * bands, 3))
+    light[0] = 2.0 * math.sqrt(math.pi)                        # a uniform dome of radiance 1
+    surfaces = SecondarySurfaces(scene, [None], [None], light, bands)
+    # two hits on the wall's front (+z), left (s = 1/4) and right (s = 3/4) halves, rays toward -z
+    tri = np.array([0, 0])
+    mesh = scene.meshes[0]
+    st = mesh.primvars["st"][mesh.triangles[0]].astype(np.float64)
+    want = np.array([[0.2, 0.5], [0.8, 0.5]])
+    bary = np.linalg.solve(np.c_[st[1] - st[0], st[2] - st[0]], (want - st[0]).T).T
+    out = surfaces.radiance(np.zeros(2, int), tri, bary[:, 0], bary[:, 1], np.tile([0.0, 0.0, 1.0], (2, 1)),
+                            np.tile([0.0, 0.0, -1.0], (2, 1)))
+    assert out[0, 0] > 4 * out[0, 1]                           # red, not the grey constant
+    # uniform light: the dielectric half's green is 0.96·0.1 + 0.04 = 0.136 (diffuse plus white F0), the
+    # metal half's F0 = albedo gives 0.1: read as the constant metallic 0 both halves would be 0.136
+    np.testing.assert_allclose(out[:, 1], [0.136, 0.1], rtol=0.05)

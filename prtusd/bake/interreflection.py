@@ -36,9 +36,11 @@ Radiance leaving q (:meth:`SecondarySurfaces.radiance`)
     per channel, ``F = Schlick(F0_q, clip(n_q·w_o, 0, 1))``,
     ``r_q = reflect(w_o, n_q)``, ``M = tpfl_matrix(L)``, ρ the material's lobe
     (:func:`prtusd.shmath.brdf.lobe_zonal`, no window, as the reference's lobe),
-    ``a`` the albedo (constant or its ``UsdUVTexture`` at q's ``st``:
-    :func:`prtusd.usd.material.sample_albedo`; the ``st`` primvar is the texture's
-    ``st_primvar``, else ``st``, else (0, 0), as the renderer binds it).
+    ``a`` the albedo (constant, its ``UsdUVTexture`` at q's ``st``, or the primvar a
+    ``UsdPrimvarReader`` feeds it, interpolated) and ``m`` the metallic (constant or textured),
+    both through :meth:`prtusd.usd.mattable.MaterialTable.values`; the ``st`` primvar is the
+    material's, else ``st``, else (0, 0), as the renderer binds it. Emission is not carried
+    (docs/materials.md).
     The clamp at 0: SH ringing of a band-limited light can push the
     expression below zero where the true radiance is small and
     non-negative; clamping keeps T1_00 and the diffuse indirect ≥ 0.
@@ -111,7 +113,7 @@ from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.vec import unit
-from prtusd.usd import material, mattable
+from prtusd.usd import mattable
 from prtusd.usd.stage import Scene
 
 #: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
@@ -185,22 +187,24 @@ class SecondarySurfaces:
     def _build_materials(self, scene: Scene, report: Reporter) -> None:
         table = mattable.material_table(scene.materials, report,
                                     fallback="inter-reflections use its constant diffuseColor")
+        self.table = table
         self.mat_albedo, self.mat_f0, self.mat_metallic = table.albedo, table.f0, table.metallic
         self.mat_texture = table.textures
+        self.mat_colors = {i: m.color_primvar for i, m in enumerate(scene.materials or []) if m.color_primvar}
         self.mat_lobe = np.tile(zonal.cosine_power_zonal(0.0, self.bands), (len(table.metallic), 1))
         for i, mat in enumerate(scene.materials or []):
             self.mat_lobe[i] = brdf.lobe_zonal(mat, self.bands)
 
     def _mesh_st(self, mesh) -> dict[int, np.ndarray]:
-        """Per textured material used by the mesh, the (C, 2) st it samples with."""
+        """Per textured material used by the mesh (any input), the (C, 2) st it samples with."""
         out = {}
         corners = len(mesh.face_vertex_indices)
+        materials = self.scene.materials or []
         for mi in np.unique(mesh.face_material):
-            if int(mi) not in self.mat_texture:
+            if not self.table.textured(int(mi)):
                 continue
-            tex = self.mat_texture[int(mi)][0]
             value = np.zeros((corners, 2))
-            for name in (tex.st_primvar, "st"):
+            for name in (materials[int(mi)].st_primvar, "st"):
                 pv = mesh.primvars.get(name)
                 if pv is not None and pv.ndim == 2 and pv.shape[1] >= 2 and pv.shape[0] == corners:
                     value = np.asarray(pv[:, :2], dtype=np.float64)
@@ -258,14 +262,19 @@ class SecondarySurfaces:
             tex, uv = entry
             t0 = sample_st(tex, (b * uv[corners]).sum(axis=1))
         mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
-        albedo = self.mat_albedo[mat]
+        albedo, metallic = self.mat_albedo[mat], self.mat_metallic[mat].copy()
         for mi, st in self._st[g].items():
             sel = mat == mi
             if sel.any():
-                tex, texels = self.mat_texture[mi]
-                albedo[sel] = material.sample_albedo(texels, tex, (b[sel] * st[corners[sel]]).sum(axis=1))
+                at = (b[sel] * st[corners[sel]]).sum(axis=1)
+                albedo[sel] = self.table.values(mat[sel], at, "albedo")
+                metallic[sel] = self.table.values(mat[sel], at, "metallic")
+        for mi, name in self.mat_colors.items():      # diffuseColor from a primvar reader, per corner
+            sel, colors = mat == mi, mesh.primvars.get(name)
+            if sel.any() and colors is not None and colors.shape[1] == 3:
+                albedo[sel] = (b[sel] * np.asarray(colors, np.float64)[corners[sel]]).sum(axis=1)
         w_o = -dirs
-        metallic = self.mat_metallic[mat][:, None]
+        metallic = metallic[:, None]
         f0 = (1.0 - metallic) * self.mat_f0[mat] + metallic * albedo
         F = brdf.schlick(f0, np.einsum("ij,ij->i", n, w_o))              # (h, 3)
         diffuse = (1.0 - metallic) * (1.0 - F) * albedo / math.pi * (t0 @ light)
