@@ -117,7 +117,11 @@ def material_summary(material: Material) -> dict[str, Any]:
     return {"path": material.path, "source": material.source,
             "diffuseColor": [round(float(c), 6) for c in material.diffuse_color],
             "diffuseTexture": tex.file if tex is not None else None,
-            "roughness": float(material.roughness), "metallic": float(material.metallic)}
+            "roughness": float(material.roughness), "metallic": float(material.metallic),
+            "textures": {name: t.file for name, t in sorted(material.textures.items())},
+            "colorPrimvar": material.color_primvar,
+            "emissiveColor": [round(float(c), 6) for c in material.emissive_color],
+            "opacity": float(material.opacity), "opacityThreshold": float(material.opacity_threshold)}
 
 
 def _prt_doc(inputs: StageInputs, prim, record: schema.TransferRecord, time: float | None) -> dict[str, Any]:
