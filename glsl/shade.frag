@@ -12,7 +12,7 @@
 //               SUN_SHADOWS > 0 adds each sharp sun's direct term (sun.glsl)
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 // Material inputs per fragment (material.glsl, inputs.glsl): a cut fragment (opacityThreshold)
-// is discarded as in the depth pass; albedo from the texture or the primvar colour; metallic
+// was never written by the depth pass (depth_cut.frag), so depth EQUAL skips it here; albedo from the texture or the primvar colour; metallic
 // and roughness from their textures; emissiveColor added to Lo; a normal map bends the shading
 // normal (tangent frame from the st and position derivatives, as Storm) for the glossy
 // direction, Fresnel and the suns, while the transfer is read about the interpolated normal.
@@ -76,9 +76,6 @@ vec3 normal_mapped(vec3 n, vec3 pos, vec2 st) {
 }
 
 void main() {
-    if (material_cut(v_st)) {
-        discard;
-    }
     vec3 n_geom = normalize(v_normal);
     if (u_double_sided != 0 && !gl_FrontFacing) {
         n_geom = -n_geom;

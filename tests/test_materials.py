@@ -408,3 +408,31 @@ def test_secondary_surfaces_see_primvar_colours_and_metallic_textures(stage_buil
     # uniform light: the dielectric half's green is 0.96·0.1 + 0.04 = 0.136 (diffuse plus white F0), the
     # metal half's F0 = albedo gives 0.1: read as the constant metallic 0 both halves would be 0.136
     np.testing.assert_allclose(out[:, 1], [0.136, 0.1], rtol=0.05)
+
+
+def test_the_suns_shadow_map_honours_the_cutout(gl, stage_builder, stage_dir):
+    """A striped wall on the floor under a sun (the sharp path's shadow map): the floor loses half the
+    light the opaque wall takes (the coverage), seen from above (the wall edge-on)."""
+    png = stripes(stage_dir / "stripes.png", 8)
+    total = {}
+    for kind in ("none", "striped", "opaque"):
+        b = stage_builder(f"sun_{kind}.usda")
+        b.mesh("Floor", plane(2.0), material=b.material("Floor", diffuse_color=(0.8, 0.8, 0.8)))
+        if kind != "none":
+            wall = b.material("Wall")
+            if kind == "striped":
+                looks.texture_input(b, wall, "opacity", png, output="a", wrap="clamp")
+                looks.surface_input(b, wall, "opacityThreshold", 0.5)
+            b.mesh("Wall", plane(0.5, up_axis="Z"), material=wall, rotate_xyz=(0.0, 90.0, 0.0),
+                   translate=(0.0, 0.5, 0.0))
+        b.dome(intensity=0.0)
+        b.distant(intensity=3.0, angle=0.5, normalize=True, direction=(0.6, 0.8, 0.0))
+        b.camera(eye=(-0.6, 4.0, 0.001), target=(-0.6, 0.0, 0.0), up=(0.0, 0.0, -1.0))
+        with Renderer(b.save(), RenderSettings(width=96, height=96, background="black", method="diffuse"),
+                      None, gl=gl) as r:
+            frame = r.render()
+        floor = frame.aovs["primId"][..., 0] == 0
+        total[kind] = float(frame.color[..., 0][floor].sum())
+    ratio = (total["none"] - total["striped"]) / (total["none"] - total["opaque"])
+    assert total["none"] > total["opaque"] * 1.05
+    assert abs(ratio - 0.5) < 0.05, (ratio, total)

@@ -202,14 +202,24 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         targets.fbo_depth.clear(depth=1.0)
         ctx.depth_func = "<"
         _set_camera(depth_prog, view)
+        masked = []
         for res in delegate.meshes:
             # Same vertex shader as the shading pass, so the same buffers bound (the per-vertex
             # variant reads the corner transfer; the compiler may or may not drop that here).
             delegate.bind_mesh(depth_prog, res)
             vao = res.vao(ctx, depth_prog)
             for d in res.draws:
-                delegate.bind_material(depth_prog, d.material)    # cutouts discard here too
+                if delegate.masked(d.material):     # cut or translucent: depth_cut.frag, after the rest
+                    masked.append((res, d))
+                    continue
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
+        if masked:
+            cut_prog = delegate.cut_depth_program(aux=aux)
+            _set_camera(cut_prog, view)
+            for res, d in masked:
+                delegate.bind_mesh(cut_prog, res)
+                delegate.bind_material(cut_prog, d.material)
+                res.vao(ctx, cut_prog).render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
     # 2. shading, depth EQUAL
     with _Timer(ctx, timed) as t_shade:
         fbo_shade.use()

@@ -218,11 +218,20 @@ class SunShadows:
             ctx.viewport = (0, 0, self.size, self.size)
             fbo.clear(depth=1.0)
             prog["u_light_clip"].write(mat_bytes(frame[0]))
+            masked = []
             for res in delegate.meshes:
                 vao = res.vao(ctx, prog)
                 for d in res.draws:
-                    delegate.bind_material(prog, d.material)   # cut fragments cast no shadow
+                    if delegate.masked(d.material):    # cut fragments cast no shadow (depth_cut.frag)
+                        masked.append((res, d))
+                        continue
                     vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
+            if masked:
+                cut_prog = delegate.cut_depth_program("sun_depth.vert")
+                cut_prog["u_light_clip"].write(mat_bytes(frame[0]))
+                for res, d in masked:
+                    delegate.bind_material(cut_prog, d.material)
+                    res.vao(ctx, cut_prog).render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
 
     def bind(self, prog) -> None:
         """The sharp suns' uniforms and maps for the shading program (``glsl/sun.glsl``)."""
