@@ -311,19 +311,6 @@ class RenderDelegate:
             self._programs[key] = (shade, depth)
         return self._programs[key]
 
-    def cut_depth_program(self, vertex: str = "mesh.vert", aux: bool = True):
-        """The depth program of cut and translucent draws (glsl/depth_cut.frag) on ``vertex``."""
-        key = ("cut depth", vertex, aux, self.shading, self.bands, self.bounces)
-        if key not in self._programs:
-            defines = dict(self.defines, WRITE_AUX=int(aux)) if vertex == "mesh.vert" else {}
-            self._programs[key] = (self.gl.program(vertex, "depth_cut.frag", defines),)
-        return self._programs[key][0]
-
-    def masked(self, index: int) -> bool:
-        """Does material ``index`` cut or let light through (its depth draws discard)?"""
-        mat = self.materials[index].material if 0 <= index < len(self.materials) else None
-        return mat is not None and (mat.cutout or mat.translucent)
-
     def shade_program(self, index: int, aux: bool = True):
         """The shading program of mesh ``index``: texture-space TPFL's where its u is ready (render/texspace.py)."""
         u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None

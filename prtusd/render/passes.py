@@ -43,6 +43,7 @@ import moderngl
 import numpy as np
 
 from prtusd.core.errors import PrtError
+from prtusd.render.cutouts import cut_depth_program, masked
 from prtusd.render.delegate import RenderDelegate
 from prtusd.render.gpu import (
     UNIT_ENV,
@@ -202,21 +203,21 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
         targets.fbo_depth.clear(depth=1.0)
         ctx.depth_func = "<"
         _set_camera(depth_prog, view)
-        masked = []
+        deferred = []
         for res in delegate.meshes:
             # Same vertex shader as the shading pass, so the same buffers bound (the per-vertex
             # variant reads the corner transfer; the compiler may or may not drop that here).
             delegate.bind_mesh(depth_prog, res)
             vao = res.vao(ctx, depth_prog)
             for d in res.draws:
-                if delegate.masked(d.material):     # cut or translucent: depth_cut.frag, after the rest
-                    masked.append((res, d))
+                if masked(delegate, d.material):     # cut or translucent: depth_cut.frag, after the rest
+                    deferred.append((res, d))
                     continue
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
-        if masked:
-            cut_prog = delegate.cut_depth_program(aux=aux)
+        if deferred:
+            cut_prog = cut_depth_program(delegate, aux=aux)
             _set_camera(cut_prog, view)
-            for res, d in masked:
+            for res, d in deferred:
                 delegate.bind_mesh(cut_prog, res)
                 delegate.bind_material(cut_prog, d.material)
                 res.vao(ctx, cut_prog).render(moderngl.TRIANGLES, vertices=d.count, first=d.first)

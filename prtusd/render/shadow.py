@@ -55,6 +55,7 @@ import moderngl
 import numpy as np
 
 from prtusd.core.errors import PrtError
+from prtusd.render.cutouts import cut_depth_program, masked
 from prtusd.render.gpu import UNIT_SUN_DEPTH, UNIT_SUN_SHADOW, mat_bytes, set_uniform
 from prtusd.usd.lights import LightSet
 
@@ -218,18 +219,18 @@ class SunShadows:
             ctx.viewport = (0, 0, self.size, self.size)
             fbo.clear(depth=1.0)
             prog["u_light_clip"].write(mat_bytes(frame[0]))
-            masked = []
+            deferred = []
             for res in delegate.meshes:
                 vao = res.vao(ctx, prog)
                 for d in res.draws:
-                    if delegate.masked(d.material):    # cut fragments cast no shadow (depth_cut.frag)
-                        masked.append((res, d))
+                    if masked(delegate, d.material):    # cut fragments cast no shadow (depth_cut.frag)
+                        deferred.append((res, d))
                         continue
                     vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
-            if masked:
-                cut_prog = delegate.cut_depth_program("sun_depth.vert")
+            if deferred:
+                cut_prog = cut_depth_program(delegate, "sun_depth.vert")
                 cut_prog["u_light_clip"].write(mat_bytes(frame[0]))
-                for res, d in masked:
+                for res, d in deferred:
                     delegate.bind_material(cut_prog, d.material)
                     res.vao(ctx, cut_prog).render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
 
