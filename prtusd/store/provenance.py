@@ -81,6 +81,7 @@ from prtusd.store import sequence
 from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
                                      FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
+from prtusd.store.cuthash import cut_geometry_hash
 from prtusd.store.digests import digest
 from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, light_image_hash
 from prtusd.store.record import BakeRecord, read_record_in
@@ -148,31 +149,6 @@ def mesh_geometry_hash(mesh: Mesh) -> str:
     return f"{shape[:48]}.{digest('S', quantized(s, NORMAL_QUANTUM))[:16]}"
 
 
-def cut_geometry_hash(geometry: str, mesh: Mesh, materials) -> str:
-    """A geometry hash with the cutouts (``opacityThreshold > 0``) of ``mesh``'s faces folded into its
-    shape part: which faces are cut, each cut material's threshold, opacity and opacity texture (its
-    file's bytes and reader settings), and the ``st`` they are read at; unchanged without cutouts, so
-    rays through cut texels make the T0 of every prim reaching it stale when the cutout changes."""
-    materials = list(materials or [])
-    cut = sorted(int(i) for i in np.unique(mesh.face_material)
-                 if 0 <= i < len(materials) and (getattr(materials[int(i)], "cutout", False)
-                                                 or getattr(materials[int(i)], "translucent", False)))
-    if not cut:
-        return geometry
-    parts = []
-    for i in cut:
-        mat = materials[i]
-        tex = mat.textures.get("opacity")
-        tex_part = None if tex is None else (tex.output, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
-                                             np.asarray(tex.bias, np.float64), tex.source_color_space,
-                                             repr(tex.st_transform), file_digest(tex.file))
-        st = mesh.primvars.get(mat.st_primvar)
-        parts.append((float(mat.opacity_threshold), float(mat.opacity), tex_part,
-                      (mesh.face_material == i).astype(np.uint8), None if st is None else quantized(st)))
-    shape, scale = geometry.split(".", 1)
-    return f"{digest('cut-v1', shape, *parts)[:48]}.{scale}"
-
-
 def content_key(mesh: Mesh) -> int:
     """The ray RNG's prim key: ``string_key`` of its topology's digest (content, not path or size or place)."""
     topology = (a.astype(np.int64) for a in (mesh.face_vertex_counts, mesh.face_vertex_indices, mesh.triangles))
@@ -205,7 +181,7 @@ class OcclusionIndex(FrameReach):
 
     def __init__(self, scene: Scene) -> None:
         super().__init__(scene)
-        self.geometry = {m.path: cut_geometry_hash(mesh_geometry_hash(m), m, scene.materials)
+        self.geometry = {m.path: cut_geometry_hash(mesh_geometry_hash(m), m, scene.materials, file_digest)
                          for m in scene.meshes}
         self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
                        else np.zeros((0, 2, 3)))
