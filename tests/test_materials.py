@@ -21,6 +21,7 @@ from pxr import Gf, Sdf, UsdGeom, UsdLux, UsdShade, Vt
 
 from prtusd import reference
 from prtusd.bake import pipeline
+from prtusd.bake.interreflection import SecondarySurfaces
 from prtusd.bake import settings as bake
 from prtusd.core.progress import RecordingReporter
 from prtusd.geometry.raytrace import Tracer
@@ -157,8 +158,8 @@ def test_each_textured_input_splits_the_floor_as_the_reference(gl, stage_builder
         pv.Set(Vt.Vec3fArray([(0.9, 0.1, 0.1), (0.1, 0.1, 0.9), (0.1, 0.1, 0.9), (0.9, 0.1, 0.1)]))
     path = b.save()
     kw = dict(width=48, height=48, background="black")
-    ref = reference.render(path, reference.ReferenceSettings(spp=16, jobs=2, lobe="phong", **kw))   # TP's lobe
-    with Renderer(path, RenderSettings(method="tp", **kw), None, gl=gl) as r:
+    ref = reference.render(path, reference.ReferenceSettings(spp=16, jobs=2, lobe="phong", **kw))
+    with Renderer(path, RenderSettings(method="tp", lobe="phong", **kw), None, gl=gl) as r:   # one lobe model
         frame = r.render()
     ours = _halves_of(frame.color[..., :3].astype(np.float64), 48)
     theirs = _halves_of(ref.color[..., :3].astype(np.float64), 48)
@@ -190,9 +191,10 @@ def test_textured_roughness_reaches_the_reference_brdf(stage_builder, stage_dir)
 def _card_stage(b, card_png, *, threshold, sky=None):
     """A floor, a striped card standing over it (facing the camera on +z) and a sphere behind it."""
     mat = b.material("Card", diffuse_color=(0.8, 0.8, 0.8))
-    looks.texture_input(b, mat, "opacity", card_png, output="a", wrap="clamp")
+    if threshold > 0:                  # threshold 0 with the texture would be translucent: the opaque card has none
+        looks.texture_input(b, mat, "opacity", card_png, output="a", wrap="clamp")
+        looks.surface_input(b, mat, "opacityThreshold", float(threshold))
     looks.texture_input(b, mat, "diffuseColor", card_png, wrap="clamp")
-    looks.surface_input(b, mat, "opacityThreshold", float(threshold))
     floor = b.material("Floor", diffuse_color=(0.6, 0.6, 0.6))
     ball = b.material("Ball", diffuse_color=(0.7, 0.3, 0.3))
     b.mesh("Floor", plane(2.0), material=floor)
@@ -278,7 +280,7 @@ def test_a_changed_cutout_changes_the_geometry_the_bake_hashes(stage_builder, st
     in its cutout: threshold and opacity texture; the floor's is untouched."""
     hashes = {}
     cases = (("a", stripes(stage_dir / "s16.png"), 0.5), ("b", stripes(stage_dir / "s6.png", 6), 0.5),
-             ("c", stripes(stage_dir / "s16.png"), 0.0))
+             ("c", stripes(stage_dir / "s16.png"), 0.7))
     for name, png, threshold in cases:
         index = OcclusionIndex(read_scene(open_stage(str(_card_stage(stage_builder(f"{name}.usda"), png,
                                                                               threshold=threshold)))))
@@ -300,9 +302,8 @@ def _ball(b, bind):
 
 def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_twin(gl, stage_builder):
     """base 1, base_color (0.7, 0.3, 0.3), specular 0 (F0 = 0 through the specular workflow), emission
-    read: the ball's pixels within 4 % relative RMSE of the reference with TP's cosⁿ lobe, as the
-    UsdPreviewSurface ball (both measured 2-3 %; against the GGX reference both miss by the same 8.8 %, the
-    glossy lobe's approximation at the rim, not the mapping)."""
+    read: the ball's pixels within 4 % relative RMSE of the (GGX) reference, as the UsdPreviewSurface
+    ball: the same figure for both (the mapping adds nothing)."""
     def mtlx(b, prim):
         mat = UsdShade.Material.Define(b.stage, "/World/Looks/Ss")
         sh = UsdShade.Shader.Define(b.stage, "/World/Looks/Ss/Surface")
@@ -324,7 +325,7 @@ def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_tw
         scene = read_scene(open_stage(str(path)))
         m = scene.materials[int(scene.meshes[0].face_material[0])]
         assert m.use_specular_workflow and np.allclose(m.specular_color, 0.0), name
-        ref = reference.render(path, reference.ReferenceSettings(spp=384, jobs=2, lobe="phong", **kw))
+        ref = reference.render(path, reference.ReferenceSettings(spp=384, jobs=2, **kw))
         with Renderer(path, RenderSettings(method="tp", **kw), None, gl=gl) as r:
             frame = r.render()
         ball = (frame.aovs["primId"][..., 0] >= 0) & (ref.alpha == 1.0)
@@ -332,7 +333,7 @@ def test_a_standard_surface_ball_matches_the_reference_as_its_preview_surface_tw
         errors[name] = math.sqrt(np.sum((a - b) ** 2) / np.sum(b ** 2))
         noise = math.sqrt(np.sum(ref.stderr.astype(np.float64)[ball] ** 2) / np.sum(b ** 2))
         assert ball.sum() > 1000 and noise < 0.02
-    assert max(errors.values()) < 0.04, errors
+    assert max(errors.values()) < 0.04 and abs(errors["mtlx"] - errors["preview"]) < 1e-6, errors
 
 
 def test_materialx_emission_and_specular_weight_are_mapped():
@@ -342,3 +343,96 @@ def test_materialx_emission_and_specular_weight_are_mapped():
     np.testing.assert_allclose(out.emissive_color, [2.0, 1.0, 0.5])
     np.testing.assert_allclose(out.specular_color, 0.5 * 0.04)
     assert not warned
+
+
+# ------------------------------------------------------------------ translucency
+
+
+def test_translucent_card_transmits_one_minus_its_opacity(gl, stage_builder, stage_dir):
+    """Threshold 0, opacity 0.3: the bake's visibility through the card is 0.7 of the open sky it hides
+    (hashed pass/stop per hit), and the renderer keeps ~30 % of the card's samples (alpha-to-coverage)."""
+    b = stage_builder("glass.usda")
+    mat = b.material("Glass", diffuse_color=(0.9, 0.9, 0.9), opacity=0.3)
+    b.mesh("Floor", plane(2.0))
+    b.mesh("Card", plane(0.5, up_axis="Z", center=(0.0, 0.75, 0.0)), material=mat)
+    b.dome(intensity=1.0)
+    b.camera(eye=(0.0, 0.75, 2.0), target=(0.0, 0.75, 0.0))
+    path = b.save()
+    scene = read_scene(open_stage(str(path)))
+    assert scene.materials[int(scene.meshes[1].face_material[0])].translucent
+    tracer, opaque = Tracer(scene), Tracer(_without_card(scene))
+    n = 200_000
+    rng = np.random.default_rng(5)
+    origins = np.stack([rng.uniform(-0.4, 0.4, n), rng.uniform(0.35, 1.15, n), np.full(n, -1.0)], 1)
+    dirs = np.tile([0.0, 0.0, 1.0], (n, 1))                   # every ray crosses the card
+    assert not opaque.occluded(origins.astype(np.float32), dirs.astype(np.float32)).any()
+    blocked = tracer.occluded(origins.astype(np.float32), dirs.astype(np.float32)).mean()
+    assert abs(blocked - 0.3) < 4 * math.sqrt(0.3 * 0.7 / n) + 0.005, blocked
+    hits = tracer.intersect(origins.astype(np.float32), dirs.astype(np.float32))
+    assert abs((hits["geomID"] >= 0).mean() - 0.3) < 0.01
+    with Renderer(path, RenderSettings(width=64, height=64, background="black", msaa=4), None, gl=gl) as r:
+        frame = r.render()
+    centre = np.zeros((64, 64), bool)
+    centre[20:44, 20:44] = True                               # the card, the open sky behind it
+    assert (frame.aovs["primId"][..., 0][centre] == 1).all()
+    alpha = frame.color[..., 3][centre]                       # the samples the card kept
+    assert abs(alpha.mean() - 0.3) < 0.08, alpha.mean()
+
+
+def test_secondary_surfaces_see_primvar_colours_and_metallic_textures(stage_builder, stage_dir):
+    """T1's q (SecondarySurfaces.radiance) reads diffuseColor from the primvar reader (red vertices here)
+    and a metallic texture (a metal half reflects no diffuse light): read as constants it would not."""
+    b = stage_builder("t1.usda")
+    mat = b.material("Wall", diffuse_color=(0.5, 0.5, 0.5), roughness=1.0)
+    looks.primvar_color(b, mat, "displayColor")
+    looks.texture_input(b, mat, "metallic", halves(stage_dir / "m.png", 0.0, 1.0, 1), output="r", wrap="clamp")
+    b.mesh("Wall", plane(1.0, up_axis="Z"), material=mat)
+    b.dome(intensity=1.0)
+    pv = UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(f"{b.root}/Wall")).CreatePrimvar(
+        "displayColor", Sdf.ValueTypeNames.Color3fArray, "constant")
+    pv.Set(Vt.Vec3fArray([(0.9, 0.1, 0.1)]))
+    scene = read_scene(open_stage(str(b.save())))
+    bands = 3
+    light = np.zeros((bands * bands, 3))
+    light[0] = 2.0 * math.sqrt(math.pi)                        # a uniform dome of radiance 1
+    surfaces = SecondarySurfaces(scene, [None], [None], light, bands)
+    # two hits on the wall's front (+z), left (s = 1/4) and right (s = 3/4) halves, rays toward -z
+    tri = np.array([0, 0])
+    mesh = scene.meshes[0]
+    st = mesh.primvars["st"][mesh.triangles[0]].astype(np.float64)
+    want = np.array([[0.2, 0.5], [0.8, 0.5]])
+    bary = np.linalg.solve(np.c_[st[1] - st[0], st[2] - st[0]], (want - st[0]).T).T
+    out = surfaces.radiance(np.zeros(2, int), tri, bary[:, 0], bary[:, 1], np.tile([0.0, 0.0, 1.0], (2, 1)),
+                            np.tile([0.0, 0.0, -1.0], (2, 1)))
+    assert out[0, 0] > 4 * out[0, 1]                           # red, not the grey constant
+    # uniform light: the dielectric half's green is 0.96·0.1 + 0.04 = 0.136 (diffuse plus white F0), the
+    # metal half's F0 = albedo gives 0.1: read as the constant metallic 0 both halves would be 0.136
+    np.testing.assert_allclose(out[:, 1], [0.136, 0.1], rtol=0.05)
+
+
+def test_the_suns_shadow_map_honours_the_cutout(gl, stage_builder, stage_dir):
+    """A striped wall on the floor under a sun (the sharp path's shadow map): the floor loses half the
+    light the opaque wall takes (the coverage), seen from above (the wall edge-on)."""
+    png = stripes(stage_dir / "stripes.png", 8)
+    total = {}
+    for kind in ("none", "striped", "opaque"):
+        b = stage_builder(f"sun_{kind}.usda")
+        b.mesh("Floor", plane(2.0), material=b.material("Floor", diffuse_color=(0.8, 0.8, 0.8)))
+        if kind != "none":
+            wall = b.material("Wall")
+            if kind == "striped":
+                looks.texture_input(b, wall, "opacity", png, output="a", wrap="clamp")
+                looks.surface_input(b, wall, "opacityThreshold", 0.5)
+            b.mesh("Wall", plane(0.5, up_axis="Z"), material=wall, rotate_xyz=(0.0, 90.0, 0.0),
+                   translate=(0.0, 0.5, 0.0))
+        b.dome(intensity=0.0)
+        b.distant(intensity=3.0, angle=0.5, normalize=True, direction=(0.6, 0.8, 0.0))
+        b.camera(eye=(-0.6, 4.0, 0.001), target=(-0.6, 0.0, 0.0), up=(0.0, 0.0, -1.0))
+        with Renderer(b.save(), RenderSettings(width=96, height=96, background="black", method="diffuse"),
+                      None, gl=gl) as r:
+            frame = r.render()
+        floor = frame.aovs["primId"][..., 0] == 0
+        total[kind] = float(frame.color[..., 0][floor].sum())
+    ratio = (total["none"] - total["striped"]) / (total["none"] - total["opaque"])
+    assert total["none"] > total["opaque"] * 1.05
+    assert abs(ratio - 0.5) < 0.05, (ratio, total)
