@@ -85,7 +85,10 @@ def test_mask_and_proto_indices_in_step_and_transforms_counted_once(tmp_path):
     inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(4)]))
     inst.CreateInvisibleIdsAttr(Vt.Int64Array([1]))
     inst.DeactivateId(2)
+    inst.CreateScalesAttr(Vt.Vec3fArray([Gf.Vec3f(1, 1, 1), Gf.Vec3f(1, 1, 1), Gf.Vec3f(1, 1, 1),
+                                         Gf.Vec3f(1, 2, 1)]))      # the Ball instance stretched along y
     sc = read_scene(b.save())
+    assert any("/World/Scatter scales instances non-uniformly" in w for w in sc.warnings)
     got = {m.path: m for m in sc.meshes}
     assert sorted(got) == ["/World/Scatter/__prtInstance0/Box/M", "/World/Scatter/__prtInstance3/Ball/M"]
     box_mesh, ball_mesh = got["/World/Scatter/__prtInstance0/Box/M"], got["/World/Scatter/__prtInstance3/Ball/M"]
@@ -93,6 +96,8 @@ def test_mask_and_proto_indices_in_step_and_transforms_counted_once(tmp_path):
     # instancer (10, 0, 0) · instance (i, 0, 0) · prototype root (0, 1, 0) · mesh within the root: each once
     np.testing.assert_allclose(box_mesh.points, meshes.box(0.1).points + [10, 1, 0], atol=1e-6)
     np.testing.assert_allclose(ball_mesh.points.mean(0), [13, 0, 2], atol=1e-6)
+    ball = meshes.uv_sphere(0.1, segments=6, rings=3).points
+    np.testing.assert_allclose(np.ptp(ball_mesh.points, axis=0), np.ptp(ball, axis=0) * [1, 2, 1], atol=1e-6)
 
 
 def test_a_thousand_copies_bake_one_prototype(tmp_path):

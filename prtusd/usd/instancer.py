@@ -29,6 +29,9 @@ scene the bake traces and freshness judges with: all meshes, or, when the
 instances hold more than :data:`OCCLUSION_TRIANGLE_CAP` triangles, the
 scene without them (and a warning says so).
 
+A uniform instance scale keeps the prototype's self-occlusion exact (it is
+scale-free); a non-uniform one does not, and a warning says so.
+
 Not read: nested instancers (a PointInstancer inside a prototype),
 ``velocities`` (instances are read at the time code itself), and gprims
 other than meshes in a prototype (warned about, as on the stage).
@@ -129,6 +132,10 @@ def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
     if len(bad):
         warn(f"UsdGeomPointInstancer {path} has protoIndices out of range (index {int(bad[0])}, "
              f"{len(roots)} prototypes); those instances are ignored.")
+    scales = UsdGeom.PointInstancer(prim).GetScalesAttr().Get(tc)
+    if scales is not None and len(scales) and np.ptp(np.asarray(scales, np.float64), axis=1).max() > 1e-6:
+        warn(f"UsdGeomPointInstancer {path} scales instances non-uniformly: each prototype is baked once, at its "
+             "own shape, so those instances' self-occlusion is approximate (a uniform scale keeps it exact).")
     to_world = to_matrix(xcache.GetLocalToWorldTransform(prim))
     out = []
     for point, proto, matrix in zip(points, indices, matrices):
