@@ -7,7 +7,9 @@ every frame and the floor is stale on exactly frames 9–16; baked in stage
 scope the ball is stale on every frame it has moved relative to the floor
 (which is always in its reach) and the floor again on 9–16 alone. The
 bake says that its meshes move; ``render --frames``' JSON lists each
-frame's stale meshes.
+frame's stale meshes. A concave prim turning alone keeps its T0 (it turns
+with its reach set) and its T1 is stale exactly on the frames where its
+orientation to the light is not the bake's.
 """
 
 from __future__ import annotations
@@ -16,9 +18,9 @@ from pxr import Usd
 
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.bake.assetscope import bake_assets
-from prtusd.render.engine import RenderSettings, render_to_files
+from prtusd.render.engine import Renderer, RenderSettings, render_to_files
 from prtusd.store.provenance import StageInputs
-from prtusd.testing.moving import ABOVE, BALL, FRAMES, moving_stage
+from prtusd.testing.moving import ABOVE, BALL, FRAMES, TROUGH_FRAMES, moving_stage, turning_trough
 from prtusd.tools.summaries import render_summary
 
 SETTINGS = BakeSettings(resolution=32, samples=16, bands=3, time=1.0)
@@ -55,3 +57,16 @@ def test_one_moving_prim_is_stale_only_where_it_applies(tmp_path, gl):
         for path in (FLOOR, BALL_MESH):
             state = inputs.transfer(path, inputs.record(path), float(frame)).state
             assert (state == "stale") == (path in stage_scope[frame]), (frame, path, state)
+
+
+def test_a_turning_prim_keeps_t0_and_its_t1_goes_stale_where_it_faces_the_light_otherwise(tmp_path, gl):
+    stage = turning_trough(tmp_path / "trough.usda")
+    out = tmp_path / "trough_baked.usda"
+    bake_stage(str(stage), str(out), BakeSettings(resolution=16, samples=16, bands=3, time=1.0, bounces=1))
+    sides = {"/World/Trough/Left", "/World/Trough/Right"}
+    with Renderer(str(out), RenderSettings(width=32, height=18, bounces=1, msaa=1), None, gl=gl) as r:
+        for frame in TROUGH_FRAMES:
+            scene = r.sync(float(frame))
+            assert not scene.stale_prims, (frame, scene.stale_prims)              # T0: turned with its reach
+            stale_t1 = set(scene.stale_interreflection_prims())
+            assert stale_t1 == (sides if frame >= 3 else set()), (frame, stale_t1)

@@ -10,6 +10,12 @@ frame, so each frame's place is exact (no interpolation between them).
 ``static=True`` authors the frame-1 place alone (the static twin, for
 timings). ``component=True`` makes the ball an inline component (baked
 alone by ``--scope asset``).
+
+:func:`turning_trough` is the T1 case: the V trough of
+:mod:`prtusd.testing.troughs` (two inward-facing quads that see each other)
+alone under a sky with a sun, its ``rotateY`` time-sampled: 0° on frames
+1–2, :data:`TURN_DEG` on frames 3–4. Turning with its reach set keeps its
+T0; its orientation to the light changes on frames 3–4.
 """
 
 from __future__ import annotations
@@ -19,8 +25,9 @@ from pathlib import Path
 
 from pxr import Gf, Kind, Usd, UsdGeom
 
-from prtusd.testing.meshes import plane, uv_sphere
+from prtusd.testing.meshes import plane, sky_image, uv_sphere, write_latlong_exr
 from prtusd.testing.stages import StageBuilder
+from prtusd.testing.troughs import trough_sides
 
 FRAMES = range(1, 25)
 #: The frames on which the ball is above the floor (within its reach).
@@ -52,4 +59,27 @@ def moving_stage(path: str | os.PathLike, *, static: bool = False, component: bo
         Usd.ModelAPI(b.stage.GetPrimAtPath(ball)).SetKind(Kind.Tokens.component)
     b.dome(intensity=1.0)
     b.camera(eye=(0.0, 1.5, 3.5), target=(0.0, 0.0, 0.0))
+    return b.save()
+
+
+#: The trough's turn about +Y on frames 3–4 (0 on frames 1–2).
+TURN_DEG = 90.0
+TROUGH_FRAMES = range(1, 5)
+
+
+def turning_trough(path: str | os.PathLike) -> Path:
+    """The turning trough (module docs): ``/World/Trough/Left`` and ``Right``, a sky with a sun beside it."""
+    path = Path(path).absolute()
+    sky = write_latlong_exr(path.with_name(f"{path.stem}_sky.exr"), sky_image(32, 64, sun_dir=(0.6, 0.7, 0.3)))
+    b = StageBuilder(path)
+    b.stage.SetStartTimeCode(TROUGH_FRAMES[0])
+    b.stage.SetEndTimeCode(TROUGH_FRAMES[-1])
+    trough = b.xform("Trough")
+    for name, data in trough_sides():
+        b.mesh(name, data, parent=trough)
+    op = UsdGeom.Xformable(b.stage.GetPrimAtPath(trough)).AddRotateYOp()
+    for frame in TROUGH_FRAMES:
+        op.Set(0.0 if frame < 3 else TURN_DEG, Usd.TimeCode(frame))
+    b.dome(intensity=1.0, texture=sky)
+    b.camera(eye=(0.0, 2.0, 3.0), target=(0.0, 0.0, 0.0))
     return b.save()

@@ -40,6 +40,11 @@ def _side(sign: float) -> MeshData:
     return MeshData(np.array(pts, float), np.array([4]), np.array([0, 1, 2, 3]), st=st, st_interpolation="vertex")
 
 
+def trough_sides() -> list[tuple[str, MeshData]]:
+    """``[("Right", …), ("Left", …)]``: the two sides of the V (:func:`_side`)."""
+    return [("Right", _side(1.0)), ("Left", _side(-1.0))]
+
+
 def trough_asset(path: str | os.PathLike) -> Path:
     """``/Trough`` (kind ``component``) with ``/Trough/Geom/Left`` and ``/Trough/Geom/Right``; Y-up."""
     b = StageBuilder(path, root=TROUGH, kind="component")
