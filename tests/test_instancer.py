@@ -55,8 +55,10 @@ def baked(sets):
            "flat1": root / "flat1.usda"}
     bake_stage(str(scatter), str(out["set"]), SETTINGS)
     bake_assets(str(refs), str(out["refs"]), SETTINGS)
-    bake_stage(str(refs), str(out["flat"]), SETTINGS)                     # every copy baked in the set
-    bake_stage(str(refs), str(out["flat1"]), BakeSettings(resolution=32, samples=16, bands=3, seed=1))
+    # the flattened copies as plain prims of the set: their floor alone (the copies occlude it, unbaked)
+    bake_stage(str(refs), str(out["flat"]), SETTINGS, prims=["/World/Floor"])
+    bake_stage(str(refs), str(out["flat1"]), BakeSettings(resolution=32, samples=16, bands=3, seed=1),
+               prims=["/World/Floor"])
     return out
 
 
