@@ -24,7 +24,7 @@ from prtusd.testing.moving import ABOVE, BALL, FRAMES, TROUGH_FRAMES, moving_sta
 from prtusd.tools.summaries import render_summary
 
 SETTINGS = BakeSettings(resolution=32, samples=16, bands=3, time=1.0)
-FLOOR, BALL_MESH = "/World/Floor", f"{BALL}/Geom"
+FLOOR, BALL_MESH, PROP = "/World/Floor", f"{BALL}/Geom", "/World/Prop_0"
 
 
 def _stale_per_frame(out, tmp_path, gl, name):
@@ -36,7 +36,7 @@ def _stale_per_frame(out, tmp_path, gl, name):
 
 
 def test_one_moving_prim_is_stale_only_where_it_applies(tmp_path, gl):
-    stage = moving_stage(tmp_path / "moving.usda", component=True, props=0, segments=8)
+    stage = moving_stage(tmp_path / "moving.usda", component=True, props=1, segments=8)
     asset_out, stage_out = tmp_path / "asset.usda", tmp_path / "stage.usda"
     result, _ = bake_assets(str(stage), str(asset_out), SETTINGS)
     assert any("have time-sampled transforms" in w and "read stale" in w for w in result.warnings)
@@ -45,16 +45,18 @@ def test_one_moving_prim_is_stale_only_where_it_applies(tmp_path, gl):
 
     asset_scope = _stale_per_frame(asset_out, tmp_path, gl, "asset")
     assert {f for f, stale in asset_scope.items() if FLOOR in stale} == set(ABOVE)
-    assert all(not {p for p in stale if p != FLOOR} for stale in asset_scope.values())   # the ball: fresh
+    # the prop, a closed sphere, reaches the ball wherever it is: stale on every frame the ball has moved
+    assert {f for f, stale in asset_scope.items() if PROP in stale} == set(FRAMES[1:])
+    assert all(not (stale - {FLOOR, PROP}) for stale in asset_scope.values())     # the ball itself: fresh
 
     stage_scope = _stale_per_frame(stage_out, tmp_path, gl, "stage")
     assert {f for f, stale in stage_scope.items() if FLOOR in stale} == set(ABOVE)
     assert {f for f, stale in stage_scope.items() if BALL_MESH in stale} == set(FRAMES[1:])
     # the frames carried judgements over (prtusd.store.sequence); the rule judged afresh agrees
     baked = Usd.Stage.Open(str(stage_out))
-    for frame in (5, 12, 20):
+    for frame in (1, 5, 9, 12, 17, 20):
         inputs = StageInputs(baked)
-        for path in (FLOOR, BALL_MESH):
+        for path in (FLOOR, BALL_MESH, PROP):
             state = inputs.transfer(path, inputs.record(path), float(frame)).state
             assert (state == "stale") == (path in stage_scope[frame]), (frame, path, state)
 

@@ -14,7 +14,9 @@ Change tracking
   attributes (their own or an ancestor's, e.g. an animated xform or a
   light's rotation). Moving to another time code touches only those.
 - When nothing was touched, a sync costs nothing. Otherwise the scene is
-  re-read and each render prim's *fingerprint* (a digest of its data) is
+  re-read (after a time change alone, only the meshes a time-varying prim
+  is or is above; the others are the last sync's, ``read_scene``'s
+  ``reuse``) and each render prim's *fingerprint* (a digest of its data) is
   compared with the last one: only prims whose data changed are dirty, so
   a rotating dome re-projects the light and uploads no geometry.
 
@@ -307,7 +309,8 @@ class SceneIndex:
         if first or self._resynced:
             self._record_time_varying()
             self._resynced = False
-        scene = read_scene(self.stage, time=time, report=self.report)
+        reuse = ({m.path: m.mesh for m in self.current.meshes}, set(self._time_varying)) if carry else None
+        scene = read_scene(self.stage, time=time, report=self.report, reuse=reuse)
         new = self._build(scene, time, carry)
         dirty = self._diff(self.current, new)
         self.current = new

@@ -99,11 +99,17 @@ def ulp_floor(mesh: Mesh) -> float:
 class FrameReach:
     """Reach sets and ray offsets in each prim's own frame, for one scene (module docs)."""
 
-    def __init__(self, scene: Scene) -> None:
+    def __init__(self, scene: Scene, previous: FrameReach | None = None, changed: set[str] | None = None) -> None:
         self._meshes = {m.path: m for m in scene.meshes}
         self.paths = [m.path for m in scene.meshes]
-        self._frames = {m.path: mesh_frame(m)[0::2] for m in scene.meshes}
-        self._own_box = {m.path: box(prim_points(m)) for m in scene.meshes}
+        # a sequence's next frame (prtusd.store.sequence): what the meshes that did not change had is theirs still
+        same = previous is not None and changed is not None and previous.paths == self.paths
+        self._prev = previous if same else None
+        self.carried = set(self.paths) - set(changed) if same else set()
+        self._frames = {m.path: previous._frames[m.path] if m.path in self.carried else mesh_frame(m)[0::2]
+                        for m in scene.meshes}
+        self._own_box = {m.path: previous._own_box[m.path] if m.path in self.carried else box(prim_points(m))
+                         for m in scene.meshes}
         # (M, 8, 3) world corners of every mesh's own-frame box
         self._corners = np.stack([np.where(CORNERS, self._own_box[p][1], self._own_box[p][0]) @ self._frames[p][0].T
                                   + self._frames[p][1] for p in self.paths]) if self.paths else np.zeros((0, 8, 3))
@@ -145,7 +151,16 @@ class FrameReach:
         if cached and mesh.path in self._reach:
             return self._reach[mesh.path]
         paths, boxes = self._others_in(mesh)
-        mask = reach.reach_mask(self._local_mesh(mesh), boxes, self._own_margin(mesh))
+        before = self._prev._reach.get(mesh.path) if cached and self._prev and mesh.path in self.carried else None
+        if before is not None:       # only the pairs with a changed mesh can answer otherwise
+            test = [i for i, p in enumerate(paths) if p not in self.carried]
+            mask = np.zeros(len(paths), bool)
+            if test:
+                mask[test] = reach.reach_mask(self._local_mesh(mesh), boxes[test], self._own_margin(mesh))
+            kept = set(before)
+            mask |= np.array([p in kept and p in self.carried for p in paths], bool)
+        else:
+            mask = reach.reach_mask(self._local_mesh(mesh), boxes, self._own_margin(mesh))
         found = [p for p, hit in zip(paths, mask) if hit]
         if cached:
             self._reach[mesh.path] = found

@@ -60,7 +60,6 @@ time code and answers for any prim.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import json
@@ -178,11 +177,12 @@ class OcclusionIndex(FrameReach):
     and ``fingerprint`` (:func:`scene_fingerprint`); :meth:`relative_reach` the reached meshes in a prim's frame.
     """
 
-    def __init__(self, scene: Scene) -> None:
-        super().__init__(scene)
-        self.geometry = {m.path: mesh_geometry_hash(m) for m in scene.meshes}
-        self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
-                       else np.zeros((0, 2, 3)))
+    def __init__(self, scene: Scene, previous: OcclusionIndex | None = None, changed: set[str] | None = None) -> None:
+        super().__init__(scene, previous, changed)       # previous, changed: a sequence's last frame
+        self.geometry = {m.path: previous.geometry[m.path] if m.path in self.carried else mesh_geometry_hash(m)
+                         for m in scene.meshes}
+        self.bounds = (np.stack([previous.bounds[g] if m.path in self.carried else reach.mesh_bounds(m)
+                                 for g, m in enumerate(scene.meshes)]) if scene.meshes else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
         self.fingerprint = scene_fingerprint(self.paths, self.geometry)
 
@@ -515,7 +515,8 @@ class StageInputs:
     def index(self, time: float | None) -> OcclusionIndex:
         key = None if time is None else float(time)
         if key not in self._index:
-            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
+            last = next(iter(self._previous._index.values()), None) if self._previous is not None else None
+            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)), last, self._changed if last else None)
         return self._index[key]
 
     def built_index(self, time: float | None) -> OcclusionIndex | None:
@@ -549,12 +550,10 @@ class StageInputs:
         at = self._at(record, time)
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
-            last = self._previous._carry.get((path, record)) if self._previous is not None else None
-            if last is not None and last[1] is not None and sequence.carried(last[1], self, path, record, at,
-                                                                             self._changed):
-                self._fresh[key] = dataclasses.replace(last[0], when=_when(at))
-                self._carry[path, record] = last
-                return self._fresh[key]
+            carried = sequence.carried_freshness(self._previous, self, path, record, at, self._changed)
+            if carried is not None:
+                self._fresh[key] = carried
+                return carried
             previous = record_beside(record.file)
             self._fresh[key] = watch_kept_reach(self, path, record, at, transfer_freshness(
                 record, **judged_inputs(self, path, record, at, OcclusionIndex), time=at, previous=previous,

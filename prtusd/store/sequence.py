@@ -27,6 +27,7 @@ the renderer, starts without carrying).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -65,6 +66,16 @@ def dependencies(inputs, path: str, record, time) -> tuple | None:
         uv = mesh.primvars.get(record.uv_primvar)
         return (ASSET, uv) if uv is not None and asset_is_static(found[1]) else None
     return (frozenset(inputs.index(time).reach(mesh)), None)
+
+
+def carried_freshness(previous_inputs, inputs, path: str, record, time, changed: set[str]):
+    """The previous frame's T0 judgement of ``path`` (``previous_inputs``' remembered one) when it holds at
+    ``time`` (:func:`carried`), with the new time in it; None: judge afresh."""
+    last = previous_inputs._carry.get((path, record)) if previous_inputs is not None else None
+    if last is None or last[1] is None or not carried(last[1], inputs, path, record, time, changed):
+        return None
+    inputs._carry[path, record] = last
+    return replace(last[0], when="the default time" if time is None else f"time {time:g}")
 
 
 def carried(previous, inputs, path: str, record, time, changed: set[str]) -> bool:

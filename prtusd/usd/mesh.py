@@ -104,6 +104,17 @@ class RawMesh:
     #: that space (prtusd.usd.instancer.finish_instance finishes the template once and places it)
     template: RawMesh | None = None
     place: np.ndarray | None = None
+    #: the previous read's Mesh of a prim nothing time-varying touches (prtusd.usd.stage.read_scene's
+    #: ``reuse``): kept as it was, only its material indices are taken again
+    kept: Mesh | None = None
+
+
+def kept_raw(prim, mesh: Mesh) -> RawMesh:
+    """A :class:`RawMesh` standing for ``mesh``, the previous read of ``prim`` (``kept``)."""
+    return RawMesh(prim=prim, path=mesh.path, points=mesh.points, counts=np.asarray(mesh.face_vertex_counts, np.int64),
+                   indices=np.asarray(mesh.face_vertex_indices, np.int64), linear=mesh.local_to_world[:3, :3],
+                   local_to_world=mesh.local_to_world, flip=False, scheme=mesh.subdivision_scheme,
+                   double_sided=mesh.double_sided, instance_roots=mesh.instance_roots, kept=mesh)
 
 
 def _instance_roots(prim) -> tuple[str, ...]:

@@ -33,6 +33,11 @@ def _when(tc) -> str:
     return "the default time" if tc.IsDefault() else f"time {tc.GetValue():g}"
 
 
+def is_skinned(prim: Usd.Prim) -> bool:
+    """Whether a Skeleton is bound to ``prim`` (on it or inherited): its points are UsdSkel's to pose."""
+    return bool(UsdSkel.BindingAPI(prim).GetInheritedSkeleton())
+
+
 class SkelPoser:
     """Poses skinned meshes through one ``UsdSkel.Cache`` (module docs)."""
 

@@ -93,7 +93,7 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -107,8 +107,8 @@ from prtusd.usd.instancer import finish_instance, read_instancer
 from prtusd.usd.light import DomeLight
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
-from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, read_raw_mesh
-from prtusd.usd.skel import SkelPoser
+from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, kept_raw, read_raw_mesh
+from prtusd.usd.skel import SkelPoser, is_skinned
 
 
 @dataclass
@@ -195,7 +195,7 @@ class _Warnings:
 
 
 def read_scene(stage_or_path, time: float | None = None,
-               report: Reporter | None = None) -> Scene:
+               report: Reporter | None = None, reuse: tuple[dict, set] | None = None) -> Scene:
     """Read a stage into a :class:`Scene` (see the module docstring).
 
     Parameters
@@ -206,6 +206,11 @@ def read_scene(stage_or_path, time: float | None = None,
         Time code; None reads the default time.
     report : Reporter or None
         Receives the warnings (also in ``Scene.warnings``).
+    reuse : ({path: Mesh}, set of prim paths) or None
+        A previous read of the same stage and the prims with time-varying attributes: a mesh that neither
+        it nor an ancestor has, and that no skeleton poses, is that read's :class:`Mesh` (its material
+        indices taken again), not read anew (a sequence reads what moves). Its zero-area faces are those of
+        the previous read's scene size.
 
     Raises
     ------
@@ -235,7 +240,8 @@ def read_scene(stage_or_path, time: float | None = None,
             warn(f"the light emission of mesh {prim.GetPath()} is not supported yet; ignored "
                  "(its geometry is read).")
         if kind in ("mesh", "meshlight"):
-            raw = read_raw_mesh(prim, tc, xcache, warn, skel=poser)
+            old = _unchanged(prim, reuse)
+            raw = kept_raw(prim, old) if old is not None else read_raw_mesh(prim, tc, xcache, warn, skel=poser)
             if raw is not None:
                 raws.append(raw)
         elif kind in ("dome", "distant"):
@@ -264,8 +270,12 @@ def read_scene(stage_or_path, time: float | None = None,
     meshes = []
     finished: dict = {}                 # PointInstancer templates, finished once each
     for raw in raws:
-        mesh = (finish_instance(raw, finished, area_tol, materials, tc, warn) if raw.template is not None
-                else finish_mesh(raw, area_tol, materials, tc, warn))
+        if raw.kept is not None:
+            mesh = replace(raw.kept, face_material=materials.for_mesh(raw, np.repeat(np.arange(len(raw.counts)),
+                                                                                      raw.counts)))
+        else:
+            mesh = (finish_instance(raw, finished, area_tol, materials, tc, warn) if raw.template is not None
+                    else finish_mesh(raw, area_tol, materials, tc, warn))
         if mesh is not None:
             meshes.append(mesh)
     if not meshes:
@@ -296,6 +306,16 @@ def read_scene(stage_or_path, time: float | None = None,
         meters_per_unit=float(UsdGeom.GetStageMetersPerUnit(stage)),
         time=None if time is None else float(time), warnings=warn.messages,
         primary_camera=None if primary is None else str(primary))
+
+
+def _unchanged(prim, reuse) -> Mesh | None:
+    """The previous read's mesh of ``prim`` when nothing time-varying can have changed it (``reuse``)."""
+    if reuse is None:
+        return None
+    old = reuse[0].get(str(prim.GetPath()))
+    if old is None or any(str(p) in reuse[1] for p in prim.GetPath().GetPrefixes()) or is_skinned(prim):
+        return None
+    return old
 
 
 def _classify(prim) -> str | None:
