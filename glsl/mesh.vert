@@ -25,11 +25,13 @@ layout(location = 0) in vec3 a_position;   // world space
 layout(location = 1) in vec3 a_normal;     // world space, unit, front side
 layout(location = 2) in vec2 a_transfer_uv;
 layout(location = 3) in vec2 a_st;
+layout(location = 4) in vec3 a_color;      // diffuseColor from a primvar reader, per corner (material.glsl)
 
 out vec3 v_position;
 out vec3 v_normal;
 centroid out vec2 v_transfer_uv;   // centroid: MSAA never extrapolates past the chart
 out vec2 v_st;
+out vec3 v_color;
 
 #if SHADING_VERTEX
 #include "prt.glsl"
@@ -38,6 +40,7 @@ layout(std430, binding = BINDING_CORNER_TRANSFER) readonly buffer CornerTransfer
 };
 out vec3 v_diffuse;
 out vec3 v_glossy;
+out vec3 v_glossy_b;
 #if BOUNCES
 layout(std430, binding = BINDING_CORNER_INTERREFLECTION) readonly buffer CornerInterreflection {
     vec4 corner_interreflection[];  // T1_LAYERS vec4 per corner (interreflection.glsl layout)
@@ -52,6 +55,7 @@ void main() {
     v_normal = a_normal;
     v_transfer_uv = a_transfer_uv;
     v_st = a_st;
+    v_color = a_color;
 #if SHADING_VERTEX
     vec4 t[SH_VEC4];
     for (int j = 0; j < SH_VEC4; ++j) {
@@ -62,11 +66,12 @@ void main() {
     for (int j = 0; j < T1_LAYERS; ++j) {
         t1[j] = (u_has_interreflection != 0) ? corner_interreflection[gl_VertexID * T1_LAYERS + j] : vec4(0.0);
     }
-    PrtTerms terms = prt_shade_bounce(t, t1, normalize(a_normal), view_vector(a_position));
+    PrtTerms terms = prt_shade_bounce(t, t1, normalize(a_normal), view_vector(a_position), material_roughness(a_st));
 #else
-    PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position));
+    PrtTerms terms = prt_shade(t, normalize(a_normal), view_vector(a_position), material_roughness(a_st));
 #endif
     v_diffuse = terms.diffuse;
     v_glossy = terms.glossy;
+    v_glossy_b = terms.glossy_b;
 #endif
 }

@@ -33,7 +33,7 @@ Resources
   texture for the background. Every drawn prim reads its own copy, the light
   rotated into the prim's frame (:mod:`prtusd.render.primlight`: one block
   per prim, its range bound per draw; identity for world-frame records),
-  rewritten when the dome or the prim's rotation changes.
+  rewritten when the dome or the prim's rotation changes (area lights and ``glossy_sh``: docs/lights.md).
 - Glossy methods, at binding point 1 (:mod:`prtusd.render.glossy`): TP's
   tripling storage buffer (the unique sparse entries, or the dense k³
   tensor with ``tp_variant="dense"``), written once per delegate (one band
@@ -71,10 +71,13 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.glossy import (
     LOBE_WINDOWS,
+    LOBES,
     TP_VARIANTS,
     GlossyMaterial,
+    bind_lobe_table,
     dense_tripling_bytes,
     glossy_material,
+    lobe_table_texture,
     set_material_uniforms,
     tpfl_block_bytes,
     tpfl_block_size,
@@ -101,6 +104,7 @@ from prtusd.render.methods import (
     by_name,
 )
 from prtusd.render.packing import (
+    corner_colors,
     corner_st,
     fit_coefficients,
     gl_rows,
@@ -108,9 +112,10 @@ from prtusd.render.packing import (
     lights_key,
     pack_interreflection,
 )
-from prtusd.render.primlight import PrimLightTable
+from prtusd.render.primlight import PrimLightTable, glossy_light, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
-from prtusd.render.uploads import TransferTexture, albedo_texture, upload_layers
+from prtusd.render.texspace import TextureSpace
+from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, upload_layers
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -165,6 +170,7 @@ class MaterialResource:
     texture: object | None = None
     channel: int = 0
     glossy: GlossyMaterial | None = None
+    inputs: dict = field(default_factory=dict)   # input name → its texture (INPUT_NAMES order)
 
 
 @dataclass
@@ -193,7 +199,9 @@ class RenderDelegate:
     tp_variant : {"sparse", "dense"}
         TP's inner loop (``TP_DENSE``); dense is the benchmark's baseline.
     lobe_window : {"none", "hann", "lanczos"}
-        Window on the glossy lobe's zonal coefficients.
+        Window on the Phong lobe's zonal coefficients.
+    lobe : {"ggx", "phong"}
+        The glossy lobe (``LOBE_GGX``; :mod:`prtusd.render.glossy`): GGX reads the lobe table.
     bounces : {0, 1}
         1 reads every mesh's inter-reflection texture T1 (``BOUNCES``).
     light_window : {"none", "hann", "lanczos"}
@@ -202,7 +210,7 @@ class RenderDelegate:
 
     def __init__(self, gl, method: str, shading: str, bands: int, texture_precision: str = "float",
                  report: Reporter | None = None, tp_variant: str = "sparse", lobe_window: str = "none",
-                 bounces: int = 0, light_window: str = "none") -> None:
+                 bounces: int = 0, light_window: str = "none", lobe: str = "ggx") -> None:
         self.shading_method = by_name(method)
         if shading not in SHADINGS:
             raise PrtError(f"unknown shading {shading!r}; choose {', '.join(SHADINGS)}")
@@ -213,6 +221,8 @@ class RenderDelegate:
         for name, win in (("lobe", lobe_window), ("light", light_window)):
             if win not in LOBE_WINDOWS:
                 raise PrtError(f"unknown {name} window {win!r}; choose {', '.join(LOBE_WINDOWS)}")
+        if lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {lobe!r}; choose {', '.join(LOBES)}")
         if bounces not in BOUNCES:
             raise PrtError(f"--bounces must be 0 or 1, got {bounces}")
         self.gl = gl
@@ -224,6 +234,7 @@ class RenderDelegate:
         self.texture_precision = texture_precision
         self.tp_variant = tp_variant
         self.lobe_window = lobe_window
+        self.lobe = lobe
         self.light_window = light_window
         self.bounces = int(bounces)
         self.report = ensure(report)
@@ -236,6 +247,7 @@ class RenderDelegate:
         self._vaos: dict[tuple, object] = {}
         self._light_key: str | None = None
         self.light_sh = np.zeros((self.k, 3))
+        self.glossy_sh, self._local, self._local_key = None, (None, None), None   # primlight: glossy_light, local_lights
         self.light_scale = np.ones(3)
         self.vec4s = (self.k + 3) // 4
         self.t1_layers = interreflection_layers(self.k, method)
@@ -255,11 +267,19 @@ class RenderDelegate:
         elif self.shading_method.block == "tpfl":
             self.method_buffer = self.ctx.buffer(reserve=tpfl_block_size(self.bands))
         # The light in every drawn prim's frame (and TPFL's matrices per distinct rotation), bound per draw.
+        # GGX: the lobe table at this band count (render/glossy.py), bound with each material.
+        self.lobe_table = (lobe_table_texture(self.ctx, self.bands)
+                           if self.shading_method.glossy and lobe == "ggx" else None)
         self.prim_lights = PrimLightTable(self.ctx, self.bands, tpfl=self.shading_method.block == "tpfl")
         self._light_version = 0
         self.sun_shadows = 0    # SUN_SHADOWS: suns the shade program takes by shadow map (render/shadow.py)
         self.debug_view, self.debug_values = 0, {}    # glsl/debug.frag's view, value per prim id (debugviews)
         self.debug_maps, self.debug_empty = {}, None   # a map view's texture per prim id, and the one for none
+        # tpfl-texture: the u textures (render/texspace.py; per vertex it is TPFL); defer: keep per-fragment
+        self.texture_space = TextureSpace(gl, self.bands, TEXTURE_PRECISIONS[texture_precision], self.bounces,
+                                          lobe) \
+            if method == "tpfl-texture" and shading == "fragment" else None
+        self.defer_texture_space = False
 
     # ------------------------------------------------------------ programs
 
@@ -268,7 +288,7 @@ class RenderDelegate:
         return {"SH_BANDS": self.bands, "METHOD": self.shading_method.define,
                 "SHADING_VERTEX": int(self.shading == "vertex"),
                 "TP_DENSE": int(self.shading_method.block == "tripling" and self.tp_variant == "dense"),
-                "BOUNCES": self.bounces, **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
+                "BOUNCES": self.bounces, "LOBE_GGX": int(self.lobe == "ggx"), **({"SUN_SHADOWS": self.sun_shadows} if self.sun_shadows else {})}
 
     def programs(self, aux: bool = True):
         """(shading program, depth pre-pass program) of this delegate's variant.
@@ -276,7 +296,7 @@ class RenderDelegate:
         ``aux``: the shading program also writes normal and prim id.
         """
         key = (self.method, self.shading, self.bands, self.tp_variant, self.bounces, aux, self.sun_shadows,
-               self.debug_view)
+               self.debug_view, self.lobe)
         if key not in self._programs:
             defines = dict(self.defines, WRITE_AUX=int(aux))
             if self.debug_view:                      # a debug view of the bake (prtusd/render/debugviews.py)
@@ -291,12 +311,17 @@ class RenderDelegate:
             self._programs[key] = (shade, depth)
         return self._programs[key]
 
-    def resolve_program(self, samples: int, aux: bool = True):
-        key = ("resolve", samples, aux)
+    def shade_program(self, index: int, aux: bool = True):
+        """The shading program of mesh ``index``: texture-space TPFL's where its u is ready (render/texspace.py)."""
+        u = self.texture_space.ready(index) if self.texture_space is not None and not self.debug_view else None
+        return self.programs(aux)[0] if u is None else self.texture_space.program(dict(self.defines, WRITE_AUX=int(aux)), u)
+
+    def resolve_program(self, samples: int):
+        """The resolve program of normal, depth and prim id at ``samples`` samples (glsl/resolve.frag)."""
+        key = ("resolve", samples)
         if key not in self._programs:
-            self._programs[key] = (self.gl.program(
-                "fullscreen.vert", "resolve.frag",
-                {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples, "WRITE_AUX": int(aux)}),)
+            self._programs[key] = (self.gl.program("fullscreen.vert", "resolve.frag",
+                                                   {"SH_BANDS": self.bands, "MSAA_SAMPLES": samples}),)
         return self._programs[key][0]
 
     # ---------------------------------------------------------------- sync
@@ -316,7 +341,12 @@ class RenderDelegate:
                 self.meshes[i].release()
                 self.meshes[i] = self._build_mesh(scene.meshes[i], scene)
         frames = np.array([rm.to_prim for rm in scene.meshes]).reshape(-1, 3, 3)
-        self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version)
+        self._local, self._local_key = local_lights(scene, self.bands, self._light_key, self._local, self._local_key)
+        self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version,
+                                glossy=self.glossy_sh, local=self._local[0], local_glossy=self._local[1])
+        if self.texture_space is not None:
+            self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
+                                      self.defer_texture_space)
         self.gl.check("scene sync")
 
     def _sync_light(self, scene: RenderScene) -> None:
@@ -325,8 +355,9 @@ class RenderDelegate:
         key = lights_key(lights, self.bands, self.light_window)
         if key != self._light_key:
             self.stats.light_projections += 1
-            self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window),
+            self.set_light_coefficients(light_coefficients(lights, self.bands, window=self.light_window, area=False),
                                         lights.scale)
+            self.glossy_sh = glossy_light(lights, self.bands, self.light_window)
             self._light_key = key
         if self.env_texture is not None:
             self.env_texture.release()
@@ -356,6 +387,7 @@ class RenderDelegate:
         if light.shape != (self.k, 3):
             raise PrtError(f"light coefficients must have shape ({self.k}, 3), got {light.shape}")
         self.light_sh = light
+        self.glossy_sh = None
         self.light_scale = np.broadcast_to(np.asarray(1.0 if scale is None else scale, np.float64), (3,)).copy()
         self.light_block.write(light_block_bytes(light, self.light_scale))
         self._light_version += 1            # the per-prim blocks follow at the next sync
@@ -371,22 +403,27 @@ class RenderDelegate:
             if tex is not None:
                 res.texture = self._albedo_texture(tex, mat)
                 res.channel = {"rgb": 0, "r": 1, "g": 2, "b": 3, "a": 4}.get(tex.output, 0)
+            for name, itex in mat.textures.items():
+                if name in INPUT_NAMES:
+                    texture = self._albedo_texture(itex, mat, name)
+                    if texture is not None:
+                        res.inputs[name] = texture
             self.materials.append(res)
             self.stats.material_uploads += 1
 
-    def _albedo_texture(self, tex, mat: Material):
+    def _albedo_texture(self, tex, mat: Material, name: str = "diffuseColor"):
         key = (tex.file, tex.source_color_space, tex.wrap_s, tex.wrap_t)
         if key in self._albedo_cache:
             return self._albedo_cache[key]
         if not tex.file or not assets.exists(tex.file):
-            self.report.warn(f"material {mat.path}: diffuseColor texture {tex.file or '(none)'} does not exist; "
+            self.report.warn(f"material {mat.path}: {name} texture {tex.file or '(none)'} does not exist; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
         # One reader (channels, sourceColorSpace) for the renderer, T1 and the reference.
         rgba = load_albedo_texture(tex)
         if rgba is None:
-            self.report.warn(f"material {mat.path}: cannot read diffuseColor texture {tex.file}; "
+            self.report.warn(f"material {mat.path}: cannot read {name} texture {tex.file}; "
                              "using its fallback colour.")
             self._albedo_cache[key] = None
             return None
@@ -456,6 +493,7 @@ class RenderDelegate:
             "a_normal": (self.ctx.buffer(nrm.tobytes()), "3f"),
             "a_transfer_uv": (self.ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), "2f"),
             "a_st": (self.ctx.buffer(st.tobytes()), "2f"),
+            "a_color": (self.ctx.buffer(corner_colors(mesh, scene.materials, corners).tobytes()), "3f"),
         }
         tri_mat = mesh.face_material[mesh.tri_face] if mesh.triangle_count else np.zeros(0, np.int32)
         order = np.argsort(tri_mat, kind="stable")
@@ -506,6 +544,8 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        if self.texture_space is not None:
+            self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
         if self.bounces:
@@ -540,7 +580,10 @@ class RenderDelegate:
         set_uniform(prog, "u_use_specular_workflow", int(bool(mat.use_specular_workflow)))
         set_uniform(prog, "u_specular_color", np.asarray(mat.specular_color, dtype=np.float32))
         set_material_uniforms(prog, mres.glossy)
+        if self.lobe_table is not None:
+            bind_lobe_table(prog, *self.lobe_table)
         (mres.texture if has_tex else self.dummy_2d).use(location=UNIT_ALBEDO)
+        bind_inputs(prog, mat, mres.inputs, self.dummy_2d, tex if has_tex else None)
 
     def fullscreen_vao(self, prog):
         """An attribute-less vertex array for a full-screen program (glsl/fullscreen.vert)."""
@@ -561,6 +604,8 @@ class RenderDelegate:
             res.release()
         self.meshes = []
         self.prim_lights.release()
+        if self.texture_space is not None:
+            self.texture_space.release()
         for t in self._transfer_cache.values():
             t.texture.release()
         for t in self._albedo_cache.values():
@@ -573,6 +618,6 @@ class RenderDelegate:
         self._albedo_cache.clear()
         self._programs.clear()
         for obj in (self.light_block, self.method_buffer, self.env_texture, self.dummy_array, self.dummy_2d,
-                    self.dummy_storage):
+                    self.dummy_storage, self.lobe_table[0] if self.lobe_table is not None else None):
             if obj is not None:
                 obj.release()

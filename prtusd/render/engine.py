@@ -43,6 +43,8 @@ import dataclasses
 import math
 import os
 import re
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,13 +55,15 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
+from prtusd.render.glossy import LOBE_WINDOWS, LOBES, TP_VARIANTS
 from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
-from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
+from prtusd.render.debugviews import (DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_image, debug_values, decided_densities,
+                                      error_image)
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex
 from prtusd.render.shadow import SunShadows, check_sun_path, sky_lights
-from prtusd.store.images import BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, write_image
+from prtusd.store.images import (BACKGROUNDS, TONE_CURVES, check_output, file_color, frame_path, ramp_legend,
+                                 write_image)
 from prtusd.usd.camera import ViewSetup, image_size, view_setup
 from prtusd.usd.rendersettings import view_request
 from prtusd.usd.stage import open_stage
@@ -107,8 +111,12 @@ class RenderSettings:
     tp_variant : {"sparse", "dense"}
         ``method="tp"``: loop over the unique sparse tripling entries, or the
         dense k³ loop (the benchmark's baseline; same result, slower).
+    lobe : {"ggx", "phong"}
+        The glossy lobe of ``tp``/``tpfl``: UsdPreviewSurface's GGX from its SH
+        table (default), or the normalized cosⁿ lobe about r, for comparison
+        (:mod:`prtusd.render.glossy`).
     lobe_window : {"none", "hann", "lanczos"}
-        Window on the glossy lobe's zonal coefficients (tames ringing of
+        Window on the Phong lobe's zonal coefficients (tames ringing of
         sharp lobes; :func:`prtusd.shmath.zonal.window`). ``tp``/``tpfl`` only.
     light_window : {"none", "hann", "lanczos"}
         Window on the DistantLights' SH caps (rings less, a softer and weaker sun; docs/lights.md).
@@ -133,6 +141,7 @@ class RenderSettings:
     background: str = "dome"
     texture_precision: str = "float"
     tp_variant: str = "sparse"
+    lobe: str = "ggx"
     lobe_window: str = "none"
     light_window: str = "none"
     #: ``aov="error"``: the frame (an image file, linear EXR or sRGB PNG) the colour is compared with
@@ -160,6 +169,8 @@ class RenderSettings:
             raise PrtError(f"unknown texture precision {self.texture_precision!r}; choose float or half")
         if self.tp_variant not in TP_VARIANTS:
             raise PrtError(f"unknown TP variant {self.tp_variant!r}; choose {', '.join(TP_VARIANTS)}")
+        if self.lobe not in LOBES:
+            raise PrtError(f"unknown glossy lobe {self.lobe!r}; choose {', '.join(LOBES)}")
         if self.lobe_window not in LOBE_WINDOWS:
             raise PrtError(f"unknown lobe window {self.lobe_window!r}; choose {', '.join(LOBE_WINDOWS)}")
         if self.light_window not in LOBE_WINDOWS:
@@ -279,7 +290,7 @@ class Renderer:
             self.delegate = RenderDelegate(self.gl, self.settings.method, self.settings.shading,
                                            self._bands(scene), self.settings.texture_precision, self.report,
                                            tp_variant=self.settings.tp_variant,
-                                           lobe_window=self.settings.lobe_window,
+                                           lobe_window=self.settings.lobe_window, lobe=self.settings.lobe,
                                            bounces=self.settings.bounces,
                                            light_window=self.settings.light_window)
         sharp = self.suns.select(scene.lights)
@@ -356,7 +367,7 @@ class Renderer:
                              timed, aux, sun=self.suns, bounds=scene.bounds)
         images, timings.readback = read_aovs(self.targets, tuple(dict.fromkeys(wanted)))
         if debug:
-            images[debug] = np.where(images["primId"] >= 0, images["color"][..., :1], -1.0).astype(np.float32)
+            images[debug] = debug_image(debug, images["color"], images["primId"])
         if self.settings.aov == "error":
             images["error"] = error_image(images["color"], self.settings.reference)
         self.gl.check("reading the frame back")
@@ -440,6 +451,10 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
                     report: Reporter | None = None, gl: GLContext | None = None) -> WrittenFrames:
     """Render every frame of ``settings`` to ``output`` (``####`` numbers frames).
 
+    A frame is encoded and written on a writer thread while the next one
+    renders (one frame waits at most); a ``density`` PNG's legend ticks the
+    densities the bake's decisions record (:func:`decided_densities`).
+
     Returns
     -------
     WrittenFrames
@@ -450,19 +465,36 @@ def render_to_files(stage, output: str | os.PathLike, settings: RenderSettings,
     times = frame_times(settings)
     check_output(output, len(times))
     written = WrittenFrames()
-    with Renderer(stage, settings, report, gl) as renderer:
+
+    def encode(path: str, image: np.ndarray, marks) -> Path:
+        if settings.aov == "color":
+            image = file_color(image, settings.background)
+        legend = ramp_legend(image, "density", marks) if settings.aov == "density" else None
+        return write_image(path, image, settings.aov, settings.exposure, settings.tone, legend=legend)
+
+    # Frame i is encoded and written on one writer thread while frame i + 1 renders (OpenImageIO and
+    # numpy release the GIL); at most one frame waits, and every write finishes before this returns.
+    with Renderer(stage, settings, report, gl) as renderer, ThreadPoolExecutor(1, "prtusd-write") as writer:
         report.begin("render", len(times), "frames")
-        for t in times:
-            frame = renderer.render(t, aovs=(settings.aov,))
-            frame_number = t if t is not None else (0 if "#" in output else None)
-            path = frame_path(output, frame_number)
-            image = frame.aovs[settings.aov]
-            if settings.aov == "color":
-                image = file_color(image, settings.background)
-            written.files.append(write_image(path, image, settings.aov, settings.exposure, settings.tone))
-            written.cameras.append(frame.camera)
-            written.stale.append(list(frame.stale_prims))
-            written.suns = frame.suns
-            report.advance(1)
+        pending: deque = deque()
+        try:
+            for t in times:
+                frame = renderer.render(t, aovs=(settings.aov,))
+                frame_number = t if t is not None else (0 if "#" in output else None)
+                marks = decided_densities(renderer.index.current) if settings.aov == "density" else ()
+                pending.append(writer.submit(encode, frame_path(output, frame_number), frame.aovs[settings.aov],
+                                             marks))
+                written.cameras.append(frame.camera)
+                written.stale.append(list(frame.stale_prims))
+                written.suns = frame.suns
+                while len(pending) > 1:
+                    written.files.append(pending.popleft().result())
+                    report.advance(1)
+            while pending:
+                written.files.append(pending.popleft().result())
+                report.advance(1)
+        finally:
+            for job in pending:
+                job.cancel()
         report.end()
     return written

@@ -48,11 +48,23 @@ def dome_key(dome: DomeLight, bands: int) -> str:
                   np.asarray(dome.to_world, dtype=np.float64), image)
 
 
+def _specular(light):
+    inputs = getattr(light, "inputs", None)
+    return None if inputs is None else np.asarray(inputs.specular_scale, np.float64)
+
+
+def _area_key(light) -> str:
+    return digest("area", light.shape, np.asarray(light.to_world, np.float64), float(light.radius),
+                  float(light.width), float(light.height), float(light.length), light.triangles,
+                  bool(light.two_sided), bool(light.normalize), np.asarray(light.scale, np.float64),
+                  _specular(light))
+
+
 def lights_key(lights, bands: int, window: str = "none") -> str:
     """:func:`dome_key` of a light set (every dome; every sun's direction, angle, normalize, scale) and window."""
-    parts = [dome_key(light, bands) if light.kind == "dome" else
+    parts = [digest(dome_key(light, bands), _specular(light)) if light.kind == "dome" else _area_key(light) if light.kind == "area" else
              digest("sun", np.asarray(light.direction, np.float64), float(light.angle_deg), bool(light.normalize),
-                    np.asarray(light.scale, np.float64)) for light in lights.lights]
+                    np.asarray(light.scale, np.float64), _specular(light)) for light in lights.lights]
     return digest("lights-sh", int(bands), window, *parts)
 
 
@@ -61,15 +73,29 @@ def corner_st(mesh, materials, corners: int) -> np.ndarray:
     else ``st``, else zeros."""
     names = ["st"]
     for idx in np.unique(mesh.face_material):
-        tex = materials[int(idx)].diffuse_texture if 0 <= idx < len(materials) else None
-        if tex is not None:
-            names.insert(0, tex.st_primvar)
+        mat = materials[int(idx)] if 0 <= idx < len(materials) else None
+        if mat is not None and (mat.diffuse_texture is not None or mat.textures):
+            names.insert(0, mat.st_primvar)
             break
     for name in names:
         value = mesh.primvars.get(name)
         if value is not None and value.ndim == 2 and value.shape[1] >= 2 and value.shape[0] == corners:
             return np.ascontiguousarray(value[:, :2], dtype=np.float32)
     return np.zeros((corners, 2), dtype=np.float32)
+
+
+def corner_colors(mesh, materials, corners: int) -> np.ndarray:
+    """(C, 3) float32 per-corner diffuseColor of the faces whose material reads it from a primvar
+    (:attr:`prtusd.usd.material.Material.color_primvar`); zeros elsewhere."""
+    out = np.zeros((corners, 3), np.float32)
+    corner_face = np.repeat(np.arange(len(mesh.face_vertex_counts)), mesh.face_vertex_counts)
+    for idx in np.unique(mesh.face_material):
+        mat = materials[int(idx)] if 0 <= idx < len(materials) else None
+        value = mesh.primvars.get(mat.color_primvar) if mat is not None and mat.color_primvar else None
+        if value is not None and value.shape == (corners, 3):
+            sel = mesh.face_material[corner_face] == idx
+            out[sel] = value[sel]
+    return out
 
 
 def gl_rows(image_rows: np.ndarray) -> np.ndarray:

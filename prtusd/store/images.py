@@ -17,7 +17,8 @@ Conventions
   through the tone curve (``"none"``: clamp to [0, 1], the default, so a
   PNG shows the rendered radiance unchanged where it is below 1;
   ``"reinhard"``: ``x / (1 + x)`` per channel), then encoded with the sRGB
-  transfer function (IEC 61966-2-1) and rounded. PNG stores straight
+  transfer function (IEC 61966-2-1) and rounded (by an exact table lookup
+  of the float32 value, :func:`_display_codes`). PNG stores straight
   (unassociated) alpha: where 0 < alpha < 1 the premultiplied colour is
   divided by alpha first (in linear radiance, before exposure and tone), and
   the file is written as unassociated so OpenImageIO leaves it alone;
@@ -36,6 +37,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 from pathlib import Path
@@ -45,12 +47,16 @@ import OpenImageIO as oiio
 
 from prtusd.core.errors import PrtError
 from prtusd.core.output import atomic_output
+from prtusd.store.legend import Legend, draw_legend, ramp_colours
 from prtusd.shmath.color import srgb_encode
 
 TONE_CURVES = ("none", "reinhard")
 BACKGROUNDS = ("dome", "black", "transparent")
 """What shows behind the geometry: the dome, opaque black, or nothing (alpha 0)."""
 IMAGE_EXTENSIONS = (".exr", ".png")
+#: zlib level and row filter (libpng's SUB) of PNGs: a 1080p frame in a third of the default's
+#: (level 6, adaptive filters) time at the same size (benchmarks/frames.py; docs/performance.md).
+PNG_LEVEL, PNG_FILTER = 4, 0x10
 _HASHES = re.compile(r"#+")
 
 
@@ -108,6 +114,63 @@ def tone_map(color: np.ndarray, exposure: float = 0.0, tone: str = "none") -> np
     return np.clip(x, 0.0, 1.0)
 
 
+def _codes_exact(x: np.ndarray, exposure: float, tone: str) -> np.ndarray:
+    """8-bit display codes of float32 radiance: the definition (module docs), evaluated in float64."""
+    return np.rint(srgb_encode(tone_map(x, exposure, tone)) * 255.0).astype(np.uint8)
+
+
+#: Buckets of :func:`_code_table`: a float32 is looked up by its top 17 bits (sign, exponent, 8 mantissa bits).
+_BUCKET_SHIFT = 15
+
+
+@functools.lru_cache(maxsize=8)
+def _code_table(exposure: float, tone: str):
+    """(first code, threshold) per bucket of float32 bit patterns, or None where a bucket holds two steps.
+
+    :func:`_codes_exact` is monotone in its float32 input and non-negative
+    float32 bit patterns are ordered as their values, so each bucket of
+    2¹⁵ consecutive patterns starts at one code and steps at most once (the
+    codes are ≥ 0.4% apart in value, a bucket spans < 0.4%): the step is
+    found by bisection on the bit patterns, and a lookup gives exactly the
+    definition's code. Negative values are code 0 and +inf 255 (clipped, as
+    the definition); NaN, which has no code, 255 (0 with the sign bit).
+    """
+    buckets = 1 << (32 - _BUCKET_SHIFT)
+    half = buckets // 2                                   # the non-negative patterns; the rest is negative
+    start = (np.arange(half, dtype=np.uint64) << _BUCKET_SHIFT).astype(np.uint32)
+    last = start + np.uint32((1 << _BUCKET_SHIFT) - 1)
+    finite = (start >> np.uint32(23)) < 255               # exponent 255: inf and NaN
+    start, last = start[finite], last[finite]
+
+    def code(bits):
+        return _codes_exact(bits.view(np.float32), exposure, tone).astype(np.int64)
+    lo, hi = code(start), code(last)
+    if (hi - lo > 1).any():
+        return None
+    below, above = start.copy(), last.copy()              # code(below) = lo, code(above) = hi where a step is
+    for _ in range(_BUCKET_SHIFT):
+        mid = below + (above - below) // np.uint32(2)
+        up = code(mid) > lo
+        above = np.where(up, mid, above)
+        below = np.where(up, below, mid)
+    threshold = np.where(hi > lo, above.view(np.float32), np.float32(np.nan)).astype(np.float32)
+    first = np.zeros(buckets, np.uint8)
+    steps = np.full(buckets, np.nan, np.float32)          # NaN: no step (every comparison is false)
+    first[: len(lo)], steps[: len(lo)] = lo, threshold
+    first[len(lo): half] = _codes_exact(np.array([np.finfo(np.float32).max], np.float32), exposure, tone)[0]
+    return first, steps
+
+
+def _display_codes(rgb: np.ndarray, exposure: float, tone: str) -> np.ndarray:
+    """:func:`_codes_exact` of float32 ``rgb`` by table lookup (the same bytes, a fraction of the time)."""
+    table = _code_table(exposure, tone) if np.isfinite(exposure) else None
+    if table is None or rgb.size < 4096:
+        return _codes_exact(rgb, exposure, tone)
+    first, steps = table
+    bucket = np.ascontiguousarray(rgb).view(np.uint32) >> np.uint32(_BUCKET_SHIFT)
+    return first[bucket] + (rgb >= steps[bucket]).astype(np.uint8)
+
+
 def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, tone: str = "none") -> np.ndarray:
     """(H, W, C) AOV → (H, W, 3 or 4) uint8 for a PNG (see the module docs)."""
     image = np.asarray(image, dtype=np.float32)
@@ -117,10 +180,13 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         if image.shape[-1] > 3:
             alpha = np.clip(image[..., 3:4], 0.0, 1.0)
             partial = (alpha > 0) & (alpha < 1)
-            rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
+            if partial.any():
+                rgb = np.where(partial, rgb / np.where(partial, alpha, 1.0), rgb)   # straight alpha
             out.append(alpha)
-        out.insert(0, srgb_encode(tone_map(rgb, exposure, tone)))
-        return np.rint(np.concatenate(out, axis=-1) * 255.0).astype(np.uint8)
+        out = [np.full(a.shape, 255, np.uint8) if (a == 1.0).all() else np.rint(a.astype(np.float64) * 255.0)
+               .astype(np.uint8) for a in out]                  # opaque (dome, black): no arithmetic
+        out.insert(0, _display_codes(np.asarray(rgb, np.float32), float(exposure), tone))
+        return np.concatenate(out, axis=-1) if len(out) > 1 else out[0]
     if aov == "depth":
         z = image[..., 0].astype(np.float64)
         finite = np.isfinite(z)
@@ -140,12 +206,13 @@ def display_8bit(image: np.ndarray, aov: str = "color", exposure: float = 0.0, t
         ids = np.rint(image[..., 0]).astype(np.int64)
         h = (ids * 2654435761) & 0xFFFFFF
         rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1) // 2 + 96
-        return np.where((ids[..., None] > 0), rgb, 0).astype(np.uint8)
+        if image.shape[-1] > 1:                            # the texel grid's weight darkens the colour
+            rgb = rgb * (1.0 - 0.6 * np.clip(image[..., 1:2], 0.0, 1.0))
+        return np.where((ids[..., None] > 0), np.rint(rgb), 0).astype(np.uint8)
     if aov in ("density", "error"):                        # heat ramp from 0 to the frame's largest value
         d = np.asarray(image[..., 0], np.float64)
         top = float(d.max()) if (d > 0).any() else 1.0
-        t = np.clip(d / top, 0.0, 1.0)[..., None]
-        ramp = np.concatenate([np.clip(1.5 * t, 0, 1), np.clip(1.5 * t - 0.5, 0, 1), np.clip(0.8 - 1.6 * abs(t - 0.3), 0, 1)], -1)
+        ramp = ramp_colours(d / top, "heat")
         return np.rint(np.where(d[..., None] > 0, srgb_encode(ramp), 0.0) * 255.0).astype(np.uint8)
     if aov in DEBUG_PALETTES:
         palette = np.asarray(DEBUG_PALETTES[aov], np.float64)
@@ -175,13 +242,25 @@ _EXR_CHANNELS = {
     "depth": ["Z"],
     "normal": ["X", "Y", "Z"],
     "primId": ["primId"],
-    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"], "charts": ["charts"], "density": ["density"],
+    "ao": ["ao"], "bands": ["bands"], "stale": ["stale"], "charts": ["charts", "grid"], "density": ["density"],
     "error": ["error"],
 }
 
 
+#: The legend titles of the heat-mapped AOVs' PNGs (:mod:`prtusd.store.legend`; the ramp runs from 0).
+RAMP_TITLES = {"density": "texels / world unit", "error": "max over RGB of |Lo - ref|, linear"}
+
+
+def ramp_legend(image: np.ndarray, aov: str, marks=()) -> Legend:
+    """The legend of a heat-mapped AOV's PNG: 0 to the frame's largest value (what :func:`display_8bit` maps)."""
+    d = np.asarray(image[..., 0], np.float64)
+    top = float(d.max()) if (d > 0).any() else 1.0
+    return Legend(RAMP_TITLES[aov], 0.0, top, "heat", tuple(float(m) for m in marks))
+
+
 def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
-                exposure: float = 0.0, tone: str = "none", half: bool = False) -> Path:
+                exposure: float = 0.0, tone: str = "none", half: bool = False,
+                legend: Legend | None = None) -> Path:
     """Write one AOV image atomically.
 
     Parameters
@@ -195,6 +274,9 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         Stops, PNG only.
     tone : {"none", "reinhard"}
         PNG only.
+    legend : Legend, optional
+        PNG only: drawn into the picture (:mod:`prtusd.store.legend`); a
+        ``density`` or ``error`` PNG gets :func:`ramp_legend` without one.
 
     Returns
     -------
@@ -213,9 +295,15 @@ def write_image(path: str | os.PathLike, image: np.ndarray, aov: str = "color",
         spec.attribute("compression", "zip")
     elif ext == ".png":
         pixels = display_8bit(image, aov, exposure, tone)
+        if legend is None and aov in RAMP_TITLES:
+            legend = ramp_legend(image, aov)
+        if legend is not None:
+            pixels = draw_legend(pixels, legend)
         spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], pixels.shape[2], "uint8")
         spec.attribute("oiio:ColorSpace", "sRGB")
         spec.attribute("oiio:UnassociatedAlpha", 1)   # display_8bit already un-premultiplied
+        spec.attribute("png:compressionLevel", PNG_LEVEL)
+        spec.attribute("png:filter", PNG_FILTER)
     else:
         raise PrtError(f"cannot write {path}: the image must end in {' or '.join(IMAGE_EXTENSIONS)}")
     # An empty DateTime stops OpenImageIO from stamping the current time (EXR capDate): same frame, same bytes.

@@ -195,3 +195,13 @@ def occluding_scene(scene, warn=None):
              "shadow is shadowed by them).")
     return replace(scene, meshes=[m for m in scene.meshes if m.source is None])
 
+
+
+def meshes_by_path(scene) -> dict:
+    """``{path: mesh}`` of a scene; a PointInstancer prototype mesh's path (``Mesh.source``) answers with its
+    first instance, which carries the prototype's primvars (the UVs its record is judged with)."""
+    found = {m.path: m for m in scene.meshes}
+    for m in scene.meshes:
+        if m.source is not None:
+            found.setdefault(m.source, m)
+    return found

@@ -22,8 +22,8 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   instance and prototype mesh, named by :func:`prtusd.usd.instancer.instance_path`
   with ``Mesh.source`` the prototype mesh (:mod:`prtusd.usd.instancer`); the
   instancer's children are not read as plain prims. Implicit gprims
-  (Sphere, Cube, …) and UsdLux lights other than DomeLight and
-  DistantLight are warned about once each and ignored.
+  (Sphere, Cube, …) and UsdLux lights other than the ones below are
+  warned about once each and ignored.
 - Skinned meshes (``UsdSkelBindingAPI`` with a bound Skeleton) are posed at
   the scene's time code by UsdSkel, in skeleton space placed by the
   Skeleton's world transform (:mod:`prtusd.usd.skel`), or refused with one
@@ -67,8 +67,9 @@ Contract (the dataclasses of those modules are what every later layer consumes):
   displayColor; otherwise the shared 0.18 grey ``default``. Materials are
   deduplicated by prim path (displayColor ones by colour)
   (:class:`prtusd.usd.material.MaterialBindings`).
-- The lights: every visible DomeLight (or ``DomeLight_1``) and
-  DistantLight, read into ``Scene.lights`` (:class:`prtusd.usd.lights.LightSet`,
+- The lights: every visible DomeLight (or ``DomeLight_1``),
+  DistantLight, Sphere/Disk/Rect/CylinderLight and mesh light (``MeshLightAPI``:
+  its geometry is a mesh too), read into ``Scene.lights`` (:class:`prtusd.usd.lights.LightSet`,
   :func:`prtusd.usd.lights.read_lights`); they add up. Without any light the
   default environment, a constant white dome of radiance 1 (a warning says
   so). ``Scene.dome`` is the set's first dome (the background; a black
@@ -105,6 +106,7 @@ from prtusd.usd import assets
 from prtusd.usd.camera import Camera, read_camera
 from prtusd.usd.instancer import finish_instance, read_instancer
 from prtusd.usd.light import DomeLight
+from prtusd.usd.arealights import SHAPES as AREA_SHAPES
 from prtusd.usd.lights import LightSet, read_lights
 from prtusd.usd.material import Material, MaterialBindings
 from prtusd.usd.mesh import ZERO_AREA_REL, Mesh, RawMesh, finish_mesh, kept_raw, read_raw_mesh
@@ -229,24 +231,24 @@ def read_scene(stage_or_path, time: float | None = None,
     poser = SkelPoser()
 
     raws: list[RawMesh] = []
-    domes, suns = [], []
+    domes, suns, areas = [], [], []
+    mesh_light_prims: dict = {}
     cameras: list[Camera] = []
     it = iter(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
     for prim in it:
         kind = _classify(prim)
         if kind is None:
             continue
-        if kind == "meshlight":
-            warn(f"the light emission of mesh {prim.GetPath()} is not supported yet; ignored "
-                 "(its geometry is read).")
         if kind in ("mesh", "meshlight"):
             old = _unchanged(prim, reuse)
             raw = kept_raw(prim, old) if old is not None else read_raw_mesh(prim, tc, xcache, warn, skel=poser)
             if raw is not None:
                 raws.append(raw)
-        elif kind in ("dome", "distant"):
+                if kind == "meshlight":
+                    mesh_light_prims[raw.path] = prim
+        elif kind in ("dome", "distant", "area"):
             if UsdGeom.Imageable(prim).ComputeVisibility(tc) != UsdGeom.Tokens.invisible:
-                (domes if kind == "dome" else suns).append(prim)
+                {"dome": domes, "distant": suns, "area": areas}[kind].append(prim)
         elif kind == "camera":
             cameras.append(read_camera(prim, tc, xcache))
         elif kind == "instancer":
@@ -254,7 +256,7 @@ def read_scene(stage_or_path, time: float | None = None,
             it.PruneChildren()
         elif kind == "light":
             warn(f"{prim.GetTypeName() or 'light'} {prim.GetPath()} is not supported yet "
-                 "(only DomeLight and DistantLight are); ignored.")
+                 "(DomeLight, DistantLight, Sphere/Disk/Rect/CylinderLight and mesh lights are); ignored.")
         elif kind == "gprim":
             warn(f"UsdGeom{prim.GetTypeName()} {prim.GetPath()} is not a mesh and is not "
                  "supported yet; ignored.")
@@ -283,7 +285,8 @@ def read_scene(stage_or_path, time: float | None = None,
                        "zero-area faces.")
 
     up_axis = str(UsdGeom.GetStageUpAxis(stage))
-    lights = read_lights(domes, suns, tc, xcache, up_axis, warn)
+    mesh_lights = [(mesh_light_prims[m.path], m) for m in meshes if m.path in mesh_light_prims]
+    lights = read_lights(domes, suns, tc, xcache, up_axis, warn, areas, mesh_lights, meshes)
     world_up = np.eye(3)[1 if up_axis == "Y" else 2]
     for dome in lights.domes:
         if not dome.is_default and dome.pole_axis is None and float(dome.to_world[:, 1] @ world_up) < 0.5:
@@ -325,6 +328,8 @@ def _classify(prim) -> str | None:
         return "dome"
     if prim.IsA(UsdLux.DistantLight):
         return "distant"
+    if str(prim.GetTypeName()) in AREA_SHAPES:
+        return "area"
     if prim.IsA(UsdGeom.Camera):
         return "camera"
     if prim.IsA(UsdGeom.PointInstancer):
