@@ -272,9 +272,11 @@ def read_scene(stage_or_path, time: float | None = None,
     meshes = []
     finished: dict = {}                 # PointInstancer templates, finished once each
     for raw in raws:
-        if raw.kept is not None:
-            mesh = replace(raw.kept, face_material=materials.for_mesh(raw, np.repeat(np.arange(len(raw.counts)),
-                                                                                      raw.counts)))
+        if raw.kept is not None:        # the last read's mesh: its materials (and the primvars they read) again
+            corner_face = np.repeat(np.arange(len(raw.counts)), raw.counts)
+            face_material = materials.for_mesh(raw, corner_face)
+            mesh = replace(raw.kept, face_material=face_material, primvars={
+                **raw.kept.primvars, **materials.color_primvars(raw, corner_face, face_material)})
         else:
             mesh = (finish_instance(raw, finished, area_tol, materials, tc, warn) if raw.template is not None
                     else finish_mesh(raw, area_tol, materials, tc, warn))
