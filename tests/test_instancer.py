@@ -156,3 +156,16 @@ def test_above_the_cap_instances_occlude_nothing(sets, tmp_path, monkeypatch):
     assert _floor(tmp_path / "capped.usda") is None           # analytic: no instance occludes it
     inputs = StageInputs(Usd.Stage.Open(str(tmp_path / "capped.usda")))
     assert inputs.transfer("/World/Floor", inputs.record("/World/Floor")).state == "fresh"
+
+
+def test_asset_scope_bakes_the_prototype_the_same_way(sets, tmp_path):
+    _, scatter, _ = sets
+    out = tmp_path / "asset.usda"
+    result, groups = bake_assets(str(scatter), str(out), SETTINGS)
+    assert [g.prototypes for g in groups] == [[PROTOTYPE]]
+    assert (tmp_path / "asset.textures" / "rock.default.prt.usda").is_file()
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetPrimAtPath(PROTOTYPE).GetCustomData().get("prt:scope") == "prototype"
+    inputs = StageInputs(stage)
+    for path in [f"{PROTOTYPE}/Geom/{p}" for p in PARTS] + ["/World/Floor"]:
+        assert inputs.transfer(path, inputs.record(path)).state == "fresh", path
