@@ -55,8 +55,10 @@ def baked(sets):
            "flat1": root / "flat1.usda"}
     bake_stage(str(scatter), str(out["set"]), SETTINGS)
     bake_assets(str(refs), str(out["refs"]), SETTINGS)
-    bake_stage(str(refs), str(out["flat"]), SETTINGS)                     # every copy baked in the set
-    bake_stage(str(refs), str(out["flat1"]), BakeSettings(resolution=32, samples=16, bands=3, seed=1))
+    # the flattened copies as plain prims of the set: their floor alone (the copies occlude it, unbaked)
+    bake_stage(str(refs), str(out["flat"]), SETTINGS, prims=["/World/Floor"])
+    bake_stage(str(refs), str(out["flat1"]), BakeSettings(resolution=32, samples=16, bands=3, seed=1),
+               prims=["/World/Floor"])
     return out
 
 
@@ -85,7 +87,10 @@ def test_mask_and_proto_indices_in_step_and_transforms_counted_once(tmp_path):
     inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(4)]))
     inst.CreateInvisibleIdsAttr(Vt.Int64Array([1]))
     inst.DeactivateId(2)
+    inst.CreateScalesAttr(Vt.Vec3fArray([Gf.Vec3f(1, 1, 1), Gf.Vec3f(1, 1, 1), Gf.Vec3f(1, 1, 1),
+                                         Gf.Vec3f(1, 2, 1)]))      # the Ball instance stretched along y
     sc = read_scene(b.save())
+    assert any("/World/Scatter scales instances non-uniformly" in w for w in sc.warnings)
     got = {m.path: m for m in sc.meshes}
     assert sorted(got) == ["/World/Scatter/__prtInstance0/Box/M", "/World/Scatter/__prtInstance3/Ball/M"]
     box_mesh, ball_mesh = got["/World/Scatter/__prtInstance0/Box/M"], got["/World/Scatter/__prtInstance3/Ball/M"]
@@ -93,6 +98,8 @@ def test_mask_and_proto_indices_in_step_and_transforms_counted_once(tmp_path):
     # instancer (10, 0, 0) · instance (i, 0, 0) · prototype root (0, 1, 0) · mesh within the root: each once
     np.testing.assert_allclose(box_mesh.points, meshes.box(0.1).points + [10, 1, 0], atol=1e-6)
     np.testing.assert_allclose(ball_mesh.points.mean(0), [13, 0, 2], atol=1e-6)
+    ball = meshes.uv_sphere(0.1, segments=6, rings=3).points
+    np.testing.assert_allclose(np.ptp(ball_mesh.points, axis=0), np.ptp(ball, axis=0) * [1, 2, 1], atol=1e-6)
 
 
 def test_a_thousand_copies_bake_one_prototype(tmp_path):
@@ -149,3 +156,16 @@ def test_above_the_cap_instances_occlude_nothing(sets, tmp_path, monkeypatch):
     assert _floor(tmp_path / "capped.usda") is None           # analytic: no instance occludes it
     inputs = StageInputs(Usd.Stage.Open(str(tmp_path / "capped.usda")))
     assert inputs.transfer("/World/Floor", inputs.record("/World/Floor")).state == "fresh"
+
+
+def test_asset_scope_bakes_the_prototype_the_same_way(sets, tmp_path):
+    _, scatter, _ = sets
+    out = tmp_path / "asset.usda"
+    result, groups = bake_assets(str(scatter), str(out), SETTINGS)
+    assert [g.prototypes for g in groups] == [[PROTOTYPE]]
+    assert (tmp_path / "asset.textures" / "rock.default.prt.usda").is_file()
+    stage = Usd.Stage.Open(str(out))
+    assert stage.GetPrimAtPath(PROTOTYPE).GetCustomData().get("prt:scope") == "prototype"
+    inputs = StageInputs(stage)
+    for path in [f"{PROTOTYPE}/Geom/{p}" for p in PARTS] + ["/World/Floor"]:
+        assert inputs.transfer(path, inputs.record(path)).state == "fresh", path

@@ -60,7 +60,6 @@ time code and answers for any prim.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import json
@@ -87,7 +86,7 @@ from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, li
 from prtusd.store.record import BakeRecord, read_record_in
 from prtusd.store.textures import read_texture_header
 from prtusd.usd import assets, schema
-from prtusd.usd.instancer import occluding_scene
+from prtusd.usd.instancer import meshes_by_path, occluding_scene
 from prtusd.usd.mesh import Mesh
 from prtusd.usd.stage import Scene, read_scene
 
@@ -179,12 +178,14 @@ class OcclusionIndex(FrameReach):
     and ``fingerprint`` (:func:`scene_fingerprint`); :meth:`relative_reach` the reached meshes in a prim's frame.
     """
 
-    def __init__(self, scene: Scene) -> None:
-        super().__init__(scene)
-        self.geometry = {m.path: cut_geometry_hash(mesh_geometry_hash(m), m, scene.materials, file_digest)
-                         for m in scene.meshes}
-        self.bounds = (np.stack([reach.mesh_bounds(m) for m in scene.meshes]) if scene.meshes
-                       else np.zeros((0, 2, 3)))
+    def __init__(self, scene: Scene, previous: OcclusionIndex | None = None, changed: set[str] | None = None) -> None:
+        super().__init__(scene, previous, changed)       # previous, changed: a sequence's last frame
+        self.own_geometry = {m.path: previous.own_geometry[m.path] if m.path in self.carried
+                             else mesh_geometry_hash(m) for m in scene.meshes}
+        self.geometry = {m.path: cut_geometry_hash(self.own_geometry[m.path], m, scene.materials,
+                                                           file_digest) for m in scene.meshes}
+        self.bounds = (np.stack([previous.bounds[g] if m.path in self.carried else reach.mesh_bounds(m)
+                                 for g, m in enumerate(scene.meshes)]) if scene.meshes else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
         self.fingerprint = scene_fingerprint(self.paths, self.geometry)
 
@@ -457,16 +458,6 @@ def _recorded_size(previous: BakeRecord | None, path: str, record, kind: str) ->
     return int(info["bytes"]) if info and os.path.basename(info["path"]) == os.path.basename(file or "") else None
 
 
-def _by_path(scene: Scene) -> dict[str, Mesh]:
-    """``{path: mesh}`` of a scene; a PointInstancer prototype mesh's path (``Mesh.source``) answers with its
-    first instance, which carries the prototype's primvars (the UVs its record is judged with)."""
-    found = {m.path: m for m in scene.meshes}
-    for m in scene.meshes:
-        if m.source is not None:
-            found.setdefault(m.source, m)
-    return found
-
-
 class StageInputs:
     """What freshness reads from one stage, once per time code: scenes, occlusion indices, T1's inputs.
 
@@ -495,7 +486,7 @@ class StageInputs:
         self._carry: dict[tuple, tuple] = {}     # (path, record) -> (Freshness, sequence.dependencies)
         self._report = ensure(report)
         self._scenes: dict[float | None, Scene] = dict(scenes or {})
-        self._by_path = {t: _by_path(s) for t, s in self._scenes.items()}
+        self._by_path = {t: meshes_by_path(s) for t, s in self._scenes.items()}
         self._index: dict[float | None, OcclusionIndex] = {}
         self._t1: dict[float | None, tuple[str, str]] = {}
         self._t0: dict[tuple[str, float | None], Freshness | None] = {}
@@ -507,7 +498,7 @@ class StageInputs:
         if key not in self._scenes:
             report = self._report if not self._scenes else SILENT
             self._scenes[key] = read_scene(self.stage, time=key, report=report)
-            self._by_path[key] = _by_path(self._scenes[key])
+            self._by_path[key] = meshes_by_path(self._scenes[key])
         return self._scenes[key]
 
     def mesh(self, path: str, time: float | None) -> Mesh | None:
@@ -517,7 +508,8 @@ class StageInputs:
     def index(self, time: float | None) -> OcclusionIndex:
         key = None if time is None else float(time)
         if key not in self._index:
-            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)))
+            last = next(iter(self._previous._index.values()), None) if self._previous is not None else None
+            self._index[key] = OcclusionIndex(occluding_scene(self.scene(key)), last, self._changed if last else None)
         return self._index[key]
 
     def built_index(self, time: float | None) -> OcclusionIndex | None:
@@ -551,12 +543,10 @@ class StageInputs:
         at = self._at(record, time)
         key = (path, at, record)                         # records are frozen: one answer per record and time
         if key not in self._fresh:
-            last = self._previous._carry.get((path, record)) if self._previous is not None else None
-            if last is not None and last[1] is not None and sequence.carried(last[1], self, path, record, at,
-                                                                             self._changed):
-                self._fresh[key] = dataclasses.replace(last[0], when=_when(at))
-                self._carry[path, record] = last
-                return self._fresh[key]
+            carried = sequence.carried_freshness(self._previous, self, path, record, at, self._changed)
+            if carried is not None:
+                self._fresh[key] = carried
+                return carried
             previous = record_beside(record.file)
             self._fresh[key] = watch_kept_reach(self, path, record, at, transfer_freshness(
                 record, **judged_inputs(self, path, record, at, OcclusionIndex), time=at, previous=previous,
