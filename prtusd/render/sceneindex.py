@@ -13,7 +13,11 @@ Change tracking
 - Time: at population the index records which prims have time-varying
   attributes (their own or an ancestor's, e.g. an animated xform or a
   light's rotation). Moving to another time code touches only those.
-- When nothing was touched, a sync costs nothing. Otherwise the scene is
+- When nothing was touched, a sync costs nothing. When only cameras were
+  (a camera move: every touched prim a camera with nothing but cameras
+  under it), only the cameras are read again: no mesh is re-read or
+  re-hashed, and freshness, which no camera is an input of, stays the last
+  sync's. Otherwise the scene is
   re-read and each render prim's *fingerprint* (a digest of its data) is
   compared with the last one: only prims whose data changed are dirty, so
   a rotating dome re-projects the light and uploads no geometry.
@@ -58,15 +62,16 @@ renders from its texture and is reported.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from pxr import Tf, Usd
+from pxr import Tf, Usd, UsdGeom
 
 from prtusd.core.progress import Reporter, ensure
 from prtusd.store.provenance import StageInputs, digest
 from prtusd.usd import schema
-from prtusd.usd.camera import Camera, choose_camera
+from prtusd.usd.camera import Camera, choose_camera, read_camera
 from prtusd.usd.light import DomeLight
 from prtusd.usd.lights import LightSet
 from prtusd.usd.material import Material
@@ -138,6 +143,7 @@ class RenderScene:
     dome_fingerprint: str = ""
     camera_fingerprint: str = ""
     inputs: StageInputs | None = None      # what freshness read, for the T1 question below
+    judged_at: float | None = None         # the time freshness was judged at: ``time``, or before a camera move
     lights: LightSet | None = None         # every light (None: the set of ``dome`` alone)
     _stale_t1: list[str] | None = field(default=None, repr=False)
 
@@ -147,7 +153,7 @@ class RenderScene:
         if self._stale_t1 is None:
             self._stale_t1 = [m.path for m in self.meshes
                               if self.inputs is not None and m.transfer is not None and m.transfer.interreflection_file
-                              and self.inputs.interreflection(m.path, m.transfer, self.time).state == "stale"]
+                              and self.inputs.interreflection(m.path, m.transfer, self.judged_at).state == "stale"]
         return self._stale_t1
 
     @property
@@ -255,6 +261,7 @@ class SceneIndex:
         self._touched: set[str] = set()
         self._resynced = False
         self._index = None                  # (geometry digest, OcclusionIndex) of the last sync that judged
+        self._scene: Scene | None = None    # what the last full read read (a camera move re-reads its cameras)
         self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_objects_changed, stage)
 
     # ------------------------------------------------------------- notices
@@ -296,14 +303,37 @@ class SceneIndex:
         if not first and not touched:
             return self.current, DirtySet()
         self._touched.clear()
-        if first or self._resynced:
-            self._record_time_varying()
-            self._resynced = False
-        scene = read_scene(self.stage, time=time, report=self.report)
-        new = self._build(scene, time)
+        if not first and not self._resynced and self._cameras_only(touched):
+            new = self._move_cameras(time)
+        else:
+            if first or self._resynced:
+                self._record_time_varying()
+                self._resynced = False
+            self._scene = read_scene(self.stage, time=time, report=self.report)
+            new = self._build(self._scene, time)
         dirty = self._diff(self.current, new)
         self.current = new
         return new, dirty
+
+    def _cameras_only(self, touched: set[str]) -> bool:
+        """Whether every touched prim is a camera with nothing but cameras under it (a camera move)."""
+        for path in touched:
+            prim = self.stage.GetPrimAtPath(path)
+            if not prim or not all(p.IsA(UsdGeom.Camera) for p in
+                                   Usd.PrimRange(prim, Usd.TraverseInstanceProxies(Usd.PrimAllPrimsPredicate))):
+                return False
+        return True
+
+    def _move_cameras(self, time: float | None) -> RenderScene:
+        """The current scene with its cameras read at ``time`` (nothing else moved: no mesh is re-read or
+        re-hashed, and freshness, which no camera is an input of, is the current scene's)."""
+        tc = Usd.TimeCode.Default() if time is None else Usd.TimeCode(float(time))
+        xcache = UsdGeom.XformCache(tc)
+        cameras = [read_camera(self.stage.GetPrimAtPath(c.path), tc, xcache) for c in self._scene.cameras]
+        self._scene = dataclasses.replace(self._scene, cameras=cameras, time=time)
+        camera = choose_camera(self.stage, self._scene, self.camera_path, self.aspect)
+        return dataclasses.replace(self.current, camera=camera, camera_fingerprint=_camera_fingerprint(camera),
+                                   time=time)
 
     def _build(self, scene: Scene, time: float | None) -> RenderScene:
         # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
@@ -344,7 +374,7 @@ class SceneIndex:
                            up_axis=scene.up_axis, bounds=scene.bounds(), time=time,
                            material_fingerprints=[_material_fingerprint(m) for m in scene.materials],
                            dome_fingerprint=_lights_fingerprint(scene.lights), lights=scene.lights,
-                           camera_fingerprint=_camera_fingerprint(camera), inputs=inputs)
+                           camera_fingerprint=_camera_fingerprint(camera), inputs=inputs, judged_at=time)
 
     @staticmethod
     def _diff(old: RenderScene | None, new: RenderScene) -> DirtySet:
