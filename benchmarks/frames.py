@@ -56,7 +56,7 @@ def cli_wall(stage, out: Path, frames: int, args, ext: str, tree: Path = HERE.pa
            "--quiet"]
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     t0, c0 = time.perf_counter(), _children_cpu()
-    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    subprocess.run(cmd, check=True, capture_output=True, env=env, cwd=tree)     # -m finds the cwd's prtusd first
     return time.perf_counter() - t0, _children_cpu() - c0
 
 
@@ -89,7 +89,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if args.stage:
-            stage = Path(args.stage)
+            stage = Path(args.stage).resolve()
         elif DEMO.exists():
             stage = DEMO
         else:
@@ -98,7 +98,7 @@ def main() -> int:
         print(f"stage {stage}, {args.width}x{args.height}, {args.method}, {args.frames} frames, "
               f"{args.repeat} interleaved repeats (medians)")
         exts = args.ext or ("png", "exr")
-        trees = [("", HERE.parent)] + ([(f" ({args.compare_tree.name})", args.compare_tree)]
+        trees = [("", HERE.parent)] + ([(f" ({args.compare_tree.name})", args.compare_tree.resolve())]
                                        if args.compare_tree else [])
         rows = [(ext, label, tree) for ext in exts for label, tree in trees]
         frame, frame_cpu = [], []
