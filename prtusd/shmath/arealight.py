@@ -159,6 +159,11 @@ def _uniform_sphere(light) -> tuple[np.ndarray, float] | None:
     return c, float(light.radius) * float(s[0])
 
 
+def _half_angle(radius: float, distance: float) -> float:
+    """The half-angle of a sphere of ``radius`` seen from ``distance`` > radius: arcsin(r/d), as arccos."""
+    return math.acos(math.sqrt(max(0.0, 1.0 - (radius / distance) ** 2)))
+
+
 def solid_angle(light, point) -> float:
     """The light's solid angle seen from ``point`` (its emitting side; the quadrature's, exact for a sphere)."""
     p = np.asarray(point, dtype=np.float64)
@@ -191,7 +196,7 @@ def area_coefficients(light, point, bands: int) -> np.ndarray:
         d = float(np.linalg.norm(v))
         if d <= sphere[1]:
             return np.zeros(bands * bands)
-        return distant_coefficients(v / d, math.asin(sphere[1] / d), bands)
+        return distant_coefficients(unit(v[None])[0], _half_angle(sphere[1], d), bands)
     omega, dw = element_solid_angles(light, p)
     keep = dw > 0.0
     if not keep.any():
@@ -212,10 +217,10 @@ def area_coefficients_at(light, points, bands: int) -> np.ndarray:
     sphere = _uniform_sphere(light)
     if sphere is not None:
         v = sphere[0] - points
-        d = np.linalg.norm(v, axis=1)
-        outside = np.flatnonzero(d > sphere[1])
-        for i in outside:
-            out[i] = rotate_zonal(cap_zonal(math.asin(sphere[1] / d[i]), bands), (v[i] / d[i])[None])[0]
+        dist = np.linalg.norm(v, axis=1)
+        dirs = unit(v)
+        for i in np.flatnonzero(dist > sphere[1]):
+            out[i] = rotate_zonal(cap_zonal(_half_angle(sphere[1], float(dist[i])), bands), dirs[i][None])[0]
         return out
     pts16 = emitter_quadrature(light, side=16)[0]
     centre = 0.5 * (pts16.min(0) + pts16.max(0))
