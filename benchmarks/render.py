@@ -13,15 +13,19 @@ visibility of the sphere) and the sphere its unshadowed transfer
 cannot take: per-fragment TPFL there); or any (baked) ``--stage``.
 
 Each configuration renders one warm-up frame (shader compilation, uploads),
-then ``--frames`` timed frames at the same time code, colour alone (what
-``render --aov color`` reads). A frame's time is the wall clock of
+then ``--frames`` rounds in which every configuration renders one untimed and
+one timed frame in turn (the machine's load drifts alike for all), at the
+same time code, colour alone (what ``render --aov color`` reads). A frame's time is the wall clock of
 ``Renderer.render`` (scene sync, the passes, readback); FPS is measured on
 untimed frames. The breakdown comes from separate frames with GL timer
-queries around the depth pre-pass, the shading pass and the resolve
-(glFinish-bracketed wall clock where the driver reports no valid query; each
+queries around the depth pre-pass, the shading pass, the dome pass (the
+background's radiance per uncovered pixel) and the resolve (the colour blit;
+glFinish-bracketed wall clock where the driver reports no valid query; each
 pass then ends in a sync) and the wall clock of the readback; ``other`` is
-the rest of the wall time (scene sync, uniforms, Python). ``non-shading`` is
-(depth + resolve + readback) / (depth + shading + resolve + readback).
+the untimed frame's wall time less the timed phases (scene sync, uniforms,
+Python; negative where the load moved between the two sets of frames).
+``non-shading`` is (depth + resolve + readback) over all five phases: the
+dome pass is the background's shading and counts as shading.
 ``x diffuse`` is FPS over the diffuse row of the same shading, measured in
 the same run. Medians throughout; the machine is shared, so read the ratios.
 
@@ -55,7 +59,7 @@ from prtusd.render.methods import METHOD_NAMES  # noqa: E402
 from prtusd.testing import stages as stagegen  # noqa: E402
 from prtusd.testing import synthetic  # noqa: E402
 
-PHASES = ("depth", "shading", "resolve", "readback")
+PHASES = ("depth", "shading", "dome", "resolve", "readback")
 
 
 def sphere_st(path: Path) -> None:
@@ -90,26 +94,43 @@ def default_stage(folder: Path, resolution: int, bands: int, baked_sphere: bool 
                                    resolution=resolution)
 
 
-def measure(stage, gl, method: str, shading: str, args) -> dict:
-    settings = RenderSettings(width=args.width, height=args.height, method=method, shading=shading, msaa=args.msaa)
-    with Renderer(stage, settings, gl=gl) as r:
-        r.render(aovs=("color",))                       # warm-up: compile, upload (u computed)
-        walls = []
-        for _ in range(args.frames):
-            t0 = time.perf_counter()
-            r.render(aovs=("color",))
-            walls.append(time.perf_counter() - t0)
-        parts = [r.render(timed=True, aovs=("color",)).timings for _ in range(args.frames)]
-        texture_bytes = r.delegate.texture_bytes
-        space = r.delegate.texture_space
-        u_bytes = space.nbytes if space is not None else 0
-    wall = statistics.median(walls)
-    phase = {k: statistics.median(getattr(p, k) for p in parts) for k in PHASES}
-    total = sum(phase.values())
-    return {"fps": 1.0 / wall, "ms": 1e3 * wall, "phase_ms": {k: 1e3 * v for k, v in phase.items()},
-            "share": {k: v / total for k, v in phase.items()}, "other_ms": 1e3 * (wall - total),
-            "non_shading": (total - phase["shading"]) / total, "texture_mb": texture_bytes / 2 ** 20,
-            "u_mb": u_bytes / 2 ** 20}
+def measure(stage, gl, configs: list[tuple[str, str]], args) -> dict:
+    """Per (method, shading): FPS and the breakdown, the configurations interleaved frame by frame."""
+    renderers = {}
+    try:
+        for method, shading in configs:
+            settings = RenderSettings(width=args.width, height=args.height, method=method, shading=shading,
+                                      msaa=args.msaa)
+            try:
+                renderers[method, shading] = r = Renderer(stage, settings, gl=gl)
+            except PrtError as exc:
+                if "not implemented yet" not in str(exc):
+                    raise
+                continue
+            r.render(aovs=("color",))                   # warm-up: compile, upload (u computed)
+        walls = {c: [] for c in renderers}
+        parts = {c: [] for c in renderers}
+        for _ in range(args.frames):                    # a round renders every configuration: load drifts cancel
+            for c, r in renderers.items():
+                t0 = time.perf_counter()
+                r.render(aovs=("color",))
+                walls[c].append(time.perf_counter() - t0)
+                parts[c].append(r.render(timed=True, aovs=("color",)).timings)
+        out = {}
+        for c, r in renderers.items():
+            wall = statistics.median(walls[c])
+            phase = {k: statistics.median(getattr(p, k) for p in parts[c]) for k in PHASES}
+            total = sum(phase.values())
+            space = r.delegate.texture_space
+            out[c] = {"fps": 1.0 / wall, "ms": 1e3 * wall, "phase_ms": {k: 1e3 * v for k, v in phase.items()},
+                      "other_ms": 1e3 * (wall - total),
+                      "non_shading": (total - phase["shading"] - phase["dome"]) / total,
+                      "texture_mb": r.delegate.texture_bytes / 2 ** 20,
+                      "u_mb": (space.nbytes if space is not None else 0) / 2 ** 20}
+        return out
+    finally:
+        for r in renderers.values():
+            r.close()
 
 
 def light_change(folder: Path, gl, args) -> dict:
@@ -153,22 +174,18 @@ def main() -> int:
         print(f"{args.width}x{args.height}, {args.msaa}x MSAA, {args.bands} bands, stage {Path(stage).name}")
         print(f"{'method':<13} {'shading':<9} {'FPS':>6} {'x diffuse':>9} {'ms/frame':>9} "
               + " ".join(f"{k:>9}" for k in PHASES) + f" {'other':>7} {'non-shading':>11} {'T MB':>6} {'u MB':>6}")
-        diffuse_fps = {}
-        for method in args.methods.split(","):
-            for shading in args.shadings.split(","):
-                try:
-                    m = measure(stage, gl, method, shading, args)
-                except PrtError as exc:
-                    if "not implemented yet" not in str(exc):
-                        raise
-                    print(f"{method:<13} {shading:<9} {'not yet':>6}")
-                    continue
-                if method == "diffuse":
-                    diffuse_fps[shading] = m["fps"]
-                ratio = m["fps"] / diffuse_fps[shading] if shading in diffuse_fps else float("nan")
-                phases = " ".join(f"{m['phase_ms'][k]:6.1f} ms" for k in PHASES)
-                print(f"{method:<13} {shading:<9} {m['fps']:6.2f} {ratio:9.2f} {m['ms']:9.1f} {phases} "
-                      f"{m['other_ms']:4.0f} ms {m['non_shading']:11.1%} {m['texture_mb']:6.1f} {m['u_mb']:6.1f}")
+        configs = [(m, sh) for m in args.methods.split(",") for sh in args.shadings.split(",")]
+        results = measure(stage, gl, configs, args)
+        for method, shading in configs:
+            m = results.get((method, shading))
+            if m is None:
+                print(f"{method:<13} {shading:<9} {'not yet':>6}")
+                continue
+            base = results.get(("diffuse", shading))
+            ratio = m["fps"] / base["fps"] if base else float("nan")
+            phases = " ".join(f"{m['phase_ms'][k]:6.1f} ms" for k in PHASES)
+            print(f"{method:<13} {shading:<9} {m['fps']:6.2f} {ratio:9.2f} {m['ms']:9.1f} {phases} "
+                  f"{m['other_ms']:4.0f} ms {m['non_shading']:11.1%} {m['texture_mb']:6.1f} {m['u_mb']:6.1f}")
         if args.light_resolution:
             lc = light_change(Path(tmp), gl, args)
             print(f"light change, texture-space TPFL, {lc['texels'] / 2 ** 20:.2f} M texels "

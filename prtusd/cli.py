@@ -294,7 +294,8 @@ def frames_options(func):
 @click.option("--method", type=click.Choice(METHOD_NAMES), default="diffuse", show_default=True,
               help="diffuse: albedo/π·Σ L_i T_i (every material Lambertian); tp: Fresnel-weighted diffuse plus the "
                    "glossy triple product over the sparse tripling list; tpfl: the same with the light "
-                   "folded into a k×k matrix per channel (faster, same image).")
+                   "folded into a k×k matrix per channel (faster, same image); tpfl-texture: TPFL with u = Mᵀ T "
+                   "per texel once per light change, u·ρ per fragment (faster still, same image).")
 @click.option("--shading", type=click.Choice(SHADINGS), default="fragment", show_default=True,
               help="Fetch transfer per fragment (transfer textures) or per vertex (classic PRT baseline).")
 @click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,
@@ -349,7 +350,7 @@ def render_command(stage, output, camera, width, height, frames, time_code, meth
 @camera_options
 @time_option
 @click.option("--method", type=click.Choice(METHOD_NAMES), default="diffuse", show_default=True,
-              help="Shading method at start (keys 1, 2, 3 switch it in the window).")
+              help="Shading method at start (keys 1 to 4 switch it in the window).")
 @click.option("--shading", type=click.Choice(SHADINGS), default="fragment", show_default=True,
               help="Per fragment or per vertex at start (key V switches).")
 @click.option("--bounces", type=click.IntRange(0, 1), default=0, show_default=True,

@@ -111,9 +111,9 @@ def test_texture_space_tpfl_once_the_turn_stops(stage, gl, tmp_path):
         viewer.frame()
         viewer.command("dome 45")                  # still turning: per-fragment TPFL, u not recomputed
         turning = viewer.frame().color
-        assert space.ready(floor) is None and space.stats.updates == made
+        assert space.ready(floor) is None and space.stats.updates == made and viewer.settling
         stopped = viewer.frame().color             # no turn: u for the light as it stands, texture-space TPFL
-        assert space.ready(floor) is not None and space.stats.updates == 2 * made
+        assert space.ready(floor) is not None and space.stats.updates == 2 * made and not viewer.settling
         dome_path = next(p for p in viewer.stage.Traverse() if p.GetTypeName().startswith("DomeLight")).GetPath()
     authored = _turned(stage, dome_path, 90, tmp_path / "turned.usda")
     np.testing.assert_allclose(stopped, _render(authored, gl, settings), atol=1e-5)

@@ -42,6 +42,11 @@ Resources
   prim rotation in the per-prim table (bound per draw). Per material: the
   lobe's zonal factors (``lobe_window`` applied), F0 and the effective
   metallic, from :mod:`prtusd.shmath.brdf`.
+- Texture-space TPFL (``method="tpfl-texture"``, fragment shading):
+  :class:`prtusd.render.texspace.TextureSpace` holds the u textures, brought
+  to the light at the end of every sync (not while ``defer_texture_space``);
+  :meth:`RenderDelegate.shade_program` gives a mesh whose u is ready the
+  program that reads it, every other mesh per-fragment TPFL's.
 - Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
   decoded on upload when ``sourceColorSpace`` says so (``auto``: 8-bit
   files), mipmapped (they are ordinary textures), wrap from the shader's
@@ -185,7 +190,7 @@ class RenderDelegate:
     Parameters
     ----------
     gl : GLContext
-    method : {"diffuse", "tp", "tpfl"}
+    method : {"diffuse", "tp", "tpfl", "tpfl-texture"}
     shading : {"fragment", "vertex"}
     bands : int
         SH bands of the shaders (``SH_BANDS``).
@@ -329,7 +334,7 @@ class RenderDelegate:
         self.prim_lights.update(self.light_sh, self.light_scale, frames, self._light_version)
         if self.texture_space is not None:
             self.texture_space.update(self.meshes, self.materials, self.prim_lights, self._light_version,
-                                      self.defer_texture_space)
+                                      self.defer_texture_space, self.stats.mesh_uploads + self.stats.material_uploads)
         self.gl.check("scene sync")
 
     def _sync_light(self, scene: RenderScene) -> None:

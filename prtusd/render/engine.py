@@ -82,7 +82,7 @@ class RenderSettings:
     camera : str or None
         Camera prim path; None: the render settings' camera, else the
         primary camera, else the first, else a framing camera.
-    method : {"diffuse", "tp", "tpfl"}
+    method : {"diffuse", "tp", "tpfl", "tpfl-texture"}
     shading : {"fragment", "vertex"}
     bounces : {0, 1}
         1 adds the one-bounce inter-reflection textures (T1).

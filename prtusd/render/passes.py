@@ -65,12 +65,13 @@ class PassTimings:
     depth: float = 0.0
     shading: float = 0.0
     shadow: float = 0.0         # the sharp suns' shadow-map passes (0 without)
-    resolve: float = 0.0
+    dome: float = 0.0           # the dome pass: the background's radiance, per uncovered pixel
+    resolve: float = 0.0        # the colour blit and the auxiliary AOVs' resolve
     readback: float = 0.0
 
     @property
     def total(self) -> float:
-        return self.shadow + self.depth + self.shading + self.resolve + self.readback
+        return self.shadow + self.depth + self.shading + self.dome + self.resolve + self.readback
 
 
 class Targets:
@@ -228,8 +229,8 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
                 delegate.bind_material(prog, d.material)
                 vao.render(moderngl.TRIANGLES, vertices=d.count, first=d.first)
         fbo_shade.depth_mask = True
-    # 3. resolve: the dome into the uncovered samples, colour by a blit, the other AOVs by the resolve shader
-    with _Timer(ctx, timed) as t_resolve:
+    # 3. the dome into the uncovered samples; the resolve: colour by a blit, the other AOVs by the resolve shader
+    with _Timer(ctx, timed) as t_dome:
         targets.fbo_shade_color.use()
         targets.fbo_shade_color.depth_mask = False
         ctx.depth_func = "<="
@@ -243,6 +244,7 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
             prog["u_inv_view_proj"].write(mat_bytes(np.linalg.inv(view.view_proj)))
         delegate.fullscreen_vao(prog).render(moderngl.TRIANGLES, vertices=3)
         targets.fbo_shade_color.depth_mask = True
+    with _Timer(ctx, timed) as t_resolve:
         ctx.copy_framebuffer(targets.fbo_resolve_color, targets.fbo_shade_color)   # GL's box-filter resolve
         if aux:
             ctx.disable(moderngl.DEPTH_TEST)
@@ -257,14 +259,15 @@ def draw_frame(delegate: RenderDelegate, targets: Targets, view: ViewSetup, back
             ctx.enable(moderngl.DEPTH_TEST)
     delegate.gl.check("drawing the frame")
     timings.depth, timings.shading, timings.resolve = t_depth.seconds, t_shade.seconds, t_resolve.seconds
+    timings.dome = t_dome.seconds
     return timings
 
 
 def _read(texture, dtype, shape) -> np.ndarray:
-    """A texture's rows into a fresh writable array (GL's row order: bottom first)."""
-    data = bytearray(int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    """A texture's rows into a fresh writable array (GL's row order: bottom first; no zero-fill pass)."""
+    data = np.empty(shape, dtype=dtype)
     texture.read_into(data)
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
+    return data
 
 
 def read_aovs(targets: Targets, aovs=AOVS) -> tuple[dict[str, np.ndarray], float]:

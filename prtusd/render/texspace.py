@@ -123,9 +123,19 @@ class TextureSpace:
     of_mesh: list = field(default_factory=list)            # per mesh: its entry's key, or None
     per_fragment: list = field(default_factory=list)       # (prim path, reason) drawn by per-fragment TPFL
     stats: TextureSpaceStats = field(default_factory=TextureSpaceStats)
+    _unchanged: tuple = ()
 
-    def update(self, meshes, materials, prim_lights, light_version, defer: bool = False) -> None:
-        """Plan which mesh reads which u, and compute the stale ones unless ``defer``."""
+    def update(self, meshes, materials, prim_lights, light_version, defer: bool = False, uploads=None) -> None:
+        """Plan which mesh reads which u, and compute the stale ones unless ``defer``.
+
+        ``uploads`` counts the delegate's mesh and material uploads: while it,
+        the light version and the prims' rotations hold and nothing is stale,
+        the plan stands and nothing is done (a camera move costs no pass over the prims).
+        """
+        unchanged = (uploads, light_version, id(prim_lights.keys), len(meshes))
+        if uploads is not None and unchanged == self._unchanged and all(e.ready for e in self.entries.values()):
+            return
+        self._unchanged = unchanged
         rotations: dict[int, set] = {}
         for res in meshes:
             if res.transfer is not None:

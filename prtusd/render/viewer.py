@@ -239,6 +239,12 @@ class Viewer:
         self.frame_ms.append(1e3 * (time.perf_counter() - t0))
         return got
 
+    @property
+    def settling(self) -> bool:
+        """The last frame was per-fragment TPFL while the lights turned: the next one switches to texture space."""
+        d = self.renderer.delegate
+        return bool(d is not None and d.texture_space is not None and d.defer_texture_space and not self._turning)
+
     def close(self) -> None:
         self.renderer.close()
         if self._owns_gl:

@@ -5,10 +5,11 @@ The renderer draws in the window's own OpenGL 4.3 core context (wrapped as a
 ``prtusd render`` does; each frame's colour is read back, tone-mapped to
 sRGB 8-bit (:func:`prtusd.store.images.display_8bit`, what a PNG of the
 frame holds) and drawn as a texture on a full-window quad. Frames are drawn only when
-something changed. Input:
+something changed, and once more after the lights stop turning (texture-space
+TPFL's switch, :attr:`~prtusd.render.viewer.Viewer.settling`). Input:
 
 - left drag: ``orbit`` (0.3° per pixel); right drag: ``pan``; wheel: ``dolly``;
-- ``1``/``2``/``3``: ``method diffuse|tp|tpfl``; ``V``: ``shading`` fragment ↔
+- ``1``/``2``/``3``/``4``: ``method diffuse|tp|tpfl|tpfl-texture``; ``V``: ``shading`` fragment ↔
   vertex; ``B``: ``bounces`` 0 ↔ 1; ``A``: the view, colour → ``ao`` → ``bands`` →
   ``stale`` → ``charts`` → ``density`` (debug views of the bake); ``C``: ``camera next``; ``←``/``→``:
   ``dome ∓15``; ``R``: ``reset``; ``Esc``/``Q``: quit.
@@ -37,7 +38,8 @@ except ImportError:                              # pragma: no cover - depends on
 
 #: Degrees of orbit per pixel of drag, share of the distance panned per pixel, dolly per wheel step.
 ORBIT_PER_PIXEL, PAN_PER_PIXEL, DOLLY_PER_STEP = 0.3, 0.002, 0.9
-KEYS = {"1": "method diffuse", "2": "method tp", "3": "method tpfl", "C": "camera next", "R": "reset"}
+KEYS = {"1": "method diffuse", "2": "method tp", "3": "method tpfl", "4": "method tpfl-texture", "C": "camera next",
+        "R": "reset"}
 #: The views key A cycles through (colour, then the debug views of the bake).
 AOV_CYCLE = ("color", "ao", "bands", "stale", "charts", "density")
 
@@ -136,7 +138,7 @@ def _loop(viewer: Viewer, window, ctx) -> None:
                 show = True
             except PrtError as exc:
                 viewer.report.warn(str(exc))
-        if show:
+        if show or viewer.settling:
             try:
                 frame = viewer.frame() if state["frame"] is None else state["frame"]
             except PrtError as exc:                   # a view the stage cannot give: say so, keep the last
