@@ -33,8 +33,10 @@ Conventions
   disk of at most :data:`prtusd.render.shadow.AUTO_MAX_ANGLE_DEG`):
   :mod:`prtusd.render.shadow`. :attr:`Frame.suns` says which.
 - Reported through ``report.warn`` once per renderer: meshes shaded with
-  the unshadowed fallback (no transfer texture), stale bakes, and with
-  ``bounces=1`` meshes without T1 (they get no indirect light).
+  the unshadowed fallback (no transfer texture), stale bakes, with
+  ``bounces=1`` meshes without T1 (they get no indirect light), and with
+  ``method="tpfl-texture"`` meshes whose texture is drawn under several
+  rotations (per-fragment TPFL there: :mod:`prtusd.render.texspace`).
 """
 
 from __future__ import annotations
@@ -299,6 +301,11 @@ class Renderer:
         if unbounced:
             self._warn_once(f"{len(unbounced)} mesh(es) have no inter-reflection texture and get no indirect "
                             f"light (bake with --bounces 1): {', '.join(unbounced)}")
+        space = self.delegate.texture_space if self.delegate is not None else None
+        shared = [path for path, why in (space.per_fragment if space is not None else []) if "rotations" in why]
+        if shared:
+            self._warn_once(f"{len(shared)} mesh(es) share a transfer texture under several rotations and are "
+                            f"shaded by per-fragment TPFL (one u texture per rotation does not pay): {', '.join(shared)}")
         mirrored = [m.path for m in scene.meshes if m.mirrored]
         if mirrored:
             self._warn_once(f"{len(mirrored)} mesh(es) with a transfer in their own frame have a mirroring "
