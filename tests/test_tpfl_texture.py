@@ -2,8 +2,9 @@
 
 - The frame equals ``--method tpfl``'s (PSNR ≥ 60 dB; u is linear in T, so the
   two differ by float rounding only), with and without ``--bounces 1``, on a
-  floor whose lobe keeps every band and on one whose lobe (roughness 1, the
-  clamped cosine: zonal factor 0 at band 4) lets u drop band 4.
+  floor whose lobe keeps every band, on one whose lobe (roughness 1, cosⁿ with
+  n = 0: zonal factor 0 at band 4) lets u drop band 4, and under a sharp sun
+  (its shadow-map term added in the fragment as before).
 - The baked meshes read u, the unbaked one is per-fragment TPFL and says why.
 - The band rule is the lobe's closed form; u's bytes are 16·(3⌈B_u²/4⌉ + 1) a texel.
 - A transfer texture drawn under two rotations is per-fragment TPFL; under one, one u.
@@ -17,7 +18,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from pxr import Gf, UsdShade
+from pxr import Gf, UsdGeom, UsdLux, UsdShade
 
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.glossy import glossy_material
@@ -42,9 +43,14 @@ def stages(tmp_path_factory):
     """Floor roughness 0.35 and 1.0; 4 bands; both meshes' T1 (constant indirect) on the second."""
     root = tmp_path_factory.mktemp("tpfl_texture")
     out = {}
-    for name, roughness in (("sharp", 0.35), ("rough", 1.0)):
+    for name, roughness in (("sharp", 0.35), ("rough", 1.0), ("sun", 0.35)):
         src = stagegen.sphere_over_plane(root / f"{name}.usda", environment=SKY, roughness=0.4, metallic=1.0)
         stage = open_stage(src)
+        if name == "sun":                       # a DistantLight: the sharp path's shadow map adds in the fragment
+            sun = UsdLux.DistantLight.Define(stage, "/World/Sun")
+            UsdLux.LightAPI(sun.GetPrim()).CreateIntensityAttr(3.0)
+            sun.CreateAngleAttr(1.0)
+            UsdGeom.Xformable(sun.GetPrim()).AddRotateXOp().Set(-60.0)
         floor = UsdShade.Shader(stage.GetPrimAtPath("/World/Looks/FloorMat/PreviewSurface"))
         floor.GetInput("roughness").Set(float(roughness))
         floor.GetInput("metallic").Set(0.5)
@@ -62,7 +68,8 @@ def _frames(path, gl, bounces=0):
     got = {}
     for method in ("tpfl", "tpfl-texture"):
         with Renderer(str(path), RenderSettings(method=method, bounces=bounces, **SIZE), gl=gl) as r:
-            got[method] = r.render().color
+            frame = r.render()
+            got[method], got["suns"] = frame.color, frame.suns["lights"]
             space = r.delegate.texture_space
             if space is not None:
                 got["space"] = (dict(space.per_fragment), {e.bands for e in space.entries.values()}, space.nbytes,
@@ -70,17 +77,18 @@ def _frames(path, gl, bounces=0):
     return got
 
 
-@pytest.mark.parametrize("name, bounces", [("sharp", 0), ("sharp", 1), ("rough", 0), ("rough", 1)])
+@pytest.mark.parametrize("name, bounces", [("sharp", 0), ("sharp", 1), ("rough", 0), ("rough", 1), ("sun", 0)])
 def test_frames_equal_per_fragment_tpfl(stages, gl, name, bounces):
     got = _frames(stages[name], gl, bounces)
     per_fragment, bands, nbytes, updates = got["space"]
     assert per_fragment == {"/World/Sphere": "no transfer texture (unshadowed fallback)"}
     materials = read_scene(open_stage(stages[name])).materials
     floor = glossy_material(next(m for m in materials if str(m.path).endswith("FloorMat")), 5)
-    assert bands == {min(4 if name == "sharp" else 5, lobe_bands(floor.lobe_factors))}
+    assert bands == {min(5 if name == "rough" else 4, lobe_bands(floor.lobe_factors))}
     if name == "rough" and floor.exponent == 0:
         assert bands == {4}       # 5 bands baked; roughness 1's lobe (cosⁿ, n = 0) is 0 at band 4
     assert nbytes == 24 * 24 * u_bytes_per_texel(4) and updates == 1
+    assert list(got["suns"].values()) == (["sharp"] if name == "sun" else [])
     floor_lit = got["tpfl"][..., :3].max()
     assert floor_lit > 0.05
     assert _psnr(got["tpfl"], got["tpfl-texture"]) >= 60.0
