@@ -15,8 +15,8 @@
    the far plane, depth test LEQUAL, so the dome lands in exactly the
    samples no geometry covered, alpha 0; geometry's alpha is 1), then the
    colour by a blit (GL's box filter: the mean of the samples' radiance and
-   the coverage alpha; no depth read, and about a fifth of a resolve
-   shader's time on llvmpipe), then, when ``aux``, a full-screen pass that
+   the coverage alpha; no depth read, and far cheaper than a resolve shader
+   on llvmpipe: docs/performance.md), then, when ``aux``, a full-screen pass that
    resolves normal, depth and prim id (glsl/resolve.frag). With 4 samples
    the depth AOV is the *nearest sample's* depth (and primId that sample's
    prim), not the depth at the pixel centre; ``msaa=1`` samples the centre.
