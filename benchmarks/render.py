@@ -74,7 +74,8 @@ def sphere_st(path: Path) -> None:
     u = (np.arctan2(d[:, 0], d[:, 2]) / (2 * np.pi)) % 1.0
     v = np.arccos(np.clip(d[:, 1], -1, 1)) / np.pi
     face = np.repeat(np.arange(counts.size), counts)
-    span = np.maximum.reduceat(u, np.r_[0, np.cumsum(counts)[:-1]]) - np.minimum.reduceat(u, np.r_[0, np.cumsum(counts)[:-1]])
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    span = np.maximum.reduceat(u, starts) - np.minimum.reduceat(u, starts)
     seam = span[face] > 0.5
     u = np.where(seam, np.where(u < 0.5, u + 1.0, u), u)
     st = np.stack([np.where(seam, 0.55 + 0.5 * (u - 0.9), 0.5 * u), 1.0 - v], axis=1)

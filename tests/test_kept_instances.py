@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom
+from pxr import Gf, Sdf, Usd, UsdGeom
 
 from prtusd.bake.assetscope import AssetGroup, name_layers
+from prtusd.core.progress import RecordingReporter
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.testing.stages import StageBuilder
 from prtusd.testing.troughs import trough_asset, trough_set
@@ -242,3 +243,51 @@ def test_a_nested_asset_is_judged_where_it_was_baked(tmp_path):
             assert json.loads(bake.stdout)["keptInstances"] == ["/World/Shelf_1"]
         check = run("check", out)
         assert check.returncode == 0, (scope, check.stdout)
+
+
+def test_texture_space_tpfl_of_the_kept_instance_is_per_fragment_tpfl(troughs, gl):
+    """The kept copy (turned 30°, its asset's texture in the asset's frame) reads a u made in its frame."""
+    root, _ = troughs
+    frames = {}
+    for method in ("tpfl", "tpfl-texture"):
+        with Renderer(str(root / "baked.usda"), RenderSettings(width=96, height=54, method=method), None, gl=gl) as r:
+            frames[method] = r.render(None).color[..., :3].astype(np.float64)
+            if method == "tpfl-texture":
+                space = r.delegate.texture_space
+                baked = [i for i, m in enumerate(r.delegate.meshes) if m.transfer is not None]
+                assert baked and all(space.ready(i) is not None for i in baked)
+                assert not [p for p, why in space.per_fragment if "rotations" in why]
+    a, b = frames["tpfl"], frames["tpfl-texture"]
+    assert a.max() > 0.05
+    assert 10 * np.log10(a.max() ** 2 / max(np.mean((a - b) ** 2), 1e-30)) >= 60.0
+
+
+def test_texture_space_tpfl_keeps_per_fragment_tpfl_for_a_texture_under_two_rotations(troughs, gl, tmp_path):
+    """A second kept copy (upside down far below, turned 75°) shares the asset's texture: one u cannot serve
+    both rotations, so both copies are per-fragment TPFL (and the render says so); the frame is
+    per-fragment TPFL's."""
+    root, _ = troughs
+
+    def add_copy(stage):
+        copy = UsdGeom.Xform.Define(stage, "/World/Trough_3")
+        copy.AddTranslateOp().Set(Gf.Vec3d(0.0, -50.0, 0.0))          # below everything, opening downward
+        copy.AddRotateXYZOp().Set(Gf.Vec3f(180.0, 75.0, 0.0))
+        copy.GetPrim().GetReferences().AddReference(str(root / "assets" / "trough.usda"))
+        copy.GetPrim().SetInstanceable(True)
+    three = over(root, "three.usda", "set.usda", add_copy)
+    bake = run("bake", three, "-o", tmp_path / "three_baked.usda", *BAKE, "--json")
+    assert bake.returncode == 0, bake.stderr
+    doc = json.loads(bake.stdout)
+    assert sorted(doc["keptInstances"]) == [KEPT, "/World/Trough_3"], "\n".join(doc["warnings"])
+    frames = {}
+    report = RecordingReporter()
+    for method in ("tpfl", "tpfl-texture"):
+        with Renderer(str(tmp_path / "three_baked.usda"), RenderSettings(width=96, height=54, method=method),
+                      report, gl=gl) as r:
+            frames[method] = r.render(None).color[..., :3].astype(np.float64)
+            if method == "tpfl-texture":
+                shared = {p for p, why in r.delegate.texture_space.per_fragment if "2 rotations" in why}
+    assert shared == {f"{c}/Geom/{s}" for c in (KEPT, "/World/Trough_3") for s in ("Left", "Right")}
+    assert any("several rotations" in w for w in report.warnings)
+    a, b = frames["tpfl"], frames["tpfl-texture"]
+    assert 10 * np.log10(a.max() ** 2 / max(np.mean((a - b) ** 2), 1e-30)) >= 60.0

@@ -305,7 +305,8 @@ class Renderer:
         shared = [path for path, why in (space.per_fragment if space is not None else []) if "rotations" in why]
         if shared:
             self._warn_once(f"{len(shared)} mesh(es) share a transfer texture under several rotations and are "
-                            f"shaded by per-fragment TPFL (one u texture per rotation does not pay): {', '.join(shared)}")
+                            "shaded by per-fragment TPFL (one u texture per rotation does not pay): "
+                            f"{', '.join(shared)}")
         mirrored = [m.path for m in scene.meshes if m.mirrored]
         if mirrored:
             self._warn_once(f"{len(mirrored)} mesh(es) with a transfer in their own frame have a mirroring "
