@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Write prtusd/shmath/ggx_lobe.npz (the GGX lobe's zonal SH tables) and measure what the zonal fit loses.
+"""Write prtusd/shmath/ggx_lobe.npz (the GGX lobe's SH tables) and measure what the zonal fit and the lookup lose.
 
     .venv/bin/python benchmarks/ggx_table.py                 # build the table (33 × 33 nodes), then measure
     .venv/bin/python benchmarks/ggx_table.py --measure-only  # the loss figures of the stored table
@@ -13,7 +13,9 @@ this. Printed afterwards:
   fitted d (the table's), the lobe's first-moment direction and the
   reflection r (a zonal lobe centred as the Phong lobe is), at bands 3, 5, 8.
 - **Shading**: what that costs the glossy term under l ≤ 2 lights with the
-  unshadowed T, next to the band limit's own error (:func:`measure_shading`).
+  unshadowed T, next to the band limit's own error and to the m-complete
+  lobe the renderer shades (the table's axis weights, interpolated at the
+  node: :func:`measure_shading`).
 - **Interpolation**: the largest relative error of the bilinear lookup at
   cell midpoints against a fresh projection, per roughness row sampled.
 """
@@ -64,7 +66,8 @@ def measure_shading(n_lights: int = 32) -> None:
     lights = rng.normal(size=(n_lights, 9))
     lights[:, 0] = 3.0 + np.abs(lights[:, 0])            # a positive mean, as a dome's
     print("glossy term under l ≤ 2 lights, unshadowed T, F = Schlick(1): relative RMS error over "
-          f"{n_lights} lights; band limit (full ρ_B vs exact) / zonal fit (zonal vs full ρ_B)")
+          f"{n_lights} lights; band limit (full ρ_B vs exact) / zonal fit (zonal vs full ρ_B) / "
+          "m-complete lobe from the table (vs full ρ_B)")
     print("| roughness | n·v | " + " | ".join(f"B={b}" for b in BANDS) + " |")
     print("|---|---|" + "---|" * len(BANDS))
     for r in ROUGH:
@@ -80,13 +83,40 @@ def measure_shading(n_lights: int = 32) -> None:
                 full = mass @ sh.eval_basis(l, b)
                 th, za, zb = gt.project(r, mu, b)
                 zfit = zonal.rotate_zonal((za + zb)[:b], np.array([[-math.sin(th), 0.0, math.cos(th)]]))[0]
+                wa, wb = gt.lookup_axes(r, mu, b)
+                w = (wa + wb)[0]
+                axes = np.concatenate([gt.axis_matrix(k) @ w[gt.axis_count(k):gt.axis_count(k + 1)]
+                                       for k in range(b)])
                 lo_full = triple.triple_product(L, T, full)
                 lo_zonal = triple.triple_product(L, T, zfit)
+                lo_axes = triple.triple_product(L, T, axes)
                 ref = math.sqrt(np.mean(exact ** 2))
                 e_band = math.sqrt(np.mean((lo_full - exact) ** 2)) / ref
                 e_zonal = math.sqrt(np.mean((lo_zonal - lo_full) ** 2)) / ref
-                cells.append(f"{100 * e_band:.1f}% / {100 * e_zonal:.1f}%")
+                e_axes = math.sqrt(np.mean((lo_axes - lo_full) ** 2)) / ref
+                cells.append(f"{100 * e_band:.1f}% / {100 * e_zonal:.1f}% / {100 * e_axes:.2f}%")
             print(f"| {r} | {mu} | " + " | ".join(cells) + " |")
+
+
+def measure_axes_interpolation(table) -> None:
+    """The m-complete lobe's only loss inside the band limit: its bilinear lookup between nodes."""
+    print("m-complete lobe: bilinear lookup at cell midpoints vs fresh projection (relative L2 of ρ, F0 = 0.04 "
+          "and 1, B = 8)")
+    r_nodes, mu_nodes = table.roughness, np.sqrt(table.cos_view)
+    for i in (1, 3, 6, 12, 22, 31):
+        r = 0.5 * (r_nodes[i] + r_nodes[i + 1])
+        worst = 0.0
+        for j in (0, 2, 8, 16, 31):
+            mu = (0.5 * (mu_nodes[j] + mu_nodes[j + 1])) ** 2
+            fa, fb = gt.project_axes(r, mu, 8, gt.AXIS_NODES)
+            ia, ib = (x[0] for x in gt.lookup_axes(r, mu, 8, table))
+            for f0 in (0.04, 1.0):
+                def rho(w):
+                    return np.concatenate([gt.axis_matrix(k) @ w[gt.axis_count(k):gt.axis_count(k + 1)]
+                                           for k in range(8)])
+                exact, interp = rho(f0 * fa + fb), rho(f0 * ia + ib)
+                worst = max(worst, float(np.linalg.norm(interp - exact) / np.linalg.norm(exact)))
+        print(f"  roughness {r:.3f}: {100 * worst:.2f}%")
 
 
 def measure_interpolation(table) -> None:
@@ -120,6 +150,7 @@ def main(argv=None) -> int:
     measure_loss()
     measure_shading()
     measure_interpolation(gt.load_table())
+    measure_axes_interpolation(gt.load_table())
     return 0
 
 

@@ -14,11 +14,12 @@
 // LOBE_GGX 0: rho is the cos^n lobe about the reflection direction r = reflect(-v, n):
 // rho_lm = u_lobe_zonal[l] * y_lm(R^T r) (the zonal rotation of docs/conventions.md).
 // LOBE_GGX 1: UsdPreviewSurface's GGX split in F0 (prtusd/shmath/ggx_table.py),
-// rho = rho_A (the F0 part, Fresnel's 1 - w at h.v inside) and rho_B (w), both
-// zonal about the table's dominant direction d (in the n-r plane, theta_d from n):
-// rho_A,lm = z_A[l] * y_lm(R^T d), z_A, z_B and theta_d interpolated bilinearly
-// from u_lobe_table at (roughness, n.v) (prtusd/render/glossy.py's layout), n.v
-// at least GGX_COS_VIEW_MIN as in the reference. Either lobe is evaluated in
+// rho = rho_A (the F0 part, Fresnel's 1 - w at h.v inside) and rho_B (w), each
+// the lobe's whole B-band projection (every m) as zonal harmonics about the
+// nested axes d_j in the n-r plane (angle LOBE_AXIS_ANGLES[j] from n toward r):
+// rho_A,lm = sum_{j <= l} w_A[l, j] * y_lm(R^T d_j), the weights interpolated
+// bilinearly from u_lobe_table at (roughness, n.v) (prtusd/render/glossy.py's
+// layout), n.v at least GGX_COS_VIEW_MIN as in the reference. Either lobe is evaluated in
 // the drawn prim's frame like T and L (common.glsl, to_prim; R = I for a
 // world-frame record). Fresnel's n.v is frame-free.
 //
@@ -108,12 +109,15 @@ layout(binding = UNIT_LOBE_TABLE) uniform sampler2DArray u_lobe_table;
 uniform float u_lobe_sqrt_cos_min;             // sqrt of the table's first n.v node
 const float GGX_COS_VIEW_MIN = 0.01;           // prtusd.shmath.ggx.COS_VIEW_MIN
 const float GGX_ALPHA_MIN = 1.0e-3;            // prtusd.shmath.ggx.ALPHA_MIN
-#define LOBE_LAYERS ((2 * SH_BANDS + 4) / 4)   // ceil((2B + 1) / 4) RGBA layers
+#define LOBE_W (SH_BANDS * (SH_BANDS + 1) / 2)  // weights per lobe: sum_{l<B} (l + 1)
+#define LOBE_LAYERS ((2 * LOBE_W + 3) / 4)       // RGBA layers of w_A then w_B
+// ggx_table.AXIS_ANGLES: pi * (van der Corput base 2 of j)
+const float LOBE_AXIS_ANGLES[8] = float[8](0.0, 0.5 * PI, 0.25 * PI, 0.75 * PI, 0.125 * PI, 0.625 * PI,
+                                           0.375 * PI, 0.875 * PI);
 
-// theta_d, z_A, z_B at (roughness, n.v): the bilinear arithmetic of ggx_table.lookup
+// w_A, w_B at (roughness, n.v): the bilinear arithmetic of ggx_table.lookup_axes
 // (n.v in sqrt, both clipped to the table) on the table's texels.
-void prt_lobe_table(float roughness, float cos_nv, out float theta_d, out float za[SH_BANDS],
-                    out float zb[SH_BANDS]) {
+void prt_lobe_table(float roughness, float cos_nv, out float wa[LOBE_W], out float wb[LOBE_W]) {
     ivec3 size = textureSize(u_lobe_table, 0);     // (n.v nodes, roughness nodes, layers)
     float x = (sqrt(clamp(cos_nv, GGX_COS_VIEW_MIN, 1.0)) - u_lobe_sqrt_cos_min)
               / (1.0 - u_lobe_sqrt_cos_min) * float(size.x - 1);
@@ -131,33 +135,43 @@ void prt_lobe_table(float roughness, float cos_nv, out float theta_d, out float 
             vals[4 * q + e] = c[e];
         }
     }
-    theta_d = vals[0];
-    for (int l = 0; l < SH_BANDS; ++l) {
-        za[l] = vals[1 + l];
-        zb[l] = vals[1 + SH_BANDS + l];
+    for (int i = 0; i < LOBE_W; ++i) {
+        wa[i] = vals[i];
+        wb[i] = vals[LOBE_W + i];
     }
 }
 
-// d = cos(theta_d) n + sin(theta_d) t, t the unit tangent of r = reflect(-v, n)
-// (ggx_table.dominant_direction; theta_d ~ 0 where v ~ n and t is undefined).
-vec3 prt_dominant(vec3 n, vec3 v, float theta_d) {
+// The unit tangent of r = reflect(-v, n) (ggx_table.reflection_tangent); any
+// tangent where v ~ n (the weights of the axes off n vanish there).
+vec3 prt_reflection_tangent(vec3 n, vec3 v) {
     vec3 tv = dot(n, v) * n - v;
     float len = length(tv);
-    vec3 t = len > 1.0e-6 ? tv / len : vec3(0.0);
-    return normalize(cos(theta_d) * n + sin(theta_d) * t);
+    if (len > 1.0e-6) {
+        return tv / len;
+    }
+    return normalize(cross(n, abs(n.x) < 0.9 ? vec3(1.0, 0.0, 0.0) : vec3(0.0, 1.0, 0.0)));
 }
 
-// rho_A and rho_B of the GGX lobe at this point (top of this file).
+// rho_A and rho_B of the GGX lobe at this point (top of this file): B basis
+// evaluations, axis j feeding bands l >= j.
 void prt_lobe_ggx(vec3 n, vec3 v, float roughness, out float rho_a[SH_K], out float rho_b[SH_K]) {
-    float theta_d;
-    float za[SH_BANDS], zb[SH_BANDS];
-    prt_lobe_table(roughness, dot(n, v), theta_d, za, zb);
-    float y[SH_K];
-    sh_eval(to_prim(prt_dominant(n, v, theta_d)), y);
+    float wa[LOBE_W], wb[LOBE_W];
+    prt_lobe_table(roughness, dot(n, v), wa, wb);
+    vec3 t = prt_reflection_tangent(n, v);
     for (int i = 0; i < SH_K; ++i) {
-        int l = sh_band(i);
-        rho_a[i] = za[l] * y[i];
-        rho_b[i] = zb[l] * y[i];
+        rho_a[i] = 0.0;
+        rho_b[i] = 0.0;
+    }
+    for (int j = 0; j < SH_BANDS; ++j) {
+        float y[SH_K];
+        sh_eval(to_prim(cos(LOBE_AXIS_ANGLES[j]) * n + sin(LOBE_AXIS_ANGLES[j]) * t), y);
+        for (int l = j; l < SH_BANDS; ++l) {
+            int k = l * (l + 1) / 2 + j;
+            for (int i = l * l; i < (l + 1) * (l + 1); ++i) {
+                rho_a[i] += wa[k] * y[i];
+                rho_b[i] += wb[k] * y[i];
+            }
+        }
     }
 }
 

@@ -568,8 +568,9 @@ def _list_of(kind):
               help="Texture sizes.")
 @click.option("--precision", default="half,float", show_default=True, callback=_list_of(str),
               help="Texture precisions.")
-@click.option("--methods", default=",".join(METHOD_NAMES), show_default=True, callback=_list_of(str),
-              help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl with the full one.")
+@click.option("--methods", default=",".join((*METHOD_NAMES, "tpfl-phong")), show_default=True, callback=_list_of(str),
+              help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl (GGX lobe) with the "
+                   "full GGX one, tpfl-phong (tpfl with the Phong lobe) with the full Phong one.")
 @click.option("--camera", default=None, help="Camera prim path. Default: the stage's primary camera.")
 @click.option("--width", type=click.IntRange(1, 16384), default=None,
               help="Frame width. Default: 320, or from --height and the camera's aspect.")

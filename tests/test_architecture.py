@@ -23,6 +23,7 @@ import pytest
 from prtusd.cli import main
 from prtusd.render import gpu, methods
 from prtusd.render.shaders import SHADER_SUFFIXES, load_source
+from prtusd.tools import bench_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "prtusd"
@@ -114,7 +115,8 @@ def test_the_method_registry_drives_cli_and_shaders():
     option = next(p for p in render.params if p.name == "method")
     assert tuple(option.type.choices) == methods.METHOD_NAMES
     bench = main.commands["bench"]
-    assert next(p for p in bench.params if p.name == "methods").default == ",".join(methods.METHOD_NAMES)
+    assert next(p for p in bench.params if p.name == "methods").default == ",".join(bench_plan.BENCH_METHODS)
+    assert bench_plan.BENCH_METHODS[:len(methods.METHOD_NAMES)] == methods.METHOD_NAMES
     for path in sorted(p for p in (ROOT / "glsl").iterdir() if p.suffix in SHADER_SUFFIXES):
         text = path.read_text()
         assert not re.search(r"#define\s+(METHOD_|BINDING_|UNIT_)\w+\s+\d", text), \

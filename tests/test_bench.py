@@ -36,10 +36,11 @@ from click.testing import CliRunner
 from prtusd.cli import main
 from prtusd.core.errors import PrtError
 from prtusd.core.progress import RecordingReporter
-from prtusd.render.methods import GLOSSY_METHODS, by_name
+from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.testing import stages as stagegen
 from prtusd.tools import bench, bench_report
 from prtusd.tools.bench import BenchSettings, Setting
+from prtusd.tools.bench_plan import reference_key
 
 HALF_ULP = 2.0 ** -11
 TINY = dict(resolution=(32,), width=96, ref_spp=64, jobs=2)
@@ -142,7 +143,7 @@ def test_bench_writes_the_csv_the_table_and_the_plot(sweep):
     if result.plot_path is not None:
         assert result.plot_path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in (out / "reference").iterdir()) == sorted(
-        f"{m}-{result.rows[0]['view']}.npz" for m in {by_name(x).reference_model for x in methods})
+        f"{m}-{result.rows[0]['view']}.npz" for m in {reference_key(x) for x in methods})
 
 
 @pytest.mark.parametrize("method", ["diffuse", GLOSSY])
@@ -200,7 +201,8 @@ def test_error_falls_with_bands_for_glossy_and_flattens_for_rough(tmp_path):
     for name, roughness in (("glossy", 0.25), ("rough", 0.8)):
         stage = stagegen.sphere_over_plane(tmp_path / f"{name}.usda", segments=24, rings=12,
                                            roughness=roughness, metallic=1.0)
-        s = BenchSettings(samples=(256,), bands=(2, 3, 5), precision=("float",), methods=(GLOSSY,), **TINY)
+        s = BenchSettings(samples=(256,), bands=(2, 3, 5), precision=("float",), methods=(GLOSSY + "-phong",),
+                          **TINY)
         rows = bench.run_bench(str(stage), str(tmp_path / name), s).rows
         errors[name] = [by(rows, bands=b)[0]["rmse_debiased"] for b in (2, 3, 5)]
     g, r = errors["glossy"], errors["rough"]

@@ -83,7 +83,7 @@ pytestmark = pytest.mark.usefixtures("no_gl_error")
 
 def render(stage, gl, report=None, **kw):
     """(frame, {path: prim id}, texture bytes) of one frame."""
-    with Renderer(stage, RenderSettings(**kw), report, gl=gl) as r:
+    with Renderer(stage, RenderSettings(**{"lobe": "phong", **kw}), report, gl=gl) as r:
         frame = r.render()
         ids = {m.path: m.prim_id for m in r.index.current.meshes}
         nbytes = r.delegate.texture_bytes
@@ -177,7 +177,8 @@ def test_glsl_one_bounce_equals_the_float64_expression(gl, method, name):
     views = unit(rng.normal(size=(n_points, 3)))
     views *= np.sign(np.sum(normals * views, axis=1, keepdims=True))
     scale = np.array([1.5, 0.7, 2.25])
-    out = shade_points(gl, L, T, normals, views, material, method=method, interreflection=T1, light_scale=scale)
+    out = shade_points(gl, L, T, normals, views, material, lobe="phong", method=method, interreflection=T1,
+                       light_scale=scale)
     model = "diffuse" if method == "diffuse" else "full"
     if method == "diffuse":
         direct = np.asarray(material.diffuse_color) / math.pi * (T @ L)
@@ -189,9 +190,9 @@ def test_glsl_one_bounce_equals_the_float64_expression(gl, method, name):
     assert (err / bound).max() < 1.0, f"{(err / bound).max():.3g} of the bound"
     assert np.abs(indirect).max() > 100 * bound.max()             # the bounce is far above the tolerance
     # T1 = 0 leaves the direct shading bit for bit.
-    plain = shade_points(gl, L, T, normals, views, material, method=method)
-    zero = shade_points(gl, L, T, normals, views, material, method=method, interreflection=np.zeros_like(T1),
-                        light_scale=scale)
+    plain = shade_points(gl, L, T, normals, views, material, lobe="phong", method=method)
+    zero = shade_points(gl, L, T, normals, views, material, lobe="phong", method=method,
+                        interreflection=np.zeros_like(T1), light_scale=scale)
     np.testing.assert_array_equal(zero["lo"], plain["lo"])
 
 

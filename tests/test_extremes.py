@@ -383,7 +383,7 @@ def test_grazing_views_shade_finite_and_as_the_float64_model(roughness):
     scale = np.abs(L).sum()
     with GLContext() as gl:
         for method in GLOSSY:
-            got = shade_points(gl, L, T, normals, views, mat, method=method)["lo"]
+            got = shade_points(gl, L, T, normals, views, mat, method=method, lobe="phong")["lo"]
             assert np.all(np.isfinite(got)), method
             assert np.abs(got - want).max() < 1e-5 * scale, method
 

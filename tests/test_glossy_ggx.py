@@ -3,8 +3,9 @@
 - At points (the probe target, prtusd.testing.probe): TP and TPFL with the
   GGX lobe table equal the float64 expression
   :func:`prtusd.shmath.ggx_table.shade_table` (the same table, bilinear
-  interpolation, dominant direction and F0 split), for metals and
-  dielectrics, views down to grazing, every band count 1 … 8.
+  interpolation, m-complete lobe on its nested axes and F0 split), for
+  metals and dielectrics, views down to grazing, every band count 1 … 8.
+- A sharp sun adds the exact GGX slice (closed form on a floor seen from above).
 - Frames: TPFL on a metal ball against ``prtusd reference`` (GGX), within
   the measured fit loss plus the reference's noise, and far closer than the
   Phong lobe; the Phong option still renders the Phong expression.
@@ -14,10 +15,10 @@ Tolerances (points)
 TP_FLOAT32 of tests/test_glossy.py (the triple product in float32, relative
 to the absolute scale Σ|C||L||T||ρ| of each term), plus the table lookup in
 float32: the coordinate ``x = (√μ − √μ₀)/(1 − √μ₀)·32`` carries a few ulp of
-32, 2⁻¹⁸ of a node spacing, so each interpolated value errs by ≤ 2⁻¹⁸ of the
-largest value of its cell; θ_d's error moves d by as much, which changes
-y_lm(d) by ≤ l·2⁻¹⁸ relative. TABLE = B·2⁻¹⁶ (a factor 4 over that) of the
-same absolute scale.
+32, 2⁻¹⁸ of a node spacing, so each interpolated weight errs by ≤ 2⁻¹⁸ of the
+largest weight of its cell. TABLE = B·2⁻¹⁶ (a margin of 4B over that) of the
+same absolute scale, where the lobe's scale is Σ_j |w_lj||y_lm(d_j)| (the
+axes' terms before they cancel; ≤ 2.7× the coefficients, ggx_table's docs).
 """
 
 from __future__ import annotations
@@ -27,8 +28,10 @@ import math
 import numpy as np
 import pytest
 
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.shmath import brdf, ggx, ggx_table, sh, triple
+from prtusd.testing import meshes
 from prtusd.testing.probe import shade_points
 from prtusd.usd.material import Material
 
@@ -74,11 +77,27 @@ def abs_triple(L, T, rho):
     return np.abs(T[:, t.j] * rho[:, t.k]) @ (np.abs(t.value)[:, None] * np.abs(L[t.i]))
 
 
+def abs_lobes(n, v, roughness, bands):
+    """Σ_j |w_A,lj||y_lm(d_j)| and the same for ρ_B, (N, B²) each: the lobes' terms before they cancel."""
+    n, v = unit(n), unit(v)
+    mu = np.sum(n * ggx.clamp_view(n, v), axis=1)
+    wa, wb = ggx_table.lookup_axes(np.full(mu.shape, roughness), mu, bands)
+    tang = ggx_table.reflection_tangent(n, v)
+    out = [np.zeros((n.shape[0], bands * bands)) for _ in range(2)]
+    for j in range(bands):
+        y = np.abs(sh.eval_basis(math.cos(ggx_table.AXIS_ANGLES[j]) * n + math.sin(ggx_table.AXIS_ANGLES[j]) * tang,
+                                 bands))
+        for b in range(j, bands):
+            k = ggx_table.axis_count(b) + j
+            for o, w in zip(out, (wa, wb)):
+                o[:, b * b:(b + 1) ** 2] += np.abs(w[:, k, None]) * y[:, b * b:(b + 1) ** 2]
+    return out
+
+
 def bound(L, T, n, v, material):
     """(TP_FLOAT32 + TABLE)·(F0·|ρ_A| + |ρ_B| triple scales + the diffuse scale) per point (module docs)."""
     bands = sh.bands_of(L.shape[0])
-    rho_b = ggx_table.lobe_sh(n, v, material.roughness, np.zeros(3), bands)[..., 0]
-    rho_a = ggx_table.lobe_sh(n, v, material.roughness, np.ones(3), bands)[..., 0] - rho_b
+    rho_a, rho_b = abs_lobes(n, v, material.roughness, bands)
     f0 = brdf.fresnel_f0(material, material.diffuse_color)
     scale = f0 * abs_triple(L, T, rho_a) + abs_triple(L, T, rho_b) + np.abs(T) @ np.abs(L) / math.pi
     return (TP_FLOAT32 + bands * 2.0 ** -16) * scale + 1e-7
@@ -131,3 +150,50 @@ def test_glossy_b_carries_the_grazing_fresnel(gl):
     assert out["glossy_b"][0, 0] < 1e-3 * out["glossy"][0, 0]
     assert out["glossy_b"][1, 0] > 5.0 * 0.05 * out["glossy"][1, 0]
     assert ggx.COS_VIEW_MIN == 0.01                                  # the shader's GGX_COS_VIEW_MIN
+
+
+def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder):
+    """A floor seen from straight above (v = n) under a sharp sun at elevation β, no dome:
+    Lo = (1−F)·ρ/π·E·sin β + E·sin β·(F0·a + b), f_s = F0·a + b the exact GGX slice (ggx.specular_parts)."""
+    from pxr import UsdGeom
+
+    beta, albedo, E, roughness = math.radians(50.0), 0.5, 2.0, 0.45
+    b = stage_builder("ggx_sun.usda")
+    mat = b.material("FloorMat", diffuse_color=(albedo,) * 3, roughness=roughness, ior=1.5)
+    b.mesh("Floor", meshes.plane(2.0), material=mat)
+    b.distant(intensity=E, angle=0.0, direction=[math.cos(beta), math.sin(beta), 0.0])
+    cam = b.camera(eye=[0.0, 3.0, 0.0], target=[0.0, 0.0, 0.0], up=[0.0, 0.0, -1.0], focal_length=12.0,
+                   aperture=(20.0, 20.0))
+    UsdGeom.Camera(b.stage.GetPrimAtPath(cam)).CreateProjectionAttr("orthographic")
+    with Renderer(b.save(), RenderSettings(width=16, height=16, msaa=1, method="tpfl", bands=5), None, gl=gl) as r:
+        frame = r.render()
+        material = r.delegate.materials[0].material
+    n = np.array([[0.0, 1.0, 0.0]])
+    l = np.array([[math.cos(beta), math.sin(beta), 0.0]])
+    base, w = ggx.specular_parts(n, n, l, ggx.alpha_of(roughness))
+    f0 = brdf.fresnel_f0(material, np.full(3, albedo))
+    F = brdf.schlick(f0, 1.0)
+    x = math.sin(beta)
+    want = (1 - F) * albedo / math.pi * E * x + E * x * (f0 * base * (1 - w) + base * w)
+    assert float(base[0]) > 0.05                          # the sun sits inside the lobe
+    lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
+    assert lo.shape[0] > 150
+    np.testing.assert_allclose(lo, np.broadcast_to(want, lo.shape), rtol=1e-4)
+
+
+@pytest.mark.parametrize("roughness,mu", [(0.0, 1.0), (0.125, 0.25), (0.40625, 0.5), (0.71875, 0.01),
+                                          (1.0, 0.1)])
+def test_stored_axis_weights_reproduce_the_full_projection(roughness, mu):
+    """At table nodes the stored weights on the nested axes give the lobe's whole B-band projection
+    (every m) to float32 and the quadrature's convergence (1e-4 of the largest coefficient, ggx_table docs)."""
+    t = ggx_table.load_table()
+    i = int(np.argmin(np.abs(t.roughness - roughness)))
+    j = int(np.argmin(np.abs(t.cos_view - mu)))
+    r, m = float(t.roughness[i]), float(t.cos_view[j])
+    l, ma, mb = ggx_table.slice_nodes(r, m, (256, 512))
+    n = np.array([[0.0, 0.0, 1.0]])
+    v = ggx.view_local(m)[None]
+    for f0 in (0.04, 1.0):
+        full = (f0 * ma + mb) @ sh.eval_basis(l, 8)
+        axes = ggx_table.lobe_sh_axes(n, v, r, np.full(3, f0), 8)[0, :, 0]
+        assert np.abs(axes - full).max() < 2e-4 * np.abs(full).max(), (f0, np.abs(axes - full).max())

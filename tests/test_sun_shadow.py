@@ -99,7 +99,8 @@ def test_glossy_methods_compose_the_sun_as_the_prt_terms(gl, stage_builder, meth
     material = dict(diffuse_color=(rho,) * 3, roughness=0.4, ior=1.5)
     path = floor_stage(stage_builder("glossy.usda"), material=material,
                        sun=dict(intensity=E, angle=0.0, direction=sun_direction(beta)))
-    with Renderer(path, RenderSettings(width=16, height=16, msaa=1, method=method, bands=bands), None, gl=gl) as r:
+    with Renderer(path, RenderSettings(width=16, height=16, msaa=1, method=method, bands=bands, lobe="phong"), None,
+                  gl=gl) as r:
         frame = r.render()
         mat = r.delegate.materials[0].material
     g = glossy_material(mat, bands)

@@ -6,10 +6,10 @@ cannot drift. Per material the dielectric F0 and the effective metallic;
 per fragment ``F0 = lerp(F0_dielectric, albedo, m)`` and ``F = Schlick(F0, n·v)``.
 
 ``ggx`` (default): UsdPreviewSurface's GGX (:mod:`prtusd.shmath.ggx`), the
-split lobe of :mod:`prtusd.shmath.ggx_table` read per fragment from the
-table texture (:func:`lobe_table_texels`) at (roughness, n·v):
-``ρ_A,lm = √(4π/(2l+1))·z_A,l·y_lm(d)``, ρ_B alike, d the table's dominant
-direction in the n–r plane, and
+split m-complete lobe of :mod:`prtusd.shmath.ggx_table` read per fragment
+from the table texture (:func:`lobe_table_texels`) at (roughness, n·v):
+``ρ_A,lm = Σ_{j≤l} w_A,lj·y_lm(d_j)``, ρ_B alike, d_j the table's nested
+axes in the n–r plane (the whole B-band projection, no zonal fit), and
 
     Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F0·Σ_ijk C_ijk L_i T_j ρ_A,k + Σ_ijk C_ijk L_i T_j ρ_B,k
 
@@ -24,12 +24,12 @@ The GGX lobe table (``u_lobe_table``, ``UNIT_LOBE_TABLE``)
 -----------------------------------------------------------
 A ``sampler2DArray`` RGBA32F of M × R texels (n·v nodes × roughness
 nodes of :func:`prtusd.shmath.ggx_table.grid`, uniform in √μ and in
-roughness) and ``⌈(2B+1)/4⌉`` layers holding, for the shaders' B bands,
-the 2B + 1 values ``θ_d, f_l·z_A,l (l < B), f_l·z_B,l (l < B)``,
-``f_l = √(4π/(2l+1))``, value v at layer v // 4, channel v % 4. The shader
+roughness) and ``⌈2W/4⌉`` layers, W = B(B+1)/2, holding for the shaders'
+B bands the 2W weights ``w_A,lj`` then ``w_B,lj`` (l < B, j ≤ l, at
+``l(l+1)/2 + j``), value v at layer v // 4, channel v % 4. The shader
 interpolates it bilinearly with ``texelFetch`` (the arithmetic of
-:func:`prtusd.shmath.ggx_table.lookup`); ``u_lobe_sqrt_cos_min`` is √μ of
-the first n·v node. Uploaded once per band count (per delegate).
+:func:`prtusd.shmath.ggx_table.lookup_axes`); ``u_lobe_sqrt_cos_min`` is √μ
+of the first n·v node. Uploaded once per band count (per delegate).
 
 Buffers (binding point 1 of ``glsl/common.glsl``, ``BINDING_METHOD_BLOCK``)
 ---------------------------------------------------------------------------
@@ -130,11 +130,9 @@ def lobe_table_texels(bands: int, table: ggx_table.LobeTable | None = None) -> t
             raise ValueError("the GGX lobe table's nodes are not uniform in roughness and √(n·v)")
     if not (t.roughness[0] == 0.0 and t.roughness[-1] == 1.0 and s[-1] == 1.0):
         raise ValueError("the GGX lobe table must span roughness 0..1 and n·v up to 1")
-    b = int(bands)
-    factors = np.sqrt(4.0 * math.pi / (2 * np.arange(b) + 1))
-    values = np.concatenate([t.theta_d[..., b - 1, None], t.zonal_a[..., b - 1, :b] * factors,
-                             t.zonal_b[..., b - 1, :b] * factors], axis=-1)          # (R, M, 2B+1)
-    layers = (2 * b + 4) // 4
+    w = ggx_table.axis_count(int(bands))
+    values = np.concatenate([t.axes_a[..., :w], t.axes_b[..., :w]], axis=-1)            # (R, M, 2W)
+    layers = (2 * w + 3) // 4
     padded = np.zeros(values.shape[:2] + (4 * layers,), np.float32)
     padded[..., :values.shape[-1]] = values
     return np.ascontiguousarray(np.moveaxis(padded.reshape(values.shape[:2] + (layers, 4)), 2, 0)), float(s[0])

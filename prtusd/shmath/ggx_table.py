@@ -1,4 +1,4 @@
-r"""SH of the GGX lobe as the renderer needs it: zonal tables over (roughness, n·v), split in F0.
+r"""SH of the GGX lobe as the renderer needs it: tables over (roughness, n·v), split in F0.
 
 What PRT's glossy term consumes per fragment is the BRDF slice **without the
 cosine** (T carries it), ``ρ(l) = f_s(v, l)`` of :mod:`prtusd.shmath.ggx`,
@@ -33,6 +33,27 @@ L2-best zonal fit about any axis of that plane; it is shared by both tables.
 twice as much at B ≥ 3: :func:`dominant_angle`.) What the fit loses is
 :func:`zonal_loss`, the relative L2 error of the lobe inside the band limit.
 
+The m-complete lobe (what the renderer shades)
+----------------------------------------------
+The lobe is symmetric about the n–v plane, so its band l spans the l + 1
+functions even in that plane, and **l + 1 zonal harmonics about axes in
+the plane span them exactly**: with the nested axes ``d_j = cos θ_j·n +
+sin θ_j·t`` (t the unit tangent of r, θ_j = :data:`AXIS_ANGLES`, a van der
+Corput set on the half circle, so band l uses the first l + 1 and every
+prefix is well conditioned: condition ≤ 3.8 up to l = 7), the B-band
+projection of ρ_A (ρ_B alike) is
+
+.. math::
+
+    
+ho_{A,lm} = \sum_{j \le l} w_{A,lj}\, y_{lm}(d_j)
+
+with per-band weights solved from the projection (:func:`project_axes`;
+a zonal harmonic's factor √(4π/(2l+1)) is inside w). Nothing is lost inside the band
+limit (no zonal fit), the weights of band l do not depend on B, and a
+fragment pays B evaluations of the basis. :func:`lobe_sh_axes` evaluates
+it; ``zonal_loss`` measures what the zonal fit above would lose instead.
+
 Quadrature: :func:`prtusd.shmath.ggx.h_quadrature` (GGX's own CDF in h,
 Gauss–Legendre × midpoint), ``dω_l = 4(v·h)dω_h``; the measure of
 ``ρ dω_l`` is then ``G₁(μ_o)·(G₁(μ_i)/μ_i)·(v·h)/(μ_o h_z)`` per node weight.
@@ -43,8 +64,10 @@ The stored table
 ``benchmarks/ggx_table.py`` (not part of ``make``): ``roughness`` (R,),
 ``cos_view`` (M,) nodes (:func:`grid`), ``theta_d`` (R, M, B_max) (entry
 B − 1 for B bands), ``zonal_a`` and ``zonal_b`` (R, M, B_max, B_max) (entry
-``[..., B − 1, l]``), B_max = :data:`TABLE_BANDS`, float32; :func:`load_table`
-reads it and :func:`lookup` interpolates it bilinearly per fragment.
+``[..., B − 1, l]``), ``axes_a`` and ``axes_b`` (R, M, B_max(B_max+1)/2)
+(w_lj at ``l(l+1)/2 + j``), B_max = :data:`TABLE_BANDS`, float32;
+:func:`load_table` reads it, :func:`lookup` and :func:`lookup_axes`
+interpolate it bilinearly per fragment.
 """
 
 from __future__ import annotations
@@ -67,6 +90,30 @@ TABLE_BANDS = 8
 TABLE_PATH = Path(__file__).with_name("ggx_lobe.npz")
 #: Quadrature nodes of the stored table (s × φ of :func:`prtusd.shmath.ggx.h_quadrature`).
 TABLE_NODES = (256, 512)
+
+
+#: The axes of the m-complete lobe, radians from n toward r (module docs): π·(van der Corput base 2 of j).
+AXIS_ANGLES = tuple(math.pi * x for x in (0.0, 0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875))
+
+
+#: Quadrature nodes of the stored axis weights (the projection is converged there to ~1e-4 of the largest weight).
+AXIS_NODES = (128, 256)
+
+
+def axis_count(bands: int) -> int:
+    """Weights per lobe for ``bands`` bands: Σ_{l<B} (l + 1)."""
+    return bands * (bands + 1) // 2
+
+
+def axis_directions(theta=AXIS_ANGLES) -> np.ndarray:
+    """(J, 3) the axes in the slice frame (n = +Z, r toward −x)."""
+    t = np.asarray(theta, np.float64)
+    return np.stack([-np.sin(t), np.zeros_like(t), np.cos(t)], axis=1)
+
+
+def axis_matrix(l: int) -> np.ndarray:
+    """(2l+1, l+1) ``y_lm(d_j)``: band l's coefficients of unit weights on its l + 1 axes (w_lj holds the rest)."""
+    return eval_basis(axis_directions()[:l + 1], l + 1)[:, l * l:(l + 1) ** 2].T
 
 
 def grid(n_roughness: int = 33, n_cos: int = 33) -> tuple[np.ndarray, np.ndarray]:
@@ -157,6 +204,19 @@ def project(roughness: float, cos_o: float, bands: int = TABLE_BANDS, nodes=TABL
     return theta, ma @ y, mb @ y
 
 
+def project_axes(roughness: float, cos_o: float, bands: int = TABLE_BANDS, nodes=TABLE_NODES):
+    """The m-complete lobe's weights (module docs) by quadrature: ``w_A, w_B`` (axis_count(bands),)."""
+    mu = max(float(cos_o), ggx.COS_VIEW_MIN)
+    l, ma, mb = slice_nodes(roughness, mu, nodes)
+    y = eval_basis(l, bands)
+    out = []
+    for mass in (ma, mb):
+        rho = mass @ y
+        out.append(np.concatenate([np.linalg.lstsq(axis_matrix(b), rho[b * b:(b + 1) ** 2], rcond=None)[0]
+                                   for b in range(bands)]))
+    return out[0], out[1]
+
+
 def zonal_loss(roughness: float, cos_o: float, bands: int, f0: float = 1.0, theta_d: float | None = None,
                nodes=TABLE_NODES) -> float:
     r"""Relative L2 error of the zonal fit inside the band limit, ``√(1 − Σ z_l²/Σ ρ_lm²)`` (l < bands).
@@ -181,6 +241,7 @@ def build(n_roughness: int = 33, n_cos: int = 33, nodes=TABLE_NODES, report=None
     theta = np.zeros((rough.size, cos_v.size, TABLE_BANDS))
     za = np.zeros((rough.size, cos_v.size, TABLE_BANDS, TABLE_BANDS))
     zb = np.zeros_like(za)
+    axes = build_axes(rough, cos_v)
     for i, r in enumerate(rough):
         for j, mu in enumerate(cos_v):
             l, ma, mb = slice_nodes(r, mu, nodes)
@@ -193,7 +254,17 @@ def build(n_roughness: int = 33, n_cos: int = 33, nodes=TABLE_NODES, report=None
             report(i + 1, rough.size)
     f32 = np.float32
     return {"roughness": rough, "cos_view": cos_v, "theta_d": theta.astype(f32), "zonal_a": za.astype(f32),
-            "zonal_b": zb.astype(f32), "nodes": np.asarray(nodes)}
+            "zonal_b": zb.astype(f32), **axes, "nodes": np.asarray(nodes)}
+
+
+def build_axes(rough: np.ndarray, cos_v: np.ndarray, nodes=AXIS_NODES) -> dict:
+    """``axes_a``, ``axes_b`` (R, M, axis_count(TABLE_BANDS)) float32: :func:`project_axes` at every node."""
+    wa = np.zeros((rough.size, cos_v.size, axis_count(TABLE_BANDS)))
+    wb = np.zeros_like(wa)
+    for i, r in enumerate(rough):
+        for j, mu in enumerate(cos_v):
+            wa[i, j], wb[i, j] = project_axes(r, mu, TABLE_BANDS, nodes)
+    return {"axes_a": wa.astype(np.float32), "axes_b": wb.astype(np.float32)}
 
 
 @dataclass(frozen=True)
@@ -205,13 +276,16 @@ class LobeTable:
     theta_d: np.ndarray
     zonal_a: np.ndarray
     zonal_b: np.ndarray
+    axes_a: np.ndarray
+    axes_b: np.ndarray
 
 
 @functools.lru_cache(maxsize=2)
 def load_table(path: str | None = None) -> LobeTable:
     """The table of ``path`` (default :data:`TABLE_PATH`)."""
     with np.load(TABLE_PATH if path is None else path) as f:
-        return LobeTable(*(np.array(f[k]) for k in ("roughness", "cos_view", "theta_d", "zonal_a", "zonal_b")))
+        return LobeTable(*(np.array(f[k]) for k in ("roughness", "cos_view", "theta_d", "zonal_a", "zonal_b",
+                                                     "axes_a", "axes_b")))
 
 
 def _locate(nodes: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -225,9 +299,17 @@ def lookup(roughness, cos_o, bands: int, table: LobeTable | None = None):
 
     n·v is interpolated in √μ (the node spacing); both are clipped to the table's range.
     """
+    t = load_table() if table is None else table
+    bilerp = _bilinear(t, roughness, cos_o, bands)
+    b = bands - 1
+    return (bilerp(t.theta_d[..., b].astype(np.float64)), bilerp(t.zonal_a[..., b, :bands].astype(np.float64)),
+            bilerp(t.zonal_b[..., b, :bands].astype(np.float64)))
+
+
+def _bilinear(t: LobeTable, roughness, cos_o, bands: int):
+    """The bilinear interpolation of (R, M, …) table arrays at (N,) roughness and n·v (in √μ), clipped."""
     if not 1 <= bands <= TABLE_BANDS:
         raise ValueError(f"the GGX lobe table holds 1 to {TABLE_BANDS} bands, {bands} asked")
-    t = load_table() if table is None else table
     r = np.atleast_1d(np.asarray(roughness, np.float64))
     mu = np.atleast_1d(np.asarray(cos_o, np.float64))
     r, mu = np.broadcast_arrays(r, mu)
@@ -240,10 +322,47 @@ def lookup(roughness, cos_o, bands: int, table: LobeTable | None = None):
         if a.ndim == 3:
             w = [x[:, None] for x in w]
         return sum(x * c for x, c in zip(w, cells))
+    return bilerp
 
-    b = bands - 1
-    return (bilerp(t.theta_d[..., b].astype(np.float64)), bilerp(t.zonal_a[..., b, :bands].astype(np.float64)),
-            bilerp(t.zonal_b[..., b, :bands].astype(np.float64)))
+
+def lookup_axes(roughness, cos_o, bands: int, table: LobeTable | None = None):
+    """Bilinear m-complete weights for ``bands`` bands at (N,) roughness and n·v: ``w_A, w_B (N, axis_count)``."""
+    t = load_table() if table is None else table
+    bilerp = _bilinear(t, roughness, cos_o, bands)
+    n = axis_count(bands)
+    return bilerp(t.axes_a[..., :n].astype(np.float64)), bilerp(t.axes_b[..., :n].astype(np.float64))
+
+
+def reflection_tangent(n: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(N, 3) the unit tangent of r = reflect(−v, n) (any tangent at v = n), v clamped as the lobe is."""
+    v = ggx.clamp_view(n, v)
+    mu = np.sum(n * v, axis=1, keepdims=True)
+    fallback, _ = orthonormal_frames(n)
+    return unit(mu * n - v, fallback)
+
+
+def lobe_sh_axes(n: np.ndarray, v: np.ndarray, roughness, f0: np.ndarray, bands: int,
+                 table: LobeTable | None = None) -> np.ndarray:
+    r"""Per-point SH of the m-complete GGX slice, RGB: ``ρ_lm,c = Σ_{j≤l} (F0_c w_A,lj + w_B,lj)·y_lm(d_j)``.
+
+    Arguments and result as :func:`lobe_sh` (module docs, "The m-complete lobe").
+    """
+    n = unit(np.atleast_2d(np.asarray(n, np.float64)))
+    v = unit(np.atleast_2d(np.asarray(v, np.float64)))
+    n, v = (np.ascontiguousarray(x) for x in np.broadcast_arrays(n, v))
+    mu = np.sum(n * ggx.clamp_view(n, v), axis=1)
+    wa, wb = lookup_axes(np.broadcast_to(np.asarray(roughness, np.float64), mu.shape), mu, bands, table)
+    f0 = np.broadcast_to(np.asarray(f0, np.float64), (n.shape[0], 3))
+    tang = reflection_tangent(n, v)
+    out = np.zeros((n.shape[0], bands * bands, 3))
+    for j in range(bands):
+        th = AXIS_ANGLES[j]
+        y = eval_basis(math.cos(th) * n + math.sin(th) * tang, bands)                     # (N, B²)
+        for b in range(j, bands):
+            k = axis_count(b) + j
+            w = f0 * wa[:, k, None] + wb[:, k, None]                                        # (N, 3)
+            out[:, b * b:(b + 1) ** 2] += y[:, b * b:(b + 1) ** 2, None] * w[:, None, :]
+    return out
 
 
 def dominant_direction(n: np.ndarray, v: np.ndarray, theta_d: np.ndarray) -> np.ndarray:
@@ -289,8 +408,8 @@ def shade_table(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, mate
     r"""The renderer's GGX shading expression in float64 (``LOBE_GGX 1`` of ``glsl/prt.glsl``).
 
     ``Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F0·Σ C L T ρ_A + Σ C L T ρ_B``,
-    ``F = Schlick(F0, n·v)`` at the clamped n·v, ρ_A and ρ_B this table's lobe
-    (:func:`lobe_sh` with F0 = 0 and the difference at F0 = 1). Arguments as
+    ``F = Schlick(F0, n·v)`` at the clamped n·v, ρ_A and ρ_B the table's m-complete
+    lobe (:func:`lobe_sh_axes` with F0 = 0 and the difference at F0 = 1). Arguments as
     :func:`prtusd.shmath.brdf.shade_reference`; returns (N, 3) float64.
     """
     L = np.asarray(L, np.float64)
@@ -304,6 +423,6 @@ def shade_table(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, mate
     f0 = brdf.fresnel_f0(material, a)
     F = brdf.schlick(f0, np.sum(n2 * ggx.clamp_view(n2, v2), axis=1))
     diffuse = brdf.diffuse_weight(material, F) * a / math.pi * (T2 @ L)
-    rho_b = lobe_sh(n2, v2, material.roughness, np.zeros(3), bands, table)[..., 0]
-    rho_a = lobe_sh(n2, v2, material.roughness, np.ones(3), bands, table)[..., 0] - rho_b
+    rho_b = lobe_sh_axes(n2, v2, material.roughness, np.zeros(3), bands, table)[..., 0]
+    rho_a = lobe_sh_axes(n2, v2, material.roughness, np.ones(3), bands, table)[..., 0] - rho_b
     return diffuse + f0 * triple.triple_product(L, T2, rho_a) + triple.triple_product(L, T2, rho_b)

@@ -25,7 +25,10 @@ References
     ``background="black"`` and cached in ``DIR/reference/`` (reused by any
     later run with the same stage files, camera, size, spp and seed):
     ``--method diffuse`` is compared with ``model="diffuse"``, ``tp`` and
-    ``tpfl`` with ``model="full"`` (the shading of docs/conventions.md).
+    ``tpfl`` (the GGX lobe) with ``model="full"`` and ``lobe="ggx"`` (the
+    shading of docs/conventions.md), so their error holds the lobe's
+    approximation too; the ``tpfl-phong`` row (Phong lobe) with
+    ``lobe="phong"``, PRT's own error (:func:`prtusd.tools.bench_plan.reference_key`).
 Error figures (columns ``rmse`` … ``flip``)
     Over the pixels that geometry covers **fully in both** frames
     (alpha 1): silhouettes measure the rasterizer's MSAA against the
@@ -89,7 +92,6 @@ from prtusd.core.version import __version__
 from prtusd.reference.renderer import ReferenceSettings, render
 from prtusd.render.context import GLContext
 from prtusd.render.engine import Renderer, RenderSettings
-from prtusd.render.methods import by_name
 from prtusd.store import provenance
 from prtusd.store.images import read_image, write_image
 from prtusd.store.textures import read_texture_header
@@ -100,6 +102,8 @@ from prtusd.tools.bench_plan import (
     converged_pairs,
     plan,
     read_rows,
+    reference_key,
+    split_method,
     unique,
 )
 from prtusd.tools.bench_report import (
@@ -212,27 +216,27 @@ class _Bench:
             self._gl = None
 
     # -- reference frames
-    def reference(self, model: str) -> dict:
-        """``color, alpha, stderr`` of the cached reference of ``model`` (rendered when missing)."""
-        if model in self._refs:
-            return self._refs[model]
+    def reference(self, key: str) -> dict:
+        """``color, alpha, stderr`` of the cached reference ``key`` (:func:`reference_key`; rendered when missing)."""
+        if key in self._refs:
+            return self._refs[key]
 
         s = self.settings
-        path = self.dir / "reference" / f"{model}-{self.view}.npz"
+        model, _, lobe = key.partition("-")
+        path = self.dir / "reference" / f"{key}-{self.view}.npz"
         if path.is_file():
             with np.load(path) as z:
                 ref = {k: z[k] for k in ("color", "alpha", "stderr")}
         else:
             rs = ReferenceSettings(width=self.width, height=s.height, camera=s.camera, spp=s.ref_spp, seed=s.seed,
-                                   jobs=s.jobs, background="black", model=model,
-                                   lobe="phong")   # the lobe TP/TPFL render: the bench measures PRT's own error
-            img = render(self.stage, rs, report=self.scoped(f"[reference {model}]"))
+                                   jobs=s.jobs, background="black", model=model, lobe=lobe or "ggx")
+            img = render(self.stage, rs, report=self.scoped(f"[reference {key}]"))
             ref = {"color": img.color, "alpha": img.alpha, "stderr": img.stderr}
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.stem + ".tmp.npz")
             np.savez_compressed(tmp, **ref, seconds=img.seconds, spp=img.spp)
             tmp.replace(path)
-        self._refs[model] = ref
+        self._refs[key] = ref
         return ref
 
     # -- bakes
@@ -260,10 +264,11 @@ class _Bench:
 
     # -- frames
     def render(self, layer_path: Path, method: str, timed: bool) -> tuple[np.ndarray, float]:
-        """(H, W, 4) colour frame of ``method`` and its frames per second (NaN unless ``timed``)."""
+        """(H, W, 4) colour frame of bench ``method`` and its frames per second (NaN unless ``timed``)."""
         s = self.settings
-        rs = RenderSettings(width=self.width, height=s.height, camera=s.camera, method=method, msaa=s.msaa,
-                            background="black")
+        shading, lobe = split_method(method)
+        rs = RenderSettings(width=self.width, height=s.height, camera=s.camera, method=shading.name, msaa=s.msaa,
+                            background="black", lobe=lobe)
         with Renderer(str(layer_path), rs, report=self.scoped(f"[render {method}]"), gl=self.gl) as r:
             frame = r.render(aovs=("color",)).color
             fps = math.nan
@@ -356,7 +361,7 @@ def run_bench(stage_path: str, out_dir: str, settings: BenchSettings, report: Re
             label = f"[{index}/{len(todo)} {setting.key}]"
             layer_path, info = bench.bake(setting, label)
             for method in missing:
-                ref = bench.reference(by_name(method).reference_model)
+                ref = bench.reference(reference_key(method))
                 frame, fps = bench.render(layer_path, method, timed=True)
                 bench.save_frame(f"{setting.key}.{method}", frame)
                 errors = frame_errors(frame, ref["color"], ref["alpha"], ref["stderr"])

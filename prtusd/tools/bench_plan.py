@@ -6,7 +6,9 @@ into the list of :class:`Setting` bakes (one factor at a time around
 them also get a converged bake. ``results.csv`` has the columns of
 :data:`COLUMNS`, read back by :func:`read_rows` and appended by
 :func:`append_row` (see :mod:`prtusd.tools.bench` for what each column
-measures).
+measures). A row's method is a render method (the GGX lobe for tp/tpfl) or
+``<method>-phong`` (:data:`PHONG_SUFFIX`: the same method with the Phong
+lobe, against the Phong reference); :func:`split_method` reads it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,28 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prtusd.core.errors import PrtError
-from prtusd.render.methods import METHOD_NAMES, by_name
+from prtusd.render.methods import METHOD_NAMES, Method, by_name
+
+#: A bench method name ending in this renders the glossy method with ``lobe="phong"`` (``tpfl-phong``).
+PHONG_SUFFIX = "-phong"
+#: The default methods: every render method, and TPFL with the Phong lobe for comparison.
+BENCH_METHODS = METHOD_NAMES + ("tpfl" + PHONG_SUFFIX,)
+
+
+def split_method(name: str) -> tuple[Method, str]:
+    """The render method and glossy lobe of a bench method name (module docs); PrtError when unknown."""
+    phong = name.endswith(PHONG_SUFFIX)
+    method = by_name(name[:-len(PHONG_SUFFIX)] if phong else name)
+    if phong and not method.glossy:
+        raise PrtError(f"{name!r}: only a glossy method has a lobe")
+    return method, "phong" if phong else "ggx"
+
+
+def reference_key(name: str) -> str:
+    """The reference frame a bench method is compared with: ``diffuse``, ``full-ggx`` or ``full-phong``."""
+    method, lobe = split_method(name)
+    return method.reference_model if not method.glossy else f"{method.reference_model}-{lobe}"
+
 
 #: The centre of the one-factor-at-a-time sweep.
 CENTRE = {"samples": 64, "bands": 5, "resolution": 256, "precision": "half"}
@@ -85,7 +108,7 @@ class BenchSettings:
     bands: tuple = (2, 3, 5)
     resolution: tuple = (128, 256, 512)
     precision: tuple = ("half", "float")
-    methods: tuple = METHOD_NAMES
+    methods: tuple = BENCH_METHODS
     camera: str | None = None
     width: int | None = None
     height: int | None = None
@@ -113,7 +136,7 @@ class BenchSettings:
         if bad:
             raise PrtError(f"unknown precision {bad[0]!r}; choose half or float")
         for m in self.methods:
-            by_name(m)                                 # PrtError naming the choices
+            split_method(m)                            # PrtError naming the choices
         if self.ref_spp < 1 or self.timed_frames < 1:
             raise PrtError("--ref-spp and the timed frames must be at least 1")
 

@@ -26,10 +26,9 @@ import numpy as np
 
 from prtusd.core.errors import PrtError
 from prtusd.core.version import __version__
-from prtusd.render.methods import METHOD_NAMES, by_name
 from prtusd.store.images import read_image
 from prtusd.tools import metrics
-from prtusd.tools.bench_plan import FACTORS, unique
+from prtusd.tools.bench_plan import FACTORS, reference_key, unique
 
 # ----------------------------------------------------------------- error figures
 
@@ -193,8 +192,7 @@ def markdown_trends(rows: list[dict], frames_dir: Path | None = None) -> str:
     lines = []
     noise = {}
     for r in rows:
-        noise.setdefault(by_name(r["method"]).reference_model if r["method"] in METHOD_NAMES
-                         else r["method"], r["ref_noise"])
+        noise.setdefault(reference_key(r["method"]), r["ref_noise"])
     if noise:
         lines.append("- Reference noise (RMS of the per-pixel standard error): "
                      + ", ".join(f"{m} {_fmt(v, 3)}" for m, v in noise.items()) + ".")
