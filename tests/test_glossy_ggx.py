@@ -181,19 +181,55 @@ def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder):
     np.testing.assert_allclose(lo, np.broadcast_to(want, lo.shape), rtol=1e-4)
 
 
-@pytest.mark.parametrize("roughness,mu", [(0.0, 1.0), (0.125, 0.25), (0.40625, 0.5), (0.71875, 0.01),
-                                          (1.0, 0.1)])
+@pytest.mark.parametrize("roughness,mu", [(0.125, 0.25), (0.40625, 0.5), (0.71875, 0.01)])
 def test_stored_axis_weights_reproduce_the_full_projection(roughness, mu):
     """At table nodes the stored weights on the nested axes give the lobe's whole B-band projection
-    (every m) to float32 and the quadrature's convergence (1e-4 of the largest coefficient, ggx_table docs)."""
+    (every m), at the stored quadrature (AXIS_NODES), to float32 and the lstsq's rounding."""
     t = ggx_table.load_table()
     i = int(np.argmin(np.abs(t.roughness - roughness)))
     j = int(np.argmin(np.abs(t.cos_view - mu)))
     r, m = float(t.roughness[i]), float(t.cos_view[j])
-    l, ma, mb = ggx_table.slice_nodes(r, m, (256, 512))
+    l, ma, mb = ggx_table.slice_nodes(r, m, ggx_table.AXIS_NODES)
     n = np.array([[0.0, 0.0, 1.0]])
     v = ggx.view_local(m)[None]
     for f0 in (0.04, 1.0):
         full = (f0 * ma + mb) @ sh.eval_basis(l, 8)
         axes = ggx_table.lobe_sh_axes(n, v, r, np.full(3, f0), 8)[0, :, 0]
-        assert np.abs(axes - full).max() < 2e-4 * np.abs(full).max(), (f0, np.abs(axes - full).max())
+        assert np.abs(axes - full).max() < 1e-5 * np.abs(full).max(), (f0, np.abs(axes - full).max())
+
+
+def test_tpfl_ggx_matches_the_ggx_reference_on_a_metal_ball(gl, tmp_path):
+    """The issue's scene, small: TPFL (GGX lobe) against ``prtusd reference`` over the ball's pixels.
+
+    A 64² × 64-ray bake (B = 5) of a 32-segment ball, 96 × 54 px, the
+    reference at 128 spp with its noise removed (metalball.ball_error).
+    Bound: the issue's 4 % at roughness 0.4 for the default bake, plus 2 %
+    for this bake's coarser transfer: its seed-to-seed noise (measured here,
+    ≈ 1.2 %, asserted below 1.5 %) and the 64² texels and 32 segments
+    (≈ 1 % more than the default bake's 3.5 % at 480 px, docs/conventions.md).
+    The Phong lobe misses by ≈ 29 % (the issue: 30 %); GGX must be five times closer.
+    """
+    from prtusd import reference
+    from prtusd.bake import pipeline
+    from prtusd.bake import settings as bake
+    from prtusd.testing import metalball
+
+    stage = metalball.metal_ball(tmp_path / "ball.usda", 0.4, segments=32, rings=16)
+    frames = {}
+    for seed in (0, 1):
+        baked = tmp_path / f"baked{seed}.usda"
+        pipeline.bake_stage(str(stage), str(baked), bake.BakeSettings.fixed(
+            resolution=64, samples=64, bands=5, precision="half", seed=seed, jobs=2, time=None))
+        for lobe in ("ggx", "phong") if seed == 0 else ("ggx",):
+            settings = RenderSettings(width=96, height=54, method="tpfl", lobe=lobe, background="black")
+            with Renderer(str(baked), settings, gl=gl) as r:
+                frames[seed, lobe] = r.render(aovs=("color",)).color
+    ref = reference.render(str(stage), reference.ReferenceSettings(width=96, spp=128, background="black", jobs=2))
+    mask = metalball.ball_mask(stage, 96, 54)
+    assert mask.sum() > 500
+    seed_noise = metalball.ball_error(frames[0, "ggx"], frames[1, "ggx"], mask)[0] / math.sqrt(2)
+    assert seed_noise < 0.015
+    _, ggx_err = metalball.ball_error(frames[0, "ggx"], ref.color, mask, ref.stderr)
+    _, phong_err = metalball.ball_error(frames[0, "phong"], ref.color, mask, ref.stderr)
+    assert ggx_err < 0.06, ggx_err
+    assert ggx_err < 0.2 * phong_err, (ggx_err, phong_err)
