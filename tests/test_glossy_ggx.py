@@ -233,3 +233,20 @@ def test_tpfl_ggx_matches_the_ggx_reference_on_a_metal_ball(gl, tmp_path):
     _, phong_err = metalball.ball_error(frames[0, "phong"], ref.color, mask, ref.stderr)
     assert ggx_err < 0.06, ggx_err
     assert ggx_err < 0.2 * phong_err, (ggx_err, phong_err)
+
+
+def test_clearcoat_is_warned_about(tmp_path, recorder):
+    """No second lobe yet: an authored clearcoat > 0 is reported once per material, the material still read."""
+    from pxr import Sdf, Usd
+
+    from prtusd.testing import stages as stagegen
+    from prtusd.usd.stage import read_scene
+
+    stage_path = stagegen.sphere_over_plane(tmp_path / "coat.usda", segments=8, rings=4)
+    stage = Usd.Stage.Open(str(stage_path))
+    shader = stage.GetPrimAtPath("/World/Looks/SphereMat/PreviewSurface")
+    shader.CreateAttribute("inputs:clearcoat", Sdf.ValueTypeNames.Float).Set(0.8)
+    scene = read_scene(stage, report=recorder)
+    assert [w for w in recorder.warnings if "clearcoat" in w and "SphereMat" in w]
+    assert not [w for w in recorder.warnings if "FloorMat" in w]
+    assert len(scene.materials) >= 2

@@ -300,13 +300,13 @@ def lookup(roughness, cos_o, bands: int, table: LobeTable | None = None):
     n·v is interpolated in √μ (the node spacing); both are clipped to the table's range.
     """
     t = load_table() if table is None else table
-    bilerp = _bilinear(t, roughness, cos_o, bands)
+    bilerp = _table_interpolator(t, roughness, cos_o, bands)
     b = bands - 1
     return (bilerp(t.theta_d[..., b].astype(np.float64)), bilerp(t.zonal_a[..., b, :bands].astype(np.float64)),
             bilerp(t.zonal_b[..., b, :bands].astype(np.float64)))
 
 
-def _bilinear(t: LobeTable, roughness, cos_o, bands: int):
+def _table_interpolator(t: LobeTable, roughness, cos_o, bands: int):
     """The bilinear interpolation of (R, M, …) table arrays at (N,) roughness and n·v (in √μ), clipped."""
     if not 1 <= bands <= TABLE_BANDS:
         raise ValueError(f"the GGX lobe table holds 1 to {TABLE_BANDS} bands, {bands} asked")
@@ -328,7 +328,7 @@ def _bilinear(t: LobeTable, roughness, cos_o, bands: int):
 def lookup_axes(roughness, cos_o, bands: int, table: LobeTable | None = None):
     """Bilinear m-complete weights for ``bands`` bands at (N,) roughness and n·v: ``w_A, w_B (N, axis_count)``."""
     t = load_table() if table is None else table
-    bilerp = _bilinear(t, roughness, cos_o, bands)
+    bilerp = _table_interpolator(t, roughness, cos_o, bands)
     n = axis_count(bands)
     return bilerp(t.axes_a[..., :n].astype(np.float64)), bilerp(t.axes_b[..., :n].astype(np.float64))
 

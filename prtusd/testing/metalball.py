@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from prtusd.shmath.latlong import latlong_directions
+from prtusd.shmath.vec import unit
 from prtusd.testing import meshes
 from prtusd.testing import stages as stagegen
 from prtusd.usd.camera import choose_camera, view_setup
@@ -52,8 +53,7 @@ def ball_mask(stage, width: int, height: int, shrink: float = 0.97) -> np.ndarra
     ys, xs = np.mgrid[0:height, 0:width] + 0.5
     ndc = np.stack([2 * xs / width - 1, 1 - 2 * ys / height, np.ones_like(xs), np.ones_like(xs)], -1).reshape(-1, 4)
     far = ndc @ np.linalg.inv(view.view_proj).T
-    d = far[:, :3] / far[:, 3:] - view.eye
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = unit(far[:, :3] / far[:, 3:] - view.eye)
     oc = view.eye - np.asarray(CENTRE, float)
     b = d @ oc
     return (b * b - (oc @ oc - (shrink * RADIUS) ** 2) > 0).reshape(height, width)

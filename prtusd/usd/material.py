@@ -330,6 +330,8 @@ def _read_material(mat, tc, warn) -> Material:
     out.opacity = float(constant("opacity", 1.0))
     out.use_specular_workflow = bool(int(constant("useSpecularWorkflow", 0)))
     out.specular_color = np.array(constant("specularColor", (0.0, 0.0, 0.0)), dtype=np.float64)
+    if float(constant("clearcoat", 0.0)) > 0.0:
+        warn(f"material {path}: clearcoat is not shaded (no second lobe yet); rendered without it.")
 
     inp = shader.GetInput("diffuseColor")
     if not inp:
