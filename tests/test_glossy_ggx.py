@@ -4,7 +4,8 @@
   GGX lobe table equal the float64 expression
   :func:`prtusd.shmath.ggx_table.shade_table` (the same table, bilinear
   interpolation, m-complete lobe on its nested axes and F0 split), for
-  metals and dielectrics, views down to grazing, every band count 1 … 8.
+  metals and dielectrics, views down to grazing, every band count 1 … 8,
+  and with one bounce (T1 through the same split lobe).
 - A sharp sun adds the exact GGX slice (closed form on a floor seen from above).
 - Frames: TPFL on a metal ball against ``prtusd reference`` (GGX), within
   the measured fit loss plus the reference's noise, and far closer than the
@@ -124,6 +125,33 @@ def test_ggx_table_at_every_band_count(gl, bands):
         out = shade_points(gl, L, T, n, v, material, method=method)
         err = np.abs(out["lo"] - ggx_table.shade_table(L, T, n, v, material)) / bound(L, T, n, v, material)
         assert err.max() < 1.0, (method, err.max())
+
+
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
+def test_one_bounce_with_the_ggx_lobe(gl, method):
+    """BOUNCES 1: T1 is weighed by the same split lobe, F0·Σ T1 ρ_A + Σ T1 ρ_B, plus the diffuse indirect."""
+    material = MATERIALS["half-metal-0.7"]
+    L, T, n, v = random_points(seed=17, n=96)
+    rng = np.random.default_rng(4)
+    T1 = rng.normal(size=(T.shape[0], T.shape[1], 3)) * 0.3
+    T1[:, 0, :] = np.abs(T1[:, 0, :])
+    scale = np.array([1.5, 0.7, 2.25])
+    out = shade_points(gl, L, T, n, v, material, method=method, interreflection=T1, light_scale=scale)
+    rho_b = ggx_table.lobe_sh_axes(n, v, material.roughness, np.zeros(3), 5)[..., 0]
+    rho_a = ggx_table.lobe_sh_axes(n, v, material.roughness, np.ones(3), 5)[..., 0] - rho_b
+    albedo = np.asarray(material.diffuse_color, np.float64)
+    f0 = brdf.fresnel_f0(material, albedo)
+    F = brdf.schlick(f0, np.sum(unit(n) * ggx.clamp_view(unit(n), unit(v)), axis=1))
+    indirect = scale * (brdf.diffuse_weight(material, F) * albedo / math.pi * math.sqrt(4 * math.pi) * T1[:, 0, :]
+                        + f0 * np.einsum("nk,nkc->nc", rho_a, T1) + np.einsum("nk,nkc->nc", rho_b, T1))
+    expected = ggx_table.shade_table(L, T, n, v, material) + indirect
+    abs_a, abs_b = abs_lobes(n, v, material.roughness, 5)
+    tol = bound(L, T, n, v, material) + (TP_FLOAT32 + 5 * 2.0 ** -16) * scale * (
+        np.einsum("nk,nkc->nc", abs_a, np.abs(T1)) + np.einsum("nk,nkc->nc", abs_b, np.abs(T1))
+        + math.sqrt(4 * math.pi) / math.pi * np.abs(T1[:, 0, :]))
+    err = np.abs(out["lo"] - expected) / tol
+    assert err.max() < 1.0, err.max()
+    assert np.abs(indirect).max() > 100 * tol.max()                 # the bounce is far above the tolerance
 
 
 def test_phong_option_is_the_phong_expression_and_differs_from_ggx(gl):
