@@ -19,8 +19,10 @@ and the band count the rule picks: **the smallest B within 1.25× of the
 row's best**. Beside it, measured in the same run: the Phong lobe (TPFL
 ``--lobe phong``) at each band count, the baseline the GGX lobe replaces.
 Per band count: the transfer textures' bytes (as stored, both meshes) and
-TPFL's frames per second (median of ``--frames`` frames after a warm-up, at
-``--width``, on whatever OpenGL the machine has).
+TPFL's frames per second with either lobe (median of ``--frames`` frames
+after a warm-up, at ``--width``, on whatever OpenGL the machine has; the
+Phong lobe is the baseline of the GGX lobe's per-fragment table and B basis
+evaluations).
 """
 
 from __future__ import annotations
@@ -108,20 +110,20 @@ def main(argv=None) -> int:
                     resolution=args.resolution, samples=args.samples, bands=b, precision="half", seed=0,
                     jobs=args.jobs, time=None))
                 print(f"bake B={b}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-            fps = None
+            fps = {}
             for r in rough:
                 layer = look(baked, out / f"look-b{b}-r{r}.usda", r)
                 for lobe in ("ggx", "phong"):
                     rs = RenderSettings(width=w, height=h, method="tpfl", lobe=lobe, background="black")
                     with Renderer(str(layer), rs, gl=gl) as ren:
                         frame = ren.render(aovs=("color",)).color
-                        if fps is None and lobe == "ggx":
+                        if lobe not in fps:
                             walls = []
                             for _ in range(args.frames):
                                 t0 = time.perf_counter()
                                 ren.render(aovs=("color",))
                                 walls.append(time.perf_counter() - t0)
-                            fps = 1.0 / statistics.median(walls)
+                            fps[lobe] = 1.0 / statistics.median(walls)
                     err[r, b, lobe] = metalball.ball_error(frame, refs[r][0], mask, refs[r][1])[1]
             cost[b] = (texture_bytes(Path(str(baked).replace(".usda", ".textures"))), fps)
     noise = {r: float(np.sqrt(np.mean(refs[r][1][..., :3][mask] ** 2)) / np.sqrt(np.mean(refs[r][0][..., :3][mask] ** 2)))
@@ -137,7 +139,8 @@ def main(argv=None) -> int:
         cells = [f"{100 * err[r, b, 'ggx']:.2f}% ({100 * err[r, b, 'phong']:.1f}%)" for b in bands]
         print(f"| {r} | " + " | ".join(cells) + f" | {pick} | {100 * noise[r]:.2f}% |")
     print("| MB (stored) | " + " | ".join(f"{cost[b][0] / 2 ** 20:.2f}" for b in bands) + " | | |")
-    print("| TPFL FPS | " + " | ".join(f"{cost[b][1]:.0f}" for b in bands) + " | | |")
+    print("| TPFL FPS GGX (Phong) | " + " | ".join(f"{cost[b][1]['ggx']:.1f} ({cost[b][1]['phong']:.1f})"
+                                                  for b in bands) + " | | |")
     return 0
 
 
