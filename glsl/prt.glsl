@@ -36,7 +36,7 @@
 // corner's transfer, normal and view vector and interpolates the terms;
 // prt_combine then runs per fragment (albedo may be a texture).
 //
-// One bounce (BOUNCES 1): prt_shade_bounce(t, t1, n, v) adds T1 (the packed
+// One bounce (BOUNCES 1): prt_shade_bounce(t, t1, n, v, roughness) adds T1 (the packed
 // layout of interreflection.glsl, per unit light scale s = light_scale.rgb)
 // to the same two terms, so prt_combine weighs it as docs/conventions.md says:
 //   diffuse += s * sqrt(4 pi)/pi * T1_00

@@ -39,7 +39,9 @@ Resources
   tensor with ``tp_variant="dense"``), written once per delegate (one band
   count); TPFL's ``TpflMatrix`` uniform block, rewritten with
   ``tpfl_matrix(L)`` whenever the light is re-projected, and one per distinct
-  prim rotation in the per-prim table (bound per draw). Per material: the
+  prim rotation in the per-prim table (bound per draw). ``lobe="ggx"``: the
+  GGX lobe table texture (:func:`prtusd.render.glossy.lobe_table_texture`),
+  once per delegate, bound with each material. Per material: the Phong
   lobe's zonal factors (``lobe_window`` applied), F0 and the effective
   metallic, from :mod:`prtusd.shmath.brdf`.
 - Albedo textures (``UsdUVTexture`` on ``diffuseColor``): RGBA32F, sRGB
