@@ -31,7 +31,7 @@ import numpy as np
 
 from prtusd.core.output import atomic_output
 from prtusd.shmath import ggx_table as gt
-from prtusd.shmath import sh, triple, zonal
+from prtusd.shmath import ggx, sh, triple, zonal
 
 ROUGH = (0.1, 0.2, 0.4, 0.7, 1.0)
 COS = (1.0, 0.7, 0.4, 0.2, 0.05)
@@ -98,6 +98,41 @@ def measure_shading(n_lights: int = 32) -> None:
             print(f"| {r} | {mu} | " + " | ".join(cells) + " |")
 
 
+def measure_lobes(f0: float = 0.8) -> None:
+    """The glossy term of a point seen at n·v with p(μ) = 2μ (a sphere's pixels), unshadowed T, 6 l ≤ 2 lights:
+    relative RMS error against quadrature of the renderer's m-complete lobe (table, interpolated) and, in
+    (), the zonal fit, roughness × bands."""
+    mus = np.sqrt((np.arange(24) + 0.5) / 24)
+    rng = np.random.default_rng(0)
+    lights = [np.concatenate([[3.5], rng.normal(size=3) * 0.8, rng.normal(size=5) * 0.35]) for _ in range(6)]
+    print(f"glossy term, unshadowed T, F0 = {f0}, n·v over a sphere's pixels: m-complete lobe (zonal fit)")
+    print("| roughness | " + " | ".join(f"B={b}" for b in range(3, 9)) + " |")
+    print("|---|" + "---|" * 6)
+    n = np.array([[0.0, 0.0, 1.0]])
+    for rough in (0.1, 0.2, 0.4, 0.7, 1.0):
+        cells = []
+        for b in range(3, 9):
+            T = zonal.unshadowed_transfer(n, b).astype(np.float64)[0]
+            rows = []
+            for mu in mus:
+                l, ma, mb = gt.slice_nodes(rough, mu, gt.AXIS_NODES)
+                mass = f0 * ma + mb
+                v = ggx.view_local(mu)[None]
+                axes = gt.lobe_sh_axes(n, v, rough, np.full(3, f0), b)[0, :, 0]
+                zfit = gt.lobe_sh(n, v, rough, np.full(3, f0), b)[0, :, 0]
+                for light in lights:
+                    L = np.zeros(b * b)
+                    L[:9] = light
+                    exact = np.sum(mass * (sh.eval_basis(l, 3) @ light) * l[:, 2])
+                    rows.append((exact, float(np.ravel(triple.triple_product(L, T, axes))[0]),
+                                 float(np.ravel(triple.triple_product(L, T, zfit))[0])))
+            a = np.array(rows)
+            rms = math.sqrt(np.mean(a[:, 0] ** 2))
+            e = [math.sqrt(np.mean((a[:, c] - a[:, 0]) ** 2)) / rms for c in (1, 2)]
+            cells.append(f"{100 * e[0]:.1f}% ({100 * e[1]:.0f}%)")
+        print(f"| {rough} | " + " | ".join(cells) + " |", flush=True)
+
+
 def measure_axes_interpolation(table) -> None:
     """The m-complete lobe's only loss inside the band limit: its bilinear lookup between nodes."""
     print("m-complete lobe: bilinear lookup at cell midpoints vs fresh projection (relative L2 of ρ, F0 = 0.04 "
@@ -151,6 +186,7 @@ def main(argv=None) -> int:
     measure_shading()
     measure_interpolation(gt.load_table())
     measure_axes_interpolation(gt.load_table())
+    measure_lobes()
     return 0
 
 
