@@ -28,7 +28,7 @@ if PXR_UNUSABLE is not None:  # the imports below need pxr: one line and exit 2,
     sys.exit(2)
 
 from prtusd.core.errors import PrtError
-from prtusd.render.methods import METHOD_NAMES, SHADINGS
+from prtusd.render.methods import LOBES, METHOD_NAMES, SHADINGS
 from prtusd.tools.terminal import PrtGroup, emit_json
 from prtusd.usd import schema
 
@@ -301,7 +301,7 @@ def frames_options(func):
               help="1 adds one bounce of inter-reflected light from each mesh's inter-reflection texture "
                    "(prtusd bake --bounces 1), scaled by the dome's current intensity, exposure and colour; "
                    "meshes without one are reported and get none. 0 ignores those textures.")
-@click.option("--lobe", type=click.Choice(["ggx", "phong"]), default="ggx", show_default=True,
+@click.option("--lobe", type=click.Choice(LOBES), default="ggx", show_default=True,
               help="Glossy lobe of tp/tpfl: ggx is UsdPreviewSurface's GGX from its SH table (what prtusd "
                    "reference renders by default); phong the normalized cosⁿ lobe about r, for comparison.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,

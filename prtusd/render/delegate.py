@@ -73,7 +73,6 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.glossy import (
     LOBE_WINDOWS,
-    LOBES,
     TP_VARIANTS,
     GlossyMaterial,
     bind_lobe_table,
@@ -101,6 +100,7 @@ from prtusd.render.gpu import (
 )
 from prtusd.render.methods import (
     BOUNCES,
+    LOBES,
     SHADINGS,
     TEXTURE_PRECISIONS,
     by_name,

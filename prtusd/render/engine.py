@@ -53,8 +53,8 @@ from prtusd.core.errors import PrtError
 from prtusd.core.progress import Reporter, ensure
 from prtusd.render.context import GLContext
 from prtusd.render.delegate import RenderDelegate
-from prtusd.render.glossy import LOBE_WINDOWS, LOBES, TP_VARIANTS
-from prtusd.render.methods import SHADINGS, TEXTURE_PRECISIONS, by_name
+from prtusd.render.glossy import LOBE_WINDOWS, TP_VARIANTS
+from prtusd.render.methods import LOBES, SHADINGS, TEXTURE_PRECISIONS, by_name
 from prtusd.render.debugviews import DEBUG_VIEWS, MAP_VIEWS, DebugMaps, debug_values, error_image
 from prtusd.render.passes import AOVS, PassTimings, Targets, draw_frame, read_aovs
 from prtusd.render.sceneindex import RenderScene, SceneIndex

@@ -1,6 +1,6 @@
 """CPU side of glossy PRT (TP, TPFL): lobe and Fresnel uniforms, the GGX lobe table, the tripling and TPFL buffers.
 
-Two lobes (``lobe``, :data:`LOBES`; the shaders' ``LOBE_GGX``), both packed
+Two lobes (``lobe``, :data:`prtusd.render.methods.LOBES`; the shaders' ``LOBE_GGX``), both packed
 here for the GPU from :mod:`prtusd.shmath` so the renderer and the reference
 cannot drift. Per material the dielectric F0 and the effective metallic;
 per fragment ``F0 = lerp(F0_dielectric, albedo, m)`` and ``F = Schlick(F0, n·v)``.
@@ -73,9 +73,6 @@ import numpy as np
 
 from prtusd.render.gpu import UNIT_LOBE_TABLE, set_uniform
 from prtusd.shmath import brdf, ggx_table, triple
-
-LOBES = ("ggx", "phong")
-"""``lobe`` values: UsdPreviewSurface's GGX (the table) or the normalized cosⁿ lobe about r."""
 
 LOBE_WINDOWS = ("none", "hann", "lanczos")
 """``lobe_window`` values (:func:`prtusd.shmath.zonal.window` kinds)."""

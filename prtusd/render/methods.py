@@ -61,6 +61,9 @@ METHOD_NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
 #: The glossy ones.
 GLOSSY_METHODS: tuple[str, ...] = tuple(m.name for m in METHODS if m.glossy)
 
+LOBES = ("ggx", "phong")
+"""``--lobe``: the glossy lobe of tp/tpfl, UsdPreviewSurface's GGX from its SH table or the cosⁿ lobe
+about r (``LOBE_GGX``; :mod:`prtusd.render.glossy`)."""
 SHADINGS = ("fragment", "vertex")
 """``--shading``: transfer fetched per fragment, or sampled per corner (the classic PRT baseline)."""
 TEXTURE_PRECISIONS = {"float": "f4", "half": "f2"}
