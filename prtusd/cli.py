@@ -28,7 +28,7 @@ if PXR_UNUSABLE is not None:  # the imports below need pxr: one line and exit 2,
     sys.exit(2)
 
 from prtusd.core.errors import PrtError
-from prtusd.render.methods import METHOD_NAMES, SHADINGS
+from prtusd.render.methods import LOBES, METHOD_NAMES, SHADINGS
 from prtusd.tools.terminal import PrtGroup, emit_json
 from prtusd.usd import schema
 
@@ -302,7 +302,7 @@ def frames_options(func):
               help="1 adds one bounce of inter-reflected light from each mesh's inter-reflection texture "
                    "(prtusd bake --bounces 1), scaled by the dome's current intensity, exposure and colour; "
                    "meshes without one are reported and get none. 0 ignores those textures.")
-@click.option("--lobe", type=click.Choice(["ggx", "phong"]), default="ggx", show_default=True,
+@click.option("--lobe", type=click.Choice(LOBES), default="ggx", show_default=True,
               help="Glossy lobe of tp/tpfl: ggx is UsdPreviewSurface's GGX from its SH table (what prtusd "
                    "reference renders by default); phong the normalized cosⁿ lobe about r, for comparison.")
 @click.option("--msaa", type=click.IntRange(1, 64), default=4, show_default=True,
@@ -569,8 +569,9 @@ def _list_of(kind):
               help="Texture sizes.")
 @click.option("--precision", default="half,float", show_default=True, callback=_list_of(str),
               help="Texture precisions.")
-@click.option("--methods", default=",".join(METHOD_NAMES), show_default=True, callback=_list_of(str),
-              help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl with the full one.")
+@click.option("--methods", default=",".join((*METHOD_NAMES, "tpfl-phong")), show_default=True, callback=_list_of(str),
+              help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl (GGX lobe) with the "
+                   "full GGX one, tpfl-phong (tpfl with the Phong lobe) with the full Phong one.")
 @click.option("--camera", default=None, help="Camera prim path. Default: the stage's primary camera.")
 @click.option("--width", type=click.IntRange(1, 16384), default=None,
               help="Frame width. Default: 320, or from --height and the camera's aspect.")

@@ -191,9 +191,9 @@ def test_glsl_one_bounce_equals_the_float64_expression(gl, method, name):
     assert (err / bound).max() < 1.0, f"{(err / bound).max():.3g} of the bound"
     assert np.abs(indirect).max() > 100 * bound.max()             # the bounce is far above the tolerance
     # T1 = 0 leaves the direct shading bit for bit.
-    plain = shade_points(gl, L, T, normals, views, material, method=method)
-    zero = shade_points(gl, L, T, normals, views, material, method=method, interreflection=np.zeros_like(T1),
-                        light_scale=scale)
+    plain = shade_points(gl, L, T, normals, views, material, lobe="phong", method=method)
+    zero = shade_points(gl, L, T, normals, views, material, lobe="phong", method=method,
+                        interreflection=np.zeros_like(T1), light_scale=scale)
     np.testing.assert_array_equal(zero["lo"], plain["lo"])
 
 

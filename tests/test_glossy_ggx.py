@@ -3,8 +3,10 @@
 - At points (the probe target, prtusd.testing.probe): TP and TPFL with the
   GGX lobe table equal the float64 expression
   :func:`prtusd.shmath.ggx_table.shade_table` (the same table, bilinear
-  interpolation, dominant direction and F0 split), for metals and
-  dielectrics, views down to grazing, every band count 1 … 8.
+  interpolation, m-complete lobe on its nested axes and F0 split), for
+  metals and dielectrics, views down to grazing, every band count 1 … 8,
+  and with one bounce (T1 through the same split lobe).
+- A sharp sun adds the exact GGX slice (closed form on a floor seen from above).
 - Frames: TPFL on a metal ball against ``prtusd reference`` (GGX), within
   the measured fit loss plus the reference's noise, and far closer than the
   Phong lobe; the Phong option still renders the Phong expression.
@@ -14,10 +16,10 @@ Tolerances (points)
 TP_FLOAT32 of tests/test_glossy.py (the triple product in float32, relative
 to the absolute scale Σ|C||L||T||ρ| of each term), plus the table lookup in
 float32: the coordinate ``x = (√μ − √μ₀)/(1 − √μ₀)·32`` carries a few ulp of
-32, 2⁻¹⁸ of a node spacing, so each interpolated value errs by ≤ 2⁻¹⁸ of the
-largest value of its cell; θ_d's error moves d by as much, which changes
-y_lm(d) by ≤ l·2⁻¹⁸ relative. TABLE = B·2⁻¹⁶ (a factor 4 over that) of the
-same absolute scale.
+32, 2⁻¹⁸ of a node spacing, so each interpolated weight errs by ≤ 2⁻¹⁸ of the
+largest weight of its cell. TABLE = B·2⁻¹⁶ (a margin of 4B over that) of the
+same absolute scale, where the lobe's scale is Σ_j |w_lj||y_lm(d_j)| (the
+axes' terms before they cancel; ≤ 2.7× the coefficients, ggx_table's docs).
 """
 
 from __future__ import annotations
@@ -27,8 +29,10 @@ import math
 import numpy as np
 import pytest
 
+from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.render.methods import GLOSSY_METHODS
 from prtusd.shmath import brdf, ggx, ggx_table, sh, triple
+from prtusd.testing import meshes
 from prtusd.testing.probe import shade_points
 from prtusd.usd.material import Material
 
@@ -74,11 +78,27 @@ def abs_triple(L, T, rho):
     return np.abs(T[:, t.j] * rho[:, t.k]) @ (np.abs(t.value)[:, None] * np.abs(L[t.i]))
 
 
+def abs_lobes(n, v, roughness, bands):
+    """Σ_j |w_A,lj||y_lm(d_j)| and the same for ρ_B, (N, B²) each: the lobes' terms before they cancel."""
+    n, v = unit(n), unit(v)
+    mu = np.sum(n * ggx.clamp_view(n, v), axis=1)
+    wa, wb = ggx_table.lookup_axes(np.full(mu.shape, roughness), mu, bands)
+    tang = ggx_table.reflection_tangent(n, v)
+    out = [np.zeros((n.shape[0], bands * bands)) for _ in range(2)]
+    for j in range(bands):
+        y = np.abs(sh.eval_basis(math.cos(ggx_table.AXIS_ANGLES[j]) * n + math.sin(ggx_table.AXIS_ANGLES[j]) * tang,
+                                 bands))
+        for b in range(j, bands):
+            k = ggx_table.axis_count(b) + j
+            for o, w in zip(out, (wa, wb)):
+                o[:, b * b:(b + 1) ** 2] += np.abs(w[:, k, None]) * y[:, b * b:(b + 1) ** 2]
+    return out
+
+
 def bound(L, T, n, v, material):
     """(TP_FLOAT32 + TABLE)·(F0·|ρ_A| + |ρ_B| triple scales + the diffuse scale) per point (module docs)."""
     bands = sh.bands_of(L.shape[0])
-    rho_b = ggx_table.lobe_sh(n, v, material.roughness, np.zeros(3), bands)[..., 0]
-    rho_a = ggx_table.lobe_sh(n, v, material.roughness, np.ones(3), bands)[..., 0] - rho_b
+    rho_a, rho_b = abs_lobes(n, v, material.roughness, bands)
     f0 = brdf.fresnel_f0(material, material.diffuse_color)
     scale = f0 * abs_triple(L, T, rho_a) + abs_triple(L, T, rho_b) + np.abs(T) @ np.abs(L) / math.pi
     return (TP_FLOAT32 + bands * 2.0 ** -16) * scale + 1e-7
@@ -107,6 +127,33 @@ def test_ggx_table_at_every_band_count(gl, bands):
         assert err.max() < 1.0, (method, err.max())
 
 
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
+def test_one_bounce_with_the_ggx_lobe(gl, method):
+    """BOUNCES 1: T1 is weighed by the same split lobe, F0·Σ T1 ρ_A + Σ T1 ρ_B, plus the diffuse indirect."""
+    material = MATERIALS["half-metal-0.7"]
+    L, T, n, v = random_points(seed=17, n=96)
+    rng = np.random.default_rng(4)
+    T1 = rng.normal(size=(T.shape[0], T.shape[1], 3)) * 0.3
+    T1[:, 0, :] = np.abs(T1[:, 0, :])
+    scale = np.array([1.5, 0.7, 2.25])
+    out = shade_points(gl, L, T, n, v, material, method=method, interreflection=T1, light_scale=scale)
+    rho_b = ggx_table.lobe_sh_axes(n, v, material.roughness, np.zeros(3), 5)[..., 0]
+    rho_a = ggx_table.lobe_sh_axes(n, v, material.roughness, np.ones(3), 5)[..., 0] - rho_b
+    albedo = np.asarray(material.diffuse_color, np.float64)
+    f0 = brdf.fresnel_f0(material, albedo)
+    F = brdf.schlick(f0, np.sum(unit(n) * ggx.clamp_view(unit(n), unit(v)), axis=1))
+    indirect = scale * (brdf.diffuse_weight(material, F) * albedo / math.pi * math.sqrt(4 * math.pi) * T1[:, 0, :]
+                        + f0 * np.einsum("nk,nkc->nc", rho_a, T1) + np.einsum("nk,nkc->nc", rho_b, T1))
+    expected = ggx_table.shade_table(L, T, n, v, material) + indirect
+    abs_a, abs_b = abs_lobes(n, v, material.roughness, 5)
+    tol = bound(L, T, n, v, material) + (TP_FLOAT32 + 5 * 2.0 ** -16) * scale * (
+        np.einsum("nk,nkc->nc", abs_a, np.abs(T1)) + np.einsum("nk,nkc->nc", abs_b, np.abs(T1))
+        + math.sqrt(4 * math.pi) / math.pi * np.abs(T1[:, 0, :]))
+    err = np.abs(out["lo"] - expected) / tol
+    assert err.max() < 1.0, err.max()
+    assert np.abs(indirect).max() > 100 * tol.max()                 # the bounce is far above the tolerance
+
+
 def test_phong_option_is_the_phong_expression_and_differs_from_ggx(gl):
     """``lobe="phong"`` shades brdf.shade_reference; the GGX frame differs from it by far more than rounding."""
     material = MATERIALS["metal-0.4"]
@@ -131,3 +178,103 @@ def test_glossy_b_carries_the_grazing_fresnel(gl):
     assert out["glossy_b"][0, 0] < 1e-3 * out["glossy"][0, 0]
     assert out["glossy_b"][1, 0] > 5.0 * 0.05 * out["glossy"][1, 0]
     assert ggx.COS_VIEW_MIN == 0.01                                  # the shader's GGX_COS_VIEW_MIN
+
+
+def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder):
+    """A floor seen from straight above (v = n) under a sharp sun at elevation β, no dome:
+    Lo = (1−F)·ρ/π·E·sin β + E·sin β·(F0·a + b), f_s = F0·a + b the exact GGX slice (ggx.specular_parts)."""
+    from pxr import UsdGeom
+
+    beta, albedo, E, roughness = math.radians(50.0), 0.5, 2.0, 0.45
+    b = stage_builder("ggx_sun.usda")
+    mat = b.material("FloorMat", diffuse_color=(albedo,) * 3, roughness=roughness, ior=1.5)
+    b.mesh("Floor", meshes.plane(2.0), material=mat)
+    b.distant(intensity=E, angle=0.0, direction=[math.cos(beta), math.sin(beta), 0.0])
+    cam = b.camera(eye=[0.0, 3.0, 0.0], target=[0.0, 0.0, 0.0], up=[0.0, 0.0, -1.0], focal_length=12.0,
+                   aperture=(20.0, 20.0))
+    UsdGeom.Camera(b.stage.GetPrimAtPath(cam)).CreateProjectionAttr("orthographic")
+    with Renderer(b.save(), RenderSettings(width=16, height=16, msaa=1, method="tpfl", bands=5), None, gl=gl) as r:
+        frame = r.render()
+        material = r.delegate.materials[0].material
+    n = np.array([[0.0, 1.0, 0.0]])
+    l = np.array([[math.cos(beta), math.sin(beta), 0.0]])
+    base, w = ggx.specular_parts(n, n, l, ggx.alpha_of(roughness))
+    f0 = brdf.fresnel_f0(material, np.full(3, albedo))
+    F = brdf.schlick(f0, 1.0)
+    x = math.sin(beta)
+    want = (1 - F) * albedo / math.pi * E * x + E * x * (f0 * base * (1 - w) + base * w)
+    assert float(base[0]) > 0.05                          # the sun sits inside the lobe
+    lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
+    assert lo.shape[0] > 150
+    np.testing.assert_allclose(lo, np.broadcast_to(want, lo.shape), rtol=1e-4)
+
+
+@pytest.mark.parametrize("roughness,mu", [(0.125, 0.25), (0.40625, 0.5), (0.71875, 0.01)])
+def test_stored_axis_weights_reproduce_the_full_projection(roughness, mu):
+    """At table nodes the stored weights on the nested axes give the lobe's whole B-band projection
+    (every m), at the stored quadrature (AXIS_NODES), to float32 and the lstsq's rounding."""
+    t = ggx_table.load_table()
+    i = int(np.argmin(np.abs(t.roughness - roughness)))
+    j = int(np.argmin(np.abs(t.cos_view - mu)))
+    r, m = float(t.roughness[i]), float(t.cos_view[j])
+    l, ma, mb = ggx_table.slice_nodes(r, m, ggx_table.AXIS_NODES)
+    n = np.array([[0.0, 0.0, 1.0]])
+    v = ggx.view_local(m)[None]
+    for f0 in (0.04, 1.0):
+        full = (f0 * ma + mb) @ sh.eval_basis(l, 8)
+        axes = ggx_table.lobe_sh_axes(n, v, r, np.full(3, f0), 8)[0, :, 0]
+        assert np.abs(axes - full).max() < 1e-5 * np.abs(full).max(), (f0, np.abs(axes - full).max())
+
+
+def test_tpfl_ggx_matches_the_ggx_reference_on_a_metal_ball(gl, tmp_path):
+    """The issue's scene, small: TPFL (GGX lobe) against ``prtusd reference`` over the ball's pixels.
+
+    A 64² × 64-ray bake (B = 5) of a 32-segment ball, 96 × 54 px, the
+    reference at 128 spp with its noise removed (metalball.ball_error).
+    Bound: the issue's 4 % at roughness 0.4 for the default bake, plus 2 %
+    for this bake's coarser transfer: its seed-to-seed noise (measured here,
+    ≈ 1.2 %, asserted below 1.5 %) and the 64² texels and 32 segments
+    (≈ 1 % more than the default bake's 3.5 % at 480 px, docs/conventions.md).
+    The Phong lobe misses by ≈ 29 % (the issue: 30 %); GGX must be five times closer.
+    """
+    from prtusd import reference
+    from prtusd.bake import pipeline
+    from prtusd.bake import settings as bake
+    from prtusd.testing import metalball
+
+    stage = metalball.metal_ball(tmp_path / "ball.usda", 0.4, segments=32, rings=16)
+    frames = {}
+    for seed in (0, 1):
+        baked = tmp_path / f"baked{seed}.usda"
+        pipeline.bake_stage(str(stage), str(baked), bake.BakeSettings.fixed(
+            resolution=64, samples=64, bands=5, precision="half", seed=seed, jobs=2, time=None))
+        for lobe in ("ggx", "phong") if seed == 0 else ("ggx",):
+            settings = RenderSettings(width=96, height=54, method="tpfl", lobe=lobe, background="black")
+            with Renderer(str(baked), settings, gl=gl) as r:
+                frames[seed, lobe] = r.render(aovs=("color",)).color
+    ref = reference.render(str(stage), reference.ReferenceSettings(width=96, spp=128, background="black", jobs=2))
+    mask = metalball.ball_mask(stage, 96, 54)
+    assert mask.sum() > 500
+    seed_noise = metalball.ball_error(frames[0, "ggx"], frames[1, "ggx"], mask)[0] / math.sqrt(2)
+    assert seed_noise < 0.015
+    _, ggx_err = metalball.ball_error(frames[0, "ggx"], ref.color, mask, ref.stderr)
+    _, phong_err = metalball.ball_error(frames[0, "phong"], ref.color, mask, ref.stderr)
+    assert ggx_err < 0.06, ggx_err
+    assert ggx_err < 0.2 * phong_err, (ggx_err, phong_err)
+
+
+def test_clearcoat_is_warned_about(tmp_path, recorder):
+    """No second lobe yet: an authored clearcoat > 0 is reported once per material, the material still read."""
+    from pxr import Sdf, Usd
+
+    from prtusd.testing import stages as stagegen
+    from prtusd.usd.stage import read_scene
+
+    stage_path = stagegen.sphere_over_plane(tmp_path / "coat.usda", segments=8, rings=4)
+    stage = Usd.Stage.Open(str(stage_path))
+    shader = stage.GetPrimAtPath("/World/Looks/SphereMat/PreviewSurface")
+    shader.CreateAttribute("inputs:clearcoat", Sdf.ValueTypeNames.Float).Set(0.8)
+    scene = read_scene(stage, report=recorder)
+    assert [w for w in recorder.warnings if "clearcoat" in w and "SphereMat" in w]
+    assert not [w for w in recorder.warnings if "FloorMat" in w]
+    assert len(scene.materials) >= 2

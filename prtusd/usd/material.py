@@ -381,6 +381,8 @@ def _read_material(mat, tc, warn) -> Material:
     out.specular_color = np.array(constant("specularColor", (0.0, 0.0, 0.0)), dtype=np.float64)
     out.opacity_threshold = float(constant("opacityThreshold", 0.0))
     out.opacity_mode = str(constant("opacityMode", "transparent"))
+    if float(constant("clearcoat", 0.0)) > 0.0:
+        warn(f"material {path}: clearcoat is not shaded (no second lobe yet); rendered without it.")
 
     inp = shader.GetInput("diffuseColor")
     if not inp:
