@@ -545,7 +545,6 @@ def check_command(stage, as_json, report) -> None:
 
 def _list_of(kind):
     """A click callback turning ``"16,64,256"`` into a tuple of ``kind``."""
-
     def parse(ctx, param, value):
         try:
             items = tuple(kind(v.strip()) for v in value.split(",") if v.strip())
@@ -554,7 +553,6 @@ def _list_of(kind):
         if not items:
             raise click.BadParameter("needs at least one value")
         return items
-
     return parse
 
 
@@ -565,10 +563,8 @@ def _list_of(kind):
                    "rows already in its results.csv are kept and skipped.")
 @click.option("--samples", default="16,64,256", show_default=True, callback=_list_of(int), help="Rays per texel.")
 @click.option("--bands", default="2,3,5", show_default=True, callback=_list_of(int), help="SH bands (at most 8).")
-@click.option("--resolution", default="128,256,512", show_default=True, callback=_list_of(int),
-              help="Texture sizes.")
-@click.option("--precision", default="half,float", show_default=True, callback=_list_of(str),
-              help="Texture precisions.")
+@click.option("--resolution", default="128,256,512", show_default=True, callback=_list_of(int), help="Texture sizes.")
+@click.option("--precision", default="half,float", show_default=True, callback=_list_of(str), help="Precisions.")
 @click.option("--methods", default=",".join((*METHOD_NAMES, "tpfl-phong")), show_default=True, callback=_list_of(str),
               help="Render methods; diffuse is compared with the diffuse reference, tp/tpfl (GGX lobe) with the "
                    "full GGX one, tpfl-phong (tpfl with the Phong lobe) with the full Phong one.")
@@ -584,8 +580,7 @@ def _list_of(kind):
                    "Default: 16 × the largest --samples.")
 @click.option("--grid", is_flag=True, help="Every combination instead of one factor at a time around "
                                           "samples 64, bands 5, resolution 256, half.")
-@click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True,
-              help="Worker threads of bakes and references; 0 uses every core.")
+@click.option("--jobs", type=click.IntRange(0, 1024), default=0, show_default=True, help="Threads; 0: all.")
 @click.option("--contact-sheet", "contact_sheet", default=None, type=click.Path(dir_okay=False),
               help="Also write a PNG with, per row of the table, the frame, the reference and the FLIP error map "
                    "side by side, labelled with the row's figures (needs matplotlib: prtusd[plot]).")

@@ -103,6 +103,7 @@ from prtusd.render.gpu import (
     pack_vec4,
     set_uniform,
 )
+from prtusd.render.meshres import Draw, MeshResource, mesh_buffers
 from prtusd.render.methods import (
     BOUNCES,
     LOBES,
@@ -130,45 +131,6 @@ from prtusd.store.textures import read_sh_texture
 from prtusd.usd import assets
 from prtusd.usd.lights import LightSet
 from prtusd.usd.material import Material, load_albedo_texture
-
-
-@dataclass
-class Draw:
-    material: int
-    first: int       # first index in the index buffer
-    count: int       # number of indices
-
-
-@dataclass
-class MeshResource:
-    rmesh: RenderMesh
-    buffers: dict
-    index_buffer: object
-    draws: list[Draw]
-    transfer: TransferTexture | None
-    corner_transfer: object | None = None
-    interreflection: TransferTexture | None = None   # T1 (bounces=1 only)
-    corner_interreflection: object | None = None     # vertex shading's per-corner T1
-    vaos: dict = field(default_factory=dict)
-
-    def vao(self, ctx, prog):
-        """The vertex array of this mesh for ``prog`` (attributes it lacks are left out)."""
-        key = prog.glo
-        if key not in self.vaos:
-            content = [(buf, fmt, name) for name, (buf, fmt) in self.buffers.items() if name in prog]
-            self.vaos[key] = ctx.vertex_array(prog, content, index_buffer=self.index_buffer,
-                                              index_element_size=4)
-        return self.vaos[key]
-
-    def release(self) -> None:
-        for vao in self.vaos.values():
-            vao.release()
-        for buf, _ in self.buffers.values():
-            buf.release()
-        self.index_buffer.release()
-        for buf in (self.corner_transfer, self.corner_interreflection):
-            if buf is not None:
-                buf.release()
 
 
 @dataclass
@@ -495,21 +457,8 @@ class RenderDelegate:
         nrm = np.ascontiguousarray(mesh.normals, dtype=np.float32)
         uv = rm.transfer_uv if rm.transfer_uv is not None else np.zeros((corners, 2), np.float32)
         st = corner_st(mesh, scene.materials, corners)
-        buffers = {
-            "a_position": (self.ctx.buffer(pos.tobytes()), "3f"),
-            "a_normal": (self.ctx.buffer(nrm.tobytes()), "3f"),
-            "a_transfer_uv": (self.ctx.buffer(np.ascontiguousarray(uv, np.float32).tobytes()), "2f"),
-            "a_st": (self.ctx.buffer(st.tobytes()), "2f"),
-            "a_color": (self.ctx.buffer(corner_colors(mesh, scene.materials, corners).tobytes()), "3f"),
-        }
-        tri_mat = mesh.face_material[mesh.tri_face] if mesh.triangle_count else np.zeros(0, np.int32)
-        order = np.argsort(tri_mat, kind="stable")
-        tris = np.ascontiguousarray(mesh.triangles[order], dtype=np.int32)
-        draws = []
-        if tris.size:
-            mats, starts, counts = np.unique(tri_mat[order], return_index=True, return_counts=True)
-            draws = [Draw(int(m), int(s) * 3, int(c) * 3) for m, s, c in zip(mats, starts, counts)]
-        index_buffer = self.ctx.buffer(tris.tobytes() if tris.size else np.zeros(3, np.int32).tobytes())
+        buffers, index_buffer, draws = mesh_buffers(self.ctx, mesh, pos, nrm, uv, st,
+                                                    corner_colors(mesh, scene.materials, corners))
         transfer = self._transfer_texture(rm.transfer) if rm.transfer is not None else None
         t1 = None
         if self.bounces and rm.transfer is not None and rm.transfer.interreflection_file:
