@@ -344,7 +344,7 @@ def bench_sheet_rows(bench: "_Bench", rows: list[dict]) -> list[SheetRow]:
     ``flip`` column (the same pixels) and :func:`sheet_figures`."""
     out = []
     for row in rows:
-        model = by_name(row["method"]).reference_model
+        model = reference_key(row["method"])
         ref = bench.reference(model)
         frame = read_image(bench.frames_dir / f"{row['key']}.{row['method']}.exr")
         out.append(SheetRow([(f"{row['method']} {row['key']}", display(frame)),
