@@ -169,3 +169,20 @@ def test_asset_scope_bakes_the_prototype_the_same_way(sets, tmp_path):
     inputs = StageInputs(stage)
     for path in [f"{PROTOTYPE}/Geom/{p}" for p in PARTS] + ["/World/Floor"]:
         assert inputs.transfer(path, inputs.record(path)).state == "fresh", path
+
+
+def test_proto_indices_out_of_range_drop_only_those_instances(tmp_path):
+    b = StageBuilder(tmp_path / "bad.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos", translate=(0, 1, 0))
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 5, 0, -1]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(4)]))
+    sc = read_scene(b.save())
+    assert any("/World/Scatter has protoIndices out of range" in w for w in sc.warnings)
+    got = {m.path: m for m in sc.meshes if m.source is not None}
+    assert sorted(got) == ["/World/Scatter/__prtInstance0/Box/M", "/World/Scatter/__prtInstance2/Box/M"]
+    # the prototype root's own (0, 1, 0) still counted once for the instances kept
+    np.testing.assert_allclose(got["/World/Scatter/__prtInstance2/Box/M"].points, meshes.box(0.1).points + [2, 1, 0],
+                               atol=1e-6)

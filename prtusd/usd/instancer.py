@@ -110,13 +110,23 @@ def instance_matrices(prim: Usd.Prim, tc) -> tuple[np.ndarray, np.ndarray, np.nd
     mask = np.asarray(inst.ComputeMaskAtTime(time) or [True] * len(proto), dtype=bool)
     if len(mask) != len(proto):
         mask = np.ones(len(proto), bool)
-    xforms = inst.ComputeInstanceTransformsAtTime(time, time)
+    roots = prototype_roots(prim)
+    # one protoIndex out of range fails USD's whole computation with the prototype roots' transforms:
+    # then they are left out there and multiplied in here, for the instances whose index is in range
+    valid = (proto >= 0) & (proto < len(roots))
+    own = bool(valid.all()) or len(proto) == 0
+    xforms = inst.ComputeInstanceTransformsAtTime(
+        time, time, UsdGeom.PointInstancer.IncludeProtoXform if own else UsdGeom.PointInstancer.ExcludeProtoXform)
     if xforms is None or len(proto) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
     matrices = np.array(xforms, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
     kept = np.flatnonzero(mask)
     if len(matrices) != len(kept):      # USD could not compute them (mismatched arrays): no instance
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
+    if not own:
+        for n, i in enumerate(proto[kept]):
+            if 0 <= i < len(roots) and roots[i] and roots[i].IsA(UsdGeom.Xformable):
+                matrices[n] = matrices[n] @ to_matrix(UsdGeom.Xformable(roots[i]).GetLocalTransformation(time))
     return kept, proto[kept], matrices
 
 
