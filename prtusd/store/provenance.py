@@ -214,15 +214,24 @@ def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, setti
 
 # The light's hashes (light_distribution_hash, light_image_hash, light_frame_hash) are prtusd.store.lighthash's.
 
-def _material_parts(mat) -> tuple:
-    tex = mat.diffuse_texture
-    tex_parts = None if tex is None else (
+def _texture_parts(tex) -> tuple | None:
+    return None if tex is None else (
         tex.st_primvar, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
         np.asarray(tex.bias, np.float64), tex.source_color_space, tex.output,
         np.asarray(tex.fallback, np.float64), file_digest(tex.file))
-    return (np.asarray(mat.diffuse_color, np.float64), tex_parts, float(mat.roughness), float(mat.metallic),
-            float(mat.ior), bool(mat.use_specular_workflow), np.asarray(mat.specular_color, np.float64),
-            float(mat.opacity))
+
+
+def _material_parts(mat) -> tuple:
+    parts = (np.asarray(mat.diffuse_color, np.float64), _texture_parts(mat.diffuse_texture), float(mat.roughness),
+             float(mat.metallic), float(mat.ior), bool(mat.use_specular_workflow),
+             np.asarray(mat.specular_color, np.float64), float(mat.opacity))
+    # what T1's hits also read (interreflection: the metallic texture, a primvar reader's colour); only
+    # where present, so a material without them hashes as before
+    metallic = (getattr(mat, "textures", None) or {}).get("metallic")
+    color = getattr(mat, "color_primvar", None)
+    if metallic is not None or color:
+        parts += ("t1-inputs", _texture_parts(metallic), color)
+    return parts
 
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
@@ -233,8 +242,10 @@ def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
     reach or a renamed prim changes nothing."""
     mats = [digest(*_material_parts(m)) for m in scene.materials]
     textured = {t.st_primvar for t in (m.diffuse_texture for m in scene.materials) if t is not None}
+    textured |= {m.st_primvar for m in scene.materials if (getattr(m, "textures", None) or {}).get("metallic")}
     if textured:
         textured.add("st")
+    textured |= {m.color_primvar for m in scene.materials if getattr(m, "color_primvar", None)}
     chosen = set(paths) if paths is not None else None
     per_mesh = []
     for mesh in scene.meshes:
