@@ -225,13 +225,9 @@ def _material_parts(mat) -> tuple:
     parts = (np.asarray(mat.diffuse_color, np.float64), _texture_parts(mat.diffuse_texture), float(mat.roughness),
              float(mat.metallic), float(mat.ior), bool(mat.use_specular_workflow),
              np.asarray(mat.specular_color, np.float64), float(mat.opacity))
-    # what T1's hits also read (interreflection: the metallic texture, a primvar reader's colour); only
-    # where present, so a material without them hashes as before
-    metallic = (getattr(mat, "textures", None) or {}).get("metallic")
-    color = getattr(mat, "color_primvar", None)
-    if metallic is not None or color:
-        parts += ("t1-inputs", _texture_parts(metallic), color)
-    return parts
+    # what T1's hits also read (the metallic texture, a primvar reader's colour); a material without them as before
+    metallic, color = (getattr(mat, "textures", None) or {}).get("metallic"), getattr(mat, "color_primvar", None)
+    return parts + ("t1-inputs", _texture_parts(metallic), color) if metallic is not None or color else parts
 
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
