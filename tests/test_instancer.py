@@ -186,3 +186,26 @@ def test_proto_indices_out_of_range_drop_only_those_instances(tmp_path):
     # the prototype root's own (0, 1, 0) still counted once for the instances kept
     np.testing.assert_allclose(got["/World/Scatter/__prtInstance2/Box/M"].points, meshes.box(0.1).points + [2, 1, 0],
                                atol=1e-6)
+
+
+def test_a_moving_instancer_is_warned_about_and_its_reach_reads_stale(tmp_path):
+    asset = rock_asset(tmp_path / "rock.usda")
+    path = scatter_set(tmp_path / "moving.usda", asset=asset, count=4, spread=0.5)
+    stage = Usd.Stage.Open(str(path))
+    positions = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Scatter")).GetPositionsAttr()
+    rest = positions.Get()
+    positions.Set(rest, 1.0)
+    positions.Set(Vt.Vec3fArray([p + Gf.Vec3f(0, 50, 0) for p in rest]), 2.0)      # lifted far off the floor
+    stage.Save()
+    out = tmp_path / "moving_baked.usda"
+    result = bake_stage(str(path), str(out), BakeSettings(resolution=32, samples=8, bands=2, time=1.0))
+    assert any("PointInstancer(s) have time-sampled instances" in w and "/World/Scatter" in w
+               for w in result.warnings)
+    inputs = StageInputs(Usd.Stage.Open(str(out)))
+    body = f"{PROTOTYPE}/Geom/Body"
+    assert [inputs.transfer("/World/Floor", inputs.record("/World/Floor"), t).state for t in (1.0, 2.0)] == \
+        ["fresh", "stale"]
+    assert inputs.transfer(body, inputs.record(body), 2.0).state == "fresh"
+    static = scatter_set(tmp_path / "static.usda", asset=asset, count=4, spread=0.5)
+    assert not any("PointInstancer(s)" in w for w in bake_stage(str(static), str(tmp_path / "s.usda"), BakeSettings(
+        resolution=32, samples=8, bands=2)).warnings)

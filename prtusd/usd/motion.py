@@ -9,12 +9,17 @@ so a prim that moves alone stays fresh (asset scope: always, it is judged
 in its asset); a frame where it moves relative to what its rays reach, or
 where a moving prim comes within another's reach, reads stale, and
 ``render --frames`` says so per frame; deforming points are stale off the
-baked frame.
+baked frame. A PointInstancer whose instances move (a time-sampled
+attribute of its own, ``positions``, ``protoIndices``, …, or its transform)
+is said so too: its prototypes, baked alone, stay fresh; what its instances
+reach reads stale where they moved.
 """
 
 from __future__ import annotations
 
 from pxr import Sdf, UsdGeom
+
+from prtusd.usd.instancer import instancers
 
 
 def _when(time: float | None) -> str:
@@ -61,4 +66,21 @@ def motion_warnings(stage, paths, time: float | None) -> list[str]:
         more = f" (and {len(deforming) - 1} more)" if len(deforming) > 1 else ""
         out.append(f"{len(deforming)} baked mesh(es) have time-sampled points ({deforming[0]}{more}): the bake "
                    f"holds their shape at {_when(time)}; other frames read stale.")
+    moved = [str(p.GetPath()) for p in instancers(stage)
+             if UsdGeom.Xformable(p).TransformMightBeTimeVarying() or _moves_above(p)
+             or any(a.ValueMightBeTimeVarying() for a in p.GetAttributes())]
+    if moved:
+        more = f" (and {len(moved) - 1} more)" if len(moved) > 1 else ""
+        out.append(f"{len(moved)} PointInstancer(s) have time-sampled instances or transforms ({moved[0]}{more}); "
+                   f"the bake is for {_when(time)}: the prototypes, baked alone, stay fresh, and the prims their "
+                   "instances reach read stale on the frames the instances moved (render --frames says which).")
     return out
+
+
+def _moves_above(prim) -> bool:
+    parent = prim.GetParent()
+    while parent and not parent.IsPseudoRoot():
+        if parent.IsA(UsdGeom.Xformable) and UsdGeom.Xformable(parent).TransformMightBeTimeVarying():
+            return True
+        parent = parent.GetParent()
+    return False
