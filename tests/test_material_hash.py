@@ -9,6 +9,7 @@ none of them hashes as it did before they were read.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import OpenImageIO as oiio
 
 from prtusd.store.provenance import materials_hash
@@ -51,3 +52,21 @@ def test_a_primvar_reader_colour_changes_the_materials_hash(stage_builder):
         b.dome(intensity=1.0)
         hashes.append(_hash(b))
     assert hashes[0] != hashes[1]
+
+
+def test_time_sampled_material_inputs_are_read_at_the_scene_time(stage_builder):
+    from pxr import Sdf, UsdShade
+
+    b = stage_builder("animated.usda")
+    mat = b.material("Card", diffuse_color=(0.8, 0.8, 0.8), opacity=0.6)
+    b.mesh("Card", plane(1.0), material=mat)
+    b.dome(intensity=1.0)
+    sh = UsdShade.Shader(b.stage.GetPrimAtPath(f"{mat}/PreviewSurface"))
+    for name, (v1, v2) in {"opacityThreshold": (0.5, 0.7), "roughness": (0.2, 0.9)}.items():
+        attr = sh.GetInput(name) or sh.CreateInput(name, Sdf.ValueTypeNames.Float)
+        attr.GetAttr().Set(v1, 1.0)
+        attr.GetAttr().Set(v2, 2.0)
+    stage = open_stage(str(b.save()))
+    for time, (threshold, roughness) in ((1.0, (0.5, 0.2)), (2.0, (0.7, 0.9))):
+        card = read_scene(stage, time=time).materials[0]
+        assert (card.opacity_threshold, card.roughness) == pytest.approx((threshold, roughness)), time

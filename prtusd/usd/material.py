@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import OpenImageIO as oiio
-from pxr import UsdGeom, UsdShade
+from pxr import Usd, UsdGeom, UsdShade
 
 from prtusd.shmath.color import srgb_decode
 from prtusd.shmath.texlookup import sample_st
@@ -330,15 +330,15 @@ class MaterialBindings:
         return out
 
 
-def _value_source(inp):
-    """(value, None) or (None, (shader, output name)) for a shader input."""
+def _value_source(inp, tc=Usd.TimeCode.Default()):
+    """(value at ``tc``, None) or (None, (shader, output name)) for a shader input."""
     attrs = inp.GetValueProducingAttributes()
     if not attrs:
-        return inp.Get(), None
+        return inp.Get(tc), None
     a = attrs[0]
     if UsdShade.Output.IsOutput(a):
         return None, (UsdShade.Shader(a.GetPrim()), UsdShade.Output(a).GetBaseName())
-    return a.Get(), None
+    return a.Get(tc), None
 
 
 def _texture_from_file(file: str) -> UVTexture:
@@ -365,7 +365,7 @@ def _read_material(mat, tc, warn) -> Material:
         inp = shader.GetInput(name)
         if not inp:
             return default
-        value, src = _value_source(inp)
+        value, src = _value_source(inp, tc)
         if src is not None:
             warn(f"input {name} of material {path} is connected to {src[0].GetPath()}; "
                  "only constant values are supported there yet, using the fallback.")
@@ -385,7 +385,7 @@ def _read_material(mat, tc, warn) -> Material:
     inp = shader.GetInput("diffuseColor")
     if not inp:
         return out
-    value, src = _value_source(inp)
+    value, src = _value_source(inp, tc)
     if src is None:
         if value is not None:
             out.diffuse_color = np.array(value, dtype=np.float64)
@@ -447,7 +447,7 @@ def _textured_input(shader, name: str, default, out: Material, path: str, tc, wa
     inp = shader.GetInput(name)
     if not inp:
         return default
-    value, src = _value_source(inp)
+    value, src = _value_source(inp, tc)
     if src is None:
         return default if value is None else value
     node, output = src
@@ -474,7 +474,7 @@ def _st_transform(shader, tc) -> np.ndarray | None:
     """The 2×3 affine map of a ``UsdTransform2d`` (scale, then rotation in degrees, then translation)."""
     def get(name, default):
         inp = shader.GetInput(name)
-        value = _value_source(inp)[0] if inp else None
+        value = _value_source(inp, tc)[0] if inp else None
         return default if value is None else value
     sx, sy = map(float, get("scale", (1.0, 1.0)))
     angle = np.radians(float(get("rotation", 0.0)))
@@ -490,7 +490,7 @@ def _read_uv_texture(shader, output: str, tc) -> UVTexture:
         inp = shader.GetInput(name)
         if not inp:
             return default
-        value, src = _value_source(inp)
+        value, src = _value_source(inp, tc)
         return default if (src is not None or value is None) else value
 
     asset = get("file", None)
