@@ -1,9 +1,10 @@
-"""T1's materials hash covers every material input T1 reads on the hit surfaces (docs/materials.md).
+"""Material inputs reach every hash and fingerprint that depends on them (docs/materials.md).
 
 T1's secondary surfaces (:mod:`prtusd.bake.interreflection`) read the albedo and metallic textures
 and a ``UsdPrimvarReader`` diffuseColor per hit, so changing any of them changes
 :func:`prtusd.store.provenance.materials_hash` (the T1 hash's materials part), and a material with
-none of them hashes as it did before they were read.
+none of them hashes as it did before they were read. Time-sampled inputs are read at the scene's
+time, and a sequence re-judges (and the renderer re-syncs materials) when a cut material animates.
 """
 
 from __future__ import annotations
@@ -11,8 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import OpenImageIO as oiio
+from pxr import Sdf, Usd, UsdShade
 
-from prtusd.store.provenance import materials_hash
+from prtusd.bake import BakeSettings, bake_stage
+from prtusd.render.sceneindex import SceneIndex
+from prtusd.store.provenance import StageInputs, materials_hash
 from prtusd.testing import looks
 from prtusd.testing.meshes import plane
 from prtusd.usd.stage import open_stage, read_scene
@@ -55,8 +59,6 @@ def test_a_primvar_reader_colour_changes_the_materials_hash(stage_builder):
 
 
 def test_time_sampled_material_inputs_are_read_at_the_scene_time(stage_builder):
-    from pxr import Sdf, UsdShade
-
     b = stage_builder("animated.usda")
     mat = b.material("Card", diffuse_color=(0.8, 0.8, 0.8), opacity=0.6)
     b.mesh("Card", plane(1.0), material=mat)
@@ -70,3 +72,31 @@ def test_time_sampled_material_inputs_are_read_at_the_scene_time(stage_builder):
     for time, (threshold, roughness) in ((1.0, (0.5, 0.2)), (2.0, (0.7, 0.9))):
         card = read_scene(stage, time=time).materials[0]
         assert (card.opacity_threshold, card.roughness) == pytest.approx((threshold, roughness)), time
+
+
+def test_an_animated_cutout_in_a_sequence_is_judged_as_afresh_and_marks_materials_dirty(stage_builder, tmp_path):
+    """A card over the floor, opacity 0.6, its opacityThreshold 0.5 (opaque) at 1 and 0.7 (all cut) at 2:
+    frame by frame (judgements carried while materials are unchanged) the floor is stale at 2 as judged
+    afresh, and the renderer is told the materials changed."""
+    b = stage_builder("cut.usda")
+    mat = b.material("Card", diffuse_color=(0.8, 0.8, 0.8), opacity=0.6)
+    b.mesh("Floor", plane(2.0), material=b.material("Floor"))
+    b.mesh("Card", plane(0.5, up_axis="Z", center=(0.0, 0.75, 0.0)), material=mat)
+    b.dome(intensity=1.0)
+    b.camera(eye=(0.0, 0.8, 2.6), target=(0.0, 0.6, 0.0))
+    attr = UsdShade.Shader(b.stage.GetPrimAtPath(f"{mat}/PreviewSurface")).CreateInput(
+        "opacityThreshold", Sdf.ValueTypeNames.Float).GetAttr()
+    attr.Set(0.5, 1.0)
+    attr.Set(0.7, 2.0)
+    out = tmp_path / "cut_baked.usda"
+    bake_stage(str(b.save()), str(out), BakeSettings(resolution=32, samples=8, bands=2, time=1.0))
+    stage = Usd.Stage.Open(str(out))
+    index = SceneIndex(stage)
+    for time in (1.0, 2.0):
+        scene, dirty = index.sync(time)
+        inputs = StageInputs(stage)
+        afresh = inputs.transfer("/World/Floor", inputs.record("/World/Floor"), time).state == "stale"
+        floor = next(m for m in scene.meshes if m.path == "/World/Floor")
+        assert floor.stale == afresh == (time == 2.0), time
+        assert dirty.materials, time
+    index.close()

@@ -219,12 +219,21 @@ def _frame(mesh: Mesh, record) -> tuple[np.ndarray, bool]:
     return prim_frame(linear)[0].T.copy(), bool(np.linalg.det(linear) < 0)
 
 
+def _texture_fingerprint(t) -> tuple | None:
+    return None if t is None else (t.file, t.st_primvar, t.wrap_s, t.wrap_t, t.scale.tolist(), t.bias.tolist(),
+                                   t.source_color_space, t.output, np.asarray(t.fallback, float), repr(t.st_transform))
+
+
 def _material_fingerprint(mat: Material) -> str:
-    t = mat.diffuse_texture
-    tex = None if t is None else (t.file, t.st_primvar, t.wrap_s, t.wrap_t, t.scale.tolist(),
-                                  t.bias.tolist(), t.source_color_space, t.output)
-    return digest(mat.path, np.asarray(mat.diffuse_color, float), tex, mat.roughness, mat.metallic,
-                   mat.ior, mat.use_specular_workflow, np.asarray(mat.specular_color, float), mat.opacity)
+    """Every input the renderer draws and the tracer cuts with (a change re-syncs materials; a sequence
+    carries judgements only while every fingerprint is the last frame's)."""
+    textures = sorted((k, _texture_fingerprint(t)) for k, t in (getattr(mat, "textures", None) or {}).items())
+    return digest(mat.path, np.asarray(mat.diffuse_color, float), _texture_fingerprint(mat.diffuse_texture),
+                   mat.roughness, mat.metallic, mat.ior, mat.use_specular_workflow,
+                   np.asarray(mat.specular_color, float), mat.opacity, textures,
+                   np.asarray(getattr(mat, "emissive_color", np.zeros(3)), float),
+                   float(getattr(mat, "opacity_threshold", 0.0)), getattr(mat, "opacity_mode", "transparent"),
+                   getattr(mat, "color_primvar", None), getattr(mat, "source", None))
 
 
 def _dome_fingerprint(dome: DomeLight) -> str:
@@ -378,8 +387,11 @@ class SceneIndex:
                 by_prim[prim_path] = schema.read_transfer(prim) if prim else None
             records.append(by_prim[prim_path])
         if any(r is not None for r in records):
+            cut = [i for i, m in enumerate(scene.materials) if m.cutout or m.translucent]   # the index holds cutouts
             geometry = digest(*[part for m in scene.meshes
-                                for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals)])
+                                for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals,
+                                             m.face_material, m.primvars if np.isin(m.face_material, cut).any()
+                                             else None)], *[_material_fingerprint(m) for m in scene.materials])
             if self._index is not None and self._index[0] == geometry:
                 inputs.use_index(time, self._index[1])
         meshes = []
