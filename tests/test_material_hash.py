@@ -12,11 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import OpenImageIO as oiio
-from pxr import Sdf, Usd, UsdShade
+from pxr import Sdf, Usd, UsdGeom, UsdShade
 
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.render.sceneindex import SceneIndex
-from prtusd.store.provenance import StageInputs, materials_hash
+from prtusd.store.provenance import OcclusionIndex, StageInputs, materials_hash
 from prtusd.testing import looks
 from prtusd.testing.meshes import plane
 from prtusd.usd.stage import open_stage, read_scene
@@ -100,3 +100,23 @@ def test_an_animated_cutout_in_a_sequence_is_judged_as_afresh_and_marks_material
         assert floor.stale == afresh == (time == 2.0), time
         assert dirty.materials, time
     index.close()
+
+
+def test_a_cut_meshs_hash_holds_the_st_the_tracer_falls_back_to(stage_builder, stage_dir):
+    """The opacity texture reads a primvar ``uv`` the card lacks: the tracer samples ``st`` instead, so
+    the card's occlusion-index hash changes with its ``st``."""
+    png = _png(stage_dir / "half.png", 1.0)
+    hashes = []
+    for name, factor in (("a", 1.0), ("b", 0.5)):
+        b = stage_builder(f"{name}.usda")
+        mat = b.material("Card")
+        looks.texture_input(b, mat, "opacity", png, output="r", st_primvar="uv")
+        looks.surface_input(b, mat, "opacityThreshold", 0.5)
+        card = b.mesh("Card", plane(0.5, up_axis="Z", center=(0.0, 0.75, 0.0)), material=mat)
+        st = UsdGeom.PrimvarsAPI(b.stage.GetPrimAtPath(card)).GetPrimvar("st")
+        st.Set([v * factor for v in st.Get()])
+        b.mesh("Floor", plane(2.0))
+        b.dome(intensity=1.0)
+        index = OcclusionIndex(read_scene(open_stage(str(b.save()))))
+        hashes.append(index.geometry["/World/Card"])
+    assert hashes[0] != hashes[1]

@@ -33,7 +33,7 @@ def cut_geometry_hash(geometry: str, mesh, materials, file_digest) -> str:
         tex_part = None if tex is None else (tex.output, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
                                              np.asarray(tex.bias, np.float64), tex.source_color_space,
                                              repr(tex.st_transform), file_digest(tex.file))
-        st = mesh.primvars.get(mat.st_primvar)
+        st = mesh.primvars.get(mat.st_primvar, mesh.primvars.get("st"))      # as the tracer reads it
         parts.append((float(mat.opacity_threshold), float(mat.opacity), tex_part,
                       (mesh.face_material == i).astype(np.uint8), None if st is None else quantized(st)))
     shape, scale = geometry.split(".", 1)
