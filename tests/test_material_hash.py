@@ -104,7 +104,8 @@ def test_an_animated_cutout_in_a_sequence_is_judged_as_afresh_and_marks_material
 
 def test_a_cut_meshs_hash_holds_the_st_the_tracer_falls_back_to(stage_builder, stage_dir):
     """The opacity texture reads a primvar ``uv`` the card lacks: the tracer samples ``st`` instead, so
-    the card's occlusion-index hash changes with its ``st``."""
+    the card's occlusion-index hash changes with its ``st``, here halved (a power of two, which a
+    quantum relative to the values' magnitude, as positions have, would not see)."""
     png = _png(stage_dir / "half.png", 1.0)
     hashes = []
     for name, factor in (("a", 1.0), ("b", 0.5)):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from prtusd.store.digests import digest
-from prtusd.store.framereach import quantized
+from prtusd.store.framereach import NORMAL_QUANTUM, quantized
 
 
 def cut_geometry_hash(geometry: str, mesh, materials, file_digest) -> str:
@@ -35,6 +35,7 @@ def cut_geometry_hash(geometry: str, mesh, materials, file_digest) -> str:
                                              repr(tex.st_transform), file_digest(tex.file))
         st = mesh.primvars.get(mat.st_primvar, mesh.primvars.get("st"))      # as the tracer reads it
         parts.append((float(mat.opacity_threshold), float(mat.opacity), tex_part,
-                      (mesh.face_material == i).astype(np.uint8), None if st is None else quantized(st)))
+                      (mesh.face_material == i).astype(np.uint8),
+                      None if st is None else quantized(st, NORMAL_QUANTUM)))   # absolute: st is not scale-free
     shape, scale = geometry.split(".", 1)
     return f"{digest('cut-v1', shape, *parts)[:48]}.{scale}"
