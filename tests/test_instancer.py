@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Gf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.bake.assetscope import bake_assets
@@ -209,3 +209,29 @@ def test_a_moving_instancer_is_warned_about_and_its_reach_reads_stale(tmp_path):
     static = scatter_set(tmp_path / "static.usda", asset=asset, count=4, spread=0.5)
     assert not any("PointInstancer(s)" in w for w in bake_stage(str(static), str(tmp_path / "s.usda"), BakeSettings(
         resolution=32, samples=8, bands=2)).warnings)
+
+
+@pytest.mark.parametrize("hide", ["over", "invisible", "class"])
+def test_prototypes_hidden_under_an_over_or_an_invisible_scope_are_instanced(tmp_path, hide):
+    """The usual ways to keep prototypes from rendering on their own: an ``over`` parent or an invisible
+    one (the instancer's imaging reads a prototype's visibility from its root down, as Hydra does); a
+    ``class`` parent, which Hydra does not instance either, is said, not dropped in silence."""
+    b = StageBuilder(tmp_path / f"{hide}.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    protos = b.stage.DefinePrim("/World/Scatter/Protos", "Scope")
+    box = b.xform("Box", parent="/World/Scatter/Protos", translate=(0, 1, 0))
+    b.mesh("M", meshes.box(0.1), parent=box)
+    if hide == "invisible":
+        UsdGeom.Imageable(protos).MakeInvisible()
+    else:
+        protos.SetSpecifier(Sdf.SpecifierOver if hide == "over" else Sdf.SpecifierClass)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(2)]))
+    b.mesh("Floor", meshes.plane(1.0))
+    sc = read_scene(b.save())
+    got = sorted(m.path for m in sc.meshes if m.source is not None)
+    if hide == "class":
+        assert got == [] and any("/World/Scatter/Protos/Box" in w and "class" in w for w in sc.warnings)
+    else:
+        assert got == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in range(2)]

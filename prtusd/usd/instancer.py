@@ -83,7 +83,13 @@ def _prototype_meshes(root: Usd.Prim, tc, xcache, warn) -> list[tuple[RawMesh, s
     """(the mesh read in its prototype root's space, its path relative to the root's parent) per mesh."""
     root_to_world = np.linalg.inv(to_matrix(xcache.GetLocalToWorldTransform(root)))
     out = []
-    it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+    if root.IsAbstract():
+        warn(f"prototype {root.GetPath()} is a class or under one, which is not instanced (as in Hydra); its "
+             "instances are empty. Put prototypes under an over or an invisible scope instead.")
+        return out
+    # prototypes under an ``over`` (not defined) are instanced, as Hydra does
+    it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimIsActive & Usd.PrimIsLoaded
+                                                              & ~Usd.PrimIsAbstract)))
     for prim in it:
         if prim.IsA(UsdGeom.PointInstancer):
             warn(f"UsdGeomPointInstancer {prim.GetPath()} inside a prototype (nested instancing) is not "
@@ -91,7 +97,7 @@ def _prototype_meshes(root: Usd.Prim, tc, xcache, warn) -> list[tuple[RawMesh, s
             it.PruneChildren()
         elif prim.IsA(UsdGeom.Mesh):
             rel = root_to_world @ to_matrix(xcache.GetLocalToWorldTransform(prim))
-            raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel)
+            raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel, visibility_root=root)
             if raw is not None:
                 out.append((raw, str(prim.GetPath().MakeRelativePath(root.GetPath().GetParentPath()))))
         elif prim.IsA(UsdGeom.Gprim):

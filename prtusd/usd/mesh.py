@@ -127,16 +127,29 @@ def _instance_roots(prim) -> tuple[str, ...]:
     return tuple(reversed(roots))
 
 
+def _visible_up_to(prim, root, tc) -> bool:
+    """Visibility from ``prim`` up to ``root`` alone (a PointInstancer prototype's, as Hydra reads it)."""
+    while prim:
+        if UsdGeom.Imageable(prim).GetVisibilityAttr().Get(tc) == UsdGeom.Tokens.invisible:
+            return False
+        if prim == root:
+            return True
+        prim = prim.GetParent()
+    return True
+
+
 def read_raw_mesh(prim, tc, xcache, warn, local_to_world: np.ndarray | None = None,
-                  skel=None) -> RawMesh | None:
+                  skel=None, visibility_root=None) -> RawMesh | None:
     """Topology, validation and world points of a visible render mesh, or None.
 
     ``local_to_world`` (column-vector) replaces the cache's transform: a PointInstancer prototype's mesh is
     read relative to its prototype root (:mod:`prtusd.usd.instancer`). ``skel``
     (:class:`prtusd.usd.skel.SkelPoser`) poses a skinned mesh: its points in skeleton space, placed by
-    the Skeleton's local-to-world instead of the mesh's own transform."""
+    the Skeleton's local-to-world instead of the mesh's own transform. ``visibility_root``: visibility is
+    read from the prim up to that prim only (a prototype root: what is above it does not hide instances)."""
     mesh = UsdGeom.Mesh(prim)
-    if mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible:
+    if (mesh.ComputeVisibility(tc) == UsdGeom.Tokens.invisible if visibility_root is None
+            else not _visible_up_to(prim, visibility_root, tc)):
         return None
     if mesh.ComputePurpose() not in (UsdGeom.Tokens.default_, UsdGeom.Tokens.render):
         return None
