@@ -25,6 +25,7 @@ from prtusd.store.provenance import StageInputs
 from prtusd.store.textures import read_sh_texture
 from prtusd.testing import meshes
 from prtusd.testing.scatter import PROTOTYPE, rock_asset, scatter_set
+from prtusd.testing.skinned import skinned_bar
 from prtusd.testing.stages import StageBuilder
 from prtusd.tools.metrics import relative_rmse
 from prtusd.usd import instancer, schema
@@ -235,3 +236,16 @@ def test_prototypes_hidden_under_an_over_or_an_invisible_scope_are_instanced(tmp
         assert got == [] and any("/World/Scatter/Protos/Box" in w and "class" in w for w in sc.warnings)
     else:
         assert got == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in range(2)]
+
+
+def test_a_skinned_prototype_mesh_is_said_to_be_read_at_rest(tmp_path):
+    stage_path = skinned_bar(tmp_path / "skinned.usda")
+    stage = Usd.Stage.Open(str(stage_path))
+    inst = UsdGeom.PointInstancer.Define(stage, "/World/Scatter")
+    inst.CreatePrototypesRel().SetTargets([Sdf.Path("/World/Char")])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(3, 0, 0)]))
+    stage.Save()
+    sc = read_scene(str(stage_path), time=1.0)
+    assert any(m.source == "/World/Char/Bar" for m in sc.meshes)
+    assert any("/World/Char/Bar" in w and "prototype" in w and "rest" in w for w in sc.warnings)

@@ -32,7 +32,8 @@ scene without them (and a warning says so).
 A uniform instance scale keeps the prototype's self-occlusion exact (it is
 scale-free); a non-uniform one does not, and a warning says so.
 
-Not read: nested instancers (a PointInstancer inside a prototype),
+Not read: nested instancers (a PointInstancer inside a prototype), UsdSkel
+posing in a prototype (its meshes are read at rest, with a warning),
 ``velocities`` (instances are read at the time code itself), and gprims
 other than meshes in a prototype (warned about, as on the stage).
 """
@@ -46,6 +47,7 @@ from pxr import Usd, UsdGeom
 
 from prtusd.shmath.vec import unit
 from prtusd.usd.mesh import Mesh, RawMesh, finish_mesh, read_raw_mesh
+from prtusd.usd.skel import is_skinned
 from prtusd.usd.xform import normal_matrix, to_matrix
 
 #: Above this many instanced triangles the instances are left out of occlusion (with a warning).
@@ -96,6 +98,9 @@ def _prototype_meshes(root: Usd.Prim, tc, xcache, warn) -> list[tuple[RawMesh, s
                  "supported yet; ignored.")
             it.PruneChildren()
         elif prim.IsA(UsdGeom.Mesh):
+            if is_skinned(prim):
+                warn(f"skinned mesh {prim.GetPath()} (in a prototype) is read at rest: UsdSkel posing is not "
+                     "applied to PointInstancer prototypes yet.")
             rel = root_to_world @ to_matrix(xcache.GetLocalToWorldTransform(prim))
             raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel, visibility_root=root)
             if raw is not None:
