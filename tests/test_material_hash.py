@@ -121,3 +121,30 @@ def test_a_cut_meshs_hash_holds_the_st_the_tracer_falls_back_to(stage_builder, s
         index = OcclusionIndex(read_scene(open_stage(str(b.save()))))
         hashes.append(index.geometry["/World/Card"])
     assert hashes[0] != hashes[1]
+
+
+def test_an_animated_cut_subset_in_a_sequence_is_judged_as_afresh(stage_builder, tmp_path):
+    """The card's cut material moves between its faces (GeomSubset indices [0, 1] at 1, [] at 2): the
+    floor is stale at 2 frame by frame as judged afresh (no mesh moved, the cut faces did)."""
+    b = stage_builder("sub.usda")
+    cut = b.material("Cut", opacity=0.2)
+    looks.surface_input(b, cut, "opacityThreshold", 0.5)
+    b.mesh("Floor", plane(2.0), material=b.material("Floor"))
+    card = b.mesh("Card", plane(0.5, up_axis="Z", center=(0.0, 0.75, 0.0)), material=b.material("Opaque"),
+                  subsets=[("Cut", [0, 1], cut)])
+    b.dome(intensity=1.0)
+    b.camera(eye=(0.0, 0.8, 2.6), target=(0.0, 0.6, 0.0))
+    indices = UsdGeom.Subset(b.stage.GetPrimAtPath(f"{card}/Cut")).GetIndicesAttr()
+    indices.Set([0, 1], 1.0)
+    indices.Set([], 2.0)
+    out = tmp_path / "sub_baked.usda"
+    bake_stage(str(b.save()), str(out), BakeSettings(resolution=32, samples=8, bands=2, time=1.0))
+    stage = Usd.Stage.Open(str(out))
+    index = SceneIndex(stage)
+    for time in (1.0, 2.0):
+        scene, _ = index.sync(time)
+        inputs = StageInputs(stage)
+        afresh = inputs.transfer("/World/Floor", inputs.record("/World/Floor"), time).state == "stale"
+        floor = next(m for m in scene.meshes if m.path == "/World/Floor")
+        assert (floor.stale, afresh) == (time == 2.0, time == 2.0), time
+    index.close()

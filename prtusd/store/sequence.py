@@ -4,7 +4,7 @@ A render of ``--frames`` judges every baked prim at every frame's time
 code. Between two frames only the time-varying prims move, so
 :class:`prtusd.store.provenance.StageInputs` built with the previous
 frame's inputs and the set of meshes whose geometry changed (``changed``:
-points, transform, normals or primvars differ) re-judges only what those
+points, transform, normals, primvars or per-face materials differ) re-judges only what those
 can affect, and keeps the previous frame's :class:`Freshness` for the rest
 (with the new time in it). What a judgement depended on is remembered as
 :func:`dependencies`:
@@ -40,10 +40,11 @@ ASSET = "asset"
 
 
 def same_geometry(a, b) -> bool:
-    """Whether two reads of one mesh give the same geometry, frame and primvars (what T0 reads)."""
+    """Whether two reads of one mesh give the same geometry, frame, primvars and per-face materials (what T0
+    reads: the materials decide which faces are cut)."""
     if a is b:
         return True
-    arrays = ("points", "local_to_world", "face_vertex_indices", "triangles", "normals")
+    arrays = ("points", "local_to_world", "face_vertex_indices", "triangles", "normals", "face_material")
     if any(not np.array_equal(getattr(a, n), getattr(b, n)) for n in arrays):
         return False
     return a.primvars.keys() == b.primvars.keys() and all(np.array_equal(a.primvars[k], b.primvars[k])
