@@ -249,3 +249,16 @@ def test_a_skinned_prototype_mesh_is_said_to_be_read_at_rest(tmp_path):
     sc = read_scene(str(stage_path), time=1.0)
     assert any(m.source == "/World/Char/Bar" for m in sc.meshes)
     assert any("/World/Char/Bar" in w and "prototype" in w and "rest" in w for w in sc.warnings)
+
+
+def test_a_prototype_target_that_names_no_prim_is_warned_about(tmp_path):
+    b = StageBuilder(tmp_path / "nope.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box, Sdf.Path("/World/Nope")])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 1, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(3)]))
+    sc = read_scene(b.save())
+    assert sorted(m.path for m in sc.meshes if m.source) == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in (0, 2)]
+    assert any("/World/Nope" in w and "names no prim" in w for w in sc.warnings)

@@ -148,6 +148,10 @@ def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
     path = str(prim.GetPath())
     roots = prototype_roots(prim)
     protos = [_prototype_meshes(root, tc, xcache, warn) if root else [] for root in roots]
+    for target, root in zip(UsdGeom.PointInstancer(prim).GetPrototypesRel().GetForwardedTargets(), roots):
+        if not root:
+            warn(f"UsdGeomPointInstancer {path}: prototype target {target} names no prim; its instances are "
+                 "ignored.")
     points, indices, matrices = instance_matrices(prim, tc)
     bad = indices[(indices < 0) | (indices >= len(roots))]
     if len(bad):
