@@ -21,6 +21,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.bake.assetscope import bake_assets
 from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.render.sceneindex import SceneIndex
 from prtusd.store.provenance import StageInputs
 from prtusd.store.textures import read_sh_texture
 from prtusd.testing import meshes
@@ -262,3 +263,27 @@ def test_a_prototype_target_that_names_no_prim_is_warned_about(tmp_path):
     sc = read_scene(b.save())
     assert sorted(m.path for m in sc.meshes if m.source) == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in (0, 2)]
     assert any("/World/Nope" in w and "names no prim" in w for w in sc.warnings)
+
+
+def test_a_sequence_follows_a_prototype_under_an_over_that_deforms(tmp_path):
+    b = StageBuilder(tmp_path / "deform.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    mesh = b.mesh("M", meshes.box(0.1), parent=box)
+    b.stage.GetPrimAtPath("/World/Scatter/Protos").SetSpecifier(Sdf.SpecifierOver)
+    points = UsdGeom.Mesh(b.stage.GetPrimAtPath(mesh)).GetPointsAttr()
+    rest = np.asarray(points.Get(), np.float64)
+    points.Set(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)), 1.0)
+    points.Set(Vt.Vec3fArray.FromNumpy((2.0 * rest).astype(np.float32)), 2.0)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0)]))
+    b.mesh("Floor", meshes.plane(1.0))
+    b.dome(intensity=1.0)
+    index = SceneIndex(Usd.Stage.Open(str(b.save())))
+    got = {}
+    for time in (1.0, 2.0):
+        scene, _ = index.sync(time)
+        got[time] = next(m.mesh.points for m in scene.meshes if m.mesh.source is not None)
+    index.close()
+    np.testing.assert_allclose(got[2.0], 2.0 * got[1.0], atol=1e-6)

@@ -312,8 +312,8 @@ class SceneIndex:
     # ------------------------------------------------------------- syncing
 
     def _record_time_varying(self) -> None:
-        varying = []
-        for prim in Usd.PrimRange.Stage(self.stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
+        varying = []     # undefined prims too: a PointInstancer's prototypes may live under an ``over``
+        for prim in Usd.PrimRange.Stage(self.stage, Usd.TraverseInstanceProxies(Usd.PrimIsActive & Usd.PrimIsLoaded)):
             if any(attr.ValueMightBeTimeVarying() for attr in prim.GetAttributes()):
                 varying.append(str(prim.GetPath()))
         self._time_varying = varying
