@@ -30,6 +30,7 @@ from prtusd.testing.skinned import skinned_bar
 from prtusd.testing.stages import StageBuilder
 from prtusd.tools.metrics import relative_rmse
 from prtusd.usd import instancer, schema
+from prtusd.usd.motion import motion_warnings
 from prtusd.usd.stage import read_scene
 
 SETTINGS = BakeSettings(resolution=32, samples=16, bands=3)
@@ -287,3 +288,5 @@ def test_a_sequence_follows_a_prototype_under_an_over_that_deforms(tmp_path):
         got[time] = next(m.mesh.points for m in scene.meshes if m.mesh.source is not None)
     index.close()
     np.testing.assert_allclose(got[2.0], 2.0 * got[1.0], atol=1e-6)
+    said = motion_warnings(Usd.Stage.Open(str(tmp_path / "deform.usda")), [], 1.0)
+    assert any("prototype mesh(es) have time-sampled points (/World/Scatter/Protos/Box/M)" in w for w in said)

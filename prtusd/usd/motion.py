@@ -12,14 +12,15 @@ where a moving prim comes within another's reach, reads stale, and
 baked frame. A PointInstancer whose instances move (a time-sampled
 attribute of its own, ``positions``, ``protoIndices``, …, or its transform)
 is said so too: its prototypes, baked alone, stay fresh; what its instances
-reach reads stale where they moved.
+reach reads stale where they moved; a prototype mesh with time-sampled
+points is stale off the baked frame.
 """
 
 from __future__ import annotations
 
-from pxr import Sdf, UsdGeom
+from pxr import Sdf, Usd, UsdGeom
 
-from prtusd.usd.instancer import instancers
+from prtusd.usd.instancer import instancers, prototype_roots
 
 
 def _when(time: float | None) -> str:
@@ -74,6 +75,13 @@ def motion_warnings(stage, paths, time: float | None) -> list[str]:
         out.append(f"{len(moved)} PointInstancer(s) have time-sampled instances or transforms ({moved[0]}{more}); "
                    f"the bake is for {_when(time)}: the prototypes, baked alone, stay fresh, and the prims their "
                    "instances reach read stale on the frames the instances moved (render --frames says which).")
+    shaped = [str(m.GetPath()) for p in instancers(stage) for root in prototype_roots(p) if root
+              for m in Usd.PrimRange(root, Usd.PrimIsActive & Usd.PrimIsLoaded)
+              if m.IsA(UsdGeom.Mesh) and m.GetAttribute("points").ValueMightBeTimeVarying()]
+    if shaped:
+        more = f" (and {len(shaped) - 1} more)" if len(shaped) > 1 else ""
+        out.append(f"{len(shaped)} PointInstancer prototype mesh(es) have time-sampled points ({shaped[0]}{more}): "
+                   f"the bake holds their shape at {_when(time)}; other frames read stale.")
     return out
 
 
