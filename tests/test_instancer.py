@@ -290,3 +290,17 @@ def test_a_sequence_follows_a_prototype_under_an_over_that_deforms(tmp_path):
     np.testing.assert_allclose(got[2.0], 2.0 * got[1.0], atol=1e-6)
     said = motion_warnings(Usd.Stage.Open(str(tmp_path / "deform.usda")), [], 1.0)
     assert any("prototype mesh(es) have time-sampled points (/World/Scatter/Protos/Box/M)" in w for w in said)
+
+
+def test_per_instance_primvars_are_said_to_be_unread(tmp_path):
+    b = StageBuilder(tmp_path / "colours.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(2)]))
+    UsdGeom.PrimvarsAPI(inst.GetPrim()).CreatePrimvar(
+        "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex).Set([(1, 0, 0), (0, 1, 0)])
+    sc = read_scene(b.save())
+    assert any("/World/Scatter" in w and "primvars:displayColor" in w and "per instance" in w for w in sc.warnings)

@@ -33,7 +33,8 @@ A uniform instance scale keeps the prototype's self-occlusion exact (it is
 scale-free); a non-uniform one does not, and a warning says so.
 
 Not read: nested instancers (a PointInstancer inside a prototype), UsdSkel
-posing in a prototype (its meshes are read at rest, with a warning),
+posing in a prototype (its meshes are read at rest, with a warning), per-instance
+primvars (warned),
 ``velocities`` (instances are read at the time code itself), and gprims
 other than meshes in a prototype (warned about, as on the stage).
 """
@@ -152,6 +153,11 @@ def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
         if not root:
             warn(f"UsdGeomPointInstancer {path}: prototype target {target} names no prim; its instances are "
                  "ignored.")
+    per_instance = [pv.GetName() for pv in UsdGeom.PrimvarsAPI(prim).GetAuthoredPrimvars()
+                    if pv.GetInterpolation() in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying)]
+    if per_instance:
+        warn(f"UsdGeomPointInstancer {path}: {', '.join(per_instance)} (per instance) not read yet; every instance "
+             "shades as its prototype.")
     points, indices, matrices = instance_matrices(prim, tc)
     bad = indices[(indices < 0) | (indices >= len(roots))]
     if len(bad):
