@@ -16,18 +16,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Gf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from prtusd.bake import BakeSettings, bake_stage
 from prtusd.bake.assetscope import bake_assets
 from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.render.sceneindex import SceneIndex
 from prtusd.store.provenance import StageInputs
 from prtusd.store.textures import read_sh_texture
 from prtusd.testing import meshes
 from prtusd.testing.scatter import PROTOTYPE, rock_asset, scatter_set
+from prtusd.testing.skinned import skinned_bar
 from prtusd.testing.stages import StageBuilder
 from prtusd.tools.metrics import relative_rmse
 from prtusd.usd import instancer, schema
+from prtusd.usd.motion import motion_warnings
 from prtusd.usd.stage import read_scene
 
 SETTINGS = BakeSettings(resolution=32, samples=16, bands=3)
@@ -169,3 +172,135 @@ def test_asset_scope_bakes_the_prototype_the_same_way(sets, tmp_path):
     inputs = StageInputs(stage)
     for path in [f"{PROTOTYPE}/Geom/{p}" for p in PARTS] + ["/World/Floor"]:
         assert inputs.transfer(path, inputs.record(path)).state == "fresh", path
+
+
+def test_proto_indices_out_of_range_drop_only_those_instances(tmp_path):
+    b = StageBuilder(tmp_path / "bad.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos", translate=(0, 1, 0))
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 5, 0, -1]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(4)]))
+    sc = read_scene(b.save())
+    assert any("/World/Scatter has protoIndices out of range" in w for w in sc.warnings)
+    got = {m.path: m for m in sc.meshes if m.source is not None}
+    assert sorted(got) == ["/World/Scatter/__prtInstance0/Box/M", "/World/Scatter/__prtInstance2/Box/M"]
+    # the prototype root's own (0, 1, 0) still counted once for the instances kept
+    np.testing.assert_allclose(got["/World/Scatter/__prtInstance2/Box/M"].points, meshes.box(0.1).points + [2, 1, 0],
+                               atol=1e-6)
+
+
+def test_a_moving_instancer_is_warned_about_and_its_reach_reads_stale(tmp_path):
+    asset = rock_asset(tmp_path / "rock.usda")
+    path = scatter_set(tmp_path / "moving.usda", asset=asset, count=4, spread=0.5)
+    stage = Usd.Stage.Open(str(path))
+    positions = UsdGeom.PointInstancer(stage.GetPrimAtPath("/World/Scatter")).GetPositionsAttr()
+    rest = positions.Get()
+    positions.Set(rest, 1.0)
+    positions.Set(Vt.Vec3fArray([p + Gf.Vec3f(0, 50, 0) for p in rest]), 2.0)      # lifted far off the floor
+    stage.Save()
+    out = tmp_path / "moving_baked.usda"
+    result = bake_stage(str(path), str(out), BakeSettings(resolution=32, samples=8, bands=2, time=1.0))
+    assert any("PointInstancer(s) have time-sampled instances" in w and "/World/Scatter" in w
+               for w in result.warnings)
+    inputs = StageInputs(Usd.Stage.Open(str(out)))
+    body = f"{PROTOTYPE}/Geom/Body"
+    assert [inputs.transfer("/World/Floor", inputs.record("/World/Floor"), t).state for t in (1.0, 2.0)] == \
+        ["fresh", "stale"]
+    assert inputs.transfer(body, inputs.record(body), 2.0).state == "fresh"
+    static = scatter_set(tmp_path / "static.usda", asset=asset, count=4, spread=0.5)
+    assert not any("PointInstancer(s)" in w for w in bake_stage(str(static), str(tmp_path / "s.usda"), BakeSettings(
+        resolution=32, samples=8, bands=2)).warnings)
+
+
+@pytest.mark.parametrize("hide", ["over", "invisible", "class"])
+def test_prototypes_hidden_under_an_over_or_an_invisible_scope_are_instanced(tmp_path, hide):
+    """The usual ways to keep prototypes from rendering on their own: an ``over`` parent or an invisible
+    one (the instancer's imaging reads a prototype's visibility from its root down, as Hydra does); a
+    ``class`` parent, which Hydra does not instance either, is said, not dropped in silence."""
+    b = StageBuilder(tmp_path / f"{hide}.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    protos = b.stage.DefinePrim("/World/Scatter/Protos", "Scope")
+    box = b.xform("Box", parent="/World/Scatter/Protos", translate=(0, 1, 0))
+    b.mesh("M", meshes.box(0.1), parent=box)
+    if hide == "invisible":
+        UsdGeom.Imageable(protos).MakeInvisible()
+    else:
+        protos.SetSpecifier(Sdf.SpecifierOver if hide == "over" else Sdf.SpecifierClass)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(2)]))
+    b.mesh("Floor", meshes.plane(1.0))
+    sc = read_scene(b.save())
+    got = sorted(m.path for m in sc.meshes if m.source is not None)
+    if hide == "class":
+        assert got == [] and any("/World/Scatter/Protos/Box" in w and "class" in w for w in sc.warnings)
+    else:
+        assert got == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in range(2)]
+
+
+def test_a_skinned_prototype_mesh_is_said_to_be_read_at_rest(tmp_path):
+    stage_path = skinned_bar(tmp_path / "skinned.usda")
+    stage = Usd.Stage.Open(str(stage_path))
+    inst = UsdGeom.PointInstancer.Define(stage, "/World/Scatter")
+    inst.CreatePrototypesRel().SetTargets([Sdf.Path("/World/Char")])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(3, 0, 0)]))
+    stage.Save()
+    sc = read_scene(str(stage_path), time=1.0)
+    assert any(m.source == "/World/Char/Bar" for m in sc.meshes)
+    assert any("/World/Char/Bar" in w and "prototype" in w and "rest" in w for w in sc.warnings)
+
+
+def test_a_prototype_target_that_names_no_prim_is_warned_about(tmp_path):
+    b = StageBuilder(tmp_path / "nope.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box, Sdf.Path("/World/Nope")])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 1, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(3)]))
+    sc = read_scene(b.save())
+    assert sorted(m.path for m in sc.meshes if m.source) == [f"/World/Scatter/__prtInstance{i}/Box/M" for i in (0, 2)]
+    assert any("/World/Nope" in w and "names no prim" in w for w in sc.warnings)
+
+
+def test_a_sequence_follows_a_prototype_under_an_over_that_deforms(tmp_path):
+    b = StageBuilder(tmp_path / "deform.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    mesh = b.mesh("M", meshes.box(0.1), parent=box)
+    b.stage.GetPrimAtPath("/World/Scatter/Protos").SetSpecifier(Sdf.SpecifierOver)
+    points = UsdGeom.Mesh(b.stage.GetPrimAtPath(mesh)).GetPointsAttr()
+    rest = np.asarray(points.Get(), np.float64)
+    points.Set(Vt.Vec3fArray.FromNumpy(rest.astype(np.float32)), 1.0)
+    points.Set(Vt.Vec3fArray.FromNumpy((2.0 * rest).astype(np.float32)), 2.0)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(0, 0, 0)]))
+    b.mesh("Floor", meshes.plane(1.0))
+    b.dome(intensity=1.0)
+    index = SceneIndex(Usd.Stage.Open(str(b.save())))
+    got = {}
+    for time in (1.0, 2.0):
+        scene, _ = index.sync(time)
+        got[time] = next(m.mesh.points for m in scene.meshes if m.mesh.source is not None)
+    index.close()
+    np.testing.assert_allclose(got[2.0], 2.0 * got[1.0], atol=1e-6)
+    said = motion_warnings(Usd.Stage.Open(str(tmp_path / "deform.usda")), [], 1.0)
+    assert any("prototype mesh(es) have time-sampled points (/World/Scatter/Protos/Box/M)" in w for w in said)
+
+
+def test_per_instance_primvars_are_said_to_be_unread(tmp_path):
+    b = StageBuilder(tmp_path / "colours.usda")
+    inst = UsdGeom.PointInstancer.Define(b.stage, "/World/Scatter")
+    box = b.xform("Box", parent="/World/Scatter/Protos")
+    b.mesh("M", meshes.box(0.1), parent=box)
+    inst.CreatePrototypesRel().SetTargets([box])
+    inst.CreateProtoIndicesAttr(Vt.IntArray([0, 0]))
+    inst.CreatePositionsAttr(Vt.Vec3fArray([Gf.Vec3f(i, 0, 0) for i in range(2)]))
+    UsdGeom.PrimvarsAPI(inst.GetPrim()).CreatePrimvar(
+        "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex).Set([(1, 0, 0), (0, 1, 0)])
+    sc = read_scene(b.save())
+    assert any("/World/Scatter" in w and "primvars:displayColor" in w and "per instance" in w for w in sc.warnings)

@@ -32,7 +32,9 @@ scene without them (and a warning says so).
 A uniform instance scale keeps the prototype's self-occlusion exact (it is
 scale-free); a non-uniform one does not, and a warning says so.
 
-Not read: nested instancers (a PointInstancer inside a prototype),
+Not read: nested instancers (a PointInstancer inside a prototype), UsdSkel
+posing in a prototype (its meshes are read at rest, with a warning), per-instance
+primvars (warned),
 ``velocities`` (instances are read at the time code itself), and gprims
 other than meshes in a prototype (warned about, as on the stage).
 """
@@ -46,6 +48,7 @@ from pxr import Usd, UsdGeom
 
 from prtusd.shmath.vec import unit
 from prtusd.usd.mesh import Mesh, RawMesh, finish_mesh, read_raw_mesh
+from prtusd.usd.skel import is_skinned
 from prtusd.usd.xform import normal_matrix, to_matrix
 
 #: Above this many instanced triangles the instances are left out of occlusion (with a warning).
@@ -83,15 +86,24 @@ def _prototype_meshes(root: Usd.Prim, tc, xcache, warn) -> list[tuple[RawMesh, s
     """(the mesh read in its prototype root's space, its path relative to the root's parent) per mesh."""
     root_to_world = np.linalg.inv(to_matrix(xcache.GetLocalToWorldTransform(root)))
     out = []
-    it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)))
+    if root.IsAbstract():
+        warn(f"prototype {root.GetPath()} is a class or under one, which is not instanced (as in Hydra); its "
+             "instances are empty. Put prototypes under an over or an invisible scope instead.")
+        return out
+    # prototypes under an ``over`` (not defined) are instanced, as Hydra does
+    it = iter(Usd.PrimRange(root, Usd.TraverseInstanceProxies(Usd.PrimIsActive & Usd.PrimIsLoaded
+                                                              & ~Usd.PrimIsAbstract)))
     for prim in it:
         if prim.IsA(UsdGeom.PointInstancer):
             warn(f"UsdGeomPointInstancer {prim.GetPath()} inside a prototype (nested instancing) is not "
                  "supported yet; ignored.")
             it.PruneChildren()
         elif prim.IsA(UsdGeom.Mesh):
+            if is_skinned(prim):
+                warn(f"skinned mesh {prim.GetPath()} (in a prototype) is read at rest: UsdSkel posing is not "
+                     "applied to PointInstancer prototypes yet.")
             rel = root_to_world @ to_matrix(xcache.GetLocalToWorldTransform(prim))
-            raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel)
+            raw = read_raw_mesh(prim, tc, xcache, warn, local_to_world=rel, visibility_root=root)
             if raw is not None:
                 out.append((raw, str(prim.GetPath().MakeRelativePath(root.GetPath().GetParentPath()))))
         elif prim.IsA(UsdGeom.Gprim):
@@ -110,13 +122,23 @@ def instance_matrices(prim: Usd.Prim, tc) -> tuple[np.ndarray, np.ndarray, np.nd
     mask = np.asarray(inst.ComputeMaskAtTime(time) or [True] * len(proto), dtype=bool)
     if len(mask) != len(proto):
         mask = np.ones(len(proto), bool)
-    xforms = inst.ComputeInstanceTransformsAtTime(time, time)
+    roots = prototype_roots(prim)
+    # one protoIndex out of range fails USD's whole computation with the prototype roots' transforms:
+    # then they are left out there and multiplied in here, for the instances whose index is in range
+    valid = (proto >= 0) & (proto < len(roots))
+    own = bool(valid.all()) or len(proto) == 0
+    xforms = inst.ComputeInstanceTransformsAtTime(
+        time, time, UsdGeom.PointInstancer.IncludeProtoXform if own else UsdGeom.PointInstancer.ExcludeProtoXform)
     if xforms is None or len(proto) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
     matrices = np.array(xforms, dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
     kept = np.flatnonzero(mask)
     if len(matrices) != len(kept):      # USD could not compute them (mismatched arrays): no instance
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 4))
+    if not own:
+        for n, i in enumerate(proto[kept]):
+            if 0 <= i < len(roots) and roots[i] and roots[i].IsA(UsdGeom.Xformable):
+                matrices[n] = matrices[n] @ to_matrix(UsdGeom.Xformable(roots[i]).GetLocalTransformation(time))
     return kept, proto[kept], matrices
 
 
@@ -127,6 +149,15 @@ def read_instancer(prim: Usd.Prim, tc, xcache, warn) -> list[RawMesh]:
     path = str(prim.GetPath())
     roots = prototype_roots(prim)
     protos = [_prototype_meshes(root, tc, xcache, warn) if root else [] for root in roots]
+    for target, root in zip(UsdGeom.PointInstancer(prim).GetPrototypesRel().GetForwardedTargets(), roots):
+        if not root:
+            warn(f"UsdGeomPointInstancer {path}: prototype target {target} names no prim; its instances are "
+                 "ignored.")
+    per_instance = [pv.GetName() for pv in UsdGeom.PrimvarsAPI(prim).GetAuthoredPrimvars()
+                    if pv.GetInterpolation() in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying)]
+    if per_instance:
+        warn(f"UsdGeomPointInstancer {path}: {', '.join(per_instance)} (per instance) not read yet; every instance "
+             "shades as its prototype.")
     points, indices, matrices = instance_matrices(prim, tc)
     bad = indices[(indices < 0) | (indices >= len(roots))]
     if len(bad):
