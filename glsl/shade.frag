@@ -90,7 +90,7 @@ void main() {
     PrtTerms terms = tpfl_texture_terms(v_transfer_uv, n, v, material_roughness(v_st));   // T, T1 and the light in u (tpfl_texture.glsl)
 #else
     vec4 t[SH_VEC4];
-    transfer_at(v_transfer_uv, n_geom, t);
+    transfer_at_side(v_transfer_uv, n_geom, u_double_sided == 0 || gl_FrontFacing, t);
 #if BOUNCES
     vec4 t1[T1_LAYERS];
     interreflection_at(v_transfer_uv, t1);

@@ -13,7 +13,9 @@
 // u_cosine_zonal[l] = sqrt(4 pi / (2l+1)) * z_l of the clamped cosine.
 
 layout(binding = UNIT_TRANSFER) uniform sampler2DArray u_transfer;
+layout(binding = UNIT_TRANSFER_BACK) uniform sampler2DArray u_transfer_back;
 uniform int u_has_transfer;
+uniform int u_has_transfer_back;   // a doubleSided open mesh's back-face T0 (prt:transfer:backFile)
 uniform float u_cosine_zonal[SH_BANDS];
 
 void transfer_unshadowed(vec3 n, out vec4 t[SH_VEC4]) {
@@ -36,5 +38,17 @@ void transfer_at(vec2 uv, vec3 n, out vec4 t[SH_VEC4]) {
         transfer_fetch(uv, t);
     } else {
         transfer_unshadowed(n, t);
+    }
+}
+
+// A fragment's transfer on its side: back faces (front false) of a mesh with a back-face T0 read
+// that one; others read T0 (or the unshadowed cosine of n, the side's normal).
+void transfer_at_side(vec2 uv, vec3 n, bool front, out vec4 t[SH_VEC4]) {
+    if (u_has_transfer != 0 && u_has_transfer_back != 0 && !front) {
+        for (int j = 0; j < SH_VEC4; ++j) {
+            t[j] = texture(u_transfer_back, vec3(uv, float(j)));
+        }
+    } else {
+        transfer_at(uv, n, t);
     }
 }

@@ -40,6 +40,7 @@ DESIGN_ATTRIBUTES = {
     "prt:transfer:mode": ("token", Sdf.VariabilityUniform),
     "prt:transfer:frame": ("token", Sdf.VariabilityUniform),
     "prt:bake:decisions": ("string", Sdf.VariabilityUniform),
+    "prt:transfer:backFile": ("asset", Sdf.VariabilityVarying),
 }
 
 DECISIONS = {

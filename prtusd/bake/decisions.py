@@ -134,8 +134,10 @@ def _band_weights(plan: BakePlan, w, light: dict) -> np.ndarray:
     return np.max(np.stack(weights), axis=0)
 
 
-def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
+def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict, *, analytic: bool = True) -> dict:
     """Mode, bands and samples of one prim's T0 from its traced texels (``img``: (R², k + B + 1)).
+
+    ``analytic`` False (a two-sided mesh, whose back side needs its texture) keeps the texture mode.
 
     Returns ``{"mode", "bands", "precision", "decisions", "rays", "data"}``
     with ``data`` the (R², bands²) coefficients to store, None when analytic.
@@ -157,7 +159,7 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
     decisions["samples"] = {"value": round(mean, 3), "cap": int(s.samples), "tolerance": float(s.tolerance),
                             "saved": round(saved, 4), "rays": total, "reason": reason}
     mode = "texture"
-    if s.analytic and len(covered):
+    if s.analytic and analytic and len(covered):
         normals = plan.gbuffer(w.g).normal.reshape(-1, 3)[covered]
         frame = transfer.prim_rotation(provenance.mesh_frame(w.mesh)[0])
         normals = normals if frame is None else normals.astype(np.float64) @ frame   # Rᵀn: T0's frame
@@ -175,6 +177,7 @@ def decide_transfer(plan: BakePlan, w, img: np.ndarray, light: dict) -> dict:
                                            f"{dev:.3g} (> {limit:g})"}
     else:
         decisions["mode"] = {"value": mode, "reason": "analytic prims off (--no-analytic)" if not s.analytic
+                             else "two-sided: its back faces have a T0 of their own" if not analytic
                              else "no covered texel"}
     if s.bands:
         bands = int(s.bands)

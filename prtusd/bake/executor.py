@@ -142,6 +142,7 @@ class TileContext:
         self.gbuffers = dict(gbuffers or {})
         self._texels: dict[int, tuple] = {}
         self._surfaces = None
+        self._backs: dict[int, bool] = {}
         self._report = ensure(report)
         self._lock = threading.Lock()
         self._zonal = zonal.clamped_cosine_zonal(self.settings.trace_bands())
@@ -208,17 +209,25 @@ class TileContext:
                                                       frames=frames)
             return self._surfaces
 
+    def back(self, g: int) -> bool:
+        """Whether mesh ``g``'s T0 tiles carry its back side too (:func:`prtusd.bake.transfer.two_sided`)."""
+        with self._lock:
+            if g not in self._backs:
+                self._backs[g] = transfer.two_sided(self.scene.meshes[g])
+            return self._backs[g]
+
     def compute(self, tile: Tile) -> np.ndarray:
-        """The tile's coefficients: (count, k) float32 for T0, (count, k, 3) for T1."""
+        """The tile's coefficients: (count, k + B + 1) float32 for T0 (twice that wide with a back side,
+        :func:`prtusd.bake.transfer.transfer_tile_sides`), (count, k, 3) for T1."""
         flat, pos, geo, nrm = self._tile_inputs(tile.mesh)
         sl = slice(tile.start, tile.start + tile.count)
         s = self.settings
         g = tile.mesh
         key, frame, eps = self.keys[g], self.frames[g], self.epsilons[g]
         if tile.kind == "transfer":
-            return transfer.transfer_tile(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples, s.trace_bands(),
-                                    s.seed, key, self._zonal, tolerance=s.tolerance or None, frame=frame,
-                                    epsilon=eps)
+            return transfer.transfer_tile_sides(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples,
+                                                s.trace_bands(), s.seed, key, self._zonal, back=self.back(g),
+                                                tolerance=s.tolerance or None, frame=frame, epsilon=eps)
         return ir.interreflection_tile(self.tracer, self.surfaces(), pos[sl], geo[sl], nrm[sl], flat[sl],
                                        s.samples, s.seed, key, frame=frame, epsilon=eps)
 
@@ -316,7 +325,8 @@ class Assembler:
     def _image(self, g: int) -> np.ndarray:
         if g not in self._images:
             r = self.plan.work[g].resolution
-            shape = (r * r, self._columns) if self.kind == "transfer" else (r * r, self._k, 3)
+            sides = 2 if self.kind == "transfer" and self.plan.two_sided(self.plan.work[g]) else 1
+            shape = (r * r, sides * self._columns) if self.kind == "transfer" else (r * r, self._k, 3)
             self._images[g] = np.zeros(shape, dtype=np.float32)
         return self._images[g]
 
@@ -335,8 +345,11 @@ class Assembler:
     def _write(self, g: int, img: np.ndarray) -> None:
         plan, w = self.plan, self.plan.work[g]
         light = bake_light(plan)
+        back = None
         if self.kind == "transfer":
-            got = decide_transfer(plan, w, img, light)
+            if img.shape[1] > self._columns:            # a two-sided mesh: the back side's T0 beside it
+                img, back = img[:, :self._columns], img[:, self._columns:]
+            got = decide_transfer(plan, w, img, light, analytic=back is None)
         else:
             got = decide_interreflection(plan, w, img, light, self._prim_bands(w))
         data = got.pop("data")
@@ -354,7 +367,23 @@ class Assembler:
             got["temp"] = temp
             got["fileBytes"] = os.path.getsize(temp)
             got["textureBytes"] = textures.texture_bytes(r, r, channels, got["precision"])
+        if back is not None:
+            self._write_back(g, back, got)
         self.written[(g, self.kind)] = got
+
+    def _write_back(self, g: int, back: np.ndarray, front: dict) -> None:
+        """A two-sided mesh's back-face T0: the front's bands and precision, ``written[(g, "back")]``."""
+        plan, w, r = self.plan, self.plan.work[g], self.plan.work[g].resolution
+        coeffs, _, rays = transfer.split_tile(back, plan.settings.trace_bands())
+        bands = int(front["bands"])
+        data = np.ascontiguousarray(coeffs[:, :bands * bands]).reshape(r, r, bands * bands)
+        temp = self.outputs.temp(plan.texture_path(w.path, "back"))
+        precision, _ = store_texture(temp, data, plan.gbuffer(g).mask, bands, "transfer", front["precision"],
+                                     w.path, self.report)
+        self.written[(g, "back")] = {"temp": temp, "mode": "texture", "bands": bands, "precision": precision,
+                                     "decisions": {}, "rays": int(rays[plan.covered(g)].sum()),
+                                     "fileBytes": os.path.getsize(temp),
+                                     "textureBytes": textures.texture_bytes(r, r, bands * bands, precision)}
 
     def _prim_bands(self, w) -> int:
         """The band count of ``w``'s T0 (decided in this run, or as OUT keeps it)."""

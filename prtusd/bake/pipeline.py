@@ -187,8 +187,9 @@ def executor_for(settings: BakeSettings, scheduler: str | None, retries: int, re
 
 def tile_rays(plan: BakePlan, tile: Tile, data: np.ndarray) -> int:
     """Rays a tile traced: T0 tiles count them per texel (adaptive sampling), T1 tiles use the cap."""
-    if tile.kind == "transfer":
-        return int(data[:, -1].sum())
+    if tile.kind == "transfer":            # the last column of each side (a two-sided mesh has two)
+        b = plan.settings.trace_bands()
+        return int(data[:, b * b + b::b * b + b + 1].sum())
     return tile.count * plan.settings.samples
 
 

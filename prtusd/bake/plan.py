@@ -106,7 +106,8 @@ from prtusd.usd.motion import motion_warnings
 from prtusd.usd.stage import open_stage, read_scene
 
 
-_FILE_ATTRIBUTES = {schema.TRANSFER_FILE: "transfer", schema.INTERREFLECTION_FILE: "interreflection"}
+_FILE_ATTRIBUTES = {schema.TRANSFER_FILE: "transfer", schema.INTERREFLECTION_FILE: "interreflection",
+                    schema.TRANSFER_BACK_FILE: "back"}
 
 
 def _old_layer(out: Path) -> tuple[dict[str, np.ndarray], dict[tuple[str, str], str]]:
@@ -370,7 +371,8 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
                    uv_primvar=UV_PRIMVAR if w.uv.generated else _stage_uv_name(plan, w),
                    samples=plan.settings.samples, seed=plan.settings.seed, input_hash=w.t0_hash,
                    precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
-                   version=__version__, mode=got["mode"], frame=schema.FRAME_OBJECT)
+                   version=__version__, mode=got["mode"], frame=schema.FRAME_OBJECT,
+                   back_file=written[(w.g, "back")]["asset"] if (w.g, "back") in written else "")
         rec.update(interreflection_file="", interreflection_input_hash="")
         rec["decisions"] = json.dumps({**w.decisions, **got["decisions"]}, sort_keys=True, separators=(",", ":"))
     if w.selected:
@@ -402,7 +404,7 @@ def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: di
         if rec is None:
             continue
         files = {}
-        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file")):
+        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file"), ("back", "back_file")):
             if not rec.get(key):
                 continue
             asset = rec[key]

@@ -37,6 +37,13 @@ chosen rays' SH sums, the noise sums) runs on :mod:`prtusd.bake.kernels`
 unless ``kernels="numpy"`` or ``PRTUSD_KERNELS=numpy`` selects the numpy
 code kept here as the oracle. Everything above holds for both; they agree to
 float32 rounding of the directions, not bit for bit (tests/test_kernels.py).
+
+Back faces (:func:`two_sided`): a ``doubleSided`` *open* mesh (a card, a leaf:
+some edge, its points welded by position, belongs to one triangle only) shows its
+back, so its T0 tiles also integrate the back hemisphere (normal −n, origins
+offset to the back, rays keyed by :func:`back_key`) into a second T0 of the same
+UVs (:func:`transfer_tile_sides`). A closed mesh never shows a back face, so it
+gets no second texture, ``doubleSided`` or not.
 """
 
 from __future__ import annotations
@@ -52,6 +59,41 @@ from prtusd.shmath.vec import unit
 from prtusd.shmath.zonal import rotate_zonal
 
 # ----------------------------------------------------------------- transfer
+
+#: Mixed into a prim's ray key for its back-face T0 (decorrelates the two sides' rays).
+BACK_KEY = 0x5BAC_F00D_2F1D_E5ED
+
+
+def two_sided(mesh) -> bool:
+    """Whether ``mesh`` gets a back-face T0: ``doubleSided`` and open (module docs)."""
+    if not getattr(mesh, "double_sided", False) or not mesh.triangle_count:
+        return False
+    _, weld = np.unique(np.asarray(mesh.corner_points, np.float64), axis=0, return_inverse=True)
+    tri = weld.reshape(-1)[np.asarray(mesh.triangles, np.int64)]
+    edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return bool((counts == 1).any())
+
+
+def back_key(prim_key: int) -> int:
+    """The ray key of a prim's back-face T0."""
+    return (int(prim_key) ^ BACK_KEY) & 0xFFFF_FFFF_FFFF_FFFF
+
+
+def transfer_tile_sides(tracer: Tracer, positions: np.ndarray, geo_normals: np.ndarray, normals: np.ndarray,
+                        texels: np.ndarray, samples: int, bands: int, seed: int, prim_key: int,
+                        zonal: np.ndarray, *, back: bool, **kw) -> np.ndarray:
+    """:func:`transfer_tile`'s array, and with ``back`` the back side's beside it: (t, 2·(k + B + 1)).
+
+    The back side is the same texels with both normals negated and :func:`back_key`.
+    """
+    front = transfer_tile(tracer, positions, geo_normals, normals, texels, samples, bands, seed, prim_key,
+                          zonal, **kw)
+    if not back:
+        return front
+    rear = transfer_tile(tracer, positions, -np.asarray(geo_normals), -np.asarray(normals), texels, samples,
+                         bands, seed, back_key(prim_key), zonal, **kw)
+    return np.concatenate([front, rear], axis=1)
 
 #: π·|y_00|: how far a missed occluder of cos-weighted measure 1/n moves T_00, times n.
 MISS_ERROR = float(np.sqrt(np.pi) / 2)

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from prtusd.bake import transfer
 from prtusd.bake.settings import TILE_TEXELS, BakeSettings
 from prtusd.core.progress import Reporter
 from prtusd.geometry import gbuffer
@@ -118,6 +119,7 @@ class BakePlan:
         self.min_size: dict[int, int] = {}     # mesh → smallest size its charts were found to fit
         self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
         self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
+        self._two_sided: dict[int, bool] = {}
         self.report: Reporter | None = None
         self.light: dict | None = None           # the bake-time light of the decisions (pipeline.bake_light)
 
@@ -134,7 +136,16 @@ class BakePlan:
     # -- settings of one prim
     def prim_hashed(self, w: MeshWork) -> dict:
         """The hashed settings of ``w``'s textures: the bake's, with the prim's own resolution."""
-        return {**self.hashed, "resolution": int(w.resolution)}
+        hashed = {**self.hashed, "resolution": int(w.resolution)}
+        if self.two_sided(w):
+            hashed["backFaces"] = True
+        return hashed
+
+    def two_sided(self, w: MeshWork) -> bool:
+        """Whether ``w`` gets a back-face T0 (:func:`prtusd.bake.transfer.two_sided`, computed once)."""
+        if w.g not in self._two_sided:
+            self._two_sided[w.g] = transfer.two_sided(w.mesh)
+        return self._two_sided[w.g]
 
     # -- G-buffers
     def gbuffer(self, g: int) -> gbuffer.GBuffer:

@@ -92,6 +92,7 @@ from prtusd.render.gpu import (
     UNIT_DEBUG,
     UNIT_INTERREFLECTION,
     UNIT_TRANSFER,
+    UNIT_TRANSFER_BACK,
     light_block_bytes,
     light_block_size,
     pack_vec4,
@@ -140,6 +141,7 @@ class MeshResource:
     draws: list[Draw]
     transfer: TransferTexture | None
     corner_transfer: object | None = None
+    transfer_back: TransferTexture | None = None     # a two-sided open mesh's back-face T0
     interreflection: TransferTexture | None = None   # T1 (bounces=1 only)
     corner_interreflection: object | None = None     # vertex shading's per-corner T1
     vaos: dict = field(default_factory=dict)
@@ -432,8 +434,8 @@ class RenderDelegate:
         self.stats.texture_uploads += 1
         return texture
 
-    def _transfer_texture(self, record) -> TransferTexture:
-        path = record.file
+    def _transfer_texture(self, record, path: str | None = None) -> TransferTexture:
+        path = record.file if path is None else path
         sig = assets.signature(path)        # through Ar: a texture inside a .usdz too
         if sig is None:
             raise PrtError(f"transfer texture {path} does not exist (re-run prtusd bake)")
@@ -509,6 +511,8 @@ class RenderDelegate:
             t1 = self._interreflection_texture(rm.transfer)
         res = MeshResource(rmesh=rm, buffers=buffers, index_buffer=index_buffer, draws=draws, transfer=transfer,
                            interreflection=t1)
+        if transfer is not None and rm.transfer.back_file:
+            res.transfer_back = self._transfer_texture(rm.transfer, rm.transfer.back_file)
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_st(transfer.data, uv)
@@ -544,6 +548,9 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        set_uniform(prog, "u_has_transfer_back", int(res.transfer_back is not None))
+        (res.transfer_back.texture if res.transfer_back is not None else self.dummy_array).use(
+            location=UNIT_TRANSFER_BACK)
         if self.texture_space is not None:
             self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:

@@ -83,7 +83,9 @@ STEM_CHARS = 120
 CONTENT_DIGITS = 16
 #: The kind of a baked look's texture (``bake --preview``: :mod:`prtusd.bake.preview`), named like the others.
 PREVIEW_KIND = "preview"
-_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join((*KINDS, PREVIEW_KIND))})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
+#: The kind of a two-sided mesh's back-face T0 (written in the transfer phase, named like the others).
+BACK_KIND = "back"
+_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join((*KINDS, BACK_KIND, PREVIEW_KIND))})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
 
 
 def _code(ch: str) -> str:
@@ -148,7 +150,8 @@ class PrimRecord:
     def transfer_record(self, base: Path) -> TransferRecord:
         """The record as a :class:`~prtusd.usd.schema.TransferRecord`, files resolved against ``base`` (OUT's folder)."""
         rec = dict(self.record)
-        for key, asset in (("file", "file_asset"), ("interreflection_file", "interreflection_asset")):
+        for key, asset in (("file", "file_asset"), ("interreflection_file", "interreflection_asset"),
+                           ("back_file", "back_asset")):
             rec[asset] = rec.get(key, "")
             rec[key] = str(Path(base) / rec[key]) if rec.get(key) else ""
         return TransferRecord(**rec)

@@ -119,7 +119,8 @@ def _textures(prim):
     if schema.read_mode(prim) == schema.MODE_ANALYTIC:
         return
     for attr, kind, per in ((schema.TRANSFER_FILE, "transfer", 1),
-                            (schema.INTERREFLECTION_FILE, "interreflection", 3)):
+                            (schema.INTERREFLECTION_FILE, "interreflection", 3),
+                            (schema.TRANSFER_BACK_FILE, "transfer", 1)):       # a two-sided mesh's back T0
         file, asset = _asset(prim, attr)
         if asset:
             yield attr, kind, per, file, asset

@@ -158,6 +158,9 @@ def _prt_doc(inputs: StageInputs, prim, record: schema.TransferRecord, time: flo
                           e1 if t1_state == "missing" else None)
         t1.update(state=t1_state, reason=t1_reason, inputHash=record.interreflection_input_hash)
         doc["interreflection"] = t1
+    if record.back_asset:                       # a two-sided mesh's back-face T0 (fresh with T0)
+        hb, eb = _header_or_error(record.back_file)
+        doc["back"] = _texture_doc(record.back_asset, record.back_file, hb, eb if state == "missing" else None)
     return doc
 
 
@@ -195,9 +198,10 @@ def _mesh_doc(inputs: StageInputs, prim, mesh: Mesh | None, scene: Scene, time: 
     if record is not None:
         prt = _prt_doc(inputs, prim, record, time)
         doc.update(prt=prt, state=prt["state"], reason=prt["reason"])
-        for key, tex in (("transferBytes", prt["transfer"]), ("interreflectionBytes", prt["interreflection"])):
+        for key, tex in (("transferBytes", prt["transfer"]), ("interreflectionBytes", prt["interreflection"]),
+                         ("transferBytes", prt.get("back"))):
             if tex is not None:
-                doc[key] = tex["textureBytes"]
+                doc[key] += tex["textureBytes"]
                 doc["textureBytes"] += tex["textureBytes"]
                 doc["fileBytes"] += tex["fileBytes"]
     return doc

@@ -487,5 +487,6 @@ def author_transfer(overlay: Overlay, prim_path: str | Sdf.Path, record: schema.
         uv_padding=record.uv_padding or None,
         mode=record.mode,
         decisions=record.decisions,
+        back_file=overlay.asset_path(record.back_file) if record.back_file else "",
         frame=record.frame,
     )

@@ -37,7 +37,10 @@ Conventions
   ``prt:interreflection:inputHash`` as ""; bands, UV primvar, samples, seed,
   input hash, precision and settings are authored as for a texture (the
   input hash covers the occluders, so an analytic prim goes stale when
-  something comes to occlude it). A prim with a file and no mode attribute
+  something comes to occlude it). ``prt:transfer:backFile`` names a second T0,
+  of the back faces (normal −n, same UVs and bands), on a ``doubleSided``
+  open mesh; the empty asset path (or none authored: older layers) means the
+  back faces need none (a closed mesh never shows them). A prim with a file and no mode attribute
   (a layer from before the attribute existed) reads as ``"texture"``.
 - A prim *has a transfer record* (:func:`has_transfer`) when it applies the
   schema and authors a non-empty ``prt:transfer:file`` or any
@@ -76,6 +79,7 @@ TRANSFER_PRECISION = "prt:transfer:precision"
 TRANSFER_MODE = "prt:transfer:mode"
 TRANSFER_FRAME = "prt:transfer:frame"
 BAKE_DECISIONS = "prt:bake:decisions"
+TRANSFER_BACK_FILE = "prt:transfer:backFile"
 
 ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     TRANSFER_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
@@ -94,6 +98,7 @@ ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     TRANSFER_MODE: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
     TRANSFER_FRAME: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
     BAKE_DECISIONS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
+    TRANSFER_BACK_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
 }
 """Every attribute of ``PrtTransferAPI``: name → (value type, variability)."""
 
@@ -162,6 +167,8 @@ class TransferRecord:
     mode: str = MODE_TEXTURE
     decisions: str = ""            # JSON, sorted keys; "" = none recorded
     frame: str = FRAME_WORLD       # FRAMES; "world" where unauthored (older layers)
+    back_file: str = ""            # the back-face T0 of a two-sided open mesh; "" for none
+    back_asset: str = ""
 
     @property
     def analytic(self) -> bool:
@@ -292,6 +299,7 @@ def apply_transfer(
     mode: str = MODE_TEXTURE,
     decisions: Mapping[str, Any] | str | None = "",
     frame: str = FRAME_WORLD,
+    back_file: str = "",
 ) -> None:
     """Apply ``PrtTransferAPI`` to ``prim`` and author every one of its attributes.
 
@@ -330,6 +338,9 @@ def apply_transfer(
     decisions : mapping, JSON str or None
         The per-prim decisions of the bake; stored as canonical JSON
         (:func:`decisions_json`), "" when none.
+    back_file : str
+        Asset path of the back-face T0 (a ``doubleSided`` open mesh, texture mode only); "" (authored
+        as the empty asset path) for none.
 
     Raises
     ------
@@ -350,7 +361,7 @@ def apply_transfer(
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     if mode == MODE_TEXTURE and not file:
         raise ValueError("file must name the transfer texture")
-    if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash):
+    if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash or back_file):
         raise ValueError("an analytic prim has no texture: file, interreflection_file and "
                          "interreflection_input_hash must be empty")
     decisions = decisions_json(decisions)
@@ -381,6 +392,7 @@ def apply_transfer(
         TRANSFER_MODE: mode,
         TRANSFER_FRAME: frame,
         BAKE_DECISIONS: decisions,
+        TRANSFER_BACK_FILE: Sdf.AssetPath(back_file),
     }
     assert values.keys() == ATTRIBUTES.keys()
     for name, value in values.items():
@@ -489,6 +501,7 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
         )
     file, file_asset = _resolve_asset(prim, TRANSFER_FILE)
     t1, t1_asset = _resolve_asset(prim, INTERREFLECTION_FILE)
+    back, back_asset = _resolve_asset(prim, TRANSFER_BACK_FILE)
     if mode == MODE_TEXTURE and not file_asset:
         raise PrtError(f"{prim.GetPath()} is in {MODE_TEXTURE} mode but names no {TRANSFER_FILE}: "
                        "re-run prtusd bake")
@@ -511,6 +524,8 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
         mode=mode,
         decisions=_get(prim, BAKE_DECISIONS) or "",
         frame=_read_frame(prim),
+        back_file=back,
+        back_asset=back_asset,
     )
 
 
