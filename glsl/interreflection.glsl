@@ -21,6 +21,16 @@
 layout(binding = UNIT_INTERREFLECTION) uniform sampler2DArray u_interreflection;
 uniform int u_has_interreflection;
 
+// T1's emitted term (prt:interreflection:emissionFile): rgb = E_00 of R, G, B, the band-0 coefficient
+// of emissive materials' light reaching the texel times its cosine, absolute (no light scale); the
+// diffuse adds sqrt(4 pi)/pi E_00 as for T1_00. 0 where the mesh has none.
+layout(binding = UNIT_EMISSION_BOUNCE) uniform sampler2DArray u_emission_bounce;
+uniform int u_has_emission_bounce;
+
+vec3 emission_bounce_at(vec2 uv) {
+    return u_has_emission_bounce != 0 ? texture(u_emission_bounce, vec3(uv, 0.0)).rgb : vec3(0.0);
+}
+
 void interreflection_at(vec2 uv, out vec4 t1[T1_LAYERS]) {
     for (int j = 0; j < T1_LAYERS; ++j) {
         t1[j] = (u_has_interreflection != 0) ? texture(u_interreflection, vec3(uv, float(j))) : vec4(0.0);

@@ -95,6 +95,7 @@ void main() {
     vec4 t1[T1_LAYERS];
     interreflection_at(v_transfer_uv, t1);
     PrtTerms terms = prt_shade_bounce(t, t1, n, v, material_roughness(v_st));
+    terms.diffuse += (SQRT_4PI / PI) * emission_bounce_at(v_transfer_uv);   // emitters' light (no scale)
 #else
     PrtTerms terms = prt_shade(t, n, v, material_roughness(v_st));
 #endif

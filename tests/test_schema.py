@@ -41,6 +41,7 @@ DESIGN_ATTRIBUTES = {
     "prt:transfer:frame": ("token", Sdf.VariabilityUniform),
     "prt:bake:decisions": ("string", Sdf.VariabilityUniform),
     "prt:transfer:backFile": ("asset", Sdf.VariabilityVarying),
+    "prt:interreflection:emissionFile": ("asset", Sdf.VariabilityVarying),
 }
 
 DECISIONS = {

@@ -322,17 +322,18 @@ class Assembler:
             if left == 0:                  # no covered texel: an empty texture all the same
                 self._finish(g)
 
-    def _image(self, g: int) -> np.ndarray:
+    def _image(self, g: int, rows: int | None = None) -> np.ndarray:
+        """Mesh ``g``'s texture being filled; T1 tiles with the emitted term have ``rows`` k + 1."""
         if g not in self._images:
             r = self.plan.work[g].resolution
             sides = 2 if self.kind == "transfer" and self.plan.two_sided(self.plan.work[g]) else 1
-            shape = (r * r, sides * self._columns) if self.kind == "transfer" else (r * r, self._k, 3)
+            shape = (r * r, sides * self._columns) if self.kind == "transfer" else (r * r, rows or self._k, 3)
             self._images[g] = np.zeros(shape, dtype=np.float32)
         return self._images[g]
 
     def add(self, tile: Tile, data: np.ndarray) -> None:
         flat = self.plan.covered(tile.mesh)
-        self._image(tile.mesh)[flat[tile.start:tile.start + tile.count]] = data
+        self._image(tile.mesh, data.shape[1] if data.ndim == 3 else None)[flat[tile.start:tile.start + tile.count]] = data
         self._left[tile.mesh] -= 1
         if self._left[tile.mesh] == 0:
             self._finish(tile.mesh)
@@ -345,7 +346,9 @@ class Assembler:
     def _write(self, g: int, img: np.ndarray) -> None:
         plan, w = self.plan, self.plan.work[g]
         light = bake_light(plan)
-        back = None
+        back = emitted = None
+        if self.kind == "interreflection" and img.shape[1] > self._k:      # the emitted term E (last row)
+            img, emitted = img[:, :self._k], img[:, self._k:]
         if self.kind == "transfer":
             if img.shape[1] > self._columns:            # a two-sided mesh: the back side's T0 beside it
                 img, back = img[:, :self._columns], img[:, self._columns:]
@@ -369,7 +372,21 @@ class Assembler:
             got["textureBytes"] = textures.texture_bytes(r, r, channels, got["precision"])
         if back is not None:
             self._write_back(g, back, got)
+        if emitted is not None and np.any(emitted[plan.covered(g)] != 0.0):
+            self._write_emission(g, emitted, got)
         self.written[(g, self.kind)] = got
+
+    def _write_emission(self, g: int, emitted: np.ndarray, t1: dict) -> None:
+        """The emitted term E beside T1: a one-band interreflection-layout texture, ``written[(g, "emission")]``
+        (:mod:`prtusd.bake.interreflection`, "Emitted term E")."""
+        plan, w = self.plan, self.plan.work[g]
+        r = w.resolution
+        temp = self.outputs.temp(plan.texture_path(w.path, "emission"))
+        precision, _ = store_texture(temp, emitted.reshape(r, r, 1, 3), plan.gbuffer(g).mask, 1, "interreflection",
+                                     t1["precision"], w.path, self.report)
+        self.written[(g, "emission")] = {"temp": temp, "mode": "texture", "bands": 1, "precision": precision,
+                                         "decisions": {}, "rays": 0, "fileBytes": os.path.getsize(temp),
+                                         "textureBytes": textures.texture_bytes(r, r, 3, precision)}
 
     def _write_back(self, g: int, back: np.ndarray, front: dict) -> None:
         """A two-sided mesh's back-face T0: the front's bands and precision, ``written[(g, "back")]``."""

@@ -39,8 +39,8 @@ Radiance leaving q (:meth:`SecondarySurfaces.radiance`)
     ``a`` the albedo (constant, its ``UsdUVTexture`` at q's ``st``, or the primvar a
     ``UsdPrimvarReader`` feeds it, interpolated) and ``m`` the metallic (constant or textured),
     both through :meth:`prtusd.usd.mattable.MaterialTable.values`; the ``st`` primvar is the
-    material's, else ``st``, else (0, 0), as the renderer binds it. Emission is not carried
-    (docs/materials.md).
+    material's, else ``st``, else (0, 0), as the renderer binds it. Emission is
+    light-independent, so it is not in L(q→p): it goes to the emitted term E below.
     The clamp at 0: SH ringing of a band-limited light can push the
     expression below zero where the true radiance is small and
     non-negative; clamping keeps T1_00 and the diffuse indirect ≥ 0.
@@ -66,6 +66,15 @@ Back faces
     unshadowed fallback) and the same T0 texel (T0 is baked for the front
     hemisphere only; this is the renderer's approximation, not the
     reference's, which integrates the back hemisphere).
+Emitted term E
+    Where the scene's materials emit (:attr:`SecondarySurfaces.emits`), the
+    same rays also sum q's ``emissiveColor`` (front faces, both sides of a
+    ``doubleSided`` mesh): ``E_c = (π/N) Σ_s Le_c(q_s) y_00``, the band-0
+    coefficient of the emitted radiance times p's cosine, in absolute units
+    (not per light scale). :func:`interreflection_tile` returns it as a
+    (k+1)-th row; it is stored as its own one-band texture
+    (``prt:interreflection:emissionFile``) and the renderer adds its diffuse
+    ``(1−m)(1−F)·albedo/π·√(4π)·E`` (no glossy reflection of emitters).
 Units
     T1 is stored **per unit light scale**: the light here is the dome's
     SH *without* ``intensity·2^exposure·color``
@@ -119,6 +128,8 @@ from prtusd.usd.stage import Scene
 #: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
 #: 25 coefficients); blocks end at texel boundaries.
 RAYS_PER_BLOCK = 1 << 15
+#: y_00 = 1/(2√π), the constant SH basis function.
+Y00 = 0.5 / math.sqrt(math.pi)
 
 
 # ----------------------------------------------------------------- secondary surfaces
@@ -210,6 +221,35 @@ class SecondarySurfaces:
                     value = np.asarray(pv[:, :2], dtype=np.float64)
                     break
             out[int(mi)] = value
+        return out
+
+    @property
+    def emits(self) -> bool:
+        """Whether any material emits (a constant or a texture): T1 tiles carry the emitted term."""
+        return bool(np.any(self.table.emission != 0.0)) or any(
+            "emissiveColor" in v for v in self.table.inputs.values())
+
+    def emitted(self, geom: np.ndarray, prim: np.ndarray, bary_u: np.ndarray, bary_v: np.ndarray,
+                ng: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """(H, 3) ``emissiveColor`` of hit points seen from the rays' origins (0 on one-sided backs)."""
+        out = np.zeros((len(geom), 3))
+        for g in np.unique(geom):
+            sel = np.flatnonzero(geom == g)
+            mesh = self.scene.meshes[int(g)]
+            back = np.einsum("ij,ij->i", np.asarray(ng[sel], np.float64), np.asarray(dirs[sel], np.float64)) > 0.0
+            live = sel if mesh.double_sided else sel[~back]
+            if live.size == 0:
+                continue
+            tri = prim[live]
+            corners = mesh.triangles[tri]
+            mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[tri]]
+            value = self.table.emission[mat].copy()
+            b = np.stack([1.0 - bary_u[live] - bary_v[live], bary_u[live], bary_v[live]], 1)[:, :, None]
+            for mi, st in self._st[int(g)].items():
+                here = mat == mi
+                if here.any():
+                    value[here] = self.table.values(mat[here], (b[here] * st[corners[here]]).sum(axis=1), "emission")
+            out[live] = value
         return out
 
     def radiance(self, geom: np.ndarray, prim: np.ndarray, bary_u: np.ndarray, bary_v: np.ndarray,
@@ -313,13 +353,14 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
 
     Returns
     -------
-    (t, k, 3) float32
-        ``T1[t, i, c]``, per unit light scale.
+    (t, k, 3) float32, or (t, k + 1, 3) where ``surfaces.emits``
+        ``T1[t, i, c]``, per unit light scale; the last row the emitted term E (module docs).
     """
     bands = surfaces.bands
     k = bands * bands
     t = len(texels)
-    out = np.zeros((t, k, 3))
+    emits = surfaces.emits
+    out = np.zeros((t, k + emits, 3))
     if t == 0:
         return out.astype(np.float32)
     n_all = unit(np.asarray(normals, dtype=np.float64))
@@ -339,9 +380,15 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
             continue
         d = unit(dirs[hit].astype(np.float64))
         d_local = d if frame is None else unit(local[hit].astype(np.float64))
-        radiance = surfaces.radiance(np.asarray(hits["geomID"])[hit], np.asarray(hits["primID"])[hit],
-                                     np.asarray(hits["u"])[hit], np.asarray(hits["v"])[hit],
-                                     np.asarray(hits["Ng"])[hit], d)
+        at = (np.asarray(hits["geomID"])[hit], np.asarray(hits["primID"])[hit], np.asarray(hits["u"])[hit],
+              np.asarray(hits["v"])[hit], np.asarray(hits["Ng"])[hit], d)
+        radiance = surfaces.radiance(*at)
+        if emits:
+            le = surfaces.emitted(*at)
+            glow = np.flatnonzero(np.any(le != 0.0, axis=1))
+            if glow.size:
+                owner = hit[glow] // samples
+                np.add.at(out[:, k], t0 + owner, (math.pi / samples) * Y00 * le[glow])
         lit = np.flatnonzero(np.any(radiance != 0.0, axis=1))
         if lit.size == 0:
             continue
@@ -349,7 +396,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
         terms = y[:, :, None] * radiance[lit][:, None, :]                       # (h, k, 3)
         owner = hit[lit] // samples                                            # sorted
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-        out[t0 + owner[starts]] += (math.pi / samples) * np.add.reduceat(terms, starts, axis=0)
+        out[t0 + owner[starts], :k] += (math.pi / samples) * np.add.reduceat(terms, starts, axis=0)
     return out.astype(np.float32)
 
 

@@ -107,7 +107,7 @@ from prtusd.usd.stage import open_stage, read_scene
 
 
 _FILE_ATTRIBUTES = {schema.TRANSFER_FILE: "transfer", schema.INTERREFLECTION_FILE: "interreflection",
-                    schema.TRANSFER_BACK_FILE: "back"}
+                    schema.TRANSFER_BACK_FILE: "back", schema.INTERREFLECTION_EMISSION_FILE: "emission"}
 
 
 def _old_layer(out: Path) -> tuple[dict[str, np.ndarray], dict[tuple[str, str], str]]:
@@ -373,13 +373,14 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
                    precision=got["precision"], settings=json.dumps(plan.prim_hashed(w), sort_keys=True),
                    version=__version__, mode=got["mode"], frame=schema.FRAME_OBJECT,
                    back_file=written[(w.g, "back")]["asset"] if (w.g, "back") in written else "")
-        rec.update(interreflection_file="", interreflection_input_hash="")
+        rec.update(interreflection_file="", interreflection_input_hash="", emission_file="")
         rec["decisions"] = json.dumps({**w.decisions, **got["decisions"]}, sort_keys=True, separators=(",", ":"))
     if w.selected:
         if w.t1 == BAKE and (w.g, "interreflection") in written:
             got = written[(w.g, "interreflection")]
             rec.update(interreflection_file=got["asset"] if got["temp"] is not None else "",
-                       interreflection_input_hash=w.t1_hash, version=__version__)
+                       interreflection_input_hash=w.t1_hash, version=__version__,
+                       emission_file=written[(w.g, "emission")]["asset"] if (w.g, "emission") in written else "")
             decisions = json.loads(rec.get("decisions") or "{}")
             decisions.update(got["decisions"])
             rec["decisions"] = json.dumps(decisions, sort_keys=True, separators=(",", ":"))
@@ -387,7 +388,7 @@ def output_record(plan: BakePlan, w: MeshWork, written: dict[tuple[int, str], di
                 == w.t1_hash and not rec.get("interreflection_file"):
             pass        # dropped before with these inputs: stays dropped
         elif w.t1 != KEEP:
-            rec.update(interreflection_file="", interreflection_input_hash="")
+            rec.update(interreflection_file="", interreflection_input_hash="", emission_file="")
     return rec
 
 
@@ -404,7 +405,8 @@ def new_record(plan: BakePlan, written: dict[tuple[int, str], dict], records: di
         if rec is None:
             continue
         files = {}
-        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file"), ("back", "back_file")):
+        for kind, key in (("transfer", "file"), ("interreflection", "interreflection_file"), ("back", "back_file"),
+                          ("emission", "emission_file")):
             if not rec.get(key):
                 continue
             asset = rec[key]

@@ -93,6 +93,7 @@ from prtusd.render.gpu import (
     UNIT_INTERREFLECTION,
     UNIT_TRANSFER,
     UNIT_TRANSFER_BACK,
+    UNIT_EMISSION_BOUNCE,
     light_block_bytes,
     light_block_size,
     pack_vec4,
@@ -142,6 +143,7 @@ class MeshResource:
     transfer: TransferTexture | None
     corner_transfer: object | None = None
     transfer_back: TransferTexture | None = None     # a two-sided open mesh's back-face T0
+    emission_bounce: TransferTexture | None = None   # T1's emitted term (bounces=1 only)
     interreflection: TransferTexture | None = None   # T1 (bounces=1 only)
     corner_interreflection: object | None = None     # vertex shading's per-corner T1
     vaos: dict = field(default_factory=dict)
@@ -164,6 +166,8 @@ class MeshResource:
         for buf in (self.corner_transfer, self.corner_interreflection):
             if buf is not None:
                 buf.release()
+        if self.emission_bounce is not None:          # not cached: this mesh's own
+            self.emission_bounce.texture.release()
 
 
 @dataclass
@@ -513,6 +517,11 @@ class RenderDelegate:
                            interreflection=t1)
         if transfer is not None and rm.transfer.back_file:
             res.transfer_back = self._transfer_texture(rm.transfer, rm.transfer.back_file)
+        if self.bounces and rm.transfer is not None and rm.transfer.emission_file:
+            tex = read_sh_texture(rm.transfer.emission_file, expect_kind="interreflection")
+            rgba = np.zeros(tex.data.shape[:2] + (4,), np.float32)
+            rgba[..., :3] = tex.data[:, :, 0, :]
+            res.emission_bounce = self._upload_layers(rgba, 1, keep=False)
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_st(transfer.data, uv)
@@ -557,6 +566,9 @@ class RenderDelegate:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
         if self.bounces:
             set_uniform(prog, "u_has_interreflection", int(res.interreflection is not None))
+            set_uniform(prog, "u_has_emission_bounce", int(res.emission_bounce is not None))
+            (res.emission_bounce.texture if res.emission_bounce is not None
+             else self.dummy_array).use(location=UNIT_EMISSION_BOUNCE)
             (res.interreflection.texture if res.interreflection is not None
              else self.dummy_array).use(location=UNIT_INTERREFLECTION)
             if self.shading == "vertex":

@@ -37,6 +37,7 @@ UNIT_DEBUG = 16                     #: sampler2D: a debug view's per-mesh map (r
 UNIT_TPFL_TEXTURE = 17              #: sampler2DArray: texture-space TPFL's u (render/texspace.py)
 IMAGE_TPFL_TEXTURE = 0              #: image2DArray: the u texture its compute shader writes (image unit)
 UNIT_INPUTS = 20                    #: sampler2D[5]: textured roughness, metallic, opacity, emission, normal
+UNIT_EMISSION_BOUNCE = 3            #: sampler2DArray: T1's emitted term, 1 RGBA layer (BOUNCES 1)
 UNIT_TRANSFER_BACK = 19             #: sampler2DArray: a two-sided open mesh's back-face T0 (as UNIT_TRANSFER)
 UNIT_LOBE_TABLE = 18                #: sampler2DArray: the GGX lobe table (render/glossy.py, LOBE_GGX 1)
 

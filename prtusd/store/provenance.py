@@ -222,7 +222,19 @@ def _material_parts(mat) -> tuple:
         np.asarray(tex.fallback, np.float64), file_digest(tex.file))
     return (np.asarray(mat.diffuse_color, np.float64), tex_parts, float(mat.roughness), float(mat.metallic),
             float(mat.ior), bool(mat.use_specular_workflow), np.asarray(mat.specular_color, np.float64),
-            float(mat.opacity))
+            float(mat.opacity)) + _emission_parts(mat)
+
+
+def _emission_parts(mat) -> tuple:
+    """A material's emission (T1's emitted term reads it); nothing for one that emits nothing, so
+    the hashes of every other material stay as they were."""
+    color = np.asarray(getattr(mat, "emissive_color", np.zeros(3)), np.float64)
+    tex = (getattr(mat, "textures", None) or {}).get("emissiveColor")
+    if not np.any(color != 0.0) and tex is None:
+        return ()
+    return ("emission", color, None if tex is None else (file_digest(tex.file), tex.output, tex.st_primvar,
+                                                          np.asarray(tex.scale, np.float64),
+                                                          np.asarray(tex.bias, np.float64)))
 
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:

@@ -85,7 +85,9 @@ CONTENT_DIGITS = 16
 PREVIEW_KIND = "preview"
 #: The kind of a two-sided mesh's back-face T0 (written in the transfer phase, named like the others).
 BACK_KIND = "back"
-_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join((*KINDS, BACK_KIND, PREVIEW_KIND))})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
+#: The kind of T1's emitted term (written in the interreflection phase, named like the others).
+EMISSION_KIND = "emission"
+_CONTENT_NAME = re.compile(rf"^[a-z0-9_~-]+\.({'|'.join((*KINDS, BACK_KIND, EMISSION_KIND, PREVIEW_KIND))})\.[0-9a-f]{{{CONTENT_DIGITS}}}\.exr$")
 
 
 def _code(ch: str) -> str:
@@ -151,7 +153,7 @@ class PrimRecord:
         """The record as a :class:`~prtusd.usd.schema.TransferRecord`, files resolved against ``base`` (OUT's folder)."""
         rec = dict(self.record)
         for key, asset in (("file", "file_asset"), ("interreflection_file", "interreflection_asset"),
-                           ("back_file", "back_asset")):
+                           ("back_file", "back_asset"), ("emission_file", "emission_asset")):
             rec[asset] = rec.get(key, "")
             rec[key] = str(Path(base) / rec[key]) if rec.get(key) else ""
         return TransferRecord(**rec)

@@ -120,7 +120,8 @@ def _textures(prim):
         return
     for attr, kind, per in ((schema.TRANSFER_FILE, "transfer", 1),
                             (schema.INTERREFLECTION_FILE, "interreflection", 3),
-                            (schema.TRANSFER_BACK_FILE, "transfer", 1)):       # a two-sided mesh's back T0
+                            (schema.TRANSFER_BACK_FILE, "transfer", 1),        # a two-sided mesh's back T0
+                            (schema.INTERREFLECTION_EMISSION_FILE, "interreflection", 3)):   # one band
         file, asset = _asset(prim, attr)
         if asset:
             yield attr, kind, per, file, asset
@@ -256,7 +257,9 @@ def _rule_texture_resolves(prim) -> Iterable[Issue]:
 def _rule_texture_header(prim) -> Iterable[Issue]:
     bands = _bands(prim)
     precision = _value(prim, schema.TRANSFER_PRECISION)
+    prim_bands = bands
     for attr, kind, _per, file, asset in _textures(prim):
+        bands = 1 if attr == schema.INTERREFLECTION_EMISSION_FILE else prim_bands
         h = _header(file) if file else None
         if h is None:
             continue  # TransferTextureResolves reports it
@@ -277,7 +280,9 @@ def _rule_channel_count(prim) -> Iterable[Issue]:
     bands = _bands(prim)
     if bands is None:
         return  # TransferBands / TransferAttributes report it
-    for _attr, kind, per, file, asset in _textures(prim):
+    prim_bands = bands
+    for attr, kind, per, file, asset in _textures(prim):
+        bands = 1 if attr == schema.INTERREFLECTION_EMISSION_FILE else prim_bands
         h = _header(file) if file else None
         if h is None:
             continue

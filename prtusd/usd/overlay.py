@@ -488,5 +488,6 @@ def author_transfer(overlay: Overlay, prim_path: str | Sdf.Path, record: schema.
         mode=record.mode,
         decisions=record.decisions,
         back_file=overlay.asset_path(record.back_file) if record.back_file else "",
+        emission_file=overlay.asset_path(record.emission_file) if record.emission_file else "",
         frame=record.frame,
     )

@@ -40,7 +40,10 @@ Conventions
   something comes to occlude it). ``prt:transfer:backFile`` names a second T0,
   of the back faces (normal −n, same UVs and bands), on a ``doubleSided``
   open mesh; the empty asset path (or none authored: older layers) means the
-  back faces need none (a closed mesh never shows them). A prim with a file and no mode attribute
+  back faces need none (a closed mesh never shows them).
+  ``prt:interreflection:emissionFile`` names T1's emitted term (light of
+  emissive materials reaching the prim, which does not scale with the light),
+  beside T1 and stale with it; the empty asset path means none. A prim with a file and no mode attribute
   (a layer from before the attribute existed) reads as ``"texture"``.
 - A prim *has a transfer record* (:func:`has_transfer`) when it applies the
   schema and authors a non-empty ``prt:transfer:file`` or any
@@ -80,6 +83,7 @@ TRANSFER_MODE = "prt:transfer:mode"
 TRANSFER_FRAME = "prt:transfer:frame"
 BAKE_DECISIONS = "prt:bake:decisions"
 TRANSFER_BACK_FILE = "prt:transfer:backFile"
+INTERREFLECTION_EMISSION_FILE = "prt:interreflection:emissionFile"
 
 ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     TRANSFER_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
@@ -99,6 +103,7 @@ ATTRIBUTES: dict[str, tuple[Sdf.ValueTypeName, Sdf.Variability]] = {
     TRANSFER_FRAME: (Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform),
     BAKE_DECISIONS: (Sdf.ValueTypeNames.String, Sdf.VariabilityUniform),
     TRANSFER_BACK_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
+    INTERREFLECTION_EMISSION_FILE: (Sdf.ValueTypeNames.Asset, Sdf.VariabilityVarying),
 }
 """Every attribute of ``PrtTransferAPI``: name → (value type, variability)."""
 
@@ -169,6 +174,8 @@ class TransferRecord:
     frame: str = FRAME_WORLD       # FRAMES; "world" where unauthored (older layers)
     back_file: str = ""            # the back-face T0 of a two-sided open mesh; "" for none
     back_asset: str = ""
+    emission_file: str = ""        # T1's emitted term (one band, RGB, absolute units); "" for none
+    emission_asset: str = ""
 
     @property
     def analytic(self) -> bool:
@@ -300,6 +307,7 @@ def apply_transfer(
     decisions: Mapping[str, Any] | str | None = "",
     frame: str = FRAME_WORLD,
     back_file: str = "",
+    emission_file: str = "",
 ) -> None:
     """Apply ``PrtTransferAPI`` to ``prim`` and author every one of its attributes.
 
@@ -341,6 +349,9 @@ def apply_transfer(
     back_file : str
         Asset path of the back-face T0 (a ``doubleSided`` open mesh, texture mode only); "" (authored
         as the empty asset path) for none.
+    emission_file : str
+        Asset path of T1's emitted term (light from emissive materials reaching the prim, one band);
+        "" for none.
 
     Raises
     ------
@@ -361,7 +372,8 @@ def apply_transfer(
         raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
     if mode == MODE_TEXTURE and not file:
         raise ValueError("file must name the transfer texture")
-    if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash or back_file):
+    if mode == MODE_ANALYTIC and (file or interreflection_file or interreflection_input_hash or back_file
+                                  or emission_file):
         raise ValueError("an analytic prim has no texture: file, interreflection_file and "
                          "interreflection_input_hash must be empty")
     decisions = decisions_json(decisions)
@@ -393,6 +405,7 @@ def apply_transfer(
         TRANSFER_FRAME: frame,
         BAKE_DECISIONS: decisions,
         TRANSFER_BACK_FILE: Sdf.AssetPath(back_file),
+        INTERREFLECTION_EMISSION_FILE: Sdf.AssetPath(emission_file),
     }
     assert values.keys() == ATTRIBUTES.keys()
     for name, value in values.items():
@@ -502,6 +515,7 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
     file, file_asset = _resolve_asset(prim, TRANSFER_FILE)
     t1, t1_asset = _resolve_asset(prim, INTERREFLECTION_FILE)
     back, back_asset = _resolve_asset(prim, TRANSFER_BACK_FILE)
+    emission, emission_asset = _resolve_asset(prim, INTERREFLECTION_EMISSION_FILE)
     if mode == MODE_TEXTURE and not file_asset:
         raise PrtError(f"{prim.GetPath()} is in {MODE_TEXTURE} mode but names no {TRANSFER_FILE}: "
                        "re-run prtusd bake")
@@ -526,6 +540,8 @@ def read_transfer(prim: Usd.Prim) -> TransferRecord | None:
         frame=_read_frame(prim),
         back_file=back,
         back_asset=back_asset,
+        emission_file=emission,
+        emission_asset=emission_asset,
     )
 
 
