@@ -8,6 +8,8 @@
   T0 (the backFile cleared) is far off.
 - Emission through the bounce: T1's emitted term (``prt:interreflection:emissionFile``) lights a floor
   beside an emissive box under a black dome as the reference's ``bounces=1`` does.
+- The bake's cosine through a normal map: an unoccluded floor's T0 is the clamped cosine about the
+  mapped normal.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import OpenImageIO as oiio
 from pxr import Sdf
 
 from prtusd import reference
@@ -23,8 +26,10 @@ from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
 from prtusd.bake.transfer import two_sided
 from prtusd.render.engine import Renderer, RenderSettings
+from prtusd.shmath import sh
 from prtusd.store import provenance
 from prtusd.store.record import read_record
+from prtusd.store.textures import read_sh_texture
 from prtusd.testing import looks
 from prtusd.testing.meshes import box, plane
 from prtusd.tools import check
@@ -146,3 +151,57 @@ def test_emission_reaches_the_floor_through_the_bounce(gl, stage_builder, stage_
     brighter = replace(scene, materials=[replace(m, emissive_color=np.array([5.0, 2.0, 1.0]))
                                          if np.any(m.emissive_color) else m for m in scene.materials])
     assert provenance.materials_hash(brighter) != provenance.materials_hash(scene)
+
+
+# ------------------------------------------------------------------ the bake's cosine through a normal map
+
+def _tilt_png(path, x: float = 0.6) -> str:
+    """A constant tangent-space normal (x, 0, √(1 − x²)), 8-bit, encoded (n + 1)/2."""
+    px = np.empty((4, 4, 3), np.uint8)
+    px[...] = np.round((np.array([x, 0.0, math.sqrt(1.0 - x * x)]) + 1.0) * 127.5).astype(np.uint8)
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(4, 4, 3, "uint8"))
+    out.write_image(px)
+    out.close()
+    return str(path)
+
+
+def _upper_cosine(n: np.ndarray, bands: int, order: int = 400) -> np.ndarray:
+    """∫ over the upper hemisphere (y > 0: the floor occludes the rest) of max(n·ω, 0) y_i(ω) dω, by a
+    midpoint rule in (cos θ, φ)."""
+    c = (np.arange(order) + 0.5) / order
+    phi = (np.arange(2 * order) + 0.5) / (2 * order) * 2.0 * np.pi
+    cc, pp = np.meshgrid(c, phi, indexing="ij")
+    s = np.sqrt(1.0 - cc ** 2)
+    dirs = np.stack([s * np.cos(pp), cc, s * np.sin(pp)], axis=-1).reshape(-1, 3)
+    w = np.maximum(dirs @ n, 0.0) * (1.0 / order) * (2.0 * np.pi / (2 * order))
+    return (sh.eval_basis(dirs, bands) * w[:, None]).sum(axis=0)
+
+
+def test_the_bake_cosine_follows_the_normal_map(stage_builder, stage_dir):
+    """A lone floor whose map tilts every normal 37° toward +x (∂p/∂s): its T0 is the cosine about the
+    mapped normal clipped by the floor's own plane (rays below it hit the floor), by quadrature, not
+    the cosine about the geometric +y (0.2 away) or the unclipped one (0.09 on T_00). Tolerance 0.03 on
+    the texels' mean (64 texels × 256 rays: noise ≈ 0.002): grazing rays below the plane leave from
+    the ray offset above it and some escape, which the quadrature does not model (measured 0.018).
+    Its settings carry ``normalMap`` (freshness)."""
+    b = stage_builder("tilt.usda")
+    mat = b.material("Tilt", diffuse_color=(0.5, 0.5, 0.5))
+    looks.texture_input(b, mat, "normal", _tilt_png(stage_dir / "tilt.png"), source_color_space="raw",
+                        scale=(2, 2, 2, 1), bias=(-1, -1, -1, 0))
+    b.mesh("Floor", plane(1.0), material=mat)
+    b.dome(intensity=1.0)
+    path = b.save()
+    out = stage_dir / "tilt_baked.usda"
+    pipeline.bake_stage(str(path), str(out), bake.BakeSettings.fixed(resolution=8, samples=256, bands=3, jobs=2))
+    baked = open_stage(str(out))
+    rec = schema.read_transfer(baked.GetPrimAtPath("/World/Floor"))
+    assert "normalMap" in rec.settings_dict
+    t0 = read_sh_texture(rec.file, expect_kind="transfer").data.reshape(-1, 9)
+    got = t0[np.any(t0 != 0.0, axis=1)].mean(axis=0)
+    code = np.round((np.array([0.6, 0.0, 0.8]) + 1.0) * 127.5) / 255.0 * 2.0 - 1.0      # what the PNG holds
+    tilted = np.array([code[0], code[2], 0.0]) / math.hypot(code[0], code[2])         # x T + z n, T = +x
+    want = _upper_cosine(tilted, 3)
+    flat = _upper_cosine(np.array([0.0, 1.0, 0.0]), 3)
+    assert np.abs(got - want).max() < 0.03, (got, want)                # measured 0.018 (T_11)
+    assert np.abs(flat - want).max() > 0.2

@@ -38,7 +38,7 @@ from typing import Iterator
 import numpy as np
 
 from prtusd.bake import interreflection as ir
-from prtusd.bake import transfer
+from prtusd.bake import normalmap, transfer
 from prtusd.bake.decisions import (
     bake_light,
     decide_interreflection,
@@ -143,6 +143,7 @@ class TileContext:
         self._texels: dict[int, tuple] = {}
         self._surfaces = None
         self._backs: dict[int, bool] = {}
+        self._tables: dict = {}
         self._report = ensure(report)
         self._lock = threading.Lock()
         self._zonal = zonal.clamped_cosine_zonal(self.settings.trace_bands())
@@ -173,6 +174,7 @@ class TileContext:
                 if g not in self.gbuffers:
                     self.gbuffers[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
                                                        int(self.job.resolutions[g]))
+                    normalmap.bend_normals(self.scene, self.scene.meshes[g], self.gbuffers[g], self._tables)
                 gbuf = self.gbuffers[g]
                 flat = np.flatnonzero(gbuf.mask.ravel())
                 self._texels[g] = (flat.astype(np.int64), gbuf.position.reshape(-1, 3)[flat],
