@@ -92,8 +92,6 @@ from prtusd.render.gpu import (
     UNIT_DEBUG,
     UNIT_INTERREFLECTION,
     UNIT_TRANSFER,
-    UNIT_TRANSFER_BACK,
-    UNIT_EMISSION_BOUNCE,
     light_block_bytes,
     light_block_size,
     pack_vec4,
@@ -117,7 +115,8 @@ from prtusd.render.packing import (
 from prtusd.render.primlight import PrimLightTable, glossy_light, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.render.texspace import TextureSpace
-from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, upload_layers
+from prtusd.render.uploads import (INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, bind_sides,
+                                   emission_layers, upload_layers)
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -518,10 +517,7 @@ class RenderDelegate:
         if transfer is not None and rm.transfer.back_file:
             res.transfer_back = self._transfer_texture(rm.transfer, rm.transfer.back_file)
         if self.bounces and rm.transfer is not None and rm.transfer.emission_file:
-            tex = read_sh_texture(rm.transfer.emission_file, expect_kind="interreflection")
-            rgba = np.zeros(tex.data.shape[:2] + (4,), np.float32)
-            rgba[..., :3] = tex.data[:, :, 0, :]
-            res.emission_bounce = self._upload_layers(rgba, 1, keep=False)
+            res.emission_bounce = self._upload_layers(emission_layers(rm.transfer.emission_file), 1, keep=False)
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_st(transfer.data, uv)
@@ -557,18 +553,13 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
-        set_uniform(prog, "u_has_transfer_back", int(res.transfer_back is not None))
-        (res.transfer_back.texture if res.transfer_back is not None else self.dummy_array).use(
-            location=UNIT_TRANSFER_BACK)
+        bind_sides(prog, res.transfer_back, res.emission_bounce, self.dummy_array, self.bounces)
         if self.texture_space is not None:
             self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:
             res.corner_transfer.bind_to_storage_buffer(BINDING_CORNER_TRANSFER)
         if self.bounces:
             set_uniform(prog, "u_has_interreflection", int(res.interreflection is not None))
-            set_uniform(prog, "u_has_emission_bounce", int(res.emission_bounce is not None))
-            (res.emission_bounce.texture if res.emission_bounce is not None
-             else self.dummy_array).use(location=UNIT_EMISSION_BOUNCE)
             (res.interreflection.texture if res.interreflection is not None
              else self.dummy_array).use(location=UNIT_INTERREFLECTION)
             if self.shading == "vertex":

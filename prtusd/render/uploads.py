@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
-from prtusd.render.gpu import UNIT_INPUTS
+from prtusd.render.gpu import UNIT_EMISSION_BOUNCE, UNIT_INPUTS, UNIT_TRANSFER_BACK, set_uniform
 from prtusd.render.packing import gl_rows
+from prtusd.store.textures import read_sh_texture
 
 #: The textured inputs of glsl/inputs.glsl, in its order (INPUT_ROUGHNESS 0 … INPUT_NORMAL 4).
 INPUT_NAMES = ("roughness", "metallic", "opacity", "emissiveColor", "normal")
@@ -51,6 +52,24 @@ def upload_layers(ctx, data: np.ndarray, bands: int, keep: bool, dtype: str) -> 
     texture.repeat_y = False
     return TransferTexture(texture=texture, bands=bands, width=w, height=h, data=data if keep else None,
                            nbytes=payload.nbytes)
+
+
+def emission_layers(path: str) -> np.ndarray:
+    """T1's emitted term (``prt:interreflection:emissionFile``, one band) as (H, W, 4) image rows, rgb =
+    E_00 of R, G, B: :func:`upload_layers`' input for glsl/interreflection.glsl's ``u_emission_bounce``."""
+    tex = read_sh_texture(path, expect_kind="interreflection")
+    rgba = np.zeros(tex.data.shape[:2] + (4,), np.float32)
+    rgba[..., :3] = tex.data[:, :, 0, :]
+    return rgba
+
+
+def bind_sides(prog, back: TransferTexture | None, emission: TransferTexture | None, dummy, bounces: int) -> None:
+    """A mesh's back-face T0 (glsl/transfer.glsl) and, with bounces, T1's emitted term: flags and units."""
+    for flag, tex, unit, used in (("u_has_transfer_back", back, UNIT_TRANSFER_BACK, True),
+                                  ("u_has_emission_bounce", emission, UNIT_EMISSION_BOUNCE, bounces)):
+        if used:
+            set_uniform(prog, flag, int(tex is not None))
+            (tex.texture if tex is not None else dummy).use(location=unit)
 
 
 def albedo_texture(ctx, rgba: np.ndarray, tex):

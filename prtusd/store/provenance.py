@@ -226,15 +226,11 @@ def _material_parts(mat) -> tuple:
 
 
 def _emission_parts(mat) -> tuple:
-    """A material's emission (T1's emitted term reads it); nothing for one that emits nothing, so
-    the hashes of every other material stay as they were."""
-    color = np.asarray(getattr(mat, "emissive_color", np.zeros(3)), np.float64)
+    """A material's emission (T1's emitted term reads it); nothing for one that emits none (other hashes stay)."""
     tex = (getattr(mat, "textures", None) or {}).get("emissiveColor")
-    if not np.any(color != 0.0) and tex is None:
-        return ()
-    return ("emission", color, None if tex is None else (file_digest(tex.file), tex.output, tex.st_primvar,
-                                                          np.asarray(tex.scale, np.float64),
-                                                          np.asarray(tex.bias, np.float64)))
+    color = np.asarray(getattr(mat, "emissive_color", np.zeros(3)), np.float64)
+    return () if tex is None and not color.any() else ("emission", color, None if tex is None else (
+        file_digest(tex.file), tex.output, tex.st_primvar, np.asarray(tex.scale), np.asarray(tex.bias)))
 
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
