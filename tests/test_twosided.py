@@ -24,6 +24,7 @@ from pxr import Sdf
 from prtusd import reference
 from prtusd.bake import pipeline
 from prtusd.bake import settings as bake
+from prtusd.bake.interreflection import SecondarySurfaces
 from prtusd.bake.transfer import two_sided
 from prtusd.render.engine import Renderer, RenderSettings
 from prtusd.shmath import sh
@@ -205,3 +206,26 @@ def test_the_bake_cosine_follows_the_normal_map(stage_builder, stage_dir):
     flat = _upper_cosine(np.array([0.0, 1.0, 0.0]), 3)
     assert np.abs(got - want).max() < 0.03, (got, want)                # measured 0.018 (T_11)
     assert np.abs(flat - want).max() > 0.2
+
+
+def test_secondary_back_hits_shade_with_the_back_face_transfer(stage_builder):
+    """T1's secondary surfaces: a ray meeting the card's back (ω·Ng > 0) shades q with the back-face T0,
+    the front with T0 (constant textures 0.2 and 0.9 in T_00 under a unit constant light)."""
+    scene = read_scene(open_stage(str(_card_stage(stage_builder("secondary.usda")))))
+    g = [m.path for m in scene.meshes].index("/World/Card")
+    k, n = 9, len(scene.meshes)
+    front, back = np.zeros((4, 4, k), np.float32), np.zeros((4, 4, k), np.float32)
+    front[..., 0], back[..., 0] = 0.2, 0.9
+    uvs = [None] * n
+    uvs[g] = np.full((len(scene.meshes[g].face_vertex_indices), 2), 0.5)
+    light = np.zeros((k, 3))
+    light[0] = 1.0
+    tex, backs = [None] * n, [None] * n
+    tex[g], backs[g] = front, back
+    surfaces = SecondarySurfaces(scene, tex, uvs, light, 3, back_textures=backs)
+    plain = SecondarySurfaces(scene, tex, uvs, light, 3)
+    hit = dict(geom=np.array([g, g]), prim=np.array([0, 0]), bary_u=np.array([0.3, 0.3]), bary_v=np.array([0.3, 0.3]),
+               ng=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), dirs=np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]))
+    got, old = surfaces.radiance(**hit), plain.radiance(**hit)     # row 0 meets the front, row 1 the back
+    assert np.allclose(got[0], old[0]) and np.allclose(got[1] / got[0], 0.9 / 0.2, rtol=0.05), (got, old)
+    assert np.allclose(old[1], old[0], rtol=0.05)

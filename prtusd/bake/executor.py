@@ -76,6 +76,8 @@ class PhaseJob:
         Per mesh, its transfer UVs (None: not baked, no texture).
     t0_files : list of (str or None), optional
         T1 phase: per mesh, the T0 EXR to read (None: unshadowed).
+    back_files : list of (str or None), optional
+        T1 phase: per mesh, its back-face T0 EXR (None: none; :func:`back_files`).
     fingerprint : str
         :meth:`prtusd.bake.work.BakePlan.fingerprint`: a worker that reads other
         geometry refuses to work.
@@ -107,6 +109,7 @@ class PhaseJob:
     keys: list = None
     epsilons: list = None
     context: "TileContext | None" = None
+    back_files: list = None
 
     def spec(self) -> "PhaseJob":
         """The job without its in-process context (what a worker receives)."""
@@ -187,8 +190,11 @@ class TileContext:
             if self._surfaces is None:
                 bands = self.settings.trace_bands()
                 k = bands * bands
-                tex, uvs, frames = [], [], []
+                tex, uvs, frames, backs = [], [], [], []
                 for g, path in enumerate(self.job.t0_files):
+                    back = (self.job.back_files or [None] * len(self.job.t0_files))[g]
+                    backs.append(None if back is None or path is None else
+                                 _fit(textures.read_sh_texture(back, expect_kind="transfer").data, k))
                     if path is None:
                         tex.append(None)
                         uvs.append(None)
@@ -208,7 +214,7 @@ class TileContext:
                 self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
                                                       lighting.light_coefficients(self.scene.lights, bands, unit=True),
                                                       bands, self._report,
-                                                      frames=frames)
+                                                      frames=frames, back_textures=backs)
             return self._surfaces
 
     def back(self, g: int) -> bool:
@@ -234,15 +240,24 @@ class TileContext:
                                        s.samples, s.seed, key, frame=frame, epsilon=eps)
 
 
-def make_job(plan: BakePlan, kind: str, t0_files: list | None = None) -> PhaseJob:
-    """The :class:`PhaseJob` of a plan's phase (no context)."""
+def _fit(data: np.ndarray, k: int) -> np.ndarray:
+    """A T0 texture's coefficients fitted to k: fewer are zero-padded, more cut."""
+    fitted = np.zeros(data.shape[:2] + (k,), np.float32)
+    n = min(k, data.shape[2])
+    fitted[..., :n] = data[..., :n]
+    return fitted
+
+
+def make_job(plan: BakePlan, kind: str, t0_files: list | None = None, back: list | None = None) -> PhaseJob:
+    """The :class:`PhaseJob` of a plan's phase (no context); ``back`` the back-face T0s (:func:`back_files`)."""
     return PhaseJob(kind=kind, key=plan.plan_hash(kind), stage_path=plan.stage_path, time=plan.settings.time,
                     settings=asdict(plan.settings), uvs=[w.uv.uv if w.uv is not None else None for w in plan.work],
                     t0_files=t0_files, fingerprint=plan.fingerprint(), paths=[w.path for w in plan.work],
                     resolutions=[int(w.resolution) if w.uv is not None else 0 for w in plan.work],
                     token=uuid.uuid4().hex,
                     keys=[provenance.content_key(w.mesh) for w in plan.work],
-                    epsilons=[plan.index.ray_offset(w.mesh) if w.uv is not None else 0.0 for w in plan.work])
+                    epsilons=[plan.index.ray_offset(w.mesh) if w.uv is not None else 0.0 for w in plan.work],
+                    back_files=back)
 
 
 def t0_files(plan: BakePlan, written: dict) -> list:
@@ -262,6 +277,17 @@ def t0_files(plan: BakePlan, written: dict) -> list:
             out.append(str(path))
         else:
             out.append(None)
+    return out
+
+
+def back_files(plan: BakePlan, written: dict) -> list:
+    """Per mesh, the back-face T0 EXR the T1 phase reads: this run's temporary, the kept one, or None."""
+    out = []
+    for w in plan.work:
+        got = written.get((w.g, "back"))
+        kept = plan.kept_file(w, "back") if (w.g, "transfer") not in written else None
+        out.append(str(got["temp"]) if got is not None else str(kept) if kept is not None and kept.is_file()
+                   else None)
     return out
 
 

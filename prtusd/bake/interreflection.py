@@ -63,9 +63,8 @@ Back faces
     gap into a closed mesh neither leaks light nor darkness beyond the
     missing contribution. On a ``doubleSided`` mesh q shades as the
     renderer draws that back face: n_q flipped (Fresnel, the lobe, the
-    unshadowed fallback) and the same T0 texel (T0 is baked for the front
-    hemisphere only; this is the renderer's approximation, not the
-    reference's, which integrates the back hemisphere).
+    unshadowed fallback) and its back-face T0 where it has one (an open
+    mesh, :func:`prtusd.bake.transfer.two_sided`), else the same T0 texel.
 Emitted term E
     Where the scene's materials emit (:attr:`SecondarySurfaces.emits`), the
     same rays also sum q's ``emissiveColor`` (front faces, both sides of a
@@ -157,7 +156,8 @@ class SecondarySurfaces:
 
     def __init__(self, scene: Scene, t0_textures: Sequence[np.ndarray | None],
                  uvs: Sequence[np.ndarray | None], light_unit: np.ndarray, bands: int,
-                 report: Reporter | None = None, frames: Sequence[np.ndarray | None] | None = None) -> None:
+                 report: Reporter | None = None, frames: Sequence[np.ndarray | None] | None = None,
+                 back_textures: Sequence[np.ndarray | None] | None = None) -> None:
         report = ensure(report)
         k = bands * bands
         if len(t0_textures) != len(scene.meshes) or len(uvs) != len(scene.meshes):
@@ -192,6 +192,9 @@ class SecondarySurfaces:
                 raise ValueError(f"UVs of {mesh.path} must be ({len(mesh.face_vertex_indices)}, 2), "
                                  f"got {uv.shape}")
             self.textures.append((tex, uv))
+        # A two-sided open mesh's back-face T0 (same UVs, k coefficients): what its back faces shade with.
+        self.back_textures = [None if t is None or self.textures[g] is None else np.asarray(t)
+                              for g, t in enumerate(back_textures or [None] * len(scene.meshes))]
         self._build_materials(scene, report)
         self._st = [self._mesh_st(mesh) for mesh in scene.meshes]
 
@@ -300,7 +303,10 @@ class SecondarySurfaces:
             t0 = zonal.rotate_zonal(self.cosine_zonal, to_local(n))
         else:
             tex, uv = entry
-            t0 = sample_st(tex, (b * uv[corners]).sum(axis=1))
+            at = (b * uv[corners]).sum(axis=1)
+            t0 = sample_st(tex, at)
+            if self.back_textures[g] is not None and back.any():      # back faces: the back-face T0
+                t0[back] = sample_st(self.back_textures[g], at[back])
         mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
         albedo, metallic = self.mat_albedo[mat], self.mat_metallic[mat].copy()
         for mi, st in self._st[g].items():

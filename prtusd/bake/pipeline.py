@@ -83,6 +83,7 @@ from prtusd.bake.executor import (
     LocalExecutor,
     PhaseJob,
     TileContext,
+    back_files,
     make_job,
     t0_files,
 )
@@ -401,7 +402,8 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
             tiles = plan.tiles(kind)
             result.timings["gbuffer"] = result.timings.get("gbuffer", 0.0) + time.perf_counter() - t
             t = time.perf_counter()
-            job = make_job(plan, kind, t0_files(plan, written) if kind == "interreflection" else None)
+            job = make_job(plan, kind, *((t0_files(plan, written), back_files(plan, written))
+                                         if kind == "interreflection" else (None, None)))
             if executor.name == "local":
                 tracer = tracer or Tracer(plan.scene)
                 job.context = TileContext(plan.scene, job, tracer, plan.gbuffers, report)

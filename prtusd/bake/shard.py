@@ -49,6 +49,7 @@ from prtusd.bake.executor import (
     Assembler,
     LocalExecutor,
     TileContext,
+    back_files,
     make_job,
     t0_files,
 )
@@ -151,7 +152,8 @@ def bake_shard(stage_path: str, output: str, settings: BakeSettings, index: int,
         mine = partition(tiles, count)[index - 1]
         result.timings["gbuffer"] = time.perf_counter() - t
         t = time.perf_counter()
-        job = make_job(plan, kind, t0_files(plan, {}) if kind == "interreflection" else None)
+        job = make_job(plan, kind, *((t0_files(plan, {}), back_files(plan, {})) if kind == "interreflection"
+                                     else (None, None)))
         job.context = TileContext(plan.scene, job, Tracer(plan.scene), plan.gbuffers, report)
         sink = _PieceWriter(plan, kind)
         with LocalExecutor(settings.workers()) as executor:
