@@ -381,6 +381,13 @@ class Assembler:
             if img.shape[1] > self._columns:            # a two-sided mesh: the back side's T0 beside it
                 img, back = img[:, :self._columns], img[:, self._columns:]
             got = decide_transfer(plan, w, img, light, analytic=back is None)
+            rear = decide_transfer(plan, w, back, light, analytic=False) if back is not None else None
+            if rear is not None and rear["bands"] > got["bands"]:     # the sides share bands: the larger
+                bands = int(rear["bands"])
+                got["bands"], got["data"] = bands, np.ascontiguousarray(
+                    transfer.split_tile(img, plan.settings.trace_bands())[0][:, :bands * bands])
+                got["decisions"]["bands"] = {**rear["decisions"]["bands"],
+                                             "reason": f"the back faces' ({rear['decisions']['bands']['reason']})"}
         else:
             got = decide_interreflection(plan, w, img, light, self._prim_bands(w))
         data = got.pop("data")
