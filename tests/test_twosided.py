@@ -185,7 +185,7 @@ def test_the_bake_cosine_follows_the_normal_map(stage_builder, stage_dir):
     the cosine about the geometric +y (0.2 away) or the unclipped one (0.09 on T_00). Tolerance 0.03 on
     the texels' mean (64 texels × 256 rays: noise ≈ 0.002): grazing rays below the plane leave from
     the ray offset above it and some escape, which the quadrature does not model (measured 0.018).
-    Its settings carry ``normalMap`` (freshness)."""
+    A changed map makes T0 stale (its input hash folds the map in): the re-bake traces it again."""
     b = stage_builder("tilt.usda")
     mat = b.material("Tilt", diffuse_color=(0.5, 0.5, 0.5))
     looks.texture_input(b, mat, "normal", _tilt_png(stage_dir / "tilt.png"), source_color_space="raw",
@@ -197,7 +197,6 @@ def test_the_bake_cosine_follows_the_normal_map(stage_builder, stage_dir):
     pipeline.bake_stage(str(path), str(out), bake.BakeSettings.fixed(resolution=8, samples=256, bands=3, jobs=2))
     baked = open_stage(str(out))
     rec = schema.read_transfer(baked.GetPrimAtPath("/World/Floor"))
-    assert "normalMap" in rec.settings_dict
     t0 = read_sh_texture(rec.file, expect_kind="transfer").data.reshape(-1, 9)
     got = t0[np.any(t0 != 0.0, axis=1)].mean(axis=0)
     code = np.round((np.array([0.6, 0.0, 0.8]) + 1.0) * 127.5) / 255.0 * 2.0 - 1.0      # what the PNG holds
@@ -206,6 +205,10 @@ def test_the_bake_cosine_follows_the_normal_map(stage_builder, stage_dir):
     flat = _upper_cosine(np.array([0.0, 1.0, 0.0]), 3)
     assert np.abs(got - want).max() < 0.03, (got, want)                # measured 0.018 (T_11)
     assert np.abs(flat - want).max() > 0.2
+    settings = bake.BakeSettings.fixed(resolution=8, samples=256, bands=3, jobs=2)
+    assert not pipeline.bake_stage(str(path), str(out), settings).rebaked                   # fresh
+    _tilt_png(stage_dir / "tilt.png", 0.5)
+    assert pipeline.bake_stage(str(path), str(out), settings).rebaked                       # the map changed
 
 
 def test_secondary_back_hits_shade_with_the_back_face_transfer(stage_builder):

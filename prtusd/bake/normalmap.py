@@ -10,9 +10,10 @@ side, ``n' = unit(x T + y B' + z n)``; ``st`` is the material's primvar (else
 or where ``st`` is degenerate, keep n.
 
 :func:`bend_normals` rewrites a G-buffer's ``normal`` in place (once, where the
-G-buffer is made: the plan and a worker's context); :func:`normal_map_hash`
-is what T0's hashed settings carry (``normalMap``) so that a changed map
-makes T0 stale.
+G-buffer is made: the plan and a worker's context);
+:func:`prtusd.store.maphash.normal_map_hash` is what the prim's own T0 input
+hash folds in, so that a changed map makes T0 stale (bake, ``check``,
+``inspect``, the renderer).
 """
 
 from __future__ import annotations
@@ -20,30 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from prtusd.shmath.vec import unit
-from prtusd.store import provenance
+from prtusd.store.maphash import normal_mapped_materials
 from prtusd.usd import mattable
-
-
-def _mapped(scene, mesh) -> list[int]:
-    """Indices of the materials ``mesh`` binds that carry a normal texture."""
-    materials = scene.materials or []
-    return [int(i) for i in np.unique(mesh.face_material)
-            if 0 <= i < len(materials) and "normal" in (materials[int(i)].textures or {})]
-
-
-def normal_map_hash(scene, mesh) -> str | None:
-    """Digest of the normal maps ``mesh``'s materials read (file bytes, reader settings), None without any."""
-    used = _mapped(scene, mesh)
-    if not used:
-        return None
-    parts = []
-    for i in used:
-        mat = scene.materials[i]
-        tex = mat.textures["normal"]
-        parts += [mat.st_primvar, provenance.file_digest(tex.file), tex.st_primvar, tex.output,
-                  tex.source_color_space, np.asarray(tex.scale, np.float64), np.asarray(tex.bias, np.float64),
-                  None if tex.st_transform is None else np.asarray(tex.st_transform, np.float64)]
-    return provenance.digest("normal-map-v1", *parts)
 
 
 def _corner_st(mesh, name: str) -> np.ndarray | None:
@@ -59,7 +38,7 @@ def bend_normals(scene, mesh, gbuf, tables: dict) -> None:
 
     ``tables`` caches the scene's :class:`~prtusd.usd.mattable.MaterialTable` (key ``"table"``).
     """
-    used = _mapped(scene, mesh)
+    used = normal_mapped_materials(mesh, scene.materials)
     if not used:
         return
     if "table" not in tables:

@@ -120,7 +120,6 @@ class BakePlan:
         self.old_uvs: dict[str, np.ndarray] = {}  # generated UVs OUT's layer holds (read once)
         self.sizes_kept = False                  # sizes taken from OUT's record (nothing changed)
         self._two_sided: dict[int, bool] = {}
-        self._normal_maps: dict[int, str | None] = {}
         self._tables: dict = {}                 # the scene's material table, once (bake/normalmap.py)
         self.report: Reporter | None = None
         self.light: dict | None = None           # the bake-time light of the decisions (pipeline.bake_light)
@@ -141,10 +140,6 @@ class BakePlan:
         hashed = {**self.hashed, "resolution": int(w.resolution)}
         if self.two_sided(w):
             hashed["backFaces"] = True
-        if w.g not in self._normal_maps:
-            self._normal_maps[w.g] = normalmap.normal_map_hash(self.scene, w.mesh)
-        if self._normal_maps[w.g] is not None:          # baked about the mapped normal (bake/normalmap.py)
-            hashed["normalMap"] = self._normal_maps[w.g]
         return hashed
 
     def two_sided(self, w: MeshWork) -> bool:

@@ -81,6 +81,7 @@ from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
                                      FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
 from prtusd.store.cuthash import cut_geometry_hash
+from prtusd.store.maphash import emission_parts, normal_map_hash
 from prtusd.store.digests import digest
 from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, light_image_hash
 from prtusd.store.record import BakeRecord, read_record_in
@@ -187,6 +188,7 @@ class OcclusionIndex(FrameReach):
         self.bounds = (np.stack([previous.bounds[g] if m.path in self.carried else reach.mesh_bounds(m)
                                  for g, m in enumerate(scene.meshes)]) if scene.meshes else np.zeros((0, 2, 3)))
         self.epsilon = float(ray_epsilon(scene))
+        self.normal_maps = {m.path: normal_map_hash(m, scene.materials, file_digest) for m in scene.meshes}
         self.fingerprint = scene_fingerprint(self.paths, self.geometry)
 
     def geometry_of(self, mesh: Mesh) -> str:
@@ -206,8 +208,10 @@ def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, setti
     ``world``-frame record (its coefficients depend on the prim's orientation) its R as well."""
     occluders = index.relative_reach(mesh)
     world = () if frame == schema.FRAME_OBJECT else ("world", quantized(mesh_frame(mesh)[0], NORMAL_QUANTUM))
+    mapped = getattr(index, "normal_maps", {}).get(mesh.path)      # baked about its normal maps (store/maphash.py)
     return digest("T0", "frame-v2", index.geometry_of(mesh), repr(index.epsilon_of(mesh)), *occluders,
-                  np.asarray(uv, np.float32), canonical_settings(settings), *world)
+                  np.asarray(uv, np.float32), canonical_settings(settings), *world, *(() if mapped is None else
+                                                                                    ("normal-map", mapped)))
 
 
 # ----------------------------------------------------------------- what T1 reads
@@ -222,15 +226,7 @@ def _material_parts(mat) -> tuple:
         np.asarray(tex.fallback, np.float64), file_digest(tex.file))
     return (np.asarray(mat.diffuse_color, np.float64), tex_parts, float(mat.roughness), float(mat.metallic),
             float(mat.ior), bool(mat.use_specular_workflow), np.asarray(mat.specular_color, np.float64),
-            float(mat.opacity)) + _emission_parts(mat)
-
-
-def _emission_parts(mat) -> tuple:
-    """A material's emission (T1's emitted term reads it); nothing for one that emits none (other hashes stay)."""
-    tex = (getattr(mat, "textures", None) or {}).get("emissiveColor")
-    color = np.asarray(getattr(mat, "emissive_color", np.zeros(3)), np.float64)
-    return () if tex is None and not color.any() else ("emission", color, None if tex is None else (
-        file_digest(tex.file), tex.output, tex.st_primvar, np.asarray(tex.scale), np.asarray(tex.bias)))
+            float(mat.opacity)) + emission_parts(mat, file_digest)
 
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
