@@ -38,7 +38,7 @@ from typing import Iterator
 import numpy as np
 
 from prtusd.bake import interreflection as ir
-from prtusd.bake import transfer
+from prtusd.bake import normalmap, transfer
 from prtusd.bake.decisions import (
     bake_light,
     decide_interreflection,
@@ -76,6 +76,8 @@ class PhaseJob:
         Per mesh, its transfer UVs (None: not baked, no texture).
     t0_files : list of (str or None), optional
         T1 phase: per mesh, the T0 EXR to read (None: unshadowed).
+    back_files : list of (str or None), optional
+        T1 phase: per mesh, its back-face T0 EXR (None: none; :func:`back_files`).
     fingerprint : str
         :meth:`prtusd.bake.work.BakePlan.fingerprint`: a worker that reads other
         geometry refuses to work.
@@ -107,6 +109,7 @@ class PhaseJob:
     keys: list = None
     epsilons: list = None
     context: "TileContext | None" = None
+    back_files: list = None
 
     def spec(self) -> "PhaseJob":
         """The job without its in-process context (what a worker receives)."""
@@ -142,6 +145,8 @@ class TileContext:
         self.gbuffers = dict(gbuffers or {})
         self._texels: dict[int, tuple] = {}
         self._surfaces = None
+        self._backs: dict[int, bool] = {}
+        self._tables: dict = {}
         self._report = ensure(report)
         self._lock = threading.Lock()
         self._zonal = zonal.clamped_cosine_zonal(self.settings.trace_bands())
@@ -172,6 +177,7 @@ class TileContext:
                 if g not in self.gbuffers:
                     self.gbuffers[g] = gbuffer.rasterize(self.scene.meshes[g], self.job.uvs[g],
                                                        int(self.job.resolutions[g]))
+                    normalmap.bend_normals(self.scene, self.scene.meshes[g], self.gbuffers[g], self._tables)
                 gbuf = self.gbuffers[g]
                 flat = np.flatnonzero(gbuf.mask.ravel())
                 self._texels[g] = (flat.astype(np.int64), gbuf.position.reshape(-1, 3)[flat],
@@ -184,8 +190,11 @@ class TileContext:
             if self._surfaces is None:
                 bands = self.settings.trace_bands()
                 k = bands * bands
-                tex, uvs, frames = [], [], []
+                tex, uvs, frames, backs = [], [], [], []
                 for g, path in enumerate(self.job.t0_files):
+                    back = (self.job.back_files or [None] * len(self.job.t0_files))[g]
+                    backs.append(None if back is None or path is None else
+                                 _fit(textures.read_sh_texture(back, expect_kind="transfer").data, k))
                     if path is None:
                         tex.append(None)
                         uvs.append(None)
@@ -205,33 +214,50 @@ class TileContext:
                 self._surfaces = ir.SecondarySurfaces(self.scene, tex, uvs,
                                                       lighting.light_coefficients(self.scene.lights, bands, unit=True),
                                                       bands, self._report,
-                                                      frames=frames)
+                                                      frames=frames, back_textures=backs)
             return self._surfaces
 
+    def back(self, g: int) -> bool:
+        """Whether mesh ``g``'s T0 tiles carry its back side too (:func:`prtusd.bake.transfer.two_sided`)."""
+        with self._lock:
+            if g not in self._backs:
+                self._backs[g] = transfer.two_sided(self.scene.meshes[g])
+            return self._backs[g]
+
     def compute(self, tile: Tile) -> np.ndarray:
-        """The tile's coefficients: (count, k) float32 for T0, (count, k, 3) for T1."""
+        """The tile's coefficients: (count, k + B + 1) float32 for T0 (twice that wide with a back side,
+        :func:`prtusd.bake.transfer.transfer_tile_sides`), (count, k, 3) for T1."""
         flat, pos, geo, nrm = self._tile_inputs(tile.mesh)
         sl = slice(tile.start, tile.start + tile.count)
         s = self.settings
         g = tile.mesh
         key, frame, eps = self.keys[g], self.frames[g], self.epsilons[g]
         if tile.kind == "transfer":
-            return transfer.transfer_tile(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples, s.trace_bands(),
-                                    s.seed, key, self._zonal, tolerance=s.tolerance or None, frame=frame,
-                                    epsilon=eps)
+            return transfer.transfer_tile_sides(self.tracer, pos[sl], geo[sl], nrm[sl], flat[sl], s.samples,
+                                                s.trace_bands(), s.seed, key, self._zonal, back=self.back(g),
+                                                tolerance=s.tolerance or None, frame=frame, epsilon=eps)
         return ir.interreflection_tile(self.tracer, self.surfaces(), pos[sl], geo[sl], nrm[sl], flat[sl],
                                        s.samples, s.seed, key, frame=frame, epsilon=eps)
 
 
-def make_job(plan: BakePlan, kind: str, t0_files: list | None = None) -> PhaseJob:
-    """The :class:`PhaseJob` of a plan's phase (no context)."""
+def _fit(data: np.ndarray, k: int) -> np.ndarray:
+    """A T0 texture's coefficients fitted to k: fewer are zero-padded, more cut."""
+    fitted = np.zeros(data.shape[:2] + (k,), np.float32)
+    n = min(k, data.shape[2])
+    fitted[..., :n] = data[..., :n]
+    return fitted
+
+
+def make_job(plan: BakePlan, kind: str, t0_files: list | None = None, back: list | None = None) -> PhaseJob:
+    """The :class:`PhaseJob` of a plan's phase (no context); ``back`` the back-face T0s (:func:`back_files`)."""
     return PhaseJob(kind=kind, key=plan.plan_hash(kind), stage_path=plan.stage_path, time=plan.settings.time,
                     settings=asdict(plan.settings), uvs=[w.uv.uv if w.uv is not None else None for w in plan.work],
                     t0_files=t0_files, fingerprint=plan.fingerprint(), paths=[w.path for w in plan.work],
                     resolutions=[int(w.resolution) if w.uv is not None else 0 for w in plan.work],
                     token=uuid.uuid4().hex,
                     keys=[provenance.content_key(w.mesh) for w in plan.work],
-                    epsilons=[plan.index.ray_offset(w.mesh) if w.uv is not None else 0.0 for w in plan.work])
+                    epsilons=[plan.index.ray_offset(w.mesh) if w.uv is not None else 0.0 for w in plan.work],
+                    back_files=back)
 
 
 def t0_files(plan: BakePlan, written: dict) -> list:
@@ -251,6 +277,17 @@ def t0_files(plan: BakePlan, written: dict) -> list:
             out.append(str(path))
         else:
             out.append(None)
+    return out
+
+
+def back_files(plan: BakePlan, written: dict) -> list:
+    """Per mesh, the back-face T0 EXR the T1 phase reads: this run's temporary, the kept one, or None."""
+    out = []
+    for w in plan.work:
+        got = written.get((w.g, "back"))
+        kept = plan.kept_file(w, "back") if (w.g, "transfer") not in written else None
+        out.append(str(got["temp"]) if got is not None else str(kept) if kept is not None and kept.is_file()
+                   else None)
     return out
 
 
@@ -313,16 +350,18 @@ class Assembler:
             if left == 0:                  # no covered texel: an empty texture all the same
                 self._finish(g)
 
-    def _image(self, g: int) -> np.ndarray:
+    def _image(self, g: int, rows: int | None = None) -> np.ndarray:
+        """Mesh ``g``'s texture being filled; T1 tiles with the emitted term have ``rows`` k + 1."""
         if g not in self._images:
             r = self.plan.work[g].resolution
-            shape = (r * r, self._columns) if self.kind == "transfer" else (r * r, self._k, 3)
+            sides = 2 if self.kind == "transfer" and self.plan.two_sided(self.plan.work[g]) else 1
+            shape = (r * r, sides * self._columns) if self.kind == "transfer" else (r * r, rows or self._k, 3)
             self._images[g] = np.zeros(shape, dtype=np.float32)
         return self._images[g]
 
     def add(self, tile: Tile, data: np.ndarray) -> None:
         flat = self.plan.covered(tile.mesh)
-        self._image(tile.mesh)[flat[tile.start:tile.start + tile.count]] = data
+        self._image(tile.mesh, data.shape[1] if data.ndim == 3 else None)[flat[tile.start:tile.start + tile.count]] = data
         self._left[tile.mesh] -= 1
         if self._left[tile.mesh] == 0:
             self._finish(tile.mesh)
@@ -335,8 +374,20 @@ class Assembler:
     def _write(self, g: int, img: np.ndarray) -> None:
         plan, w = self.plan, self.plan.work[g]
         light = bake_light(plan)
+        back = emitted = None
+        if self.kind == "interreflection" and img.shape[1] > self._k:      # the emitted term E (last row)
+            img, emitted = img[:, :self._k], img[:, self._k:]
         if self.kind == "transfer":
-            got = decide_transfer(plan, w, img, light)
+            if img.shape[1] > self._columns:            # a two-sided mesh: the back side's T0 beside it
+                img, back = img[:, :self._columns], img[:, self._columns:]
+            got = decide_transfer(plan, w, img, light, analytic=back is None)
+            rear = decide_transfer(plan, w, back, light, analytic=False) if back is not None else None
+            if rear is not None and rear["bands"] > got["bands"]:     # the sides share bands: the larger
+                bands = int(rear["bands"])
+                got["bands"], got["data"] = bands, np.ascontiguousarray(
+                    transfer.split_tile(img, plan.settings.trace_bands())[0][:, :bands * bands])
+                got["decisions"]["bands"] = {**rear["decisions"]["bands"],
+                                             "reason": f"the back faces' ({rear['decisions']['bands']['reason']})"}
         else:
             got = decide_interreflection(plan, w, img, light, self._prim_bands(w))
         data = got.pop("data")
@@ -354,7 +405,37 @@ class Assembler:
             got["temp"] = temp
             got["fileBytes"] = os.path.getsize(temp)
             got["textureBytes"] = textures.texture_bytes(r, r, channels, got["precision"])
+        if back is not None:
+            self._write_back(g, back, got)
+        if emitted is not None and np.any(emitted[plan.covered(g)] != 0.0):
+            self._write_emission(g, emitted, got)
         self.written[(g, self.kind)] = got
+
+    def _write_emission(self, g: int, emitted: np.ndarray, t1: dict) -> None:
+        """The emitted term E beside T1: a one-band interreflection-layout texture, ``written[(g, "emission")]``
+        (:mod:`prtusd.bake.interreflection`, "Emitted term E")."""
+        plan, w = self.plan, self.plan.work[g]
+        r = w.resolution
+        temp = self.outputs.temp(plan.texture_path(w.path, "emission"))
+        precision, _ = store_texture(temp, emitted.reshape(r, r, 1, 3), plan.gbuffer(g).mask, 1, "interreflection",
+                                     t1["precision"], w.path, self.report)
+        self.written[(g, "emission")] = {"temp": temp, "mode": "texture", "bands": 1, "precision": precision,
+                                         "decisions": {}, "rays": 0, "fileBytes": os.path.getsize(temp),
+                                         "textureBytes": textures.texture_bytes(r, r, 3, precision)}
+
+    def _write_back(self, g: int, back: np.ndarray, front: dict) -> None:
+        """A two-sided mesh's back-face T0: the front's bands and precision, ``written[(g, "back")]``."""
+        plan, w, r = self.plan, self.plan.work[g], self.plan.work[g].resolution
+        coeffs, _, rays = transfer.split_tile(back, plan.settings.trace_bands())
+        bands = int(front["bands"])
+        data = np.ascontiguousarray(coeffs[:, :bands * bands]).reshape(r, r, bands * bands)
+        temp = self.outputs.temp(plan.texture_path(w.path, "back"))
+        precision, _ = store_texture(temp, data, plan.gbuffer(g).mask, bands, "transfer", front["precision"],
+                                     w.path, self.report)
+        self.written[(g, "back")] = {"temp": temp, "mode": "texture", "bands": bands, "precision": precision,
+                                     "decisions": {}, "rays": int(rays[plan.covered(g)].sum()),
+                                     "fileBytes": os.path.getsize(temp),
+                                     "textureBytes": textures.texture_bytes(r, r, bands * bands, precision)}
 
     def _prim_bands(self, w) -> int:
         """The band count of ``w``'s T0 (decided in this run, or as OUT keeps it)."""

@@ -83,6 +83,7 @@ from prtusd.bake.executor import (
     LocalExecutor,
     PhaseJob,
     TileContext,
+    back_files,
     make_job,
     t0_files,
 )
@@ -187,8 +188,9 @@ def executor_for(settings: BakeSettings, scheduler: str | None, retries: int, re
 
 def tile_rays(plan: BakePlan, tile: Tile, data: np.ndarray) -> int:
     """Rays a tile traced: T0 tiles count them per texel (adaptive sampling), T1 tiles use the cap."""
-    if tile.kind == "transfer":
-        return int(data[:, -1].sum())
+    if tile.kind == "transfer":            # the last column of each side (a two-sided mesh has two)
+        b = plan.settings.trace_bands()
+        return int(data[:, b * b + b::b * b + b + 1].sum())
     return tile.count * plan.settings.samples
 
 
@@ -400,7 +402,8 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
             tiles = plan.tiles(kind)
             result.timings["gbuffer"] = result.timings.get("gbuffer", 0.0) + time.perf_counter() - t
             t = time.perf_counter()
-            job = make_job(plan, kind, t0_files(plan, written) if kind == "interreflection" else None)
+            job = make_job(plan, kind, *((t0_files(plan, written), back_files(plan, written))
+                                         if kind == "interreflection" else (None, None)))
             if executor.name == "local":
                 tracer = tracer or Tracer(plan.scene)
                 job.context = TileContext(plan.scene, job, tracer, plan.gbuffers, report)

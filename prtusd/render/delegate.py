@@ -103,7 +103,7 @@ from prtusd.render.gpu import (
     pack_vec4,
     set_uniform,
 )
-from prtusd.render.meshres import Draw, MeshResource, mesh_buffers
+from prtusd.render.meshres import MeshResource, mesh_buffers
 from prtusd.render.methods import (
     BOUNCES,
     LOBES,
@@ -123,7 +123,8 @@ from prtusd.render.packing import (
 from prtusd.render.primlight import PrimLightTable, glossy_light, local_lights
 from prtusd.render.sceneindex import DirtySet, RenderMesh, RenderScene
 from prtusd.render.texspace import TextureSpace
-from prtusd.render.uploads import INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, upload_layers
+from prtusd.render.uploads import (INPUT_NAMES, TransferTexture, albedo_texture, bind_inputs, bind_sides,
+                                   emission_layers, upload_layers)
 from prtusd.shmath.lighting import light_coefficients
 from prtusd.shmath.texlookup import sample_st
 from prtusd.shmath.zonal import cosine_zonal_factors, unshadowed_transfer
@@ -401,8 +402,8 @@ class RenderDelegate:
         self.stats.texture_uploads += 1
         return texture
 
-    def _transfer_texture(self, record) -> TransferTexture:
-        path = record.file
+    def _transfer_texture(self, record, path: str | None = None) -> TransferTexture:
+        path = record.file if path is None else path
         sig = assets.signature(path)        # through Ar: a texture inside a .usdz too
         if sig is None:
             raise PrtError(f"transfer texture {path} does not exist (re-run prtusd bake)")
@@ -465,6 +466,10 @@ class RenderDelegate:
             t1 = self._interreflection_texture(rm.transfer)
         res = MeshResource(rmesh=rm, buffers=buffers, index_buffer=index_buffer, draws=draws, transfer=transfer,
                            interreflection=t1)
+        if transfer is not None and rm.transfer.back_file:
+            res.transfer_back = self._transfer_texture(rm.transfer, rm.transfer.back_file)
+        if self.bounces and rm.transfer is not None and rm.transfer.emission_file:
+            res.emission_bounce = self._upload_layers(emission_layers(rm.transfer.emission_file), 1, keep=False)
         if self.shading == "vertex":
             if transfer is not None:
                 per_corner = sample_st(transfer.data, uv)
@@ -500,6 +505,7 @@ class RenderDelegate:
         set_uniform(prog, "u_has_transfer", int(res.transfer is not None))
         set_uniform(prog, "u_cosine_zonal", self.cosine_zonal)
         (res.transfer.texture if res.transfer is not None else self.dummy_array).use(location=UNIT_TRANSFER)
+        bind_sides(prog, res.transfer_back, res.emission_bounce, self.dummy_array, self.bounces)
         if self.texture_space is not None:
             self.texture_space.bind(res.rmesh.prim_id)
         if res.corner_transfer is not None:

@@ -33,6 +33,8 @@ class MeshResource:
     draws: list[Draw]
     transfer: TransferTexture | None
     corner_transfer: object | None = None
+    transfer_back: TransferTexture | None = None     # a two-sided open mesh's back-face T0
+    emission_bounce: TransferTexture | None = None   # T1's emitted term (bounces=1 only)
     interreflection: TransferTexture | None = None   # T1 (bounces=1 only)
     corner_interreflection: object | None = None     # vertex shading's per-corner T1
     vaos: dict = field(default_factory=dict)
@@ -55,6 +57,8 @@ class MeshResource:
         for buf in (self.corner_transfer, self.corner_interreflection):
             if buf is not None:
                 buf.release()
+        if self.emission_bounce is not None:          # not cached: this mesh's own
+            self.emission_bounce.texture.release()
 
 
 def mesh_buffers(ctx, mesh, pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, st: np.ndarray,
