@@ -6,6 +6,8 @@
   :class:`~prtusd.store.provenance.OcclusionIndex`) folds in its materials' normal
   maps: file bytes, reader settings, the ``st`` primvar. None without any, so
   every other prim's hash is as before.
+- :func:`material_parts` (with :func:`texture_parts`): what the materials hash
+  T1 is judged by reads of a material.
 - :func:`emission_parts`: an emitting material's emission (constant, texture),
   part of the materials hash T1 is judged by (T1's emitted term reads it); empty
   for a material that emits nothing, so other hashes stay.
@@ -50,3 +52,24 @@ def emission_parts(mat, file_digest) -> tuple:
         return ()
     return ("emission", color, None if tex is None else (file_digest(tex.file), tex.output, tex.st_primvar,
                                                           np.asarray(tex.scale), np.asarray(tex.bias)))
+
+
+def texture_parts(tex, file_digest) -> tuple | None:
+    """A texture input's reader settings and its file's bytes, for the materials hash (None: no texture)."""
+    return None if tex is None else (
+        tex.st_primvar, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
+        np.asarray(tex.bias, np.float64), tex.source_color_space, tex.output,
+        np.asarray(tex.fallback, np.float64), file_digest(tex.file))
+
+
+def material_parts(mat, file_digest) -> tuple:
+    """What T1 reads of a material (:func:`prtusd.store.provenance.materials_hash`): its constant inputs, the
+    diffuse texture, and where present the metallic texture, a primvar reader's colour and the emission."""
+    parts = (np.asarray(mat.diffuse_color, np.float64), texture_parts(mat.diffuse_texture, file_digest),
+             float(mat.roughness), float(mat.metallic), float(mat.ior), bool(mat.use_specular_workflow),
+             np.asarray(mat.specular_color, np.float64), float(mat.opacity))
+    # what T1's hits also read (the metallic texture, a primvar reader's colour); a material without them as before
+    metallic, color = (getattr(mat, "textures", None) or {}).get("metallic"), getattr(mat, "color_primvar", None)
+    if metallic is not None or color:
+        parts = parts + ("t1-inputs", texture_parts(metallic, file_digest), color)
+    return parts + emission_parts(mat, file_digest)

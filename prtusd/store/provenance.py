@@ -81,7 +81,7 @@ from prtusd.store.assetinputs import judged_inputs, watch_kept_reach
 from prtusd.store.framereach import (MOVED, NORMAL_QUANTUM, QUANTUM_PHASE, SCALE_CHANGED, T0_DIFFERS,
                                      FrameReach, mesh_frame, prim_points, quantized, transfer_reasons)
 from prtusd.store.cuthash import cut_geometry_hash
-from prtusd.store.maphash import emission_parts, normal_map_hash
+from prtusd.store.maphash import material_parts, normal_map_hash
 from prtusd.store.digests import digest
 from prtusd.store.lighthash import light_distribution_hash, light_frame_hash, light_image_hash
 from prtusd.store.record import BakeRecord, read_record_in
@@ -218,22 +218,6 @@ def transfer_input_hash(index: OcclusionIndex, mesh: Mesh, uv: np.ndarray, setti
 
 # The light's hashes (light_distribution_hash, light_image_hash, light_frame_hash) are prtusd.store.lighthash's.
 
-def _texture_parts(tex) -> tuple | None:
-    return None if tex is None else (
-        tex.st_primvar, tex.wrap_s, tex.wrap_t, np.asarray(tex.scale, np.float64),
-        np.asarray(tex.bias, np.float64), tex.source_color_space, tex.output,
-        np.asarray(tex.fallback, np.float64), file_digest(tex.file))
-
-
-def _material_parts(mat) -> tuple:
-    parts = (np.asarray(mat.diffuse_color, np.float64), _texture_parts(mat.diffuse_texture), float(mat.roughness),
-             float(mat.metallic), float(mat.ior), bool(mat.use_specular_workflow),
-             np.asarray(mat.specular_color, np.float64), float(mat.opacity))
-    # what T1's hits also read (the metallic texture, a primvar reader's colour); a material without them as before
-    metallic, color = (getattr(mat, "textures", None) or {}).get("metallic"), getattr(mat, "color_primvar", None)
-    parts = parts + ("t1-inputs", _texture_parts(metallic), color) if metallic is not None or color else parts
-    return parts + emission_parts(mat, file_digest)
-
 
 def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
     """Hash of what the surfaces of ``paths`` (default every mesh) look like: per mesh, the inputs of
@@ -241,7 +225,7 @@ def materials_hash(scene: Scene, paths: Sequence[str] | None = None) -> str:
     ``doubleSided`` and the ``st`` primvars it would be sampled with. Content only: no prim or material
     path, no order (a mesh's part is its own digest; the parts are sorted), so a mesh added out of
     reach or a renamed prim changes nothing."""
-    mats = [digest(*_material_parts(m)) for m in scene.materials]
+    mats = [digest(*material_parts(m, file_digest)) for m in scene.materials]
     textured = {t.st_primvar for t in (m.diffuse_texture for m in scene.materials) if t is not None}
     textured |= {m.st_primvar for m in scene.materials if (getattr(m, "textures", None) or {}).get("metallic")}
     if textured:
