@@ -82,6 +82,12 @@ def test_card_back_faces_match_the_reference(gl, stage_builder, stage_dir):
     ref = reference.render(path, reference.ReferenceSettings(spp=256, jobs=2, model="diffuse", **KW))
     with Renderer(out, RenderSettings(method="diffuse", **KW), None, gl=gl) as r:
         frame = r.render()
+    with Renderer(out, RenderSettings(method="tpfl", **KW), None, gl=gl) as r:
+        tpfl = r.render().color
+    with Renderer(out, RenderSettings(method="tpfl-texture", **KW), None, gl=gl) as r:   # the card per fragment
+        texture_space = r.render().color
+        assert "second T0" in dict(r.delegate.texture_space.per_fragment)["/World/Card"]
+    np.testing.assert_allclose(texture_space, tpfl, rtol=1e-5, atol=1e-6)
     reused = stage_dir / "card_front_only.usda"           # the same bake, the back faces reading T0
     layer = Sdf.Layer.FindOrOpen(str(out))
     layer.GetAttributeAtPath(f"/World/Card.{schema.TRANSFER_BACK_FILE}").default = Sdf.AssetPath("")

@@ -31,7 +31,9 @@ Where it is per-fragment TPFL instead
     rotation) would need one u per rotation, which does not pay, so all its
     prims are shaded by per-fragment TPFL (:attr:`TextureSpace.per_fragment`
     names them); so are unbaked meshes (their transfer is the normal's, not
-    a texture's) and a T1 of another size than its T0. With
+    a texture's), a T1 of another size than its T0, two-sided open meshes
+    (their back faces read a second T0) and, with ``bounces=1``, meshes whose
+    bounce holds emitters' light (the emitted term beside T1). With
     ``shading="vertex"`` the method is TPFL per vertex: the corners' terms
     are already computed once per vertex, so no u texture is made.
 When it is computed
@@ -191,6 +193,10 @@ class TextureSpace:
             return None, "no transfer texture (unshadowed fallback)"
         if len(rotations[id(res.transfer)]) > 1:
             return None, f"its texture is drawn under {len(rotations[id(res.transfer)])} rotations"
+        if getattr(res, "transfer_back", None) is not None:
+            return None, "its back faces read a second T0 (a two-sided open mesh)"
+        if self.bounces and getattr(res, "emission_bounce", None) is not None:
+            return None, "its bounce holds emitters' light (the emitted term beside T1)"
         t1 = res.interreflection if self.bounces else None
         if t1 is not None and (t1.width, t1.height) != (res.transfer.width, res.transfer.height):
             return None, "its T1 and T0 differ in size"
