@@ -102,12 +102,15 @@ orientation, :func:`~prtusd.store.provenance.materials_hash`), and
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 
 import numpy as np
 
+from prtusd.bake import hitkernels
+from prtusd.bake import kernels as kernels_mod
 from prtusd.bake.settings import TILE_TEXELS
-from prtusd.bake.transfer import prim_rotation
+from prtusd.bake.transfer import BATCH_RAYS, prim_rotation
 from prtusd.core.progress import Reporter, ensure
 from prtusd.geometry.raytrace import Tracer
 from prtusd.shmath import brdf, sampling, sh, triple, zonal
@@ -119,6 +122,7 @@ from prtusd.usd.stage import Scene
 #: Rays traced and shaded together (memory bound, ~30 MB of temporaries at
 #: 25 coefficients); blocks end at texel boundaries.
 RAYS_PER_BLOCK = 1 << 15
+_PACK_LOCK = threading.Lock()
 
 
 # ----------------------------------------------------------------- secondary surfaces
@@ -237,6 +241,35 @@ class SecondarySurfaces:
             out[sel] = self._mesh_radiance(int(g), prim[sel], bary_u[sel], bary_v[sel], ng[sel], dirs[sel])
         return out
 
+    def materials_at(self, g: int, prim: np.ndarray, bu: np.ndarray, bv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Albedo (h, 3) and metallic (h,) at hits on mesh ``g`` (triangles ``prim``, Embree barycentrics)."""
+        mesh = self.scene.meshes[g]
+        corners = mesh.triangles[prim]
+        b = np.stack([1.0 - bu - bv, bu, bv], axis=1).astype(np.float64)[:, :, None]
+        mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
+        return self._materials(mesh, g, mat, corners, b)
+
+    def _materials(self, mesh, g, mat, corners, b) -> tuple[np.ndarray, np.ndarray]:
+        albedo, metallic = self.mat_albedo[mat], self.mat_metallic[mat].copy()
+        for mi, st in self._st[g].items():
+            sel = mat == mi
+            if sel.any():
+                at = (b[sel] * st[corners[sel]]).sum(axis=1)
+                albedo[sel] = self.table.values(mat[sel], at, "albedo")
+                metallic[sel] = self.table.values(mat[sel], at, "metallic")
+        for mi, name in self.mat_colors.items():      # diffuseColor from a primvar reader, per corner
+            sel, colors = mat == mi, mesh.primvars.get(name)
+            if sel.any() and colors is not None and colors.shape[1] == 3:
+                albedo[sel] = (b[sel] * np.asarray(colors, np.float64)[corners[sel]]).sum(axis=1)
+        return albedo, metallic
+
+    def packed(self):
+        """The arrays of the compiled hit path (:class:`prtusd.bake.hitkernels.PackedSurfaces`), built once."""
+        with _PACK_LOCK:
+            if getattr(self, "_packed", None) is None:
+                self._packed = hitkernels.PackedSurfaces(self)
+            return self._packed
+
     def _mesh_radiance(self, g, prim, bu, bv, ng, dirs) -> np.ndarray:
         mesh = self.scene.meshes[g]
         ng = np.asarray(ng, dtype=np.float64)
@@ -262,17 +295,7 @@ class SecondarySurfaces:
             tex, uv = entry
             t0 = sample_st(tex, (b * uv[corners]).sum(axis=1))
         mat = np.asarray(mesh.face_material, np.int64)[np.asarray(mesh.tri_face, np.int64)[prim]]
-        albedo, metallic = self.mat_albedo[mat], self.mat_metallic[mat].copy()
-        for mi, st in self._st[g].items():
-            sel = mat == mi
-            if sel.any():
-                at = (b[sel] * st[corners[sel]]).sum(axis=1)
-                albedo[sel] = self.table.values(mat[sel], at, "albedo")
-                metallic[sel] = self.table.values(mat[sel], at, "metallic")
-        for mi, name in self.mat_colors.items():      # diffuseColor from a primvar reader, per corner
-            sel, colors = mat == mi, mesh.primvars.get(name)
-            if sel.any() and colors is not None and colors.shape[1] == 3:
-                albedo[sel] = (b[sel] * np.asarray(colors, np.float64)[corners[sel]]).sum(axis=1)
+        albedo, metallic = self._materials(mesh, g, mat, corners, b)
         w_o = -dirs
         metallic = metallic[:, None]
         f0 = (1.0 - metallic) * self.mat_f0[mat] + metallic * albedo
@@ -289,7 +312,7 @@ class SecondarySurfaces:
 def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions: np.ndarray,
                          geo_normals: np.ndarray, normals: np.ndarray, texels: np.ndarray, samples: int,
                          seed: int, prim_key: int, *, frame: np.ndarray | None = None,
-                         epsilon: float | None = None) -> np.ndarray:
+                         epsilon: float | None = None, kernels: str | None = None) -> np.ndarray:
     """T1 for a run of texels (module docs: estimator, back faces, units, frames).
 
     Parameters
@@ -310,6 +333,9 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
         As T0's (the prim's content key).
     frame, epsilon : optional
         As T0's: the prim's own frame R (None: world) and ray offset.
+    kernels : {"numba", "numpy"}, optional
+        :func:`prtusd.bake.kernels.backend`: the compiled hit path (:mod:`prtusd.bake.hitkernels`)
+        or the numpy oracle; a subclass that overrides :meth:`SecondarySurfaces.radiance` takes numpy.
 
     Returns
     -------
@@ -322,6 +348,9 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     out = np.zeros((t, k, 3))
     if t == 0:
         return out.astype(np.float32)
+    if kernels_mod.backend(kernels) == "numba" and type(surfaces).radiance is SecondarySurfaces.radiance:
+        return _compiled_tile(tracer, surfaces, positions, geo_normals, normals, texels, samples, seed, prim_key,
+                              frame, epsilon)
     n_all = unit(np.asarray(normals, dtype=np.float64))
     origins_all = tracer.offset(positions, geo_normals, n_all, epsilon=epsilon)
     frame = prim_rotation(frame)
@@ -351,6 +380,50 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
         starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
         out[t0 + owner[starts]] += (math.pi / samples) * np.add.reduceat(terms, starts, axis=0)
     return out.astype(np.float32)
+
+
+def _compiled_tile(tracer, surfaces, positions, geo_normals, normals, texels, samples, seed, prim_key, frame,
+                   epsilon) -> np.ndarray:
+    """:func:`interreflection_tile` on the compiled kernels: T0's ray fill, closest hits, :func:`shade_hits`."""
+    bands = surfaces.bands
+    t, k = len(texels), bands * bands
+    frame = prim_rotation(frame)
+    rotation = np.eye(3) if frame is None else frame
+    tables = kernels_mod.cached_tables(bands)
+    pack = surfaces.packed()
+    f64 = (lambda a: np.ascontiguousarray(a, dtype=np.float64))
+    origins, local = np.empty((t, 3), np.float32), np.empty((t, 3))
+    kernels_mod.prepare(f64(positions), f64(geo_normals), f64(normals), rotation,
+                        float(tracer.epsilon if epsilon is None else epsilon), np.ones(k), bands, *tables,
+                        origins, local, np.empty((t, k)))
+    texels = np.ascontiguousarray(texels, dtype=np.int64)
+    base1, base2 = kernels_mod.stream_bases(seed, prim_key)
+    u0, cphi, sphi = sampling.base_pattern(samples)
+    out = np.zeros((t, k, 3))
+    step = max(1, BATCH_RAYS // max(samples, 1))
+    for start in range(0, t, step):
+        rows = np.arange(start, min(t, start + step), dtype=np.int64)
+        org, dirs, world = kernels_mod.ray_buffers(len(rows) * samples)
+        kernels_mod.fill_rays(origins, local, texels, rows, base1, base2, u0, cphi, sphi,
+                              rotation, frame is not None, org, dirs, world)
+        traced = dirs if frame is None else world
+        hits = tracer.intersect(org, traced)
+        geom, prim = np.asarray(hits["geomID"]), np.asarray(hits["primID"])
+        bu, bv = np.asarray(hits["u"]), np.asarray(hits["v"])
+        if pack.special_meshes:
+            override, h_albedo, h_metallic = pack.hit_materials(geom, prim, bu, bv)
+        else:
+            override, h_albedo, h_metallic = _no_override(len(geom))
+        hitkernels.shade_hits(geom, prim, bu, bv, np.asarray(hits["Ng"]), traced, dirs, samples, rows,
+                              pack.tri_off, pack.corner_off, pack.tris, pack.normals, pack.uvs, pack.tri_mat,
+                              pack.textures, pack.tex_off, pack.tex_h, pack.tex_w, pack.has_tex, pack.lights, pack.tpfl, pack.frames, pack.has_frame,
+                              pack.double, pack.albedo, pack.f0, pack.metallic, pack.lobe, pack.cosine,
+                              override, h_albedo, h_metallic, frame is not None, bands, *tables, out)
+    return out.astype(np.float32)
+
+
+def _no_override(n: int):
+    return np.zeros(n, np.bool_), np.zeros((1, 3)), np.zeros(1)
 
 
 def bake_interreflection(tracer: Tracer, surfaces: SecondarySurfaces, gbuf, settings, prim_key: int, pool,
