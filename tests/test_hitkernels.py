@@ -133,3 +133,21 @@ def test_compiled_is_deterministic_over_tiles(tmp_path):
                             for s in (slice(0, 7), slice(7, 30))])
     assert np.abs(whole).max() > 0
     assert np.array_equal(whole, again) and np.array_equal(whole, parts)
+
+
+def test_unshadowed_deviation_compiled_equals_numpy(monkeypatch):
+    """The writer's analytic test: the compiled maximum is numpy's to rounding, a zero normal included."""
+    from prtusd.bake import choices
+
+    rng = np.random.default_rng(9)
+    for bands in (3, 6):
+        n = rng.normal(size=(500, 3))
+        n[7] = 0.0
+        c = zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), n / np.linalg.norm(n, axis=1, keepdims=True)
+                               .clip(1e-300))
+        c = np.c_[c + rng.normal(size=c.shape) * 1e-3, np.ones((500, 2))].astype(np.float32)
+        monkeypatch.setenv("PRTUSD_KERNELS", "numba")
+        a = choices.unshadowed_deviation(c, n, bands)
+        monkeypatch.setenv("PRTUSD_KERNELS", "numpy")
+        b = choices.unshadowed_deviation(c, n, bands)
+        assert a > 1e-3 and abs(a - b) <= 1e-12 * b          # to rounding of the basis

@@ -66,6 +66,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from prtusd.bake import hitkernels, kernels
 from prtusd.shmath import brdf, color, sh, triple, zonal
 from prtusd.shmath.vec import unit
 from prtusd.store import textures
@@ -298,9 +299,13 @@ def unshadowed_deviation(coeffs: np.ndarray, normals: np.ndarray, bands: int) ->
     -------
     float (0.0 for no texels)
     """
-    c = np.asarray(coeffs, dtype=np.float64)[:, :bands * bands]
-    if not len(c):
+    if not len(coeffs):
         return 0.0
+    if kernels.backend() == "numba":       # the same maximum, compiled, without (n, B²) temporaries
+        factor = hitkernels.zonal_factor(zonal.clamped_cosine_zonal(bands))
+        return float(hitkernels.cosine_deviation(np.ascontiguousarray(coeffs), np.ascontiguousarray(normals),
+                                                 bands, factor, *kernels.cached_tables(bands)))
+    c = np.asarray(coeffs, dtype=np.float64)[:, :bands * bands]
     n = unit(np.asarray(normals, dtype=np.float64))
     return float(np.abs(c - zonal.rotate_zonal(zonal.clamped_cosine_zonal(bands), n)).max())
 
@@ -466,6 +471,10 @@ def choose_resolutions(areas, fractions, density: float, *, budget_bytes: float,
 # precision
 
 
+#: Values per block of :func:`choose_precision`'s sums.
+PRECISION_CHUNK = 1 << 18
+
+
 def choose_precision(data: np.ndarray, covered_mask: np.ndarray | None, mode: str) -> tuple[str, str]:
     """Texture precision: ``mode`` when forced, else half unless the values need float.
 
@@ -495,12 +504,19 @@ def choose_precision(data: np.ndarray, covered_mask: np.ndarray | None, mode: st
     if textures.needs_float(values):
         big = float(np.abs(values[np.isfinite(values)]).max())
         return "float", f"float: values reach {big:.4g}, beyond half's 65504"
-    x = values[np.isfinite(values)].astype(np.float64)
-    norm = float(np.sum(x * x))
+    flat = values.reshape(-1)
+    finite = np.isfinite(flat)
+    if not finite.all():
+        flat = flat[finite]
+    norm = err = 0.0
+    for start in range(0, len(flat), PRECISION_CHUNK):     # float64 sums without float64 copies of it all
+        x = flat[start:start + PRECISION_CHUNK].astype(np.float64)
+        d = flat[start:start + PRECISION_CHUNK].astype(np.float16).astype(np.float64) - x
+        norm += float(np.dot(x, x))
+        err += float(np.dot(d, d))
     if norm == 0.0:
         return "half", "half: every covered value is zero"
-    h = x.astype(np.float16).astype(np.float64)
-    rel = math.sqrt(float(np.sum((h - x) ** 2)) / norm)
+    rel = math.sqrt(err / norm)
     if rel > HALF_RELATIVE_RMS:
         return "float", (f"float: half rounding would err by {rel:.3g} relative RMS (> {HALF_RELATIVE_RMS:g}): "
                          "values in half's subnormal range")

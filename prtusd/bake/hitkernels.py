@@ -316,3 +316,25 @@ def shade_hits(geom, prim, bu, bv, ng, world, local, n, rows, tri_off, corner_of
             out[row, c, 0] += weight * acc[0, c]
             out[row, c, 1] += weight * acc[1, c]
             out[row, c, 2] += weight * acc[2, c]
+
+
+@_jit
+def cosine_deviation(coeffs, normals, bands, factor, scale, first, ta, tb):
+    """``max_t,i |coeffs[t, i] − factor_i·y_i(n̂_t)|`` over the first B² columns (n̂ = n/|n|, 0 where
+    |n| = 0): :func:`prtusd.bake.choices.unshadowed_deviation` without its (n, B²) temporaries."""
+    k = bands * bands
+    buf = np.empty((1, max(k, 25)))
+    worst = 0.0
+    for i in range(coeffs.shape[0]):
+        nx, ny, nz = np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2])
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if length > 0.0:
+            nx, ny, nz = nx / length, ny / length, nz / length
+        else:
+            nx, ny, nz = 0.0, 0.0, 0.0
+        _eval_basis(nx, ny, nz, bands, scale, first, ta, tb, buf)
+        for j in range(k):
+            d = abs(np.float64(coeffs[i, j]) - factor[j] * buf[0, j])
+            if d > worst or d != d:
+                worst = d
+    return worst
