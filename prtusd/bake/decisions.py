@@ -29,6 +29,7 @@ decisions"); decisions are outputs of the bake, not inputs of its hashes.
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 from pxr import Usd
@@ -231,12 +232,26 @@ def decide_interreflection(plan: BakePlan, w, img: np.ndarray, light: dict, band
 
 
 def store_texture(path, data: np.ndarray, mask: np.ndarray, bands: int, kind: str, mode: str, prim: str,
-                  report: Reporter) -> tuple[str, str]:
-    """Dilate and write one SH texture at the precision ``mode`` asks for; (precision, why)."""
+                  report: Reporter, seconds: dict | None = None) -> tuple[str, str]:
+    """Dilate and write one SH texture at the precision ``mode`` asks for; (precision, why).
+
+    ``seconds`` (optional) receives the wall seconds of ``dilate``, ``precision`` and ``exr``
+    (added to what it holds)."""
+    seconds = {} if seconds is None else seconds
+    t = [time.perf_counter()]
+
+    def lap(name: str) -> None:
+        now = time.perf_counter()
+        seconds[name] = seconds.get(name, 0.0) + now - t[0]
+        t[0] = now
+
     data, _ = gbuffer.dilate(data, mask, texels=DILATE_TEXELS)
+    lap("dilate")
     precision, why = choices.choose_precision(data, mask, mode)
     if precision == "half" and textures.needs_float(data):
         report.warn(f"{prim}: {kind} values exceed the half-float range; stored as 32-bit float")
         precision, why = "float", "half was asked but values exceed the half-float range"
+    lap("precision")
     textures.write_sh_texture_to(path, data, bands=bands, kind=kind, precision=precision, frame="object")
+    lap("exr")
     return precision, why

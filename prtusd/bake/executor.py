@@ -309,6 +309,8 @@ class Assembler:
             self._left[tile.mesh] += 1
         self._futures = []
         self._lights = None
+        #: wall seconds of the writer thread's steps (``decide``, ``dilate``, ``precision``, ``exr``)
+        self.seconds: dict[str, float] = {}
         for g, left in self._left.items():
             if left == 0:                  # no covered texel: an empty texture all the same
                 self._finish(g)
@@ -334,11 +336,13 @@ class Assembler:
 
     def _write(self, g: int, img: np.ndarray) -> None:
         plan, w = self.plan, self.plan.work[g]
+        t = time.perf_counter()
         light = bake_light(plan)
         if self.kind == "transfer":
             got = decide_transfer(plan, w, img, light)
         else:
             got = decide_interreflection(plan, w, img, light, self._prim_bands(w))
+        self.seconds["decide"] = self.seconds.get("decide", 0.0) + time.perf_counter() - t
         data = got.pop("data")
         got["temp"] = None
         got["fileBytes"] = got["textureBytes"] = 0
@@ -347,7 +351,7 @@ class Assembler:
             r = w.resolution
             data = data.reshape((r, r) + data.shape[1:])
             got["precision"], why = store_texture(temp, data, plan.gbuffer(g).mask, got["bands"], self.kind,
-                                                  plan.settings.precision, w.path, self.report)
+                                                  plan.settings.precision, w.path, self.report, self.seconds)
             got["decisions"].setdefault("precision" if self.kind == "transfer" else "interreflectionPrecision",
                                         {"value": got["precision"], "reason": why})
             channels = int(np.prod(data.shape[2:]))
