@@ -25,6 +25,19 @@ most rays escape) and each T0 kernel backend (``PRTUSD_KERNELS``,
 - the numba kernels' first-call compile time in a fresh cache, and their load
   time from a warm one: both kept out of the steady-state figures (the bakes
   run on a warm cache).
+
+The writer thread's steps are printed beside the phases as ``writer_decide``
+(the texture's decisions: bands, analytic test, precision choice),
+``writer_dilate``, ``writer_precision`` and ``writer_exr``; they run while the
+tiles trace, and ``writer_wait`` is what the bake waited for the last texture
+after its last tile.
+
+``--t1`` measures the T1 pass instead, on an open scene (the cheap-ray scene:
+most rays escape) and an enclosed one (a sphere inside a box open at +z,
+its walls facing in: most rays hit): per round one ``prtusd bake --bounces 1``
+per backend, then bare embreex closest-hit ``intersect`` (``output=1``) on the
+bake's own rays. Printed: T1 phase ÷ T0 phase (the bake's ``timings``,
+target ≤ 1.5), and T1 phase rays/s ÷ bare intersect rays/s (target ≥ 0.8).
 """
 
 from __future__ import annotations
@@ -74,6 +87,70 @@ def raw_rays(stage: str, resolution: int, samples: int, rays: int, batch: int):
     return tracer, [(origins[i:i + batch], dirs[i:i + batch]) for i in range(0, len(dirs), batch)]
 
 
+def raw_intersect(tracer, batches, jobs: int) -> float:
+    """Rays per second of embreex closest-hit ``run(..., output=1)`` on ``batches`` over ``jobs`` threads."""
+    rays = sum(len(b[0]) for b in batches)
+    with ThreadPoolExecutor(jobs) as pool:
+        t0 = time.perf_counter()
+        list(pool.map(lambda b: tracer.intersect(*b), batches))
+        return rays / (time.perf_counter() - t0)
+
+
+def enclosed_stage(path: Path) -> str:
+    """A sphere (radius 0.4) inside a 2×2×2 box whose five walls face in, open at +z."""
+    from prtusd.testing import stages
+    from prtusd.testing.meshes import MeshData, box, uv_sphere
+
+    b = stages.StageBuilder(path)
+    walls = b.material("WallMat", diffuse_color=(0.8, 0.8, 0.8), roughness=0.5, metallic=0.0)
+    ball = b.material("BallMat", diffuse_color=(0.7, 0.6, 0.5), roughness=0.3, metallic=0.0)
+    bx = box(1.0)
+    faces = bx.face_vertex_indices.reshape(6, 4)[[0, 1, 2, 3, 5], ::-1]     # reversed: facing in; no +z wall
+    b.mesh("Room", MeshData(bx.points, np.full(5, 4), faces.ravel()), material=walls)
+    b.mesh("Ball", uv_sphere(0.4, segments=32, rings=16), material=ball)
+    b.dome(intensity=1.0)
+    return str(b.save())
+
+
+def t1_main(args, scratch: str) -> None:
+    """The T1 pass against the T0 pass and bare closest-hit Embree (module docs, ``--t1``)."""
+    from prtusd.bake.settings import TILE_TEXELS
+    from prtusd.testing import stages
+
+    scenes = {"open": str(stages.sphere_over_plane(Path(scratch) / "open.usda", half_size=30.0)),
+              "enclosed": enclosed_stage(Path(scratch) / "enclosed.usda")}
+    backends = args.kernels.split(",")
+    print(f"resolution       {args.resolution}   samples {args.samples}   jobs {args.jobs}   --bounces 1")
+    print(f"load average     {' '.join(f'{x:.1f}' for x in os.getloadavg())} (before)")
+    for label, stage in scenes.items():
+        small = argparse.Namespace(**{**vars(args), "resolution": 64, "samples": 8})
+        for name in backends:                      # compile or load every kernel before the clock
+            bake_once(stage, small, name, scratch, f"{label}-warm-{name}", bounces=1)
+        runs = {name: [] for name in backends}
+        tracer = batches = None
+        for i in range(args.repeat):
+            for name in backends:
+                wall, doc = bake_once(stage, args, name, scratch, f"{label}{name}{i}", bounces=1)
+                if tracer is None:
+                    rays = doc["texels"] * args.samples
+                    tracer, batches = raw_rays(stage, args.resolution, args.samples, min(rays, 20_000_000),
+                                               TILE_TEXELS * args.samples)
+                runs[name].append((doc, raw_intersect(tracer, batches, args.jobs)))
+        for name in backends:
+            got = runs[name]
+            rays = got[0][0]["texels"] * args.samples
+            pass_ratio = [d["timings"]["interreflection"] / d["timings"]["transfer"] for d, _ in got]
+            hit_ratio = [rays / d["timings"]["interreflection"] / raw for d, raw in got]
+            t1 = np.median([d["timings"]["interreflection"] for d, _ in got])
+            t0 = np.median([d["timings"]["transfer"] for d, _ in got])
+            print(f"[{label}, {name}] texels {got[0][0]['texels']}   T0 {t0:.2f} s   T1 {t1:.2f} s   "
+                  f"T1/T0 {np.median(pass_ratio):.2f} (rounds: " + ", ".join(f"{r:.2f}" for r in pass_ratio) + ")")
+            print(f"[{label}, {name}] T1 rays/s {rays / t1 / 1e6:.2f} M; bare intersect "
+                  f"{np.median([r for _, r in got]) / 1e6:.2f} M; ratio {np.median(hit_ratio):.2f} (rounds: "
+                  + ", ".join(f"{r:.2f}" for r in hit_ratio) + ")")
+    print(f"load average     {' '.join(f'{x:.1f}' for x in os.getloadavg())} (after)")
+
+
 def raw_throughput(tracer, batches, jobs: int) -> tuple[float, float]:
     """Rays per second and per CPU second of embreex ``OCCLUDED`` on ``batches`` over ``jobs`` threads
     (rays generated before the clock)."""
@@ -96,12 +173,12 @@ def compile_times() -> tuple[float, float]:
     return cold, warm
 
 
-def bake_once(stage: str, args, kernels: str, tmp: str, tag: str) -> tuple[float, dict]:
+def bake_once(stage: str, args, kernels: str, tmp: str, tag: str, bounces: int = 0) -> tuple[float, dict]:
     """Wall time and ``bake --json`` document of one fresh bake on ``kernels``."""
     out = Path(tmp) / tag / "baked.usda"       # a fresh OUT: a second bake into one is incremental
     cmd = [str(Path(sys.executable).parent / "prtusd"), "bake", stage, "-o", str(out),
            "--resolution", str(args.resolution), "--samples", str(args.samples),
-           "--jobs", str(args.jobs), "--json", "--quiet"]
+           "--jobs", str(args.jobs), "--bounces", str(bounces), "--json", "--quiet"]
     t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run(cmd, check=True, capture_output=True, text=True, env={**os.environ, "PRTUSD_KERNELS": kernels})
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -119,7 +196,12 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--repeat", type=int, default=1, help="bake and raw runs; the medians are reported")
     ap.add_argument("--kernels", default="numba,numpy", help="T0 kernel backends to bake with, in order")
+    ap.add_argument("--t1", action="store_true", help="the T1 pass on an open and an enclosed scene (module docs)")
     args = ap.parse_args()
+    if args.t1:
+        with tempfile.TemporaryDirectory() as scratch:
+            t1_main(args, scratch)
+        return
     from prtusd.bake.settings import TILE_TEXELS
     from prtusd.testing import stages
 
@@ -164,6 +246,10 @@ def main() -> None:
             phases.append(("start-up", wall - t["total"]))
             print(f"[{name}] phases           " + ", ".join(f"{key} {sec:.2f} s ({100 * sec / wall:.0f}%)"
                                                           for key, sec in phases))
+            writer = [(key, sec) for key, sec in sorted(t.items()) if key.startswith("writer_")]
+            print(f"[{name}] writer thread    " + ", ".join(f"{key[7:]} {sec:.2f} s ({100 * sec / wall:.0f}%)"
+                                                          for key, sec in writer)
+                  + " (all but the wait overlap the tracing)")
 
 
 if __name__ == "__main__":
