@@ -9,19 +9,26 @@ to :func:`shade_hits`, which per ray, in sample order and without the GIL:
 
 - interpolates q's corner normal (renormalized; the unit face normal where
   the corners cancel, flipped on a double-sided back face), its transfer UV;
-- fetches T0 at q **bilinearly** (:func:`prtusd.shmath.texlookup.sample_st`'s
-  arithmetic: texel centres, ``CLAMP_TO_EDGE``), or the unshadowed clamped
-  cosine about ``R_qᵀ n_q`` where the mesh has no T0;
+- fetches q's **shading texture** (:func:`shading_texture`: per texel
+  ``u_c = M_c·T0`` and ``Σ_i L_ic·T0_i``, built once per mesh) **bilinearly**
+  (:func:`prtusd.shmath.texlookup.sample_st`'s arithmetic: texel centres,
+  ``CLAMP_TO_EDGE``); both are linear in T0, so this is the products at the
+  bilinear T0 fetch, to float32 rounding, and the glossy term costs O(k)
+  per hit instead of O(k²). Where the mesh has no T0 the unshadowed clamped
+  cosine about ``R_qᵀ n_q`` is multiplied out per hit (O(k²));
 - takes q's albedo and metallic from the material table
   (:class:`prtusd.usd.mattable.MaterialTable`'s constants), or from the
   per-hit values the caller looked up in numpy where q's material reads a
   texture or a colour primvar (:meth:`PackedSurfaces.hit_materials`);
 - shades ``L(q→p)`` as :meth:`prtusd.bake.interreflection.SecondarySurfaces.radiance`
-  (Schlick, the diffuse ``Σ L_i T0_i``, the glossy ``Σ_jk T0_j M_jk ρ_k``
+  (Schlick, the diffuse ``Σ L_i T0_i``, the glossy ``Σ_k u_k ρ_k``
   with the lobe about ``R_qᵀ r_q``), clamps it at 0 and adds
   ``y_i(R_pᵀ ω)·L_c`` to the texel's sums.
 
-Numerics: float64 throughout, ``fastmath`` off, each texel's rays summed in
+:func:`cosine_deviation` is the writer's analytic test
+(:func:`prtusd.bake.choices.unshadowed_deviation`) compiled.
+
+Numerics: float64 but for the shading texture's float32 storage, ``fastmath`` off, each texel's rays summed in
 sample order, so a texel's T1 depends on the texel alone (not on the tile,
 the batch or the thread). Against the numpy path it agrees to rounding (the
 products are summed in another order, the T0 rays to float32 rounding:

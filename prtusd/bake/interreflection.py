@@ -76,6 +76,12 @@ Units
 Determinism
     A texel's rays depend on ``(seed, prim key, texel)`` only; work is cut
     in fixed blocks of :data:`RAYS_PER_BLOCK` rays at texel boundaries.
+Backends
+    :func:`prtusd.bake.kernels.backend`: ``numba`` (the default) traces T0's rays from
+    :func:`prtusd.bake.kernels.fill_rays` and shades the hits in :mod:`prtusd.bake.hitkernels`
+    (from a per-mesh shading texture ``M·T0``, ``L·T0``); ``numpy`` is the code below, kept as the
+    oracle. They agree to float32 rounding (a grazing ray may flip), each on its own
+    deterministic and independent of tiles and threads.
 Frames
     As T0 (:mod:`prtusd.bake.transfer`), T1 is stored in p's prim frame R_p:
     the rays are drawn about ``R_pᵀ n_p`` and projected on ``y_i(R_pᵀ ω)``.
