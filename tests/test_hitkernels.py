@@ -151,3 +151,24 @@ def test_unshadowed_deviation_compiled_equals_numpy(monkeypatch):
         monkeypatch.setenv("PRTUSD_KERNELS", "numpy")
         b = choices.unshadowed_deviation(c, n, bands)
         assert a > 1e-3 and abs(a - b) <= 1e-12 * b          # to rounding of the basis
+
+
+def test_choose_bands_compiled_equals_numpy(monkeypatch):
+    """The band choice's maxima, compiled and numpy, with and without the noise debiasing."""
+    from prtusd.bake import choices
+
+    rng = np.random.default_rng(11)
+    bands = 5
+    c = (rng.normal(size=(2000, bands * bands)) * np.exp(-np.repeat(np.arange(bands), 2 * np.arange(bands) + 1)))
+    c = c.astype(np.float32)
+    noise = np.abs(rng.normal(size=(2000, bands)) * 1e-2).astype(np.float32)
+    w = np.linspace(1.0, 0.2, bands)
+    for nz in (None, noise):
+        got = {}
+        for name in ("numba", "numpy"):
+            monkeypatch.setenv("PRTUSD_KERNELS", name)
+            got[name] = choices.choose_bands(c, nz, w, target=0.05, max_bands=bands)
+        assert got["numba"].bands == got["numpy"].bands
+        for b, e in got["numpy"].errors.items():
+            assert abs(got["numba"].errors[b] - e) <= 1e-12 * e
+        assert max(got["numpy"].errors.values()) > 0.05

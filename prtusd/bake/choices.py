@@ -251,7 +251,7 @@ def choose_bands(coeffs: np.ndarray, noise: np.ndarray | None, weights: np.ndarr
     -------
     BandChoice
     """
-    coeffs = np.atleast_2d(np.asarray(coeffs, dtype=np.float64))
+    coeffs = np.atleast_2d(np.asarray(coeffs))
     baked = sh.bands_of(coeffs.shape[1])
     hi = max(1, min(int(max_bands), baked))
     lo = min(max(1, int(min_bands)), hi)
@@ -260,9 +260,16 @@ def choose_bands(coeffs: np.ndarray, noise: np.ndarray | None, weights: np.ndarr
         raise ValueError(f"{w.shape[0]} band weights for a {baked}-band transfer")
     z = np.abs(zonal.clamped_cosine_zonal(baked))
     scale = float(w @ z)
-    amp = np.sqrt(_band_power(coeffs, noise, baked)) * w           # (n, B): e_l·sqrt(P_l)
-    tails = np.cumsum(amp[:, ::-1], axis=1)[:, ::-1]               # tails[:, B] = Σ_{l≥B}
-    worst = tails.max(axis=0) if len(coeffs) else np.zeros(baked)
+    if not len(coeffs):
+        worst = np.zeros(baked)
+    elif kernels.backend() == "numba":   # the same maxima, compiled, without (n, k) float64 copies
+        worst = hitkernels.worst_tails(np.ascontiguousarray(coeffs), np.zeros((1, 1)) if noise is None else
+                                       np.ascontiguousarray(noise), noise is not None, baked, w,
+                                       1.0 + MARGIN_SIGMAS * math.sqrt(2.0))
+    else:
+        amp = np.sqrt(_band_power(coeffs, noise, baked)) * w           # (n, B): e_l·sqrt(P_l)
+        tails = np.cumsum(amp[:, ::-1], axis=1)[:, ::-1]               # tails[:, B] = Σ_{l≥B}
+        worst = tails.max(axis=0)
     rel = worst / scale if scale > 0 else np.zeros(baked)
     errors = {b: (float(rel[b]) if b < baked else 0.0) for b in range(lo, hi + 1)}
     chosen = next((b for b in range(lo, hi + 1) if errors[b] <= target), hi)

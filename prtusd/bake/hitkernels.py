@@ -345,3 +345,27 @@ def cosine_deviation(coeffs, normals, bands, factor, scale, first, ta, tb):
             if d > worst or d != d:
                 worst = d
     return worst
+
+
+@_jit
+def worst_tails(coeffs, noise, has_noise, bands, weights, margin):
+    """(B,) ``max_t Σ_{l' ≥ l} e_l'·√P_l'(t)``, ``P_l = max(0, ‖T̂_l‖² − margin·ν_l)`` (ν ≥ 0): the
+    maxima :func:`prtusd.bake.choices.choose_bands` compares, without its (n, k) float64 copies."""
+    worst = np.zeros(bands)
+    amp = np.empty(bands)
+    for i in range(coeffs.shape[0]):
+        for l in range(bands):
+            p = 0.0
+            for j in range(l * l, (l + 1) * (l + 1)):
+                c = np.float64(coeffs[i, j])
+                p += c * c
+            if has_noise:
+                nu = max(np.float64(noise[i, l]), 0.0)
+                p = max(p - nu * margin, 0.0)
+            amp[l] = math.sqrt(p) * weights[l]
+        tail = 0.0
+        for l in range(bands - 1, -1, -1):
+            tail += amp[l]
+            if tail > worst[l] or tail != tail:
+                worst[l] = tail
+    return worst
