@@ -352,7 +352,7 @@ def interreflection_tile(tracer: Tracer, surfaces: SecondarySurfaces, positions:
     k = bands * bands
     t = len(texels)
     out = np.zeros((t, k, 3))
-    if t == 0:
+    if t == 0 or samples <= 0:
         return out.astype(np.float32)
     if kernels_mod.backend(kernels) == "numba" and type(surfaces).radiance is SecondarySurfaces.radiance:
         return _compiled_tile(tracer, surfaces, positions, geo_normals, normals, texels, samples, seed, prim_key,
