@@ -19,7 +19,7 @@ import pytest
 from prtusd.bake import choices as ad
 from prtusd.bake import decisions, transfer
 from prtusd.geometry.raytrace import Tracer
-from prtusd.shmath import lighting, sampling, sh
+from prtusd.shmath import ggx, lighting, sampling, sh
 from prtusd.shmath import zonal as zonal_m
 from prtusd.testing import meshes
 from prtusd.testing.scenes import make_scene, plane, sphere
@@ -307,12 +307,39 @@ def test_band_weights_under_a_constant_light():
     m = Material(path=None, roughness=1.0)
     wd = ad.band_weights(m, L, 5, glossy=False)
     assert wd[0] == pytest.approx(0.18 / math.pi * math.sqrt(4 * math.pi)) and np.all(wd[1:] == 0)
-    w = ad.band_weights(m, L, 5)
+    w = ad.band_weights(m, L, 5, lobe="phong")
     fbar = 0.04 + 0.96 / 21
     rho = np.abs(zonal_m.cosine_power_zonal(0.0, 5))
     assert np.allclose(w[1:], fbar * rho[1:], atol=1e-12)
     assert w[0] == pytest.approx(0.18 * (1 - fbar) / math.pi * math.sqrt(4 * math.pi) + fbar * rho[0])
     assert w[2] < 1e-12 and w[4] < 1e-12
+
+
+def ggx_band_norms(roughness, cos_o, f0, bands, n_theta=192, n_phi=384):
+    """‖ρ_l‖ of the GGX slice f_s(v, ·) (no cosine) by midpoint quadrature over the hemisphere, float64."""
+    th = (np.arange(n_theta) + 0.5) * (math.pi / 2) / n_theta
+    ph = (np.arange(n_phi) + 0.5) * 2 * math.pi / n_phi
+    t, p = np.meshgrid(th, ph, indexing="ij")
+    l = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    dw = (np.sin(t) * (math.pi / 2 / n_theta) * (2 * math.pi / n_phi)).ravel()
+    v = np.array([math.sqrt(1 - cos_o ** 2), 0.0, cos_o])
+    n = np.array([0.0, 0.0, 1.0])
+    f = ggx.specular(np.broadcast_to(n, l.shape), np.broadcast_to(v, l.shape), l, float(ggx.alpha_of(roughness)),
+                     np.full(3, f0))[:, 0]
+    return ad.band_norms((f * dw) @ sh.eval_basis(l, bands))
+
+
+def test_ggx_band_weights_under_a_constant_light():
+    """With L = 1, ``M = tpfl_matrix(L)`` is the identity (``L_00·Y_00 = 1``), so the GGX glossy weights are the
+    lobe's own band norms, max over the views' n·v (rotation-invariant, so n·v is all that matters): against
+    an independent quadrature of ``ggx.specular`` (the table is float32 and bilinear in n·v: 1 %)."""
+    L = lighting.light_coefficients(DomeLight(path=None, image=None, scale=np.ones(3)), 5)
+    for r in (1.0, 0.5):
+        w = ad.band_weights(Material(path=None, roughness=r), L, 5)
+        want = np.max([ggx_band_norms(r, mu, 0.04, 5) for mu in ad.LOBE_VIEW_COSINES], axis=0)
+        fbar = 0.04 + 0.96 / 21
+        want[0] += 0.18 * (1 - fbar) / math.pi * math.sqrt(4 * math.pi)
+        assert np.allclose(w, want, rtol=1e-2), (r, w, want)
 
 
 def test_rough_weights_decay_much_faster_than_glossy_and_mirror():

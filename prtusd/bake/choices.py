@@ -15,7 +15,7 @@ norms ``|z_l|`` for every n, ``z = zonal.clamped_cosine_zonal``
 (:func:`prtusd.shmath.zonal.clamped_cosine_zonal`).
 
 Bands (:func:`band_weights`, :func:`choose_bands`)
-    Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + w_s Σ_j T_j (Lρ)_j`` with
+    Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + Σ_j T_j (Lρ)_j`` (Fresnel inside the GGX lobe ρ) with
     ``(Lρ)_j = Σ_ik C_ijk L_i ρ_k = (M ρ)_j`` (``M = triple.tpfl_matrix(L)``, :func:`prtusd.shmath.triple.tpfl_matrix`).
     Truncating T at B drops the bands l ≥ B, and per band Cauchy–Schwarz
     bounds what they carried:
@@ -23,12 +23,14 @@ Bands (:func:`band_weights`, :func:`choose_bands`)
     .. math::
 
         |\Delta L_o| \le \sum_{l\ge B} \|T_l\|\,e_l,\qquad
-        e_l = w_d\,\|L_l\| + w_s\,\max_r \|(L\rho_r)_l\|,
+        e_l = w_d\,\|L_l\| + \max_{n,v} \|(L\rho_{n,v})_l\|,
 
-    with ``w_d = (1−m)·lum((1−F̄)·albedo)/π`` and ``w_s = lum(F̄)``,
-    ``F̄ = F0 + (1−F0)/21`` (Schlick's F averaged over the cosine-weighted
-    hemisphere, ``2∫₀¹(1−c)⁵c dc = 1/21``), ρ_r the material's lobe about r,
-    r over :data:`LOBE_DIRECTIONS` well-spread directions (Fibonacci sphere).
+    with ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``F̄ = F0 + (1−F0)/21``
+    (Schlick's F averaged over the cosine-weighted hemisphere,
+    ``2∫₀¹(1−c)⁵c dc = 1/21``), ρ_{n,v} the renderer's GGX lobe
+    (:func:`prtusd.shmath.ggx_table.lobe_sh_axes`, Fresnel inside it) at the
+    material's roughness and F0, n over :data:`LOBE_DIRECTIONS` well-spread
+    normals (Fibonacci sphere) and v at each n·v of :data:`LOBE_VIEW_COSINES`.
     The error is relative to ``D = Σ_l e_l |z_l|``, the same bound for the
     unshadowed cosine (rotation-invariant, ≥ the unshadowed response).
     From an estimate ``T̂_l`` with noise power ``ν_l = Σ_m Var(T̂_lm)``, the
@@ -66,15 +68,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prtusd.shmath import brdf, color, sh, triple, zonal
+from prtusd.shmath import brdf, color, ggx_table, sampling, sh, triple, zonal
 from prtusd.shmath.vec import unit
 from prtusd.store import textures
 from prtusd.usd.material import Material
 
 #: Texels across the diagonal of the scene's bounding box at the default density.
 DEFAULT_TEXELS_ACROSS = 1024
-#: Reflection directions the glossy band weights take their max over.
+#: Normals the glossy band weights take their max over (Fibonacci sphere).
 LOBE_DIRECTIONS = 50
+#: View angles n·v the glossy band weights take their max over, per normal.
+LOBE_VIEW_COSINES = (0.1, 0.4, 0.7, 1.0)
 #: Standard deviations of pure noise power a band's power must exceed to count.
 MARGIN_SIGMAS = 4.0
 #: Largest relative RMS error of half rounding ``choose_precision`` accepts.
@@ -133,17 +137,20 @@ def fibonacci_directions(count: int) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
-def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True) -> np.ndarray:
+def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True, lobe: str = "ggx") -> np.ndarray:
     r"""Per-band sensitivity ``e_l`` of a material's shading to its transfer (module docs).
 
     .. math::
 
-        e_l = w_d\,\|L_l\| + w_s\,\max_r \|(L\rho_r)_l\|,\qquad
+        e_l = w_d\,\|L_l\| + \max_{n,v} \|(L\rho_{n,v})_l\|,\qquad
         (L\rho)_j = \sum_{ik} C_{ijk} L_i \rho_k,
 
-    ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``w_s = lum(F̄)``,
-    ``F̄ = F0 + (1−F0)/21``; ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal` rotated to
-    each of :data:`LOBE_DIRECTIONS` Fibonacci directions r. Then the shading
+    ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``F̄ = F0 + (1−F0)/21``; ρ_{n,v} the
+    renderer's GGX lobe with F0 inside (:func:`ggx_glossy_norms`) over
+    :func:`ggx_views`. ``lobe="phong"``: the normalized cosⁿ lobe instead,
+    ``lum(F̄)·max_r ‖(Lρ_r)_l‖`` with ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal`
+    rotated to each of :data:`LOBE_DIRECTIONS` Fibonacci directions r (the
+    bake's choice before the GGX lobe; kept for comparison). Then the shading
     error of dropping bands l ≥ B of T is at most ``Σ_{l≥B} ‖T_l‖·e_l``.
 
     Parameters
@@ -159,6 +166,7 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
         False: the weights of ``--method diffuse``, which renders
         ``albedo/π·Σ_i L_i T_i`` for every material: ``e_l =
         lum(albedo)/π·‖L_l‖``.
+    lobe : "ggx" (default: what the renderer shades) or "phong"
 
     Returns
     -------
@@ -176,12 +184,56 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
     f0 = np.broadcast_to(brdf.fresnel_f0(material), (3,))
     fbar = f0 + (1.0 - f0) / 21.0
     w_d = (1.0 - brdf.effective_metallic(material)) * float(((1.0 - fbar) * albedo) @ color.LUMINANCE) / math.pi
-    w_s = float(fbar @ color.LUMINANCE)
-    rho = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))  # (R, k)
-    lrho = rho @ triple.tpfl_matrix(light, bands)                       # M symmetric: (Mρ)ᵀ = ρᵀM
+    m = triple.tpfl_matrix(light, bands)
     starts = np.arange(bands) ** 2
-    glossy_norms = np.sqrt(np.add.reduceat(lrho * lrho, starts, axis=1)).max(axis=0)
-    return w_d * norms + w_s * glossy_norms
+    if lobe == "phong":
+        w_s = float(fbar @ color.LUMINANCE)
+        rho = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))
+        return w_d * norms + w_s * _glossy_norms(rho @ m, starts)               # M symmetric: (Mρ)ᵀ = ρᵀM
+    return w_d * norms + ggx_glossy_norms(material, m, bands, f0)
+
+
+def _glossy_norms(lrho: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.add.reduceat(lrho * lrho, starts, axis=1)).max(axis=0)
+
+
+def ggx_views(count: int = LOBE_DIRECTIONS, cosines=LOBE_VIEW_COSINES) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) normals and (N, 3) views: every Fibonacci normal with a view at each n·v of ``cosines``.
+
+    The view's tangent part is each normal's first frame tangent
+    (:func:`prtusd.shmath.sampling.orthonormal_frames`): the lobe's band
+    norms do not change under rotation about n, so any tangent serves.
+    """
+    n = fibonacci_directions(count)
+    t, _ = sampling.orthonormal_frames(n)
+    mu = np.asarray(cosines, np.float64)
+    nn = np.repeat(n, mu.size, axis=0)
+    tt = np.repeat(t, mu.size, axis=0)
+    c = np.tile(mu, n.shape[0])[:, None]
+    return nn, unit(c * nn + np.sqrt(np.maximum(0.0, 1.0 - c * c)) * tt)
+
+
+def ggx_glossy_norms(material, m: np.ndarray, bands: int, f0: np.ndarray) -> np.ndarray:
+    r"""``max_(n,v) ‖(Lρ)_l‖`` with ρ the renderer's m-complete GGX lobe (Fresnel inside, so no ``w_s``).
+
+    ρ = :func:`prtusd.shmath.ggx_table.lobe_sh_axes` at the material's
+    roughness and the luminance of F0 (ρ is linear in F0 and the Rec. 709
+    weights sum to 1, so that is the luminance of the RGB lobe), over
+    :func:`ggx_views`. ``m``: ``tpfl_matrix`` of the luminance light. Bands
+    beyond the table (l ≥ :data:`prtusd.shmath.ggx_table.TABLE_BANDS`, which
+    the GGX renderer cannot shade) take the Phong lobe's weights, ``lum(F̄)·max_r ‖(Lρ_r)_l‖``.
+    """
+    nb = min(bands, ggx_table.TABLE_BANDS)
+    n, v = ggx_views()
+    f0_lum = float(np.asarray(f0, np.float64) @ color.LUMINANCE)
+    rho = ggx_table.lobe_sh_axes(n, v, float(material.roughness), np.full(3, f0_lum), nb)[:, :, 0]
+    out = np.zeros(bands)
+    out[:nb] = _glossy_norms(rho @ m[:nb * nb, :nb * nb], np.arange(nb) ** 2)
+    if bands > nb:
+        fbar = f0_lum + (1.0 - f0_lum) / 21.0
+        rho_p = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))
+        out[nb:] = fbar * _glossy_norms(rho_p @ m, np.arange(bands) ** 2)[nb:]
+    return out
 
 
 # --------------------------------------------------------------------------
