@@ -49,6 +49,11 @@ uniform vec3 u_specular_color;
 uniform float u_lobe_zonal[SH_BANDS];
 uniform vec3 u_f0_dielectric;
 uniform float u_metallic_effective;
+// The clearcoat (LOBE_GGX 1; prtusd/shmath/brdf.py clearcoat): weight (0: none), roughness and F0 of a
+// second, white GGX lobe added to the base (Storm's previewSurface.glslfx layering).
+uniform float u_clearcoat;
+uniform float u_clearcoat_roughness;
+uniform float u_clearcoat_f0;
 
 // The fragment's metallic (material_begin sets it from a metallic texture; else the uniform).
 float material_m = 0.0;

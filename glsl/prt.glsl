@@ -153,10 +153,19 @@ vec3 prt_reflection_tangent(vec3 n, vec3 v) {
 }
 
 // rho_A and rho_B of the GGX lobe at this point (top of this file): B basis
-// evaluations, axis j feeding bands l >= j.
+// evaluations, axis j feeding bands l >= j. A clearcoat (u_clearcoat > 0) adds
+// u_clearcoat * (u_clearcoat_f0 rho_A + rho_B) of the lobe at u_clearcoat_roughness
+// to rho_B (white, so not scaled by F0): a second table lookup, the same axes.
 void prt_lobe_ggx(vec3 n, vec3 v, float roughness, out float rho_a[SH_K], out float rho_b[SH_K]) {
     float wa[LOBE_W], wb[LOBE_W];
     prt_lobe_table(roughness, dot(n, v), wa, wb);
+    if (u_clearcoat > 0.0) {
+        float ca[LOBE_W], cb[LOBE_W];
+        prt_lobe_table(u_clearcoat_roughness, dot(n, v), ca, cb);
+        for (int k = 0; k < LOBE_W; ++k) {
+            wb[k] += u_clearcoat * (u_clearcoat_f0 * ca[k] + cb[k]);
+        }
+    }
     vec3 t = prt_reflection_tangent(n, v);
     for (int i = 0; i < SH_K; ++i) {
         rho_a[i] = 0.0;

@@ -12,7 +12,8 @@
 // addition theorem of sum_m y_lm(r) y_lm(l), so frame-free). LOBE_GGX 1:
 //   glossy += E V max(0, n.l) a(l),  glossy_b += E V max(0, n.l) b(l)
 // with the exact GGX slice f_s = F0 a + b at l (prt.glsl, prt_ggx_slice; no
-// band limit on a sharp light). prt_combine weighs the terms as it weighs the PRT ones.
+// band limit on a sharp light); a clearcoat adds E V max(0, n.l) c (F0_c a_c(l) + b_c(l))
+// to glossy_b, the slice at its roughness. prt_combine weighs the terms as it weighs the PRT ones.
 // Visibility (sun_visibility): PCF over the pixel's footprint (MSAA shades
 // once per pixel, so a shadow edge inside a surface is antialiased here or
 // not at all) widened by the disk's penumbra from a blocker search (PCSS).
@@ -133,6 +134,10 @@ void sun_add(inout PrtTerms terms, vec3 p, vec3 n, vec3 v, float roughness) {
         prt_ggx_slice(n, v, l, roughness, ga, gb);
         terms.glossy += eg * ga;
         terms.glossy_b += eg * gb;
+        if (u_clearcoat > 0.0) {                    // the clearcoat's lobe, white (prt.glsl prt_lobe_ggx)
+            prt_ggx_slice(n, v, l, u_clearcoat_roughness, ga, gb);
+            terms.glossy_b += eg * (u_clearcoat * (u_clearcoat_f0 * ga + gb));
+        }
 #elif METHOD != METHOD_DIFFUSE
         terms.glossy += eg * sun_lobe(dot(normalize(reflect(-v, n)), l));
 #endif

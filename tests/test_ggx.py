@@ -217,6 +217,31 @@ def test_point_ggx_weight_and_mixture_albedo():
     assert np.all(np.abs(est.mean(0) - exact) < MC_SIGMAS * se), (est.mean(0), exact, se)
 
 
+
+def test_point_ggx_clearcoat_mixture():
+    """With a clearcoat (weight c, α_c, F0_c): sampling the three-way mixture returns its pdf, and its MC
+    estimate of ∫ f cos is E_s(F0) + c·E_s(F0_c at α_c) + kd (directional albedos by quadrature)."""
+    N, mu, a = 200_000, 0.4, float(ggx.alpha_of(0.7))
+    rc, c, f0c = 0.2, 0.8, 0.04
+    ac = float(ggx.alpha_of(rc))
+    rng = np.random.default_rng(12)
+    n = np.tile([0.0, 0.0, 1.0], (N, 1))
+    v = np.tile(ggx.view_local(mu), (N, 1))
+    albedo = np.tile([0.6, 0.3, 0.1], (N, 1))
+    pt = PointGGX.at(n, v, albedo, np.full((N, 3), 0.04), np.full(N, 0.3), np.full(N, a),
+                     coat=(np.full(N, c), np.full(N, rc), np.full(N, f0c)))
+    assert np.all(pt.coat_probability > 0.1) and np.all(pt.glossy_probability + pt.coat_probability < 1)
+    d, pdf = pt.sample(rng.random((N, 3)))
+    np.testing.assert_allclose(pdf, pt.pdf(d), rtol=1e-12)
+    est = pt.eval(d) * np.maximum(d[:, 2:], 0) / pdf[:, None]
+    exact = (np.array([ggx.directional_albedo(mu, a, f) for f in pt.f0[0]]) + pt.kd[0]
+             + c * ggx.directional_albedo(mu, ac, f0c))
+    se = est.std(0) / math.sqrt(N)
+    assert np.all(np.abs(est.mean(0) - exact) < MC_SIGMAS * se), (est.mean(0), exact, se)
+    plain = PointGGX.at(n[:4], v[:4], albedo[:4], np.full((4, 3), 0.04), np.full(4, 0.3), np.full(4, a))
+    coated = pt.subset(np.arange(4)).eval(d[:4])
+    assert plain.coat is None and np.all(coated >= plain.eval(d[:4])) and np.any(coated > plain.eval(d[:4]))
+
 def test_view_clamp_at_silhouettes():
     n = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
     v = np.array([[1.0, 0.0, -0.2], [0.0, 0.0, -1.0], [0.6, 0.0, 0.8]])

@@ -180,14 +180,20 @@ def test_glossy_b_carries_the_grazing_fresnel(gl):
     assert ggx.COS_VIEW_MIN == 0.01                                  # the shader's GGX_COS_VIEW_MIN
 
 
-def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder):
+@pytest.mark.parametrize("coat", [0.0, 0.7])
+def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder, coat):
     """A floor seen from straight above (v = n) under a sharp sun at elevation β, no dome:
-    Lo = (1−F)·ρ/π·E·sin β + E·sin β·(F0·a + b), f_s = F0·a + b the exact GGX slice (ggx.specular_parts)."""
-    from pxr import UsdGeom
+    Lo = (1−F)·ρ/π·E·sin β + E·sin β·(F0·a + b), f_s = F0·a + b the exact GGX slice (ggx.specular_parts);
+    a clearcoat c adds E·sin β·c·(F0_c·a_c + b_c), the slice at clearcoatRoughness (0.6), F0_c = 0.04."""
+    from pxr import Sdf, UsdGeom
 
     beta, albedo, E, roughness = math.radians(50.0), 0.5, 2.0, 0.45
     b = stage_builder("ggx_sun.usda")
     mat = b.material("FloorMat", diffuse_color=(albedo,) * 3, roughness=roughness, ior=1.5)
+    if coat:
+        shader = b.stage.GetPrimAtPath(f"{mat}/PreviewSurface")
+        shader.CreateAttribute("inputs:clearcoat", Sdf.ValueTypeNames.Float).Set(coat)
+        shader.CreateAttribute("inputs:clearcoatRoughness", Sdf.ValueTypeNames.Float).Set(0.6)
     b.mesh("Floor", meshes.plane(2.0), material=mat)
     b.distant(intensity=E, angle=0.0, direction=[math.cos(beta), math.sin(beta), 0.0])
     cam = b.camera(eye=[0.0, 3.0, 0.0], target=[0.0, 0.0, 0.0], up=[0.0, 0.0, -1.0], focal_length=12.0,
@@ -203,6 +209,10 @@ def test_sharp_sun_adds_the_exact_ggx_slice(gl, stage_builder):
     F = brdf.schlick(f0, 1.0)
     x = math.sin(beta)
     want = (1 - F) * albedo / math.pi * E * x + E * x * (f0 * base * (1 - w) + base * w)
+    if coat:
+        base_c, w_c = ggx.specular_parts(n, n, l, ggx.alpha_of(0.6))
+        want = want + E * x * coat * (0.04 * base_c * (1 - w_c) + base_c * w_c)
+        assert material.clearcoat == pytest.approx(coat, rel=1e-6) and float(base_c[0]) > 0.05
     assert float(base[0]) > 0.05                          # the sun sits inside the lobe
     lo = frame.color[..., :3][frame.color[..., 3] == 1.0]
     assert lo.shape[0] > 150
@@ -263,8 +273,8 @@ def test_tpfl_ggx_matches_the_ggx_reference_on_a_metal_ball(gl, tmp_path):
     assert ggx_err < 0.2 * phong_err, (ggx_err, phong_err)
 
 
-def test_clearcoat_is_warned_about(tmp_path, recorder):
-    """No second lobe yet: an authored clearcoat > 0 is reported once per material, the material still read."""
+def test_clearcoat_is_read(tmp_path, recorder):
+    """clearcoat and clearcoatRoughness are read from UsdPreviewSurface (no warning), defaults 0 and 0.01."""
     from pxr import Sdf, Usd
 
     from prtusd.testing import stages as stagegen
@@ -274,7 +284,102 @@ def test_clearcoat_is_warned_about(tmp_path, recorder):
     stage = Usd.Stage.Open(str(stage_path))
     shader = stage.GetPrimAtPath("/World/Looks/SphereMat/PreviewSurface")
     shader.CreateAttribute("inputs:clearcoat", Sdf.ValueTypeNames.Float).Set(0.8)
+    shader.CreateAttribute("inputs:clearcoatRoughness", Sdf.ValueTypeNames.Float).Set(0.25)
     scene = read_scene(stage, report=recorder)
-    assert [w for w in recorder.warnings if "clearcoat" in w and "SphereMat" in w]
-    assert not [w for w in recorder.warnings if "FloorMat" in w]
-    assert len(scene.materials) >= 2
+    assert not [w for w in recorder.warnings if "clearcoat" in w]
+    mats = {m.path.rsplit("/", 1)[-1]: m for m in scene.materials if m.path}
+    assert mats["SphereMat"].clearcoat == pytest.approx(0.8) and mats["SphereMat"].clearcoat_roughness == 0.25
+    assert mats["FloorMat"].clearcoat == 0.0 and mats["FloorMat"].clearcoat_roughness == pytest.approx(0.01)
+    assert brdf.clearcoat(mats["SphereMat"]) == pytest.approx((0.8, 0.25, 0.04))
+
+
+COATED = {
+    "coat-on-metal": Material(path=None, diffuse_color=np.array([0.95, 0.7, 0.4]), roughness=0.6, metallic=1.0,
+                              clearcoat=1.0, clearcoat_roughness=0.1),
+    "coat-on-dielectric": Material(path=None, diffuse_color=np.array([0.6, 0.1, 0.1]), roughness=0.8, ior=1.7,
+                                   clearcoat=0.6, clearcoat_roughness=0.3),
+}
+
+
+@pytest.mark.parametrize("name", list(COATED))
+@pytest.mark.parametrize("method", GLOSSY_METHODS)
+def test_glsl_clearcoat_equals_the_float64_table_expression(gl, method, name):
+    """The clearcoat's second lobe (rho_B += c·(F0_c ρ_A + ρ_B) at clearcoatRoughness) against
+    shade_table; the bound adds the coat lobe's own absolute scale (weight × its |ρ| terms)."""
+    material = COATED[name]
+    L, T, n, v = random_points(seed=7 + len(name))
+    out = shade_points(gl, L, T, n, v, material, method=method)
+    expected = ggx_table.shade_table(L, T, n, v, material)
+    weight, rough_c, f0_c = brdf.clearcoat(material)
+    ca, cb = abs_lobes(n, v, rough_c, sh.bands_of(L.shape[0]))
+    coat = (TP_FLOAT32 + 5 * 2.0 ** -16) * weight * (f0_c * abs_triple(L, T, ca) + abs_triple(L, T, cb))
+    err = np.abs(out["lo"] - expected) / (bound(L, T, n, v, material) + coat)
+    assert err.max() < 1.0, err.max()
+    plain = ggx_table.shade_table(L, T, n, v, Material(**{**material.__dict__, "clearcoat": 0.0}))
+    assert np.abs(expected - plain).max() > 100 * np.abs(out["lo"] - expected).max()   # the coat is seen
+
+
+def _coat_layer(base, out, coat: float):
+    """A layer over ``base`` setting the ball's clearcoat (1: at roughness 0.35) — what an artist's edit does."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.CreateNew(str(out))
+    layer.subLayerPaths.append(base.name)
+    shader = Sdf.CreatePrimInLayer(layer, "/World/Looks/SphereMat/PreviewSurface")
+    shader.specifier = Sdf.SpecifierOver
+    for p in ("/World", "/World/Looks", "/World/Looks/SphereMat"):
+        layer.GetPrimAtPath(p).specifier = Sdf.SpecifierOver
+    for name, value in (("clearcoat", coat), ("clearcoatRoughness", 0.35)):
+        Sdf.AttributeSpec(shader, f"inputs:{name}", Sdf.ValueTypeNames.Float).default = value
+    layer.Save()
+    return out
+
+
+def test_tpfl_clearcoat_matches_the_ggx_reference_on_a_coated_ball(gl, tmp_path):
+    """A red dielectric ball (roughness 0.8) under a clearcoat (1, roughness 0.35) over the metal-ball scene:
+    TPFL against ``prtusd reference`` (the GGX mixture with the coat's VNDF strategy) over the ball's pixels.
+
+    A 64² × 64-ray bake (B = 5), 96 × 54 px, the reference at 96 spp, its noise
+    removed. Bound 6 %: the metal ball's (above) at roughness 0.4 — the coat's 0.35 (measured: 3.0 %;
+    is the sharpest lobe here). The coat must matter: the same bake rendered without (measured: 16 %)
+    it misses the coated reference by over three times as much.
+    """
+    from prtusd import reference
+    from prtusd.bake import pipeline
+    from prtusd.bake import settings as bake
+    from prtusd.testing import metalball
+
+    stage = metalball.metal_ball(tmp_path / "ball.usda", 0.8, color=(0.6, 0.08, 0.05), segments=32, rings=16)
+    # the stage builder's sphere is metallic 1: a layer makes it a dielectric, coated or not
+    baked = tmp_path / "baked.usda"
+    pipeline.bake_stage(str(stage), str(baked), bake.BakeSettings.fixed(
+        resolution=64, samples=64, bands=5, precision="half", seed=0, jobs=2, time=None))
+    frames = {}
+    for coat in (1.0, 0.0):
+        layer = _coat_layer(baked, tmp_path / f"coat{coat}.usda", coat)
+        _dielectric(layer)
+        settings = RenderSettings(width=96, height=54, method="tpfl", background="black")
+        with Renderer(str(layer), settings, gl=gl) as r:
+            frames[coat] = r.render(aovs=("color",)).color
+    ref_stage = _dielectric(_coat_layer(stage, tmp_path / "ref_coat.usda", 1.0))
+    ref = reference.render(str(ref_stage), reference.ReferenceSettings(width=96, spp=96, background="black", jobs=2))
+    mask = metalball.ball_mask(stage, 96, 54)
+    assert mask.sum() > 500
+    _, err = metalball.ball_error(frames[1.0], ref.color, mask, ref.stderr)
+    _, uncoated = metalball.ball_error(frames[0.0], ref.color, mask, ref.stderr)
+    assert err < 0.06, (err, uncoated)
+    assert uncoated > 3.0 * err, (err, uncoated)
+
+
+def _dielectric(layer_path):
+    """Set the ball's metallic to 0 in the layer at ``layer_path`` (in place); returns the path."""
+    from pxr import Sdf
+
+    layer = Sdf.Layer.FindOrOpen(str(layer_path))
+    shader = layer.GetPrimAtPath("/World/Looks/SphereMat/PreviewSurface")
+    spec = shader.attributes.get("inputs:metallic") or Sdf.AttributeSpec(shader, "inputs:metallic",
+                                                                         Sdf.ValueTypeNames.Float)
+    spec.default = 0.0
+    layer.Save()
+    return layer_path
+

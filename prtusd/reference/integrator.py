@@ -55,7 +55,7 @@ from prtusd.reference.settings import (
     ReferenceSettings,
 )
 from prtusd.reference.sun import Sun
-from prtusd.shmath import brdf_sampling, ggx, zonal
+from prtusd.shmath import brdf, brdf_sampling, ggx, zonal
 from prtusd.shmath.brdf import lobe_exponent, reflect
 from prtusd.shmath.ggx_sampling import PointGGX
 from prtusd.shmath.sampling import hash_key, to_unit
@@ -127,9 +127,11 @@ class Integrator:
         self.mat_colors = {i: m.color_primvar for i, m in enumerate(scene.materials or []) if m.color_primvar}
         self.mat_exponent = np.zeros(len(table.metallic))
         self.mat_alpha = np.ones(len(table.metallic))
+        self.mat_coat = np.zeros((3, len(table.metallic)))       # clearcoat weight, roughness, F0
         for i, mat in enumerate(scene.materials or []):
             self.mat_exponent[i] = lobe_exponent(mat)
             self.mat_alpha[i] = ggx.alpha_of(mat.roughness)
+            self.mat_coat[:, i] = brdf.clearcoat(mat)
 
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
@@ -240,7 +242,7 @@ class Integrator:
             point = brdf_sampling.PointBRDF(normal=ns, reflected=reflect(-dirs, ns), kd=albedo,
                                        ks=np.zeros_like(albedo), exponent=exponent)
         elif self.settings.lobe == "ggx":
-            point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, alpha)
+            point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, alpha, coat=self.mat_coat[:, mat])
         else:
             point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, exponent)
         return _Surface(geo_normal=ng, origin=self.tracer.offset(pos, ng, ns), brdf=point,

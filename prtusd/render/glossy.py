@@ -96,12 +96,16 @@ class GlossyMaterial:
         The effective metallic (``u_metallic_effective``).
     exponent : float
         The cosⁿ exponent the lobe comes from (for reports).
+    clearcoat : (3,) tuple
+        ``(weight, roughness, F0)`` of the clearcoat lobe (:func:`prtusd.shmath.brdf.clearcoat`;
+        ``u_clearcoat``, ``u_clearcoat_roughness``, ``u_clearcoat_f0``); weight 0: none.
     """
 
     lobe_factors: np.ndarray
     f0_dielectric: np.ndarray
     metallic: float
     exponent: float
+    clearcoat: tuple = (0.0, 0.01, 0.04)
 
 
 def glossy_material(material, bands: int, window: str = "none") -> GlossyMaterial:
@@ -112,7 +116,8 @@ def glossy_material(material, bands: int, window: str = "none") -> GlossyMateria
     return GlossyMaterial(lobe_factors=factors.astype(np.float32),
                           f0_dielectric=brdf.fresnel_f0_dielectric(material).astype(np.float32),
                           metallic=float(brdf.effective_metallic(material)),
-                          exponent=float(brdf.lobe_exponent(material)))
+                          exponent=float(brdf.lobe_exponent(material)),
+                          clearcoat=brdf.clearcoat(material))
 
 
 def lobe_table_texels(bands: int, table: ggx_table.LobeTable | None = None) -> tuple[np.ndarray, float]:
@@ -215,10 +220,12 @@ def tpfl_block_size(bands: int) -> int:
 
 
 def set_material_uniforms(prog, glossy: GlossyMaterial) -> None:
-    """Write ``u_lobe_zonal``, ``u_f0_dielectric`` and ``u_metallic_effective`` (those the program kept)."""
+    """Write ``u_lobe_zonal``, ``u_f0_dielectric``, ``u_metallic_effective`` and the clearcoat's (those the program kept)."""
     set_uniform(prog, "u_lobe_zonal", glossy.lobe_factors)
     set_uniform(prog, "u_f0_dielectric", glossy.f0_dielectric)
     set_uniform(prog, "u_metallic_effective", float(glossy.metallic))
+    for name, value in zip(("u_clearcoat", "u_clearcoat_roughness", "u_clearcoat_f0"), glossy.clearcoat):
+        set_uniform(prog, name, float(value))
 
 
 def bind_lobe_table(prog, texture, sqrt_cos_min: float) -> None:

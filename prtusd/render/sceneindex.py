@@ -233,7 +233,8 @@ def _material_fingerprint(mat: Material) -> str:
                    np.asarray(mat.specular_color, float), mat.opacity, textures,
                    np.asarray(getattr(mat, "emissive_color", np.zeros(3)), float),
                    float(getattr(mat, "opacity_threshold", 0.0)), getattr(mat, "opacity_mode", "transparent"),
-                   getattr(mat, "color_primvar", None), getattr(mat, "source", None))
+                   getattr(mat, "color_primvar", None), getattr(mat, "source", None),
+                   *((float(mat.clearcoat), float(mat.clearcoat_roughness)) if getattr(mat, "clearcoat", 0.0) else ()))
 
 
 def _dome_fingerprint(dome: DomeLight) -> str:

@@ -144,6 +144,21 @@ def fresnel_f0(material, albedo: np.ndarray | None = None) -> np.ndarray:
     return (1.0 - m) * fresnel_f0_dielectric(material) + m * a
 
 
+def clearcoat(material) -> tuple[float, float, float]:
+    """The clearcoat lobe ``(weight, roughness, F0)``: UsdPreviewSurface's second, white GGX lobe.
+
+    As Storm's ``previewSurface.glslfx`` evaluates it: ``weight·f_s`` with
+    f_s the GGX specular of ``clearcoatRoughness`` and Schlick's F0 =
+    ((1 − ior)/(1 + ior))² (0.04 at the default ior 1.5; the spec: ior is
+    "including the clearcoat"), F90 = 1, added to the base lobes (the base is
+    not dimmed). The weight is ``clearcoat`` clipped to [0, 1].
+    """
+    ior = float(material.ior)
+    f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 if ior + 1.0 != 0.0 else 1.0
+    return (float(np.clip(getattr(material, "clearcoat", 0.0), 0.0, 1.0)),
+            float(np.clip(getattr(material, "clearcoat_roughness", 0.01), 0.0, 1.0)), min(max(f0, 0.0), 1.0))
+
+
 def schlick(f0: np.ndarray, cos_nv) -> np.ndarray:
     """Schlick's Fresnel ``F0 + (1 − F0)(1 − c)^5``, ``c = clip(cos_nv, 0, 1)``.
 

@@ -409,8 +409,10 @@ def shade_table(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, mate
 
     ``Lo = (1−m)(1−F)·albedo/π·Σ_i L_i T_i + F0·Σ C L T ρ_A + Σ C L T ρ_B``,
     ``F = Schlick(F0, n·v)`` at the clamped n·v, ρ_A and ρ_B the table's m-complete
-    lobe (:func:`lobe_sh_axes` with F0 = 0 and the difference at F0 = 1). Arguments as
-    :func:`prtusd.shmath.brdf.shade_reference`; returns (N, 3) float64.
+    lobe (:func:`lobe_sh_axes` with F0 = 0 and the difference at F0 = 1). A clearcoat
+    (:func:`prtusd.shmath.brdf.clearcoat`, weight c > 0) adds ``c·Σ C L T ρ_c``, ρ_c the
+    same lobe at ``clearcoatRoughness`` and the clearcoat's F0 (white: one lobe for
+    every channel). Arguments as :func:`prtusd.shmath.brdf.shade_reference`; returns (N, 3) float64.
     """
     L = np.asarray(L, np.float64)
     T2 = np.atleast_2d(np.asarray(T, np.float64))
@@ -425,4 +427,9 @@ def shade_table(L: np.ndarray, T: np.ndarray, n: np.ndarray, v: np.ndarray, mate
     diffuse = brdf.diffuse_weight(material, F) * a / math.pi * (T2 @ L)
     rho_b = lobe_sh_axes(n2, v2, material.roughness, np.zeros(3), bands, table)[..., 0]
     rho_a = lobe_sh_axes(n2, v2, material.roughness, np.ones(3), bands, table)[..., 0] - rho_b
-    return diffuse + f0 * triple.triple_product(L, T2, rho_a) + triple.triple_product(L, T2, rho_b)
+    out = diffuse + f0 * triple.triple_product(L, T2, rho_a) + triple.triple_product(L, T2, rho_b)
+    weight, rough_c, f0_c = brdf.clearcoat(material)
+    if weight > 0.0:
+        rho_c = lobe_sh_axes(n2, v2, rough_c, np.full(3, f0_c), bands, table)[..., 0]
+        out = out + weight * triple.triple_product(L, T2, rho_c)
+    return out

@@ -177,6 +177,8 @@ class Material:
     ior: float = 1.5
     use_specular_workflow: bool = False
     specular_color: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    clearcoat: float = 0.0             # the second (white) GGX lobe's weight
+    clearcoat_roughness: float = 0.01
     opacity: float = 1.0
     source: str = "UsdPreviewSurface"  # UsdPreviewSurface | displayColor | default
     textures: dict = field(default_factory=dict)   # input → UVTexture: roughness, metallic, opacity, ...
@@ -381,8 +383,8 @@ def _read_material(mat, tc, warn) -> Material:
     out.specular_color = np.array(constant("specularColor", (0.0, 0.0, 0.0)), dtype=np.float64)
     out.opacity_threshold = float(constant("opacityThreshold", 0.0))
     out.opacity_mode = str(constant("opacityMode", "transparent"))
-    if float(constant("clearcoat", 0.0)) > 0.0:
-        warn(f"material {path}: clearcoat is not shaded (no second lobe yet); rendered without it.")
+    out.clearcoat = float(constant("clearcoat", 0.0))
+    out.clearcoat_roughness = float(constant("clearcoatRoughness", 0.01))
 
     inp = shader.GetInput("diffuseColor")
     if not inp:
