@@ -537,3 +537,15 @@ def test_default_first_round_bounds_what_it_can_miss():
     assert transfer.first_round_samples(256, 0.1) == 16
     assert transfer.first_round_samples(100, 0.001) == 100
     assert transfer.MISS_ERROR / transfer.first_round_samples(10**6, 0.005) <= 0.005
+
+
+def test_clearcoat_adds_its_lobe_to_the_ggx_weights():
+    """Under L = 1 the GGX weights are the lobe's band norms: a coat adds c·ρ_coat to ρ, so a sharp coat
+    (roughness 0.5; the quadrature of ggx_band_norms resolves it) on a rough base (1) lifts the high bands."""
+    L = lighting.light_coefficients(DomeLight(path=None, image=None, scale=np.ones(3)), 6)
+    plain = ad.band_weights(Material(path=None, roughness=1.0), L, 6)
+    coated = ad.band_weights(Material(path=None, roughness=1.0, clearcoat=1.0, clearcoat_roughness=0.5), L, 6)
+    coat_only = np.max([ggx_band_norms(0.5, mu, 0.04, 6) for mu in ad.LOBE_VIEW_COSINES], axis=0)
+    assert np.all(coated[3:] > 3 * plain[3:]), (coated, plain)
+    # ‖ρ + c ρ_c‖ within the triangle inequality of the parts (max over the same views)
+    assert np.all(coated[1:] <= plain[1:] + coat_only[1:] * 1.01) and np.all(coated[1:] >= coat_only[1:] * 0.99 - plain[1:])

@@ -361,6 +361,10 @@ def test_tpfl_clearcoat_matches_the_ggx_reference_on_a_coated_ball(gl, tmp_path)
         settings = RenderSettings(width=96, height=54, method="tpfl", background="black")
         with Renderer(str(layer), settings, gl=gl) as r:
             frames[coat] = r.render(aovs=("color",)).color
+    # tpfl-texture's per-fragment Σ_k u_k ρ_k takes the same coated ρ (float32 apart)
+    with Renderer(str(layer.with_name("coat1.0.usda")), RenderSettings(width=96, height=54, method="tpfl-texture",
+                                                                       background="black"), gl=gl) as r:
+        np.testing.assert_allclose(r.render(aovs=("color",)).color, frames[1.0], atol=1e-5)
     ref_stage = _dielectric(_coat_layer(stage, tmp_path / "ref_coat.usda", 1.0))
     ref = reference.render(str(ref_stage), reference.ReferenceSettings(width=96, spp=96, background="black", jobs=2))
     mask = metalball.ball_mask(stage, 96, 54)

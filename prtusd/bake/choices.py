@@ -219,7 +219,8 @@ def ggx_glossy_norms(material, m: np.ndarray, bands: int, f0: np.ndarray) -> np.
     ρ = :func:`prtusd.shmath.ggx_table.lobe_sh_axes` at the material's
     roughness and the luminance of F0 (ρ is linear in F0 and the Rec. 709
     weights sum to 1, so that is the luminance of the RGB lobe), over
-    :func:`ggx_views`. ``m``: ``tpfl_matrix`` of the luminance light. Bands
+    :func:`ggx_views`, plus the clearcoat's lobe where there is one
+    (:func:`prtusd.shmath.brdf.clearcoat`). ``m``: ``tpfl_matrix`` of the luminance light. Bands
     beyond the table (l ≥ :data:`prtusd.shmath.ggx_table.TABLE_BANDS`, which
     the GGX renderer cannot shade) take the Phong lobe's weights, ``lum(F̄)·max_r ‖(Lρ_r)_l‖``.
     """
@@ -227,6 +228,9 @@ def ggx_glossy_norms(material, m: np.ndarray, bands: int, f0: np.ndarray) -> np.
     n, v = ggx_views()
     f0_lum = float(np.asarray(f0, np.float64) @ color.LUMINANCE)
     rho = ggx_table.lobe_sh_axes(n, v, float(material.roughness), np.full(3, f0_lum), nb)[:, :, 0]
+    coat, coat_roughness, coat_f0 = brdf.clearcoat(material)
+    if coat > 0.0:                                  # the clearcoat's white lobe adds to ρ (docs/conventions.md)
+        rho = rho + coat * ggx_table.lobe_sh_axes(n, v, coat_roughness, np.full(3, coat_f0), nb)[:, :, 0]
     out = np.zeros(bands)
     out[:nb] = _glossy_norms(rho @ m[:nb * nb, :nb * nb], np.arange(nb) ** 2)
     if bands > nb:
