@@ -11,7 +11,8 @@ counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
   only; albedo the ``diffuseColor`` or its texture at ``st``
   (:func:`prtusd.usd.material.sample_albedo`); the BRDF a
   :class:`prtusd.shmath.ggx_sampling.PointGGX` (UsdPreviewSurface's GGX,
-  ``lobe="ggx"``, the default) or :class:`prtusd.shmath.brdf_sampling.PointBRDF`
+  ``lobe="ggx"``, the default; with each material's clearcoat,
+  :func:`prtusd.shmath.brdf.clearcoat`) or :class:`prtusd.shmath.brdf_sampling.PointBRDF`
   (the cosⁿ lobe, ``lobe="phong"``; Lambertian ``albedo/π`` for
   ``model="diffuse"``); ray origins by
   :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets.
