@@ -78,6 +78,18 @@ def test_usd_encoded_standard_surface(tmp_path):
     assert [w for w in warnings if "coat" in w and "not mapped" in w]
 
 
+
+def test_usd_encoded_preview_surface_clearcoat(tmp_path):
+    """ND_UsdPreviewSurface's clearcoat and clearcoatRoughness map onto the material (not warned about)."""
+    def bind(stage, prim):
+        mat = _mtlx_material(stage, "/World/Looks/Coat", "ND_UsdPreviewSurface_surfaceshader", {
+            "diffuseColor": (Sdf.ValueTypeNames.Color3f, RED), "clearcoat": (Sdf.ValueTypeNames.Float, 0.75),
+            "clearcoatRoughness": (Sdf.ValueTypeNames.Float, 0.2)})
+        UsdShade.MaterialBindingAPI.Apply(prim).Bind(mat)
+    material, warnings = _read(_ball_stage(tmp_path / "coat.usda", bind))
+    assert (material.clearcoat, material.clearcoat_roughness) == (np.float32(0.75), np.float32(0.2))
+    assert not [w for w in warnings if "clearcoat" in w]
+
 def test_open_pbr_defaults_and_image_base_colour(tmp_path):
     image = tmp_path / "checker.png"
     px = np.zeros((4, 4, 3), np.uint8)

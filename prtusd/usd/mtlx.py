@@ -27,7 +27,8 @@ The mapping (:data:`MAPS`): base colour (``base · base_color``;
 opacity (the mean of a colour opacity), emission (``emission · emission_color``;
 ``emission_luminance · emission_color``, as radiance; ``emissiveColor``) and, on a
 dielectric, a specular weight or tint (``specular · specular_color``: F0 scaled, through
-the specular workflow) onto :class:`prtusd.usd.material.Material`.
+the specular workflow), and ``ND_UsdPreviewSurface``'s ``clearcoat`` and
+``clearcoatRoughness``, onto :class:`prtusd.usd.material.Material`.
 Every other *authored* input (coat, sheen, subsurface, emission, …) is named
 in one warning per material: what is not mapped changes the look, and the
 user should know. Unauthored inputs take the node's defaults (MaterialX
@@ -66,7 +67,8 @@ DEFAULTS = {
                          "specular_weight": 1.0, "specular_color": (1.0, 1.0, 1.0), "emission_luminance": 0.0,
                          "emission_color": (1.0, 1.0, 1.0)},
     "UsdPreviewSurface": {"diffuseColor": (0.18, 0.18, 0.18), "metallic": 0.0, "roughness": 0.5,
-                          "ior": 1.5, "opacity": 1.0, "emissiveColor": (0.0, 0.0, 0.0)},
+                          "ior": 1.5, "opacity": 1.0, "emissiveColor": (0.0, 0.0, 0.0), "clearcoat": 0.0,
+                          "clearcoatRoughness": 0.01},
 }
 #: Per surface kind: the model field each mapped input sets (``weight`` multiplies the base colour).
 MAPS = {
@@ -81,7 +83,8 @@ MAPS = {
     "UsdPreviewSurface": {"color": "diffuseColor", "weight": None, "metallic": "metallic",
                           "roughness": "roughness", "ior": "ior", "opacity": "opacity",
                           "specular": None, "specular_color": None, "emission": None,
-                          "emission_color": "emissiveColor"},
+                          "emission_color": "emissiveColor", "clearcoat": "clearcoat",
+                          "clearcoat_roughness": "clearcoatRoughness"},
 }
 #: Image node categories (and USD ids' stems) read as a base-colour texture.
 IMAGE_NODES = ("image", "tiledimage")
@@ -116,6 +119,9 @@ def map_inputs(kind: str, values: dict, texture, path: str, authored: set, warn,
     out.roughness = float(got[spec["roughness"]])
     out.ior = float(got[spec["ior"]])
     out.opacity = _mean(got[spec["opacity"]])
+    if spec.get("clearcoat"):                  # ND_UsdPreviewSurface's (the layered coats of the others differ)
+        out.clearcoat = float(got[spec["clearcoat"]])
+        out.clearcoat_roughness = float(got[spec["clearcoat_roughness"]])
     emission = float(got[spec["emission"]]) if spec["emission"] else 1.0
     out.emissive_color = emission * np.broadcast_to(np.asarray(got[spec["emission_color"]], np.float64), (3,))
     if spec["specular"] and out.metallic == 0.0:
