@@ -68,17 +68,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prtusd.shmath import brdf, color, ggx_table, sampling, sh, triple, zonal
+from prtusd.bake.lobeweights import (  # noqa: F401  (LOBE_*, fibonacci_directions: this module's API too)
+    LOBE_DIRECTIONS,
+    LOBE_VIEW_COSINES,
+    fibonacci_directions,
+    ggx_glossy_norms,
+    phong_norms,
+)
+from prtusd.shmath import brdf, color, sh, triple, zonal
 from prtusd.shmath.vec import unit
 from prtusd.store import textures
 from prtusd.usd.material import Material
 
 #: Texels across the diagonal of the scene's bounding box at the default density.
 DEFAULT_TEXELS_ACROSS = 1024
-#: Normals the glossy band weights take their max over (Fibonacci sphere).
-LOBE_DIRECTIONS = 50
-#: View angles n·v the glossy band weights take their max over, per normal.
-LOBE_VIEW_COSINES = (0.1, 0.4, 0.7, 1.0)
 #: Standard deviations of pure noise power a band's power must exceed to count.
 MARGIN_SIGMAS = 4.0
 #: Largest relative RMS error of half rounding ``choose_precision`` accepts.
@@ -124,19 +127,6 @@ def default_material():
     return Material(path=None, source="default")
 
 
-def fibonacci_directions(count: int) -> np.ndarray:
-    """(count, 3) float64 unit directions spread evenly over the sphere (Fibonacci lattice).
-
-    ``z_i = 1 − (2i + 1)/count``, azimuth ``i·π(3 − √5)``: each point stands
-    for an equal area 4π/count.
-    """
-    i = np.arange(count, dtype=np.float64)
-    z = 1.0 - (2.0 * i + 1.0) / count
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    phi = i * math.pi * (3.0 - math.sqrt(5.0))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
 def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True, lobe: str = "ggx") -> np.ndarray:
     r"""Per-band sensitivity ``e_l`` of a material's shading to its transfer (module docs).
 
@@ -146,8 +136,8 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
         (L\rho)_j = \sum_{ik} C_{ijk} L_i \rho_k,
 
     ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``F̄ = F0 + (1−F0)/21``; ρ_{n,v} the
-    renderer's GGX lobe with F0 inside (:func:`ggx_glossy_norms`) over
-    :func:`ggx_views`. ``lobe="phong"``: the normalized cosⁿ lobe instead,
+    renderer's GGX lobe with F0 inside (:func:`prtusd.bake.lobeweights.ggx_glossy_norms`) over
+    :func:`~prtusd.bake.lobeweights.ggx_views`. ``lobe="phong"``: the normalized cosⁿ lobe instead,
     ``lum(F̄)·max_r ‖(Lρ_r)_l‖`` with ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal`
     rotated to each of :data:`LOBE_DIRECTIONS` Fibonacci directions r (the
     bake's choice before the GGX lobe; kept for comparison). Then the shading
@@ -185,59 +175,9 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
     fbar = f0 + (1.0 - f0) / 21.0
     w_d = (1.0 - brdf.effective_metallic(material)) * float(((1.0 - fbar) * albedo) @ color.LUMINANCE) / math.pi
     m = triple.tpfl_matrix(light, bands)
-    starts = np.arange(bands) ** 2
     if lobe == "phong":
-        w_s = float(fbar @ color.LUMINANCE)
-        rho = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))
-        return w_d * norms + w_s * _glossy_norms(rho @ m, starts)               # M symmetric: (Mρ)ᵀ = ρᵀM
+        return w_d * norms + float(fbar @ color.LUMINANCE) * phong_norms(material, m, bands)
     return w_d * norms + ggx_glossy_norms(material, m, bands, f0)
-
-
-def _glossy_norms(lrho: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.add.reduceat(lrho * lrho, starts, axis=1)).max(axis=0)
-
-
-def ggx_views(count: int = LOBE_DIRECTIONS, cosines=LOBE_VIEW_COSINES) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 3) normals and (N, 3) views: every Fibonacci normal with a view at each n·v of ``cosines``.
-
-    The view's tangent part is each normal's first frame tangent
-    (:func:`prtusd.shmath.sampling.orthonormal_frames`): the lobe's band
-    norms do not change under rotation about n, so any tangent serves.
-    """
-    n = fibonacci_directions(count)
-    t, _ = sampling.orthonormal_frames(n)
-    mu = np.asarray(cosines, np.float64)
-    nn = np.repeat(n, mu.size, axis=0)
-    tt = np.repeat(t, mu.size, axis=0)
-    c = np.tile(mu, n.shape[0])[:, None]
-    return nn, unit(c * nn + np.sqrt(np.maximum(0.0, 1.0 - c * c)) * tt)
-
-
-def ggx_glossy_norms(material, m: np.ndarray, bands: int, f0: np.ndarray) -> np.ndarray:
-    r"""``max_(n,v) ‖(Lρ)_l‖`` with ρ the renderer's m-complete GGX lobe (Fresnel inside, so no ``w_s``).
-
-    ρ = :func:`prtusd.shmath.ggx_table.lobe_sh_axes` at the material's
-    roughness and the luminance of F0 (ρ is linear in F0 and the Rec. 709
-    weights sum to 1, so that is the luminance of the RGB lobe), over
-    :func:`ggx_views`, plus the clearcoat's lobe where there is one
-    (:func:`prtusd.shmath.brdf.clearcoat`). ``m``: ``tpfl_matrix`` of the luminance light. Bands
-    beyond the table (l ≥ :data:`prtusd.shmath.ggx_table.TABLE_BANDS`, which
-    the GGX renderer cannot shade) take the Phong lobe's weights, ``lum(F̄)·max_r ‖(Lρ_r)_l‖``.
-    """
-    nb = min(bands, ggx_table.TABLE_BANDS)
-    n, v = ggx_views()
-    f0_lum = float(np.asarray(f0, np.float64) @ color.LUMINANCE)
-    rho = ggx_table.lobe_sh_axes(n, v, float(material.roughness), np.full(3, f0_lum), nb)[:, :, 0]
-    coat, coat_roughness, coat_f0 = brdf.clearcoat(material)
-    if coat > 0.0:                                  # the clearcoat's white lobe adds to ρ (docs/conventions.md)
-        rho = rho + coat * ggx_table.lobe_sh_axes(n, v, coat_roughness, np.full(3, coat_f0), nb)[:, :, 0]
-    out = np.zeros(bands)
-    out[:nb] = _glossy_norms(rho @ m[:nb * nb, :nb * nb], np.arange(nb) ** 2)
-    if bands > nb:
-        fbar = f0_lum + (1.0 - f0_lum) / 21.0
-        rho_p = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))
-        out[nb:] = fbar * _glossy_norms(rho_p @ m, np.arange(bands) ** 2)[nb:]
-    return out
 
 
 # --------------------------------------------------------------------------
