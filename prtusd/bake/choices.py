@@ -15,7 +15,7 @@ norms ``|z_l|`` for every n, ``z = zonal.clamped_cosine_zonal``
 (:func:`prtusd.shmath.zonal.clamped_cosine_zonal`).
 
 Bands (:func:`band_weights`, :func:`choose_bands`)
-    Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + w_s Σ_j T_j (Lρ)_j`` with
+    Shading (docs/conventions.md) is ``Lo = w_d Σ_i L_i T_i + Σ_j T_j (Lρ)_j`` (Fresnel inside the GGX lobe ρ) with
     ``(Lρ)_j = Σ_ik C_ijk L_i ρ_k = (M ρ)_j`` (``M = triple.tpfl_matrix(L)``, :func:`prtusd.shmath.triple.tpfl_matrix`).
     Truncating T at B drops the bands l ≥ B, and per band Cauchy–Schwarz
     bounds what they carried:
@@ -23,12 +23,14 @@ Bands (:func:`band_weights`, :func:`choose_bands`)
     .. math::
 
         |\Delta L_o| \le \sum_{l\ge B} \|T_l\|\,e_l,\qquad
-        e_l = w_d\,\|L_l\| + w_s\,\max_r \|(L\rho_r)_l\|,
+        e_l = w_d\,\|L_l\| + \max_{n,v} \|(L\rho_{n,v})_l\|,
 
-    with ``w_d = (1−m)·lum((1−F̄)·albedo)/π`` and ``w_s = lum(F̄)``,
-    ``F̄ = F0 + (1−F0)/21`` (Schlick's F averaged over the cosine-weighted
-    hemisphere, ``2∫₀¹(1−c)⁵c dc = 1/21``), ρ_r the material's lobe about r,
-    r over :data:`LOBE_DIRECTIONS` well-spread directions (Fibonacci sphere).
+    with ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``F̄ = F0 + (1−F0)/21``
+    (Schlick's F averaged over the cosine-weighted hemisphere,
+    ``2∫₀¹(1−c)⁵c dc = 1/21``), ρ_{n,v} the renderer's GGX lobe
+    (:func:`prtusd.shmath.ggx_table.lobe_sh_axes`, Fresnel inside it) at the
+    material's roughness and F0, n over :data:`LOBE_DIRECTIONS` well-spread
+    normals (Fibonacci sphere) and v at each n·v of :data:`LOBE_VIEW_COSINES`.
     The error is relative to ``D = Σ_l e_l |z_l|``, the same bound for the
     unshadowed cosine (rotation-invariant, ≥ the unshadowed response).
     From an estimate ``T̂_l`` with noise power ``ν_l = Σ_m Var(T̂_lm)``, the
@@ -67,6 +69,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from prtusd.bake import hitkernels, kernels
+from prtusd.bake.lobeweights import (  # noqa: F401  (LOBE_*, fibonacci_directions: this module's API too)
+    LOBE_DIRECTIONS,
+    LOBE_VIEW_COSINES,
+    fibonacci_directions,
+    ggx_glossy_norms,
+    phong_norms,
+)
 from prtusd.shmath import brdf, color, sh, triple, zonal
 from prtusd.shmath.vec import unit
 from prtusd.store import textures
@@ -74,8 +83,6 @@ from prtusd.usd.material import Material
 
 #: Texels across the diagonal of the scene's bounding box at the default density.
 DEFAULT_TEXELS_ACROSS = 1024
-#: Reflection directions the glossy band weights take their max over.
-LOBE_DIRECTIONS = 50
 #: Standard deviations of pure noise power a band's power must exceed to count.
 MARGIN_SIGMAS = 4.0
 #: Largest relative RMS error of half rounding ``choose_precision`` accepts.
@@ -121,30 +128,20 @@ def default_material():
     return Material(path=None, source="default")
 
 
-def fibonacci_directions(count: int) -> np.ndarray:
-    """(count, 3) float64 unit directions spread evenly over the sphere (Fibonacci lattice).
-
-    ``z_i = 1 − (2i + 1)/count``, azimuth ``i·π(3 − √5)``: each point stands
-    for an equal area 4π/count.
-    """
-    i = np.arange(count, dtype=np.float64)
-    z = 1.0 - (2.0 * i + 1.0) / count
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    phi = i * math.pi * (3.0 - math.sqrt(5.0))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
-def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True) -> np.ndarray:
+def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True, lobe: str = "ggx") -> np.ndarray:
     r"""Per-band sensitivity ``e_l`` of a material's shading to its transfer (module docs).
 
     .. math::
 
-        e_l = w_d\,\|L_l\| + w_s\,\max_r \|(L\rho_r)_l\|,\qquad
+        e_l = w_d\,\|L_l\| + \max_{n,v} \|(L\rho_{n,v})_l\|,\qquad
         (L\rho)_j = \sum_{ik} C_{ijk} L_i \rho_k,
 
-    ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``w_s = lum(F̄)``,
-    ``F̄ = F0 + (1−F0)/21``; ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal` rotated to
-    each of :data:`LOBE_DIRECTIONS` Fibonacci directions r. Then the shading
+    ``w_d = (1−m)·lum((1−F̄)·albedo)/π``, ``F̄ = F0 + (1−F0)/21``; ρ_{n,v} the
+    renderer's GGX lobe with F0 inside (:func:`prtusd.bake.lobeweights.ggx_glossy_norms`) over
+    :func:`~prtusd.bake.lobeweights.ggx_views`. ``lobe="phong"``: the normalized cosⁿ lobe instead,
+    ``lum(F̄)·max_r ‖(Lρ_r)_l‖`` with ρ_r = :func:`prtusd.shmath.brdf.lobe_zonal`
+    rotated to each of :data:`LOBE_DIRECTIONS` Fibonacci directions r (the
+    bake's choice before the GGX lobe; kept for comparison). Then the shading
     error of dropping bands l ≥ B of T is at most ``Σ_{l≥B} ‖T_l‖·e_l``.
 
     Parameters
@@ -160,6 +157,7 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
         False: the weights of ``--method diffuse``, which renders
         ``albedo/π·Σ_i L_i T_i`` for every material: ``e_l =
         lum(albedo)/π·‖L_l‖``.
+    lobe : "ggx" (default: what the renderer shades) or "phong"
 
     Returns
     -------
@@ -177,12 +175,10 @@ def band_weights(material, light: np.ndarray, bands: int, *, glossy: bool = True
     f0 = np.broadcast_to(brdf.fresnel_f0(material), (3,))
     fbar = f0 + (1.0 - f0) / 21.0
     w_d = (1.0 - brdf.effective_metallic(material)) * float(((1.0 - fbar) * albedo) @ color.LUMINANCE) / math.pi
-    w_s = float(fbar @ color.LUMINANCE)
-    rho = zonal.rotate_zonal(brdf.lobe_zonal(material, bands), fibonacci_directions(LOBE_DIRECTIONS))  # (R, k)
-    lrho = rho @ triple.tpfl_matrix(light, bands)                       # M symmetric: (Mρ)ᵀ = ρᵀM
-    starts = np.arange(bands) ** 2
-    glossy_norms = np.sqrt(np.add.reduceat(lrho * lrho, starts, axis=1)).max(axis=0)
-    return w_d * norms + w_s * glossy_norms
+    m = triple.tpfl_matrix(light, bands)
+    if lobe == "phong":
+        return w_d * norms + float(fbar @ color.LUMINANCE) * phong_norms(material, m, bands)
+    return w_d * norms + ggx_glossy_norms(material, m, bands, f0)
 
 
 # --------------------------------------------------------------------------
