@@ -26,10 +26,10 @@ most rays escape) and each T0 kernel backend (``PRTUSD_KERNELS``,
   time from a warm one: both kept out of the steady-state figures (the bakes
   run on a warm cache).
 
-The writer thread's steps are printed beside the phases as ``writer_decide``
+The writer thread's steps are printed beside the phases as ``writerDecide``
 (the texture's decisions: bands, analytic test, precision choice),
-``writer_dilate``, ``writer_precision`` and ``writer_exr``; they run while the
-tiles trace, and ``writer_wait`` is what the bake waited for the last texture
+``writerDilate``, ``writerPrecision`` and ``writerExr``; they run while the
+tiles trace, and ``writerWait`` is what the bake waited for the last texture
 after its last tile.
 
 ``--t1`` measures the T1 pass instead, on an open scene (the cheap-ray scene:
@@ -246,7 +246,7 @@ def main() -> None:
             phases.append(("start-up", wall - t["total"]))
             print(f"[{name}] phases           " + ", ".join(f"{key} {sec:.2f} s ({100 * sec / wall:.0f}%)"
                                                           for key, sec in phases))
-            writer = [(key, sec) for key, sec in sorted(t.items()) if key.startswith("writer_")]
+            writer = [(key, sec) for key, sec in sorted(t.items()) if key.startswith("writer")]
             print(f"[{name}] writer thread    " + ", ".join(f"{key[7:]} {sec:.2f} s ({100 * sec / wall:.0f}%)"
                                                           for key, sec in writer)
                   + " (all but the wait overlap the tracing)")

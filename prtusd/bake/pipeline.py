@@ -414,7 +414,8 @@ def bake(stage_path: str, output: str, settings: BakeSettings, *, report: Report
             result.timings[kind] = time.perf_counter() - t
             # the writer thread's steps (they overlap the tracing but for the wait on the last texture)
             for step, sec in [("wait", time.perf_counter() - waited)] + list(sink.seconds.items()):
-                result.timings[f"writer_{step}"] = result.timings.get(f"writer_{step}", 0.0) + sec
+                key = "writer" + step.capitalize()          # camelCase like every JSON key (bake --json)
+                result.timings[key] = result.timings.get(key, 0.0) + sec
         t = time.perf_counter()
         commit(plan, outputs, written, result, finish, opened_reasons)
         result.timings["write"] = time.perf_counter() - t
