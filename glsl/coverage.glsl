@@ -2,8 +2,9 @@
 // pixel's gl_NumSamples samples, floor(opacity * n + d) are kept, d a hash of the pixel in [0, 1)
 // and the kept run rotated by a second hash, so that over pixels the kept fraction is the opacity.
 // Written as gl_SampleMask in the depth passes (depth.frag); the shading pass's depth test EQUAL
-// then shades those samples only and the surface behind shows in the others. Both opacityMode
-// values draw as presence (the surface's whole shading weighed by coverage). Fragment stage only.
+// then shades those samples only and the surface behind shows in the others. "presence" draws
+// the surface's whole shading weighed by coverage; "transparent" (u_opacity_transparent) weighs the
+// specular part of the covered samples by n/k (shade.frag), so only the diffuse is. Fragment stage only.
 
 uint coverage_hash(uvec2 p) {
     uint h = p.x * 0x8da6b343u ^ p.y * 0xd8163841u;

@@ -25,6 +25,7 @@ layout(binding = UNIT_INPUTS) uniform sampler2D u_input_texture[INPUT_COUNT];
 
 uniform float u_opacity;
 uniform float u_opacity_threshold;
+uniform int u_opacity_transparent;   // opacityMode "transparent" (1, the fallback) or "presence" (0)
 
 vec4 material_input(int k, vec2 st) {
     vec3 h = vec3(st, 1.0);

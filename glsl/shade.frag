@@ -10,6 +10,9 @@
 //               the corners' indirect terms interpolated with the direct ones;
 //               TPFL_TEXTURE > 0: both terms from the u texture (tpfl_texture.glsl)
 //               SUN_SHADOWS > 0 adds each sharp sun's direct term (sun.glsl)
+//               opacityMode "transparent" on a translucent fragment (coverage.glsl: k of n
+//               samples): the specular part (prt_combine less its diffuse-only value, the suns'
+//               glossy share included) weighed n/k; diffuse and emission as they are
 // and with WRITE_AUX 1 (a depth, normal or primId AOV was asked for):
 // Material inputs per fragment (material.glsl, inputs.glsl): a cut fragment (opacityThreshold)
 // was never written by the depth pass (depth_cut.frag), so depth EQUAL skips it here; albedo from the texture or the primvar colour; metallic
@@ -23,6 +26,7 @@
 #include "material.glsl"
 #include "prt.glsl"
 #include "sun.glsl"
+#include "coverage.glsl"
 
 in vec3 v_position;
 in vec3 v_normal;
@@ -104,6 +108,15 @@ void main() {
     sun_add(terms, v_position, n, v, material_roughness(v_st));   // the sharp suns' direct term (sun.glsl)
 #endif
     vec3 lo = max(prt_combine(terms, albedo, n, v), vec3(0.0));   // SH ringing (a sun's cap) never goes negative
+    int cover = u_opacity_transparent != 0 ? material_coverage(v_st) : -1;
+    if (cover != -1) {
+        // opacityMode "transparent" on a translucent fragment: of its k covered samples of n each
+        // shades diffuse + specular * n/k, so the pixel is k/n diffuse + specular (+ (1 - k/n) behind)
+        vec3 lo_d = prt_combine(PrtTerms(terms.diffuse, vec3(0.0), vec3(0.0)), albedo, n, v);
+        vec3 lo_s = prt_combine(terms, albedo, n, v) - lo_d;
+        float share = float(max(gl_NumSamples, 1)) / float(max(bitCount(uint(cover)), 1));
+        lo = max(lo_d + lo_s * share, vec3(0.0));
+    }
     lo += material_emission(v_st);
     o_color = vec4(lo, 1.0);
 #if WRITE_AUX

@@ -129,10 +129,12 @@ class Integrator:
         self.mat_exponent = np.zeros(len(table.metallic))
         self.mat_alpha = np.ones(len(table.metallic))
         self.mat_coat = np.zeros((3, len(table.metallic)))       # clearcoat weight, roughness, F0
+        self.mat_transparent = np.zeros(len(table.metallic), bool)   # translucent, opacityMode "transparent"
         for i, mat in enumerate(scene.materials or []):
             self.mat_exponent[i] = lobe_exponent(mat)
             self.mat_alpha[i] = ggx.alpha_of(mat.roughness)
             self.mat_coat[:, i] = brdf.clearcoat(mat)
+            self.mat_transparent[i] = bool(mat.translucent) and getattr(mat, "opacity_mode", "transparent") != "presence"
 
     def _build_triangles(self, scene: Scene) -> None:
         counts = [m.triangle_count for m in scene.meshes]
@@ -202,8 +204,12 @@ class Integrator:
 
     # ------------------------------------------------------------- shading
 
-    def surface(self, hits: dict, mask: np.ndarray, dirs: np.ndarray) -> _Surface:
-        """Shading points of the rays ``mask`` selects (``dirs`` are those rays' unit directions)."""
+    def surface(self, hits: dict, mask: np.ndarray, dirs: np.ndarray, camera: bool = False) -> _Surface:
+        """Shading points of the rays ``mask`` selects (``dirs`` are those rays' unit directions).
+
+        ``camera``: the camera's hits, where a translucent ``opacityMode`` "transparent" point (kept
+        with probability opacity by the tracer) weighs its specular lobes by 1/opacity, so that on
+        average only its diffuse (and emission) is scaled by opacity, as the renderer draws it."""
         tri = self.tri_offset[hits["geomID"][mask]] + hits["primID"][mask]
         u = hits["u"][mask].astype(np.float64)[:, None]
         v = hits["v"][mask].astype(np.float64)[:, None]
@@ -246,8 +252,20 @@ class Integrator:
             point = PointGGX.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, alpha, coat=self.mat_coat[:, mat])
         else:
             point = brdf_sampling.PointBRDF.at(ns, -dirs, albedo, self.mat_f0[mat], metallic, exponent)
+        if camera and self.mat_transparent.any():
+            scale = self._glossy_scale(mat, st)
+            if isinstance(point, PointGGX):
+                point.glossy_scale = scale
+            else:
+                point.ks = point.ks * scale[:, None]
         return _Surface(geo_normal=ng, origin=self.tracer.offset(pos, ng, ns), brdf=point,
                         backface=back & ~self.tri_double[tri], emission=emission)
+
+    def _glossy_scale(self, mat: np.ndarray, st: np.ndarray | None) -> np.ndarray:
+        """(N,) 1/opacity at translucent "transparent" points (opacity floored at 1e-3), 1 elsewhere."""
+        opacity = self.table.values(mat, st, "opacity") if st is not None else self.table.opacity[mat]
+        on = self.mat_transparent[mat] & (opacity < 1.0)
+        return np.where(on, 1.0 / np.maximum(opacity, 1e-3), 1.0)
 
     def direct(self, surf: _Surface, sid: np.ndarray, env_stream: int, brdf_stream: int,
                keep_brdf_hits: bool = False):

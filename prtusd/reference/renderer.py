@@ -189,7 +189,7 @@ def _render_tile(integ: Integrator, camera: _Camera, env_bg: bool, tile: tuple[i
         hit = (hits["geomID"] >= 0) & (hits["tfar"].astype(np.float64) <= far)
         value = np.repeat(bg, ns, axis=0)
         if hit.any():
-            surf = integ.surface(hits, hit, dirs[hit])
+            surf = integ.surface(hits, hit, dirs[hit], camera=True)
             value[hit] = integ.shade(surf, sid[hit])
         value = value.reshape(len(pix), ns, 3)
         total += value.sum(axis=1)

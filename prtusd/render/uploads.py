@@ -100,7 +100,8 @@ def bind_inputs(prog, mat, textures: dict, dummy, albedo=None) -> None:
         if name in prog:
             prog[name].write(np.ascontiguousarray(value, np.float32).tobytes())
     for name, value in (("u_has_color_primvar", int(bool(mat.color_primvar))), ("u_opacity", float(mat.opacity)),
-                        ("u_opacity_threshold", float(mat.opacity_threshold))):
+                        ("u_opacity_threshold", float(mat.opacity_threshold)),
+                        ("u_opacity_transparent", int(getattr(mat, "opacity_mode", "transparent") != "presence"))):
         if name in prog:
             prog[name].value = value
     n = len(INPUT_NAMES)

@@ -71,6 +71,7 @@ class PointGGX:
     coat_alpha: np.ndarray | None = None
     coat_f0: np.ndarray | None = None
     coat_probability: np.ndarray | None = None
+    glossy_scale: np.ndarray | None = None   # (N,) factor on the specular lobes in eval (None: 1)
 
     def __post_init__(self) -> None:
         if self.glossy_probability is None:
@@ -124,16 +125,20 @@ class PointGGX:
         coat = {} if self.coat is None else {
             "coat": self.coat[index], "coat_alpha": self.coat_alpha[index], "coat_f0": self.coat_f0[index],
             "coat_probability": self.coat_probability[index]}
+        if self.glossy_scale is not None:
+            coat["glossy_scale"] = self.glossy_scale[index]
         return PointGGX(self.normal[index], self.view[index], self.kd[index], self.f0[index],
                         self.alpha[index], self.glossy_probability[index], **coat)
 
     def eval(self, dirs: np.ndarray) -> np.ndarray:
         """(N, 3) ``f(ω)`` (no cosine) at (N, 3) unit directions."""
-        f = self.kd / math.pi + ggx.specular(self.normal, self.view, dirs, self.alpha, self.f0)
+        f = ggx.specular(self.normal, self.view, dirs, self.alpha, self.f0)
         if self.coat is not None:
             f = f + self.coat[:, None] * ggx.specular(self.normal, self.view, dirs, self.coat_alpha,
                                                       self.coat_f0[:, None])
-        return f
+        if self.glossy_scale is not None:
+            f = f * self.glossy_scale[:, None]
+        return self.kd / math.pi + f
 
     def pdf(self, dirs: np.ndarray) -> np.ndarray:
         """(N,) solid-angle pdf of :meth:`sample` at (N, 3) unit directions."""
