@@ -15,7 +15,9 @@ counts its rays; :mod:`prtusd.reference.renderer` hands it camera hits.
   :func:`prtusd.shmath.brdf.clearcoat`) or :class:`prtusd.shmath.brdf_sampling.PointBRDF`
   (the cosⁿ lobe, ``lobe="phong"``; Lambertian ``albedo/π`` for
   ``model="diffuse"``); ray origins by
-  :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets.
+  :meth:`prtusd.geometry.raytrace.Tracer.offset`, the bake's offsets. A camera hit on a
+  translucent ``opacityMode`` "transparent" point weighs its specular lobes by 1/opacity (the
+  tracer keeps it with probability opacity: docs/materials.md).
 - **Direct light** (:meth:`Integrator.direct`): per dome one dome sample and,
   per path, one BRDF sample, combined by MIS (:meth:`Integrator.mis`: power
   heuristic, β = 2, or balance; each dome is its own term of the sum, the
