@@ -292,6 +292,7 @@ class SceneIndex:
         self._touched: set[str] = set()
         self._resynced = False
         self._index = None                  # (geometry digest, OcclusionIndex) of the last sync that judged
+        self._shapes: dict = {}             # path → (its arrays, their digest) of the last sync (_shape_digest)
         self._scene: Scene | None = None    # what the last full read read (a camera move re-reads its cameras)
         self._listener = Tf.Notice.Register(Usd.Notice.ObjectsChanged, self._on_objects_changed, stage)
 
@@ -368,6 +369,17 @@ class SceneIndex:
         return dataclasses.replace(self.current, camera=camera, camera_fingerprint=_camera_fingerprint(camera),
                                    time=time)
 
+    def _shape_digest(self, mesh, last: dict) -> str:
+        """The digest of ``mesh``'s points, topology and normals, kept from the last sync while the read hands
+        back the same arrays (a sequence's unchanged meshes, ``read_scene``'s ``reuse``): a frame hashes
+        what moved, not every mesh's points again."""
+        arrays = (mesh.points, mesh.face_vertex_indices, mesh.triangles, mesh.normals)
+        kept = last.get(mesh.path)
+        if kept is None or any(a is not b for a, b in zip(kept[0], arrays)):
+            kept = (arrays, digest(*arrays))
+        self._shapes[mesh.path] = kept
+        return kept[1]
+
     def _build(self, scene: Scene, time: float | None, carry: bool = False) -> RenderScene:
         # Freshness is judged by the one rule of prtusd.store.provenance, on the scene just read; the
         # occlusion index is kept while the geometry is the same (a light or camera change re-hashes nothing).
@@ -389,10 +401,11 @@ class SceneIndex:
             records.append(by_prim[prim_path])
         if any(r is not None for r in records):
             cut = [i for i, m in enumerate(scene.materials) if m.cutout or m.translucent]   # the index holds cutouts
+            shapes, self._shapes = self._shapes, {}
             geometry = digest(*[part for m in scene.meshes
-                                for part in (m.path, m.points, m.face_vertex_indices, m.triangles, m.normals,
-                                             m.face_material, m.primvars if np.isin(m.face_material, cut).any()
-                                             else None)], *[_material_fingerprint(m) for m in scene.materials])
+                                for part in (m.path, self._shape_digest(m, shapes), m.face_material,
+                                             m.primvars if np.isin(m.face_material, cut).any() else None)],
+                              *[_material_fingerprint(m) for m in scene.materials])
             if self._index is not None and self._index[0] == geometry:
                 inputs.use_index(time, self._index[1])
         meshes = []
